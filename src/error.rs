@@ -1,0 +1,101 @@
+//! The library's one error type.
+//!
+//! Every fallible function of the crate returns [`Result<T>`]. Each variant renders as a single line
+//! that names the file, field, reading or image at fault, so the command-line tool can print it as is.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in plumbline.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file involved.
+        path: PathBuf,
+        /// What the operating system said.
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// An I/O error with no file attached (e.g. standard streams).
+    #[error(transparent)]
+    RawIo(#[from] std::io::Error),
+
+    /// A file's content is malformed: bad JSON/CSV syntax, a missing key, a wrong type.
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file at fault (or a pseudo-name such as `<string>`).
+        path: PathBuf,
+        /// What is wrong, naming the line, key or field.
+        message: String,
+    },
+
+    /// A value is well formed but not acceptable (a negative focal length, NaN, out of domain).
+    #[error("{context}: {message}")]
+    Invalid {
+        /// Where the value came from: a file and field, an image name, a reading.
+        context: String,
+        /// Why it is rejected.
+        message: String,
+    },
+
+    /// An angle text that is neither decimal degrees nor degrees-minutes-seconds.
+    #[error("reading {text:?}: {message}")]
+    Angle {
+        /// The text as given.
+        text: String,
+        /// Why it does not parse.
+        message: String,
+    },
+
+    /// An inclinometer reading outside the domain of eqs. (2)-(6): `sin^2(phi) <= cos^2(theta)`.
+    #[error(
+        "inclinometer reading theta={theta_deg}°, phi={phi_deg}° is outside the sensor's domain \
+         (needs sin²(phi) <= cos²(theta) and |theta| < 90°)"
+    )]
+    ReadingDomain {
+        /// X_i-axis reading in degrees.
+        theta_deg: f64,
+        /// Y_i-axis reading in degrees.
+        phi_deg: f64,
+    },
+
+    /// The data cannot determine the answer; the message says what to capture instead.
+    #[error("degenerate input: {0}")]
+    Degenerate(String),
+
+    /// An iterative solver did not converge.
+    #[error("solver did not converge: {0}")]
+    NoConvergence(String),
+}
+
+/// The crate's result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// Shorthand for [`Error::Invalid`].
+    pub fn invalid(context: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Invalid {
+            context: context.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Parse`].
+    pub fn parse(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Error::Parse {
+            path: path.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Io`].
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,89 @@
+//! The calibration file: `R_ic` (3x3 row-major), `covariance_rad2` of the right perturbation
+//! (`R_true = R_est exp([delta]x)`), and the figures a user needs to judge it.
+
+use std::path::Path;
+
+use serde_json::json;
+
+use super::json::{matrix_json, parse_json, Node};
+use super::{json_text, read_text, write_atomic};
+use crate::error::Result;
+use crate::geometry::rotation::orthonormalize;
+use crate::solve::{Calibration, ImageObservation, Start};
+
+/// Largest deviation from orthonormality accepted in a stored `R_ic` (4-digit prints pass).
+pub const ROTATION_TOLERANCE: f64 = 1e-3;
+
+/// What `correct` and other readers need from a calibration file.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StoredCalibration {
+    /// Camera -> inclinometer rotation, re-orthonormalised.
+    pub r_ic: nalgebra::Matrix3<f64>,
+    /// Covariance of `delta`, rad^2.
+    pub covariance_rad2: nalgebra::Matrix3<f64>,
+}
+
+/// The calibration as JSON; `images` gives the view names for the rejected-line list.
+pub fn calibration_to_json(cal: &Calibration, images: &[ImageObservation]) -> serde_json::Value {
+    let e = cal.euler;
+    let s = cal.euler_std;
+    let std = cal.rotation_std();
+    let name = |i: usize| images.get(i).map(|v| v.name.clone()).unwrap_or_default();
+    json!({
+        "R_ic": matrix_json(&cal.r_ic),
+        "covariance_rad2": matrix_json(&cal.covariance_rad2),
+        "rotation_std_deg": [std.x.to_degrees(), std.y.to_degrees(), std.z.to_degrees()],
+        "euler_convention": "ZYX intrinsic, degrees: R_ic = Rz(yaw) Ry(pitch) Rx(roll) about the inclinometer axes",
+        "euler_deg": {"yaw": e.yaw.to_degrees(), "pitch": e.pitch.to_degrees(), "roll": e.roll.to_degrees()},
+        "euler_std_deg": {"yaw": s.x.to_degrees(), "pitch": s.y.to_degrees(), "roll": s.z.to_degrees()},
+        "nearest_axis_aligned_mount": matrix_json(&cal.nearest_mount),
+        "misalignment_deg": cal.misalignment.to_degrees(),
+        "residual_rms_px": cal.residual_rms_px,
+        "sigma_px": cal.sigma_px,
+        "images_total": cal.images_total,
+        "images_used": cal.images_used,
+        "lines_total": cal.lines_total,
+        "lines_used": cal.lines_used,
+        "lines_rejected": cal.rejected.len(),
+        "rejected_lines": cal.rejected.iter().map(|r| json!({
+            "image": name(r.image), "line": r.line, "residual_px": r.residual_px,
+        })).collect::<Vec<_>>(),
+        "views": cal.views.iter().map(|v| json!({
+            "name": v.name, "lines": v.lines, "used": v.used, "rms_px": v.rms_px,
+        })).collect::<Vec<_>>(),
+        "solver": {
+            "start": match cal.start { Start::Wahba => "wahba", Start::WahbaFlipped => "wahba-flipped", Start::Hint => "hint" },
+            "iterations": cal.iterations,
+        },
+    })
+}
+
+/// Writes a calibration file atomically.
+pub fn write_calibration(
+    path: &Path,
+    cal: &Calibration,
+    images: &[ImageObservation],
+) -> Result<()> {
+    write_atomic(path, &json_text(&calibration_to_json(cal, images)))
+}
+
+/// Reads a calibration file: `R_ic` must be a rotation (to [`ROTATION_TOLERANCE`]).
+pub fn read_calibration(path: &Path) -> Result<StoredCalibration> {
+    let text = read_text(path)?;
+    let value = parse_json(&text, path)?;
+    let root = Node::root(&value, path);
+    let r_node = root.field("R_ic")?;
+    let r = r_node.matrix3()?;
+    let err = (r.transpose() * r - nalgebra::Matrix3::identity()).norm();
+    if err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
+        return Err(r_node.error(format!(
+            "is not a rotation matrix (|R^T R - I| = {err:.2e}, det = {:.4})",
+            r.determinant()
+        )));
+    }
+    let covariance_rad2 = root.field("covariance_rad2")?.matrix3()?;
+    Ok(StoredCalibration {
+        r_ic: orthonormalize(&r),
+        covariance_rad2,
+    })
+}

@@ -1,0 +1,60 @@
+//! The observations file (plumb-line endpoints, raw pixels):
+//! `{"images": [{"name", "theta_deg", "phi_deg", "lines": [[x1, y1, x2, y2], ...]}, ...]}`.
+//!
+//! `theta_deg` / `phi_deg` may also be strings in decimal or degrees-minutes-seconds form.
+
+use std::path::Path;
+
+use serde_json::json;
+
+use super::json::{parse_json, Node};
+use super::{json_text, read_text, write_atomic};
+use crate::error::{Error, Result};
+use crate::geometry::Reading;
+use crate::solve::ImageObservation;
+
+/// Parses observations from JSON text; `file` names it in errors.
+pub fn observations_from_str(text: &str, file: &Path) -> Result<Vec<ImageObservation>> {
+    let value = parse_json(text, file)?;
+    let root = Node::root(&value, file);
+    let mut out = Vec::new();
+    for img in root.field("images")?.items()? {
+        let name = img.field("name")?.str()?.to_string();
+        let theta = img.field("theta_deg")?.angle_deg()?;
+        let phi = img.field("phi_deg")?.angle_deg()?;
+        let reading = Reading::new(theta, phi)
+            .map_err(|e| Error::parse(file, format!("image {name:?}: {e}")))?;
+        let mut lines = Vec::new();
+        for line in img.field("lines")?.items()? {
+            lines.push(line.numbers::<4>("[x1, y1, x2, y2]")?);
+        }
+        out.push(ImageObservation {
+            name,
+            reading,
+            lines,
+        });
+    }
+    Ok(out)
+}
+
+/// Reads an observations file.
+pub fn read_observations(path: &Path) -> Result<Vec<ImageObservation>> {
+    observations_from_str(&read_text(path)?, path)
+}
+
+/// Observations as the contract's JSON.
+pub fn observations_to_json(images: &[ImageObservation]) -> serde_json::Value {
+    json!({
+        "images": images.iter().map(|img| json!({
+            "name": img.name,
+            "theta_deg": img.reading.theta_deg,
+            "phi_deg": img.reading.phi_deg,
+            "lines": img.lines,
+        })).collect::<Vec<_>>()
+    })
+}
+
+/// Writes an observations file atomically.
+pub fn write_observations(path: &Path, images: &[ImageObservation]) -> Result<()> {
+    write_atomic(path, &json_text(&observations_to_json(images)))
+}
