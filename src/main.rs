@@ -65,9 +65,9 @@ fn parse_initial(text: &str) -> Result<Matrix3<f64>> {
     if !path.exists() {
         bail!("--initial {text:?}: neither nine numbers nor an existing JSON file with an \"R_ic\" key");
     }
-    Ok(io::read_calibration(path)
+    io::read_calibration(path)
         .map(|c| c.r_ic)
-        .with_context(|| format!("--initial {}", path.display()))?)
+        .with_context(|| format!("--initial {}", path.display()))
 }
 
 fn run(cli: Cli) -> Result<()> {

@@ -17,6 +17,9 @@ use crate::error::{Error, Result};
 /// Slack allowed on `sin^2(phi) <= cos^2(theta)` for rounding in printed readings.
 pub const DOMAIN_TOLERANCE: f64 = 1e-12;
 
+/// Smallest `cos(theta)` accepted: the X_i axis must not point (numerically) straight up or down.
+pub const MIN_COS_THETA: f64 = 1e-9;
+
 /// One inclinometer reading, in degrees.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Reading {
@@ -59,7 +62,7 @@ pub fn inclinometer_rotation(theta: f64, phi: f64) -> Option<Matrix3<f64>> {
     }
     let (st, ct) = theta.sin_cos();
     let (sp, _) = phi.sin_cos();
-    if ct <= 0.0 {
+    if ct <= MIN_COS_THETA {
         return None;
     }
     let ratio = sp * sp / (ct * ct);
@@ -103,7 +106,7 @@ pub fn parse_angle_deg(text: &str) -> Result<f64> {
         return Err(err("empty angle"));
     }
     let is_deg = |c: char| c == '°' || c == 'º' || c == '˚';
-    let value = if body.chars().any(|c| is_deg(c)) {
+    let value = if body.chars().any(is_deg) {
         parse_dms(body).map_err(|m| err(&m))?
     } else {
         parse_plain_number(body).map_err(|m| err(&m))?

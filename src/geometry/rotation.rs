@@ -19,20 +19,39 @@ pub fn so3_exp(w: &Vector3<f64>) -> Matrix3<f64> {
     Rotation3::new(*w).into_inner()
 }
 
-/// The rotation vector `w` with `exp([w]x) = r` (angle in [0, pi]).
+/// The rotation vector `w` with `exp([w]x) = r` (angle in [0, pi]); stable at 0 and near pi.
 pub fn so3_log(r: &Matrix3<f64>) -> Vector3<f64> {
-    Rotation3::from_matrix_unchecked(*r).scaled_axis()
+    // sin(theta) * axis from the antisymmetric part, cos(theta) from the trace.
+    let w = 0.5
+        * Vector3::new(
+            r[(2, 1)] - r[(1, 2)],
+            r[(0, 2)] - r[(2, 0)],
+            r[(1, 0)] - r[(0, 1)],
+        );
+    let s = w.norm();
+    let c = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
+    let theta = s.atan2(c);
+    if theta < 1e-6 {
+        return w * (1.0 + theta * theta / 6.0);
+    }
+    if std::f64::consts::PI - theta < 1e-4 {
+        // Near a half-turn the antisymmetric part vanishes: take the axis from (R + R^T)/2 - c I
+        // = (1 - c) a a^T, with the sign of the (small) antisymmetric part.
+        let b = 0.5 * (r + r.transpose()) - Matrix3::identity() * c;
+        let k = b.diagonal().imax();
+        let mut axis: Vector3<f64> = b.column(k).into_owned();
+        axis /= axis.norm().max(1e-300);
+        if axis.dot(&w) < 0.0 {
+            axis = -axis;
+        }
+        return axis * theta;
+    }
+    w * (theta / s)
 }
 
 /// Angle in radians of the rotation `a^T b` (the geodesic distance between `a` and `b`).
 pub fn rotation_angle_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
-    let c = ((a.transpose() * b).trace() - 1.0) / 2.0;
-    // acos is ill-conditioned near 0; use the log map for accuracy at tiny angles.
-    if c > 0.999 {
-        so3_log(&(a.transpose() * b)).norm()
-    } else {
-        c.clamp(-1.0, 1.0).acos()
-    }
+    so3_log(&(a.transpose() * b)).norm()
 }
 
 /// Projects a near-rotation matrix onto SO(3) (closest in Frobenius norm), via SVD.
@@ -150,11 +169,20 @@ mod tests {
             Vector3::new(1e-9, -2e-9, 3e-9),
             Vector3::new(0.3, -0.2, 0.1),
             Vector3::new(2.0, 1.0, -0.5),
+            Vector3::new(0.0, 0.0, 3.0),
+            Vector3::new(1.0, -2.0, 0.5).normalize() * (std::f64::consts::PI - 1e-7),
         ] {
             let r = so3_exp(&w);
             assert!((r.transpose() * r - Matrix3::identity()).norm() < 1e-12);
-            assert!((so3_log(&r) - w).norm() < 1e-12, "{w:?}");
+            assert!((so3_log(&r) - w).norm() < 1e-9, "{w:?}");
         }
+    }
+
+    #[test]
+    fn log_of_a_numerically_perfect_identity_is_zero() {
+        let mut r = Matrix3::identity();
+        r[(1, 1)] = 1.0 + 4e-16;
+        assert_eq!(rotation_angle_between(&r, &Matrix3::identity()), 0.0);
     }
 
     #[test]

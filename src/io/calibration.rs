@@ -69,9 +69,13 @@ pub fn write_calibration(
 
 /// Reads a calibration file: `R_ic` must be a rotation (to [`ROTATION_TOLERANCE`]).
 pub fn read_calibration(path: &Path) -> Result<StoredCalibration> {
-    let text = read_text(path)?;
-    let value = parse_json(&text, path)?;
-    let root = Node::root(&value, path);
+    calibration_from_str(&read_text(path)?, path)
+}
+
+/// Parses a calibration from JSON text; `file` names it in errors.
+pub fn calibration_from_str(text: &str, file: &Path) -> Result<StoredCalibration> {
+    let value = parse_json(text, file)?;
+    let root = Node::root(&value, file);
     let r_node = root.field("R_ic")?;
     let r = r_node.matrix3()?;
     let err = (r.transpose() * r - nalgebra::Matrix3::identity()).norm();

@@ -15,7 +15,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 pub use calibration::{
-    calibration_to_json, read_calibration, write_calibration, StoredCalibration,
+    calibration_from_str, calibration_to_json, read_calibration, write_calibration,
+    StoredCalibration,
 };
 pub use camera::{camera_from_str, camera_to_json, read_camera, write_camera};
 pub use observations::{

@@ -56,7 +56,7 @@ pub fn vertical_vanishing_direction(
             }
             let v = lines[i].normal.cross(&lines[j].normal);
             let norm = v.norm();
-            if !(norm > 1e-15) {
+            if norm <= 1e-15 || norm.is_nan() {
                 continue;
             }
             let v = v / norm;

@@ -9,14 +9,18 @@ use nalgebra::{Matrix3, Vector3};
 use super::residual::PlumbLine;
 use crate::geometry::rotation::{orthonormalize, so3_exp};
 
-/// Initial damping relative to the largest diagonal entry of the normal matrix.
-const INITIAL_DAMPING: f64 = 1e-4;
+/// Initial (dimensionless) Marquardt damping.
+const INITIAL_DAMPING: f64 = 1e-3;
+/// Smallest damping kept after successful steps.
+const MIN_DAMPING: f64 = 1e-12;
 /// Damping beyond which the solver gives up improving (the step is then ~zero).
-const MAX_DAMPING: f64 = 1e16;
+const MAX_DAMPING: f64 = 1e12;
+/// Floor on each diagonal entry, relative to the largest, so damping acts on flat directions too.
+const DIAGONAL_FLOOR: f64 = 1e-12;
 /// Step norm (radians) below which the solve has converged.
 const STEP_TOLERANCE: f64 = 1e-13;
-/// Relative cost decrease below which the solve has converged.
-const COST_TOLERANCE: f64 = 1e-15;
+/// Predicted relative cost decrease below which the solve has converged.
+const COST_TOLERANCE: f64 = 1e-12;
 
 /// The loss applied to each weighted residual (in pixels).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -117,7 +121,7 @@ pub struct LmOutcome {
     pub converged: bool,
 }
 
-/// Minimises the robust cost from `r0`.
+/// Minimises the robust cost from `r0` (Marquardt's scaled damping, dimensionless `mu`).
 pub fn levenberg_marquardt(
     problem: &Problem<'_>,
     r0: &Matrix3<f64>,
@@ -127,37 +131,35 @@ pub fn levenberg_marquardt(
 ) -> LmOutcome {
     let mut r = orthonormalize(r0);
     let (mut cost, mut h, mut g) = problem.linearize(&r, active, loss);
-    let mut mu = INITIAL_DAMPING * h.diagonal().max().max(1e-300);
+    let mut mu = INITIAL_DAMPING;
     let mut converged = false;
     let mut iterations = 0;
     while iterations < max_iterations {
         iterations += 1;
+        let scale = h.diagonal().max().max(1e-300);
         let mut a = h;
         for k in 0..3 {
-            a[(k, k)] += mu * (h[(k, k)] + 1e-12 * h.diagonal().max());
+            a[(k, k)] += mu * (h[(k, k)] + DIAGONAL_FLOOR * scale);
         }
         let Some(step) = a.cholesky().map(|c| c.solve(&(-g))) else {
-            mu *= 10.0;
-            if mu > MAX_DAMPING {
-                converged = true;
-                break;
-            }
-            continue;
+            converged = true; // no curvature at all: nothing to improve
+            break;
         };
+        // Decrease the local quadratic model predicts for this step.
+        let predicted = -(g.dot(&step)) - 0.5 * (step.transpose() * h * step)[(0, 0)];
+        if step.norm() < STEP_TOLERANCE || predicted <= COST_TOLERANCE * cost {
+            converged = true;
+            break;
+        }
         let candidate = orthonormalize(&(r * so3_exp(&step)));
         let new_cost = problem.cost(&candidate, active, loss);
-        if new_cost <= cost {
-            let decrease = cost - new_cost;
+        if new_cost < cost {
             r = candidate;
             (cost, h, g) = problem.linearize(&r, active, loss);
-            mu = (mu / 3.0).max(1e-300);
-            if step.norm() < STEP_TOLERANCE || decrease <= COST_TOLERANCE * cost {
-                converged = true;
-                break;
-            }
+            mu = (mu / 3.0).max(MIN_DAMPING);
         } else {
             mu *= 4.0;
-            if mu > MAX_DAMPING * h.diagonal().max().max(1.0) || step.norm() < STEP_TOLERANCE {
+            if mu > MAX_DAMPING {
                 converged = true;
                 break;
             }

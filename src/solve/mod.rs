@@ -48,6 +48,10 @@ pub const AMBIGUITY_COST_RATIO: f64 = 2.0;
 pub const MAX_STD_DEG: f64 = 10.0;
 /// Least fraction of lines that must be inliers.
 pub const MIN_INLIER_FRACTION: f64 = 0.5;
+/// Iterations every start gets before the starts are compared.
+const SCREEN_ITERATIONS: usize = 8;
+/// A start whose screened cost exceeds the best final cost by this factor is not pursued.
+const SCREEN_DISMISS_RATIO: f64 = 2.0 * AMBIGUITY_COST_RATIO;
 /// Rounds of outlier classification and refit.
 const REJECTION_ROUNDS: usize = 6;
 /// MAD -> standard deviation for a Gaussian.
@@ -294,13 +298,17 @@ pub fn calibrate(
 
     // Starts: vanishing directions + Wahba (both signs), and the hint.
     let mut starts: Vec<(Start, Matrix3<f64>)> = Vec::new();
-    let mut vps = Vec::new();
-    for (i, g) in ups.iter().enumerate() {
-        let view: Vec<&PlumbLine> = lines.iter().filter(|l| l.image == i).collect();
-        if let Some(vp) = vertical_vanishing_direction(&view, options.vanishing_inlier_px) {
-            vps.push((*g, vp));
-        }
+    let mut by_view: Vec<Vec<&PlumbLine>> = vec![Vec::new(); images.len()];
+    for l in &lines {
+        by_view[l.image].push(l);
     }
+    let vps: Vec<_> = ups
+        .iter()
+        .zip(&by_view)
+        .filter_map(|(g, view)| {
+            vertical_vanishing_direction(view, options.vanishing_inlier_px).map(|vp| (*g, vp))
+        })
+        .collect();
     if vps.len() >= MIN_VIEWS {
         let reference = vps
             .iter()
@@ -344,18 +352,32 @@ pub fn calibrate(
         Loss::Squared
     };
     let mut iterations = 0;
+    // Screen every start briefly, finish the best, and finish any other that might rival it.
     let mut runs: Vec<(Start, lm::LmOutcome)> = starts
         .iter()
         .map(|(s, r0)| {
-            let out = levenberg_marquardt(&problem, r0, None, loss, options.max_iterations);
+            let out = levenberg_marquardt(&problem, r0, None, loss, SCREEN_ITERATIONS);
             iterations += out.iterations;
             (*s, out)
         })
         .collect();
     runs.sort_by(|a, b| a.1.cost.total_cmp(&b.1.cost));
-    let (start, best) = runs[0];
+    let finish = |out: &lm::LmOutcome, iterations: &mut usize| -> lm::LmOutcome {
+        if out.converged {
+            return *out;
+        }
+        let more = levenberg_marquardt(&problem, &out.r_ic, None, loss, options.max_iterations);
+        *iterations += more.iterations;
+        more
+    };
+    let (start, screened) = runs[0];
+    let best = finish(&screened, &mut iterations);
     let tiny = 1e-12 * lines.len() as f64;
-    for (_, other) in &runs[1..] {
+    for (_, screened) in &runs[1..] {
+        if screened.cost > SCREEN_DISMISS_RATIO * best.cost + tiny {
+            continue;
+        }
+        let other = finish(screened, &mut iterations);
         let apart = rotation_angle_between(&other.r_ic, &best.r_ic).to_degrees();
         if apart > AMBIGUITY_MIN_ANGLE_DEG && other.cost <= AMBIGUITY_COST_RATIO * best.cost + tiny
         {

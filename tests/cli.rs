@@ -1,0 +1,321 @@
+//! The `plumbline` binary on real files: `demo`, `calibrate`, and its answers to bad input.
+
+mod util;
+
+use plumbline::io;
+use plumbline::synth::{self, SceneOptions};
+use util::{assert_clean_failure, plumbline, TempDir};
+
+/// The demo must recover R_ic to better than this (degrees).
+const DEMO_TOLERANCE_DEG: f64 = 0.1;
+
+/// Writes a System 1 camera and observations into `dir`; returns their paths.
+fn system1_files(dir: &TempDir, seed: u64) -> (std::path::PathBuf, std::path::PathBuf) {
+    let cam = synth::system1_camera(true);
+    let (views, _) = synth::synthetic_observations(
+        &cam,
+        &synth::system1_r_ic(),
+        &synth::system1_readings(),
+        &SceneOptions::default(),
+        seed,
+    )
+    .expect("scene");
+    let c = dir.join("camera.json");
+    let o = dir.join("observations.json");
+    io::write_camera(&c, &cam).expect("camera");
+    io::write_observations(&o, &views).expect("observations");
+    (c, o)
+}
+
+#[test]
+fn demo_runs_with_no_arguments_and_reports_its_error() {
+    let dir = TempDir::new("demo");
+    let out = plumbline(dir.path(), &["demo"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let err: f64 = stdout
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("ERROR: "))
+        .and_then(|l| l.split('°').next())
+        .and_then(|v| v.parse().ok())
+        .expect("demo prints its error");
+    assert!(err < DEMO_TOLERANCE_DEG, "demo error {err}°");
+    for f in ["camera.json", "observations.json", "calibration.json"] {
+        assert!(dir.join("plumbline-demo").join(f).is_file(), "{f} written");
+    }
+    // The demo's files feed `calibrate` directly and give the same rotation.
+    let d = dir.join("plumbline-demo");
+    let out = plumbline(
+        &d,
+        &[
+            "calibrate",
+            "--camera",
+            "camera.json",
+            "--observations",
+            "observations.json",
+            "--output",
+            "again.json",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let a = io::read_calibration(&d.join("calibration.json")).expect("demo calibration");
+    let b = io::read_calibration(&d.join("again.json")).expect("calibrate output");
+    assert!((a.r_ic - b.r_ic).norm() < 1e-12);
+}
+
+#[test]
+fn calibrate_writes_the_contract_fields() {
+    let dir = TempDir::new("cal");
+    let (c, o) = system1_files(&dir, 1);
+    let out = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--camera",
+            c.to_str().unwrap(),
+            "--observations",
+            o.to_str().unwrap(),
+            "--output",
+            "cal.json",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.join("cal.json")).expect("written");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    for key in [
+        "R_ic",
+        "covariance_rad2",
+        "euler_convention",
+        "euler_deg",
+        "euler_std_deg",
+        "residual_rms_px",
+        "images_used",
+        "lines_used",
+        "lines_rejected",
+        "rejected_lines",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    let cal = io::read_calibration(&dir.join("cal.json")).expect("reads back");
+    let err =
+        plumbline::geometry::rotation::rotation_angle_between(&cal.r_ic, &synth::system1_r_ic());
+    assert!(err.to_degrees() < 0.2);
+    // With the paper's hint (eq. 19) as nine numbers, the same answer.
+    let out = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--camera",
+            "camera.json",
+            "--observations",
+            "observations.json",
+            "--output",
+            "hinted.json",
+            "--initial",
+            "1,0,0,0,0,1,0,-1,0",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let hinted = io::read_calibration(&dir.join("hinted.json")).expect("hinted");
+    assert!((hinted.r_ic - cal.r_ic).norm() < 1e-9);
+}
+
+/// Runs calibrate with the given camera and observation texts; expects a clean failure and no output.
+fn calibrate_fails(camera: &str, observations: &str, needles: &[&str]) -> String {
+    let dir = TempDir::new("bad");
+    dir.write("cam.json", camera);
+    dir.write("obs.json", observations);
+    let out = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--camera",
+            "cam.json",
+            "--observations",
+            "obs.json",
+            "--output",
+            "cal.json",
+        ],
+    );
+    let line = assert_clean_failure(&out, needles);
+    assert!(!dir.join("cal.json").exists(), "no output on failure");
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .expect("list")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    line
+}
+
+const CAM: &str = r#"{"width": 4090, "height": 3072, "fx": 6428.2619, "fy": 6425.136,
+    "cx": 2061.0438, "cy": 1546.1847, "distortion": {"model": "division", "lambda": -0.0994}}"#;
+
+fn good_observations() -> String {
+    let dir = TempDir::new("good");
+    let (_, o) = system1_files(&dir, 2);
+    std::fs::read_to_string(o).expect("read")
+}
+
+#[test]
+fn bad_inputs_get_one_clear_line() {
+    let obs = good_observations();
+    // Malformed JSON.
+    calibrate_fails("{\"width\": 4090,", &obs, &["cam.json", "invalid JSON"]);
+    calibrate_fails(CAM, "{\"images\": [", &["obs.json", "invalid JSON"]);
+    // Missing key, wrong type.
+    calibrate_fails(
+        &CAM.replace("\"fx\": 6428.2619,", ""),
+        &obs,
+        &["cam.json", "`fx`"],
+    );
+    calibrate_fails(
+        CAM,
+        &obs.replacen("\"theta_deg\"", "\"theta\"", 1),
+        &["obs.json", "images[0].theta_deg"],
+    );
+    // NaN, negative focal length, impossible distortion.
+    let nan_obs = obs.replacen("\"theta_deg\": ", "\"theta_deg\": \"NaN\", \"x\": ", 1);
+    calibrate_fails(CAM, &nan_obs, &["obs.json", "theta_deg"]);
+    calibrate_fails(
+        &CAM.replace("6428.2619", "-6428.2619"),
+        &obs,
+        &["cam.json", "`fx`"],
+    );
+    calibrate_fails(
+        &CAM.replace("-0.0994", "-40"),
+        &obs,
+        &["cam.json", "lambda"],
+    );
+    // Out-of-domain reading.
+    let v: serde_json::Value = serde_json::from_str(&obs).expect("json");
+    let mut bad = v.clone();
+    bad["images"][1]["theta_deg"] = 60.0.into();
+    bad["images"][1]["phi_deg"] = 45.0.into();
+    calibrate_fails(CAM, &bad.to_string(), &["obs.json", "view02", "domain"]);
+    // A line outside the image.
+    let mut bad = v.clone();
+    bad["images"][2]["lines"][0] = serde_json::json!([10.0, 10.0, 9000.0, 20.0]);
+    calibrate_fails(CAM, &bad.to_string(), &["view03", "line 1", "outside"]);
+    // Too few lines, too few views, degenerate tilts.
+    let mut bad = v.clone();
+    for img in bad["images"].as_array_mut().expect("images") {
+        img["lines"] = serde_json::json!([]);
+    }
+    bad["images"][0]["lines"] = v["images"][0]["lines"].clone();
+    calibrate_fails(CAM, &bad.to_string(), &["obs.json", "degenerate", "views"]);
+    let mut bad = v.clone();
+    for (i, img) in bad["images"]
+        .as_array_mut()
+        .expect("images")
+        .iter_mut()
+        .enumerate()
+    {
+        img["lines"] = serde_json::json!([v["images"][i]["lines"][0]]);
+        if i >= 3 {
+            img["lines"] = serde_json::json!([]);
+        }
+    }
+    calibrate_fails(CAM, &bad.to_string(), &["degenerate", "line"]);
+    let mut bad = v.clone();
+    for img in bad["images"].as_array_mut().expect("images") {
+        img["phi_deg"] = 0.0.into();
+    }
+    calibrate_fails(CAM, &bad.to_string(), &["degenerate"]);
+}
+
+#[test]
+fn files_that_are_missing_or_unusable_are_named() {
+    let dir = TempDir::new("files");
+    let (c, o) = system1_files(&dir, 3);
+    let (c, o) = (c.to_str().unwrap(), o.to_str().unwrap());
+    let out = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--camera",
+            "nope.json",
+            "--observations",
+            o,
+            "--output",
+            "x.json",
+        ],
+    );
+    assert_clean_failure(&out, &["nope.json"]);
+    let out = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--camera",
+            c,
+            "--observations",
+            o,
+            "--output",
+            "no/such/dir/x.json",
+        ],
+    );
+    assert_clean_failure(&out, &["no/such/dir"]);
+    // The output may never overwrite an input.
+    let before = std::fs::read(o).expect("read");
+    let out = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--camera",
+            c,
+            "--observations",
+            o,
+            "--output",
+            o,
+        ],
+    );
+    assert_clean_failure(&out, &["overwrite"]);
+    assert_eq!(std::fs::read(o).expect("read"), before);
+    // Binary garbage.
+    std::fs::write(dir.join("garbage.json"), [0xff, 0xfe, 0x00, 0x12]).expect("write");
+    let out = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--camera",
+            "garbage.json",
+            "--observations",
+            o,
+            "--output",
+            "x.json",
+        ],
+    );
+    assert_clean_failure(&out, &["garbage.json", "UTF-8"]);
+    let out = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--camera",
+            c,
+            "--observations",
+            o,
+            "--output",
+            "x.json",
+            "--initial",
+            "1,2,3",
+        ],
+    );
+    assert_clean_failure(&out, &["--initial"]);
+}
