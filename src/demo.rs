@@ -8,11 +8,9 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use nalgebra::Matrix3;
-
 use crate::error::{Error, Result};
 use crate::geometry::level;
-use crate::geometry::rotation::rotation_angle_between;
+use crate::geometry::rotation::{format_matrix, rotation_angle_between};
 use crate::io;
 use crate::solve::{calibrate, Calibration, SolverOptions};
 use crate::synth::{self, SceneOptions};
@@ -33,19 +31,6 @@ pub struct DemoReport {
     pub calibration: Calibration,
     /// Files written.
     pub files: Vec<PathBuf>,
-}
-
-fn fmt_matrix(m: &Matrix3<f64>) -> String {
-    (0..3)
-        .map(|i| {
-            format!(
-                "    [{:>10.6} {:>10.6} {:>10.6}]\n",
-                m[(i, 0)],
-                m[(i, 1)],
-                m[(i, 2)]
-            )
-        })
-        .collect()
 }
 
 /// Runs the demo, writing its files into `out_dir` (created if missing).
@@ -103,24 +88,17 @@ pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
         scene.noise_px,
         wrong_total
     );
-    let _ = writeln!(t, "  true R_ic:\n{}", fmt_matrix(&truth).trim_end());
+    let _ = writeln!(
+        t,
+        "  true R_ic:\n{}",
+        format_matrix(&truth, "    ").trim_end()
+    );
     let _ = writeln!(
         t,
         "  recovered R_ic (no initial guess):\n{}",
-        fmt_matrix(&cal.r_ic).trim_end()
+        format_matrix(&cal.r_ic, "    ").trim_end()
     );
-    let e = cal.euler;
-    let s = cal.euler_std;
-    let _ = writeln!(
-        t,
-        "  Euler ZYX (deg): yaw {:.4} ± {:.4}, pitch {:.4} ± {:.4}, roll {:.4} ± {:.4}",
-        e.yaw.to_degrees(),
-        s.x.to_degrees(),
-        e.pitch.to_degrees(),
-        s.y.to_degrees(),
-        e.roll.to_degrees(),
-        s.z.to_degrees()
-    );
+    let _ = writeln!(t, "  {}", cal.euler_summary());
     let _ = writeln!(
         t,
         "  lines used {}/{}, rejected {} ({} of {} wrong lines caught, {} plumb lines dropped); \
@@ -138,7 +116,7 @@ pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
     let _ = writeln!(
         t,
         "  levelling homography H12 of view 3 (cf. eq. 28), undistorted input -> output pixel:\n{}",
-        fmt_matrix(&(h / h[(2, 2)])).trim_end()
+        format_matrix(&(h / h[(2, 2)]), "    ").trim_end()
     );
     let _ = writeln!(
         t,

@@ -9,6 +9,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use nalgebra::Matrix3;
 
+use plumbline::geometry::rotation::format_matrix;
 use plumbline::io;
 use plumbline::solve::{calibrate, SolverOptions};
 
@@ -91,29 +92,8 @@ fn run(cli: Cli) -> Result<()> {
             let cal = calibrate(&cam, &views, &options)
                 .with_context(|| format!("calibrating from {}", observations.display()))?;
             io::write_calibration(&output, &cal, &views)?;
-            let e = cal.euler;
-            let s = cal.euler_std;
-            let r = cal.r_ic;
-            let _ = writeln!(out, "R_ic =");
-            for i in 0..3 {
-                let _ = writeln!(
-                    out,
-                    "  [{:>10.6} {:>10.6} {:>10.6}]",
-                    r[(i, 0)],
-                    r[(i, 1)],
-                    r[(i, 2)]
-                );
-            }
-            let _ = writeln!(
-                out,
-                "Euler ZYX (deg): yaw {:.4} ± {:.4}, pitch {:.4} ± {:.4}, roll {:.4} ± {:.4}",
-                e.yaw.to_degrees(),
-                s.x.to_degrees(),
-                e.pitch.to_degrees(),
-                s.y.to_degrees(),
-                e.roll.to_degrees(),
-                s.z.to_degrees()
-            );
+            let _ = write!(out, "R_ic =\n{}", format_matrix(&cal.r_ic, "  "));
+            let _ = writeln!(out, "{}", cal.euler_summary());
             let _ = writeln!(
                 out,
                 "misalignment from the nearest axis-aligned mount: {:.4}°",

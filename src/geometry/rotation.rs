@@ -159,6 +159,20 @@ pub fn nearest_axis_aligned(r: &Matrix3<f64>) -> (Matrix3<f64>, f64) {
         ))
 }
 
+/// A 3x3 matrix as three text rows `indent[ a b c ]`, newline-terminated.
+pub fn format_matrix(m: &Matrix3<f64>, indent: &str) -> String {
+    (0..3)
+        .map(|i| {
+            format!(
+                "{indent}[{:>10.6} {:>10.6} {:>10.6}]\n",
+                m[(i, 0)],
+                m[(i, 1)],
+                m[(i, 2)]
+            )
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -85,7 +85,14 @@ pub fn calibration_from_str(text: &str, file: &Path) -> Result<StoredCalibration
             r.determinant()
         )));
     }
-    let covariance_rad2 = root.field("covariance_rad2")?.matrix3()?;
+    let cov_node = root.field("covariance_rad2")?;
+    let covariance_rad2 = cov_node.matrix3()?;
+    let asym = (covariance_rad2 - covariance_rad2.transpose()).norm();
+    if covariance_rad2.diagonal().iter().any(|v| *v < 0.0)
+        || asym > 1e-9 * covariance_rad2.norm().max(1e-300)
+    {
+        return Err(cov_node.error("must be a symmetric matrix with a non-negative diagonal"));
+    }
     Ok(StoredCalibration {
         r_ic: orthonormalize(&r),
         covariance_rad2,

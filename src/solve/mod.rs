@@ -175,6 +175,20 @@ pub struct Calibration {
 }
 
 impl Calibration {
+    /// One line: the Euler angles with their standard deviations, degrees.
+    pub fn euler_summary(&self) -> String {
+        let (e, s) = (self.euler, self.euler_std.map(f64::to_degrees));
+        format!(
+            "Euler ZYX (deg): yaw {:.4} ± {:.4}, pitch {:.4} ± {:.4}, roll {:.4} ± {:.4}",
+            e.yaw.to_degrees(),
+            s.x,
+            e.pitch.to_degrees(),
+            s.y,
+            e.roll.to_degrees(),
+            s.z
+        )
+    }
+
     /// Standard deviations (radians) of `delta` along the camera axes.
     pub fn rotation_std(&self) -> Vector3<f64> {
         self.covariance_rad2.diagonal().map(|v| v.max(0.0).sqrt())
