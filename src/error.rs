@@ -66,6 +66,30 @@ pub enum Error {
     #[error("degenerate input: {0}")]
     Degenerate(String),
 
+    /// No GPU adapter could be opened.
+    #[error("no GPU adapter: {0}")]
+    NoAdapter(String),
+
+    /// The GPU device could not be created.
+    #[error("GPU device: {0}")]
+    RequestDevice(#[from] wgpu::RequestDeviceError),
+
+    /// A GPU buffer could not be mapped for reading.
+    #[error("GPU buffer mapping: {0}")]
+    BufferMap(#[from] wgpu::BufferAsyncError),
+
+    /// Waiting for the GPU failed.
+    #[error("GPU wait: {0}")]
+    Poll(#[from] wgpu::PollError),
+
+    /// A GPU validation, memory or internal error caught in an error scope.
+    #[error("GPU: {0}")]
+    Gpu(String),
+
+    /// An image codec error without a file attached.
+    #[error("image: {0}")]
+    Image(#[from] image::ImageError),
+
     /// An iterative solver did not converge.
     #[error("solver did not converge: {0}")]
     NoConvergence(String),

@@ -27,8 +27,11 @@
 pub mod demo;
 pub mod error;
 pub mod geometry;
+pub mod gpu;
+pub mod image;
 pub mod io;
 pub mod solve;
 pub mod synth;
+pub mod warp;
 
 pub use error::{Error, Result};

@@ -1,0 +1,109 @@
+// Fused radial undistortion + homography warp (Algorithm 1, eqs. 11 and 21), one resampling pass.
+//
+// For every output pixel: map back through H^-1 to the undistorted input pixel, then through the inverse
+// division model in closed form to the raw (distorted) input pixel, and sample bilinearly. Sources outside
+// [0, w-1] x [0, h-1] give 0.
+//
+// Buffers are flat, tightly packed byte streams viewed as u32 words (little-endian samples): the input
+// holds rows [src.z, src.z + src.w) of the frame; each invocation writes four consecutive output pixels
+// (4 * CHANNELS * BYTES bytes = whole words), so no two invocations share a word.
+//
+// Specialised per pixel type with pipeline-overridable constants.
+
+override CHANNELS: u32 = 3u;   // samples per pixel, 1..4
+override BYTES: u32 = 1u;      // bytes per sample, 1 or 2
+
+struct Params {
+    h0: vec4<f32>,    // rows of H^-1: output pixel -> undistorted input pixel (homogeneous)
+    h1: vec4<f32>,
+    h2: vec4<f32>,
+    cam: vec4<f32>,   // fx, fy, cx, cy of the input camera
+    dist: vec4<f32>,  // 1/fx, 1/fy, lambda, 1.0 when the division model applies
+    src: vec4<u32>,   // frame width, frame height, first row held, rows held
+    dst: vec4<u32>,   // output width, output height, first output pixel of this dispatch, pixels in it
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> src: array<u32>;
+@group(0) @binding(2) var<storage, read_write> dst: array<u32>;
+
+const GROUP_PIXELS: u32 = 4u;
+
+fn load(x: u32, y: u32, c: u32) -> f32 {
+    let off = ((y - p.src.z) * p.src.x + x) * CHANNELS * BYTES + c * BYTES;
+    let word = src[off >> 2u];
+    if (BYTES == 1u) {
+        return f32((word >> ((off & 3u) * 8u)) & 0xffu);
+    }
+    return f32((word >> ((off & 2u) * 8u)) & 0xffffu);
+}
+
+// Raw input pixel for output pixel (x, y); w < 0 flags "outside".
+fn source_of(x: f32, y: f32) -> vec3<f32> {
+    let q = vec3<f32>(x, y, 1.0);
+    let hw = dot(p.h2.xyz, q);
+    if (hw <= 0.0) {
+        return vec3<f32>(0.0, 0.0, -1.0);
+    }
+    var s = vec2<f32>(dot(p.h0.xyz, q), dot(p.h1.xyz, q)) / hw;
+    if (p.dist.w > 0.0) {
+        // Inverse division model, r_d = 2 r_u / (1 + sqrt(1 - 4 lambda r_u^2)).
+        let n = (s - p.cam.zw) * p.dist.xy;
+        let disc = 1.0 - 4.0 * p.dist.z * dot(n, n);
+        if (disc < 0.0) {
+            return vec3<f32>(0.0, 0.0, -1.0);
+        }
+        s = n * (2.0 / (1.0 + sqrt(disc))) * p.cam.xy + p.cam.zw;
+    }
+    let w = f32(p.src.x - 1u);
+    let h = f32(p.src.y - 1u);
+    if (!(s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= h)) {
+        return vec3<f32>(0.0, 0.0, -1.0);
+    }
+    return vec3<f32>(s, 1.0);
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let invocation = gid.x + gid.y * groups.x * 64u;
+    let first = invocation * GROUP_PIXELS;
+    if (first >= p.dst.w) {
+        return;
+    }
+    let max_value = select(65535.0, 255.0, BYTES == 1u);
+    var words: array<u32, 8>;
+    for (var k = 0u; k < 8u; k++) {
+        words[k] = 0u;
+    }
+    for (var i = 0u; i < GROUP_PIXELS; i++) {
+        let local = first + i;
+        if (local >= p.dst.w) {
+            break;
+        }
+        let pixel = p.dst.z + local;
+        let x = pixel % p.dst.x;
+        let y = pixel / p.dst.x;
+        let s = source_of(f32(x), f32(y));
+        if (s.z < 0.0) {
+            continue;
+        }
+        let x0 = u32(floor(s.x));
+        let y0 = u32(floor(s.y));
+        let x1 = min(x0 + 1u, p.src.x - 1u);
+        let y1 = min(y0 + 1u, p.src.y - 1u);
+        let fx = s.x - f32(x0);
+        let fy = s.y - f32(y0);
+        for (var c = 0u; c < CHANNELS; c++) {
+            let top = mix(load(x0, y0, c), load(x1, y0, c), fx);
+            let bottom = mix(load(x0, y1, c), load(x1, y1, c), fx);
+            let v = u32(clamp(floor(mix(top, bottom, fy) + 0.5), 0.0, max_value));
+            let byte = (i * CHANNELS + c) * BYTES;
+            words[byte >> 2u] |= v << ((byte & 3u) * 8u);
+        }
+    }
+    let base = (first * CHANNELS * BYTES) >> 2u;
+    let count = CHANNELS * BYTES; // words per four pixels
+    for (var k = 0u; k < count; k++) {
+        dst[base + k] = words[k];
+    }
+}

@@ -1,0 +1,154 @@
+//! The headless GPU context: adapter choice, device creation, error capture.
+//!
+//! The library never requires this module's context: every GPU type borrows a caller's
+//! `wgpu::Device` / `wgpu::Queue`. [`GpuContext::new_headless`] is the convenience the CLI uses. It
+//! honours the usual wgpu variables: `WGPU_BACKEND` (default: Vulkan, the only backend compiled in),
+//! `WGPU_ADAPTER_NAME` (substring of the adapter name) and `WGPU_POWER_PREF`.
+
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+
+/// Which engine runs the kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackendChoice {
+    /// The GPU; fail when no adapter can be opened.
+    Gpu,
+    /// The CPU twins.
+    Cpu,
+    /// The GPU when an adapter exists, else the CPU (saying so once on stderr).
+    #[default]
+    Auto,
+}
+
+impl std::str::FromStr for BackendChoice {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "gpu" => Ok(BackendChoice::Gpu),
+            "cpu" => Ok(BackendChoice::Cpu),
+            "auto" => Ok(BackendChoice::Auto),
+            other => Err(Error::invalid(
+                "--backend",
+                format!("{other:?} is not one of gpu, cpu, auto"),
+            )),
+        }
+    }
+}
+
+/// An open device and queue, with what the adapter told us.
+#[derive(Debug, Clone)]
+pub struct GpuContext {
+    /// The device (cheap to clone; shared with the caller's pipeline if they gave it).
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    /// Adapter name, backend, driver.
+    pub info: wgpu::AdapterInfo,
+    /// The device's limits.
+    pub limits: wgpu::Limits,
+}
+
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = wgpu::Backends::VULKAN.with_env();
+    wgpu::Instance::new(desc)
+}
+
+/// Every adapter wgpu can see, with its limits.
+pub fn list_adapters() -> Vec<(wgpu::AdapterInfo, wgpu::Limits)> {
+    let inst = instance();
+    pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()))
+        .into_iter()
+        .map(|a| (a.get_info(), a.limits()))
+        .collect()
+}
+
+impl GpuContext {
+    /// Opens a headless device on the preferred adapter.
+    pub fn new_headless() -> Result<Self> {
+        let inst = instance();
+        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
+            Ok(want) => {
+                let want = want.to_lowercase();
+                pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()))
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&want))
+                    .ok_or_else(|| {
+                        Error::NoAdapter(format!(
+                            "no adapter name contains WGPU_ADAPTER_NAME={want:?}"
+                        ))
+                    })?
+            }
+            Err(_) => pollster::block_on(
+                inst.request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::from_env()
+                        .unwrap_or(wgpu::PowerPreference::HighPerformance),
+                    force_fallback_adapter: false,
+                    compatible_surface: None,
+                    apply_limit_buckets: false,
+                }),
+            )
+            .map_err(|e| Error::NoAdapter(e.to_string()))?,
+        };
+        let info = adapter.get_info();
+        // Ask for everything the adapter offers: large frames want the largest storage bindings.
+        let limits = adapter.limits();
+        let (device, queue) =
+            pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+                label: Some("plumbline"),
+                required_features: wgpu::Features::empty(),
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            }))?;
+        // Uncaptured errors must not panic the process: record them; operations check scopes.
+        let last = Arc::new(Mutex::new(None::<String>));
+        let sink = last.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut slot) = sink.lock() {
+                *slot = Some(e.to_string());
+            }
+        }));
+        Ok(GpuContext {
+            device,
+            queue,
+            info,
+            limits,
+        })
+    }
+
+    /// Wraps a caller's device and queue.
+    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
+        let limits = device.limits();
+        GpuContext {
+            device,
+            queue,
+            info,
+            limits,
+        }
+    }
+
+    /// A one-line description: name, backend, type.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} ({:?}, {:?})",
+            self.info.name, self.info.backend, self.info.device_type
+        )
+    }
+}
+
+/// Runs `f` inside validation and out-of-memory error scopes; a captured error becomes [`Error::Gpu`].
+pub fn checked<T>(device: &wgpu::Device, what: &str, f: impl FnOnce() -> T) -> Result<T> {
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let out = f();
+    let v = pollster::block_on(validation.pop());
+    let o = pollster::block_on(oom.pop());
+    match v.or(o) {
+        Some(e) => Err(Error::Gpu(format!("{what}: {e}"))),
+        None => Ok(out),
+    }
+}

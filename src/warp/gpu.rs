@@ -1,0 +1,601 @@
+//! The fused warp on the GPU: the kernel (`shaders/warp.wgsl`, one pipeline per pixel type, created
+//! once and cached) and [`GpuWarper`], which owns reusable buffers on a borrowed device, splits frames
+//! larger than the device's storage-binding limit into bands of rows, and double-buffers so the upload
+//! of frame n+1 overlaps the work on frame n.
+
+use std::collections::HashMap;
+use std::sync::mpsc;
+
+use bytemuck::{Pod, Zeroable};
+use glam::Vec4;
+use nalgebra::{Vector2, Vector3};
+
+use super::WarpMap;
+use crate::error::{Error, Result};
+use crate::gpu::checked;
+use crate::image::{Image, PixelFormat};
+
+/// The kernel's WGSL source.
+pub const WARP_WGSL: &str = include_str!("../../shaders/warp.wgsl");
+/// Threads per workgroup (must match `@workgroup_size` in the shader).
+const WORKGROUP_SIZE: u32 = 64;
+/// Output pixels per invocation (must match `GROUP_PIXELS`).
+const GROUP_PIXELS: u64 = 4;
+/// Sampling step (pixels) along a band's border when bounding its source rows.
+const BORDER_STEP: u32 = 8;
+/// Extra source rows kept above and below a band's computed source range.
+const SOURCE_ROW_MARGIN: i64 = 2;
+
+/// The uniform block of `shaders/warp.wgsl` (`Params`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct Params {
+    h0: [f32; 4],
+    h1: [f32; 4],
+    h2: [f32; 4],
+    cam: [f32; 4],
+    dist: [f32; 4],
+    src: [u32; 4],
+    dst: [u32; 4],
+}
+
+/// The warp kernel: bind-group layout, pipeline layout, shader module, and one pipeline per pixel type.
+pub struct WarpKernel {
+    layout: wgpu::BindGroupLayout,
+    pipeline_layout: wgpu::PipelineLayout,
+    module: wgpu::ShaderModule,
+    pipelines: HashMap<PixelFormat, wgpu::ComputePipeline>,
+}
+
+impl WarpKernel {
+    /// Compiles the shader on `device`.
+    pub fn new(device: &wgpu::Device) -> Result<Self> {
+        checked(device, "creating the warp kernel", || {
+            let storage = |binding, read_only| wgpu::BindGroupLayoutEntry {
+                binding,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage { read_only },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            };
+            let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("warp"),
+                entries: &[
+                    wgpu::BindGroupLayoutEntry {
+                        binding: 0,
+                        visibility: wgpu::ShaderStages::COMPUTE,
+                        ty: wgpu::BindingType::Buffer {
+                            ty: wgpu::BufferBindingType::Uniform,
+                            has_dynamic_offset: false,
+                            min_binding_size: None,
+                        },
+                        count: None,
+                    },
+                    storage(1, true),
+                    storage(2, false),
+                ],
+            });
+            let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("warp"),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("warp.wgsl"),
+                source: wgpu::ShaderSource::Wgsl(WARP_WGSL.into()),
+            });
+            WarpKernel {
+                layout,
+                pipeline_layout,
+                module,
+                pipelines: HashMap::new(),
+            }
+        })
+    }
+
+    /// The pipeline specialised for `format`, created on first use.
+    fn pipeline(
+        &mut self,
+        device: &wgpu::Device,
+        format: PixelFormat,
+    ) -> Result<wgpu::ComputePipeline> {
+        if let Some(p) = self.pipelines.get(&format) {
+            return Ok(p.clone());
+        }
+        let constants = [
+            ("CHANNELS", format.channels() as f64),
+            ("BYTES", format.bytes_per_channel() as f64),
+        ];
+        let pipeline = checked(device, "creating the warp pipeline", || {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("warp"),
+                layout: Some(&self.pipeline_layout),
+                module: &self.module,
+                entry_point: Some("main"),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &constants,
+                    zero_initialize_workgroup_memory: false,
+                },
+                cache: None,
+            })
+        })?;
+        self.pipelines.insert(format, pipeline.clone());
+        Ok(pipeline)
+    }
+}
+
+/// A band of output rows and the input rows it reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tile {
+    /// First output row.
+    pub out_row0: u32,
+    /// Output rows.
+    pub out_rows: u32,
+    /// First input row held.
+    pub src_row0: u32,
+    /// Input rows held.
+    pub src_rows: u32,
+}
+
+/// Raw source position of output pixel (x, y) without the in-image test; `None` behind the camera
+/// or outside the distortion model (then the whole frame may be needed).
+fn unclamped_source(map: &WarpMap, x: f64, y: f64) -> Option<Vector2<f64>> {
+    let q = map.inverse * Vector3::new(x, y, 1.0);
+    if q.z <= 0.0 {
+        return None;
+    }
+    map.distort(Vector2::new(q.x / q.z, q.y / q.z))
+}
+
+/// Input rows that output rows `[r0, r1)` can read (the bounding box of the band's border image,
+/// which bounds the band's image because the map is a homeomorphism).
+fn source_rows(map: &WarpMap, r0: u32, r1: u32) -> (u32, u32) {
+    let w = map.out_size.0;
+    let src_h = map.src_size.1 as i64;
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    let mut visit = |x: f64, y: f64| -> bool {
+        match unclamped_source(map, x, y) {
+            Some(s) => {
+                lo = lo.min(s.y);
+                hi = hi.max(s.y);
+                true
+            }
+            None => false,
+        }
+    };
+    let mut bounded = true;
+    let last_row = (r1 - 1) as f64;
+    let xs = (0..w)
+        .step_by(BORDER_STEP as usize)
+        .chain(std::iter::once(w - 1));
+    for x in xs {
+        bounded &= visit(x as f64, r0 as f64) && visit(x as f64, last_row);
+    }
+    let ys = (r0..r1)
+        .step_by(BORDER_STEP as usize)
+        .chain(std::iter::once(r1 - 1));
+    for y in ys {
+        bounded &= visit(0.0, y as f64) && visit((w - 1) as f64, y as f64);
+    }
+    if !bounded || !lo.is_finite() {
+        return (0, src_h as u32);
+    }
+    let a = (lo.floor() as i64 - SOURCE_ROW_MARGIN).clamp(0, src_h - 1);
+    let b = (hi.ceil() as i64 + SOURCE_ROW_MARGIN).clamp(0, src_h - 1);
+    (a as u32, (b - a + 1) as u32)
+}
+
+/// Splits a frame into bands whose input and output each fit in `max_binding` bytes.
+pub fn plan_tiles(map: &WarpMap, format: PixelFormat, max_binding: u64) -> Result<Vec<Tile>> {
+    let bpp = format.bytes_per_pixel() as u64;
+    let (w, h) = map.out_size;
+    let src_row_bytes = map.src_size.0 as u64 * bpp;
+    let out_bytes =
+        |rows: u32| (rows as u64 * w as u64).div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp;
+    let mut tiles = Vec::new();
+    let mut stack = vec![(0u32, h)];
+    while let Some((r0, r1)) = stack.pop() {
+        let rows = r1 - r0;
+        let (s0, sn) = source_rows(map, r0, r1);
+        let fits = out_bytes(rows) <= max_binding && sn as u64 * src_row_bytes + 4 <= max_binding;
+        if fits {
+            tiles.push(Tile {
+                out_row0: r0,
+                out_rows: rows,
+                src_row0: s0,
+                src_rows: sn,
+            });
+        } else if rows > 1 {
+            let mid = r0 + rows / 2;
+            stack.push((mid, r1));
+            stack.push((r0, mid));
+        } else {
+            return Err(Error::Gpu(format!(
+                "one output row needs more than the device's {max_binding}-byte storage binding"
+            )));
+        }
+    }
+    tiles.sort_by_key(|t| t.out_row0);
+    Ok(tiles)
+}
+
+/// Buffers for one frame in flight.
+struct Slot {
+    src: wgpu::Buffer,
+    dst: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    params: wgpu::Buffer,
+    bind: wgpu::BindGroup,
+    /// Output bytes of the work last submitted in this slot, and where they go in the frame.
+    pending: Option<Pending>,
+}
+
+#[derive(Debug, Clone)]
+struct Pending {
+    submission: wgpu::SubmissionIndex,
+    bytes: u64,
+    frame_offset: usize,
+}
+
+/// Warps frames on a borrowed device, reusing buffers and pipelines from frame to frame.
+pub struct GpuWarper {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    kernel: WarpKernel,
+    max_binding: u64,
+    max_groups: u32,
+    slots: Vec<Slot>,
+    src_capacity: u64,
+    dst_capacity: u64,
+    tail: [u8; 4],
+}
+
+/// Buffers in flight for overlapping upload and compute.
+const SLOTS: usize = 2;
+
+impl GpuWarper {
+    /// Creates the kernel on the caller's device (cloned handles; the caller keeps theirs).
+    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Self> {
+        let limits = device.limits();
+        let max_binding =
+            (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        Ok(GpuWarper {
+            device: device.clone(),
+            queue: queue.clone(),
+            kernel: WarpKernel::new(device)?,
+            max_binding,
+            max_groups: limits.max_compute_workgroups_per_dimension,
+            slots: Vec::new(),
+            src_capacity: 0,
+            dst_capacity: 0,
+            tail: [0; 4],
+        })
+    }
+
+    /// Lowers the per-binding size used for tiling (tests force tiling on small frames with it).
+    pub fn set_max_binding(&mut self, bytes: u64) {
+        self.max_binding = self.max_binding.min(bytes.max(256));
+    }
+
+    /// The largest storage binding the warper will use, bytes.
+    pub fn max_binding(&self) -> u64 {
+        self.max_binding
+    }
+
+    /// Input and output buffer bytes a tile needs.
+    fn tile_bytes(map: &WarpMap, format: PixelFormat, tile: &Tile) -> (u64, u64) {
+        let bpp = format.bytes_per_pixel() as u64;
+        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp).next_multiple_of(4);
+        let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
+        (src, pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp)
+    }
+
+    fn fits(&self, (src_bytes, dst_bytes): (u64, u64)) -> bool {
+        !self.slots.is_empty() && src_bytes <= self.src_capacity && dst_bytes <= self.dst_capacity
+    }
+
+    fn ensure_buffers(&mut self, src_bytes: u64, dst_bytes: u64) -> Result<()> {
+        if self.fits((src_bytes, dst_bytes)) {
+            return Ok(());
+        }
+        if self.slots.iter().any(|s| s.pending.is_some()) {
+            return Err(Error::Gpu(
+                "buffers cannot grow while a frame is in flight".into(),
+            ));
+        }
+        let src_cap = src_bytes.max(self.src_capacity).next_multiple_of(256);
+        let dst_cap = dst_bytes.max(self.dst_capacity).next_multiple_of(256);
+        let device = self.device.clone();
+        let layout = &self.kernel.layout;
+        let slots = checked(&device, "allocating warp buffers", || {
+            (0..SLOTS)
+                .map(|i| {
+                    let buf = |label: &str, size: u64, usage| {
+                        device.create_buffer(&wgpu::BufferDescriptor {
+                            label: Some(label),
+                            size,
+                            usage,
+                            mapped_at_creation: false,
+                        })
+                    };
+                    let src = buf(
+                        "warp src",
+                        src_cap,
+                        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                    );
+                    let dst = buf(
+                        "warp dst",
+                        dst_cap,
+                        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                    );
+                    let readback = buf(
+                        "warp readback",
+                        dst_cap,
+                        wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    );
+                    let params = buf(
+                        "warp params",
+                        std::mem::size_of::<Params>() as u64,
+                        wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                    );
+                    let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                        label: Some(if i == 0 { "warp slot 0" } else { "warp slot 1" }),
+                        layout,
+                        entries: &[
+                            wgpu::BindGroupEntry {
+                                binding: 0,
+                                resource: params.as_entire_binding(),
+                            },
+                            wgpu::BindGroupEntry {
+                                binding: 1,
+                                resource: src.as_entire_binding(),
+                            },
+                            wgpu::BindGroupEntry {
+                                binding: 2,
+                                resource: dst.as_entire_binding(),
+                            },
+                        ],
+                    });
+                    Slot {
+                        src,
+                        dst,
+                        readback,
+                        params,
+                        bind,
+                        pending: None,
+                    }
+                })
+                .collect::<Vec<_>>()
+        })?;
+        self.slots = slots;
+        self.src_capacity = src_cap;
+        self.dst_capacity = dst_cap;
+        Ok(())
+    }
+
+    fn params(map: &WarpMap, tile: &Tile, pixels: u64) -> Params {
+        let inv = map.inverse.map(|v| v as f32);
+        let row = |i: usize| Vec4::new(inv[(i, 0)], inv[(i, 1)], inv[(i, 2)], 0.0).to_array();
+        let (cam, dist) = match map.radial {
+            Some(m) => (
+                [m.fx as f32, m.fy as f32, m.cx as f32, m.cy as f32],
+                [
+                    (1.0 / m.fx) as f32,
+                    (1.0 / m.fy) as f32,
+                    m.lambda as f32,
+                    1.0,
+                ],
+            ),
+            None => ([1.0, 1.0, 0.0, 0.0], [1.0, 1.0, 0.0, 0.0]),
+        };
+        Params {
+            h0: row(0),
+            h1: row(1),
+            h2: row(2),
+            cam,
+            dist,
+            src: [map.src_size.0, map.src_size.1, tile.src_row0, tile.src_rows],
+            dst: [
+                map.out_size.0,
+                map.out_size.1,
+                tile.out_row0 * map.out_size.0,
+                pixels as u32,
+            ],
+        }
+    }
+
+    /// Stage 1 (upload): copies the tile's input rows and parameters into slot `slot`.
+    pub fn upload(&mut self, slot: usize, map: &WarpMap, src: &Image, tile: &Tile) -> Result<()> {
+        let row_bytes = src.width as u64 * src.format.bytes_per_pixel() as u64;
+        let start = (tile.src_row0 as u64 * row_bytes) as usize;
+        let len = (tile.src_rows as u64 * row_bytes) as usize;
+        let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
+        let (src_bytes, dst_bytes) = Self::tile_bytes(map, src.format, tile);
+        self.ensure_buffers(src_bytes, dst_bytes)?;
+        let s = &self.slots[slot % SLOTS];
+        let data = &src.data[start..start + len];
+        let aligned = len & !3;
+        if aligned > 0 {
+            self.queue.write_buffer(&s.src, 0, &data[..aligned]);
+        }
+        if aligned < len {
+            self.tail = [0; 4];
+            self.tail[..len - aligned].copy_from_slice(&data[aligned..]);
+            self.queue.write_buffer(&s.src, aligned as u64, &self.tail);
+        }
+        let params = Self::params(map, tile, pixels);
+        self.queue
+            .write_buffer(&s.params, 0, bytemuck::bytes_of(&params));
+        Ok(())
+    }
+
+    /// Stage 2 (kernel): dispatches the warp in slot `slot` and queues the copy to its readback
+    /// buffer; returns without waiting.
+    pub fn dispatch(
+        &mut self,
+        slot: usize,
+        format: PixelFormat,
+        map: &WarpMap,
+        tile: &Tile,
+    ) -> Result<()> {
+        let pipeline = self.kernel.pipeline(&self.device, format)?;
+        let bpp = format.bytes_per_pixel() as u64;
+        let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
+        let bytes = pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp;
+        let invocations = pixels.div_ceil(GROUP_PIXELS);
+        let groups = invocations.div_ceil(WORKGROUP_SIZE as u64);
+        let gx = groups.min(self.max_groups as u64).max(1) as u32;
+        let gy = groups.div_ceil(gx as u64) as u32;
+        let device = self.device.clone();
+        let s = &mut self.slots[slot % SLOTS];
+        let index = checked(&device, "running the warp kernel", || {
+            let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("warp"),
+            });
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("warp"),
+                    timestamp_writes: None,
+                });
+                pass.set_pipeline(&pipeline);
+                pass.set_bind_group(0, &s.bind, &[]);
+                pass.dispatch_workgroups(gx, gy, 1);
+            }
+            enc.copy_buffer_to_buffer(&s.dst, 0, &s.readback, 0, bytes);
+            self.queue.submit([enc.finish()])
+        })?;
+        s.pending = Some(Pending {
+            submission: index,
+            bytes,
+            frame_offset: (tile.out_row0 as u64 * map.out_size.0 as u64 * bpp) as usize,
+        });
+        Ok(())
+    }
+
+    /// Stage 3 (readback): waits for slot `slot`'s work and copies its rows into `dst`.
+    pub fn readback(&mut self, slot: usize, dst: &mut Image) -> Result<()> {
+        let Some(s) = self.slots.get_mut(slot % SLOTS) else {
+            return Ok(());
+        };
+        let Some(p) = s.pending.take() else {
+            return Ok(());
+        };
+        let submission = p.submission;
+        let slice = s.readback.slice(0..p.bytes);
+        let (tx, rx) = mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device.poll(wgpu::PollType::Wait {
+            submission_index: Some(submission),
+            timeout: None,
+        })?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("readback was abandoned".into()))??;
+        {
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("mapping the readback buffer: {e}")))?;
+            let end = (p.frame_offset + p.bytes as usize).min(dst.data.len());
+            let n = end - p.frame_offset;
+            dst.data[p.frame_offset..end].copy_from_slice(&view[..n]);
+        }
+        s.readback.unmap();
+        Ok(())
+    }
+
+    /// Warps one frame into `dst` (resized to the map's output, the input's pixel type).
+    pub fn warp_into(&mut self, map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
+        check_input(map, src)?;
+        dst.reshape(map.out_size.0, map.out_size.1, src.format);
+        let tiles = plan_tiles(map, src.format, self.max_binding)?;
+        for (i, tile) in tiles.iter().enumerate() {
+            let slot = i % SLOTS;
+            // Finish the previous use of this slot before overwriting its buffers.
+            self.readback(slot, dst)?;
+            self.upload(slot, map, src, tile)?;
+            self.dispatch(slot, src.format, map, tile)?;
+        }
+        for slot in 0..SLOTS {
+            self.readback(slot, dst)?;
+        }
+        Ok(())
+    }
+
+    /// Warps one frame into a new image.
+    pub fn warp(&mut self, map: &WarpMap, src: &Image) -> Result<Image> {
+        let mut dst = Image::new(0, 0, src.format);
+        self.warp_into(map, src, &mut dst)?;
+        Ok(dst)
+    }
+
+    /// Warps a stream of frames, handing each result to `sink` in order. While frame n is computed,
+    /// frame n+1 is uploaded. `frames` yields `(map, image)`; `sink` gets `(index, &Image)`.
+    pub fn warp_stream<'a, I, F>(&mut self, frames: I, mut sink: F) -> Result<()>
+    where
+        I: IntoIterator<Item = (WarpMap, &'a Image)>,
+        F: FnMut(usize, &Image) -> Result<()>,
+    {
+        let mut outputs = [
+            Image::new(0, 0, PixelFormat::Gray8),
+            Image::new(0, 0, PixelFormat::Gray8),
+        ];
+        let mut in_flight: Option<usize> = None;
+        for (n, (map, src)) in frames.into_iter().enumerate() {
+            check_input(&map, src)?;
+            let tiles = plan_tiles(&map, src.format, self.max_binding)?;
+            let slot = n % SLOTS;
+            if tiles.len() == 1 && !self.fits(Self::tile_bytes(&map, src.format, &tiles[0])) {
+                // The buffers must grow: finish the frame in flight first.
+                if let Some(prev) = in_flight.take() {
+                    let ps = prev % SLOTS;
+                    self.readback(ps, &mut outputs[ps])?;
+                    sink(prev, &outputs[ps])?;
+                }
+            }
+            if tiles.len() == 1 {
+                outputs[slot].reshape(map.out_size.0, map.out_size.1, src.format);
+                self.upload(slot, &map, src, &tiles[0])?;
+                self.dispatch(slot, src.format, &map, &tiles[0])?;
+                if let Some(prev) = in_flight.replace(n) {
+                    let ps = prev % SLOTS;
+                    self.readback(ps, &mut outputs[ps])?;
+                    sink(prev, &outputs[ps])?;
+                }
+            } else {
+                if let Some(prev) = in_flight.take() {
+                    let ps = prev % SLOTS;
+                    self.readback(ps, &mut outputs[ps])?;
+                    sink(prev, &outputs[ps])?;
+                }
+                let mut out = std::mem::replace(&mut outputs[slot], Image::new(0, 0, src.format));
+                self.warp_into(&map, src, &mut out)?;
+                sink(n, &out)?;
+                outputs[slot] = out;
+            }
+        }
+        if let Some(prev) = in_flight {
+            let ps = prev % SLOTS;
+            self.readback(ps, &mut outputs[ps])?;
+            sink(prev, &outputs[ps])?;
+        }
+        Ok(())
+    }
+}
+
+fn check_input(map: &WarpMap, src: &Image) -> Result<()> {
+    if (src.width, src.height) != map.src_size {
+        return Err(Error::invalid(
+            "input image",
+            format!(
+                "is {}x{}, the map expects {}x{}",
+                src.width, src.height, map.src_size.0, map.src_size.1
+            ),
+        ));
+    }
+    Ok(())
+}

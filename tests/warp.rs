@@ -1,0 +1,365 @@
+//! The fused warp against an independent float64 bilinear reference, on the CPU twin and on the GPU
+//! (lavapipe in CI), for every pixel type; tiling and streaming; shader validation with naga.
+//!
+//! Tolerances (inside the valid region): mean absolute difference <= 0.3 levels and 99.9th percentile
+//! <= 1 level of the type's range; outside, exactly 0. Pixels whose reference source lies within
+//! `BOUNDARY_EXCLUSION_PX` of the valid region's edge are left out (f32 and f64 may disagree there).
+
+mod util;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use plumbline::geometry::{level, Camera, Distortion, Reading};
+use plumbline::gpu::GpuContext;
+use plumbline::image::{Image, PixelFormat};
+use plumbline::synth::Rng;
+use plumbline::warp::gpu::GpuWarper;
+use plumbline::warp::{warp_cpu, WarpMap};
+
+const MEAN_TOLERANCE: f64 = 0.3;
+const P999_TOLERANCE: f64 = 1.0;
+const BOUNDARY_EXCLUSION_PX: f64 = 1e-3;
+
+const ALL_FORMATS: [PixelFormat; 8] = [
+    PixelFormat::Gray8,
+    PixelFormat::GrayAlpha8,
+    PixelFormat::Rgb8,
+    PixelFormat::Rgba8,
+    PixelFormat::Gray16,
+    PixelFormat::GrayAlpha16,
+    PixelFormat::Rgb16,
+    PixelFormat::Rgba16,
+];
+
+/// A test frame with sharp edges (checker), smooth shading and noise in every channel.
+fn test_image(width: u32, height: u32, format: PixelFormat, seed: u64) -> Image {
+    let mut rng = Rng::new(seed);
+    let mut img = Image::new(width, height, format);
+    let c = format.channels() as usize;
+    let b = format.bytes_per_channel() as usize;
+    let max = format.max_value() as f64;
+    for y in 0..height as usize {
+        for x in 0..width as usize {
+            for ch in 0..c {
+                let checker = if ((x / 13) + (y / 11) + ch) % 2 == 0 {
+                    0.75
+                } else {
+                    0.2
+                };
+                let shade = 0.15 * ((x as f64 / 37.0 + ch as f64).sin() * (y as f64 / 23.0).cos());
+                let v = ((checker + shade) * max + rng.normal() * 0.01 * max)
+                    .clamp(0.0, max)
+                    .round();
+                let off = ((y * width as usize + x) * c + ch) * b;
+                if b == 1 {
+                    img.data[off] = v as u8;
+                } else {
+                    img.data[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
+                }
+            }
+        }
+    }
+    img
+}
+
+fn test_camera(width: u32, height: u32) -> Camera {
+    Camera::new(
+        width,
+        height,
+        0.9 * width as f64,
+        0.9 * width as f64,
+        width as f64 * 0.52,
+        height as f64 * 0.47,
+        Distortion::Division { lambda: -0.25 },
+    )
+    .expect("camera")
+}
+
+/// The levelling homography of a tilted view of the test camera.
+fn correction_h(width: u32, height: u32) -> Matrix3<f64> {
+    let cam = test_camera(width, height);
+    let r_ic = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+    level(
+        &cam,
+        &r_ic,
+        &Reading::new(6.0, -4.0).expect("reading"),
+        None,
+        None,
+    )
+    .expect("level")
+    .h12
+}
+
+/// A correction map for a tilted view of the test camera.
+fn correction_map(width: u32, height: u32) -> WarpMap {
+    WarpMap::correction(
+        &test_camera(width, height),
+        &correction_h(width, height),
+        (width, height),
+    )
+    .expect("map")
+}
+
+/// The reference mapping, built independently of `WarpMap`: `H^-1` by nalgebra, then the camera's
+/// closed-form distortion (`Camera::distort_pixel`), in f64.
+fn reference_source(map: &WarpMap, x: f64, y: f64) -> Option<Vector2<f64>> {
+    let h = map.inverse.try_inverse()?; // recover H, then invert it again independently
+    let q = h.try_inverse()? * Vector3::new(x, y, 1.0);
+    if q.z <= 0.0 {
+        return None;
+    }
+    let u = Vector2::new(q.x / q.z, q.y / q.z);
+    let s = match map.radial {
+        None => u,
+        Some(m) => Camera::new(
+            map.src_size.0,
+            map.src_size.1,
+            m.fx,
+            m.fy,
+            m.cx,
+            m.cy,
+            Distortion::Division { lambda: m.lambda },
+        )
+        .ok()?
+        .distort_pixel(&u)?,
+    };
+    let (w, hh) = (map.src_size.0 as f64 - 1.0, map.src_size.1 as f64 - 1.0);
+    (s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= hh).then_some(s)
+}
+
+/// Independent float64 reference: the reference mapping and bilinear in f64, rounded.
+fn reference_sample(map: &WarpMap, src: &Image, x: u32, y: u32, c: u32) -> Option<f64> {
+    let s = reference_source(map, x as f64, y as f64)?;
+    let (w, h) = (src.width, src.height);
+    let x0 = s.x.floor() as u32;
+    let y0 = s.y.floor() as u32;
+    let x1 = (x0 + 1).min(w - 1);
+    let y1 = (y0 + 1).min(h - 1);
+    let (fx, fy) = (s.x - x0 as f64, s.y - y0 as f64);
+    let v = |xx, yy| src.sample(xx, yy, c) as f64;
+    let top = v(x0, y0) * (1.0 - fx) + v(x1, y0) * fx;
+    let bottom = v(x0, y1) * (1.0 - fx) + v(x1, y1) * fx;
+    Some((top * (1.0 - fy) + bottom * fy).round())
+}
+
+/// Whether the reference source of (x, y) is within `BOUNDARY_EXCLUSION_PX` of the region's edge.
+fn near_boundary(map: &WarpMap, x: u32, y: u32) -> bool {
+    let e = BOUNDARY_EXCLUSION_PX;
+    let (x, y) = (x as f64, y as f64);
+    let inside = [(0.0, 0.0), (e, 0.0), (-e, 0.0), (0.0, e), (0.0, -e)]
+        .iter()
+        .map(|(dx, dy)| reference_source(map, x + dx, y + dy).is_some())
+        .collect::<Vec<_>>();
+    inside.iter().any(|&i| i) && !inside.iter().all(|&i| i)
+}
+
+struct Comparison {
+    mean: f64,
+    p999: f64,
+    nonzero_outside: usize,
+    valid: usize,
+}
+
+fn compare(map: &WarpMap, src: &Image, out: &Image) -> Comparison {
+    assert_eq!(
+        (out.width, out.height, out.format),
+        (map.out_size.0, map.out_size.1, src.format)
+    );
+    let scale = if src.format.bytes_per_channel() == 1 {
+        1.0
+    } else {
+        1.0 / 257.0
+    };
+    let mut diffs = Vec::new();
+    let mut nonzero_outside = 0;
+    for y in 0..out.height {
+        for x in 0..out.width {
+            if near_boundary(map, x, y) {
+                continue;
+            }
+            for c in 0..src.format.channels() {
+                let got = out.sample(x, y, c) as f64;
+                match reference_sample(map, src, x, y, c) {
+                    Some(r) => diffs.push((got - r).abs() * scale),
+                    None => nonzero_outside += (got != 0.0) as usize,
+                }
+            }
+        }
+    }
+    let valid = diffs.len();
+    diffs.sort_by(f64::total_cmp);
+    let mean = diffs.iter().sum::<f64>() / valid.max(1) as f64;
+    let p999 = diffs
+        .get((valid as f64 * 0.999) as usize)
+        .copied()
+        .unwrap_or(0.0);
+    Comparison {
+        mean,
+        p999,
+        nonzero_outside,
+        valid,
+    }
+}
+
+fn assert_close(what: &str, c: &Comparison) {
+    eprintln!(
+        "{what}: mean {:.4}, p99.9 {:.3} levels over {} samples; {} non-zero outside",
+        c.mean, c.p999, c.valid, c.nonzero_outside
+    );
+    assert!(c.valid > 1000, "{what}: too few valid samples");
+    assert!(c.mean <= MEAN_TOLERANCE, "{what}: mean {}", c.mean);
+    assert!(c.p999 <= P999_TOLERANCE, "{what}: p99.9 {}", c.p999);
+    assert_eq!(
+        c.nonzero_outside, 0,
+        "{what}: non-zero samples outside the valid region"
+    );
+}
+
+/// Opens the GPU; `None` (skip) only when the test command did not promise a Vulkan driver.
+fn gpu() -> Option<GpuContext> {
+    match GpuContext::new_headless() {
+        Ok(ctx) => Some(ctx),
+        Err(e) => {
+            if std::env::var_os("PLUMBLINE_REQUIRE_GPU").is_some() {
+                panic!("PLUMBLINE_REQUIRE_GPU is set but no GPU adapter opened: {e}");
+            }
+            eprintln!("skipping GPU test: {e}");
+            None
+        }
+    }
+}
+
+#[test]
+fn every_shader_validates_with_naga() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).expect("shaders/") {
+        let path = entry.expect("entry").path();
+        if path.extension().and_then(|e| e.to_str()) != Some("wgsl") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).expect("read shader");
+        let module = naga::front::wgsl::parse_str(&text)
+            .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&text)));
+        naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::all(),
+        )
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+        count += 1;
+    }
+    assert!(count >= 1, "no shaders found");
+}
+
+#[test]
+fn cpu_warp_matches_the_f64_reference_on_every_pixel_type() {
+    let (w, h) = (317, 241);
+    let map = correction_map(w, h);
+    for (i, format) in ALL_FORMATS.iter().enumerate() {
+        let src = test_image(w, h, *format, i as u64);
+        let out = warp_cpu(&map, &src).expect("cpu warp");
+        assert_close(
+            &format!("cpu {}", format.name()),
+            &compare(&map, &src, &out),
+        );
+    }
+}
+
+#[test]
+fn gpu_warp_matches_the_f64_reference_on_every_pixel_type() {
+    let Some(ctx) = gpu() else { return };
+    let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+    let (w, h) = (317, 241);
+    let map = correction_map(w, h);
+    for (i, format) in ALL_FORMATS.iter().enumerate() {
+        let src = test_image(w, h, *format, i as u64);
+        let out = warper.warp(&map, &src).expect("gpu warp");
+        assert_close(
+            &format!("gpu {} ({})", format.name(), ctx.describe()),
+            &compare(&map, &src, &out),
+        );
+    }
+}
+
+#[test]
+fn plain_homography_warp_matches_on_both_backends() {
+    let (w, h) = (200, 150);
+    let hm = Matrix3::new(0.9, 0.12, 15.0, -0.1, 1.05, 8.0, 1e-4, -2e-4, 1.0);
+    let map = WarpMap::homography(&hm, (w, h), (230, 170)).expect("map");
+    let src = test_image(w, h, PixelFormat::Rgb8, 99);
+    assert_close(
+        "cpu homography",
+        &compare(&map, &src, &warp_cpu(&map, &src).expect("cpu")),
+    );
+    if let Some(ctx) = gpu() {
+        let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+        assert_close(
+            "gpu homography",
+            &compare(&map, &src, &warper.warp(&map, &src).expect("gpu")),
+        );
+    }
+}
+
+#[test]
+fn tiled_frames_equal_untiled_frames() {
+    let Some(ctx) = gpu() else { return };
+    let (w, h) = (301, 257);
+    let map = correction_map(w, h);
+    let src = test_image(w, h, PixelFormat::Rgba16, 5);
+    let mut whole = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+    let expected = whole.warp(&map, &src).expect("untiled");
+    let mut tiled = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+    // Force bindings of 80 rows (a stand-in for a 50 MP frame against a 128 MiB binding); the tilt makes
+    // one output row read ~40 input rows, so bands come out at a few dozen rows.
+    tiled.set_max_binding(80 * w as u64 * 8);
+    let tiles =
+        plumbline::warp::gpu::plan_tiles(&map, src.format, tiled.max_binding()).expect("plan");
+    assert!(
+        tiles.len() >= 4,
+        "expected tiling, got {} tiles",
+        tiles.len()
+    );
+    let got = tiled.warp(&map, &src).expect("tiled");
+    assert_eq!(got, expected, "tiling changed the result");
+}
+
+#[test]
+fn streamed_frames_equal_single_frames_and_gpu_agrees_with_cpu() {
+    let Some(ctx) = gpu() else { return };
+    let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+    let (w, h) = (160, 120);
+    let frames: Vec<Image> = (0..5)
+        .map(|i| test_image(w, h, PixelFormat::Rgb8, 40 + i))
+        .collect();
+    let maps: Vec<WarpMap> = (0..5).map(|_| correction_map(w, h)).collect();
+    let mut streamed = Vec::new();
+    warper
+        .warp_stream(maps.iter().copied().zip(frames.iter()), |i, img| {
+            streamed.push((i, img.clone()));
+            Ok(())
+        })
+        .expect("stream");
+    assert_eq!(streamed.len(), 5);
+    for (i, img) in &streamed {
+        let single = warper.warp(&maps[*i], &frames[*i]).expect("single");
+        assert_eq!(img, &single, "frame {i}");
+        let cpu = warp_cpu(&maps[*i], &frames[*i]).expect("cpu");
+        let differ = img
+            .data
+            .iter()
+            .zip(&cpu.data)
+            .filter(|(a, b)| a != b)
+            .count();
+        // GPU (f32 mapping) and CPU (f64 mapping) agree to one level except at rare rounding ties.
+        let max = img
+            .data
+            .iter()
+            .zip(&cpu.data)
+            .map(|(a, b)| (*a as i32 - *b as i32).abs())
+            .max();
+        assert!(
+            max <= Some(1) || differ * 1000 < img.data.len(),
+            "frame {i}: {differ} differ"
+        );
+    }
+}
