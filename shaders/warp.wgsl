@@ -5,7 +5,7 @@
 // [0, w-1] x [0, h-1] give 0.
 //
 // Buffers are flat, tightly packed byte streams viewed as u32 words (little-endian samples): the input
-// holds rows [src.z, src.z + src.w) of the frame; each invocation writes four consecutive output pixels
+// holds rows [src.z, src.z + src.w) of the frame plus one spare word; each invocation writes four consecutive output pixels
 // (4 * CHANNELS * BYTES bytes = whole words), so no two invocations share a word.
 //
 // Specialised per pixel type with pipeline-overridable constants.
@@ -29,13 +29,27 @@ struct Params {
 
 const GROUP_PIXELS: u32 = 4u;
 
-fn load(x: u32, y: u32, c: u32) -> f32 {
-    let off = ((y - p.src.z) * p.src.x + x) * CHANNELS * BYTES + c * BYTES;
-    let word = src[off >> 2u];
-    if (BYTES == 1u) {
-        return f32((word >> ((off & 3u) * 8u)) & 0xffu);
+// The bytes of input pixel (x, y), shifted down so sample c starts at bit c * BYTES * 8 of the pair.
+// A pixel (at most 8 bytes, aligned to its sample size) always lies within two words.
+fn texel(x: u32, y: u32) -> vec2<u32> {
+    let off = ((y - p.src.z) * p.src.x + x) * (CHANNELS * BYTES);
+    let i = off >> 2u;
+    let sh = (off & 3u) * 8u;
+    let lo = src[i];
+    let hi = src[i + 1u];
+    if (sh == 0u) {
+        return vec2<u32>(lo, hi);
     }
-    return f32((word >> ((off & 2u) * 8u)) & 0xffffu);
+    return vec2<u32>((lo >> sh) | (hi << (32u - sh)), hi >> sh);
+}
+
+fn channel(t: vec2<u32>, c: u32) -> f32 {
+    let bit = c * BYTES * 8u;
+    if (BYTES == 1u) {
+        return f32((t.x >> bit) & 0xffu);
+    }
+    let word = select(t.x, t.y, bit >= 32u);
+    return f32((word >> (bit & 31u)) & 0xffffu);
 }
 
 // Raw input pixel for output pixel (x, y); w < 0 flags "outside".
@@ -71,39 +85,44 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let max_value = select(65535.0, 255.0, BYTES == 1u);
+    // Constant trip counts (CHANNELS and BYTES are pipeline constants) let the compiler unroll these
+    // loops and keep `words` in registers.
     var words: array<u32, 8>;
     for (var k = 0u; k < 8u; k++) {
         words[k] = 0u;
     }
+    let pixel0 = p.dst.z + first;
+    var x = pixel0 % p.dst.x;
+    var y = pixel0 / p.dst.x;
     for (var i = 0u; i < GROUP_PIXELS; i++) {
-        let local = first + i;
-        if (local >= p.dst.w) {
-            break;
-        }
-        let pixel = p.dst.z + local;
-        let x = pixel % p.dst.x;
-        let y = pixel / p.dst.x;
         let s = source_of(f32(x), f32(y));
-        if (s.z < 0.0) {
-            continue;
+        if (first + i < p.dst.w && s.z >= 0.0) {
+            let x0 = u32(floor(s.x));
+            let y0 = u32(floor(s.y));
+            let x1 = min(x0 + 1u, p.src.x - 1u);
+            let y1 = min(y0 + 1u, p.src.y - 1u);
+            let fx = s.x - f32(x0);
+            let fy = s.y - f32(y0);
+            let t00 = texel(x0, y0);
+            let t01 = texel(x1, y0);
+            let t10 = texel(x0, y1);
+            let t11 = texel(x1, y1);
+            for (var c = 0u; c < CHANNELS; c++) {
+                let top = mix(channel(t00, c), channel(t01, c), fx);
+                let bottom = mix(channel(t10, c), channel(t11, c), fx);
+                let v = u32(clamp(floor(mix(top, bottom, fy) + 0.5), 0.0, max_value));
+                let byte = (i * CHANNELS + c) * BYTES;
+                words[byte >> 2u] |= v << ((byte & 3u) * 8u);
+            }
         }
-        let x0 = u32(floor(s.x));
-        let y0 = u32(floor(s.y));
-        let x1 = min(x0 + 1u, p.src.x - 1u);
-        let y1 = min(y0 + 1u, p.src.y - 1u);
-        let fx = s.x - f32(x0);
-        let fy = s.y - f32(y0);
-        for (var c = 0u; c < CHANNELS; c++) {
-            let top = mix(load(x0, y0, c), load(x1, y0, c), fx);
-            let bottom = mix(load(x0, y1, c), load(x1, y1, c), fx);
-            let v = u32(clamp(floor(mix(top, bottom, fy) + 0.5), 0.0, max_value));
-            let byte = (i * CHANNELS + c) * BYTES;
-            words[byte >> 2u] |= v << ((byte & 3u) * 8u);
+        x += 1u;
+        if (x == p.dst.x) {
+            x = 0u;
+            y += 1u;
         }
     }
     let base = (first * CHANNELS * BYTES) >> 2u;
-    let count = CHANNELS * BYTES; // words per four pixels
-    for (var k = 0u; k < count; k++) {
+    for (var k = 0u; k < CHANNELS * BYTES; k++) {
         dst[base + k] = words[k];
     }
 }

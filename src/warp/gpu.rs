@@ -201,7 +201,7 @@ pub fn plan_tiles(map: &WarpMap, format: PixelFormat, max_binding: u64) -> Resul
     while let Some((r0, r1)) = stack.pop() {
         let rows = r1 - r0;
         let (s0, sn) = source_rows(map, r0, r1);
-        let fits = out_bytes(rows) <= max_binding && sn as u64 * src_row_bytes + 4 <= max_binding;
+        let fits = out_bytes(rows) <= max_binding && sn as u64 * src_row_bytes + 8 <= max_binding;
         if fits {
             tiles.push(Tile {
                 out_row0: r0,
@@ -261,8 +261,9 @@ impl GpuWarper {
     /// Creates the kernel on the caller's device (cloned handles; the caller keeps theirs).
     pub fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Self> {
         let limits = device.limits();
-        let max_binding =
-            (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let max_binding = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
         Ok(GpuWarper {
             device: device.clone(),
             queue: queue.clone(),
@@ -289,7 +290,8 @@ impl GpuWarper {
     /// Input and output buffer bytes a tile needs.
     fn tile_bytes(map: &WarpMap, format: PixelFormat, tile: &Tile) -> (u64, u64) {
         let bpp = format.bytes_per_pixel() as u64;
-        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp).next_multiple_of(4);
+        // One spare word: the kernel reads each pixel as a pair of words.
+        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp).next_multiple_of(4) + 4;
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
         (src, pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp)
     }

@@ -65,7 +65,7 @@ pub fn invert_homography(h: &Matrix3<f64>) -> Result<Matrix3<f64>> {
     }
     let sv = h.singular_values();
     let (max, min) = (sv.max(), sv.min());
-    if !(min > 0.0) || max / min > MAX_HOMOGRAPHY_CONDITION {
+    if min.is_nan() || min <= 0.0 || max / min > MAX_HOMOGRAPHY_CONDITION {
         return Err(Error::invalid(
             "homography",
             format!(
@@ -176,21 +176,114 @@ pub fn warp_cpu_into(map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> 
     Ok(())
 }
 
+/// Fractional bits of the CPU twin's bilinear weights.
+const WEIGHT_BITS: u32 = 11;
+const WEIGHT_ONE: u64 = 1 << WEIGHT_BITS;
+const WEIGHT_HALF_SQ: u64 = 1 << (2 * WEIGHT_BITS - 1);
+
 #[inline(always)]
-fn read<const B: usize>(data: &[u8], off: usize) -> f32 {
+fn sample_int<const B: usize>(data: &[u8], off: usize) -> u64 {
     if B == 1 {
-        data[off] as f32
+        data[off] as u64
     } else {
-        u16::from_le_bytes([data[off], data[off + 1]]) as f32
+        u16::from_le_bytes([data[off], data[off + 1]]) as u64
     }
 }
 
 #[inline(always)]
-fn write<const B: usize>(data: &mut [u8], off: usize, v: f32) {
+fn write_int<const B: usize>(data: &mut [u8], off: usize, v: u64) {
     if B == 1 {
         data[off] = v as u8;
     } else {
         data[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
+    }
+}
+
+/// Bytes 0 and 2 / 1 and 3 of a little-endian word, each in a 32-bit lane of a u64.
+#[inline(always)]
+fn spread(data: &[u8], off: usize) -> (u64, u64) {
+    let w = u32::from_le_bytes([data[off], data[off + 1], data[off + 2], data[off + 3]]) as u64;
+    (
+        (w & 0xff) | ((w & 0xff_0000) << 16),
+        ((w >> 8) & 0xff) | ((w >> 24) << 32),
+    )
+}
+
+/// Bilinear on up to four 8-bit samples at once, two per u64 (32-bit lanes never overflow:
+/// 255 * 2^22 + 2^21 < 2^32).
+#[inline(always)]
+fn swar_bilinear<const C: usize>(
+    data: &[u8],
+    o: usize,
+    dx: usize,
+    dy: usize,
+    wx: u64,
+    wy: u64,
+    px: &mut [u8],
+) {
+    let (a0, a1) = spread(data, o);
+    let (b0, b1) = spread(data, o + dx);
+    let (c0, c1) = spread(data, o + dy);
+    let (d0, d1) = spread(data, o + dy + dx);
+    let (ix, iy) = (WEIGHT_ONE - wx, WEIGHT_ONE - wy);
+    let half = WEIGHT_HALF_SQ | (WEIGHT_HALF_SQ << 32);
+    let v0 = ((a0 * ix + b0 * wx) * iy + (c0 * ix + d0 * wx) * wy + half) >> (2 * WEIGHT_BITS);
+    let v1 = ((a1 * ix + b1 * wx) * iy + (c1 * ix + d1 * wx) * wy + half) >> (2 * WEIGHT_BITS);
+    let bytes = [v0 as u8, v1 as u8, (v0 >> 32) as u8, (v1 >> 32) as u8];
+    px[..C].copy_from_slice(&bytes[..C]);
+}
+
+/// Output pixels whose source coordinates are computed together (a vectorisable pass), then sampled.
+const SPAN: usize = 64;
+
+/// The map in f32, as the GPU kernel evaluates it.
+#[derive(Clone, Copy)]
+struct MapF32 {
+    inv: [[f32; 3]; 3],
+    radial: Option<[f32; 5]>, // fx, fy, cx, cy, lambda
+}
+
+impl MapF32 {
+    fn new(map: &WarpMap) -> Self {
+        let m = map.inverse;
+        MapF32 {
+            inv: [0, 1, 2].map(|i| [m[(i, 0)] as f32, m[(i, 1)] as f32, m[(i, 2)] as f32]),
+            radial: map.radial.map(|r| {
+                [
+                    r.fx as f32,
+                    r.fy as f32,
+                    r.cx as f32,
+                    r.cy as f32,
+                    r.lambda as f32,
+                ]
+            }),
+        }
+    }
+
+    /// Source coordinates of output pixels `x0 .. x0 + n` of row `y`; NaN where there is none.
+    #[inline(always)]
+    fn span(&self, x0: usize, y: f32, sx: &mut [f32; SPAN], sy: &mut [f32; SPAN]) {
+        let [r0, r1, r2] = self.inv;
+        let (b0, b1, b2) = (r0[1] * y + r0[2], r1[1] * y + r1[2], r2[1] * y + r2[2]);
+        for i in 0..SPAN {
+            let x = (x0 + i) as f32;
+            let qz = r2[0] * x + b2;
+            let inv_z = if qz > 0.0 { 1.0 / qz } else { f32::NAN };
+            sx[i] = (r0[0] * x + b0) * inv_z;
+            sy[i] = (r1[0] * x + b1) * inv_z;
+        }
+        if let Some([fx, fy, cx, cy, lambda]) = self.radial {
+            let (ifx, ify) = (1.0 / fx, 1.0 / fy);
+            for i in 0..SPAN {
+                let nx = (sx[i] - cx) * ifx;
+                let ny = (sy[i] - cy) * ify;
+                let disc = 1.0 - 4.0 * lambda * (nx * nx + ny * ny);
+                // sqrt of a negative discriminant is NaN, which marks "no source".
+                let k = 2.0 / (1.0 + disc.sqrt());
+                sx[i] = nx * k * fx + cx;
+                sy[i] = ny * k * fy + cy;
+            }
+        }
     }
 }
 
@@ -202,69 +295,51 @@ fn run<const C: usize, const B: usize>(map: &WarpMap, src: &Image, dst: &mut Ima
     }
     let (sw, sh) = (src.width as usize, src.height as usize);
     let src_row = sw * C * B;
-    let max_value = if B == 1 { 255.0f32 } else { 65535.0 };
-    let inv = map.inverse;
-    let radial = map.radial;
-    let (wmax, hmax) = ((sw - 1) as f64, (sh - 1) as f64);
-    let data = &src.data;
+    let m = MapF32::new(map);
+    let (wmax, hmax) = ((sw - 1) as f32, (sh - 1) as f32);
+    let data = &src.data[..];
     dst.data
         .par_chunks_mut(row_bytes * CPU_ROWS_PER_TASK)
         .enumerate()
         .for_each(|(task, chunk)| {
+            let mut sx = [0f32; SPAN];
+            let mut sy = [0f32; SPAN];
             for (r, row) in chunk.chunks_exact_mut(row_bytes).enumerate() {
-                let y = (task * CPU_ROWS_PER_TASK + r) as f64;
-                // Homogeneous source coordinates step linearly along the row.
-                let base = Vector3::new(
-                    inv[(0, 1)] * y + inv[(0, 2)],
-                    inv[(1, 1)] * y + inv[(1, 2)],
-                    inv[(2, 1)] * y + inv[(2, 2)],
-                );
-                let step = inv.column(0).into_owned();
-                for x in 0..out_w {
-                    let q = base + step * x as f64;
-                    let px = &mut row[x * C * B..(x + 1) * C * B];
-                    if q.z <= 0.0 {
-                        px.fill(0);
-                        continue;
-                    }
-                    let (mut sx, mut sy) = (q.x / q.z, q.y / q.z);
-                    if let Some(m) = radial {
-                        let nx = (sx - m.cx) / m.fx;
-                        let ny = (sy - m.cy) / m.fy;
-                        let disc = 1.0 - 4.0 * m.lambda * (nx * nx + ny * ny);
-                        if disc < 0.0 {
+                let y = (task * CPU_ROWS_PER_TASK + r) as f32;
+                for (span, out) in row.chunks_mut(SPAN * C * B).enumerate() {
+                    m.span(span * SPAN, y, &mut sx, &mut sy);
+                    for ((px, &x), &yy) in out.chunks_exact_mut(C * B).zip(&sx).zip(&sy) {
+                        if !(x >= 0.0 && yy >= 0.0 && x <= wmax && yy <= hmax) {
                             px.fill(0);
                             continue;
                         }
-                        let k = 2.0 / (1.0 + disc.sqrt());
-                        sx = nx * k * m.fx + m.cx;
-                        sy = ny * k * m.fy + m.cy;
-                    }
-                    if !(sx >= 0.0 && sy >= 0.0 && sx <= wmax && sy <= hmax) {
-                        px.fill(0);
-                        continue;
-                    }
-                    let x0 = sx as usize;
-                    let y0 = sy as usize;
-                    let x1 = (x0 + 1).min(sw - 1);
-                    let y1 = (y0 + 1).min(sh - 1);
-                    let fx = (sx - x0 as f64) as f32;
-                    let fy = (sy - y0 as f64) as f32;
-                    let o00 = y0 * src_row + x0 * C * B;
-                    let o01 = y0 * src_row + x1 * C * B;
-                    let o10 = y1 * src_row + x0 * C * B;
-                    let o11 = y1 * src_row + x1 * C * B;
-                    for c in 0..C {
-                        let a = read::<B>(data, o00 + c * B);
-                        let b = read::<B>(data, o01 + c * B);
-                        let cc = read::<B>(data, o10 + c * B);
-                        let d = read::<B>(data, o11 + c * B);
-                        let top = a + (b - a) * fx;
-                        let bottom = cc + (d - cc) * fx;
-                        let v = (top + (bottom - top) * fy + 0.5)
-                            .floor()
-                            .clamp(0.0, max_value);
-                        write::<B>(px, c * B, v);
+                        // In range (checked above), so the cheap signed conversions are exact floors.
+                        let x0 = x as i32 as usize;
+                        let y0 = yy as i32 as usize;
+                        let dx = if x0 + 1 < sw { C * B } else { 0 };
+                        let dy = if y0 + 1 < sh { src_row } else { 0 };
+                        // Fixed-point weights: coordinate error 2^-12 px, value error < 0.07 levels.
+                        let wx = ((x - x0 as f32) * WEIGHT_ONE as f32 + 0.5) as i32 as u64;
+                        let wy = ((yy - y0 as f32) * WEIGHT_ONE as f32 + 0.5) as i32 as u64;
+                        let o = y0 * src_row + x0 * C * B;
+                        if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
+                            swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
+                            continue;
+                        }
+                        let top = &data[o..o + dx + C * B];
+                        let bottom = &data[o + dy..o + dy + dx + C * B];
+                        for c in 0..C {
+                            let k = c * B;
+                            let a = sample_int::<B>(top, k);
+                            let b = sample_int::<B>(top, dx + k);
+                            let cc = sample_int::<B>(bottom, k);
+                            let d = sample_int::<B>(bottom, dx + k);
+                            let t = a * (WEIGHT_ONE - wx) + b * wx;
+                            let u = cc * (WEIGHT_ONE - wx) + d * wx;
+                            let v = (t * (WEIGHT_ONE - wy) + u * wy + WEIGHT_HALF_SQ)
+                                >> (2 * WEIGHT_BITS);
+                            write_int::<B>(px, k, v);
+                        }
                     }
                 }
             }
