@@ -24,12 +24,14 @@
 //! assert!(h.determinant().abs() > 0.0);
 //! ```
 
+pub mod correct;
 pub mod demo;
 pub mod error;
 pub mod geometry;
 pub mod gpu;
 pub mod image;
 pub mod io;
+pub mod render;
 pub mod solve;
 pub mod synth;
 pub mod warp;

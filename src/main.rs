@@ -9,9 +9,17 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use nalgebra::Matrix3;
 
+use plumbline::correct::{correct_batch, Corrector, CorrectorOptions};
+use plumbline::geometry::inclinometer::parse_scale;
 use plumbline::geometry::rotation::format_matrix;
+use plumbline::geometry::{parse_angle_deg, Reading};
+use plumbline::gpu::{list_adapters, BackendChoice, GpuContext};
+use plumbline::image::{read_image, write_image};
 use plumbline::io;
 use plumbline::solve::{calibrate, SolverOptions};
+use plumbline::warp::canvas::Canvas;
+use plumbline::warp::gpu::GpuWarper;
+use plumbline::warp::{warp_cpu, WarpMap};
 
 #[derive(Parser)]
 #[command(
@@ -45,6 +53,70 @@ enum Command {
         #[arg(long)]
         no_robust: bool,
     },
+    /// List the GPU adapters wgpu can open.
+    Devices,
+    /// Warp an image by a homography (input pixel -> output pixel), bilinear, one pass.
+    Warp {
+        /// gpu, cpu or auto (GPU when an adapter exists).
+        #[arg(long, default_value = "auto")]
+        backend: BackendChoice,
+        /// Homography file (JSON: {"H": [[...], [...], [...]]}).
+        #[arg(long, value_name = "H")]
+        homography: PathBuf,
+        /// Input image (PNG, JPEG, TIFF, PNM).
+        #[arg(long, value_name = "IMG")]
+        input: PathBuf,
+        /// Output image; the extension picks the format.
+        #[arg(long, value_name = "IMG")]
+        output: PathBuf,
+        /// Output size WxH (default: the input's).
+        #[arg(long, value_name = "WxH")]
+        size: Option<String>,
+    },
+    /// Level tilted frames: undistortion and the levelling homography in one resampling pass.
+    Correct {
+        /// gpu, cpu or auto (GPU when an adapter exists).
+        #[arg(long, default_value = "auto")]
+        backend: BackendChoice,
+        /// Camera file.
+        #[arg(long, value_name = "CAM")]
+        camera: PathBuf,
+        /// Calibration file (from `plumbline calibrate`).
+        #[arg(long, value_name = "CALIB")]
+        calib: PathBuf,
+        /// Inclinometer reading of a single frame: THETA,PHI in degrees (decimal or DMS).
+        #[arg(
+            long,
+            value_name = "THETA,PHI",
+            allow_hyphen_values = true,
+            conflicts_with = "readings"
+        )]
+        tilt: Option<String>,
+        /// Readings CSV (image,theta,phi) for a folder of frames.
+        #[arg(long, value_name = "CSV")]
+        readings: Option<PathBuf>,
+        /// Readings are raw signed counts with this scale in degrees per count (e.g. 1/3600).
+        #[arg(long, value_name = "SCALE")]
+        counts_scale: Option<String>,
+        /// Input image, or folder with --readings.
+        #[arg(long, value_name = "IMG|DIR")]
+        input: PathBuf,
+        /// Output image, or folder with --readings.
+        #[arg(long, value_name = "IMG|DIR")]
+        output: PathBuf,
+        /// Write the homography used (undistorted input pixel -> output pixel), single frame only.
+        #[arg(long, value_name = "H", conflicts_with = "readings")]
+        homography_out: Option<PathBuf>,
+        /// Canvas holding the whole corrected frame.
+        #[arg(long, conflicts_with = "crop")]
+        fit: bool,
+        /// Largest rectangle with no empty pixels.
+        #[arg(long)]
+        crop: bool,
+        /// Heading rotation alpha in degrees (default: keep the camera's heading).
+        #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
+        alpha: Option<f64>,
+    },
     /// Run the main job end to end on a synthetic System 1 rig with known truth.
     Demo {
         /// Folder for the demo's files.
@@ -69,6 +141,40 @@ fn parse_initial(text: &str) -> Result<Matrix3<f64>> {
     io::read_calibration(path)
         .map(|c| c.r_ic)
         .with_context(|| format!("--initial {}", path.display()))
+}
+
+fn parse_size(text: &str) -> Result<(u32, u32)> {
+    let bad = || {
+        anyhow::anyhow!("--size {text:?}: expected WxH with positive whole numbers, e.g. 4090x3072")
+    };
+    let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
+    if w == 0 || h == 0 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+fn parse_tilt(text: &str) -> Result<Reading> {
+    let (t, p) = text
+        .split_once(',')
+        .ok_or_else(|| anyhow::anyhow!("--tilt {text:?}: expected THETA,PHI in degrees"))?;
+    let theta = parse_angle_deg(t).with_context(|| "--tilt theta")?;
+    let phi = parse_angle_deg(p).with_context(|| "--tilt phi")?;
+    Ok(Reading::new(theta, phi).with_context(|| "--tilt")?)
+}
+
+/// Says once on stderr that `auto` fell back to the CPU.
+fn note_fallback(reason: Option<&str>) {
+    if let Some(r) = reason {
+        let _ = writeln!(
+            std::io::stderr(),
+            "plumbline: no GPU adapter ({r}); using the CPU backend"
+        );
+    }
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -118,6 +224,150 @@ fn run(cli: Cli) -> Result<()> {
             }
             let _ = writeln!(out, "wrote {}", output.display());
         }
+        Command::Devices => {
+            let adapters = list_adapters();
+            if adapters.is_empty() {
+                let _ = writeln!(out, "no GPU adapters (the CPU backend is always available)");
+            }
+            for (i, (info, limits)) in adapters.iter().enumerate() {
+                let _ = writeln!(
+                    out,
+                    "{i}: {} ({:?}, {:?}), driver {} {}; max storage binding {} MiB, max buffer {} MiB",
+                    info.name,
+                    info.backend,
+                    info.device_type,
+                    info.driver,
+                    info.driver_info,
+                    limits.max_storage_buffer_binding_size >> 20,
+                    limits.max_buffer_size >> 20
+                );
+            }
+        }
+        Command::Warp {
+            backend,
+            homography,
+            input,
+            output,
+            size,
+        } => {
+            io::ensure_not_input(&output, &[&input])?;
+            plumbline::image::format_for_path(&output)?;
+            let h = io::read_homography(&homography)?;
+            let src = read_image(&input)?;
+            let out_size = match size {
+                Some(s) => parse_size(&s)?,
+                None => (src.width, src.height),
+            };
+            let map = WarpMap::homography(&h, (src.width, src.height), out_size)
+                .with_context(|| homography.display().to_string())?;
+            let gpu = match backend {
+                BackendChoice::Cpu => None,
+                BackendChoice::Gpu => Some(GpuContext::new_headless()?),
+                BackendChoice::Auto => match GpuContext::new_headless() {
+                    Ok(c) => Some(c),
+                    Err(e) => {
+                        note_fallback(Some(&e.to_string()));
+                        None
+                    }
+                },
+            };
+            let img = match gpu {
+                Some(ctx) => GpuWarper::new(&ctx.device, &ctx.queue)?.warp(&map, &src)?,
+                None => warp_cpu(&map, &src)?,
+            };
+            write_image(&img, &output)?;
+        }
+        Command::Correct {
+            backend,
+            camera,
+            calib,
+            tilt,
+            readings,
+            counts_scale,
+            input,
+            output,
+            homography_out,
+            fit,
+            crop,
+            alpha,
+        } => {
+            let cam = io::read_camera(&camera)?;
+            let cal = io::read_calibration(&calib)?;
+            let canvas = if fit {
+                Canvas::Fit
+            } else if crop {
+                Canvas::Crop
+            } else {
+                Canvas::Same
+            };
+            let options = CorrectorOptions {
+                backend,
+                canvas,
+                alpha: alpha.map(f64::to_radians),
+            };
+            match (tilt, readings) {
+                (Some(tilt), None) => {
+                    let reading = parse_tilt(&tilt)?;
+                    io::ensure_not_input(&output, &[&input, &camera, &calib])?;
+                    plumbline::image::format_for_path(&output)?;
+                    let frame = read_image(&input)?;
+                    let mut corrector = Corrector::new(cam, cal.r_ic, options)?;
+                    note_fallback(corrector.fallback_reason());
+                    let (img, h) = corrector
+                        .correct(&frame, &reading)
+                        .with_context(|| input.display().to_string())?;
+                    write_image(&img, &output)?;
+                    if let Some(hp) = homography_out {
+                        io::write_homography(&hp, &h)?;
+                    }
+                }
+                (None, Some(csv)) => {
+                    let ropts = io::ReadingsOptions {
+                        degrees_per_count: counts_scale.as_deref().map(parse_scale).transpose()?,
+                    };
+                    let rows = io::read_readings(&csv, &ropts)?;
+                    let mut corrector = Corrector::new(cam, cal.r_ic, options)?;
+                    note_fallback(corrector.fallback_reason());
+                    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+                    let start = std::time::Instant::now();
+                    let report = correct_batch(&mut corrector, &rows, &input, &output, |done, total| {
+                        if tty {
+                            let width = 30;
+                            let filled = done * width / total.max(1);
+                            let rate = done as f64 / start.elapsed().as_secs_f64().max(1e-9);
+                            let _ = write!(
+                                std::io::stderr(),
+                                "\rcorrecting [{}{}] {done}/{total} frames, {rate:.1} frames/s",
+                                "=".repeat(filled),
+                                " ".repeat(width - filled)
+                            );
+                            if done == total {
+                                let _ = writeln!(std::io::stderr());
+                            }
+                        }
+                    })?;
+                    let _ = writeln!(
+                        out,
+                        "corrected {} frame(s) into {} ({})",
+                        report.written.len(),
+                        output.display(),
+                        corrector.engine_name()
+                    );
+                    if !report.failed.is_empty() {
+                        for f in &report.failed[1..] {
+                            let _ = writeln!(std::io::stderr(), "error: {f}");
+                        }
+                        bail!(
+                            "{} of {} frame(s) failed; first: {}",
+                            report.failed.len(),
+                            report.failed.len() + report.written.len(),
+                            report.failed[0]
+                        );
+                    }
+                }
+                _ => bail!("correct needs either --tilt THETA,PHI (one frame) or --readings CSV (a folder)"),
+            }
+        }
         Command::Demo { output } => {
             let report = plumbline::demo::run_demo(&output)?;
             let _ = write!(out, "{}", report.text);
@@ -127,6 +377,13 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    // Mesa's device-select layer complains on stderr when XDG_RUNTIME_DIR is unset; it only matters
+    // for choosing among several GPUs, which wgpu does itself.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none()
+        && std::env::var_os("NODEVICE_SELECT").is_none()
+    {
+        std::env::set_var("NODEVICE_SELECT", "1");
+    }
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

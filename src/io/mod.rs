@@ -7,6 +7,7 @@
 
 mod calibration;
 mod camera;
+mod homography;
 mod json;
 mod observations;
 mod readings;
@@ -19,6 +20,7 @@ pub use calibration::{
     StoredCalibration,
 };
 pub use camera::{camera_from_str, camera_to_json, read_camera, write_camera};
+pub use homography::{homography_from_str, read_homography, write_homography};
 pub use observations::{
     observations_from_str, observations_to_json, read_observations, write_observations,
 };

@@ -6,6 +6,7 @@
 //! bilinear sampling, in parallel over rows; the GPU kernel (`shaders/warp.wgsl`, [`gpu`]) does the same
 //! per pixel. Sources outside `[0, w-1] x [0, h-1]` give 0.
 
+pub mod canvas;
 pub mod gpu;
 
 use nalgebra::{Matrix3, Vector2, Vector3};

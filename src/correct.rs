@@ -1,0 +1,269 @@
+//! The corrector: built once per camera and calibration, it levels frame after frame (Figure 4 of the
+//! paper: reading -> alpha, `H_12` -> fused undistortion + levelling warp), on the GPU when one is
+//! available, reusing its buffers and pipelines, or on the CPU twin.
+
+use nalgebra::Matrix3;
+
+use crate::error::{Error, Result};
+use crate::geometry::{level, Camera, Reading};
+use crate::gpu::{BackendChoice, GpuContext};
+use crate::image::Image;
+use crate::warp::canvas::{plan_canvas, Canvas};
+use crate::warp::gpu::GpuWarper;
+use crate::warp::{warp_cpu_into, WarpMap};
+
+/// How a [`Corrector`] works.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CorrectorOptions {
+    /// GPU, CPU, or GPU when available.
+    pub backend: BackendChoice,
+    /// Output canvas.
+    pub canvas: Canvas,
+    /// Heading rotation `alpha` in radians; `None` keeps the camera's heading (the contract's rule).
+    pub alpha: Option<f64>,
+}
+
+/// The engine a corrector runs on.
+pub enum Engine {
+    /// The CPU twin.
+    Cpu,
+    /// A GPU warper on a device (the corrector's own or the caller's).
+    Gpu(Box<GpuWarper>, String),
+}
+
+/// Levels frames from one camera with one calibration.
+pub struct Corrector {
+    camera: Camera,
+    r_ic: Matrix3<f64>,
+    options: CorrectorOptions,
+    engine: Engine,
+    fallback: Option<String>,
+}
+
+impl Corrector {
+    /// A corrector that opens its own headless device when the backend asks for the GPU.
+    pub fn new(camera: Camera, r_ic: Matrix3<f64>, options: CorrectorOptions) -> Result<Self> {
+        let (engine, fallback) = match options.backend {
+            BackendChoice::Cpu => (Engine::Cpu, None),
+            BackendChoice::Gpu => (Self::gpu_engine(GpuContext::new_headless()?)?, None),
+            BackendChoice::Auto => match GpuContext::new_headless() {
+                Ok(ctx) => (Self::gpu_engine(ctx)?, None),
+                Err(e) => (Engine::Cpu, Some(e.to_string())),
+            },
+        };
+        Ok(Corrector {
+            camera,
+            r_ic,
+            options,
+            engine,
+            fallback,
+        })
+    }
+
+    /// A corrector on the caller's device and queue (for embedding in another GPU pipeline).
+    pub fn with_device(
+        camera: Camera,
+        r_ic: Matrix3<f64>,
+        options: CorrectorOptions,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+    ) -> Result<Self> {
+        Ok(Corrector {
+            camera,
+            r_ic,
+            options,
+            engine: Engine::Gpu(
+                Box::new(GpuWarper::new(device, queue)?),
+                "caller's device".into(),
+            ),
+            fallback: None,
+        })
+    }
+
+    fn gpu_engine(ctx: GpuContext) -> Result<Engine> {
+        Ok(Engine::Gpu(
+            Box::new(GpuWarper::new(&ctx.device, &ctx.queue)?),
+            ctx.describe(),
+        ))
+    }
+
+    /// Why `Auto` fell back to the CPU, if it did.
+    pub fn fallback_reason(&self) -> Option<&str> {
+        self.fallback.as_deref()
+    }
+
+    /// What runs the warp ("cpu" or the adapter).
+    pub fn engine_name(&self) -> String {
+        match &self.engine {
+            Engine::Cpu => "cpu".into(),
+            Engine::Gpu(_, name) => format!("gpu: {name}"),
+        }
+    }
+
+    /// The homography (undistorted input pixel -> output pixel) and output size for a reading.
+    pub fn homography(&self, reading: &Reading) -> Result<(Matrix3<f64>, (u32, u32))> {
+        let lv = level(&self.camera, &self.r_ic, reading, self.options.alpha, None)?;
+        plan_canvas(&self.camera, &lv.h12, self.options.canvas)
+    }
+
+    /// The warp map for a reading (map generation, separate from applying it).
+    pub fn map(&self, reading: &Reading) -> Result<WarpMap> {
+        let (h, size) = self.homography(reading)?;
+        WarpMap::correction(&self.camera, &h, size)
+    }
+
+    /// Levels `frame` into `out` (reusing its allocation); returns the homography used.
+    pub fn correct_into(
+        &mut self,
+        frame: &Image,
+        reading: &Reading,
+        out: &mut Image,
+    ) -> Result<Matrix3<f64>> {
+        if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
+            return Err(Error::invalid(
+                "frame",
+                format!(
+                    "is {}x{} but the camera file describes {}x{} images",
+                    frame.width, frame.height, self.camera.width, self.camera.height
+                ),
+            ));
+        }
+        let (h, size) = self.homography(reading)?;
+        let map = WarpMap::correction(&self.camera, &h, size)?;
+        match &mut self.engine {
+            Engine::Cpu => warp_cpu_into(&map, frame, out)?,
+            Engine::Gpu(w, _) => w.warp_into(&map, frame, out)?,
+        }
+        Ok(h)
+    }
+
+    /// Levels `frame` into a new image; returns it and the homography used.
+    pub fn correct(&mut self, frame: &Image, reading: &Reading) -> Result<(Image, Matrix3<f64>)> {
+        let mut out = Image::new(0, 0, frame.format);
+        let h = self.correct_into(frame, reading, &mut out)?;
+        Ok((out, h))
+    }
+
+    /// Levels a stream of frames, overlapping the upload of frame n+1 with the work on frame n on the
+    /// GPU; `sink` receives `(index, levelled frame, homography)` in order.
+    pub fn correct_stream<'a, I, F>(&mut self, frames: I, mut sink: F) -> Result<()>
+    where
+        I: IntoIterator<Item = (&'a Image, Reading)>,
+        F: FnMut(usize, &Image, &Matrix3<f64>) -> Result<()>,
+    {
+        let mut maps = Vec::new();
+        let mut jobs = Vec::new();
+        for (frame, reading) in frames {
+            let (h, size) = self.homography(&reading)?;
+            maps.push(h);
+            jobs.push((WarpMap::correction(&self.camera, &h, size)?, frame));
+        }
+        match &mut self.engine {
+            Engine::Cpu => {
+                let mut out = Image::new(0, 0, crate::image::PixelFormat::Gray8);
+                for (i, (map, frame)) in jobs.iter().enumerate() {
+                    warp_cpu_into(map, frame, &mut out)?;
+                    sink(i, &out, &maps[i])?;
+                }
+                Ok(())
+            }
+            Engine::Gpu(w, _) => w.warp_stream(jobs, |i, img| sink(i, img, &maps[i])),
+        }
+    }
+}
+
+/// Image file extensions a batch picks up.
+pub const IMAGE_EXTENSIONS: [&str; 8] = ["png", "jpg", "jpeg", "tif", "tiff", "pnm", "pgm", "ppm"];
+
+/// What a batch did.
+#[derive(Debug, Default)]
+pub struct BatchReport {
+    /// Frames written (file names).
+    pub written: Vec<String>,
+    /// Frames that failed, with a one-line reason naming them.
+    pub failed: Vec<String>,
+}
+
+/// The image files of a folder, sorted by name.
+pub fn image_files(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut files: Vec<_> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_file()
+                && p.extension()
+                    .and_then(|e| e.to_str())
+                    .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Levels every image of `in_dir` that has a reading, writing `out_dir/<name>` and the sidecar
+/// `out_dir/<stem>.homography.json`. A frame without a reading, or one that fails, is reported and
+/// skipped; the others are still written. `progress(done, total)` is called after each frame.
+pub fn correct_batch(
+    corrector: &mut Corrector,
+    readings: &[crate::io::ReadingRow],
+    in_dir: &std::path::Path,
+    out_dir: &std::path::Path,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<BatchReport> {
+    use crate::image::{read_image, write_image};
+    let same = match (
+        std::fs::canonicalize(in_dir),
+        std::fs::canonicalize(out_dir),
+    ) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if same {
+        return Err(Error::invalid(
+            out_dir.display().to_string(),
+            "the output folder is the input folder; frames would be overwritten",
+        ));
+    }
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    let files = image_files(in_dir)?;
+    if files.is_empty() {
+        return Err(Error::invalid(
+            in_dir.display().to_string(),
+            format!("holds no images ({})", IMAGE_EXTENSIONS.join(", ")),
+        ));
+    }
+    let by_name: std::collections::HashMap<&str, &Reading> = readings
+        .iter()
+        .map(|r| (r.image.as_str(), &r.reading))
+        .collect();
+    let mut report = BatchReport::default();
+    let mut out = Image::new(0, 0, crate::image::PixelFormat::Gray8);
+    for (i, path) in files.iter().enumerate() {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let result = (|| -> Result<()> {
+            let reading = by_name.get(name.as_str()).ok_or_else(|| {
+                Error::invalid(
+                    format!("frame {name}"),
+                    "has no reading in the readings file",
+                )
+            })?;
+            let frame = read_image(path)?;
+            let h = corrector.correct_into(&frame, reading, &mut out)?;
+            write_image(&out, &out_dir.join(&name))?;
+            let stem = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            crate::io::write_homography(&out_dir.join(format!("{stem}.homography.json")), &h)
+        })();
+        match result {
+            Ok(()) => report.written.push(name),
+            Err(e) => report.failed.push(e.to_string()),
+        }
+        progress(i + 1, files.len());
+    }
+    Ok(report)
+}

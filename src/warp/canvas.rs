@@ -1,0 +1,181 @@
+//! Output canvases for a correction: the input's size (default), `Fit` (a canvas holding the whole
+//! corrected frame) and `Crop` (the largest axis-aligned rectangle with no empty pixels).
+//!
+//! A canvas changes `K_out` by a translation (and the output size): `H = T H_12`.
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use super::WarpMap;
+use crate::error::{Error, Result};
+use crate::geometry::Camera;
+
+/// Sampling step along the input border when bounding the corrected frame, pixels.
+const BORDER_STEP: u32 = 4;
+/// A fit canvas may hold at most this many times the input's pixels.
+pub const MAX_FIT_AREA_RATIO: f64 = 4.0;
+/// Cells per side of the coarse validity grid used to find the crop rectangle.
+const CROP_GRID: u32 = 256;
+
+/// Which output canvas a correction uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Canvas {
+    /// The input's size and `K_out = K`.
+    #[default]
+    Same,
+    /// The smallest canvas holding the whole corrected frame.
+    Fit,
+    /// The largest rectangle inside the corrected frame with no empty pixels.
+    Crop,
+}
+
+fn translation(tx: f64, ty: f64) -> Matrix3<f64> {
+    Matrix3::new(1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0)
+}
+
+/// Corrected (output) positions of the input frame's border, raw border -> undistort -> `h12`.
+fn corrected_border(camera: &Camera, h12: &Matrix3<f64>) -> Result<Vec<Vector2<f64>>> {
+    let (w, h) = (camera.width, camera.height);
+    let mut pts = Vec::new();
+    let xs: Vec<u32> = (0..w)
+        .step_by(BORDER_STEP as usize)
+        .chain([w - 1])
+        .collect();
+    let ys: Vec<u32> = (0..h)
+        .step_by(BORDER_STEP as usize)
+        .chain([h - 1])
+        .collect();
+    let mut raw = Vec::new();
+    for &x in &xs {
+        raw.push((x, 0));
+        raw.push((x, h - 1));
+    }
+    for &y in &ys {
+        raw.push((0, y));
+        raw.push((w - 1, y));
+    }
+    for (x, y) in raw {
+        let u = camera.undistort_pixel(&Vector2::new(x as f64, y as f64));
+        let q = h12 * Vector3::new(u.x, u.y, 1.0);
+        if q.z <= 0.0 {
+            return Err(Error::Degenerate(
+                "the corrected frame reaches the horizon, so no finite canvas holds it; use the default \
+                 canvas or --crop"
+                    .into(),
+            ));
+        }
+        pts.push(Vector2::new(q.x / q.z, q.y / q.z));
+    }
+    Ok(pts)
+}
+
+/// The homography (undistorted input -> output pixel) and output size for `canvas`.
+pub fn plan_canvas(
+    camera: &Camera,
+    h12: &Matrix3<f64>,
+    canvas: Canvas,
+) -> Result<(Matrix3<f64>, (u32, u32))> {
+    let size = (camera.width, camera.height);
+    match canvas {
+        Canvas::Same => Ok((*h12, size)),
+        Canvas::Fit => {
+            let pts = corrected_border(camera, h12)?;
+            let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+            for p in &pts {
+                x0 = x0.min(p.x);
+                y0 = y0.min(p.y);
+                x1 = x1.max(p.x);
+                y1 = y1.max(p.y);
+            }
+            let (x0, y0) = (x0.floor(), y0.floor());
+            let (w, h) = ((x1.ceil() - x0 + 1.0), (y1.ceil() - y0 + 1.0));
+            if w * h > MAX_FIT_AREA_RATIO * size.0 as f64 * size.1 as f64 {
+                return Err(Error::Degenerate(format!(
+                    "the fit canvas would be {w:.0}x{h:.0} pixels, more than {MAX_FIT_AREA_RATIO}x the input; \
+                     the tilt is too strong for --fit"
+                )));
+            }
+            Ok((translation(-x0, -y0) * h12, (w as u32, h as u32)))
+        }
+        Canvas::Crop => {
+            let (fit_h, (fw, fh)) = plan_canvas(camera, h12, Canvas::Fit)?;
+            let map = WarpMap::correction(camera, &fit_h, (fw, fh))?;
+            let rect = largest_valid_rectangle(&map).ok_or_else(|| {
+                Error::Degenerate("no part of the corrected frame is free of empty pixels".into())
+            })?;
+            let (rx, ry, rw, rh) = rect;
+            Ok((translation(-(rx as f64), -(ry as f64)) * fit_h, (rw, rh)))
+        }
+    }
+}
+
+/// Largest axis-aligned rectangle `(x, y, w, h)` of output pixels all of which have a source.
+fn largest_valid_rectangle(map: &WarpMap) -> Option<(u32, u32, u32, u32)> {
+    let (w, h) = map.out_size;
+    let step = (w.max(h) / CROP_GRID).max(1);
+    let gw = w.div_ceil(step) as usize;
+    let gh = h.div_ceil(step) as usize;
+    let valid = |gx: usize, gy: usize| {
+        let x = (gx as u32 * step).min(w - 1) as f64;
+        let y = (gy as u32 * step).min(h - 1) as f64;
+        map.source(x, y).is_some()
+    };
+    // Largest all-valid rectangle of grid samples (histogram method).
+    let mut heights = vec![0usize; gw];
+    let mut best = (0usize, 0usize, 0usize, 0usize, 0usize); // area, gx0, gy0, gx1, gy1 (inclusive)
+    for gy in 0..gh {
+        for (gx, hgt) in heights.iter_mut().enumerate() {
+            *hgt = if valid(gx, gy) { *hgt + 1 } else { 0 };
+        }
+        let mut stack: Vec<usize> = Vec::new();
+        for i in 0..=gw {
+            let cur = if i < gw { heights[i] } else { 0 };
+            while let Some(&top) = stack.last() {
+                if heights[top] <= cur {
+                    break;
+                }
+                stack.pop();
+                let height = heights[top];
+                let left = stack.last().map(|&l| l + 1).unwrap_or(0);
+                let area = height * (i - left);
+                if area > best.0 {
+                    best = (area, left, gy + 1 - height, i - 1, gy);
+                }
+            }
+            stack.push(i);
+        }
+    }
+    if best.0 == 0 {
+        return None;
+    }
+    // Pixel rectangle between the samples, then shrink until its whole border has sources (the
+    // valid region is simply connected, so then its inside has too).
+    let (_, gx0, gy0, gx1, gy1) = best;
+    let mut x0 = gx0 as u32 * step;
+    let mut y0 = gy0 as u32 * step;
+    let mut x1 = (gx1 as u32 * step).min(w - 1);
+    let mut y1 = (gy1 as u32 * step).min(h - 1);
+    loop {
+        if x1 < x0 || y1 < y0 {
+            return None;
+        }
+        let top = (x0..=x1).all(|x| map.source(x as f64, y0 as f64).is_some());
+        let bottom = (x0..=x1).all(|x| map.source(x as f64, y1 as f64).is_some());
+        let left = (y0..=y1).all(|y| map.source(x0 as f64, y as f64).is_some());
+        let right = (y0..=y1).all(|y| map.source(x1 as f64, y as f64).is_some());
+        if top && bottom && left && right {
+            return Some((x0, y0, x1 - x0 + 1, y1 - y0 + 1));
+        }
+        if !top {
+            y0 += 1;
+        }
+        if !bottom {
+            y1 = y1.saturating_sub(1);
+        }
+        if !left {
+            x0 += 1;
+        }
+        if !right {
+            x1 = x1.saturating_sub(1);
+        }
+    }
+}

@@ -1,0 +1,595 @@
+//! `plumbline correct` and `plumbline warp` on real files: a rendered tilted scene whose plumb lines
+//! must come out vertical, a golden image, batches, and every bad input the commands must refuse.
+
+mod util;
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use plumbline::geometry::{Camera, Distortion, Reading};
+use plumbline::image::{read_image, write_image, Image, PixelFormat};
+use plumbline::io;
+use plumbline::render::StripeWall;
+use plumbline::synth;
+use util::{assert_clean_failure, plumbline, TempDir};
+
+/// Plumb lines after correction: |dx| at most this fraction of their length.
+const VERTICAL_TOLERANCE: f64 = 1e-3;
+/// Golden image comparison: mean absolute difference and largest difference, levels.
+const GOLDEN_MEAN_TOLERANCE: f64 = 0.05;
+const GOLDEN_MAX_TOLERANCE: f64 = 1.0;
+
+fn camera() -> Camera {
+    Camera::new(
+        640,
+        480,
+        560.0,
+        560.0,
+        322.0,
+        236.0,
+        Distortion::Division { lambda: -0.2 },
+    )
+    .expect("camera")
+}
+
+fn reading() -> Reading {
+    Reading::new(4.5, -3.2).expect("reading")
+}
+
+fn write_calibration(dir: &TempDir, r_ic: &Matrix3<f64>) -> PathBuf {
+    let rows: Vec<String> = (0..3)
+        .map(|i| format!("[{}, {}, {}]", r_ic[(i, 0)], r_ic[(i, 1)], r_ic[(i, 2)]))
+        .collect();
+    dir.write(
+        "calib.json",
+        &format!(
+            "{{\"R_ic\": [{}], \"covariance_rad2\": [[0,0,0],[0,0,0],[0,0,0]]}}",
+            rows.join(", ")
+        ),
+    )
+}
+
+/// A rendered tilted frame plus its camera and calibration files.
+fn scene(dir: &TempDir, format: PixelFormat) -> (PathBuf, PathBuf, PathBuf, StripeWall) {
+    let cam = camera();
+    let wall = StripeWall::default();
+    let img = wall
+        .render(&cam, &synth::system1_r_ic(), &reading(), format, 1)
+        .expect("render");
+    let frame = dir.join("frame.png");
+    write_image(&img, &frame).expect("write frame");
+    let cam_path = dir.join("camera.json");
+    io::write_camera(&cam_path, &cam).expect("camera");
+    (
+        frame,
+        cam_path,
+        write_calibration(dir, &synth::system1_r_ic()),
+        wall,
+    )
+}
+
+fn gpu_expected() -> bool {
+    std::env::var_os("PLUMBLINE_REQUIRE_GPU").is_some()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// Corrected (output) pixel of the wall point (X_g, Z_g) through the reported homography.
+fn corrected(wall: &StripeWall, h: &Matrix3<f64>, x_g: f64, z_g: f64) -> Option<Vector2<f64>> {
+    let cam = camera();
+    let raw = wall
+        .project(&cam, &synth::system1_r_ic(), &reading(), x_g, z_g)
+        .ok()??;
+    if !cam.contains(&raw, 0.0) {
+        return None;
+    }
+    let u = cam.undistort_pixel(&raw);
+    let q = h * Vector3::new(u.x, u.y, 1.0);
+    Some(Vector2::new(q.x / q.z, q.y / q.z))
+}
+
+/// Sub-pixel x where row `y` of `img` crosses `level` between x0 and x1 (first crossing).
+fn crossing(img: &Image, y: u32, x0: u32, x1: u32, level: f64) -> Option<f64> {
+    for x in x0..x1 {
+        let (a, b) = (img.sample(x, y, 0) as f64, img.sample(x + 1, y, 0) as f64);
+        if (a - level) * (b - level) < 0.0 {
+            return Some(x as f64 + (level - a) / (b - a));
+        }
+    }
+    None
+}
+
+fn check_vertical(backend: &str) {
+    let dir = TempDir::new("vertical");
+    let (frame, cam, calib, wall) = scene(&dir, PixelFormat::Rgb8);
+    let out = plumbline(
+        dir.path(),
+        &[
+            "correct",
+            "--backend",
+            backend,
+            "--camera",
+            s(&cam),
+            "--calib",
+            s(&calib),
+            "--tilt",
+            "4.5,-3.2",
+            "--input",
+            s(&frame),
+            "--output",
+            "levelled.png",
+            "--homography-out",
+            "h.json",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let h = io::read_homography(&dir.join("h.json")).expect("homography");
+    // Geometry: true plumb lines through the reported homography.
+    let mut checked = 0;
+    for x_g in wall.edge_positions(12) {
+        let (Some(top), Some(bottom)) = (
+            corrected(&wall, &h, x_g, 1.5),
+            corrected(&wall, &h, x_g, -1.5),
+        ) else {
+            continue;
+        };
+        let len = (top - bottom).norm();
+        assert!(
+            (top.x - bottom.x).abs() <= VERTICAL_TOLERANCE * len,
+            "edge {x_g}: {top:?} {bottom:?}"
+        );
+        checked += 1;
+    }
+    assert!(checked >= 6, "only {checked} plumb lines visible");
+    // Image: each stripe edge crosses mid-level at the same x on rows far apart.
+    let img = read_image(&dir.join("levelled.png")).expect("output");
+    let mid = 0.5 * 255.0;
+    let (y1, y2) = (120, 360);
+    let mut edges = 0;
+    for x_g in wall.edge_positions(12) {
+        let Some(p) = corrected(&wall, &h, x_g, 0.0) else {
+            continue;
+        };
+        if p.x < 20.0 || p.x > 620.0 {
+            continue;
+        }
+        let (lo, hi) = ((p.x - 6.0) as u32, (p.x + 6.0) as u32);
+        let (Some(a), Some(b)) = (
+            crossing(&img, y1, lo, hi, mid),
+            crossing(&img, y2, lo, hi, mid),
+        ) else {
+            continue;
+        };
+        assert!(
+            (a - b).abs() <= VERTICAL_TOLERANCE * (y2 - y1) as f64,
+            "edge {x_g}: x {a} vs {b}"
+        );
+        edges += 1;
+    }
+    assert!(edges >= 6, "only {edges} edges measured in the image");
+}
+
+#[test]
+fn plumb_lines_are_vertical_after_correct_on_the_cpu() {
+    check_vertical("cpu");
+}
+
+#[test]
+fn plumb_lines_are_vertical_after_correct_on_the_gpu() {
+    if gpu_expected() {
+        check_vertical("gpu");
+    }
+}
+
+/// The corrected stripe scene against `assets/golden/`; `PLUMBLINE_REGENERATE=1` rewrites it.
+#[test]
+fn correct_matches_the_golden_image() {
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets");
+    let input = assets.join("frames/stripes_tilted.png");
+    let golden = assets.join("golden/stripes_levelled.png");
+    let dir = TempDir::new("golden");
+    let cam = dir.join("camera.json");
+    io::write_camera(&cam, &camera()).expect("camera");
+    let calib = write_calibration(&dir, &synth::system1_r_ic());
+    if std::env::var_os("PLUMBLINE_REGENERATE").is_some() {
+        let img = StripeWall {
+            noise: 2.0,
+            ..StripeWall::default()
+        }
+        .render(
+            &camera(),
+            &synth::system1_r_ic(),
+            &reading(),
+            PixelFormat::Gray8,
+            3,
+        )
+        .expect("render");
+        std::fs::create_dir_all(input.parent().expect("dir")).expect("mkdir");
+        write_image(&img, &input).expect("write input");
+    }
+    let mut backends = vec!["cpu"];
+    if gpu_expected() {
+        backends.push("gpu");
+    }
+    for backend in backends {
+        let out_path = dir.join(&format!("{backend}.png"));
+        let out = plumbline(
+            dir.path(),
+            &[
+                "correct",
+                "--backend",
+                backend,
+                "--camera",
+                s(&cam),
+                "--calib",
+                s(&calib),
+                "--tilt",
+                "4°30',-3°12'",
+                "--input",
+                s(&input),
+                "--output",
+                s(&out_path),
+            ],
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        if std::env::var_os("PLUMBLINE_REGENERATE").is_some() && backend == "cpu" {
+            std::fs::create_dir_all(golden.parent().expect("dir")).expect("mkdir");
+            std::fs::copy(&out_path, &golden).expect("regenerate golden");
+        }
+        let got = read_image(&out_path).expect("output");
+        let want =
+            read_image(&golden).expect("golden image (regenerate with PLUMBLINE_REGENERATE=1)");
+        assert_eq!(
+            (got.width, got.height, got.format),
+            (want.width, want.height, want.format)
+        );
+        let diffs: Vec<f64> = got
+            .data
+            .iter()
+            .zip(&want.data)
+            .map(|(a, b)| (*a as f64 - *b as f64).abs())
+            .collect();
+        let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+        let max = diffs.iter().cloned().fold(0.0, f64::max);
+        assert!(
+            mean <= GOLDEN_MEAN_TOLERANCE && max <= GOLDEN_MAX_TOLERANCE,
+            "{backend}: mean {mean}, max {max}"
+        );
+    }
+}
+
+#[test]
+fn every_pixel_type_keeps_its_type_through_correct_and_warp() {
+    let dir = TempDir::new("types");
+    let cam = dir.join("camera.json");
+    io::write_camera(&cam, &camera()).expect("camera");
+    let calib = write_calibration(&dir, &synth::system1_r_ic());
+    let h = dir.write(
+        "h.json",
+        r#"{"H": [[0.98, 0.05, 4], [-0.05, 0.98, 9], [0, 0, 1]]}"#,
+    );
+    for (format, ext) in [
+        (PixelFormat::Gray8, "png"),
+        (PixelFormat::Rgb8, "jpg"),
+        (PixelFormat::Rgba8, "png"),
+        (PixelFormat::Gray16, "tif"),
+        (PixelFormat::Rgb8, "ppm"),
+    ] {
+        let img = StripeWall::default()
+            .render(&camera(), &synth::system1_r_ic(), &reading(), format, 2)
+            .expect("render");
+        let input = dir.join(&format!("in_{}.{ext}", format.name()));
+        write_image(&img, &input).expect("write");
+        for backend in ["cpu", "auto"] {
+            let output = dir.join(&format!("out_{}_{backend}.{ext}", format.name()));
+            let out = plumbline(
+                dir.path(),
+                &[
+                    "correct",
+                    "--backend",
+                    backend,
+                    "--camera",
+                    s(&cam),
+                    "--calib",
+                    s(&calib),
+                    "--tilt",
+                    "1,2",
+                    "--input",
+                    s(&input),
+                    "--output",
+                    s(&output),
+                ],
+            );
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            assert_eq!(read_image(&output).expect("read").format, format);
+            let warped = dir.join(&format!("warp_{}_{backend}.{ext}", format.name()));
+            let out = plumbline(
+                dir.path(),
+                &[
+                    "warp",
+                    "--backend",
+                    backend,
+                    "--homography",
+                    s(&h),
+                    "--input",
+                    s(&input),
+                    "--output",
+                    s(&warped),
+                    "--size",
+                    "300x200",
+                ],
+            );
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let w = read_image(&warped).expect("read");
+            assert_eq!((w.width, w.height, w.format), (300, 200, format));
+        }
+    }
+}
+
+#[test]
+fn a_batch_writes_every_frame_with_a_reading_and_names_the_one_without() {
+    let dir = TempDir::new("batch");
+    let cam = dir.join("camera.json");
+    io::write_camera(&cam, &camera()).expect("camera");
+    let calib = write_calibration(&dir, &synth::system1_r_ic());
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).expect("mkdir");
+    for (i, name) in ["a.png", "b.png", "c.png"].iter().enumerate() {
+        let r = Reading::new(1.0 + i as f64, -2.0).expect("reading");
+        let img = StripeWall::default()
+            .render(
+                &camera(),
+                &synth::system1_r_ic(),
+                &r,
+                PixelFormat::Gray8,
+                i as u64,
+            )
+            .expect("render");
+        write_image(&img, &frames.join(name)).expect("write");
+    }
+    let csv = dir.write(
+        "readings.csv",
+        "image,theta,phi\na.png,1,-2\nc.png,3°0'0\",−2\n",
+    );
+    let out = plumbline(
+        dir.path(),
+        &[
+            "correct",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&cam),
+            "--calib",
+            s(&calib),
+            "--readings",
+            s(&csv),
+            "--input",
+            s(&frames),
+            "--output",
+            "levelled",
+        ],
+    );
+    assert_clean_failure(&out, &["b.png", "no reading"]);
+    let o = dir.join("levelled");
+    assert!(o.join("a.png").is_file() && o.join("c.png").is_file());
+    assert!(!o.join("b.png").exists());
+    let h = io::read_homography(&o.join("c.homography.json")).expect("sidecar");
+    assert!(h.determinant().abs() > 0.0);
+    // Output folder = input folder is refused.
+    let out = plumbline(
+        dir.path(),
+        &[
+            "correct",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&cam),
+            "--calib",
+            s(&calib),
+            "--readings",
+            s(&csv),
+            "--input",
+            s(&frames),
+            "--output",
+            s(&frames),
+        ],
+    );
+    assert_clean_failure(&out, &["overwritten"]);
+}
+
+/// A PNG header claiming `w x h` pixels (no image data follows).
+fn png_header(w: u32, h: u32) -> Vec<u8> {
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut crc = 0xffff_ffffu32;
+        for &b in bytes {
+            crc ^= b as u32;
+            for _ in 0..8 {
+                crc = if crc & 1 != 0 {
+                    (crc >> 1) ^ 0xedb8_8320
+                } else {
+                    crc >> 1
+                };
+            }
+        }
+        !crc
+    }
+    let mut chunk = b"IHDR".to_vec();
+    chunk.extend_from_slice(&w.to_be_bytes());
+    chunk.extend_from_slice(&h.to_be_bytes());
+    chunk.extend_from_slice(&[8, 2, 0, 0, 0]);
+    let mut out = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+    out.extend_from_slice(&13u32.to_be_bytes());
+    out.extend_from_slice(&chunk);
+    out.extend_from_slice(&crc32(&chunk).to_be_bytes());
+    out
+}
+
+#[test]
+fn bad_images_and_homographies_get_one_clear_line() {
+    let dir = TempDir::new("badimg");
+    let (frame, cam, calib, _) = scene(&dir, PixelFormat::Rgb8);
+    let correct = |input: &Path| {
+        plumbline(
+            dir.path(),
+            &[
+                "correct",
+                "--backend",
+                "cpu",
+                "--camera",
+                s(&cam),
+                "--calib",
+                s(&calib),
+                "--tilt",
+                "1,1",
+                "--input",
+                s(input),
+                "--output",
+                "out.png",
+            ],
+        )
+    };
+    // Corrupt and truncated images.
+    let corrupt = dir.write("corrupt.png", "this is not a PNG at all");
+    assert_clean_failure(&correct(&corrupt), &["corrupt.png"]);
+    let bytes = std::fs::read(&frame).expect("frame");
+    let truncated = dir.join("truncated.png");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).expect("write");
+    assert_clean_failure(&correct(&truncated), &["truncated.png", "decode"]);
+    // A header claiming a huge image is refused before allocating.
+    let huge = dir.join("huge.png");
+    std::fs::write(&huge, png_header(200_000, 200_000)).expect("write");
+    assert_clean_failure(&correct(&huge), &["huge.png"]);
+    // Unsupported pixel type (32-bit float TIFF).
+    let float = dir.join("float.tif");
+    image::DynamicImage::ImageRgb32F(image::ImageBuffer::new(640, 480))
+        .save(&float)
+        .expect("save float tiff");
+    assert_clean_failure(&correct(&float), &["float.tif", "unsupported pixel type"]);
+    // Wrong frame size for the camera.
+    let small = dir.join("small.png");
+    write_image(&Image::new(320, 240, PixelFormat::Rgb8), &small).expect("write");
+    assert_clean_failure(&correct(&small), &["320x240", "camera"]);
+    // Out-of-domain tilt, malformed tilt.
+    let out = plumbline(
+        dir.path(),
+        &[
+            "correct",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&cam),
+            "--calib",
+            s(&calib),
+            "--tilt",
+            "60,45",
+            "--input",
+            s(&frame),
+            "--output",
+            "o.png",
+        ],
+    );
+    assert_clean_failure(&out, &["domain"]);
+    let out = plumbline(
+        dir.path(),
+        &[
+            "correct",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&cam),
+            "--calib",
+            s(&calib),
+            "--tilt",
+            "abc",
+            "--input",
+            s(&frame),
+            "--output",
+            "o.png",
+        ],
+    );
+    assert_clean_failure(&out, &["--tilt"]);
+    // Singular homography, zero size, unknown output format, missing input.
+    let singular = dir.write(
+        "singular.json",
+        r#"{"H": [[1, 2, 3], [2, 4, 6], [0, 0, 1]]}"#,
+    );
+    let warp = |h: &Path, size: &str, output: &str, input: &Path| {
+        plumbline(
+            dir.path(),
+            &[
+                "warp",
+                "--backend",
+                "cpu",
+                "--homography",
+                s(h),
+                "--input",
+                s(input),
+                "--output",
+                output,
+                "--size",
+                size,
+            ],
+        )
+    };
+    assert_clean_failure(
+        &warp(&singular, "100x100", "w.png", &frame),
+        &["singular.json", "singular"],
+    );
+    let ok_h = dir.write("ok.json", r#"{"H": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}"#);
+    assert_clean_failure(&warp(&ok_h, "0x100", "w.png", &frame), &["--size"]);
+    assert_clean_failure(
+        &warp(&ok_h, "100x100", "w.bmp", &frame),
+        &["w.bmp", "extension"],
+    );
+    assert_clean_failure(
+        &warp(&ok_h, "100x100", "w.png", &dir.join("nope.png")),
+        &["nope.png"],
+    );
+    let bad_h = dir.write("bad.json", r#"{"H": [[1, 0], [0, 1, 0], [0, 0, 1]]}"#);
+    assert_clean_failure(
+        &warp(&bad_h, "100x100", "w.png", &frame),
+        &["bad.json", "H[0]"],
+    );
+    // Nothing was written by any failure.
+    for name in ["out.png", "o.png", "w.png", "w.bmp"] {
+        assert!(!dir.join(name).exists(), "{name} written despite the error");
+    }
+    // --backend gpu without an adapter must fail cleanly, not fall back silently.
+    if !gpu_expected() {
+        let out = plumbline(
+            dir.path(),
+            &[
+                "warp",
+                "--backend",
+                "gpu",
+                "--homography",
+                s(&ok_h),
+                "--input",
+                s(&frame),
+                "--output",
+                "g.png",
+            ],
+        );
+        if !out.status.success() {
+            assert_clean_failure(&out, &["GPU"]);
+        }
+    }
+}
