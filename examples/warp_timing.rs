@@ -11,13 +11,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let reading = synth::system1_readings()[2];
     let lv = level(&cam, &synth::system1_r_ic(), &reading, None, None)?;
     let map = WarpMap::correction(&cam, &lv.h12, (cam.width, cam.height))?;
-    let mut src = Image::new(cam.width, cam.height, PixelFormat::Rgb8);
+    let fmt = if std::env::args().any(|a| a == "--rgba") {
+        PixelFormat::Rgba8
+    } else if std::env::args().any(|a| a == "--gray") {
+        PixelFormat::Gray8
+    } else {
+        PixelFormat::Rgb8
+    };
+    let mut src = Image::new(cam.width, cam.height, fmt);
     for (i, v) in src.data.iter_mut().enumerate() {
         *v = (i * 7 % 251) as u8;
     }
-    let mut dst = Image::new(0, 0, PixelFormat::Rgb8);
+    let mut dst = Image::new(0, 0, fmt);
     let mut cpu_best = f64::MAX;
-    for _ in 0..12 {
+    for _ in 0..4 {
         let t = Instant::now();
         warp_cpu_into(&map, &src, &mut dst)?;
         cpu_best = cpu_best.min(t.elapsed().as_secs_f64() * 1e3);

@@ -5,7 +5,7 @@
 // [0, w-1] x [0, h-1] give 0.
 //
 // Buffers are flat, tightly packed byte streams viewed as u32 words (little-endian samples): the input
-// holds rows [src.z, src.z + src.w) of the frame plus one spare word; each invocation writes four consecutive output pixels
+// holds rows [src.z, src.z + src.w) of the frame plus two spare words; each invocation writes four consecutive output pixels
 // (4 * CHANNELS * BYTES bytes = whole words), so no two invocations share a word.
 //
 // Specialised per pixel type with pipeline-overridable constants.
@@ -41,6 +41,32 @@ fn texel(x: u32, y: u32) -> vec2<u32> {
         return vec2<u32>(lo, hi);
     }
     return vec2<u32>((lo >> sh) | (hi << (32u - sh)), hi >> sh);
+}
+
+// Bits `sh..sh+64` of the word sequence (a, b, c), as a pair; sh in 0..32.
+fn window(a: u32, b: u32, c: u32, sh: u32) -> vec2<u32> {
+    if (sh == 0u) {
+        return vec2<u32>(a, b);
+    }
+    return vec2<u32>((a >> sh) | (b << (32u - sh)), (b >> sh) | (c << (32u - sh)));
+}
+
+// Pixels (x, y) and (x + 1, y) from three word loads (pixels of at most 4 bytes only); `same`
+// repeats the first pixel (right border).
+fn texel_pair(x: u32, y: u32, same: bool) -> array<vec2<u32>, 2> {
+    let bpp = CHANNELS * BYTES;
+    let off = ((y - p.src.z) * p.src.x + x) * bpp;
+    let i = off >> 2u;
+    let w0 = src[i];
+    let w1 = src[i + 1u];
+    let w2 = src[i + 2u];
+    let first = window(w0, w1, w2, (off & 3u) * 8u);
+    let off1 = (off & 3u) + select(bpp, 0u, same);
+    let k = off1 >> 2u;
+    let a = select(select(w0, w1, k == 1u), w2, k == 2u);
+    let b = select(select(w1, w2, k == 1u), 0u, k == 2u);
+    let second = window(a, b, 0u, (off1 & 3u) * 8u);
+    return array<vec2<u32>, 2>(first, second);
 }
 
 fn channel(t: vec2<u32>, c: u32) -> f32 {
@@ -103,10 +129,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             let y1 = min(y0 + 1u, p.src.y - 1u);
             let fx = s.x - f32(x0);
             let fy = s.y - f32(y0);
-            let t00 = texel(x0, y0);
-            let t01 = texel(x1, y0);
-            let t10 = texel(x0, y1);
-            let t11 = texel(x1, y1);
+            var t00: vec2<u32>;
+            var t01: vec2<u32>;
+            var t10: vec2<u32>;
+            var t11: vec2<u32>;
+            if (CHANNELS * BYTES <= 4u) {
+                let top = texel_pair(x0, y0, x1 == x0);
+                let bottom = texel_pair(x0, y1, x1 == x0);
+                t00 = top[0];
+                t01 = top[1];
+                t10 = bottom[0];
+                t11 = bottom[1];
+            } else {
+                t00 = texel(x0, y0);
+                t01 = texel(x1, y0);
+                t10 = texel(x0, y1);
+                t11 = texel(x1, y1);
+            }
             for (var c = 0u; c < CHANNELS; c++) {
                 let top = mix(channel(t00, c), channel(t01, c), fx);
                 let bottom = mix(channel(t10, c), channel(t11, c), fx);

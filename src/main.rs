@@ -164,7 +164,7 @@ fn parse_tilt(text: &str) -> Result<Reading> {
         .ok_or_else(|| anyhow::anyhow!("--tilt {text:?}: expected THETA,PHI in degrees"))?;
     let theta = parse_angle_deg(t).with_context(|| "--tilt theta")?;
     let phi = parse_angle_deg(p).with_context(|| "--tilt phi")?;
-    Ok(Reading::new(theta, phi).with_context(|| "--tilt")?)
+    Reading::new(theta, phi).with_context(|| "--tilt")
 }
 
 /// Says once on stderr that `auto` fell back to the CPU.

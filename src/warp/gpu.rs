@@ -201,7 +201,7 @@ pub fn plan_tiles(map: &WarpMap, format: PixelFormat, max_binding: u64) -> Resul
     while let Some((r0, r1)) = stack.pop() {
         let rows = r1 - r0;
         let (s0, sn) = source_rows(map, r0, r1);
-        let fits = out_bytes(rows) <= max_binding && sn as u64 * src_row_bytes + 8 <= max_binding;
+        let fits = out_bytes(rows) <= max_binding && sn as u64 * src_row_bytes + 12 <= max_binding;
         if fits {
             tiles.push(Tile {
                 out_row0: r0,
@@ -290,8 +290,8 @@ impl GpuWarper {
     /// Input and output buffer bytes a tile needs.
     fn tile_bytes(map: &WarpMap, format: PixelFormat, tile: &Tile) -> (u64, u64) {
         let bpp = format.bytes_per_pixel() as u64;
-        // One spare word: the kernel reads each pixel as a pair of words.
-        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp).next_multiple_of(4) + 4;
+        // Two spare words: the kernel reads pixels as runs of up to three words.
+        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp).next_multiple_of(4) + 8;
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
         (src, pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp)
     }

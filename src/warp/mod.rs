@@ -314,14 +314,21 @@ fn run<const C: usize, const B: usize>(map: &WarpMap, src: &Image, dst: &mut Ima
                             px.fill(0);
                             continue;
                         }
-                        // In range (checked above), so the cheap signed conversions are exact floors.
-                        let x0 = x as i32 as usize;
-                        let y0 = yy as i32 as usize;
+                        // Fixed-point source position: coordinate error 2^-12 px, value error < 0.07
+                        // levels.
+                        // SAFETY: x and yy passed the range test above (NaN fails it), so both
+                        // products lie in [0, 2^27) and convert to i32 exactly.
+                        let (xi, yi) = unsafe {
+                            (
+                                (x * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>() as usize,
+                                (yy * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>() as usize,
+                            )
+                        };
+                        let (x0, y0) = (xi >> WEIGHT_BITS, yi >> WEIGHT_BITS);
+                        let wx = (xi & (WEIGHT_ONE as usize - 1)) as u64;
+                        let wy = (yi & (WEIGHT_ONE as usize - 1)) as u64;
                         let dx = if x0 + 1 < sw { C * B } else { 0 };
                         let dy = if y0 + 1 < sh { src_row } else { 0 };
-                        // Fixed-point weights: coordinate error 2^-12 px, value error < 0.07 levels.
-                        let wx = ((x - x0 as f32) * WEIGHT_ONE as f32 + 0.5) as i32 as u64;
-                        let wy = ((yy - y0 as f32) * WEIGHT_ONE as f32 + 0.5) as i32 as u64;
                         let o = y0 * src_row + x0 * C * B;
                         if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
                             swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
