@@ -5,7 +5,7 @@
 //! honours the usual wgpu variables: `WGPU_BACKEND` (default: Vulkan, the only backend compiled in),
 //! `WGPU_ADAPTER_NAME` (substring of the adapter name) and `WGPU_POWER_PREF`.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use crate::error::{Error, Result};
 
@@ -104,14 +104,9 @@ impl GpuContext {
                 memory_hints: wgpu::MemoryHints::Performance,
                 trace: wgpu::Trace::Off,
             }))?;
-        // Uncaptured errors must not panic the process: record them; operations check scopes.
-        let last = Arc::new(Mutex::new(None::<String>));
-        let sink = last.clone();
-        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-            if let Ok(mut slot) = sink.lock() {
-                *slot = Some(e.to_string());
-            }
-        }));
+        // wgpu's default handler panics on an uncaptured error. Every operation of this crate runs
+        // inside error scopes (`checked`) and reports its own errors, so nothing is lost here.
+        device.on_uncaptured_error(Arc::new(|_e: wgpu::Error| {}));
         Ok(GpuContext {
             device,
             queue,

@@ -593,3 +593,20 @@ fn bad_images_and_homographies_get_one_clear_line() {
         }
     }
 }
+
+#[test]
+fn devices_lists_the_adapter_the_tests_run_on() {
+    let dir = TempDir::new("devices");
+    let out = plumbline(dir.path(), &["devices"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    if gpu_expected() {
+        assert!(text.contains("max storage binding"), "{text}");
+    } else {
+        assert!(!text.trim().is_empty());
+    }
+}

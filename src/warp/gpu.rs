@@ -512,7 +512,7 @@ impl GpuWarper {
 
     /// Warps one frame into `dst` (resized to the map's output, the input's pixel type).
     pub fn warp_into(&mut self, map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
-        check_input(map, src)?;
+        map.check_input(src)?;
         dst.reshape(map.out_size.0, map.out_size.1, src.format);
         let tiles = plan_tiles(map, src.format, self.max_binding)?;
         for (i, tile) in tiles.iter().enumerate() {
@@ -548,7 +548,7 @@ impl GpuWarper {
         ];
         let mut in_flight: Option<usize> = None;
         for (n, (map, src)) in frames.into_iter().enumerate() {
-            check_input(&map, src)?;
+            map.check_input(src)?;
             let tiles = plan_tiles(&map, src.format, self.max_binding)?;
             let slot = n % SLOTS;
             if tiles.len() == 1 && !self.fits(Self::tile_bytes(&map, src.format, &tiles[0])) {
@@ -587,17 +587,4 @@ impl GpuWarper {
         }
         Ok(())
     }
-}
-
-fn check_input(map: &WarpMap, src: &Image) -> Result<()> {
-    if (src.width, src.height) != map.src_size {
-        return Err(Error::invalid(
-            "input image",
-            format!(
-                "is {}x{}, the map expects {}x{}",
-                src.width, src.height, map.src_size.0, map.src_size.1
-            ),
-        ));
-    }
-    Ok(())
 }

@@ -118,6 +118,20 @@ impl WarpMap {
         })
     }
 
+    /// Refuses an input whose size is not the one the map was made for.
+    pub fn check_input(&self, src: &Image) -> Result<()> {
+        if (src.width, src.height) != self.src_size {
+            return Err(Error::invalid(
+                "input image",
+                format!(
+                    "is {}x{}, the map expects {}x{}",
+                    src.width, src.height, self.src_size.0, self.src_size.1
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Undistorted input pixel -> raw input pixel (f64), `None` outside the model's domain.
     pub fn distort(&self, u: Vector2<f64>) -> Option<Vector2<f64>> {
         let Some(m) = self.radial else {
@@ -154,15 +168,7 @@ pub fn warp_cpu(map: &WarpMap, src: &Image) -> Result<Image> {
 
 /// Warps `src` through `map` on the CPU into `dst`, reusing its allocation.
 pub fn warp_cpu_into(map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
-    if (src.width, src.height) != map.src_size {
-        return Err(Error::invalid(
-            "input image",
-            format!(
-                "is {}x{}, the map expects {}x{}",
-                src.width, src.height, map.src_size.0, map.src_size.1
-            ),
-        ));
-    }
+    map.check_input(src)?;
     dst.reshape(map.out_size.0, map.out_size.1, src.format);
     match src.format {
         PixelFormat::Gray8 => run::<1, 1>(map, src, dst),
