@@ -363,3 +363,53 @@ fn streamed_frames_equal_single_frames_and_gpu_agrees_with_cpu() {
         );
     }
 }
+
+#[test]
+fn a_50_megapixel_rgba16_frame_is_tiled_not_refused() {
+    let Some(ctx) = gpu() else { return };
+    let (w, h) = (8192u32, 6144u32); // 50.3 MP x 8 B = 403 MB, beyond a 128 MiB storage binding
+    let mut src = Image::new(w, h, PixelFormat::Rgba16);
+    for (i, v) in src.data.chunks_exact_mut(2).enumerate() {
+        v.copy_from_slice(&(((i * 2654435761) >> 7) as u16).to_le_bytes());
+    }
+    let cam = Camera::new(
+        w,
+        h,
+        7000.0,
+        7000.0,
+        4100.0,
+        3060.0,
+        Distortion::Division { lambda: -0.1 },
+    )
+    .expect("camera");
+    let r_ic = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+    let lv = level(
+        &cam,
+        &r_ic,
+        &Reading::new(3.0, -2.0).expect("reading"),
+        None,
+        None,
+    )
+    .expect("level");
+    let map = WarpMap::correction(&cam, &lv.h12, (w, h)).expect("map");
+    let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+    let tiles =
+        plumbline::warp::gpu::plan_tiles(&map, src.format, warper.max_binding()).expect("plan");
+    let gpu_out = warper
+        .warp(&map, &src)
+        .expect("a frame beyond the binding limit is processed");
+    let cpu_out = warp_cpu(&map, &src).expect("cpu");
+    eprintln!("{} tiles on {}", tiles.len(), ctx.describe());
+    if warper.max_binding() < src.data.len() as u64 {
+        assert!(tiles.len() > 1);
+    }
+    // Sample rows across every band: GPU and CPU agree to within one level of rounding.
+    for y in (0..h).step_by(97) {
+        let row = y as usize * w as usize * 8;
+        for x in (0..w as usize * 8).step_by(2 * 131) {
+            let g = u16::from_le_bytes([gpu_out.data[row + x], gpu_out.data[row + x + 1]]) as i32;
+            let c = u16::from_le_bytes([cpu_out.data[row + x], cpu_out.data[row + x + 1]]) as i32;
+            assert!((g - c).abs() <= 257, "row {y}, byte {x}: gpu {g} cpu {c}");
+        }
+    }
+}

@@ -515,6 +515,14 @@ impl GpuWarper {
         map.check_input(src)?;
         dst.reshape(map.out_size.0, map.out_size.1, src.format);
         let tiles = plan_tiles(map, src.format, self.max_binding)?;
+        // Size the buffers for the largest band up front: they cannot grow with bands in flight.
+        let (mut need_src, mut need_dst) = (0, 0);
+        for t in &tiles {
+            let (a, b) = Self::tile_bytes(map, src.format, t);
+            need_src = need_src.max(a);
+            need_dst = need_dst.max(b);
+        }
+        self.ensure_buffers(need_src, need_dst)?;
         for (i, tile) in tiles.iter().enumerate() {
             let slot = i % SLOTS;
             // Finish the previous use of this slot before overwriting its buffers.
