@@ -103,6 +103,59 @@ fn source_of(x: f32, y: f32) -> vec3<f32> {
     return vec3<f32>(s, 1.0);
 }
 
+// Output pixel (x, y), its samples packed little-endian into a pair of words (bits c * BYTES * 8 on).
+fn shade(x: u32, y: u32) -> vec2<u32> {
+    var packed = vec2<u32>(0u, 0u);
+    let s = source_of(f32(x), f32(y));
+    if (s.z < 0.0) {
+        return packed;
+    }
+    let max_value = select(65535.0, 255.0, BYTES == 1u);
+    let x0 = u32(floor(s.x));
+    let y0 = u32(floor(s.y));
+    let x1 = min(x0 + 1u, p.src.x - 1u);
+    let y1 = min(y0 + 1u, p.src.y - 1u);
+    let fx = s.x - f32(x0);
+    let fy = s.y - f32(y0);
+    var t00: vec2<u32>;
+    var t01: vec2<u32>;
+    var t10: vec2<u32>;
+    var t11: vec2<u32>;
+    if (CHANNELS * BYTES <= 4u) {
+        let top = texel_pair(x0, y0, x1 == x0);
+        let bottom = texel_pair(x0, y1, x1 == x0);
+        t00 = top[0];
+        t01 = top[1];
+        t10 = bottom[0];
+        t11 = bottom[1];
+    } else {
+        t00 = texel(x0, y0);
+        t01 = texel(x1, y0);
+        t10 = texel(x0, y1);
+        t11 = texel(x1, y1);
+    }
+    for (var c = 0u; c < CHANNELS; c++) {
+        let top = mix(channel(t00, c), channel(t01, c), fx);
+        let bottom = mix(channel(t10, c), channel(t11, c), fx);
+        let v = u32(clamp(floor(mix(top, bottom, fy) + 0.5), 0.0, max_value));
+        let bit = c * BYTES * 8u;
+        if (bit < 32u) {
+            packed.x |= v << bit;
+        } else {
+            packed.y |= v << (bit - 32u);
+        }
+    }
+    return packed;
+}
+
+// The next output pixel position in row-major order.
+fn advance(q: vec2<u32>) -> vec2<u32> {
+    if (q.x + 1u == p.dst.x) {
+        return vec2<u32>(0u, q.y + 1u);
+    }
+    return vec2<u32>(q.x + 1u, q.y);
+}
+
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let invocation = gid.x + gid.y * groups.x * 64u;
@@ -110,58 +163,55 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if (first >= p.dst.w) {
         return;
     }
-    let max_value = select(65535.0, 255.0, BYTES == 1u);
-    // Constant trip counts (CHANNELS and BYTES are pipeline constants) let the compiler unroll these
-    // loops and keep `words` in registers.
-    var words: array<u32, 8>;
-    for (var k = 0u; k < 8u; k++) {
-        words[k] = 0u;
-    }
+    // Four consecutive pixels; those past the end of the dispatch are written as 0 into padding.
     let pixel0 = p.dst.z + first;
-    var x = pixel0 % p.dst.x;
-    var y = pixel0 / p.dst.x;
-    for (var i = 0u; i < GROUP_PIXELS; i++) {
-        let s = source_of(f32(x), f32(y));
-        if (first + i < p.dst.w && s.z >= 0.0) {
-            let x0 = u32(floor(s.x));
-            let y0 = u32(floor(s.y));
-            let x1 = min(x0 + 1u, p.src.x - 1u);
-            let y1 = min(y0 + 1u, p.src.y - 1u);
-            let fx = s.x - f32(x0);
-            let fy = s.y - f32(y0);
-            var t00: vec2<u32>;
-            var t01: vec2<u32>;
-            var t10: vec2<u32>;
-            var t11: vec2<u32>;
-            if (CHANNELS * BYTES <= 4u) {
-                let top = texel_pair(x0, y0, x1 == x0);
-                let bottom = texel_pair(x0, y1, x1 == x0);
-                t00 = top[0];
-                t01 = top[1];
-                t10 = bottom[0];
-                t11 = bottom[1];
-            } else {
-                t00 = texel(x0, y0);
-                t01 = texel(x1, y0);
-                t10 = texel(x0, y1);
-                t11 = texel(x1, y1);
-            }
-            for (var c = 0u; c < CHANNELS; c++) {
-                let top = mix(channel(t00, c), channel(t01, c), fx);
-                let bottom = mix(channel(t10, c), channel(t11, c), fx);
-                let v = u32(clamp(floor(mix(top, bottom, fy) + 0.5), 0.0, max_value));
-                let byte = (i * CHANNELS + c) * BYTES;
-                words[byte >> 2u] |= v << ((byte & 3u) * 8u);
-            }
-        }
-        x += 1u;
-        if (x == p.dst.x) {
-            x = 0u;
-            y += 1u;
-        }
-    }
+    let q0 = vec2<u32>(pixel0 % p.dst.x, pixel0 / p.dst.x);
+    let q1 = advance(q0);
+    let q2 = advance(q1);
+    let q3 = advance(q2);
+    let a = shade(q0.x, q0.y);
+    let b = select(vec2<u32>(0u), shade(q1.x, q1.y), first + 1u < p.dst.w);
+    let c = select(vec2<u32>(0u), shade(q2.x, q2.y), first + 2u < p.dst.w);
+    let d = select(vec2<u32>(0u), shade(q3.x, q3.y), first + 3u < p.dst.w);
+    // Concatenate the four pixels' bytes into CHANNELS * BYTES words (no private arrays: constant
+    // branches on the pixel size).
     let base = (first * CHANNELS * BYTES) >> 2u;
-    for (var k = 0u; k < CHANNELS * BYTES; k++) {
-        dst[base + k] = words[k];
+    switch (CHANNELS * BYTES) {
+        case 1u: {
+            dst[base] = a.x | (b.x << 8u) | (c.x << 16u) | (d.x << 24u);
+        }
+        case 2u: {
+            dst[base] = a.x | (b.x << 16u);
+            dst[base + 1u] = c.x | (d.x << 16u);
+        }
+        case 3u: {
+            dst[base] = a.x | (b.x << 24u);
+            dst[base + 1u] = (b.x >> 8u) | (c.x << 16u);
+            dst[base + 2u] = (c.x >> 16u) | (d.x << 8u);
+        }
+        case 4u: {
+            dst[base] = a.x;
+            dst[base + 1u] = b.x;
+            dst[base + 2u] = c.x;
+            dst[base + 3u] = d.x;
+        }
+        case 6u: {
+            dst[base] = a.x;
+            dst[base + 1u] = a.y | (b.x << 16u);
+            dst[base + 2u] = (b.x >> 16u) | (b.y << 16u);
+            dst[base + 3u] = c.x;
+            dst[base + 4u] = c.y | (d.x << 16u);
+            dst[base + 5u] = (d.x >> 16u) | (d.y << 16u);
+        }
+        default: {
+            dst[base] = a.x;
+            dst[base + 1u] = a.y;
+            dst[base + 2u] = b.x;
+            dst[base + 3u] = b.y;
+            dst[base + 4u] = c.x;
+            dst[base + 5u] = c.y;
+            dst[base + 6u] = d.x;
+            dst[base + 7u] = d.y;
+        }
     }
 }
