@@ -24,7 +24,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let mut dst = Image::new(0, 0, fmt);
     let mut cpu_best = f64::MAX;
-    for _ in 0..4 {
+    let cpu_runs = if std::env::args().any(|a| a == "--gpu-only") {
+        0
+    } else {
+        4
+    };
+    for _ in 0..cpu_runs {
         let t = Instant::now();
         warp_cpu_into(&map, &src, &mut dst)?;
         cpu_best = cpu_best.min(t.elapsed().as_secs_f64() * 1e3);
@@ -37,7 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut g = GpuWarper::new(&ctx.device, &ctx.queue)?;
     let tiles = plumbline::warp::gpu::plan_tiles(&map, src.format, g.max_binding())?;
     let mut best = f64::MAX;
-    for _ in 0..10 {
+    for _ in 0..20 {
         let t = Instant::now();
         g.upload(0, &map, &src, &tiles[0])?;
         let t1 = t.elapsed();

@@ -252,6 +252,9 @@ pub struct GpuWarper {
     src_capacity: u64,
     dst_capacity: u64,
     tail: [u8; 4],
+    /// Storage buffers are mapped directly (device created with `MAPPABLE_PRIMARY_BUFFERS`): no
+    /// staging copies.
+    unified: bool,
 }
 
 /// Buffers in flight for overlapping upload and compute.
@@ -274,6 +277,9 @@ impl GpuWarper {
             src_capacity: 0,
             dst_capacity: 0,
             tail: [0; 4],
+            unified: device
+                .features()
+                .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS),
         })
     }
 
@@ -313,6 +319,18 @@ impl GpuWarper {
         let dst_cap = dst_bytes.max(self.dst_capacity).next_multiple_of(256);
         let device = self.device.clone();
         let layout = &self.kernel.layout;
+        let unified = self.unified;
+        let (src_usage, dst_usage) = if unified {
+            (
+                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::MAP_WRITE,
+                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::MAP_READ,
+            )
+        } else {
+            (
+                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            )
+        };
         let slots = checked(&device, "allocating warp buffers", || {
             (0..SLOTS)
                 .map(|i| {
@@ -324,21 +342,17 @@ impl GpuWarper {
                             mapped_at_creation: false,
                         })
                     };
-                    let src = buf(
-                        "warp src",
-                        src_cap,
-                        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-                    );
-                    let dst = buf(
-                        "warp dst",
-                        dst_cap,
-                        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-                    );
-                    let readback = buf(
-                        "warp readback",
-                        dst_cap,
-                        wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                    );
+                    let src = buf("warp src", src_cap, src_usage);
+                    let dst = buf("warp dst", dst_cap, dst_usage);
+                    let readback = if unified {
+                        dst.clone()
+                    } else {
+                        buf(
+                            "warp readback",
+                            dst_cap,
+                            wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                        )
+                    };
                     let params = buf(
                         "warp params",
                         std::mem::size_of::<Params>() as u64,
@@ -420,14 +434,43 @@ impl GpuWarper {
         self.ensure_buffers(src_bytes, dst_bytes)?;
         let s = &self.slots[slot % SLOTS];
         let data = &src.data[start..start + len];
-        let aligned = len & !3;
-        if aligned > 0 {
-            self.queue.write_buffer(&s.src, 0, &data[..aligned]);
-        }
-        if aligned < len {
-            self.tail = [0; 4];
-            self.tail[..len - aligned].copy_from_slice(&data[aligned..]);
-            self.queue.write_buffer(&s.src, aligned as u64, &self.tail);
+        if self.unified {
+            // Map the storage buffer itself (idle: its last frame was read back) and copy in.
+            let padded = (len as u64).next_multiple_of(4).max(4);
+            let slice = s.src.slice(0..padded);
+            let (tx, rx) = mpsc::channel();
+            slice.map_async(wgpu::MapMode::Write, move |r| {
+                let _ = tx.send(r);
+            });
+            let result = loop {
+                self.device.poll(wgpu::PollType::Poll)?;
+                match rx.try_recv() {
+                    Ok(r) => break r,
+                    Err(mpsc::TryRecvError::Empty) => std::thread::yield_now(),
+                    Err(mpsc::TryRecvError::Disconnected) => {
+                        return Err(Error::Gpu("upload mapping was abandoned".into()))
+                    }
+                }
+            };
+            result?;
+            {
+                let mut view = slice
+                    .get_mapped_range_mut()
+                    .map_err(|e| Error::Gpu(format!("mapping the upload buffer: {e}")))?;
+                view.slice(..len).copy_from_slice(data);
+                view.slice(len..).fill(0);
+            }
+            s.src.unmap();
+        } else {
+            let aligned = len & !3;
+            if aligned > 0 {
+                self.queue.write_buffer(&s.src, 0, &data[..aligned]);
+            }
+            if aligned < len {
+                self.tail = [0; 4];
+                self.tail[..len - aligned].copy_from_slice(&data[aligned..]);
+                self.queue.write_buffer(&s.src, aligned as u64, &self.tail);
+            }
         }
         let params = Self::params(map, tile, pixels);
         self.queue
@@ -453,6 +496,7 @@ impl GpuWarper {
         let gx = groups.min(self.max_groups as u64).max(1) as u32;
         let gy = groups.div_ceil(gx as u64) as u32;
         let device = self.device.clone();
+        let unified = self.unified;
         let s = &mut self.slots[slot % SLOTS];
         let index = checked(&device, "running the warp kernel", || {
             let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -467,7 +511,9 @@ impl GpuWarper {
                 pass.set_bind_group(0, &s.bind, &[]);
                 pass.dispatch_workgroups(gx, gy, 1);
             }
-            enc.copy_buffer_to_buffer(&s.dst, 0, &s.readback, 0, bytes);
+            if !unified {
+                enc.copy_buffer_to_buffer(&s.dst, 0, &s.readback, 0, bytes);
+            }
             self.queue.submit([enc.finish()])
         })?;
         s.pending = Some(Pending {
