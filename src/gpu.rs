@@ -68,6 +68,12 @@ pub fn list_adapters() -> Vec<(wgpu::AdapterInfo, wgpu::Limits)> {
 impl GpuContext {
     /// Opens a headless device on the preferred adapter.
     pub fn new_headless() -> Result<Self> {
+        Self::open(true)
+    }
+
+    /// Opens a headless device; `direct_mapping` lets shared-memory adapters map storage buffers
+    /// (saving the staging copies); `false` forces the staged path discrete GPUs use.
+    pub fn open(direct_mapping: bool) -> Result<Self> {
         let inst = instance();
         let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
             Ok(want) => {

@@ -282,6 +282,23 @@ fn gpu_warp_matches_the_f64_reference_on_every_pixel_type() {
 }
 
 #[test]
+fn the_staged_upload_path_of_discrete_gpus_matches_too() {
+    if gpu().is_none() {
+        return;
+    }
+    let ctx = GpuContext::open(false).expect("device without direct mapping");
+    assert!(!ctx.device.features().contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS));
+    let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+    let (w, h) = (317, 241);
+    let map = correction_map(w, h);
+    for (i, format) in [PixelFormat::Rgb8, PixelFormat::Gray16].iter().enumerate() {
+        let src = test_image(w, h, *format, 70 + i as u64);
+        let out = warper.warp(&map, &src).expect("gpu warp");
+        assert_close(&format!("gpu staged {}", format.name()), &compare(&map, &src, &out));
+    }
+}
+
+#[test]
 fn plain_homography_warp_matches_on_both_backends() {
     let (w, h) = (200, 150);
     let hm = Matrix3::new(0.9, 0.12, 15.0, -0.1, 1.05, 8.0, 1e-4, -2e-4, 1.0);
