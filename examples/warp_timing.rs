@@ -38,7 +38,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if std::env::args().any(|a| a == "--cpu-only") {
         return Ok(());
     }
-    let ctx = GpuContext::new_headless()?;
+    let ctx = GpuContext::open(!std::env::args().any(|a| a == "--staged"))?;
     let mut g = GpuWarper::new(&ctx.device, &ctx.queue)?;
     let tiles = plumbline::warp::gpu::plan_tiles(&map, src.format, g.max_binding())?;
     let mut best = f64::MAX;

@@ -101,10 +101,21 @@ impl GpuContext {
         let info = adapter.get_info();
         // Ask for everything the adapter offers: large frames want the largest storage bindings.
         let limits = adapter.limits();
+        // On adapters that share host memory (lavapipe, integrated GPUs) storage buffers may be mapped
+        // directly, which saves a staging copy each way; on discrete GPUs they must stay in VRAM.
+        let shared_memory = matches!(
+            info.device_type,
+            wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu
+        );
+        let features = if shared_memory && direct_mapping {
+            adapter.features() & wgpu::Features::MAPPABLE_PRIMARY_BUFFERS
+        } else {
+            wgpu::Features::empty()
+        };
         let (device, queue) =
             pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
                 label: Some("plumbline"),
-                required_features: wgpu::Features::empty(),
+                required_features: features,
                 required_limits: limits.clone(),
                 experimental_features: wgpu::ExperimentalFeatures::disabled(),
                 memory_hints: wgpu::MemoryHints::Performance,

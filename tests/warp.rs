@@ -269,6 +269,12 @@ fn cpu_warp_matches_the_f64_reference_on_every_pixel_type() {
 fn gpu_warp_matches_the_f64_reference_on_every_pixel_type() {
     let Some(ctx) = gpu() else { return };
     let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+    if ctx.info.device_type == wgpu::DeviceType::Cpu {
+        assert!(
+            warper.maps_directly(),
+            "lavapipe should map storage buffers directly"
+        );
+    }
     let (w, h) = (317, 241);
     let map = correction_map(w, h);
     for (i, format) in ALL_FORMATS.iter().enumerate() {
@@ -287,14 +293,20 @@ fn the_staged_upload_path_of_discrete_gpus_matches_too() {
         return;
     }
     let ctx = GpuContext::open(false).expect("device without direct mapping");
-    assert!(!ctx.device.features().contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS));
+    assert!(!ctx
+        .device
+        .features()
+        .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS));
     let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
     let (w, h) = (317, 241);
     let map = correction_map(w, h);
     for (i, format) in [PixelFormat::Rgb8, PixelFormat::Gray16].iter().enumerate() {
         let src = test_image(w, h, *format, 70 + i as u64);
         let out = warper.warp(&map, &src).expect("gpu warp");
-        assert_close(&format!("gpu staged {}", format.name()), &compare(&map, &src, &out));
+        assert_close(
+            &format!("gpu staged {}", format.name()),
+            &compare(&map, &src, &out),
+        );
     }
 }
 

@@ -288,6 +288,11 @@ impl GpuWarper {
         self.max_binding = self.max_binding.min(bytes.max(256));
     }
 
+    /// Whether storage buffers are mapped directly (shared-memory adapters) instead of staged.
+    pub fn maps_directly(&self) -> bool {
+        self.unified
+    }
+
     /// The largest storage binding the warper will use, bytes.
     pub fn max_binding(&self) -> u64 {
         self.max_binding

@@ -206,6 +206,62 @@ fn write_int<const B: usize>(data: &mut [u8], off: usize, v: u64) {
     }
 }
 
+/// Bilinear sampling of 8-bit pixels with SSE2 (part of every x86_64 CPU, so no detection is needed).
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    use std::arch::x86_64::*;
+
+    use super::{WEIGHT_BITS, WEIGHT_ONE};
+
+    /// The 2x2 neighbourhood at byte offset `o` (right neighbour present when `right`, lower row `dy`
+    /// bytes on), blended with 11-bit weights; returns the pixel's samples packed little-endian.
+    /// The caller guarantees `o + dy + 8 <= data.len()`.
+    #[inline(always)]
+    pub fn bilinear_u8<const C: usize>(
+        data: &[u8],
+        o: usize,
+        right: bool,
+        dy: usize,
+        wx: i32,
+        wy: i32,
+    ) -> u32 {
+        assert!(o + dy + 8 <= data.len());
+        let one = WEIGHT_ONE as i32;
+        // SAFETY: the assert above keeps both 8-byte loads inside `data`; SSE2 is baseline on x86_64.
+        unsafe {
+            let zero = _mm_setzero_si128();
+            let wxv = _mm_set1_epi32((wx << 16) | (one - wx));
+            let row = |off: usize| -> __m128i {
+                let v = _mm_unpacklo_epi8(
+                    _mm_loadl_epi64(data.as_ptr().add(off) as *const __m128i),
+                    zero,
+                );
+                let next = if !right {
+                    v
+                } else {
+                    match C {
+                        1 => _mm_srli_si128::<2>(v),
+                        2 => _mm_srli_si128::<4>(v),
+                        3 => _mm_srli_si128::<6>(v),
+                        _ => _mm_srli_si128::<8>(v),
+                    }
+                };
+                // (sample of this pixel, sample of its right neighbour) pairs -> horizontal blend.
+                _mm_srai_epi32::<4>(_mm_madd_epi16(_mm_unpacklo_epi16(v, next), wxv))
+            };
+            let top = row(o);
+            let bottom = row(o + dy);
+            let wyv = _mm_set1_epi32((wy << 16) | (one - wy));
+            let tb = _mm_unpacklo_epi16(_mm_packs_epi32(top, zero), _mm_packs_epi32(bottom, zero));
+            let shift = 2 * WEIGHT_BITS as i32 - 4;
+            let v = _mm_add_epi32(_mm_madd_epi16(tb, wyv), _mm_set1_epi32(1 << (shift - 1)));
+            let v = _mm_srli_epi32::<{ 2 * WEIGHT_BITS as i32 - 4 }>(v);
+            let packed = _mm_packus_epi16(_mm_packs_epi32(v, zero), zero);
+            _mm_cvtsi128_si32(packed) as u32
+        }
+    }
+}
+
 /// Bytes 0 and 2 / 1 and 3 of a little-endian word, each in a 32-bit lane of a u64.
 #[inline(always)]
 fn spread(data: &[u8], off: usize) -> (u64, u64) {
@@ -336,6 +392,13 @@ fn run<const C: usize, const B: usize>(map: &WarpMap, src: &Image, dst: &mut Ima
                         let dx = if x0 + 1 < sw { C * B } else { 0 };
                         let dy = if y0 + 1 < sh { src_row } else { 0 };
                         let o = y0 * src_row + x0 * C * B;
+                        #[cfg(target_arch = "x86_64")]
+                        if B == 1 && o + dy + 8 <= data.len() {
+                            let v =
+                                sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
+                            px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
+                            continue;
+                        }
                         if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
                             swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
                             continue;
