@@ -111,8 +111,9 @@ fn shade(x: u32, y: u32) -> vec2<u32> {
         return packed;
     }
     let max_value = select(65535.0, 255.0, BYTES == 1u);
-    let x0 = u32(floor(s.x));
-    let y0 = u32(floor(s.y));
+    // s >= 0 here, so truncation is the floor.
+    let x0 = u32(s.x);
+    let y0 = u32(s.y);
     let x1 = min(x0 + 1u, p.src.x - 1u);
     let y1 = min(y0 + 1u, p.src.y - 1u);
     let fx = s.x - f32(x0);
