@@ -4,7 +4,8 @@
 //! of frame n+1 overlaps the work on frame n.
 
 use std::collections::HashMap;
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 use glam::Vec4;
@@ -191,13 +192,27 @@ fn source_rows(map: &WarpMap, r0: u32, r1: u32) -> (u32, u32) {
 
 /// Splits a frame into bands whose input and output each fit in `max_binding` bytes.
 pub fn plan_tiles(map: &WarpMap, format: PixelFormat, max_binding: u64) -> Result<Vec<Tile>> {
+    let mut tiles = Vec::new();
+    plan_tiles_into(map, format, max_binding, &mut tiles, &mut Vec::new())?;
+    Ok(tiles)
+}
+
+/// [`plan_tiles`] into caller-owned vectors (no allocation once they have grown).
+fn plan_tiles_into(
+    map: &WarpMap,
+    format: PixelFormat,
+    max_binding: u64,
+    tiles: &mut Vec<Tile>,
+    stack: &mut Vec<(u32, u32)>,
+) -> Result<()> {
+    tiles.clear();
+    stack.clear();
     let bpp = format.bytes_per_pixel() as u64;
     let (w, h) = map.out_size;
     let src_row_bytes = map.src_size.0 as u64 * bpp;
     let out_bytes =
         |rows: u32| (rows as u64 * w as u64).div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp;
-    let mut tiles = Vec::new();
-    let mut stack = vec![(0u32, h)];
+    stack.push((0u32, h));
     while let Some((r0, r1)) = stack.pop() {
         let rows = r1 - r0;
         let (s0, sn) = source_rows(map, r0, r1);
@@ -219,8 +234,8 @@ pub fn plan_tiles(map: &WarpMap, format: PixelFormat, max_binding: u64) -> Resul
             )));
         }
     }
-    tiles.sort_by_key(|t| t.out_row0);
-    Ok(tiles)
+    tiles.sort_unstable_by_key(|t| t.out_row0);
+    Ok(())
 }
 
 /// Buffers for one frame in flight.
@@ -252,6 +267,11 @@ pub struct GpuWarper {
     src_capacity: u64,
     dst_capacity: u64,
     tail: [u8; 4],
+    /// Reused tile plan and its work stack.
+    tiles: Vec<Tile>,
+    tile_stack: Vec<(u32, u32)>,
+    /// Mapping state shared with wgpu's map callbacks: 0 waiting, 1 mapped, 2 failed.
+    map_state: Arc<AtomicU8>,
     /// Storage buffers are mapped directly (device created with `MAPPABLE_PRIMARY_BUFFERS`): no
     /// staging copies.
     unified: bool,
@@ -277,6 +297,9 @@ impl GpuWarper {
             src_capacity: 0,
             dst_capacity: 0,
             tail: [0; 4],
+            tiles: Vec::new(),
+            tile_stack: Vec::new(),
+            map_state: Arc::new(AtomicU8::new(0)),
             unified: device
                 .features()
                 .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS),
@@ -443,21 +466,13 @@ impl GpuWarper {
             // Map the storage buffer itself (idle: its last frame was read back) and copy in.
             let padded = (len as u64).next_multiple_of(4).max(4);
             let slice = s.src.slice(0..padded);
-            let (tx, rx) = mpsc::channel();
-            slice.map_async(wgpu::MapMode::Write, move |r| {
-                let _ = tx.send(r);
-            });
-            let result = loop {
-                self.device.poll(wgpu::PollType::Poll)?;
-                match rx.try_recv() {
-                    Ok(r) => break r,
-                    Err(mpsc::TryRecvError::Empty) => std::thread::yield_now(),
-                    Err(mpsc::TryRecvError::Disconnected) => {
-                        return Err(Error::Gpu("upload mapping was abandoned".into()))
-                    }
-                }
-            };
-            result?;
+            map_and_wait(
+                &self.device,
+                &self.map_state,
+                &slice,
+                wgpu::MapMode::Write,
+                None,
+            )?;
             {
                 let mut view = slice
                     .get_mapped_range_mut()
@@ -539,16 +554,13 @@ impl GpuWarper {
         };
         let submission = p.submission;
         let slice = s.readback.slice(0..p.bytes);
-        let (tx, rx) = mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.device.poll(wgpu::PollType::Wait {
-            submission_index: Some(submission),
-            timeout: None,
-        })?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("readback was abandoned".into()))??;
+        map_and_wait(
+            &self.device,
+            &self.map_state,
+            &slice,
+            wgpu::MapMode::Read,
+            Some(submission),
+        )?;
         {
             let view = slice
                 .get_mapped_range()
@@ -565,10 +577,29 @@ impl GpuWarper {
     pub fn warp_into(&mut self, map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
         map.check_input(src)?;
         dst.reshape(map.out_size.0, map.out_size.1, src.format);
-        let tiles = plan_tiles(map, src.format, self.max_binding)?;
+        let mut tiles = std::mem::take(&mut self.tiles);
+        let planned = plan_tiles_into(
+            map,
+            src.format,
+            self.max_binding,
+            &mut tiles,
+            &mut self.tile_stack,
+        );
+        let result = planned.and_then(|()| self.warp_tiles(map, src, dst, &tiles));
+        self.tiles = tiles;
+        result
+    }
+
+    fn warp_tiles(
+        &mut self,
+        map: &WarpMap,
+        src: &Image,
+        dst: &mut Image,
+        tiles: &[Tile],
+    ) -> Result<()> {
         // Size the buffers for the largest band up front: they cannot grow with bands in flight.
         let (mut need_src, mut need_dst) = (0, 0);
-        for t in &tiles {
+        for t in tiles {
             let (a, b) = Self::tile_bytes(map, src.format, t);
             need_src = need_src.max(a);
             need_dst = need_dst.max(b);
@@ -608,9 +639,16 @@ impl GpuWarper {
         let mut in_flight: Option<usize> = None;
         for (n, (map, src)) in frames.into_iter().enumerate() {
             map.check_input(src)?;
-            let tiles = plan_tiles(&map, src.format, self.max_binding)?;
+            plan_tiles_into(
+                &map,
+                src.format,
+                self.max_binding,
+                &mut self.tiles,
+                &mut self.tile_stack,
+            )?;
+            let single = (self.tiles.len() == 1).then(|| self.tiles[0]);
             let slot = n % SLOTS;
-            if tiles.len() == 1 && !self.fits(Self::tile_bytes(&map, src.format, &tiles[0])) {
+            if single.is_some_and(|t| !self.fits(Self::tile_bytes(&map, src.format, &t))) {
                 // The buffers must grow: finish the frame in flight first.
                 if let Some(prev) = in_flight.take() {
                     let ps = prev % SLOTS;
@@ -618,10 +656,10 @@ impl GpuWarper {
                     sink(prev, &outputs[ps])?;
                 }
             }
-            if tiles.len() == 1 {
+            if let Some(tile) = single {
                 outputs[slot].reshape(map.out_size.0, map.out_size.1, src.format);
-                self.upload(slot, &map, src, &tiles[0])?;
-                self.dispatch(slot, src.format, &map, &tiles[0])?;
+                self.upload(slot, &map, src, &tile)?;
+                self.dispatch(slot, src.format, &map, &tile)?;
                 if let Some(prev) = in_flight.replace(n) {
                     let ps = prev % SLOTS;
                     self.readback(ps, &mut outputs[ps])?;
@@ -645,5 +683,37 @@ impl GpuWarper {
             sink(prev, &outputs[ps])?;
         }
         Ok(())
+    }
+}
+
+/// Maps `slice` and waits: for `submission` when given (a readback), else by polling until the idle
+/// buffer is mapped (an upload, which must not wait for the frame in flight).
+fn map_and_wait(
+    device: &wgpu::Device,
+    state: &Arc<AtomicU8>,
+    slice: &wgpu::BufferSlice<'_>,
+    mode: wgpu::MapMode,
+    submission: Option<wgpu::SubmissionIndex>,
+) -> Result<()> {
+    state.store(0, Ordering::SeqCst);
+    let flag = state.clone();
+    slice.map_async(mode, move |r| {
+        flag.store(if r.is_ok() { 1 } else { 2 }, Ordering::SeqCst)
+    });
+    if let Some(index) = submission {
+        device.poll(wgpu::PollType::Wait {
+            submission_index: Some(index),
+            timeout: None,
+        })?;
+    }
+    loop {
+        match state.load(Ordering::SeqCst) {
+            1 => return Ok(()),
+            2 => return Err(Error::Gpu("a buffer could not be mapped".into())),
+            _ => {
+                device.poll(wgpu::PollType::Poll)?;
+                std::thread::yield_now();
+            }
+        }
     }
 }
