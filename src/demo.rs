@@ -3,15 +3,20 @@
 //! Builds the paper's System 1 (camera of eq. 22 with mild division distortion, the twelve readings of
 //! Table 3a, `R_ic` of eq. 26), renders 10 plumb-line endpoints per view with 1 px noise plus a few lines
 //! that are not plumb, writes the contract's files into the output folder, calibrates from them
-//! exactly as `plumbline calibrate` would, and reports the true and recovered rotation.
+//! exactly as `plumbline calibrate` would, reports the true and recovered rotation, then renders a
+//! tilted, distorted frame of the third view and levels it with the recovered calibration (GPU when
+//! available), reporting how plumb its verticals come out.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use crate::correct::{Corrector, CorrectorOptions};
 use crate::error::{Error, Result};
 use crate::geometry::level;
 use crate::geometry::rotation::{format_matrix, rotation_angle_between};
+use crate::image::{write_image, PixelFormat};
 use crate::io;
+use crate::render::StripeWall;
 use crate::solve::{calibrate, Calibration, SolverOptions};
 use crate::synth::{self, SceneOptions};
 
@@ -118,6 +123,61 @@ pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
         "  levelling homography H12 of view 3 (cf. eq. 28), undistorted input -> output pixel:\n{}",
         format_matrix(&(h / h[(2, 2)]), "    ").trim_end()
     );
+    // Level a rendered frame of the third view with the recovered calibration.
+    let wall = StripeWall {
+        supersample: 2,
+        noise: 1.0,
+        ..StripeWall::default()
+    };
+    let reading = views_in[2].reading;
+    let frame = wall.render(&camera_in, &truth, &reading, PixelFormat::Rgb8, DEMO_SEED)?;
+    let frame_path = out_dir.join("view03_tilted.png");
+    let levelled_path = out_dir.join("view03_levelled.png");
+    write_image(&frame, &frame_path)?;
+    let mut corrector = Corrector::new(camera_in, cal.r_ic, CorrectorOptions::default())?;
+    let start = std::time::Instant::now();
+    let (levelled, h_used) = corrector.correct(&frame, &reading)?;
+    let correct_ms = start.elapsed().as_secs_f64() * 1e3;
+    write_image(&levelled, &levelled_path)?;
+    // The true plumb lines (stripe edges) through the homography that was used.
+    let (mut worst, mut edges): (f64, usize) = (0.0, 0);
+    for x_g in wall.edge_positions(40) {
+        let ends: Vec<_> = [-0.8, 0.8]
+            .iter()
+            .filter_map(|z| {
+                wall.project(&camera_in, &truth, &reading, x_g, *z)
+                    .ok()
+                    .flatten()
+            })
+            .filter(|p| camera_in.contains(p, 0.0))
+            .map(|p| {
+                let u = camera_in.undistort_pixel(&p);
+                let q = h_used * nalgebra::Vector3::new(u.x, u.y, 1.0);
+                (q.x / q.z, q.y / q.z)
+            })
+            .collect();
+        if let [a, b] = ends[..] {
+            let len = (a.0 - b.0).hypot(a.1 - b.1);
+            if len > 100.0 {
+                worst = worst.max((a.0 - b.0).abs() / len);
+                edges += 1;
+            }
+        }
+    }
+    let _ = writeln!(
+        t,
+        "  levelled a rendered {}x{} frame of view 3 in {:.0} ms ({}); its {} plumb lines lean at most \
+         {:.1e} of their length afterwards",
+        frame.width,
+        frame.height,
+        correct_ms,
+        corrector.engine_name(),
+        edges,
+        worst
+    );
+    if let Some(reason) = corrector.fallback_reason() {
+        let _ = writeln!(t, "  (no GPU adapter: {reason}; used the CPU backend)");
+    }
     let _ = writeln!(
         t,
         "  ERROR: {:.4}° between true and recovered R_ic",
@@ -128,6 +188,6 @@ pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
         text: t,
         error_deg,
         calibration: cal,
-        files: vec![cam_path, obs_path, cal_path],
+        files: vec![cam_path, obs_path, cal_path, frame_path, levelled_path],
     })
 }

@@ -6,6 +6,7 @@
 //! pattern depends on `X_g` only, so every stripe edge is a plumb line.
 
 use nalgebra::{Matrix3, Vector2, Vector3};
+use rayon::prelude::*;
 
 use crate::error::Result;
 use crate::geometry::{Camera, Reading};
@@ -71,48 +72,54 @@ impl StripeWall {
     ) -> Result<Image> {
         let r_gc = reading.rotation()? * r_ic;
         let mut img = Image::new(camera.width, camera.height, format);
-        let mut rng = Rng::new(seed);
         let n = self.supersample.max(1);
         let max = format.max_value() as f64;
         let (c, b) = (
             format.channels() as usize,
             format.bytes_per_channel() as usize,
         );
-        for y in 0..camera.height {
-            for x in 0..camera.width {
-                let mut acc = 0.0;
-                for sy in 0..n {
-                    for sx in 0..n {
-                        let p = Vector2::new(
-                            x as f64 - 0.5 + (sx as f64 + 0.5) / n as f64,
-                            y as f64 - 0.5 + (sy as f64 + 0.5) / n as f64,
-                        );
-                        let d = r_gc * camera.ray(&p);
-                        acc += if d.y > 0.0 {
-                            let xg = d.x * self.distance / d.y;
-                            let phase = (xg / self.period).rem_euclid(1.0);
-                            if phase < 0.5 {
-                                self.levels.1
+        let row_bytes = img.row_bytes();
+        img.data
+            .par_chunks_mut(row_bytes)
+            .enumerate()
+            .for_each(|(y, row)| {
+                // One generator per row, seeded from the frame seed: the same image on any thread count.
+                let mut rng = Rng::new(seed ^ (y as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                let y = y as u32;
+                for x in 0..camera.width {
+                    let mut acc = 0.0;
+                    for sy in 0..n {
+                        for sx in 0..n {
+                            let p = Vector2::new(
+                                x as f64 - 0.5 + (sx as f64 + 0.5) / n as f64,
+                                y as f64 - 0.5 + (sy as f64 + 0.5) / n as f64,
+                            );
+                            let d = r_gc * camera.ray(&p);
+                            acc += if d.y > 0.0 {
+                                let xg = d.x * self.distance / d.y;
+                                let phase = (xg / self.period).rem_euclid(1.0);
+                                if phase < 0.5 {
+                                    self.levels.1
+                                } else {
+                                    self.levels.0
+                                }
                             } else {
-                                self.levels.0
-                            }
+                                0.0
+                            };
+                        }
+                    }
+                    let v = acc / (n * n) as f64 * max + self.noise * rng.normal();
+                    let v = v.round().clamp(0.0, max);
+                    for ch in 0..c {
+                        let off = (x as usize * c + ch) * b;
+                        if b == 1 {
+                            row[off] = v as u8;
                         } else {
-                            0.0
-                        };
+                            row[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
+                        }
                     }
                 }
-                let v = acc / (n * n) as f64 * max + self.noise * rng.normal();
-                let v = v.round().clamp(0.0, max);
-                for ch in 0..c {
-                    let off = ((y as usize * camera.width as usize + x as usize) * c + ch) * b;
-                    if b == 1 {
-                        img.data[off] = v as u8;
-                    } else {
-                        img.data[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
-                    }
-                }
-            }
-        }
+            });
         Ok(img)
     }
 }
