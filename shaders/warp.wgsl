@@ -35,20 +35,15 @@ fn texel(x: u32, y: u32) -> vec2<u32> {
     let off = ((y - p.src.z) * p.src.x + x) * (CHANNELS * BYTES);
     let i = off >> 2u;
     let sh = (off & 3u) * 8u;
-    let lo = src[i];
-    let hi = src[i + 1u];
-    if (sh == 0u) {
-        return vec2<u32>(lo, hi);
-    }
-    return vec2<u32>((lo >> sh) | (hi << (32u - sh)), hi >> sh);
+    return window(src[i], src[i + 1u], 0u, sh);
 }
 
 // Bits `sh..sh+64` of the word sequence (a, b, c), as a pair; sh in 0..32.
 fn window(a: u32, b: u32, c: u32, sh: u32) -> vec2<u32> {
-    if (sh == 0u) {
-        return vec2<u32>(a, b);
-    }
-    return vec2<u32>((a >> sh) | (b << (32u - sh)), (b >> sh) | (c << (32u - sh)));
+    // WGSL takes shift counts modulo 32, so the carried-in bits are masked off when sh == 0.
+    let carry_b = select(b << (32u - sh), 0u, sh == 0u);
+    let carry_c = select(c << (32u - sh), 0u, sh == 0u);
+    return vec2<u32>((a >> sh) | carry_b, (b >> sh) | carry_c);
 }
 
 // Pixels (x, y) and (x + 1, y) from three word loads (pixels of at most 4 bytes only); `same`
@@ -78,38 +73,29 @@ fn channel(t: vec2<u32>, c: u32) -> f32 {
     return f32((word >> (bit & 31u)) & 0xffffu);
 }
 
-// Raw input pixel for output pixel (x, y); w < 0 flags "outside".
+// Raw input pixel for output pixel (x, y); z < 0 flags "outside". Branch-free: every lane of a SIMD
+// implementation (lavapipe) runs the same instructions. Without distortion lambda = 0 and the
+// camera terms are (1, 1, 0, 0), so the radial step is exactly the identity.
 fn source_of(x: f32, y: f32) -> vec3<f32> {
     let q = vec3<f32>(x, y, 1.0);
     let hw = dot(p.h2.xyz, q);
-    if (hw <= 0.0) {
-        return vec3<f32>(0.0, 0.0, -1.0);
-    }
-    var s = vec2<f32>(dot(p.h0.xyz, q), dot(p.h1.xyz, q)) / hw;
-    if (p.dist.w > 0.0) {
-        // Inverse division model, r_d = 2 r_u / (1 + sqrt(1 - 4 lambda r_u^2)).
-        let n = (s - p.cam.zw) * p.dist.xy;
-        let disc = 1.0 - 4.0 * p.dist.z * dot(n, n);
-        if (disc < 0.0) {
-            return vec3<f32>(0.0, 0.0, -1.0);
-        }
-        s = n * (2.0 / (1.0 + sqrt(disc))) * p.cam.xy + p.cam.zw;
-    }
+    let u = vec2<f32>(dot(p.h0.xyz, q), dot(p.h1.xyz, q)) * (1.0 / hw);
+    // Inverse division model, r_d = 2 r_u / (1 + sqrt(1 - 4 lambda r_u^2)).
+    let n = (u - p.cam.zw) * p.dist.xy;
+    let disc = 1.0 - 4.0 * p.dist.z * dot(n, n);
+    let s = n * (2.0 / (1.0 + sqrt(max(disc, 0.0)))) * p.cam.xy + p.cam.zw;
     let w = f32(p.src.x - 1u);
     let h = f32(p.src.y - 1u);
-    if (!(s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= h)) {
-        return vec3<f32>(0.0, 0.0, -1.0);
-    }
-    return vec3<f32>(s, 1.0);
+    let valid = hw > 0.0 && disc >= 0.0 && s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= h;
+    return vec3<f32>(s, select(-1.0, 1.0, valid));
 }
 
 // Output pixel (x, y), its samples packed little-endian into a pair of words (bits c * BYTES * 8 on).
 fn shade(x: u32, y: u32) -> vec2<u32> {
     var packed = vec2<u32>(0u, 0u);
-    let s = source_of(f32(x), f32(y));
-    if (s.z < 0.0) {
-        return packed;
-    }
+    let mapped = source_of(f32(x), f32(y));
+    // Branch-free: outside sources are clamped for addressing and their result discarded.
+    let s = clamp(mapped.xy, vec2<f32>(0.0), vec2<f32>(f32(p.src.x - 1u), f32(p.src.y - 1u)));
     let max_value = select(65535.0, 255.0, BYTES == 1u);
     // s >= 0 here, so truncation is the floor.
     let x0 = u32(s.x);
@@ -146,7 +132,7 @@ fn shade(x: u32, y: u32) -> vec2<u32> {
             packed.y |= v << (bit - 32u);
         }
     }
-    return packed;
+    return select(vec2<u32>(0u), packed, vec2<bool>(mapped.z > 0.0));
 }
 
 // The next output pixel position in row-major order.

@@ -434,6 +434,7 @@ impl GpuWarper {
                     1.0,
                 ],
             ),
+            // lambda = 0 with unit focal lengths: the kernel's radial step is exactly the identity.
             None => ([1.0, 1.0, 0.0, 0.0], [1.0, 1.0, 0.0, 0.0]),
         };
         Params {
