@@ -137,10 +137,8 @@ fn shade(x: u32, y: u32) -> vec2<u32> {
 
 // The next output pixel position in row-major order.
 fn advance(q: vec2<u32>) -> vec2<u32> {
-    if (q.x + 1u == p.dst.x) {
-        return vec2<u32>(0u, q.y + 1u);
-    }
-    return vec2<u32>(q.x + 1u, q.y);
+    let wrap = q.x + 1u == p.dst.x;
+    return vec2<u32>(select(q.x + 1u, 0u, wrap), q.y + select(0u, 1u, wrap));
 }
 
 @compute @workgroup_size(64)
