@@ -21,7 +21,8 @@ def run():
     t0=time.perf_counter(); u=cv2.remap(img,m1,m2,cv2.INTER_LINEAR); t1=time.perf_counter()
     o=cv2.warpPerspective(u,H,(w,h),flags=cv2.INTER_LINEAR); t2=time.perf_counter()
     return t1-t0,t2-t1
-best=[1e9,1e9]
-for i in range(15):
-    a,b=run(); best[0]=min(best[0],a); best[1]=min(best[1],b)
-print(f"opencv {cv2.__version__} threads {cv2.getNumThreads()}: remap {best[0]*1e3:.1f} ms, warpPerspective {best[1]*1e3:.1f} ms, total {sum(best)*1e3:.1f} ms (best of 15)")
+runs=[run() for i in range(30)]
+tot=sorted(a+b for a,b in runs)
+best=[min(r[0] for r in runs),min(r[1] for r in runs)]
+print(f"opencv {cv2.__version__} threads {cv2.getNumThreads()}: remap {best[0]*1e3:.1f} ms, warpPerspective {best[1]*1e3:.1f} ms, "
+      f"total best {sum(best)*1e3:.1f} ms, median {tot[len(tot)//2]*1e3:.1f} ms, mean {sum(tot)/len(tot)*1e3:.1f} ms (30 runs)")
