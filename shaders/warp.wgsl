@@ -121,6 +121,15 @@ fn shade(x: u32, y: u32) -> vec2<u32> {
         t10 = texel(x0, y1);
         t11 = texel(x1, y1);
     }
+    if (BYTES == 1u) {
+        // All (up to four) 8-bit samples at once; pack4x8unorm rounds to nearest. Bytes beyond the
+        // pixel (the neighbour's) are masked off.
+        let top = mix(unpack4x8unorm(t00.x), unpack4x8unorm(t01.x), fx);
+        let bottom = mix(unpack4x8unorm(t10.x), unpack4x8unorm(t11.x), fx);
+        let mask = 0xffffffffu >> ((4u - min(CHANNELS, 4u)) * 8u);
+        packed.x = pack4x8unorm(mix(top, bottom, fy)) & mask;
+        return select(vec2<u32>(0u), packed, vec2<bool>(mapped.z > 0.0));
+    }
     for (var c = 0u; c < CHANNELS; c++) {
         let top = mix(channel(t00, c), channel(t01, c), fx);
         let bottom = mix(channel(t10, c), channel(t11, c), fx);

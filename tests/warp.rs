@@ -240,12 +240,32 @@ fn every_shader_validates_with_naga() {
         let text = std::fs::read_to_string(&path).expect("read shader");
         let module = naga::front::wgsl::parse_str(&text)
             .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&text)));
-        naga::valid::Validator::new(
+        let info = naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
             naga::valid::Capabilities::all(),
         )
         .validate(&module)
         .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+        // Specialise the pipeline constants the way the warp pipelines do, for every pixel type
+        // (constant folding can fail only here, e.g. an over-wide shift).
+        if module
+            .overrides
+            .iter()
+            .any(|(_, o)| o.name.as_deref() == Some("CHANNELS"))
+        {
+            for format in ALL_FORMATS {
+                let mut constants = naga::back::PipelineConstants::default();
+                constants.insert("CHANNELS".to_string(), format.channels() as f64);
+                constants.insert("BYTES".to_string(), format.bytes_per_channel() as f64);
+                naga::back::pipeline_constants::process_overrides(
+                    &module,
+                    &info,
+                    Some((naga::ShaderStage::Compute, "main")),
+                    &constants,
+                )
+                .unwrap_or_else(|e| panic!("{} for {}: {e:?}", path.display(), format.name()));
+            }
+        }
         count += 1;
     }
     assert!(count >= 1, "no shaders found");
