@@ -1,4 +1,6 @@
-//! Quick timing of the CPU and GPU warps on a 4090 x 3072 RGB8 frame (System 1 camera, distorted).
+//! Quick timing of the CPU and GPU warps on a 4090 x 3072 frame (System 1 camera, distorted): best of
+//! several runs, per stage on the GPU. Flags: `--cpu-only`, `--gpu-only`, `--rgba`, `--gray`, `--staged`
+//! (force the staging-buffer path discrete GPUs use). `cargo bench --bench warp` gives the statistics.
 use plumbline::geometry::level;
 use plumbline::gpu::GpuContext;
 use plumbline::image::{Image, PixelFormat};
@@ -34,7 +36,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         warp_cpu_into(&map, &src, &mut dst)?;
         cpu_best = cpu_best.min(t.elapsed().as_secs_f64() * 1e3);
     }
-    println!("cpu best {cpu_best:.1} ms");
+    if cpu_runs > 0 {
+        println!("cpu best {cpu_best:.1} ms");
+    }
     if std::env::args().any(|a| a == "--cpu-only") {
         return Ok(());
     }
