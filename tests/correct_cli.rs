@@ -369,50 +369,34 @@ fn a_batch_writes_every_frame_with_a_reading_and_names_the_one_without() {
         "readings.csv",
         "image,theta,phi\na.png,1,-2\nc.png,3°0'0\",−2\n",
     );
-    let out = plumbline(
-        dir.path(),
-        &[
-            "correct",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&cam),
-            "--calib",
-            s(&calib),
-            "--readings",
-            s(&csv),
-            "--input",
-            s(&frames),
-            "--output",
-            "levelled",
-        ],
-    );
-    assert_clean_failure(&out, &["b.png", "no reading"]);
+    let batch = |output: &str| {
+        plumbline(
+            dir.path(),
+            &[
+                "correct",
+                "--backend",
+                "cpu",
+                "--camera",
+                s(&cam),
+                "--calib",
+                s(&calib),
+                "--readings",
+                s(&csv),
+                "--input",
+                s(&frames),
+                "--output",
+                output,
+            ],
+        )
+    };
+    assert_clean_failure(&batch("levelled"), &["b.png", "no reading"]);
     let o = dir.join("levelled");
     assert!(o.join("a.png").is_file() && o.join("c.png").is_file());
     assert!(!o.join("b.png").exists());
     let h = io::read_homography(&o.join("c.homography.json")).expect("sidecar");
     assert!(h.determinant().abs() > 0.0);
     // Output folder = input folder is refused.
-    let out = plumbline(
-        dir.path(),
-        &[
-            "correct",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&cam),
-            "--calib",
-            s(&calib),
-            "--readings",
-            s(&csv),
-            "--input",
-            s(&frames),
-            "--output",
-            s(&frames),
-        ],
-    );
-    assert_clean_failure(&out, &["overwritten"]);
+    assert_clean_failure(&batch(s(&frames)), &["overwritten"]);
 }
 
 /// A PNG header claiming `w x h` pixels (no image data follows).
