@@ -176,7 +176,7 @@ pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
         worst
     );
     if let Some(reason) = corrector.fallback_reason() {
-        let _ = writeln!(t, "  (no GPU adapter: {reason}; used the CPU backend)");
+        let _ = writeln!(t, "  ({reason}; used the CPU backend)");
     }
     let _ = writeln!(
         t,

@@ -170,10 +170,7 @@ fn parse_tilt(text: &str) -> Result<Reading> {
 /// Says once on stderr that `auto` fell back to the CPU.
 fn note_fallback(reason: Option<&str>) {
     if let Some(r) = reason {
-        let _ = writeln!(
-            std::io::stderr(),
-            "plumbline: no GPU adapter ({r}); using the CPU backend"
-        );
+        let _ = writeln!(std::io::stderr(), "plumbline: {r}; using the CPU backend");
     }
 }
 

@@ -594,3 +594,44 @@ fn devices_lists_the_adapter_the_tests_run_on() {
         assert!(!text.trim().is_empty());
     }
 }
+
+#[test]
+fn auto_falls_back_to_the_cpu_once_when_no_adapter_opens_and_gpu_fails() {
+    let dir = TempDir::new("fallback");
+    let (frame, cam, calib, _) = scene(&dir, PixelFormat::Gray8);
+    let run = |backend: &str, output: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_plumbline"))
+            .args([
+                "correct",
+                "--backend",
+                backend,
+                "--camera",
+                s(&cam),
+                "--calib",
+                s(&calib),
+                "--tilt",
+                "1,2",
+                "--input",
+                s(&frame),
+                "--output",
+                output,
+            ])
+            .current_dir(dir.path())
+            .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+            .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+            .output()
+            .expect("run plumbline")
+    };
+    let out = run("auto", "auto.png");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("using the CPU backend"), "{stderr}");
+    assert!(dir.join("auto.png").is_file());
+    assert_clean_failure(&run("gpu", "gpu.png"), &["no GPU adapter"]);
+    assert!(!dir.join("gpu.png").exists());
+}
