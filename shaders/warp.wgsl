@@ -24,7 +24,14 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> src: array<u32>;
+@group(0) @binding(1) var src: texture_2d<u32>;
+
+const TEXTURE_ROW_SHIFT: u32 = 12u; // 4096 words per texture row
+
+// Word i of the input bytes (stored as a 2-D r32uint texture, 4096 words a row).
+fn word(i: u32) -> u32 {
+    return textureLoad(src, vec2<u32>(i & ((1u << TEXTURE_ROW_SHIFT) - 1u), i >> TEXTURE_ROW_SHIFT), 0).x;
+}
 @group(0) @binding(2) var<storage, read_write> dst: array<u32>;
 
 const GROUP_PIXELS: u32 = 4u;
@@ -35,7 +42,7 @@ fn texel(x: u32, y: u32) -> vec2<u32> {
     let off = ((y - p.src.z) * p.src.x + x) * (CHANNELS * BYTES);
     let i = off >> 2u;
     let sh = (off & 3u) * 8u;
-    return window(src[i], src[i + 1u], 0u, sh);
+    return window(word(i), word(i + 1u), 0u, sh);
 }
 
 // Bits `sh..sh+64` of the word sequence (a, b, c), as a pair; sh in 0..32.
@@ -52,9 +59,14 @@ fn texel_pair(x: u32, y: u32, same: bool) -> array<vec2<u32>, 2> {
     let bpp = CHANNELS * BYTES;
     let off = ((y - p.src.z) * p.src.x + x) * bpp;
     let i = off >> 2u;
-    let w0 = src[i];
-    let w1 = src[i + 1u];
-    let w2 = src[i + 2u];
+    let w0 = word(i);
+    let w1 = word(i + 1u);
+    // Two pixels of 1, 2 or 4 bytes (aligned to their size) lie within two words; only RGB8's
+    // 6 bytes at an odd offset can reach a third.
+    var w2 = 0u;
+    if (bpp == 3u) {
+        w2 = word(i + 2u);
+    }
     let first = window(w0, w1, w2, (off & 3u) * 8u);
     let off1 = (off & 3u) + select(bpp, 0u, same);
     let k = off1 >> 2u;

@@ -18,6 +18,9 @@ use crate::image::{Image, PixelFormat};
 
 /// The kernel's WGSL source.
 pub const WARP_WGSL: &str = include_str!("../../shaders/warp.wgsl");
+/// Words per row of the input texture (must match `TEXTURE_ROW_SHIFT` in the shader).
+const TEXTURE_ROW_WORDS: u32 = 4096;
+const TEXTURE_ROW_BYTES: u64 = TEXTURE_ROW_WORDS as u64 * 4;
 /// Threads per workgroup (must match `@workgroup_size` in the shader).
 const WORKGROUP_SIZE: u32 = 64;
 /// Output pixels per invocation (must match `GROUP_PIXELS`).
@@ -75,7 +78,16 @@ impl WarpKernel {
                         },
                         count: None,
                     },
-                    storage(1, true),
+                    wgpu::BindGroupLayoutEntry {
+                        binding: 1,
+                        visibility: wgpu::ShaderStages::COMPUTE,
+                        ty: wgpu::BindingType::Texture {
+                            sample_type: wgpu::TextureSampleType::Uint,
+                            view_dimension: wgpu::TextureViewDimension::D2,
+                            multisampled: false,
+                        },
+                        count: None,
+                    },
                     storage(2, false),
                 ],
             });
@@ -240,7 +252,7 @@ fn plan_tiles_into(
 
 /// Buffers for one frame in flight.
 struct Slot {
-    src: wgpu::Buffer,
+    src: wgpu::Texture,
     dst: wgpu::Buffer,
     readback: wgpu::Buffer,
     params: wgpu::Buffer,
@@ -266,7 +278,7 @@ pub struct GpuWarper {
     slots: Vec<Slot>,
     src_capacity: u64,
     dst_capacity: u64,
-    tail: [u8; 4],
+    tail_row: Vec<u8>,
     /// Reused tile plan and its work stack.
     tiles: Vec<Tile>,
     tile_stack: Vec<(u32, u32)>,
@@ -286,7 +298,8 @@ impl GpuWarper {
         let limits = device.limits();
         let max_binding = limits
             .max_storage_buffer_binding_size
-            .min(limits.max_buffer_size);
+            .min(limits.max_buffer_size)
+            .min((limits.max_texture_dimension_2d as u64 - 1) * TEXTURE_ROW_BYTES);
         Ok(GpuWarper {
             device: device.clone(),
             queue: queue.clone(),
@@ -296,7 +309,7 @@ impl GpuWarper {
             slots: Vec::new(),
             src_capacity: 0,
             dst_capacity: 0,
-            tail: [0; 4],
+            tail_row: Vec::with_capacity(TEXTURE_ROW_BYTES as usize),
             tiles: Vec::new(),
             tile_stack: Vec::new(),
             map_state: Arc::new(AtomicU8::new(0)),
@@ -324,8 +337,9 @@ impl GpuWarper {
     /// Input and output buffer bytes a tile needs.
     fn tile_bytes(map: &WarpMap, format: PixelFormat, tile: &Tile) -> (u64, u64) {
         let bpp = format.bytes_per_pixel() as u64;
-        // Two spare words: the kernel reads pixels as runs of up to three words.
-        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp).next_multiple_of(4) + 8;
+        // One spare texture row: the kernel reads pixels as runs of up to three words.
+        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp).next_multiple_of(TEXTURE_ROW_BYTES)
+            + TEXTURE_ROW_BYTES;
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
         (src, pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp)
     }
@@ -343,21 +357,17 @@ impl GpuWarper {
                 "buffers cannot grow while a frame is in flight".into(),
             ));
         }
-        let src_cap = src_bytes.max(self.src_capacity).next_multiple_of(256);
+        let src_cap = src_bytes
+            .max(self.src_capacity)
+            .next_multiple_of(TEXTURE_ROW_BYTES);
         let dst_cap = dst_bytes.max(self.dst_capacity).next_multiple_of(256);
         let device = self.device.clone();
         let layout = &self.kernel.layout;
         let unified = self.unified;
-        let (src_usage, dst_usage) = if unified {
-            (
-                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::MAP_WRITE,
-                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::MAP_READ,
-            )
+        let dst_usage = if unified {
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::MAP_READ
         } else {
-            (
-                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            )
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC
         };
         let slots = checked(&device, "allocating warp buffers", || {
             (0..SLOTS)
@@ -370,7 +380,22 @@ impl GpuWarper {
                             mapped_at_creation: false,
                         })
                     };
-                    let src = buf("warp src", src_cap, src_usage);
+                    // The input bytes as a 2-D array of words, TEXTURE_ROW_WORDS per texture row.
+                    let src = device.create_texture(&wgpu::TextureDescriptor {
+                        label: Some("warp src"),
+                        size: wgpu::Extent3d {
+                            width: TEXTURE_ROW_WORDS,
+                            height: (src_cap / TEXTURE_ROW_BYTES) as u32,
+                            depth_or_array_layers: 1,
+                        },
+                        mip_level_count: 1,
+                        sample_count: 1,
+                        dimension: wgpu::TextureDimension::D2,
+                        format: wgpu::TextureFormat::R32Uint,
+                        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                        view_formats: &[],
+                    });
+                    let src_view = src.create_view(&wgpu::TextureViewDescriptor::default());
                     let dst = buf("warp dst", dst_cap, dst_usage);
                     let readback = if unified {
                         dst.clone()
@@ -396,7 +421,7 @@ impl GpuWarper {
                             },
                             wgpu::BindGroupEntry {
                                 binding: 1,
-                                resource: src.as_entire_binding(),
+                                resource: wgpu::BindingResource::TextureView(&src_view),
                             },
                             wgpu::BindGroupEntry {
                                 binding: 2,
@@ -463,36 +488,48 @@ impl GpuWarper {
         self.ensure_buffers(src_bytes, dst_bytes)?;
         let s = &self.slots[slot % SLOTS];
         let data = &src.data[start..start + len];
-        if self.unified {
-            // Map the storage buffer itself (idle: its last frame was read back) and copy in.
-            let padded = (len as u64).next_multiple_of(4).max(4);
-            let slice = s.src.slice(0..padded);
-            map_and_wait(
-                &self.device,
-                &self.map_state,
-                &slice,
-                wgpu::MapMode::Write,
-                None,
-            )?;
-            {
-                let mut view = slice
-                    .get_mapped_range_mut()
-                    .map_err(|e| Error::Gpu(format!("mapping the upload buffer: {e}")))?;
-                view.slice(..len).copy_from_slice(data);
-                view.slice(len..).fill(0);
-            }
-            s.src.unmap();
-        } else {
-            let aligned = len & !3;
-            if aligned > 0 {
-                self.queue.write_buffer(&s.src, 0, &data[..aligned]);
-            }
-            if aligned < len {
-                self.tail = [0; 4];
-                self.tail[..len - aligned].copy_from_slice(&data[aligned..]);
-                self.queue.write_buffer(&s.src, aligned as u64, &self.tail);
-            }
+        // Full texture rows in one copy, the partial last row through a reused padded buffer.
+        let full = len / TEXTURE_ROW_BYTES as usize;
+        let texel_copy = |row: u32| wgpu::TexelCopyTextureInfo {
+            texture: &s.src,
+            mip_level: 0,
+            origin: wgpu::Origin3d { x: 0, y: row, z: 0 },
+            aspect: wgpu::TextureAspect::All,
+        };
+        if full > 0 {
+            self.queue.write_texture(
+                texel_copy(0),
+                &data[..full * TEXTURE_ROW_BYTES as usize],
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(TEXTURE_ROW_BYTES as u32),
+                    rows_per_image: None,
+                },
+                wgpu::Extent3d {
+                    width: TEXTURE_ROW_WORDS,
+                    height: full as u32,
+                    depth_or_array_layers: 1,
+                },
+            );
         }
+        let rest = &data[full * TEXTURE_ROW_BYTES as usize..];
+        self.tail_row.clear();
+        self.tail_row.extend_from_slice(rest);
+        self.tail_row.resize(TEXTURE_ROW_BYTES as usize, 0);
+        self.queue.write_texture(
+            texel_copy(full as u32),
+            &self.tail_row,
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(TEXTURE_ROW_BYTES as u32),
+                rows_per_image: None,
+            },
+            wgpu::Extent3d {
+                width: TEXTURE_ROW_WORDS,
+                height: 1,
+                depth_or_array_layers: 1,
+            },
+        );
         let params = Self::params(map, tile, pixels);
         self.queue
             .write_buffer(&s.params, 0, bytemuck::bytes_of(&params));
