@@ -6,7 +6,15 @@ use plumbline::image::{Image, PixelFormat};
 use plumbline::warp::{gpu::GpuWarper, WarpMap};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let cam = Camera::new(1024, 768, 1600.0, 1600.0, 515.0, 381.0, Distortion::Division { lambda: -0.1 })?;
+    let cam = Camera::new(
+        1024,
+        768,
+        1600.0,
+        1600.0,
+        515.0,
+        381.0,
+        Distortion::Division { lambda: -0.1 },
+    )?;
     let r_ic = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
     let lv = level(&cam, &r_ic, &Reading::new(-5.6, -6.6)?, None, None)?;
     let map = WarpMap::correction(&cam, &lv.h12, (1024, 768))?;
@@ -17,10 +25,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ctx = GpuContext::new_headless()?;
     let mut g = GpuWarper::new(&ctx.device, &ctx.queue)?;
     let mut out = Image::new(0, 0, PixelFormat::Rgb8);
-    let n: usize = std::env::var("WARPS").ok().and_then(|v| v.parse().ok()).unwrap_or(3);
+    let n: usize = std::env::var("WARPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3);
     for _ in 0..n {
         g.warp_into(&map, &src, &mut out)?;
     }
-    println!("checksum {}", out.data.iter().map(|&b| b as u64).sum::<u64>());
+    println!(
+        "checksum {}",
+        out.data.iter().map(|&b| b as u64).sum::<u64>()
+    );
     Ok(())
 }

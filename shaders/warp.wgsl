@@ -4,8 +4,9 @@
 // division model in closed form to the raw (distorted) input pixel, and sample bilinearly. Sources outside
 // [0, w-1] x [0, h-1] give 0.
 //
-// Buffers are flat, tightly packed byte streams viewed as u32 words (little-endian samples): the input
-// holds rows [src.z, src.z + src.w) of the frame plus two spare words; each invocation writes four consecutive output pixels
+// Frames are flat, tightly packed byte streams viewed as u32 words (little-endian samples). The input
+// texture holds rows [src.z, src.z + src.w) of the frame, 4096 words per texture row, plus a spare
+// texture row; the output is a storage buffer in which each invocation writes four consecutive pixels
 // (4 * CHANNELS * BYTES bytes = whole words), so no two invocations share a word.
 //
 // Specialised per pixel type with pipeline-overridable constants.

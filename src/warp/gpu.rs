@@ -284,8 +284,8 @@ pub struct GpuWarper {
     tile_stack: Vec<(u32, u32)>,
     /// Mapping state shared with wgpu's map callbacks: 0 waiting, 1 mapped, 2 failed.
     map_state: Arc<AtomicU8>,
-    /// Storage buffers are mapped directly (device created with `MAPPABLE_PRIMARY_BUFFERS`): no
-    /// staging copies.
+    /// The output storage buffer is mapped directly (device created with
+    /// `MAPPABLE_PRIMARY_BUFFERS`): no copy into a separate readback buffer.
     unified: bool,
 }
 
@@ -324,7 +324,8 @@ impl GpuWarper {
         self.max_binding = self.max_binding.min(bytes.max(256));
     }
 
-    /// Whether storage buffers are mapped directly (shared-memory adapters) instead of staged.
+    /// Whether the output buffer is mapped directly (shared-memory adapters) instead of copied to a
+    /// readback buffer.
     pub fn maps_directly(&self) -> bool {
         self.unified
     }
@@ -338,7 +339,8 @@ impl GpuWarper {
     fn tile_bytes(map: &WarpMap, format: PixelFormat, tile: &Tile) -> (u64, u64) {
         let bpp = format.bytes_per_pixel() as u64;
         // One spare texture row: the kernel reads pixels as runs of up to three words.
-        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp).next_multiple_of(TEXTURE_ROW_BYTES)
+        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp)
+            .next_multiple_of(TEXTURE_ROW_BYTES)
             + TEXTURE_ROW_BYTES;
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
         (src, pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp)
@@ -489,17 +491,15 @@ impl GpuWarper {
         let s = &self.slots[slot % SLOTS];
         let data = &src.data[start..start + len];
         // Full texture rows in one copy, the partial last row through a reused padded buffer.
-        let full = len / TEXTURE_ROW_BYTES as usize;
-        let texel_copy = |row: u32| wgpu::TexelCopyTextureInfo {
-            texture: &s.src,
-            mip_level: 0,
-            origin: wgpu::Origin3d { x: 0, y: row, z: 0 },
-            aspect: wgpu::TextureAspect::All,
-        };
-        if full > 0 {
+        let write_rows = |row: u32, bytes: &[u8], rows: u32| {
             self.queue.write_texture(
-                texel_copy(0),
-                &data[..full * TEXTURE_ROW_BYTES as usize],
+                wgpu::TexelCopyTextureInfo {
+                    texture: &s.src,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d { x: 0, y: row, z: 0 },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                bytes,
                 wgpu::TexelCopyBufferLayout {
                     offset: 0,
                     bytes_per_row: Some(TEXTURE_ROW_BYTES as u32),
@@ -507,29 +507,20 @@ impl GpuWarper {
                 },
                 wgpu::Extent3d {
                     width: TEXTURE_ROW_WORDS,
-                    height: full as u32,
+                    height: rows,
                     depth_or_array_layers: 1,
                 },
-            );
+            )
+        };
+        let full = len / TEXTURE_ROW_BYTES as usize;
+        let (whole, rest) = data.split_at(full * TEXTURE_ROW_BYTES as usize);
+        if full > 0 {
+            write_rows(0, whole, full as u32);
         }
-        let rest = &data[full * TEXTURE_ROW_BYTES as usize..];
         self.tail_row.clear();
         self.tail_row.extend_from_slice(rest);
         self.tail_row.resize(TEXTURE_ROW_BYTES as usize, 0);
-        self.queue.write_texture(
-            texel_copy(full as u32),
-            &self.tail_row,
-            wgpu::TexelCopyBufferLayout {
-                offset: 0,
-                bytes_per_row: Some(TEXTURE_ROW_BYTES as u32),
-                rows_per_image: None,
-            },
-            wgpu::Extent3d {
-                width: TEXTURE_ROW_WORDS,
-                height: 1,
-                depth_or_array_layers: 1,
-            },
-        );
+        write_rows(full as u32, &self.tail_row, 1);
         let params = Self::params(map, tile, pixels);
         self.queue
             .write_buffer(&s.params, 0, bytemuck::bytes_of(&params));
@@ -592,13 +583,7 @@ impl GpuWarper {
         };
         let submission = p.submission;
         let slice = s.readback.slice(0..p.bytes);
-        map_and_wait(
-            &self.device,
-            &self.map_state,
-            &slice,
-            wgpu::MapMode::Read,
-            Some(submission),
-        )?;
+        map_for_reading(&self.device, &self.map_state, &slice, submission)?;
         {
             let view = slice
                 .get_mapped_range()
@@ -724,26 +709,22 @@ impl GpuWarper {
     }
 }
 
-/// Maps `slice` and waits: for `submission` when given (a readback), else by polling until the idle
-/// buffer is mapped (an upload, which must not wait for the frame in flight).
-fn map_and_wait(
+/// Maps `slice` for reading once `submission` has finished, and waits for the mapping.
+fn map_for_reading(
     device: &wgpu::Device,
     state: &Arc<AtomicU8>,
     slice: &wgpu::BufferSlice<'_>,
-    mode: wgpu::MapMode,
-    submission: Option<wgpu::SubmissionIndex>,
+    submission: wgpu::SubmissionIndex,
 ) -> Result<()> {
     state.store(0, Ordering::SeqCst);
     let flag = state.clone();
-    slice.map_async(mode, move |r| {
+    slice.map_async(wgpu::MapMode::Read, move |r| {
         flag.store(if r.is_ok() { 1 } else { 2 }, Ordering::SeqCst)
     });
-    if let Some(index) = submission {
-        device.poll(wgpu::PollType::Wait {
-            submission_index: Some(index),
-            timeout: None,
-        })?;
-    }
+    device.poll(wgpu::PollType::Wait {
+        submission_index: Some(submission),
+        timeout: None,
+    })?;
     loop {
         match state.load(Ordering::SeqCst) {
             1 => return Ok(()),
