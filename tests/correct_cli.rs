@@ -68,6 +68,37 @@ fn scene(dir: &TempDir, format: PixelFormat) -> (PathBuf, PathBuf, PathBuf, Stri
     )
 }
 
+/// Runs `plumbline correct` on one frame in `dir` with the given camera and calibration files.
+#[allow(clippy::too_many_arguments)]
+fn correct_one(
+    dir: &TempDir,
+    backend: &str,
+    cam: &Path,
+    calib: &Path,
+    tilt: &str,
+    input: &str,
+    output: &str,
+    extra: &[&str],
+) -> std::process::Output {
+    let mut args = vec![
+        "correct",
+        "--backend",
+        backend,
+        "--camera",
+        s(cam),
+        "--calib",
+        s(calib),
+        "--tilt",
+        tilt,
+        "--input",
+        input,
+        "--output",
+        output,
+    ];
+    args.extend_from_slice(extra);
+    plumbline(dir.path(), &args)
+}
+
 fn gpu_expected() -> bool {
     std::env::var_os("PLUMBLINE_REQUIRE_GPU").is_some()
 }
@@ -104,25 +135,15 @@ fn crossing(img: &Image, y: u32, x0: u32, x1: u32, level: f64) -> Option<f64> {
 fn check_vertical(backend: &str) {
     let dir = TempDir::new("vertical");
     let (frame, cam, calib, wall) = scene(&dir, PixelFormat::Rgb8);
-    let out = plumbline(
-        dir.path(),
-        &[
-            "correct",
-            "--backend",
-            backend,
-            "--camera",
-            s(&cam),
-            "--calib",
-            s(&calib),
-            "--tilt",
-            "4.5,-3.2",
-            "--input",
-            s(&frame),
-            "--output",
-            "levelled.png",
-            "--homography-out",
-            "h.json",
-        ],
+    let out = correct_one(
+        &dir,
+        backend,
+        &cam,
+        &calib,
+        "4.5,-3.2",
+        s(&frame),
+        "levelled.png",
+        &["--homography-out", "h.json"],
     );
     assert!(
         out.status.success(),
@@ -219,23 +240,15 @@ fn correct_matches_the_golden_image() {
     }
     for backend in backends {
         let out_path = dir.join(&format!("{backend}.png"));
-        let out = plumbline(
-            dir.path(),
-            &[
-                "correct",
-                "--backend",
-                backend,
-                "--camera",
-                s(&cam),
-                "--calib",
-                s(&calib),
-                "--tilt",
-                "4°30',-3°12'",
-                "--input",
-                s(&input),
-                "--output",
-                s(&out_path),
-            ],
+        let out = correct_one(
+            &dir,
+            backend,
+            &cam,
+            &calib,
+            "4°30',-3°12'",
+            s(&input),
+            s(&out_path),
+            &[],
         );
         assert!(
             out.status.success(),
@@ -292,23 +305,15 @@ fn every_pixel_type_keeps_its_type_through_correct_and_warp() {
         write_image(&img, &input).expect("write");
         for backend in ["cpu", "auto"] {
             let output = dir.join(&format!("out_{}_{backend}.{ext}", format.name()));
-            let out = plumbline(
-                dir.path(),
-                &[
-                    "correct",
-                    "--backend",
-                    backend,
-                    "--camera",
-                    s(&cam),
-                    "--calib",
-                    s(&calib),
-                    "--tilt",
-                    "1,2",
-                    "--input",
-                    s(&input),
-                    "--output",
-                    s(&output),
-                ],
+            let out = correct_one(
+                &dir,
+                backend,
+                &cam,
+                &calib,
+                "1,2",
+                s(&input),
+                s(&output),
+                &[],
             );
             assert!(
                 out.status.success(),
@@ -430,26 +435,8 @@ fn png_header(w: u32, h: u32) -> Vec<u8> {
 fn bad_images_and_homographies_get_one_clear_line() {
     let dir = TempDir::new("badimg");
     let (frame, cam, calib, _) = scene(&dir, PixelFormat::Rgb8);
-    let correct = |input: &Path| {
-        plumbline(
-            dir.path(),
-            &[
-                "correct",
-                "--backend",
-                "cpu",
-                "--camera",
-                s(&cam),
-                "--calib",
-                s(&calib),
-                "--tilt",
-                "1,1",
-                "--input",
-                s(input),
-                "--output",
-                "out.png",
-            ],
-        )
-    };
+    let correct =
+        |input: &Path| correct_one(&dir, "cpu", &cam, &calib, "1,1", s(input), "out.png", &[]);
     // Corrupt and truncated images.
     let corrupt = dir.write("corrupt.png", "this is not a PNG at all");
     assert_clean_failure(&correct(&corrupt), &["corrupt.png"]);
@@ -472,43 +459,9 @@ fn bad_images_and_homographies_get_one_clear_line() {
     write_image(&Image::new(320, 240, PixelFormat::Rgb8), &small).expect("write");
     assert_clean_failure(&correct(&small), &["320x240", "camera"]);
     // Out-of-domain tilt, malformed tilt.
-    let out = plumbline(
-        dir.path(),
-        &[
-            "correct",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&cam),
-            "--calib",
-            s(&calib),
-            "--tilt",
-            "60,45",
-            "--input",
-            s(&frame),
-            "--output",
-            "o.png",
-        ],
-    );
+    let out = correct_one(&dir, "cpu", &cam, &calib, "60,45", s(&frame), "o.png", &[]);
     assert_clean_failure(&out, &["domain"]);
-    let out = plumbline(
-        dir.path(),
-        &[
-            "correct",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&cam),
-            "--calib",
-            s(&calib),
-            "--tilt",
-            "abc",
-            "--input",
-            s(&frame),
-            "--output",
-            "o.png",
-        ],
-    );
+    let out = correct_one(&dir, "cpu", &cam, &calib, "abc", s(&frame), "o.png", &[]);
     assert_clean_failure(&out, &["--tilt"]);
     // Singular homography, zero size, unknown output format, missing input.
     let singular = dir.write(
