@@ -26,6 +26,7 @@
 
 pub mod correct;
 pub mod demo;
+pub mod detect;
 pub mod error;
 pub mod geometry;
 pub mod gpu;

@@ -1,4 +1,6 @@
-//! A ray-traced test scene with known truth: a wall of vertical (plumb) stripes seen by a tilted,
+//! Ray-traced test scenes with known truth, seen by a tilted, distorted camera with a known `R_ic`:
+//! [`FacadeScene`], a street of buildings with windows (detection, calibration from images, the demo),
+//! and [`StripeWall`], a wall of vertical (plumb) stripes (the warp tests). The stripe wall, seen by a tilted,
 //! distorted camera with a known `R_ic`, anti-aliased by supersampling, with optional noise.
 //!
 //! Every raw pixel is undistorted, turned into a ray, rotated into the geodetic frame
@@ -122,4 +124,392 @@ impl StripeWall {
             });
         Ok(img)
     }
+}
+
+/// One building face: a vertical rectangle with a regular grid of windows.
+///
+/// Its bottom-left corner is `origin` (geodetic, metres, camera at the origin); it runs `width` metres
+/// along the horizontal direction at `heading` (radians from +X_g towards +Y_g) and `height` metres up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Facade {
+    /// Bottom-left corner, geodetic metres.
+    pub origin: Vector3<f64>,
+    /// Direction of the facade's width in the horizontal plane, radians from +X_g towards +Y_g.
+    pub heading: f64,
+    /// Width and height, metres.
+    pub size: (f64, f64),
+    /// Window grid: columns and rows.
+    pub windows: (u32, u32),
+    /// Window width and height, metres.
+    pub window_size: (f64, f64),
+    /// Window pitch along the width and the height, metres.
+    pub pitch: (f64, f64),
+    /// Offset of the first window from the bottom-left corner, metres.
+    pub inset: (f64, f64),
+    /// Wall and window levels in [0, 1].
+    pub levels: (f64, f64),
+}
+
+impl Facade {
+    /// Unit vector along the facade's width.
+    pub fn along(&self) -> Vector3<f64> {
+        Vector3::new(self.heading.cos(), self.heading.sin(), 0.0)
+    }
+
+    /// Ray (from the origin, direction `d`) hit: distance parameter and facade coordinates (u, z).
+    fn hit(&self, d: &Vector3<f64>) -> Option<(f64, f64, f64)> {
+        let a = self.along();
+        let n = Vector3::new(-a.y, a.x, 0.0);
+        let den = n.dot(d);
+        if den.abs() < 1e-12 {
+            return None;
+        }
+        let t = n.dot(&self.origin) / den;
+        if t <= 0.0 {
+            return None;
+        }
+        let p = d * t - self.origin;
+        let u = p.dot(&a);
+        let z = p.z;
+        (u >= 0.0 && u <= self.size.0 && z >= 0.0 && z <= self.size.1).then_some((t, u, z))
+    }
+
+    /// Level at facade coordinates (u, z).
+    fn level(&self, u: f64, z: f64) -> f64 {
+        let (cols, rows) = self.windows;
+        let iu = ((u - self.inset.0) / self.pitch.0).floor();
+        let iz = ((z - self.inset.1) / self.pitch.1).floor();
+        let in_grid = iu >= 0.0 && iz >= 0.0 && iu < cols as f64 && iz < rows as f64;
+        let du = u - self.inset.0 - iu * self.pitch.0;
+        let dz = z - self.inset.1 - iz * self.pitch.1;
+        if in_grid && du < self.window_size.0 && dz < self.window_size.1 {
+            self.levels.1
+        } else {
+            self.levels.0
+        }
+    }
+
+    /// The facade's vertical edges as (u, z_bottom, z_top): its two sides and both sides of every
+    /// window.
+    pub fn vertical_edges(&self) -> Vec<(f64, f64, f64)> {
+        let mut edges = vec![(0.0, 0.0, self.size.1), (self.size.0, 0.0, self.size.1)];
+        for i in 0..self.windows.0 {
+            for j in 0..self.windows.1 {
+                let u = self.inset.0 + i as f64 * self.pitch.0;
+                let z = self.inset.1 + j as f64 * self.pitch.1;
+                edges.push((u, z, z + self.window_size.1));
+                edges.push((u + self.window_size.0, z, z + self.window_size.1));
+            }
+        }
+        edges
+    }
+}
+
+/// A leaning pole (a crane jib, a tilted mast): a dark strip in a plane of constant `Y_g`, whose long
+/// edges are straight, near vertical and not plumb: the clutter the vanishing-point consensus must
+/// reject.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaningPole {
+    /// Bottom centre, geodetic metres.
+    pub base: Vector3<f64>,
+    /// Lean from the vertical in the X_g-Z_g plane, radians.
+    pub lean: f64,
+    /// Length and width, metres.
+    pub size: (f64, f64),
+    /// Level in [0, 1].
+    pub level: f64,
+}
+
+impl LeaningPole {
+    fn hit(&self, d: &Vector3<f64>) -> Option<f64> {
+        if d.y <= 1e-12 {
+            return None;
+        }
+        let t = self.base.y / d.y;
+        let p = d * t - self.base;
+        let along = p.x * self.lean.sin() + p.z * self.lean.cos();
+        let across = p.x * self.lean.cos() - p.z * self.lean.sin();
+        (along >= 0.0 && along <= self.size.0 && across.abs() <= 0.5 * self.size.1).then_some(t)
+    }
+}
+
+/// A street of facades under a bright sky above a dark ground, for detection tests, benchmarks and
+/// the demo: every vertical facade and window edge is a plumb line; window sills and lintels are
+/// horizontal clutter, and leaning poles are near-vertical clutter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FacadeScene {
+    /// The buildings.
+    pub facades: Vec<Facade>,
+    /// Leaning poles in front of them.
+    pub poles: Vec<LeaningPole>,
+    /// Sky and ground levels in [0, 1].
+    pub background: (f64, f64),
+    /// Ground plane height `Z_g`, metres (the camera is at 0).
+    pub ground_z: f64,
+    /// Supersamples per pixel side (anti-aliasing).
+    pub supersample: u32,
+    /// Gaussian blur standard deviation applied after rendering, pixels (0: none).
+    pub blur_px: f64,
+    /// Gaussian noise standard deviation, in levels of the output type.
+    pub noise: f64,
+}
+
+/// Visibility samples along a 3-D edge when listing the true plumb lines.
+const EDGE_SAMPLES: usize = 600;
+/// Offset into the facade used to test an edge's visibility, metres.
+const EDGE_INSET_M: f64 = 0.02;
+
+impl FacadeScene {
+    /// A seeded street: three to four facades at 14-45 m with window grids, spread across the view
+    /// of a camera looking along +Y_g from 8-14 m above the ground (a raised survey position, so the
+    /// buildings fill the frame).
+    pub fn street(seed: u64) -> Self {
+        let mut rng = Rng::new(seed);
+        let ground_z = -rng.range(8.0, 14.0);
+        let mut facades = Vec::new();
+        let count = 3 + (rng.next_u64() % 2) as usize;
+        let mut x = -rng.range(14.0, 20.0);
+        let wall_levels = [0.42, 0.62, 0.52, 0.72];
+        for i in 0..count {
+            let distance = rng.range(14.0, 45.0);
+            let heading = rng.range(-0.45, 0.45);
+            let width = rng.range(9.0, 20.0);
+            let height = rng.range(25.0, 55.0);
+            let pitch = (rng.range(2.4, 3.6), rng.range(3.0, 3.6));
+            let window_size = (
+                pitch.0 * rng.range(0.35, 0.6),
+                pitch.1 * rng.range(0.45, 0.65),
+            );
+            let inset = (rng.range(0.6, 1.4), rng.range(1.0, 2.0));
+            let cols = ((width - inset.0 - window_size.0) / pitch.0)
+                .floor()
+                .max(0.0) as u32
+                + 1;
+            let rows = ((height - inset.1 - window_size.1) / pitch.1)
+                .floor()
+                .max(0.0) as u32
+                + 1;
+            facades.push(Facade {
+                origin: Vector3::new(x, distance, ground_z),
+                heading,
+                size: (width, height),
+                windows: (cols, rows),
+                window_size,
+                pitch,
+                inset,
+                levels: (wall_levels[i % wall_levels.len()], rng.range(0.1, 0.22)),
+            });
+            x += width * heading.cos() + rng.range(1.0, 6.0);
+        }
+        let poles = (0..2)
+            .map(|_| {
+                let lean = rng.range(3.0, 10.0).to_radians()
+                    * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+                LeaningPole {
+                    base: Vector3::new(rng.range(-6.0, 6.0), rng.range(9.0, 13.0), ground_z),
+                    lean,
+                    size: (rng.range(14.0, 30.0), rng.range(0.3, 0.6)),
+                    level: 0.05,
+                }
+            })
+            .collect();
+        FacadeScene {
+            facades,
+            poles,
+            background: (0.92, 0.3),
+            ground_z,
+            supersample: 4,
+            blur_px: 0.7,
+            noise: 2.0,
+        }
+    }
+
+    /// Nearest facade hit along geodetic direction `d`: (facade index, t, u, z).
+    fn nearest(&self, d: &Vector3<f64>) -> Option<(usize, f64, f64, f64)> {
+        let mut best: Option<(usize, f64, f64, f64)> = None;
+        for (i, f) in self.facades.iter().enumerate() {
+            if let Some((t, u, z)) = f.hit(d) {
+                if best.is_none_or(|b| t < b.1) {
+                    best = Some((i, t, u, z));
+                }
+            }
+        }
+        best
+    }
+
+    /// Scene level along geodetic direction `d`.
+    fn shade(&self, d: &Vector3<f64>) -> f64 {
+        let pole = self
+            .poles
+            .iter()
+            .filter_map(|p| p.hit(d).map(|t| (t, p.level)))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        let facade = self.nearest(d);
+        if let Some((tp, level)) = pole {
+            if facade.is_none_or(|f| tp < f.1) {
+                return level;
+            }
+        }
+        match facade {
+            Some((i, _, u, z)) => self.facades[i].level(u, z),
+            None if d.z < 0.0 => self.background.1,
+            None => self.background.0,
+        }
+    }
+
+    /// Renders the scene as seen by `camera` mounted with `r_ic` at `reading` (heading 0).
+    pub fn render(
+        &self,
+        camera: &Camera,
+        r_ic: &Matrix3<f64>,
+        reading: &Reading,
+        format: PixelFormat,
+        seed: u64,
+    ) -> Result<Image> {
+        let r_gc = reading.rotation()? * r_ic;
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let n = self.supersample.max(1);
+        let mut plane = vec![0.0f64; w * h];
+        plane.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, v) in row.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for sy in 0..n {
+                    for sx in 0..n {
+                        let p = Vector2::new(
+                            x as f64 - 0.5 + (sx as f64 + 0.5) / n as f64,
+                            y as f64 - 0.5 + (sy as f64 + 0.5) / n as f64,
+                        );
+                        acc += self.shade(&(r_gc * camera.ray(&p)));
+                    }
+                }
+                *v = acc / (n * n) as f64;
+            }
+        });
+        if self.blur_px > 0.0 {
+            gaussian_blur(&mut plane, w, h, self.blur_px);
+        }
+        let mut img = Image::new(camera.width, camera.height, format);
+        let max = format.max_value() as f64;
+        let (c, b) = (
+            format.channels() as usize,
+            format.bytes_per_channel() as usize,
+        );
+        let row_bytes = img.row_bytes();
+        img.data
+            .par_chunks_mut(row_bytes)
+            .zip(plane.par_chunks(w))
+            .enumerate()
+            .for_each(|(y, (row, src))| {
+                let mut rng = Rng::new(seed ^ (y as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                for (x, s) in src.iter().enumerate() {
+                    let v = (s * max + self.noise * rng.normal())
+                        .round()
+                        .clamp(0.0, max);
+                    for ch in 0..c {
+                        let off = (x * c + ch) * b;
+                        if b == 1 {
+                            row[off] = v as u8;
+                        } else {
+                            row[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
+                        }
+                    }
+                }
+            });
+        Ok(img)
+    }
+
+    /// The visible true plumb lines at least `min_length_px` long, as raw-pixel endpoints
+    /// `[x1, y1, x2, y2]` (an edge hidden in part gives one line per visible run).
+    pub fn plumb_lines(
+        &self,
+        camera: &Camera,
+        r_ic: &Matrix3<f64>,
+        reading: &Reading,
+        min_length_px: f64,
+    ) -> Result<Vec<[f64; 4]>> {
+        let r_cg = (reading.rotation()? * r_ic).transpose();
+        let mut out = Vec::new();
+        for (fi, f) in self.facades.iter().enumerate() {
+            let a = f.along();
+            for (u, z0, z1) in f.vertical_edges() {
+                // Test visibility just inside the facade, on the side the edge belongs to.
+                let inner = if u <= 0.0 {
+                    EDGE_INSET_M
+                } else if u >= f.size.0 {
+                    -EDGE_INSET_M
+                } else {
+                    0.0
+                };
+                let mut run: Option<(Vector2<f64>, Vector2<f64>)> = None;
+                let mut flush = |run: &mut Option<(Vector2<f64>, Vector2<f64>)>| {
+                    if let Some((p, q)) = run.take() {
+                        if (p - q).norm() >= min_length_px {
+                            out.push([p.x, p.y, q.x, q.y]);
+                        }
+                    }
+                };
+                for k in 0..=EDGE_SAMPLES {
+                    let z = z0 + (z1 - z0) * k as f64 / EDGE_SAMPLES as f64;
+                    let pg = f.origin + a * u + Vector3::new(0.0, 0.0, z);
+                    let probe = pg + a * inner;
+                    let unoccluded = |q: &Vector3<f64>| {
+                        self.nearest(q)
+                            .is_some_and(|(i, t, _, _)| i == fi && (t - 1.0).abs() < 1e-6)
+                            && !self.poles.iter().any(|p| p.hit(q).is_some_and(|t| t < 1.0))
+                    };
+                    let visible = unoccluded(&probe) || inner == 0.0 && unoccluded(&pg);
+                    let pixel = camera
+                        .project(&(r_cg * pg))
+                        .filter(|p| camera.contains(p, -2.0));
+                    match (visible, pixel) {
+                        (true, Some(p)) => {
+                            run = Some(match run {
+                                Some((first, _)) => (first, p),
+                                None => (p, p),
+                            })
+                        }
+                        _ => flush(&mut run),
+                    }
+                }
+                flush(&mut run);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Separable Gaussian blur of a plane in place (edges clamped).
+fn gaussian_blur(plane: &mut [f64], w: usize, h: usize, sigma: f64) {
+    let radius = (3.0 * sigma).ceil() as isize;
+    let kernel: Vec<f64> = (-radius..=radius)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let sum: f64 = kernel.iter().sum();
+    let kernel: Vec<f64> = kernel.iter().map(|k| k / sum).collect();
+    let mut tmp = vec![0.0f64; w * h];
+    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        let src = &plane[y * w..(y + 1) * w];
+        for (x, v) in row.iter_mut().enumerate() {
+            *v = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, kv)| {
+                    let xi = (x as isize + k as isize - radius).clamp(0, w as isize - 1) as usize;
+                    kv * src[xi]
+                })
+                .sum();
+        }
+    });
+    plane.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, v) in row.iter_mut().enumerate() {
+            *v = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, kv)| {
+                    let yi = (y as isize + k as isize - radius).clamp(0, h as isize - 1) as usize;
+                    kv * tmp[yi * w + x]
+                })
+                .sum();
+        }
+    });
 }

@@ -710,7 +710,7 @@ impl GpuWarper {
 }
 
 /// Maps `slice` for reading once `submission` has finished, and waits for the mapping.
-fn map_for_reading(
+pub(crate) fn map_for_reading(
     device: &wgpu::Device,
     state: &Arc<AtomicU8>,
     slice: &wgpu::BufferSlice<'_>,

@@ -1,0 +1,481 @@
+//! Plumb-line detection: raw frame -> undistorted gray frame (the warp kernel with `H = I`) ->
+//! Sobel gradients and Hough votes (GPU kernels or their CPU twins) -> peaks -> segments along each
+//! peak, split at gaps and refitted to sub-pixel edge points -> vanishing-point consensus -> plumb-line
+//! endpoints in raw (distorted) pixels, as the observations file holds them.
+//!
+//! Two vote spaces (see [`hough`]): with a calibration and a reading the vertical vanishing point is
+//! predicted and every plumb line passes through it (a one-dimensional pencil); without them a
+//! (rho, theta) space restricted to lines near the image vertical, followed by a per-image
+//! vanishing-point consensus that keeps the lines that agree.
+
+pub mod consensus;
+pub mod gpu;
+pub mod gradient;
+pub mod hough;
+pub mod overlay;
+pub mod score;
+pub mod segments;
+
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::geometry::{Camera, Reading};
+use crate::gpu::{BackendChoice, GpuContext};
+use crate::image::{Image, PixelFormat};
+use crate::warp::canvas::{plan_canvas, Canvas};
+use crate::warp::gpu::GpuWarper;
+use crate::warp::{warp_cpu_into, WarpMap};
+
+use consensus::vanishing_consensus;
+use hough::{EdgeGate, HoughParams, VoteSpace};
+use segments::{dedupe, peaks, segments_along, Segment, SegmentOptions};
+
+/// Segments whose middle lies this close to the raw frame's left or right border are the border
+/// itself (image beside the undistorted frame's empty fill), pixels.
+const FRAME_BORDER_PX: f64 = 4.0;
+
+/// Detection settings. The defaults suit 8-bit photos from 1 to 50 MP.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectOptions {
+    /// Shortest plumb line kept, pixels (the paper's D).
+    pub min_length_px: f64,
+    /// Smallest Sobel magnitude of an edge pixel (8-bit levels times 4: a 25-level step gives ~100).
+    pub edge_threshold: f32,
+    /// Lines within this angle of the image vertical are sought without a calibration, degrees.
+    pub band_deg: f64,
+    /// Half-width of each edge pixel's vote about its gradient angle, degrees.
+    pub gate_deg: f64,
+    /// Theta resolution of the (rho, theta) space, degrees.
+    pub theta_step_deg: f64,
+    /// Rho resolution, pixels.
+    pub rho_step_px: f64,
+    /// Bin width of the pencil space on its reference row, pixels.
+    pub pencil_bin_px: f64,
+    /// A peak needs at least this fraction of `min_length_px` votes.
+    pub peak_vote_fraction: f64,
+    /// Half-width of the search for edge points about a peak's line, pixels.
+    pub search_px: f64,
+    /// Longest run of rows without an edge point inside one segment.
+    pub max_gap_rows: usize,
+    /// Edge points farther than this from a segment's refitted line are dropped, pixels.
+    pub refit_px: f64,
+    /// A segment agrees with a vanishing point if both its endpoints lie within this distance of the
+    /// line from its midpoint to the point, pixels.
+    pub consensus_px: f64,
+    /// Most peaks followed per image (strongest first).
+    pub max_peaks: usize,
+}
+
+impl Default for DetectOptions {
+    fn default() -> Self {
+        DetectOptions {
+            min_length_px: 60.0,
+            edge_threshold: 40.0,
+            band_deg: 20.0,
+            gate_deg: 2.5,
+            theta_step_deg: 0.1,
+            rho_step_px: 1.0,
+            pencil_bin_px: 0.5,
+            peak_vote_fraction: 0.4,
+            search_px: 2.0,
+            max_gap_rows: 2,
+            refit_px: 1.0,
+            consensus_px: 1.0,
+            max_peaks: 3000,
+        }
+    }
+}
+
+impl DetectOptions {
+    /// Checks the settings, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("--min-length", self.min_length_px),
+            ("edge_threshold", self.edge_threshold as f64),
+            ("band_deg", self.band_deg),
+            ("gate_deg", self.gate_deg),
+            ("theta_step_deg", self.theta_step_deg),
+            ("rho_step_px", self.rho_step_px),
+            ("pencil_bin_px", self.pencil_bin_px),
+            ("search_px", self.search_px),
+            ("refit_px", self.refit_px),
+            ("consensus_px", self.consensus_px),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid(
+                    name,
+                    format!("{v} must be a positive number"),
+                ));
+            }
+        }
+        if self.band_deg >= 60.0 {
+            return Err(Error::invalid("band_deg", "must be below 60 degrees"));
+        }
+        Ok(())
+    }
+
+    fn gate(&self) -> EdgeGate {
+        EdgeGate {
+            threshold: self.edge_threshold,
+            band: self.band_deg.to_radians() as f32,
+            gate: self.gate_deg.to_radians() as f32,
+        }
+    }
+
+    fn segment_options(&self) -> SegmentOptions {
+        SegmentOptions {
+            min_length_px: self.min_length_px,
+            max_gap_rows: self.max_gap_rows,
+            search_px: self.search_px,
+            threshold: self.edge_threshold as f64,
+            gate: (2.0 * self.gate_deg).max(5.0).to_radians(),
+            refit_px: self.refit_px,
+        }
+    }
+}
+
+/// One detected line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectedLine {
+    /// Endpoints `[x1, y1, x2, y2]` in raw (distorted) pixels.
+    pub raw: [f64; 4],
+    /// The segment in undistorted pixels.
+    pub segment: Segment,
+    /// Whether it agrees with the view's vertical vanishing point (kept as a plumb line).
+    pub plumb: bool,
+}
+
+/// Time spent per stage, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StageTimes {
+    /// Gray conversion and undistortion.
+    pub undistort_ms: f64,
+    /// Gradients and votes, accumulator readback included.
+    pub vote_ms: f64,
+    /// Peaks, segments, refits, consensus.
+    pub segments_ms: f64,
+}
+
+/// What detection found in one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// Every segment found, plumb or not.
+    pub lines: Vec<DetectedLine>,
+    /// The vertical vanishing point the kept lines agree on (undistorted pixels, homogeneous).
+    pub vanishing_point: Option<Vector3<f64>>,
+    /// Stage timings.
+    pub times: StageTimes,
+}
+
+impl Detection {
+    /// The plumb lines' raw endpoints.
+    pub fn plumb_lines(&self) -> Vec<[f64; 4]> {
+        self.lines
+            .iter()
+            .filter(|l| l.plumb)
+            .map(|l| l.raw)
+            .collect()
+    }
+}
+
+/// The vertical vanishing point predicted from a calibration and a reading: the image of the
+/// geodetic up direction, `K R_ic^T R_i^T e_z` (eq. 1 inverted; undistorted pixels, homogeneous).
+pub fn predicted_vanishing_point(
+    camera: &Camera,
+    r_ic: &Matrix3<f64>,
+    reading: &Reading,
+) -> Result<Vector3<f64>> {
+    let up_c = (reading.rotation()? * r_ic).transpose() * Vector3::z();
+    Ok(camera.k() * up_c)
+}
+
+/// 8-bit luma of any supported frame (16-bit samples keep their top byte).
+pub fn to_gray8(img: &Image) -> Image {
+    let (c, b) = (
+        img.format.channels() as usize,
+        img.format.bytes_per_channel() as usize,
+    );
+    let sample = |px: &[u8], ch: usize| -> u32 {
+        if b == 1 {
+            px[ch] as u32
+        } else {
+            px[ch * 2 + 1] as u32
+        }
+    };
+    let mut out = Image::new(img.width, img.height, PixelFormat::Gray8);
+    out.data
+        .par_iter_mut()
+        .zip(img.data.par_chunks(c * b))
+        .for_each(|(o, px)| {
+            *o = match c {
+                1 | 2 => sample(px, 0) as u8,
+                // Rec. 601 luma in fixed point.
+                _ => {
+                    ((299 * sample(px, 0) + 587 * sample(px, 1) + 114 * sample(px, 2) + 500) / 1000)
+                        as u8
+                }
+            };
+        });
+    out
+}
+
+enum Engine {
+    Cpu,
+    Gpu {
+        warper: Box<GpuWarper>,
+        kernels: Box<gpu::GpuDetector>,
+        name: String,
+    },
+}
+
+/// Detects plumb lines in frames of one camera. Built once; GPU pipelines and buffers are reused.
+pub struct Detector {
+    camera: Camera,
+    options: DetectOptions,
+    engine: Engine,
+    fallback: Option<String>,
+    undistort: WarpMap,
+    /// Undistorted pixel -> canvas pixel (a translation: the canvas holds the whole undistorted frame).
+    canvas: Matrix3<f64>,
+    gray: Image,
+    undistorted: Image,
+    grad: Vec<u32>,
+}
+
+impl Detector {
+    /// A detector that opens its own device when the backend asks for the GPU.
+    pub fn new(camera: Camera, options: DetectOptions, backend: BackendChoice) -> Result<Self> {
+        let (engine, fallback) = match backend {
+            BackendChoice::Cpu => (Engine::Cpu, None),
+            BackendChoice::Gpu => (Self::gpu_engine(GpuContext::new_headless()?)?, None),
+            BackendChoice::Auto => match GpuContext::new_headless() {
+                Ok(ctx) => (Self::gpu_engine(ctx)?, None),
+                Err(e) => (Engine::Cpu, Some(e.to_string())),
+            },
+        };
+        Self::build(camera, options, engine, fallback)
+    }
+
+    /// A detector on the caller's device and queue.
+    pub fn with_device(
+        camera: Camera,
+        options: DetectOptions,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+    ) -> Result<Self> {
+        let engine = Engine::Gpu {
+            warper: Box::new(GpuWarper::new(device, queue)?),
+            kernels: Box::new(gpu::GpuDetector::new(device, queue)?),
+            name: "caller's device".into(),
+        };
+        Self::build(camera, options, engine, None)
+    }
+
+    fn gpu_engine(ctx: GpuContext) -> Result<Engine> {
+        Ok(Engine::Gpu {
+            warper: Box::new(GpuWarper::new(&ctx.device, &ctx.queue)?),
+            kernels: Box::new(gpu::GpuDetector::new(&ctx.device, &ctx.queue)?),
+            name: ctx.describe(),
+        })
+    }
+
+    fn build(
+        camera: Camera,
+        options: DetectOptions,
+        engine: Engine,
+        fallback: Option<String>,
+    ) -> Result<Self> {
+        options.validate()?;
+        camera.validate("camera")?;
+        // The undistorted frame on a canvas that holds all of it: with barrel distortion the raw
+        // frame's edges undistort beyond the input's size, and lines there must not be lost.
+        let (canvas, size) = plan_canvas(&camera, &Matrix3::identity(), Canvas::Fit)?;
+        let undistort = WarpMap::correction(&camera, &canvas, size)?;
+        Ok(Detector {
+            camera,
+            options,
+            engine,
+            fallback,
+            undistort,
+            canvas,
+            gray: Image::new(0, 0, PixelFormat::Gray8),
+            undistorted: Image::new(0, 0, PixelFormat::Gray8),
+            grad: Vec::new(),
+        })
+    }
+
+    /// Why `Auto` fell back to the CPU, if it did.
+    pub fn fallback_reason(&self) -> Option<&str> {
+        self.fallback.as_deref()
+    }
+
+    /// What runs the kernels ("cpu" or the adapter).
+    pub fn engine_name(&self) -> String {
+        match &self.engine {
+            Engine::Cpu => "cpu".into(),
+            Engine::Gpu { name, .. } => format!("gpu: {name}"),
+        }
+    }
+
+    /// The settings.
+    pub fn options(&self) -> &DetectOptions {
+        &self.options
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// Undistorted pixel -> pixel of [`Detector::undistorted`] (a translation).
+    pub fn canvas(&self) -> &Matrix3<f64> {
+        &self.canvas
+    }
+
+    /// The undistorted gray frame of the last detection (on the canvas of [`Detector::canvas`]).
+    pub fn undistorted(&self) -> &Image {
+        &self.undistorted
+    }
+
+    /// Detects the plumb lines of `frame`; `predicted` is the vertical vanishing point when a
+    /// calibration and a reading are known ([`predicted_vanishing_point`]).
+    pub fn detect(&mut self, frame: &Image, predicted: Option<Vector3<f64>>) -> Result<Detection> {
+        if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
+            return Err(Error::invalid(
+                "image",
+                format!(
+                    "is {}x{} but the camera is {}x{}",
+                    frame.width, frame.height, self.camera.width, self.camera.height
+                ),
+            ));
+        }
+        let t0 = Instant::now();
+        self.gray = to_gray8(frame);
+        match &mut self.engine {
+            Engine::Cpu => warp_cpu_into(&self.undistort, &self.gray, &mut self.undistorted)?,
+            Engine::Gpu { warper, .. } => {
+                warper.warp_into(&self.undistort, &self.gray, &mut self.undistorted)?
+            }
+        }
+        let t1 = Instant::now();
+        let (w, h) = self.undistort.out_size;
+        let space = match predicted.map(|v| self.canvas * v) {
+            Some(v) => VoteSpace::pencil(w, h, [v.x, v.y, v.z], self.options.pencil_bin_px as f32),
+            None => VoteSpace::rho_theta(
+                w,
+                h,
+                self.options.band_deg.to_radians() as f32,
+                self.options.theta_step_deg.to_radians() as f32,
+                self.options.rho_step_px as f32,
+            ),
+        };
+        let params = HoughParams::new(&space, &self.options.gate(), w, h);
+        let table = space.theta_table();
+        let acc = match &mut self.engine {
+            Engine::Cpu => {
+                gradient::gradient_cpu_into(
+                    &self.undistorted.data,
+                    w as usize,
+                    h as usize,
+                    &mut self.grad,
+                );
+                hough::vote_cpu(
+                    &self.grad,
+                    w as usize,
+                    h as usize,
+                    &params,
+                    &table,
+                    space.cells(),
+                )
+            }
+            Engine::Gpu { kernels, .. } => {
+                kernels.vote(&self.undistorted.data, w, h, &params, &table, space.cells())?
+            }
+        };
+        let t2 = Instant::now();
+        let lines = self.lines_from(&space, &acc, predicted);
+        let t3 = Instant::now();
+        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+        Ok(Detection {
+            lines: lines.0,
+            vanishing_point: lines.1,
+            times: StageTimes {
+                undistort_ms: ms(t0, t1),
+                vote_ms: ms(t1, t2),
+                segments_ms: ms(t2, t3),
+            },
+        })
+    }
+
+    /// Peaks -> segments -> consensus -> raw endpoints.
+    fn lines_from(
+        &self,
+        space: &VoteSpace,
+        acc: &[u32],
+        predicted: Option<Vector3<f64>>,
+    ) -> (Vec<DetectedLine>, Option<Vector3<f64>>) {
+        let o = &self.options;
+        let min_votes = (o.min_length_px * o.peak_vote_fraction).max(2.0) as u32;
+        let mut found = peaks(space, acc, min_votes);
+        found.truncate(o.max_peaks);
+        let so = o.segment_options();
+        let (w, h) = (
+            self.undistort.out_size.0 as usize,
+            self.undistort.out_size.1 as usize,
+        );
+        let gray = &self.undistorted.data;
+        let segs: Vec<Segment> = found
+            .par_iter()
+            .flat_map_iter(|p| segments_along(gray, w, h, &p.line, &so))
+            .collect();
+        // Canvas -> undistorted pixels (undo the translation).
+        let shift = Vector2::new(self.canvas[(0, 2)], self.canvas[(1, 2)]);
+        let segs: Vec<Segment> = dedupe(segs, o.search_px)
+            .into_iter()
+            .map(|s| Segment {
+                a: s.a - shift,
+                b: s.b - shift,
+                line: segments::NormalLine {
+                    n: s.line.n,
+                    c: s.line.c - s.line.n.dot(&shift),
+                },
+                ..s
+            })
+            .collect();
+        // The raw frame's left and right borders become edges in the undistorted frame (image beside
+        // zero fill): drop segments that run along them.
+        let (rw, _) = (self.camera.width as f64, self.camera.height as f64);
+        let segs: Vec<Segment> = segs
+            .into_iter()
+            .filter(|s| {
+                self.camera
+                    .distort_pixel(&((s.a + s.b) * 0.5))
+                    .is_some_and(|m| m.x >= FRAME_BORDER_PX && m.x <= rw - 1.0 - FRAME_BORDER_PX)
+            })
+            .collect();
+        let (vp, plumb) = vanishing_consensus(&segs, o.consensus_px, predicted);
+        let lines = segs
+            .iter()
+            .zip(plumb)
+            .filter_map(|(s, is_plumb)| {
+                let a = self.camera.distort_pixel(&s.a)?;
+                let b = self.camera.distort_pixel(&s.b)?;
+                Some(DetectedLine {
+                    raw: [a.x, a.y, b.x, b.y],
+                    segment: *s,
+                    plumb: is_plumb,
+                })
+            })
+            .collect();
+        (lines, vp)
+    }
+}
+
+/// A raw-pixel point of an undistorted-pixel segment at parameter `t` in [0, 1] (for drawing).
+pub fn raw_point(camera: &Camera, s: &Segment, t: f64) -> Option<Vector2<f64>> {
+    camera.distort_pixel(&(s.a + (s.b - s.a) * t))
+}
