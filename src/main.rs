@@ -10,6 +10,11 @@ use clap::{Parser, Subcommand};
 use nalgebra::Matrix3;
 
 use plumbline::correct::{correct_batch, Corrector, CorrectorOptions};
+use plumbline::detect::files::{
+    calibrate_from_images, detect_files, expand_inputs, readings_for, write_detections,
+};
+use plumbline::detect::overlay::draw_overlay;
+use plumbline::detect::{DetectOptions, Detector};
 use plumbline::geometry::inclinometer::parse_scale;
 use plumbline::geometry::rotation::format_matrix;
 use plumbline::geometry::{parse_angle_deg, Reading};
@@ -34,14 +39,38 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Fit the mounting rotation R_ic from plumb-line observations and inclinometer readings.
+    /// Fit the mounting rotation R_ic from plumb lines (an observations file, or detected in images)
+    /// and inclinometer readings.
     Calibrate {
         /// Camera file (JSON: width, height, fx, fy, cx, cy, distortion).
         #[arg(long, value_name = "CAM")]
         camera: PathBuf,
         /// Observations file (JSON: images with readings and plumb-line endpoints).
+        #[arg(
+            long,
+            value_name = "OBS",
+            required_unless_present = "images",
+            conflicts_with = "images"
+        )]
+        observations: Option<PathBuf>,
+        /// Images (files or folders) to detect plumb lines in; needs --readings.
+        #[arg(long, value_name = "DIR_OR_FILES", num_args = 1.., requires = "readings")]
+        images: Vec<PathBuf>,
+        /// Readings CSV (image,theta,phi) for --images.
+        #[arg(long, value_name = "CSV")]
+        readings: Option<PathBuf>,
+        /// Readings are raw signed counts with this scale in degrees per count (e.g. 1/3600).
+        #[arg(long, value_name = "SCALE")]
+        counts_scale: Option<String>,
+        /// Shortest plumb line used, pixels (the paper's D), with --images.
+        #[arg(long, value_name = "PX")]
+        min_length: Option<f64>,
+        /// gpu, cpu or auto for detection, with --images.
+        #[arg(long, default_value = "auto")]
+        backend: BackendChoice,
+        /// Also write the observations detected in --images.
         #[arg(long, value_name = "OBS")]
-        observations: PathBuf,
+        observations_out: Option<PathBuf>,
         /// Where to write the calibration (JSON).
         #[arg(long, value_name = "CALIB")]
         output: PathBuf,
@@ -52,6 +81,36 @@ enum Command {
         /// Use every line as given (plain least squares, no rejection of lines that are not plumb).
         #[arg(long)]
         no_robust: bool,
+    },
+    /// Find plumb lines in images and write them as an observations file.
+    Detect {
+        /// gpu, cpu or auto (GPU when an adapter exists).
+        #[arg(long, default_value = "auto")]
+        backend: BackendChoice,
+        /// Camera file.
+        #[arg(long, value_name = "CAM")]
+        camera: PathBuf,
+        /// Calibration: with --readings, each view votes about its predicted vanishing point.
+        #[arg(long, value_name = "CALIB")]
+        calib: Option<PathBuf>,
+        /// Readings CSV (image,theta,phi); without it the observations' angles are null.
+        #[arg(long, value_name = "CSV")]
+        readings: Option<PathBuf>,
+        /// Readings are raw signed counts with this scale in degrees per count (e.g. 1/3600).
+        #[arg(long, value_name = "SCALE")]
+        counts_scale: Option<String>,
+        /// Shortest plumb line kept, pixels (the paper's D).
+        #[arg(long, value_name = "PX")]
+        min_length: Option<f64>,
+        /// Observations file to write.
+        #[arg(long, value_name = "OBS")]
+        output: PathBuf,
+        /// Folder for overlays: kept lines green, rejected red, one PNG per image.
+        #[arg(long, value_name = "DIR")]
+        overlay: Option<PathBuf>,
+        /// Images (files or folders).
+        #[arg(value_name = "IMAGE", required = true)]
+        images: Vec<PathBuf>,
     },
     /// List the GPU adapters wgpu can open.
     Devices,
@@ -125,6 +184,39 @@ enum Command {
     },
 }
 
+fn detect_options(min_length: Option<f64>) -> DetectOptions {
+    let mut o = DetectOptions::default();
+    if let Some(m) = min_length {
+        o.min_length_px = m;
+    }
+    o
+}
+
+fn readings_options(counts_scale: Option<&str>) -> Result<io::ReadingsOptions> {
+    Ok(io::ReadingsOptions {
+        degrees_per_count: counts_scale.map(parse_scale).transpose()?,
+    })
+}
+
+/// A progress bar on stderr when it is a terminal.
+fn progress(stage: &str, unit: &str, done: usize, total: usize, start: std::time::Instant) {
+    if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        return;
+    }
+    let width = 30;
+    let filled = done * width / total.max(1);
+    let rate = done as f64 / start.elapsed().as_secs_f64().max(1e-9);
+    let _ = write!(
+        std::io::stderr(),
+        "\r{stage} [{}{}] {done}/{total} {unit}, {rate:.1} {unit}/s",
+        "=".repeat(filled),
+        " ".repeat(width - filled)
+    );
+    if done == total {
+        let _ = writeln!(std::io::stderr());
+    }
+}
+
 fn parse_initial(text: &str) -> Result<Matrix3<f64>> {
     let numbers: Vec<&str> = text
         .split(|c: char| c == ',' || c.is_whitespace())
@@ -180,20 +272,61 @@ fn run(cli: Cli) -> Result<()> {
         Command::Calibrate {
             camera,
             observations,
+            images,
+            readings,
+            counts_scale,
+            min_length,
+            backend,
+            observations_out,
             output,
             initial,
             no_robust,
         } => {
-            io::ensure_not_input(&output, &[&camera, &observations])?;
-            let cam = io::read_camera(&camera)?;
-            let views = io::read_observations(&observations)?;
             let options = SolverOptions {
                 initial: initial.as_deref().map(parse_initial).transpose()?,
                 robust: !no_robust,
                 ..SolverOptions::default()
             };
-            let cal = calibrate(&cam, &views, &options)
-                .with_context(|| format!("calibrating from {}", observations.display()))?;
+            let cam = io::read_camera(&camera)?;
+            let mut found_first: Option<Vec<usize>> = None;
+            let (cal, views) = match observations {
+                Some(obs) => {
+                    io::ensure_not_input(&output, &[&camera, &obs])?;
+                    let views = io::read_observations(&obs)?;
+                    let cal = calibrate(&cam, &views, &options)
+                        .with_context(|| format!("calibrating from {}", obs.display()))?;
+                    (cal, views)
+                }
+                None => {
+                    let csv = readings.context("--images needs --readings CSV")?;
+                    let files = expand_inputs(&images)?;
+                    let mut inputs: Vec<&std::path::Path> =
+                        files.iter().map(|f| f.as_path()).collect();
+                    inputs.push(&camera);
+                    inputs.push(&csv);
+                    io::ensure_not_input(&output, &inputs)?;
+                    let rows =
+                        io::read_readings(&csv, &readings_options(counts_scale.as_deref())?)?;
+                    let per_file = readings_for(&files, &rows, &csv)?;
+                    let mut detector =
+                        Detector::new(cam.clone(), detect_options(min_length), backend)?;
+                    note_fallback(detector.fallback_reason());
+                    let start = std::time::Instant::now();
+                    let result = calibrate_from_images(
+                        &mut detector,
+                        &files,
+                        &per_file,
+                        &options,
+                        |stage, d, t| progress(stage, "images", d, t, start),
+                    )
+                    .context("calibrating from images")?;
+                    if let Some(p) = &observations_out {
+                        write_detections(p, &result.detections)?;
+                    }
+                    found_first = Some(result.first_round_lines.clone());
+                    (result.calibration, result.observations)
+                }
+            };
             io::write_calibration(&output, &cal, &views)?;
             let _ = write!(out, "R_ic =\n{}", format_matrix(&cal.r_ic, "  "));
             let _ = writeln!(out, "{}", cal.euler_summary());
@@ -212,14 +345,106 @@ fn run(cli: Cli) -> Result<()> {
                 cal.rejected.len(),
                 cal.residual_rms_px
             );
-            for v in &cal.views {
+            for (i, v) in cal.views.iter().enumerate() {
+                let first = found_first
+                    .as_ref()
+                    .map(|f| format!("  (first round {:>3})", f[i]))
+                    .unwrap_or_default();
                 let _ = writeln!(
                     out,
-                    "  {:<24} lines {:>3}  used {:>3}  rms {:.3} px",
+                    "  {:<24} lines found {:>3}  used {:>3}  rms {:.3} px{first}",
                     v.name, v.lines, v.used, v.rms_px
                 );
             }
             let _ = writeln!(out, "wrote {}", output.display());
+        }
+        Command::Detect {
+            backend,
+            camera,
+            calib,
+            readings,
+            counts_scale,
+            min_length,
+            output,
+            overlay,
+            images,
+        } => {
+            let files = expand_inputs(&images)?;
+            let mut inputs: Vec<&std::path::Path> = files.iter().map(|f| f.as_path()).collect();
+            inputs.push(&camera);
+            io::ensure_not_input(&output, &inputs)?;
+            let cam = io::read_camera(&camera)?;
+            let per_file = match &readings {
+                Some(csv) => {
+                    let rows = io::read_readings(csv, &readings_options(counts_scale.as_deref())?)?;
+                    Some(readings_for(&files, &rows, csv)?)
+                }
+                None => None,
+            };
+            let r_ic = calib
+                .as_ref()
+                .map(|c| io::read_calibration(c).map(|s| s.r_ic))
+                .transpose()?;
+            if r_ic.is_some() && per_file.is_none() {
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "note: --calib without --readings cannot predict vanishing points; detecting without it"
+                );
+            }
+            let mut detector = Detector::new(cam.clone(), detect_options(min_length), backend)?;
+            note_fallback(detector.fallback_reason());
+            let start = std::time::Instant::now();
+            let found = detect_files(
+                &mut detector,
+                &files,
+                per_file.as_deref(),
+                r_ic.as_ref(),
+                |d, t| progress("detecting", "images", d, t, start),
+            )?;
+            write_detections(&output, &found)?;
+            if let Some(dir) = &overlay {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                for f in &found {
+                    let frame = read_image(&f.path)?;
+                    let img = draw_overlay(&frame, &cam, &f.detection);
+                    let stem = f
+                        .path
+                        .file_stem()
+                        .map(|s| s.to_string_lossy().into_owned())
+                        .unwrap_or_default();
+                    write_image(&img, &dir.join(format!("{stem}.png")))?;
+                }
+            }
+            let mut total = (0, 0);
+            for f in &found {
+                let kept = f.detection.plumb_lines().len();
+                total.0 += f.detection.lines.len();
+                total.1 += kept;
+                let _ = writeln!(
+                    out,
+                    "  {:<24} lines {:>4}  plumb {:>4}",
+                    f.name,
+                    f.detection.lines.len(),
+                    kept
+                );
+            }
+            let _ = writeln!(
+                out,
+                "{} image(s): {} lines, {} plumb ({}); wrote {}",
+                found.len(),
+                total.0,
+                total.1,
+                detector.engine_name(),
+                output.display()
+            );
+            if found.iter().all(|f| f.detection.plumb_lines().is_empty()) {
+                bail!(
+                    "no plumb lines found in any image (none at least {} px long); photograph long vertical \
+                     edges or lower --min-length",
+                    detector.options().min_length_px
+                );
+            }
         }
         Command::Devices => {
             let adapters = list_adapters();
@@ -319,29 +544,12 @@ fn run(cli: Cli) -> Result<()> {
                     }
                 }
                 (None, Some(csv)) => {
-                    let ropts = io::ReadingsOptions {
-                        degrees_per_count: counts_scale.as_deref().map(parse_scale).transpose()?,
-                    };
-                    let rows = io::read_readings(&csv, &ropts)?;
+                    let rows = io::read_readings(&csv, &readings_options(counts_scale.as_deref())?)?;
                     let mut corrector = Corrector::new(cam, cal.r_ic, options)?;
                     note_fallback(corrector.fallback_reason());
-                    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
                     let start = std::time::Instant::now();
                     let report = correct_batch(&mut corrector, &rows, &input, &output, |done, total| {
-                        if tty {
-                            let width = 30;
-                            let filled = done * width / total.max(1);
-                            let rate = done as f64 / start.elapsed().as_secs_f64().max(1e-9);
-                            let _ = write!(
-                                std::io::stderr(),
-                                "\rcorrecting [{}{}] {done}/{total} frames, {rate:.1} frames/s",
-                                "=".repeat(filled),
-                                " ".repeat(width - filled)
-                            );
-                            if done == total {
-                                let _ = writeln!(std::io::stderr());
-                            }
-                        }
+                        progress("correcting", "frames", done, total, start)
                     })?;
                     let _ = writeln!(
                         out,

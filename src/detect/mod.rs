@@ -9,6 +9,7 @@
 //! vanishing-point consensus that keeps the lines that agree.
 
 pub mod consensus;
+pub mod files;
 pub mod gpu;
 pub mod gradient;
 pub mod hough;

@@ -24,7 +24,7 @@ pub use homography::{homography_from_str, read_homography, write_homography};
 pub use observations::{
     observations_from_str, observations_to_json, read_observations, write_observations,
 };
-pub use readings::{read_readings, readings_from_str, ReadingRow, ReadingsOptions};
+pub use readings::{image_key, read_readings, readings_from_str, ReadingRow, ReadingsOptions};
 
 use crate::error::{Error, Result};
 
