@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     let r_ic = synth::system1_nominal_mount();
     let readings = synth::system1_readings();
-    let mut det = Detector::new(camera.clone(), DetectOptions::default(), backend)?;
+    let mut det = Detector::new(camera, DetectOptions::default(), backend)?;
     for v in 0..views {
         let scene = FacadeScene::street(100 + v as u64);
         let reading = readings[v % readings.len()];

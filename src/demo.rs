@@ -1,97 +1,205 @@
-//! `plumbline demo`: the main job end to end on a synthetic System 1 rig with a known `R_ic`.
+//! `plumbline demo`: the whole job on the project's own files, `assets/scene/` (rendered street views
+//! with a known `R_ic`; regenerate them with `cargo run --release --example make_assets`).
 //!
-//! Builds the paper's System 1 (camera of eq. 22 with mild division distortion, the twelve readings of
-//! Table 3a, `R_ic` of eq. 26), renders 10 plumb-line endpoints per view with 1 px noise plus a few lines
-//! that are not plumb, writes the contract's files into the output folder, calibrates from them
-//! exactly as `plumbline calibrate` would, reports the true and recovered rotation, then renders a
-//! tilted, distorted frame of the third view and levels it with the recovered calibration (GPU when
-//! available), reporting how plumb its verticals come out.
+//! Detects plumb lines in the twelve calibration views (Table 3a's readings), calibrates `R_ic` from
+//! them as `plumbline calibrate --images` does (two rounds: free detection, then detection about each
+//! view's predicted vanishing point), levels the held-out view with the result, and reports: the error
+//! against the true `R_ic`, how vertical the held-out view's true plumb lines come out (through the
+//! homography used) and the lean of the lines detected in the levelled frame. Writes the camera,
+//! observations, calibration, overlays, the levelled frame and `report.md` into the output folder.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::correct::{Corrector, CorrectorOptions};
-use crate::error::{Error, Result};
-use crate::geometry::level;
-use crate::geometry::rotation::{format_matrix, rotation_angle_between};
-use crate::image::{write_image, PixelFormat};
-use crate::io;
-use crate::render::StripeWall;
-use crate::solve::{calibrate, Calibration, SolverOptions};
-use crate::synth::{self, SceneOptions};
+use nalgebra::{Matrix3, Vector2, Vector3};
 
-/// Seed of the demo's synthetic scene.
-pub const DEMO_SEED: u64 = 2018;
-/// Fraction of non-plumb lines mixed into the demo's views.
-pub const DEMO_OUTLIER_FRACTION: f64 = 0.2;
+use crate::correct::{image_files, Corrector, CorrectorOptions};
+use crate::detect::files::{calibrate_from_images, readings_for, write_detections};
+use crate::detect::overlay::draw_overlay;
+use crate::detect::{DetectOptions, Detector};
+use crate::error::{Error, Result};
+use crate::geometry::rotation::{format_matrix, rotation_angle_between};
+use crate::geometry::{Camera, Distortion};
+use crate::gpu::BackendChoice;
+use crate::image::{read_image, write_image};
+use crate::io;
+use crate::render::FacadeScene;
+use crate::solve::{Calibration, SolverOptions};
+
+/// Where the demo's inputs live (override with `PLUMBLINE_ASSETS`).
+pub fn assets_dir() -> PathBuf {
+    std::env::var_os("PLUMBLINE_ASSETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("assets")
+                .join("scene")
+        })
+}
 
 /// What the demo did.
 #[derive(Debug, Clone)]
 pub struct DemoReport {
-    /// Human-readable report.
+    /// Human-readable report (also written as `report.md`).
     pub text: String,
     /// Angle between the true and recovered `R_ic`, degrees.
     pub error_deg: f64,
+    /// Largest lean of the held-out view's true plumb lines after levelling, as |dx| / length.
+    pub worst_lean: f64,
     /// The calibration.
     pub calibration: Calibration,
     /// Files written.
     pub files: Vec<PathBuf>,
 }
 
-/// Runs the demo, writing its files into `out_dir` (created if missing).
-pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
+fn read_truth(path: &Path) -> Result<(Matrix3<f64>, Vec<u64>)> {
+    let text = io::read_text(path)?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::parse(path, e.to_string()))?;
+    let m = v["R_ic"]
+        .as_array()
+        .filter(|rows| rows.len() == 3)
+        .ok_or_else(|| Error::parse(path, "R_ic must be a 3x3 array"))?;
+    let mut r = Matrix3::zeros();
+    for (i, row) in m.iter().enumerate() {
+        for j in 0..3 {
+            r[(i, j)] = row[j]
+                .as_f64()
+                .ok_or_else(|| Error::parse(path, format!("R_ic[{i}][{j}] must be a number")))?;
+        }
+    }
+    let seeds = v["scene_seeds"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|s| s.as_u64()).collect())
+        .unwrap_or_default();
+    Ok((r, seeds))
+}
+
+/// Runs the demo on `assets` (see [`assets_dir`]), writing into `out_dir` (created if missing).
+pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-    let camera = synth::system1_camera(true);
-    let truth = synth::system1_r_ic();
-    let readings = synth::system1_readings();
-    let scene = SceneOptions {
-        outlier_fraction: DEMO_OUTLIER_FRACTION,
-        ..SceneOptions::default()
-    };
-    let (views, plumb) =
-        synth::synthetic_observations(&camera, &truth, &readings, &scene, DEMO_SEED)?;
+    let camera = io::read_camera(&assets.join("camera.json"))?;
+    let csv = assets.join("readings.csv");
+    let rows = io::read_readings(&csv, &io::ReadingsOptions::default())?;
+    let (truth, seeds) = read_truth(&assets.join("truth.json"))?;
+    let files = image_files(assets)?;
+    let readings = readings_for(&files, &rows, &csv)?;
+    let held_out_path = assets.join("heldout").join("heldout.jpg");
+    let held_out_reading = readings_for(std::slice::from_ref(&held_out_path), &rows, &csv)?[0];
+
+    let options = DetectOptions::default();
+    let mut detector = Detector::new(camera, options.clone(), BackendChoice::Auto)?;
+    let start = std::time::Instant::now();
+    let result = calibrate_from_images(
+        &mut detector,
+        &files,
+        &readings,
+        &SolverOptions::default(),
+        |_, _, _| {},
+    )?;
+    let calib_s = start.elapsed().as_secs_f64();
+    let cal = result.calibration.clone();
+    let error_deg = rotation_angle_between(&cal.r_ic, &truth).to_degrees();
 
     let cam_path = out_dir.join("camera.json");
     let obs_path = out_dir.join("observations.json");
+    let det_path = out_dir.join("detections.json");
     let cal_path = out_dir.join("calibration.json");
     io::write_camera(&cam_path, &camera)?;
-    io::write_observations(&obs_path, &views)?;
+    io::write_observations(&obs_path, &result.observations)?;
+    write_detections(&det_path, &result.detections)?;
+    io::write_calibration(&cal_path, &cal, &result.observations)?;
+    let mut written = vec![cam_path, obs_path, det_path, cal_path];
+    let overlay_dir = out_dir.join("overlays");
+    std::fs::create_dir_all(&overlay_dir).map_err(|e| Error::io(&overlay_dir, e))?;
+    for d in &result.detections {
+        let frame = read_image(&d.path)?;
+        let stem = d
+            .path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let p = overlay_dir.join(format!("{stem}.png"));
+        write_image(&draw_overlay(&frame, &camera, &d.detection), &p)?;
+        written.push(p);
+    }
 
-    // Calibrate from the files, as a user would.
-    let camera_in = io::read_camera(&cam_path)?;
-    let views_in = io::read_observations(&obs_path)?;
-    let start = std::time::Instant::now();
-    let cal = calibrate(&camera_in, &views_in, &SolverOptions::default())?;
-    let solve_ms = start.elapsed().as_secs_f64() * 1e3;
-    io::write_calibration(&cal_path, &cal, &views_in)?;
+    // Level the held-out view.
+    let frame = read_image(&held_out_path)?;
+    let mut corrector = Corrector::new(camera, cal.r_ic, CorrectorOptions::default())?;
+    let t = std::time::Instant::now();
+    let (levelled, h) = corrector.correct(&frame, &held_out_reading)?;
+    let correct_ms = t.elapsed().as_secs_f64() * 1e3;
+    let levelled_path = out_dir.join("heldout_levelled.png");
+    write_image(&levelled, &levelled_path)?;
+    written.push(levelled_path);
 
-    let error_deg = rotation_angle_between(&cal.r_ic, &truth).to_degrees();
-    let wrong_total = plumb.iter().flatten().filter(|p| !**p).count();
-    let wrong_caught = cal
-        .rejected
+    // Its true plumb lines through the homography used.
+    let scene = FacadeScene::street(seeds.last().copied().unwrap_or(200));
+    let true_lines =
+        scene.plumb_lines(&camera, &truth, &held_out_reading, options.min_length_px)?;
+    let through_h = |x: f64, y: f64| {
+        let u = camera.undistort_pixel(&Vector2::new(x, y));
+        let q = h * Vector3::new(u.x, u.y, 1.0);
+        Vector2::new(q.x / q.z, q.y / q.z)
+    };
+    let worst_lean = true_lines
         .iter()
-        .filter(|r| !plumb[r.image][r.line])
-        .count();
-    let plumb_dropped = cal.rejected.len() - wrong_caught;
+        .map(|l| {
+            let (a, b) = (through_h(l[0], l[1]), through_h(l[2], l[3]));
+            (a.x - b.x).abs() / (a - b).norm()
+        })
+        .fold(0.0, f64::max);
+    // Lines detected in the levelled frame (no distortion left; same K).
+    let levelled_cam = Camera {
+        distortion: Distortion::None,
+        ..camera
+    };
+    let mut after = Detector::new(levelled_cam, options, BackendChoice::Cpu)?;
+    let seen = after.detect(&levelled, None)?;
+    let mut leans: Vec<f64> = seen
+        .plumb_lines()
+        .iter()
+        .map(|l| ((l[2] - l[0]) / (l[3] - l[1])).atan().abs().to_degrees())
+        .collect();
+    leans.sort_by(f64::total_cmp);
+    let median_lean = leans.get(leans.len() / 2).copied().unwrap_or(f64::NAN);
+    let overlay_after = out_dir.join("heldout_levelled_overlay.png");
+    write_image(
+        &draw_overlay(&levelled, &levelled_cam, &seen),
+        &overlay_after,
+    )?;
+    written.push(overlay_after);
 
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "plumbline demo: synthetic System 1 (Kong et al. 2018, eqs. 22 and 26, Table 3a)"
+        "plumbline demo: calibrate from images, then level a held-out frame"
     );
     let _ = writeln!(
         t,
-        "  camera {}x{}, fx={:.1} fy={:.1}, division lambda={}; {} views x {} lines, {} px endpoint noise, \
-         {} lines not plumb",
+        "  {} views {}x{} from {} (division lambda={}), readings of Table 3a; engine {}",
+        files.len(),
         camera.width,
         camera.height,
-        camera.fx,
-        camera.fy,
+        assets.display(),
         camera.distortion.lambda(),
-        views.len(),
-        scene.lines_per_view,
-        scene.noise_px,
-        wrong_total
+        detector.engine_name()
+    );
+    let found: usize = result
+        .detections
+        .iter()
+        .map(|d| d.detection.lines.len())
+        .sum();
+    let _ = writeln!(
+        t,
+        "  detected {found} lines, {} plumb; the solver used {}/{} ({} rejected); residual RMS {:.3} px; {:.1} s",
+        cal.lines_total,
+        cal.lines_used,
+        cal.lines_total,
+        cal.rejected.len(),
+        cal.residual_rms_px,
+        calib_s
     );
     let _ = writeln!(
         t,
@@ -100,94 +208,41 @@ pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
     );
     let _ = writeln!(
         t,
-        "  recovered R_ic (no initial guess):\n{}",
+        "  recovered R_ic:\n{}",
         format_matrix(&cal.r_ic, "    ").trim_end()
     );
     let _ = writeln!(t, "  {}", cal.euler_summary());
     let _ = writeln!(
         t,
-        "  lines used {}/{}, rejected {} ({} of {} wrong lines caught, {} plumb lines dropped); \
-         residual RMS {:.3} px; solve {:.1} ms",
-        cal.lines_used,
-        cal.lines_total,
-        cal.rejected.len(),
-        wrong_caught,
-        wrong_total,
-        plumb_dropped,
-        cal.residual_rms_px,
-        solve_ms
-    );
-    let h = level(&camera_in, &cal.r_ic, &views_in[2].reading, None, None)?.h12;
-    let _ = writeln!(
-        t,
-        "  levelling homography H12 of view 3 (cf. eq. 28), undistorted input -> output pixel:\n{}",
-        format_matrix(&(h / h[(2, 2)]), "    ").trim_end()
-    );
-    // Level a rendered frame of the third view with the recovered calibration.
-    let wall = StripeWall {
-        supersample: 2,
-        noise: 1.0,
-        ..StripeWall::default()
-    };
-    let reading = views_in[2].reading;
-    let frame = wall.render(&camera_in, &truth, &reading, PixelFormat::Rgb8, DEMO_SEED)?;
-    let frame_path = out_dir.join("view03_tilted.png");
-    let levelled_path = out_dir.join("view03_levelled.png");
-    write_image(&frame, &frame_path)?;
-    let mut corrector = Corrector::new(camera_in, cal.r_ic, CorrectorOptions::default())?;
-    let start = std::time::Instant::now();
-    let (levelled, h_used) = corrector.correct(&frame, &reading)?;
-    let correct_ms = start.elapsed().as_secs_f64() * 1e3;
-    write_image(&levelled, &levelled_path)?;
-    // The true plumb lines (stripe edges) through the homography that was used.
-    let (mut worst, mut edges): (f64, usize) = (0.0, 0);
-    for x_g in wall.edge_positions(40) {
-        let ends: Vec<_> = [-0.8, 0.8]
-            .iter()
-            .filter_map(|z| {
-                wall.project(&camera_in, &truth, &reading, x_g, *z)
-                    .ok()
-                    .flatten()
-            })
-            .filter(|p| camera_in.contains(p, 0.0))
-            .map(|p| {
-                let u = camera_in.undistort_pixel(&p);
-                let q = h_used * nalgebra::Vector3::new(u.x, u.y, 1.0);
-                (q.x / q.z, q.y / q.z)
-            })
-            .collect();
-        if let [a, b] = ends[..] {
-            let len = (a.0 - b.0).hypot(a.1 - b.1);
-            if len > 100.0 {
-                worst = worst.max((a.0 - b.0).abs() / len);
-                edges += 1;
-            }
-        }
-    }
-    let _ = writeln!(
-        t,
-        "  levelled a rendered {}x{} frame of view 3 in {:.0} ms ({}); its {} plumb lines lean at most \
-         {:.1e} of their length afterwards",
-        frame.width,
-        frame.height,
-        correct_ms,
+        "  held-out frame levelled in {correct_ms:.0} ms ({}): its {} true plumb lines lean at most {:.1e} of their \
+         length; the {} lines detected in the levelled frame lean {:.3}° (median)",
         corrector.engine_name(),
-        edges,
-        worst
+        true_lines.len(),
+        worst_lean,
+        leans.len(),
+        median_lean
     );
-    if let Some(reason) = corrector.fallback_reason() {
+    if let Some(reason) = detector.fallback_reason() {
         let _ = writeln!(t, "  ({reason}; used the CPU backend)");
     }
     let _ = writeln!(
         t,
-        "  ERROR: {:.4}° between true and recovered R_ic",
-        error_deg
+        "  ERROR: {error_deg:.4}° between true and recovered R_ic"
     );
     let _ = writeln!(t, "  files: {}", out_dir.display());
+    let report_path = out_dir.join("report.md");
+    io::write_atomic(&report_path, format!("```\n{t}```\n").as_bytes())?;
+    written.push(report_path);
     Ok(DemoReport {
         text: t,
         error_deg,
+        worst_lean,
         calibration: cal,
-        files: vec![cam_path, obs_path, cal_path, frame_path, levelled_path],
+        files: written,
     })
+}
+
+/// Runs the demo on the project's assets.
+pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
+    run_demo_on(&assets_dir(), out_dir)
 }

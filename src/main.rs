@@ -308,8 +308,7 @@ fn run(cli: Cli) -> Result<()> {
                     let rows =
                         io::read_readings(&csv, &readings_options(counts_scale.as_deref())?)?;
                     let per_file = readings_for(&files, &rows, &csv)?;
-                    let mut detector =
-                        Detector::new(cam.clone(), detect_options(min_length), backend)?;
+                    let mut detector = Detector::new(cam, detect_options(min_length), backend)?;
                     note_fallback(detector.fallback_reason());
                     let start = std::time::Instant::now();
                     let result = calibrate_from_images(
@@ -391,7 +390,7 @@ fn run(cli: Cli) -> Result<()> {
                     "note: --calib without --readings cannot predict vanishing points; detecting without it"
                 );
             }
-            let mut detector = Detector::new(cam.clone(), detect_options(min_length), backend)?;
+            let mut detector = Detector::new(cam, detect_options(min_length), backend)?;
             note_fallback(detector.fallback_reason());
             let start = std::time::Instant::now();
             let found = detect_files(

@@ -2,6 +2,7 @@
 
 mod util;
 
+use plumbline::geometry::rotation::rotation_angle_between;
 use plumbline::io;
 use plumbline::synth::{self, SceneOptions};
 use util::{assert_clean_failure, plumbline, TempDir};
@@ -44,7 +45,14 @@ fn demo_runs_with_no_arguments_and_reports_its_error() {
         .and_then(|v| v.parse().ok())
         .expect("demo prints its error");
     assert!(err < DEMO_TOLERANCE_DEG, "demo error {err}°");
-    for f in ["camera.json", "observations.json", "calibration.json"] {
+    for f in [
+        "camera.json",
+        "observations.json",
+        "calibration.json",
+        "heldout_levelled.png",
+        "report.md",
+        "overlays/view01.png",
+    ] {
         assert!(dir.join("plumbline-demo").join(f).is_file(), "{f} written");
     }
     // The demo's files feed `calibrate` directly and give the same rotation.
@@ -68,7 +76,13 @@ fn demo_runs_with_no_arguments_and_reports_its_error() {
     );
     let a = io::read_calibration(&d.join("calibration.json")).expect("demo calibration");
     let b = io::read_calibration(&d.join("again.json")).expect("calibrate output");
-    assert!((a.r_ic - b.r_ic).norm() < 1e-12);
+    // The demo's second round starts from its first estimate; a cold start lands on the same minimum.
+    assert!(
+        rotation_angle_between(&a.r_ic, &b.r_ic) < 1e-7,
+        "{} vs {}",
+        a.r_ic,
+        b.r_ic
+    );
 }
 
 #[test]

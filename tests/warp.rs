@@ -7,9 +7,10 @@
 
 mod util;
 
+use util::gpu;
+
 use nalgebra::{Matrix3, Vector2, Vector3};
 use plumbline::geometry::{level, Camera, Distortion, Reading};
-use plumbline::gpu::GpuContext;
 use plumbline::image::{Image, PixelFormat};
 use plumbline::synth::Rng;
 use plumbline::warp::gpu::GpuWarper;
@@ -214,20 +215,6 @@ fn assert_close(what: &str, c: &Comparison) {
     );
 }
 
-/// Opens the GPU; `None` (skip) only when the test command did not promise a Vulkan driver.
-fn gpu() -> Option<GpuContext> {
-    match GpuContext::new_headless() {
-        Ok(ctx) => Some(ctx),
-        Err(e) => {
-            if std::env::var_os("PLUMBLINE_REQUIRE_GPU").is_some() {
-                panic!("PLUMBLINE_REQUIRE_GPU is set but no GPU adapter opened: {e}");
-            }
-            eprintln!("skipping GPU test: {e}");
-            None
-        }
-    }
-}
-
 #[test]
 fn every_shader_validates_with_naga() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
@@ -268,7 +255,10 @@ fn every_shader_validates_with_naga() {
         }
         count += 1;
     }
-    assert!(count >= 1, "no shaders found");
+    assert!(
+        count >= 3,
+        "expected the warp, gradient and hough shaders, found {count}"
+    );
 }
 
 #[test]
@@ -312,7 +302,7 @@ fn the_staged_upload_path_of_discrete_gpus_matches_too() {
     if gpu().is_none() {
         return;
     }
-    let ctx = GpuContext::open(false).expect("device without direct mapping");
+    let ctx = plumbline::gpu::GpuContext::open(false).expect("device without direct mapping");
     assert!(!ctx
         .device
         .features()

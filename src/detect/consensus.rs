@@ -14,7 +14,7 @@ const SAMPLED_PAIRS: usize = 4000;
 /// Segments up to which every pair is tried.
 const ALL_PAIRS_UP_TO: usize = 90;
 /// Seed of the pair sample.
-const CONSENSUS_SEED: u64 = 0x5EED_0F_70_11;
+const CONSENSUS_SEED: u64 = 0x005E_ED0F_7011;
 
 /// Largest perpendicular distance of a segment's endpoints from the line joining its midpoint to `v`.
 pub fn vp_residual(s: &Segment, v: &Vector3<f64>) -> f64 {

@@ -145,14 +145,14 @@ impl GpuDetector {
             hough_pipeline,
             buffers: None,
             map_state: Arc::new(AtomicU8::new(0)),
-            max_binding: device.limits().max_storage_buffer_binding_size as u64,
+            max_binding: device.limits().max_storage_buffer_binding_size,
             staging: Vec::new(),
         })
     }
 
-    /// Lowers the largest binding used (to exercise banding in tests).
+    /// Lowers the largest gradient binding, and with it the band height (to exercise banding).
     pub fn set_max_binding(&mut self, bytes: u64) {
-        self.max_binding = bytes.min(self.device.limits().max_storage_buffer_binding_size as u64);
+        self.max_binding = bytes.min(self.device.limits().max_storage_buffer_binding_size);
         self.buffers = None;
     }
 
@@ -363,7 +363,7 @@ impl GpuDetector {
     ) -> Result<Vec<u32>> {
         Self::check_frame(gray, width, height)?;
         let acc_bytes = cells as u64 * 4;
-        if acc_bytes > self.max_binding {
+        if acc_bytes > self.device.limits().max_storage_buffer_binding_size {
             return Err(Error::invalid(
                 "Hough accumulator",
                 format!(
@@ -385,7 +385,6 @@ impl GpuDetector {
         }
         let band = self.band_rows(width, height);
         let mut y0 = 1;
-        let mut last = None;
         while y0 < height - 1 {
             let rows = band.min(height - 1 - y0);
             let mut p = *params;
@@ -423,7 +422,6 @@ impl GpuDetector {
                 submission_index: Some(sub.clone()),
                 timeout: None,
             })?;
-            last = Some(sub);
             y0 += rows;
         }
         let sub = checked(&device, "reading the accumulator", || {
@@ -431,7 +429,6 @@ impl GpuDetector {
             enc.copy_buffer_to_buffer(&b.acc, 0, &b.readback, 0, acc_bytes);
             self.queue.submit([enc.finish()])
         })?;
-        drop(last);
         let slice = b.readback.slice(0..acc_bytes);
         map_for_reading(&self.device, &self.map_state, &slice, sub)?;
         let out = {

@@ -74,7 +74,7 @@ impl Default for DetectOptions {
     fn default() -> Self {
         DetectOptions {
             min_length_px: 60.0,
-            edge_threshold: 40.0,
+            edge_threshold: 20.0,
             band_deg: 20.0,
             gate_deg: 2.5,
             theta_step_deg: 0.1,
@@ -82,7 +82,7 @@ impl Default for DetectOptions {
             pencil_bin_px: 0.5,
             peak_vote_fraction: 0.4,
             search_px: 2.0,
-            max_gap_rows: 2,
+            max_gap_rows: 5,
             refit_px: 1.0,
             consensus_px: 1.0,
             max_peaks: 3000,

@@ -133,7 +133,7 @@ pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
             }
         }
     }
-    out.sort_by(|a, b| b.votes.cmp(&a.votes));
+    out.sort_by_key(|p| std::cmp::Reverse(p.votes));
     out
 }
 

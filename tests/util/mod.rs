@@ -69,3 +69,18 @@ pub fn assert_clean_failure(out: &Output, needles: &[&str]) -> String {
     }
     lines[0].to_string()
 }
+
+/// Opens the GPU; `None` (skip) only when the test command did not promise a Vulkan driver
+/// (`PLUMBLINE_REQUIRE_GPU` set: no adapter is a failure).
+pub fn gpu() -> Option<plumbline::gpu::GpuContext> {
+    match plumbline::gpu::GpuContext::new_headless() {
+        Ok(ctx) => Some(ctx),
+        Err(e) => {
+            if std::env::var_os("PLUMBLINE_REQUIRE_GPU").is_some() {
+                panic!("PLUMBLINE_REQUIRE_GPU is set but no GPU adapter opened: {e}");
+            }
+            eprintln!("skipping GPU test: {e}");
+            None
+        }
+    }
+}

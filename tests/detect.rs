@@ -1,0 +1,310 @@
+//! Plumb-line detection on rendered street views with known truth (division distortion, blur,
+//! noise, leaning poles as near-vertical clutter), the GPU kernels against their CPU twins, and
+//! calibration from rendered images.
+//!
+//! Tolerances: pooled recall >= `MIN_RECALL` of the true plumb lines at least D long, pooled
+//! precision >= `MIN_PRECISION`, median perpendicular endpoint error <= `MAX_ENDPOINT_PX`; the Sobel
+//! gradients of the twins are bit-identical; their Hough accumulators hold the same number of votes
+//! to `MAX_VOTE_COUNT_DIFF` and differ cell by cell in at most `MAX_VOTE_L1_DIFF` of the votes (f32
+//! atan2 and fused multiply-adds may move a vote to the next bin); `calibrate` from 12 views recovers
+//! `R_ic` within `MAX_CALIBRATION_ERROR_DEG`.
+
+mod util;
+
+use nalgebra::Matrix3;
+use plumbline::detect::gpu::GpuDetector;
+use plumbline::detect::gradient::gradient_cpu_into;
+use plumbline::detect::hough::{vote_cpu, EdgeGate, HoughParams, VoteSpace};
+use plumbline::detect::score::score_detection;
+use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
+use plumbline::geometry::rotation::{rot_x, rot_y, rot_z, rotation_angle_between};
+use plumbline::geometry::{Camera, Distortion, Reading};
+use plumbline::gpu::BackendChoice;
+use plumbline::image::{Image, PixelFormat};
+use plumbline::render::FacadeScene;
+use plumbline::solve::{calibrate, ImageObservation, SolverOptions};
+use plumbline::synth;
+use util::gpu;
+
+const MIN_RECALL: f64 = 0.90;
+const MIN_PRECISION: f64 = 0.95;
+const MAX_ENDPOINT_PX: f64 = 0.5;
+const MAX_VOTE_COUNT_DIFF: f64 = 1e-3;
+const MAX_VOTE_L1_DIFF: f64 = 5e-3;
+const MAX_CALIBRATION_ERROR_DEG: f64 = 0.1;
+/// Views in the detection statistics.
+const VIEWS: usize = 8;
+
+fn camera() -> Camera {
+    Camera::new(
+        1024,
+        768,
+        1100.0,
+        1100.0,
+        515.3,
+        381.7,
+        Distortion::Division { lambda: -0.12 },
+    )
+    .expect("camera")
+}
+
+/// A mount a few degrees off the nominal one (camera z along north, y down).
+fn mount() -> Matrix3<f64> {
+    rot_z(2.0f64.to_radians())
+        * rot_y((-1.5f64).to_radians())
+        * rot_x(1.0f64.to_radians())
+        * synth::system1_nominal_mount()
+}
+
+fn view(i: usize) -> (FacadeScene, Reading, Image) {
+    let scene = FacadeScene::street(1000 + i as u64);
+    let reading = synth::system1_readings()[i % 12];
+    let img = scene
+        .render(&camera(), &mount(), &reading, PixelFormat::Gray8, i as u64)
+        .expect("render");
+    (scene, reading, img)
+}
+
+fn detection_statistics(backend: BackendChoice, predicted: bool) {
+    let cam = camera();
+    let options = DetectOptions::default();
+    let mut det = match Detector::new(cam, options.clone(), backend) {
+        Ok(d) => d,
+        Err(e) if backend == BackendChoice::Gpu && gpu().is_none() => {
+            eprintln!("skipping: {e}");
+            return;
+        }
+        Err(e) => panic!("{e}"),
+    };
+    let (mut wanted, mut found, mut detected, mut matched) = (0, 0, 0, 0);
+    let mut medians = Vec::new();
+    for i in 0..VIEWS {
+        let (scene, reading, img) = view(i);
+        let truth = scene
+            .plumb_lines(&cam, &mount(), &reading, 1.0)
+            .expect("truth");
+        let vp =
+            predicted.then(|| predicted_vanishing_point(&cam, &mount(), &reading).expect("vp"));
+        let d = det.detect(&img, vp).expect("detect");
+        let s = score_detection(&cam, &d.plumb_lines(), &truth, options.min_length_px);
+        eprintln!("view {i}: {s:?}");
+        wanted += s.counts[0];
+        found += s.counts[1];
+        detected += s.counts[2];
+        matched += s.counts[3];
+        medians.push(s.median_endpoint_px);
+        // The leaning poles are near vertical: their edges must be among the rejected lines, not
+        // the kept ones (precision above), and at least some must have been seen.
+    }
+    let recall = found as f64 / wanted as f64;
+    let precision = matched as f64 / detected as f64;
+    medians.sort_by(f64::total_cmp);
+    let median = medians[medians.len() / 2];
+    eprintln!("{backend:?} predicted={predicted}: recall {recall:.3} precision {precision:.3} endpoint {median:.3} px");
+    assert!(
+        wanted > 100,
+        "too few true lines ({wanted}) for a statistic"
+    );
+    assert!(recall >= MIN_RECALL, "recall {recall}");
+    assert!(precision >= MIN_PRECISION, "precision {precision}");
+    assert!(
+        median <= MAX_ENDPOINT_PX,
+        "median endpoint error {median} px"
+    );
+}
+
+#[test]
+fn cpu_detection_finds_the_plumb_lines_of_rendered_views() {
+    detection_statistics(BackendChoice::Cpu, false);
+}
+
+#[test]
+fn cpu_detection_about_the_predicted_vanishing_point() {
+    detection_statistics(BackendChoice::Cpu, true);
+}
+
+#[test]
+fn gpu_detection_finds_the_plumb_lines_of_rendered_views() {
+    detection_statistics(BackendChoice::Gpu, false);
+}
+
+#[test]
+fn the_consensus_rejects_leaning_poles() {
+    // A scene whose poles stand in plain view: their long near-vertical edges must be found and
+    // rejected, never kept.
+    let cam = camera();
+    let reading = Reading::new(1.0, -2.0).expect("reading");
+    let mut scene = FacadeScene::street(7);
+    for (k, p) in scene.poles.iter_mut().enumerate() {
+        p.base = nalgebra::Vector3::new(-3.0 + 6.0 * k as f64, 10.0, scene.ground_z);
+        p.size = (40.0, 0.5);
+    }
+    let img = scene
+        .render(&cam, &mount(), &reading, PixelFormat::Gray8, 1)
+        .expect("render");
+    let truth = scene
+        .plumb_lines(&cam, &mount(), &reading, 1.0)
+        .expect("truth");
+    let mut det =
+        Detector::new(cam, DetectOptions::default(), BackendChoice::Cpu).expect("detector");
+    let d = det.detect(&img, None).expect("detect");
+    let rejected: Vec<[f64; 4]> = d.lines.iter().filter(|l| !l.plumb).map(|l| l.raw).collect();
+    let long_rejected = rejected
+        .iter()
+        .filter(|l| ((l[2] - l[0]).powi(2) + (l[3] - l[1]).powi(2)).sqrt() > 200.0)
+        .count();
+    assert!(
+        long_rejected >= 2,
+        "the poles' edges should be found and rejected: {rejected:?}"
+    );
+    let s = score_detection(&cam, &d.plumb_lines(), &truth, 60.0);
+    assert_eq!(s.counts[2], s.counts[3], "a kept line is not plumb: {s:?}");
+}
+
+#[test]
+fn gpu_gradient_and_votes_match_their_cpu_twins() {
+    let Some(ctx) = gpu() else { return };
+    let (_, reading, img) = view(3);
+    let (w, h) = (img.width, img.height);
+    let mut kernels = GpuDetector::new(&ctx.device, &ctx.queue).expect("kernels");
+    let mut cpu = Vec::new();
+    gradient_cpu_into(&img.data, w as usize, h as usize, &mut cpu);
+    let gpu_grad = kernels.gradients(&img.data, w, h).expect("gpu gradients");
+    assert_eq!(cpu, gpu_grad, "Sobel gradients differ");
+    // In bands of about 100 rows too.
+    kernels.set_max_binding(w as u64 * 4 * 100);
+    assert!(kernels.band_rows(w, h) < h / 4);
+    assert_eq!(
+        cpu,
+        kernels.gradients(&img.data, w, h).expect("banded"),
+        "banded gradients differ"
+    );
+    let o = DetectOptions::default();
+    let gate = EdgeGate {
+        threshold: o.edge_threshold,
+        band: o.band_deg.to_radians() as f32,
+        gate: o.gate_deg.to_radians() as f32,
+    };
+    let vp = predicted_vanishing_point(&camera(), &mount(), &reading).expect("vp");
+    for space in [
+        VoteSpace::rho_theta(w, h, gate.band, o.theta_step_deg.to_radians() as f32, 1.0),
+        VoteSpace::pencil(w, h, [vp.x, vp.y, vp.z], 0.5),
+    ] {
+        let p = HoughParams::new(&space, &gate, w, h);
+        let table = space.theta_table();
+        let want = vote_cpu(&cpu, w as usize, h as usize, &p, &table, space.cells());
+        for banded in [false, true] {
+            kernels.set_max_binding(if banded { w as u64 * 4 * 100 } else { u64::MAX });
+            let got = kernels
+                .vote(&img.data, w, h, &p, &table, space.cells())
+                .expect("gpu votes");
+            let total: u64 = want.iter().map(|&v| v as u64).sum();
+            let got_total: u64 = got.iter().map(|&v| v as u64).sum();
+            let l1: u64 = want
+                .iter()
+                .zip(&got)
+                .map(|(&a, &b)| (a as i64 - b as i64).unsigned_abs())
+                .sum();
+            eprintln!("{space:?}: cpu {total} votes, gpu {got_total}, L1 {l1}");
+            assert!(total > 2_000, "too few votes for a comparison");
+            assert!(
+                (total as f64 - got_total as f64).abs() <= MAX_VOTE_COUNT_DIFF * total as f64,
+                "vote totals differ: {total} vs {got_total}"
+            );
+            assert!(
+                l1 as f64 <= MAX_VOTE_L1_DIFF * total as f64,
+                "accumulators differ by {l1} of {total}"
+            );
+        }
+    }
+}
+
+#[test]
+fn calibration_from_twelve_rendered_views_recovers_r_ic() {
+    let cam = camera();
+    let mut det =
+        Detector::new(cam, DetectOptions::default(), BackendChoice::Cpu).expect("detector");
+    let mut first = Vec::new();
+    let mut views = Vec::new();
+    for i in 0..12 {
+        let (_, reading, img) = view(i);
+        let d = det.detect(&img, None).expect("detect");
+        first.push(ImageObservation {
+            name: format!("view{i}"),
+            reading,
+            lines: d.plumb_lines(),
+        });
+        views.push((reading, img));
+    }
+    let cal = calibrate(&cam, &first, &SolverOptions::default()).expect("first round");
+    let err1 = rotation_angle_between(&cal.r_ic, &mount()).to_degrees();
+    // Second round about the predicted vanishing points.
+    let second: Vec<ImageObservation> = views
+        .iter()
+        .enumerate()
+        .map(|(i, (reading, img))| {
+            let vp = predicted_vanishing_point(&cam, &cal.r_ic, reading).expect("vp");
+            ImageObservation {
+                name: format!("view{i}"),
+                reading: *reading,
+                lines: det.detect(img, Some(vp)).expect("detect").plumb_lines(),
+            }
+        })
+        .collect();
+    let cal2 = calibrate(&cam, &second, &SolverOptions::default()).expect("second round");
+    let err2 = rotation_angle_between(&cal2.r_ic, &mount()).to_degrees();
+    eprintln!(
+        "errors: first round {err1:.4}°, second {err2:.4}° ({} lines)",
+        cal2.lines_used
+    );
+    assert!(
+        err1 < MAX_CALIBRATION_ERROR_DEG,
+        "first round error {err1}°"
+    );
+    assert!(
+        err2 < MAX_CALIBRATION_ERROR_DEG,
+        "second round error {err2}°"
+    );
+}
+
+#[test]
+fn detection_refuses_a_frame_of_the_wrong_size() {
+    let mut det =
+        Detector::new(camera(), DetectOptions::default(), BackendChoice::Cpu).expect("detector");
+    let err = det
+        .detect(&Image::new(640, 480, PixelFormat::Gray8), None)
+        .unwrap_err();
+    assert!(err.to_string().contains("640x480"), "{err}");
+}
+
+#[test]
+fn bad_detection_options_are_named() {
+    for (o, name) in [
+        (
+            DetectOptions {
+                min_length_px: 0.0,
+                ..DetectOptions::default()
+            },
+            "--min-length",
+        ),
+        (
+            DetectOptions {
+                min_length_px: f64::NAN,
+                ..DetectOptions::default()
+            },
+            "--min-length",
+        ),
+        (
+            DetectOptions {
+                band_deg: 75.0,
+                ..DetectOptions::default()
+            },
+            "band_deg",
+        ),
+    ] {
+        let err = Detector::new(camera(), o, BackendChoice::Cpu)
+            .err()
+            .expect("refused");
+        assert!(err.to_string().contains(name), "{err}");
+    }
+}

@@ -1,0 +1,359 @@
+//! `plumbline detect` and `plumbline calibrate --images` on real files: the scene assets (rendered
+//! street views with a known `R_ic`) and the OpenCV sample photo, plus their answers to bad input.
+
+mod util;
+
+use std::path::{Path, PathBuf};
+
+use plumbline::geometry::rotation::rotation_angle_between;
+use plumbline::image::{write_image, Image, PixelFormat};
+use plumbline::io;
+use util::{assert_clean_failure, plumbline, TempDir};
+
+/// `calibrate --images` on the twelve asset views must recover R_ic within this (degrees).
+const MAX_ERROR_DEG: f64 = 0.1;
+
+fn scene() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+fn truth() -> nalgebra::Matrix3<f64> {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scene().join("truth.json")).expect("truth"))
+            .expect("json");
+    let mut r = nalgebra::Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            r[(i, j)] = v["R_ic"][i][j].as_f64().expect("number");
+        }
+    }
+    r
+}
+
+#[test]
+fn calibrate_from_the_asset_images_recovers_r_ic() {
+    let dir = TempDir::new("calimg");
+    let out = dir.join("cal.json");
+    let obs = dir.join("obs.json");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&scene().join("camera.json")),
+            "--images",
+            s(&scene()),
+            "--readings",
+            s(&scene().join("readings.csv")),
+            "--observations-out",
+            s(&obs),
+            "--output",
+            s(&out),
+        ],
+    );
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        stdout.contains("view01.jpg") && stdout.contains("lines found"),
+        "{stdout}"
+    );
+    let cal = io::read_calibration(&out).expect("calibration");
+    let err = rotation_angle_between(&cal.r_ic, &truth()).to_degrees();
+    assert!(err < MAX_ERROR_DEG, "error {err}°");
+    // The detected observations feed `calibrate --observations` as they are.
+    let views = io::read_observations(&obs).expect("observations");
+    assert_eq!(views.len(), 12);
+    assert!(
+        views.iter().all(|v| v.lines.len() >= 10),
+        "every view has lines"
+    );
+}
+
+#[test]
+fn detect_writes_observations_and_overlays() {
+    let dir = TempDir::new("detect");
+    let obs = dir.join("obs.json");
+    let ov = dir.join("overlays");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "detect",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&scene().join("camera.json")),
+            "--readings",
+            s(&scene().join("readings.csv")),
+            "--min-length",
+            "80",
+            "--output",
+            s(&obs),
+            "--overlay",
+            s(&ov),
+            s(&scene().join("view01.jpg")),
+            s(&scene().join("view02.jpg")),
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let views = io::read_observations(&obs).expect("observations with readings");
+    assert_eq!(views.len(), 2);
+    for v in &views {
+        assert!(v.lines.len() >= 5, "{}: {} lines", v.name, v.lines.len());
+        for l in &v.lines {
+            let len = ((l[2] - l[0]).powi(2) + (l[3] - l[1]).powi(2)).sqrt();
+            assert!(
+                len >= 80.0 - 6.0 - 1.0,
+                "line shorter than --min-length: {len}"
+            );
+        }
+    }
+    for name in ["view01.png", "view02.png"] {
+        let img = plumbline::image::read_image(&ov.join(name)).expect("overlay");
+        assert_eq!(img.format, PixelFormat::Rgb8);
+        // Some pixels are the kept-line green.
+        assert!(
+            img.data.chunks(3).any(|p| p == [40, 230, 60]),
+            "{name} has no kept lines drawn"
+        );
+    }
+}
+
+#[test]
+fn detect_with_a_calibration_votes_about_the_predicted_point() {
+    let dir = TempDir::new("detcal");
+    let cal = dir.join("cal.json");
+    let truth = truth();
+    let text = serde_json::json!({
+        "R_ic": (0..3).map(|i| (0..3).map(|j| truth[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "covariance_rad2": [[1e-8, 0.0, 0.0], [0.0, 1e-8, 0.0], [0.0, 0.0, 1e-8]],
+    });
+    std::fs::write(&cal, text.to_string()).expect("write calib");
+    let obs = dir.join("obs.json");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "detect",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&scene().join("camera.json")),
+            "--calib",
+            s(&cal),
+            "--readings",
+            s(&scene().join("readings.csv")),
+            "--output",
+            s(&obs),
+            s(&scene().join("view03.jpg")),
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let views = io::read_observations(&obs).expect("observations");
+    assert!(views[0].lines.len() >= 10);
+}
+
+#[test]
+fn detect_finds_lines_in_the_real_building_photo() {
+    let photo = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/photos/building.jpg");
+    let dir = TempDir::new("building");
+    let cam = dir.write(
+        "camera.json",
+        r#"{"width": 868, "height": 600, "fx": 868, "fy": 868, "cx": 433.5, "cy": 299.5, "distortion": {"model": "none"}}"#,
+    );
+    let obs = dir.join("obs.json");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "detect",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&cam),
+            "--min-length",
+            "30",
+            "--output",
+            s(&obs),
+            s(&photo),
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&obs).expect("obs")).expect("json");
+    let lines = v["images"][0]["lines"].as_array().expect("lines").len();
+    // OpenCV's LSD finds 106 plumb-consistent near-vertical segments of 30 px or more here
+    // (benches/lsd_compare.py); plumbline keeps about as many, every one of them consistent.
+    assert!(lines >= 90, "{lines} plumb lines in building.jpg");
+    assert!(
+        v["images"][0]["theta_deg"].is_null(),
+        "no readings given: angles are null"
+    );
+}
+
+#[test]
+fn images_without_lines_are_refused_clearly() {
+    let dir = TempDir::new("nolines");
+    let cam = dir.write(
+        "camera.json",
+        r#"{"width": 320, "height": 240, "fx": 300, "fy": 300, "cx": 160, "cy": 120, "distortion": {"model": "none"}}"#,
+    );
+    for (name, level) in [("gray.png", 128u8), ("black.png", 0u8)] {
+        let mut img = Image::new(320, 240, PixelFormat::Gray8);
+        img.data.fill(level);
+        write_image(&img, &dir.join(name)).expect("write");
+        let obs = dir.join("obs.json");
+        let run = plumbline(
+            dir.path(),
+            &[
+                "detect",
+                "--backend",
+                "cpu",
+                "--camera",
+                s(&cam),
+                "--output",
+                s(&obs),
+                s(&dir.join(name)),
+            ],
+        );
+        assert_clean_failure(&run, &["no plumb lines"]);
+    }
+    // calibrate --images on line-free images names the problem too.
+    let csv = dir.write(
+        "readings.csv",
+        "image,theta,phi\ngray.png,1,2\nblack.png,-3,1\n",
+    );
+    let run = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&cam),
+            "--images",
+            s(&dir.join("gray.png")),
+            s(&dir.join("black.png")),
+            "--readings",
+            s(&csv),
+            "--output",
+            s(&dir.join("cal.json")),
+        ],
+    );
+    assert_clean_failure(&run, &["no plumb lines"]);
+    assert!(!dir.join("cal.json").exists(), "no partial output");
+}
+
+#[test]
+fn a_readings_file_missing_an_image_names_it() {
+    let dir = TempDir::new("missing");
+    let csv = dir.write("readings.csv", "image,theta,phi\nview01.jpg,1,2\n");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "calibrate",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&scene().join("camera.json")),
+            "--images",
+            s(&scene().join("view01.jpg")),
+            s(&scene().join("view02.jpg")),
+            "--readings",
+            s(&csv),
+            "--output",
+            s(&dir.join("cal.json")),
+        ],
+    );
+    assert_clean_failure(&run, &["readings.csv", "view02.jpg"]);
+    let run = plumbline(
+        dir.path(),
+        &[
+            "detect",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&scene().join("camera.json")),
+            "--readings",
+            s(&csv),
+            "--output",
+            s(&dir.join("obs.json")),
+            s(&scene().join("view02.jpg")),
+        ],
+    );
+    assert_clean_failure(&run, &["view02.jpg"]);
+    assert!(!dir.join("obs.json").exists());
+}
+
+#[test]
+fn corrupt_missing_and_mis_sized_images_are_named() {
+    let dir = TempDir::new("badimg");
+    let bad = dir.write("broken.jpg", "not a jpeg at all");
+    let cam = s(&scene().join("camera.json")).to_string();
+    let obs = dir.join("obs.json");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "detect",
+            "--backend",
+            "cpu",
+            "--camera",
+            &cam,
+            "--output",
+            s(&obs),
+            s(&bad),
+        ],
+    );
+    assert_clean_failure(&run, &["broken.jpg"]);
+    let run = plumbline(
+        dir.path(),
+        &[
+            "detect",
+            "--backend",
+            "cpu",
+            "--camera",
+            &cam,
+            "--output",
+            s(&obs),
+            s(&dir.join("absent.png")),
+        ],
+    );
+    assert_clean_failure(&run, &["absent.png"]);
+    let mut small = Image::new(64, 48, PixelFormat::Gray8);
+    small.data.fill(9);
+    write_image(&small, &dir.join("small.png")).expect("write");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "detect",
+            "--backend",
+            "cpu",
+            "--camera",
+            &cam,
+            "--output",
+            s(&obs),
+            s(&dir.join("small.png")),
+        ],
+    );
+    assert_clean_failure(&run, &["small.png", "64x48"]);
+    assert!(!obs.exists());
+}
