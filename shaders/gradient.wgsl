@@ -1,46 +1,130 @@
-// 3x3 Sobel gradient of an 8-bit gray image (the undistorted frame), one invocation per pixel.
+// Sobel gradients and the edge-pixel test over one band of rows of an 8-bit gray image (the
+// undistorted frame); edge pixels are appended to a list for the voting kernel (shaders/hough.wgsl).
 //
-// Input: the gray rows of one band, four pixels per u32 word (little-endian), starting one row above
-// the band (row `band.z - 1` of the frame). Output: one u32 per pixel of the band's rows, gx in the
-// low 16 bits and gy in the high 16 bits (two's complement), 0 in the first and last columns.
-// CPU twin: `src/detect/gradient.rs` (bit-exact).
+// Each invocation handles four consecutive pixels of a row: it loads three words from each of three
+// rows (bytes x0-2 .. x0+5), computes the gradients at x0-1 .. x0+4 and tests x0 .. x0+3. An edge
+// pixel: squared magnitude >= gate.x, a maximum along x (>= left, > right; the first and last columns
+// count as 0), |gy| <= |gx| * gate.y. Appended as (x | y << 16, gx | gy << 16).
+// CPU twin: src/detect/gradient.rs (the same pixels, bit for bit).
+//
+// The gray buffer holds GRAY_PAD zero bytes, then frame rows [first - 1, first + rows + 1).
 
 struct Params {
-    size: vec4<u32>, // frame width, frame height, first row of the band, rows in the band
+    size: vec4<u32>,   // width, height, mode, bins (used by the voting kernel)
+    space: vec4<f32>,
+    point: vec4<f32>,
+    gate: vec4<f32>,   // threshold^2, tan(band + gate), gate, sin(gate)
+    counts: vec4<u32>, // rhos, first row of the band, rows in the band, capacity of the edge list
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gray: array<u32>;
-@group(0) @binding(2) var<storage, read_write> grad: array<u32>;
+@group(0) @binding(2) var<storage, read_write> edges: array<vec2<u32>>;
+@group(0) @binding(3) var<storage, read_write> count: array<atomic<u32>>;
 
-// Pixel (x, r) of the gray buffer (r = 0 is the row above the band).
-fn px(x: u32, r: u32) -> i32 {
-    let i = r * p.size.x + x;
-    return i32((gray[i >> 2u] >> ((i & 3u) * 8u)) & 0xffu);
+const GRAY_PAD: u32 = 4u;
+
+// Bytes x0-2 .. x0+5 of buffer row r, as two vectors of four.
+struct Run {
+    lo: vec4<i32>,
+    hi: vec4<i32>,
+}
+
+fn bytes4(w: u32) -> vec4<i32> {
+    return vec4<i32>(vec4<u32>(w & 0xffu, (w >> 8u) & 0xffu, (w >> 16u) & 0xffu, w >> 24u));
+}
+
+fn run(r: u32, x0: u32) -> Run {
+    let s = GRAY_PAD + r * p.size.x + x0 - 2u;
+    let i = s >> 2u;
+    let sh = (s & 3u) * 8u;
+    let a = gray[i];
+    let b = gray[i + 1u];
+    let c = gray[i + 2u];
+    // Funnel shifts; WGSL takes shift counts modulo 32, so sh == 0 is special.
+    let lo = select((a >> sh) | (b << (32u - sh)), a, sh == 0u);
+    let hi = select((b >> sh) | (c << (32u - sh)), b, sh == 0u);
+    return Run(bytes4(lo), bytes4(hi));
+}
+
+// Byte j (0..8) of a run.
+fn at(q: Run, j: u32) -> i32 {
+    return select(q.lo[j & 3u], q.hi[j & 3u], j >= 4u);
+}
+
+// Sobel gradient at byte position j + 1 of the runs (top, middle, bottom).
+fn sobel(t: Run, m: Run, b: Run, j: u32) -> vec2<i32> {
+    let gx = (at(t, j + 2u) + 2 * at(m, j + 2u) + at(b, j + 2u)) - (at(t, j) + 2 * at(m, j) + at(b, j));
+    let gy = (at(b, j) + 2 * at(b, j + 1u) + at(b, j + 2u)) - (at(t, j) + 2 * at(t, j + 1u) + at(t, j + 2u));
+    return vec2<i32>(gx, gy);
+}
+
+fn mag2(g: vec2<i32>, x: u32) -> i32 {
+    // Border columns count as 0.
+    return select(g.x * g.x + g.y * g.y, 0, x == 0u || x + 1u >= p.size.x);
+}
+
+fn test_and_append(g: vec2<i32>, m: i32, left: i32, right: i32, x: u32, y: u32) {
+    if (x == 0u || x + 1u >= p.size.x) {
+        return;
+    }
+    if (f32(m) >= p.gate.x && m >= left && m > right && f32(abs(g.y)) <= f32(abs(g.x)) * p.gate.y) {
+        let slot = atomicAdd(&count[0], 1u);
+        if (slot < p.counts.w) {
+            edges[slot] = vec2<u32>(x | (y << 16u), (bitcast<u32>(g.x) & 0xffffu) | (bitcast<u32>(g.y) << 16u));
+        }
+    }
 }
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = gid.x + gid.y * groups.x * 64u;
+    let k = gid.x + gid.y * groups.x * 64u;
     let w = p.size.x;
-    if (i >= w * p.size.w) {
+    let per_row = (w + 3u) / 4u;
+    let r = k / per_row;
+    if (r >= p.counts.z) {
         return;
     }
-    let x = i % w;
-    let r = i / w + 1u; // row in the gray buffer
-    if (x == 0u || x + 1u >= w) {
-        grad[i] = 0u;
-        return;
+    let x0 = (k % per_row) * 4u;
+    let y = p.counts.y + r;
+    let t = run(r, x0);
+    let m = run(r + 1u, x0);
+    let b = run(r + 2u, x0);
+    // Gradients at x0-1 .. x0+4 (byte positions 1..6).
+    let g0 = sobel(t, m, b, 0u);
+    let g1 = sobel(t, m, b, 1u);
+    let g2 = sobel(t, m, b, 2u);
+    let g3 = sobel(t, m, b, 3u);
+    let g4 = sobel(t, m, b, 4u);
+    let g5 = sobel(t, m, b, 5u);
+    let m0 = mag2(g0, x0 - 1u);
+    let m1 = mag2(g1, x0);
+    let m2 = mag2(g2, x0 + 1u);
+    let m3 = mag2(g3, x0 + 2u);
+    let m4 = mag2(g4, x0 + 3u);
+    let m5 = mag2(g5, x0 + 4u);
+    test_and_append(g1, m1, m0, m2, x0, y);
+    if (x0 + 1u < w) {
+        test_and_append(g2, m2, m1, m3, x0 + 1u, y);
     }
-    let a = px(x - 1u, r - 1u);
-    let b = px(x, r - 1u);
-    let c = px(x + 1u, r - 1u);
-    let d = px(x - 1u, r);
-    let f = px(x + 1u, r);
-    let g = px(x - 1u, r + 1u);
-    let h = px(x, r + 1u);
-    let k = px(x + 1u, r + 1u);
-    let gx = (c + 2 * f + k) - (a + 2 * d + g);
-    let gy = (g + 2 * h + k) - (a + 2 * b + c);
-    grad[i] = (bitcast<u32>(gx) & 0xffffu) | (bitcast<u32>(gy) << 16u);
+    if (x0 + 2u < w) {
+        test_and_append(g3, m3, m2, m4, x0 + 2u, y);
+    }
+    if (x0 + 3u < w) {
+        test_and_append(g4, m4, m3, m5, x0 + 3u, y);
+    }
+}
+
+// Turns the edge count into the voting kernel's indirect dispatch (64 edges per workgroup, x capped at
+// the dispatch limit).
+@group(0) @binding(4) var<storage, read_write> dispatch: array<u32>;
+
+@compute @workgroup_size(1)
+fn dispatch_args() {
+    let n = min(atomicLoad(&count[0]), p.counts.w);
+    let groups = (n + 63u) / 64u;
+    let x = clamp(groups, 1u, 65535u);
+    dispatch[0] = x;
+    dispatch[1] = select((groups + x - 1u) / x, 0u, groups == 0u);
+    dispatch[2] = 1u;
 }

@@ -1,59 +1,41 @@
-// Hough voting with atomics over the gradients of one band of rows (one invocation per pixel).
+// Hough voting with atomics, one invocation per edge pixel of the list shaders/gradient.wgsl built
+// (dispatched indirectly from its count).
 //
-// An edge pixel: Sobel magnitude^2 at least gate.x, a maximum along x, gradient within the band
-// |gy| <= |gx| tan(band + gate). Mode 0 (rho-theta): it votes for every theta bin within gate.z of its
-// gradient angle, rho = (x - cx) cos + (y - cy) sin from the shared theta table. Mode 1 (pencil): one
-// vote for the line through it and the vanishing point point.xyz, binned where that line crosses the
+// Mode 0 (rho-theta): the edge votes for every theta bin within gate.z of its gradient angle,
+// rho = (x - cx) cos + (y - cy) sin, cos and sin from the shared theta table. Mode 1 (pencil): one vote
+// for the line through it and the vanishing point point.xyz, binned where that line crosses the
 // reference row, if its gradient is within gate.z of perpendicular to the line.
-// CPU twin: `src/detect/hough.rs` (same f32 arithmetic; rare one-bin differences from atan2 / fma).
+// CPU twin: src/detect/hough.rs (same f32 arithmetic; rare one-bin differences from atan2 / fma).
 
 struct Params {
     size: vec4<u32>,   // width, height, mode, thetas (mode 0) or bins (mode 1)
     space: vec4<f32>,  // theta_min, theta_step, rho_min, rho_step | x_min, bin_px, y_ref, 0
     point: vec4<f32>,  // cx, cy | vanishing point x, y, w
     gate: vec4<f32>,   // threshold^2, tan(band + gate), gate, sin(gate)
-    counts: vec4<u32>, // rhos, first row of the band, rows in the band
+    counts: vec4<u32>, // rhos, first row of the band, rows in the band, capacity of the edge list
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> grad: array<u32>;
+@group(0) @binding(1) var<storage, read> edges: array<vec2<u32>>;
 @group(0) @binding(2) var<storage, read> table: array<vec2<f32>>;
 @group(0) @binding(3) var<storage, read_write> acc: array<atomic<u32>>;
-
-fn unpack(g: u32) -> vec2<i32> {
-    return vec2<i32>(bitcast<i32>(g << 16u) >> 16u, bitcast<i32>(g) >> 16u);
-}
-
-fn mag2(g: vec2<i32>) -> i32 {
-    return g.x * g.x + g.y * g.y;
-}
+@group(0) @binding(4) var<storage, read> count: array<u32>;
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = gid.x + gid.y * groups.x * 64u;
-    let w = p.size.x;
-    if (i >= w * p.counts.z) {
+    if (i >= min(count[0], p.counts.w)) {
         return;
     }
-    let x = i % w;
-    if (x == 0u || x + 1u >= w) {
-        return;
-    }
-    let y = i / w + p.counts.y;
-    var g = unpack(grad[i]);
-    let m = mag2(g);
-    let left = mag2(unpack(grad[i - 1u]));
-    let right = mag2(unpack(grad[i + 1u]));
-    if (!(f32(m) >= p.gate.x && m >= left && m > right && f32(abs(g.y)) <= f32(abs(g.x)) * p.gate.y)) {
-        return;
-    }
+    let e = edges[i];
+    let xf = f32(e.x & 0xffffu);
+    let yf = f32(e.x >> 16u);
+    var g = vec2<i32>(bitcast<i32>(e.y << 16u) >> 16u, bitcast<i32>(e.y) >> 16u);
     // Both edge polarities vote for the same line.
     if (g.x < 0) {
         g = -g;
     }
     let gf = vec2<f32>(g);
-    let xf = f32(x);
-    let yf = f32(y);
     if (p.size.z == 0u) {
         let thetas = i32(p.size.w);
         let angle = atan2(gf.y, gf.x);

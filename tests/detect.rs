@@ -1,10 +1,10 @@
 //! Plumb-line detection on rendered street views with known truth (division distortion, blur,
-//! noise, leaning poles as near-vertical clutter), the GPU kernels against their CPU twins, and
-//! calibration from rendered images.
+//! noise, leaning poles as near-vertical clutter), the GPU kernels against their CPU twins (whole
+//! frames and bands), and calibration from rendered images.
 //!
 //! Tolerances: pooled recall >= `MIN_RECALL` of the true plumb lines at least D long, pooled
-//! precision >= `MIN_PRECISION`, median perpendicular endpoint error <= `MAX_ENDPOINT_PX`; the Sobel
-//! gradients of the twins are bit-identical; their Hough accumulators hold the same number of votes
+//! precision >= `MIN_PRECISION`, median perpendicular endpoint error <= `MAX_ENDPOINT_PX`; the twins
+//! find exactly the same edge pixels with the same Sobel gradients; their Hough accumulators hold the same number of votes
 //! to `MAX_VOTE_COUNT_DIFF` and differ cell by cell in at most `MAX_VOTE_L1_DIFF` of the votes (f32
 //! atan2 and fused multiply-adds may move a vote to the next bin); `calibrate` from 12 views recovers
 //! `R_ic` within `MAX_CALIBRATION_ERROR_DEG`.
@@ -13,7 +13,7 @@ mod util;
 
 use nalgebra::Matrix3;
 use plumbline::detect::gpu::GpuDetector;
-use plumbline::detect::gradient::gradient_cpu_into;
+use plumbline::detect::gradient::edges_cpu;
 use plumbline::detect::hough::{vote_cpu, EdgeGate, HoughParams, VoteSpace};
 use plumbline::detect::score::score_detection;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
@@ -162,23 +162,11 @@ fn the_consensus_rejects_leaning_poles() {
 }
 
 #[test]
-fn gpu_gradient_and_votes_match_their_cpu_twins() {
+fn gpu_edges_and_votes_match_their_cpu_twins() {
     let Some(ctx) = gpu() else { return };
     let (_, reading, img) = view(3);
     let (w, h) = (img.width, img.height);
     let mut kernels = GpuDetector::new(&ctx.device, &ctx.queue).expect("kernels");
-    let mut cpu = Vec::new();
-    gradient_cpu_into(&img.data, w as usize, h as usize, &mut cpu);
-    let gpu_grad = kernels.gradients(&img.data, w, h).expect("gpu gradients");
-    assert_eq!(cpu, gpu_grad, "Sobel gradients differ");
-    // In bands of about 100 rows too.
-    kernels.set_max_binding(w as u64 * 4 * 100);
-    assert!(kernels.band_rows(w, h) < h / 4);
-    assert_eq!(
-        cpu,
-        kernels.gradients(&img.data, w, h).expect("banded"),
-        "banded gradients differ"
-    );
     let o = DetectOptions::default();
     let gate = EdgeGate {
         threshold: o.edge_threshold,
@@ -191,10 +179,30 @@ fn gpu_gradient_and_votes_match_their_cpu_twins() {
         VoteSpace::pencil(w, h, [vp.x, vp.y, vp.z], 0.5),
     ] {
         let p = HoughParams::new(&space, &gate, w, h);
+        let cpu_edges = edges_cpu(&img.data, w as usize, h as usize, &p);
+        assert!(
+            cpu_edges.len() > 2_000,
+            "too few edges ({}) for a comparison",
+            cpu_edges.len()
+        );
         let table = space.theta_table();
-        let want = vote_cpu(&cpu, w as usize, h as usize, &p, &table, space.cells());
+        let want = vote_cpu(&cpu_edges, &p, &table, space.cells());
+        // Whole frame, then in bands of about 100 rows.
         for banded in [false, true] {
-            kernels.set_max_binding(if banded { w as u64 * 4 * 100 } else { u64::MAX });
+            kernels.set_max_binding(if banded {
+                (w as u64).div_ceil(2) * 8 * 100
+            } else {
+                u64::MAX
+            });
+            if banded {
+                assert!(kernels.band_rows(w, h) < h / 4);
+            }
+            let mut gpu_edges = kernels.edges(&img.data, w, h, &p).expect("gpu edges");
+            gpu_edges.sort_by_key(|e| ((e[0] >> 16), e[0] & 0xffff));
+            assert_eq!(
+                cpu_edges, gpu_edges,
+                "edge pixels differ (banded: {banded})"
+            );
             let got = kernels
                 .vote(&img.data, w, h, &p, &table, space.cells())
                 .expect("gpu votes");

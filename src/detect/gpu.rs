@@ -1,45 +1,45 @@
-//! The detection kernels on the GPU: `shaders/gradient.wgsl` (Sobel) and `shaders/hough.wgsl` (voting
-//! with atomics). One struct holds both pipelines, created once, and buffers that grow to the largest
-//! frame seen and are reused after that. Frames whose gradients exceed the adapter's largest storage
-//! binding are processed in bands of rows; the accumulator stays on the GPU across bands and is read
-//! back once.
+//! The detection kernels on the GPU: `shaders/gradient.wgsl` (Sobel gradients and the edge test,
+//! appending edge pixels to a list) and `shaders/hough.wgsl` (voting with atomics, dispatched
+//! indirectly over that list). One struct holds the pipelines, created once, and buffers that grow to
+//! the largest frame seen and are reused after that. Frames whose band buffers would exceed the
+//! adapter's largest storage binding are processed in bands of rows; the accumulator stays on the GPU
+//! across bands and is read back once.
 
 use std::sync::atomic::AtomicU8;
 use std::sync::Arc;
-
-use bytemuck::{Pod, Zeroable};
 
 use super::hough::HoughParams;
 use crate::error::{Error, Result};
 use crate::gpu::checked;
 use crate::warp::gpu::map_for_reading;
 
-/// The gradient shader.
+/// The gradient / edge shader.
 pub const GRADIENT_WGSL: &str = include_str!("../../shaders/gradient.wgsl");
 /// The voting shader.
 pub const HOUGH_WGSL: &str = include_str!("../../shaders/hough.wgsl");
 
+/// Zero bytes before the gray rows (`GRAY_PAD` in the shader).
+const GRAY_PAD: usize = 4;
+/// Zero bytes after them (the last invocation of a row reads two words past its start).
+const GRAY_TAIL: usize = 16;
 const WORKGROUP: u32 = 64;
 const MAX_GROUPS_X: u32 = 65535;
-
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct GradientParams {
-    size: [u32; 4],
-}
+/// Bytes per edge-list entry.
+const EDGE_BYTES: u64 = 8;
 
 struct Buffers {
     width: u32,
     band_rows: u32,
     cells: u64,
     table_len: u64,
+    params: wgpu::Buffer,
     gray: wgpu::Buffer,
-    grad: wgpu::Buffer,
+    edges: wgpu::Buffer,
+    count: wgpu::Buffer,
+    dispatch: wgpu::Buffer,
     table: wgpu::Buffer,
     acc: wgpu::Buffer,
     readback: wgpu::Buffer,
-    grad_params: wgpu::Buffer,
-    hough_params: wgpu::Buffer,
     grad_bind: wgpu::BindGroup,
     hough_bind: wgpu::BindGroup,
 }
@@ -50,7 +50,8 @@ pub struct GpuDetector {
     queue: wgpu::Queue,
     grad_layout: wgpu::BindGroupLayout,
     hough_layout: wgpu::BindGroupLayout,
-    grad_pipeline: wgpu::ComputePipeline,
+    edge_pipeline: wgpu::ComputePipeline,
+    args_pipeline: wgpu::ComputePipeline,
     hough_pipeline: wgpu::ComputePipeline,
     buffers: Option<Buffers>,
     map_state: Arc<AtomicU8>,
@@ -73,24 +74,20 @@ fn entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntr
 
 fn pipeline(
     device: &wgpu::Device,
-    label: &str,
-    source: &str,
+    module: &wgpu::ShaderModule,
+    entry_point: &str,
     layout: &wgpu::BindGroupLayout,
 ) -> wgpu::ComputePipeline {
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(label),
-        source: wgpu::ShaderSource::Wgsl(source.into()),
-    });
     let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some(label),
+        label: Some(entry_point),
         bind_group_layouts: &[Some(layout)],
         immediate_size: 0,
     });
     device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(label),
+        label: Some(entry_point),
         layout: Some(&pl),
-        module: &module,
-        entry_point: Some("main"),
+        module,
+        entry_point: Some(entry_point),
         compilation_options: Default::default(),
         cache: None,
     })
@@ -107,41 +104,59 @@ fn grid(invocations: u64) -> (u32, u32) {
     (x, groups.div_ceil(x as u64) as u32)
 }
 
+/// Edge-list capacity of a band: the edge test keeps at most every other pixel of a row.
+fn edge_capacity(width: u32, rows: u32) -> u64 {
+    width.div_ceil(2) as u64 * rows as u64 + 4
+}
+
 impl GpuDetector {
-    /// Compiles both kernels on the caller's device.
+    /// Compiles the kernels on the caller's device.
     pub fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Self> {
         use wgpu::BufferBindingType as B;
-        let (grad_layout, hough_layout, grad_pipeline, hough_pipeline) =
-            checked(device, "creating the detection kernels", || {
-                let grad_layout =
-                    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                        label: Some("gradient"),
-                        entries: &[
-                            entry(0, B::Uniform),
-                            entry(1, B::Storage { read_only: true }),
-                            entry(2, B::Storage { read_only: false }),
-                        ],
-                    });
-                let hough_layout =
-                    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                        label: Some("hough"),
-                        entries: &[
-                            entry(0, B::Uniform),
-                            entry(1, B::Storage { read_only: true }),
-                            entry(2, B::Storage { read_only: true }),
-                            entry(3, B::Storage { read_only: false }),
-                        ],
-                    });
-                let gp = pipeline(device, "gradient.wgsl", GRADIENT_WGSL, &grad_layout);
-                let hp = pipeline(device, "hough.wgsl", HOUGH_WGSL, &hough_layout);
-                (grad_layout, hough_layout, gp, hp)
-            })?;
+        let made = checked(device, "creating the detection kernels", || {
+            let ro = B::Storage { read_only: true };
+            let rw = B::Storage { read_only: false };
+            let grad_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("gradient"),
+                entries: &[
+                    entry(0, B::Uniform),
+                    entry(1, ro),
+                    entry(2, rw),
+                    entry(3, rw),
+                    entry(4, rw),
+                ],
+            });
+            let hough_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("hough"),
+                entries: &[
+                    entry(0, B::Uniform),
+                    entry(1, ro),
+                    entry(2, ro),
+                    entry(3, rw),
+                    entry(4, ro),
+                ],
+            });
+            let module = |label, source: &str| {
+                device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(label),
+                    source: wgpu::ShaderSource::Wgsl(source.into()),
+                })
+            };
+            let grad = module("gradient.wgsl", GRADIENT_WGSL);
+            let hough = module("hough.wgsl", HOUGH_WGSL);
+            let edge = pipeline(device, &grad, "main", &grad_layout);
+            let args = pipeline(device, &grad, "dispatch_args", &grad_layout);
+            let vote = pipeline(device, &hough, "main", &hough_layout);
+            (grad_layout, hough_layout, edge, args, vote)
+        })?;
+        let (grad_layout, hough_layout, edge_pipeline, args_pipeline, hough_pipeline) = made;
         Ok(GpuDetector {
             device: device.clone(),
             queue: queue.clone(),
             grad_layout,
             hough_layout,
-            grad_pipeline,
+            edge_pipeline,
+            args_pipeline,
             hough_pipeline,
             buffers: None,
             map_state: Arc::new(AtomicU8::new(0)),
@@ -150,16 +165,17 @@ impl GpuDetector {
         })
     }
 
-    /// Lowers the largest gradient binding, and with it the band height (to exercise banding).
+    /// Lowers the largest band binding, and with it the band height (to exercise banding).
     pub fn set_max_binding(&mut self, bytes: u64) {
         self.max_binding = bytes.min(self.device.limits().max_storage_buffer_binding_size);
         self.buffers = None;
     }
 
-    /// Rows per band for a frame `width` wide.
+    /// Rows per band for a frame `width` wide: the edge list (the largest band buffer) must fit one
+    /// binding.
     pub fn band_rows(&self, width: u32, height: u32) -> u32 {
-        let per_row = width as u64 * 4;
-        ((self.max_binding / per_row).saturating_sub(2) as u32).clamp(1, height.max(1))
+        let per_row = width.div_ceil(2) as u64 * EDGE_BYTES;
+        ((self.max_binding.saturating_sub(64) / per_row) as u32).clamp(1, height.max(1))
     }
 
     fn ensure(&mut self, width: u32, height: u32, cells: u64, table_len: u64) -> Result<()> {
@@ -186,16 +202,22 @@ impl GpuDetector {
                 })
             };
             use wgpu::BufferUsages as U;
-            let gray = buf(
-                "detect gray",
-                width as u64 * (band_rows as u64 + 2),
-                U::STORAGE | U::COPY_DST,
+            let params = buf(
+                "detect params",
+                std::mem::size_of::<HoughParams>() as u64,
+                U::UNIFORM | U::COPY_DST,
             );
-            let grad = buf(
-                "detect grad",
-                width as u64 * band_rows as u64 * 4,
-                U::STORAGE | U::COPY_SRC,
+            let gray_bytes =
+                (GRAY_PAD + width as usize * (band_rows as usize + 2) + GRAY_TAIL) as u64;
+            let gray = buf("detect gray", gray_bytes, U::STORAGE | U::COPY_DST);
+            let edge_bytes = edge_capacity(width, band_rows) * EDGE_BYTES;
+            let edges = buf("detect edges", edge_bytes, U::STORAGE | U::COPY_SRC);
+            let count = buf(
+                "detect edge count",
+                16,
+                U::STORAGE | U::COPY_DST | U::COPY_SRC,
             );
+            let dispatch = buf("detect vote dispatch", 16, U::STORAGE | U::INDIRECT);
             let table = buf(
                 "detect theta table",
                 table_len * 8,
@@ -206,17 +228,10 @@ impl GpuDetector {
                 cells * 4,
                 U::STORAGE | U::COPY_SRC | U::COPY_DST,
             );
-            let readback_size = (cells * 4).max(width as u64 * band_rows as u64 * 4);
-            let readback = buf("detect readback", readback_size, U::MAP_READ | U::COPY_DST);
-            let grad_params = buf(
-                "gradient params",
-                std::mem::size_of::<GradientParams>() as u64,
-                U::UNIFORM | U::COPY_DST,
-            );
-            let hough_params = buf(
-                "hough params",
-                std::mem::size_of::<HoughParams>() as u64,
-                U::UNIFORM | U::COPY_DST,
+            let readback = buf(
+                "detect readback",
+                (cells * 4).max(edge_bytes + 16),
+                U::MAP_READ | U::COPY_DST,
             );
             let bind = |layout, entries: &[&wgpu::Buffer]| {
                 let entries: Vec<wgpu::BindGroupEntry> = entries
@@ -233,20 +248,24 @@ impl GpuDetector {
                     entries: &entries,
                 })
             };
-            let grad_bind = bind(&self.grad_layout, &[&grad_params, &gray, &grad]);
-            let hough_bind = bind(&self.hough_layout, &[&hough_params, &grad, &table, &acc]);
+            let grad_bind = bind(
+                &self.grad_layout,
+                &[&params, &gray, &edges, &count, &dispatch],
+            );
+            let hough_bind = bind(&self.hough_layout, &[&params, &edges, &table, &acc, &count]);
             Buffers {
                 width,
                 band_rows,
                 cells,
                 table_len,
+                params,
                 gray,
-                grad,
+                edges,
+                count,
+                dispatch,
                 table,
                 acc,
                 readback,
-                grad_params,
-                hough_params,
                 grad_bind,
                 hough_bind,
             }
@@ -268,82 +287,98 @@ impl GpuDetector {
         Ok(())
     }
 
-    /// Uploads gray rows `[y0 - 1, y0 + rows + 1)` and records the gradient pass for them.
+    /// Uploads band `[y0, y0 + rows)` (with a row either side) and its parameters, and records the
+    /// edge pass; with `vote`, also the dispatch-argument and voting passes.
     #[allow(clippy::too_many_arguments)]
-    fn record_gradient(
-        queue: &wgpu::Queue,
-        pipeline: &wgpu::ComputePipeline,
-        b: &Buffers,
-        staging: &mut Vec<u8>,
+    fn record_band(
+        &mut self,
         encoder: &mut wgpu::CommandEncoder,
         gray: &[u8],
         width: u32,
+        params: &HoughParams,
         y0: u32,
         rows: u32,
-    ) {
+        vote: bool,
+    ) -> Result<()> {
+        let b = self.buffers.as_ref().ok_or_else(unallocated)?;
         let w = width as usize;
         let start = (y0 as usize - 1) * w;
         let bytes = &gray[start..start + (rows as usize + 2) * w];
-        staging.clear();
-        staging.extend_from_slice(bytes);
-        staging.resize(bytes.len().next_multiple_of(4), 0);
-        queue.write_buffer(&b.gray, 0, staging);
-        let params = GradientParams {
-            size: [width, 0, y0, rows],
-        };
-        queue.write_buffer(&b.grad_params, 0, bytemuck::bytes_of(&params));
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("gradient"),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(pipeline);
-        pass.set_bind_group(0, &b.grad_bind, &[]);
-        let (gx, gy) = grid(width as u64 * rows as u64);
-        pass.dispatch_workgroups(gx, gy, 1);
+        self.staging.clear();
+        self.staging.resize(GRAY_PAD, 0);
+        self.staging.extend_from_slice(bytes);
+        self.staging
+            .resize((GRAY_PAD + bytes.len() + GRAY_TAIL).next_multiple_of(4), 0);
+        self.queue.write_buffer(&b.gray, 0, &self.staging);
+        let mut p = *params;
+        p.counts[1] = y0;
+        p.counts[2] = rows;
+        p.counts[3] = edge_capacity(width, rows).min(u32::MAX as u64) as u32;
+        self.queue
+            .write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
+        encoder.clear_buffer(&b.count, 0, None);
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("edges"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &b.grad_bind, &[]);
+            pass.set_pipeline(&self.edge_pipeline);
+            let (gx, gy) = grid(width.div_ceil(4) as u64 * rows as u64);
+            pass.dispatch_workgroups(gx, gy, 1);
+            if vote {
+                pass.set_pipeline(&self.args_pipeline);
+                pass.dispatch_workgroups(1, 1, 1);
+            }
+        }
+        if vote {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("hough"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.hough_pipeline);
+            pass.set_bind_group(0, &b.hough_bind, &[]);
+            pass.dispatch_workgroups_indirect(&b.dispatch, 0);
+        }
+        Ok(())
     }
 
-    /// Sobel gradients of the interior rows `1..height-1` (border rows 0), read back: the GPU side
-    /// of the gradient twin test.
-    pub fn gradients(&mut self, gray: &[u8], width: u32, height: u32) -> Result<Vec<u32>> {
+    /// The edge pixels of rows `1..height-1` (`[x | y << 16, packed gradient]`, in no particular
+    /// order): the GPU side of the gradient twin test.
+    pub fn edges(
+        &mut self,
+        gray: &[u8],
+        width: u32,
+        height: u32,
+        params: &HoughParams,
+    ) -> Result<Vec<[u32; 2]>> {
         Self::check_frame(gray, width, height)?;
         self.ensure(width, height, 1, 1)?;
-        let mut out = vec![0u32; width as usize * height as usize];
+        let device = self.device.clone();
         let band = self.band_rows(width, height);
+        let mut out = Vec::new();
         let mut y0 = 1;
         while y0 < height - 1 {
             let rows = band.min(height - 1 - y0);
+            let cap = edge_capacity(width, rows);
+            let sub = checked(&device, "finding edges", || -> Result<_> {
+                let mut enc = device.create_command_encoder(&Default::default());
+                self.record_band(&mut enc, gray, width, params, y0, rows, false)?;
+                let b = self.buffers.as_ref().ok_or_else(unallocated)?;
+                enc.copy_buffer_to_buffer(&b.count, 0, &b.readback, 0, 16);
+                enc.copy_buffer_to_buffer(&b.edges, 0, &b.readback, 16, cap * EDGE_BYTES);
+                Ok(self.queue.submit([enc.finish()]))
+            })??;
             let b = self.buffers.as_ref().ok_or_else(unallocated)?;
-            let sub = checked(&self.device, "computing gradients", || {
-                let mut enc = self.device.create_command_encoder(&Default::default());
-                Self::record_gradient(
-                    &self.queue,
-                    &self.grad_pipeline,
-                    b,
-                    &mut self.staging,
-                    &mut enc,
-                    gray,
-                    width,
-                    y0,
-                    rows,
-                );
-                enc.copy_buffer_to_buffer(
-                    &b.grad,
-                    0,
-                    &b.readback,
-                    0,
-                    width as u64 * rows as u64 * 4,
-                );
-                self.queue.submit([enc.finish()])
-            })?;
-            let n = width as usize * rows as usize;
-            let slice = b.readback.slice(0..n as u64 * 4);
+            let slice = b.readback.slice(0..16 + cap * EDGE_BYTES);
             map_for_reading(&self.device, &self.map_state, &slice, sub)?;
             {
                 let view = slice
                     .get_mapped_range()
                     .map_err(|e| Error::Gpu(e.to_string()))?;
-                let dst = &mut out[y0 as usize * width as usize..][..n];
-                dst.copy_from_slice(bytemuck::cast_slice(&view));
+                let words: &[u32] = bytemuck::cast_slice(&view);
+                let n = (words[0] as usize).min(cap as usize);
+                out.extend(words[4..4 + 2 * n].chunks(2).map(|c| [c[0], c[1]]));
             }
             b.readback.unmap();
             y0 += rows;
@@ -351,7 +386,7 @@ impl GpuDetector {
         Ok(out)
     }
 
-    /// Gradient + vote over the whole frame; returns the accumulator (`cells` long).
+    /// Edges and votes over the whole frame; returns the accumulator (`cells` long).
     pub fn vote(
         &mut self,
         gray: &[u8],
@@ -373,57 +408,36 @@ impl GpuDetector {
         }
         self.ensure(width, height, cells as u64, table.len() as u64)?;
         let device = self.device.clone();
-        let b = self.buffers.as_ref().ok_or_else(unallocated)?;
         {
+            let b = self.buffers.as_ref().ok_or_else(unallocated)?;
             if !table.is_empty() {
                 self.queue
                     .write_buffer(&b.table, 0, bytemuck::cast_slice(table));
             }
-            let mut enc = device.create_command_encoder(&Default::default());
-            enc.clear_buffer(&b.acc, 0, Some(acc_bytes.next_multiple_of(4)));
-            self.queue.submit([enc.finish()]);
         }
         let band = self.band_rows(width, height);
         let mut y0 = 1;
+        let mut first = true;
         while y0 < height - 1 {
             let rows = band.min(height - 1 - y0);
-            let mut p = *params;
-            p.counts[1] = y0;
-            p.counts[2] = rows;
-            let sub = checked(&device, "voting", || {
+            let sub = checked(&device, "voting", || -> Result<_> {
                 let mut enc = device.create_command_encoder(&Default::default());
-                Self::record_gradient(
-                    &self.queue,
-                    &self.grad_pipeline,
-                    b,
-                    &mut self.staging,
-                    &mut enc,
-                    gray,
-                    width,
-                    y0,
-                    rows,
-                );
-                self.queue
-                    .write_buffer(&b.hough_params, 0, bytemuck::bytes_of(&p));
-                {
-                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                        label: Some("hough"),
-                        timestamp_writes: None,
-                    });
-                    pass.set_pipeline(&self.hough_pipeline);
-                    pass.set_bind_group(0, &b.hough_bind, &[]);
-                    let (gx, gy) = grid(width as u64 * rows as u64);
-                    pass.dispatch_workgroups(gx, gy, 1);
+                if first {
+                    let b = self.buffers.as_ref().ok_or_else(unallocated)?;
+                    enc.clear_buffer(&b.acc, 0, Some(acc_bytes.next_multiple_of(4)));
                 }
-                self.queue.submit([enc.finish()])
-            })?;
-            // Bands share the gray and gradient buffers: wait before the next upload.
+                self.record_band(&mut enc, gray, width, params, y0, rows, true)?;
+                Ok(self.queue.submit([enc.finish()]))
+            })??;
+            // Bands share the gray and edge buffers: wait before the next upload.
             self.device.poll(wgpu::PollType::Wait {
-                submission_index: Some(sub.clone()),
+                submission_index: Some(sub),
                 timeout: None,
             })?;
+            first = false;
             y0 += rows;
         }
+        let b = self.buffers.as_ref().ok_or_else(unallocated)?;
         let sub = checked(&device, "reading the accumulator", || {
             let mut enc = device.create_command_encoder(&Default::default());
             enc.copy_buffer_to_buffer(&b.acc, 0, &b.readback, 0, acc_bytes);

@@ -1,8 +1,6 @@
 //! The Hough voting kernel's CPU twin and the vote spaces both twins share.
 //!
-//! An edge pixel is one whose Sobel magnitude reaches the threshold and is a maximum along x (plumb
-//! lines are near the image vertical, so their gradients are near horizontal; `x` is the suppression
-//! direction) and whose gradient lies within the orientation band. It votes
+//! Every edge pixel (see [`super::gradient`]) votes
 //! * in [`VoteSpace::RhoTheta`] (no calibration): for every theta within `gate` of its gradient angle,
 //!   the line `(x - cx) cos(theta) + (y - cy) sin(theta) = rho`, with theta (the normal's angle from +x)
 //!   restricted to `band` about 0, i.e. lines within `band` of the image vertical;
@@ -132,11 +130,11 @@ pub struct HoughParams {
     pub size: [u32; 4],
     /// rho-theta: theta_min, theta_step, rho_min, rho_step; pencil: x_min, bin_px, y_ref, 0.
     pub space: [f32; 4],
-    /// rho-theta: cx, cy, rhos (as f32 bits: see `counts`), 0; pencil: the vanishing point x, y, w.
+    /// rho-theta: cx, cy, 0, 0; pencil: the vanishing point x, y, w.
     pub point: [f32; 4],
     /// threshold^2, tan(band + gate), gate, sin(gate).
     pub gate: [f32; 4],
-    /// rhos (rho-theta), first row of this dispatch, rows in it, 0.
+    /// rhos (rho-theta), first row of this band, rows in it, capacity of the edge list.
     pub counts: [u32; 4],
 }
 
@@ -180,21 +178,6 @@ impl HoughParams {
             },
         }
     }
-}
-
-/// Whether interior pixel (x, y) is an edge pixel (see the module doc): magnitude at least the
-/// threshold, a maximum along x, gradient within the band. Shared by both twins' rules.
-#[inline]
-pub fn is_edge(grad: &[u32], width: usize, x: usize, y: usize, p: &HoughParams) -> bool {
-    let i = y * width + x;
-    let (gx, gy) = unpack_gradient(grad[i]);
-    let m = gx * gx + gy * gy;
-    let (lx, ly) = unpack_gradient(grad[i - 1]);
-    let (rx, ry) = unpack_gradient(grad[i + 1]);
-    (m as f32) >= p.gate[0]
-        && m >= lx * lx + ly * ly
-        && m > rx * rx + ry * ry
-        && (gy.abs() as f32) <= (gx.abs() as f32) * p.gate[1]
 }
 
 /// Votes of the edge pixel (x, y) with gradient (gx, gy), passed to `vote(cell)`.
@@ -244,34 +227,22 @@ pub fn votes_of(
     }
 }
 
-/// Rows per parallel task of the CPU vote.
-const VOTE_ROWS_PER_TASK: usize = 16;
+/// Fewest edges per parallel task of the CPU vote (each task owns a whole accumulator).
+const VOTE_EDGES_PER_TASK: usize = 4096;
 
-/// The CPU twin of the voting kernel: the accumulator for gradients `grad` of a `width` x `height`
-/// image.
-pub fn vote_cpu(
-    grad: &[u32],
-    width: usize,
-    height: usize,
-    p: &HoughParams,
-    table: &[[f32; 2]],
-    cells: usize,
-) -> Vec<u32> {
-    if width < 3 || height < 3 {
-        return vec![0; cells];
-    }
-    let rows: Vec<usize> = (1..height - 1).collect();
-    rows.par_chunks(VOTE_ROWS_PER_TASK)
+/// The CPU twin of the voting kernel: the accumulator (`cells` long) for a list of edge pixels
+/// (`[x | y << 16, packed gradient]`, as [`super::gradient::edges_cpu`] and the GPU produce them).
+pub fn vote_cpu(edges: &[[u32; 2]], p: &HoughParams, table: &[[f32; 2]], cells: usize) -> Vec<u32> {
+    let per_task = VOTE_EDGES_PER_TASK.max(edges.len().div_ceil(2 * rayon::current_num_threads()));
+    edges
+        .par_chunks(per_task)
         .fold(
             || vec![0u32; cells],
             |mut acc, chunk| {
-                for &y in chunk {
-                    for x in 1..width - 1 {
-                        if is_edge(grad, width, x, y, p) {
-                            let (gx, gy) = unpack_gradient(grad[y * width + x]);
-                            votes_of(x, y, gx, gy, p, table, |c| acc[c] += 1);
-                        }
-                    }
+                for e in chunk {
+                    let (x, y) = ((e[0] & 0xffff) as usize, (e[0] >> 16) as usize);
+                    let (gx, gy) = unpack_gradient(e[1]);
+                    votes_of(x, y, gx, gy, p, table, |c| acc[c] += 1);
                 }
                 acc
             },

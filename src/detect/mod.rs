@@ -244,7 +244,6 @@ pub struct Detector {
     canvas: Matrix3<f64>,
     gray: Image,
     undistorted: Image,
-    grad: Vec<u32>,
 }
 
 impl Detector {
@@ -305,7 +304,6 @@ impl Detector {
             canvas,
             gray: Image::new(0, 0, PixelFormat::Gray8),
             undistorted: Image::new(0, 0, PixelFormat::Gray8),
-            grad: Vec::new(),
         })
     }
 
@@ -355,11 +353,17 @@ impl Detector {
             ));
         }
         let t0 = Instant::now();
-        self.gray = to_gray8(frame);
+        // Gray frames are used as they are; others are converted once.
+        let gray = if frame.format == PixelFormat::Gray8 {
+            frame
+        } else {
+            self.gray = to_gray8(frame);
+            &self.gray
+        };
         match &mut self.engine {
-            Engine::Cpu => warp_cpu_into(&self.undistort, &self.gray, &mut self.undistorted)?,
+            Engine::Cpu => warp_cpu_into(&self.undistort, gray, &mut self.undistorted)?,
             Engine::Gpu { warper, .. } => {
-                warper.warp_into(&self.undistort, &self.gray, &mut self.undistorted)?
+                warper.warp_into(&self.undistort, gray, &mut self.undistorted)?
             }
         }
         let t1 = Instant::now();
@@ -378,20 +382,9 @@ impl Detector {
         let table = space.theta_table();
         let acc = match &mut self.engine {
             Engine::Cpu => {
-                gradient::gradient_cpu_into(
-                    &self.undistorted.data,
-                    w as usize,
-                    h as usize,
-                    &mut self.grad,
-                );
-                hough::vote_cpu(
-                    &self.grad,
-                    w as usize,
-                    h as usize,
-                    &params,
-                    &table,
-                    space.cells(),
-                )
+                let edges =
+                    gradient::edges_cpu(&self.undistorted.data, w as usize, h as usize, &params);
+                hough::vote_cpu(&edges, &params, &table, space.cells())
             }
             Engine::Gpu { kernels, .. } => {
                 kernels.vote(&self.undistorted.data, w, h, &params, &table, space.cells())?

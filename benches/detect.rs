@@ -1,0 +1,128 @@
+//! Plumb-line detection on a rendered 12 MP gray street view (System 1's 4090 x 3072 camera with
+//! distortion), per stage and whole, on the CPU twins and the GPU (lavapipe where no GPU exists), in
+//! both vote spaces. Throughput is in frame pixels.
+//!
+//! `benches/opencv_detect_baseline.py` times OpenCV's Canny + HoughLinesP (0.1 degree) on the same
+//! frame (write it with `SAVE=/tmp/street12mp.png cargo run --release --example detect_timing`).
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use nalgebra::Matrix3;
+use plumbline::detect::consensus::vanishing_consensus;
+use plumbline::detect::gpu::GpuDetector;
+use plumbline::detect::gradient::edges_cpu;
+use plumbline::detect::hough::{vote_cpu, EdgeGate, HoughParams, VoteSpace};
+use plumbline::detect::segments::{dedupe, peaks, segments_along, SegmentOptions};
+use plumbline::detect::{predicted_vanishing_point, to_gray8, DetectOptions, Detector};
+use plumbline::gpu::{BackendChoice, GpuContext};
+use plumbline::image::{Image, PixelFormat};
+use plumbline::render::FacadeScene;
+use plumbline::synth;
+use plumbline::warp::canvas::{plan_canvas, Canvas};
+use plumbline::warp::gpu::GpuWarper;
+use plumbline::warp::{warp_cpu_into, WarpMap};
+use rayon::prelude::*;
+
+fn bench_detect(c: &mut Criterion) {
+    let cam = synth::system1_camera(true);
+    let r_ic = synth::system1_r_ic();
+    let reading = synth::system1_readings()[2];
+    let mut scene = FacadeScene::street(7);
+    scene.supersample = 2;
+    let frame = scene
+        .render(&cam, &r_ic, &reading, PixelFormat::Gray8, 1)
+        .expect("render");
+    let o = DetectOptions {
+        min_length_px: 200.0,
+        ..DetectOptions::default()
+    };
+    let (canvas, size) = plan_canvas(&cam, &Matrix3::identity(), Canvas::Fit).expect("canvas");
+    let map = WarpMap::correction(&cam, &canvas, size).expect("map");
+    let mut undistorted = Image::new(0, 0, PixelFormat::Gray8);
+    warp_cpu_into(&map, &to_gray8(&frame), &mut undistorted).expect("undistort");
+    let (w, h) = size;
+    let gate = EdgeGate {
+        threshold: o.edge_threshold,
+        band: o.band_deg.to_radians() as f32,
+        gate: o.gate_deg.to_radians() as f32,
+    };
+    let space = VoteSpace::rho_theta(w, h, gate.band, o.theta_step_deg.to_radians() as f32, 1.0);
+    let params = HoughParams::new(&space, &gate, w, h);
+    let table = space.theta_table();
+    let vp = predicted_vanishing_point(&cam, &r_ic, &reading).expect("vp");
+
+    let mut group = c.benchmark_group("detect_4090x3072_gray8");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(frame.pixels() as u64));
+    let mut out = Image::new(0, 0, PixelFormat::Gray8);
+    group.bench_function("cpu/undistort", |b| {
+        b.iter(|| warp_cpu_into(&map, &to_gray8(&frame), &mut out).expect("undistort"))
+    });
+    group.bench_function("cpu/edges+vote", |b| {
+        b.iter(|| {
+            let edges = edges_cpu(&undistorted.data, w as usize, h as usize, &params);
+            vote_cpu(&edges, &params, &table, space.cells())
+        })
+    });
+    let acc = vote_cpu(
+        &edges_cpu(&undistorted.data, w as usize, h as usize, &params),
+        &params,
+        &table,
+        space.cells(),
+    );
+    let so = SegmentOptions {
+        min_length_px: o.min_length_px,
+        max_gap_rows: o.max_gap_rows,
+        search_px: o.search_px,
+        threshold: o.edge_threshold as f64,
+        gate: (2.0 * o.gate_deg).max(5.0).to_radians(),
+        refit_px: o.refit_px,
+    };
+    group.bench_function("cpu/peaks+segments+consensus", |b| {
+        b.iter(|| {
+            let found = peaks(
+                &space,
+                &acc,
+                (o.min_length_px * o.peak_vote_fraction) as u32,
+            );
+            let segs: Vec<_> = found
+                .par_iter()
+                .flat_map_iter(|p| {
+                    segments_along(&undistorted.data, w as usize, h as usize, &p.line, &so)
+                })
+                .collect();
+            vanishing_consensus(&dedupe(segs, o.search_px), o.consensus_px, None)
+        })
+    });
+    for (backend, name) in [(BackendChoice::Cpu, "cpu"), (BackendChoice::Gpu, "gpu")] {
+        let Ok(mut det) = Detector::new(cam, o.clone(), backend) else {
+            eprintln!("no GPU adapter, GPU benchmarks skipped");
+            continue;
+        };
+        group.bench_function(format!("{name}/whole frame, rho-theta"), |b| {
+            b.iter(|| det.detect(&frame, None).expect("detect"))
+        });
+        group.bench_function(format!("{name}/whole frame, pencil"), |b| {
+            b.iter(|| det.detect(&frame, Some(vp)).expect("detect"))
+        });
+    }
+    if let Ok(ctx) = GpuContext::new_headless() {
+        eprintln!("GPU: {}", ctx.describe());
+        let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+        let gray = to_gray8(&frame);
+        group.bench_function("gpu/undistort", |b| {
+            b.iter(|| warper.warp_into(&map, &gray, &mut out).expect("undistort"))
+        });
+        let mut kernels = GpuDetector::new(&ctx.device, &ctx.queue).expect("kernels");
+        group.bench_function("gpu/edges+vote", |b| {
+            b.iter(|| {
+                kernels
+                    .vote(&undistorted.data, w, h, &params, &table, space.cells())
+                    .expect("vote")
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_detect);
+criterion_main!(benches);
