@@ -18,13 +18,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let r_ic = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
     let lv = level(&cam, &r_ic, &Reading::new(-5.6, -6.6)?, None, None)?;
     let map = WarpMap::correction(&cam, &lv.h12, (1024, 768))?;
-    let mut src = Image::new(1024, 768, PixelFormat::Rgb8);
+    let format = match std::env::var("FORMAT").as_deref() {
+        Ok("rgba8") => PixelFormat::Rgba8,
+        Ok("gray8") => PixelFormat::Gray8,
+        _ => PixelFormat::Rgb8,
+    };
+    let mut src = Image::new(1024, 768, format);
     for (i, v) in src.data.iter_mut().enumerate() {
         *v = (i * 7 % 251) as u8;
     }
     let ctx = GpuContext::new_headless()?;
     let mut g = GpuWarper::new(&ctx.device, &ctx.queue)?;
-    let mut out = Image::new(0, 0, PixelFormat::Rgb8);
+    let mut out = Image::new(0, 0, format);
     let n: usize = std::env::var("WARPS")
         .ok()
         .and_then(|v| v.parse().ok())

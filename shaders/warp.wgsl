@@ -13,6 +13,7 @@
 
 override CHANNELS: u32 = 3u;   // samples per pixel, 1..4
 override BYTES: u32 = 1u;      // bytes per sample, 1 or 2
+override SRC_BPP: u32 = 4u;    // bytes per input pixel in the texture (RGB8 arrives expanded to 4)
 
 struct Params {
     h0: vec4<f32>,    // rows of H^-1: output pixel -> undistorted input pixel (homogeneous)
@@ -40,7 +41,7 @@ const GROUP_PIXELS: u32 = 4u;
 // The bytes of input pixel (x, y), shifted down so sample c starts at bit c * BYTES * 8 of the pair.
 // A pixel (at most 8 bytes, aligned to its sample size) always lies within two words.
 fn texel(x: u32, y: u32) -> vec2<u32> {
-    let off = ((y - p.src.z) * p.src.x + x) * (CHANNELS * BYTES);
+    let off = ((y - p.src.z) * p.src.x + x) * SRC_BPP;
     let i = off >> 2u;
     let sh = (off & 3u) * 8u;
     return window(word(i), word(i + 1u), 0u, sh);
@@ -57,7 +58,7 @@ fn window(a: u32, b: u32, c: u32, sh: u32) -> vec2<u32> {
 // Pixels (x, y) and (x + 1, y) from three word loads (pixels of at most 4 bytes only); `same`
 // repeats the first pixel (right border).
 fn texel_pair(x: u32, y: u32, same: bool) -> array<vec2<u32>, 2> {
-    let bpp = CHANNELS * BYTES;
+    let bpp = SRC_BPP;
     let off = ((y - p.src.z) * p.src.x + x) * bpp;
     let i = off >> 2u;
     let w0 = word(i);
@@ -121,7 +122,7 @@ fn shade(x: u32, y: u32) -> vec2<u32> {
     var t01: vec2<u32>;
     var t10: vec2<u32>;
     var t11: vec2<u32>;
-    if (CHANNELS * BYTES <= 4u) {
+    if (SRC_BPP <= 4u) {
         let top = texel_pair(x0, y0, x1 == x0);
         let bottom = texel_pair(x0, y1, x1 == x0);
         t00 = top[0];

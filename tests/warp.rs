@@ -244,6 +244,10 @@ fn every_shader_validates_with_naga() {
                 let mut constants = naga::back::PipelineConstants::default();
                 constants.insert("CHANNELS".to_string(), format.channels() as f64);
                 constants.insert("BYTES".to_string(), format.bytes_per_channel() as f64);
+                constants.insert(
+                    "SRC_BPP".to_string(),
+                    plumbline::warp::gpu::texture_bytes_per_pixel(format) as f64,
+                );
                 naga::back::pipeline_constants::process_overrides(
                     &module,
                     &info,

@@ -120,6 +120,7 @@ impl WarpKernel {
         }
         let constants = [
             ("CHANNELS", format.channels() as f64),
+            ("SRC_BPP", texture_bytes_per_pixel(format) as f64),
             ("BYTES", format.bytes_per_channel() as f64),
         ];
         let pipeline = checked(device, "creating the warp pipeline", || {
@@ -139,6 +140,55 @@ impl WarpKernel {
         Ok(pipeline)
     }
 }
+
+/// Bytes per input pixel in the texture: RGB8 is expanded to four bytes on upload (a fourth, unused
+/// byte per pixel), so the kernel reads each input pixel with one aligned word load instead of two
+/// or three unaligned ones (on lavapipe every per-lane load is scalarised; this saves about a fifth
+/// of the kernel's instructions).
+pub fn texture_bytes_per_pixel(format: PixelFormat) -> u32 {
+    if format == PixelFormat::Rgb8 {
+        4
+    } else {
+        format.bytes_per_pixel()
+    }
+}
+
+/// Four RGB pixels (12 bytes) as RGBX (16 bytes).
+#[inline]
+fn expand4(s: &[u8]) -> [u8; 16] {
+    let w = |i: usize| u32::from_le_bytes([s[i], s[i + 1], s[i + 2], s[i + 3]]);
+    let (a, b, c) = (w(0), w(4), w(8));
+    let px = [
+        a & 0x00ff_ffff,
+        (a >> 24) | ((b & 0xffff) << 8),
+        (b >> 16) | ((c & 0xff) << 16),
+        c >> 8,
+    ];
+    let mut out = [0u8; 16];
+    for (k, p) in px.iter().enumerate() {
+        out[4 * k..4 * k + 4].copy_from_slice(&p.to_le_bytes());
+    }
+    out
+}
+
+/// Writes `src` into the mapped staging range `dst`, as is or (`rgb`) expanded to RGBX, in one pass.
+fn fill_staging(dst: wgpu::WriteOnly<'_, [u8]>, src: &[u8], rgb: bool) {
+    if !rgb {
+        let mut dst = dst;
+        dst.copy_from_slice(src);
+        return;
+    }
+    let groups = src.len() / 12;
+    let (head, rest) = dst.split_at(groups * 16);
+    let (chunks, _) = head.into_chunks::<16>();
+    chunks.write_iter(src.chunks_exact(12).map(expand4));
+    rest.write_iter(
+        src[groups * 12..]
+            .chunks_exact(3)
+            .flat_map(|p| [p[0], p[1], p[2], 0]),
+    );
+}
+
 
 /// A band of output rows and the input rows it reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -221,7 +271,7 @@ fn plan_tiles_into(
     stack.clear();
     let bpp = format.bytes_per_pixel() as u64;
     let (w, h) = map.out_size;
-    let src_row_bytes = map.src_size.0 as u64 * bpp;
+    let src_row_bytes = map.src_size.0 as u64 * texture_bytes_per_pixel(format) as u64;
     let out_bytes =
         |rows: u32| (rows as u64 * w as u64).div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp;
     stack.push((0u32, h));
@@ -253,6 +303,10 @@ fn plan_tiles_into(
 /// Buffers for one frame in flight.
 struct Slot {
     src: wgpu::Texture,
+    /// Host-writable staging for the input (mapped, filled, unmapped, then copied into `src`).
+    staging: wgpu::Buffer,
+    /// Texture rows the next dispatch must copy from `staging` into `src`.
+    staged_rows: u32,
     dst: wgpu::Buffer,
     readback: wgpu::Buffer,
     params: wgpu::Buffer,
@@ -278,7 +332,6 @@ pub struct GpuWarper {
     slots: Vec<Slot>,
     src_capacity: u64,
     dst_capacity: u64,
-    tail_row: Vec<u8>,
     /// Reused tile plan and its work stack.
     tiles: Vec<Tile>,
     tile_stack: Vec<(u32, u32)>,
@@ -309,7 +362,6 @@ impl GpuWarper {
             slots: Vec::new(),
             src_capacity: 0,
             dst_capacity: 0,
-            tail_row: Vec::with_capacity(TEXTURE_ROW_BYTES as usize),
             tiles: Vec::new(),
             tile_stack: Vec::new(),
             map_state: Arc::new(AtomicU8::new(0)),
@@ -339,9 +391,10 @@ impl GpuWarper {
     fn tile_bytes(map: &WarpMap, format: PixelFormat, tile: &Tile) -> (u64, u64) {
         let bpp = format.bytes_per_pixel() as u64;
         // One spare texture row: the kernel reads pixels as runs of up to three words.
-        let src = (tile.src_rows as u64 * map.src_size.0 as u64 * bpp)
-            .next_multiple_of(TEXTURE_ROW_BYTES)
-            + TEXTURE_ROW_BYTES;
+        let src =
+            (tile.src_rows as u64 * map.src_size.0 as u64 * texture_bytes_per_pixel(format) as u64)
+                .next_multiple_of(TEXTURE_ROW_BYTES)
+                + TEXTURE_ROW_BYTES;
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
         (src, pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp)
     }
@@ -398,6 +451,11 @@ impl GpuWarper {
                         view_formats: &[],
                     });
                     let src_view = src.create_view(&wgpu::TextureViewDescriptor::default());
+                    let staging = buf(
+                        "warp staging",
+                        src_cap,
+                        wgpu::BufferUsages::MAP_WRITE | wgpu::BufferUsages::COPY_SRC,
+                    );
                     let dst = buf("warp dst", dst_cap, dst_usage);
                     let readback = if unified {
                         dst.clone()
@@ -433,6 +491,8 @@ impl GpuWarper {
                     });
                     Slot {
                         src,
+                        staging,
+                        staged_rows: 0,
                         dst,
                         readback,
                         params,
@@ -488,39 +548,26 @@ impl GpuWarper {
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
         let (src_bytes, dst_bytes) = Self::tile_bytes(map, src.format, tile);
         self.ensure_buffers(src_bytes, dst_bytes)?;
-        let s = &self.slots[slot % SLOTS];
         let data = &src.data[start..start + len];
-        // Full texture rows in one copy, the partial last row through a reused padded buffer.
-        let write_rows = |row: u32, bytes: &[u8], rows: u32| {
-            self.queue.write_texture(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &s.src,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d { x: 0, y: row, z: 0 },
-                    aspect: wgpu::TextureAspect::All,
-                },
-                bytes,
-                wgpu::TexelCopyBufferLayout {
-                    offset: 0,
-                    bytes_per_row: Some(TEXTURE_ROW_BYTES as u32),
-                    rows_per_image: None,
-                },
-                wgpu::Extent3d {
-                    width: TEXTURE_ROW_WORDS,
-                    height: rows,
-                    depth_or_array_layers: 1,
-                },
-            )
-        };
-        let full = len / TEXTURE_ROW_BYTES as usize;
-        let (whole, rest) = data.split_at(full * TEXTURE_ROW_BYTES as usize);
-        if full > 0 {
-            write_rows(0, whole, full as u32);
+        let rgb = src.format == PixelFormat::Rgb8;
+        let texture_len = if rgb { len / 3 * 4 } else { len };
+        let rows = (texture_len as u64).div_ceil(TEXTURE_ROW_BYTES) as u32;
+        let staged = rows as u64 * TEXTURE_ROW_BYTES;
+        let s = &mut self.slots[slot % SLOTS];
+        // Fill the slot's staging buffer in place: one pass over the input (RGB8 expanded to RGBX
+        // on the way), no intermediate copy.
+        let slice = s.staging.slice(0..staged);
+        map_for_writing(&self.device, &self.map_state, &slice)?;
+        {
+            let mut view = slice
+                .get_mapped_range_mut()
+                .map_err(|e| Error::Gpu(e.to_string()))?;
+            let (body, mut tail) = view.slice(..).split_at(texture_len);
+            fill_staging(body, data, rgb);
+            tail.fill(0);
         }
-        self.tail_row.clear();
-        self.tail_row.extend_from_slice(rest);
-        self.tail_row.resize(TEXTURE_ROW_BYTES as usize, 0);
-        write_rows(full as u32, &self.tail_row, 1);
+        s.staging.unmap();
+        s.staged_rows = rows;
         let params = Self::params(map, tile, pixels);
         self.queue
             .write_buffer(&s.params, 0, bytemuck::bytes_of(&params));
@@ -551,6 +598,30 @@ impl GpuWarper {
             let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("warp"),
             });
+            if s.staged_rows > 0 {
+                enc.copy_buffer_to_texture(
+                    wgpu::TexelCopyBufferInfo {
+                        buffer: &s.staging,
+                        layout: wgpu::TexelCopyBufferLayout {
+                            offset: 0,
+                            bytes_per_row: Some(TEXTURE_ROW_BYTES as u32),
+                            rows_per_image: None,
+                        },
+                    },
+                    wgpu::TexelCopyTextureInfo {
+                        texture: &s.src,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d::ZERO,
+                        aspect: wgpu::TextureAspect::All,
+                    },
+                    wgpu::Extent3d {
+                        width: TEXTURE_ROW_WORDS,
+                        height: s.staged_rows,
+                        depth_or_array_layers: 1,
+                    },
+                );
+                s.staged_rows = 0;
+            }
             {
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: Some("warp"),
@@ -706,6 +777,24 @@ impl GpuWarper {
             sink(prev, &outputs[ps])?;
         }
         Ok(())
+    }
+}
+
+/// Maps `slice` for writing (its last use must have been submitted) and waits for the mapping.
+fn map_for_writing(device: &wgpu::Device, state: &Arc<AtomicU8>, slice: &wgpu::BufferSlice<'_>) -> Result<()> {
+    state.store(0, Ordering::SeqCst);
+    let flag = state.clone();
+    slice.map_async(wgpu::MapMode::Write, move |r| {
+        flag.store(if r.is_ok() { 1 } else { 2 }, Ordering::SeqCst)
+    });
+    loop {
+        match state.load(Ordering::SeqCst) {
+            1 => return Ok(()),
+            2 => return Err(Error::Gpu("a staging buffer could not be mapped".into())),
+            _ => {
+                device.poll(wgpu::PollType::wait_indefinitely())?;
+            }
+        }
     }
 }
 
