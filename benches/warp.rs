@@ -9,7 +9,7 @@ use plumbline::geometry::level;
 use plumbline::gpu::GpuContext;
 use plumbline::image::{Image, PixelFormat};
 use plumbline::synth;
-use plumbline::warp::gpu::{plan_tiles, GpuWarper};
+use plumbline::warp::gpu::GpuWarper;
 use plumbline::warp::{warp_cpu_into, WarpMap};
 
 /// Frames in the batch benchmark.
@@ -43,7 +43,7 @@ fn bench_warp(c: &mut Criterion) {
         Ok(ctx) => {
             eprintln!("GPU: {}", ctx.describe());
             let mut g = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
-            let tile = plan_tiles(&map, src.format, g.max_binding()).expect("tiles")[0];
+            let tile = g.plan(&map, src.format).expect("tiles")[0];
             g.warp_into(&map, &src, &mut out).expect("warm-up");
             let wait = |ctx: &GpuContext| {
                 ctx.device

@@ -44,7 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let ctx = GpuContext::open(!std::env::args().any(|a| a == "--staged"))?;
     let mut g = GpuWarper::new(&ctx.device, &ctx.queue)?;
-    let tiles = plumbline::warp::gpu::plan_tiles(&map, src.format, g.max_binding())?;
+    let tiles = g.plan(&map, src.format)?;
     let mut best = f64::MAX;
     for _ in 0..20 {
         let t = Instant::now();

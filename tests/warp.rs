@@ -240,8 +240,13 @@ fn every_shader_validates_with_naga() {
             .iter()
             .any(|(_, o)| o.name.as_deref() == Some("CHANNELS"))
         {
-            for format in ALL_FORMATS {
+            for (format, image_layout) in ALL_FORMATS.iter().flat_map(|f| [(*f, true), (*f, false)])
+            {
                 let mut constants = naga::back::PipelineConstants::default();
+                constants.insert(
+                    "IMAGE_LAYOUT".to_string(),
+                    if image_layout { 1.0 } else { 0.0 },
+                );
                 constants.insert("CHANNELS".to_string(), format.channels() as f64);
                 constants.insert("BYTES".to_string(), format.bytes_per_channel() as f64);
                 constants.insert(
@@ -291,13 +296,19 @@ fn gpu_warp_matches_the_f64_reference_on_every_pixel_type() {
     }
     let (w, h) = (317, 241);
     let map = correction_map(w, h);
-    for (i, format) in ALL_FORMATS.iter().enumerate() {
-        let src = test_image(w, h, *format, i as u64);
-        let out = warper.warp(&map, &src).expect("gpu warp");
-        assert_close(
-            &format!("gpu {} ({})", format.name(), ctx.describe()),
-            &compare(&map, &src, &out),
-        );
+    assert!(warper.uses_image_layout(w));
+    // Both input layouts: one texel per pixel with textureGather, and the words layout that frames
+    // wider than the adapter's largest texture use.
+    for linear in [false, true] {
+        warper.force_linear_layout(linear);
+        for (i, format) in ALL_FORMATS.iter().enumerate() {
+            let src = test_image(w, h, *format, i as u64);
+            let out = warper.warp(&map, &src).expect("gpu warp");
+            assert_close(
+                &format!("gpu {} linear={linear} ({})", format.name(), ctx.describe()),
+                &compare(&map, &src, &out),
+            );
+        }
     }
 }
 
@@ -355,8 +366,7 @@ fn tiled_frames_equal_untiled_frames() {
     // Force bindings of 80 rows (a stand-in for a 50 MP frame against a 128 MiB binding); the tilt makes
     // one output row read ~40 input rows, so bands come out at a few dozen rows.
     tiled.set_max_binding(80 * w as u64 * 8);
-    let tiles =
-        plumbline::warp::gpu::plan_tiles(&map, src.format, tiled.max_binding()).expect("plan");
+    let tiles = tiled.plan(&map, src.format).expect("plan");
     assert!(
         tiles.len() >= 4,
         "expected tiling, got {} tiles",
@@ -436,8 +446,7 @@ fn a_50_megapixel_rgba16_frame_is_tiled_not_refused() {
     .expect("level");
     let map = WarpMap::correction(&cam, &lv.h12, (w, h)).expect("map");
     let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
-    let tiles =
-        plumbline::warp::gpu::plan_tiles(&map, src.format, warper.max_binding()).expect("plan");
+    let tiles = warper.plan(&map, src.format).expect("plan");
     let gpu_out = warper
         .warp(&map, &src)
         .expect("a frame beyond the binding limit is processed");

@@ -48,7 +48,7 @@ pub struct WarpKernel {
     layout: wgpu::BindGroupLayout,
     pipeline_layout: wgpu::PipelineLayout,
     module: wgpu::ShaderModule,
-    pipelines: HashMap<PixelFormat, wgpu::ComputePipeline>,
+    pipelines: HashMap<(PixelFormat, bool), wgpu::ComputePipeline>,
 }
 
 impl WarpKernel {
@@ -89,6 +89,12 @@ impl WarpKernel {
                         count: None,
                     },
                     storage(2, false),
+                    wgpu::BindGroupLayoutEntry {
+                        binding: 3,
+                        visibility: wgpu::ShaderStages::COMPUTE,
+                        ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::NonFiltering),
+                        count: None,
+                    },
                 ],
             });
             let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -109,16 +115,18 @@ impl WarpKernel {
         })
     }
 
-    /// The pipeline specialised for `format`, created on first use.
+    /// The pipeline specialised for `format` and the input layout, created on first use.
     fn pipeline(
         &mut self,
         device: &wgpu::Device,
         format: PixelFormat,
+        image_layout: bool,
     ) -> Result<wgpu::ComputePipeline> {
-        if let Some(p) = self.pipelines.get(&format) {
+        if let Some(p) = self.pipelines.get(&(format, image_layout)) {
             return Ok(p.clone());
         }
         let constants = [
+            ("IMAGE_LAYOUT", if image_layout { 1.0 } else { 0.0 }),
             ("CHANNELS", format.channels() as f64),
             ("SRC_BPP", texture_bytes_per_pixel(format) as f64),
             ("BYTES", format.bytes_per_channel() as f64),
@@ -136,7 +144,8 @@ impl WarpKernel {
                 cache: None,
             })
         })?;
-        self.pipelines.insert(format, pipeline.clone());
+        self.pipelines
+            .insert((format, image_layout), pipeline.clone());
         Ok(pipeline)
     }
 }
@@ -146,11 +155,37 @@ impl WarpKernel {
 /// or three unaligned ones (on lavapipe every per-lane load is scalarised; this saves about a fifth
 /// of the kernel's instructions).
 pub fn texture_bytes_per_pixel(format: PixelFormat) -> u32 {
-    if format == PixelFormat::Rgb8 {
-        4
-    } else {
-        format.bytes_per_pixel()
+    match format {
+        PixelFormat::Rgb8 => 4,
+        PixelFormat::Rgb16 => 8,
+        other => other.bytes_per_pixel(),
     }
+}
+
+/// The texel format of the image-layout input texture for a pixel type (one texel per pixel).
+fn texel_format(format: PixelFormat) -> wgpu::TextureFormat {
+    match texture_bytes_per_pixel(format) {
+        1 => wgpu::TextureFormat::R8Uint,
+        2 => wgpu::TextureFormat::R16Uint,
+        4 => wgpu::TextureFormat::R32Uint,
+        _ => wgpu::TextureFormat::Rg32Uint,
+    }
+}
+
+/// How the input sits in the texture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct InputShape {
+    /// One texel per input pixel in image coordinates, read with `textureGather` (one call returns a
+    /// pixel's whole 2x2 neighbourhood); otherwise the bytes as words, `TEXTURE_ROW_WORDS` a row
+    /// (frames wider than the adapter's largest texture).
+    image_layout: bool,
+    /// Texture width in texels and its format.
+    width: u32,
+    format: wgpu::TextureFormat,
+    /// Bytes per texture row in the staging buffer (a multiple of 256).
+    pitch: u64,
+    /// Texture rows needed.
+    rows: u32,
 }
 
 /// Four RGB pixels (12 bytes) as RGBX (16 bytes).
@@ -171,11 +206,20 @@ fn expand4(s: &[u8]) -> [u8; 16] {
     out
 }
 
-/// Writes `src` into the mapped staging range `dst`, as is or (`rgb`) expanded to RGBX, in one pass.
-fn fill_staging(dst: wgpu::WriteOnly<'_, [u8]>, src: &[u8], rgb: bool) {
-    if !rgb {
+/// Writes `src` into the mapped staging range `dst`, as is or (`expand`: RGB8, RGB16) with a
+/// fourth, zero sample per pixel, in one pass.
+fn fill_staging(dst: wgpu::WriteOnly<'_, [u8]>, src: &[u8], format: PixelFormat, expand: bool) {
+    if !expand {
         let mut dst = dst;
         dst.copy_from_slice(src);
+        return;
+    }
+    if format == PixelFormat::Rgb16 {
+        let (chunks, _) = dst.into_chunks::<8>();
+        chunks.write_iter(
+            src.chunks_exact(6)
+                .map(|p| [p[0], p[1], p[2], p[3], p[4], p[5], 0, 0]),
+        );
         return;
     }
     let groups = src.len() / 12;
@@ -188,7 +232,6 @@ fn fill_staging(dst: wgpu::WriteOnly<'_, [u8]>, src: &[u8], rgb: bool) {
             .flat_map(|p| [p[0], p[1], p[2], 0]),
     );
 }
-
 
 /// A band of output rows and the input rows it reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -255,7 +298,14 @@ fn source_rows(map: &WarpMap, r0: u32, r1: u32) -> (u32, u32) {
 /// Splits a frame into bands whose input and output each fit in `max_binding` bytes.
 pub fn plan_tiles(map: &WarpMap, format: PixelFormat, max_binding: u64) -> Result<Vec<Tile>> {
     let mut tiles = Vec::new();
-    plan_tiles_into(map, format, max_binding, &mut tiles, &mut Vec::new())?;
+    plan_tiles_into(
+        map,
+        format,
+        max_binding,
+        u32::MAX,
+        &mut tiles,
+        &mut Vec::new(),
+    )?;
     Ok(tiles)
 }
 
@@ -264,6 +314,7 @@ fn plan_tiles_into(
     map: &WarpMap,
     format: PixelFormat,
     max_binding: u64,
+    max_src_rows: u32,
     tiles: &mut Vec<Tile>,
     stack: &mut Vec<(u32, u32)>,
 ) -> Result<()> {
@@ -278,7 +329,9 @@ fn plan_tiles_into(
     while let Some((r0, r1)) = stack.pop() {
         let rows = r1 - r0;
         let (s0, sn) = source_rows(map, r0, r1);
-        let fits = out_bytes(rows) <= max_binding && sn as u64 * src_row_bytes + 12 <= max_binding;
+        let fits = out_bytes(rows) <= max_binding
+            && sn as u64 * src_row_bytes + 12 <= max_binding
+            && sn < max_src_rows;
         if fits {
             tiles.push(Tile {
                 out_row0: r0,
@@ -303,6 +356,7 @@ fn plan_tiles_into(
 /// Buffers for one frame in flight.
 struct Slot {
     src: wgpu::Texture,
+    shape: InputShape,
     /// Host-writable staging for the input (mapped, filled, unmapped, then copied into `src`).
     staging: wgpu::Buffer,
     /// Texture rows the next dispatch must copy from `staging` into `src`.
@@ -330,8 +384,11 @@ pub struct GpuWarper {
     max_binding: u64,
     max_groups: u32,
     slots: Vec<Slot>,
-    src_capacity: u64,
     dst_capacity: u64,
+    /// Largest texture side the adapter allows.
+    max_texture_side: u32,
+    /// Use the linear layout even where the image layout fits (tests).
+    force_linear: bool,
     /// Reused tile plan and its work stack.
     tiles: Vec<Tile>,
     tile_stack: Vec<(u32, u32)>,
@@ -360,8 +417,9 @@ impl GpuWarper {
             max_binding,
             max_groups: limits.max_compute_workgroups_per_dimension,
             slots: Vec::new(),
-            src_capacity: 0,
             dst_capacity: 0,
+            max_texture_side: limits.max_texture_dimension_2d,
+            force_linear: false,
             tiles: Vec::new(),
             tile_stack: Vec::new(),
             map_state: Arc::new(AtomicU8::new(0)),
@@ -376,6 +434,31 @@ impl GpuWarper {
         self.max_binding = self.max_binding.min(bytes.max(256));
     }
 
+    /// Reads the input through the linear word layout even where the image layout fits (both paths
+    /// are tested this way; the linear one serves frames wider than the adapter's largest texture).
+    pub fn force_linear_layout(&mut self, on: bool) {
+        self.force_linear = on;
+    }
+
+    /// Whether frames `width` pixels wide use the image layout (`textureGather`).
+    pub fn uses_image_layout(&self, width: u32) -> bool {
+        !self.force_linear && width <= self.max_texture_side
+    }
+
+    /// The tiles a frame is processed in on this device.
+    pub fn plan(&self, map: &WarpMap, format: PixelFormat) -> Result<Vec<Tile>> {
+        let mut tiles = Vec::new();
+        plan_tiles_into(
+            map,
+            format,
+            self.max_binding,
+            self.max_texture_side,
+            &mut tiles,
+            &mut Vec::new(),
+        )?;
+        Ok(tiles)
+    }
+
     /// Whether the output buffer is mapped directly (shared-memory adapters) instead of copied to a
     /// readback buffer.
     pub fn maps_directly(&self) -> bool {
@@ -387,24 +470,47 @@ impl GpuWarper {
         self.max_binding
     }
 
-    /// Input and output buffer bytes a tile needs.
-    fn tile_bytes(map: &WarpMap, format: PixelFormat, tile: &Tile) -> (u64, u64) {
-        let bpp = format.bytes_per_pixel() as u64;
-        // One spare texture row: the kernel reads pixels as runs of up to three words.
-        let src =
-            (tile.src_rows as u64 * map.src_size.0 as u64 * texture_bytes_per_pixel(format) as u64)
-                .next_multiple_of(TEXTURE_ROW_BYTES)
-                + TEXTURE_ROW_BYTES;
+    /// How a tile's input sits in the texture, and its output bytes.
+    fn tile_shape(&self, map: &WarpMap, format: PixelFormat, tile: &Tile) -> (InputShape, u64) {
+        let tbpp = texture_bytes_per_pixel(format) as u64;
+        let w = map.src_size.0;
+        let shape = if self.uses_image_layout(w) {
+            InputShape {
+                image_layout: true,
+                width: w,
+                format: texel_format(format),
+                pitch: (w as u64 * tbpp).next_multiple_of(256),
+                rows: tile.src_rows,
+            }
+        } else {
+            // One spare texture row: the kernel reads pixels as runs of up to three words.
+            InputShape {
+                image_layout: false,
+                width: TEXTURE_ROW_WORDS,
+                format: wgpu::TextureFormat::R32Uint,
+                pitch: TEXTURE_ROW_BYTES,
+                rows: (tile.src_rows as u64 * w as u64 * tbpp).div_ceil(TEXTURE_ROW_BYTES) as u32
+                    + 1,
+            }
+        };
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
-        (src, pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp)
+        (
+            shape,
+            pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * format.bytes_per_pixel() as u64,
+        )
     }
 
-    fn fits(&self, (src_bytes, dst_bytes): (u64, u64)) -> bool {
-        !self.slots.is_empty() && src_bytes <= self.src_capacity && dst_bytes <= self.dst_capacity
+    fn fits(&self, (shape, dst_bytes): (InputShape, u64)) -> bool {
+        self.slots.first().is_some_and(|s| {
+            s.shape.image_layout == shape.image_layout
+                && s.shape.width == shape.width
+                && s.shape.format == shape.format
+                && s.shape.rows >= shape.rows
+        }) && dst_bytes <= self.dst_capacity
     }
 
-    fn ensure_buffers(&mut self, src_bytes: u64, dst_bytes: u64) -> Result<()> {
-        if self.fits((src_bytes, dst_bytes)) {
+    fn ensure_buffers(&mut self, shape: InputShape, dst_bytes: u64) -> Result<()> {
+        if self.fits((shape, dst_bytes)) {
             return Ok(());
         }
         if self.slots.iter().any(|s| s.pending.is_some()) {
@@ -412,9 +518,15 @@ impl GpuWarper {
                 "buffers cannot grow while a frame is in flight".into(),
             ));
         }
-        let src_cap = src_bytes
-            .max(self.src_capacity)
-            .next_multiple_of(TEXTURE_ROW_BYTES);
+        // Keep the rows already allocated when only the row count grows.
+        let mut shape = shape;
+        if let Some(old) = self.slots.first().map(|s| s.shape) {
+            if (old.image_layout, old.width, old.format)
+                == (shape.image_layout, shape.width, shape.format)
+            {
+                shape.rows = shape.rows.max(old.rows);
+            }
+        }
         let dst_cap = dst_bytes.max(self.dst_capacity).next_multiple_of(256);
         let device = self.device.clone();
         let layout = &self.kernel.layout;
@@ -435,25 +547,29 @@ impl GpuWarper {
                             mapped_at_creation: false,
                         })
                     };
-                    // The input bytes as a 2-D array of words, TEXTURE_ROW_WORDS per texture row.
+                    // The input: one texel per pixel (image layout) or its bytes as words.
                     let src = device.create_texture(&wgpu::TextureDescriptor {
                         label: Some("warp src"),
                         size: wgpu::Extent3d {
-                            width: TEXTURE_ROW_WORDS,
-                            height: (src_cap / TEXTURE_ROW_BYTES) as u32,
+                            width: shape.width,
+                            height: shape.rows,
                             depth_or_array_layers: 1,
                         },
                         mip_level_count: 1,
                         sample_count: 1,
                         dimension: wgpu::TextureDimension::D2,
-                        format: wgpu::TextureFormat::R32Uint,
+                        format: shape.format,
                         usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
                         view_formats: &[],
                     });
                     let src_view = src.create_view(&wgpu::TextureViewDescriptor::default());
+                    let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+                        label: Some("warp gather"),
+                        ..Default::default()
+                    });
                     let staging = buf(
                         "warp staging",
-                        src_cap,
+                        shape.rows as u64 * shape.pitch,
                         wgpu::BufferUsages::MAP_WRITE | wgpu::BufferUsages::COPY_SRC,
                     );
                     let dst = buf("warp dst", dst_cap, dst_usage);
@@ -487,10 +603,15 @@ impl GpuWarper {
                                 binding: 2,
                                 resource: dst.as_entire_binding(),
                             },
+                            wgpu::BindGroupEntry {
+                                binding: 3,
+                                resource: wgpu::BindingResource::Sampler(&sampler),
+                            },
                         ],
                     });
                     Slot {
                         src,
+                        shape,
                         staging,
                         staged_rows: 0,
                         dst,
@@ -503,7 +624,6 @@ impl GpuWarper {
                 .collect::<Vec<_>>()
         })?;
         self.slots = slots;
-        self.src_capacity = src_cap;
         self.dst_capacity = dst_cap;
         Ok(())
     }
@@ -540,34 +660,45 @@ impl GpuWarper {
         }
     }
 
-    /// Stage 1 (upload): copies the tile's input rows and parameters into slot `slot`.
+    /// Stage 1 (upload): writes the tile's input rows (RGB expanded to four or eight bytes a pixel)
+    /// straight into slot `slot`'s mapped staging buffer, and its parameters; the copy into the
+    /// texture is recorded with the dispatch.
     pub fn upload(&mut self, slot: usize, map: &WarpMap, src: &Image, tile: &Tile) -> Result<()> {
-        let row_bytes = src.width as u64 * src.format.bytes_per_pixel() as u64;
-        let start = (tile.src_row0 as u64 * row_bytes) as usize;
-        let len = (tile.src_rows as u64 * row_bytes) as usize;
+        let row_bytes = src.width as usize * src.format.bytes_per_pixel() as usize;
+        let start = tile.src_row0 as usize * row_bytes;
+        let len = tile.src_rows as usize * row_bytes;
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
-        let (src_bytes, dst_bytes) = Self::tile_bytes(map, src.format, tile);
-        self.ensure_buffers(src_bytes, dst_bytes)?;
+        let (shape, dst_bytes) = self.tile_shape(map, src.format, tile);
+        self.ensure_buffers(shape, dst_bytes)?;
         let data = &src.data[start..start + len];
-        let rgb = src.format == PixelFormat::Rgb8;
-        let texture_len = if rgb { len / 3 * 4 } else { len };
-        let rows = (texture_len as u64).div_ceil(TEXTURE_ROW_BYTES) as u32;
-        let staged = rows as u64 * TEXTURE_ROW_BYTES;
+        let expand = texture_bytes_per_pixel(src.format) != src.format.bytes_per_pixel();
+        let staged = shape.rows as u64 * shape.pitch;
         let s = &mut self.slots[slot % SLOTS];
-        // Fill the slot's staging buffer in place: one pass over the input (RGB8 expanded to RGBX
-        // on the way), no intermediate copy.
         let slice = s.staging.slice(0..staged);
         map_for_writing(&self.device, &self.map_state, &slice)?;
         {
             let mut view = slice
                 .get_mapped_range_mut()
                 .map_err(|e| Error::Gpu(e.to_string()))?;
-            let (body, mut tail) = view.slice(..).split_at(texture_len);
-            fill_staging(body, data, rgb);
-            tail.fill(0);
+            let mut rest = view.slice(..);
+            if shape.image_layout {
+                // Row by row at the texture's pitch (padding bytes are never read).
+                let used = src.width as usize * texture_bytes_per_pixel(src.format) as usize;
+                for row in data.chunks_exact(row_bytes) {
+                    let (mut line, tail) = rest.split_at(shape.pitch as usize);
+                    fill_staging(line.slice(..used), row, src.format, expand);
+                    rest = tail;
+                }
+            } else {
+                let texture_len = len / src.format.bytes_per_pixel() as usize
+                    * texture_bytes_per_pixel(src.format) as usize;
+                let (body, mut tail) = rest.split_at(texture_len);
+                fill_staging(body, data, src.format, expand);
+                tail.fill(0);
+            }
         }
         s.staging.unmap();
-        s.staged_rows = rows;
+        s.staged_rows = shape.rows;
         let params = Self::params(map, tile, pixels);
         self.queue
             .write_buffer(&s.params, 0, bytemuck::bytes_of(&params));
@@ -583,7 +714,8 @@ impl GpuWarper {
         map: &WarpMap,
         tile: &Tile,
     ) -> Result<()> {
-        let pipeline = self.kernel.pipeline(&self.device, format)?;
+        let image_layout = self.uses_image_layout(map.src_size.0);
+        let pipeline = self.kernel.pipeline(&self.device, format, image_layout)?;
         let bpp = format.bytes_per_pixel() as u64;
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
         let bytes = pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp;
@@ -604,7 +736,7 @@ impl GpuWarper {
                         buffer: &s.staging,
                         layout: wgpu::TexelCopyBufferLayout {
                             offset: 0,
-                            bytes_per_row: Some(TEXTURE_ROW_BYTES as u32),
+                            bytes_per_row: Some(s.shape.pitch as u32),
                             rows_per_image: None,
                         },
                     },
@@ -615,7 +747,7 @@ impl GpuWarper {
                         aspect: wgpu::TextureAspect::All,
                     },
                     wgpu::Extent3d {
-                        width: TEXTURE_ROW_WORDS,
+                        width: s.shape.width,
                         height: s.staged_rows,
                         depth_or_array_layers: 1,
                     },
@@ -676,6 +808,7 @@ impl GpuWarper {
             map,
             src.format,
             self.max_binding,
+            self.max_texture_side,
             &mut tiles,
             &mut self.tile_stack,
         );
@@ -692,13 +825,16 @@ impl GpuWarper {
         tiles: &[Tile],
     ) -> Result<()> {
         // Size the buffers for the largest band up front: they cannot grow with bands in flight.
-        let (mut need_src, mut need_dst) = (0, 0);
+        let Some(first) = tiles.first() else {
+            return Ok(());
+        };
+        let (mut need, mut need_dst) = self.tile_shape(map, src.format, first);
         for t in tiles {
-            let (a, b) = Self::tile_bytes(map, src.format, t);
-            need_src = need_src.max(a);
+            let (a, b) = self.tile_shape(map, src.format, t);
+            need.rows = need.rows.max(a.rows);
             need_dst = need_dst.max(b);
         }
-        self.ensure_buffers(need_src, need_dst)?;
+        self.ensure_buffers(need, need_dst)?;
         for (i, tile) in tiles.iter().enumerate() {
             let slot = i % SLOTS;
             // Finish the previous use of this slot before overwriting its buffers.
@@ -737,12 +873,13 @@ impl GpuWarper {
                 &map,
                 src.format,
                 self.max_binding,
+                self.max_texture_side,
                 &mut self.tiles,
                 &mut self.tile_stack,
             )?;
             let single = (self.tiles.len() == 1).then(|| self.tiles[0]);
             let slot = n % SLOTS;
-            if single.is_some_and(|t| !self.fits(Self::tile_bytes(&map, src.format, &t))) {
+            if single.is_some_and(|t| !self.fits(self.tile_shape(&map, src.format, &t))) {
                 // The buffers must grow: finish the frame in flight first.
                 if let Some(prev) = in_flight.take() {
                     let ps = prev % SLOTS;
@@ -781,7 +918,11 @@ impl GpuWarper {
 }
 
 /// Maps `slice` for writing (its last use must have been submitted) and waits for the mapping.
-fn map_for_writing(device: &wgpu::Device, state: &Arc<AtomicU8>, slice: &wgpu::BufferSlice<'_>) -> Result<()> {
+fn map_for_writing(
+    device: &wgpu::Device,
+    state: &Arc<AtomicU8>,
+    slice: &wgpu::BufferSlice<'_>,
+) -> Result<()> {
     state.store(0, Ordering::SeqCst);
     let flag = state.clone();
     slice.map_async(wgpu::MapMode::Write, move |r| {
