@@ -28,6 +28,7 @@ pub mod correct;
 pub mod demo;
 pub mod detect;
 pub mod error;
+pub mod experiments;
 pub mod geometry;
 pub mod gpu;
 pub mod image;

@@ -15,6 +15,8 @@ use plumbline::detect::files::{
 };
 use plumbline::detect::overlay::draw_overlay;
 use plumbline::detect::{DetectOptions, Detector};
+use plumbline::experiments::practical::{compare, evaluate, PracticalOptions};
+use plumbline::experiments::simulate::{simulate, write_simulation_report, SimulateOptions};
 use plumbline::geometry::inclinometer::parse_scale;
 use plumbline::geometry::rotation::format_matrix;
 use plumbline::geometry::{parse_angle_deg, Reading};
@@ -112,6 +114,82 @@ enum Command {
         #[arg(value_name = "IMAGE", required = true)]
         images: Vec<PathBuf>,
     },
+    /// The perturbation experiment (Algorithm 2): noisy calibrations per group of views, Table 5 and
+    /// Figure 11, on the given observations or on rendered street views.
+    Simulate {
+        /// Camera file.
+        #[arg(long, value_name = "CAM")]
+        camera: PathBuf,
+        /// Observations to perturb (default: detect the lines of 12 rendered views of the camera
+        /// mounted with System 1's R_ic at Table 3a's readings).
+        #[arg(long, value_name = "OBS")]
+        observations: Option<PathBuf>,
+        /// Groups.
+        #[arg(long, default_value_t = 5)]
+        groups: usize,
+        /// Views per group.
+        #[arg(long, default_value_t = 5)]
+        images: usize,
+        /// Noise repetitions per group.
+        #[arg(long, default_value_t = 10)]
+        repetitions: usize,
+        /// Standard deviation of the endpoint noise, pixels.
+        #[arg(long, default_value_t = 1.0)]
+        noise_px: f64,
+        /// Seed of the noise.
+        #[arg(long, default_value_t = 2018)]
+        seed: u64,
+        /// gpu, cpu or auto for detecting the rendered views' lines.
+        #[arg(long, default_value = "auto")]
+        backend: BackendChoice,
+        /// Report folder (report.md, report.json, figures).
+        #[arg(long, value_name = "REPORT_DIR")]
+        output: PathBuf,
+    },
+    /// The practical experiment (Algorithm 3): calibrate on 2/3 of the images, level the rest,
+    /// report the lines before and after (Tables 4 and 6) and the correction error of eq. (30).
+    Evaluate {
+        /// Camera file.
+        #[arg(long, value_name = "CAM")]
+        camera: PathBuf,
+        /// Folder of images.
+        #[arg(long, value_name = "DIR")]
+        images: PathBuf,
+        /// Readings CSV (image,theta,phi).
+        #[arg(long, value_name = "CSV")]
+        readings: PathBuf,
+        /// Shortest plumb line, pixels (the paper's D).
+        #[arg(long, value_name = "PX")]
+        min_length: Option<f64>,
+        /// gpu, cpu or auto.
+        #[arg(long, default_value = "auto")]
+        backend: BackendChoice,
+        /// Report folder.
+        #[arg(long, value_name = "REPORT_DIR")]
+        output: PathBuf,
+    },
+    /// Table 7: the proposed levelling beside the PCA, Hough and Radon image-only baselines on the
+    /// held-out images: time and correction error per method, corrected frames per method.
+    Compare {
+        /// Camera file.
+        #[arg(long, value_name = "CAM")]
+        camera: PathBuf,
+        /// Folder of images.
+        #[arg(long, value_name = "DIR")]
+        images: PathBuf,
+        /// Readings CSV (image,theta,phi).
+        #[arg(long, value_name = "CSV")]
+        readings: PathBuf,
+        /// Shortest plumb line, pixels (the paper's D).
+        #[arg(long, value_name = "PX")]
+        min_length: Option<f64>,
+        /// gpu, cpu or auto.
+        #[arg(long, default_value = "auto")]
+        backend: BackendChoice,
+        /// Report folder.
+        #[arg(long, value_name = "REPORT_DIR")]
+        output: PathBuf,
+    },
     /// List the GPU adapters wgpu can open.
     Devices,
     /// Warp an image by a homography (input pixel -> output pixel), bilinear, one pass.
@@ -182,6 +260,33 @@ enum Command {
         #[arg(long, value_name = "DIR", default_value = "plumbline-demo")]
         output: PathBuf,
     },
+}
+
+/// Lines detected in 12 rendered street views of `camera` mounted with System 1's R_ic at Table 3a's
+/// readings, and that R_ic.
+fn rendered_views(
+    camera: &plumbline::geometry::Camera,
+    backend: BackendChoice,
+) -> Result<(Vec<plumbline::solve::ImageObservation>, Matrix3<f64>)> {
+    let truth = plumbline::synth::system1_r_ic();
+    let mut det = Detector::new(*camera, DetectOptions::default(), backend)?;
+    let mut views = Vec::new();
+    for (i, reading) in plumbline::synth::system1_readings().into_iter().enumerate() {
+        let scene = plumbline::render::FacadeScene::street(100 + i as u64);
+        let img = scene.render(
+            camera,
+            &truth,
+            &reading,
+            plumbline::image::PixelFormat::Gray8,
+            i as u64,
+        )?;
+        views.push(plumbline::solve::ImageObservation {
+            name: format!("rendered{:02}", i + 1),
+            reading,
+            lines: det.detect(&img, None)?.plumb_lines(),
+        });
+    }
+    Ok((views, truth))
 }
 
 fn detect_options(min_length: Option<f64>) -> DetectOptions {
@@ -444,6 +549,114 @@ fn run(cli: Cli) -> Result<()> {
                     detector.options().min_length_px
                 );
             }
+        }
+        Command::Simulate {
+            camera,
+            observations,
+            groups,
+            images,
+            repetitions,
+            noise_px,
+            seed,
+            backend,
+            output,
+        } => {
+            let cam = io::read_camera(&camera)?;
+            let options = SimulateOptions {
+                groups,
+                images_per_group: images,
+                repetitions,
+                noise_px,
+                seed,
+            };
+            options.validate()?;
+            let (views, truth, source) = match &observations {
+                Some(obs) => (
+                    io::read_observations(obs)?,
+                    None,
+                    format!("Observations {}", obs.display()),
+                ),
+                None => {
+                    let (views, truth) = rendered_views(&cam, backend)?;
+                    (
+                        views,
+                        Some(truth),
+                        format!(
+                            "Lines detected in 12 rendered street views of the camera of {} mounted with System 1's R_ic (eq. 26) at the readings of Table 3a",
+                            camera.display()
+                        ),
+                    )
+                }
+            };
+            let start = std::time::Instant::now();
+            let sim = simulate(&cam, &views, truth, &options, |d, t| {
+                progress("simulating", "calibrations", d, t, start)
+            })?;
+            let files = write_simulation_report(&output, &sim, &source)?;
+            let a = sim.average_std_deg;
+            let _ = writeln!(
+                out,
+                "{} groups x {} views x {} repetitions, sigma {} px: average std yaw {:.4}°, pitch {:.4}°, roll {:.4}° (paper: 0.9276, 0.4029, 1.0732); {:.1} s",
+                groups, images, repetitions, noise_px, a[0], a[1], a[2], sim.seconds
+            );
+            let _ = writeln!(
+                out,
+                "wrote {}",
+                files
+                    .iter()
+                    .map(|f| f.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        Command::Evaluate {
+            camera,
+            images,
+            readings,
+            min_length,
+            backend,
+            output,
+        } => {
+            let cam = io::read_camera(&camera)?;
+            let o = PracticalOptions {
+                detect: detect_options(min_length),
+                backend,
+            };
+            let start = std::time::Instant::now();
+            let ev = evaluate(&cam, &images, &readings, &output, &o)?;
+            let _ = writeln!(
+                out,
+                "calibrated on {} images, levelled {} held out: correction error E = {:.3} px over {} lines; {:.1} s",
+                ev.calibration_images.len(),
+                ev.held_out.len(),
+                ev.correction_error_px,
+                ev.held_out.iter().map(|h| h.detected_after.len()).sum::<usize>(),
+                start.elapsed().as_secs_f64()
+            );
+            let _ = writeln!(out, "wrote {}", output.join("report.md").display());
+        }
+        Command::Compare {
+            camera,
+            images,
+            readings,
+            min_length,
+            backend,
+            output,
+        } => {
+            let cam = io::read_camera(&camera)?;
+            let o = PracticalOptions {
+                detect: detect_options(min_length),
+                backend,
+            };
+            let results = compare(&cam, &images, &readings, &output, &o)?;
+            for r in &results {
+                let _ = writeln!(
+                    out,
+                    "  {:<9} time {:8.3} s  correction error {:.3} px ({} lines)",
+                    r.name, r.time_s, r.correction_error_px, r.lines
+                );
+            }
+            let _ = writeln!(out, "wrote {}", output.join("report.md").display());
         }
         Command::Devices => {
             let adapters = list_adapters();

@@ -110,7 +110,7 @@ pub fn ensure_not_input(output: &Path, inputs: &[&Path]) -> Result<()> {
 }
 
 /// Pretty JSON text with a trailing newline.
-pub(crate) fn json_text(value: &serde_json::Value) -> Vec<u8> {
+pub fn json_text(value: &serde_json::Value) -> Vec<u8> {
     let mut text = serde_json::to_string_pretty(value).unwrap_or_else(|_| "{}".into());
     text.push('\n');
     text.into_bytes()

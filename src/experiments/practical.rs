@@ -1,0 +1,727 @@
+//! `plumbline evaluate` (the practical experiment, Algorithm 3, section 5.4.2) and `plumbline compare`
+//! (Table 7, section 5.5), on a folder of images with their readings.
+//!
+//! The images (sorted by name) are split: every third one (the 3rd, 6th, ...) is held out, the others
+//! (2/3) calibrate. `evaluate` calibrates from the calibration images exactly as `calibrate --images`
+//! does, levels each held-out frame, lists each plumb line detected in it before and after levelling
+//! with its angle to the x axis (Tables 4 and 6), detects the lines of the levelled frame afresh and
+//! reports the correction error of eq. (30), `E = 1/(kN) sum |x_start - x_end|` over the lines
+//! detected in the k levelled frames. `compare` levels the held-out frames with the proposed method and
+//! with the three image-only baselines ([`super::baselines`]), writes each method's frames under
+//! `REPORT_DIR/<method>/`, and reports each method's time and E.
+//!
+//! Every method's frames are undistorted in the same resampling pass as its levelling (the baselines
+//! are given the camera's distortion), so the comparison isolates the levelling. Time is the method's
+//! whole job on the data: the proposed method's includes detecting lines in the calibration images and
+//! calibrating; a baseline's includes estimating each frame's tilt. Detecting lines in the levelled
+//! frames to measure E is not counted.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use serde_json::json;
+
+use super::baselines::{estimate_roll, roll_homography, Baseline};
+use super::plot;
+use crate::correct::image_files;
+use crate::detect::files::{calibrate_from_images, readings_for, ImageCalibration};
+use crate::detect::overlay::draw_overlay;
+use crate::detect::{to_gray8, DetectOptions, Detection, Detector};
+use crate::error::{Error, Result};
+use crate::geometry::{level, Camera, Distortion, Reading};
+use crate::gpu::{BackendChoice, GpuContext};
+use crate::image::{read_image, write_image, Image};
+use crate::io;
+use crate::solve::SolverOptions;
+use crate::warp::gpu::GpuWarper;
+use crate::warp::{warp_cpu_into, WarpMap};
+
+/// Settings of the practical experiments.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PracticalOptions {
+    /// Detection settings (calibration images, held-out frames before and after levelling).
+    pub detect: DetectOptions,
+    /// GPU, CPU, or GPU when available.
+    pub backend: BackendChoice,
+}
+
+/// Pixels either side of a line probed for the levelled frame's empty fill.
+const FILL_PROBE_PX: f64 = 4.0;
+/// Points along a line probed for empty fill.
+const FILL_PROBE_POINTS: usize = 7;
+
+/// The angle of a line with the x axis as the paper's tables give it: degrees in (-90, 90], y up, so
+/// a vertical line is 90.
+pub fn angle_with_x_deg(l: &[f64; 4]) -> f64 {
+    let a = (-(l[3] - l[1])).atan2(l[2] - l[0]).to_degrees();
+    if a > 90.0 {
+        a - 180.0
+    } else if a <= -90.0 {
+        a + 180.0
+    } else {
+        a
+    }
+}
+
+/// Indices of the calibration and the held-out images among `n` (every third held out).
+pub fn split(n: usize) -> Result<(Vec<usize>, Vec<usize>)> {
+    let held: Vec<usize> = (0..n).filter(|i| i % 3 == 2).collect();
+    let calib: Vec<usize> = (0..n).filter(|i| i % 3 != 2).collect();
+    if held.is_empty() || calib.len() < 2 {
+        return Err(Error::Degenerate(format!(
+            "the practical experiment needs at least 3 images (2/3 to calibrate, 1/3 held out), got {n}"
+        )));
+    }
+    Ok((calib, held))
+}
+
+/// Resamples frames on the GPU when available, else on the CPU twin.
+struct Warper {
+    gpu: Option<GpuWarper>,
+}
+
+impl Warper {
+    fn new(backend: BackendChoice) -> Result<Self> {
+        let gpu = match backend {
+            BackendChoice::Cpu => None,
+            BackendChoice::Gpu => {
+                let ctx = GpuContext::new_headless()?;
+                Some(GpuWarper::new(&ctx.device, &ctx.queue)?)
+            }
+            BackendChoice::Auto => GpuContext::new_headless()
+                .ok()
+                .and_then(|ctx| GpuWarper::new(&ctx.device, &ctx.queue).ok()),
+        };
+        Ok(Warper { gpu })
+    }
+
+    fn warp(&mut self, map: &WarpMap, src: &Image) -> Result<Image> {
+        let mut out = Image::new(0, 0, src.format);
+        match &mut self.gpu {
+            Some(g) => g.warp_into(map, src, &mut out)?,
+            None => warp_cpu_into(map, src, &mut out)?,
+        }
+        Ok(out)
+    }
+}
+
+/// The plumb lines of a levelled frame, without those that run along its empty fill (the warped
+/// frame's border).
+fn lines_after(detector: &mut Detector, levelled: &Image) -> Result<(Detection, Vec<[f64; 4]>)> {
+    let d = detector.detect(levelled, None)?;
+    let gray = to_gray8(levelled);
+    let (w, h) = (gray.width as i64, gray.height as i64);
+    let empty = |x: f64, y: f64| {
+        let (xi, yi) = (x.round() as i64, y.round() as i64);
+        xi < 0 || yi < 0 || xi >= w || yi >= h || gray.data[(yi * w + xi) as usize] == 0
+    };
+    let kept = d
+        .plumb_lines()
+        .into_iter()
+        .filter(|l| {
+            (0..FILL_PROBE_POINTS).all(|k| {
+                let t = k as f64 / (FILL_PROBE_POINTS - 1) as f64;
+                let (x, y) = (l[0] + (l[2] - l[0]) * t, l[1] + (l[3] - l[1]) * t);
+                !empty(x - FILL_PROBE_PX, y) && !empty(x + FILL_PROBE_PX, y)
+            })
+        })
+        .collect();
+    Ok((d, kept))
+}
+
+/// Mean |x_start - x_end| of lines (eq. 30 for one frame's share), and the count.
+fn x_spread(lines: &[[f64; 4]]) -> (f64, usize) {
+    (lines.iter().map(|l| (l[0] - l[2]).abs()).sum(), lines.len())
+}
+
+/// One line of Tables 4 and 6.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LineRow {
+    /// Raw endpoints in the held-out frame.
+    pub before: [f64; 4],
+    /// Its angle with the x axis, degrees.
+    pub angle_before: f64,
+    /// The same line in the levelled frame (undistorted, then through `H`).
+    pub after: [f64; 4],
+    /// Its angle, degrees.
+    pub angle_after: f64,
+}
+
+/// One held-out frame's results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldOut {
+    /// File name.
+    pub name: String,
+    /// Its reading.
+    pub reading: Reading,
+    /// Tables 4 / 6.
+    pub lines: Vec<LineRow>,
+    /// Lines detected afresh in the levelled frame.
+    pub detected_after: Vec<[f64; 4]>,
+}
+
+/// `evaluate`'s results.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// The calibration from the calibration images.
+    pub calibration: ImageCalibration,
+    /// Calibration image names.
+    pub calibration_images: Vec<String>,
+    /// Per held-out frame.
+    pub held_out: Vec<HeldOut>,
+    /// Correction error E of eq. (30), pixels.
+    pub correction_error_px: f64,
+    /// Seconds calibrating (detection in both rounds included).
+    pub calibrate_s: f64,
+    /// Seconds levelling.
+    pub correct_s: f64,
+}
+
+/// The folder's images and their readings, split.
+struct Inputs {
+    files: Vec<PathBuf>,
+    readings: Vec<Reading>,
+    calib: Vec<usize>,
+    held: Vec<usize>,
+}
+
+fn inputs(images: &Path, csv: &Path) -> Result<Inputs> {
+    let files = image_files(images)?;
+    let rows = io::read_readings(csv, &io::ReadingsOptions::default())?;
+    let readings = readings_for(&files, &rows, csv)?;
+    let (calib, held) = split(files.len())?;
+    Ok(Inputs {
+        files,
+        readings,
+        calib,
+        held,
+    })
+}
+
+fn name_of(p: &Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+fn undistorted_to_output(camera: &Camera, h: &Matrix3<f64>, l: &[f64; 4]) -> [f64; 4] {
+    let map = |x: f64, y: f64| {
+        let u = camera.undistort_pixel(&Vector2::new(x, y));
+        let q = h * Vector3::new(u.x, u.y, 1.0);
+        (q.x / q.z, q.y / q.z)
+    };
+    let (a, b) = (map(l[0], l[1]), map(l[2], l[3]));
+    [a.0, a.1, b.0, b.1]
+}
+
+fn levelled_camera(camera: &Camera) -> Camera {
+    Camera {
+        distortion: Distortion::None,
+        ..*camera
+    }
+}
+
+/// Calibrates from the calibration images; returns the result and the seconds it took.
+fn calibrate_part(inp: &Inputs, detector: &mut Detector) -> Result<(ImageCalibration, f64)> {
+    let t = Instant::now();
+    let files: Vec<PathBuf> = inp.calib.iter().map(|&i| inp.files[i].clone()).collect();
+    let readings: Vec<Reading> = inp.calib.iter().map(|&i| inp.readings[i]).collect();
+    let cal = calibrate_from_images(
+        detector,
+        &files,
+        &readings,
+        &SolverOptions::default(),
+        |_, _, _| {},
+    )?;
+    Ok((cal, t.elapsed().as_secs_f64()))
+}
+
+/// Runs `evaluate` on a folder of images and its readings, writing the report into `out`.
+pub fn evaluate(
+    camera: &Camera,
+    images: &Path,
+    csv: &Path,
+    out: &Path,
+    o: &PracticalOptions,
+) -> Result<Evaluation> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let inp = inputs(images, csv)?;
+    let mut detector = Detector::new(*camera, o.detect.clone(), o.backend)?;
+    let (cal, calibrate_s) = calibrate_part(&inp, &mut detector)?;
+    let r_ic = cal.calibration.r_ic;
+    let mut after_detector = Detector::new(levelled_camera(camera), o.detect.clone(), o.backend)?;
+    let mut warper = Warper::new(o.backend)?;
+    let overlays = out.join("overlays");
+    std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
+    let mut held_out = Vec::new();
+    let mut correct_s = 0.0;
+    let (mut sum, mut count) = (0.0, 0);
+    for &i in &inp.held {
+        let path = &inp.files[i];
+        let name = name_of(path);
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let frame = read_image(path)?;
+        let reading = inp.readings[i];
+        let t = Instant::now();
+        let h = level(camera, &r_ic, &reading, None, None)?.h12;
+        let levelled = warper.warp(
+            &WarpMap::correction(camera, &h, (camera.width, camera.height))?,
+            &frame,
+        )?;
+        correct_s += t.elapsed().as_secs_f64();
+        write_image(&levelled, &out.join(format!("{stem}_levelled.png")))?;
+        let before = detector.detect(&frame, None)?;
+        write_image(
+            &draw_overlay(&frame, camera, &before),
+            &overlays.join(format!("{stem}_before.png")),
+        )?;
+        let (after, kept) = lines_after(&mut after_detector, &levelled)?;
+        write_image(
+            &draw_overlay(&levelled, &levelled_camera(camera), &after),
+            &overlays.join(format!("{stem}_after.png")),
+        )?;
+        let (s, c) = x_spread(&kept);
+        sum += s;
+        count += c;
+        let lines = before
+            .plumb_lines()
+            .iter()
+            .map(|l| {
+                let a = undistorted_to_output(camera, &h, l);
+                LineRow {
+                    before: *l,
+                    angle_before: angle_with_x_deg(l),
+                    after: a,
+                    angle_after: angle_with_x_deg(&a),
+                }
+            })
+            .collect();
+        held_out.push(HeldOut {
+            name,
+            reading,
+            lines,
+            detected_after: kept,
+        });
+    }
+    let e = if count > 0 {
+        sum / count as f64
+    } else {
+        f64::NAN
+    };
+    let ev = Evaluation {
+        calibration_images: inp.calib.iter().map(|&i| name_of(&inp.files[i])).collect(),
+        calibration: cal,
+        held_out,
+        correction_error_px: e,
+        calibrate_s,
+        correct_s,
+    };
+    write_evaluation_report(out, camera, &ev)?;
+    Ok(ev)
+}
+
+fn fmt_point(x: f64, y: f64) -> String {
+    format!("({x:.1}, {y:.1})")
+}
+
+fn write_evaluation_report(out: &Path, camera: &Camera, ev: &Evaluation) -> Result<()> {
+    let cal = &ev.calibration.calibration;
+    let fig = out.join("line_angles.png");
+    let mut before_pts = Vec::new();
+    let mut after_pts = Vec::new();
+    let mut k = 0.0;
+    for h in &ev.held_out {
+        for l in &h.lines {
+            k += 1.0;
+            before_pts.push((k, l.angle_before.abs()));
+            after_pts.push((k, l.angle_after.abs()));
+        }
+    }
+    plot::panels(
+        &fig,
+        "line (held-out frames in order)",
+        &[
+            (
+                "|angle with x| before levelling".into(),
+                "degrees".into(),
+                vec![("before".into(), before_pts)],
+            ),
+            (
+                "|angle with x| after levelling (90 = vertical)".into(),
+                "degrees".into(),
+                vec![("after".into(), after_pts)],
+            ),
+        ],
+    )?;
+    let mut t = String::new();
+    let _ = writeln!(t, "# Practical experiment (Algorithm 3)\n");
+    let _ = writeln!(
+        t,
+        "Camera {}x{}, fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2}, distortion lambda {} (Tables 1 and 2). {} images: \
+         {} calibrate ({}), {} held out.\n",
+        camera.width,
+        camera.height,
+        camera.fx,
+        camera.fy,
+        camera.cx,
+        camera.cy,
+        camera.distortion.lambda(),
+        ev.calibration_images.len() + ev.held_out.len(),
+        ev.calibration_images.len(),
+        ev.calibration_images.join(", "),
+        ev.held_out.len()
+    );
+    let _ = writeln!(t, "## Calibration (eq. 18)\n");
+    let _ = writeln!(
+        t,
+        "```\n{}{}\n```\n",
+        crate::geometry::rotation::format_matrix(&cal.r_ic, ""),
+        cal.euler_summary()
+    );
+    let _ = writeln!(
+        t,
+        "Lines used {}/{}, residual RMS {:.3} px; {:.2} s (detection in both rounds included).\n",
+        cal.lines_used, cal.lines_total, cal.residual_rms_px, ev.calibrate_s
+    );
+    let _ = writeln!(t, "## Readings of the held-out frames (Table 3)\n\n| image | theta (°) | phi (°) |\n|---|---|---|");
+    for h in &ev.held_out {
+        let _ = writeln!(
+            t,
+            "| {} | {:.4} | {:.4} |",
+            h.name, h.reading.theta_deg, h.reading.phi_deg
+        );
+    }
+    let _ = writeln!(
+        t,
+        "\n## Correction error (eq. 30)\n\nE = **{:.3} px** over {} lines detected in the {} levelled frames \
+         (levelling took {:.3} s in all).\n",
+        ev.correction_error_px,
+        ev.held_out.iter().map(|h| h.detected_after.len()).sum::<usize>(),
+        ev.held_out.len(),
+        ev.correct_s
+    );
+    for (n, h) in ev.held_out.iter().enumerate() {
+        let stem = Path::new(&h.name)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let _ = writeln!(
+            t,
+            "## Table 6 ({}) {}: plumb lines before and after levelling\n",
+            (b'a' + (n % 26) as u8) as char,
+            h.name
+        );
+        let _ = writeln!(t, "| Line No. | Starting point | End point | Angle (°) | Starting point after | End point after | Angle after (°) |");
+        let _ = writeln!(t, "|---|---|---|---|---|---|---|");
+        for (i, l) in h.lines.iter().enumerate() {
+            let _ = writeln!(
+                t,
+                "| {} | {} | {} | {:.2} | {} | {} | {:.2} |",
+                i + 1,
+                fmt_point(l.before[0], l.before[1]),
+                fmt_point(l.before[2], l.before[3]),
+                l.angle_before,
+                fmt_point(l.after[0], l.after[1]),
+                fmt_point(l.after[2], l.after[3]),
+                l.angle_after
+            );
+        }
+        let _ = writeln!(
+            t,
+            "\nFigure 12, {}: before ![before](overlays/{stem}_before.png) after ![after](overlays/{stem}_after.png)\n",
+            h.name
+        );
+    }
+    let _ = writeln!(
+        t,
+        "## Line angles before and after\n\n![angles](line_angles.png)"
+    );
+    io::write_atomic(&out.join("report.md"), t.as_bytes())?;
+    let js = json!({
+        "experiment": "evaluate",
+        "calibration_images": ev.calibration_images,
+        "R_ic": (0..3).map(|i| (0..3).map(|j| cal.r_ic[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "euler_deg": cal.euler.as_vector().map(f64::to_degrees).as_slice(),
+        "correction_error_px": ev.correction_error_px,
+        "calibrate_s": ev.calibrate_s,
+        "correct_s": ev.correct_s,
+        "held_out": ev.held_out.iter().map(|h| json!({
+            "name": h.name,
+            "theta_deg": h.reading.theta_deg,
+            "phi_deg": h.reading.phi_deg,
+            "lines": h.lines.iter().map(|l| json!({
+                "before": l.before, "angle_before_deg": l.angle_before,
+                "after": l.after, "angle_after_deg": l.angle_after,
+            })).collect::<Vec<_>>(),
+            "detected_after": h.detected_after,
+        })).collect::<Vec<_>>(),
+    });
+    io::write_atomic(&out.join("report.json"), &io::json_text(&js))
+}
+
+/// One method's row of Table 7.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MethodResult {
+    /// "proposed", "pca", "hough" or "radon".
+    pub name: String,
+    /// Seconds for the method's whole job on the data.
+    pub time_s: f64,
+    /// Correction error E of eq. (30), pixels.
+    pub correction_error_px: f64,
+    /// Lines E was measured on.
+    pub lines: usize,
+}
+
+/// Runs `compare` on a folder of images and its readings, writing the report into `out`.
+pub fn compare(
+    camera: &Camera,
+    images: &Path,
+    csv: &Path,
+    out: &Path,
+    o: &PracticalOptions,
+) -> Result<Vec<MethodResult>> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let inp = inputs(images, csv)?;
+    let mut detector = Detector::new(*camera, o.detect.clone(), o.backend)?;
+    let mut after_detector = Detector::new(levelled_camera(camera), o.detect.clone(), o.backend)?;
+    let mut warper = Warper::new(o.backend)?;
+    let overlays = out.join("overlays");
+    std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
+    let frames: Vec<(String, Image, Reading)> = inp
+        .held
+        .iter()
+        .map(|&i| {
+            Ok((
+                name_of(&inp.files[i]),
+                read_image(&inp.files[i])?,
+                inp.readings[i],
+            ))
+        })
+        .collect::<Result<_>>()?;
+    let principal = Vector2::new(camera.cx, camera.cy);
+    let mut results = Vec::new();
+    for method in ["proposed", "pca", "hough", "radon"] {
+        let dir = out.join(method);
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let t = Instant::now();
+        let r_ic = if method == "proposed" {
+            Some(calibrate_part(&inp, &mut detector)?.0.calibration.r_ic)
+        } else {
+            None
+        };
+        let mut levelled_frames = Vec::new();
+        for (_, frame, reading) in &frames {
+            let h = match r_ic {
+                Some(r) => level(camera, &r, reading, None, None)?.h12,
+                None => {
+                    let baseline = Baseline::ALL
+                        .into_iter()
+                        .find(|b| b.name() == method)
+                        .ok_or_else(|| Error::invalid("method", method))?;
+                    // The baselines see the undistorted frame, as the proposed method's detector does.
+                    let und = WarpMap::correction(
+                        camera,
+                        &Matrix3::identity(),
+                        (camera.width, camera.height),
+                    )?;
+                    let gray = warper.warp(&und, &to_gray8(frame))?;
+                    let roll = estimate_roll(
+                        baseline,
+                        &gray.data,
+                        gray.width as usize,
+                        gray.height as usize,
+                    );
+                    roll_homography(roll, principal)
+                }
+            };
+            let map = WarpMap::correction(camera, &h, (camera.width, camera.height))?;
+            levelled_frames.push(warper.warp(&map, frame)?);
+        }
+        let time_s = t.elapsed().as_secs_f64();
+        let (mut sum, mut count) = (0.0, 0);
+        for ((name, _, _), levelled) in frames.iter().zip(&levelled_frames) {
+            write_image(levelled, &dir.join(name))?;
+            let (after, kept) = lines_after(&mut after_detector, levelled)?;
+            let stem = Path::new(name)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            write_image(
+                &draw_overlay(levelled, &levelled_camera(camera), &after),
+                &overlays.join(format!("{method}_{stem}.png")),
+            )?;
+            let (s, c) = x_spread(&kept);
+            sum += s;
+            count += c;
+        }
+        results.push(MethodResult {
+            name: method.into(),
+            time_s,
+            correction_error_px: if count > 0 {
+                sum / count as f64
+            } else {
+                f64::NAN
+            },
+            lines: count,
+        });
+    }
+    write_compare_report(
+        out,
+        &frames.iter().map(|f| f.0.clone()).collect::<Vec<_>>(),
+        &results,
+    )?;
+    Ok(results)
+}
+
+/// The paper's Table 7: (method, seconds, correction error px).
+pub const PAPER_TABLE7: [(&str, f64, f64); 4] = [
+    ("proposed", 7.6137, 0.50),
+    ("pca", 35.3295, 3.00),
+    ("hough", 561.3933, 0.77),
+    ("radon", 9.3188, 0.91),
+];
+
+fn write_compare_report(out: &Path, frames: &[String], results: &[MethodResult]) -> Result<()> {
+    let fig = out.join("table7_comparison.png");
+    plot::bars(
+        &fig,
+        &[
+            (
+                "Correction error E (eq. 30)".into(),
+                "pixels".into(),
+                results
+                    .iter()
+                    .map(|r| (r.name.clone(), r.correction_error_px))
+                    .collect(),
+            ),
+            (
+                "Computation time".into(),
+                "seconds".into(),
+                results.iter().map(|r| (r.name.clone(), r.time_s)).collect(),
+            ),
+        ],
+    )?;
+    let best_e = results
+        .iter()
+        .map(|r| r.correction_error_px)
+        .fold(f64::INFINITY, f64::min);
+    let best_t = results
+        .iter()
+        .map(|r| r.time_s)
+        .fold(f64::INFINITY, f64::min);
+    let bold = |v: f64, best: f64, s: String| if v == best { format!("**{s}**") } else { s };
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "# Comparison with image-only tilt correction (Table 7)\n"
+    );
+    let _ = writeln!(
+        t,
+        "Held-out frames: {}. Corrected frames are in `<method>/`.\n",
+        frames.join(", ")
+    );
+    let _ = writeln!(
+        t,
+        "## Table 7: comparison of the four methods (best in bold)\n"
+    );
+    let _ = writeln!(
+        t,
+        "| Method | {} |\n|---|{}",
+        results
+            .iter()
+            .map(|r| r.name.as_str())
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(results.len())
+    );
+    let _ = writeln!(
+        t,
+        "| Computation time (s) | {} |",
+        results
+            .iter()
+            .map(|r| bold(r.time_s, best_t, format!("{:.4}", r.time_s)))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    let _ = writeln!(
+        t,
+        "| Correction error (pixel) | {} |",
+        results
+            .iter()
+            .map(|r| bold(
+                r.correction_error_px,
+                best_e,
+                format!("{:.3}", r.correction_error_px)
+            ))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    let _ = writeln!(
+        t,
+        "| Lines measured | {} |",
+        results
+            .iter()
+            .map(|r| r.lines.to_string())
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    let _ = writeln!(
+        t,
+        "\nThe paper's Table 7 (System 1, its own images and machine):\n"
+    );
+    let _ = writeln!(
+        t,
+        "| Method | proposed | PCA | Hough | Radon |\n|---|---|---|---|---|"
+    );
+    let _ = writeln!(
+        t,
+        "| Computation time (s) | {} |\n| Correction error (pixel) | {} |\n",
+        PAPER_TABLE7
+            .iter()
+            .map(|p| format!("{:.4}", p.1))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        PAPER_TABLE7
+            .iter()
+            .map(|p| format!("{:.2}", p.2))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    let _ = writeln!(
+        t,
+        "Time is each method's whole job on these frames (for the proposed method: detecting the plumb lines of \
+         the calibration images, calibrating, and levelling; for a baseline: estimating each frame's tilt and \
+         levelling). E is measured on the plumb lines detected afresh in each method's levelled frames.\n"
+    );
+    let _ = writeln!(t, "![Table 7](table7_comparison.png)\n\n## Figure 13: levelled frames with the lines detected in them\n");
+    for f in frames {
+        let stem = Path::new(f)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        for r in results {
+            let _ = writeln!(
+                t,
+                "{} ({}): ![{}](overlays/{}_{stem}.png)\n",
+                r.name, f, r.name, r.name
+            );
+        }
+    }
+    io::write_atomic(&out.join("report.md"), t.as_bytes())?;
+    let js = json!({
+        "methods": results.iter().map(|r| json!({
+            "name": r.name,
+            "time_s": r.time_s,
+            "correction_error_px": r.correction_error_px,
+            "lines": r.lines,
+        })).collect::<Vec<_>>(),
+        "held_out": frames,
+        "paper_table7": PAPER_TABLE7.iter().map(|p| json!({"name": p.0, "time_s": p.1, "correction_error_px": p.2})).collect::<Vec<_>>(),
+    });
+    io::write_atomic(&out.join("report.json"), &io::json_text(&js))
+}

@@ -1,0 +1,361 @@
+//! `plumbline simulate`: the perturbation experiment of the paper's Algorithm 2 (section 5.4.1).
+//!
+//! Groups of views are taken from the observations (group `i` uses views `i*m .. i*m + m`, wrapping);
+//! for every noise repetition of a group, Gaussian noise (sigma px, default 1) is added to every
+//! endpoint coordinate of the group's lines and `R_ic` is calibrated from them and decomposed into
+//! Z-Y-X Euler angles. Per group: the mean and the standard deviation of the angles over the
+//! repetitions (Table 5 (a) and (b), with the average standard deviation), and every repetition's
+//! angles against the experiment index (Figure 11).
+//!
+//! Reading of the pseudocode: step (IV) calibrates once per group and repetition, since Table 5 gives a
+//! standard deviation per group, which needs several estimates per group.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Matrix3;
+use serde_json::json;
+
+use super::plot;
+use crate::error::{Error, Result};
+use crate::geometry::rotation::{rotation_angle_between, EulerZyx};
+use crate::geometry::Camera;
+use crate::io;
+use crate::solve::{calibrate, ImageObservation, SolverOptions};
+use crate::synth::Rng;
+
+/// The experiment's size and noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimulateOptions {
+    /// Groups (the paper: 5).
+    pub groups: usize,
+    /// Views per group (the paper: 5).
+    pub images_per_group: usize,
+    /// Noise repetitions per group (the paper: 10).
+    pub repetitions: usize,
+    /// Standard deviation of the endpoint noise, pixels (the paper: 1).
+    pub noise_px: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+impl Default for SimulateOptions {
+    fn default() -> Self {
+        SimulateOptions {
+            groups: 5,
+            images_per_group: 5,
+            repetitions: 10,
+            noise_px: 1.0,
+            seed: 2018,
+        }
+    }
+}
+
+impl SimulateOptions {
+    /// Checks the settings, naming the bad one.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("--groups", self.groups),
+            ("--images", self.images_per_group),
+            ("--repetitions", self.repetitions),
+        ] {
+            if v == 0 {
+                return Err(Error::invalid(name, "must be at least 1"));
+            }
+        }
+        if !(self.noise_px.is_finite() && self.noise_px >= 0.0) {
+            return Err(Error::invalid(
+                "--noise-px",
+                format!("{} must be a number >= 0", self.noise_px),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One group's results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupResult {
+    /// Names of the group's views.
+    pub images: Vec<String>,
+    /// Euler angles (yaw, pitch, roll), degrees, per successful repetition.
+    pub euler_deg: Vec<[f64; 3]>,
+    /// Their mean and standard deviation, degrees.
+    pub mean_deg: [f64; 3],
+    /// Standard deviation (n - 1), degrees.
+    pub std_deg: [f64; 3],
+    /// Repetitions whose calibration failed, with the reason.
+    pub failures: Vec<String>,
+}
+
+/// The experiment's results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Simulation {
+    /// Settings used.
+    pub options: SimulateOptions,
+    /// Per group.
+    pub groups: Vec<GroupResult>,
+    /// Average of the groups' standard deviations (Table 5 (b), "AVE"), degrees.
+    pub average_std_deg: [f64; 3],
+    /// The true `R_ic`, when known (rendered scenes), and the Euler angles of it, degrees.
+    pub truth: Option<(Matrix3<f64>, [f64; 3])>,
+    /// Largest angle between a repetition's `R_ic` and the truth, degrees (when known).
+    pub worst_error_deg: Option<f64>,
+    /// Seconds the experiment took.
+    pub seconds: f64,
+}
+
+fn mean_std(values: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+    let n = values.len() as f64;
+    let mut mean = [0.0; 3];
+    let mut std = [0.0; 3];
+    for a in 0..3 {
+        mean[a] = values.iter().map(|v| v[a]).sum::<f64>() / n.max(1.0);
+        std[a] = if values.len() > 1 {
+            (values.iter().map(|v| (v[a] - mean[a]).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        } else {
+            0.0
+        };
+    }
+    (mean, std)
+}
+
+/// Runs the experiment on `views` (their lines are the noise-free base). `progress(done, total)` is
+/// called after each calibration.
+pub fn simulate(
+    camera: &Camera,
+    views: &[ImageObservation],
+    truth: Option<Matrix3<f64>>,
+    options: &SimulateOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Simulation> {
+    options.validate()?;
+    if views.len() < 2 {
+        return Err(Error::Degenerate(format!(
+            "the perturbation experiment needs at least 2 views, got {}",
+            views.len()
+        )));
+    }
+    let start = std::time::Instant::now();
+    let m = options.images_per_group.min(views.len());
+    let total = options.groups * options.repetitions;
+    let mut groups = Vec::new();
+    let mut worst: Option<f64> = None;
+    for g in 0..options.groups {
+        let members: Vec<&ImageObservation> =
+            (0..m).map(|j| &views[(g * m + j) % views.len()]).collect();
+        let mut euler = Vec::new();
+        let mut failures = Vec::new();
+        for k in 0..options.repetitions {
+            let mut rng =
+                Rng::new(options.seed ^ ((g as u64) << 32) ^ (k as u64).wrapping_mul(0x9E37_79B9));
+            let noisy: Vec<ImageObservation> = members
+                .iter()
+                .map(|v| ImageObservation {
+                    name: v.name.clone(),
+                    reading: v.reading,
+                    lines: v
+                        .lines
+                        .iter()
+                        .map(|l| {
+                            // Noisy endpoints stay inside the image (the solver refuses others).
+                            let mut n = l.map(|c| c + options.noise_px * rng.normal());
+                            for (i, c) in n.iter_mut().enumerate() {
+                                let side = if i % 2 == 0 {
+                                    camera.width
+                                } else {
+                                    camera.height
+                                };
+                                *c = c.clamp(-0.5, side as f64 - 0.5);
+                            }
+                            n
+                        })
+                        .collect(),
+                })
+                .collect();
+            match calibrate(camera, &noisy, &SolverOptions::default()) {
+                Ok(cal) => {
+                    let e = cal.euler.as_vector().map(f64::to_degrees);
+                    euler.push([e.x, e.y, e.z]);
+                    if let Some(t) = truth {
+                        let err = rotation_angle_between(&cal.r_ic, &t).to_degrees();
+                        worst = Some(worst.map_or(err, |w: f64| w.max(err)));
+                    }
+                }
+                Err(e) => failures.push(format!("repetition {}: {e}", k + 1)),
+            }
+            progress(g * options.repetitions + k + 1, total);
+        }
+        let (mean_deg, std_deg) = mean_std(&euler);
+        groups.push(GroupResult {
+            images: members.iter().map(|v| v.name.clone()).collect(),
+            euler_deg: euler,
+            mean_deg,
+            std_deg,
+            failures,
+        });
+    }
+    let ok: Vec<&GroupResult> = groups.iter().filter(|g| !g.euler_deg.is_empty()).collect();
+    if ok.is_empty() {
+        return Err(Error::Degenerate(format!(
+            "no group could be calibrated; first failure: {}",
+            groups
+                .iter()
+                .flat_map(|g| g.failures.first())
+                .next()
+                .map(String::as_str)
+                .unwrap_or("none")
+        )));
+    }
+    let average_std_deg: [f64; 3] =
+        std::array::from_fn(|a| ok.iter().map(|g| g.std_deg[a]).sum::<f64>() / ok.len() as f64);
+    Ok(Simulation {
+        options: options.clone(),
+        groups,
+        average_std_deg,
+        truth: truth.map(|t| {
+            let e = EulerZyx::from_matrix(&t).as_vector().map(f64::to_degrees);
+            (t, [e.x, e.y, e.z])
+        }),
+        worst_error_deg: worst,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The paper's Table 5 (b) average standard deviations, degrees (yaw, pitch, roll).
+pub const PAPER_TABLE5_AVE_STD: [f64; 3] = [0.9276, 0.4029, 1.0732];
+
+/// Writes `report.md`, `report.json` and `figure11_euler.png` into `dir`; `source` says where the
+/// views came from. Returns the files written.
+pub fn write_simulation_report(dir: &Path, sim: &Simulation, source: &str) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let fig = dir.join("figure11_euler.png");
+    let axes = ["Yaw", "Pitch", "Roll"];
+    let mut panels = Vec::new();
+    for (a, name) in axes.iter().enumerate() {
+        let mut series = Vec::new();
+        let mut x = 0.0;
+        for (gi, g) in sim.groups.iter().enumerate() {
+            let pts: Vec<(f64, f64)> = g
+                .euler_deg
+                .iter()
+                .map(|e| {
+                    x += 1.0;
+                    (x, e[a])
+                })
+                .collect();
+            series.push((format!("group {}", gi + 1), pts));
+        }
+        panels.push((
+            format!(
+                "Figure 11 ({}) {name} of each experiment",
+                ['a', 'b', 'c'][a]
+            ),
+            format!("{name} (deg)"),
+            series,
+        ));
+    }
+    plot::panels(
+        &fig,
+        "experiment (group-major, one per noise repetition)",
+        &panels,
+    )?;
+
+    let o = &sim.options;
+    let mut t = String::new();
+    let _ = writeln!(t, "# Perturbation experiment (Algorithm 2)\n");
+    let _ = writeln!(
+        t,
+        "{source}. {} groups x {} views x {} noise repetitions, Gaussian endpoint noise sigma = {} px, seed {}; \
+         {:.1} s.\n",
+        o.groups, o.images_per_group, o.repetitions, o.noise_px, o.seed, sim.seconds
+    );
+    if let Some((_, e)) = sim.truth {
+        let _ = writeln!(
+            t,
+            "True `R_ic` as Z-Y-X Euler angles: yaw {:.4}°, pitch {:.4}°, roll {:.4}°; the worst repetition is {:.4}° \
+             from it.\n",
+            e[0],
+            e[1],
+            e[2],
+            sim.worst_error_deg.unwrap_or(f64::NAN)
+        );
+    }
+    let _ = writeln!(t, "## Table 5 (a): mean of the Euler angles (°)\n");
+    let _ = writeln!(t, "| No. | Yaw | Pitch | Roll | views |");
+    let _ = writeln!(t, "|---|---|---|---|---|");
+    for (i, g) in sim.groups.iter().enumerate() {
+        let _ = writeln!(
+            t,
+            "| {} | {:.4} | {:.4} | {:.4} | {} |",
+            i + 1,
+            g.mean_deg[0],
+            g.mean_deg[1],
+            g.mean_deg[2],
+            g.images.join(", ")
+        );
+    }
+    let _ = writeln!(
+        t,
+        "\n## Table 5 (b): standard deviation of the Euler angles (°)\n"
+    );
+    let _ = writeln!(t, "| No. | Yaw | Pitch | Roll |");
+    let _ = writeln!(t, "|---|---|---|---|");
+    for (i, g) in sim.groups.iter().enumerate() {
+        let _ = writeln!(
+            t,
+            "| {} | {:.4} | {:.4} | {:.4} |",
+            i + 1,
+            g.std_deg[0],
+            g.std_deg[1],
+            g.std_deg[2]
+        );
+    }
+    let a = sim.average_std_deg;
+    let _ = writeln!(t, "| AVE | {:.4} | {:.4} | {:.4} |", a[0], a[1], a[2]);
+    let p = PAPER_TABLE5_AVE_STD;
+    let _ = writeln!(
+        t,
+        "| paper's AVE (Table 5 (b)) | {:.4} | {:.4} | {:.4} |\n",
+        p[0], p[1], p[2]
+    );
+    let failures: Vec<&String> = sim.groups.iter().flat_map(|g| &g.failures).collect();
+    if !failures.is_empty() {
+        let _ = writeln!(t, "Failed calibrations ({}):\n", failures.len());
+        for f in failures {
+            let _ = writeln!(t, "- {f}");
+        }
+        let _ = writeln!(t);
+    }
+    let _ = writeln!(
+        t,
+        "## Figure 11: Euler angles of each experiment\n\n![Figure 11](figure11_euler.png)"
+    );
+    let md = dir.join("report.md");
+    io::write_atomic(&md, t.as_bytes())?;
+    let js = json!({
+        "experiment": "simulate",
+        "source": source,
+        "groups": o.groups,
+        "images_per_group": o.images_per_group,
+        "repetitions": o.repetitions,
+        "noise_px": o.noise_px,
+        "seed": o.seed,
+        "seconds": sim.seconds,
+        "euler_convention": "ZYX: R = Rz(yaw) Ry(pitch) Rx(roll), degrees",
+        "table5": sim.groups.iter().map(|g| json!({
+            "images": g.images,
+            "mean_deg": g.mean_deg,
+            "std_deg": g.std_deg,
+            "euler_deg": g.euler_deg,
+            "failures": g.failures,
+        })).collect::<Vec<_>>(),
+        "average_std_deg": sim.average_std_deg,
+        "paper_average_std_deg": PAPER_TABLE5_AVE_STD,
+        "truth_euler_deg": sim.truth.map(|t| t.1),
+        "worst_error_deg": sim.worst_error_deg,
+    });
+    let jp = dir.join("report.json");
+    io::write_atomic(&jp, &io::json_text(&js))?;
+    Ok(vec![md, jp, fig])
+}

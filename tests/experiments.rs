@@ -1,0 +1,330 @@
+//! `plumbline simulate`, `evaluate` and `compare` on real files (the scene assets and synthetic
+//! System 1 observations): their reports exist and hold what the paper's section 5 holds, with
+//! the accuracy the issue asks: the proposed method's correction error E <= `MAX_E_PX` and below all
+//! three baselines, and simulate's standard deviations under the paper's Table 5 on the same noise.
+
+mod util;
+
+use std::path::{Path, PathBuf};
+
+use plumbline::io;
+use plumbline::synth::{self, SceneOptions};
+use util::{assert_clean_failure, plumbline, TempDir};
+
+/// The paper's correction error of the proposed method (Table 7), pixels.
+const MAX_E_PX: f64 = 0.5;
+/// Median and largest lean from the vertical of the held-out frames' plumb lines after levelling
+/// (the shortest lines, 60 px, put 1 px of endpoint error at about 1 degree).
+const MAX_MEDIAN_LEAN_DEG: f64 = 0.1;
+const MAX_LEAN_DEG: f64 = 1.0;
+
+fn scene() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(
+        &std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
+    )
+    .expect("json")
+}
+
+fn assert_png(p: &Path) {
+    let img = plumbline::image::read_image(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    assert!(
+        img.width >= 300 && img.height >= 200,
+        "{} is {}x{}",
+        p.display(),
+        img.width,
+        img.height
+    );
+}
+
+#[test]
+fn simulate_on_observations_writes_table5_and_figure11_under_the_papers_spread() {
+    let dir = TempDir::new("sim");
+    let cam = synth::system1_camera(true);
+    let (views, _) = synth::synthetic_observations(
+        &cam,
+        &synth::system1_r_ic(),
+        &synth::system1_readings(),
+        &SceneOptions {
+            noise_px: 0.0,
+            ..SceneOptions::default()
+        },
+        3,
+    )
+    .expect("views");
+    let c = dir.join("camera.json");
+    let o = dir.join("obs.json");
+    io::write_camera(&c, &cam).expect("camera");
+    io::write_observations(&o, &views).expect("observations");
+    let out = dir.join("report");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "simulate",
+            "--camera",
+            s(&c),
+            "--observations",
+            s(&o),
+            "--output",
+            s(&out),
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let r = json(&out.join("report.json"));
+    let table = r["table5"].as_array().expect("table5");
+    assert_eq!(table.len(), 5, "five groups");
+    for g in table {
+        assert_eq!(
+            g["euler_deg"].as_array().expect("angles").len(),
+            10,
+            "ten repetitions per group"
+        );
+    }
+    let avg: Vec<f64> = r["average_std_deg"]
+        .as_array()
+        .expect("avg")
+        .iter()
+        .map(|v| v.as_f64().expect("f64"))
+        .collect();
+    let paper = [0.9276, 0.4029, 1.0732];
+    for (a, p) in avg.iter().zip(paper) {
+        assert!(
+            *a < p / 2.0,
+            "average std {avg:?} not well under the paper's {paper:?}"
+        );
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    for needle in ["Table 5 (a)", "Table 5 (b)", "AVE", "Figure 11"] {
+        assert!(md.contains(needle), "report.md lacks {needle}");
+    }
+    assert_png(&out.join("figure11_euler.png"));
+}
+
+#[test]
+fn simulate_on_rendered_scenes_knows_the_truth() {
+    let dir = TempDir::new("simr");
+    let out = dir.join("report");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "simulate",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&scene().join("camera.json")),
+            "--repetitions",
+            "3",
+            "--output",
+            s(&out),
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let r = json(&out.join("report.json"));
+    assert!(r["truth_euler_deg"].is_array());
+    let worst = r["worst_error_deg"].as_f64().expect("worst error");
+    assert!(worst < 2.0, "worst repetition {worst}° from the truth");
+}
+
+#[test]
+fn evaluate_levels_the_held_out_frames_to_within_half_a_pixel() {
+    let dir = TempDir::new("eval");
+    let out = dir.join("report");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "evaluate",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&scene().join("camera.json")),
+            "--images",
+            s(&scene()),
+            "--readings",
+            s(&scene().join("readings.csv")),
+            "--output",
+            s(&out),
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let r = json(&out.join("report.json"));
+    let e = r["correction_error_px"].as_f64().expect("E");
+    assert!(e <= MAX_E_PX, "E = {e} px");
+    let held = r["held_out"].as_array().expect("held out");
+    assert_eq!(held.len(), 4, "a third of 12 images");
+    assert_eq!(r["calibration_images"].as_array().expect("calib").len(), 8);
+    let mut leans = Vec::new();
+    for h in held {
+        let lines = h["lines"].as_array().expect("lines");
+        assert!(!lines.is_empty());
+        for l in lines {
+            let after = l["angle_after_deg"].as_f64().expect("angle");
+            leans.push((after.abs() - 90.0).abs());
+        }
+    }
+    leans.sort_by(f64::total_cmp);
+    let (median, worst) = (leans[leans.len() / 2], leans[leans.len() - 1]);
+    assert!(
+        median < MAX_MEDIAN_LEAN_DEG,
+        "median lean {median}° after levelling"
+    );
+    assert!(
+        worst < MAX_LEAN_DEG,
+        "a plumb line leans {worst}° after levelling"
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    for needle in ["Table 6 (a)", "eq. 30", "Figure 12", "Table 3"] {
+        assert!(md.contains(needle), "report.md lacks {needle}");
+    }
+    assert_png(&out.join("line_angles.png"));
+    assert_png(&out.join("overlays/view03_after.png"));
+}
+
+#[test]
+fn compare_ranks_the_proposed_method_first() {
+    let dir = TempDir::new("cmp");
+    let out = dir.join("report");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "compare",
+            "--backend",
+            "cpu",
+            "--camera",
+            s(&scene().join("camera.json")),
+            "--images",
+            s(&scene()),
+            "--readings",
+            s(&scene().join("readings.csv")),
+            "--output",
+            s(&out),
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let r = json(&out.join("report.json"));
+    let methods = r["methods"].as_array().expect("methods");
+    let names: Vec<&str> = methods
+        .iter()
+        .map(|m| m["name"].as_str().expect("name"))
+        .collect();
+    assert_eq!(names, ["proposed", "pca", "hough", "radon"]);
+    let e: Vec<f64> = methods
+        .iter()
+        .map(|m| m["correction_error_px"].as_f64().expect("E"))
+        .collect();
+    assert!(e[0] <= MAX_E_PX, "proposed E = {}", e[0]);
+    for (n, v) in names.iter().zip(&e).skip(1) {
+        assert!(e[0] < *v, "proposed E {} not below {n}'s {v}", e[0]);
+    }
+    for m in methods {
+        assert!(m["time_s"].as_f64().expect("time") > 0.0);
+    }
+    for method in names {
+        for frame in ["view03.jpg", "view06.jpg", "view09.jpg", "view12.jpg"] {
+            assert!(
+                out.join(method).join(frame).is_file(),
+                "{method}/{frame} written"
+            );
+        }
+    }
+    assert_png(&out.join("table7_comparison.png"));
+    assert!(std::fs::read_to_string(out.join("report.md"))
+        .expect("md")
+        .contains("Table 7"));
+}
+
+#[test]
+fn experiment_commands_refuse_bad_input_clearly() {
+    let dir = TempDir::new("expbad");
+    let cam = s(&scene().join("camera.json")).to_string();
+    let out = dir.join("r");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "simulate",
+            "--camera",
+            &cam,
+            "--groups",
+            "0",
+            "--output",
+            s(&out),
+        ],
+    );
+    assert_clean_failure(&run, &["--groups"]);
+    let run = plumbline(
+        dir.path(),
+        &[
+            "simulate",
+            "--camera",
+            &cam,
+            "--noise-px",
+            "NaN",
+            "--output",
+            s(&out),
+        ],
+    );
+    assert_clean_failure(&run, &["--noise-px"]);
+    // Two images cannot be split 2/3 : 1/3.
+    let few = dir.join("few");
+    std::fs::create_dir_all(&few).expect("dir");
+    for f in ["view01.jpg", "view02.jpg"] {
+        std::fs::copy(scene().join(f), few.join(f)).expect("copy");
+    }
+    let run = plumbline(
+        dir.path(),
+        &[
+            "evaluate",
+            "--backend",
+            "cpu",
+            "--camera",
+            &cam,
+            "--images",
+            s(&few),
+            "--readings",
+            s(&scene().join("readings.csv")),
+            "--output",
+            s(&out),
+        ],
+    );
+    assert_clean_failure(&run, &["at least 3 images"]);
+    let csv = dir.write("readings.csv", "image,theta,phi\nview01.jpg,1,2\n");
+    let run = plumbline(
+        dir.path(),
+        &[
+            "compare",
+            "--backend",
+            "cpu",
+            "--camera",
+            &cam,
+            "--images",
+            s(&scene()),
+            "--readings",
+            s(&csv),
+            "--output",
+            s(&out),
+        ],
+    );
+    assert_clean_failure(&run, &["view02.jpg"]);
+}
