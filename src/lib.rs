@@ -32,6 +32,7 @@ pub mod experiments;
 pub mod geometry;
 pub mod gpu;
 pub mod image;
+pub mod intrinsics;
 pub mod io;
 pub mod render;
 pub mod solve;

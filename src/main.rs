@@ -22,6 +22,8 @@ use plumbline::geometry::rotation::format_matrix;
 use plumbline::geometry::{parse_angle_deg, Reading};
 use plumbline::gpu::{list_adapters, BackendChoice, GpuContext};
 use plumbline::image::{read_image, write_image};
+use plumbline::intrinsics::opencv::{fit_division, read_opencv};
+use plumbline::intrinsics::{calibrate_from_boards, write_calibrated_camera};
 use plumbline::io;
 use plumbline::solve::{calibrate, SolverOptions};
 use plumbline::warp::canvas::Canvas;
@@ -188,6 +190,30 @@ enum Command {
         backend: BackendChoice,
         /// Report folder.
         #[arg(long, value_name = "REPORT_DIR")]
+        output: PathBuf,
+    },
+    /// Camera intrinsics and the division lambda from chessboard photos (Zhang's method).
+    CalibrateCamera {
+        /// Inner corners of the board, COLSxROWS (e.g. 9x6).
+        #[arg(long, value_name = "COLSxROWS")]
+        board: String,
+        /// Side of a square, metres.
+        #[arg(long, value_name = "M")]
+        square: f64,
+        /// Camera file to write (with the quality figures).
+        #[arg(long, value_name = "CAM")]
+        output: PathBuf,
+        /// Board photos (files or folders).
+        #[arg(value_name = "IMAGES", required = true)]
+        images: Vec<PathBuf>,
+    },
+    /// Convert an OpenCV calibration (YAML or JSON) into a camera file, fitting the division lambda.
+    ImportCamera {
+        /// OpenCV calibration: camera_matrix, distortion_coefficients, image_width / image_height.
+        #[arg(long, value_name = "FILE")]
+        opencv: PathBuf,
+        /// Camera file to write.
+        #[arg(long, value_name = "CAM")]
         output: PathBuf,
     },
     /// List the GPU adapters wgpu can open.
@@ -657,6 +683,67 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             let _ = writeln!(out, "wrote {}", output.join("report.md").display());
+        }
+        Command::CalibrateCamera {
+            board,
+            square,
+            output,
+            images,
+        } => {
+            let (cols, rows) = parse_size(&board).context("--board")?;
+            let files = expand_inputs(&images)?;
+            let inputs: Vec<&Path> = files.iter().map(|f| f.as_path()).collect();
+            io::ensure_not_input(&output, &inputs)?;
+            let cal = calibrate_from_boards(&files, cols as usize, rows as usize, square)?;
+            for n in &cal.not_found {
+                let _ = writeln!(std::io::stderr(), "note: {n}");
+            }
+            write_calibrated_camera(&output, &cal, (cols as usize, rows as usize, square))?;
+            let r = &cal.result;
+            let _ = writeln!(
+                out,
+                "fx {:.3} ± {:.3}, fy {:.3} ± {:.3}, cx {:.3} ± {:.3}, cy {:.3} ± {:.3}, lambda {:.5} ± {:.5}",
+                r.camera.fx,
+                r.std[0],
+                r.camera.fy,
+                r.std[1],
+                r.camera.cx,
+                r.std[2],
+                r.camera.cy,
+                r.std[3],
+                r.camera.distortion.lambda(),
+                r.std[4]
+            );
+            for (n, rms, max) in &r.per_view {
+                let _ = writeln!(out, "  {n:<24} rms {rms:.3} px  max {max:.3} px");
+            }
+            let _ = writeln!(
+                out,
+                "boards found {}/{}, RMS reprojection error {:.3} px; wrote {}",
+                r.per_view.len(),
+                files.len(),
+                r.rms_px,
+                output.display()
+            );
+        }
+        Command::ImportCamera { opencv, output } => {
+            io::ensure_not_input(&output, &[&opencv])?;
+            let cal = read_opencv(&opencv)?;
+            let (cam, worst) = fit_division(&cal)?;
+            io::write_camera(&output, &cam)?;
+            let _ = writeln!(
+                out,
+                "fx {:.3}, fy {:.3}, cx {:.3}, cy {:.3}; division lambda {:.5} fitted to OpenCV's k1..k6, p1, p2: \
+                 largest disagreement {:.3} px over the image (RMS {:.3} px); wrote {}",
+                cam.fx,
+                cam.fy,
+                cam.cx,
+                cam.cy,
+                cam.distortion.lambda(),
+                worst.max_px,
+                worst.rms_px,
+                output.display()
+            );
         }
         Command::Devices => {
             let adapters = list_adapters();

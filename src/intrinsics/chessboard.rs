@@ -1,0 +1,401 @@
+//! Chessboard inner-corner detection with sub-pixel refinement.
+//!
+//! 1. Saddle response `Ixy^2 - Ixx Iyy` of the Hessian of the Gaussian-blurred image (positive only at
+//!    saddle points, which the inner corners of a chessboard are), non-maximum suppression.
+//! 2. Grid growing from the strongest candidates: a seed and its two nearest roughly perpendicular
+//!    neighbours give the first cells; every unknown neighbouring cell is predicted by a local affine
+//!    fit of the known cells around it (which follows perspective) and takes the nearest candidate
+//!    within a third of the local spacing. A board is found when the grown grid is exactly the board's
+//!    `cols x rows`.
+//! 3. Labelling: `i` runs along the board's `cols` side, `j` along `rows`, with a fixed handedness
+//!    (`(p(1,0) - p(0,0)) x (p(0,1) - p(0,0)) > 0` in pixels), so every view's board frame is a proper
+//!    rotation of the others' (a 180-degree relabelling remains possible and is harmless).
+//! 4. Sub-pixel refinement: the point where the image gradients in a window are orthogonal to the
+//!    directions from it (the classic saddle refinement), iterated.
+
+use std::collections::{HashMap, VecDeque};
+
+use nalgebra::{Matrix2, Vector2};
+
+use crate::image::Image;
+
+/// Found board corners: `cols * rows` pixel positions, row-major (`j * cols + i`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoardCorners {
+    /// Inner corners along the board's first side.
+    pub cols: usize,
+    /// Inner corners along its second side.
+    pub rows: usize,
+    /// Corner positions, pixels (OpenCV's centre-of-pixel convention).
+    pub points: Vec<Vector2<f64>>,
+}
+
+/// Strongest candidates tried as seeds.
+const SEEDS: usize = 40;
+/// Most candidates kept after non-maximum suppression.
+const MAX_CANDIDATES: usize = 600;
+/// Candidates weaker than this share of the strongest are dropped.
+const RESPONSE_FRACTION: f64 = 0.02;
+/// A predicted cell takes the nearest candidate within this share of the local spacing.
+const MATCH_FRACTION: f64 = 0.33;
+/// Half-size of the sub-pixel window, pixels (scaled with the image).
+const SUBPIX_HALF: f64 = 5.0;
+/// Sub-pixel iterations.
+const SUBPIX_ITERATIONS: usize = 20;
+
+fn gray_f32(img: &Image) -> (Vec<f32>, usize, usize) {
+    let g = crate::detect::to_gray8(img);
+    (
+        g.data.iter().map(|&v| v as f32).collect(),
+        g.width as usize,
+        g.height as usize,
+    )
+}
+
+fn blur(src: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
+    let r = (3.0 * sigma).ceil() as isize;
+    let k: Vec<f32> = (-r..=r)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32)
+        .collect();
+    let sum: f32 = k.iter().sum();
+    let k: Vec<f32> = k.iter().map(|v| v / sum).collect();
+    let mut tmp = vec![0.0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let mut a = 0.0;
+            for (t, kv) in k.iter().enumerate() {
+                let xi = (x as isize + t as isize - r).clamp(0, w as isize - 1) as usize;
+                a += kv * src[y * w + xi];
+            }
+            tmp[y * w + x] = a;
+        }
+    }
+    let mut out = vec![0.0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let mut a = 0.0;
+            for (t, kv) in k.iter().enumerate() {
+                let yi = (y as isize + t as isize - r).clamp(0, h as isize - 1) as usize;
+                a += kv * tmp[yi * w + x];
+            }
+            out[y * w + x] = a;
+        }
+    }
+    out
+}
+
+/// Saddle candidates (position, response), strongest first.
+fn candidates(img: &[f32], w: usize, h: usize, sigma: f64) -> Vec<(Vector2<f64>, f64)> {
+    let b = blur(img, w, h, sigma);
+    let at = |x: usize, y: usize| b[y * w + x] as f64;
+    let mut resp = vec![0.0f64; w * h];
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let ixx = at(x + 1, y) - 2.0 * at(x, y) + at(x - 1, y);
+            let iyy = at(x, y + 1) - 2.0 * at(x, y) + at(x, y - 1);
+            let ixy =
+                0.25 * (at(x + 1, y + 1) - at(x + 1, y - 1) - at(x - 1, y + 1) + at(x - 1, y - 1));
+            resp[y * w + x] = (ixy * ixy - ixx * iyy).max(0.0);
+        }
+    }
+    let max = resp.iter().copied().fold(0.0, f64::max);
+    let nms = (2.0 * sigma).ceil() as usize + 1;
+    let mut out = Vec::new();
+    for y in nms..h.saturating_sub(nms) {
+        for x in nms..w.saturating_sub(nms) {
+            let v = resp[y * w + x];
+            if v <= RESPONSE_FRACTION * max {
+                continue;
+            }
+            let mut best = true;
+            'n: for yy in y - nms..=y + nms {
+                for xx in x - nms..=x + nms {
+                    let u = resp[yy * w + xx];
+                    if u > v || (u == v && (yy, xx) < (y, x)) {
+                        best = false;
+                        break 'n;
+                    }
+                }
+            }
+            if best {
+                out.push((Vector2::new(x as f64, y as f64), v));
+            }
+        }
+    }
+    out.sort_by(|a, b| b.1.total_cmp(&a.1));
+    out.truncate(MAX_CANDIDATES);
+    out
+}
+
+/// Samples on the ring of the X-corner test.
+const RING_SAMPLES: usize = 32;
+/// Smallest contrast on the ring, gray levels.
+const RING_CONTRAST: f64 = 20.0;
+
+/// Whether `p` looks like an X-corner: on a ring around it the image alternates dark and light
+/// exactly four times (a board's outer T-junctions and other clutter give two or more).
+fn is_x_corner(img: &[f32], w: usize, h: usize, p: Vector2<f64>, radius: f64) -> bool {
+    let vals: Vec<f64> = (0..RING_SAMPLES)
+        .map(|k| {
+            let a = k as f64 / RING_SAMPLES as f64 * std::f64::consts::TAU;
+            let x = (p.x + radius * a.cos()).round().clamp(0.0, w as f64 - 1.0) as usize;
+            let y = (p.y + radius * a.sin()).round().clamp(0.0, h as f64 - 1.0) as usize;
+            img[y * w + x] as f64
+        })
+        .collect();
+    let (lo, hi) = vals
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| {
+            (a.0.min(*v), a.1.max(*v))
+        });
+    if hi - lo < RING_CONTRAST {
+        return false;
+    }
+    let mid = 0.5 * (lo + hi);
+    let changes = (0..RING_SAMPLES)
+        .filter(|&k| (vals[k] > mid) != (vals[(k + 1) % RING_SAMPLES] > mid))
+        .count();
+    changes == 4
+}
+
+/// Affine fit (i, j) -> pixel over known cells near `target`; the predicted position and the local
+/// spacing.
+fn predict(
+    grid: &HashMap<(i32, i32), Vector2<f64>>,
+    target: (i32, i32),
+) -> Option<(Vector2<f64>, f64)> {
+    let mut rows = Vec::new();
+    for r in 1..=3 {
+        rows.clear();
+        for di in -r..=r {
+            for dj in -r..=r {
+                if let Some(p) = grid.get(&(target.0 + di, target.1 + dj)) {
+                    rows.push(((target.0 + di) as f64, (target.1 + dj) as f64, *p));
+                }
+            }
+        }
+        if rows.len() >= 3 {
+            // Least squares p = A [i, j, 1].
+            let mut m = nalgebra::Matrix3::<f64>::zeros();
+            let mut bx = nalgebra::Vector3::<f64>::zeros();
+            let mut by = nalgebra::Vector3::<f64>::zeros();
+            for (i, j, p) in &rows {
+                let v = nalgebra::Vector3::new(*i, *j, 1.0);
+                m += v * v.transpose();
+                bx += v * p.x;
+                by += v * p.y;
+            }
+            if let Some(inv) = m.try_inverse() {
+                let (ax, ay) = (inv * bx, inv * by);
+                let q = nalgebra::Vector3::new(target.0 as f64, target.1 as f64, 1.0);
+                let step = (Vector2::new(ax.x, ay.x).norm()).min(Vector2::new(ax.y, ay.y).norm());
+                if step.is_finite() && step > 0.0 {
+                    return Some((Vector2::new(ax.dot(&q), ay.dot(&q)), step));
+                }
+            }
+        }
+    }
+    None
+}
+
+/// Grows a grid from seed candidate `s`; returns cell -> candidate index.
+fn grow(cands: &[(Vector2<f64>, f64)], s: usize) -> Option<HashMap<(i32, i32), usize>> {
+    let p0 = cands[s].0;
+    let mut near: Vec<(f64, usize)> = cands
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != s)
+        .map(|(i, c)| ((c.0 - p0).norm(), i))
+        .collect();
+    near.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (d1, n1) = *near.first()?;
+    let u = (cands[n1].0 - p0) / d1;
+    let (_, n2) = *near.iter().skip(1).take(8).find(|(d, i)| {
+        let v = (cands[*i].0 - p0) / *d;
+        u.dot(&v).abs() < 0.5 && *d < 2.0 * d1
+    })?;
+    let mut cell_of: HashMap<(i32, i32), usize> = HashMap::new();
+    let mut pos: HashMap<(i32, i32), Vector2<f64>> = HashMap::new();
+    let mut used = vec![false; cands.len()];
+    for (cell, i) in [((0, 0), s), ((1, 0), n1), ((0, 1), n2)] {
+        cell_of.insert(cell, i);
+        pos.insert(cell, cands[i].0);
+        used[i] = true;
+    }
+    let mut queue: VecDeque<(i32, i32)> = VecDeque::from([(0, 0), (1, 0), (0, 1)]);
+    while let Some((i, j)) = queue.pop_front() {
+        for t in [(i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)] {
+            if pos.contains_key(&t) || pos.len() > 400 {
+                continue;
+            }
+            let Some((q, step)) = predict(&pos, t) else {
+                continue;
+            };
+            let best = cands
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| !used[*k])
+                .map(|(k, c)| ((c.0 - q).norm(), k))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            if let Some((d, k)) = best {
+                if d <= MATCH_FRACTION * step {
+                    used[k] = true;
+                    cell_of.insert(t, k);
+                    pos.insert(t, cands[k].0);
+                    queue.push_back(t);
+                }
+            }
+        }
+    }
+    Some(cell_of)
+}
+
+/// Sub-pixel saddle refinement of `p` on the (lightly blurred) image.
+fn refine(img: &[f32], w: usize, h: usize, p: Vector2<f64>, half: f64) -> Vector2<f64> {
+    let at = |x: i64, y: i64| {
+        img[(y.clamp(0, h as i64 - 1) as usize) * w + x.clamp(0, w as i64 - 1) as usize] as f64
+    };
+    let r = half.ceil() as i64;
+    let mut q = p;
+    for _ in 0..SUBPIX_ITERATIONS {
+        let (cx, cy) = (q.x.round() as i64, q.y.round() as i64);
+        let mut a = Matrix2::zeros();
+        let mut b = Vector2::zeros();
+        for y in cy - r..=cy + r {
+            for x in cx - r..=cx + r {
+                let g = Vector2::new(
+                    0.5 * (at(x + 1, y) - at(x - 1, y)),
+                    0.5 * (at(x, y + 1) - at(x, y - 1)),
+                );
+                let d = Vector2::new(x as f64, y as f64) - q;
+                let wgt = (-(d.norm_squared()) / (half * half)).exp();
+                let gg = g * g.transpose() * wgt;
+                a += gg;
+                b += gg * Vector2::new(x as f64, y as f64);
+            }
+        }
+        let Some(inv) = a.try_inverse() else { break };
+        let next = inv * b;
+        if !next.iter().all(|v| v.is_finite()) || (next - p).norm() > 2.0 * half {
+            break;
+        }
+        let moved = (next - q).norm();
+        q = next;
+        if moved < 1e-3 {
+            break;
+        }
+    }
+    q
+}
+
+/// Finds a `cols x rows` inner-corner chessboard in `img`; `None` if it is not fully visible.
+pub fn find_chessboard(img: &Image, cols: usize, rows: usize) -> Option<BoardCorners> {
+    let (g, w, h) = gray_f32(img);
+    if w < 16 || h < 16 {
+        return None;
+    }
+    let scale = (w.min(h) as f64 / 480.0).max(0.5);
+    let light = blur(&g, w, h, 0.7 * scale);
+    let cands: Vec<(Vector2<f64>, f64)> = candidates(&g, w, h, 1.5 * scale)
+        .into_iter()
+        .filter(|c| {
+            [3.0, 5.0]
+                .iter()
+                .any(|r| is_x_corner(&light, w, h, c.0, r * scale))
+        })
+        .collect();
+    if cands.len() < cols * rows {
+        return None;
+    }
+    for s in 0..SEEDS.min(cands.len()) {
+        let Some(cells) = grow(&cands, s) else {
+            continue;
+        };
+        if cells.len() < cols * rows {
+            continue;
+        }
+        // The fully populated cols x rows (or rows x cols) window of the grown grid with the strongest
+        // corners: growth may run a row or two past the board onto its border or clutter.
+        let (gi0, gi1) = cells
+            .keys()
+            .fold((i32::MAX, i32::MIN), |a, c| (a.0.min(c.0), a.1.max(c.0)));
+        let (gj0, gj1) = cells
+            .keys()
+            .fold((i32::MAX, i32::MIN), |a, c| (a.0.min(c.1), a.1.max(c.1)));
+        let mut best: Option<(f64, i32, i32, bool)> = None;
+        for transpose in [false, true] {
+            let (ni, nj) = if transpose {
+                (rows, cols)
+            } else {
+                (cols, rows)
+            };
+            let (ni, nj) = (ni as i32, nj as i32);
+            for i0 in gi0..=gi1 - ni + 1 {
+                for j0 in gj0..=gj1 - nj + 1 {
+                    let mut total = 0.0;
+                    let mut full = true;
+                    'w: for di in 0..ni {
+                        for dj in 0..nj {
+                            match cells.get(&(i0 + di, j0 + dj)) {
+                                Some(&k) => total += cands[k].1,
+                                None => {
+                                    full = false;
+                                    break 'w;
+                                }
+                            }
+                        }
+                    }
+                    if full && best.is_none_or(|b| total > b.0) {
+                        best = Some((total, i0, j0, transpose));
+                    }
+                }
+            }
+        }
+        let Some((_, imin, jmin, transpose)) = best else {
+            continue;
+        };
+        // Cell (a, b) with a along `cols`.
+        let get = |a: usize, b: usize| -> Option<Vector2<f64>> {
+            let key = if transpose {
+                (imin + b as i32, jmin + a as i32)
+            } else {
+                (imin + a as i32, jmin + b as i32)
+            };
+            cells.get(&key).map(|&k| cands[k].0)
+        };
+        let mut pts = Vec::with_capacity(cols * rows);
+        for b in 0..rows {
+            for a in 0..cols {
+                pts.push(get(a, b)?);
+            }
+        }
+        // Fixed handedness: flip the second axis if needed.
+        let e1 = pts[1] - pts[0];
+        let e2 = pts[cols] - pts[0];
+        if e1.x * e2.y - e1.y * e2.x < 0.0 {
+            let mut flipped = Vec::with_capacity(pts.len());
+            for b in (0..rows).rev() {
+                flipped.extend_from_slice(&pts[b * cols..(b + 1) * cols]);
+            }
+            pts = flipped;
+        }
+        // Each corner's window stays inside its own squares: under strong perspective the far rows are
+        // only a few pixels apart.
+        let points = pts
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let nearest = pts
+                    .iter()
+                    .enumerate()
+                    .filter(|(m, _)| *m != k)
+                    .map(|(_, q)| (q - p).norm())
+                    .fold(f64::INFINITY, f64::min);
+                let half = (SUBPIX_HALF * scale).min(0.6 * nearest).max(1.5);
+                refine(&g, w, h, *p, half)
+            })
+            .collect();
+        return Some(BoardCorners { cols, rows, points });
+    }
+    None
+}

@@ -1,0 +1,135 @@
+//! Camera intrinsics with the division model: chessboard corners ([`chessboard`]), Zhang's method and
+//! its refinement ([`zhang`]), and the import of OpenCV calibrations ([`opencv`]).
+
+pub mod chessboard;
+pub mod opencv;
+pub mod zhang;
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector2;
+use serde_json::json;
+
+use crate::error::{Error, Result};
+use crate::image::read_image;
+use crate::io;
+
+/// The result of calibrating from board photos.
+#[derive(Debug, Clone)]
+pub struct BoardCalibration {
+    /// The calibration.
+    pub result: zhang::IntrinsicCalibration,
+    /// Images in which the board was not found (one line each, naming the file).
+    pub not_found: Vec<String>,
+}
+
+/// Finds a `cols x rows` board (inner corners, squares `square` metres) in every image and calibrates.
+/// Views without the board are listed, not fatal, while three or more remain.
+pub fn calibrate_from_boards(
+    files: &[PathBuf],
+    cols: usize,
+    rows: usize,
+    square: f64,
+) -> Result<BoardCalibration> {
+    if !(square.is_finite() && square > 0.0) {
+        return Err(Error::invalid(
+            "--square",
+            format!("{square} must be a positive length in metres"),
+        ));
+    }
+    if cols < 2 || rows < 2 {
+        return Err(Error::invalid(
+            "--board",
+            format!("{cols}x{rows}: need at least 2x2 inner corners"),
+        ));
+    }
+    let mut views = Vec::new();
+    let mut not_found = Vec::new();
+    let mut size: Option<(u32, u32)> = None;
+    for f in files {
+        let img = read_image(f)?;
+        match size {
+            None => size = Some((img.width, img.height)),
+            Some(s) if s != (img.width, img.height) => {
+                return Err(Error::invalid(
+                    f.display().to_string(),
+                    format!(
+                        "is {}x{} but the first image is {}x{}",
+                        img.width, img.height, s.0, s.1
+                    ),
+                ));
+            }
+            _ => {}
+        }
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        match chessboard::find_chessboard(&img, cols, rows) {
+            Some(b) => views.push(zhang::BoardView {
+                name,
+                board: (0..cols * rows)
+                    .map(|k| Vector2::new((k % cols) as f64 * square, (k / cols) as f64 * square))
+                    .collect(),
+                pixels: b.points,
+            }),
+            None => not_found.push(format!(
+                "{}: no {cols}x{rows} board found (the whole board must be visible, sharp and not too small)",
+                f.display()
+            )),
+        }
+    }
+    let (w, h) = size.ok_or_else(|| Error::invalid("images", "no images given"))?;
+    if views.len() < 3 {
+        return Err(Error::Degenerate(format!(
+            "the board was found in {} of {} image(s); at least 3 are needed{}",
+            views.len(),
+            files.len(),
+            not_found
+                .first()
+                .map(|n| format!(" (first miss: {n})"))
+                .unwrap_or_default()
+        )));
+    }
+    Ok(BoardCalibration {
+        result: zhang::calibrate_intrinsics(&views, w, h)?,
+        not_found,
+    })
+}
+
+/// Writes the camera file of the contract with the quality figures beside it (unknown keys are
+/// ignored by readers): `rms_reprojection_px`, `views` (name, RMS and largest error), standard
+/// deviations, and the images without a board.
+pub fn write_calibrated_camera(
+    path: &Path,
+    cal: &BoardCalibration,
+    board: (usize, usize, f64),
+) -> Result<()> {
+    let r = &cal.result;
+    let mut v = io::camera_to_json(&r.camera);
+    if let Some(o) = v.as_object_mut() {
+        o.insert("rms_reprojection_px".into(), json!(r.rms_px));
+        o.insert(
+            "views".into(),
+            json!(r
+                .per_view
+                .iter()
+                .map(|(n, rms, max)| json!({"name": n, "rms_px": rms, "max_px": max}))
+                .collect::<Vec<_>>()),
+        );
+        o.insert(
+            "std".into(),
+            json!({"fx": r.std[0], "fy": r.std[1], "cx": r.std[2], "cy": r.std[3], "lambda": r.std[4]}),
+        );
+        o.insert(
+            "board".into(),
+            json!({"inner_corners": [board.0, board.1], "square_m": board.2}),
+        );
+        o.insert("boards_not_found".into(), json!(cal.not_found));
+        o.insert(
+            "method".into(),
+            json!("Zhang closed form + Levenberg-Marquardt, one-parameter division model"),
+        );
+    }
+    io::write_atomic(path, &io::json_text(&v))
+}

@@ -1,0 +1,394 @@
+//! `plumbline calibrate-camera` and `import-camera` on real files: OpenCV's sample chessboard views
+//! (`assets/chessboard/`, 13 left and 13 right views, 9 x 6 inner corners, 25 mm) against OpenCV's own
+//! `calibrateCamera` on the same images, synthetic boards with known intrinsics and distortion, and
+//! OpenCV calibration files.
+//!
+//! Tolerances: every board found; RMS reprojection error <= `MAX_RMS_PX`; focal lengths within
+//! `FOCAL_TOLERANCE` (relative) and the principal point within `PRINCIPAL_TOLERANCE_PX` of OpenCV's;
+//! synthetic boards recover fx, fy within `SYNTH_FOCAL_TOLERANCE`, cx, cy within
+//! `SYNTH_PRINCIPAL_PX` and lambda within `SYNTH_LAMBDA`.
+
+mod util;
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Vector2, Vector3};
+use plumbline::geometry::rotation::{rot_x, rot_y, rot_z};
+use plumbline::geometry::{Camera, Distortion};
+use plumbline::image::{write_image, Image, PixelFormat};
+use plumbline::intrinsics::calibrate_from_boards;
+use plumbline::io;
+use util::{assert_clean_failure, plumbline, TempDir};
+
+const MAX_RMS_PX: f64 = 0.5;
+const FOCAL_TOLERANCE: f64 = 0.01;
+const PRINCIPAL_TOLERANCE_PX: f64 = 3.0;
+const SYNTH_FOCAL_TOLERANCE: f64 = 0.005;
+const SYNTH_PRINCIPAL_PX: f64 = 1.5;
+const SYNTH_LAMBDA: f64 = 0.01;
+
+/// OpenCV 5.1 `calibrateCamera` on the same views (assets/opencv/README.md): fx, fy, cx, cy.
+const OPENCV_LEFT: [f64; 4] = [536.0734, 536.0163, 342.3705, 235.5369];
+const OPENCV_RIGHT: [f64; 4] = [542.3549, 541.6151, 328.3242, 246.9474];
+
+fn assets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+fn views(side: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(assets().join("chessboard"))
+        .expect("chessboard assets")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with(side))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn check_against_opencv(side: &str, reference: [f64; 4]) {
+    let dir = TempDir::new(side);
+    let out = dir.join("camera.json");
+    let files = views(side);
+    assert_eq!(files.len(), 13);
+    let mut args = vec![
+        "calibrate-camera",
+        "--board",
+        "9x6",
+        "--square",
+        "0.025",
+        "--output",
+        s(&out),
+    ];
+    let names: Vec<String> = files.iter().map(|f| s(f).to_string()).collect();
+    args.extend(names.iter().map(String::as_str));
+    let run = plumbline(dir.path(), &args);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let cam = io::read_camera(&out).expect("a valid camera file");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("read")).expect("json");
+    let rms = v["rms_reprojection_px"]
+        .as_f64()
+        .expect("rms_reprojection_px");
+    let per_view = v["views"].as_array().expect("views");
+    assert_eq!(per_view.len(), 13, "all boards found");
+    assert!(v["boards_not_found"].as_array().expect("list").is_empty());
+    eprintln!(
+        "{side}: rms {rms:.3} fx {:.2} fy {:.2} cx {:.2} cy {:.2} lambda {:.4}",
+        cam.fx,
+        cam.fy,
+        cam.cx,
+        cam.cy,
+        cam.distortion.lambda()
+    );
+    assert!(rms <= MAX_RMS_PX, "{side}: RMS {rms}");
+    for (got, want, what) in [(cam.fx, reference[0], "fx"), (cam.fy, reference[1], "fy")] {
+        assert!(
+            ((got - want) / want).abs() <= FOCAL_TOLERANCE,
+            "{side}: {what} {got} vs OpenCV {want}"
+        );
+    }
+    for (got, want, what) in [(cam.cx, reference[2], "cx"), (cam.cy, reference[3], "cy")] {
+        assert!(
+            (got - want).abs() <= PRINCIPAL_TOLERANCE_PX,
+            "{side}: {what} {got} vs OpenCV {want}"
+        );
+    }
+    assert!(cam.distortion.lambda() < 0.0, "barrel distortion");
+}
+
+#[test]
+fn left_views_match_opencv() {
+    check_against_opencv("left", OPENCV_LEFT);
+}
+
+#[test]
+fn right_views_match_opencv() {
+    check_against_opencv("right", OPENCV_RIGHT);
+}
+
+/// Renders a `cols x rows` inner-corner board (squares `square` m, one square of white margin) seen
+/// by `cam` at pose (R, t), 3x3 supersampled, with a little noise.
+fn render_board(
+    cam: &Camera,
+    r: &nalgebra::Matrix3<f64>,
+    t: &Vector3<f64>,
+    cols: usize,
+    rows: usize,
+    square: f64,
+    seed: u64,
+) -> Image {
+    let mut img = Image::new(cam.width, cam.height, PixelFormat::Gray8);
+    let rt = r.transpose();
+    let mut rng = plumbline::synth::Rng::new(seed);
+    for y in 0..cam.height {
+        for x in 0..cam.width {
+            let mut acc = 0.0;
+            for sy in 0..3 {
+                for sx in 0..3 {
+                    let p = Vector2::new(
+                        x as f64 - 1.0 / 3.0 + sx as f64 / 3.0,
+                        y as f64 - 1.0 / 3.0 + sy as f64 / 3.0,
+                    );
+                    let ray = rt * cam.ray(&p);
+                    let o = -(rt * t);
+                    let k = -o.z / ray.z;
+                    let b = o + ray * k;
+                    // Board squares run from -1 to cols (x) and -1 to rows (y) in square units.
+                    let (u, v) = (b.x / square + 1.0, b.y / square + 1.0);
+                    let inside = k > 0.0
+                        && u >= -1.0
+                        && v >= -1.0
+                        && u < cols as f64 + 2.0
+                        && v < rows as f64 + 2.0;
+                    let on_squares =
+                        u >= 0.0 && v >= 0.0 && u < cols as f64 + 1.0 && v < rows as f64 + 1.0;
+                    acc += if !inside {
+                        0.35
+                    } else if on_squares && ((u.floor() as i64 + v.floor() as i64) % 2 == 0) {
+                        0.1
+                    } else {
+                        0.9
+                    };
+                }
+            }
+            let val = (acc / 9.0 * 255.0 + 1.5 * rng.normal())
+                .round()
+                .clamp(0.0, 255.0);
+            img.data[(y * cam.width + x) as usize] = val as u8;
+        }
+    }
+    img
+}
+
+#[test]
+fn synthetic_boards_recover_known_intrinsics() {
+    let truth = Camera::new(
+        640,
+        480,
+        560.0,
+        555.0,
+        330.0,
+        245.0,
+        Distortion::Division { lambda: -0.25 },
+    )
+    .expect("camera");
+    let (cols, rows, square) = (9, 6, 0.03);
+    let dir = TempDir::new("synthboard");
+    let mut files = Vec::new();
+    let centre = Vector3::new(4.0 * square, 2.5 * square, 0.0);
+    for k in 0..10 {
+        let a = k as f64;
+        let r = rot_x((0.35 * (a * 1.3).sin()) + 0.05)
+            * rot_y(0.35 * (a * 0.9).cos())
+            * rot_z(0.2 * (a * 0.7).sin());
+        let t = Vector3::new(
+            0.01 * (a * 1.1).sin(),
+            0.008 * (a * 0.5).cos(),
+            0.55 + 0.1 * (a * 0.8).sin(),
+        ) - r * centre;
+        let img = render_board(&truth, &r, &t, cols, rows, square, k);
+        let p = dir.join(&format!("board{k:02}.png"));
+        write_image(&img, &p).expect("write");
+        files.push(p);
+    }
+    let cal = calibrate_from_boards(&files, cols, rows, square).expect("calibrate");
+    let c = &cal.result.camera;
+    eprintln!(
+        "synthetic: found {}/10, rms {:.3}, fx {:.2} fy {:.2} cx {:.2} cy {:.2} lambda {:.4}",
+        cal.result.per_view.len(),
+        cal.result.rms_px,
+        c.fx,
+        c.fy,
+        c.cx,
+        c.cy,
+        c.distortion.lambda()
+    );
+    assert_eq!(
+        cal.result.per_view.len(),
+        10,
+        "every board found: {:?}",
+        cal.not_found
+    );
+    assert!(
+        ((c.fx - truth.fx) / truth.fx).abs() < SYNTH_FOCAL_TOLERANCE,
+        "fx {}",
+        c.fx
+    );
+    assert!(
+        ((c.fy - truth.fy) / truth.fy).abs() < SYNTH_FOCAL_TOLERANCE,
+        "fy {}",
+        c.fy
+    );
+    assert!((c.cx - truth.cx).abs() < SYNTH_PRINCIPAL_PX, "cx {}", c.cx);
+    assert!((c.cy - truth.cy).abs() < SYNTH_PRINCIPAL_PX, "cy {}", c.cy);
+    assert!(
+        (c.distortion.lambda() - truth.distortion.lambda()).abs() < SYNTH_LAMBDA,
+        "lambda {}",
+        c.distortion.lambda()
+    );
+    // The reported uncertainties cover the errors (within 4 sigma).
+    let std = cal.result.std;
+    for (err, sd, what) in [
+        (c.fx - truth.fx, std[0], "fx"),
+        (c.cx - truth.cx, std[2], "cx"),
+    ] {
+        assert!(
+            err.abs() <= 4.0 * sd + 0.2,
+            "{what}: error {err} vs std {sd}"
+        );
+    }
+}
+
+#[test]
+fn opencv_files_import_with_a_fitted_lambda() {
+    let dir = TempDir::new("import");
+    for f in ["left.yml", "left.json"] {
+        let out = dir.join(&format!("{f}.cam.json"));
+        let run = plumbline(
+            dir.path(),
+            &[
+                "import-camera",
+                "--opencv",
+                s(&assets().join("opencv").join(f)),
+                "--output",
+                s(&out),
+            ],
+        );
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(stdout.contains("largest disagreement"), "{stdout}");
+        let cam = io::read_camera(&out).expect("camera");
+        assert!((cam.fx - OPENCV_LEFT[0]).abs() < 1e-3 && (cam.cy - OPENCV_LEFT[3]).abs() < 1e-3);
+        let l = cam.distortion.lambda();
+        assert!((-0.35..-0.2).contains(&l), "lambda {l}");
+    }
+    // Bad files name what is wrong.
+    let missing = dir.write(
+        "bad.yml",
+        "%YAML:1.0\nimage_width: 640\nimage_height: 480\n",
+    );
+    let run = plumbline(
+        dir.path(),
+        &[
+            "import-camera",
+            "--opencv",
+            s(&missing),
+            "--output",
+            s(&dir.join("x.json")),
+        ],
+    );
+    assert_clean_failure(&run, &["bad.yml", "camera_matrix"]);
+    let short = dir.write(
+        "short.json",
+        r#"{"image_width": 640, "image_height": 480, "camera_matrix": [1, 0, 0, 0, 1, 0, 0, 0], "distortion_coefficients": [0, 0, 0, 0]}"#,
+    );
+    let run = plumbline(
+        dir.path(),
+        &[
+            "import-camera",
+            "--opencv",
+            s(&short),
+            "--output",
+            s(&dir.join("x.json")),
+        ],
+    );
+    assert_clean_failure(&run, &["short.json", "9 numbers"]);
+    assert!(!dir.join("x.json").exists());
+}
+
+#[test]
+fn views_without_a_board_are_named_and_bad_settings_refused() {
+    let dir = TempDir::new("noboard");
+    let mut files: Vec<String> = views("left")
+        .iter()
+        .take(5)
+        .map(|f| s(f).to_string())
+        .collect();
+    // A view with no board at all (same size).
+    let mut blank = Image::new(640, 480, PixelFormat::Gray8);
+    blank.data.fill(128);
+    let b = dir.join("blank.png");
+    write_image(&blank, &b).expect("write");
+    files.push(s(&b).to_string());
+    let out = dir.join("cam.json");
+    let mut args = vec![
+        "calibrate-camera",
+        "--board",
+        "9x6",
+        "--square",
+        "0.025",
+        "--output",
+        s(&out),
+    ];
+    args.extend(files.iter().map(String::as_str));
+    let run = plumbline(dir.path(), &args);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("blank.png") && stderr.contains("no 9x6 board"),
+        "{stderr}"
+    );
+    // Too few boards.
+    let run = plumbline(
+        dir.path(),
+        &[
+            "calibrate-camera",
+            "--board",
+            "9x6",
+            "--square",
+            "0.025",
+            "--output",
+            s(&dir.join("c2.json")),
+            s(&b),
+            &files[0],
+        ],
+    );
+    assert_clean_failure(&run, &["found in 1 of 2"]);
+    let run = plumbline(
+        dir.path(),
+        &[
+            "calibrate-camera",
+            "--board",
+            "9x6",
+            "--square",
+            "0",
+            "--output",
+            s(&out),
+            &files[0],
+        ],
+    );
+    assert_clean_failure(&run, &["--square"]);
+    let run = plumbline(
+        dir.path(),
+        &[
+            "calibrate-camera",
+            "--board",
+            "nine",
+            "--square",
+            "0.025",
+            "--output",
+            s(&out),
+            &files[0],
+        ],
+    );
+    assert_clean_failure(&run, &["--board"]);
+}
