@@ -68,12 +68,9 @@ fn texel_pair(x: u32, y: u32, same: bool) -> array<vec2<u32>, 2> {
     let i = off >> 2u;
     let w0 = word(i);
     let w1 = word(i + 1u);
-    // Two pixels of 1, 2 or 4 bytes (aligned to their size) lie within two words; only RGB8's
-    // 6 bytes at an odd offset can reach a third.
-    var w2 = 0u;
-    if (bpp == 3u) {
-        w2 = word(i + 2u);
-    }
+    // Two pixels of 1, 2 or 4 bytes (aligned to their size) lie within two words (RGB arrives
+    // padded to 4 bytes a pixel).
+    let w2 = 0u;
     let first = window(w0, w1, w2, (off & 3u) * 8u);
     let off1 = (off & 3u) + select(bpp, 0u, same);
     let k = off1 >> 2u;

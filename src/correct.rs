@@ -239,10 +239,7 @@ pub fn correct_batch(
     let mut report = BatchReport::default();
     let mut out = Image::new(0, 0, crate::image::PixelFormat::Gray8);
     for (i, path) in files.iter().enumerate() {
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let name = crate::io::file_name_of(path);
         let result = (|| -> Result<()> {
             let reading = by_name.get(name.as_str()).ok_or_else(|| {
                 Error::invalid(
@@ -253,10 +250,7 @@ pub fn correct_batch(
             let frame = read_image(path)?;
             let h = corrector.correct_into(&frame, reading, &mut out)?;
             write_image(&out, &out_dir.join(&name))?;
-            let stem = path
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
+            let stem = crate::io::file_stem_of(path);
             crate::io::write_homography(&out_dir.join(format!("{stem}.homography.json")), &h)
         })();
         match result {

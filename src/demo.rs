@@ -18,8 +18,8 @@ use crate::detect::files::{calibrate_from_images, readings_for, write_detections
 use crate::detect::overlay::draw_overlay;
 use crate::detect::{DetectOptions, Detector};
 use crate::error::{Error, Result};
+use crate::experiments::practical::{levelled_camera, lines_after};
 use crate::geometry::rotation::{format_matrix, rotation_angle_between};
-use crate::geometry::{Camera, Distortion};
 use crate::gpu::BackendChoice;
 use crate::image::{read_image, write_image};
 use crate::io;
@@ -114,11 +114,7 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
     std::fs::create_dir_all(&overlay_dir).map_err(|e| Error::io(&overlay_dir, e))?;
     for d in &result.detections {
         let frame = read_image(&d.path)?;
-        let stem = d
-            .path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let stem = crate::io::file_stem_of(&d.path);
         let p = overlay_dir.join(format!("{stem}.png"));
         write_image(&draw_overlay(&frame, &camera, &d.detection), &p)?;
         written.push(p);
@@ -150,15 +146,11 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
             (a.x - b.x).abs() / (a - b).norm()
         })
         .fold(0.0, f64::max);
-    // Lines detected in the levelled frame (no distortion left; same K).
-    let levelled_cam = Camera {
-        distortion: Distortion::None,
-        ..camera
-    };
+    // Lines detected in the levelled frame (no distortion left; same K), without its empty fill.
+    let levelled_cam = levelled_camera(&camera);
     let mut after = Detector::new(levelled_cam, options, BackendChoice::Cpu)?;
-    let seen = after.detect(&levelled, None)?;
-    let mut leans: Vec<f64> = seen
-        .plumb_lines()
+    let (seen, kept) = lines_after(&mut after, &levelled)?;
+    let mut leans: Vec<f64> = kept
         .iter()
         .map(|l| ((l[2] - l[0]) / (l[3] - l[1])).atan().abs().to_degrees())
         .collect();

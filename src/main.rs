@@ -538,11 +538,7 @@ fn run(cli: Cli) -> Result<()> {
                 for f in &found {
                     let frame = read_image(&f.path)?;
                     let img = draw_overlay(&frame, &cam, &f.detection);
-                    let stem = f
-                        .path
-                        .file_stem()
-                        .map(|s| s.to_string_lossy().into_owned())
-                        .unwrap_or_default();
+                    let stem = io::file_stem_of(&f.path);
                     write_image(&img, &dir.join(format!("{stem}.png")))?;
                 }
             }

@@ -59,12 +59,6 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-fn file_name(path: &Path) -> String {
-    path.file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default()
-}
-
 /// The reading of every file; an error names the first file the readings file lacks.
 pub fn readings_for(
     files: &[PathBuf],
@@ -74,7 +68,7 @@ pub fn readings_for(
     files
         .iter()
         .map(|f| {
-            let key = image_key(&file_name(f));
+            let key = image_key(&crate::io::file_name_of(f));
             readings
                 .iter()
                 .find(|r| image_key(&r.image) == key)
@@ -82,7 +76,7 @@ pub fn readings_for(
                 .ok_or_else(|| {
                     Error::invalid(
                         csv.display().to_string(),
-                        format!("has no reading for image {}", file_name(f)),
+                        format!("has no reading for image {}", crate::io::file_name_of(f)),
                     )
                 })
         })
@@ -113,7 +107,7 @@ pub fn detect_files(
             .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
         out.push(FileDetection {
             path: path.clone(),
-            name: file_name(path),
+            name: crate::io::file_name_of(path),
             reading,
             detection,
         });

@@ -109,7 +109,10 @@ impl Warper {
 
 /// The plumb lines of a levelled frame, without those that run along its empty fill (the warped
 /// frame's border).
-fn lines_after(detector: &mut Detector, levelled: &Image) -> Result<(Detection, Vec<[f64; 4]>)> {
+pub fn lines_after(
+    detector: &mut Detector,
+    levelled: &Image,
+) -> Result<(Detection, Vec<[f64; 4]>)> {
     let d = detector.detect(levelled, None)?;
     let gray = to_gray8(levelled);
     let (w, h) = (gray.width as i64, gray.height as i64);
@@ -200,12 +203,6 @@ fn inputs(images: &Path, csv: &Path) -> Result<Inputs> {
     })
 }
 
-fn name_of(p: &Path) -> String {
-    p.file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default()
-}
-
 fn undistorted_to_output(camera: &Camera, h: &Matrix3<f64>, l: &[f64; 4]) -> [f64; 4] {
     let map = |x: f64, y: f64| {
         let u = camera.undistort_pixel(&Vector2::new(x, y));
@@ -216,7 +213,8 @@ fn undistorted_to_output(camera: &Camera, h: &Matrix3<f64>, l: &[f64; 4]) -> [f6
     [a.0, a.1, b.0, b.1]
 }
 
-fn levelled_camera(camera: &Camera) -> Camera {
+/// The camera of a levelled frame: the same `K`, no distortion left.
+pub fn levelled_camera(camera: &Camera) -> Camera {
     Camera {
         distortion: Distortion::None,
         ..*camera
@@ -260,11 +258,8 @@ pub fn evaluate(
     let (mut sum, mut count) = (0.0, 0);
     for &i in &inp.held {
         let path = &inp.files[i];
-        let name = name_of(path);
-        let stem = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let name = crate::io::file_name_of(path);
+        let stem = crate::io::file_stem_of(path);
         let frame = read_image(path)?;
         let reading = inp.readings[i];
         let t = Instant::now();
@@ -314,7 +309,11 @@ pub fn evaluate(
         f64::NAN
     };
     let ev = Evaluation {
-        calibration_images: inp.calib.iter().map(|&i| name_of(&inp.files[i])).collect(),
+        calibration_images: inp
+            .calib
+            .iter()
+            .map(|&i| crate::io::file_name_of(&inp.files[i]))
+            .collect(),
         calibration: cal,
         held_out,
         correction_error_px: e,
@@ -406,10 +405,7 @@ fn write_evaluation_report(out: &Path, camera: &Camera, ev: &Evaluation) -> Resu
         ev.correct_s
     );
     for (n, h) in ev.held_out.iter().enumerate() {
-        let stem = Path::new(&h.name)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let stem = crate::io::file_stem_of(Path::new(&h.name));
         let _ = writeln!(
             t,
             "## Table 6 ({}) {}: plumb lines before and after levelling\n",
@@ -497,7 +493,7 @@ pub fn compare(
         .iter()
         .map(|&i| {
             Ok((
-                name_of(&inp.files[i]),
+                crate::io::file_name_of(&inp.files[i]),
                 read_image(&inp.files[i])?,
                 inp.readings[i],
             ))
@@ -547,10 +543,7 @@ pub fn compare(
         for ((name, _, _), levelled) in frames.iter().zip(&levelled_frames) {
             write_image(levelled, &dir.join(name))?;
             let (after, kept) = lines_after(&mut after_detector, levelled)?;
-            let stem = Path::new(name)
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
+            let stem = crate::io::file_stem_of(Path::new(name));
             write_image(
                 &draw_overlay(levelled, &levelled_camera(camera), &after),
                 &overlays.join(format!("{method}_{stem}.png")),
@@ -700,10 +693,7 @@ fn write_compare_report(out: &Path, frames: &[String], results: &[MethodResult])
     );
     let _ = writeln!(t, "![Table 7](table7_comparison.png)\n\n## Figure 13: levelled frames with the lines detected in them\n");
     for f in frames {
-        let stem = Path::new(f)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let stem = crate::io::file_stem_of(Path::new(f));
         for r in results {
             let _ = writeln!(
                 t,

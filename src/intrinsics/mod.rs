@@ -61,10 +61,7 @@ pub fn calibrate_from_boards(
             }
             _ => {}
         }
-        let name = f
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let name = io::file_name_of(f);
         match chessboard::find_chessboard(&img, cols, rows) {
             Some(b) => views.push(zhang::BoardView {
                 name,

@@ -31,6 +31,20 @@ use crate::error::{Error, Result};
 /// Largest text input accepted (JSON or CSV), bytes: larger files are refused, not loaded.
 pub const MAX_TEXT_FILE_BYTES: u64 = 1 << 30;
 
+/// A path's file name as text ("" when it has none).
+pub fn file_name_of(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// A path's file name without its extension ("" when it has none).
+pub fn file_stem_of(path: &Path) -> String {
+    path.file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
 /// Reads a UTF-8 text file, naming it in every error.
 pub fn read_text(path: &Path) -> Result<String> {
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
