@@ -73,57 +73,91 @@ impl StripeWall {
         seed: u64,
     ) -> Result<Image> {
         let r_gc = reading.rotation()? * r_ic;
-        let mut img = Image::new(camera.width, camera.height, format);
-        let n = self.supersample.max(1);
-        let max = format.max_value() as f64;
-        let (c, b) = (
-            format.channels() as usize,
-            format.bytes_per_channel() as usize,
-        );
-        let row_bytes = img.row_bytes();
-        img.data
-            .par_chunks_mut(row_bytes)
-            .enumerate()
-            .for_each(|(y, row)| {
-                // One generator per row, seeded from the frame seed: the same image on any thread count.
-                let mut rng = Rng::new(seed ^ (y as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-                let y = y as u32;
-                for x in 0..camera.width {
-                    let mut acc = 0.0;
-                    for sy in 0..n {
-                        for sx in 0..n {
-                            let p = Vector2::new(
-                                x as f64 - 0.5 + (sx as f64 + 0.5) / n as f64,
-                                y as f64 - 0.5 + (sy as f64 + 0.5) / n as f64,
-                            );
-                            let d = r_gc * camera.ray(&p);
-                            acc += if d.y > 0.0 {
-                                let xg = d.x * self.distance / d.y;
-                                let phase = (xg / self.period).rem_euclid(1.0);
-                                if phase < 0.5 {
-                                    self.levels.1
-                                } else {
-                                    self.levels.0
-                                }
-                            } else {
-                                0.0
-                            };
-                        }
-                    }
-                    let v = acc / (n * n) as f64 * max + self.noise * rng.normal();
-                    let v = v.round().clamp(0.0, max);
-                    for ch in 0..c {
-                        let off = (x as usize * c + ch) * b;
-                        if b == 1 {
-                            row[off] = v as u8;
-                        } else {
-                            row[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
-                        }
+        let plane = supersample(camera, self.supersample, |p| {
+            let d = r_gc * camera.ray(p);
+            if d.y > 0.0 {
+                let xg = d.x * self.distance / d.y;
+                let phase = (xg / self.period).rem_euclid(1.0);
+                if phase < 0.5 {
+                    self.levels.1
+                } else {
+                    self.levels.0
+                }
+            } else {
+                0.0
+            }
+        });
+        Ok(quantize(
+            &plane,
+            camera.width,
+            camera.height,
+            format,
+            self.noise,
+            seed,
+        ))
+    }
+}
+
+/// Every pixel's level averaged over `n x n` sample points (`shade` of a raw pixel position), in
+/// parallel over rows.
+fn supersample(camera: &Camera, n: u32, shade: impl Fn(&Vector2<f64>) -> f64 + Sync) -> Vec<f64> {
+    let n = n.max(1);
+    let w = camera.width as usize;
+    let mut plane = vec![0.0f64; w * camera.height as usize];
+    plane.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, v) in row.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for sy in 0..n {
+                for sx in 0..n {
+                    let p = Vector2::new(
+                        x as f64 - 0.5 + (sx as f64 + 0.5) / n as f64,
+                        y as f64 - 0.5 + (sy as f64 + 0.5) / n as f64,
+                    );
+                    acc += shade(&p);
+                }
+            }
+            *v = acc / (n * n) as f64;
+        }
+    });
+    plane
+}
+
+/// Levels in [0, 1] -> a frame of `format` (every channel alike) with Gaussian noise of `noise`
+/// levels, one generator per row seeded from `seed`: the same image on any thread count.
+fn quantize(
+    plane: &[f64],
+    width: u32,
+    height: u32,
+    format: PixelFormat,
+    noise: f64,
+    seed: u64,
+) -> Image {
+    let mut img = Image::new(width, height, format);
+    let max = format.max_value() as f64;
+    let (c, b) = (
+        format.channels() as usize,
+        format.bytes_per_channel() as usize,
+    );
+    let row_bytes = img.row_bytes();
+    img.data
+        .par_chunks_mut(row_bytes)
+        .zip(plane.par_chunks(width as usize))
+        .enumerate()
+        .for_each(|(y, (row, src))| {
+            let mut rng = Rng::new(seed ^ (y as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            for (x, s) in src.iter().enumerate() {
+                let v = (s * max + noise * rng.normal()).round().clamp(0.0, max);
+                for ch in 0..c {
+                    let off = (x * c + ch) * b;
+                    if b == 1 {
+                        row[off] = v as u8;
+                    } else {
+                        row[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
                     }
                 }
-            });
-        Ok(img)
-    }
+            }
+        });
+    img
 }
 
 /// One building face: a vertical rectangle with a regular grid of windows.
@@ -367,55 +401,25 @@ impl FacadeScene {
         seed: u64,
     ) -> Result<Image> {
         let r_gc = reading.rotation()? * r_ic;
-        let (w, h) = (camera.width as usize, camera.height as usize);
-        let n = self.supersample.max(1);
-        let mut plane = vec![0.0f64; w * h];
-        plane.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            for (x, v) in row.iter_mut().enumerate() {
-                let mut acc = 0.0;
-                for sy in 0..n {
-                    for sx in 0..n {
-                        let p = Vector2::new(
-                            x as f64 - 0.5 + (sx as f64 + 0.5) / n as f64,
-                            y as f64 - 0.5 + (sy as f64 + 0.5) / n as f64,
-                        );
-                        acc += self.shade(&(r_gc * camera.ray(&p)));
-                    }
-                }
-                *v = acc / (n * n) as f64;
-            }
+        let mut plane = supersample(camera, self.supersample, |p| {
+            self.shade(&(r_gc * camera.ray(p)))
         });
         if self.blur_px > 0.0 {
-            gaussian_blur(&mut plane, w, h, self.blur_px);
+            gaussian_blur(
+                &mut plane,
+                camera.width as usize,
+                camera.height as usize,
+                self.blur_px,
+            );
         }
-        let mut img = Image::new(camera.width, camera.height, format);
-        let max = format.max_value() as f64;
-        let (c, b) = (
-            format.channels() as usize,
-            format.bytes_per_channel() as usize,
-        );
-        let row_bytes = img.row_bytes();
-        img.data
-            .par_chunks_mut(row_bytes)
-            .zip(plane.par_chunks(w))
-            .enumerate()
-            .for_each(|(y, (row, src))| {
-                let mut rng = Rng::new(seed ^ (y as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-                for (x, s) in src.iter().enumerate() {
-                    let v = (s * max + self.noise * rng.normal())
-                        .round()
-                        .clamp(0.0, max);
-                    for ch in 0..c {
-                        let off = (x * c + ch) * b;
-                        if b == 1 {
-                            row[off] = v as u8;
-                        } else {
-                            row[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
-                        }
-                    }
-                }
-            });
-        Ok(img)
+        Ok(quantize(
+            &plane,
+            camera.width,
+            camera.height,
+            format,
+            self.noise,
+            seed,
+        ))
     }
 
     /// The visible true plumb lines at least `min_length_px` long, as raw-pixel endpoints
