@@ -150,48 +150,10 @@ enum Command {
     },
     /// The practical experiment (Algorithm 3): calibrate on 2/3 of the images, level the rest,
     /// report the lines before and after (Tables 4 and 6) and the correction error of eq. (30).
-    Evaluate {
-        /// Camera file.
-        #[arg(long, value_name = "CAM")]
-        camera: PathBuf,
-        /// Folder of images.
-        #[arg(long, value_name = "DIR")]
-        images: PathBuf,
-        /// Readings CSV (image,theta,phi).
-        #[arg(long, value_name = "CSV")]
-        readings: PathBuf,
-        /// Shortest plumb line, pixels (the paper's D).
-        #[arg(long, value_name = "PX")]
-        min_length: Option<f64>,
-        /// gpu, cpu or auto.
-        #[arg(long, default_value = "auto")]
-        backend: BackendChoice,
-        /// Report folder.
-        #[arg(long, value_name = "REPORT_DIR")]
-        output: PathBuf,
-    },
+    Evaluate(PracticalArgs),
     /// Table 7: the proposed levelling beside the PCA, Hough and Radon image-only baselines on the
     /// held-out images: time and correction error per method, corrected frames per method.
-    Compare {
-        /// Camera file.
-        #[arg(long, value_name = "CAM")]
-        camera: PathBuf,
-        /// Folder of images.
-        #[arg(long, value_name = "DIR")]
-        images: PathBuf,
-        /// Readings CSV (image,theta,phi).
-        #[arg(long, value_name = "CSV")]
-        readings: PathBuf,
-        /// Shortest plumb line, pixels (the paper's D).
-        #[arg(long, value_name = "PX")]
-        min_length: Option<f64>,
-        /// gpu, cpu or auto.
-        #[arg(long, default_value = "auto")]
-        backend: BackendChoice,
-        /// Report folder.
-        #[arg(long, value_name = "REPORT_DIR")]
-        output: PathBuf,
-    },
+    Compare(PracticalArgs),
     /// Camera intrinsics and the division lambda from chessboard photos (Zhang's method).
     CalibrateCamera {
         /// Inner corners of the board, COLSxROWS (e.g. 9x6).
@@ -290,6 +252,41 @@ enum Command {
 
 /// Lines detected in 12 rendered street views of `camera` mounted with System 1's R_ic at Table 3a's
 /// readings, and that R_ic.
+/// The arguments `evaluate` and `compare` share.
+#[derive(clap::Args)]
+struct PracticalArgs {
+    /// Camera file.
+    #[arg(long, value_name = "CAM")]
+    camera: PathBuf,
+    /// Folder of images.
+    #[arg(long, value_name = "DIR")]
+    images: PathBuf,
+    /// Readings CSV (image,theta,phi).
+    #[arg(long, value_name = "CSV")]
+    readings: PathBuf,
+    /// Shortest plumb line, pixels (the paper's D).
+    #[arg(long, value_name = "PX")]
+    min_length: Option<f64>,
+    /// gpu, cpu or auto.
+    #[arg(long, default_value = "auto")]
+    backend: BackendChoice,
+    /// Report folder.
+    #[arg(long, value_name = "REPORT_DIR")]
+    output: PathBuf,
+}
+
+impl PracticalArgs {
+    fn camera_and_options(&self) -> Result<(plumbline::geometry::Camera, PracticalOptions)> {
+        Ok((
+            io::read_camera(&self.camera)?,
+            PracticalOptions {
+                detect: detect_options(self.min_length),
+                backend: self.backend,
+            },
+        ))
+    }
+}
+
 fn rendered_views(
     camera: &plumbline::geometry::Camera,
     backend: BackendChoice,
@@ -631,21 +628,10 @@ fn run(cli: Cli) -> Result<()> {
                     .join(", ")
             );
         }
-        Command::Evaluate {
-            camera,
-            images,
-            readings,
-            min_length,
-            backend,
-            output,
-        } => {
-            let cam = io::read_camera(&camera)?;
-            let o = PracticalOptions {
-                detect: detect_options(min_length),
-                backend,
-            };
+        Command::Evaluate(a) => {
+            let (cam, o) = a.camera_and_options()?;
             let start = std::time::Instant::now();
-            let ev = evaluate(&cam, &images, &readings, &output, &o)?;
+            let ev = evaluate(&cam, &a.images, &a.readings, &a.output, &o)?;
             let _ = writeln!(
                 out,
                 "calibrated on {} images, levelled {} held out: correction error E = {:.3} px over {} lines; {:.1} s",
@@ -655,22 +641,11 @@ fn run(cli: Cli) -> Result<()> {
                 ev.held_out.iter().map(|h| h.detected_after.len()).sum::<usize>(),
                 start.elapsed().as_secs_f64()
             );
-            let _ = writeln!(out, "wrote {}", output.join("report.md").display());
+            let _ = writeln!(out, "wrote {}", a.output.join("report.md").display());
         }
-        Command::Compare {
-            camera,
-            images,
-            readings,
-            min_length,
-            backend,
-            output,
-        } => {
-            let cam = io::read_camera(&camera)?;
-            let o = PracticalOptions {
-                detect: detect_options(min_length),
-                backend,
-            };
-            let results = compare(&cam, &images, &readings, &output, &o)?;
+        Command::Compare(a) => {
+            let (cam, o) = a.camera_and_options()?;
+            let results = compare(&cam, &a.images, &a.readings, &a.output, &o)?;
             for r in &results {
                 let _ = writeln!(
                     out,
@@ -678,7 +653,7 @@ fn run(cli: Cli) -> Result<()> {
                     r.name, r.time_s, r.correction_error_px, r.lines
                 );
             }
-            let _ = writeln!(out, "wrote {}", output.join("report.md").display());
+            let _ = writeln!(out, "wrote {}", a.output.join("report.md").display());
         }
         Command::CalibrateCamera {
             board,
