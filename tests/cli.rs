@@ -5,7 +5,7 @@ mod util;
 use plumbline::geometry::rotation::rotation_angle_between;
 use plumbline::io;
 use plumbline::synth::{self, SceneOptions};
-use util::{assert_clean_failure, plumbline, TempDir};
+use util::{assert_clean_failure, assert_success, plumbline, TempDir};
 
 /// The demo must recover R_ic to better than this (degrees).
 const DEMO_TOLERANCE_DEG: f64 = 0.1;
@@ -33,11 +33,7 @@ fn demo_runs_with_no_arguments_and_reports_its_error() {
     let dir = TempDir::new("demo");
     let out = plumbline(dir.path(), &["demo"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let err: f64 = stdout
         .lines()
         .find_map(|l| l.trim().strip_prefix("ERROR: "))
@@ -69,11 +65,7 @@ fn demo_runs_with_no_arguments_and_reports_its_error() {
             "again.json",
         ],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let a = io::read_calibration(&d.join("calibration.json")).expect("demo calibration");
     let b = io::read_calibration(&d.join("again.json")).expect("calibrate output");
     // The demo's second round starts from its first estimate; a cold start lands on the same minimum.
@@ -101,11 +93,7 @@ fn calibrate_writes_the_contract_fields() {
             "cal.json",
         ],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let text = std::fs::read_to_string(dir.join("cal.json")).expect("written");
     let v: serde_json::Value = serde_json::from_str(&text).expect("JSON");
     for key in [
@@ -141,11 +129,7 @@ fn calibrate_writes_the_contract_fields() {
             "1,0,0,0,0,1,0,-1,0",
         ],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let hinted = io::read_calibration(&dir.join("hinted.json")).expect("hinted");
     assert!((hinted.r_ic - cal.r_ic).norm() < 1e-9);
 }

@@ -11,7 +11,7 @@ use plumbline::image::{read_image, write_image, Image, PixelFormat};
 use plumbline::io;
 use plumbline::render::StripeWall;
 use plumbline::synth;
-use util::{assert_clean_failure, plumbline, TempDir};
+use util::{assert_clean_failure, assert_success, plumbline, TempDir};
 
 /// Plumb lines after correction: |dx| at most this fraction of their length.
 const VERTICAL_TOLERANCE: f64 = 1e-3;
@@ -145,11 +145,7 @@ fn check_vertical(backend: &str) {
         "levelled.png",
         &["--homography-out", "h.json"],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let h = io::read_homography(&dir.join("h.json")).expect("homography");
     // Geometry: true plumb lines through the reported homography.
     let mut checked = 0;
@@ -250,11 +246,7 @@ fn correct_matches_the_golden_image() {
             s(&out_path),
             &[],
         );
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_success(&out);
         if std::env::var_os("PLUMBLINE_REGENERATE").is_some() && backend == "cpu" {
             std::fs::create_dir_all(golden.parent().expect("dir")).expect("mkdir");
             std::fs::copy(&out_path, &golden).expect("regenerate golden");
@@ -315,11 +307,7 @@ fn every_pixel_type_keeps_its_type_through_correct_and_warp() {
                 s(&output),
                 &[],
             );
-            assert!(
-                out.status.success(),
-                "{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            assert_success(&out);
             assert_eq!(read_image(&output).expect("read").format, format);
             let warped = dir.join(&format!("warp_{}_{backend}.{ext}", format.name()));
             let out = plumbline(
@@ -338,11 +326,7 @@ fn every_pixel_type_keeps_its_type_through_correct_and_warp() {
                     "300x200",
                 ],
             );
-            assert!(
-                out.status.success(),
-                "{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            assert_success(&out);
             let w = read_image(&warped).expect("read");
             assert_eq!((w.width, w.height, w.format), (300, 200, format));
         }
@@ -535,11 +519,7 @@ fn bad_images_and_homographies_get_one_clear_line() {
 fn devices_lists_the_adapter_the_tests_run_on() {
     let dir = TempDir::new("devices");
     let out = plumbline(dir.path(), &["devices"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     if gpu_expected() {
         assert!(text.contains("max storage binding"), "{text}");
@@ -576,11 +556,7 @@ fn auto_falls_back_to_the_cpu_once_when_no_adapter_opens_and_gpu_fails() {
             .expect("run plumbline")
     };
     let out = run("auto", "auto.png");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
     assert!(stderr.contains("using the CPU backend"), "{stderr}");

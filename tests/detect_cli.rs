@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use plumbline::geometry::rotation::rotation_angle_between;
 use plumbline::image::{write_image, Image, PixelFormat};
 use plumbline::io;
-use util::{assert_clean_failure, plumbline, TempDir};
+use util::{assert_clean_failure, assert_success, plumbline, TempDir};
 
 /// `calibrate --images` on the twelve asset views must recover R_ic within this (degrees).
 const MAX_ERROR_DEG: f64 = 0.1;
@@ -58,11 +58,7 @@ fn calibrate_from_the_asset_images_recovers_r_ic() {
         ],
     );
     let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     assert!(
         stdout.contains("view01.jpg") && stdout.contains("lines found"),
         "{stdout}"
@@ -104,11 +100,7 @@ fn detect_writes_observations_and_overlays() {
             s(&scene().join("view02.jpg")),
         ],
     );
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let views = io::read_observations(&obs).expect("observations with readings");
     assert_eq!(views.len(), 2);
     for v in &views {
@@ -160,11 +152,7 @@ fn detect_with_a_calibration_votes_about_the_predicted_point() {
             s(&scene().join("view03.jpg")),
         ],
     );
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let views = io::read_observations(&obs).expect("observations");
     assert!(views[0].lines.len() >= 10);
 }
@@ -193,11 +181,7 @@ fn detect_finds_lines_in_the_real_building_photo() {
             s(&photo),
         ],
     );
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&obs).expect("obs")).expect("json");
     let lines = v["images"][0]["lines"].as_array().expect("lines").len();

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use plumbline::io;
 use plumbline::synth::{self, SceneOptions};
-use util::{assert_clean_failure, plumbline, TempDir};
+use util::{assert_clean_failure, assert_success, plumbline, TempDir};
 
 /// The paper's correction error of the proposed method (Table 7), pixels.
 const MAX_E_PX: f64 = 0.5;
@@ -76,11 +76,7 @@ fn simulate_on_observations_writes_table5_and_figure11_under_the_papers_spread()
             s(&out),
         ],
     );
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let r = json(&out.join("report.json"));
     let table = r["table5"].as_array().expect("table5");
     assert_eq!(table.len(), 5, "five groups");
@@ -129,11 +125,7 @@ fn simulate_on_rendered_scenes_knows_the_truth() {
             s(&out),
         ],
     );
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let r = json(&out.join("report.json"));
     assert!(r["truth_euler_deg"].is_array());
     let worst = r["worst_error_deg"].as_f64().expect("worst error");
@@ -160,11 +152,7 @@ fn evaluate_levels_the_held_out_frames_to_within_half_a_pixel() {
             s(&out),
         ],
     );
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let r = json(&out.join("report.json"));
     let e = r["correction_error_px"].as_f64().expect("E");
     assert!(e <= MAX_E_PX, "E = {e} px");
@@ -218,11 +206,7 @@ fn compare_ranks_the_proposed_method_first() {
             s(&out),
         ],
     );
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let r = json(&out.join("report.json"));
     let methods = r["methods"].as_array().expect("methods");
     let names: Vec<&str> = methods

@@ -18,7 +18,7 @@ use plumbline::geometry::{Camera, Distortion};
 use plumbline::image::{write_image, Image, PixelFormat};
 use plumbline::intrinsics::calibrate_from_boards;
 use plumbline::io;
-use util::{assert_clean_failure, plumbline, TempDir};
+use util::{assert_clean_failure, assert_success, plumbline, TempDir};
 
 const MAX_RMS_PX: f64 = 0.5;
 const FOCAL_TOLERANCE: f64 = 0.01;
@@ -69,11 +69,7 @@ fn check_against_opencv(side: &str, reference: [f64; 4]) {
     let names: Vec<String> = files.iter().map(|f| s(f).to_string()).collect();
     args.extend(names.iter().map(String::as_str));
     let run = plumbline(dir.path(), &args);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let cam = io::read_camera(&out).expect("a valid camera file");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).expect("read")).expect("json");
@@ -265,11 +261,7 @@ fn opencv_files_import_with_a_fitted_lambda() {
                 s(&out),
             ],
         );
-        assert!(
-            run.status.success(),
-            "{}",
-            String::from_utf8_lossy(&run.stderr)
-        );
+        assert_success(&run);
         let stdout = String::from_utf8_lossy(&run.stdout);
         assert!(stdout.contains("largest disagreement"), "{stdout}");
         let cam = io::read_camera(&out).expect("camera");
@@ -337,11 +329,7 @@ fn views_without_a_board_are_named_and_bad_settings_refused() {
     ];
     args.extend(files.iter().map(String::as_str));
     let run = plumbline(dir.path(), &args);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_success(&run);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(
         stderr.contains("blank.png") && stderr.contains("no 9x6 board"),

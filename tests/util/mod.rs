@@ -52,6 +52,16 @@ pub fn plumbline(cwd: &Path, args: &[&str]) -> Output {
         .expect("run plumbline")
 }
 
+/// Asserts a run succeeded, showing its stderr otherwise.
+pub fn assert_success(out: &Output) {
+    assert!(
+        out.status.success(),
+        "exit {:?}: {}",
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// Asserts a run failed cleanly: non-zero, not a panic, exactly one line on stderr containing
 /// every needle. Returns that line.
 pub fn assert_clean_failure(out: &Output, needles: &[&str]) -> String {
