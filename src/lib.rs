@@ -29,6 +29,7 @@ pub mod demo;
 pub mod detect;
 pub mod error;
 pub mod experiments;
+pub mod filter;
 pub mod geometry;
 pub mod gpu;
 pub mod image;

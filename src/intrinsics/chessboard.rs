@@ -17,6 +17,7 @@ use std::collections::{HashMap, VecDeque};
 
 use nalgebra::{Matrix2, Vector2};
 
+use crate::filter::gaussian_blur;
 use crate::image::Image;
 
 /// Found board corners: `cols * rows` pixel positions, row-major (`j * cols + i`).
@@ -43,51 +44,26 @@ const SUBPIX_HALF: f64 = 5.0;
 /// Sub-pixel iterations.
 const SUBPIX_ITERATIONS: usize = 20;
 
-fn gray_f32(img: &Image) -> (Vec<f32>, usize, usize) {
+fn gray_f64(img: &Image) -> (Vec<f64>, usize, usize) {
     let g = crate::detect::to_gray8(img);
     (
-        g.data.iter().map(|&v| v as f32).collect(),
+        g.data.iter().map(|&v| v as f64).collect(),
         g.width as usize,
         g.height as usize,
     )
 }
 
-fn blur(src: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
-    let r = (3.0 * sigma).ceil() as isize;
-    let k: Vec<f32> = (-r..=r)
-        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32)
-        .collect();
-    let sum: f32 = k.iter().sum();
-    let k: Vec<f32> = k.iter().map(|v| v / sum).collect();
-    let mut tmp = vec![0.0f32; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let mut a = 0.0;
-            for (t, kv) in k.iter().enumerate() {
-                let xi = (x as isize + t as isize - r).clamp(0, w as isize - 1) as usize;
-                a += kv * src[y * w + xi];
-            }
-            tmp[y * w + x] = a;
-        }
-    }
-    let mut out = vec![0.0f32; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let mut a = 0.0;
-            for (t, kv) in k.iter().enumerate() {
-                let yi = (y as isize + t as isize - r).clamp(0, h as isize - 1) as usize;
-                a += kv * tmp[yi * w + x];
-            }
-            out[y * w + x] = a;
-        }
-    }
+/// A blurred copy of a plane.
+fn blur(src: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
+    let mut out = src.to_vec();
+    gaussian_blur(&mut out, w, h, sigma);
     out
 }
 
 /// Saddle candidates (position, response), strongest first.
-fn candidates(img: &[f32], w: usize, h: usize, sigma: f64) -> Vec<(Vector2<f64>, f64)> {
+fn candidates(img: &[f64], w: usize, h: usize, sigma: f64) -> Vec<(Vector2<f64>, f64)> {
     let b = blur(img, w, h, sigma);
-    let at = |x: usize, y: usize| b[y * w + x] as f64;
+    let at = |x: usize, y: usize| b[y * w + x];
     let mut resp = vec![0.0f64; w * h];
     for y in 1..h - 1 {
         for x in 1..w - 1 {
@@ -134,13 +110,13 @@ const RING_CONTRAST: f64 = 20.0;
 
 /// Whether `p` looks like an X-corner: on a ring around it the image alternates dark and light
 /// exactly four times (a board's outer T-junctions and other clutter give two or more).
-fn is_x_corner(img: &[f32], w: usize, h: usize, p: Vector2<f64>, radius: f64) -> bool {
+fn is_x_corner(img: &[f64], w: usize, h: usize, p: Vector2<f64>, radius: f64) -> bool {
     let vals: Vec<f64> = (0..RING_SAMPLES)
         .map(|k| {
             let a = k as f64 / RING_SAMPLES as f64 * std::f64::consts::TAU;
             let x = (p.x + radius * a.cos()).round().clamp(0.0, w as f64 - 1.0) as usize;
             let y = (p.y + radius * a.sin()).round().clamp(0.0, h as f64 - 1.0) as usize;
-            img[y * w + x] as f64
+            img[y * w + x]
         })
         .collect();
     let (lo, hi) = vals
@@ -251,9 +227,9 @@ fn grow(cands: &[(Vector2<f64>, f64)], s: usize) -> Option<HashMap<(i32, i32), u
 }
 
 /// Sub-pixel saddle refinement of `p` on the (lightly blurred) image.
-fn refine(img: &[f32], w: usize, h: usize, p: Vector2<f64>, half: f64) -> Vector2<f64> {
+fn refine(img: &[f64], w: usize, h: usize, p: Vector2<f64>, half: f64) -> Vector2<f64> {
     let at = |x: i64, y: i64| {
-        img[(y.clamp(0, h as i64 - 1) as usize) * w + x.clamp(0, w as i64 - 1) as usize] as f64
+        img[(y.clamp(0, h as i64 - 1) as usize) * w + x.clamp(0, w as i64 - 1) as usize]
     };
     let r = half.ceil() as i64;
     let mut q = p;
@@ -290,7 +266,7 @@ fn refine(img: &[f32], w: usize, h: usize, p: Vector2<f64>, half: f64) -> Vector
 
 /// Finds a `cols x rows` inner-corner chessboard in `img`; `None` if it is not fully visible.
 pub fn find_chessboard(img: &Image, cols: usize, rows: usize) -> Option<BoardCorners> {
-    let (g, w, h) = gray_f32(img);
+    let (g, w, h) = gray_f64(img);
     if w < 16 || h < 16 {
         return None;
     }
