@@ -113,7 +113,13 @@ def main():
     # plumbline's own kept lines only
     kept = near_vertical(np.array(obs["lines"], dtype=float).reshape(-1, 4), min_len, band)
     ok = np.array([residual(s, v) <= TOL_PX for s in kept], dtype=bool)
-    print(f"plumbline kept lines only: {len(kept)}, plumb-consistent {ok.sum()} (precision {ok.mean() if len(ok) else 0:.3f})")
+    klen = np.hypot(kept[:, 2] - kept[:, 0], kept[:, 3] - kept[:, 1])
+    lsd_segs, lsd_ok, lsd_len = rows["LSD"]
+    cover = covered(kept[ok], lsd_segs[lsd_ok]) / max(lsd_len[lsd_ok].sum(), 1e-9)
+    print(
+        f"plumbline kept lines only: {len(kept)}, plumb-consistent {ok.sum()} ({klen[ok].sum():.0f} px, "
+        f"precision {ok.mean() if len(ok) else 0:.3f}), covering {cover:.3f} of LSD's consistent length"
+    )
 
 
 if __name__ == "__main__":
