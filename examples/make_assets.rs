@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use image::codecs::jpeg::JpegEncoder;
-use plumbline::geometry::{Camera, Distortion, Reading};
+use plumbline::geometry::Reading;
 use plumbline::image::PixelFormat;
 use plumbline::render::FacadeScene;
 use plumbline::synth;
@@ -18,15 +18,7 @@ const HELD_OUT: (f64, f64) = (2.75, -4.4);
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene");
     std::fs::create_dir_all(dir.join("heldout"))?;
-    let camera = Camera::new(
-        1024,
-        768,
-        1100.0,
-        1100.0,
-        515.3,
-        381.7,
-        Distortion::Division { lambda: -0.12 },
-    )?;
+    let camera = synth::street_camera();
     let r_ic = synth::system1_r_ic();
     plumbline::io::write_camera(&dir.join("camera.json"), &camera)?;
     let mut csv = String::from("image,theta,phi\n");

@@ -75,6 +75,20 @@ pub fn system1_camera(distorted: bool) -> Camera {
     }
 }
 
+/// The camera of the rendered street views (the demo's assets and the detection tests): 1024 x 768,
+/// focal length 1100 px, division `lambda = -0.12` (about 3% barrel distortion at the corners).
+pub fn street_camera() -> Camera {
+    Camera {
+        width: 1024,
+        height: 768,
+        fx: 1100.0,
+        fy: 1100.0,
+        cx: 515.3,
+        cy: 381.7,
+        distortion: Distortion::Division { lambda: -0.12 },
+    }
+}
+
 /// System 1's `R_ic` as the paper reports it (eq. 26), projected onto SO(3) (its 4-digit print is not
 /// exactly orthonormal).
 pub fn system1_r_ic() -> Matrix3<f64> {

@@ -18,7 +18,7 @@ use plumbline::detect::hough::{vote_cpu, EdgeGate, HoughParams, VoteSpace};
 use plumbline::detect::score::score_detection;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
 use plumbline::geometry::rotation::{rot_x, rot_y, rot_z, rotation_angle_between};
-use plumbline::geometry::{Camera, Distortion, Reading};
+use plumbline::geometry::{Camera, Reading};
 use plumbline::gpu::BackendChoice;
 use plumbline::image::{Image, PixelFormat};
 use plumbline::render::FacadeScene;
@@ -36,16 +36,7 @@ const MAX_CALIBRATION_ERROR_DEG: f64 = 0.1;
 const VIEWS: usize = 8;
 
 fn camera() -> Camera {
-    Camera::new(
-        1024,
-        768,
-        1100.0,
-        1100.0,
-        515.3,
-        381.7,
-        Distortion::Division { lambda: -0.12 },
-    )
-    .expect("camera")
+    synth::street_camera()
 }
 
 /// A mount a few degrees off the nominal one (camera z along north, y down).
