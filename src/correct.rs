@@ -4,18 +4,17 @@
 
 use nalgebra::Matrix3;
 
+use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::geometry::{level, Camera, Reading};
-use crate::gpu::{BackendChoice, GpuContext};
 use crate::image::Image;
 use crate::warp::canvas::{plan_canvas, Canvas};
-use crate::warp::gpu::GpuWarper;
-use crate::warp::{warp_cpu_into, WarpMap};
+use crate::warp::{WarpMap, Warper};
 
 /// How a [`Corrector`] works.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CorrectorOptions {
-    /// GPU, CPU, or GPU when available.
+    /// GPU, CPU, or GPU when available (used by [`Corrector::new`], which opens its own backend).
     pub backend: BackendChoice,
     /// Output canvas.
     pub canvas: Canvas,
@@ -23,44 +22,44 @@ pub struct CorrectorOptions {
     pub alpha: Option<f64>,
 }
 
-/// The engine a corrector runs on.
-pub enum Engine {
-    /// The CPU twin.
-    Cpu,
-    /// A GPU warper on a device (the corrector's own or the caller's).
-    Gpu(Box<GpuWarper>, String),
-}
-
 /// Levels frames from one camera with one calibration.
 pub struct Corrector {
     camera: Camera,
     r_ic: Matrix3<f64>,
     options: CorrectorOptions,
-    engine: Engine,
+    warper: Warper,
+    engine_name: String,
     fallback: Option<String>,
 }
 
 impl Corrector {
-    /// A corrector that opens its own headless device when the backend asks for the GPU.
+    /// A corrector that opens its own backend (through [`Backend::open`]) as `options.backend` asks.
     pub fn new(camera: Camera, r_ic: Matrix3<f64>, options: CorrectorOptions) -> Result<Self> {
-        let (engine, fallback) = match options.backend {
-            BackendChoice::Cpu => (Engine::Cpu, None),
-            BackendChoice::Gpu => (Self::gpu_engine(GpuContext::new_headless()?)?, None),
-            BackendChoice::Auto => match GpuContext::new_headless() {
-                Ok(ctx) => (Self::gpu_engine(ctx)?, None),
-                Err(e) => (Engine::Cpu, Some(e.to_string())),
-            },
-        };
+        let opened = Backend::open(options.backend)?;
+        let mut c = Self::on(camera, r_ic, options, &opened.backend)?;
+        c.fallback = opened.fallback;
+        Ok(c)
+    }
+
+    /// A corrector on an open backend (`options.backend` is not consulted).
+    pub fn on(
+        camera: Camera,
+        r_ic: Matrix3<f64>,
+        options: CorrectorOptions,
+        backend: &Backend,
+    ) -> Result<Self> {
         Ok(Corrector {
             camera,
             r_ic,
             options,
-            engine,
-            fallback,
+            warper: Warper::on(backend)?,
+            engine_name: backend.describe(),
+            fallback: None,
         })
     }
 
     /// A corrector on the caller's device and queue (for embedding in another GPU pipeline).
+    #[cfg(feature = "gpu")]
     pub fn with_device(
         camera: Camera,
         r_ic: Matrix3<f64>,
@@ -72,19 +71,10 @@ impl Corrector {
             camera,
             r_ic,
             options,
-            engine: Engine::Gpu(
-                Box::new(GpuWarper::new(device, queue)?),
-                "caller's device".into(),
-            ),
+            warper: Warper::with_device(device, queue)?,
+            engine_name: "gpu: caller's device".into(),
             fallback: None,
         })
-    }
-
-    fn gpu_engine(ctx: GpuContext) -> Result<Engine> {
-        Ok(Engine::Gpu(
-            Box::new(GpuWarper::new(&ctx.device, &ctx.queue)?),
-            ctx.describe(),
-        ))
     }
 
     /// Why `Auto` fell back to the CPU, if it did.
@@ -92,12 +82,9 @@ impl Corrector {
         self.fallback.as_deref()
     }
 
-    /// What runs the warp ("cpu" or the adapter).
+    /// What runs the warp ("cpu" or "gpu: " and the adapter).
     pub fn engine_name(&self) -> String {
-        match &self.engine {
-            Engine::Cpu => "cpu".into(),
-            Engine::Gpu(_, name) => format!("gpu: {name}"),
-        }
+        self.engine_name.clone()
     }
 
     /// The homography (undistorted input pixel -> output pixel) and output size for a reading.
@@ -130,10 +117,7 @@ impl Corrector {
         }
         let (h, size) = self.homography(reading)?;
         let map = WarpMap::correction(&self.camera, &h, size)?;
-        match &mut self.engine {
-            Engine::Cpu => warp_cpu_into(&map, frame, out)?,
-            Engine::Gpu(w, _) => w.warp_into(&map, frame, out)?,
-        }
+        self.warper.warp_into(&map, frame, out)?;
         Ok(h)
     }
 
@@ -158,17 +142,8 @@ impl Corrector {
             maps.push(h);
             jobs.push((WarpMap::correction(&self.camera, &h, size)?, frame));
         }
-        match &mut self.engine {
-            Engine::Cpu => {
-                let mut out = Image::new(0, 0, crate::image::PixelFormat::Gray8);
-                for (i, (map, frame)) in jobs.iter().enumerate() {
-                    warp_cpu_into(map, frame, &mut out)?;
-                    sink(i, &out, &maps[i])?;
-                }
-                Ok(())
-            }
-            Engine::Gpu(w, _) => w.warp_stream(jobs, |i, img| sink(i, img, &maps[i])),
-        }
+        self.warper
+            .warp_stream(jobs, |i, img| sink(i, img, &maps[i]))
     }
 }
 

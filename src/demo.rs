@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
+use crate::backend::{Backend, BackendChoice};
 use crate::correct::{image_files, Corrector, CorrectorOptions};
 use crate::detect::files::{calibrate_from_images, readings_for, write_detections};
 use crate::detect::overlay::draw_overlay;
@@ -20,7 +21,6 @@ use crate::detect::{DetectOptions, Detector};
 use crate::error::{Error, Result};
 use crate::experiments::practical::{levelled_camera, lines_after};
 use crate::geometry::rotation::{format_matrix, rotation_angle_between};
-use crate::gpu::BackendChoice;
 use crate::image::{read_image, write_image};
 use crate::io;
 use crate::render::FacadeScene;
@@ -88,7 +88,8 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
     let held_out_reading = readings_for(std::slice::from_ref(&held_out_path), &rows, &csv)?[0];
 
     let options = DetectOptions::default();
-    let mut detector = Detector::new(camera, options.clone(), BackendChoice::Auto)?;
+    let opened = Backend::open(BackendChoice::Auto)?;
+    let mut detector = Detector::on(camera, options.clone(), &opened.backend)?;
     let start = std::time::Instant::now();
     let result = calibrate_from_images(
         &mut detector,
@@ -122,7 +123,12 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
 
     // Level the held-out view.
     let frame = read_image(&held_out_path)?;
-    let mut corrector = Corrector::new(camera, cal.r_ic, CorrectorOptions::default())?;
+    let mut corrector = Corrector::on(
+        camera,
+        cal.r_ic,
+        CorrectorOptions::default(),
+        &opened.backend,
+    )?;
     let t = std::time::Instant::now();
     let (levelled, h) = corrector.correct(&frame, &held_out_reading)?;
     let correct_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -148,7 +154,7 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
         .fold(0.0, f64::max);
     // Lines detected in the levelled frame (no distortion left; same K), without its empty fill.
     let levelled_cam = levelled_camera(&camera);
-    let mut after = Detector::new(levelled_cam, options, BackendChoice::Cpu)?;
+    let mut after = Detector::on(levelled_cam, options, &Backend::Cpu)?;
     let (seen, kept) = lines_after(&mut after, &levelled)?;
     let mut leans: Vec<f64> = kept
         .iter()
@@ -214,7 +220,7 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
         leans.len(),
         median_lean
     );
-    if let Some(reason) = detector.fallback_reason() {
+    if let Some(reason) = &opened.fallback {
         let _ = writeln!(t, "  ({reason}; used the CPU backend)");
     }
     let _ = writeln!(

@@ -41,6 +41,17 @@ pub enum Error {
         message: String,
     },
 
+    /// A setting of an options struct is out of range. `field` is the struct field's name (stable, for
+    /// callers that map it to their own vocabulary, as the command-line tool maps it to a flag); the
+    /// message speaks of the value ("minimum line length must be > 0, got -5").
+    #[error("{message}")]
+    Setting {
+        /// The options field at fault, e.g. `min_length_px`.
+        field: &'static str,
+        /// What is wrong, naming the quantity and the value.
+        message: String,
+    },
+
     /// An angle text that is neither decimal degrees nor degrees-minutes-seconds.
     #[error("reading {text:?}: {message}")]
     Angle {
@@ -71,14 +82,12 @@ pub enum Error {
     NoAdapter(String),
 
     /// The GPU device could not be created.
+    #[cfg(feature = "gpu")]
     #[error("GPU device: {0}")]
     RequestDevice(#[from] wgpu::RequestDeviceError),
 
-    /// A GPU buffer could not be mapped for reading.
-    #[error("GPU buffer mapping: {0}")]
-    BufferMap(#[from] wgpu::BufferAsyncError),
-
     /// Waiting for the GPU failed.
+    #[cfg(feature = "gpu")]
     #[error("GPU wait: {0}")]
     Poll(#[from] wgpu::PollError),
 
@@ -89,10 +98,6 @@ pub enum Error {
     /// An image codec error without a file attached.
     #[error("image: {0}")]
     Image(#[from] image::ImageError),
-
-    /// An iterative solver did not converge.
-    #[error("solver did not converge: {0}")]
-    NoConvergence(String),
 }
 
 /// The crate's result type.
@@ -103,6 +108,14 @@ impl Error {
     pub fn invalid(context: impl Into<String>, message: impl Into<String>) -> Self {
         Error::Invalid {
             context: context.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Setting`].
+    pub fn setting(field: &'static str, message: impl Into<String>) -> Self {
+        Error::Setting {
+            field,
             message: message.into(),
         }
     }

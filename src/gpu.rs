@@ -1,41 +1,14 @@
 //! The headless GPU context: adapter choice, device creation, error capture.
 //!
 //! The library never requires this module's context: every GPU type borrows a caller's
-//! `wgpu::Device` / `wgpu::Queue`. [`GpuContext::new_headless`] is the convenience the CLI uses. It
+//! `wgpu::Device` / `wgpu::Queue`. [`GpuContext::new_headless`] is what [`crate::backend::Backend::open`]
+//! opens for `Gpu` and `Auto`. It
 //! honours the usual wgpu variables: `WGPU_BACKEND` (default: Vulkan, the only backend compiled in),
 //! `WGPU_ADAPTER_NAME` (substring of the adapter name) and `WGPU_POWER_PREF`.
 
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-
-/// Which engine runs the kernels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum BackendChoice {
-    /// The GPU; fail when no adapter can be opened.
-    Gpu,
-    /// The CPU twins.
-    Cpu,
-    /// The GPU when an adapter exists, else the CPU (saying so once on stderr).
-    #[default]
-    Auto,
-}
-
-impl std::str::FromStr for BackendChoice {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "gpu" => Ok(BackendChoice::Gpu),
-            "cpu" => Ok(BackendChoice::Cpu),
-            "auto" => Ok(BackendChoice::Auto),
-            other => Err(Error::invalid(
-                "--backend",
-                format!("{other:?} is not one of gpu, cpu, auto"),
-            )),
-        }
-    }
-}
 
 /// An open device and queue, with what the adapter told us.
 #[derive(Debug, Clone)]
@@ -130,17 +103,6 @@ impl GpuContext {
             info,
             limits,
         })
-    }
-
-    /// Wraps a caller's device and queue.
-    pub fn from_device(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
-        let limits = device.limits();
-        GpuContext {
-            device,
-            queue,
-            info,
-            limits,
-        }
     }
 
     /// A one-line description: name, backend, type.

@@ -160,7 +160,7 @@ pub fn calibrate_from_images(
     if first_obs.iter().all(|o| o.lines.is_empty()) {
         return Err(Error::Degenerate(
             "no plumb lines were found in any image; photograph scenes with long vertical edges \
-             (buildings, door frames) or lower --min-length"
+             (buildings, door frames) or lower the minimum line length"
                 .into(),
         ));
     }

@@ -10,6 +10,7 @@
 
 pub mod consensus;
 pub mod files;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod gradient;
 pub mod hough;
@@ -22,13 +23,12 @@ use std::time::Instant;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
+use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Reading};
-use crate::gpu::{BackendChoice, GpuContext};
 use crate::image::{Image, PixelFormat};
 use crate::warp::canvas::{plan_canvas, Canvas};
-use crate::warp::gpu::GpuWarper;
-use crate::warp::{warp_cpu_into, WarpMap};
+use crate::warp::{WarpMap, Warper};
 
 use consensus::vanishing_consensus;
 use hough::{EdgeGate, HoughParams, VoteSpace};
@@ -37,6 +37,8 @@ use segments::{dedupe, peaks, segments_along, Segment, SegmentOptions};
 /// Segments whose middle lies this close to the raw frame's left or right border are the border
 /// itself (image beside the undistorted frame's empty fill), pixels.
 const FRAME_BORDER_PX: f64 = 4.0;
+/// The widest band about the image vertical searched without a calibration, degrees.
+const MAX_BAND_DEG: f64 = 60.0;
 
 /// Detection settings. The defaults suit 8-bit photos from 1 to 50 MP.
 #[derive(Debug, Clone, PartialEq)]
@@ -94,27 +96,37 @@ impl DetectOptions {
     /// Checks the settings, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
         let positive = [
-            ("--min-length", self.min_length_px),
-            ("edge_threshold", self.edge_threshold as f64),
-            ("band_deg", self.band_deg),
-            ("gate_deg", self.gate_deg),
-            ("theta_step_deg", self.theta_step_deg),
-            ("rho_step_px", self.rho_step_px),
-            ("pencil_bin_px", self.pencil_bin_px),
-            ("search_px", self.search_px),
-            ("refit_px", self.refit_px),
-            ("consensus_px", self.consensus_px),
+            ("min_length_px", "minimum line length", self.min_length_px),
+            (
+                "edge_threshold",
+                "edge threshold",
+                self.edge_threshold as f64,
+            ),
+            ("band_deg", "vertical band", self.band_deg),
+            ("gate_deg", "gradient gate", self.gate_deg),
+            ("theta_step_deg", "theta step", self.theta_step_deg),
+            ("rho_step_px", "rho step", self.rho_step_px),
+            ("pencil_bin_px", "pencil bin width", self.pencil_bin_px),
+            ("search_px", "edge search half-width", self.search_px),
+            ("refit_px", "refit rejection distance", self.refit_px),
+            ("consensus_px", "consensus distance", self.consensus_px),
         ];
-        for (name, v) in positive {
+        for (field, what, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(Error::invalid(
-                    name,
-                    format!("{v} must be a positive number"),
+                return Err(Error::setting(
+                    field,
+                    format!("{what} must be > 0, got {v}"),
                 ));
             }
         }
-        if self.band_deg >= 60.0 {
-            return Err(Error::invalid("band_deg", "must be below 60 degrees"));
+        if self.band_deg >= MAX_BAND_DEG {
+            return Err(Error::setting(
+                "band_deg",
+                format!(
+                    "vertical band must be below {MAX_BAND_DEG} degrees, got {}",
+                    self.band_deg
+                ),
+            ));
         }
         Ok(())
     }
@@ -224,20 +236,33 @@ pub fn to_gray8(img: &Image) -> Image {
     out
 }
 
-enum Engine {
+/// What computes the edges and votes: the CPU twins or the GPU kernels.
+enum Voter {
     Cpu,
-    Gpu {
-        warper: Box<GpuWarper>,
-        kernels: Box<gpu::GpuDetector>,
-        name: String,
-    },
+    #[cfg(feature = "gpu")]
+    Gpu(Box<gpu::GpuDetector>),
+}
+
+impl Voter {
+    fn on(backend: &Backend) -> Result<Self> {
+        match backend {
+            Backend::Cpu => Ok(Voter::Cpu),
+            #[cfg(feature = "gpu")]
+            Backend::Gpu(ctx) => Ok(Voter::Gpu(Box::new(gpu::GpuDetector::new(
+                &ctx.device,
+                &ctx.queue,
+            )?))),
+        }
+    }
 }
 
 /// Detects plumb lines in frames of one camera. Built once; GPU pipelines and buffers are reused.
 pub struct Detector {
     camera: Camera,
     options: DetectOptions,
-    engine: Engine,
+    warper: Warper,
+    voter: Voter,
+    engine_name: String,
     fallback: Option<String>,
     undistort: WarpMap,
     /// Undistorted pixel -> canvas pixel (a translation: the canvas holds the whole undistorted frame).
@@ -247,47 +272,44 @@ pub struct Detector {
 }
 
 impl Detector {
-    /// A detector that opens its own device when the backend asks for the GPU.
+    /// A detector that opens its own backend (through [`Backend::open`]).
     pub fn new(camera: Camera, options: DetectOptions, backend: BackendChoice) -> Result<Self> {
-        let (engine, fallback) = match backend {
-            BackendChoice::Cpu => (Engine::Cpu, None),
-            BackendChoice::Gpu => (Self::gpu_engine(GpuContext::new_headless()?)?, None),
-            BackendChoice::Auto => match GpuContext::new_headless() {
-                Ok(ctx) => (Self::gpu_engine(ctx)?, None),
-                Err(e) => (Engine::Cpu, Some(e.to_string())),
-            },
-        };
-        Self::build(camera, options, engine, fallback)
+        let opened = Backend::open(backend)?;
+        let mut d = Self::on(camera, options, &opened.backend)?;
+        d.fallback = opened.fallback;
+        Ok(d)
+    }
+
+    /// A detector on an open backend.
+    pub fn on(camera: Camera, options: DetectOptions, backend: &Backend) -> Result<Self> {
+        Self::build(
+            camera,
+            options,
+            (Warper::on(backend)?, Voter::on(backend)?),
+            backend.describe(),
+        )
     }
 
     /// A detector on the caller's device and queue.
+    #[cfg(feature = "gpu")]
     pub fn with_device(
         camera: Camera,
         options: DetectOptions,
         device: &wgpu::Device,
         queue: &wgpu::Queue,
     ) -> Result<Self> {
-        let engine = Engine::Gpu {
-            warper: Box::new(GpuWarper::new(device, queue)?),
-            kernels: Box::new(gpu::GpuDetector::new(device, queue)?),
-            name: "caller's device".into(),
-        };
-        Self::build(camera, options, engine, None)
-    }
-
-    fn gpu_engine(ctx: GpuContext) -> Result<Engine> {
-        Ok(Engine::Gpu {
-            warper: Box::new(GpuWarper::new(&ctx.device, &ctx.queue)?),
-            kernels: Box::new(gpu::GpuDetector::new(&ctx.device, &ctx.queue)?),
-            name: ctx.describe(),
-        })
+        let engines = (
+            Warper::with_device(device, queue)?,
+            Voter::Gpu(Box::new(gpu::GpuDetector::new(device, queue)?)),
+        );
+        Self::build(camera, options, engines, "gpu: caller's device".into())
     }
 
     fn build(
         camera: Camera,
         options: DetectOptions,
-        engine: Engine,
-        fallback: Option<String>,
+        (warper, voter): (Warper, Voter),
+        engine_name: String,
     ) -> Result<Self> {
         options.validate()?;
         camera.validate("camera")?;
@@ -298,8 +320,10 @@ impl Detector {
         Ok(Detector {
             camera,
             options,
-            engine,
-            fallback,
+            warper,
+            voter,
+            engine_name,
+            fallback: None,
             undistort,
             canvas,
             gray: Image::new(0, 0, PixelFormat::Gray8),
@@ -314,10 +338,7 @@ impl Detector {
 
     /// What runs the kernels ("cpu" or the adapter).
     pub fn engine_name(&self) -> String {
-        match &self.engine {
-            Engine::Cpu => "cpu".into(),
-            Engine::Gpu { name, .. } => format!("gpu: {name}"),
-        }
+        self.engine_name.clone()
     }
 
     /// The settings.
@@ -360,12 +381,8 @@ impl Detector {
             self.gray = to_gray8(frame);
             &self.gray
         };
-        match &mut self.engine {
-            Engine::Cpu => warp_cpu_into(&self.undistort, gray, &mut self.undistorted)?,
-            Engine::Gpu { warper, .. } => {
-                warper.warp_into(&self.undistort, gray, &mut self.undistorted)?
-            }
-        }
+        self.warper
+            .warp_into(&self.undistort, gray, &mut self.undistorted)?;
         let t1 = Instant::now();
         let (w, h) = self.undistort.out_size;
         let space = match predicted.map(|v| self.canvas * v) {
@@ -380,13 +397,14 @@ impl Detector {
         };
         let params = HoughParams::new(&space, &self.options.gate(), w, h);
         let table = space.theta_table();
-        let acc = match &mut self.engine {
-            Engine::Cpu => {
+        let acc = match &mut self.voter {
+            Voter::Cpu => {
                 let edges =
                     gradient::edges_cpu(&self.undistorted.data, w as usize, h as usize, &params);
                 hough::vote_cpu(&edges, &params, &table, space.cells())
             }
-            Engine::Gpu { kernels, .. } => {
+            #[cfg(feature = "gpu")]
+            Voter::Gpu(kernels) => {
                 kernels.vote(&self.undistorted.data, w, h, &params, &table, space.cells())?
             }
         };

@@ -25,26 +25,23 @@ use serde_json::json;
 
 use super::baselines::{estimate_roll, roll_homography, Baseline};
 use super::plot;
+use crate::backend::Backend;
 use crate::correct::image_files;
 use crate::detect::files::{calibrate_from_images, readings_for, ImageCalibration};
 use crate::detect::overlay::draw_overlay;
 use crate::detect::{to_gray8, DetectOptions, Detection, Detector};
 use crate::error::{Error, Result};
 use crate::geometry::{level, Camera, Distortion, Reading};
-use crate::gpu::{BackendChoice, GpuContext};
 use crate::image::{read_image, write_image, Image};
 use crate::io;
 use crate::solve::SolverOptions;
-use crate::warp::gpu::GpuWarper;
-use crate::warp::{warp_cpu_into, WarpMap};
+use crate::warp::{WarpMap, Warper};
 
 /// Settings of the practical experiments.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct PracticalOptions {
     /// Detection settings (calibration images, held-out frames before and after levelling).
     pub detect: DetectOptions,
-    /// GPU, CPU, or GPU when available.
-    pub backend: BackendChoice,
 }
 
 /// Pixels either side of a line probed for the levelled frame's empty fill.
@@ -75,36 +72,6 @@ pub fn split(n: usize) -> Result<(Vec<usize>, Vec<usize>)> {
         )));
     }
     Ok((calib, held))
-}
-
-/// Resamples frames on the GPU when available, else on the CPU twin.
-struct Warper {
-    gpu: Option<GpuWarper>,
-}
-
-impl Warper {
-    fn new(backend: BackendChoice) -> Result<Self> {
-        let gpu = match backend {
-            BackendChoice::Cpu => None,
-            BackendChoice::Gpu => {
-                let ctx = GpuContext::new_headless()?;
-                Some(GpuWarper::new(&ctx.device, &ctx.queue)?)
-            }
-            BackendChoice::Auto => GpuContext::new_headless()
-                .ok()
-                .and_then(|ctx| GpuWarper::new(&ctx.device, &ctx.queue).ok()),
-        };
-        Ok(Warper { gpu })
-    }
-
-    fn warp(&mut self, map: &WarpMap, src: &Image) -> Result<Image> {
-        let mut out = Image::new(0, 0, src.format);
-        match &mut self.gpu {
-            Some(g) => g.warp_into(map, src, &mut out)?,
-            None => warp_cpu_into(map, src, &mut out)?,
-        }
-        Ok(out)
-    }
 }
 
 /// The plumb lines of a levelled frame, without those that run along its empty fill (the warped
@@ -243,14 +210,15 @@ pub fn evaluate(
     csv: &Path,
     out: &Path,
     o: &PracticalOptions,
+    backend: &Backend,
 ) -> Result<Evaluation> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let inp = inputs(images, csv)?;
-    let mut detector = Detector::new(*camera, o.detect.clone(), o.backend)?;
+    let mut detector = Detector::on(*camera, o.detect.clone(), backend)?;
     let (cal, calibrate_s) = calibrate_part(&inp, &mut detector)?;
     let r_ic = cal.calibration.r_ic;
-    let mut after_detector = Detector::new(levelled_camera(camera), o.detect.clone(), o.backend)?;
-    let mut warper = Warper::new(o.backend)?;
+    let mut after_detector = Detector::on(levelled_camera(camera), o.detect.clone(), backend)?;
+    let mut warper = Warper::on(backend)?;
     let overlays = out.join("overlays");
     std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
     let mut held_out = Vec::new();
@@ -480,12 +448,13 @@ pub fn compare(
     csv: &Path,
     out: &Path,
     o: &PracticalOptions,
+    backend: &Backend,
 ) -> Result<Vec<MethodResult>> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let inp = inputs(images, csv)?;
-    let mut detector = Detector::new(*camera, o.detect.clone(), o.backend)?;
-    let mut after_detector = Detector::new(levelled_camera(camera), o.detect.clone(), o.backend)?;
-    let mut warper = Warper::new(o.backend)?;
+    let mut detector = Detector::on(*camera, o.detect.clone(), backend)?;
+    let mut after_detector = Detector::on(levelled_camera(camera), o.detect.clone(), backend)?;
+    let mut warper = Warper::on(backend)?;
     let overlays = out.join("overlays");
     std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
     let frames: Vec<(String, Image, Reading)> = inp

@@ -17,10 +17,14 @@ use nalgebra::Matrix3;
 use serde_json::json;
 
 use super::plot;
+use crate::backend::Backend;
+use crate::detect::{DetectOptions, Detector};
 use crate::error::{Error, Result};
 use crate::geometry::rotation::{rotation_angle_between, EulerZyx};
 use crate::geometry::Camera;
+use crate::image::PixelFormat;
 use crate::io;
+use crate::render::FacadeScene;
 use crate::solve::{calibrate, ImageObservation, SolverOptions};
 use crate::synth::Rng;
 
@@ -54,19 +58,26 @@ impl Default for SimulateOptions {
 impl SimulateOptions {
     /// Checks the settings, naming the bad one.
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [
-            ("--groups", self.groups),
-            ("--images", self.images_per_group),
-            ("--repetitions", self.repetitions),
+        for (field, what, v) in [
+            ("groups", "the number of groups", self.groups),
+            (
+                "images_per_group",
+                "the number of views per group",
+                self.images_per_group,
+            ),
+            ("repetitions", "the number of repetitions", self.repetitions),
         ] {
             if v == 0 {
-                return Err(Error::invalid(name, "must be at least 1"));
+                return Err(Error::setting(
+                    field,
+                    format!("{what} must be at least 1, got 0"),
+                ));
             }
         }
         if !(self.noise_px.is_finite() && self.noise_px >= 0.0) {
-            return Err(Error::invalid(
-                "--noise-px",
-                format!("{} must be a number >= 0", self.noise_px),
+            return Err(Error::setting(
+                "noise_px",
+                format!("endpoint noise must be >= 0 pixels, got {}", self.noise_px),
             ));
         }
         Ok(())
@@ -358,4 +369,29 @@ pub fn write_simulation_report(dir: &Path, sim: &Simulation, source: &str) -> Re
     let jp = dir.join("report.json");
     io::write_atomic(&jp, &io::json_text(&js))?;
     Ok(vec![md, jp, fig])
+}
+
+/// Where [`rendered_views`] takes its scenes' seeds from: view `i` shows street `RENDER_SEED_BASE + i`.
+const RENDER_SEED_BASE: u64 = 100;
+
+/// The lines detected in 12 rendered street views of `camera` mounted with System 1's `R_ic` (eq. 26)
+/// at the readings of Table 3a, and that `R_ic`: the default observations of the perturbation
+/// experiment.
+pub fn rendered_views(
+    camera: &Camera,
+    backend: &Backend,
+) -> Result<(Vec<ImageObservation>, Matrix3<f64>)> {
+    let truth = crate::synth::system1_r_ic();
+    let mut det = Detector::on(*camera, DetectOptions::default(), backend)?;
+    let mut views = Vec::new();
+    for (i, reading) in crate::synth::system1_readings().into_iter().enumerate() {
+        let scene = FacadeScene::street(RENDER_SEED_BASE + i as u64);
+        let img = scene.render(camera, &truth, &reading, PixelFormat::Gray8, i as u64)?;
+        views.push(ImageObservation {
+            name: format!("rendered{:02}", i + 1),
+            reading,
+            lines: det.detect(&img, None)?.plumb_lines(),
+        });
+    }
+    Ok((views, truth))
 }

@@ -32,15 +32,15 @@ pub fn calibrate_from_boards(
     square: f64,
 ) -> Result<BoardCalibration> {
     if !(square.is_finite() && square > 0.0) {
-        return Err(Error::invalid(
-            "--square",
-            format!("{square} must be a positive length in metres"),
+        return Err(Error::setting(
+            "square",
+            format!("square side must be a positive length in metres, got {square}"),
         ));
     }
     if cols < 2 || rows < 2 {
-        return Err(Error::invalid(
-            "--board",
-            format!("{cols}x{rows}: need at least 2x2 inner corners"),
+        return Err(Error::setting(
+            "board",
+            format!("board {cols}x{rows}: need at least 2x2 inner corners"),
         ));
     }
     let mut views = Vec::new();

@@ -58,8 +58,8 @@ fn corrected_border(camera: &Camera, h12: &Matrix3<f64>) -> Result<Vec<Vector2<f
         let q = h12 * Vector3::new(u.x, u.y, 1.0);
         if q.z <= 0.0 {
             return Err(Error::Degenerate(
-                "the corrected frame reaches the horizon, so no finite canvas holds it; use the default \
-                 canvas or --crop"
+                "the corrected frame reaches the horizon, so no finite canvas holds it; use the same-size \
+                 or the crop canvas"
                     .into(),
             ));
         }
@@ -91,7 +91,7 @@ pub fn plan_canvas(
             if w * h > MAX_FIT_AREA_RATIO * size.0 as f64 * size.1 as f64 {
                 return Err(Error::Degenerate(format!(
                     "the fit canvas would be {w:.0}x{h:.0} pixels, more than {MAX_FIT_AREA_RATIO}x the input; \
-                     the tilt is too strong for --fit"
+                     the tilt is too strong for the fit canvas"
                 )));
             }
             Ok((translation(-x0, -y0) * h12, (w as u32, h as u32)))

@@ -1,5 +1,6 @@
 //! The fused undistortion + homography warp: the per-frame map (generated separately from its
-//! application), its CPU twin, and output canvases (`--fit`, `--crop`).
+//! application), its CPU twin, output canvases (same size, fit, crop), and [`Warper`], the engine
+//! (GPU kernel or CPU twin) opened through the backend door.
 //!
 //! A [`WarpMap`] sends an output pixel back through `H^-1` to the undistorted input pixel, then through
 //! the inverse division model (closed form) to the raw input pixel. [`warp_cpu_into`] applies it with
@@ -7,11 +8,13 @@
 //! per pixel. Sources outside `[0, w-1] x [0, h-1]` give 0.
 
 pub mod canvas;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
+use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
 use crate::image::{Image, PixelFormat, MAX_IMAGE_SIDE};
@@ -421,4 +424,68 @@ fn run<const C: usize, const B: usize>(map: &WarpMap, src: &Image, dst: &mut Ima
                 }
             }
         });
+}
+
+/// The warp engine: the GPU kernel on a device, or the CPU twin. Built once, reused frame after frame.
+#[non_exhaustive]
+pub enum Warper {
+    /// The CPU twin ([`warp_cpu_into`]).
+    Cpu,
+    /// The GPU kernel ([`gpu::GpuWarper`]).
+    #[cfg(feature = "gpu")]
+    Gpu(Box<gpu::GpuWarper>),
+}
+
+impl Warper {
+    /// The warp engine of an open backend (its pipelines are created here, once).
+    pub fn on(backend: &Backend) -> Result<Self> {
+        match backend {
+            Backend::Cpu => Ok(Warper::Cpu),
+            #[cfg(feature = "gpu")]
+            Backend::Gpu(ctx) => Self::with_device(&ctx.device, &ctx.queue),
+        }
+    }
+
+    /// The GPU kernel on the caller's device and queue.
+    #[cfg(feature = "gpu")]
+    pub fn with_device(device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Self> {
+        Ok(Warper::Gpu(Box::new(gpu::GpuWarper::new(device, queue)?)))
+    }
+
+    /// Applies `map` to `src` into `dst`, reusing `dst`'s allocation.
+    pub fn warp_into(&mut self, map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
+        match self {
+            Warper::Cpu => warp_cpu_into(map, src, dst),
+            #[cfg(feature = "gpu")]
+            Warper::Gpu(g) => g.warp_into(map, src, dst),
+        }
+    }
+
+    /// Applies `map` to `src` into a new image.
+    pub fn warp(&mut self, map: &WarpMap, src: &Image) -> Result<Image> {
+        let mut out = Image::new(0, 0, src.format);
+        self.warp_into(map, src, &mut out)?;
+        Ok(out)
+    }
+
+    /// Applies each map to its frame in order; `sink` receives `(index, warped frame)`. On the GPU the
+    /// upload of frame n+1 overlaps the work on frame n.
+    pub fn warp_stream<'a, I, F>(&mut self, frames: I, mut sink: F) -> Result<()>
+    where
+        I: IntoIterator<Item = (WarpMap, &'a Image)>,
+        F: FnMut(usize, &Image) -> Result<()>,
+    {
+        match self {
+            Warper::Cpu => {
+                let mut out = Image::new(0, 0, PixelFormat::Gray8);
+                for (i, (map, frame)) in frames.into_iter().enumerate() {
+                    warp_cpu_into(&map, frame, &mut out)?;
+                    sink(i, &out)?;
+                }
+                Ok(())
+            }
+            #[cfg(feature = "gpu")]
+            Warper::Gpu(g) => g.warp_stream(frames, sink),
+        }
+    }
 }

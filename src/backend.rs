@@ -1,0 +1,112 @@
+//! The one door to the engines: [`Backend::open`] turns a [`BackendChoice`] into an open GPU context
+//! or the CPU twins, and says why `Auto` fell back to the CPU as a value ([`Opened::fallback`]).
+//!
+//! Detection ([`crate::detect::Detector`]), correction ([`crate::correct::Corrector`]), the warp
+//! ([`crate::warp::Warper`]), the experiments and the command-line tool all open their engine here.
+//! The library prints nothing; the caller decides whether and how to mention a fallback.
+
+use crate::error::{Error, Result};
+
+/// Which engine runs the kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackendChoice {
+    /// The GPU; fail when no adapter can be opened.
+    Gpu,
+    /// The CPU twins.
+    Cpu,
+    /// The GPU when an adapter exists, else the CPU (the reason is returned, not printed).
+    #[default]
+    Auto,
+}
+
+impl std::str::FromStr for BackendChoice {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "gpu" => Ok(BackendChoice::Gpu),
+            "cpu" => Ok(BackendChoice::Cpu),
+            "auto" => Ok(BackendChoice::Auto),
+            other => Err(Error::setting(
+                "backend",
+                format!("backend {other:?} is not one of gpu, cpu, auto"),
+            )),
+        }
+    }
+}
+
+/// An open engine: a GPU context, or the CPU twins.
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub enum Backend {
+    /// The CPU twins of every kernel.
+    Cpu,
+    /// A GPU device and queue.
+    #[cfg(feature = "gpu")]
+    Gpu(crate::gpu::GpuContext),
+}
+
+/// What [`Backend::open`] returns: the engine and, when `Auto` settled for the CPU, why.
+#[derive(Debug, Clone)]
+pub struct Opened {
+    /// The engine.
+    pub backend: Backend,
+    /// Why `Auto` fell back to the CPU (`None` when it got what it asked for).
+    pub fallback: Option<String>,
+}
+
+/// The reason given when the GPU is asked of a build without the `gpu` feature.
+#[cfg(not(feature = "gpu"))]
+const NO_GPU_FEATURE: &str =
+    "this build of plumbline has no GPU support (the `gpu` feature is off)";
+
+impl Backend {
+    /// Opens the chosen engine: `Gpu` fails without an adapter, `Cpu` never touches the GPU, `Auto`
+    /// takes the GPU when one opens and otherwise the CPU, with the reason in [`Opened::fallback`].
+    pub fn open(choice: BackendChoice) -> Result<Opened> {
+        match choice {
+            BackendChoice::Cpu => Ok(Opened {
+                backend: Backend::Cpu,
+                fallback: None,
+            }),
+            BackendChoice::Gpu => Ok(Opened {
+                backend: Self::open_gpu()?,
+                fallback: None,
+            }),
+            BackendChoice::Auto => Ok(match Self::open_gpu() {
+                Ok(backend) => Opened {
+                    backend,
+                    fallback: None,
+                },
+                Err(e) => Opened {
+                    backend: Backend::Cpu,
+                    fallback: Some(e.to_string()),
+                },
+            }),
+        }
+    }
+
+    #[cfg(feature = "gpu")]
+    fn open_gpu() -> Result<Backend> {
+        crate::gpu::GpuContext::new_headless().map(Backend::Gpu)
+    }
+
+    #[cfg(not(feature = "gpu"))]
+    fn open_gpu() -> Result<Backend> {
+        Err(Error::NoAdapter(NO_GPU_FEATURE.into()))
+    }
+
+    /// A one-line description: `cpu`, or `gpu: ` and the adapter.
+    pub fn describe(&self) -> String {
+        match self {
+            Backend::Cpu => "cpu".into(),
+            #[cfg(feature = "gpu")]
+            Backend::Gpu(ctx) => format!("gpu: {}", ctx.describe()),
+        }
+    }
+
+    /// Whether this is the CPU twin.
+    pub fn is_cpu(&self) -> bool {
+        matches!(self, Backend::Cpu)
+    }
+}

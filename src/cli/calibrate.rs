@@ -1,0 +1,161 @@
+//! `plumbline calibrate`: fits `R_ic` from an observations file, or from plumb lines detected in
+//! images (two rounds), and writes the calibration file.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use nalgebra::Matrix3;
+use plumbline::detect::files::{
+    calibrate_from_images, expand_inputs, readings_for, write_detections,
+};
+use plumbline::detect::Detector;
+use plumbline::geometry::rotation::format_matrix;
+use plumbline::io;
+use plumbline::solve::{calibrate, Calibration, ImageObservation, SolverOptions};
+
+use super::{inputs, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
+
+/// Fit the mounting rotation R_ic from plumb lines (an observations file, or detected in images)
+/// and inclinometer readings.
+#[derive(clap::Args, Debug)]
+pub(crate) struct Args {
+    #[command(flatten)]
+    camera: CameraArgs,
+    /// Observations file (JSON: images with readings and plumb-line endpoints).
+    #[arg(
+        long,
+        value_name = "OBS",
+        required_unless_present = "images",
+        conflicts_with = "images"
+    )]
+    observations: Option<PathBuf>,
+    /// Images (files or folders) to detect plumb lines in; needs --readings.
+    #[arg(long, value_name = "DIR_OR_FILES", num_args = 1.., requires = "readings")]
+    images: Vec<PathBuf>,
+    #[command(flatten)]
+    readings: ReadingsArgs,
+    #[command(flatten)]
+    detect: DetectArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Also write the observations detected in --images.
+    #[arg(long, value_name = "OBS")]
+    observations_out: Option<PathBuf>,
+    /// Where to write the calibration (JSON).
+    #[arg(long, value_name = "CALIB")]
+    output: PathBuf,
+    /// Optional starting rotation, tried beside the automatic starts: nine numbers row-major
+    /// ("1,0,0,0,0,1,0,-1,0", the paper's eq. 19) or a JSON file with an "R_ic" key.
+    #[arg(long, value_name = "R")]
+    initial: Option<String>,
+    /// Use every line as given (plain least squares, no rejection of lines that are not plumb).
+    #[arg(long)]
+    no_robust: bool,
+}
+
+/// Runs `calibrate`.
+pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
+    let options = SolverOptions {
+        initial: a.initial.as_deref().map(parse_initial).transpose()?,
+        robust: !a.no_robust,
+        ..SolverOptions::default()
+    };
+    let cam = a.camera.read()?;
+    let (cal, views, first_round) = match &a.observations {
+        Some(obs) => {
+            io::ensure_not_input(&a.output, &[&a.camera.camera, obs])?;
+            let views = io::read_observations(obs)?;
+            let cal = calibrate(&cam, &views, &options)
+                .with_context(|| format!("calibrating from {}", obs.display()))?;
+            (cal, views, None)
+        }
+        None => from_images(&a, cam, &options)?,
+    };
+    io::write_calibration(&a.output, &cal, &views)?;
+    summary(out, &cal, first_round.as_deref())?;
+    writeln!(out, "wrote {}", a.output.display())?;
+    Ok(())
+}
+
+/// Detection in `--images`, then the two-round calibration; also the first round's line counts.
+fn from_images(
+    a: &Args,
+    cam: plumbline::geometry::Camera,
+    options: &SolverOptions,
+) -> Result<(Calibration, Vec<ImageObservation>, Option<Vec<usize>>)> {
+    let csv = a
+        .readings
+        .readings
+        .as_deref()
+        .context("--images needs --readings CSV")?;
+    let files = expand_inputs(&a.images)?;
+    io::ensure_not_input(&a.output, &inputs(&files, &[&a.camera.camera, csv]))?;
+    let rows = a.readings.read(csv)?;
+    let per_file = readings_for(&files, &rows, csv)?;
+    let mut detector = Detector::on(cam, a.detect.options(), &a.backend.open()?)?;
+    let start = std::time::Instant::now();
+    let result = calibrate_from_images(&mut detector, &files, &per_file, options, |stage, d, t| {
+        progress(stage, "images", d, t, start)
+    })
+    .context("calibrating from images")?;
+    if let Some(p) = &a.observations_out {
+        write_detections(p, &result.detections)?;
+    }
+    Ok((
+        result.calibration,
+        result.observations,
+        Some(result.first_round_lines),
+    ))
+}
+
+/// The calibration's summary: `R_ic`, Euler angles, misalignment, counts, one line per view.
+fn summary(out: &mut dyn Write, cal: &Calibration, first_round: Option<&[usize]>) -> Result<()> {
+    write!(out, "R_ic =\n{}", format_matrix(&cal.r_ic, "  "))?;
+    writeln!(out, "{}", cal.euler_summary())?;
+    writeln!(
+        out,
+        "misalignment from the nearest axis-aligned mount: {:.4}°",
+        cal.misalignment.to_degrees()
+    )?;
+    writeln!(
+        out,
+        "views used {}/{}, lines used {}/{} ({} rejected), residual RMS {:.3} px",
+        cal.images_used,
+        cal.images_total,
+        cal.lines_used,
+        cal.lines_total,
+        cal.rejected.len(),
+        cal.residual_rms_px
+    )?;
+    for (i, v) in cal.views.iter().enumerate() {
+        let first = first_round
+            .map(|f| format!("  (first round {:>3})", f[i]))
+            .unwrap_or_default();
+        writeln!(
+            out,
+            "  {:<24} lines found {:>3}  used {:>3}  rms {:.3} px{first}",
+            v.name, v.lines, v.used, v.rms_px
+        )?;
+    }
+    Ok(())
+}
+
+/// `--initial`: nine numbers row-major, or a calibration-like JSON file with an `R_ic` key.
+fn parse_initial(text: &str) -> Result<Matrix3<f64>> {
+    let numbers: Vec<&str> = text
+        .split(|c: char| c == ',' || c.is_whitespace())
+        .filter(|s| !s.is_empty())
+        .collect();
+    if numbers.len() == 9 && numbers.iter().all(|s| s.parse::<f64>().is_ok()) {
+        let v: Vec<f64> = numbers.iter().filter_map(|s| s.parse().ok()).collect();
+        return Ok(Matrix3::from_row_slice(&v));
+    }
+    let path = Path::new(text);
+    if !path.exists() {
+        bail!("--initial {text:?}: neither nine numbers nor an existing JSON file with an \"R_ic\" key");
+    }
+    io::read_calibration(path)
+        .map(|c| c.r_ic)
+        .with_context(|| format!("--initial {}", path.display()))
+}

@@ -1,0 +1,103 @@
+//! `plumbline calibrate-camera` (intrinsics and the division lambda from chessboard photos) and
+//! `plumbline import-camera` (an OpenCV calibration converted to a camera file).
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Result;
+use plumbline::detect::files::expand_inputs;
+use plumbline::intrinsics::opencv::{fit_division, read_opencv};
+use plumbline::intrinsics::{calibrate_from_boards, write_calibrated_camera};
+use plumbline::io;
+
+use super::{inputs, parse_size};
+
+/// Camera intrinsics and the division lambda from chessboard photos (Zhang's method).
+#[derive(clap::Args, Debug)]
+pub(crate) struct CalibrateArgs {
+    /// Inner corners of the board, COLSxROWS (e.g. 9x6).
+    #[arg(long, value_name = "COLSxROWS")]
+    board: String,
+    /// Side of a square, metres.
+    #[arg(long, value_name = "M", allow_hyphen_values = true)]
+    square: f64,
+    /// Camera file to write (with the quality figures).
+    #[arg(long, value_name = "CAM")]
+    output: PathBuf,
+    /// Board photos (files or folders).
+    #[arg(value_name = "IMAGES", required = true)]
+    images: Vec<PathBuf>,
+}
+
+/// Runs `calibrate-camera`.
+pub(crate) fn run_calibrate(a: CalibrateArgs, out: &mut dyn Write) -> Result<()> {
+    let (cols, rows) = parse_size("--board", &a.board)?;
+    let (cols, rows) = (cols as usize, rows as usize);
+    let files = expand_inputs(&a.images)?;
+    io::ensure_not_input(&a.output, &inputs(&files, &[]))?;
+    let cal = calibrate_from_boards(&files, cols, rows, a.square)?;
+    for n in &cal.not_found {
+        let _ = writeln!(std::io::stderr(), "note: {n}");
+    }
+    write_calibrated_camera(&a.output, &cal, (cols, rows, a.square))?;
+    let r = &cal.result;
+    writeln!(
+        out,
+        "fx {:.3} ± {:.3}, fy {:.3} ± {:.3}, cx {:.3} ± {:.3}, cy {:.3} ± {:.3}, lambda {:.5} ± {:.5}",
+        r.camera.fx,
+        r.std[0],
+        r.camera.fy,
+        r.std[1],
+        r.camera.cx,
+        r.std[2],
+        r.camera.cy,
+        r.std[3],
+        r.camera.distortion.lambda(),
+        r.std[4]
+    )?;
+    for (n, rms, max) in &r.per_view {
+        writeln!(out, "  {n:<24} rms {rms:.3} px  max {max:.3} px")?;
+    }
+    writeln!(
+        out,
+        "boards found {}/{}, RMS reprojection error {:.3} px; wrote {}",
+        r.per_view.len(),
+        files.len(),
+        r.rms_px,
+        a.output.display()
+    )?;
+    Ok(())
+}
+
+/// Convert an OpenCV calibration (YAML or JSON) into a camera file, fitting the division lambda.
+#[derive(clap::Args, Debug)]
+pub(crate) struct ImportArgs {
+    /// OpenCV calibration: camera_matrix, distortion_coefficients, image_width / image_height.
+    #[arg(long, value_name = "FILE")]
+    opencv: PathBuf,
+    /// Camera file to write.
+    #[arg(long, value_name = "CAM")]
+    output: PathBuf,
+}
+
+/// Runs `import-camera`.
+pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
+    io::ensure_not_input(&a.output, &[&a.opencv])?;
+    let cal = read_opencv(&a.opencv)?;
+    let (cam, worst) = fit_division(&cal)?;
+    io::write_camera(&a.output, &cam)?;
+    writeln!(
+        out,
+        "fx {:.3}, fy {:.3}, cx {:.3}, cy {:.3}; division lambda {:.5} fitted to OpenCV's k1..k6, p1, p2: \
+         largest disagreement {:.3} px over the image (RMS {:.3} px); wrote {}",
+        cam.fx,
+        cam.fy,
+        cam.cx,
+        cam.cy,
+        cam.distortion.lambda(),
+        worst.max_px,
+        worst.rms_px,
+        a.output.display()
+    )?;
+    Ok(())
+}

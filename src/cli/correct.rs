@@ -1,0 +1,166 @@
+//! `plumbline correct` (one frame, or a folder with readings) and `plumbline warp` (a homography
+//! file applied to one image).
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use plumbline::correct::{correct_batch, Corrector, CorrectorOptions};
+use plumbline::geometry::{parse_angle_deg, Reading};
+use plumbline::image::{format_for_path, read_image, write_image};
+use plumbline::io;
+use plumbline::warp::canvas::Canvas;
+use plumbline::warp::{WarpMap, Warper};
+
+use super::{parse_size, progress, BackendArgs, CameraArgs, ReadingsArgs};
+
+/// Level tilted frames: undistortion and the levelling homography in one resampling pass.
+#[derive(clap::Args, Debug)]
+pub(crate) struct CorrectArgs {
+    #[command(flatten)]
+    backend: BackendArgs,
+    #[command(flatten)]
+    camera: CameraArgs,
+    /// Calibration file (from `plumbline calibrate`, or any JSON with an "R_ic" key).
+    #[arg(long, value_name = "CALIB")]
+    calib: PathBuf,
+    /// Inclinometer reading of a single frame: THETA,PHI in degrees (decimal or DMS).
+    #[arg(
+        long,
+        value_name = "THETA,PHI",
+        allow_hyphen_values = true,
+        conflicts_with = "readings"
+    )]
+    tilt: Option<String>,
+    #[command(flatten)]
+    readings: ReadingsArgs,
+    /// Input image, or folder with --readings.
+    #[arg(long, value_name = "IMG|DIR")]
+    input: PathBuf,
+    /// Output image, or folder with --readings.
+    #[arg(long, value_name = "IMG|DIR")]
+    output: PathBuf,
+    /// Write the homography used (undistorted input pixel -> output pixel), single frame only.
+    #[arg(long, value_name = "H", conflicts_with = "readings")]
+    homography_out: Option<PathBuf>,
+    /// Canvas holding the whole corrected frame.
+    #[arg(long, conflicts_with = "crop")]
+    fit: bool,
+    /// Largest rectangle with no empty pixels.
+    #[arg(long)]
+    crop: bool,
+    /// Heading rotation alpha in degrees (default: keep the camera's heading).
+    #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
+    alpha: Option<f64>,
+}
+
+/// Runs `correct`.
+pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
+    let cam = a.camera.read()?;
+    let cal = io::read_calibration(&a.calib)?;
+    let canvas = if a.fit {
+        Canvas::Fit
+    } else if a.crop {
+        Canvas::Crop
+    } else {
+        Canvas::Same
+    };
+    let options = CorrectorOptions {
+        backend: a.backend.backend,
+        canvas,
+        alpha: a.alpha.map(f64::to_radians),
+    };
+    match (&a.tilt, &a.readings.readings) {
+        (Some(tilt), None) => {
+            let reading = parse_tilt(tilt)?;
+            io::ensure_not_input(&a.output, &[&a.input, &a.camera.camera, &a.calib])?;
+            format_for_path(&a.output)?;
+            let frame = read_image(&a.input)?;
+            let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
+            let (img, h) = corrector
+                .correct(&frame, &reading)
+                .with_context(|| a.input.display().to_string())?;
+            write_image(&img, &a.output)?;
+            if let Some(hp) = &a.homography_out {
+                io::write_homography(hp, &h)?;
+            }
+            Ok(())
+        }
+        (None, Some(csv)) => {
+            let rows = a.readings.read(csv)?;
+            let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
+            let start = std::time::Instant::now();
+            let report =
+                correct_batch(&mut corrector, &rows, &a.input, &a.output, |done, total| {
+                    progress("correcting", "frames", done, total, start)
+                })?;
+            writeln!(
+                out,
+                "corrected {} frame(s) into {} ({})",
+                report.written.len(),
+                a.output.display(),
+                corrector.engine_name()
+            )?;
+            if let Some((first, rest)) = report.failed.split_first() {
+                for f in rest {
+                    let _ = writeln!(std::io::stderr(), "error: {f}");
+                }
+                bail!(
+                    "{} of {} frame(s) failed; first: {first}",
+                    report.failed.len(),
+                    report.failed.len() + report.written.len(),
+                );
+            }
+            Ok(())
+        }
+        _ => {
+            bail!("correct needs either --tilt THETA,PHI (one frame) or --readings CSV (a folder)")
+        }
+    }
+}
+
+/// `--tilt THETA,PHI`.
+fn parse_tilt(text: &str) -> Result<Reading> {
+    let (t, p) = text
+        .split_once(',')
+        .ok_or_else(|| anyhow::anyhow!("--tilt {text:?}: expected THETA,PHI in degrees"))?;
+    let theta = parse_angle_deg(t).with_context(|| "--tilt theta")?;
+    let phi = parse_angle_deg(p).with_context(|| "--tilt phi")?;
+    Reading::new(theta, phi).with_context(|| "--tilt")
+}
+
+/// Warp an image by a homography (input pixel -> output pixel), bilinear, one pass.
+#[derive(clap::Args, Debug)]
+pub(crate) struct WarpArgs {
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Homography file (JSON: {"H": [[...], [...], [...]]}).
+    #[arg(long, value_name = "H")]
+    homography: PathBuf,
+    /// Input image (PNG, JPEG, TIFF, PNM).
+    #[arg(long, value_name = "IMG")]
+    input: PathBuf,
+    /// Output image; the extension picks the format.
+    #[arg(long, value_name = "IMG")]
+    output: PathBuf,
+    /// Output size WxH (default: the input's).
+    #[arg(long, value_name = "WxH")]
+    size: Option<String>,
+}
+
+/// Runs `warp`.
+pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
+    io::ensure_not_input(&a.output, &[&a.input])?;
+    format_for_path(&a.output)?;
+    let h = io::read_homography(&a.homography)?;
+    let src = read_image(&a.input)?;
+    let out_size = match &a.size {
+        Some(s) => parse_size("--size", s)?,
+        None => (src.width, src.height),
+    };
+    let map = WarpMap::homography(&h, (src.width, src.height), out_size)
+        .with_context(|| a.homography.display().to_string())?;
+    let img = Warper::on(&a.backend.open()?)?.warp(&map, &src)?;
+    write_image(&img, &a.output)?;
+    Ok(())
+}

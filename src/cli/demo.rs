@@ -1,0 +1,21 @@
+//! `plumbline demo`: the main job end to end on the project's assets (no arguments needed).
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+/// Run the main job end to end on the project's rendered street views with known truth.
+#[derive(clap::Args, Debug)]
+pub(crate) struct Args {
+    /// Folder for the demo's files.
+    #[arg(long, value_name = "DIR", default_value = "plumbline-demo")]
+    output: PathBuf,
+}
+
+/// Runs `demo`.
+pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
+    let report = plumbline::demo::run_demo(&a.output)?;
+    write!(out, "{}", report.text)?;
+    Ok(())
+}

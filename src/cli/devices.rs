@@ -1,0 +1,38 @@
+//! `plumbline devices`: the GPU adapters wgpu can open, with their storage-binding limits.
+
+use std::io::Write;
+
+use anyhow::Result;
+
+/// Runs `devices`.
+#[cfg(feature = "gpu")]
+pub(crate) fn run(out: &mut dyn Write) -> Result<()> {
+    let adapters = plumbline::gpu::list_adapters();
+    if adapters.is_empty() {
+        writeln!(out, "no GPU adapters (the CPU backend is always available)")?;
+    }
+    for (i, (info, limits)) in adapters.iter().enumerate() {
+        writeln!(
+            out,
+            "{i}: {} ({:?}, {:?}), driver {} {}; max storage binding {} MiB, max buffer {} MiB",
+            info.name,
+            info.backend,
+            info.device_type,
+            info.driver,
+            info.driver_info,
+            limits.max_storage_buffer_binding_size >> 20,
+            limits.max_buffer_size >> 20
+        )?;
+    }
+    Ok(())
+}
+
+/// Runs `devices` in a build without the `gpu` feature.
+#[cfg(not(feature = "gpu"))]
+pub(crate) fn run(out: &mut dyn Write) -> Result<()> {
+    writeln!(
+        out,
+        "no GPU adapters: this build has no GPU support (the CPU backend is always available)"
+    )?;
+    Ok(())
+}

@@ -1,0 +1,163 @@
+//! The command-line tool's rooms: one module per command (each one `run` function), the argument
+//! groups several commands share (flattened into them with `#[command(flatten)]`), and the few
+//! helpers every command uses: the fallback note, the progress bar, flag names for library settings.
+//!
+//! The library speaks of values ("minimum line length must be > 0, got -5"); [`flag_for_setting`]
+//! names the flag that set the value, so the tool can say `--min-length: ...`.
+
+pub(crate) mod calibrate;
+pub(crate) mod camera;
+pub(crate) mod correct;
+pub(crate) mod demo;
+pub(crate) mod detect;
+pub(crate) mod devices;
+pub(crate) mod practical;
+pub(crate) mod simulate;
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Result;
+use plumbline::detect::DetectOptions;
+use plumbline::geometry::inclinometer::parse_scale;
+use plumbline::{io, BackendChoice};
+
+/// `--backend`: which engine runs the kernels.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub(crate) struct BackendArgs {
+    /// gpu, cpu or auto (the GPU when an adapter opens, else the CPU, saying so on stderr).
+    #[arg(long, default_value = "auto")]
+    pub(crate) backend: BackendChoice,
+}
+
+impl BackendArgs {
+    /// Opens the chosen backend through the library's one door, noting a fallback on stderr.
+    pub(crate) fn open(&self) -> Result<plumbline::Backend> {
+        let opened = plumbline::Backend::open(self.backend)?;
+        note_fallback(opened.fallback.as_deref());
+        Ok(opened.backend)
+    }
+}
+
+/// `--camera`: the camera file.
+#[derive(clap::Args, Debug, Clone)]
+pub(crate) struct CameraArgs {
+    /// Camera file (JSON: width, height, fx, fy, cx, cy, distortion).
+    #[arg(long, value_name = "CAM")]
+    pub(crate) camera: PathBuf,
+}
+
+impl CameraArgs {
+    /// Reads the camera file.
+    pub(crate) fn read(&self) -> Result<plumbline::geometry::Camera> {
+        Ok(io::read_camera(&self.camera)?)
+    }
+}
+
+/// `--readings` with `--counts-scale`: the inclinometer readings of a set of images.
+#[derive(clap::Args, Debug, Clone)]
+pub(crate) struct ReadingsArgs {
+    /// Readings CSV (image,theta,phi).
+    #[arg(long, value_name = "CSV")]
+    pub(crate) readings: Option<PathBuf>,
+    /// Readings are raw signed counts with this scale in degrees per count (e.g. 1/3600).
+    #[arg(long, value_name = "SCALE")]
+    pub(crate) counts_scale: Option<String>,
+}
+
+impl ReadingsArgs {
+    /// Reads the CSV at `csv` with the counts scale, if any.
+    pub(crate) fn read(&self, csv: &std::path::Path) -> Result<Vec<io::ReadingRow>> {
+        let options = io::ReadingsOptions {
+            degrees_per_count: self.counts_scale.as_deref().map(parse_scale).transpose()?,
+        };
+        Ok(io::read_readings(csv, &options)?)
+    }
+}
+
+/// `--min-length`: the detection settings a user may change.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub(crate) struct DetectArgs {
+    /// Shortest plumb line kept, pixels (the paper's D; default 60).
+    #[arg(long, value_name = "PX", allow_hyphen_values = true)]
+    pub(crate) min_length: Option<f64>,
+}
+
+impl DetectArgs {
+    /// The detection settings: the library's defaults with the given minimum length.
+    pub(crate) fn options(&self) -> DetectOptions {
+        let mut o = DetectOptions::default();
+        if let Some(m) = self.min_length {
+            o.min_length_px = m;
+        }
+        o
+    }
+}
+
+/// The flag that sets a library setting (`plumbline::Error::Setting`'s field), where there is one.
+pub(crate) fn flag_for_setting(field: &str) -> Option<&'static str> {
+    Some(match field {
+        "min_length_px" => "--min-length",
+        "backend" => "--backend",
+        "groups" => "--groups",
+        "images_per_group" => "--images",
+        "repetitions" => "--repetitions",
+        "noise_px" => "--noise-px",
+        "square" => "--square",
+        "board" => "--board",
+        _ => return None,
+    })
+}
+
+/// Says once on stderr that `auto` fell back to the CPU.
+pub(crate) fn note_fallback(reason: Option<&str>) {
+    if let Some(r) = reason {
+        let _ = writeln!(std::io::stderr(), "plumbline: {r}; using the CPU backend");
+    }
+}
+
+/// A progress bar on stderr when it is a terminal.
+pub(crate) fn progress(stage: &str, unit: &str, done: usize, total: usize, start: Instant) {
+    if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        return;
+    }
+    let width = 30;
+    let filled = done * width / total.max(1);
+    let rate = done as f64 / start.elapsed().as_secs_f64().max(1e-9);
+    let _ = write!(
+        std::io::stderr(),
+        "\r{stage} [{}{}] {done}/{total} {unit}, {rate:.1} {unit}/s",
+        "=".repeat(filled),
+        " ".repeat(width - filled)
+    );
+    if done == total {
+        let _ = writeln!(std::io::stderr());
+    }
+}
+
+/// Parses `WxH` (also `COLSxROWS`) into two positive whole numbers; `flag` names the flag in errors.
+pub(crate) fn parse_size(flag: &str, text: &str) -> Result<(u32, u32)> {
+    let bad = || {
+        anyhow::anyhow!("{flag} {text:?}: expected WxH with positive whole numbers, e.g. 4090x3072")
+    };
+    let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
+    if w == 0 || h == 0 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+/// Paths as `&Path`, with `extra` appended: the inputs an output must not overwrite.
+pub(crate) fn inputs<'a>(
+    files: &'a [PathBuf],
+    extra: &[&'a std::path::Path],
+) -> Vec<&'a std::path::Path> {
+    let mut v: Vec<&std::path::Path> = files.iter().map(|f| f.as_path()).collect();
+    v.extend_from_slice(extra);
+    v
+}

@@ -1,0 +1,87 @@
+//! `plumbline evaluate` (Algorithm 3) and `plumbline compare` (Table 7): the practical experiments,
+//! which share their arguments.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Result;
+use plumbline::experiments::practical::{compare, evaluate, PracticalOptions};
+
+use super::{BackendArgs, CameraArgs, DetectArgs};
+
+/// The arguments `evaluate` and `compare` share.
+#[derive(clap::Args, Debug)]
+pub(crate) struct Args {
+    #[command(flatten)]
+    camera: CameraArgs,
+    /// Folder of images.
+    #[arg(long, value_name = "DIR")]
+    images: PathBuf,
+    /// Readings CSV (image,theta,phi).
+    #[arg(long, value_name = "CSV")]
+    readings: PathBuf,
+    #[command(flatten)]
+    detect: DetectArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Report folder.
+    #[arg(long, value_name = "REPORT_DIR")]
+    output: PathBuf,
+}
+
+impl Args {
+    fn options(&self) -> PracticalOptions {
+        PracticalOptions {
+            detect: self.detect.options(),
+        }
+    }
+}
+
+/// Runs `evaluate`.
+pub(crate) fn run_evaluate(a: Args, out: &mut dyn Write) -> Result<()> {
+    let cam = a.camera.read()?;
+    let backend = a.backend.open()?;
+    let start = std::time::Instant::now();
+    let ev = evaluate(
+        &cam,
+        &a.images,
+        &a.readings,
+        &a.output,
+        &a.options(),
+        &backend,
+    )?;
+    writeln!(
+        out,
+        "calibrated on {} images, levelled {} held out: correction error E = {:.3} px over {} lines; {:.1} s",
+        ev.calibration_images.len(),
+        ev.held_out.len(),
+        ev.correction_error_px,
+        ev.held_out.iter().map(|h| h.detected_after.len()).sum::<usize>(),
+        start.elapsed().as_secs_f64()
+    )?;
+    writeln!(out, "wrote {}", a.output.join("report.md").display())?;
+    Ok(())
+}
+
+/// Runs `compare`.
+pub(crate) fn run_compare(a: Args, out: &mut dyn Write) -> Result<()> {
+    let cam = a.camera.read()?;
+    let backend = a.backend.open()?;
+    let results = compare(
+        &cam,
+        &a.images,
+        &a.readings,
+        &a.output,
+        &a.options(),
+        &backend,
+    )?;
+    for r in &results {
+        writeln!(
+            out,
+            "  {:<9} time {:8.3} s  correction error {:.3} px ({} lines)",
+            r.name, r.time_s, r.correction_error_px, r.lines
+        )?;
+    }
+    writeln!(out, "wrote {}", a.output.join("report.md").display())?;
+    Ok(())
+}
