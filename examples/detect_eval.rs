@@ -1,9 +1,10 @@
-//! Renders facade views with known truth, detects plumb lines (CPU and GPU when available) and
-//! prints recall, precision and endpoint error per view. `VIEWS=n` (default 4), `SIZE=WxH`.
+//! Renders facade views with known truth, detects plumb lines on one backend (`BACKEND=cpu|gpu|auto`,
+//! default cpu) with and without the predicted vanishing point, and prints recall, precision and
+//! endpoint error per view. `VIEWS=n` (default 4); `FALSE=1` also lists the false detections.
 use plumbline::detect::score::score_detection;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
 use plumbline::geometry::{Camera, Distortion};
-use plumbline::gpu::BackendChoice;
+use plumbline::BackendChoice;
 use plumbline::image::PixelFormat;
 use plumbline::render::FacadeScene;
 use plumbline::synth;
@@ -74,6 +75,3 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     Ok(())
 }
-
-#[allow(dead_code)]
-fn unused() {}

@@ -43,7 +43,7 @@ pub enum Backend {
     Cpu,
     /// A GPU device and queue.
     #[cfg(feature = "gpu")]
-    Gpu(crate::gpu::GpuContext),
+    Gpu(Box<crate::gpu::GpuContext>),
 }
 
 /// What [`Backend::open`] returns: the engine and, when `Auto` settled for the CPU, why.
@@ -88,7 +88,7 @@ impl Backend {
 
     #[cfg(feature = "gpu")]
     fn open_gpu() -> Result<Backend> {
-        crate::gpu::GpuContext::new_headless().map(Backend::Gpu)
+        crate::gpu::GpuContext::new_headless().map(|c| Backend::Gpu(Box::new(c)))
     }
 
     #[cfg(not(feature = "gpu"))]

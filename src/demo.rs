@@ -115,7 +115,7 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
     std::fs::create_dir_all(&overlay_dir).map_err(|e| Error::io(&overlay_dir, e))?;
     for d in &result.detections {
         let frame = read_image(&d.path)?;
-        let stem = crate::io::file_stem_of(&d.path);
+        let stem = io::file_stem_of(&d.path);
         let p = overlay_dir.join(format!("{stem}.png"));
         write_image(&draw_overlay(&frame, &camera, &d.detection), &p)?;
         written.push(p);

@@ -226,8 +226,8 @@ pub fn evaluate(
     let (mut sum, mut count) = (0.0, 0);
     for &i in &inp.held {
         let path = &inp.files[i];
-        let name = crate::io::file_name_of(path);
-        let stem = crate::io::file_stem_of(path);
+        let name = io::file_name_of(path);
+        let stem = io::file_stem_of(path);
         let frame = read_image(path)?;
         let reading = inp.readings[i];
         let t = Instant::now();
@@ -280,7 +280,7 @@ pub fn evaluate(
         calibration_images: inp
             .calib
             .iter()
-            .map(|&i| crate::io::file_name_of(&inp.files[i]))
+            .map(|&i| io::file_name_of(&inp.files[i]))
             .collect(),
         calibration: cal,
         held_out,
@@ -373,7 +373,7 @@ fn write_evaluation_report(out: &Path, camera: &Camera, ev: &Evaluation) -> Resu
         ev.correct_s
     );
     for (n, h) in ev.held_out.iter().enumerate() {
-        let stem = crate::io::file_stem_of(Path::new(&h.name));
+        let stem = io::file_stem_of(Path::new(&h.name));
         let _ = writeln!(
             t,
             "## Table 6 ({}) {}: plumb lines before and after levelling\n",
@@ -462,7 +462,7 @@ pub fn compare(
         .iter()
         .map(|&i| {
             Ok((
-                crate::io::file_name_of(&inp.files[i]),
+                io::file_name_of(&inp.files[i]),
                 read_image(&inp.files[i])?,
                 inp.readings[i],
             ))
@@ -512,7 +512,7 @@ pub fn compare(
         for ((name, _, _), levelled) in frames.iter().zip(&levelled_frames) {
             write_image(levelled, &dir.join(name))?;
             let (after, kept) = lines_after(&mut after_detector, levelled)?;
-            let stem = crate::io::file_stem_of(Path::new(name));
+            let stem = io::file_stem_of(Path::new(name));
             write_image(
                 &draw_overlay(levelled, &levelled_camera(camera), &after),
                 &overlays.join(format!("{method}_{stem}.png")),
@@ -662,7 +662,7 @@ fn write_compare_report(out: &Path, frames: &[String], results: &[MethodResult])
     );
     let _ = writeln!(t, "![Table 7](table7_comparison.png)\n\n## Figure 13: levelled frames with the lines detected in them\n");
     for f in frames {
-        let stem = crate::io::file_stem_of(Path::new(f));
+        let stem = io::file_stem_of(Path::new(f));
         for r in results {
             let _ = writeln!(
                 t,

@@ -12,15 +12,16 @@ use crate::geometry::rotation::orthonormalize;
 use crate::solve::{Calibration, ImageObservation, Start};
 
 /// Largest deviation from orthonormality accepted in a stored `R_ic` (4-digit prints pass).
-pub const ROTATION_TOLERANCE: f64 = 1e-3;
+pub(super) const ROTATION_TOLERANCE: f64 = 1e-3;
 
-/// What `correct` and other readers need from a calibration file.
+/// What `correct` and other readers need from a calibration file. Only `R_ic` is required: a
+/// calibration made by another tool may hold just that.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StoredCalibration {
     /// Camera -> inclinometer rotation, re-orthonormalised.
     pub r_ic: nalgebra::Matrix3<f64>,
-    /// Covariance of `delta`, rad^2.
-    pub covariance_rad2: nalgebra::Matrix3<f64>,
+    /// Covariance of `delta`, rad^2, when the file has one.
+    pub covariance_rad2: Option<nalgebra::Matrix3<f64>>,
 }
 
 /// The calibration as JSON; `images` gives the view names for the rejected-line list.
@@ -67,7 +68,9 @@ pub fn write_calibration(
     write_atomic(path, &json_text(&calibration_to_json(cal, images)))
 }
 
-/// Reads a calibration file: `R_ic` must be a rotation (to [`ROTATION_TOLERANCE`]).
+/// Reads a calibration file: `R_ic` must be a rotation (to [`ROTATION_TOLERANCE`]); a
+/// `covariance_rad2`, when present, must be a symmetric matrix with a non-negative diagonal; every
+/// other key is ignored.
 pub fn read_calibration(path: &Path) -> Result<StoredCalibration> {
     calibration_from_str(&read_text(path)?, path)
 }
@@ -85,16 +88,25 @@ pub fn calibration_from_str(text: &str, file: &Path) -> Result<StoredCalibration
             r.determinant()
         )));
     }
-    let cov_node = root.field("covariance_rad2")?;
-    let covariance_rad2 = cov_node.matrix3()?;
-    let asym = (covariance_rad2 - covariance_rad2.transpose()).norm();
-    if covariance_rad2.diagonal().iter().any(|v| *v < 0.0)
-        || asym > 1e-9 * covariance_rad2.norm().max(1e-300)
-    {
-        return Err(cov_node.error("must be a symmetric matrix with a non-negative diagonal"));
-    }
+    let covariance_rad2 = match root.opt_field("covariance_rad2")? {
+        Some(node) => Some(covariance(&node)?),
+        None => None,
+    };
     Ok(StoredCalibration {
         r_ic: orthonormalize(&r),
         covariance_rad2,
     })
+}
+
+/// Relative asymmetry above which a stored covariance is refused.
+const COVARIANCE_ASYMMETRY: f64 = 1e-9;
+
+/// A stored covariance: symmetric (to [`COVARIANCE_ASYMMETRY`]) with a non-negative diagonal.
+fn covariance(node: &Node<'_>) -> Result<nalgebra::Matrix3<f64>> {
+    let c = node.matrix3()?;
+    let asym = (c - c.transpose()).norm();
+    if c.diagonal().iter().any(|v| *v < 0.0) || asym > COVARIANCE_ASYMMETRY * c.norm().max(1e-300) {
+        return Err(node.error("must be a symmetric matrix with a non-negative diagonal"));
+    }
+    Ok(c)
 }

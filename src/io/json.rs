@@ -20,7 +20,7 @@ pub(crate) struct Node<'a> {
 }
 
 impl<'a> Node<'a> {
-    pub fn root(value: &'a Value, file: &'a Path) -> Self {
+    pub(super) fn root(value: &'a Value, file: &'a Path) -> Self {
         Node {
             value,
             file,
@@ -46,7 +46,7 @@ impl<'a> Node<'a> {
     }
 
     /// A required key of an object.
-    pub fn field(&self, key: &str) -> Result<Node<'a>> {
+    pub(super) fn field(&self, key: &str) -> Result<Node<'a>> {
         let obj = self
             .value
             .as_object()
@@ -65,7 +65,7 @@ impl<'a> Node<'a> {
     }
 
     /// An optional key of an object (`null` counts as absent).
-    pub fn opt_field(&self, key: &str) -> Result<Option<Node<'a>>> {
+    pub(super) fn opt_field(&self, key: &str) -> Result<Option<Node<'a>>> {
         let obj = self
             .value
             .as_object()
@@ -78,7 +78,7 @@ impl<'a> Node<'a> {
     }
 
     /// The elements of an array.
-    pub fn items(&self) -> Result<Vec<Node<'a>>> {
+    pub(super) fn items(&self) -> Result<Vec<Node<'a>>> {
         let arr = self
             .value
             .as_array()
@@ -95,7 +95,7 @@ impl<'a> Node<'a> {
     }
 
     /// A finite number.
-    pub fn f64(&self) -> Result<f64> {
+    pub(super) fn f64(&self) -> Result<f64> {
         let v = self
             .value
             .as_f64()
@@ -107,7 +107,7 @@ impl<'a> Node<'a> {
     }
 
     /// A non-negative integer that fits in u32.
-    pub fn u32(&self) -> Result<u32> {
+    pub(super) fn u32(&self) -> Result<u32> {
         self.value
             .as_u64()
             .and_then(|v| u32::try_from(v).ok())
@@ -120,14 +120,14 @@ impl<'a> Node<'a> {
     }
 
     /// A string.
-    pub fn str(&self) -> Result<&'a str> {
+    pub(super) fn str(&self) -> Result<&'a str> {
         self.value
             .as_str()
             .ok_or_else(|| self.err(format!("expected a string, got {}", kind(self.value))))
     }
 
     /// An angle in degrees: a number, or a decimal / degrees-minutes-seconds string.
-    pub fn angle_deg(&self) -> Result<f64> {
+    pub(super) fn angle_deg(&self) -> Result<f64> {
         match self.value {
             Value::String(s) => parse_angle_deg(s).map_err(|e| self.err(e)),
             _ => self.f64(),
@@ -135,7 +135,7 @@ impl<'a> Node<'a> {
     }
 
     /// A fixed-length array of finite numbers.
-    pub fn numbers<const N: usize>(&self, what: &str) -> Result<[f64; N]> {
+    pub(super) fn numbers<const N: usize>(&self, what: &str) -> Result<[f64; N]> {
         let items = self.items()?;
         if items.len() != N {
             return Err(self.err(format!(
@@ -151,7 +151,7 @@ impl<'a> Node<'a> {
     }
 
     /// A 3x3 matrix as row-major nested arrays.
-    pub fn matrix3(&self) -> Result<nalgebra::Matrix3<f64>> {
+    pub(super) fn matrix3(&self) -> Result<nalgebra::Matrix3<f64>> {
         let rows = self.items()?;
         if rows.len() != 3 {
             return Err(self.err(format!("expected 3 rows, got {}", rows.len())));
@@ -167,7 +167,7 @@ impl<'a> Node<'a> {
     }
 
     /// An error at this node.
-    pub fn error(&self, message: impl std::fmt::Display) -> Error {
+    pub(super) fn error(&self, message: impl std::fmt::Display) -> Error {
         self.err(message)
     }
 }

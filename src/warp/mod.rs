@@ -220,7 +220,7 @@ mod sse2 {
     /// bytes on), blended with 11-bit weights; returns the pixel's samples packed little-endian.
     /// The caller guarantees `o + dy + 8 <= data.len()`.
     #[inline(always)]
-    pub fn bilinear_u8<const C: usize>(
+    pub(super) fn bilinear_u8<const C: usize>(
         data: &[u8],
         o: usize,
         right: bool,
