@@ -163,8 +163,9 @@ fn quantize(
 
 /// One building face: a vertical rectangle with a regular grid of windows.
 ///
-/// Its bottom-left corner is `origin` (geodetic, metres, camera at the origin); it runs `width` metres
-/// along the horizontal direction at `heading` (radians from +X_g towards +Y_g) and `height` metres up.
+/// Its bottom-left corner is `origin` (geodetic, metres, camera at the origin); it runs `size.0` metres
+/// along the horizontal direction at `heading` (radians from +X_g towards +Y_g) and `size.1` metres up,
+/// with `windows.0 x windows.1` windows of `window_size`, `pitch` apart, the first `inset` from the corner.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Facade {
     /// Bottom-left corner, geodetic metres.
