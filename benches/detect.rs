@@ -14,13 +14,13 @@ use plumbline::detect::hough::{vote_cpu, EdgeGate, HoughParams, VoteSpace};
 use plumbline::detect::segments::{dedupe, peaks, segments_along, SegmentOptions};
 use plumbline::detect::{predicted_vanishing_point, to_gray8, DetectOptions, Detector};
 use plumbline::gpu::GpuContext;
-use plumbline::BackendChoice;
 use plumbline::image::{Image, PixelFormat};
 use plumbline::render::FacadeScene;
 use plumbline::synth;
 use plumbline::warp::canvas::{plan_canvas, Canvas};
 use plumbline::warp::gpu::GpuWarper;
 use plumbline::warp::{warp_cpu_into, WarpMap};
+use plumbline::BackendChoice;
 use rayon::prelude::*;
 
 fn bench_detect(c: &mut Criterion) {

@@ -4,10 +4,10 @@
 use plumbline::detect::score::score_detection;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
 use plumbline::geometry::{Camera, Distortion};
-use plumbline::BackendChoice;
 use plumbline::image::PixelFormat;
 use plumbline::render::FacadeScene;
 use plumbline::synth;
+use plumbline::BackendChoice;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let views: usize = std::env::var("VIEWS")

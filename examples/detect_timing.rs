@@ -2,10 +2,10 @@
 //! distortion), on the CPU twins and the GPU. `SAVE=path.png` also writes the frame (for
 //! `benches/opencv_detect_baseline.py`). Medians of `RUNS` (default 5) detections.
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
-use plumbline::BackendChoice;
 use plumbline::image::PixelFormat;
 use plumbline::render::FacadeScene;
 use plumbline::synth;
+use plumbline::BackendChoice;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let runs: usize = std::env::var("RUNS")

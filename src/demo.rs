@@ -15,13 +15,16 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::backend::{Backend, BackendChoice};
 use crate::correct::{image_files, Corrector, CorrectorOptions};
-use crate::detect::files::{calibrate_from_images, readings_for, write_detections};
+use crate::detect::files::{
+    calibrate_from_images, readings_for, write_detections, ImageCalibration,
+};
 use crate::detect::overlay::draw_overlay;
 use crate::detect::{DetectOptions, Detector};
 use crate::error::{Error, Result};
 use crate::experiments::practical::{levelled_camera, lines_after};
 use crate::geometry::rotation::{format_matrix, rotation_angle_between};
-use crate::image::{read_image, write_image};
+use crate::geometry::Camera;
+use crate::image::{read_image, write_image, Image};
 use crate::io;
 use crate::render::FacadeScene;
 use crate::solve::{Calibration, SolverOptions};
@@ -102,24 +105,7 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
     let cal = result.calibration.clone();
     let error_deg = rotation_angle_between(&cal.r_ic, &truth).to_degrees();
 
-    let cam_path = out_dir.join("camera.json");
-    let obs_path = out_dir.join("observations.json");
-    let det_path = out_dir.join("detections.json");
-    let cal_path = out_dir.join("calibration.json");
-    io::write_camera(&cam_path, &camera)?;
-    io::write_observations(&obs_path, &result.observations)?;
-    write_detections(&det_path, &result.detections)?;
-    io::write_calibration(&cal_path, &cal, &result.observations)?;
-    let mut written = vec![cam_path, obs_path, det_path, cal_path];
-    let overlay_dir = out_dir.join("overlays");
-    std::fs::create_dir_all(&overlay_dir).map_err(|e| Error::io(&overlay_dir, e))?;
-    for d in &result.detections {
-        let frame = read_image(&d.path)?;
-        let stem = io::file_stem_of(&d.path);
-        let p = overlay_dir.join(format!("{stem}.png"));
-        write_image(&draw_overlay(&frame, &camera, &d.detection), &p)?;
-        written.push(p);
-    }
+    let mut written = write_calibration_outputs(out_dir, &camera, &result)?;
 
     // Level the held-out view.
     let frame = read_image(&held_out_path)?;
@@ -152,21 +138,8 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
             (a.x - b.x).abs() / (a - b).norm()
         })
         .fold(0.0, f64::max);
-    // Lines detected in the levelled frame (no distortion left; same K), without its empty fill.
-    let levelled_cam = levelled_camera(&camera);
-    let mut after = Detector::on(levelled_cam, options, &Backend::Cpu)?;
-    let (seen, kept) = lines_after(&mut after, &levelled)?;
-    let mut leans: Vec<f64> = kept
-        .iter()
-        .map(|l| ((l[2] - l[0]) / (l[3] - l[1])).atan().abs().to_degrees())
-        .collect();
-    leans.sort_by(f64::total_cmp);
+    let (leans, overlay_after) = leans_after(out_dir, &camera, &levelled, options)?;
     let median_lean = leans.get(leans.len() / 2).copied().unwrap_or(f64::NAN);
-    let overlay_after = out_dir.join("heldout_levelled_overlay.png");
-    write_image(
-        &draw_overlay(&levelled, &levelled_cam, &seen),
-        &overlay_after,
-    )?;
     written.push(overlay_after);
 
     let mut t = String::new();
@@ -238,6 +211,58 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
         calibration: cal,
         files: written,
     })
+}
+
+/// Writes the camera, observations, detections and calibration files and one overlay per view.
+fn write_calibration_outputs(
+    out_dir: &Path,
+    camera: &Camera,
+    result: &ImageCalibration,
+) -> Result<Vec<PathBuf>> {
+    let cam_path = out_dir.join("camera.json");
+    let obs_path = out_dir.join("observations.json");
+    let det_path = out_dir.join("detections.json");
+    let cal_path = out_dir.join("calibration.json");
+    io::write_camera(&cam_path, camera)?;
+    io::write_observations(&obs_path, &result.observations)?;
+    write_detections(&det_path, &result.detections)?;
+    io::write_calibration(&cal_path, &result.calibration, &result.observations)?;
+    let mut written = vec![cam_path, obs_path, det_path, cal_path];
+    let overlay_dir = out_dir.join("overlays");
+    std::fs::create_dir_all(&overlay_dir).map_err(|e| Error::io(&overlay_dir, e))?;
+    for d in &result.detections {
+        let frame = read_image(&d.path)?;
+        let stem = io::file_stem_of(&d.path);
+        let p = overlay_dir.join(format!("{stem}.png"));
+        write_image(&draw_overlay(&frame, camera, &d.detection), &p)?;
+        written.push(p);
+    }
+    Ok(written)
+}
+
+/// The leans (degrees from vertical, sorted) of the plumb lines detected in the levelled frame (no
+/// distortion left; same `K`), without its empty fill; also writes their overlay and returns its path.
+fn leans_after(
+    out_dir: &Path,
+    camera: &Camera,
+    levelled: &Image,
+    options: DetectOptions,
+) -> Result<(Vec<f64>, PathBuf)> {
+    let levelled_cam = levelled_camera(camera);
+    let mut after = Detector::on(levelled_cam, options, &Backend::Cpu)?;
+    let (seen, kept) = lines_after(&mut after, levelled)?;
+    let mut leans: Vec<f64> = kept
+        .iter()
+        .map(|l| ((l[2] - l[0]) / (l[3] - l[1])).atan().abs().to_degrees())
+        .collect();
+    leans.sort_by(f64::total_cmp);
+    let overlay_after = out_dir.join("heldout_levelled_overlay.png");
+    write_image(
+        &draw_overlay(levelled, &levelled_cam, &seen),
+        &overlay_after,
+    )?;
+
+    Ok((leans, overlay_after))
 }
 
 /// Runs the demo on the project's assets.

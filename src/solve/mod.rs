@@ -276,32 +276,16 @@ fn check_tilt_geometry(ups: &[Vector3<f64>], used: &[bool]) -> Result<()> {
     Ok(())
 }
 
-/// Calibrates `R_ic` from views of plumb lines and their inclinometer readings (eq. 18).
+/// Calibrates `R_ic` from views of plumb lines and their inclinometer readings (eq. 18): checks,
+/// starts, robust Levenberg-Marquardt from each, rejection of lines that are not plumb with a
+/// least-squares refit, and the covariance.
 pub fn calibrate(
     camera: &Camera,
     images: &[ImageObservation],
     options: &SolverOptions,
 ) -> Result<Calibration> {
     let (lines, ups) = prepare(camera, images)?;
-    let mut per_view = vec![0usize; images.len()];
-    for l in &lines {
-        per_view[l.image] += 1;
-    }
-    let views_with_lines = per_view.iter().filter(|&&c| c > 0).count();
-    if views_with_lines < MIN_VIEWS {
-        return Err(Error::Degenerate(format!(
-            "only {views_with_lines} of {} view(s) have plumb lines; capture at least {MIN_VIEWS} (better 6 or \
-             more) views at different tilts, each showing two or more plumb lines",
-            images.len()
-        )));
-    }
-    if lines.len() < MIN_TOTAL_LINES {
-        return Err(Error::Degenerate(format!(
-            "only {} plumb line(s) in all views; at least {MIN_TOTAL_LINES} are needed (aim for 10 per view, \
-             long and spread across the image)",
-            lines.len()
-        )));
-    }
+    let per_view = check_counts(&lines, images.len())?;
     let has_lines: Vec<bool> = per_view.iter().map(|&c| c > 0).collect();
     check_tilt_geometry(&ups, &has_lines)?;
 
@@ -309,136 +293,10 @@ pub fn calibrate(
         lines: &lines,
         up: &ups,
     };
-
-    // Starts: vanishing directions + Wahba (both signs), and the hint.
-    let mut starts: Vec<(Start, Matrix3<f64>)> = Vec::new();
-    let mut by_view: Vec<Vec<&PlumbLine>> = vec![Vec::new(); images.len()];
-    for l in &lines {
-        by_view[l.image].push(l);
-    }
-    let vps: Vec<_> = ups
-        .iter()
-        .zip(&by_view)
-        .filter_map(|(g, view)| {
-            vertical_vanishing_direction(view, options.vanishing_inlier_px).map(|vp| (*g, vp))
-        })
-        .collect();
-    if vps.len() >= MIN_VIEWS {
-        let reference = vps
-            .iter()
-            .max_by_key(|(_, vp)| vp.inliers)
-            .map(|(_, vp)| vp.direction)
-            .unwrap_or_else(Vector3::z);
-        let pairs: Vec<_> = vps
-            .iter()
-            .map(|(g, vp)| {
-                let v = if vp.direction.dot(&reference) < 0.0 {
-                    -vp.direction
-                } else {
-                    vp.direction
-                };
-                (*g, v, vp.inliers as f64)
-            })
-            .collect();
-        starts.push((Start::Wahba, wahba(&pairs)));
-        let flipped: Vec<_> = pairs.iter().map(|(g, v, w)| (*g, -v, *w)).collect();
-        starts.push((Start::WahbaFlipped, wahba(&flipped)));
-    }
-    if let Some(hint) = options.initial {
-        if hint.iter().any(|v| !v.is_finite()) || hint.determinant() <= 0.1 {
-            return Err(Error::invalid(
-                "initial rotation",
-                "must be a finite rotation matrix (determinant +1)",
-            ));
-        }
-        starts.push((Start::Hint, orthonormalize(&hint)));
-    }
-    if starts.is_empty() {
-        return Err(Error::Degenerate(format!(
-            "fewer than {MIN_VIEWS} views have two or more plumb lines, so no starting rotation can be \
-             found; capture views with at least two plumb lines each (or give an initial rotation)"
-        )));
-    }
-
-    let loss = if options.robust {
-        Loss::Cauchy(options.cauchy_scale_px)
-    } else {
-        Loss::Squared
-    };
+    let starts = starting_rotations(&lines, &ups, images.len(), options)?;
     let mut iterations = 0;
-    // Screen every start briefly, finish the best, and finish any other that might rival it.
-    let mut runs: Vec<(Start, lm::LmOutcome)> = starts
-        .iter()
-        .map(|(s, r0)| {
-            let out = levenberg_marquardt(&problem, r0, None, loss, SCREEN_ITERATIONS);
-            iterations += out.iterations;
-            (*s, out)
-        })
-        .collect();
-    runs.sort_by(|a, b| a.1.cost.total_cmp(&b.1.cost));
-    let finish = |out: &lm::LmOutcome, iterations: &mut usize| -> lm::LmOutcome {
-        if out.converged {
-            return *out;
-        }
-        let more = levenberg_marquardt(&problem, &out.r_ic, None, loss, options.max_iterations);
-        *iterations += more.iterations;
-        more
-    };
-    let (start, screened) = runs[0];
-    let best = finish(&screened, &mut iterations);
-    let tiny = 1e-12 * lines.len() as f64;
-    for (_, screened) in &runs[1..] {
-        if screened.cost > SCREEN_DISMISS_RATIO * best.cost + tiny {
-            continue;
-        }
-        let other = finish(screened, &mut iterations);
-        let apart = rotation_angle_between(&other.r_ic, &best.r_ic).to_degrees();
-        if apart > AMBIGUITY_MIN_ANGLE_DEG && other.cost <= AMBIGUITY_COST_RATIO * best.cost + tiny
-        {
-            return Err(Error::Degenerate(format!(
-                "two mountings {apart:.1}° apart explain the lines equally well; add views tilted about \
-                 both inclinometer axes"
-            )));
-        }
-    }
-
-    // Outlier rejection and least-squares refit on the inliers.
-    let mut r_ic = best.r_ic;
-    let mut active = vec![true; lines.len()];
-    if options.robust {
-        let resid = problem.residuals(&r_ic);
-        let mut abs: Vec<f64> = resid.iter().map(|r| r.abs()).collect();
-        abs.sort_by(f64::total_cmp);
-        let mut sigma = MAD_TO_SIGMA * abs[abs.len() / 2];
-        for _ in 0..REJECTION_ROUNDS {
-            let resid = problem.residuals(&r_ic);
-            let threshold = (options.outlier_sigmas * sigma).max(options.outlier_floor_px);
-            let next: Vec<bool> = resid.iter().map(|r| r.abs() <= threshold).collect();
-            let used = next.iter().filter(|&&a| a).count();
-            if used <= 3 {
-                break;
-            }
-            let changed = next != active;
-            active = next;
-            let out = levenberg_marquardt(
-                &problem,
-                &r_ic,
-                Some(&active),
-                Loss::Squared,
-                options.max_iterations,
-            );
-            iterations += out.iterations;
-            r_ic = out.r_ic;
-            sigma = (out.cost / (used as f64 - 3.0)).sqrt();
-            if !changed {
-                break;
-            }
-        }
-    } else {
-        let out = levenberg_marquardt(&problem, &r_ic, None, Loss::Squared, options.max_iterations);
-        iterations += out.iterations;
-        r_ic = out.r_ic;
-    }
+    let (start, best) = best_start(&problem, &starts, options, &mut iterations)?;
+    let (r_ic, active) = reject_and_refit(&problem, best.r_ic, options, &mut iterations);
 
     let resid = problem.residuals(&r_ic);
     let used = active.iter().filter(|&&a| a).count();
@@ -463,31 +321,7 @@ pub fn calibrate(
             "after rejecting lines that are not plumb only {images_used} view(s) remain; capture more views"
         )));
     }
-
-    // Covariance of the right perturbation.
-    let (ssr, normal, _) = problem.linearize(&r_ic, Some(&active), Loss::Squared);
-    let dof = used as f64 - 3.0;
-    let sigma2 = ssr / dof;
-    let Some(normal_inv) = normal.try_inverse() else {
-        return Err(Error::Degenerate(
-            "the lines do not constrain all three rotation angles; capture more views at different tilts"
-                .into(),
-        ));
-    };
-    let covariance = normal_inv * sigma2;
-    let worst_std = covariance
-        .symmetric_eigen()
-        .eigenvalues
-        .max()
-        .max(0.0)
-        .sqrt()
-        .to_degrees();
-    if worst_std > MAX_STD_DEG {
-        return Err(Error::Degenerate(format!(
-            "the data fix R_ic only to ±{worst_std:.1}° about its worst axis; capture views tilted further \
-             about both axes, with more and longer plumb lines"
-        )));
-    }
+    let (ssr, sigma2, covariance) = covariance(&problem, &r_ic, &active, used)?;
 
     let euler = EulerZyx::from_matrix(&r_ic);
     let euler_std = euler_std(&r_ic, &covariance);
@@ -534,6 +368,218 @@ pub fn calibrate(
         start,
         iterations,
     })
+}
+
+/// Lines per view; refuses fewer than [`MIN_VIEWS`] views with lines or [`MIN_TOTAL_LINES`] lines.
+fn check_counts(lines: &[PlumbLine], views: usize) -> Result<Vec<usize>> {
+    let mut per_view = vec![0usize; views];
+    for l in lines {
+        per_view[l.image] += 1;
+    }
+    let views_with_lines = per_view.iter().filter(|&&c| c > 0).count();
+    if views_with_lines < MIN_VIEWS {
+        return Err(Error::Degenerate(format!(
+            "only {views_with_lines} of {views} view(s) have plumb lines; capture at least {MIN_VIEWS} (better 6 or \
+             more) views at different tilts, each showing two or more plumb lines"
+        )));
+    }
+    if lines.len() < MIN_TOTAL_LINES {
+        return Err(Error::Degenerate(format!(
+            "only {} plumb line(s) in all views; at least {MIN_TOTAL_LINES} are needed (aim for 10 per view, \
+             long and spread across the image)",
+            lines.len()
+        )));
+    }
+    Ok(per_view)
+}
+
+/// The starts: vanishing directions + Wahba (both signs), and the user's hint.
+fn starting_rotations(
+    lines: &[PlumbLine],
+    ups: &[Vector3<f64>],
+    views: usize,
+    options: &SolverOptions,
+) -> Result<Vec<(Start, Matrix3<f64>)>> {
+    let mut starts: Vec<(Start, Matrix3<f64>)> = Vec::new();
+    let mut by_view: Vec<Vec<&PlumbLine>> = vec![Vec::new(); views];
+    for l in lines {
+        by_view[l.image].push(l);
+    }
+    let vps: Vec<_> = ups
+        .iter()
+        .zip(&by_view)
+        .filter_map(|(g, view)| {
+            vertical_vanishing_direction(view, options.vanishing_inlier_px).map(|vp| (*g, vp))
+        })
+        .collect();
+    if vps.len() >= MIN_VIEWS {
+        let reference = vps
+            .iter()
+            .max_by_key(|(_, vp)| vp.inliers)
+            .map(|(_, vp)| vp.direction)
+            .unwrap_or_else(Vector3::z);
+        let pairs: Vec<_> = vps
+            .iter()
+            .map(|(g, vp)| {
+                let v = if vp.direction.dot(&reference) < 0.0 {
+                    -vp.direction
+                } else {
+                    vp.direction
+                };
+                (*g, v, vp.inliers as f64)
+            })
+            .collect();
+        starts.push((Start::Wahba, wahba(&pairs)));
+        let flipped: Vec<_> = pairs.iter().map(|(g, v, w)| (*g, -v, *w)).collect();
+        starts.push((Start::WahbaFlipped, wahba(&flipped)));
+    }
+    if let Some(hint) = options.initial {
+        if hint.iter().any(|v| !v.is_finite()) || hint.determinant() <= 0.1 {
+            return Err(Error::invalid(
+                "initial rotation",
+                "must be a finite rotation matrix (determinant +1)",
+            ));
+        }
+        starts.push((Start::Hint, orthonormalize(&hint)));
+    }
+    if starts.is_empty() {
+        return Err(Error::Degenerate(format!(
+            "fewer than {MIN_VIEWS} views have two or more plumb lines, so no starting rotation can be \
+             found; capture views with at least two plumb lines each (or give an initial rotation)"
+        )));
+    }
+    Ok(starts)
+}
+
+/// Screens every start briefly, finishes the best, and finishes any other that might rival it: two
+/// distinct rotations with similar costs are refused as ambiguous, never silently chosen.
+fn best_start(
+    problem: &Problem<'_>,
+    starts: &[(Start, Matrix3<f64>)],
+    options: &SolverOptions,
+    iterations: &mut usize,
+) -> Result<(Start, lm::LmOutcome)> {
+    let loss = if options.robust {
+        Loss::Cauchy(options.cauchy_scale_px)
+    } else {
+        Loss::Squared
+    };
+    let mut runs: Vec<(Start, lm::LmOutcome)> = starts
+        .iter()
+        .map(|(s, r0)| {
+            let out = levenberg_marquardt(problem, r0, None, loss, SCREEN_ITERATIONS);
+            *iterations += out.iterations;
+            (*s, out)
+        })
+        .collect();
+    runs.sort_by(|a, b| a.1.cost.total_cmp(&b.1.cost));
+    let finish = |out: &lm::LmOutcome, iterations: &mut usize| -> lm::LmOutcome {
+        if out.converged {
+            return *out;
+        }
+        let more = levenberg_marquardt(problem, &out.r_ic, None, loss, options.max_iterations);
+        *iterations += more.iterations;
+        more
+    };
+    let (start, screened) = runs[0];
+    let best = finish(&screened, iterations);
+    let tiny = 1e-12 * problem.lines.len() as f64;
+    for (_, screened) in &runs[1..] {
+        if screened.cost > SCREEN_DISMISS_RATIO * best.cost + tiny {
+            continue;
+        }
+        let other = finish(screened, iterations);
+        let apart = rotation_angle_between(&other.r_ic, &best.r_ic).to_degrees();
+        if apart > AMBIGUITY_MIN_ANGLE_DEG && other.cost <= AMBIGUITY_COST_RATIO * best.cost + tiny
+        {
+            return Err(Error::Degenerate(format!(
+                "two mountings {apart:.1}° apart explain the lines equally well; add views tilted about \
+                 both inclinometer axes"
+            )));
+        }
+    }
+    Ok((start, best))
+}
+
+/// Rejects lines beyond `outlier_sigmas` robust standard deviations and refits the rest by plain
+/// least squares (robust mode), or refits every line (plain mode). Returns `R_ic` and the lines used.
+fn reject_and_refit(
+    problem: &Problem<'_>,
+    mut r_ic: Matrix3<f64>,
+    options: &SolverOptions,
+    iterations: &mut usize,
+) -> (Matrix3<f64>, Vec<bool>) {
+    let mut active = vec![true; problem.lines.len()];
+    if options.robust {
+        let resid = problem.residuals(&r_ic);
+        let mut abs: Vec<f64> = resid.iter().map(|r| r.abs()).collect();
+        abs.sort_by(f64::total_cmp);
+        let mut sigma = MAD_TO_SIGMA * abs[abs.len() / 2];
+        for _ in 0..REJECTION_ROUNDS {
+            let resid = problem.residuals(&r_ic);
+            let threshold = (options.outlier_sigmas * sigma).max(options.outlier_floor_px);
+            let next: Vec<bool> = resid.iter().map(|r| r.abs() <= threshold).collect();
+            let used = next.iter().filter(|&&a| a).count();
+            if used <= 3 {
+                break;
+            }
+            let changed = next != active;
+            active = next;
+            let out = levenberg_marquardt(
+                problem,
+                &r_ic,
+                Some(&active),
+                Loss::Squared,
+                options.max_iterations,
+            );
+            *iterations += out.iterations;
+            r_ic = out.r_ic;
+            sigma = (out.cost / (used as f64 - 3.0)).sqrt();
+            if !changed {
+                break;
+            }
+        }
+    } else {
+        let out = levenberg_marquardt(problem, &r_ic, None, Loss::Squared, options.max_iterations);
+        *iterations += out.iterations;
+        r_ic = out.r_ic;
+    }
+    (r_ic, active)
+}
+
+/// The covariance of the right perturbation, `sigma^2 (J^T J)^-1` with `sigma^2 = SSR / (used - 3)`;
+/// returns SSR, `sigma^2` and the covariance. Refuses a solution whose worst axis is known only to
+/// [`MAX_STD_DEG`].
+fn covariance(
+    problem: &Problem<'_>,
+    r_ic: &Matrix3<f64>,
+    active: &[bool],
+    used: usize,
+) -> Result<(f64, f64, Matrix3<f64>)> {
+    let (ssr, normal, _) = problem.linearize(r_ic, Some(active), Loss::Squared);
+    let dof = used as f64 - 3.0;
+    let sigma2 = ssr / dof;
+    let Some(normal_inv) = normal.try_inverse() else {
+        return Err(Error::Degenerate(
+            "the lines do not constrain all three rotation angles; capture more views at different tilts"
+                .into(),
+        ));
+    };
+    let covariance = normal_inv * sigma2;
+    let worst_std = covariance
+        .symmetric_eigen()
+        .eigenvalues
+        .max()
+        .max(0.0)
+        .sqrt()
+        .to_degrees();
+    if worst_std > MAX_STD_DEG {
+        return Err(Error::Degenerate(format!(
+            "the data fix R_ic only to ±{worst_std:.1}° about its worst axis; capture views tilted further \
+             about both axes, with more and longer plumb lines"
+        )));
+    }
+    Ok((ssr, sigma2, covariance))
 }
 
 /// First-order standard deviations of the Z-Y-X Euler angles of `r exp([delta]x)`, `delta ~ N(0, C)`.
