@@ -3,19 +3,12 @@
 //
 // Each invocation handles four consecutive pixels of a row: it loads three words from each of three
 // rows (bytes x0-2 .. x0+5), computes the gradients at x0-1 .. x0+4 and tests x0 .. x0+3. An edge
-// pixel: squared magnitude >= gate.x, a maximum along x (>= left, > right; the first and last columns
-// count as 0), |gy| <= |gx| * gate.y. Appended as (x | y << 16, gx | gy << 16).
+// pixel: squared magnitude >= threshold2, a maximum along x (>= left, > right; the first and last
+// columns count as 0), |gy| <= |gx| * tan_band. Appended as (x | y << 16, gx | gy << 16).
 // CPU twin: src/detect/gradient.rs (the same pixels, bit for bit).
 //
-// The gray buffer holds GRAY_PAD zero bytes, then frame rows [first - 1, first + rows + 1).
-
-struct Params {
-    size: vec4<u32>,   // width, height, mode, bins (used by the voting kernel)
-    space: vec4<f32>,
-    point: vec4<f32>,
-    gate: vec4<f32>,   // threshold^2, tan(band + gate), gate, sin(gate)
-    counts: vec4<u32>, // rhos, first row of the band, rows in the band, capacity of the edge list
-}
+// The gray buffer holds GRAY_PAD zero bytes, then frame rows [first_row - 1, first_row + band_rows + 1).
+// `Params`, WORKGROUP_SIZE and MAX_GROUPS_X come from shaders/detect_params.wgsl, prepended at load.
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gray: array<u32>;
@@ -35,7 +28,7 @@ fn bytes4(w: u32) -> vec4<i32> {
 }
 
 fn run(r: u32, x0: u32) -> Run {
-    let s = GRAY_PAD + r * p.size.x + x0 - 2u;
+    let s = GRAY_PAD + r * p.width + x0 - 2u;
     let i = s >> 2u;
     let sh = (s & 3u) * 8u;
     let a = gray[i];
@@ -61,32 +54,32 @@ fn sobel(t: Run, m: Run, b: Run, j: u32) -> vec2<i32> {
 
 fn mag2(g: vec2<i32>, x: u32) -> i32 {
     // Border columns count as 0.
-    return select(g.x * g.x + g.y * g.y, 0, x == 0u || x + 1u >= p.size.x);
+    return select(g.x * g.x + g.y * g.y, 0, x == 0u || x + 1u >= p.width);
 }
 
 fn test_and_append(g: vec2<i32>, m: i32, left: i32, right: i32, x: u32, y: u32) {
-    if (x == 0u || x + 1u >= p.size.x) {
+    if (x == 0u || x + 1u >= p.width) {
         return;
     }
-    if (f32(m) >= p.gate.x && m >= left && m > right && f32(abs(g.y)) <= f32(abs(g.x)) * p.gate.y) {
+    if (f32(m) >= p.threshold2 && m >= left && m > right && f32(abs(g.y)) <= f32(abs(g.x)) * p.tan_band) {
         let slot = atomicAdd(&count[0], 1u);
-        if (slot < p.counts.w) {
+        if (slot < p.edge_capacity) {
             edges[slot] = vec2<u32>(x | (y << 16u), (bitcast<u32>(g.x) & 0xffffu) | (bitcast<u32>(g.y) << 16u));
         }
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let k = gid.x + gid.y * groups.x * 64u;
-    let w = p.size.x;
+    let k = gid.x + gid.y * groups.x * WORKGROUP_SIZE;
+    let w = p.width;
     let per_row = (w + 3u) / 4u;
     let r = k / per_row;
-    if (r >= p.counts.z) {
+    if (r >= p.band_rows) {
         return;
     }
     let x0 = (k % per_row) * 4u;
-    let y = p.counts.y + r;
+    let y = p.first_row + r;
     let t = run(r, x0);
     let m = run(r + 1u, x0);
     let b = run(r + 2u, x0);
@@ -115,15 +108,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
 }
 
-// Turns the edge count into the voting kernel's indirect dispatch (64 edges per workgroup, x capped at
-// the dispatch limit).
+// Turns the edge count into the voting kernel's indirect dispatch (WORKGROUP_SIZE edges per
+// workgroup, x capped at MAX_GROUPS_X).
 @group(0) @binding(4) var<storage, read_write> dispatch: array<u32>;
 
 @compute @workgroup_size(1)
 fn dispatch_args() {
-    let n = min(atomicLoad(&count[0]), p.counts.w);
-    let groups = (n + 63u) / 64u;
-    let x = clamp(groups, 1u, 65535u);
+    let n = min(atomicLoad(&count[0]), p.edge_capacity);
+    let groups = (n + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let x = clamp(groups, 1u, MAX_GROUPS_X);
     dispatch[0] = x;
     dispatch[1] = select((groups + x - 1u) / x, 0u, groups == 0u);
     dispatch[2] = 1u;

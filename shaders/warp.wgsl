@@ -41,7 +41,10 @@ fn word(i: u32) -> u32 {
 @group(0) @binding(2) var<storage, read_write> dst: array<u32>;
 @group(0) @binding(3) var taps: sampler; // nearest, clamp to edge: for textureGather
 
+// Output pixels per invocation.
 const GROUP_PIXELS: u32 = 4u;
+// Threads per workgroup.
+const WORKGROUP_SIZE: u32 = 64u;
 
 // The bytes of input pixel (x, y), shifted down so sample c starts at bit c * BYTES * 8 of the pair.
 // A pixel (at most 8 bytes, aligned to its sample size) always lies within two words.
@@ -181,9 +184,9 @@ fn advance(q: vec2<u32>) -> vec2<u32> {
     return vec2<u32>(select(q.x + 1u, 0u, wrap), q.y + select(0u, 1u, wrap));
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let invocation = gid.x + gid.y * groups.x * 64u;
+    let invocation = gid.x + gid.y * groups.x * WORKGROUP_SIZE;
     let first = invocation * GROUP_PIXELS;
     if (first >= p.dst.w) {
         return;

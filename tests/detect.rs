@@ -157,7 +157,6 @@ fn gpu_edges_and_votes_match_their_cpu_twins() {
     let Some(ctx) = gpu() else { return };
     let (_, reading, img) = view(3);
     let (w, h) = (img.width, img.height);
-    let mut kernels = GpuDetector::new(&ctx.device, &ctx.queue).expect("kernels");
     let o = DetectOptions::default();
     let gate = EdgeGate {
         threshold: o.edge_threshold,
@@ -180,11 +179,11 @@ fn gpu_edges_and_votes_match_their_cpu_twins() {
         let want = vote_cpu(&cpu_edges, &p, &table, space.cells());
         // Whole frame, then in bands of about 100 rows.
         for banded in [false, true] {
-            kernels.set_max_binding(if banded {
-                (w as u64).div_ceil(2) * 8 * 100
-            } else {
-                u64::MAX
-            });
+            let options = plumbline::detect::gpu::GpuDetectorOptions {
+                max_binding_bytes: banded.then(|| (w as u64).div_ceil(2) * 8 * 100),
+            };
+            let mut kernels =
+                GpuDetector::with_options(&ctx.device, &ctx.queue, options).expect("kernels");
             if banded {
                 assert!(kernels.band_rows(w, h) < h / 4);
             }

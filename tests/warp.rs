@@ -217,22 +217,174 @@ fn assert_close(what: &str, c: &Comparison) {
 
 #[test]
 fn every_shader_validates_with_naga() {
+    use plumbline::detect::gpu as detect;
+    use plumbline::detect::hough::HoughParams;
+    use plumbline::warp::gpu as warp;
+
+    /// The value of the module-scope `const NAME: u32`.
+    fn const_u32(module: &naga::Module, name: &str) -> Option<u32> {
+        let (_, c) = module
+            .constants
+            .iter()
+            .find(|(_, c)| c.name.as_deref() == Some(name))?;
+        match module.global_expressions[c.init] {
+            naga::Expression::Literal(naga::Literal::U32(v)) => Some(v),
+            _ => None,
+        }
+    }
+
+    // The sources exactly as the library compiles them, each entry point's workgroup size, and the
+    // shader constants the Rust side sizes its buffers and dispatches with.
+    let wg = |x: u32| [x, 1, 1];
+    let shaders = [
+        (
+            "warp",
+            warp::WARP_WGSL,
+            vec![("main", wg(warp::WORKGROUP_SIZE))],
+            vec![
+                ("GROUP_PIXELS", warp::GROUP_PIXELS),
+                (
+                    "TEXTURE_ROW_SHIFT",
+                    warp::TEXTURE_ROW_WORDS.trailing_zeros() as u64,
+                ),
+            ],
+        ),
+        (
+            "gradient",
+            detect::GRADIENT_WGSL,
+            vec![
+                ("main", wg(detect::WORKGROUP_SIZE)),
+                ("dispatch_args", wg(detect::DISPATCH_ARGS_WORKGROUP_SIZE)),
+            ],
+            vec![
+                ("GRAY_PAD", detect::GRAY_PAD as u64),
+                ("MAX_GROUPS_X", detect::MAX_GROUPS_X as u64),
+                (
+                    "MODE_RHO_THETA",
+                    plumbline::detect::hough::MODE_RHO_THETA as u64,
+                ),
+            ],
+        ),
+        (
+            "hough",
+            detect::HOUGH_WGSL,
+            vec![("main", wg(detect::WORKGROUP_SIZE))],
+            vec![(
+                "MODE_RHO_THETA",
+                plumbline::detect::hough::MODE_RHO_THETA as u64,
+            )],
+        ),
+    ];
+    assert!(warp::TEXTURE_ROW_WORDS.is_power_of_two());
+    // Every file under shaders/ is (part of) a source the library compiles.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-    let mut count = 0;
     for entry in std::fs::read_dir(&dir).expect("shaders/") {
         let path = entry.expect("entry").path();
         if path.extension().and_then(|e| e.to_str()) != Some("wgsl") {
             continue;
         }
         let text = std::fs::read_to_string(&path).expect("read shader");
-        let module = naga::front::wgsl::parse_str(&text)
-            .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&text)));
+        assert!(
+            shaders.iter().any(|(_, source, ..)| source.contains(&text)),
+            "{} is not part of any shader the library compiles",
+            path.display()
+        );
+    }
+    // The detection kernels' parameter block is `HoughParams`, field for field.
+    macro_rules! offsets {
+        ($($field:ident),* $(,)?) => {
+            [$((stringify!($field), std::mem::offset_of!(HoughParams, $field) as u32)),*]
+        };
+    }
+    let hough_fields = offsets!(
+        width,
+        height,
+        first_row,
+        band_rows,
+        edge_capacity,
+        threshold2,
+        tan_band,
+        mode,
+        gate,
+        sin_gate,
+        thetas,
+        theta_min,
+        theta_step,
+        rhos,
+        rho_min,
+        rho_step,
+        cx,
+        cy,
+        bins,
+        x_min,
+        bin_px,
+        y_ref,
+        vp_x,
+        vp_y,
+        vp_w,
+    );
+    for (name, text, entry_points, constants) in &shaders {
+        let module = naga::front::wgsl::parse_str(text)
+            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(text)));
         let info = naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
             naga::valid::Capabilities::all(),
         )
         .validate(&module)
-        .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+        .unwrap_or_else(|e| panic!("{name}: {e:?}"));
+        assert_eq!(
+            module.entry_points.len(),
+            entry_points.len(),
+            "{name}: entry points {:?}",
+            module
+                .entry_points
+                .iter()
+                .map(|ep| &ep.name)
+                .collect::<Vec<_>>()
+        );
+        for ep in &module.entry_points {
+            let want = entry_points
+                .iter()
+                .find(|(n, _)| *n == ep.name)
+                .unwrap_or_else(|| panic!("{name}: unexpected entry point {}", ep.name));
+            assert_eq!(
+                ep.workgroup_size, want.1,
+                "{name}: workgroup size of {}",
+                ep.name
+            );
+        }
+        for (constant, value) in constants {
+            assert_eq!(
+                const_u32(&module, constant).map(u64::from),
+                Some(*value),
+                "{name}: const {constant}"
+            );
+        }
+        if *name != "warp" {
+            let (span, members) = module
+                .types
+                .iter()
+                .find_map(|(_, t)| match &t.inner {
+                    naga::TypeInner::Struct { members, span }
+                        if t.name.as_deref() == Some("Params") =>
+                    {
+                        Some((*span, members))
+                    }
+                    _ => None,
+                })
+                .unwrap_or_else(|| panic!("{name}: no struct Params"));
+            assert_eq!(
+                span as usize,
+                std::mem::size_of::<HoughParams>(),
+                "{name}: Params size"
+            );
+            let named: Vec<(&str, u32)> = members
+                .iter()
+                .filter_map(|m| m.name.as_deref().map(|n| (n, m.offset)))
+                .filter(|(n, _)| !n.starts_with("pad"))
+                .collect();
+            assert_eq!(named, hough_fields, "{name}: Params fields and offsets");
+        }
         // Specialise the pipeline constants the way the warp pipelines do, for every pixel type
         // (constant folding can fail only here, e.g. an over-wide shift).
         if module
@@ -251,7 +403,7 @@ fn every_shader_validates_with_naga() {
                 constants.insert("BYTES".to_string(), format.bytes_per_channel() as f64);
                 constants.insert(
                     "SRC_BPP".to_string(),
-                    plumbline::warp::gpu::texture_bytes_per_pixel(format) as f64,
+                    warp::texture_bytes_per_pixel(format) as f64,
                 );
                 naga::back::pipeline_constants::process_overrides(
                     &module,
@@ -259,15 +411,10 @@ fn every_shader_validates_with_naga() {
                     Some((naga::ShaderStage::Compute, "main")),
                     &constants,
                 )
-                .unwrap_or_else(|e| panic!("{} for {}: {e:?}", path.display(), format.name()));
+                .unwrap_or_else(|e| panic!("{name} for {}: {e:?}", format.name()));
             }
         }
-        count += 1;
     }
-    assert!(
-        count >= 3,
-        "expected the warp, gradient and hough shaders, found {count}"
-    );
 }
 
 #[test]
@@ -287,7 +434,7 @@ fn cpu_warp_matches_the_f64_reference_on_every_pixel_type() {
 #[test]
 fn gpu_warp_matches_the_f64_reference_on_every_pixel_type() {
     let Some(ctx) = gpu() else { return };
-    let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+    let warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
     if ctx.info.device_type == wgpu::DeviceType::Cpu {
         assert!(
             warper.maps_directly(),
@@ -300,7 +447,15 @@ fn gpu_warp_matches_the_f64_reference_on_every_pixel_type() {
     // Both input layouts: one texel per pixel with textureGather, and the words layout that frames
     // wider than the adapter's largest texture use.
     for linear in [false, true] {
-        warper.force_linear_layout(linear);
+        let options = plumbline::warp::gpu::GpuWarperOptions {
+            input_layout: if linear {
+                plumbline::warp::gpu::InputLayout::Words
+            } else {
+                plumbline::warp::gpu::InputLayout::Auto
+            },
+            ..Default::default()
+        };
+        let mut warper = GpuWarper::with_options(&ctx.device, &ctx.queue, options).expect("warper");
         for (i, format) in ALL_FORMATS.iter().enumerate() {
             let src = test_image(w, h, *format, i as u64);
             let out = warper.warp(&map, &src).expect("gpu warp");
@@ -362,10 +517,13 @@ fn tiled_frames_equal_untiled_frames() {
     let src = test_image(w, h, PixelFormat::Rgba16, 5);
     let mut whole = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
     let expected = whole.warp(&map, &src).expect("untiled");
-    let mut tiled = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
     // Force bindings of 80 rows (a stand-in for a 50 MP frame against a 128 MiB binding); the tilt makes
     // one output row read ~40 input rows, so bands come out at a few dozen rows.
-    tiled.set_max_binding(80 * w as u64 * 8);
+    let options = plumbline::warp::gpu::GpuWarperOptions {
+        max_binding_bytes: Some(80 * w as u64 * 8),
+        ..Default::default()
+    };
+    let mut tiled = GpuWarper::with_options(&ctx.device, &ctx.queue, options).expect("warper");
     let tiles = tiled.plan(&map, src.format).expect("plan");
     assert!(
         tiles.len() >= 4,

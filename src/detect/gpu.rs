@@ -2,8 +2,12 @@
 //! appending edge pixels to a list) and `shaders/hough.wgsl` (voting with atomics, dispatched
 //! indirectly over that list). One struct holds the pipelines, created once, and buffers that grow to
 //! the largest frame seen and are reused after that. Frames whose band buffers would exceed the
-//! adapter's largest storage binding are processed in bands of rows; the accumulator stays on the GPU
-//! across bands and is read back once.
+//! adapter's largest storage binding (or [`GpuDetectorOptions::max_binding_bytes`]) are processed in
+//! bands of rows; the accumulator stays on the GPU across bands and is read back once.
+//!
+//! Both shaders are compiled with `shaders/detect_params.wgsl` (the parameter block, the Rust twin of
+//! [`HoughParams`], and the shared constants) prepended: [`GRADIENT_WGSL`] and [`HOUGH_WGSL`] are the
+//! sources exactly as compiled.
 
 use std::sync::atomic::AtomicU8;
 use std::sync::Arc;
@@ -11,19 +15,66 @@ use std::sync::Arc;
 use super::hough::HoughParams;
 use crate::error::{Error, Result};
 use crate::gpu::checked;
+use crate::gpu::layout::{bind_group_layout, BindingKind};
 use crate::warp::gpu::map_for_reading;
 
-/// The gradient / edge shader.
-pub const GRADIENT_WGSL: &str = include_str!("../../shaders/gradient.wgsl");
-/// The voting shader.
-pub const HOUGH_WGSL: &str = include_str!("../../shaders/hough.wgsl");
+/// The gradient / edge shader as compiled: `shaders/detect_params.wgsl`, then
+/// `shaders/gradient.wgsl` (entry points `main` and `dispatch_args`).
+pub const GRADIENT_WGSL: &str = concat!(
+    include_str!("../../shaders/detect_params.wgsl"),
+    include_str!("../../shaders/gradient.wgsl")
+);
+/// The voting shader as compiled: `shaders/detect_params.wgsl`, then `shaders/hough.wgsl` (entry
+/// point `main`).
+pub const HOUGH_WGSL: &str = concat!(
+    include_str!("../../shaders/detect_params.wgsl"),
+    include_str!("../../shaders/hough.wgsl")
+);
 
-/// Zero bytes before the gray rows (`GRAY_PAD` in the shader).
-const GRAY_PAD: usize = 4;
+/// Threads per workgroup of the `main` entry points of both shaders (`WORKGROUP_SIZE` in
+/// `shaders/detect_params.wgsl`); the edge pass's grid and the voting pass's indirect dispatch are
+/// sized from it.
+pub const WORKGROUP_SIZE: u32 = 64;
+/// Threads per workgroup of the gradient shader's `dispatch_args` (one invocation writes the
+/// voting pass's indirect arguments).
+pub const DISPATCH_ARGS_WORKGROUP_SIZE: u32 = 1;
+/// Largest workgroup count along x of a dispatch (`MAX_GROUPS_X` in the shaders; WebGPU's
+/// guaranteed minimum of `max_compute_workgroups_per_dimension`).
+pub const MAX_GROUPS_X: u32 = 65535;
+/// Zero bytes before the gray rows in the gray buffer (`GRAY_PAD` in `shaders/gradient.wgsl`).
+pub const GRAY_PAD: usize = 4;
 /// Zero bytes after them (the last invocation of a row reads two words past its start).
 const GRAY_TAIL: usize = 16;
-const WORKGROUP: u32 = 64;
-const MAX_GROUPS_X: u32 = 65535;
+/// Bytes the band budget keeps back from the largest binding for the edge list's slack entries.
+const EDGE_LIST_RESERVE_BYTES: u64 = 64;
+
+/// Bindings of `shaders/gradient.wgsl`: the parameters, the gray rows, the edge list, its count,
+/// and the voting pass's indirect dispatch arguments.
+const GRADIENT_BINDINGS: [BindingKind; 5] = [
+    BindingKind::Uniform,
+    BindingKind::StorageRead,
+    BindingKind::StorageReadWrite,
+    BindingKind::StorageReadWrite,
+    BindingKind::StorageReadWrite,
+];
+/// Bindings of `shaders/hough.wgsl`: the parameters, the edge list, the theta table, the
+/// accumulator and the edge count.
+const HOUGH_BINDINGS: [BindingKind; 5] = [
+    BindingKind::Uniform,
+    BindingKind::StorageRead,
+    BindingKind::StorageRead,
+    BindingKind::StorageReadWrite,
+    BindingKind::StorageRead,
+];
+
+/// Configuration of [`GpuDetector`]; the default uses the device's limits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GpuDetectorOptions {
+    /// Largest storage binding the kernels use, bytes: frames whose edge list would exceed it are
+    /// processed in bands of rows. `None` (default): the device's `max_storage_buffer_binding_size`;
+    /// a larger value is clamped to it.
+    pub max_binding_bytes: Option<u64>,
+}
 /// Bytes per edge-list entry.
 const EDGE_BYTES: u64 = 8;
 
@@ -59,19 +110,6 @@ pub struct GpuDetector {
     staging: Vec<u8>,
 }
 
-fn entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
 fn pipeline(
     device: &wgpu::Device,
     module: &wgpu::ShaderModule,
@@ -99,7 +137,7 @@ fn unallocated() -> Error {
 
 /// Workgroup grid for `invocations` (x capped at the dispatch limit).
 fn grid(invocations: u64) -> (u32, u32) {
-    let groups = invocations.div_ceil(WORKGROUP as u64).max(1);
+    let groups = invocations.div_ceil(WORKGROUP_SIZE as u64).max(1);
     let x = groups.min(MAX_GROUPS_X as u64) as u32;
     (x, groups.div_ceil(x as u64) as u32)
 }
@@ -110,32 +148,20 @@ fn edge_capacity(width: u32, rows: u32) -> u64 {
 }
 
 impl GpuDetector {
-    /// Compiles the kernels on the caller's device.
+    /// Compiles the kernels on the caller's device, with the default options.
     pub fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Self> {
-        use wgpu::BufferBindingType as B;
+        Self::with_options(device, queue, GpuDetectorOptions::default())
+    }
+
+    /// Compiles the kernels on the caller's device, configured by `options`.
+    pub fn with_options(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        options: GpuDetectorOptions,
+    ) -> Result<Self> {
         let made = checked(device, "creating the detection kernels", || {
-            let ro = B::Storage { read_only: true };
-            let rw = B::Storage { read_only: false };
-            let grad_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("gradient"),
-                entries: &[
-                    entry(0, B::Uniform),
-                    entry(1, ro),
-                    entry(2, rw),
-                    entry(3, rw),
-                    entry(4, rw),
-                ],
-            });
-            let hough_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("hough"),
-                entries: &[
-                    entry(0, B::Uniform),
-                    entry(1, ro),
-                    entry(2, ro),
-                    entry(3, rw),
-                    entry(4, ro),
-                ],
-            });
+            let grad_layout = bind_group_layout(device, "gradient", &GRADIENT_BINDINGS);
+            let hough_layout = bind_group_layout(device, "hough", &HOUGH_BINDINGS);
             let module = |label, source: &str| {
                 device.create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(label),
@@ -150,6 +176,10 @@ impl GpuDetector {
             (grad_layout, hough_layout, edge, args, vote)
         })?;
         let (grad_layout, hough_layout, edge_pipeline, args_pipeline, hough_pipeline) = made;
+        let device_max = device.limits().max_storage_buffer_binding_size;
+        let max_binding = options
+            .max_binding_bytes
+            .map_or(device_max, |b| b.min(device_max));
         Ok(GpuDetector {
             device: device.clone(),
             queue: queue.clone(),
@@ -160,22 +190,17 @@ impl GpuDetector {
             hough_pipeline,
             buffers: None,
             map_state: Arc::new(AtomicU8::new(0)),
-            max_binding: device.limits().max_storage_buffer_binding_size,
+            max_binding,
             staging: Vec::new(),
         })
-    }
-
-    /// Lowers the largest band binding, and with it the band height (to exercise banding).
-    pub fn set_max_binding(&mut self, bytes: u64) {
-        self.max_binding = bytes.min(self.device.limits().max_storage_buffer_binding_size);
-        self.buffers = None;
     }
 
     /// Rows per band for a frame `width` wide: the edge list (the largest band buffer) must fit one
     /// binding.
     pub fn band_rows(&self, width: u32, height: u32) -> u32 {
         let per_row = width.div_ceil(2) as u64 * EDGE_BYTES;
-        ((self.max_binding.saturating_sub(64) / per_row) as u32).clamp(1, height.max(1))
+        ((self.max_binding.saturating_sub(EDGE_LIST_RESERVE_BYTES) / per_row) as u32)
+            .clamp(1, height.max(1))
     }
 
     fn ensure(&mut self, width: u32, height: u32, cells: u64, table_len: u64) -> Result<()> {
@@ -311,9 +336,9 @@ impl GpuDetector {
             .resize((GRAY_PAD + bytes.len() + GRAY_TAIL).next_multiple_of(4), 0);
         self.queue.write_buffer(&b.gray, 0, &self.staging);
         let mut p = *params;
-        p.counts[1] = y0;
-        p.counts[2] = rows;
-        p.counts[3] = edge_capacity(width, rows).min(u32::MAX as u64) as u32;
+        p.first_row = y0;
+        p.band_rows = rows;
+        p.edge_capacity = edge_capacity(width, rows).min(u32::MAX as u64) as u32;
         self.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
         encoder.clear_buffer(&b.count, 0, None);

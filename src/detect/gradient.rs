@@ -41,10 +41,10 @@ pub fn sobel_at(gray: &[u8], width: usize, x: usize, y: usize) -> (i32, i32) {
 /// `right` (its neighbours'), against `p`'s threshold and band.
 #[inline]
 pub fn is_edge(gx: i32, gy: i32, m: i32, left: i32, right: i32, p: &HoughParams) -> bool {
-    (m as f32) >= p.gate[0]
+    (m as f32) >= p.threshold2
         && m >= left
         && m > right
-        && (gy.abs() as f32) <= (gx.abs() as f32) * p.gate[1]
+        && (gy.abs() as f32) <= (gx.abs() as f32) * p.tan_band
 }
 
 /// Edge pixels of rows `1..height-1`, in row-major order. Each row is done in vectorisable passes:
@@ -83,7 +83,7 @@ pub fn edges_cpu(gray: &[u8], width: usize, height: usize, p: &HoughParams) -> V
                 }
                 for x in 1..w - 1 {
                     let m = mag[x];
-                    if (m as f32) < p.gate[0] {
+                    if (m as f32) < p.threshold2 {
                         continue;
                     }
                     let gx = smooth[x + 1] - smooth[x - 1];

@@ -122,31 +122,88 @@ pub struct EdgeGate {
     pub gate: f32,
 }
 
-/// The uniform block of `shaders/hough.wgsl` (layout must match).
+/// [`HoughParams::mode`] of a [`VoteSpace::RhoTheta`].
+pub const MODE_RHO_THETA: u32 = 0;
+/// [`HoughParams::mode`] of a [`VoteSpace::Pencil`].
+pub const MODE_PENCIL: u32 = 1;
+/// Largest angle, radians, whose tangent bounds the edge test's orientation band (`band + gate`
+/// is clamped to it, keeping the tangent finite).
+const MAX_BAND_ANGLE: f32 = 1.5;
+
+/// The parameters of both detection kernels and their CPU twins: the uniform block `Params` of
+/// `shaders/detect_params.wgsl` (prepended to `shaders/gradient.wgsl` and `shaders/hough.wgsl`),
+/// the same fields in the same order. Fields of the mode not in use are 0.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct HoughParams {
-    /// width, height, mode (0: rho-theta, 1: pencil), thetas (rho-theta) or bins (pencil).
-    pub size: [u32; 4],
-    /// rho-theta: theta_min, theta_step, rho_min, rho_step; pencil: x_min, bin_px, y_ref, 0.
-    pub space: [f32; 4],
-    /// rho-theta: cx, cy, 0, 0; pencil: the vanishing point x, y, w.
-    pub point: [f32; 4],
-    /// threshold^2, tan(band + gate), gate, sin(gate).
-    pub gate: [f32; 4],
-    /// rhos (rho-theta), first row of this band, rows in it, capacity of the edge list.
-    pub counts: [u32; 4],
+    /// Frame width, pixels.
+    pub width: u32,
+    /// Frame height, pixels.
+    pub height: u32,
+    /// First frame row of the band in flight.
+    pub first_row: u32,
+    /// Rows in the band in flight.
+    pub band_rows: u32,
+    /// Entries the band's edge list holds.
+    pub edge_capacity: u32,
+    /// Smallest squared Sobel magnitude of an edge pixel (`threshold^2`).
+    pub threshold2: f32,
+    /// `tan(band + gate)`: the largest `|gy| / |gx|` of an edge pixel.
+    pub tan_band: f32,
+    /// [`MODE_RHO_THETA`] or [`MODE_PENCIL`].
+    pub mode: u32,
+    /// Half-width of the vote about the gradient's angle, radians.
+    pub gate: f32,
+    /// `sin(gate)`.
+    pub sin_gate: f32,
+    /// Rho-theta: number of theta bins.
+    pub thetas: u32,
+    /// Rho-theta: angle of the first theta bin, radians.
+    pub theta_min: f32,
+    /// Rho-theta: theta bin width, radians.
+    pub theta_step: f32,
+    /// Rho-theta: number of rho bins.
+    pub rhos: u32,
+    /// Rho-theta: rho of the first bin's lower edge, pixels.
+    pub rho_min: f32,
+    /// Rho-theta: rho bin width, pixels.
+    pub rho_step: f32,
+    /// Rho-theta: origin of rho, x, pixels.
+    pub cx: f32,
+    /// Rho-theta: origin of rho, y, pixels.
+    pub cy: f32,
+    /// Pencil: number of bins along the reference row.
+    pub bins: u32,
+    /// Pencil: x of the first bin's left edge on the reference row, pixels.
+    pub x_min: f32,
+    /// Pencil: bin width, pixels.
+    pub bin_px: f32,
+    /// Pencil: the reference row, pixels.
+    pub y_ref: f32,
+    /// Pencil: the vanishing point (homogeneous, unit length), x.
+    pub vp_x: f32,
+    /// Pencil: the vanishing point, y.
+    pub vp_y: f32,
+    /// Pencil: the vanishing point, w.
+    pub vp_w: f32,
+    /// Padding to a multiple of 16 bytes (uniform blocks).
+    pad: [u32; 3],
 }
 
 impl HoughParams {
-    /// The parameters for `space` and `gate` over a `width` x `height` image.
+    /// The parameters for `space` and `gate` over a `width` x `height` image (one band: the
+    /// whole frame).
     pub fn new(space: &VoteSpace, gate: &EdgeGate, width: u32, height: u32) -> Self {
-        let gates = [
-            gate.threshold * gate.threshold,
-            (gate.band + gate.gate).min(1.5).tan(),
-            gate.gate,
-            gate.gate.sin(),
-        ];
+        let common = HoughParams {
+            width,
+            height,
+            band_rows: height,
+            threshold2: gate.threshold * gate.threshold,
+            tan_band: (gate.band + gate.gate).min(MAX_BAND_ANGLE).tan(),
+            gate: gate.gate,
+            sin_gate: gate.gate.sin(),
+            ..HoughParams::zeroed()
+        };
         match space {
             VoteSpace::RhoTheta {
                 theta_min,
@@ -157,11 +214,16 @@ impl HoughParams {
                 rhos,
                 centre,
             } => HoughParams {
-                size: [width, height, 0, *thetas],
-                space: [*theta_min, *theta_step, *rho_min, *rho_step],
-                point: [centre.0, centre.1, 0.0, 0.0],
-                gate: gates,
-                counts: [*rhos, 0, height, 0],
+                mode: MODE_RHO_THETA,
+                thetas: *thetas,
+                theta_min: *theta_min,
+                theta_step: *theta_step,
+                rhos: *rhos,
+                rho_min: *rho_min,
+                rho_step: *rho_step,
+                cx: centre.0,
+                cy: centre.1,
+                ..common
             },
             VoteSpace::Pencil {
                 vp,
@@ -170,15 +232,23 @@ impl HoughParams {
                 bin_px,
                 bins,
             } => HoughParams {
-                size: [width, height, 1, *bins],
-                space: [*x_min, *bin_px, *y_ref, 0.0],
-                point: [vp[0], vp[1], vp[2], 0.0],
-                gate: gates,
-                counts: [0, 0, height, 0],
+                mode: MODE_PENCIL,
+                bins: *bins,
+                x_min: *x_min,
+                bin_px: *bin_px,
+                y_ref: *y_ref,
+                vp_x: vp[0],
+                vp_y: vp[1],
+                vp_w: vp[2],
+                ..common
             },
         }
     }
 }
+
+/// Pencil lines whose direction to the vanishing point has a vertical component below this
+/// fraction of its length never reach the reference row and do not vote (1e-6 in the shader too).
+const PARALLEL_TOLERANCE: f32 = 1e-6;
 
 /// Votes of the edge pixel (x, y) with gradient (gx, gy), passed to `vote(cell)`.
 #[inline]
@@ -195,33 +265,35 @@ pub fn votes_of(
     let (gx, gy) = if gx < 0 { (-gx, -gy) } else { (gx, gy) };
     let (gxf, gyf) = (gx as f32, gy as f32);
     let (xf, yf) = (x as f32, y as f32);
-    if p.size[2] == 0 {
-        let thetas = p.size[3] as i32;
+    if p.mode == MODE_RHO_THETA {
+        let thetas = p.thetas as i32;
         let angle = gyf.atan2(gxf);
-        let lo = ((angle - p.gate[2] - p.space[0]) / p.space[1]).ceil() as i32;
-        let hi = ((angle + p.gate[2] - p.space[0]) / p.space[1]).floor() as i32;
-        let rhos = p.counts[0] as i32;
-        let (dx, dy) = (xf - p.point[0], yf - p.point[1]);
+        let lo = ((angle - p.gate - p.theta_min) / p.theta_step).ceil() as i32;
+        let hi = ((angle + p.gate - p.theta_min) / p.theta_step).floor() as i32;
+        let rhos = p.rhos as i32;
+        let (dx, dy) = (xf - p.cx, yf - p.cy);
         for t in lo.max(0)..=hi.min(thetas - 1) {
             let [c, s] = table[t as usize];
             let rho = dx * c + dy * s;
-            let r = ((rho - p.space[2]) / p.space[3]).floor() as i32;
+            let r = ((rho - p.rho_min) / p.rho_step).floor() as i32;
             if r >= 0 && r < rhos {
                 vote(t as usize * rhos as usize + r as usize);
             }
         }
     } else {
         // Direction from the pixel to the vanishing point.
-        let dxv = p.point[0] - xf * p.point[2];
-        let dyv = p.point[1] - yf * p.point[2];
+        let dxv = p.vp_x - xf * p.vp_w;
+        let dyv = p.vp_y - yf * p.vp_w;
         let dn = (dxv * dxv + dyv * dyv).sqrt();
         let gn = (gxf * gxf + gyf * gyf).sqrt();
-        if (gxf * dxv + gyf * dyv).abs() > gn * dn * p.gate[3] || dyv.abs() < 1e-6 * dn {
+        if (gxf * dxv + gyf * dyv).abs() > gn * dn * p.sin_gate
+            || dyv.abs() < PARALLEL_TOLERANCE * dn
+        {
             return;
         }
-        let x_ref = xf + (p.space[2] - yf) * (dxv / dyv);
-        let b = ((x_ref - p.space[0]) / p.space[1]).floor() as i32;
-        if b >= 0 && b < p.size[3] as i32 {
+        let x_ref = xf + (p.y_ref - yf) * (dxv / dyv);
+        let b = ((x_ref - p.x_min) / p.bin_px).floor() as i32;
+        if b >= 0 && b < p.bins as i32 {
             vote(b as usize);
         }
     }

@@ -1,7 +1,8 @@
 //! The fused warp on the GPU: the kernel (`shaders/warp.wgsl`, one pipeline per pixel type, created
 //! once and cached) and [`GpuWarper`], which owns reusable buffers on a borrowed device, splits frames
-//! larger than the device's storage-binding limit into bands of rows, and double-buffers so the upload
-//! of frame n+1 overlaps the work on frame n.
+//! larger than the device's storage-binding limit into bands of rows (planned by [`super::tiles`]),
+//! and double-buffers so the upload of frame n+1 overlaps the work on frame n. [`GpuWarperOptions`]
+//! caps the binding size and picks the input layout.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -9,26 +10,43 @@ use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 use glam::Vec4;
-use nalgebra::{Vector2, Vector3};
 
+use super::tiles::{self, TileCost, TileLimits};
 use super::WarpMap;
 use crate::error::{Error, Result};
 use crate::gpu::checked;
+use crate::gpu::layout::{bind_group_layout, BindingKind};
 use crate::image::{Image, PixelFormat};
 
-/// The kernel's WGSL source.
+pub use super::tiles::Tile;
+
+/// The kernel's WGSL source (entry point `main`).
 pub const WARP_WGSL: &str = include_str!("../../shaders/warp.wgsl");
-/// Words per row of the input texture (must match `TEXTURE_ROW_SHIFT` in the shader).
-const TEXTURE_ROW_WORDS: u32 = 4096;
+/// Words per row of the input texture in the words layout (`1 << TEXTURE_ROW_SHIFT` in the shader).
+pub const TEXTURE_ROW_WORDS: u32 = 4096;
 const TEXTURE_ROW_BYTES: u64 = TEXTURE_ROW_WORDS as u64 * 4;
-/// Threads per workgroup (must match `@workgroup_size` in the shader).
-const WORKGROUP_SIZE: u32 = 64;
-/// Output pixels per invocation (must match `GROUP_PIXELS`).
-const GROUP_PIXELS: u64 = 4;
-/// Sampling step (pixels) along a band's border when bounding its source rows.
-const BORDER_STEP: u32 = 8;
-/// Extra source rows kept above and below a band's computed source range.
-const SOURCE_ROW_MARGIN: i64 = 2;
+/// Threads per workgroup of the kernel's `main` (`WORKGROUP_SIZE` in the shader); the dispatch grid
+/// is sized from it.
+pub const WORKGROUP_SIZE: u32 = 64;
+/// Output pixels per invocation (`GROUP_PIXELS` in the shader): the output is written in groups of
+/// this many pixels.
+pub const GROUP_PIXELS: u64 = 4;
+/// Bytes the words layout may read past a band's last input byte (runs of up to three words).
+const SRC_TAIL_BYTES: u64 = 12;
+/// Smallest binding cap [`GpuWarperOptions::max_binding_bytes`] takes effect with, bytes.
+const MIN_BINDING_BYTES: u64 = 256;
+
+/// Bindings of `shaders/warp.wgsl`: the parameters, the input texture, the output pixels, and the
+/// sampler `textureGather` uses.
+const WARP_BINDINGS: [BindingKind; 4] = [
+    BindingKind::Uniform,
+    BindingKind::Texture {
+        sample_type: wgpu::TextureSampleType::Uint,
+        view_dimension: wgpu::TextureViewDimension::D2,
+    },
+    BindingKind::StorageReadWrite,
+    BindingKind::Sampler(wgpu::SamplerBindingType::NonFiltering),
+];
 
 /// The uniform block of `shaders/warp.wgsl` (`Params`).
 #[repr(C)]
@@ -55,48 +73,7 @@ impl WarpKernel {
     /// Compiles the shader on `device`.
     pub fn new(device: &wgpu::Device) -> Result<Self> {
         checked(device, "creating the warp kernel", || {
-            let storage = |binding, read_only| wgpu::BindGroupLayoutEntry {
-                binding,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Storage { read_only },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            };
-            let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("warp"),
-                entries: &[
-                    wgpu::BindGroupLayoutEntry {
-                        binding: 0,
-                        visibility: wgpu::ShaderStages::COMPUTE,
-                        ty: wgpu::BindingType::Buffer {
-                            ty: wgpu::BufferBindingType::Uniform,
-                            has_dynamic_offset: false,
-                            min_binding_size: None,
-                        },
-                        count: None,
-                    },
-                    wgpu::BindGroupLayoutEntry {
-                        binding: 1,
-                        visibility: wgpu::ShaderStages::COMPUTE,
-                        ty: wgpu::BindingType::Texture {
-                            sample_type: wgpu::TextureSampleType::Uint,
-                            view_dimension: wgpu::TextureViewDimension::D2,
-                            multisampled: false,
-                        },
-                        count: None,
-                    },
-                    storage(2, false),
-                    wgpu::BindGroupLayoutEntry {
-                        binding: 3,
-                        visibility: wgpu::ShaderStages::COMPUTE,
-                        ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::NonFiltering),
-                        count: None,
-                    },
-                ],
-            });
+            let layout = bind_group_layout(device, "warp", &WARP_BINDINGS);
             let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some("warp"),
                 bind_group_layouts: &[Some(&layout)],
@@ -233,124 +210,23 @@ fn fill_staging(dst: wgpu::WriteOnly<'_, [u8]>, src: &[u8], format: PixelFormat,
     );
 }
 
-/// A band of output rows and the input rows it reads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Tile {
-    /// First output row.
-    pub out_row0: u32,
-    /// Output rows.
-    pub out_rows: u32,
-    /// First input row held.
-    pub src_row0: u32,
-    /// Input rows held.
-    pub src_rows: u32,
-}
-
-/// Raw source position of output pixel (x, y) without the in-image test; `None` behind the camera
-/// or outside the distortion model (then the whole frame may be needed).
-fn unclamped_source(map: &WarpMap, x: f64, y: f64) -> Option<Vector2<f64>> {
-    let q = map.inverse * Vector3::new(x, y, 1.0);
-    if q.z <= 0.0 {
-        return None;
+/// What a band of `format` pixels costs the kernel.
+fn tile_cost(format: PixelFormat) -> TileCost {
+    TileCost {
+        src_pixel_bytes: texture_bytes_per_pixel(format) as u64,
+        src_tail_bytes: SRC_TAIL_BYTES,
+        out_pixel_bytes: format.bytes_per_pixel() as u64,
+        out_pixel_group: GROUP_PIXELS,
     }
-    map.distort(Vector2::new(q.x / q.z, q.y / q.z))
-}
-
-/// Input rows that output rows `[r0, r1)` can read (the bounding box of the band's border image,
-/// which bounds the band's image because the map is a homeomorphism).
-fn source_rows(map: &WarpMap, r0: u32, r1: u32) -> (u32, u32) {
-    let w = map.out_size.0;
-    let src_h = map.src_size.1 as i64;
-    let mut lo = f64::INFINITY;
-    let mut hi = f64::NEG_INFINITY;
-    let mut visit = |x: f64, y: f64| -> bool {
-        match unclamped_source(map, x, y) {
-            Some(s) => {
-                lo = lo.min(s.y);
-                hi = hi.max(s.y);
-                true
-            }
-            None => false,
-        }
-    };
-    let mut bounded = true;
-    let last_row = (r1 - 1) as f64;
-    let xs = (0..w)
-        .step_by(BORDER_STEP as usize)
-        .chain(std::iter::once(w - 1));
-    for x in xs {
-        bounded &= visit(x as f64, r0 as f64) && visit(x as f64, last_row);
-    }
-    let ys = (r0..r1)
-        .step_by(BORDER_STEP as usize)
-        .chain(std::iter::once(r1 - 1));
-    for y in ys {
-        bounded &= visit(0.0, y as f64) && visit((w - 1) as f64, y as f64);
-    }
-    if !bounded || !lo.is_finite() {
-        return (0, src_h as u32);
-    }
-    let a = (lo.floor() as i64 - SOURCE_ROW_MARGIN).clamp(0, src_h - 1);
-    let b = (hi.ceil() as i64 + SOURCE_ROW_MARGIN).clamp(0, src_h - 1);
-    (a as u32, (b - a + 1) as u32)
 }
 
 /// Splits a frame into bands whose input and output each fit in `max_binding` bytes.
 pub fn plan_tiles(map: &WarpMap, format: PixelFormat, max_binding: u64) -> Result<Vec<Tile>> {
-    let mut tiles = Vec::new();
-    plan_tiles_into(
-        map,
-        format,
-        max_binding,
-        u32::MAX,
-        &mut tiles,
-        &mut Vec::new(),
-    )?;
-    Ok(tiles)
-}
-
-/// [`plan_tiles`] into caller-owned vectors (no allocation once they have grown).
-fn plan_tiles_into(
-    map: &WarpMap,
-    format: PixelFormat,
-    max_binding: u64,
-    max_src_rows: u32,
-    tiles: &mut Vec<Tile>,
-    stack: &mut Vec<(u32, u32)>,
-) -> Result<()> {
-    tiles.clear();
-    stack.clear();
-    let bpp = format.bytes_per_pixel() as u64;
-    let (w, h) = map.out_size;
-    let src_row_bytes = map.src_size.0 as u64 * texture_bytes_per_pixel(format) as u64;
-    let out_bytes =
-        |rows: u32| (rows as u64 * w as u64).div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp;
-    stack.push((0u32, h));
-    while let Some((r0, r1)) = stack.pop() {
-        let rows = r1 - r0;
-        let (s0, sn) = source_rows(map, r0, r1);
-        let fits = out_bytes(rows) <= max_binding
-            && sn as u64 * src_row_bytes + 12 <= max_binding
-            && sn < max_src_rows;
-        if fits {
-            tiles.push(Tile {
-                out_row0: r0,
-                out_rows: rows,
-                src_row0: s0,
-                src_rows: sn,
-            });
-        } else if rows > 1 {
-            let mid = r0 + rows / 2;
-            stack.push((mid, r1));
-            stack.push((r0, mid));
-        } else {
-            return Err(Error::Gpu(format!(
-                "one output row needs more than the device's {max_binding}-byte storage binding"
-            )));
-        }
-    }
-    tiles.sort_unstable_by_key(|t| t.out_row0);
-    Ok(())
+    let limits = TileLimits {
+        max_binding_bytes: max_binding,
+        max_src_rows: u32::MAX,
+    };
+    tiles::plan(map, &tile_cost(format), &limits)
 }
 
 /// Buffers for one frame in flight.
@@ -376,6 +252,30 @@ struct Pending {
     frame_offset: usize,
 }
 
+/// How [`GpuWarper`] holds a frame's input rows on the device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum InputLayout {
+    /// One texel per pixel, read with `textureGather`, where the frame's width fits the adapter's
+    /// largest texture; else [`InputLayout::Words`].
+    #[default]
+    Auto,
+    /// Always the rows' bytes as words, [`TEXTURE_ROW_WORDS`] a texture row (the layout of frames
+    /// wider than the adapter's largest texture).
+    Words,
+}
+
+/// Configuration of [`GpuWarper`]; the default uses the device's limits and picks the layout per
+/// frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GpuWarperOptions {
+    /// Largest storage binding the warper uses, bytes, which sets the bands frames are split into.
+    /// `None` (default): what the device allows; a cap is never raised above that, nor taken below
+    /// 256 bytes.
+    pub max_binding_bytes: Option<u64>,
+    /// How the input rows are held.
+    pub input_layout: InputLayout,
+}
+
 /// Warps frames on a borrowed device, reusing buffers and pipelines from frame to frame.
 pub struct GpuWarper {
     device: wgpu::Device,
@@ -387,8 +287,8 @@ pub struct GpuWarper {
     dst_capacity: u64,
     /// Largest texture side the adapter allows.
     max_texture_side: u32,
-    /// Use the linear layout even where the image layout fits (tests).
-    force_linear: bool,
+    /// How the input rows are held.
+    input_layout: InputLayout,
     /// Reused tile plan and its work stack.
     tiles: Vec<Tile>,
     tile_stack: Vec<(u32, u32)>,
@@ -403,13 +303,27 @@ pub struct GpuWarper {
 const SLOTS: usize = 2;
 
 impl GpuWarper {
-    /// Creates the kernel on the caller's device (cloned handles; the caller keeps theirs).
+    /// Creates the kernel on the caller's device (cloned handles; the caller keeps theirs), with
+    /// the default options.
     pub fn new(device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Self> {
+        Self::with_options(device, queue, GpuWarperOptions::default())
+    }
+
+    /// Creates the kernel on the caller's device (cloned handles; the caller keeps theirs),
+    /// configured by `options`.
+    pub fn with_options(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        options: GpuWarperOptions,
+    ) -> Result<Self> {
         let limits = device.limits();
-        let max_binding = limits
+        let device_max = limits
             .max_storage_buffer_binding_size
             .min(limits.max_buffer_size)
             .min((limits.max_texture_dimension_2d as u64 - 1) * TEXTURE_ROW_BYTES);
+        let max_binding = options
+            .max_binding_bytes
+            .map_or(device_max, |b| device_max.min(b.max(MIN_BINDING_BYTES)));
         Ok(GpuWarper {
             device: device.clone(),
             queue: queue.clone(),
@@ -419,7 +333,7 @@ impl GpuWarper {
             slots: Vec::new(),
             dst_capacity: 0,
             max_texture_side: limits.max_texture_dimension_2d,
-            force_linear: false,
+            input_layout: options.input_layout,
             tiles: Vec::new(),
             tile_stack: Vec::new(),
             map_state: Arc::new(AtomicU8::new(0)),
@@ -429,34 +343,23 @@ impl GpuWarper {
         })
     }
 
-    /// Lowers the per-binding size used for tiling (tests force tiling on small frames with it).
-    pub fn set_max_binding(&mut self, bytes: u64) {
-        self.max_binding = self.max_binding.min(bytes.max(256));
-    }
-
-    /// Reads the input through the linear word layout even where the image layout fits (both paths
-    /// are tested this way; the linear one serves frames wider than the adapter's largest texture).
-    pub fn force_linear_layout(&mut self, on: bool) {
-        self.force_linear = on;
-    }
-
     /// Whether frames `width` pixels wide use the image layout (`textureGather`).
     pub fn uses_image_layout(&self, width: u32) -> bool {
-        !self.force_linear && width <= self.max_texture_side
+        self.input_layout == InputLayout::Auto && width <= self.max_texture_side
+    }
+
+    /// What a band may take on this device: the binding size, and input rows below the largest
+    /// texture side.
+    fn tile_limits(&self) -> TileLimits {
+        TileLimits {
+            max_binding_bytes: self.max_binding,
+            max_src_rows: self.max_texture_side.saturating_sub(1),
+        }
     }
 
     /// The tiles a frame is processed in on this device.
     pub fn plan(&self, map: &WarpMap, format: PixelFormat) -> Result<Vec<Tile>> {
-        let mut tiles = Vec::new();
-        plan_tiles_into(
-            map,
-            format,
-            self.max_binding,
-            self.max_texture_side,
-            &mut tiles,
-            &mut Vec::new(),
-        )?;
-        Ok(tiles)
+        tiles::plan(map, &tile_cost(format), &self.tile_limits())
     }
 
     /// Whether the output buffer is mapped directly (shared-memory adapters) instead of copied to a
@@ -804,11 +707,10 @@ impl GpuWarper {
         map.check_input(src)?;
         dst.reshape(map.out_size.0, map.out_size.1, src.format);
         let mut tiles = std::mem::take(&mut self.tiles);
-        let planned = plan_tiles_into(
+        let planned = tiles::plan_into(
             map,
-            src.format,
-            self.max_binding,
-            self.max_texture_side,
+            &tile_cost(src.format),
+            &self.tile_limits(),
             &mut tiles,
             &mut self.tile_stack,
         );
@@ -869,11 +771,11 @@ impl GpuWarper {
         let mut in_flight: Option<usize> = None;
         for (n, (map, src)) in frames.into_iter().enumerate() {
             map.check_input(src)?;
-            plan_tiles_into(
+            let limits = self.tile_limits();
+            tiles::plan_into(
                 &map,
-                src.format,
-                self.max_binding,
-                self.max_texture_side,
+                &tile_cost(src.format),
+                &limits,
                 &mut self.tiles,
                 &mut self.tile_stack,
             )?;

@@ -8,6 +8,7 @@
 
 pub mod canvas;
 pub mod gpu;
+pub mod tiles;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;

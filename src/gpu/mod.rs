@@ -164,3 +164,5 @@ pub fn checked<T>(device: &wgpu::Device, what: &str, f: impl FnOnce() -> T) -> R
         None => Ok(out),
     }
 }
+
+pub mod layout;

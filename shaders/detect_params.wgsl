@@ -1,0 +1,50 @@
+// The parameter block and shared constants of the detection kernels, prepended to
+// shaders/gradient.wgsl and shaders/hough.wgsl when they are loaded (src/detect/gpu.rs). Its Rust
+// twin is `HoughParams` in src/detect/hough.rs: the same fields in the same order, all four bytes
+// wide, 112 bytes in all (a multiple of 16, as uniform blocks need).
+
+// Threads per workgroup of both kernels' `main`; the voting dispatch is sized from it too.
+const WORKGROUP_SIZE: u32 = 64u;
+// Largest workgroup count along x of a dispatch.
+const MAX_GROUPS_X: u32 = 65535u;
+// Vote modes (`Params.mode`).
+const MODE_RHO_THETA: u32 = 0u;
+const MODE_PENCIL: u32 = 1u;
+
+struct Params {
+    // The frame and the band of rows in flight.
+    width: u32,
+    height: u32,
+    first_row: u32,     // first frame row of the band
+    band_rows: u32,     // rows in the band
+    edge_capacity: u32, // entries the edge list holds
+    // The edge test.
+    threshold2: f32,    // smallest squared Sobel magnitude of an edge pixel
+    tan_band: f32,      // tan(band + gate): largest |gy| / |gx| of an edge pixel
+    // The vote.
+    mode: u32,          // MODE_RHO_THETA or MODE_PENCIL
+    gate: f32,          // half-width of the vote about the gradient's angle, radians
+    sin_gate: f32,      // sin(gate)
+    // MODE_RHO_THETA: theta bins, rho bins, and the origin of rho.
+    thetas: u32,
+    theta_min: f32,
+    theta_step: f32,
+    rhos: u32,
+    rho_min: f32,
+    rho_step: f32,
+    cx: f32,
+    cy: f32,
+    // MODE_PENCIL: bins along the reference row y_ref, and the vanishing point (homogeneous).
+    bins: u32,
+    x_min: f32,
+    bin_px: f32,
+    y_ref: f32,
+    vp_x: f32,
+    vp_y: f32,
+    vp_w: f32,
+    // Padding to a multiple of 16 bytes.
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}
+
