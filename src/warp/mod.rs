@@ -10,6 +10,7 @@
 pub mod canvas;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod tiles;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
