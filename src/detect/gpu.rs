@@ -229,7 +229,7 @@ impl GpuDetector {
             use wgpu::BufferUsages as U;
             let params = buf(
                 "detect params",
-                std::mem::size_of::<HoughParams>() as u64,
+                size_of::<HoughParams>() as u64,
                 U::UNIFORM | U::COPY_DST,
             );
             let gray_bytes =
@@ -314,7 +314,10 @@ impl GpuDetector {
 
     /// Uploads band `[y0, y0 + rows)` (with a row either side) and its parameters, and records the
     /// edge pass; with `vote`, also the dispatch-argument and voting passes.
-    #[allow(clippy::too_many_arguments)]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "a band needs its frame, size, parameters and rows; a struct would only rename them"
+    )]
     fn record_band(
         &mut self,
         encoder: &mut wgpu::CommandEncoder,

@@ -487,7 +487,7 @@ impl GpuWarper {
                     };
                     let params = buf(
                         "warp params",
-                        std::mem::size_of::<Params>() as u64,
+                        size_of::<Params>() as u64,
                         wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                     );
                     let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
