@@ -110,3 +110,55 @@ impl Backend {
         matches!(self, Backend::Cpu)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_is_opened_without_a_fallback() {
+        let opened = Backend::open(BackendChoice::Cpu).expect("cpu");
+        assert!(opened.backend.is_cpu());
+        assert!(opened.fallback.is_none());
+        assert_eq!(opened.backend.describe(), "cpu");
+    }
+
+    #[test]
+    fn choices_parse_and_a_bad_one_names_the_value_not_a_flag() {
+        assert_eq!(
+            "GPU".parse::<BackendChoice>().ok(),
+            Some(BackendChoice::Gpu)
+        );
+        assert_eq!(
+            "auto".parse::<BackendChoice>().ok(),
+            Some(BackendChoice::Auto)
+        );
+        let err = "metal".parse::<BackendChoice>().expect_err("refused");
+        assert!(
+            matches!(
+                err,
+                Error::Setting {
+                    field: "backend",
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
+        let text = err.to_string();
+        assert!(text.contains("\"metal\"") && !text.contains("--"), "{text}");
+    }
+
+    /// Without the `gpu` feature, `Auto` settles for the CPU and says why; `Gpu` is refused.
+    #[cfg(not(feature = "gpu"))]
+    #[test]
+    fn without_the_gpu_feature_auto_falls_back_and_gpu_is_refused() {
+        let opened = Backend::open(BackendChoice::Auto).expect("auto");
+        assert!(opened.backend.is_cpu());
+        assert!(opened
+            .fallback
+            .as_deref()
+            .is_some_and(|r| r.contains("`gpu` feature")));
+        let err = Backend::open(BackendChoice::Gpu).expect_err("no GPU in this build");
+        assert!(err.to_string().contains("no GPU support"), "{err}");
+    }
+}

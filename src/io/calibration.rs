@@ -110,3 +110,43 @@ fn covariance(node: &Node<'_>) -> Result<nalgebra::Matrix3<f64>> {
     }
     Ok(c)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_calibration_from_another_tool_needs_only_r_ic() {
+        let file = Path::new("other-tool.json");
+        let c = calibration_from_str(r#"{"R_ic": [[1,0,0],[0,0,1],[0,-1,0]]}"#, file)
+            .expect("R_ic only");
+        assert!((c.r_ic[(1, 2)] - 1.0).abs() < 1e-12, "{}", c.r_ic);
+        assert!(c.covariance_rad2.is_none());
+        let c = calibration_from_str(
+            r#"{"R_ic": [[1,0,0],[0,1,0],[0,0,1]], "covariance_rad2": null, "tool": "x"}"#,
+            file,
+        )
+        .expect("null covariance, unknown keys");
+        assert!(c.covariance_rad2.is_none());
+        let c = calibration_from_str(
+            r#"{"R_ic": [[1,0,0],[0,1,0],[0,0,1]], "covariance_rad2": [[1e-8,0,0],[0,1e-8,0],[0,0,1e-8]]}"#,
+            file,
+        )
+        .expect("with covariance");
+        assert_eq!(c.covariance_rad2.map(|m| m[(0, 0)]), Some(1e-8));
+    }
+
+    #[test]
+    fn a_present_covariance_is_still_checked_and_r_ic_is_still_required() {
+        let file = Path::new("cal.json");
+        let e = calibration_from_str(
+            r#"{"R_ic": [[1,0,0],[0,1,0],[0,0,1]], "covariance_rad2": [[-1,0,0],[0,0,0],[0,0,0]]}"#,
+            file,
+        )
+        .expect_err("negative variance");
+        assert!(e.to_string().contains("covariance_rad2"), "{e}");
+        let e = calibration_from_str(r#"{"covariance_rad2": [[0,0,0],[0,0,0],[0,0,0]]}"#, file)
+            .expect_err("no R_ic");
+        assert!(e.to_string().contains("R_ic"), "{e}");
+    }
+}
