@@ -1,7 +1,19 @@
 //! The corrector's steady state allocates nothing per frame on the CPU backend, and nothing
 //! frame-sized on the GPU backend (wgpu keeps a few small bookkeeping allocations per submission).
+//!
+//! The counting allocator below is the global allocator of the whole test binary, whose other tests
+//! run at the same time on threads of their own (and on rayon's global pool, which they share). So
+//! only threads marked in `MEASURED` count: the threads of a rayon pool this test builds for itself.
+//! The measurement runs inside that pool (`ThreadPool::install`), and the CPU backend splits each
+//! frame over the current rayon pool, so the thread that calls the corrector and every rayon worker
+//! that warps rows for it are counted, as when the counter saw every thread of a binary holding only
+//! this test, and no other test's allocation can reach the counts. (The GPU backend submits and polls
+//! on the calling thread; the Vulkan driver's own threads allocate with the C allocator, never here.)
+//! Were the corrector ever to run its work on threads it starts itself, this test would have to mark
+//! those too.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use nalgebra::Matrix3;
@@ -14,13 +26,25 @@ use plumbline::image::{Image, PixelFormat};
 const GPU_MAX_ALLOCATION: usize = 64 << 10;
 
 struct Counting;
+/// Set while the measured frames run.
 static COUNTING: AtomicBool = AtomicBool::new(false);
 static COUNT: AtomicUsize = AtomicUsize::new(0);
 static LARGEST: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations count: set on the threads of [`measured_pool`] only.
+    static MEASURED: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Whether the current thread counts. A const-initialised `Cell` has no destructor, so reading it
+/// never allocates; `try_with` answers `false` on a thread whose locals are being torn down.
+fn measured_thread() -> bool {
+    MEASURED.try_with(Cell::get).unwrap_or(false)
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.load(Ordering::Relaxed) && measured_thread() {
             COUNT.fetch_add(1, Ordering::Relaxed);
             LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
         }
@@ -34,7 +58,23 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
 
+/// A rayon pool whose threads count, as many as rayon's global pool would have.
+fn measured_pool() -> rayon::ThreadPool {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .thread_name(|i| format!("alloc-measured-{i}"))
+        .start_handler(|_| MEASURED.with(|m| m.set(true)))
+        .build()
+        .expect("thread pool");
+    // Every worker is marked before it takes any work.
+    assert!(
+        pool.broadcast(|_| measured_thread()).into_iter().all(|m| m),
+        "a worker of the measured pool does not count"
+    );
+    pool
+}
+
 fn frames_allocations(backend: BackendChoice) -> Option<(usize, usize)> {
+    assert!(measured_thread(), "runs inside the measured pool");
     let cam = Camera::new(
         640,
         480,
@@ -84,13 +124,16 @@ fn frames_allocations(backend: BackendChoice) -> Option<(usize, usize)> {
 
 #[test]
 fn steady_state_allocations() {
-    // One test so the counters are not shared between threads.
-    let (count, _) = frames_allocations(BackendChoice::Cpu).expect("cpu");
+    // One test: both backends share the counters, measured one after the other.
+    let pool = measured_pool();
+    let (count, _) = pool
+        .install(|| frames_allocations(BackendChoice::Cpu))
+        .expect("cpu");
     assert_eq!(
         count, 0,
         "the CPU backend allocated {count} times per frame"
     );
-    if let Some((count, largest)) = frames_allocations(BackendChoice::Gpu) {
+    if let Some((count, largest)) = pool.install(|| frames_allocations(BackendChoice::Gpu)) {
         eprintln!("GPU backend: {count} small allocations per frame, largest {largest} bytes");
         assert!(
             largest <= GPU_MAX_ALLOCATION,

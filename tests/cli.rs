@@ -1,11 +1,10 @@
 //! The `plumbline` binary on real files: `demo`, `calibrate`, and its answers to bad input.
 
-mod util;
-
 use plumbline::geometry::rotation::rotation_angle_between;
 use plumbline::io;
 use plumbline::synth::{self, SceneOptions};
-use util::{assert_clean_failure, assert_success, plumbline, TempDir};
+
+use crate::util::{plumbline, Cmd, TempDir};
 
 /// The demo must recover R_ic to better than this (degrees).
 const DEMO_TOLERANCE_DEG: f64 = 0.1;
@@ -31,9 +30,8 @@ fn system1_files(dir: &TempDir, seed: u64) -> (std::path::PathBuf, std::path::Pa
 #[test]
 fn demo_runs_with_no_arguments_and_reports_its_error() {
     let dir = TempDir::new("demo");
-    let out = plumbline(dir.path(), &["demo"]);
+    let out = plumbline(dir.path()).arg("demo").ok();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_success(&out);
     let err: f64 = stdout
         .lines()
         .find_map(|l| l.trim().strip_prefix("ERROR: "))
@@ -53,19 +51,9 @@ fn demo_runs_with_no_arguments_and_reports_its_error() {
     }
     // The demo's files feed `calibrate` directly and give the same rotation.
     let d = dir.join("plumbline-demo");
-    let out = plumbline(
-        &d,
-        &[
-            "calibrate",
-            "--camera",
-            "camera.json",
-            "--observations",
-            "observations.json",
-            "--output",
-            "again.json",
-        ],
-    );
-    assert_success(&out);
+    Cmd::calibrate(&d, "camera.json", "observations.json")
+        .flag("--output", "again.json")
+        .ok();
     let a = io::read_calibration(&d.join("calibration.json")).expect("demo calibration");
     let b = io::read_calibration(&d.join("again.json")).expect("calibrate output");
     // The demo's second round starts from its first estimate; a cold start lands on the same minimum.
@@ -81,19 +69,9 @@ fn demo_runs_with_no_arguments_and_reports_its_error() {
 fn calibrate_writes_the_contract_fields() {
     let dir = TempDir::new("cal");
     let (c, o) = system1_files(&dir, 1);
-    let out = plumbline(
-        dir.path(),
-        &[
-            "calibrate",
-            "--camera",
-            c.to_str().unwrap(),
-            "--observations",
-            o.to_str().unwrap(),
-            "--output",
-            "cal.json",
-        ],
-    );
-    assert_success(&out);
+    Cmd::calibrate(dir.path(), &c, &o)
+        .flag("--output", "cal.json")
+        .ok();
     let text = std::fs::read_to_string(dir.join("cal.json")).expect("written");
     let v: serde_json::Value = serde_json::from_str(&text).expect("JSON");
     for key in [
@@ -115,21 +93,10 @@ fn calibrate_writes_the_contract_fields() {
         plumbline::geometry::rotation::rotation_angle_between(&cal.r_ic, &synth::system1_r_ic());
     assert!(err.to_degrees() < 0.2);
     // With the paper's hint (eq. 19) as nine numbers, the same answer.
-    let out = plumbline(
-        dir.path(),
-        &[
-            "calibrate",
-            "--camera",
-            "camera.json",
-            "--observations",
-            "observations.json",
-            "--output",
-            "hinted.json",
-            "--initial",
-            "1,0,0,0,0,1,0,-1,0",
-        ],
-    );
-    assert_success(&out);
+    Cmd::calibrate(dir.path(), "camera.json", "observations.json")
+        .flag("--output", "hinted.json")
+        .flag("--initial", "1,0,0,0,0,1,0,-1,0")
+        .ok();
     let hinted = io::read_calibration(&dir.join("hinted.json")).expect("hinted");
     assert!((hinted.r_ic - cal.r_ic).norm() < 1e-9);
 }
@@ -139,19 +106,9 @@ fn calibrate_fails(camera: &str, observations: &str, needles: &[&str]) -> String
     let dir = TempDir::new("bad");
     dir.write("cam.json", camera);
     dir.write("obs.json", observations);
-    let out = plumbline(
-        dir.path(),
-        &[
-            "calibrate",
-            "--camera",
-            "cam.json",
-            "--observations",
-            "obs.json",
-            "--output",
-            "cal.json",
-        ],
-    );
-    let line = assert_clean_failure(&out, needles);
+    let line = Cmd::calibrate(dir.path(), "cam.json", "obs.json")
+        .flag("--output", "cal.json")
+        .fails(needles);
     assert!(!dir.join("cal.json").exists(), "no output on failure");
     let leftovers: Vec<_> = std::fs::read_dir(dir.path())
         .expect("list")
@@ -244,76 +201,24 @@ fn files_that_are_missing_or_unusable_are_named() {
     let dir = TempDir::new("files");
     let (c, o) = system1_files(&dir, 3);
     let (c, o) = (c.to_str().unwrap(), o.to_str().unwrap());
-    let out = plumbline(
-        dir.path(),
-        &[
-            "calibrate",
-            "--camera",
-            "nope.json",
-            "--observations",
-            o,
-            "--output",
-            "x.json",
-        ],
-    );
-    assert_clean_failure(&out, &["nope.json"]);
-    let out = plumbline(
-        dir.path(),
-        &[
-            "calibrate",
-            "--camera",
-            c,
-            "--observations",
-            o,
-            "--output",
-            "no/such/dir/x.json",
-        ],
-    );
-    assert_clean_failure(&out, &["no/such/dir"]);
+    let calibrate = |camera: &str| Cmd::calibrate(dir.path(), camera, o);
+    calibrate("nope.json")
+        .flag("--output", "x.json")
+        .fails(&["nope.json"]);
+    calibrate(c)
+        .flag("--output", "no/such/dir/x.json")
+        .fails(&["no/such/dir"]);
     // The output may never overwrite an input.
     let before = std::fs::read(o).expect("read");
-    let out = plumbline(
-        dir.path(),
-        &[
-            "calibrate",
-            "--camera",
-            c,
-            "--observations",
-            o,
-            "--output",
-            o,
-        ],
-    );
-    assert_clean_failure(&out, &["overwrite"]);
+    calibrate(c).flag("--output", o).fails(&["overwrite"]);
     assert_eq!(std::fs::read(o).expect("read"), before);
     // Binary garbage.
     std::fs::write(dir.join("garbage.json"), [0xff, 0xfe, 0x00, 0x12]).expect("write");
-    let out = plumbline(
-        dir.path(),
-        &[
-            "calibrate",
-            "--camera",
-            "garbage.json",
-            "--observations",
-            o,
-            "--output",
-            "x.json",
-        ],
-    );
-    assert_clean_failure(&out, &["garbage.json", "UTF-8"]);
-    let out = plumbline(
-        dir.path(),
-        &[
-            "calibrate",
-            "--camera",
-            c,
-            "--observations",
-            o,
-            "--output",
-            "x.json",
-            "--initial",
-            "1,2,3",
-        ],
-    );
-    assert_clean_failure(&out, &["--initial"]);
+    calibrate("garbage.json")
+        .flag("--output", "x.json")
+        .fails(&["garbage.json", "UTF-8"]);
+    calibrate(c)
+        .flag("--output", "x.json")
+        .flag("--initial", "1,2,3")
+        .fails(&["--initial"]);
 }

@@ -1,8 +1,6 @@
 //! `plumbline correct` and `plumbline warp` on real files: a rendered tilted scene whose plumb lines
 //! must come out vertical, a golden image, batches, and every bad input the commands must refuse.
 
-mod util;
-
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector2, Vector3};
@@ -11,7 +9,8 @@ use plumbline::image::{read_image, write_image, Image, PixelFormat};
 use plumbline::io;
 use plumbline::render::StripeWall;
 use plumbline::synth;
-use util::{assert_clean_failure, assert_success, plumbline, TempDir};
+
+use crate::util::{assert_clean_failure, plumbline, Cmd, TempDir};
 
 /// Plumb lines after correction: |dx| at most this fraction of their length.
 const VERTICAL_TOLERANCE: f64 = 1e-3;
@@ -68,43 +67,8 @@ fn scene(dir: &TempDir, format: PixelFormat) -> (PathBuf, PathBuf, PathBuf, Stri
     )
 }
 
-/// Runs `plumbline correct` on one frame in `dir` with the given camera and calibration files.
-#[allow(clippy::too_many_arguments)]
-fn correct_one(
-    dir: &TempDir,
-    backend: &str,
-    cam: &Path,
-    calib: &Path,
-    tilt: &str,
-    input: &str,
-    output: &str,
-    extra: &[&str],
-) -> std::process::Output {
-    let mut args = vec![
-        "correct",
-        "--backend",
-        backend,
-        "--camera",
-        s(cam),
-        "--calib",
-        s(calib),
-        "--tilt",
-        tilt,
-        "--input",
-        input,
-        "--output",
-        output,
-    ];
-    args.extend_from_slice(extra);
-    plumbline(dir.path(), &args)
-}
-
 fn gpu_expected() -> bool {
     std::env::var_os("PLUMBLINE_REQUIRE_GPU").is_some()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
 }
 
 /// Corrected (output) pixel of the wall point (X_g, Z_g) through the reported homography.
@@ -135,17 +99,10 @@ fn crossing(img: &Image, y: u32, x0: u32, x1: u32, level: f64) -> Option<f64> {
 fn check_vertical(backend: &str) {
     let dir = TempDir::new("vertical");
     let (frame, cam, calib, wall) = scene(&dir, PixelFormat::Rgb8);
-    let out = correct_one(
-        &dir,
-        backend,
-        &cam,
-        &calib,
-        "4.5,-3.2",
-        s(&frame),
-        "levelled.png",
-        &["--homography-out", "h.json"],
-    );
-    assert_success(&out);
+    Cmd::correct(dir.path(), backend, &cam, &calib, "4.5,-3.2")
+        .io(&frame, "levelled.png")
+        .flag("--homography-out", "h.json")
+        .ok();
     let h = io::read_homography(&dir.join("h.json")).expect("homography");
     // Geometry: true plumb lines through the reported homography.
     let mut checked = 0;
@@ -236,17 +193,9 @@ fn correct_matches_the_golden_image() {
     }
     for backend in backends {
         let out_path = dir.join(&format!("{backend}.png"));
-        let out = correct_one(
-            &dir,
-            backend,
-            &cam,
-            &calib,
-            "4°30',-3°12'",
-            s(&input),
-            s(&out_path),
-            &[],
-        );
-        assert_success(&out);
+        Cmd::correct(dir.path(), backend, &cam, &calib, "4°30',-3°12'")
+            .io(&input, &out_path)
+            .ok();
         if std::env::var_os("PLUMBLINE_REGENERATE").is_some() && backend == "cpu" {
             std::fs::create_dir_all(golden.parent().expect("dir")).expect("mkdir");
             std::fs::copy(&out_path, &golden).expect("regenerate golden");
@@ -297,36 +246,15 @@ fn every_pixel_type_keeps_its_type_through_correct_and_warp() {
         write_image(&img, &input).expect("write");
         for backend in ["cpu", "auto"] {
             let output = dir.join(&format!("out_{}_{backend}.{ext}", format.name()));
-            let out = correct_one(
-                &dir,
-                backend,
-                &cam,
-                &calib,
-                "1,2",
-                s(&input),
-                s(&output),
-                &[],
-            );
-            assert_success(&out);
+            Cmd::correct(dir.path(), backend, &cam, &calib, "1,2")
+                .io(&input, &output)
+                .ok();
             assert_eq!(read_image(&output).expect("read").format, format);
             let warped = dir.join(&format!("warp_{}_{backend}.{ext}", format.name()));
-            let out = plumbline(
-                dir.path(),
-                &[
-                    "warp",
-                    "--backend",
-                    backend,
-                    "--homography",
-                    s(&h),
-                    "--input",
-                    s(&input),
-                    "--output",
-                    s(&warped),
-                    "--size",
-                    "300x200",
-                ],
-            );
-            assert_success(&out);
+            Cmd::warp(dir.path(), backend, &h)
+                .io(&input, &warped)
+                .flag("--size", "300x200")
+                .ok();
             let w = read_image(&warped).expect("read");
             assert_eq!((w.width, w.height, w.format), (300, 200, format));
         }
@@ -358,34 +286,23 @@ fn a_batch_writes_every_frame_with_a_reading_and_names_the_one_without() {
         "readings.csv",
         "image,theta,phi\na.png,1,-2\nc.png,3°0'0\",−2\n",
     );
-    let batch = |output: &str| {
-        plumbline(
-            dir.path(),
-            &[
-                "correct",
-                "--backend",
-                "cpu",
-                "--camera",
-                s(&cam),
-                "--calib",
-                s(&calib),
-                "--readings",
-                s(&csv),
-                "--input",
-                s(&frames),
-                "--output",
-                output,
-            ],
-        )
+    let batch = |output: &Path| {
+        plumbline(dir.path())
+            .arg("correct")
+            .flag("--backend", "cpu")
+            .flag("--camera", &cam)
+            .flag("--calib", &calib)
+            .flag("--readings", &csv)
+            .io(&frames, output)
     };
-    assert_clean_failure(&batch("levelled"), &["b.png", "no reading"]);
+    batch(Path::new("levelled")).fails(&["b.png", "no reading"]);
     let o = dir.join("levelled");
     assert!(o.join("a.png").is_file() && o.join("c.png").is_file());
     assert!(!o.join("b.png").exists());
     let h = io::read_homography(&o.join("c.homography.json")).expect("sidecar");
     assert!(h.determinant().abs() > 0.0);
     // Output folder = input folder is refused.
-    assert_clean_failure(&batch(s(&frames)), &["overwritten"]);
+    batch(&frames).fails(&["overwritten"]);
 }
 
 /// A PNG header claiming `w x h` pixels (no image data follows).
@@ -420,95 +337,59 @@ fn bad_images_and_homographies_get_one_clear_line() {
     let dir = TempDir::new("badimg");
     let (frame, cam, calib, _) = scene(&dir, PixelFormat::Rgb8);
     let correct =
-        |input: &Path| correct_one(&dir, "cpu", &cam, &calib, "1,1", s(input), "out.png", &[]);
+        |input: &Path| Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,1").io(input, "out.png");
     // Corrupt and truncated images.
     let corrupt = dir.write("corrupt.png", "this is not a PNG at all");
-    assert_clean_failure(&correct(&corrupt), &["corrupt.png"]);
+    correct(&corrupt).fails(&["corrupt.png"]);
     let bytes = std::fs::read(&frame).expect("frame");
     let truncated = dir.join("truncated.png");
     std::fs::write(&truncated, &bytes[..bytes.len() / 2]).expect("write");
-    assert_clean_failure(&correct(&truncated), &["truncated.png", "decode"]);
+    correct(&truncated).fails(&["truncated.png", "decode"]);
     // A header claiming a huge image is refused before allocating.
     let huge = dir.join("huge.png");
     std::fs::write(&huge, png_header(200_000, 200_000)).expect("write");
-    assert_clean_failure(&correct(&huge), &["huge.png"]);
+    correct(&huge).fails(&["huge.png"]);
     // Unsupported pixel type (32-bit float TIFF).
     let float = dir.join("float.tif");
     image::DynamicImage::ImageRgb32F(image::ImageBuffer::new(640, 480))
         .save(&float)
         .expect("save float tiff");
-    assert_clean_failure(&correct(&float), &["float.tif", "unsupported pixel type"]);
+    correct(&float).fails(&["float.tif", "unsupported pixel type"]);
     // Wrong frame size for the camera.
     let small = dir.join("small.png");
     write_image(&Image::new(320, 240, PixelFormat::Rgb8), &small).expect("write");
-    assert_clean_failure(&correct(&small), &["320x240", "camera"]);
+    correct(&small).fails(&["320x240", "camera"]);
     // Out-of-domain tilt, malformed tilt.
-    let out = correct_one(&dir, "cpu", &cam, &calib, "60,45", s(&frame), "o.png", &[]);
-    assert_clean_failure(&out, &["domain"]);
-    let out = correct_one(&dir, "cpu", &cam, &calib, "abc", s(&frame), "o.png", &[]);
-    assert_clean_failure(&out, &["--tilt"]);
+    let correct_tilt =
+        |tilt: &str| Cmd::correct(dir.path(), "cpu", &cam, &calib, tilt).io(&frame, "o.png");
+    correct_tilt("60,45").fails(&["domain"]);
+    correct_tilt("abc").fails(&["--tilt"]);
     // Singular homography, zero size, unknown output format, missing input.
     let singular = dir.write(
         "singular.json",
         r#"{"H": [[1, 2, 3], [2, 4, 6], [0, 0, 1]]}"#,
     );
     let warp = |h: &Path, size: &str, output: &str, input: &Path| {
-        plumbline(
-            dir.path(),
-            &[
-                "warp",
-                "--backend",
-                "cpu",
-                "--homography",
-                s(h),
-                "--input",
-                s(input),
-                "--output",
-                output,
-                "--size",
-                size,
-            ],
-        )
+        Cmd::warp(dir.path(), "cpu", h)
+            .io(input, output)
+            .flag("--size", size)
     };
-    assert_clean_failure(
-        &warp(&singular, "100x100", "w.png", &frame),
-        &["singular.json", "singular"],
-    );
+    warp(&singular, "100x100", "w.png", &frame).fails(&["singular.json", "singular"]);
     let ok_h = dir.write("ok.json", r#"{"H": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}"#);
-    assert_clean_failure(&warp(&ok_h, "0x100", "w.png", &frame), &["--size"]);
-    assert_clean_failure(
-        &warp(&ok_h, "100x100", "w.bmp", &frame),
-        &["w.bmp", "extension"],
-    );
-    assert_clean_failure(
-        &warp(&ok_h, "100x100", "w.png", &dir.join("nope.png")),
-        &["nope.png"],
-    );
+    warp(&ok_h, "0x100", "w.png", &frame).fails(&["--size"]);
+    warp(&ok_h, "100x100", "w.bmp", &frame).fails(&["w.bmp", "extension"]);
+    warp(&ok_h, "100x100", "w.png", &dir.join("nope.png")).fails(&["nope.png"]);
     let bad_h = dir.write("bad.json", r#"{"H": [[1, 0], [0, 1, 0], [0, 0, 1]]}"#);
-    assert_clean_failure(
-        &warp(&bad_h, "100x100", "w.png", &frame),
-        &["bad.json", "H[0]"],
-    );
+    warp(&bad_h, "100x100", "w.png", &frame).fails(&["bad.json", "H[0]"]);
     // Nothing was written by any failure.
     for name in ["out.png", "o.png", "w.png", "w.bmp"] {
         assert!(!dir.join(name).exists(), "{name} written despite the error");
     }
     // --backend gpu without an adapter must fail cleanly, not fall back silently.
     if !gpu_expected() {
-        let out = plumbline(
-            dir.path(),
-            &[
-                "warp",
-                "--backend",
-                "gpu",
-                "--homography",
-                s(&ok_h),
-                "--input",
-                s(&frame),
-                "--output",
-                "g.png",
-            ],
-        );
+        let out = Cmd::warp(dir.path(), "gpu", &ok_h)
+            .io(&frame, "g.png")
+            .run();
         if !out.status.success() {
             assert_clean_failure(&out, &["GPU"]);
         }
@@ -518,8 +399,7 @@ fn bad_images_and_homographies_get_one_clear_line() {
 #[test]
 fn devices_lists_the_adapter_the_tests_run_on() {
     let dir = TempDir::new("devices");
-    let out = plumbline(dir.path(), &["devices"]);
-    assert_success(&out);
+    let out = plumbline(dir.path()).arg("devices").ok();
     let text = String::from_utf8_lossy(&out.stdout);
     if gpu_expected() {
         assert!(text.contains("max storage binding"), "{text}");
@@ -533,34 +413,16 @@ fn auto_falls_back_to_the_cpu_once_when_no_adapter_opens_and_gpu_fails() {
     let dir = TempDir::new("fallback");
     let (frame, cam, calib, _) = scene(&dir, PixelFormat::Gray8);
     let run = |backend: &str, output: &str| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_plumbline"))
-            .args([
-                "correct",
-                "--backend",
-                backend,
-                "--camera",
-                s(&cam),
-                "--calib",
-                s(&calib),
-                "--tilt",
-                "1,2",
-                "--input",
-                s(&frame),
-                "--output",
-                output,
-            ])
-            .current_dir(dir.path())
+        Cmd::correct(dir.path(), backend, &cam, &calib, "1,2")
+            .io(&frame, output)
             .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
             .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
-            .output()
-            .expect("run plumbline")
     };
-    let out = run("auto", "auto.png");
-    assert_success(&out);
+    let out = run("auto", "auto.png").ok();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
     assert!(stderr.contains("using the CPU backend"), "{stderr}");
     assert!(dir.join("auto.png").is_file());
-    assert_clean_failure(&run("gpu", "gpu.png"), &["no GPU adapter"]);
+    run("gpu", "gpu.png").fails(&["no GPU adapter"]);
     assert!(!dir.join("gpu.png").exists());
 }

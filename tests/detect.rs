@@ -9,8 +9,7 @@
 //! atan2 and fused multiply-adds may move a vote to the next bin); `calibrate` from 12 views recovers
 //! `R_ic` within `MAX_CALIBRATION_ERROR_DEG`.
 
-mod util;
-
+use crate::util::gpu;
 use nalgebra::Matrix3;
 use plumbline::detect::gpu::GpuDetector;
 use plumbline::detect::gradient::edges_cpu;
@@ -24,7 +23,6 @@ use plumbline::image::{Image, PixelFormat};
 use plumbline::render::FacadeScene;
 use plumbline::solve::{calibrate, ImageObservation, SolverOptions};
 use plumbline::synth;
-use util::gpu;
 
 const MIN_RECALL: f64 = 0.90;
 const MIN_PRECISION: f64 = 0.95;

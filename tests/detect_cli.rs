@@ -1,24 +1,19 @@
 //! `plumbline detect` and `plumbline calibrate --images` on real files: the scene assets (rendered
 //! street views with a known `R_ic`) and the OpenCV sample photo, plus their answers to bad input.
 
-mod util;
-
 use std::path::{Path, PathBuf};
 
 use plumbline::geometry::rotation::rotation_angle_between;
 use plumbline::image::{write_image, Image, PixelFormat};
 use plumbline::io;
-use util::{assert_clean_failure, assert_success, plumbline, TempDir};
+
+use crate::util::{Cmd, TempDir};
 
 /// `calibrate --images` on the twelve asset views must recover R_ic within this (degrees).
 const MAX_ERROR_DEG: f64 = 0.1;
 
 fn scene() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
 }
 
 fn truth() -> nalgebra::Matrix3<f64> {
@@ -39,26 +34,17 @@ fn calibrate_from_the_asset_images_recovers_r_ic() {
     let dir = TempDir::new("calimg");
     let out = dir.join("cal.json");
     let obs = dir.join("obs.json");
-    let run = plumbline(
+    let run = Cmd::on_images(
         dir.path(),
-        &[
-            "calibrate",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&scene().join("camera.json")),
-            "--images",
-            s(&scene()),
-            "--readings",
-            s(&scene().join("readings.csv")),
-            "--observations-out",
-            s(&obs),
-            "--output",
-            s(&out),
-        ],
-    );
+        "calibrate",
+        scene().join("camera.json"),
+        [scene()],
+        scene().join("readings.csv"),
+    )
+    .flag("--observations-out", &obs)
+    .flag("--output", &out)
+    .ok();
     let stdout = String::from_utf8_lossy(&run.stdout);
-    assert_success(&run);
     assert!(
         stdout.contains("view01.jpg") && stdout.contains("lines found"),
         "{stdout}"
@@ -80,27 +66,16 @@ fn detect_writes_observations_and_overlays() {
     let dir = TempDir::new("detect");
     let obs = dir.join("obs.json");
     let ov = dir.join("overlays");
-    let run = plumbline(
+    Cmd::detect(
         dir.path(),
-        &[
-            "detect",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&scene().join("camera.json")),
-            "--readings",
-            s(&scene().join("readings.csv")),
-            "--min-length",
-            "80",
-            "--output",
-            s(&obs),
-            "--overlay",
-            s(&ov),
-            s(&scene().join("view01.jpg")),
-            s(&scene().join("view02.jpg")),
-        ],
-    );
-    assert_success(&run);
+        scene().join("camera.json"),
+        [scene().join("view01.jpg"), scene().join("view02.jpg")],
+    )
+    .flag("--readings", scene().join("readings.csv"))
+    .flag("--min-length", "80")
+    .flag("--output", &obs)
+    .flag("--overlay", &ov)
+    .ok();
     let views = io::read_observations(&obs).expect("observations with readings");
     assert_eq!(views.len(), 2);
     for v in &views {
@@ -135,24 +110,15 @@ fn detect_with_a_calibration_votes_about_the_predicted_point() {
     });
     std::fs::write(&cal, text.to_string()).expect("write calib");
     let obs = dir.join("obs.json");
-    let run = plumbline(
+    Cmd::detect(
         dir.path(),
-        &[
-            "detect",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&scene().join("camera.json")),
-            "--calib",
-            s(&cal),
-            "--readings",
-            s(&scene().join("readings.csv")),
-            "--output",
-            s(&obs),
-            s(&scene().join("view03.jpg")),
-        ],
-    );
-    assert_success(&run);
+        scene().join("camera.json"),
+        [scene().join("view03.jpg")],
+    )
+    .flag("--calib", &cal)
+    .flag("--readings", scene().join("readings.csv"))
+    .flag("--output", &obs)
+    .ok();
     let views = io::read_observations(&obs).expect("observations");
     assert!(views[0].lines.len() >= 10);
 }
@@ -166,22 +132,10 @@ fn detect_finds_lines_in_the_real_building_photo() {
         r#"{"width": 868, "height": 600, "fx": 868, "fy": 868, "cx": 433.5, "cy": 299.5, "distortion": {"model": "none"}}"#,
     );
     let obs = dir.join("obs.json");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "detect",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&cam),
-            "--min-length",
-            "30",
-            "--output",
-            s(&obs),
-            s(&photo),
-        ],
-    );
-    assert_success(&run);
+    Cmd::detect(dir.path(), &cam, [&photo])
+        .flag("--min-length", "30")
+        .flag("--output", &obs)
+        .ok();
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&obs).expect("obs")).expect("json");
     let lines = v["images"][0]["lines"].as_array().expect("lines").len();
@@ -206,44 +160,24 @@ fn images_without_lines_are_refused_clearly() {
         img.data.fill(level);
         write_image(&img, &dir.join(name)).expect("write");
         let obs = dir.join("obs.json");
-        let run = plumbline(
-            dir.path(),
-            &[
-                "detect",
-                "--backend",
-                "cpu",
-                "--camera",
-                s(&cam),
-                "--output",
-                s(&obs),
-                s(&dir.join(name)),
-            ],
-        );
-        assert_clean_failure(&run, &["no plumb lines"]);
+        Cmd::detect(dir.path(), &cam, [dir.join(name)])
+            .flag("--output", &obs)
+            .fails(&["no plumb lines"]);
     }
     // calibrate --images on line-free images names the problem too.
     let csv = dir.write(
         "readings.csv",
         "image,theta,phi\ngray.png,1,2\nblack.png,-3,1\n",
     );
-    let run = plumbline(
+    Cmd::on_images(
         dir.path(),
-        &[
-            "calibrate",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&cam),
-            "--images",
-            s(&dir.join("gray.png")),
-            s(&dir.join("black.png")),
-            "--readings",
-            s(&csv),
-            "--output",
-            s(&dir.join("cal.json")),
-        ],
-    );
-    assert_clean_failure(&run, &["no plumb lines"]);
+        "calibrate",
+        &cam,
+        [dir.join("gray.png"), dir.join("black.png")],
+        &csv,
+    )
+    .flag("--output", dir.join("cal.json"))
+    .fails(&["no plumb lines"]);
     assert!(!dir.join("cal.json").exists(), "no partial output");
 }
 
@@ -251,40 +185,23 @@ fn images_without_lines_are_refused_clearly() {
 fn a_readings_file_missing_an_image_names_it() {
     let dir = TempDir::new("missing");
     let csv = dir.write("readings.csv", "image,theta,phi\nview01.jpg,1,2\n");
-    let run = plumbline(
+    Cmd::on_images(
         dir.path(),
-        &[
-            "calibrate",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&scene().join("camera.json")),
-            "--images",
-            s(&scene().join("view01.jpg")),
-            s(&scene().join("view02.jpg")),
-            "--readings",
-            s(&csv),
-            "--output",
-            s(&dir.join("cal.json")),
-        ],
-    );
-    assert_clean_failure(&run, &["readings.csv", "view02.jpg"]);
-    let run = plumbline(
+        "calibrate",
+        scene().join("camera.json"),
+        [scene().join("view01.jpg"), scene().join("view02.jpg")],
+        &csv,
+    )
+    .flag("--output", dir.join("cal.json"))
+    .fails(&["readings.csv", "view02.jpg"]);
+    Cmd::detect(
         dir.path(),
-        &[
-            "detect",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&scene().join("camera.json")),
-            "--readings",
-            s(&csv),
-            "--output",
-            s(&dir.join("obs.json")),
-            s(&scene().join("view02.jpg")),
-        ],
-    );
-    assert_clean_failure(&run, &["view02.jpg"]);
+        scene().join("camera.json"),
+        [scene().join("view02.jpg")],
+    )
+    .flag("--readings", &csv)
+    .flag("--output", dir.join("obs.json"))
+    .fails(&["view02.jpg"]);
     assert!(!dir.join("obs.json").exists());
 }
 
@@ -292,52 +209,15 @@ fn a_readings_file_missing_an_image_names_it() {
 fn corrupt_missing_and_mis_sized_images_are_named() {
     let dir = TempDir::new("badimg");
     let bad = dir.write("broken.jpg", "not a jpeg at all");
-    let cam = s(&scene().join("camera.json")).to_string();
     let obs = dir.join("obs.json");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "detect",
-            "--backend",
-            "cpu",
-            "--camera",
-            &cam,
-            "--output",
-            s(&obs),
-            s(&bad),
-        ],
-    );
-    assert_clean_failure(&run, &["broken.jpg"]);
-    let run = plumbline(
-        dir.path(),
-        &[
-            "detect",
-            "--backend",
-            "cpu",
-            "--camera",
-            &cam,
-            "--output",
-            s(&obs),
-            s(&dir.join("absent.png")),
-        ],
-    );
-    assert_clean_failure(&run, &["absent.png"]);
+    let detect = |image: &Path| {
+        Cmd::detect(dir.path(), scene().join("camera.json"), [image]).flag("--output", &obs)
+    };
+    detect(&bad).fails(&["broken.jpg"]);
+    detect(&dir.join("absent.png")).fails(&["absent.png"]);
     let mut small = Image::new(64, 48, PixelFormat::Gray8);
     small.data.fill(9);
     write_image(&small, &dir.join("small.png")).expect("write");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "detect",
-            "--backend",
-            "cpu",
-            "--camera",
-            &cam,
-            "--output",
-            s(&obs),
-            s(&dir.join("small.png")),
-        ],
-    );
-    assert_clean_failure(&run, &["small.png", "64x48"]);
+    detect(&dir.join("small.png")).fails(&["small.png", "64x48"]);
     assert!(!obs.exists());
 }

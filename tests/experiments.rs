@@ -3,13 +3,12 @@
 //! the accuracy the issue asks: the proposed method's correction error E <= `MAX_E_PX` and below all
 //! three baselines, and simulate's standard deviations under the paper's Table 5 on the same noise.
 
-mod util;
-
 use std::path::{Path, PathBuf};
 
 use plumbline::io;
 use plumbline::synth::{self, SceneOptions};
-use util::{assert_clean_failure, assert_success, plumbline, TempDir};
+
+use crate::util::{plumbline, Cmd, TempDir};
 
 /// The paper's correction error of the proposed method (Table 7), pixels.
 const MAX_E_PX: f64 = 0.5;
@@ -22,8 +21,15 @@ fn scene() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene")
 }
 
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
+/// `SUBCOMMAND --backend cpu` on the scene assets: their camera, all twelve views and their readings.
+fn on_scene(dir: &Path, subcommand: &str) -> Cmd {
+    Cmd::on_images(
+        dir,
+        subcommand,
+        scene().join("camera.json"),
+        [scene()],
+        scene().join("readings.csv"),
+    )
 }
 
 fn json(p: &Path) -> serde_json::Value {
@@ -64,19 +70,12 @@ fn simulate_on_observations_writes_table5_and_figure11_under_the_papers_spread()
     io::write_camera(&c, &cam).expect("camera");
     io::write_observations(&o, &views).expect("observations");
     let out = dir.join("report");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "simulate",
-            "--camera",
-            s(&c),
-            "--observations",
-            s(&o),
-            "--output",
-            s(&out),
-        ],
-    );
-    assert_success(&run);
+    plumbline(dir.path())
+        .arg("simulate")
+        .flag("--camera", &c)
+        .flag("--observations", &o)
+        .flag("--output", &out)
+        .ok();
     let r = json(&out.join("report.json"));
     let table = r["table5"].as_array().expect("table5");
     assert_eq!(table.len(), 5, "five groups");
@@ -111,21 +110,13 @@ fn simulate_on_observations_writes_table5_and_figure11_under_the_papers_spread()
 fn simulate_on_rendered_scenes_knows_the_truth() {
     let dir = TempDir::new("simr");
     let out = dir.join("report");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "simulate",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&scene().join("camera.json")),
-            "--repetitions",
-            "3",
-            "--output",
-            s(&out),
-        ],
-    );
-    assert_success(&run);
+    plumbline(dir.path())
+        .arg("simulate")
+        .flag("--backend", "cpu")
+        .flag("--camera", scene().join("camera.json"))
+        .flag("--repetitions", "3")
+        .flag("--output", &out)
+        .ok();
     let r = json(&out.join("report.json"));
     assert!(r["truth_euler_deg"].is_array());
     let worst = r["worst_error_deg"].as_f64().expect("worst error");
@@ -136,23 +127,7 @@ fn simulate_on_rendered_scenes_knows_the_truth() {
 fn evaluate_levels_the_held_out_frames_to_within_half_a_pixel() {
     let dir = TempDir::new("eval");
     let out = dir.join("report");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "evaluate",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&scene().join("camera.json")),
-            "--images",
-            s(&scene()),
-            "--readings",
-            s(&scene().join("readings.csv")),
-            "--output",
-            s(&out),
-        ],
-    );
-    assert_success(&run);
+    on_scene(dir.path(), "evaluate").flag("--output", &out).ok();
     let r = json(&out.join("report.json"));
     let e = r["correction_error_px"].as_f64().expect("E");
     assert!(e <= MAX_E_PX, "E = {e} px");
@@ -190,23 +165,7 @@ fn evaluate_levels_the_held_out_frames_to_within_half_a_pixel() {
 fn compare_ranks_the_proposed_method_first() {
     let dir = TempDir::new("cmp");
     let out = dir.join("report");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "compare",
-            "--backend",
-            "cpu",
-            "--camera",
-            s(&scene().join("camera.json")),
-            "--images",
-            s(&scene()),
-            "--readings",
-            s(&scene().join("readings.csv")),
-            "--output",
-            s(&out),
-        ],
-    );
-    assert_success(&run);
+    on_scene(dir.path(), "compare").flag("--output", &out).ok();
     let r = json(&out.join("report.json"));
     let methods = r["methods"].as_array().expect("methods");
     let names: Vec<&str> = methods
@@ -242,73 +201,34 @@ fn compare_ranks_the_proposed_method_first() {
 #[test]
 fn experiment_commands_refuse_bad_input_clearly() {
     let dir = TempDir::new("expbad");
-    let cam = s(&scene().join("camera.json")).to_string();
+    let cam = scene().join("camera.json");
     let out = dir.join("r");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "simulate",
-            "--camera",
-            &cam,
-            "--groups",
-            "0",
-            "--output",
-            s(&out),
-        ],
-    );
-    assert_clean_failure(&run, &["--groups"]);
-    let run = plumbline(
-        dir.path(),
-        &[
-            "simulate",
-            "--camera",
-            &cam,
-            "--noise-px",
-            "NaN",
-            "--output",
-            s(&out),
-        ],
-    );
-    assert_clean_failure(&run, &["--noise-px"]);
+    let simulate = |flag: &str, value: &str| {
+        plumbline(dir.path())
+            .arg("simulate")
+            .flag("--camera", &cam)
+            .flag(flag, value)
+            .flag("--output", &out)
+    };
+    simulate("--groups", "0").fails(&["--groups"]);
+    simulate("--noise-px", "NaN").fails(&["--noise-px"]);
     // Two images cannot be split 2/3 : 1/3.
     let few = dir.join("few");
     std::fs::create_dir_all(&few).expect("dir");
     for f in ["view01.jpg", "view02.jpg"] {
         std::fs::copy(scene().join(f), few.join(f)).expect("copy");
     }
-    let run = plumbline(
+    Cmd::on_images(
         dir.path(),
-        &[
-            "evaluate",
-            "--backend",
-            "cpu",
-            "--camera",
-            &cam,
-            "--images",
-            s(&few),
-            "--readings",
-            s(&scene().join("readings.csv")),
-            "--output",
-            s(&out),
-        ],
-    );
-    assert_clean_failure(&run, &["at least 3 images"]);
+        "evaluate",
+        &cam,
+        [&few],
+        scene().join("readings.csv"),
+    )
+    .flag("--output", &out)
+    .fails(&["at least 3 images"]);
     let csv = dir.write("readings.csv", "image,theta,phi\nview01.jpg,1,2\n");
-    let run = plumbline(
-        dir.path(),
-        &[
-            "compare",
-            "--backend",
-            "cpu",
-            "--camera",
-            &cam,
-            "--images",
-            s(&scene()),
-            "--readings",
-            s(&csv),
-            "--output",
-            s(&out),
-        ],
-    );
-    assert_clean_failure(&run, &["view02.jpg"]);
+    Cmd::on_images(dir.path(), "compare", &cam, [scene()], &csv)
+        .flag("--output", &out)
+        .fails(&["view02.jpg"]);
 }

@@ -8,8 +8,6 @@
 //! synthetic boards recover fx, fy within `SYNTH_FOCAL_TOLERANCE`, cx, cy within
 //! `SYNTH_PRINCIPAL_PX` and lambda within `SYNTH_LAMBDA`.
 
-mod util;
-
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Vector2, Vector3};
@@ -18,7 +16,8 @@ use plumbline::geometry::{Camera, Distortion};
 use plumbline::image::{write_image, Image, PixelFormat};
 use plumbline::intrinsics::calibrate_from_boards;
 use plumbline::io;
-use util::{assert_clean_failure, assert_success, plumbline, TempDir};
+
+use crate::util::{Cmd, TempDir};
 
 const MAX_RMS_PX: f64 = 0.5;
 const FOCAL_TOLERANCE: f64 = 0.01;
@@ -33,10 +32,6 @@ const OPENCV_RIGHT: [f64; 4] = [542.3549, 541.6151, 328.3242, 246.9474];
 
 fn assets() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
 }
 
 fn views(side: &str) -> Vec<PathBuf> {
@@ -57,19 +52,7 @@ fn check_against_opencv(side: &str, reference: [f64; 4]) {
     let out = dir.join("camera.json");
     let files = views(side);
     assert_eq!(files.len(), 13);
-    let mut args = vec![
-        "calibrate-camera",
-        "--board",
-        "9x6",
-        "--square",
-        "0.025",
-        "--output",
-        s(&out),
-    ];
-    let names: Vec<String> = files.iter().map(|f| s(f).to_string()).collect();
-    args.extend(names.iter().map(String::as_str));
-    let run = plumbline(dir.path(), &args);
-    assert_success(&run);
+    Cmd::calibrate_camera(dir.path(), "9x6", "0.025", &out, &files).ok();
     let cam = io::read_camera(&out).expect("a valid camera file");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).expect("read")).expect("json");
@@ -251,17 +234,7 @@ fn opencv_files_import_with_a_fitted_lambda() {
     let dir = TempDir::new("import");
     for f in ["left.yml", "left.json"] {
         let out = dir.join(&format!("{f}.cam.json"));
-        let run = plumbline(
-            dir.path(),
-            &[
-                "import-camera",
-                "--opencv",
-                s(&assets().join("opencv").join(f)),
-                "--output",
-                s(&out),
-            ],
-        );
-        assert_success(&run);
+        let run = Cmd::import_camera(dir.path(), assets().join("opencv").join(f), &out).ok();
         let stdout = String::from_utf8_lossy(&run.stdout);
         assert!(stdout.contains("largest disagreement"), "{stdout}");
         let cam = io::read_camera(&out).expect("camera");
@@ -274,109 +247,42 @@ fn opencv_files_import_with_a_fitted_lambda() {
         "bad.yml",
         "%YAML:1.0\nimage_width: 640\nimage_height: 480\n",
     );
-    let run = plumbline(
-        dir.path(),
-        &[
-            "import-camera",
-            "--opencv",
-            s(&missing),
-            "--output",
-            s(&dir.join("x.json")),
-        ],
-    );
-    assert_clean_failure(&run, &["bad.yml", "camera_matrix"]);
+    Cmd::import_camera(dir.path(), &missing, dir.join("x.json"))
+        .fails(&["bad.yml", "camera_matrix"]);
     let short = dir.write(
         "short.json",
         r#"{"image_width": 640, "image_height": 480, "camera_matrix": [1, 0, 0, 0, 1, 0, 0, 0], "distortion_coefficients": [0, 0, 0, 0]}"#,
     );
-    let run = plumbline(
-        dir.path(),
-        &[
-            "import-camera",
-            "--opencv",
-            s(&short),
-            "--output",
-            s(&dir.join("x.json")),
-        ],
-    );
-    assert_clean_failure(&run, &["short.json", "9 numbers"]);
+    Cmd::import_camera(dir.path(), &short, dir.join("x.json")).fails(&["short.json", "9 numbers"]);
     assert!(!dir.join("x.json").exists());
 }
 
 #[test]
 fn views_without_a_board_are_named_and_bad_settings_refused() {
     let dir = TempDir::new("noboard");
-    let mut files: Vec<String> = views("left")
-        .iter()
-        .take(5)
-        .map(|f| s(f).to_string())
-        .collect();
+    let mut files: Vec<PathBuf> = views("left").into_iter().take(5).collect();
     // A view with no board at all (same size).
     let mut blank = Image::new(640, 480, PixelFormat::Gray8);
     blank.data.fill(128);
     let b = dir.join("blank.png");
     write_image(&blank, &b).expect("write");
-    files.push(s(&b).to_string());
+    files.push(b.clone());
     let out = dir.join("cam.json");
-    let mut args = vec![
-        "calibrate-camera",
-        "--board",
-        "9x6",
-        "--square",
-        "0.025",
-        "--output",
-        s(&out),
-    ];
-    args.extend(files.iter().map(String::as_str));
-    let run = plumbline(dir.path(), &args);
-    assert_success(&run);
+    let run = Cmd::calibrate_camera(dir.path(), "9x6", "0.025", &out, &files).ok();
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(
         stderr.contains("blank.png") && stderr.contains("no 9x6 board"),
         "{stderr}"
     );
     // Too few boards.
-    let run = plumbline(
+    Cmd::calibrate_camera(
         dir.path(),
-        &[
-            "calibrate-camera",
-            "--board",
-            "9x6",
-            "--square",
-            "0.025",
-            "--output",
-            s(&dir.join("c2.json")),
-            s(&b),
-            &files[0],
-        ],
-    );
-    assert_clean_failure(&run, &["found in 1 of 2"]);
-    let run = plumbline(
-        dir.path(),
-        &[
-            "calibrate-camera",
-            "--board",
-            "9x6",
-            "--square",
-            "0",
-            "--output",
-            s(&out),
-            &files[0],
-        ],
-    );
-    assert_clean_failure(&run, &["--square"]);
-    let run = plumbline(
-        dir.path(),
-        &[
-            "calibrate-camera",
-            "--board",
-            "nine",
-            "--square",
-            "0.025",
-            "--output",
-            s(&out),
-            &files[0],
-        ],
-    );
-    assert_clean_failure(&run, &["--board"]);
+        "9x6",
+        "0.025",
+        dir.join("c2.json"),
+        [&b, &files[0]],
+    )
+    .fails(&["found in 1 of 2"]);
+    Cmd::calibrate_camera(dir.path(), "9x6", "0", &out, [&files[0]]).fails(&["--square"]);
+    Cmd::calibrate_camera(dir.path(), "nine", "0.025", &out, [&files[0]]).fails(&["--board"]);
 }

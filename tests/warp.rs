@@ -5,9 +5,7 @@
 //! <= 1 level of the type's range; outside, exactly 0. Pixels whose reference source lies within
 //! `BOUNDARY_EXCLUSION_PX` of the valid region's edge are left out (f32 and f64 may disagree there).
 
-mod util;
-
-use util::gpu;
+use crate::util::gpu;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use plumbline::geometry::{level, Camera, Distortion, Reading};

@@ -1,0 +1,18 @@
+//! The integration tests, in one test binary (one link, one run, tests from every module in
+//! parallel). Each module covers one area; `util` holds what they share: temporary folders, the
+//! GPU, and `Cmd`, the builder for runs of the `plumbline` binary.
+//!
+//! `alloc` installs the binary's global allocator (it counts on its own threads only, see there).
+
+mod util;
+
+mod alloc;
+mod cli;
+mod correct_cli;
+mod detect;
+mod detect_cli;
+mod experiments;
+mod intrinsics;
+mod parsers;
+mod solver;
+mod warp;
