@@ -19,8 +19,8 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use nalgebra::Matrix3;
 use plumbline::correct::{Corrector, CorrectorOptions};
 use plumbline::geometry::{Camera, Distortion, Reading};
-use plumbline::gpu::BackendChoice;
 use plumbline::image::{Image, PixelFormat};
+use plumbline::BackendChoice;
 
 /// Largest single allocation allowed per GPU frame in the steady state, bytes.
 const GPU_MAX_ALLOCATION: usize = 64 << 10;

@@ -89,8 +89,7 @@ fn calibrate_writes_the_contract_fields() {
         assert!(v.get(key).is_some(), "missing {key}");
     }
     let cal = io::read_calibration(&dir.join("cal.json")).expect("reads back");
-    let err =
-        plumbline::geometry::rotation::rotation_angle_between(&cal.r_ic, &synth::system1_r_ic());
+    let err = rotation_angle_between(&cal.r_ic, &synth::system1_r_ic());
     assert!(err.to_degrees() < 0.2);
     // With the paper's hint (eq. 19) as nine numbers, the same answer.
     Cmd::calibrate(dir.path(), "camera.json", "observations.json")
@@ -221,4 +220,122 @@ fn files_that_are_missing_or_unusable_are_named() {
         .flag("--output", "x.json")
         .flag("--initial", "1,2,3")
         .fails(&["--initial"]);
+}
+
+/// `{"R_ic": ...}` and nothing else: a calibration made by another tool.
+fn r_ic_only(dir: &TempDir, name: &str, r: &nalgebra::Matrix3<f64>) -> std::path::PathBuf {
+    let rows: Vec<Vec<f64>> = (0..3)
+        .map(|i| (0..3).map(|j| r[(i, j)]).collect())
+        .collect();
+    dir.write(name, &serde_json::json!({ "R_ic": rows }).to_string())
+}
+
+#[test]
+fn a_calibration_holding_only_r_ic_is_enough_for_correct_detect_and_initial() {
+    let dir = TempDir::new("ronly");
+    let assets = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene");
+    let cam = assets.join("camera.json");
+    let truth = synth::system1_r_ic();
+    let only = r_ic_only(&dir, "only.json", &truth);
+    // The same frame levelled with a full calibration file and with R_ic alone: identical output.
+    let full = dir.join("full.json");
+    let (c, o) = system1_files(&dir, 3);
+    Cmd::calibrate(dir.path(), &c, &o)
+        .flag("--output", &full)
+        .ok();
+    let full_r = io::read_calibration(&full).expect("full").r_ic;
+    let full_only = r_ic_only(&dir, "full-only.json", &full_r);
+    for (calib, out) in [(&full, "a.png"), (&full_only, "b.png")] {
+        Cmd::correct(dir.path(), "cpu", &cam, calib, "1.5,-2")
+            .io(assets.join("view01.jpg"), out)
+            .ok();
+    }
+    let (a, b) = (
+        std::fs::read(dir.join("a.png")).expect("a"),
+        std::fs::read(dir.join("b.png")).expect("b"),
+    );
+    assert!(
+        a == b,
+        "R_ic alone must level exactly as the full file does"
+    );
+    // detect --calib with R_ic alone votes about the predicted point.
+    Cmd::detect(dir.path(), &cam, [assets.join("view03.jpg")])
+        .flag("--calib", &only)
+        .flag("--readings", assets.join("readings.csv"))
+        .flag("--output", "obs.json")
+        .ok();
+    let views = io::read_observations(&dir.join("obs.json")).expect("observations");
+    assert!(views[0].lines.len() >= 10, "{} lines", views[0].lines.len());
+    // calibrate --initial FILE with R_ic alone.
+    Cmd::calibrate(dir.path(), &c, &o)
+        .flag("--initial", &only)
+        .flag("--output", "hinted.json")
+        .ok();
+    let hinted = io::read_calibration(&dir.join("hinted.json")).expect("hinted");
+    assert!(rotation_angle_between(&hinted.r_ic, &full_r) < 1e-9);
+}
+
+#[test]
+fn a_bad_setting_is_named_by_its_flag_and_its_value() {
+    let dir = TempDir::new("setting");
+    let assets = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene");
+    Cmd::detect(
+        dir.path(),
+        assets.join("camera.json"),
+        [assets.join("view01.jpg")],
+    )
+    .flag("--min-length", "-5")
+    .flag("--output", "obs.json")
+    .fails(&["--min-length: minimum line length must be > 0, got -5"]);
+    assert!(!dir.join("obs.json").exists(), "no output on a bad setting");
+    let (c, o) = system1_files(&dir, 1);
+    plumbline(dir.path())
+        .arg("simulate")
+        .flag("--camera", &c)
+        .flag("--observations", &o)
+        .flag("--images", "0")
+        .flag("--output", "report")
+        .fails(&["--images: the number of views per group must be at least 1, got 0"]);
+    plumbline(dir.path())
+        .arg("calibrate-camera")
+        .flag("--board", "1x6")
+        .flag("--square", "0.025")
+        .flag("--output", "cam.json")
+        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/chessboard"))
+        .fails(&["--board", "need at least 2x2 inner corners"]);
+}
+
+#[test]
+fn stdout_write_errors_are_reported_and_a_closed_pipe_ends_quietly() {
+    use std::process::Stdio;
+    let dir = TempDir::new("stdout");
+    let (c, o) = system1_files(&dir, 2);
+    let cmd = Cmd::calibrate(dir.path(), &c, &o).flag("--output", "cal.json");
+    if let Ok(full) = std::fs::File::create("/dev/full") {
+        let out = cmd
+            .command()
+            .stdout(full)
+            .stderr(Stdio::piped())
+            .output()
+            .expect("run");
+        crate::util::assert_clean_failure(&out, &["error:", "space"]);
+    }
+    let mut child = cmd
+        .command()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    drop(child.stdout.take()); // the reader goes away before plumbline writes its summary
+    let out = child.wait_with_output().expect("wait");
+    assert!(out.status.success(), "exit {:?}", out.status.code());
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        dir.join("cal.json").is_file(),
+        "the calibration is still written"
+    );
 }

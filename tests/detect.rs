@@ -18,11 +18,11 @@ use plumbline::detect::score::score_detection;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
 use plumbline::geometry::rotation::{rot_x, rot_y, rot_z, rotation_angle_between};
 use plumbline::geometry::{Camera, Reading};
-use plumbline::gpu::BackendChoice;
 use plumbline::image::{Image, PixelFormat};
 use plumbline::render::FacadeScene;
 use plumbline::solve::{calibrate, ImageObservation, SolverOptions};
 use plumbline::synth;
+use plumbline::BackendChoice;
 
 const MIN_RECALL: f64 = 0.90;
 const MIN_PRECISION: f64 = 0.95;
@@ -82,9 +82,9 @@ fn detection_statistics(backend: BackendChoice, predicted: bool) {
         detected += s.counts[2];
         matched += s.counts[3];
         medians.push(s.median_endpoint_px);
-        // The leaning poles are near vertical: their edges must be among the rejected lines, not
-        // the kept ones (precision above), and at least some must have been seen.
     }
+    // The leaning poles' edges are near vertical: precision below keeps them out of the kept lines;
+    // `the_consensus_rejects_leaning_poles` checks that they are found and rejected.
     let recall = found as f64 / wanted as f64;
     let precision = matched as f64 / detected as f64;
     medians.sort_by(f64::total_cmp);
@@ -275,20 +275,23 @@ fn detection_refuses_a_frame_of_the_wrong_size() {
 
 #[test]
 fn bad_detection_options_are_named() {
-    for (o, name) in [
+    // The library names the options field and speaks of the value; it never names a CLI flag.
+    for (o, field, text) in [
         (
             DetectOptions {
                 min_length_px: 0.0,
                 ..DetectOptions::default()
             },
-            "--min-length",
+            "min_length_px",
+            "minimum line length must be > 0, got 0",
         ),
         (
             DetectOptions {
                 min_length_px: f64::NAN,
                 ..DetectOptions::default()
             },
-            "--min-length",
+            "min_length_px",
+            "minimum line length must be > 0, got NaN",
         ),
         (
             DetectOptions {
@@ -296,11 +299,16 @@ fn bad_detection_options_are_named() {
                 ..DetectOptions::default()
             },
             "band_deg",
+            "vertical band must be below 60 degrees, got 75",
         ),
     ] {
         let err = Detector::new(camera(), o, BackendChoice::Cpu)
             .err()
             .expect("refused");
-        assert!(err.to_string().contains(name), "{err}");
+        assert!(
+            matches!(&err, plumbline::Error::Setting { field: f, .. } if *f == field),
+            "{err:?}"
+        );
+        assert_eq!(err.to_string(), text);
     }
 }

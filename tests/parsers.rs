@@ -181,9 +181,16 @@ fn calibration_file_must_hold_a_rotation() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("R_ic") && e.contains("rotation"), "{e}");
-    let e = calibration_from_str(r#"{"R_ic": [[1,0,0],[0,1,0],[0,0,1]]}"#, f)
-        .unwrap_err()
-        .to_string();
+    // R_ic alone is a calibration (issue 10: the covariance is optional on reading); a covariance
+    // that is there must still be one.
+    let c = calibration_from_str(r#"{"R_ic": [[1,0,0],[0,1,0],[0,0,1]]}"#, f).expect("R_ic only");
+    assert!(c.covariance_rad2.is_none());
+    let e = calibration_from_str(
+        r#"{"R_ic": [[1,0,0],[0,1,0],[0,0,1]], "covariance_rad2": [[0,1,0],[0,0,0],[0,0,0]]}"#,
+        f,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("covariance_rad2"), "{e}");
 }
 

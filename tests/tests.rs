@@ -4,6 +4,12 @@
 //!
 //! `alloc` installs the binary's global allocator (it counts on its own threads only, see there).
 
+#![allow(
+    unreachable_pub,
+    reason = "the modules of this one test binary share `util`'s helpers, which are `pub` to them"
+)]
+
+mod house;
 mod util;
 
 mod alloc;

@@ -230,13 +230,19 @@ impl Cmd {
         format!("plumbline {}", words.join(" "))
     }
 
-    /// Runs it, whatever the outcome.
-    pub fn run(&self) -> Output {
-        Command::new(env!("CARGO_BIN_EXE_plumbline"))
-            .args(&self.args)
+    /// The process to run, for tests that wire its standard streams themselves.
+    pub fn command(&self) -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_plumbline"));
+        c.args(&self.args)
             .args(&self.trailing)
             .envs(self.env.iter().map(|(k, v)| (k, v)))
-            .current_dir(&self.dir)
+            .current_dir(&self.dir);
+        c
+    }
+
+    /// Runs it, whatever the outcome.
+    pub fn run(&self) -> Output {
+        self.command()
             .output()
             .unwrap_or_else(|e| panic!("{}: {e}", self.line()))
     }

@@ -373,7 +373,7 @@ fn every_shader_validates_with_naga() {
                 .unwrap_or_else(|| panic!("{name}: no struct Params"));
             assert_eq!(
                 span as usize,
-                std::mem::size_of::<HoughParams>(),
+                size_of::<HoughParams>(),
                 "{name}: Params size"
             );
             let named: Vec<(&str, u32)> = members
