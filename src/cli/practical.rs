@@ -6,6 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use plumbline::experiments::practical::{compare, evaluate, PracticalOptions};
+use plumbline::geometry::Camera;
+use plumbline::Backend;
 
 use super::{BackendArgs, CameraArgs, DetectArgs};
 
@@ -30,26 +32,20 @@ pub(crate) struct Args {
 }
 
 impl Args {
-    fn options(&self) -> PracticalOptions {
-        PracticalOptions {
+    /// The camera, the experiment's settings and the open backend.
+    fn open(&self) -> Result<(Camera, PracticalOptions, Backend)> {
+        let options = PracticalOptions {
             detect: self.detect.options(),
-        }
+        };
+        Ok((self.camera.read()?, options, self.backend.open()?))
     }
 }
 
 /// Runs `evaluate`.
 pub(crate) fn run_evaluate(a: Args, out: &mut dyn Write) -> Result<()> {
-    let cam = a.camera.read()?;
-    let backend = a.backend.open()?;
+    let (cam, options, backend) = a.open()?;
     let start = std::time::Instant::now();
-    let ev = evaluate(
-        &cam,
-        &a.images,
-        &a.readings,
-        &a.output,
-        &a.options(),
-        &backend,
-    )?;
+    let ev = evaluate(&cam, &a.images, &a.readings, &a.output, &options, &backend)?;
     writeln!(
         out,
         "calibrated on {} images, levelled {} held out: correction error E = {:.3} px over {} lines; {:.1} s",
@@ -65,16 +61,8 @@ pub(crate) fn run_evaluate(a: Args, out: &mut dyn Write) -> Result<()> {
 
 /// Runs `compare`.
 pub(crate) fn run_compare(a: Args, out: &mut dyn Write) -> Result<()> {
-    let cam = a.camera.read()?;
-    let backend = a.backend.open()?;
-    let results = compare(
-        &cam,
-        &a.images,
-        &a.readings,
-        &a.output,
-        &a.options(),
-        &backend,
-    )?;
+    let (cam, options, backend) = a.open()?;
+    let results = compare(&cam, &a.images, &a.readings, &a.output, &options, &backend)?;
     for r in &results {
         writeln!(
             out,

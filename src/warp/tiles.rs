@@ -257,34 +257,28 @@ mod tests {
         );
     }
 
-    #[test]
-    fn tilted_frames_split_into_bands_that_cover_every_row_once_and_hold_what_they_read() {
-        let (w, h) = (320, 240);
-        let map = tilted(w, h);
-        for rows in [100, 140, 180] {
+    /// Plans `map` under bindings of `rows` input rows of width `w`; there must be several bands, and
+    /// they must pass [`check`].
+    fn assert_banded(map: &WarpMap, w: u32, rows: &[u32]) {
+        for &rows in rows {
             let lim = limits(COST.src_bytes(w, rows));
-            let tiles = plan(&map, &COST, &lim).expect("plan");
+            let tiles = plan(map, &COST, &lim).expect("plan");
             assert!(
                 tiles.len() > 1,
                 "{rows} rows: expected bands, got {tiles:?}"
             );
-            check(&map, &lim, &tiles);
+            check(map, &lim, &tiles);
         }
     }
 
     #[test]
+    fn tilted_frames_split_into_bands_that_cover_every_row_once_and_hold_what_they_read() {
+        assert_banded(&tilted(320, 240), 320, &[100, 140, 180]);
+    }
+
+    #[test]
     fn distorted_frames_bands_hold_what_they_read() {
-        let (w, h) = (240, 180);
-        let map = distorted(w, h);
-        for rows in [40, 90] {
-            let lim = limits(COST.src_bytes(w, rows));
-            let tiles = plan(&map, &COST, &lim).expect("plan");
-            assert!(
-                tiles.len() > 1,
-                "{rows} rows: expected bands, got {tiles:?}"
-            );
-            check(&map, &lim, &tiles);
-        }
+        assert_banded(&distorted(240, 180), 240, &[40, 90]);
     }
 
     #[test]
