@@ -159,25 +159,69 @@ pub struct BatchReport {
     pub failed: Vec<String>,
 }
 
-/// The image files of a folder, sorted by name.
+/// The image files of a folder (regular files, or symlinks to them, with an image extension), sorted
+/// by name.
 pub fn image_files(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
+    Ok(image_entries(dir)?
+        .into_iter()
+        .filter(|p| p.is_file())
+        .collect())
+}
+
+/// Every entry of a folder with an image extension, whatever it is (a FIFO, a folder, a dangling
+/// symlink...), sorted by name: a batch names the ones that have a reading but are not frames.
+fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut files: Vec<_> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            p.is_file()
-                && p.extension()
-                    .and_then(|e| e.to_str())
-                    .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
         })
         .collect();
     files.sort();
     Ok(files)
 }
 
+/// Why `path` is not a frame: a FIFO, a folder, a dangling symlink or loop, or another special file.
+fn not_a_frame(path: &std::path::Path) -> Option<String> {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => None,
+        Ok(m) if m.is_dir() => Some("is a folder, not an image file".into()),
+        Ok(m) => {
+            let kind = special_kind(&m);
+            Some(format!("is not a regular file ({kind})"))
+        }
+        Err(e) => Some(format!("cannot be opened: {e}")),
+    }
+}
+
+#[cfg(unix)]
+fn special_kind(m: &std::fs::Metadata) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    let t = m.file_type();
+    if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_socket() {
+        "a socket"
+    } else if t.is_block_device() || t.is_char_device() {
+        "a device"
+    } else {
+        "a special file"
+    }
+}
+
+#[cfg(not(unix))]
+fn special_kind(_m: &std::fs::Metadata) -> &'static str {
+    "a special file"
+}
+
 /// Levels every image of `in_dir` that has a reading, writing `out_dir/<name>` and the sidecar
-/// `out_dir/<stem>.homography.json`. A frame without a reading, or one that fails, is reported and
-/// skipped; the others are still written. `progress(done, total)` is called after each frame.
+/// `out_dir/<stem>.homography.json` together (both or neither). A frame without a reading, one with a
+/// reading that is not a regular file, or one that fails, is reported and skipped; the others are
+/// still written. `progress(done, total)` is called after each frame. The output folder may not be,
+/// hold or lie inside the input folder ([`crate::io::check_outputs`]).
 pub fn correct_batch(
     corrector: &mut Corrector,
     readings: &[crate::io::ReadingRow],
@@ -185,28 +229,16 @@ pub fn correct_batch(
     out_dir: &std::path::Path,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<BatchReport> {
-    use crate::image::{read_image, write_image};
-    let same = match (
-        std::fs::canonicalize(in_dir),
-        std::fs::canonicalize(out_dir),
-    ) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    };
-    if same {
-        return Err(Error::invalid(
-            out_dir.display().to_string(),
-            "the output folder is the input folder; frames would be overwritten",
-        ));
-    }
-    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-    let files = image_files(in_dir)?;
+    use crate::image::{encode_image, read_image};
+    crate::io::check_outputs(&[in_dir], &[out_dir])?;
+    let files = image_entries(in_dir)?;
     if files.is_empty() {
         return Err(Error::invalid(
             in_dir.display().to_string(),
             format!("holds no images ({})", IMAGE_EXTENSIONS.join(", ")),
         ));
     }
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let by_name: std::collections::HashMap<&str, &Reading> = readings
         .iter()
         .map(|r| (r.image.as_str(), &r.reading))
@@ -215,18 +247,30 @@ pub fn correct_batch(
     let mut out = Image::new(0, 0, crate::image::PixelFormat::Gray8);
     for (i, path) in files.iter().enumerate() {
         let name = crate::io::file_name_of(path);
+        let reading = by_name.get(name.as_str());
+        let why_not = not_a_frame(path);
+        if reading.is_none() && why_not.is_some() {
+            // Not a frame and not meant as one (no reading): not part of the batch.
+            continue;
+        }
         let result = (|| -> Result<()> {
-            let reading = by_name.get(name.as_str()).ok_or_else(|| {
+            let reading = reading.ok_or_else(|| {
                 Error::invalid(
                     format!("frame {name}"),
                     "has no reading in the readings file",
                 )
             })?;
+            if let Some(why) = &why_not {
+                return Err(Error::invalid(format!("frame {name}"), why.clone()));
+            }
             let frame = read_image(path)?;
             let h = corrector.correct_into(&frame, reading, &mut out)?;
-            write_image(&out, &out_dir.join(&name))?;
+            let target = out_dir.join(&name);
+            let image = encode_image(&out, &target)?;
             let stem = crate::io::file_stem_of(path);
-            crate::io::write_homography(&out_dir.join(format!("{stem}.homography.json")), &h)
+            let sidecar_path = out_dir.join(format!("{stem}.homography.json"));
+            let sidecar = crate::io::homography_json(&h);
+            crate::io::write_atomic_all(&[(&target, &image), (&sidecar_path, &sidecar)])
         })();
         match result {
             Ok(()) => report.written.push(name),

@@ -103,6 +103,7 @@ fn main() -> ExitCode {
         std::env::set_var("NODEVICE_SELECT", "1");
     }
     let cli = Cli::parse();
+    cli::remove_temporaries_on_signals();
     let mut out = std::io::stdout().lock();
     match run(cli.command, &mut out) {
         Ok(()) => ExitCode::SUCCESS,

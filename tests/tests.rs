@@ -20,5 +20,6 @@ mod detect_cli;
 mod experiments;
 mod intrinsics;
 mod parsers;
+mod safety;
 mod solver;
 mod warp;

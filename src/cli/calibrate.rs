@@ -14,7 +14,7 @@ use plumbline::geometry::rotation::format_matrix;
 use plumbline::io;
 use plumbline::solve::{calibrate, Calibration, ImageObservation, SolverOptions};
 
-use super::{inputs, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
+use super::{guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
 
 /// Fit the mounting rotation R_ic from plumb lines (an observations file, or detected in images)
 /// and inclinometer readings.
@@ -56,6 +56,17 @@ pub(crate) struct Args {
 
 /// Runs `calibrate`.
 pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
+    let initial_file = a.initial.as_deref().map(Path::new).filter(|p| p.exists());
+    guard(
+        &[
+            Some(&a.camera.camera),
+            a.observations.as_deref(),
+            a.readings.readings.as_deref(),
+            initial_file,
+        ],
+        &a.images,
+        &[Some(&a.output), a.observations_out.as_deref()],
+    )?;
     let options = SolverOptions {
         initial: a.initial.as_deref().map(parse_initial).transpose()?,
         robust: !a.no_robust,
@@ -64,7 +75,6 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     let cam = a.camera.read()?;
     let (cal, views, first_round) = match &a.observations {
         Some(obs) => {
-            io::ensure_not_input(&a.output, &[&a.camera.camera, obs])?;
             let views = io::read_observations(obs)?;
             let cal = calibrate(&cam, &views, &options)
                 .with_context(|| format!("calibrating from {}", obs.display()))?;
@@ -90,7 +100,6 @@ fn from_images(
         .as_deref()
         .context("--images needs --readings CSV")?;
     let files = expand_inputs(&a.images)?;
-    io::ensure_not_input(&a.output, &inputs(&files, &[&a.camera.camera, csv]))?;
     let rows = a.readings.read(csv)?;
     let per_file = readings_for(&files, &rows, csv)?;
     let mut detector = Detector::on(cam, a.detect.options(), &a.backend.open()?)?;

@@ -10,7 +10,7 @@ use plumbline::intrinsics::opencv::{fit_division, read_opencv};
 use plumbline::intrinsics::{calibrate_from_boards, write_calibrated_camera};
 use plumbline::io;
 
-use super::{inputs, parse_size};
+use super::{guard, parse_size};
 
 /// Camera intrinsics and the division lambda from chessboard photos (Zhang's method).
 #[derive(clap::Args, Debug)]
@@ -33,8 +33,8 @@ pub(crate) struct CalibrateArgs {
 pub(crate) fn run_calibrate(a: CalibrateArgs, out: &mut dyn Write) -> Result<()> {
     let (cols, rows) = parse_size("--board", &a.board)?;
     let (cols, rows) = (cols as usize, rows as usize);
+    guard(&[], &a.images, &[Some(&a.output)])?;
     let files = expand_inputs(&a.images)?;
-    io::ensure_not_input(&a.output, &inputs(&files, &[]))?;
     let cal = calibrate_from_boards(&files, cols, rows, a.square)?;
     for n in &cal.not_found {
         let _ = writeln!(std::io::stderr(), "note: {n}");
@@ -82,7 +82,7 @@ pub(crate) struct ImportArgs {
 
 /// Runs `import-camera`.
 pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
-    io::ensure_not_input(&a.output, &[&a.opencv])?;
+    guard(&[Some(&a.opencv)], &[], &[Some(&a.output)])?;
     let cal = read_opencv(&a.opencv)?;
     let (cam, worst) = fit_division(&cal)?;
     io::write_camera(&a.output, &cam)?;

@@ -12,7 +12,7 @@ use plumbline::io;
 use plumbline::warp::canvas::Canvas;
 use plumbline::warp::{WarpMap, Warper};
 
-use super::{parse_size, progress, BackendArgs, CameraArgs, ReadingsArgs};
+use super::{guard, parse_size, progress, BackendArgs, CameraArgs, ReadingsArgs};
 
 /// Level tilted frames: undistortion and the levelling homography in one resampling pass.
 #[derive(clap::Args, Debug)]
@@ -56,6 +56,16 @@ pub(crate) struct CorrectArgs {
 
 /// Runs `correct`.
 pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
+    guard(
+        &[
+            Some(&a.camera.camera),
+            Some(&a.calib),
+            Some(&a.input),
+            a.readings.readings.as_deref(),
+        ],
+        &[],
+        &[Some(&a.output), a.homography_out.as_deref()],
+    )?;
     let cam = a.camera.read()?;
     let cal = io::read_calibration(&a.calib)?;
     let canvas = if a.fit {
@@ -73,7 +83,6 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
     match (&a.tilt, &a.readings.readings) {
         (Some(tilt), None) => {
             let reading = parse_tilt(tilt)?;
-            io::ensure_not_input(&a.output, &[&a.input, &a.camera.camera, &a.calib])?;
             format_for_path(&a.output)?;
             let frame = read_image(&a.input)?;
             let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
@@ -150,7 +159,11 @@ pub(crate) struct WarpArgs {
 
 /// Runs `warp`.
 pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
-    io::ensure_not_input(&a.output, &[&a.input])?;
+    guard(
+        &[Some(&a.homography), Some(&a.input)],
+        &[],
+        &[Some(&a.output)],
+    )?;
     format_for_path(&a.output)?;
     let h = io::read_homography(&a.homography)?;
     let src = read_image(&a.input)?;

@@ -15,6 +15,8 @@ pub(crate) struct Args {
 
 /// Runs `demo`.
 pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
+    let assets = plumbline::demo::assets_dir();
+    super::guard(&[Some(&assets)], &[], &[Some(&a.output)])?;
     let report = plumbline::demo::run_demo(&a.output)?;
     write!(out, "{}", report.text)?;
     Ok(())

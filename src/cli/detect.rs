@@ -14,7 +14,7 @@ use plumbline::geometry::Camera;
 use plumbline::image::{read_image, write_image};
 use plumbline::io;
 
-use super::{inputs, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
+use super::{guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
 
 /// Find plumb lines in images and write them as an observations file.
 #[derive(clap::Args, Debug)]
@@ -43,8 +43,16 @@ pub(crate) struct Args {
 
 /// Runs `detect`.
 pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
+    guard(
+        &[
+            Some(&a.camera.camera),
+            a.calib.as_deref(),
+            a.readings.readings.as_deref(),
+        ],
+        &a.images,
+        &[Some(&a.output), a.overlay.as_deref()],
+    )?;
     let files = expand_inputs(&a.images)?;
-    io::ensure_not_input(&a.output, &inputs(&files, &[&a.camera.camera]))?;
     let cam = a.camera.read()?;
     let per_file = match &a.readings.readings {
         Some(csv) => Some(readings_for(&files, &a.readings.read(csv)?, csv)?),

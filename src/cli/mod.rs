@@ -110,6 +110,21 @@ pub(crate) fn flag_for_setting(field: &str) -> Option<&'static str> {
     })
 }
 
+/// On SIGINT, SIGTERM or SIGHUP: waits for a group of renames in progress (a frame and its sidecar),
+/// removes this run's temporary files and exits with 128 + the signal, as a shell reports it.
+pub(crate) fn remove_temporaries_on_signals() {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) else {
+        return; // without the handler a stopped run leaves temporaries; the next run sweeps them
+    };
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            io::remove_pending_temporaries();
+            std::process::exit(128 + sig);
+        }
+    });
+}
+
 /// Says once on stderr that `auto` fell back to the CPU.
 pub(crate) fn note_fallback(reason: Option<&str>) {
     if let Some(r) = reason {
@@ -152,12 +167,15 @@ pub(crate) fn parse_size(flag: &str, text: &str) -> Result<(u32, u32)> {
     Ok((w, h))
 }
 
-/// Paths as `&Path`, with `extra` appended: the inputs an output must not overwrite.
-pub(crate) fn inputs<'a>(
-    files: &'a [PathBuf],
-    extra: &[&'a std::path::Path],
-) -> Vec<&'a std::path::Path> {
-    let mut v: Vec<&std::path::Path> = files.iter().map(|f| f.as_path()).collect();
-    v.extend_from_slice(extra);
-    v
+/// The output policy, before any work: no output may be, hold or lie inside an input
+/// ([`io::check_outputs`]). `None`s (flags not given) are skipped.
+pub(crate) fn guard(
+    inputs: &[Option<&std::path::Path>],
+    many: &[PathBuf],
+    outputs: &[Option<&std::path::Path>],
+) -> Result<()> {
+    let mut ins: Vec<&std::path::Path> = inputs.iter().flatten().copied().collect();
+    ins.extend(many.iter().map(PathBuf::as_path));
+    let outs: Vec<&std::path::Path> = outputs.iter().flatten().copied().collect();
+    Ok(io::check_outputs(&ins, &outs)?)
 }

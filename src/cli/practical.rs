@@ -9,7 +9,7 @@ use plumbline::experiments::practical::{compare, evaluate, PracticalOptions};
 use plumbline::geometry::Camera;
 use plumbline::Backend;
 
-use super::{BackendArgs, CameraArgs, DetectArgs};
+use super::{guard, BackendArgs, CameraArgs, DetectArgs};
 
 /// The arguments `evaluate` and `compare` share.
 #[derive(clap::Args, Debug)]
@@ -34,6 +34,15 @@ pub(crate) struct Args {
 impl Args {
     /// The camera, the experiment's settings and the open backend.
     fn open(&self) -> Result<(Camera, PracticalOptions, Backend)> {
+        guard(
+            &[
+                Some(&self.camera.camera),
+                Some(&self.images),
+                Some(&self.readings),
+            ],
+            &[],
+            &[Some(&self.output)],
+        )?;
         let options = PracticalOptions {
             detect: self.detect.options(),
         };

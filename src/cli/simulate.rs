@@ -9,7 +9,7 @@ use plumbline::experiments::simulate::{
 };
 use plumbline::io;
 
-use super::{progress, BackendArgs, CameraArgs};
+use super::{guard, progress, BackendArgs, CameraArgs};
 
 /// The perturbation experiment (Algorithm 2): noisy calibrations per group of views, Table 5 and
 /// Figure 11, on the given observations or on rendered street views.
@@ -48,6 +48,11 @@ const PAPER_AVERAGE_STD_DEG: &str = "0.9276, 0.4029, 1.0732";
 
 /// Runs `simulate`.
 pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
+    guard(
+        &[Some(&a.camera.camera), a.observations.as_deref()],
+        &[],
+        &[Some(&a.output)],
+    )?;
     let cam = a.camera.read()?;
     let options = SimulateOptions {
         groups: a.groups,

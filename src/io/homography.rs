@@ -21,7 +21,12 @@ pub fn read_homography(path: &Path) -> Result<Matrix3<f64>> {
     homography_from_str(&read_text(path)?, path)
 }
 
+/// A homography file's bytes (for writing it together with its frame).
+pub fn homography_json(h: &Matrix3<f64>) -> Vec<u8> {
+    json_text(&json!({ "H": matrix_json(h) }))
+}
+
 /// Writes a homography file atomically.
 pub fn write_homography(path: &Path, h: &Matrix3<f64>) -> Result<()> {
-    write_atomic(path, &json_text(&json!({ "H": matrix_json(h) })))
+    write_atomic(path, &homography_json(h))
 }

@@ -2,8 +2,9 @@
 //!
 //! Formats follow the project contract (README, "Files"). Unknown keys are ignored; a missing or
 //! malformed required key is an error naming the file and the key's path (`images[2].lines[0]`).
-//! Every output is written to a temporary file beside its target and renamed into place, so it is
-//! whole or absent.
+//! Every output is written to a temporary file created exclusively beside its target and renamed
+//! into place, so it is whole or absent; no output may be, hold or lie inside an input (see `safe`:
+//! [`check_outputs`], [`write_atomic`], [`write_atomic_all`]).
 
 mod calibration;
 mod camera;
@@ -11,20 +12,23 @@ mod homography;
 mod json;
 mod observations;
 mod readings;
+mod safe;
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 pub use calibration::{
     calibration_from_str, calibration_to_json, read_calibration, write_calibration,
     StoredCalibration,
 };
 pub use camera::{camera_from_str, camera_to_json, read_camera, write_camera};
-pub use homography::{homography_from_str, read_homography, write_homography};
+pub use homography::{homography_from_str, homography_json, read_homography, write_homography};
 pub use observations::{
     observations_from_str, observations_to_json, read_observations, write_observations,
 };
 pub use readings::{image_key, read_readings, readings_from_str, ReadingRow, ReadingsOptions};
+pub use safe::{
+    check_outputs, remove_pending_temporaries, write_atomic, write_atomic_all, TEMP_MARKER,
+};
 
 use crate::error::{Error, Result};
 
@@ -70,57 +74,6 @@ pub fn read_text(path: &Path) -> Result<String> {
             ),
         )
     })
-}
-
-/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if !dir.is_dir() {
-        return Err(Error::io(
-            path,
-            std::io::Error::new(
-                std::io::ErrorKind::NotFound,
-                format!("output folder {} does not exist", dir.display()),
-            ),
-        ));
-    }
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "output".into());
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
-    }
-    Ok(())
-}
-
-/// Refuses to write `output` over any of `inputs` (the contract: an input is never overwritten).
-pub fn ensure_not_input(output: &Path, inputs: &[&Path]) -> Result<()> {
-    let out = std::fs::canonicalize(output).ok();
-    for input in inputs {
-        let same = match (&out, std::fs::canonicalize(input).ok()) {
-            (Some(a), Some(b)) => *a == b,
-            _ => output == *input,
-        };
-        if same {
-            return Err(Error::invalid(
-                output.display().to_string(),
-                "output would overwrite an input file",
-            ));
-        }
-    }
-    Ok(())
 }
 
 /// Pretty JSON text with a trailing newline.

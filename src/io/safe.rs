@@ -1,0 +1,462 @@
+//! The output policy and safe writes: nothing a user gives can make plumbline overwrite an input or
+//! leave half a file or a temporary file behind.
+//!
+//! * [`check_outputs`]: every command declares its inputs (files and folders) and its outputs before
+//!   any work starts; an output that *is* an input (the same file, through `.`, `..`, symlinks or a hard
+//!   link: compared by device and inode), *lies inside* an input folder, or *is a folder holding* an
+//!   input is refused, and so are two outputs that are one file.
+//! * [`write_atomic`] / [`write_atomic_all`]: each output is written to a temporary file created
+//!   exclusively (`O_EXCL`: a planted file or symlink of that name is never followed or reused) in the
+//!   target's folder, synced, renamed into place, and the folder synced. Several files written together
+//!   (a frame and its homography sidecar) are renamed under one lock, and removed again if any of them
+//!   fails, so they appear together or not at all.
+//! * Temporaries in flight are registered; [`remove_pending_temporaries`] removes them (the command-line
+//!   tool calls it from its SIGINT / SIGTERM handler, after waiting for a commit in progress), and the
+//!   first write into a folder removes the stale temporaries of earlier runs that were killed.
+
+use std::collections::HashSet;
+use std::io::Write;
+use std::path::{Component, Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard, OnceLock};
+
+use crate::error::{Error, Result};
+
+/// The marker in every temporary file's name: `.<name>.plumbline-<pid>-<n>.tmp`.
+pub const TEMP_MARKER: &str = ".plumbline-";
+/// The temporary files' extension.
+const TEMP_SUFFIX: &str = ".tmp";
+
+/// Temporaries of this process not yet renamed into place, and the folders already swept for stale
+/// temporaries of dead processes.
+#[derive(Default)]
+struct Registry {
+    pending: Vec<PathBuf>,
+    swept: HashSet<PathBuf>,
+}
+
+fn registry() -> MutexGuard<'static, Registry> {
+    static REGISTRY: OnceLock<Mutex<Registry>> = OnceLock::new();
+    let m = REGISTRY.get_or_init(|| Mutex::new(Registry::default()));
+    // A panic while the lock was held cannot leave the registry inconsistent (it only holds paths).
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Removes this process's temporary files still in flight; returns how many were removed. Waits for
+/// a group of renames in progress to finish first, so a frame never loses its sidecar.
+pub fn remove_pending_temporaries() -> usize {
+    let mut reg = registry();
+    let pending = std::mem::take(&mut reg.pending);
+    pending
+        .iter()
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .count()
+}
+
+/// A file's identity: device and inode (hard links and bind mounts share it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct FileId(u64, u64);
+
+#[cfg(unix)]
+fn file_id(path: &Path) -> Option<FileId> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path)
+        .ok()
+        .map(|m| FileId(m.dev(), m.ino()))
+}
+
+#[cfg(not(unix))]
+fn file_id(_path: &Path) -> Option<FileId> {
+    None
+}
+
+/// `path` made absolute and cleaned: symlinks resolved in the longest prefix that exists, `.` and
+/// `..` applied to the rest.
+fn resolve(path: &Path) -> PathBuf {
+    let abs = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir()
+            .map(|d| d.join(path))
+            .unwrap_or_else(|_| path.to_path_buf())
+    };
+    if let Ok(c) = std::fs::canonicalize(&abs) {
+        return c;
+    }
+    // The longest existing prefix, canonicalised, then the rest applied lexically.
+    let parts: Vec<Component<'_>> = abs.components().collect();
+    for split in (0..parts.len()).rev() {
+        let head: PathBuf = parts[..split].iter().collect();
+        if let Ok(mut c) = std::fs::canonicalize(&head) {
+            for part in &parts[split..] {
+                match part {
+                    Component::ParentDir => {
+                        c.pop();
+                    }
+                    Component::CurDir => {}
+                    other => c.push(other.as_os_str()),
+                }
+            }
+            return c;
+        }
+    }
+    abs
+}
+
+/// An input or output as the policy sees it: resolved path and, when it exists, its identity.
+struct Place {
+    given: PathBuf,
+    path: PathBuf,
+    id: Option<FileId>,
+    is_dir: bool,
+}
+
+impl Place {
+    fn new(p: &Path) -> Self {
+        let path = resolve(p);
+        Place {
+            given: p.to_path_buf(),
+            id: file_id(&path),
+            is_dir: path.is_dir(),
+            path,
+        }
+    }
+
+    /// Whether `self` is `other` or lies inside it (by path, or by the identity of an ancestor).
+    fn within(&self, other: &Place) -> bool {
+        if self.path.starts_with(&other.path) {
+            return true;
+        }
+        let Some(target) = other.id else {
+            return false;
+        };
+        let mut at = Some(self.path.as_path());
+        while let Some(p) = at {
+            if file_id(p) == Some(target) {
+                return true;
+            }
+            at = p.parent();
+        }
+        false
+    }
+}
+
+/// Refuses, before any work starts, an output that is an input, lies inside an input folder or is a
+/// folder holding an input, and two outputs that are one file. Inputs that do not exist are skipped
+/// (reading them fails later with its own error).
+pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
+    let ins: Vec<Place> = inputs
+        .iter()
+        .filter(|p| p.exists())
+        .map(|p| Place::new(p))
+        .collect();
+    let outs: Vec<Place> = outputs.iter().map(|p| Place::new(p)).collect();
+    for o in &outs {
+        let refuse = |why: String| Error::invalid(o.given.display().to_string(), why);
+        for i in &ins {
+            let same = o.path == i.path || (o.id.is_some() && o.id == i.id);
+            if same {
+                return Err(refuse(format!(
+                    "is the input {}; an input is never overwritten",
+                    i.given.display()
+                )));
+            }
+            if i.is_dir && o.within(i) {
+                return Err(refuse(format!(
+                    "lies inside the input folder {}; write outputs elsewhere",
+                    i.given.display()
+                )));
+            }
+            if i.within(o) {
+                return Err(refuse(format!(
+                    "is a folder holding the input {}; write outputs elsewhere",
+                    i.given.display()
+                )));
+            }
+        }
+    }
+    for (k, a) in outs.iter().enumerate() {
+        if let Some(b) = outs[..k].iter().find(|b| b.path == a.path) {
+            return Err(Error::invalid(
+                a.given.display().to_string(),
+                format!("is also given as the output {}", b.given.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The folder `path` is written into ("." for a bare name); it must exist.
+fn parent_dir(path: &Path) -> Result<PathBuf> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !dir.is_dir() {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                format!("output folder {} does not exist", dir.display()),
+            ),
+        ));
+    }
+    Ok(dir)
+}
+
+/// Whether process `pid` is alive (Linux: `/proc/<pid>` exists; elsewhere assumed alive).
+fn alive(pid: u32) -> bool {
+    if cfg!(target_os = "linux") {
+        Path::new("/proc").join(pid.to_string()).exists()
+    } else {
+        true
+    }
+}
+
+/// Removes the temporaries that dead plumbline processes left in `dir` (once per folder per run).
+fn sweep_stale(dir: &Path, reg: &mut Registry) {
+    let key = resolve(dir);
+    if !reg.swept.insert(key) {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = temp_pid(&name) else { continue };
+        if pid != std::process::id() && !alive(pid) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// The process id in a temporary file's name `.<name>.plumbline-<pid>-<n>.tmp`, if it is one.
+fn temp_pid(name: &str) -> Option<u32> {
+    let rest = name.strip_suffix(TEMP_SUFFIX)?;
+    let at = rest.rfind(TEMP_MARKER)?;
+    if !rest.starts_with('.') {
+        return None;
+    }
+    let (pid, n) = rest[at + TEMP_MARKER.len()..].split_once('-')?;
+    n.parse::<u64>().ok()?;
+    pid.parse().ok()
+}
+
+/// Names tried for one temporary before giving up (each taken name is skipped, never reused).
+const TEMP_ATTEMPTS: usize = 16;
+
+/// Creates `.<name>.plumbline-<pid>-<n>.tmp` in `dir` with `O_CREAT | O_EXCL` (an existing file or
+/// symlink of that name is skipped, never opened).
+fn create_exclusive(dir: &Path, name: &str) -> Result<(std::fs::File, PathBuf)> {
+    static COUNT: AtomicU64 = AtomicU64::new(0);
+    let mut last = None;
+    for _ in 0..TEMP_ATTEMPTS {
+        let n = COUNT.fetch_add(1, Ordering::Relaxed);
+        let tmp = dir.join(format!(
+            ".{name}{TEMP_MARKER}{}-{n}{TEMP_SUFFIX}",
+            std::process::id()
+        ));
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+        {
+            Ok(f) => return Ok((f, tmp)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
+            Err(e) => return Err(Error::io(&tmp, e)),
+        }
+    }
+    match last {
+        Some((tmp, e)) => Err(Error::io(&tmp, e)),
+        None => Err(Error::io(
+            dir,
+            std::io::Error::other("no temporary file name was free"),
+        )),
+    }
+}
+
+/// Creates a fresh temporary file beside `path` exclusively, registers it and writes `bytes` to it.
+fn write_temporary(path: &Path, dir: &Path, bytes: &[u8]) -> Result<PathBuf> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "output".into());
+    let tmp = {
+        let mut reg = registry();
+        sweep_stale(dir, &mut reg);
+        let (file, tmp) = create_exclusive(dir, &name)?;
+        reg.pending.push(tmp.clone());
+        drop(reg);
+        (file, tmp)
+    };
+    let (mut file, tmp) = tmp;
+    let written = file.write_all(bytes).and_then(|()| file.sync_all());
+    if let Err(e) = written {
+        discard(std::slice::from_ref(&tmp));
+        return Err(Error::io(path, e));
+    }
+    Ok(tmp)
+}
+
+/// Removes temporaries and forgets them.
+fn discard(tmps: &[PathBuf]) {
+    let mut reg = registry();
+    for t in tmps {
+        let _ = std::fs::remove_file(t);
+        reg.pending.retain(|p| p != t);
+    }
+}
+
+/// Syncs a folder so that a rename into it survives a crash.
+fn sync_dir(dir: &Path) {
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+/// Writes `bytes` to `path` atomically: whole or absent, never through a planted symlink.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_all(&[(path, bytes)])
+}
+
+/// Writes several files so that they appear together or not at all (a frame and its sidecar): all
+/// temporaries are written and synced first, then renamed under one lock; if a rename fails, the files
+/// already renamed by this call are removed again.
+pub fn write_atomic_all(files: &[(&Path, &[u8])]) -> Result<()> {
+    let mut tmps = Vec::with_capacity(files.len());
+    let mut dirs = Vec::with_capacity(files.len());
+    for (path, bytes) in files {
+        let dir = match parent_dir(path) {
+            Ok(d) => d,
+            Err(e) => {
+                discard(&tmps);
+                return Err(e);
+            }
+        };
+        match write_temporary(path, &dir, bytes) {
+            Ok(t) => tmps.push(t),
+            Err(e) => {
+                discard(&tmps);
+                return Err(e);
+            }
+        }
+        dirs.push(dir);
+    }
+    let mut reg = registry();
+    for (k, ((path, _), tmp)) in files.iter().zip(&tmps).enumerate() {
+        if let Err(e) = std::fs::rename(tmp, path) {
+            for (done, _) in &files[..k] {
+                let _ = std::fs::remove_file(done);
+            }
+            for t in &tmps[k..] {
+                let _ = std::fs::remove_file(t);
+            }
+            reg.pending.retain(|p| !tmps.contains(p));
+            return Err(Error::io(path, e));
+        }
+    }
+    reg.pending.retain(|p| !tmps.contains(p));
+    drop(reg);
+    let mut synced: Vec<&PathBuf> = Vec::new();
+    for d in &dirs {
+        if !synced.contains(&d) {
+            sync_dir(d);
+            synced.push(d);
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("plumbline-safe-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("dir");
+        d
+    }
+
+    #[test]
+    fn temporary_names_parse_back_to_their_pid() {
+        assert_eq!(temp_pid(".a.png.plumbline-123-7.tmp"), Some(123));
+        assert_eq!(temp_pid("a.png.plumbline-123-7.tmp"), None);
+        assert_eq!(temp_pid(".a.png.tmp-123"), None);
+        assert_eq!(temp_pid(".x.plumbline-12x-7.tmp"), None);
+    }
+
+    #[test]
+    fn outputs_that_are_in_or_hold_inputs_are_refused() {
+        let d = temp_dir("policy");
+        let images = d.join("images");
+        std::fs::create_dir_all(&images).expect("dir");
+        let frame = images.join("a.png");
+        std::fs::write(&frame, b"x").expect("frame");
+        let link = d.join("link.png");
+        std::fs::hard_link(&frame, &link).expect("hard link");
+        let ok = d.join("out.json");
+        assert!(check_outputs(&[&images], &[&ok]).is_ok());
+        let dotted = images.join("..").join("images").join("a.png");
+        for (out, why) in [
+            (&frame, "is the input"),
+            (&dotted, "is the input"),
+            (&images.join("new.json"), "lies inside"),
+            (&images.join("sub/new.json"), "lies inside"),
+            (&d, "holding the input"),
+        ] {
+            let e = check_outputs(&[&images], &[out]).expect_err("refused");
+            assert!(e.to_string().contains(why), "{out:?}: {e}");
+        }
+        let e = check_outputs(&[&frame], &[&link]).expect_err("hard link");
+        assert!(e.to_string().contains("is the input"), "{e}");
+        let e = check_outputs(&[], &[&ok, &d.join(".").join("out.json")]).expect_err("twice");
+        assert!(e.to_string().contains("also given"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn writes_never_follow_a_planted_symlink_and_leave_no_temporaries() {
+        let d = temp_dir("write");
+        let victim = d.join("victim.txt");
+        std::fs::write(&victim, b"keep").expect("victim");
+        let target = d.join("out.txt");
+        // Plant symlinks under every name this process could pick next.
+        let pid = std::process::id();
+        for n in 0..64 {
+            let planted = d.join(format!(".out.txt{TEMP_MARKER}{pid}-{n}{TEMP_SUFFIX}"));
+            #[cfg(unix)]
+            std::os::unix::fs::symlink(&victim, &planted).expect("symlink");
+        }
+        let r = write_atomic(&target, b"new");
+        // Either refused (the name was taken) or written elsewhere: the victim is untouched.
+        assert_eq!(std::fs::read(&victim).expect("victim"), b"keep");
+        if r.is_ok() {
+            assert_eq!(std::fs::read(&target).expect("out"), b"new");
+        }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_group_appears_together_or_not_at_all_and_stale_temporaries_are_swept() {
+        let d = temp_dir("group");
+        let dead = d.join(format!(".x.png{TEMP_MARKER}999999999-0{TEMP_SUFFIX}"));
+        std::fs::write(&dead, b"stale").expect("stale");
+        let (a, b) = (d.join("x.png"), d.join("x.homography.json"));
+        write_atomic_all(&[(&a, b"img"), (&b, b"h")]).expect("both");
+        assert!(a.is_file() && b.is_file());
+        assert!(!dead.exists(), "a dead run's temporary is swept");
+        // The second target's folder is missing: neither file is written.
+        let (c, e) = (d.join("y.png"), d.join("missing/y.json"));
+        assert!(write_atomic_all(&[(&c, b"img"), (&e, b"h")]).is_err());
+        assert!(!c.exists());
+        let left: Vec<_> = std::fs::read_dir(&d)
+            .expect("dir")
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().contains(TEMP_MARKER))
+            .collect();
+        assert!(left.is_empty(), "temporaries left: {left:?}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

@@ -1,0 +1,302 @@
+//! Issue 11: nothing a user gives can make plumbline overwrite an input, and nothing it writes is
+//! left half-done: every secondary output goes through the output policy, a batch writes a frame and
+//! its sidecar together, special files in a batch are named, and a stopped run leaves no temporaries.
+
+use std::path::{Path, PathBuf};
+
+use plumbline::io::TEMP_MARKER;
+
+use crate::util::{plumbline, Cmd, TempDir};
+
+/// How long a stopped batch may take to exit after SIGTERM, seconds.
+const SIGNAL_EXIT_S: f64 = 5.0;
+
+fn assets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene")
+}
+
+/// A copy of the scene assets (camera, readings, the twelve views) in `dir/scene`.
+fn scene_copy(dir: &TempDir) -> PathBuf {
+    let to = dir.join("scene");
+    std::fs::create_dir_all(&to).expect("dir");
+    for e in std::fs::read_dir(assets()).expect("assets").flatten() {
+        if e.path().is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name())).expect("copy");
+        }
+    }
+    to
+}
+
+/// Every file under `dir` with its bytes, to check that a refused run changed nothing.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).expect("dir").flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let bytes = std::fs::read(&p).unwrap_or_default();
+                out.push((p, bytes));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Runs `cmd`, which must be refused with `needles`, and checks that nothing under `dir` changed.
+fn refused_unchanged(dir: &Path, cmd: Cmd, needles: &[&str]) {
+    let before = snapshot(dir);
+    cmd.fails(needles);
+    assert!(
+        snapshot(dir) == before,
+        "a refused run changed files under {dir:?}"
+    );
+}
+
+fn r_ic_file(dir: &TempDir) -> PathBuf {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(assets().join("truth.json")).expect("truth"))
+            .expect("json");
+    dir.write(
+        "calib.json",
+        &serde_json::json!({ "R_ic": v["R_ic"] }).to_string(),
+    )
+}
+
+#[test]
+fn secondary_outputs_never_overwrite_inputs() {
+    let dir = TempDir::new("secondary");
+    let scene = scene_copy(&dir);
+    let cam = scene.join("camera.json");
+    let csv = scene.join("readings.csv");
+    let view = scene.join("view01.jpg");
+    let calib = r_ic_file(&dir);
+    // calibrate --images ... --observations-out onto the camera file.
+    refused_unchanged(
+        dir.path(),
+        Cmd::on_images(dir.path(), "calibrate", &cam, [&view], &csv)
+            .flag("--observations-out", &cam)
+            .flag("--output", dir.join("cal.json")),
+        &["camera.json", "is the input"],
+    );
+    // correct --homography-out onto the input frame.
+    refused_unchanged(
+        dir.path(),
+        Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,2")
+            .io(&view, dir.join("out.png"))
+            .flag("--homography-out", &view),
+        &["view01.jpg", "is the input"],
+    );
+    // detect --output onto an input image.
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(dir.path(), &cam, [&view]).flag("--output", &view),
+        &["is the input"],
+    );
+    // detect --overlay onto the images' own folder (its PNGs would land among the inputs).
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(dir.path(), &cam, [&view])
+            .flag("--output", dir.join("obs.json"))
+            .flag("--overlay", &scene),
+        &["holding the input"],
+    );
+    // compare --output onto the images.
+    refused_unchanged(
+        dir.path(),
+        Cmd::on_images(dir.path(), "compare", &cam, [&scene], &csv).flag("--output", &scene),
+        &["scene: is", "write outputs elsewhere"],
+    );
+    // calibrate --initial X --output X.
+    let (obs, _) = (dir.join("obs.json"), ());
+    Cmd::detect(dir.path(), &cam, [&scene])
+        .flag("--readings", &csv)
+        .flag("--output", &obs)
+        .ok();
+    refused_unchanged(
+        dir.path(),
+        Cmd::calibrate(dir.path(), &cam, &obs)
+            .flag("--initial", &calib)
+            .flag("--output", &calib),
+        &["calib.json", "is the input"],
+    );
+    // A batch whose --calib lies inside its output folder.
+    let out_dir = dir.join("levelled");
+    std::fs::create_dir_all(&out_dir).expect("out dir");
+    let inner_calib = out_dir.join("calib.json");
+    std::fs::copy(&calib, &inner_calib).expect("copy calib");
+    refused_unchanged(
+        dir.path(),
+        plumbline(dir.path())
+            .arg("correct")
+            .flag("--backend", "cpu")
+            .flag("--camera", &cam)
+            .flag("--calib", &inner_calib)
+            .flag("--readings", &csv)
+            .io(&scene, &out_dir),
+        &["holding the input"],
+    );
+    // An output inside an input folder, and the same output given twice.
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(dir.path(), &cam, [&scene]).flag("--output", scene.join("obs.json")),
+        &["lies inside the input folder"],
+    );
+    refused_unchanged(
+        dir.path(),
+        Cmd::on_images(dir.path(), "calibrate", &cam, [&view], &csv)
+            .flag("--observations-out", dir.join("x.json"))
+            .flag("--output", dir.join(".").join("x.json")),
+        &["also given as the output"],
+    );
+    // Through `..` and a symlink to the input.
+    let link = dir.join("link.jpg");
+    std::os::unix::fs::symlink(&view, &link).expect("symlink");
+    refused_unchanged(
+        dir.path(),
+        Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,2")
+            .io(&view, scene.join("..").join("scene").join("view01.jpg")),
+        &["is the input"],
+    );
+    refused_unchanged(
+        dir.path(),
+        Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,2").io(&view, &link),
+        &["is the input"],
+    );
+}
+
+/// The image files and sidecars of a batch's output folder, and any temporaries left there.
+fn batch_outputs(dir: &Path) -> (Vec<String>, Vec<String>, Vec<String>) {
+    let (mut frames, mut sidecars, mut temps) = (Vec::new(), Vec::new(), Vec::new());
+    for e in std::fs::read_dir(dir).expect("out").flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        if n.contains(TEMP_MARKER) || n.contains(".tmp") {
+            temps.push(n);
+        } else if let Some(stem) = n.strip_suffix(".homography.json") {
+            sidecars.push(stem.to_string());
+        } else {
+            frames.push(n.trim_end_matches(".jpg").to_string());
+        }
+    }
+    frames.sort();
+    sidecars.sort();
+    (frames, sidecars, temps)
+}
+
+#[test]
+fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
+    let dir = TempDir::new("special");
+    let scene = scene_copy(&dir);
+    let calib = r_ic_file(&dir);
+    // Entries with readings that are not frames: a FIFO, a folder, a dangling symlink, a loop.
+    let fifo = scene.join("fifo.jpg");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+    std::fs::create_dir_all(scene.join("folder.jpg")).expect("folder");
+    std::os::unix::fs::symlink(scene.join("gone.jpg"), scene.join("dangling.jpg")).expect("link");
+    std::os::unix::fs::symlink(scene.join("loop.jpg"), scene.join("loop.jpg")).expect("loop");
+    let mut csv = std::fs::read_to_string(scene.join("readings.csv")).expect("csv");
+    for n in ["fifo", "folder", "dangling", "loop"] {
+        csv.push_str(&format!("{n}.jpg,1.0,2.0\n"));
+    }
+    let csv_path = dir.write("readings.csv", &csv);
+    let out_dir = dir.join("levelled");
+    let start = std::time::Instant::now();
+    let run = plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", scene.join("camera.json"))
+        .flag("--calib", &calib)
+        .flag("--readings", &csv_path)
+        .io(&scene, &out_dir)
+        .run();
+    assert!(
+        start.elapsed().as_secs_f64() < 30.0,
+        "the FIFO must not block"
+    );
+    assert_eq!(
+        run.status.code(),
+        Some(1),
+        "failed frames make the exit non-zero"
+    );
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    for (n, why) in [
+        ("fifo.jpg", "FIFO"),
+        ("folder.jpg", "folder"),
+        ("dangling.jpg", "cannot be opened"),
+        ("loop.jpg", "cannot be opened"),
+    ] {
+        assert!(
+            stderr.lines().any(|l| l.contains(n) && l.contains(why)),
+            "{n} not named with {why:?}: {stderr}"
+        );
+    }
+    assert!(stderr.contains("4 of 16 frame(s) failed"), "{stderr}");
+    let (frames, sidecars, temps) = batch_outputs(&out_dir);
+    assert_eq!(frames.len(), 12, "{frames:?}");
+    assert_eq!(
+        frames, sidecars,
+        "every frame has its sidecar and no sidecar is alone"
+    );
+    assert!(temps.is_empty(), "temporaries left: {temps:?}");
+}
+
+#[test]
+fn a_stopped_batch_leaves_no_temporaries_and_stale_ones_are_swept() {
+    let dir = TempDir::new("signal");
+    let scene = scene_copy(&dir);
+    let calib = r_ic_file(&dir);
+    // A larger batch: the twelve views ten times over, so that SIGTERM arrives mid-run.
+    let big = dir.join("big");
+    std::fs::create_dir_all(&big).expect("big");
+    let mut csv = String::from("image,theta,phi\n");
+    for k in 0..10 {
+        for v in 1..=12 {
+            let name = format!("f{k}_{v:02}.jpg");
+            std::fs::copy(scene.join(format!("view{v:02}.jpg")), big.join(&name)).expect("copy");
+            csv.push_str(&format!("{name},{},{}\n", 0.5 * v as f64, -0.3 * k as f64));
+        }
+    }
+    let csv_path = dir.write("readings.csv", &csv);
+    let out_dir = dir.join("levelled");
+    std::fs::create_dir_all(&out_dir).expect("out");
+    let stale = out_dir.join(format!(".f0_01.jpg{TEMP_MARKER}999999999-3.tmp"));
+    std::fs::write(&stale, b"left by a killed run").expect("stale");
+    let mut child = plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", scene.join("camera.json"))
+        .flag("--calib", &calib)
+        .flag("--readings", &csv_path)
+        .io(&big, &out_dir)
+        .command()
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    // Wait until it has written a few frames, then stop it.
+    let t0 = std::time::Instant::now();
+    while batch_outputs(&out_dir).0.len() < 3 && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let killed = std::process::Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status();
+    assert!(killed.is_ok_and(|s| s.success()), "kill -TERM");
+    let t1 = std::time::Instant::now();
+    let status = child.wait().expect("wait");
+    assert!(t1.elapsed().as_secs_f64() < SIGNAL_EXIT_S, "slow to stop");
+    assert_eq!(
+        status.code(),
+        Some(128 + 15),
+        "exit status after SIGTERM: {status:?}"
+    );
+    let (frames, sidecars, temps) = batch_outputs(&out_dir);
+    assert!(frames.len() < 120, "stopped before the end");
+    assert_eq!(frames, sidecars, "every frame written has its sidecar");
+    assert!(temps.is_empty(), "temporaries left: {temps:?}");
+}
