@@ -80,7 +80,7 @@ fn secondary_outputs_never_overwrite_inputs() {
         Cmd::on_images(dir.path(), "calibrate", &cam, [&view], &csv)
             .flag("--observations-out", &cam)
             .flag("--output", dir.join("cal.json")),
-        &["camera.json", "is the input"],
+        &["camera.json", "would overwrite the input"],
     );
     // correct --homography-out onto the input frame.
     refused_unchanged(
@@ -88,13 +88,13 @@ fn secondary_outputs_never_overwrite_inputs() {
         Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,2")
             .io(&view, dir.join("out.png"))
             .flag("--homography-out", &view),
-        &["view01.jpg", "is the input"],
+        &["view01.jpg", "would overwrite the input"],
     );
     // detect --output onto an input image.
     refused_unchanged(
         dir.path(),
         Cmd::detect(dir.path(), &cam, [&view]).flag("--output", &view),
-        &["is the input"],
+        &["would overwrite the input"],
     );
     // detect --overlay onto the images' own folder (its PNGs would land among the inputs).
     refused_unchanged(
@@ -121,7 +121,7 @@ fn secondary_outputs_never_overwrite_inputs() {
         Cmd::calibrate(dir.path(), &cam, &obs)
             .flag("--initial", &calib)
             .flag("--output", &calib),
-        &["calib.json", "is the input"],
+        &["calib.json", "would overwrite the input"],
     );
     // A batch whose --calib lies inside its output folder.
     let out_dir = dir.join("levelled");
@@ -159,12 +159,12 @@ fn secondary_outputs_never_overwrite_inputs() {
         dir.path(),
         Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,2")
             .io(&view, scene.join("..").join("scene").join("view01.jpg")),
-        &["is the input"],
+        &["would overwrite the input"],
     );
     refused_unchanged(
         dir.path(),
         Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,2").io(&view, &link),
-        &["is the input"],
+        &["would overwrite the input"],
     );
 }
 

@@ -157,7 +157,7 @@ pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
             let same = o.path == i.path || (o.id.is_some() && o.id == i.id);
             if same {
                 return Err(refuse(format!(
-                    "is the input {}; an input is never overwritten",
+                    "would overwrite the input {}; an input is never overwritten",
                     i.given.display()
                 )));
             }
@@ -400,8 +400,8 @@ mod tests {
         assert!(check_outputs(&[&images], &[&ok]).is_ok());
         let dotted = images.join("..").join("images").join("a.png");
         for (out, why) in [
-            (&frame, "is the input"),
-            (&dotted, "is the input"),
+            (&frame, "would overwrite the input"),
+            (&dotted, "would overwrite the input"),
             (&images.join("new.json"), "lies inside"),
             (&images.join("sub/new.json"), "lies inside"),
             (&d, "holding the input"),
@@ -410,7 +410,7 @@ mod tests {
             assert!(e.to_string().contains(why), "{out:?}: {e}");
         }
         let e = check_outputs(&[&frame], &[&link]).expect_err("hard link");
-        assert!(e.to_string().contains("is the input"), "{e}");
+        assert!(e.to_string().contains("would overwrite the input"), "{e}");
         let e = check_outputs(&[], &[&ok, &d.join(".").join("out.json")]).expect_err("twice");
         assert!(e.to_string().contains("also given"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
