@@ -300,3 +300,21 @@ fn a_stopped_batch_leaves_no_temporaries_and_stale_ones_are_swept() {
     assert_eq!(frames, sidecars, "every frame written has its sidecar");
     assert!(temps.is_empty(), "temporaries left: {temps:?}");
 }
+
+#[test]
+fn a_fifo_given_as_a_text_input_is_refused_at_once() {
+    let dir = TempDir::new("fifo-text");
+    let fifo = dir.join("camera.json");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+    let scene = assets();
+    let start = std::time::Instant::now();
+    Cmd::detect(dir.path(), &fifo, [scene.join("view01.jpg")])
+        .flag("--output", dir.join("obs.json"))
+        .fails(&["camera.json", "not a regular file"]);
+    assert!(
+        start.elapsed().as_secs_f64() < 1.0,
+        "took {:?}",
+        start.elapsed()
+    );
+}

@@ -49,11 +49,18 @@ pub fn file_stem_of(path: &Path) -> String {
         .unwrap_or_default()
 }
 
-/// Reads a UTF-8 text file, naming it in every error.
+/// Reads a UTF-8 text file, naming it in every error. Only regular files (or symlinks to them) are
+/// read: a FIFO, a device or a folder is refused before it is opened, so no read ever blocks.
 pub fn read_text(path: &Path) -> Result<String> {
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
     if meta.is_dir() {
         return Err(Error::parse(path, "is a directory, expected a file"));
+    }
+    if !meta.is_file() {
+        return Err(Error::parse(
+            path,
+            "is not a regular file (a FIFO, socket or device)",
+        ));
     }
     if meta.len() > MAX_TEXT_FILE_BYTES {
         return Err(Error::parse(
