@@ -22,6 +22,21 @@ pub struct CorrectorOptions {
     pub alpha: Option<f64>,
 }
 
+impl CorrectorOptions {
+    /// Checks the settings, naming the bad one: `alpha`, when given, must be finite.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(alpha) = self.alpha {
+            if !alpha.is_finite() {
+                return Err(Error::setting(
+                    "alpha",
+                    format!("the heading rotation alpha must be a finite angle, got {alpha}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Levels frames from one camera with one calibration.
 pub struct Corrector {
     camera: Camera,
@@ -48,6 +63,7 @@ impl Corrector {
         options: CorrectorOptions,
         backend: &Backend,
     ) -> Result<Self> {
+        options.validate()?;
         Ok(Corrector {
             camera,
             r_ic,
@@ -67,6 +83,7 @@ impl Corrector {
         device: &wgpu::Device,
         queue: &wgpu::Queue,
     ) -> Result<Self> {
+        options.validate()?;
         Ok(Corrector {
             camera,
             r_ic,

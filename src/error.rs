@@ -1,22 +1,30 @@
 //! The library's one error type.
 //!
 //! Every fallible function of the crate returns [`Result<T>`]. Each variant renders as a single line
-//! that names the file, field, reading or image at fault, so the command-line tool can print it as is.
+//! that names the file, field, reading or image at fault, so the command-line tool can print it as is:
+//! line breaks inside a message (a multi-line GPU validation report, a path with a newline in it) are
+//! folded into the line.
+//!
+//! A variant whose message already holds the text of the error beneath it (the operating system's, the
+//! image codec's, wgpu's) does not also report that error as its [`std::error::Error::source`]: a
+//! caller printing the whole chain (`anyhow`'s `{:#}`) would print that text twice. The operating
+//! system's error stays reachable through [`Error::io_error`].
 
-use std::path::PathBuf;
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
 
 /// Everything that can go wrong in plumbline.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{}: {}", one_line_path(.path), one_line(.error))]
     Io {
         /// The file involved.
         path: PathBuf,
-        /// What the operating system said.
-        #[source]
-        source: std::io::Error,
+        /// What the operating system said (part of the message, so not the error's `source`; see
+        /// [`Error::io_error`]).
+        error: std::io::Error,
     },
 
     /// An I/O error with no file attached (e.g. standard streams).
@@ -24,7 +32,7 @@ pub enum Error {
     RawIo(#[from] std::io::Error),
 
     /// A file's content is malformed: bad JSON/CSV syntax, a missing key, a wrong type.
-    #[error("{path}: {message}")]
+    #[error("{}: {}", one_line_path(.path), one_line(.message))]
     Parse {
         /// The file at fault (or a pseudo-name such as `<string>`).
         path: PathBuf,
@@ -33,7 +41,7 @@ pub enum Error {
     },
 
     /// A value is well formed but not acceptable (a negative focal length, NaN, out of domain).
-    #[error("{context}: {message}")]
+    #[error("{}: {}", one_line(.context), one_line(.message))]
     Invalid {
         /// Where the value came from: a file and field, an image name, a reading.
         context: String,
@@ -44,7 +52,7 @@ pub enum Error {
     /// A setting of an options struct is out of range. `field` is the struct field's name (stable, for
     /// callers that map it to their own vocabulary, as the command-line tool maps it to a flag); the
     /// message speaks of the value ("minimum line length must be > 0, got -5").
-    #[error("{message}")]
+    #[error("{}", one_line(.message))]
     Setting {
         /// The options field at fault, e.g. `min_length_px`.
         field: &'static str,
@@ -53,7 +61,7 @@ pub enum Error {
     },
 
     /// An angle text that is neither decimal degrees nor degrees-minutes-seconds.
-    #[error("reading {text:?}: {message}")]
+    #[error("reading {text:?}: {}", one_line(.message))]
     Angle {
         /// The text as given.
         text: String,
@@ -74,30 +82,91 @@ pub enum Error {
     },
 
     /// The data cannot determine the answer; the message says what to capture instead.
-    #[error("degenerate input: {0}")]
+    #[error("degenerate input: {}", one_line(.0))]
     Degenerate(String),
 
     /// No GPU adapter could be opened.
-    #[error("no GPU adapter: {0}")]
+    #[error("no GPU adapter: {}", one_line(.0))]
     NoAdapter(String),
 
-    /// The GPU device could not be created.
+    /// The GPU device could not be created (wgpu's text is the message, not the `source`).
     #[cfg(feature = "gpu")]
-    #[error("GPU device: {0}")]
-    RequestDevice(#[from] wgpu::RequestDeviceError),
+    #[error("GPU device: {}", one_line(.0))]
+    RequestDevice(wgpu::RequestDeviceError),
 
-    /// Waiting for the GPU failed.
+    /// Waiting for the GPU failed (wgpu's text is the message, not the `source`).
     #[cfg(feature = "gpu")]
-    #[error("GPU wait: {0}")]
-    Poll(#[from] wgpu::PollError),
+    #[error("GPU wait: {}", one_line(.0))]
+    Poll(wgpu::PollError),
 
     /// A GPU validation, memory or internal error caught in an error scope.
-    #[error("GPU: {0}")]
+    #[error("GPU: {}", one_line(.0))]
     Gpu(String),
 
-    /// An image codec error without a file attached.
-    #[error("image: {0}")]
-    Image(#[from] image::ImageError),
+    /// An image codec error without a file attached (the codec's text is the message, not the
+    /// `source`).
+    #[error("image: {}", one_line(.0))]
+    Image(image::ImageError),
+}
+
+#[cfg(feature = "gpu")]
+impl From<wgpu::RequestDeviceError> for Error {
+    fn from(e: wgpu::RequestDeviceError) -> Self {
+        Error::RequestDevice(e)
+    }
+}
+
+#[cfg(feature = "gpu")]
+impl From<wgpu::PollError> for Error {
+    fn from(e: wgpu::PollError) -> Self {
+        Error::Poll(e)
+    }
+}
+
+impl From<image::ImageError> for Error {
+    fn from(e: image::ImageError) -> Self {
+        Error::Image(e)
+    }
+}
+
+/// `text` on one line: its lines trimmed, blank ones dropped, the rest joined by `"; "` (by `" "`
+/// after a line ending in `:`), so that a multi-line report from another library stays readable.
+fn one_line(text: &impl std::fmt::Display) -> String {
+    let text = text.to_string();
+    if !text.contains(['\n', '\r']) {
+        return text;
+    }
+    let mut out = String::with_capacity(text.len());
+    for line in text
+        .split(['\n', '\r'])
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+    {
+        if !out.is_empty() {
+            out.push_str(if out.ends_with(':') { " " } else { "; " });
+        }
+        out.push_str(line);
+    }
+    out
+}
+
+/// A path on one line: control characters (a newline in a file name) written as escapes.
+fn one_line_path(path: &Path) -> Cow<'_, str> {
+    let text = path.to_string_lossy();
+    if !text.chars().any(char::is_control) {
+        return text;
+    }
+    Cow::Owned(
+        text.chars()
+            .map(|c| {
+                if c.is_control() {
+                    c.escape_default().collect()
+                } else {
+                    c.to_string()
+                }
+            })
+            .collect(),
+    )
 }
 
 /// The crate's result type.
@@ -128,11 +197,20 @@ impl Error {
         }
     }
 
+    /// The operating system's error behind an [`Error::Io`] or [`Error::RawIo`].
+    pub fn io_error(&self) -> Option<&std::io::Error> {
+        match self {
+            Error::Io { error, .. } => Some(error),
+            Error::RawIo(e) => Some(e),
+            _ => None,
+        }
+    }
+
     /// Shorthand for [`Error::Io`].
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
-            source,
+            error,
         }
     }
 }

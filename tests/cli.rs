@@ -339,3 +339,187 @@ fn stdout_write_errors_are_reported_and_a_closed_pipe_ends_quietly() {
         "the calibration is still written"
     );
 }
+
+// Issue 11: settings and files blamed on the wrong thing, errors printed twice or on two lines.
+
+fn scene_assets() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene")
+}
+
+#[test]
+fn a_non_finite_alpha_is_refused_as_a_setting_not_blamed_on_the_image() {
+    use plumbline::correct::{Corrector, CorrectorOptions};
+    let cam = synth::street_camera();
+    for alpha in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let options = CorrectorOptions {
+            alpha: Some(alpha),
+            ..CorrectorOptions::default()
+        };
+        match Corrector::on(
+            cam,
+            synth::system1_r_ic(),
+            options,
+            &plumbline::Backend::Cpu,
+        ) {
+            Err(plumbline::Error::Setting { field, message }) => {
+                assert_eq!(field, "alpha");
+                assert!(message.contains(&format!("{alpha}")), "{message}");
+            }
+            Err(e) => panic!("alpha {alpha}: not a setting error: {e}"),
+            Ok(_) => panic!("alpha {alpha} accepted"),
+        }
+    }
+    let dir = TempDir::new("alpha");
+    let calib = r_ic_only(&dir, "calib.json", &synth::system1_r_ic());
+    let line = Cmd::correct(
+        dir.path(),
+        "cpu",
+        scene_assets().join("camera.json"),
+        &calib,
+        "1.5,-2",
+    )
+    .io(scene_assets().join("view01.jpg"), "out.png")
+    .flag("--alpha", "nan")
+    .fails(&["alpha", "NaN"]);
+    assert!(!line.contains("view01.jpg"), "blames the image: {line}");
+    assert!(!dir.join("out.png").exists());
+}
+
+#[test]
+fn an_oversized_warp_size_is_refused_as_a_setting_before_anything_else() {
+    use plumbline::warp::{WarpMap, MAX_OUTPUT_PIXELS};
+    let singular = nalgebra::Matrix3::zeros();
+    for (size, needle) in [
+        (
+            (100_000, 100_000),
+            "output size 100000x100000 is over the largest side 65536".to_string(),
+        ),
+        ((0, 10), "output size 0x10".to_string()),
+        ((65_536, 65_536), format!("{MAX_OUTPUT_PIXELS}")),
+    ] {
+        // The size is checked before the (singular) homography and the (empty) input size.
+        for result in [
+            WarpMap::homography(&singular, (0, 0), size),
+            WarpMap::correction(&synth::street_camera(), &singular, size),
+        ] {
+            match result {
+                Err(plumbline::Error::Setting { field, message }) => {
+                    assert_eq!(field, "size");
+                    assert!(message.contains(&needle), "{message} lacks {needle}");
+                }
+                other => panic!("{size:?}: {other:?}"),
+            }
+        }
+    }
+    let dir = TempDir::new("warpsize");
+    let h = dir.write("h.json", r#"{"H": [[1,0,0],[0,1,0],[0,0,1]]}"#);
+    Cmd::warp(dir.path(), "cpu", &h)
+        .io(scene_assets().join("view01.jpg"), "out.png")
+        .flag("--size", "100000x100000")
+        .fails(&["output size 100000x100000 is over the largest side 65536"]);
+    assert!(!dir.join("out.png").exists());
+}
+
+/// What a canvas error suggests instead: the text after its last "use ".
+fn suggestion(message: &str) -> &str {
+    message.rsplit_once("use ").map(|(_, s)| s).unwrap_or("")
+}
+
+#[test]
+fn a_failing_canvas_never_suggests_itself() {
+    use plumbline::geometry::rotation::rot_x;
+    use plumbline::warp::canvas::{plan_canvas, Canvas};
+    let cam = synth::street_camera();
+    let (mut fit_failures, mut crop_failures) = (0, 0);
+    for deg in (0..90).step_by(5) {
+        let h12 = cam.k() * rot_x(f64::from(deg).to_radians()) * cam.k_inv();
+        for (canvas, name) in [(Canvas::Fit, "fit"), (Canvas::Crop, "crop")] {
+            if let Err(e) = plan_canvas(&cam, &h12, canvas) {
+                let text = e.to_string();
+                let s = suggestion(&text);
+                assert!(!s.is_empty(), "{name} at {deg}°: no suggestion in {text}");
+                assert!(
+                    !s.contains(name),
+                    "{name} at {deg}° suggests itself: {text}"
+                );
+                if canvas == Canvas::Fit {
+                    fit_failures += 1;
+                } else {
+                    crop_failures += 1;
+                }
+            }
+        }
+    }
+    assert!(fit_failures > 0 && crop_failures > 0, "no canvas failed");
+    // Through the tool: `--crop` on a frame tilted towards the horizon.
+    let dir = TempDir::new("cropfail");
+    let calib = r_ic_only(&dir, "calib.json", &synth::system1_r_ic());
+    let line = Cmd::correct(
+        dir.path(),
+        "cpu",
+        scene_assets().join("camera.json"),
+        &calib,
+        "0,80",
+    )
+    .io(scene_assets().join("view01.jpg"), "out.png")
+    .arg("--crop")
+    .fails(&["crop"]);
+    assert!(!suggestion(&line).contains("crop"), "{line}");
+}
+
+#[test]
+fn an_implausible_camera_is_blamed_on_the_camera_file() {
+    let dir = TempDir::new("implausible");
+    let calib = r_ic_only(&dir, "calib.json", &synth::system1_r_ic());
+    let good = std::fs::read_to_string(scene_assets().join("camera.json")).expect("camera");
+    let v: serde_json::Value = serde_json::from_str(&good).expect("json");
+    for (key, value) in [("fx", 1e300), ("cx", 1e7)] {
+        let mut bad = v.clone();
+        bad[key] = value.into();
+        dir.write("cam.json", &bad.to_string());
+        let line = Cmd::correct(dir.path(), "cpu", "cam.json", &calib, "1.5,-2")
+            .io(scene_assets().join("view01.jpg"), "out.png")
+            .fails(&["cam.json", &format!("`{key}`")]);
+        assert!(!line.contains("view01.jpg"), "blames the image: {line}");
+    }
+}
+
+#[test]
+fn os_errors_print_once_on_one_line() {
+    let dir = TempDir::new("oserr");
+    let (c, o) = system1_files(&dir, 4);
+    let not_a_dir = dir.write("plain.txt", "not a folder");
+    let readings = dir.write("readings.csv", "image,theta,phi\na.png,1,2\n");
+    let calib = r_ic_only(&dir, "calib.json", &synth::system1_r_ic());
+    let runs = [
+        Cmd::calibrate(dir.path(), "missing.json", &o).flag("--output", "cal.json"),
+        Cmd::calibrate(dir.path(), &c, "missing-obs.json").flag("--output", "cal.json"),
+        Cmd::correct(dir.path(), "cpu", &c, "missing-calib.json", "1,2")
+            .io(scene_assets().join("view01.jpg"), "out.png"),
+        Cmd::warp(dir.path(), "cpu", "missing-h.json")
+            .io(scene_assets().join("view01.jpg"), "out.png"),
+        // A folder that cannot be listed: a plain file given as the input folder.
+        Cmd::new(dir.path())
+            .arg("correct")
+            .flag("--backend", "cpu")
+            .flag("--camera", &c)
+            .flag("--calib", &calib)
+            .flag("--readings", &readings)
+            .io(&not_a_dir, dir.join("out")),
+        Cmd::import_camera(dir.path(), "missing.yml", "cam.json"),
+    ];
+    for cmd in runs {
+        let line = cmd.fails(&["(os error"]);
+        assert_eq!(line.matches("(os error").count(), 1, "{line}");
+        let text = line.split(": ").collect::<Vec<_>>();
+        let mut seen = std::collections::HashSet::new();
+        for part in &text[1..] {
+            assert!(seen.insert(*part), "{part:?} twice in {line}");
+        }
+    }
+    // An output folder that does not exist: said once.
+    let line = Cmd::calibrate(dir.path(), &c, &o)
+        .flag("--output", "no/such/dir/cal.json")
+        .fails(&["no/such/dir"]);
+    assert_eq!(line.matches("does not exist").count(), 1, "{line}");
+}

@@ -232,3 +232,64 @@ fn experiment_commands_refuse_bad_input_clearly() {
         .flag("--output", &out)
         .fails(&["view02.jpg"]);
 }
+
+#[test]
+fn simulate_refuses_more_views_per_group_than_the_views_with_lines() {
+    use plumbline::experiments::simulate::{simulate, SimulateOptions};
+    let cam = synth::system1_camera(true);
+    let (mut views, _) = synth::synthetic_observations(
+        &cam,
+        &synth::system1_r_ic(),
+        &synth::system1_readings(),
+        &SceneOptions::default(),
+        5,
+    )
+    .expect("scene");
+    assert_eq!(views.len(), 12);
+    let options = |m: usize| SimulateOptions {
+        groups: 1,
+        images_per_group: m,
+        repetitions: 1,
+        ..SimulateOptions::default()
+    };
+    match simulate(&cam, &views, None, &options(1000), |_, _| {}) {
+        Err(plumbline::Error::Setting { field, message }) => {
+            assert_eq!(field, "images_per_group");
+            assert!(
+                message.contains("(1000)") && message.contains("12 views"),
+                "{message}"
+            );
+        }
+        other => panic!("1000 views per group of 12: {other:?}"),
+    }
+    // A view without lines is no view to group.
+    views[0].lines.clear();
+    match simulate(&cam, &views, None, &options(12), |_, _| {}) {
+        Err(plumbline::Error::Setting { field, message }) => {
+            assert_eq!(field, "images_per_group");
+            assert!(
+                message.contains("(12)") && message.contains("11 views"),
+                "{message}"
+            );
+        }
+        other => panic!("12 views per group of 11: {other:?}"),
+    }
+    let sim = simulate(&cam, &views, None, &options(11), |_, _| {}).expect("11 of 11");
+    assert_eq!(sim.groups[0].images.len(), 11);
+    assert!(!sim.groups[0].images.contains(&views[0].name));
+    // Through the tool: the flag and the value, no report.
+    let dir = TempDir::new("simmany");
+    let obs = dir.join("obs.json");
+    let c = dir.join("cam.json");
+    io::write_camera(&c, &cam).expect("camera");
+    io::write_observations(&obs, &views).expect("observations");
+    let out = dir.join("report");
+    plumbline(dir.path())
+        .arg("simulate")
+        .flag("--camera", &c)
+        .flag("--observations", &obs)
+        .flag("--images", "1000")
+        .flag("--output", &out)
+        .fails(&["--images", "(1000)", "exceeds the 11 views"]);
+    assert!(!out.join("report.md").exists());
+}

@@ -286,3 +286,162 @@ fn views_without_a_board_are_named_and_bad_settings_refused() {
     Cmd::calibrate_camera(dir.path(), "9x6", "0", &out, [&files[0]]).fails(&["--square"]);
     Cmd::calibrate_camera(dir.path(), "nine", "0.025", &out, [&files[0]]).fails(&["--board"]);
 }
+
+/// An OpenCV `FileStorage` YAML file with the given camera matrix data (row-major).
+fn opencv_yaml(k: &str) -> String {
+    format!(
+        "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {k} ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ -0.1, 0.01, 0., 0., 0. ]\n"
+    )
+}
+
+/// The same as OpenCV `FileStorage` JSON.
+fn opencv_json(k: &str) -> String {
+    let k: Vec<&str> = k
+        .split(',')
+        .map(|t| t.trim().trim_end_matches('.'))
+        .collect();
+    let k = k.join(", ");
+    format!(
+        r#"{{"image_width": 640, "image_height": 480, "camera_matrix": {{"type_id": "opencv-matrix", "rows": 3, "cols": 3, "dt": "d", "data": [{k}]}}, "distortion_coefficients": {{"type_id": "opencv-matrix", "rows": 1, "cols": 5, "dt": "d", "data": [-0.1, 0.01, 0, 0, 0]}}}}"#
+    )
+}
+
+#[test]
+fn import_camera_refuses_skew_an_unnormalised_k_and_duplicated_keys() {
+    use plumbline::intrinsics::opencv::{fit_division, opencv_from_str};
+    let good = "500., 0., 320., 0., 500., 240., 0., 0., 1.";
+    for (name, text) in [("k.yml", opencv_yaml(good)), ("k.json", opencv_json(good))] {
+        let cal = opencv_from_str(&text, Path::new(name)).expect(name);
+        assert_eq!(cal.k[(0, 0)], 500.0);
+        fit_division(&cal).expect("imports");
+    }
+    // K and 2K are the same camera: a plain scale is normalised away.
+    let scaled = "1000., 0., 640., 0., 1000., 480., 0., 0., 2.";
+    for (name, text) in [
+        ("s.yml", opencv_yaml(scaled)),
+        ("s.json", opencv_json(scaled)),
+    ] {
+        let cal = opencv_from_str(&text, Path::new(name)).expect(name);
+        assert_eq!(
+            (cal.k[(0, 0)], cal.k[(1, 2)], cal.k[(2, 2)]),
+            (500.0, 240.0, 1.0),
+            "{name}"
+        );
+    }
+    // Skew, a non-zero K[1][0] or bottom row, a zero K[2][2]: refused, naming the key.
+    for (bad, needle) in [
+        ("500., 3.5, 320., 0., 500., 240., 0., 0., 1.", "skew"),
+        ("500., 0., 320., 2., 500., 240., 0., 0., 1.", "K[1][0]"),
+        (
+            "500., 0., 320., 0., 500., 240., 0.001, 0., 1.",
+            "bottom row",
+        ),
+        ("500., 0., 320., 0., 500., 240., 0., 0., 0.", "K[2][2]"),
+    ] {
+        for (name, text) in [("b.yml", opencv_yaml(bad)), ("b.json", opencv_json(bad))] {
+            let e = opencv_from_str(&text, Path::new(name))
+                .expect_err(bad)
+                .to_string();
+            assert!(
+                e.contains(name) && e.contains("camera_matrix") && e.contains(needle),
+                "{bad}: {e}"
+            );
+        }
+    }
+    // A calibration built in code is checked too.
+    let mut cal = opencv_from_str(&opencv_yaml(good), Path::new("k.yml")).expect("good");
+    cal.k[(0, 1)] = 2.0;
+    let e = fit_division(&cal).expect_err("skewed").to_string();
+    assert!(e.contains("skew"), "{e}");
+    // Duplicated keys: refused in YAML and in JSON, naming the key (never first- or last-wins).
+    let yaml = opencv_yaml(good);
+    let twice = format!("{yaml}camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 900., 0., 320., 0., 900., 240., 0., 0., 1. ]\n");
+    let e = opencv_from_str(&twice, Path::new("d.yml"))
+        .expect_err("two camera matrices")
+        .to_string();
+    assert!(e.contains("d.yml") && e.contains("`camera_matrix`"), "{e}");
+    let width_twice = yaml.replacen(
+        "image_width: 640\n",
+        "image_width: 640\nimage_width: 1280\n",
+        1,
+    );
+    let e = opencv_from_str(&width_twice, Path::new("d.yml"))
+        .expect_err("two widths")
+        .to_string();
+    assert!(e.contains("`image_width`"), "{e}");
+    let data_twice = yaml.replacen("   dt: d\n", "   dt: d\n   data: [ 1, 2, 3 ]\n", 1);
+    let e = opencv_from_str(&data_twice, Path::new("d.yml"))
+        .expect_err("two data lists")
+        .to_string();
+    assert!(e.contains("camera_matrix") && e.contains("data"), "{e}");
+    let json = opencv_json(good).replacen(
+        r#""image_width": 640,"#,
+        r#""image_width": 640, "image_width": 1280,"#,
+        1,
+    );
+    let e = opencv_from_str(&json, Path::new("d.json"))
+        .expect_err("two widths")
+        .to_string();
+    assert!(e.contains("d.json") && e.contains("`image_width`"), "{e}");
+    // Through the tool: one line naming the file.
+    let dir = TempDir::new("skew");
+    let f = dir.write(
+        "skew.yml",
+        &opencv_yaml("500., 3.5, 320., 0., 500., 240., 0., 0., 1."),
+    );
+    Cmd::import_camera(dir.path(), &f, dir.join("cam.json")).fails(&[
+        "skew.yml",
+        "camera_matrix",
+        "skew",
+    ]);
+    assert!(!dir.join("cam.json").exists());
+}
+
+#[test]
+fn implausible_square_sizes_are_refused_before_any_work() {
+    use plumbline::intrinsics::{MAX_SQUARE_M, MIN_SQUARE_M};
+    // No image exists: the square is refused before any is read.
+    let files = [PathBuf::from("/no/such/board.png")];
+    for (square, text) in [
+        (1e300, "1e300"),
+        (1e20, "1e20"),
+        (11.0, "11"),
+        (5e-5, "5e-5"),
+        (1e-9, "1e-9"),
+        (0.0, "0"),
+        (-0.025, "-0.025"),
+        (f64::NAN, "NaN"),
+    ] {
+        match calibrate_from_boards(&files, 9, 6, square) {
+            Err(plumbline::Error::Setting { field, message }) => {
+                assert_eq!(field, "square", "{message}");
+                assert!(message.contains(text), "names the value {text}: {message}");
+            }
+            other => panic!("square {square}: {other:?}"),
+        }
+    }
+    for square in [MIN_SQUARE_M, 0.025, MAX_SQUARE_M] {
+        let e = calibrate_from_boards(&files, 9, 6, square).expect_err("no such image");
+        assert!(e.to_string().contains("board.png"), "{square}: {e}");
+    }
+    let dir = TempDir::new("square");
+    let start = std::time::Instant::now();
+    Cmd::calibrate_camera(
+        dir.path(),
+        "9x6",
+        "1e300",
+        dir.join("cam.json"),
+        views("left"),
+    )
+    .fails(&["--square", "1e300"]);
+    Cmd::calibrate_camera(
+        dir.path(),
+        "9x6",
+        "1e20",
+        dir.join("cam.json"),
+        views("left"),
+    )
+    .fails(&["--square", "1e20"]);
+    assert!(start.elapsed().as_secs() < 20, "{:?}", start.elapsed());
+    assert!(!dir.join("cam.json").exists());
+}

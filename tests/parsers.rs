@@ -246,3 +246,195 @@ proptest! {
         prop_assert!((v - expect).abs() < 1e-12);
     }
 }
+
+// Issue 11: the parsers' defects, one test each.
+
+const GOOD_CAM: &str = r#"{"width": 1024, "height": 768, "fx": 1100, "fy": 1100, "cx": 515.3, "cy": 381.7,
+    "distortion": {"model": "division", "lambda": -0.12}}"#;
+
+/// `GOOD_CAM` with one key's value replaced.
+fn cam_with(key: &str, value: &str) -> String {
+    let v: serde_json::Value = serde_json::from_str(GOOD_CAM).expect("good camera");
+    let mut o = v.as_object().expect("object").clone();
+    o.insert(
+        key.to_string(),
+        serde_json::from_str(value).expect("json value"),
+    );
+    serde_json::Value::Object(o).to_string()
+}
+
+#[test]
+fn a_leading_utf8_bom_is_accepted_in_every_json_and_csv_reader() {
+    use plumbline::intrinsics::opencv::opencv_from_str;
+    use plumbline::io::homography_from_str;
+    let bom = |t: &str| format!("\u{feff}{t}");
+    let f = Path::new("bom.json");
+    camera_from_str(&bom(GOOD_CAM), f).expect("camera with a BOM");
+    observations_from_str(
+        &bom(r#"{"images": [{"name": "a", "theta_deg": 1, "phi_deg": 0, "lines": []}]}"#),
+        f,
+    )
+    .expect("observations with a BOM");
+    calibration_from_str(&bom(r#"{"R_ic": [[1,0,0],[0,1,0],[0,0,1]]}"#), f)
+        .expect("calibration with a BOM");
+    homography_from_str(&bom(r#"{"H": [[1,0,0],[0,1,0],[0,0,1]]}"#), f)
+        .expect("homography with a BOM");
+    let rows = readings_from_str(
+        &bom("image,theta,phi\na.png,1,2\n"),
+        Path::new("bom.csv"),
+        &ReadingsOptions::default(),
+    )
+    .expect("readings with a BOM");
+    assert_eq!(rows.len(), 1);
+    let yaml = "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 320., 0., 500., 240., 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ -0.1, 0.01, 0., 0., 0. ]\n";
+    opencv_from_str(&bom(yaml), Path::new("bom.yml")).expect("OpenCV YAML with a BOM");
+    let json = r#"{"image_width": 640, "image_height": 480, "camera_matrix": {"type_id": "opencv-matrix", "rows": 3, "cols": 3, "dt": "d", "data": [500, 0, 320, 0, 500, 240, 0, 0, 1]}, "distortion_coefficients": [-0.1, 0.01, 0, 0, 0]}"#;
+    opencv_from_str(&bom(json), Path::new("bom.json")).expect("OpenCV JSON with a BOM");
+}
+
+#[test]
+fn cr_only_line_ends_in_a_readings_csv_are_line_ends() {
+    let f = Path::new("cr.csv");
+    for text in [
+        "image,theta,phi\ra.png,1,2\rb.png,0.5,-0.25\r",
+        "image,theta,phi\r\na.png,1,2\r\nb.png,0.5,-0.25",
+        "image,theta,phi\na.png,1,2\r\nb.png,0.5,-0.25\r",
+    ] {
+        let rows = readings_from_str(text, f, &ReadingsOptions::default()).expect(text);
+        assert_eq!(rows.len(), 2, "{text:?}");
+        assert_eq!((rows[0].line, rows[1].line), (2, 3), "{text:?}");
+        assert_eq!(rows[1].reading.phi_deg, -0.25);
+    }
+    let e = readings_from_str(
+        "image,theta,phi\ra.png,1,2\rb.png,x,2\r",
+        f,
+        &ReadingsOptions::default(),
+    )
+    .expect_err("bad theta")
+    .to_string();
+    assert!(e.contains("line 3") && e.contains("theta"), "{e}");
+}
+
+#[test]
+fn a_whole_number_written_as_a_float_is_a_pixel_count() {
+    let f = Path::new("cam.json");
+    let cam = camera_from_str(&cam_with("width", "1024.0"), f).expect("1024.0 is 1024");
+    assert_eq!(cam.width, 1024);
+    let cam = camera_from_str(&cam_with("height", "7.68e2"), f).expect("7.68e2 is 768");
+    assert_eq!(cam.height, 768);
+    for bad in [
+        "1024.5",
+        "-1.0",
+        "-1024",
+        "1e300",
+        "4294967296.0",
+        "\"1024\"",
+    ] {
+        let e = camera_from_str(&cam_with("width", bad), f)
+            .expect_err(bad)
+            .to_string();
+        assert!(
+            e.contains("cam.json") && e.contains("`width`"),
+            "{bad}: {e}"
+        );
+    }
+}
+
+#[test]
+fn implausible_focal_lengths_and_principal_points_name_the_camera_file_and_key() {
+    use plumbline::geometry::camera::{
+        MAX_FOCAL_RATIO, MAX_PRINCIPAL_POINT_OFFSET, MIN_FOCAL_RATIO,
+    };
+    let f = Path::new("cam.json");
+    for (key, value) in [
+        ("fx", "1e300"),
+        ("fy", "1e300"),
+        ("fx", "1"),
+        ("fy", "0.001"),
+        ("cx", "1e7"),
+        ("cy", "-1e7"),
+        ("cx", "-2000"),
+        ("cy", "2400"),
+    ] {
+        let e = camera_from_str(&cam_with(key, value), f)
+            .expect_err(value)
+            .to_string();
+        assert!(
+            e.contains("cam.json") && e.contains(&format!("`{key}`")),
+            "{key} {value}: {e}"
+        );
+        assert!(!e.contains('\n'), "{e}");
+    }
+    // The bounds themselves are accepted (the larger side is 1024, the width 1024, the height 768).
+    let lo = MIN_FOCAL_RATIO * 1024.0;
+    let hi = MAX_FOCAL_RATIO * 1024.0;
+    for (key, value) in [
+        ("fx", lo * 1.001),
+        ("fy", hi * 0.999),
+        ("cx", -MAX_PRINCIPAL_POINT_OFFSET * 1024.0 + 1.0),
+        ("cy", (1.0 + MAX_PRINCIPAL_POINT_OFFSET) * 768.0 - 1.0),
+    ] {
+        let mut text = cam_with(key, &value.to_string());
+        // A very short or very off-centre focal length needs no distortion to stay invertible.
+        text = text.replace(r#""lambda":-0.12"#, r#""lambda":0.0"#);
+        camera_from_str(&text, f).unwrap_or_else(|e| panic!("{key} {value}: {e}"));
+    }
+}
+
+#[test]
+fn duplicated_keys_are_refused_in_every_json_file() {
+    use plumbline::io::homography_from_str;
+    let f = Path::new("dup.json");
+    let text = GOOD_CAM.replacen("\"fx\": 1100,", "\"fx\": 1100, \"fx\": 900,", 1);
+    let e = camera_from_str(&text, f).expect_err("two fx").to_string();
+    assert!(e.contains("dup.json") && e.contains("`fx`"), "{e}");
+    let e = observations_from_str(
+        r#"{"images": [{"name": "a", "theta_deg": 1, "theta_deg": 2, "phi_deg": 0, "lines": []}]}"#,
+        f,
+    )
+    .expect_err("two theta_deg")
+    .to_string();
+    assert!(
+        e.contains("dup.json") && e.contains("`images[0].theta_deg`"),
+        "{e}"
+    );
+    let e = calibration_from_str(
+        r#"{"R_ic": [[1,0,0],[0,1,0],[0,0,1]], "R_ic": [[1,0,0],[0,0,1],[0,-1,0]]}"#,
+        f,
+    )
+    .expect_err("two R_ic")
+    .to_string();
+    assert!(e.contains("`R_ic`"), "{e}");
+    let e = homography_from_str(r#"{"H": [[1,0,0],[0,1,0],[0,0,1]], "H": 1}"#, f)
+        .expect_err("two H")
+        .to_string();
+    assert!(e.contains("`H`"), "{e}");
+}
+
+#[test]
+fn every_error_renders_on_one_line_and_names_an_os_error_once() {
+    use plumbline::Error;
+    let cases = [
+        Error::parse("a\nb.json", "first\nsecond\r\nthird"),
+        Error::invalid("ctx\r", "x\ny"),
+        Error::setting("size", "one\ntwo"),
+        Error::Degenerate("a\nb".into()),
+        Error::Gpu("Validation Error\n\nCaused by:\n    In Device::create_buffer\n".into()),
+        Error::io("dir\n/x.json", std::io::Error::other("line one\nline two")),
+    ];
+    for e in cases {
+        let text = format!("{:#}", anyhow::Error::from(e));
+        assert!(!text.contains('\n') && !text.contains('\r'), "{text:?}");
+    }
+    let missing = Path::new("/no/such/dir/camera.json");
+    let e = plumbline::io::read_camera(missing).expect_err("missing file");
+    let text = format!("{:#}", anyhow::Error::from(e));
+    assert_eq!(text.matches("(os error").count(), 1, "{text}");
+    assert!(text.contains("camera.json"), "{text}");
+    let e = plumbline::io::read_camera(missing).expect_err("missing file");
+    assert_eq!(
+        e.io_error().map(|io| io.kind()),
+        Some(std::io::ErrorKind::NotFound),
+        "the OS error stays reachable"
+    );
+}

@@ -1,9 +1,9 @@
 //! `plumbline simulate`: the perturbation experiment of the paper's Algorithm 2 (section 5.4.1).
 //!
-//! Groups of views are taken from the observations (group `i` uses views `i*m .. i*m + m`, wrapping);
-//! for every noise repetition of a group, Gaussian noise (sigma px, default 1) is added to every
-//! endpoint coordinate of the group's lines and `R_ic` is calibrated from them and decomposed into
-//! Z-Y-X Euler angles. Per group: the mean and the standard deviation of the angles over the
+//! Groups of views are taken from the observations' views with plumb lines (group `i` uses views
+//! `i*m .. i*m + m`, wrapping; `m` may not exceed their number); for every noise repetition of a
+//! group, Gaussian noise (sigma px, default 1) is added to every endpoint coordinate of the group's
+//! lines and `R_ic` is calibrated from them and decomposed into Z-Y-X Euler angles. Per group: the mean and the standard deviation of the angles over the
 //! repetitions (Table 5 (a) and (b), with the average standard deviation), and every repetition's
 //! angles against the experiment index (Figure 11).
 //!
@@ -141,20 +141,32 @@ pub fn simulate(
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Simulation> {
     options.validate()?;
+    // A view without lines adds nothing to a calibration: groups are made of the others.
+    let views: Vec<&ImageObservation> = views.iter().filter(|v| !v.lines.is_empty()).collect();
     if views.len() < 2 {
         return Err(Error::Degenerate(format!(
-            "the perturbation experiment needs at least 2 views, got {}",
+            "the perturbation experiment needs at least 2 views with plumb lines, got {}",
             views.len()
         )));
     }
+    let m = options.images_per_group;
+    if m > views.len() {
+        return Err(Error::setting(
+            "images_per_group",
+            format!(
+                "the number of views per group ({m}) exceeds the {} views with plumb lines in the \
+                 observations",
+                views.len()
+            ),
+        ));
+    }
     let start = std::time::Instant::now();
-    let m = options.images_per_group.min(views.len());
     let total = options.groups * options.repetitions;
     let mut groups = Vec::new();
     let mut worst: Option<f64> = None;
     for g in 0..options.groups {
         let members: Vec<&ImageObservation> =
-            (0..m).map(|j| &views[(g * m + j) % views.len()]).collect();
+            (0..m).map(|j| views[(g * m + j) % views.len()]).collect();
         let mut euler = Vec::new();
         let mut failures = Vec::new();
         for k in 0..options.repetitions {

@@ -23,6 +23,20 @@ pub const MIN_DIVISION_DENOMINATOR: f64 = 1e-3;
 /// Largest accepted image side, in pixels (a corrupt size field, not a camera).
 pub const MAX_IMAGE_SIDE: u32 = 1 << 16;
 
+/// Shortest accepted focal length (`fx`, `fy`), as a multiple of the image's larger side: 0.05 is a
+/// field of view of about 169° across that side, beyond what a pinhole with one division parameter
+/// can describe.
+pub const MIN_FOCAL_RATIO: f64 = 0.05;
+
+/// Longest accepted focal length (`fx`, `fy`), as a multiple of the image's larger side: 100 is a
+/// field of view of about 0.57° across that side.
+pub const MAX_FOCAL_RATIO: f64 = 100.0;
+
+/// How far outside the image the principal point may lie, in image sizes along each axis: `cx` must
+/// lie within `[-k w, (1 + k) w]` and `cy` within `[-k h, (1 + k) h]` for this `k` (the image widened
+/// by its own size on each side).
+pub const MAX_PRINCIPAL_POINT_OFFSET: f64 = 1.0;
+
 /// The lens distortion model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(tag = "model", rename_all = "lowercase")]
@@ -102,19 +116,56 @@ impl Camera {
                 ));
             }
         }
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        let side = w.max(h);
         for (name, v) in [("fx", self.fx), ("fy", self.fy)] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::invalid(
                     field(name),
-                    format!("focal length must be a positive finite number of pixels, got {v}"),
+                    format!(
+                        "focal length must be a positive finite number of pixels, got {}",
+                        short_number(v)
+                    ),
+                ));
+            }
+            let (lo, hi) = (MIN_FOCAL_RATIO * side, MAX_FOCAL_RATIO * side);
+            if !(lo..=hi).contains(&v) {
+                return Err(Error::invalid(
+                    field(name),
+                    format!(
+                        "focal length {} px is implausible for a {}x{} image: it must lie between {} \
+                         and {} px ({MIN_FOCAL_RATIO} to {MAX_FOCAL_RATIO} times the larger side)",
+                        short_number(v),
+                        self.width,
+                        self.height,
+                        short_number(lo),
+                        short_number(hi)
+                    ),
                 ));
             }
         }
-        for (name, v) in [("cx", self.cx), ("cy", self.cy)] {
+        for (name, v, size, axis) in [("cx", self.cx, w, "width"), ("cy", self.cy, h, "height")] {
             if !v.is_finite() {
                 return Err(Error::invalid(
                     field(name),
                     format!("must be finite, got {v}"),
+                ));
+            }
+            let (lo, hi) = (
+                -MAX_PRINCIPAL_POINT_OFFSET * size,
+                (1.0 + MAX_PRINCIPAL_POINT_OFFSET) * size,
+            );
+            if !(lo..=hi).contains(&v) {
+                return Err(Error::invalid(
+                    field(name),
+                    format!(
+                        "principal point {} px lies too far outside the image ({axis} {size}): it must \
+                         lie between {} and {} px (the image widened by {MAX_PRINCIPAL_POINT_OFFSET} \
+                         times its {axis} on each side)",
+                        short_number(v),
+                        short_number(lo),
+                        short_number(hi)
+                    ),
                 ));
             }
         }
@@ -259,6 +310,16 @@ impl Camera {
             && p.y >= -0.5 - margin
             && p.x <= self.width as f64 - 0.5 + margin
             && p.y <= self.height as f64 - 0.5 + margin
+    }
+}
+
+/// A number for a message: plain when moderate, in exponent form when huge or tiny (`1e300`, not
+/// three hundred digits).
+pub(crate) fn short_number(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e9).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
     }
 }
 

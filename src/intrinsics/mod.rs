@@ -14,6 +14,13 @@ use crate::error::{Error, Result};
 use crate::image::read_image;
 use crate::io;
 
+/// Smallest accepted chessboard square side, metres (0.1 mm: a board printed smaller is not
+/// detectable; a value below this is a unit mistake).
+pub const MIN_SQUARE_M: f64 = 1e-4;
+
+/// Largest accepted chessboard square side, metres (10 m).
+pub const MAX_SQUARE_M: f64 = 10.0;
+
 /// The result of calibrating from board photos.
 #[derive(Debug, Clone)]
 pub struct BoardCalibration {
@@ -23,7 +30,8 @@ pub struct BoardCalibration {
     pub not_found: Vec<String>,
 }
 
-/// Finds a `cols x rows` board (inner corners, squares `square` metres) in every image and calibrates.
+/// Finds a `cols x rows` board (inner corners, squares `square` metres, within [`MIN_SQUARE_M`] ..
+/// [`MAX_SQUARE_M`]) in every image and calibrates.
 /// Views without the board are listed, not fatal, while three or more remain.
 pub fn calibrate_from_boards(
     files: &[PathBuf],
@@ -31,10 +39,13 @@ pub fn calibrate_from_boards(
     rows: usize,
     square: f64,
 ) -> Result<BoardCalibration> {
-    if !(square.is_finite() && square > 0.0) {
+    if !(MIN_SQUARE_M..=MAX_SQUARE_M).contains(&square) {
         return Err(Error::setting(
             "square",
-            format!("square side must be a positive length in metres, got {square}"),
+            format!(
+                "square side must be a length between {MIN_SQUARE_M} and {MAX_SQUARE_M} metres, got {}",
+                crate::geometry::camera::short_number(square)
+            ),
         ));
     }
     if cols < 2 || rows < 2 {

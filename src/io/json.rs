@@ -1,26 +1,144 @@
 //! A small walker over parsed JSON that names the file and key path in every error.
+//!
+//! [`parse_json`] accepts a leading UTF-8 byte order mark and refuses an object that names a key twice
+//! (serde_json alone would keep the last silently), naming the key's path.
 
+use std::fmt;
 use std::path::Path;
 
-use serde_json::Value;
+use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, SeqAccess, Visitor};
+use serde_json::{Map, Number, Value};
 
 use crate::error::{Error, Result};
 use crate::geometry::parse_angle_deg;
 
-/// Parses JSON text; syntax errors name the file, line and column.
+/// Parses JSON text (a leading byte order mark is skipped); syntax errors and duplicated keys name the
+/// file, line and column.
 pub(crate) fn parse_json(text: &str, file: &Path) -> Result<Value> {
-    serde_json::from_str(text).map_err(|e| Error::parse(file, format!("invalid JSON: {e}")))
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let mut de = serde_json::Deserializer::from_str(text);
+    let value = Unique { at: &Seg::Root }
+        .deserialize(&mut de)
+        .and_then(|v| de.end().map(|()| v))
+        .map_err(|e| {
+            let message = if e.classify() == serde_json::error::Category::Data {
+                e.to_string()
+            } else {
+                format!("invalid JSON: {e}")
+            };
+            Error::parse(file, message)
+        })?;
+    Ok(value)
+}
+
+/// Where a value sits, for the message about a duplicated key (built only on error).
+enum Seg<'a> {
+    Root,
+    Key(&'a Seg<'a>, &'a str),
+    Index(&'a Seg<'a>, usize),
+}
+
+impl fmt::Display for Seg<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Seg::Root => Ok(()),
+            Seg::Key(Seg::Root, k) => write!(f, "{k}"),
+            Seg::Key(parent, k) => write!(f, "{parent}.{k}"),
+            Seg::Index(parent, i) => write!(f, "{parent}[{i}]"),
+        }
+    }
+}
+
+/// A JSON value whose objects name each key once.
+struct Unique<'a> {
+    at: &'a Seg<'a>,
+}
+
+impl<'de> DeserializeSeed<'de> for Unique<'_> {
+    type Value = Value;
+
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> std::result::Result<Value, D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> Visitor<'de> for Unique<'_> {
+    type Value = Value;
+
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a JSON value")
+    }
+
+    fn visit_bool<E>(self, v: bool) -> std::result::Result<Value, E> {
+        Ok(Value::Bool(v))
+    }
+
+    fn visit_i64<E>(self, v: i64) -> std::result::Result<Value, E> {
+        Ok(Value::Number(v.into()))
+    }
+
+    fn visit_u64<E>(self, v: u64) -> std::result::Result<Value, E> {
+        Ok(Value::Number(v.into()))
+    }
+
+    fn visit_f64<E>(self, v: f64) -> std::result::Result<Value, E> {
+        Ok(Number::from_f64(v).map_or(Value::Null, Value::Number))
+    }
+
+    fn visit_str<E>(self, v: &str) -> std::result::Result<Value, E> {
+        Ok(Value::String(v.to_owned()))
+    }
+
+    fn visit_string<E>(self, v: String) -> std::result::Result<Value, E> {
+        Ok(Value::String(v))
+    }
+
+    fn visit_unit<E>(self) -> std::result::Result<Value, E> {
+        Ok(Value::Null)
+    }
+
+    fn visit_none<E>(self) -> std::result::Result<Value, E> {
+        Ok(Value::Null)
+    }
+
+    fn visit_some<D: Deserializer<'de>>(self, d: D) -> std::result::Result<Value, D::Error> {
+        d.deserialize_any(self)
+    }
+
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Value, A::Error> {
+        let mut items = Vec::new();
+        loop {
+            let at = Seg::Index(self.at, items.len());
+            match seq.next_element_seed(Unique { at: &at })? {
+                Some(v) => items.push(v),
+                None => return Ok(Value::Array(items)),
+            }
+        }
+    }
+
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> std::result::Result<Value, A::Error> {
+        let mut out = Map::new();
+        while let Some(key) = map.next_key::<String>()? {
+            let at = Seg::Key(self.at, &key);
+            if out.contains_key(&key) {
+                return Err(de::Error::custom(format_args!("key `{at}` appears twice")));
+            }
+            let value = map.next_value_seed(Unique { at: &at })?;
+            out.insert(key, value);
+        }
+        Ok(Value::Object(out))
+    }
 }
 
 /// A JSON value with its file and key path (built as we descend).
 pub(crate) struct Node<'a> {
-    pub value: &'a Value,
-    pub file: &'a Path,
-    pub path: String,
+    pub(crate) value: &'a Value,
+    pub(crate) file: &'a Path,
+    pub(crate) path: String,
 }
 
 impl<'a> Node<'a> {
-    pub(super) fn root(value: &'a Value, file: &'a Path) -> Self {
+    pub(crate) fn root(value: &'a Value, file: &'a Path) -> Self {
         Node {
             value,
             file,
@@ -28,7 +146,7 @@ impl<'a> Node<'a> {
         }
     }
 
-    fn err(&self, message: impl std::fmt::Display) -> Error {
+    fn err(&self, message: impl fmt::Display) -> Error {
         let loc = if self.path.is_empty() {
             "top level".to_string()
         } else {
@@ -46,7 +164,7 @@ impl<'a> Node<'a> {
     }
 
     /// A required key of an object.
-    pub(super) fn field(&self, key: &str) -> Result<Node<'a>> {
+    pub(crate) fn field(&self, key: &str) -> Result<Node<'a>> {
         let obj = self
             .value
             .as_object()
@@ -65,7 +183,7 @@ impl<'a> Node<'a> {
     }
 
     /// An optional key of an object (`null` counts as absent).
-    pub(super) fn opt_field(&self, key: &str) -> Result<Option<Node<'a>>> {
+    pub(crate) fn opt_field(&self, key: &str) -> Result<Option<Node<'a>>> {
         let obj = self
             .value
             .as_object()
@@ -78,7 +196,7 @@ impl<'a> Node<'a> {
     }
 
     /// The elements of an array.
-    pub(super) fn items(&self) -> Result<Vec<Node<'a>>> {
+    pub(crate) fn items(&self) -> Result<Vec<Node<'a>>> {
         let arr = self
             .value
             .as_array()
@@ -95,7 +213,7 @@ impl<'a> Node<'a> {
     }
 
     /// A finite number.
-    pub(super) fn f64(&self) -> Result<f64> {
+    pub(crate) fn f64(&self) -> Result<f64> {
         let v = self
             .value
             .as_f64()
@@ -106,21 +224,27 @@ impl<'a> Node<'a> {
         Ok(v)
     }
 
-    /// A non-negative integer that fits in u32.
-    pub(super) fn u32(&self) -> Result<u32> {
-        self.value
-            .as_u64()
-            .and_then(|v| u32::try_from(v).ok())
-            .ok_or_else(|| {
-                self.err(format!(
-                    "expected a whole number of pixels, got {}",
-                    short(self.value)
-                ))
-            })
+    /// A non-negative integer that fits in u32, written as an integer (`1024`) or as a float that is
+    /// exactly one (`1024.0`, `1.024e3`).
+    pub(crate) fn u32(&self) -> Result<u32> {
+        let whole = match self.value {
+            Value::Number(n) => n.as_u64().or_else(|| {
+                n.as_f64()
+                    .filter(|v| v.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(v))
+                    .map(|v| v as u64)
+            }),
+            _ => None,
+        };
+        whole.and_then(|v| u32::try_from(v).ok()).ok_or_else(|| {
+            self.err(format!(
+                "expected a whole number of pixels, got {}",
+                short(self.value)
+            ))
+        })
     }
 
     /// A string.
-    pub(super) fn str(&self) -> Result<&'a str> {
+    pub(crate) fn str(&self) -> Result<&'a str> {
         self.value
             .as_str()
             .ok_or_else(|| self.err(format!("expected a string, got {}", kind(self.value))))
@@ -167,7 +291,7 @@ impl<'a> Node<'a> {
     }
 
     /// An error at this node.
-    pub(super) fn error(&self, message: impl std::fmt::Display) -> Error {
+    pub(crate) fn error(&self, message: impl fmt::Display) -> Error {
         self.err(message)
     }
 }

@@ -8,7 +8,7 @@
 mod calibration;
 mod camera;
 mod homography;
-mod json;
+pub(crate) mod json;
 mod observations;
 mod readings;
 

@@ -1,7 +1,8 @@
 //! The readings CSV: header `image,theta,phi` (any column order, extra columns ignored, `#` comments and
 //! blank lines skipped); `image` is a file name matched without its directory; angles are decimal
 //! degrees or degrees-minutes-seconds (`-5°36'24"`), or raw signed counts when a scale is given.
-//! Fields may be quoted (`"1°41'21"""`); a bare `"` inside an unquoted field is taken literally.
+//! Fields may be quoted (`"1°41'21"""`); a bare `"` inside an unquoted field is taken literally. A
+//! leading byte order mark is skipped; lines may end in `\n`, `\r\n` or a lone `\r`.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -71,6 +72,12 @@ fn split_record(line: &str) -> std::result::Result<Vec<String>, &'static str> {
     Ok(fields.into_iter().map(|f| f.trim().to_string()).collect())
 }
 
+/// The lines of `text`, each of `\r\n`, `\n` and a lone `\r` ending one.
+fn lines(text: &str) -> impl Iterator<Item = &str> {
+    text.split('\n')
+        .flat_map(|l| l.strip_suffix('\r').unwrap_or(l).split('\r'))
+}
+
 /// The file name part of an image path.
 pub fn image_key(name: &str) -> String {
     let n = name.trim().replace('\\', "/");
@@ -87,7 +94,7 @@ pub fn readings_from_str(
     let mut rows = Vec::new();
     let mut columns: Option<(usize, usize, usize)> = None;
     let mut seen: HashMap<String, usize> = HashMap::new();
-    for (i, raw) in text.lines().enumerate() {
+    for (i, raw) in lines(text).enumerate() {
         let lineno = i + 1;
         let line = raw.trim();
         if line.is_empty() || line.starts_with('#') {

@@ -5,9 +5,10 @@
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
-use super::WarpMap;
+use super::{WarpMap, MAX_OUTPUT_PIXELS};
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
+use crate::image::MAX_IMAGE_SIDE;
 
 /// Sampling step along the input border when bounding the corrected frame, pixels.
 const BORDER_STEP: u32 = 4;
@@ -32,8 +33,13 @@ fn translation(tx: f64, ty: f64) -> Matrix3<f64> {
     Matrix3::new(1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0)
 }
 
-/// Corrected (output) positions of the input frame's border, raw border -> undistort -> `h12`.
-fn corrected_border(camera: &Camera, h12: &Matrix3<f64>) -> Result<Vec<Vector2<f64>>> {
+/// Corrected (output) positions of the input frame's border, raw border -> undistort -> `h12`;
+/// `canvas` (fit or crop) is the canvas being planned, named in the error.
+fn corrected_border(
+    camera: &Camera,
+    h12: &Matrix3<f64>,
+    canvas: Canvas,
+) -> Result<Vec<Vector2<f64>>> {
     let (w, h) = (camera.width, camera.height);
     let mut pts = Vec::new();
     let xs: Vec<u32> = (0..w)
@@ -57,18 +63,64 @@ fn corrected_border(camera: &Camera, h12: &Matrix3<f64>) -> Result<Vec<Vector2<f
         let u = camera.undistort_pixel(&Vector2::new(x as f64, y as f64));
         let q = h12 * Vector3::new(u.x, u.y, 1.0);
         if q.z <= 0.0 {
-            return Err(Error::Degenerate(
-                "the corrected frame reaches the horizon, so no finite canvas holds it; use the same-size \
-                 or the crop canvas"
-                    .into(),
-            ));
+            // The crop canvas is searched inside the fit canvas, so neither can be planned.
+            let what = match canvas {
+                Canvas::Crop => "the crop canvas cannot be bounded",
+                _ => "no finite canvas holds it",
+            };
+            return Err(Error::Degenerate(format!(
+                "the corrected frame reaches the horizon, so {what}; use the same-size canvas"
+            )));
         }
         pts.push(Vector2::new(q.x / q.z, q.y / q.z));
     }
     Ok(pts)
 }
 
-/// The homography (undistorted input -> output pixel) and output size for `canvas`.
+/// The canvas holding the whole corrected frame: the homography and size. `canvas` is the canvas
+/// being planned (fit, or crop, which is searched inside it), named in the errors; neither can be
+/// suggested when this fails.
+fn fit_canvas(
+    camera: &Camera,
+    h12: &Matrix3<f64>,
+    canvas: Canvas,
+) -> Result<(Matrix3<f64>, (u32, u32))> {
+    let size = (camera.width, camera.height);
+    let pts = corrected_border(camera, h12, canvas)?;
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for p in &pts {
+        x0 = x0.min(p.x);
+        y0 = y0.min(p.y);
+        x1 = x1.max(p.x);
+        y1 = y1.max(p.y);
+    }
+    let (x0, y0) = (x0.floor(), y0.floor());
+    let (w, h) = ((x1.ceil() - x0 + 1.0), (y1.ceil() - y0 + 1.0));
+    let what = match canvas {
+        Canvas::Crop => "the crop canvas (searched inside that frame)",
+        _ => "the fit canvas",
+    };
+    if w * h > MAX_FIT_AREA_RATIO * size.0 as f64 * size.1 as f64 {
+        return Err(Error::Degenerate(format!(
+            "the corrected frame would span {w:.0}x{h:.0} pixels, more than {MAX_FIT_AREA_RATIO}x the \
+             input: the tilt is too strong for {what}; use the same-size canvas"
+        )));
+    }
+    if w > f64::from(MAX_IMAGE_SIDE)
+        || h > f64::from(MAX_IMAGE_SIDE)
+        || w * h > MAX_OUTPUT_PIXELS as f64
+    {
+        return Err(Error::Degenerate(format!(
+            "the corrected frame would span {w:.0}x{h:.0} pixels, over the largest output \
+             ({MAX_IMAGE_SIDE} a side, {MAX_OUTPUT_PIXELS} pixels): the tilt is too strong for {what}; \
+             use the same-size canvas"
+        )));
+    }
+    Ok((translation(-x0, -y0) * h12, (w as u32, h as u32)))
+}
+
+/// The homography (undistorted input -> output pixel) and output size for `canvas`. A canvas that
+/// cannot be planned says so and suggests another canvas that may work, never itself.
 pub fn plan_canvas(
     camera: &Camera,
     h12: &Matrix3<f64>,
@@ -76,31 +128,28 @@ pub fn plan_canvas(
 ) -> Result<(Matrix3<f64>, (u32, u32))> {
     let size = (camera.width, camera.height);
     match canvas {
-        Canvas::Same => Ok((*h12, size)),
-        Canvas::Fit => {
-            let pts = corrected_border(camera, h12)?;
-            let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-            for p in &pts {
-                x0 = x0.min(p.x);
-                y0 = y0.min(p.y);
-                x1 = x1.max(p.x);
-                y1 = y1.max(p.y);
+        Canvas::Same => {
+            if u64::from(size.0) * u64::from(size.1) > MAX_OUTPUT_PIXELS {
+                return Err(Error::invalid(
+                    "camera",
+                    format!(
+                        "its {}x{} frames are over the largest output of {MAX_OUTPUT_PIXELS} pixels",
+                        size.0, size.1
+                    ),
+                ));
             }
-            let (x0, y0) = (x0.floor(), y0.floor());
-            let (w, h) = ((x1.ceil() - x0 + 1.0), (y1.ceil() - y0 + 1.0));
-            if w * h > MAX_FIT_AREA_RATIO * size.0 as f64 * size.1 as f64 {
-                return Err(Error::Degenerate(format!(
-                    "the fit canvas would be {w:.0}x{h:.0} pixels, more than {MAX_FIT_AREA_RATIO}x the input; \
-                     the tilt is too strong for the fit canvas"
-                )));
-            }
-            Ok((translation(-x0, -y0) * h12, (w as u32, h as u32)))
+            Ok((*h12, size))
         }
+        Canvas::Fit => fit_canvas(camera, h12, Canvas::Fit),
         Canvas::Crop => {
-            let (fit_h, (fw, fh)) = plan_canvas(camera, h12, Canvas::Fit)?;
+            let (fit_h, (fw, fh)) = fit_canvas(camera, h12, Canvas::Crop)?;
             let map = WarpMap::correction(camera, &fit_h, (fw, fh))?;
             let rect = largest_valid_rectangle(&map).ok_or_else(|| {
-                Error::Degenerate("no part of the corrected frame is free of empty pixels".into())
+                Error::Degenerate(
+                    "no part of the corrected frame is free of empty pixels, so the crop canvas is \
+                     empty; use the same-size or the fit canvas"
+                        .into(),
+                )
             })?;
             let (rx, ry, rw, rh) = rect;
             Ok((translation(-(rx as f64), -(ry as f64)) * fit_h, (rw, rh)))

@@ -22,6 +22,9 @@ use crate::image::{Image, PixelFormat, MAX_IMAGE_SIDE};
 
 /// Condition number above which a homography counts as singular.
 pub const MAX_HOMOGRAPHY_CONDITION: f64 = 1e10;
+/// Largest output frame of a warp, in pixels: an RGBA8 frame of this size fills
+/// [`crate::image::MAX_IMAGE_BYTES`], the most an image read may allocate.
+pub const MAX_OUTPUT_PIXELS: u64 = crate::image::MAX_IMAGE_BYTES / 4;
 /// Rows per parallel task of the CPU warp.
 const CPU_ROWS_PER_TASK: usize = 8;
 
@@ -63,6 +66,33 @@ fn check_size(what: &str, (w, h): (u32, u32)) -> Result<()> {
     Ok(())
 }
 
+/// Checks an output size against [`MAX_IMAGE_SIDE`] and [`MAX_OUTPUT_PIXELS`]; the error is the
+/// setting `size` ("output size 100000x100000 is over the largest side 65536").
+pub fn check_output_size((w, h): (u32, u32)) -> Result<()> {
+    if w == 0 || h == 0 {
+        return Err(Error::setting(
+            "size",
+            format!("output size {w}x{h} must be at least 1x1"),
+        ));
+    }
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+        return Err(Error::setting(
+            "size",
+            format!("output size {w}x{h} is over the largest side {MAX_IMAGE_SIDE}"),
+        ));
+    }
+    let pixels = u64::from(w) * u64::from(h);
+    if pixels > MAX_OUTPUT_PIXELS {
+        return Err(Error::setting(
+            "size",
+            format!(
+                "output size {w}x{h} is {pixels} pixels, over the largest output of {MAX_OUTPUT_PIXELS} pixels"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Inverts a homography, refusing singular or non-finite ones.
 pub fn invert_homography(h: &Matrix3<f64>) -> Result<Matrix3<f64>> {
     if h.iter().any(|v| !v.is_finite()) {
@@ -90,8 +120,8 @@ impl WarpMap {
         src_size: (u32, u32),
         out_size: (u32, u32),
     ) -> Result<Self> {
+        check_output_size(out_size)?;
         check_size("input image", src_size)?;
-        check_size("output size", out_size)?;
         Ok(WarpMap {
             inverse: invert_homography(h)?,
             radial: None,
@@ -103,7 +133,7 @@ impl WarpMap {
     /// A correction: `h12` maps the *undistorted* input pixel -> output pixel; the camera's division
     /// model is undone in the same pass.
     pub fn correction(camera: &Camera, h12: &Matrix3<f64>, out_size: (u32, u32)) -> Result<Self> {
-        check_size("output size", out_size)?;
+        check_output_size(out_size)?;
         let radial = match camera.distortion.lambda() {
             0.0 => None,
             lambda => Some(RadialModel {
