@@ -73,9 +73,12 @@ fn run(command: Command, out: &mut dyn Write) -> anyhow::Result<()> {
 
 /// Whether the failure is stdout closed under us (`plumbline ... | head`): not an error.
 fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    let broken = |io: &std::io::Error| io.kind() == std::io::ErrorKind::BrokenPipe;
     e.chain().any(|c| {
-        c.downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+        c.downcast_ref::<std::io::Error>().is_some_and(broken)
+            || c.downcast_ref::<plumbline::Error>()
+                .and_then(plumbline::Error::io_error)
+                .is_some_and(broken)
     })
 }
 

@@ -86,9 +86,7 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             format_for_path(&a.output)?;
             let frame = read_image(&a.input)?;
             let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
-            let (img, h) = corrector
-                .correct(&frame, &reading)
-                .with_context(|| a.input.display().to_string())?;
+            let (img, h) = corrector.correct(&frame, &reading)?;
             write_image(&img, &a.output)?;
             if let Some(hp) = &a.homography_out {
                 io::write_homography(hp, &h)?;
@@ -165,12 +163,17 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
         &[Some(&a.output)],
     )?;
     format_for_path(&a.output)?;
+    let size = a
+        .size
+        .as_deref()
+        .map(|s| parse_size("--size", s))
+        .transpose()?;
+    if let Some(s) = size {
+        plumbline::warp::check_output_size(s)?;
+    }
     let h = io::read_homography(&a.homography)?;
     let src = read_image(&a.input)?;
-    let out_size = match &a.size {
-        Some(s) => parse_size("--size", s)?,
-        None => (src.width, src.height),
-    };
+    let out_size = size.unwrap_or((src.width, src.height));
     let map = WarpMap::homography(&h, (src.width, src.height), out_size)
         .with_context(|| a.homography.display().to_string())?;
     let img = Warper::on(&a.backend.open()?)?.warp(&map, &src)?;

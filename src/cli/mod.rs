@@ -106,6 +106,8 @@ pub(crate) fn flag_for_setting(field: &str) -> Option<&'static str> {
         "noise_px" => "--noise-px",
         "square" => "--square",
         "board" => "--board",
+        "alpha" => "--alpha",
+        "size" => "--size",
         _ => return None,
     })
 }

@@ -69,6 +69,17 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
             format!("Observations {}", obs.display()),
         ),
         None => {
+            let rendered = plumbline::synth::system1_readings().len();
+            if a.images > rendered {
+                return Err(plumbline::Error::setting(
+                    "images_per_group",
+                    format!(
+                        "the number of views per group ({}) exceeds the {rendered} rendered views",
+                        a.images
+                    ),
+                )
+                .into());
+            }
             let (views, truth) = rendered_views(&cam, &a.backend.open()?)?;
             let source = format!(
                 "Lines detected in 12 rendered street views of the camera of {} mounted with System 1's \
