@@ -4,19 +4,66 @@
 //! Samples are stored tightly packed, row after row; 16-bit samples are little-endian. The supported
 //! types are 8- and 16-bit gray, gray+alpha, RGB and RGBA; everything else (float, palette kept as
 //! such, ...) is refused by name.
+//!
+//! Reading ([`read_image`], [`read_image_with`], [`decode_image`]) refuses, with one line naming the
+//! file: anything that is not a regular file (without blocking on a FIFO), data that ends early
+//! (truncated files, including JPEGs whose decoder would pad them silently), frames whose header
+//! claims more pixels than the budget of [`ReadOptions`] or a size other than the one expected, all
+//! before the frame is allocated; a frame buffer that cannot be allocated is an error, not an abort.
+//! Writing ([`write_image`]) picks the format from the extension and refuses a pixel type the format
+//! cannot hold rather than converting it.
 
-use std::io::Cursor;
-use std::path::Path;
-
-use image::{DynamicImage, ImageBuffer, ImageFormat, ImageReader, Limits};
+use image::{DynamicImage, ImageBuffer};
 
 use crate::error::{Error, Result};
-use crate::io::write_atomic;
+
+mod jpeg;
+mod read;
+mod write;
+
+pub use read::{decode_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS};
+pub use write::{check_output_type, encode_image, format_for_path, write_image};
 
 /// Largest accepted image side in pixels.
 pub const MAX_IMAGE_SIDE: u32 = 1 << 16;
-/// Largest decoded image accepted, bytes (a 50 MP RGBA16 frame is 400 MB).
+/// Largest decoded image accepted, bytes, whatever the pixel budget (a 50 MP RGBA16 frame is 400 MB).
 pub const MAX_IMAGE_BYTES: u64 = 4 << 30;
+
+/// Bytes of a `width x height` frame of `format` (exact, whatever the platform's `usize`).
+fn frame_bytes(width: u32, height: u32, format: PixelFormat) -> u128 {
+    width as u128 * height as u128 * format.bytes_per_pixel() as u128
+}
+
+/// The error for a frame buffer of `bytes` that could not be allocated: `"{context}: cannot allocate
+/// N MB for {what}"`.
+fn alloc_error(context: &str, bytes: u128, what: String) -> Error {
+    Error::invalid(
+        context,
+        format!(
+            "cannot allocate {} MB for {what}",
+            bytes.div_ceil(1_000_000)
+        ),
+    )
+}
+
+/// Grows `data` to `bytes` (new bytes zero) without aborting when memory runs out: the allocation is
+/// fallible ([`Vec::try_reserve_exact`]) and a failure is an error naming `context` and `what`. When
+/// the capacity suffices nothing is allocated.
+fn try_resize(
+    data: &mut Vec<u8>,
+    bytes: u128,
+    context: &str,
+    what: impl FnOnce() -> String,
+) -> Result<()> {
+    let Ok(len) = usize::try_from(bytes) else {
+        return Err(alloc_error(context, bytes, what()));
+    };
+    if len > data.len() && data.try_reserve_exact(len - data.len()).is_err() {
+        return Err(alloc_error(context, bytes, what()));
+    }
+    data.resize(len, 0);
+    Ok(())
+}
 
 /// The pixel types plumbline keeps through a warp.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -104,7 +151,8 @@ pub struct Image {
 }
 
 impl Image {
-    /// A black frame.
+    /// A black frame. Like `vec!`, this aborts the process if the memory cannot be had: frames whose
+    /// size comes from outside should use [`Image::try_new`].
     pub fn new(width: u32, height: u32, format: PixelFormat) -> Self {
         Image {
             width,
@@ -112,6 +160,14 @@ impl Image {
             format,
             data: vec![0; width as usize * height as usize * format.bytes_per_pixel() as usize],
         }
+    }
+
+    /// A black frame, or an error (`"image: cannot allocate N MB for a WxH rgb8 frame"`) if its
+    /// buffer cannot be allocated (or its size does not fit in memory at all).
+    pub fn try_new(width: u32, height: u32, format: PixelFormat) -> Result<Self> {
+        let mut img = Image::new(0, 0, format);
+        img.try_reshape(width, height, format)?;
+        Ok(img)
     }
 
     /// Wraps samples; checks the length.
@@ -159,7 +215,8 @@ impl Image {
         }
     }
 
-    /// Reshapes this image in place to `width x height x format`, reusing its allocation.
+    /// Reshapes this image in place to `width x height x format`, reusing its allocation; a new
+    /// allocation that fails aborts, as with `Vec::resize` (see [`Image::try_reshape`]).
     pub fn reshape(&mut self, width: u32, height: u32, format: PixelFormat) {
         self.width = width;
         self.height = height;
@@ -168,6 +225,22 @@ impl Image {
             width as usize * height as usize * format.bytes_per_pixel() as usize,
             0,
         );
+    }
+
+    /// As [`Image::reshape`], but a buffer that must grow and cannot is an error (`"image: cannot
+    /// allocate N MB for a WxH rgb8 frame"`) and leaves the image as it was. Allocation-free when
+    /// the capacity suffices, so per-frame reuse stays free of allocations.
+    pub fn try_reshape(&mut self, width: u32, height: u32, format: PixelFormat) -> Result<()> {
+        try_resize(
+            &mut self.data,
+            frame_bytes(width, height, format),
+            "image",
+            || format!("a {width}x{height} {} frame", format.name()),
+        )?;
+        self.width = width;
+        self.height = height;
+        self.format = format;
+        Ok(())
     }
 
     /// Converts a decoded image, keeping its type; other types are refused.
@@ -235,87 +308,4 @@ impl Image {
             }
         })
     }
-}
-
-/// Decodes an image file (PNG, JPEG, TIFF, PNM; the format is sniffed from the content), refusing
-/// sizes beyond [`MAX_IMAGE_SIDE`] / [`MAX_IMAGE_BYTES`] before allocating.
-pub fn read_image(path: &Path) -> Result<Image> {
-    let name = path.display().to_string();
-    let reader = ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| Error::io(path, e))?;
-    if reader.format().is_none() {
-        return Err(Error::parse(
-            path,
-            "not a recognised image (PNG, JPEG, TIFF or PNM expected)",
-        ));
-    }
-    let mut reader = reader;
-    let mut limits = Limits::default();
-    limits.max_image_width = Some(MAX_IMAGE_SIDE);
-    limits.max_image_height = Some(MAX_IMAGE_SIDE);
-    limits.max_alloc = Some(MAX_IMAGE_BYTES);
-    reader.limits(limits);
-    let img = reader
-        .decode()
-        .map_err(|e| Error::parse(path, format!("cannot decode image: {e}")))?;
-    if img.width() == 0 || img.height() == 0 {
-        return Err(Error::parse(path, "image has zero width or height"));
-    }
-    Image::from_dynamic(img, &name)
-}
-
-/// The file format for an output path, from its extension.
-pub fn format_for_path(path: &Path) -> Result<ImageFormat> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
-    match ext.as_str() {
-        "png" => Ok(ImageFormat::Png),
-        "jpg" | "jpeg" => Ok(ImageFormat::Jpeg),
-        "tif" | "tiff" => Ok(ImageFormat::Tiff),
-        "pnm" | "pgm" | "ppm" | "pbm" | "pam" => Ok(ImageFormat::Pnm),
-        _ => Err(Error::invalid(
-            path.display().to_string(),
-            "output extension must be .png, .jpg, .tif or .pnm/.pgm/.ppm",
-        )),
-    }
-}
-
-/// Encodes to memory in the format named by `path`'s extension, checking the format can hold the
-/// pixel type.
-pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
-    let format = format_for_path(path)?;
-    let ok = match format {
-        ImageFormat::Jpeg => matches!(img.format, PixelFormat::Gray8 | PixelFormat::Rgb8),
-        ImageFormat::Pnm => !matches!(
-            img.format,
-            PixelFormat::GrayAlpha8 | PixelFormat::GrayAlpha16
-        ),
-        _ => true,
-    };
-    if !ok {
-        return Err(Error::invalid(
-            path.display().to_string(),
-            format!(
-                "{:?} cannot hold {} pixels without changing their type; use .png or .tif",
-                format,
-                img.format.name()
-            ),
-        ));
-    }
-    let mut buf = Cursor::new(Vec::new());
-    img.to_dynamic()?
-        .write_to(&mut buf, format)
-        .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
-    Ok(buf.into_inner())
-}
-
-/// Encodes and writes an image atomically (whole or not at all).
-pub fn write_image(img: &Image, path: &Path) -> Result<()> {
-    let bytes = encode_image(img, path)?;
-    write_atomic(path, &bytes)
 }

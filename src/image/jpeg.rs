@@ -1,0 +1,164 @@
+//! The check JPEG decoders skip: that the stream is all there.
+//!
+//! The `image` crate's JPEG decoder pads a scan that ends early with grey and reports success, so a
+//! truncated file would pass as a whole frame with its lower part flat. A complete stream ends with
+//! an EOI marker (`FF D9`) after its last scan. Entropy-coded data cannot hold a marker (an `FF` byte
+//! in it is followed by a stuffed `00`, or is a restart marker `FF D0`-`FF D7`), and every other
+//! segment carries its length, so walking the segments from SOI finds the stream's own EOI, never one
+//! inside an EXIF thumbnail (which sits in an APP1 segment before the scans). Progressive files have
+//! several scans with tables between them; the walk goes through all of them.
+
+/// How a JPEG stream is damaged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Damage {
+    /// The data ends before the EOI marker that follows the last scan.
+    EndsEarly,
+    /// A marker segment at this offset has a length field below 2.
+    BadLength(usize),
+}
+
+impl Damage {
+    /// The message, in the words of the file's reader (one line).
+    pub(super) fn message(self) -> String {
+        match self {
+            Damage::EndsEarly => "the JPEG data ends early (truncated file?)".to_string(),
+            Damage::BadLength(at) => {
+                format!("the JPEG data is damaged (a marker segment at byte {at} has no length)")
+            }
+        }
+    }
+}
+
+/// Start of image, end of image, start of scan, and the temporary marker: the markers that are not
+/// followed by a length, with the restart markers `D0..=D7`.
+const SOI: u8 = 0xd8;
+const EOI: u8 = 0xd9;
+const SOS: u8 = 0xda;
+const TEM: u8 = 0x01;
+
+/// Checks that `bytes`, a JPEG stream starting with SOI (`FF D8`), runs to the EOI marker after its
+/// last scan. Bytes after the EOI (some cameras append data) are not looked at.
+pub(super) fn check_complete(bytes: &[u8]) -> Result<(), Damage> {
+    let mut i = 2;
+    loop {
+        let at = next_marker(bytes, i, false).ok_or(Damage::EndsEarly)?;
+        let marker = bytes[at + 1];
+        i = at + 2;
+        match marker {
+            EOI => return Ok(()),
+            SOI | TEM | 0xd0..=0xd7 => {}
+            _ => {
+                let len = match bytes.get(i..i + 2) {
+                    Some(&[hi, lo]) => u16::from_be_bytes([hi, lo]) as usize,
+                    _ => return Err(Damage::EndsEarly),
+                };
+                if len < 2 {
+                    return Err(Damage::BadLength(at));
+                }
+                i += len;
+                if i > bytes.len() {
+                    return Err(Damage::EndsEarly);
+                }
+                if marker == SOS {
+                    // The entropy-coded data runs to the next marker.
+                    i = next_marker(bytes, i, true).ok_or(Damage::EndsEarly)?;
+                }
+            }
+        }
+    }
+}
+
+/// The offset of the next marker's `FF` at or after `from`, or `None` if the data ends first. Fill
+/// bytes (`FF FF ...`) before a marker are skipped. Inside entropy-coded data (`in_scan`) a stuffed
+/// `FF 00` and the restart markers belong to the scan; between segments, stray bytes are passed
+/// over, as decoders do.
+fn next_marker(bytes: &[u8], from: usize, in_scan: bool) -> Option<usize> {
+    let mut i = from;
+    loop {
+        let ff = i + bytes.get(i..)?.iter().position(|&b| b == 0xff)?;
+        match *bytes.get(ff + 1)? {
+            0xff => i = ff + 1,
+            0x00 => i = ff + 2,
+            0xd0..=0xd7 if in_scan => i = ff + 2,
+            _ => return Some(ff),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A marker segment with a length and `body`.
+    fn segment(marker: u8, body: &[u8]) -> Vec<u8> {
+        let mut out = vec![0xff, marker];
+        out.extend_from_slice(&((body.len() + 2) as u16).to_be_bytes());
+        out.extend_from_slice(body);
+        out
+    }
+
+    /// SOI, a table, and a scan whose entropy data holds stuffed bytes and a restart marker.
+    fn stream(scans: usize) -> Vec<u8> {
+        let mut out = vec![0xff, SOI];
+        out.extend(segment(0xdb, &[0; 65]));
+        out.extend(segment(0xc2, &[8, 0, 16, 0, 16, 1, 1, 0x11, 0]));
+        for _ in 0..scans {
+            out.extend(segment(0xc4, &[0; 20]));
+            out.extend(segment(SOS, &[1, 1, 0, 0, 63, 0]));
+            out.extend_from_slice(&[0x12, 0xff, 0x00, 0x34, 0xff, 0xd3, 0x56, 0xff, 0x00, 0x78]);
+            // Fill bytes before the next marker.
+            out.extend_from_slice(&[0xff, 0xff]);
+        }
+        out.extend_from_slice(&[0xff, EOI]);
+        out
+    }
+
+    #[test]
+    fn whole_streams_pass_and_every_cut_is_caught() {
+        for scans in [1, 3] {
+            let whole = stream(scans);
+            assert_eq!(check_complete(&whole), Ok(()));
+            // Trailing bytes after EOI are someone else's business.
+            let mut trailing = whole.clone();
+            trailing.extend_from_slice(b"trailer\xff\xd8");
+            assert_eq!(check_complete(&trailing), Ok(()));
+            for cut in 2..whole.len() {
+                assert_eq!(
+                    check_complete(&whole[..cut]),
+                    Err(Damage::EndsEarly),
+                    "{scans} scan(s) cut at {cut}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_thumbnails_eoi_is_not_the_streams() {
+        let thumbnail = stream(1);
+        let mut app1 = b"Exif\0\0".to_vec();
+        app1.extend_from_slice(&thumbnail);
+        let main = stream(2);
+        let mut whole = main[..2].to_vec();
+        whole.extend(segment(0xe1, &app1));
+        whole.extend_from_slice(&main[2..]);
+        assert_eq!(check_complete(&whole), Ok(()));
+        let thumb_end = 2 + 4 + app1.len();
+        for cut in [thumb_end, thumb_end + 10, whole.len() - 2, whole.len() - 1] {
+            assert_eq!(check_complete(&whole[..cut]), Err(Damage::EndsEarly));
+        }
+    }
+
+    #[test]
+    fn bad_lengths_and_stray_bytes() {
+        let mut bad = vec![0xff, SOI, 0xff, 0xdb, 0x00, 0x01, 0xff, EOI];
+        assert_eq!(check_complete(&bad), Err(Damage::BadLength(2)));
+        // A length running past the end.
+        bad[5] = 0x40;
+        assert_eq!(check_complete(&bad), Err(Damage::EndsEarly));
+        // Stray bytes and fill bytes between segments are passed over.
+        let mut stray = stream(1);
+        stray.splice(2..2, [0x00, 0x12, 0xff, 0xff]);
+        assert_eq!(check_complete(&stray), Ok(()));
+        assert!(Damage::EndsEarly.message().contains("ends early"));
+    }
+}

@@ -1,0 +1,490 @@
+//! Reading frames: regular files only (never blocking on a FIFO), the header checked against the
+//! pixel budget and the expected size before the frame is allocated, the allocation fallible, and
+//! damaged or truncated data refused.
+
+use std::fs::{File, Metadata, OpenOptions};
+use std::io::{BufRead, BufReader, Cursor, Read, Seek, SeekFrom};
+use std::path::Path;
+
+use image::{ColorType, ImageDecoder, ImageError, ImageFormat, ImageReader, Limits};
+
+use super::{
+    alloc_error, frame_bytes, jpeg, try_resize, Image, PixelFormat, MAX_IMAGE_BYTES, MAX_IMAGE_SIDE,
+};
+use crate::error::{Error, Result};
+
+/// The default pixel budget of [`ReadOptions::max_pixels`], in megapixels (10^6 pixels).
+pub const DEFAULT_MAX_MEGAPIXELS: u64 = 100;
+
+/// How [`read_image_with`] and [`decode_image`] check a frame before decoding it. Both checks read
+/// only the file's header, so a hostile file (a few kilobytes claiming 65535 x 65535 pixels) is
+/// refused before anything frame-sized is allocated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Most pixels (width x height) a frame may have; default [`DEFAULT_MAX_MEGAPIXELS`] x 10^6.
+    /// Whatever the budget, sides over [`MAX_IMAGE_SIDE`] and frames over [`MAX_IMAGE_BYTES`] are
+    /// refused too.
+    pub max_pixels: u64,
+    /// The size `(width, height)` frames must have, when the caller knows it (the camera's);
+    /// `None` (the default) accepts any size within the budget.
+    pub expected_size: Option<(u32, u32)>,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions {
+            max_pixels: DEFAULT_MAX_MEGAPIXELS * 1_000_000,
+            expected_size: None,
+        }
+    }
+}
+
+impl ReadOptions {
+    /// Checks the settings, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        if self.max_pixels == 0 {
+            return Err(Error::setting(
+                "max_pixels",
+                "pixel budget must be > 0, got 0",
+            ));
+        }
+        if let Some((w, h)) = self.expected_size {
+            if w == 0 || h == 0 {
+                return Err(Error::setting(
+                    "expected_size",
+                    format!("expected image size must be at least 1x1, got {w}x{h}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Decodes an image file (PNG, JPEG, TIFF, PNM; the format is sniffed from the content) with the
+/// default [`ReadOptions`]: see [`read_image_with`].
+pub fn read_image(path: &Path) -> Result<Image> {
+    read_image_with(path, &ReadOptions::default())
+}
+
+/// Decodes an image file (PNG, JPEG, TIFF, PNM; the format is sniffed from the content), keeping its
+/// pixel type. Refused, with one line naming the file: a path that is not a regular file or a
+/// symlink to one (`"frame.png: is not a regular file (a FIFO)"`; a FIFO never blocks the call); a
+/// header claiming more pixels than `options.max_pixels` or another size than
+/// `options.expected_size`, before the frame is allocated; data that ends early (`"view.jpg: cannot
+/// decode: the JPEG data ends early (truncated file?)"`); a frame buffer that cannot be allocated;
+/// pixel types other than 8- and 16-bit gray, gray+alpha, RGB and RGBA.
+pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
+    options.validate()?;
+    let io = |e| Error::io(path, e);
+    let (mut file, len) = open_regular(path)?;
+    let mut head = Vec::with_capacity(16);
+    (&mut file).take(16).read_to_end(&mut head).map_err(io)?;
+    let format = sniff(&head, path)?;
+    if format == ImageFormat::Png && !png_complete(&mut file, len).map_err(io)? {
+        return Err(ends_early(path, format));
+    }
+    file.rewind().map_err(io)?;
+    if format != ImageFormat::Jpeg {
+        return decode(BufReader::new(file), format, None, path, options);
+    }
+    // The JPEG decoder reads the whole stream into memory first anyway, and the completeness check
+    // walks it.
+    let mut bytes = Vec::new();
+    bytes
+        .try_reserve_exact(usize::try_from(len).unwrap_or(usize::MAX))
+        .map_err(|_| {
+            alloc_error(
+                &path.display().to_string(),
+                len.into(),
+                "the file's bytes".to_string(),
+            )
+        })?;
+    file.read_to_end(&mut bytes).map_err(io)?;
+    decode(Cursor::new(&bytes[..]), format, Some(&bytes), path, options)
+}
+
+/// Decodes an image held in memory, as [`read_image_with`] decodes a file; `name` stands for the
+/// file in messages.
+pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<Image> {
+    options.validate()?;
+    let path = Path::new(name);
+    let format = sniff(bytes, path)?;
+    if format == ImageFormat::Png
+        && !png_complete(&mut Cursor::new(bytes), bytes.len() as u64)
+            .map_err(|e| Error::io(path, e))?
+    {
+        return Err(ends_early(path, format));
+    }
+    let jpeg = (format == ImageFormat::Jpeg).then_some(bytes);
+    decode(Cursor::new(bytes), format, jpeg, path, options)
+}
+
+/// The format of an image starting with `head`; one that plumbline does not read is refused.
+fn sniff(head: &[u8], path: &Path) -> Result<ImageFormat> {
+    if head.is_empty() {
+        return Err(Error::parse(path, "is empty, not an image"));
+    }
+    match image::guess_format(head) {
+        Ok(f @ (ImageFormat::Png | ImageFormat::Jpeg | ImageFormat::Tiff | ImageFormat::Pnm)) => {
+            Ok(f)
+        }
+        Ok(other) => Err(Error::parse(
+            path,
+            format!(
+                "is a {} image; plumbline reads PNG, JPEG, TIFF and PNM",
+                other
+                    .extensions_str()
+                    .first()
+                    .map_or_else(|| format!("{other:?}"), |e| e.to_ascii_uppercase())
+            ),
+        )),
+        Err(_) => Err(Error::parse(
+            path,
+            "not a recognised image (PNG, JPEG, TIFF or PNM expected)",
+        )),
+    }
+}
+
+/// Whether a PNG stream of `len` bytes runs to its IEND chunk. The decoder stops after the image
+/// data, so a file cut in its trailing chunks would pass; walking the chunks' lengths reads only
+/// their 8-byte headers.
+fn png_complete<R: Read + Seek>(r: &mut R, len: u64) -> std::io::Result<bool> {
+    let mut at = 8u64;
+    loop {
+        if at + 12 > len {
+            return Ok(false);
+        }
+        r.seek(SeekFrom::Start(at))?;
+        let mut head = [0u8; 8];
+        r.read_exact(&mut head)?;
+        let data = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as u64;
+        let end = at + 12 + data;
+        if end > len {
+            return Ok(false);
+        }
+        if &head[4..] == b"IEND" {
+            return Ok(true);
+        }
+        at = end;
+    }
+}
+
+/// Reads the header, checks it, allocates the frame (fallibly) and decodes into it. `jpeg` holds
+/// the whole stream of a JPEG, whose completeness is checked before decoding.
+fn decode<R: BufRead + Seek>(
+    reader: R,
+    format: ImageFormat,
+    jpeg: Option<&[u8]>,
+    path: &Path,
+    options: &ReadOptions,
+) -> Result<Image> {
+    let mut reader = ImageReader::with_format(reader, format);
+    // The decoders' own allocations (tables, PNG chunks); the frame's size is checked below, with
+    // messages of our own.
+    let mut limits = Limits::default();
+    limits.max_alloc = Some(MAX_IMAGE_BYTES);
+    reader.limits(limits);
+    let decoder = reader
+        .into_decoder()
+        .map_err(|e| decode_error(path, format, &e))?;
+    let (w, h) = decoder.dimensions();
+    check_size(path, w, h, options)?;
+    let color = decoder.color_type();
+    let pixel = pixel_format(color).ok_or_else(|| {
+        Error::parse(
+            path,
+            format!(
+                "unsupported pixel type {color:?}: plumbline handles 8- and 16-bit gray, gray+alpha, \
+                 RGB and RGBA"
+            ),
+        )
+    })?;
+    if let Some(stream) = jpeg {
+        jpeg::check_complete(stream)
+            .map_err(|d| Error::parse(path, format!("cannot decode: {}", d.message())))?;
+    }
+    let bytes = frame_bytes(w, h, pixel);
+    if bytes > MAX_IMAGE_BYTES as u128 {
+        return Err(Error::parse(
+            path,
+            format!(
+                "{w}x{h} {} pixels need {} MB, over the {} MB limit",
+                pixel.name(),
+                bytes.div_ceil(1_000_000),
+                MAX_IMAGE_BYTES / 1_000_000
+            ),
+        ));
+    }
+    let mut data = Vec::new();
+    try_resize(&mut data, bytes, &path.display().to_string(), || {
+        format!("its {w}x{h} {} pixels", pixel.name())
+    })?;
+    decoder
+        .read_image(&mut data)
+        .map_err(|e| decode_error(path, format, &e))?;
+    if cfg!(target_endian = "big") && pixel.bytes_per_channel() == 2 {
+        // Decoders give native-endian samples; ours are little-endian.
+        for s in data.chunks_exact_mut(2) {
+            s.swap(0, 1);
+        }
+    }
+    Image::from_raw(w, h, pixel, data)
+}
+
+/// The header's size against the limits and the options.
+fn check_size(path: &Path, w: u32, h: u32, options: &ReadOptions) -> Result<()> {
+    if w == 0 || h == 0 {
+        return Err(Error::parse(path, "image has zero width or height"));
+    }
+    let pixels = w as u64 * h as u64;
+    if pixels > options.max_pixels {
+        return Err(Error::parse(
+            path,
+            format!(
+                "the header claims {w}x{h} pixels ({} MP), over the {} MP budget",
+                megapixels(pixels),
+                megapixels(options.max_pixels)
+            ),
+        ));
+    }
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+        return Err(Error::parse(
+            path,
+            format!("the header claims {w}x{h} pixels, over the limit of {MAX_IMAGE_SIDE} a side"),
+        ));
+    }
+    match options.expected_size {
+        Some((ew, eh)) if (ew, eh) != (w, h) => Err(Error::parse(
+            path,
+            format!("is {w}x{h} but the camera file describes {ew}x{eh} images"),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// `n` pixels in megapixels, as short as it stays meaningful: 4295, 12.3, 0.5.
+fn megapixels(n: u64) -> String {
+    let v = n as f64 / 1e6;
+    let text = if v >= 100.0 {
+        format!("{v:.0}")
+    } else if v >= 1.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.6}")
+    };
+    if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        text
+    }
+}
+
+/// The pixel types plumbline keeps; `None` for the others.
+fn pixel_format(color: ColorType) -> Option<PixelFormat> {
+    Some(match color {
+        ColorType::L8 => PixelFormat::Gray8,
+        ColorType::La8 => PixelFormat::GrayAlpha8,
+        ColorType::Rgb8 => PixelFormat::Rgb8,
+        ColorType::Rgba8 => PixelFormat::Rgba8,
+        ColorType::L16 => PixelFormat::Gray16,
+        ColorType::La16 => PixelFormat::GrayAlpha16,
+        ColorType::Rgb16 => PixelFormat::Rgb16,
+        ColorType::Rgba16 => PixelFormat::Rgba16,
+        _ => return None,
+    })
+}
+
+/// A decoder's error as one line naming the file; data that ends early says so in plain words.
+fn decode_error(path: &Path, format: ImageFormat, e: &ImageError) -> Error {
+    if is_eof(e) {
+        ends_early(path, format)
+    } else {
+        Error::parse(path, format!("cannot decode image: {e}"))
+    }
+}
+
+/// `"frame.png: cannot decode: the PNG data ends early (truncated file?)"`.
+fn ends_early(path: &Path, format: ImageFormat) -> Error {
+    let name = match format {
+        ImageFormat::Png => "PNG",
+        ImageFormat::Jpeg => "JPEG",
+        ImageFormat::Tiff => "TIFF",
+        _ => "PNM",
+    };
+    Error::parse(
+        path,
+        format!("cannot decode: the {name} data ends early (truncated file?)"),
+    )
+}
+
+/// Whether `e`, or an error it wraps, is an unexpected end of file.
+fn is_eof(e: &ImageError) -> bool {
+    use std::error::Error as _;
+    let eof = |io: &std::io::Error| io.kind() == std::io::ErrorKind::UnexpectedEof;
+    // `ImageError::source` skips the I/O error it holds and goes to that error's own source.
+    if let ImageError::IoError(io) = e {
+        if eof(io) {
+            return true;
+        }
+    }
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        if c.downcast_ref::<std::io::Error>().is_some_and(eof) {
+            return true;
+        }
+        cause = c.source();
+    }
+    false
+}
+
+/// `O_NONBLOCK` of `open(2)`, so that a FIFO put in the path's place between the check and the open
+/// cannot block it (the `libc` crate is not a dependency; the value differs between platforms).
+#[cfg(all(
+    any(target_os = "linux", target_os = "android"),
+    any(
+        target_arch = "x86",
+        target_arch = "x86_64",
+        target_arch = "arm",
+        target_arch = "aarch64",
+        target_arch = "riscv32",
+        target_arch = "riscv64",
+        target_arch = "powerpc",
+        target_arch = "powerpc64",
+        target_arch = "s390x",
+        target_arch = "loongarch64"
+    )
+))]
+const O_NONBLOCK: i32 = 0o4000;
+/// `O_NONBLOCK` of `open(2)` on the BSDs and Apple's systems.
+#[cfg(any(
+    target_os = "macos",
+    target_os = "ios",
+    target_os = "freebsd",
+    target_os = "netbsd",
+    target_os = "openbsd",
+    target_os = "dragonfly"
+))]
+const O_NONBLOCK: i32 = 0x0004;
+/// Elsewhere no flag: the check before opening still refuses FIFOs.
+#[cfg(all(
+    unix,
+    not(any(
+        all(
+            any(target_os = "linux", target_os = "android"),
+            any(
+                target_arch = "x86",
+                target_arch = "x86_64",
+                target_arch = "arm",
+                target_arch = "aarch64",
+                target_arch = "riscv32",
+                target_arch = "riscv64",
+                target_arch = "powerpc",
+                target_arch = "powerpc64",
+                target_arch = "s390x",
+                target_arch = "loongarch64"
+            )
+        ),
+        target_os = "macos",
+        target_os = "ios",
+        target_os = "freebsd",
+        target_os = "netbsd",
+        target_os = "openbsd",
+        target_os = "dragonfly"
+    ))
+))]
+const O_NONBLOCK: i32 = 0;
+
+/// Opens `path` for reading if it is a regular file (or a symlink to one), without blocking on a
+/// FIFO, and checks the opened file again (the path may have changed in between). Returns the file
+/// and its length.
+fn open_regular(path: &Path) -> Result<(File, u64)> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    require_regular(path, &meta)?;
+    let mut options = OpenOptions::new();
+    options.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(O_NONBLOCK);
+    }
+    let file = options.open(path).map_err(|e| Error::io(path, e))?;
+    let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+    require_regular(path, &meta)?;
+    Ok((file, meta.len()))
+}
+
+/// `"frame.png: is not a regular file (a FIFO)"` unless `meta` is a regular file's.
+fn require_regular(path: &Path, meta: &Metadata) -> Result<()> {
+    if meta.is_file() {
+        return Ok(());
+    }
+    let t = meta.file_type();
+    let mut kind = if t.is_dir() {
+        "a folder"
+    } else {
+        "a special file"
+    };
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            kind = "a FIFO";
+        } else if t.is_socket() {
+            kind = "a socket";
+        } else if t.is_block_device() {
+            kind = "a block device";
+        } else if t.is_char_device() {
+            kind = "a character device";
+        }
+    }
+    Err(Error::invalid(
+        path.display().to_string(),
+        format!("is not a regular file ({kind})"),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn megapixels_read_well() {
+        assert_eq!(megapixels(65535 * 65535), "4295");
+        assert_eq!(megapixels(100_000_000), "100");
+        assert_eq!(megapixels(12_345_678), "12.3");
+        assert_eq!(megapixels(1_000_000), "1");
+        assert_eq!(megapixels(500_000), "0.5");
+        assert_eq!(megapixels(3072), "0.003072");
+    }
+
+    #[test]
+    fn options_are_validated_by_field() {
+        assert!(ReadOptions::default().validate().is_ok());
+        assert_eq!(
+            ReadOptions::default().max_pixels,
+            DEFAULT_MAX_MEGAPIXELS * 1_000_000
+        );
+        let zero = ReadOptions {
+            max_pixels: 0,
+            ..ReadOptions::default()
+        };
+        assert!(matches!(
+            zero.validate(),
+            Err(Error::Setting {
+                field: "max_pixels",
+                ..
+            })
+        ));
+        let empty = ReadOptions {
+            expected_size: Some((0, 480)),
+            ..ReadOptions::default()
+        };
+        assert!(matches!(
+            empty.validate(),
+            Err(Error::Setting {
+                field: "expected_size",
+                ..
+            })
+        ));
+    }
+}

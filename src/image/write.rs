@@ -1,0 +1,202 @@
+//! Writing frames: the output's extension picks the format, and a pixel type the format cannot hold
+//! is refused (never converted). PNM outputs are the binary `P5` (gray) and `P6` (RGB) that every
+//! tool opens, 16-bit samples big-endian as the format says; `P7` (PAM) is written for `.pam` only.
+
+use std::borrow::Cow;
+use std::io::Cursor;
+use std::path::Path;
+
+use image::{ExtendedColorType, ImageFormat};
+
+use super::{alloc_error, frame_bytes, Image, PixelFormat};
+use crate::error::{Error, Result};
+use crate::io::write_atomic;
+
+/// The files plumbline writes, by extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Png,
+    Jpeg,
+    Tiff,
+    /// `.pgm`: `P5`.
+    Pgm,
+    /// `.ppm`: `P6`.
+    Ppm,
+    /// `.pnm`: `P5` or `P6`, whichever holds the pixels.
+    Pnm,
+    /// `.pam`: `P7`.
+    Pam,
+}
+
+/// The kind of file `path` names, from its extension.
+fn kind_for_path(path: &Path) -> Result<Kind> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    Ok(match ext.as_str() {
+        "png" => Kind::Png,
+        "jpg" | "jpeg" => Kind::Jpeg,
+        "tif" | "tiff" => Kind::Tiff,
+        "pgm" => Kind::Pgm,
+        "ppm" => Kind::Ppm,
+        "pnm" => Kind::Pnm,
+        "pam" => Kind::Pam,
+        _ => {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                "output extension must be .png, .jpg, .tif, .pgm, .ppm, .pnm or .pam",
+            ))
+        }
+    })
+}
+
+/// The file format for an output path, from its extension (`.pgm`, `.ppm`, `.pnm` and `.pam` are all
+/// [`ImageFormat::Pnm`]).
+pub fn format_for_path(path: &Path) -> Result<ImageFormat> {
+    Ok(match kind_for_path(path)? {
+        Kind::Png => ImageFormat::Png,
+        Kind::Jpeg => ImageFormat::Jpeg,
+        Kind::Tiff => ImageFormat::Tiff,
+        Kind::Pgm | Kind::Ppm | Kind::Pnm | Kind::Pam => ImageFormat::Pnm,
+    })
+}
+
+/// Checks that the file `path` names (by its extension) can hold `pixel` pixels without changing
+/// their type, so a caller can refuse before the work rather than at the write. The message names
+/// the file, the type and formats that would hold it.
+pub fn check_output_type(path: &Path, pixel: PixelFormat) -> Result<()> {
+    use PixelFormat::*;
+    let kind = kind_for_path(path)?;
+    let alpha = matches!(pixel, GrayAlpha8 | GrayAlpha16 | Rgba8 | Rgba16);
+    let ok = match kind {
+        Kind::Png | Kind::Pam => true,
+        Kind::Tiff => !matches!(pixel, GrayAlpha8 | GrayAlpha16),
+        Kind::Jpeg => matches!(pixel, Gray8 | Rgb8),
+        Kind::Pgm => matches!(pixel, Gray8 | Gray16),
+        Kind::Ppm => matches!(pixel, Rgb8 | Rgb16),
+        Kind::Pnm => !alpha,
+    };
+    if ok {
+        return Ok(());
+    }
+    let name = pixel.name();
+    let message = match kind {
+        Kind::Jpeg => format!(
+            "JPEG holds 8-bit gray and RGB only, not {name} pixels; use .png or .tif \
+             (plumbline keeps pixel types)"
+        ),
+        Kind::Tiff => {
+            format!("TIFF output has no gray+alpha, so not {name} pixels; use .png or .pam")
+        }
+        _ if alpha => format!(
+            "PGM, PPM and PNM have no alpha channel, so cannot hold {name} pixels; use .pam or .png"
+        ),
+        Kind::Pgm => format!(
+            "a .pgm file holds gray pixels, not {name}; use .ppm, .pnm or .png \
+             (plumbline keeps pixel types)"
+        ),
+        _ => format!(
+            "a .ppm file holds RGB pixels, not {name}; use .pgm, .pnm or .png \
+             (plumbline keeps pixel types)"
+        ),
+    };
+    Err(Error::invalid(path.display().to_string(), message))
+}
+
+/// Encodes to memory in the format named by `path`'s extension, refusing (see
+/// [`check_output_type`]) a pixel type the format cannot hold.
+pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
+    check_output_type(path, img.format)?;
+    if img.data.len() as u128 != frame_bytes(img.width, img.height, img.format) {
+        return Err(Error::invalid(
+            "image buffer",
+            "size does not match its samples",
+        ));
+    }
+    let kind = kind_for_path(path)?;
+    if matches!(kind, Kind::Pgm | Kind::Ppm | Kind::Pnm | Kind::Pam) {
+        return pnm(img, kind == Kind::Pam, path);
+    }
+    // The encoders take 16-bit samples in native byte order; ours are little-endian.
+    let samples: Cow<'_, [u8]> =
+        if cfg!(target_endian = "big") && img.format.bytes_per_channel() == 2 {
+            Cow::Owned(
+                img.data
+                    .chunks_exact(2)
+                    .flat_map(|s| [s[1], s[0]])
+                    .collect(),
+            )
+        } else {
+            Cow::Borrowed(&img.data)
+        };
+    let mut out = Cursor::new(Vec::new());
+    image::write_buffer_with_format(
+        &mut out,
+        &samples,
+        img.width,
+        img.height,
+        color_type(img.format),
+        format_for_path(path)?,
+    )
+    .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
+    Ok(out.into_inner())
+}
+
+/// Encodes and writes an image atomically (whole or not at all).
+pub fn write_image(img: &Image, path: &Path) -> Result<()> {
+    let bytes = encode_image(img, path)?;
+    write_atomic(path, &bytes)
+}
+
+/// The `image` crate's name for a pixel type.
+fn color_type(pixel: PixelFormat) -> ExtendedColorType {
+    match pixel {
+        PixelFormat::Gray8 => ExtendedColorType::L8,
+        PixelFormat::GrayAlpha8 => ExtendedColorType::La8,
+        PixelFormat::Rgb8 => ExtendedColorType::Rgb8,
+        PixelFormat::Rgba8 => ExtendedColorType::Rgba8,
+        PixelFormat::Gray16 => ExtendedColorType::L16,
+        PixelFormat::GrayAlpha16 => ExtendedColorType::La16,
+        PixelFormat::Rgb16 => ExtendedColorType::Rgb16,
+        PixelFormat::Rgba16 => ExtendedColorType::Rgba16,
+    }
+}
+
+/// A binary PNM file: `P5` (gray) or `P6` (RGB), or `P7` (PAM, any type) when `pam`; maxval 255 or
+/// 65535, 16-bit samples most significant byte first.
+fn pnm(img: &Image, pam: bool, path: &Path) -> Result<Vec<u8>> {
+    let (w, h, c) = (img.width, img.height, img.format.channels());
+    let wide = img.format.bytes_per_channel() == 2;
+    let maxval = if wide { 65535 } else { 255 };
+    let header = if pam {
+        let tupltype = match c {
+            1 => "GRAYSCALE",
+            2 => "GRAYSCALE_ALPHA",
+            3 => "RGB",
+            _ => "RGB_ALPHA",
+        };
+        format!(
+            "P7\nWIDTH {w}\nHEIGHT {h}\nDEPTH {c}\nMAXVAL {maxval}\nTUPLTYPE {tupltype}\nENDHDR\n"
+        )
+    } else {
+        format!("P{}\n{w} {h}\n{maxval}\n", if c == 1 { 5 } else { 6 })
+    };
+    let mut out = Vec::new();
+    let bytes = header.len() + img.data.len();
+    out.try_reserve_exact(bytes).map_err(|_| {
+        alloc_error(
+            &path.display().to_string(),
+            bytes as u128,
+            "the encoded file".to_string(),
+        )
+    })?;
+    out.extend_from_slice(header.as_bytes());
+    if wide {
+        out.extend(img.data.chunks_exact(2).flat_map(|s| [s[1], s[0]]));
+    } else {
+        out.extend_from_slice(&img.data);
+    }
+    Ok(out)
+}

@@ -1,0 +1,572 @@
+//! Image files that users give: damaged, truncated, hostile (decompression bombs) or not files at all
+//! are refused with one line naming the file, quickly and before allocating; frames that cannot be
+//! allocated are errors, not aborts; PNM outputs are the plain binary `P5`/`P6` that other tools open.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use plumbline::image::{
+    decode_image, encode_image, read_image, read_image_with, write_image, Image, PixelFormat,
+    ReadOptions, DEFAULT_MAX_MEGAPIXELS,
+};
+use plumbline::synth::Rng;
+
+use crate::util::{assert_clean_failure, Cmd, TempDir};
+
+/// A noisy frame with smooth shading, so compressed formats have real scan data to cut.
+fn frame(width: u32, height: u32, format: PixelFormat, seed: u64) -> Image {
+    let mut rng = Rng::new(seed);
+    let mut img = Image::new(width, height, format);
+    let (c, b) = (
+        format.channels() as usize,
+        format.bytes_per_channel() as usize,
+    );
+    let max = format.max_value() as f64;
+    for y in 0..height as usize {
+        for x in 0..width as usize {
+            for k in 0..c {
+                let shade = (x + 2 * y + 37 * k) as f64 / (width + 2 * height) as f64;
+                let v = ((0.7 * shade + 0.3 * rng.uniform()) * max).round() as u32;
+                let off = ((y * width as usize + x) * c + k) * b;
+                if b == 1 {
+                    img.data[off] = v as u8;
+                } else {
+                    img.data[off..off + 2].copy_from_slice(&(v as u16).to_le_bytes());
+                }
+            }
+        }
+    }
+    img
+}
+
+/// The error reading `path` gives, as text; a read that succeeds fails the test (naming the size).
+fn read_error(path: &Path) -> String {
+    match read_image(path) {
+        Ok(img) => panic!(
+            "{} accepted as {}x{} {}",
+            path.display(),
+            img.width,
+            img.height,
+            img.format.name()
+        ),
+        Err(e) => e.to_string(),
+    }
+}
+
+/// The identity homography file `warp` needs.
+fn identity(dir: &TempDir) -> PathBuf {
+    dir.write("h.json", r#"{"H": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}"#)
+}
+
+/// The offsets of a JPEG stream's marker segments after SOI, as `(marker, offset of its FF)`, up to
+/// the first scan (SOS included).
+fn jpeg_segments(bytes: &[u8]) -> Vec<(u8, usize)> {
+    let mut out = Vec::new();
+    let mut i = 2;
+    while i + 4 <= bytes.len() {
+        assert_eq!(bytes[i], 0xff, "marker expected at {i}");
+        let marker = bytes[i + 1];
+        out.push((marker, i));
+        if marker == 0xda {
+            break;
+        }
+        i += 2 + u16::from_be_bytes([bytes[i + 2], bytes[i + 3]]) as usize;
+    }
+    out
+}
+
+/// A JPEG of `img` (baseline, as the `image` crate encodes).
+fn jpeg(img: &Image) -> Vec<u8> {
+    encode_image(img, Path::new("x.jpg")).expect("encode jpeg")
+}
+
+/// The same JPEG with its SOF0 header patched to claim `w x h` pixels.
+fn jpeg_claiming(bytes: &[u8], w: u16, h: u16) -> Vec<u8> {
+    let mut out = bytes.to_vec();
+    let (_, sof) = *jpeg_segments(bytes)
+        .iter()
+        .find(|(m, _)| *m == 0xc0)
+        .expect("SOF0");
+    out[sof + 5..sof + 7].copy_from_slice(&h.to_be_bytes());
+    out[sof + 7..sof + 9].copy_from_slice(&w.to_be_bytes());
+    out
+}
+
+/// `main` with an EXIF-style APP1 segment holding a whole JPEG thumbnail (with its own EOI) put
+/// right after SOI, as cameras write them.
+fn with_thumbnail(main: &[u8], thumbnail: &[u8]) -> Vec<u8> {
+    let mut app1 = b"Exif\0\0".to_vec();
+    app1.extend_from_slice(thumbnail);
+    let mut out = main[..2].to_vec();
+    out.extend_from_slice(&[0xff, 0xe1]);
+    out.extend_from_slice(&((app1.len() + 2) as u16).to_be_bytes());
+    out.extend_from_slice(&app1);
+    out.extend_from_slice(&main[2..]);
+    out
+}
+
+/// A PNG chunk: length, type, data, CRC.
+fn png_chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut crc = 0xffff_ffffu32;
+        for &b in bytes {
+            crc ^= b as u32;
+            for _ in 0..8 {
+                crc = if crc & 1 != 0 {
+                    (crc >> 1) ^ 0xedb8_8320
+                } else {
+                    crc >> 1
+                };
+            }
+        }
+        !crc
+    }
+    let mut body = kind.to_vec();
+    body.extend_from_slice(data);
+    let mut out = (data.len() as u32).to_be_bytes().to_vec();
+    out.extend_from_slice(&body);
+    out.extend_from_slice(&crc32(&body).to_be_bytes());
+    out
+}
+
+/// A whole PNG file (IHDR, a small IDAT, IEND) whose header claims `w x h` gray8 pixels.
+fn png_claiming(w: u32, h: u32) -> Vec<u8> {
+    let mut ihdr = w.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
+    // zlib: one stored block of 64 zero bytes (its Adler-32 is 0x00400001).
+    let mut idat = vec![0x78, 0x01, 0x01, 64, 0, !64, 0xff];
+    idat.extend_from_slice(&[0; 64]);
+    idat.extend_from_slice(&[0x00, 0x40, 0x00, 0x01]);
+    let mut out = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+    out.extend(png_chunk(b"IHDR", &ihdr));
+    out.extend(png_chunk(b"IDAT", &idat));
+    out.extend(png_chunk(b"IEND", &[]));
+    out
+}
+
+/// Runs `cmd`, killing it if it is still running after `limit`; returns its output and how long it
+/// took. A run that had to be killed fails the test.
+fn run_within(cmd: &Cmd, limit: Duration) -> (std::process::Output, Duration) {
+    let start = Instant::now();
+    let mut child = cmd
+        .command()
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn plumbline");
+    loop {
+        if child.try_wait().expect("wait").is_some() {
+            break;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("plumbline still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let elapsed = start.elapsed();
+    (child.wait_with_output().expect("output"), elapsed)
+}
+
+#[test]
+fn a_truncated_jpeg_is_refused() {
+    let dir = TempDir::new("jpegcut");
+    let h = identity(&dir);
+    for format in [PixelFormat::Gray8, PixelFormat::Rgb8] {
+        let whole = jpeg(&frame(96, 64, format, 1));
+        let sos = jpeg_segments(&whole).last().expect("SOS").1;
+        // Cut inside the scan, just after the scan header, and only the EOI marker lost.
+        for cut in [whole.len() / 2, sos + 20, whole.len() - 2, whole.len() - 1] {
+            let path = dir.join("view01.jpg");
+            std::fs::write(&path, &whole[..cut]).expect("write");
+            let e = read_error(&path);
+            assert!(
+                e.contains("view01.jpg") && e.contains("ends early"),
+                "cut at {cut}/{}: {e}",
+                whole.len()
+            );
+            let out = dir.join("out.png");
+            Cmd::warp(dir.path(), "cpu", &h)
+                .io(&path, &out)
+                .fails(&["view01.jpg", "ends early"]);
+            assert!(!out.exists(), "an output was written from a truncated JPEG");
+        }
+        // The whole file still reads, through the library and the tool.
+        let path = dir.join("whole.jpg");
+        std::fs::write(&path, &whole).expect("write");
+        assert_eq!(read_image(&path).expect("whole JPEG").format, format);
+        Cmd::warp(dir.path(), "cpu", &h)
+            .io(&path, dir.join("whole_out.png"))
+            .ok();
+    }
+}
+
+#[test]
+fn a_truncated_jpeg_is_refused_even_with_a_whole_thumbnail_before_its_scan() {
+    // The thumbnail's own EOI (FF D9) must not pass for the main image's.
+    let dir = TempDir::new("jpegthumb");
+    let thumbnail = jpeg(&frame(16, 12, PixelFormat::Rgb8, 2));
+    let main = jpeg(&frame(96, 64, PixelFormat::Rgb8, 3));
+    let whole = with_thumbnail(&main, &thumbnail);
+    let path = dir.join("thumb.jpg");
+    std::fs::write(&path, &whole).expect("write");
+    let img = read_image(&path).expect("JPEG with a thumbnail");
+    assert_eq!((img.width, img.height), (96, 64));
+    std::fs::write(&path, &whole[..whole.len() - 200]).expect("write");
+    let e = read_error(&path);
+    assert!(e.contains("thumb.jpg") && e.contains("ends early"), "{e}");
+}
+
+#[test]
+fn truncated_png_tiff_and_pnm_are_refused() {
+    let dir = TempDir::new("cut");
+    let h = identity(&dir);
+    for (format, ext) in [
+        (PixelFormat::Rgb8, "png"),
+        (PixelFormat::Gray16, "png"),
+        (PixelFormat::Rgb8, "tif"),
+        (PixelFormat::Gray16, "tif"),
+        (PixelFormat::Gray8, "pgm"),
+        (PixelFormat::Rgb16, "ppm"),
+        (PixelFormat::Rgba8, "pam"),
+    ] {
+        let name = format!("cut_{}.{ext}", format.name());
+        let path = dir.join(&name);
+        let whole = encode_image(&frame(64, 48, format, 4), &path).expect("encode");
+        for cut in [whole.len() / 2, whole.len() - 1] {
+            std::fs::write(&path, &whole[..cut]).expect("write");
+            let e = read_error(&path);
+            assert!(e.contains(&name), "{e}");
+            assert!(e.contains("ends early"), "{name} cut at {cut}: {e}");
+        }
+        Cmd::warp(dir.path(), "cpu", &h)
+            .io(&path, dir.join("out.png"))
+            .fails(&[&name, "ends early"]);
+    }
+}
+
+#[test]
+fn a_decompression_bomb_is_refused_from_its_header() {
+    let dir = TempDir::new("bomb");
+    let h = identity(&dir);
+    // A 16x16 gray JPEG whose header claims 65535 x 65535 (4.3 GB of gray8, inside the old limits).
+    let bomb = jpeg_claiming(&jpeg(&frame(16, 16, PixelFormat::Gray8, 5)), 65535, 65535);
+    let path = dir.join("big.jpg");
+    std::fs::write(&path, &bomb).expect("write");
+    let start = Instant::now();
+    let e = read_error(&path);
+    let library = start.elapsed();
+    assert!(
+        e.contains(
+            "big.jpg: the header claims 65535x65535 pixels (4295 MP), over the 100 MP budget"
+        ),
+        "{e}"
+    );
+    let (out, tool) = run_within(
+        &Cmd::warp(dir.path(), "cpu", &h).io(&path, dir.join("out.png")),
+        Duration::from_secs(20),
+    );
+    assert_clean_failure(&out, &["big.jpg", "65535x65535", "100 MP budget"]);
+    eprintln!("bomb refused in {library:?} (library), {tool:?} (tool)");
+    assert!(library < Duration::from_secs(2), "library took {library:?}");
+    assert!(tool < Duration::from_secs(2), "tool took {tool:?}");
+    // The same for a PNG, and in memory.
+    let png = png_claiming(65535, 65535);
+    let path = dir.join("big.png");
+    std::fs::write(&path, &png).expect("write");
+    let start = Instant::now();
+    let e = read_error(&path);
+    assert!(
+        e.contains("big.png: the header claims 65535x65535 pixels (4295 MP)"),
+        "{e}"
+    );
+    let e = decode_image(&bomb, "memory.jpg", &ReadOptions::default())
+        .map(|i| i.width)
+        .expect_err("bomb decoded from memory")
+        .to_string();
+    assert!(
+        e.starts_with("memory.jpg: the header claims 65535x65535"),
+        "{e}"
+    );
+    assert!(start.elapsed() < Duration::from_secs(2));
+    // A budget raised past it admits the header, and the old side and byte limits still hold.
+    let raised = ReadOptions {
+        max_pixels: 200_000 * 200_000,
+        ..ReadOptions::default()
+    };
+    std::fs::write(&path, png_claiming(200_000, 10)).expect("write");
+    let e = read_image_with(&path, &raised)
+        .map(|i| i.width)
+        .expect_err("side");
+    assert!(e.to_string().contains("65536 a side"), "{e}");
+}
+
+#[test]
+fn a_frame_over_the_budget_or_of_another_size_than_expected_is_refused() {
+    let dir = TempDir::new("budget");
+    let img = frame(64, 48, PixelFormat::Rgb8, 11);
+    let path = dir.join("view.jpg");
+    write_image(&img, &path).expect("write");
+    let bytes = std::fs::read(&path).expect("read");
+    let refused = |options: &ReadOptions, needle: &str| {
+        let e = read_image_with(&path, options)
+            .map(|i| i.width)
+            .expect_err(needle)
+            .to_string();
+        assert_eq!(e, format!("{}: {needle}", path.display()));
+        let e = decode_image(&bytes, "view.jpg", options)
+            .map(|i| i.width)
+            .expect_err(needle)
+            .to_string();
+        assert_eq!(e, format!("view.jpg: {needle}"));
+    };
+    let small = ReadOptions {
+        max_pixels: 3000,
+        ..ReadOptions::default()
+    };
+    refused(
+        &small,
+        "the header claims 64x48 pixels (0.003072 MP), over the 0.003 MP budget",
+    );
+    let camera = ReadOptions {
+        expected_size: Some((1024, 768)),
+        ..ReadOptions::default()
+    };
+    refused(
+        &camera,
+        "is 64x48 but the camera file describes 1024x768 images",
+    );
+    // The expected size and a budget it fits pass, and give the same frame as `read_image`.
+    let fits = ReadOptions {
+        max_pixels: 64 * 48,
+        expected_size: Some((64, 48)),
+    };
+    let a = read_image_with(&path, &fits).expect("fits");
+    assert_eq!(a, read_image(&path).expect("default"));
+    assert_eq!(a, decode_image(&bytes, "view.jpg", &fits).expect("memory"));
+    assert_eq!(
+        ReadOptions::default().max_pixels,
+        DEFAULT_MAX_MEGAPIXELS * 1_000_000
+    );
+    // Bad settings are named by field.
+    let zero = ReadOptions {
+        max_pixels: 0,
+        ..ReadOptions::default()
+    };
+    match read_image_with(&path, &zero) {
+        Err(plumbline::Error::Setting { field, .. }) => assert_eq!(field, "max_pixels"),
+        other => panic!("{:?}", other.map(|i| i.width)),
+    }
+    // Through the tool, the default budget admits ordinary frames (the other tests) and the empty
+    // or foreign file is named.
+    let h = identity(&dir);
+    let empty = dir.write("empty.png", "");
+    Cmd::warp(dir.path(), "cpu", &h)
+        .io(&empty, dir.join("o.png"))
+        .fails(&["empty.png", "empty"]);
+    let gif = dir.write("anim.gif", "GIF89a\x01\x00\x01\x00");
+    Cmd::warp(dir.path(), "cpu", &h)
+        .io(&gif, dir.join("o.png"))
+        .fails(&["anim.gif: is a GIF image"]);
+}
+
+#[test]
+fn allocation_failure_is_an_error_not_an_abort() {
+    // 2^31 x 2^20 RGBA16 is 16 PB: no allocator can give it, and asking must not abort.
+    let e = Image::try_new(1 << 31, 1 << 20, PixelFormat::Rgba16)
+        .map(|i| i.width)
+        .expect_err("16 PB allocated")
+        .to_string();
+    assert_eq!(
+        e,
+        "image: cannot allocate 18014398510 MB for a 2147483648x1048576 rgba16 frame"
+    );
+    // Beyond any address space: the size itself does not fit.
+    let e = Image::try_new(u32::MAX, u32::MAX, PixelFormat::Rgba16)
+        .map(|i| i.width)
+        .expect_err("overflow");
+    assert!(e.to_string().starts_with("image: cannot allocate "), "{e}");
+    // A failed reshape leaves the frame as it was; a reshape within the capacity allocates nothing.
+    let mut img = Image::try_new(64, 48, PixelFormat::Rgb8).expect("small frame");
+    assert!(img
+        .try_reshape(1 << 31, 1 << 20, PixelFormat::Rgba16)
+        .is_err());
+    assert_eq!(
+        (img.width, img.height, img.format),
+        (64, 48, PixelFormat::Rgb8)
+    );
+    assert_eq!(img.data.len(), 64 * 48 * 3);
+    let capacity = img.data.capacity();
+    img.try_reshape(32, 48, PixelFormat::Rgba8)
+        .expect("smaller");
+    img.try_reshape(64, 48, PixelFormat::Rgb8).expect("back");
+    assert_eq!(img.data.capacity(), capacity);
+    assert_eq!(img, Image::new(64, 48, PixelFormat::Rgb8));
+}
+
+#[test]
+fn special_files_are_refused_without_blocking() {
+    let dir = TempDir::new("special");
+    let h = identity(&dir);
+    let fifo = dir.join("frame.png");
+    let made = Command::new("mkfifo").arg(&fifo).status().expect("mkfifo");
+    assert!(made.success(), "mkfifo failed");
+    let (out, took) = run_within(
+        &Cmd::warp(dir.path(), "cpu", &h).io(&fifo, dir.join("out.png")),
+        Duration::from_secs(10),
+    );
+    assert_clean_failure(&out, &["frame.png: is not a regular file (a FIFO)"]);
+    eprintln!("FIFO refused in {took:?}");
+    assert!(took < Duration::from_secs(1), "FIFO refusal took {took:?}");
+    // The library itself never blocks on it (a thread, so a hang fails the test, not the run).
+    let (tx, rx) = std::sync::mpsc::channel();
+    let f = fifo.clone();
+    std::thread::spawn(move || {
+        let _ = tx.send(read_image(&f).map(|_| ()).map_err(|e| e.to_string()));
+    });
+    let got = rx
+        .recv_timeout(Duration::from_secs(2))
+        .expect("read_image blocked on a FIFO");
+    assert!(
+        got.as_ref()
+            .is_err_and(|e| e.contains("is not a regular file (a FIFO)")),
+        "{got:?}"
+    );
+    // A folder, a dangling symlink, a character device.
+    let folder = dir.join("frames.png");
+    std::fs::create_dir(&folder).expect("mkdir");
+    Cmd::warp(dir.path(), "cpu", &h)
+        .io(&folder, dir.join("out.png"))
+        .fails(&["frames.png: is not a regular file (a folder)"]);
+    let dangling = dir.join("gone.png");
+    std::os::unix::fs::symlink(dir.join("nothing-here.png"), &dangling).expect("symlink");
+    Cmd::warp(dir.path(), "cpu", &h)
+        .io(&dangling, dir.join("out.png"))
+        .fails(&["gone.png", "No such file"]);
+    if Path::new("/dev/zero").exists() {
+        let (out, _) = run_within(
+            &Cmd::warp(dir.path(), "cpu", &h).io("/dev/zero", dir.join("out.png")),
+            Duration::from_secs(10),
+        );
+        assert_clean_failure(
+            &out,
+            &["/dev/zero: is not a regular file (a character device)"],
+        );
+    }
+    // A symlink to a regular file is fine.
+    let real = dir.join("real.png");
+    write_image(&frame(8, 6, PixelFormat::Gray8, 6), &real).expect("write");
+    let link = dir.join("link.png");
+    std::os::unix::fs::symlink(&real, &link).expect("symlink");
+    assert_eq!(read_image(&link).expect("symlink to a file").width, 8);
+    assert!(!dir.join("out.png").exists());
+}
+
+#[test]
+fn pnm_outputs_are_p5_and_p6_and_pam_is_p7() {
+    let dir = TempDir::new("pnm");
+    for (format, ext, magic) in [
+        (PixelFormat::Gray8, "pgm", "P5"),
+        (PixelFormat::Gray16, "pgm", "P5"),
+        (PixelFormat::Rgb8, "ppm", "P6"),
+        (PixelFormat::Rgb16, "ppm", "P6"),
+        (PixelFormat::Gray8, "pnm", "P5"),
+        (PixelFormat::Rgb16, "pnm", "P6"),
+        (PixelFormat::GrayAlpha8, "pam", "P7"),
+        (PixelFormat::GrayAlpha16, "pam", "P7"),
+        (PixelFormat::Rgba8, "pam", "P7"),
+        (PixelFormat::Rgba16, "pam", "P7"),
+        (PixelFormat::Rgb8, "pam", "P7"),
+    ] {
+        let img = frame(33, 17, format, 7);
+        let path = dir.join(&format!("rt_{}.{ext}", format.name()));
+        write_image(&img, &path).expect("write");
+        let bytes = std::fs::read(&path).expect("read back");
+        assert_eq!(&bytes[..2], magic.as_bytes(), "{}", path.display());
+        if magic != "P7" {
+            let maxval = if format.bytes_per_channel() == 1 {
+                255
+            } else {
+                65535
+            };
+            let header = format!("{magic}\n33 17\n{maxval}\n");
+            assert!(
+                bytes.starts_with(header.as_bytes()),
+                "{}: header {:?}",
+                path.display(),
+                String::from_utf8_lossy(&bytes[..header.len().min(bytes.len())])
+            );
+            // 16-bit samples are big-endian, most significant byte first (the PNM spec).
+            let body = &bytes[header.len()..];
+            assert_eq!(body.len(), img.data.len());
+            if format.bytes_per_channel() == 2 {
+                assert_eq!([body[0], body[1]], [img.data[1], img.data[0]]);
+            } else {
+                assert_eq!(body, &img.data[..]);
+            }
+        }
+        assert_eq!(
+            read_image(&path).expect("re-read"),
+            img,
+            "{}",
+            path.display()
+        );
+    }
+    // Through the tool.
+    let h = identity(&dir);
+    let input = dir.join("in.png");
+    write_image(&frame(40, 30, PixelFormat::Rgb8, 8), &input).expect("write");
+    for (ext, magic) in [("ppm", "P6"), ("pnm", "P6"), ("pam", "P7")] {
+        let output = dir.join(&format!("warped.{ext}"));
+        Cmd::warp(dir.path(), "cpu", &h).io(&input, &output).ok();
+        let bytes = std::fs::read(&output).expect("output");
+        assert_eq!(&bytes[..2], magic.as_bytes(), "{ext}");
+        assert_eq!(
+            read_image(&output).expect("re-read").format,
+            PixelFormat::Rgb8
+        );
+    }
+}
+
+#[test]
+fn pnm_refuses_pixel_types_it_cannot_hold() {
+    let dir = TempDir::new("pnmtypes");
+    let refused = |format: PixelFormat, name: &str, needles: &[&str]| {
+        let path = dir.join(name);
+        let e = write_image(&frame(8, 6, format, 9), &path)
+            .expect_err(&format!("{} as {name} accepted", format.name()))
+            .to_string();
+        assert!(e.starts_with(&format!("{}: ", path.display())), "{e}");
+        for n in needles {
+            assert!(
+                e.contains(n),
+                "{} as {name}: {e:?} lacks {n:?}",
+                format.name()
+            );
+        }
+        assert!(!path.exists());
+    };
+    for alpha in [
+        PixelFormat::GrayAlpha8,
+        PixelFormat::Rgba8,
+        PixelFormat::Rgba16,
+    ] {
+        refused(alpha, "a.ppm", &[alpha.name(), ".pam", ".png"]);
+        refused(alpha, "a.pgm", &[alpha.name(), ".pam", ".png"]);
+        refused(alpha, "a.pnm", &[alpha.name(), ".pam", ".png"]);
+    }
+    refused(PixelFormat::Rgb8, "c.pgm", &["rgb8", ".ppm"]);
+    refused(PixelFormat::Gray16, "g.ppm", &["gray16", ".pgm"]);
+    refused(PixelFormat::Gray8, "b.pbm", &["extension"]);
+    // Through the tool: an RGBA frame asked for as .ppm.
+    let h = identity(&dir);
+    let input = dir.join("rgba.png");
+    write_image(&frame(20, 10, PixelFormat::Rgba8, 10), &input).expect("write");
+    Cmd::warp(dir.path(), "cpu", &h)
+        .io(&input, dir.join("out.ppm"))
+        .fails(&["out.ppm", "rgba8", ".pam", ".png"]);
+}
