@@ -12,7 +12,7 @@ use crate::warp::canvas::{plan_canvas, Canvas};
 use crate::warp::{WarpMap, Warper};
 
 /// How a [`Corrector`] works.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CorrectorOptions {
     /// GPU, CPU, or GPU when available (used by [`Corrector::new`], which opens its own backend).
     pub backend: BackendChoice,
@@ -20,6 +20,20 @@ pub struct CorrectorOptions {
     pub canvas: Canvas,
     /// Heading rotation `alpha` in radians; `None` keeps the camera's heading (the contract's rule).
     pub alpha: Option<f64>,
+    /// Largest frame [`correct_batch`] reads from a file, pixels: a header claiming more is refused
+    /// before decoding (and so is one whose size is not the camera's).
+    pub max_pixels: u64,
+}
+
+impl Default for CorrectorOptions {
+    fn default() -> Self {
+        CorrectorOptions {
+            backend: BackendChoice::default(),
+            canvas: Canvas::default(),
+            alpha: None,
+            max_pixels: crate::image::DEFAULT_MAX_MEGAPIXELS * 1_000_000,
+        }
+    }
 }
 
 impl CorrectorOptions {
@@ -94,6 +108,14 @@ impl Corrector {
         })
     }
 
+    /// How frames for this corrector are read from files: its budget and its camera's size.
+    pub fn read_options(&self) -> crate::image::ReadOptions {
+        crate::image::ReadOptions {
+            max_pixels: self.options.max_pixels,
+            expected_size: Some((self.camera.width, self.camera.height)),
+        }
+    }
+
     /// Why `Auto` fell back to the CPU, if it did.
     pub fn fallback_reason(&self) -> Option<&str> {
         self.fallback.as_deref()
@@ -165,7 +187,9 @@ impl Corrector {
 }
 
 /// Image file extensions a batch picks up.
-pub const IMAGE_EXTENSIONS: [&str; 8] = ["png", "jpg", "jpeg", "tif", "tiff", "pnm", "pgm", "ppm"];
+pub const IMAGE_EXTENSIONS: [&str; 9] = [
+    "png", "jpg", "jpeg", "tif", "tiff", "pnm", "pgm", "ppm", "pam",
+];
 
 /// What a batch did.
 #[derive(Debug, Default)]
@@ -246,7 +270,7 @@ pub fn correct_batch(
     out_dir: &std::path::Path,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<BatchReport> {
-    use crate::image::{encode_image, read_image};
+    use crate::image::{encode_image, read_image_with};
     crate::io::check_outputs(&[in_dir], &[out_dir])?;
     let files = image_entries(in_dir)?;
     if files.is_empty() {
@@ -280,7 +304,7 @@ pub fn correct_batch(
             if let Some(why) = &why_not {
                 return Err(Error::invalid(format!("frame {name}"), why.clone()));
             }
-            let frame = read_image(path)?;
+            let frame = read_image_with(path, &corrector.read_options())?;
             let h = corrector.correct_into(&frame, reading, &mut out)?;
             let target = out_dir.join(&name);
             let image = encode_image(&out, &target)?;

@@ -318,3 +318,30 @@ fn a_fifo_given_as_a_text_input_is_refused_at_once() {
         start.elapsed()
     );
 }
+
+#[test]
+fn the_frame_budget_and_the_camera_size_are_checked_from_the_header() {
+    let dir = TempDir::new("budget");
+    let scene = assets();
+    let h = dir.write("h.json", r#"{"H": [[1,0,0],[0,1,0],[0,0,1]]}"#);
+    Cmd::warp(dir.path(), "cpu", &h)
+        .io(scene.join("view01.jpg"), dir.join("w.png"))
+        .flag("--max-megapixels", "0.5")
+        .fails(&["view01.jpg", "1024x768", "over the 0.5 MP budget"]);
+    Cmd::warp(dir.path(), "cpu", &h)
+        .io(scene.join("view01.jpg"), dir.join("w.png"))
+        .flag("--max-megapixels", "nan")
+        .fails(&["--max-megapixels", "got NaN"]);
+    assert!(!dir.join("w.png").exists());
+    // A frame of another size than the camera's is refused naming the frame, before decoding.
+    let small = dir.join("small.png");
+    plumbline::image::write_image(
+        &plumbline::image::Image::new(64, 48, plumbline::image::PixelFormat::Gray8),
+        &small,
+    )
+    .expect("small");
+    let calib = r_ic_file(&dir);
+    Cmd::correct(dir.path(), "cpu", scene.join("camera.json"), &calib, "1,2")
+        .io(&small, dir.join("out.png"))
+        .fails(&["small.png", "64x48", "1024x768"]);
+}

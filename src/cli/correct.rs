@@ -7,12 +7,12 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use plumbline::correct::{correct_batch, Corrector, CorrectorOptions};
 use plumbline::geometry::{parse_angle_deg, Reading};
-use plumbline::image::{format_for_path, read_image, write_image};
+use plumbline::image::{check_output_type, format_for_path, read_image_with, write_image};
 use plumbline::io;
 use plumbline::warp::canvas::Canvas;
 use plumbline::warp::{WarpMap, Warper};
 
-use super::{guard, parse_size, progress, BackendArgs, CameraArgs, ReadingsArgs};
+use super::{guard, parse_size, progress, BackendArgs, CameraArgs, ReadArgs, ReadingsArgs};
 
 /// Level tilted frames: undistortion and the levelling homography in one resampling pass.
 #[derive(clap::Args, Debug)]
@@ -34,6 +34,8 @@ pub(crate) struct CorrectArgs {
     tilt: Option<String>,
     #[command(flatten)]
     readings: ReadingsArgs,
+    #[command(flatten)]
+    read: ReadArgs,
     /// Input image, or folder with --readings.
     #[arg(long, value_name = "IMG|DIR")]
     input: PathBuf,
@@ -79,12 +81,15 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
         backend: a.backend.backend,
         canvas,
         alpha: a.alpha.map(f64::to_radians),
+        max_pixels: a.read.max_pixels()?,
     };
     match (&a.tilt, &a.readings.readings) {
         (Some(tilt), None) => {
             let reading = parse_tilt(tilt)?;
             format_for_path(&a.output)?;
-            let frame = read_image(&a.input)?;
+            let size = Some((cam.width, cam.height));
+            let frame = read_image_with(&a.input, &a.read.options(size)?)?;
+            check_output_type(&a.output, frame.format)?;
             let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
             let (img, h) = corrector.correct(&frame, &reading)?;
             write_image(&img, &a.output)?;
@@ -153,6 +158,8 @@ pub(crate) struct WarpArgs {
     /// Output size WxH (default: the input's).
     #[arg(long, value_name = "WxH")]
     size: Option<String>,
+    #[command(flatten)]
+    read: ReadArgs,
 }
 
 /// Runs `warp`.
@@ -172,7 +179,8 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
         plumbline::warp::check_output_size(s)?;
     }
     let h = io::read_homography(&a.homography)?;
-    let src = read_image(&a.input)?;
+    let src = read_image_with(&a.input, &a.read.options(None)?)?;
+    check_output_type(&a.output, src.format)?;
     let out_size = size.unwrap_or((src.width, src.height));
     let map = WarpMap::homography(&h, (src.width, src.height), out_size)
         .with_context(|| a.homography.display().to_string())?;

@@ -85,13 +85,47 @@ pub(crate) struct DetectArgs {
 }
 
 impl DetectArgs {
-    /// The detection settings: the library's defaults with the given minimum length.
-    pub(crate) fn options(&self) -> DetectOptions {
-        let mut o = DetectOptions::default();
+    /// The detection settings: the library's defaults with the given minimum length and budget.
+    pub(crate) fn options(&self, read: &ReadArgs) -> Result<DetectOptions> {
+        let mut o = DetectOptions {
+            max_pixels: read.max_pixels()?,
+            ..DetectOptions::default()
+        };
         if let Some(m) = self.min_length {
             o.min_length_px = m;
         }
-        o
+        Ok(o)
+    }
+}
+
+/// `--max-megapixels`: the decoding budget of every frame read from a file.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub(crate) struct ReadArgs {
+    /// Largest frame accepted, megapixels: a file whose header claims more is refused before it is
+    /// decoded.
+    #[arg(long, value_name = "MP", default_value_t = plumbline::image::DEFAULT_MAX_MEGAPIXELS as f64, allow_hyphen_values = true)]
+    pub(crate) max_megapixels: f64,
+}
+
+impl ReadArgs {
+    /// The budget in pixels.
+    pub(crate) fn max_pixels(&self) -> Result<u64> {
+        let mp = self.max_megapixels;
+        if !(mp.is_finite() && mp > 0.0) {
+            anyhow::bail!("--max-megapixels: the frame budget must be > 0 megapixels, got {mp}");
+        }
+        Ok((mp * 1e6).min(u64::MAX as f64) as u64)
+    }
+
+    /// Reading options for frames of `expected` size (or any size).
+    pub(crate) fn options(
+        &self,
+        expected: Option<(u32, u32)>,
+    ) -> Result<plumbline::image::ReadOptions> {
+        Ok(plumbline::image::ReadOptions {
+            max_pixels: self.max_pixels()?,
+            expected_size: expected,
+        })
     }
 }
 
@@ -107,6 +141,7 @@ pub(crate) fn flag_for_setting(field: &str) -> Option<&'static str> {
         "square" => "--square",
         "board" => "--board",
         "alpha" => "--alpha",
+        "max_pixels" => "--max-megapixels",
         "size" => "--size",
         _ => return None,
     })

@@ -9,7 +9,7 @@ use plumbline::experiments::practical::{compare, evaluate, PracticalOptions};
 use plumbline::geometry::Camera;
 use plumbline::Backend;
 
-use super::{guard, BackendArgs, CameraArgs, DetectArgs};
+use super::{guard, BackendArgs, CameraArgs, DetectArgs, ReadArgs};
 
 /// The arguments `evaluate` and `compare` share.
 #[derive(clap::Args, Debug)]
@@ -24,6 +24,8 @@ pub(crate) struct Args {
     readings: PathBuf,
     #[command(flatten)]
     detect: DetectArgs,
+    #[command(flatten)]
+    read: ReadArgs,
     #[command(flatten)]
     backend: BackendArgs,
     /// Report folder.
@@ -44,7 +46,7 @@ impl Args {
             &[Some(&self.output)],
         )?;
         let options = PracticalOptions {
-            detect: self.detect.options(),
+            detect: self.detect.options(&self.read)?,
         };
         Ok((self.camera.read()?, options, self.backend.open()?))
     }

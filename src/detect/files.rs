@@ -13,7 +13,7 @@ use super::{predicted_vanishing_point, Detection, Detector};
 use crate::correct::image_files;
 use crate::error::{Error, Result};
 use crate::geometry::Reading;
-use crate::image::read_image;
+use crate::image::{read_image_with, ReadOptions};
 use crate::io::{image_key, ReadingRow};
 use crate::solve::{calibrate, Calibration, ImageObservation, SolverOptions};
 
@@ -95,7 +95,13 @@ pub fn detect_files(
     let mut out = Vec::with_capacity(files.len());
     for (i, path) in files.iter().enumerate() {
         let reading = readings.map(|r| r[i]);
-        let image = read_image(path)?;
+        let image = read_image_with(
+            path,
+            &ReadOptions {
+                max_pixels: detector.options().max_pixels,
+                expected_size: Some((detector.camera().width, detector.camera().height)),
+            },
+        )?;
         let predicted = match (r_ic, reading) {
             (Some(r), Some(reading)) => {
                 Some(predicted_vanishing_point(detector.camera(), r, &reading)?)

@@ -70,6 +70,9 @@ pub struct DetectOptions {
     pub consensus_px: f64,
     /// Most peaks followed per image (strongest first).
     pub max_peaks: usize,
+    /// Largest frame read from a file by the detection jobs ([`files`]), pixels: a header claiming
+    /// more is refused before decoding (and so is one whose size is not the camera's).
+    pub max_pixels: u64,
 }
 
 impl Default for DetectOptions {
@@ -88,6 +91,7 @@ impl Default for DetectOptions {
             refit_px: 1.0,
             consensus_px: 1.0,
             max_peaks: 3000,
+            max_pixels: crate::image::DEFAULT_MAX_MEGAPIXELS * 1_000_000,
         }
     }
 }

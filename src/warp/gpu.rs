@@ -705,7 +705,7 @@ impl GpuWarper {
     /// Warps one frame into `dst` (resized to the map's output, the input's pixel type).
     pub fn warp_into(&mut self, map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
         map.check_input(src)?;
-        dst.reshape(map.out_size.0, map.out_size.1, src.format);
+        dst.try_reshape(map.out_size.0, map.out_size.1, src.format)?;
         let mut tiles = std::mem::take(&mut self.tiles);
         let planned = tiles::plan_into(
             map,
@@ -790,7 +790,7 @@ impl GpuWarper {
                 }
             }
             if let Some(tile) = single {
-                outputs[slot].reshape(map.out_size.0, map.out_size.1, src.format);
+                outputs[slot].try_reshape(map.out_size.0, map.out_size.1, src.format)?;
                 self.upload(slot, &map, src, &tile)?;
                 self.dispatch(slot, src.format, &map, &tile)?;
                 if let Some(prev) = in_flight.replace(n) {

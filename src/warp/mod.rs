@@ -203,7 +203,7 @@ pub fn warp_cpu(map: &WarpMap, src: &Image) -> Result<Image> {
 /// Warps `src` through `map` on the CPU into `dst`, reusing its allocation.
 pub fn warp_cpu_into(map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
     map.check_input(src)?;
-    dst.reshape(map.out_size.0, map.out_size.1, src.format);
+    dst.try_reshape(map.out_size.0, map.out_size.1, src.format)?;
     match src.format {
         PixelFormat::Gray8 => run::<1, 1>(map, src, dst),
         PixelFormat::GrayAlpha8 => run::<2, 1>(map, src, dst),
