@@ -400,8 +400,8 @@ mod tests {
         assert!(check_outputs(&[&images], &[&ok]).is_ok());
         let dotted = images.join("..").join("images").join("a.png");
         for (out, why) in [
-            (&frame, "would overwrite the input"),
-            (&dotted, "would overwrite the input"),
+            (&frame, "lies inside"),
+            (&dotted, "lies inside"),
             (&images.join("new.json"), "lies inside"),
             (&images.join("sub/new.json"), "lies inside"),
             (&d, "holding the input"),
@@ -409,6 +409,8 @@ mod tests {
             let e = check_outputs(&[&images], &[out]).expect_err("refused");
             assert!(e.to_string().contains(why), "{out:?}: {e}");
         }
+        let e = check_outputs(&[&frame], &[&dotted]).expect_err("through ..");
+        assert!(e.to_string().contains("would overwrite the input"), "{e}");
         let e = check_outputs(&[&frame], &[&link]).expect_err("hard link");
         assert!(e.to_string().contains("would overwrite the input"), "{e}");
         let e = check_outputs(&[], &[&ok, &d.join(".").join("out.json")]).expect_err("twice");
