@@ -18,6 +18,7 @@ mod correct_cli;
 mod detect;
 mod detect_cli;
 mod experiments;
+mod fuzz;
 mod intrinsics;
 mod parsers;
 mod solver;
