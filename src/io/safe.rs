@@ -153,6 +153,15 @@ pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
     let outs: Vec<Place> = outputs.iter().map(|p| Place::new(p)).collect();
     for o in &outs {
         let refuse = |why: String| Error::invalid(o.given.display().to_string(), why);
+        if let Ok(m) = std::fs::metadata(&o.path) {
+            if !m.is_file() && !m.is_dir() {
+                // Renaming onto a device, FIFO or socket would replace it (as root: /dev/null).
+                return Err(refuse(
+                    "is not a regular file (a device, FIFO or socket); outputs are written as files"
+                        .into(),
+                ));
+            }
+        }
         for i in &ins {
             let same = o.path == i.path || (o.id.is_some() && o.id == i.id);
             if same {
@@ -413,6 +422,11 @@ mod tests {
         assert!(e.to_string().contains("would overwrite the input"), "{e}");
         let e = check_outputs(&[&frame], &[&link]).expect_err("hard link");
         assert!(e.to_string().contains("would overwrite the input"), "{e}");
+        #[cfg(target_os = "linux")]
+        {
+            let e = check_outputs(&[], &[Path::new("/dev/null")]).expect_err("a device");
+            assert!(e.to_string().contains("not a regular file"), "{e}");
+        }
         let e = check_outputs(&[], &[&ok, &d.join(".").join("out.json")]).expect_err("twice");
         assert!(e.to_string().contains("also given"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
