@@ -303,6 +303,14 @@ fn a_bad_setting_is_named_by_its_flag_and_its_value() {
         .flag("--output", "cam.json")
         .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/chessboard"))
         .fails(&["--board", "need at least 2x2 inner corners"]);
+    let line = plumbline(dir.path())
+        .arg("calibrate-camera")
+        .flag("--board", "0x0")
+        .flag("--square", "0.025")
+        .flag("--output", "cam.json")
+        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/chessboard"))
+        .fails(&["--board \"0x0\""]);
+    assert!(!line.contains("--size"), "{line}");
 }
 
 #[test]
