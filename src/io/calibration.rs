@@ -12,7 +12,7 @@ use crate::geometry::rotation::orthonormalize;
 use crate::solve::{Calibration, ImageObservation, Start};
 
 /// Largest deviation from orthonormality accepted in a stored `R_ic` (4-digit prints pass).
-pub(super) const ROTATION_TOLERANCE: f64 = 1e-3;
+pub const ROTATION_TOLERANCE: f64 = 1e-3;
 
 /// What `correct` and other readers need from a calibration file. Only `R_ic` is required: a
 /// calibration made by another tool may hold just that.

@@ -18,7 +18,7 @@ use std::path::Path;
 
 pub use calibration::{
     calibration_from_str, calibration_to_json, read_calibration, write_calibration,
-    StoredCalibration,
+    StoredCalibration, ROTATION_TOLERANCE,
 };
 pub use camera::{camera_from_str, camera_to_json, read_camera, write_camera};
 pub use homography::{homography_from_str, homography_json, read_homography, write_homography};
