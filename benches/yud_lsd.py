@@ -19,7 +19,7 @@ import numpy as np
 
 MIN_LEN_PX = 30.0
 MIN_LABEL_PX = 40.0
-LINE_TOL_PX = 2.0
+LINE_TOL_PX = float(os.environ.get("LINE_TOL_PX", "2"))  # the README's 2 px; override for a sensitivity check
 PLANE_TOL_DEG = 1.0
 BAND_DEG = 20.0
 

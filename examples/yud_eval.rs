@@ -6,8 +6,8 @@
 //! calibration of seeded random mounts from the labelled segments (the oracle), from the detected plumb
 //! segments and through `calibrate_from_images` (the `calibrate --images` path, two rounds).
 //!
-//! `VERBOSE=1` prints a row per photo; `MOUNTS=n` (default 5); `OVERLAYS=dir` writes overlays of the
-//! three photos with the lowest recall of kept lines (detected green/red, missed labelled segments blue).
+//! `VERBOSE=1` prints a row per photo; `MOUNTS=n` (default 5); `LINE_TOL_PX` (default 2); `MISSED=1` lists the labels missed with a detection 2-6 px off; `OVERLAYS=dir` writes overlays of the
+//! three photos with the lowest recall of kept lines (and those named in `OVERLAY_PHOTOS=a,b`) (detected green/red, missed labelled segments blue).
 use std::path::PathBuf;
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
@@ -22,7 +22,16 @@ use plumbline::synth::Rng;
 use plumbline::BackendChoice;
 
 const MIN_LABEL_PX: f64 = 40.0;
-const LINE_TOL_PX: f64 = 2.0;
+/// The README's 2 px; `LINE_TOL_PX=x` for a sensitivity check.
+fn line_tol_px() -> f64 {
+    static TOL: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
+    *TOL.get_or_init(|| {
+        std::env::var("LINE_TOL_PX")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(2.0)
+    })
+}
 const PLANE_TOL_DEG: f64 = 1.0;
 
 struct Photo {
@@ -41,7 +50,7 @@ fn matches(l: &[f64; 4], d: &[f64; 4]) -> bool {
     let len = length(l);
     let (ux, uy) = ((l[2] - l[0]) / len, (l[3] - l[1]) / len);
     let perp = |x: f64, y: f64| ((x - l[0]) * uy - (y - l[1]) * ux).abs();
-    if perp(d[0], d[1]) > LINE_TOL_PX || perp(d[2], d[3]) > LINE_TOL_PX {
+    if perp(d[0], d[1]) > line_tol_px() || perp(d[2], d[3]) > line_tol_px() {
         return false;
     }
     let t = |x: f64, y: f64| (x - l[0]) * ux + (y - l[1]) * uy;
@@ -111,7 +120,8 @@ fn contrast(gray: &Image, l: &[f64; 4]) -> f64 {
 }
 
 /// Why a labelled segment was missed: a detection on its line but too short an overlap
-/// ("fragmented"), one overlapping it 2-6 px off its line ("offset"), or nothing.
+/// ("fragmented", 0), one on its line within its extent but longer and drifting off beyond it (3),
+/// one overlapping it 2-6 px off its line ("offset", 1), or nothing (2).
 fn miss_kind(l: &[f64; 4], dets: &[[f64; 4]]) -> usize {
     let len = length(l);
     let (ux, uy) = ((l[2] - l[0]) / len, (l[3] - l[1]) / len);
@@ -122,10 +132,19 @@ fn miss_kind(l: &[f64; 4], dets: &[[f64; 4]]) -> usize {
         let (a, b) = (t(d[0], d[1]), t(d[2], d[3]));
         let overlap = a.max(b).min(len) - a.min(b).max(0.0);
         let off = perp(d[0], d[1]).max(perp(d[2], d[3]));
-        if overlap > 0.0 && off <= LINE_TOL_PX {
+        if overlap > 0.0 && off <= line_tol_px() {
             return 0;
         }
         if overlap >= 0.5 * len.min(length(d)) && off <= 6.0 {
+            // Signed offsets at d's ends, interpolated to the ends of the overlap: within the
+            // tolerance there, d is on the line but longer than the label and drifts off beyond it.
+            let sp = |x: f64, y: f64| (x - l[0]) * uy - (y - l[1]) * ux;
+            let (pa, pb) = (sp(d[0], d[1]), sp(d[2], d[3]));
+            let at = |tt: f64| pa + (pb - pa) * (tt - a) / (b - a);
+            let (o0, o1) = (a.min(b).max(0.0), a.max(b).min(len));
+            if at(o0).abs().max(at(o1).abs()) <= line_tol_px() {
+                return 3;
+            }
             kind = 1;
         }
     }
@@ -267,7 +286,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut per_photo = Vec::new();
     let mut ms = 0.0;
     // Found / missed (by all found) labelled segments: contrast, length, tilt from the image vertical.
-    let (mut found_c, mut missed_c, mut kinds) = (Vec::new(), Vec::new(), [0usize; 3]);
+    let (mut found_c, mut missed_c, mut kinds) = (Vec::new(), Vec::new(), [0usize; 4]);
     let (mut found_len, mut missed_len, mut found_tilt, mut missed_tilt) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     if verbose {
@@ -294,7 +313,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 missed_c.push(c);
                 missed_len.push(length(l));
                 missed_tilt.push(tilt);
-                kinds[miss_kind(l, &all)] += 1;
+                let kind = miss_kind(l, &all);
+                kinds[kind] += 1;
+                if kind == 1 && std::env::var("MISSED").is_ok() {
+                    println!("  offset miss {} {:?}", p.name, l.map(|v| v.round()));
+                }
             }
         }
         let (sa, sk) = (score(p, &k_inv, &all), score(p, &k_inv, &d.plumb_lines()));
@@ -349,9 +372,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         v.iter().filter(|&&x| f(x)).count() as f64 / v.len().max(1) as f64
     };
     println!(
-        "missed (by all found) {}: fragmented {} / offset 2-6 px {} / nothing near {}",
+        "missed (by all found) {}: fragmented {} / on the line but longer, drifting off beyond the label {} / offset 2-6 px {} / nothing near {}",
         missed_c.len(),
         kinds[0],
+        kinds[3],
         kinds[1],
         kinds[2]
     );
@@ -375,7 +399,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Ok(out) = std::env::var("OVERLAYS") {
         let mut order: Vec<usize> = (0..photos.len()).collect();
         order.sort_by(|&a, &b| per_photo[a].recall().total_cmp(&per_photo[b].recall()));
-        for &i in order.iter().take(3) {
+        let named = std::env::var("OVERLAY_PHOTOS").unwrap_or_default();
+        let extra = (0..photos.len()).filter(|&i| named.split(',').any(|n| n == photos[i].name));
+        let chosen: Vec<usize> = order.iter().take(3).copied().chain(extra).collect();
+        for &i in &chosen {
             let p = &photos[i];
             let img = read_image(&p.path)?;
             let mut ov = draw_overlay(&img, &camera, &detections[i]);
