@@ -278,8 +278,10 @@ pub struct FacadeScene {
     pub facades: Vec<Facade>,
     /// Leaning poles in front of them.
     pub poles: Vec<LeaningPole>,
-    /// Sky and ground levels in [0, 1].
+    /// Sky and ground levels in [0, 1] (the sky's is used where [`FacadeScene::sky`] is `None`).
     pub background: (f64, f64),
+    /// A sky whose level changes with elevation (`None`: the uniform `background.0`).
+    pub sky: Option<SkyGradient>,
     /// Ground plane height `Z_g`, metres (the camera is at 0).
     pub ground_z: f64,
     /// Supersamples per pixel side (anti-aliasing).
@@ -288,6 +290,44 @@ pub struct FacadeScene {
     pub blur_px: f64,
     /// Gaussian noise standard deviation, in levels of the output type.
     pub noise: f64,
+}
+
+/// A sky whose level rises linearly with elevation above the horizon, from `horizon` to `zenith`
+/// at `top_deg` and constant above.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SkyGradient {
+    /// Level at the horizon, in [0, 1].
+    pub horizon: f64,
+    /// Level from `top_deg` up, in [0, 1].
+    pub zenith: f64,
+    /// Elevation where the gradient ends, degrees.
+    pub top_deg: f64,
+}
+
+impl Default for SkyGradient {
+    /// From 0.2 at the horizon (darker than the facades) to 0.95 at 30° (brighter).
+    fn default() -> Self {
+        SkyGradient {
+            horizon: 0.2,
+            zenith: 0.95,
+            top_deg: 30.0,
+        }
+    }
+}
+
+impl SkyGradient {
+    /// Level along geodetic direction `d`.
+    pub fn level(&self, d: &Vector3<f64>) -> f64 {
+        let elevation = d.z.atan2(d.x.hypot(d.y)).to_degrees();
+        let t = (elevation / self.top_deg.max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
+        self.horizon + (self.zenith - self.horizon) * t
+    }
+
+    /// Elevation where the sky has `level`, degrees (`None` if it never has).
+    pub fn elevation_of(&self, level: f64) -> Option<f64> {
+        let t = (level - self.horizon) / (self.zenith - self.horizon);
+        (0.0..=1.0).contains(&t).then_some(t * self.top_deg)
+    }
 }
 
 /// Visibility samples along a 3-D edge when listing the true plumb lines.
@@ -353,10 +393,82 @@ impl FacadeScene {
             facades,
             poles,
             background: (0.92, 0.3),
+            sky: None,
             ground_z,
             supersample: 4,
             blur_px: 0.7,
             noise: 2.0,
+        }
+    }
+
+    /// A seeded street for strongly tilted, wide views (issue 12): four to five tall facades at
+    /// 18-50 m in front of a camera 6-10 m above the ground, each with window columns (narrow windows
+    /// stacked with short gaps, so each column's edges are collinear segments separated by gaps), under
+    /// a [`SkyGradient`] running from darker than every facade at the horizon to brighter than every
+    /// facade at 30° elevation, so the contrast of a facade side against the sky fades and changes sign
+    /// along it. One leaning pole.
+    pub fn slanted_street(seed: u64) -> Self {
+        let mut rng = Rng::new(seed ^ 0x51A7_5EED);
+        let ground_z = -rng.range(6.0, 10.0);
+        let mut facades = Vec::new();
+        let count = 4 + (rng.next_u64() % 2) as usize;
+        let mut x = -rng.range(24.0, 32.0);
+        let wall_levels = [0.45, 0.62, 0.53, 0.7, 0.58];
+        for i in 0..count {
+            let distance = rng.range(18.0, 50.0);
+            let heading = rng.range(-0.35, 0.35);
+            let width = rng.range(8.0, 16.0);
+            let height = rng.range(30.0, 60.0);
+            let pitch = (rng.range(2.2, 3.2), rng.range(2.8, 3.4));
+            let window_size = (
+                pitch.0 * rng.range(0.3, 0.5),
+                pitch.1 - rng.range(0.45, 0.8),
+            );
+            let inset = (rng.range(0.6, 1.4), rng.range(1.0, 2.0));
+            let cols = ((width - inset.0 - window_size.0) / pitch.0)
+                .floor()
+                .max(0.0) as u32
+                + 1;
+            let rows = ((height - inset.1 - window_size.1) / pitch.1)
+                .floor()
+                .max(0.0) as u32
+                + 1;
+            facades.push(Facade {
+                origin: Vector3::new(x, distance, ground_z),
+                heading,
+                size: (width, height),
+                windows: (cols, rows),
+                window_size,
+                pitch,
+                inset,
+                levels: (wall_levels[i % wall_levels.len()], rng.range(0.1, 0.2)),
+            });
+            x += width * heading.cos() + rng.range(3.0, 9.0);
+        }
+        let lean = rng.range(4.0, 9.0).to_radians() * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+        let poles = vec![LeaningPole {
+            base: Vector3::new(rng.range(-6.0, 6.0), rng.range(10.0, 14.0), ground_z),
+            lean,
+            size: (rng.range(14.0, 24.0), rng.range(0.3, 0.5)),
+            level: 0.05,
+        }];
+        FacadeScene {
+            facades,
+            poles,
+            background: (0.92, 0.3),
+            sky: Some(SkyGradient::default()),
+            ground_z,
+            supersample: 4,
+            blur_px: 0.7,
+            noise: 2.0,
+        }
+    }
+
+    /// Sky level along geodetic direction `d` (above the horizon).
+    pub fn sky_level(&self, d: &Vector3<f64>) -> f64 {
+        match &self.sky {
+            Some(g) => g.level(d),
+            None => self.background.0,
         }
     }
 
@@ -389,7 +501,7 @@ impl FacadeScene {
         match facade {
             Some((i, _, u, z)) => self.facades[i].level(u, z),
             None if d.z < 0.0 => self.background.1,
-            None => self.background.0,
+            None => self.sky_level(d),
         }
     }
 

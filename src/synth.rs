@@ -89,6 +89,33 @@ pub fn street_camera() -> Camera {
     }
 }
 
+/// The camera of the strongly tilted street views (issue 12): 2048 x 1536, `fx = fy = 1500` px, or
+/// `fx = fy = 0.75 * width` (1536 px) when `wide`, division `lambda = -0.12`.
+pub fn slant_camera(wide: bool) -> Camera {
+    let f = if wide { 0.75 * 2048.0 } else { 1500.0 };
+    Camera {
+        width: 2048,
+        height: 1536,
+        fx: f,
+        fy: f,
+        cx: 1027.4,
+        cy: 765.8,
+        distortion: Distortion::Division { lambda: -0.12 },
+    }
+}
+
+/// A seeded reading that tilts a camera on [`system1_nominal_mount`] so strongly that the plumb lines
+/// of [`crate::render::FacadeScene::slanted_street`] slant by 5-15 degrees in the image and converge
+/// strongly: `|theta|` of 6-10 degrees and `|phi|` of 4-7 degrees, signs drawn.
+pub fn slanted_reading(seed: u64) -> Result<Reading> {
+    let mut rng = Rng::new(seed ^ 0x7117_5EED);
+    let mut sign = || if rng.next_u64() % 2 == 0 { 1.0 } else { -1.0 };
+    let (s1, s2) = (sign(), sign());
+    let theta = s1 * rng.range(6.0, 10.0);
+    let phi = s2 * rng.range(4.0, 7.0);
+    Reading::new(theta, phi)
+}
+
 /// System 1's `R_ic` as the paper reports it (eq. 26), projected onto SO(3) (its 4-digit print is not
 /// exactly orthonormal).
 pub fn system1_r_ic() -> Matrix3<f64> {

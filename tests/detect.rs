@@ -312,3 +312,95 @@ fn bad_detection_options_are_named() {
         assert_eq!(err.to_string(), text);
     }
 }
+
+/// Issue 12's strongly tilted views (`FacadeScene::slanted_street`, `synth::slanted_reading`,
+/// `synth::slant_camera`), what holds before the voting fix: the scenes list their true plumb
+/// segments, slanting 5-15 degrees and converging; every window of a column gives its own collinear
+/// segment, separated by gaps; the sky gradient crosses every facade's level along its sides. The
+/// issue's detection thresholds on these views come with the voting fix (`examples/slant_eval.rs`
+/// measures them today).
+#[test]
+fn slanted_views_list_their_truth() {
+    use nalgebra::{Vector2, Vector3};
+    let r_ic = synth::system1_nominal_mount();
+    for seed in 1200..1204u64 {
+        let camera = synth::slant_camera(seed % 2 == 1);
+        assert_eq!((camera.width, camera.height), (2048, 1536));
+        let scene = FacadeScene::slanted_street(seed);
+        let reading = synth::slanted_reading(seed).expect("reading");
+        let truth = scene
+            .plumb_lines(&camera, &r_ic, &reading, 5.0)
+            .expect("truth");
+        let und = |l: &[f64; 4]| {
+            (
+                camera.undistort_pixel(&Vector2::new(l[0], l[1])),
+                camera.undistort_pixel(&Vector2::new(l[2], l[3])),
+            )
+        };
+        let long: Vec<_> = truth
+            .iter()
+            .map(und)
+            .filter(|(a, b)| (b - a).norm() >= 115.0)
+            .collect();
+        assert!(long.len() >= 20, "seed {seed}: {} long lines", long.len());
+        // Slants from the image vertical, and convergence: they all pass through the predicted
+        // vanishing point.
+        let vp = predicted_vanishing_point(&camera, &r_ic, &reading).expect("vp");
+        let slants: Vec<f64> = long
+            .iter()
+            .map(|(a, b)| {
+                let d = if b.y > a.y { b - a } else { a - b };
+                d.x.atan2(d.y).to_degrees().abs()
+            })
+            .collect();
+        let max = slants.iter().copied().fold(0.0, f64::max);
+        let min = slants.iter().copied().fold(90.0, f64::min);
+        assert!(
+            (5.0..=15.5).contains(&max) && max - min >= 3.0,
+            "seed {seed}: slants {min:.1}-{max:.1}"
+        );
+        for (a, b) in &long {
+            let l = Vector3::new(a.x, a.y, 1.0).cross(&Vector3::new(b.x, b.y, 1.0));
+            let dist = l.dot(&vp).abs() / (l.x.hypot(l.y) * vp.z.abs().max(1e-12));
+            assert!(
+                dist < 0.5 || vp.z.abs() < 1e-9,
+                "seed {seed}: a plumb line misses the vanishing point by {dist:.2} px"
+            );
+        }
+        // Window columns: runs of at least three collinear segments with gaps between them.
+        let mut longest_column = 0;
+        for (a, b) in &long {
+            let n = Vector2::new(b.y - a.y, a.x - b.x).normalize();
+            let mut spans: Vec<(f64, f64)> = truth
+                .iter()
+                .map(und)
+                .filter(|(p, q)| n.dot(&(p - a)).abs() < 0.3 && n.dot(&(q - a)).abs() < 0.3)
+                .map(|(p, q)| (p.y.min(q.y), p.y.max(q.y)))
+                .collect();
+            spans.sort_by(|x, y| x.0.total_cmp(&y.0));
+            let disjoint = spans.windows(2).all(|w| w[1].0 > w[0].1 + 2.0);
+            if disjoint {
+                longest_column = longest_column.max(spans.len());
+            }
+        }
+        assert!(
+            longest_column >= 3,
+            "seed {seed}: column of {longest_column}"
+        );
+        // The sky crosses each facade's level between its foot and its top.
+        let sky = scene.sky.expect("a sky gradient");
+        for f in &scene.facades {
+            let cross = sky.elevation_of(f.levels.0).expect("crossing");
+            let top = f.origin + Vector3::new(0.0, 0.0, f.size.1);
+            let top_elev = top.z.atan2(top.x.hypot(top.y)).to_degrees();
+            assert!(
+                cross > 0.0 && cross < top_elev,
+                "seed {seed}: {cross} {top_elev}"
+            );
+            let below = scene.sky_level(&Vector3::new(top.x, top.y, 0.01));
+            assert!(below < f.levels.0 && scene.sky_level(&top) > f.levels.0);
+        }
+    }
+    // The existing street views keep their uniform sky (their assets are unchanged).
+    assert!(FacadeScene::street(100).sky.is_none());
+}
