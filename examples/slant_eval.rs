@@ -165,10 +165,12 @@ fn views(backend: BackendChoice) -> Res<()> {
                 tally.causes[why.cause as usize] += 1;
                 if diag {
                     println!(
-                        "    missed len {:.0} slant {:+.1} | {}",
+                        "    missed {:?} len {:.0} slant {:+.1} | {} | gaps to collinear true segments {:?} px",
+                        tl.map(f64::round),
                         length(&camera, tl),
                         slant_deg(&camera, tl),
-                        why.text
+                        why.text,
+                        collinear_gaps(&camera, tl, &truth)
                     );
                 }
             }
@@ -179,6 +181,33 @@ fn views(backend: BackendChoice) -> Res<()> {
         println!("overall {name} {mode:9} {}", tallies[mi].line());
     }
     Ok(())
+}
+
+/// Gaps (undistorted pixels) between the true line `l` and the other true segments on its line.
+fn collinear_gaps(camera: &Camera, l: &[f64; 4], truth: &[[f64; 4]]) -> Vec<f64> {
+    let und = |l: &[f64; 4]| {
+        (
+            camera.undistort_pixel(&Vector2::new(l[0], l[1])),
+            camera.undistort_pixel(&Vector2::new(l[2], l[3])),
+        )
+    };
+    let (a, b) = und(l);
+    let dir = (b - a).normalize();
+    let n = Vector2::new(dir.y, -dir.x);
+    let (s0, s1) = (0.0, (b - a).norm());
+    let mut gaps: Vec<f64> = truth
+        .iter()
+        .filter(|t| *t != l)
+        .map(und)
+        .filter(|(p, q)| n.dot(&(p - a)).abs() < 0.5 && n.dot(&(q - a)).abs() < 0.5)
+        .map(|(p, q)| {
+            let (t0, t1) = (dir.dot(&(p - a)), dir.dot(&(q - a)));
+            let (lo, hi) = (t0.min(t1), t0.max(t1));
+            (lo - s1).max(s0 - hi).max(0.0).round()
+        })
+        .collect();
+    gaps.sort_by(f64::total_cmp);
+    gaps
 }
 
 /// Why a true line was missed.
