@@ -312,3 +312,167 @@ fn bad_detection_options_are_named() {
         assert_eq!(err.to_string(), text);
     }
 }
+
+/// Length of each edge of the plain slant test, pixels.
+const PLAIN_EDGE_PX: f64 = 300.0;
+/// Bars of the plain slant test (each has two long edges).
+const PLAIN_BARS: usize = 6;
+/// Width of a bar across its edges, pixels.
+const PLAIN_BAR_PX: f64 = 30.0;
+
+/// A long edge of the plain slant test: its top and its unit direction, pixels.
+type PlainEdge = (nalgebra::Vector2<f64>, nalgebra::Vector2<f64>);
+
+/// The plain slant test's image: six dark bars on a bright ground, each `PLAIN_EDGE_PX` long and
+/// slanted `slant_deg` from the image vertical, antialiased by 4x4 supersampling; and their long
+/// edges as lines `(top, unit direction)`.
+fn slanted_bars(cam: &Camera, slant_deg: f64) -> (Image, Vec<PlainEdge>) {
+    use nalgebra::Vector2;
+    let s = slant_deg.to_radians();
+    let dir = Vector2::new(s.sin(), s.cos());
+    let normal = Vector2::new(s.cos(), -s.sin());
+    // Tops spread across the frame, rows staggered, at fractional positions.
+    let tops: Vec<Vector2<f64>> = (0..PLAIN_BARS)
+        .map(|k| {
+            Vector2::new(
+                90.3 + 150.0 * k as f64 + 0.37 * k as f64,
+                120.6 + 41.7 * (k % 3) as f64,
+            )
+        })
+        .collect();
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let mut img = Image::new(cam.width, cam.height, PixelFormat::Gray8);
+    for y in 0..h {
+        for x in 0..w {
+            let mut dark = 0;
+            for sy in 0..4 {
+                for sx in 0..4 {
+                    let p = Vector2::new(
+                        x as f64 + (sx as f64 + 0.5) / 4.0 - 0.5,
+                        y as f64 + (sy as f64 + 0.5) / 4.0 - 0.5,
+                    );
+                    let inside = tops.iter().any(|t| {
+                        let (a, u) = ((p - t).dot(&dir), (p - t).dot(&normal));
+                        (0.0..=PLAIN_EDGE_PX).contains(&a) && (0.0..=PLAIN_BAR_PX).contains(&u)
+                    });
+                    dark += inside as u32;
+                }
+            }
+            img.data[y * w + x] = (200 - (140 * dark + 8) / 16) as u8;
+        }
+    }
+    let edges = tops
+        .iter()
+        .flat_map(|t| [(*t, dir), (t + normal * PLAIN_BAR_PX, dir)])
+        .collect();
+    (img, edges)
+}
+
+/// Issue 12 (fails today at D = 280 and 3 degrees, 0 of 12 edges in both modes): the 3x3 Sobel
+/// angle of most of a 3 degree staircase's pixels is 2-4 degrees off the line's normal, outside the
+/// 2.5 degree vote gate, so a 300 px edge gets under 90 votes in any (rho, theta) cell, below the
+/// peak threshold of D = 280 (112 votes). A 5 degree gate passes this test but fails
+/// `experiments::evaluate_levels_the_held_out_frames_to_within_half_a_pixel` (a kept line leans
+/// 1.28 degrees); a 4 degree gate passes that one, but the pencil then finds only 4 of 12 at 3 degrees.
+#[test]
+#[ignore = "issue 12: slanted staircase edges lose their votes (gradient angle outside the gate); fails today"]
+fn slanted_plumb_edges_are_found_at_every_slant() {
+    use nalgebra::Vector2;
+    let cam = Camera::new(
+        1024,
+        768,
+        1100.0,
+        1100.0,
+        515.3,
+        381.7,
+        plumbline::geometry::Distortion::None,
+    )
+    .expect("camera");
+    let slants = [0.0, 1.0, 2.0, 3.0, 5.0, 8.0, 16.0];
+    let mut failures = Vec::new();
+    for d_px in [100.0, 280.0] {
+        let options = DetectOptions {
+            min_length_px: d_px,
+            ..DetectOptions::default()
+        };
+        let mut det = Detector::new(cam, options.clone(), BackendChoice::Cpu).expect("detector");
+        for slant in slants {
+            let (img, edges) = slanted_bars(&cam, slant);
+            // The pencil mode about the bars' vanishing point (at infinity along them) as well.
+            let dir = edges[0].1;
+            let pencil = det
+                .detect(&img, Some(nalgebra::Vector3::new(dir.x, dir.y, 0.0)))
+                .expect("detect");
+            let d = det.detect(&img, None).expect("detect");
+            let found_in = |d: &plumbline::detect::Detection| {
+                edges
+                    .iter()
+                    .filter(|(top, dir)| {
+                        let off = |p: Vector2<f64>| ((p - top).perp(dir)).abs();
+                        d.lines.iter().any(|l| {
+                            let (a, b) = (
+                                Vector2::new(l.raw[0], l.raw[1]),
+                                Vector2::new(l.raw[2], l.raw[3]),
+                            );
+                            off(a) <= 1.5 && off(b) <= 1.5 && (a - b).norm() >= 0.9 * PLAIN_EDGE_PX
+                        })
+                    })
+                    .count()
+            };
+            let (found, found_pencil) = (found_in(&d), found_in(&pencil));
+            // What the accumulator holds near each true line against the peak threshold.
+            let (w, h) = (img.width, img.height);
+            let space = VoteSpace::rho_theta(
+                w,
+                h,
+                options.band_deg.to_radians() as f32,
+                options.theta_step_deg.to_radians() as f32,
+                options.rho_step_px as f32,
+            );
+            let gate = EdgeGate {
+                threshold: options.edge_threshold,
+                band: options.band_deg.to_radians() as f32,
+                gate: options.gate_deg.to_radians() as f32,
+            };
+            let p = HoughParams::new(&space, &gate, w, h);
+            let acc = vote_cpu(
+                &edges_cpu(&img.data, w as usize, h as usize, &p),
+                &p,
+                &space.theta_table(),
+                space.cells(),
+            );
+            let max_near: Vec<u32> = edges
+                .iter()
+                .map(|(top, dir)| {
+                    let n = Vector2::new(dir.y, -dir.x);
+                    let theta = n.y.atan2(n.x) as f32;
+                    let t0 = ((theta - p.theta_min) / p.theta_step).round() as i64;
+                    let mut best = 0;
+                    for t in (t0 - 3).max(0)..=(t0 + 3).min(p.thetas as i64 - 1) {
+                        let th = p.theta_min as f64 + t as f64 * p.theta_step as f64;
+                        let rho =
+                            (top.x - p.cx as f64) * th.cos() + (top.y - p.cy as f64) * th.sin();
+                        let r0 = ((rho - p.rho_min as f64) / p.rho_step as f64).floor() as i64;
+                        for r in r0 - 2..=r0 + 2 {
+                            best = best.max(acc[(t * p.rhos as i64 + r) as usize]);
+                        }
+                    }
+                    best
+                })
+                .collect();
+            eprintln!(
+                "D {d_px} slant {slant:>4}: {found}/{} edges found ({found_pencil} about the vanishing point), max votes near each {max_near:?}, peak threshold {}",
+                edges.len(),
+                (options.min_length_px * options.peak_vote_fraction) as u32
+            );
+            if found != edges.len() || found_pencil != edges.len() {
+                failures.push((d_px, slant, found, found_pencil));
+            }
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "(D, slant, edges found of {}, about the vanishing point): {failures:?}",
+        2 * PLAIN_BARS
+    );
+}
