@@ -187,6 +187,32 @@ pub struct Facade {
 }
 
 impl Facade {
+    /// A facade of `size` filled with as many windows of `(window_size, pitch, inset)` as fit.
+    pub fn gridded(
+        origin: Vector3<f64>,
+        heading: f64,
+        size: (f64, f64),
+        (window_size, pitch, inset): ((f64, f64), (f64, f64), (f64, f64)),
+        levels: (f64, f64),
+    ) -> Self {
+        let fit = |extent: f64, inset: f64, window: f64, pitch: f64| {
+            ((extent - inset - window) / pitch).floor().max(0.0) as u32 + 1
+        };
+        Facade {
+            origin,
+            heading,
+            size,
+            windows: (
+                fit(size.0, inset.0, window_size.0, pitch.0),
+                fit(size.1, inset.1, window_size.1, pitch.1),
+            ),
+            window_size,
+            pitch,
+            inset,
+            levels,
+        }
+    }
+
     /// Unit vector along the facade's width.
     pub fn along(&self) -> Vector3<f64> {
         Vector3::new(self.heading.cos(), self.heading.sin(), 0.0)
@@ -357,24 +383,13 @@ impl FacadeScene {
                 pitch.1 * rng.range(0.45, 0.65),
             );
             let inset = (rng.range(0.6, 1.4), rng.range(1.0, 2.0));
-            let cols = ((width - inset.0 - window_size.0) / pitch.0)
-                .floor()
-                .max(0.0) as u32
-                + 1;
-            let rows = ((height - inset.1 - window_size.1) / pitch.1)
-                .floor()
-                .max(0.0) as u32
-                + 1;
-            facades.push(Facade {
-                origin: Vector3::new(x, distance, ground_z),
+            facades.push(Facade::gridded(
+                Vector3::new(x, distance, ground_z),
                 heading,
-                size: (width, height),
-                windows: (cols, rows),
-                window_size,
-                pitch,
-                inset,
-                levels: (wall_levels[i % wall_levels.len()], rng.range(0.1, 0.22)),
-            });
+                (width, height),
+                (window_size, pitch, inset),
+                (wall_levels[i % wall_levels.len()], rng.range(0.1, 0.22)),
+            ));
             x += width * heading.cos() + rng.range(1.0, 6.0);
         }
         let poles = (0..2)
@@ -425,24 +440,13 @@ impl FacadeScene {
                 pitch.1 - rng.range(0.45, 0.8),
             );
             let inset = (rng.range(0.6, 1.4), rng.range(1.0, 2.0));
-            let cols = ((width - inset.0 - window_size.0) / pitch.0)
-                .floor()
-                .max(0.0) as u32
-                + 1;
-            let rows = ((height - inset.1 - window_size.1) / pitch.1)
-                .floor()
-                .max(0.0) as u32
-                + 1;
-            facades.push(Facade {
-                origin: Vector3::new(x, distance, ground_z),
+            facades.push(Facade::gridded(
+                Vector3::new(x, distance, ground_z),
                 heading,
-                size: (width, height),
-                windows: (cols, rows),
-                window_size,
-                pitch,
-                inset,
-                levels: (wall_levels[i % wall_levels.len()], rng.range(0.1, 0.2)),
-            });
+                (width, height),
+                (window_size, pitch, inset),
+                (wall_levels[i % wall_levels.len()], rng.range(0.1, 0.2)),
+            ));
             x += width * heading.cos() + rng.range(3.0, 9.0);
         }
         let lean = rng.range(4.0, 9.0).to_radians() * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
