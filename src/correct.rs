@@ -229,33 +229,12 @@ fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
 fn not_a_frame(path: &std::path::Path) -> Option<String> {
     match std::fs::metadata(path) {
         Ok(m) if m.is_file() => None,
-        Ok(m) if m.is_dir() => Some("is a folder, not an image file".into()),
-        Ok(m) => {
-            let kind = special_kind(&m);
-            Some(format!("is not a regular file ({kind})"))
-        }
+        Ok(m) => Some(format!(
+            "is not a regular file ({})",
+            crate::io::file_kind(&m)
+        )),
         Err(e) => Some(format!("cannot be opened: {e}")),
     }
-}
-
-#[cfg(unix)]
-fn special_kind(m: &std::fs::Metadata) -> &'static str {
-    use std::os::unix::fs::FileTypeExt;
-    let t = m.file_type();
-    if t.is_fifo() {
-        "a FIFO"
-    } else if t.is_socket() {
-        "a socket"
-    } else if t.is_block_device() || t.is_char_device() {
-        "a device"
-    } else {
-        "a special file"
-    }
-}
-
-#[cfg(not(unix))]
-fn special_kind(_m: &std::fs::Metadata) -> &'static str {
-    "a special file"
 }
 
 /// Levels every image of `in_dir` that has a reading, writing `out_dir/<name>` and the sidecar

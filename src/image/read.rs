@@ -338,8 +338,11 @@ fn is_eof(e: &ImageError) -> bool {
 }
 
 /// `O_NONBLOCK` of `open(2)`, so that a FIFO put in the path's place between the check and the open
-/// cannot block it (the `libc` crate is not a dependency; the value differs between platforms).
-#[cfg(all(
+/// cannot block it (the `libc` crate is not a dependency; the value differs between platforms:
+/// 0o4000 on Linux but for its MIPS, SPARC, Alpha and PA-RISC ports, 4 on the BSDs and Apple's
+/// systems). Elsewhere no flag: the check before opening still refuses FIFOs.
+#[cfg(unix)]
+const O_NONBLOCK: i32 = if cfg!(all(
     any(target_os = "linux", target_os = "android"),
     any(
         target_arch = "x86",
@@ -353,46 +356,20 @@ fn is_eof(e: &ImageError) -> bool {
         target_arch = "s390x",
         target_arch = "loongarch64"
     )
-))]
-const O_NONBLOCK: i32 = 0o4000;
-/// `O_NONBLOCK` of `open(2)` on the BSDs and Apple's systems.
-#[cfg(any(
+)) {
+    0o4000
+} else if cfg!(any(
     target_os = "macos",
     target_os = "ios",
     target_os = "freebsd",
     target_os = "netbsd",
     target_os = "openbsd",
     target_os = "dragonfly"
-))]
-const O_NONBLOCK: i32 = 0x0004;
-/// Elsewhere no flag: the check before opening still refuses FIFOs.
-#[cfg(all(
-    unix,
-    not(any(
-        all(
-            any(target_os = "linux", target_os = "android"),
-            any(
-                target_arch = "x86",
-                target_arch = "x86_64",
-                target_arch = "arm",
-                target_arch = "aarch64",
-                target_arch = "riscv32",
-                target_arch = "riscv64",
-                target_arch = "powerpc",
-                target_arch = "powerpc64",
-                target_arch = "s390x",
-                target_arch = "loongarch64"
-            )
-        ),
-        target_os = "macos",
-        target_os = "ios",
-        target_os = "freebsd",
-        target_os = "netbsd",
-        target_os = "openbsd",
-        target_os = "dragonfly"
-    ))
-))]
-const O_NONBLOCK: i32 = 0;
+)) {
+    0x0004
+} else {
+    0
+};
 
 /// Opens `path` for reading if it is a regular file (or a symlink to one), without blocking on a
 /// FIFO, and checks the opened file again (the path may have changed in between). Returns the file
@@ -418,25 +395,7 @@ fn require_regular(path: &Path, meta: &Metadata) -> Result<()> {
     if meta.is_file() {
         return Ok(());
     }
-    let t = meta.file_type();
-    let mut kind = if t.is_dir() {
-        "a folder"
-    } else {
-        "a special file"
-    };
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::FileTypeExt;
-        if t.is_fifo() {
-            kind = "a FIFO";
-        } else if t.is_socket() {
-            kind = "a socket";
-        } else if t.is_block_device() {
-            kind = "a block device";
-        } else if t.is_char_device() {
-            kind = "a character device";
-        }
-    }
+    let kind = crate::io::file_kind(meta);
     Err(Error::invalid(
         path.display().to_string(),
         format!("is not a regular file ({kind})"),

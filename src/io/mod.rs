@@ -49,6 +49,32 @@ pub fn file_stem_of(path: &Path) -> String {
         .unwrap_or_default()
 }
 
+/// What a file is, for messages: "a regular file", "a folder", "a FIFO", "a socket", "a block device",
+/// "a character device" or "a special file".
+pub fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    let t = meta.file_type();
+    if t.is_file() {
+        return "a regular file";
+    }
+    if t.is_dir() {
+        return "a folder";
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return "a FIFO";
+        } else if t.is_socket() {
+            return "a socket";
+        } else if t.is_block_device() {
+            return "a block device";
+        } else if t.is_char_device() {
+            return "a character device";
+        }
+    }
+    "a special file"
+}
+
 /// Reads a UTF-8 text file, naming it in every error. Only regular files (or symlinks to them) are
 /// read: a FIFO, a device or a folder is refused before it is opened, so no read ever blocks.
 pub fn read_text(path: &Path) -> Result<String> {
@@ -59,7 +85,7 @@ pub fn read_text(path: &Path) -> Result<String> {
     if !meta.is_file() {
         return Err(Error::parse(
             path,
-            "is not a regular file (a FIFO, socket or device)",
+            format!("is not a regular file ({})", file_kind(&meta)),
         ));
     }
     if meta.len() > MAX_TEXT_FILE_BYTES {
