@@ -10,7 +10,7 @@ use plumbline::io;
 use plumbline::render::StripeWall;
 use plumbline::synth;
 
-use crate::util::{assert_clean_failure, plumbline, Cmd, TempDir};
+use crate::util::{assert_clean_failure, plumbline, png_chunk, Cmd, TempDir};
 
 /// Plumb lines after correction: |dx| at most this fraction of their length.
 const VERTICAL_TOLERANCE: f64 = 1e-3;
@@ -307,28 +307,11 @@ fn a_batch_writes_every_frame_with_a_reading_and_names_the_one_without() {
 
 /// A PNG header claiming `w x h` pixels (no image data follows).
 fn png_header(w: u32, h: u32) -> Vec<u8> {
-    fn crc32(bytes: &[u8]) -> u32 {
-        let mut crc = 0xffff_ffffu32;
-        for &b in bytes {
-            crc ^= b as u32;
-            for _ in 0..8 {
-                crc = if crc & 1 != 0 {
-                    (crc >> 1) ^ 0xedb8_8320
-                } else {
-                    crc >> 1
-                };
-            }
-        }
-        !crc
-    }
-    let mut chunk = b"IHDR".to_vec();
-    chunk.extend_from_slice(&w.to_be_bytes());
-    chunk.extend_from_slice(&h.to_be_bytes());
-    chunk.extend_from_slice(&[8, 2, 0, 0, 0]);
+    let mut ihdr = w.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
     let mut out = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
-    out.extend_from_slice(&13u32.to_be_bytes());
-    out.extend_from_slice(&chunk);
-    out.extend_from_slice(&crc32(&chunk).to_be_bytes());
+    out.extend(png_chunk(b"IHDR", &ihdr));
     out
 }
 

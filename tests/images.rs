@@ -12,7 +12,7 @@ use plumbline::image::{
 };
 use plumbline::synth::Rng;
 
-use crate::util::{assert_clean_failure, Cmd, TempDir};
+use crate::util::{assert_clean_failure, png_chunk, Cmd, TempDir};
 
 /// A noisy frame with smooth shading, so compressed formats have real scan data to cut.
 fn frame(width: u32, height: u32, format: PixelFormat, seed: u64) -> Image {
@@ -103,30 +103,6 @@ fn with_thumbnail(main: &[u8], thumbnail: &[u8]) -> Vec<u8> {
     out.extend_from_slice(&((app1.len() + 2) as u16).to_be_bytes());
     out.extend_from_slice(&app1);
     out.extend_from_slice(&main[2..]);
-    out
-}
-
-/// A PNG chunk: length, type, data, CRC.
-fn png_chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
-    fn crc32(bytes: &[u8]) -> u32 {
-        let mut crc = 0xffff_ffffu32;
-        for &b in bytes {
-            crc ^= b as u32;
-            for _ in 0..8 {
-                crc = if crc & 1 != 0 {
-                    (crc >> 1) ^ 0xedb8_8320
-                } else {
-                    crc >> 1
-                };
-            }
-        }
-        !crc
-    }
-    let mut body = kind.to_vec();
-    body.extend_from_slice(data);
-    let mut out = (data.len() as u32).to_be_bytes().to_vec();
-    out.extend_from_slice(&body);
-    out.extend_from_slice(&crc32(&body).to_be_bytes());
     out
 }
 
