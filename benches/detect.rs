@@ -10,8 +10,8 @@ use nalgebra::Matrix3;
 use plumbline::detect::consensus::vanishing_consensus;
 use plumbline::detect::gpu::GpuDetector;
 use plumbline::detect::gradient::edges_cpu;
-use plumbline::detect::hough::{vote_cpu, EdgeGate, HoughParams, VoteSpace};
-use plumbline::detect::segments::{dedupe, peaks, segments_along, SegmentOptions};
+use plumbline::detect::hough::{vote_cpu, HoughParams, VoteSpace};
+use plumbline::detect::segments::{dedupe, peaks, segments_along};
 use plumbline::detect::{predicted_vanishing_point, to_gray8, DetectOptions, Detector};
 use plumbline::gpu::GpuContext;
 use plumbline::image::{Image, PixelFormat};
@@ -41,11 +41,7 @@ fn bench_detect(c: &mut Criterion) {
     let mut undistorted = Image::new(0, 0, PixelFormat::Gray8);
     warp_cpu_into(&map, &to_gray8(&frame), &mut undistorted).expect("undistort");
     let (w, h) = size;
-    let gate = EdgeGate {
-        threshold: o.edge_threshold,
-        band: o.band_deg.to_radians() as f32,
-        gate: o.gate_deg.to_radians() as f32,
-    };
+    let gate = o.gate();
     let space = VoteSpace::rho_theta(w, h, gate.band, o.theta_step_deg.to_radians() as f32, 1.0);
     let params = HoughParams::new(&space, &gate, w, h);
     let table = space.theta_table();
@@ -70,14 +66,7 @@ fn bench_detect(c: &mut Criterion) {
         &table,
         space.cells(),
     );
-    let so = SegmentOptions {
-        min_length_px: o.min_length_px,
-        max_gap_rows: o.max_gap_rows,
-        search_px: o.search_px,
-        threshold: o.edge_threshold as f64,
-        gate: (2.0 * o.gate_deg).max(5.0).to_radians(),
-        refit_px: o.refit_px,
-    };
+    let so = o.segment_options();
     group.bench_function("cpu/peaks+segments+consensus", |b| {
         b.iter(|| {
             let found = peaks(

@@ -12,9 +12,9 @@
 //! `cargo run --release --example slant_eval`
 use nalgebra::{Vector2, Vector3};
 use plumbline::detect::gradient::edges_cpu;
-use plumbline::detect::hough::{vote_cpu, EdgeGate, HoughParams, VoteSpace};
+use plumbline::detect::hough::{vote_cpu, HoughParams, VoteSpace};
 use plumbline::detect::score::score_detection;
-use plumbline::detect::segments::{peaks, segments_along, NormalLine, SegmentOptions};
+use plumbline::detect::segments::{peaks, segments_along, NormalLine};
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detection, Detector};
 use plumbline::geometry::{Camera, Distortion};
 use plumbline::image::{Image, PixelFormat};
@@ -267,11 +267,7 @@ fn diagnose(
             o.rho_step_px as f32,
         ),
     };
-    let gate = EdgeGate {
-        threshold: o.edge_threshold,
-        band: o.band_deg.to_radians() as f32,
-        gate: o.gate_deg.to_radians() as f32,
-    };
+    let gate = o.gate();
     let params = HoughParams::new(&space, &gate, w, h);
     let table = space.theta_table();
     let edges = edges_cpu(&frame.data, w as usize, h as usize, &params);
@@ -350,14 +346,7 @@ fn diagnose(
         });
     };
     let rank = found.iter().position(|p| p == peak).unwrap_or(0);
-    let so = SegmentOptions {
-        min_length_px: o.min_length_px,
-        max_gap_rows: o.max_gap_rows,
-        search_px: o.search_px,
-        threshold: o.edge_threshold as f64,
-        gate: (2.0 * o.gate_deg).max(5.0).to_radians(),
-        refit_px: o.refit_px,
-    };
+    let so = o.segment_options();
     let segs = segments_along(&frame.data, w as usize, h as usize, &peak.line, &so);
     let covering: Vec<f64> = segs
         .iter()

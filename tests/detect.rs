@@ -13,7 +13,7 @@ use crate::util::gpu;
 use nalgebra::Matrix3;
 use plumbline::detect::gpu::GpuDetector;
 use plumbline::detect::gradient::edges_cpu;
-use plumbline::detect::hough::{vote_cpu, EdgeGate, HoughParams, VoteSpace};
+use plumbline::detect::hough::{vote_cpu, HoughParams, VoteSpace};
 use plumbline::detect::score::score_detection;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
 use plumbline::geometry::rotation::{rot_x, rot_y, rot_z, rotation_angle_between};
@@ -156,11 +156,7 @@ fn gpu_edges_and_votes_match_their_cpu_twins() {
     let (_, reading, img) = view(3);
     let (w, h) = (img.width, img.height);
     let o = DetectOptions::default();
-    let gate = EdgeGate {
-        threshold: o.edge_threshold,
-        band: o.band_deg.to_radians() as f32,
-        gate: o.gate_deg.to_radians() as f32,
-    };
+    let gate = o.gate();
     let vp = predicted_vanishing_point(&camera(), &mount(), &reading).expect("vp");
     for space in [
         VoteSpace::rho_theta(w, h, gate.band, o.theta_step_deg.to_radians() as f32, 1.0),
@@ -521,11 +517,7 @@ fn slanted_plumb_edges_are_found_at_every_slant() {
                 options.theta_step_deg.to_radians() as f32,
                 options.rho_step_px as f32,
             );
-            let gate = EdgeGate {
-                threshold: options.edge_threshold,
-                band: options.band_deg.to_radians() as f32,
-                gate: options.gate_deg.to_radians() as f32,
-            };
+            let gate = options.gate();
             let p = HoughParams::new(&space, &gate, w, h);
             let acc = vote_cpu(
                 &edges_cpu(&img.data, w as usize, h as usize, &p),

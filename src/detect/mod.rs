@@ -135,7 +135,8 @@ impl DetectOptions {
         Ok(())
     }
 
-    fn gate(&self) -> EdgeGate {
+    /// The edge test of the gradient kernel and the vote gate, from these settings.
+    pub fn gate(&self) -> EdgeGate {
         EdgeGate {
             threshold: self.edge_threshold,
             band: self.band_deg.to_radians() as f32,
@@ -143,7 +144,9 @@ impl DetectOptions {
         }
     }
 
-    fn segment_options(&self) -> SegmentOptions {
+    /// The segment follower's settings, from these settings (its gate is twice the vote gate, at
+    /// least 5 degrees).
+    pub fn segment_options(&self) -> SegmentOptions {
         SegmentOptions {
             min_length_px: self.min_length_px,
             max_gap_rows: self.max_gap_rows,
