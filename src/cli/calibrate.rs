@@ -14,7 +14,7 @@ use plumbline::geometry::rotation::format_matrix;
 use plumbline::io;
 use plumbline::solve::{calibrate, Calibration, ImageObservation, SolverOptions};
 
-use super::{guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadArgs, ReadingsArgs};
+use super::{guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
 
 /// Fit the mounting rotation R_ic from plumb lines (an observations file, or detected in images)
 /// and inclinometer readings.
@@ -37,8 +37,6 @@ pub(crate) struct Args {
     readings: ReadingsArgs,
     #[command(flatten)]
     detect: DetectArgs,
-    #[command(flatten)]
-    read: ReadArgs,
     #[command(flatten)]
     backend: BackendArgs,
     /// Also write the observations detected in --images.
@@ -104,7 +102,7 @@ fn from_images(
     let files = expand_inputs(&a.images)?;
     let rows = a.readings.read(csv)?;
     let per_file = readings_for(&files, &rows, csv)?;
-    let mut detector = Detector::on(cam, a.detect.options(&a.read)?, &a.backend.open()?)?;
+    let mut detector = Detector::on(cam, a.detect.options()?, &a.backend.open()?)?;
     let start = std::time::Instant::now();
     let result = calibrate_from_images(&mut detector, &files, &per_file, options, |stage, d, t| {
         progress(stage, "images", d, t, start)

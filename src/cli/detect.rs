@@ -14,7 +14,7 @@ use plumbline::geometry::Camera;
 use plumbline::image::{read_image, write_image};
 use plumbline::io;
 
-use super::{guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadArgs, ReadingsArgs};
+use super::{guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
 
 /// Find plumb lines in images and write them as an observations file.
 #[derive(clap::Args, Debug)]
@@ -30,8 +30,6 @@ pub(crate) struct Args {
     readings: ReadingsArgs,
     #[command(flatten)]
     detect: DetectArgs,
-    #[command(flatten)]
-    read: ReadArgs,
     /// Observations file to write.
     #[arg(long, value_name = "OBS")]
     output: PathBuf,
@@ -71,7 +69,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
             "note: --calib without --readings cannot predict vanishing points; detecting without it"
         );
     }
-    let mut detector = Detector::on(cam, a.detect.options(&a.read)?, &a.backend.open()?)?;
+    let mut detector = Detector::on(cam, a.detect.options()?, &a.backend.open()?)?;
     let start = std::time::Instant::now();
     let found = detect_files(
         &mut detector,

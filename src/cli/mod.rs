@@ -76,19 +76,21 @@ impl ReadingsArgs {
     }
 }
 
-/// `--min-length`: the detection settings a user may change.
+/// `--min-length` and the frame budget: the detection settings a user may change.
 #[derive(clap::Args, Debug, Clone, Copy)]
 pub(crate) struct DetectArgs {
     /// Shortest plumb line kept, pixels (the paper's D; default 60).
     #[arg(long, value_name = "PX", allow_hyphen_values = true)]
     pub(crate) min_length: Option<f64>,
+    #[command(flatten)]
+    pub(crate) read: ReadArgs,
 }
 
 impl DetectArgs {
     /// The detection settings: the library's defaults with the given minimum length and budget.
-    pub(crate) fn options(&self, read: &ReadArgs) -> Result<DetectOptions> {
+    pub(crate) fn options(&self) -> Result<DetectOptions> {
         let mut o = DetectOptions {
-            max_pixels: read.max_pixels()?,
+            max_pixels: self.read.max_pixels()?,
             ..DetectOptions::default()
         };
         if let Some(m) = self.min_length {

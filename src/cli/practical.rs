@@ -9,7 +9,7 @@ use plumbline::experiments::practical::{compare, evaluate, PracticalOptions};
 use plumbline::geometry::Camera;
 use plumbline::Backend;
 
-use super::{guard, BackendArgs, CameraArgs, DetectArgs, ReadArgs};
+use super::{guard, BackendArgs, CameraArgs, DetectArgs};
 
 /// The arguments `evaluate` and `compare` share.
 #[derive(clap::Args, Debug)]
@@ -24,8 +24,6 @@ pub(crate) struct Args {
     readings: PathBuf,
     #[command(flatten)]
     detect: DetectArgs,
-    #[command(flatten)]
-    read: ReadArgs,
     #[command(flatten)]
     backend: BackendArgs,
     /// Report folder.
@@ -46,7 +44,7 @@ impl Args {
             &[Some(&self.output)],
         )?;
         let options = PracticalOptions {
-            detect: self.detect.options(&self.read)?,
+            detect: self.detect.options()?,
         };
         Ok((self.camera.read()?, options, self.backend.open()?))
     }
