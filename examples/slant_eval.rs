@@ -284,7 +284,8 @@ fn diagnose(
             continue;
         }
         on += 1;
-        let (gx, gy) = plumbline::detect::gradient::unpack_gradient(e[1]);
+        let v = plumbline::detect::gradient::unpack_edge(e[1]);
+        let (gx, gy) = (v.gx, v.gy);
         let g = Vector2::new(gx as f64, gy as f64);
         if (g.dot(&n).abs() / g.norm()).acos() <= o.gate_deg.to_radians() {
             gated += 1;

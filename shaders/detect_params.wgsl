@@ -7,6 +7,12 @@
 const WORKGROUP_SIZE: u32 = 64u;
 // Largest workgroup count along x of a dispatch.
 const MAX_GROUPS_X: u32 = 65535u;
+// Sobel rows either side of an edge pixel summed into its vote orientation, the bits of each
+// orientation component in a packed edge, and the sub-pixel steps per pixel of its x offset
+// (src/detect/gradient.rs: ORIENTATION_HALF_ROWS, ORIENTATION_BITS, SUBPIXEL_STEPS).
+const ORIENTATION_HALF_ROWS: u32 = 2u;
+const ORIENTATION_BITS: u32 = 14u;
+const SUBPIXEL_STEPS: u32 = 16u;
 // Vote modes (`Params.mode`).
 const MODE_RHO_THETA: u32 = 0u;
 const MODE_PENCIL: u32 = 1u;
@@ -42,9 +48,10 @@ struct Params {
     vp_x: f32,
     vp_y: f32,
     vp_w: f32,
+    // The frame row the gray buffer starts with (the band's first row less its halo).
+    gray_first_row: u32,
     // Padding to a multiple of 16 bytes.
     pad0: u32,
     pad1: u32,
-    pad2: u32,
 }
 

@@ -1,6 +1,7 @@
 // Hough voting with atomics, one invocation per edge pixel of the list shaders/gradient.wgsl built
 // (dispatched indirectly from its count).
 //
+// Each edge votes at its sub-pixel position with its orientation (both from the gradient kernel).
 // MODE_RHO_THETA: the edge votes for every theta bin within `gate` of its gradient angle,
 // rho = (x - cx) cos + (y - cy) sin, cos and sin from the shared theta table. MODE_PENCIL: one vote
 // for the line through it and the vanishing point (vp_x, vp_y, vp_w), binned where that line crosses
@@ -21,9 +22,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let e = edges[i];
-    let xf = f32(e.x & 0xffffu);
+    // The packed vote (shaders/gradient.wgsl): the orientation's components in two fields of
+    // ORIENTATION_BITS, then the sub-pixel x offset in SUBPIXEL_STEPS-ths of a pixel.
+    let dx = (f32(e.y >> (2u * ORIENTATION_BITS)) + 0.5) / f32(SUBPIXEL_STEPS) - 0.5;
+    let xf = f32(e.x & 0xffffu) + dx;
     let yf = f32(e.x >> 16u);
-    var g = vec2<i32>(bitcast<i32>(e.y << 16u) >> 16u, bitcast<i32>(e.y) >> 16u);
+    let shift = 32u - ORIENTATION_BITS;
+    var g = vec2<i32>(bitcast<i32>(e.y << shift) >> shift, bitcast<i32>(e.y << (shift - ORIENTATION_BITS)) >> shift);
     // Both edge polarities vote for the same line.
     if (g.x < 0) {
         g = -g;

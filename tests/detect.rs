@@ -297,6 +297,22 @@ fn bad_detection_options_are_named() {
             "band_deg",
             "vertical band must be below 60 degrees, got 75",
         ),
+        (
+            DetectOptions {
+                weak_edge_fraction: 1.5,
+                ..DetectOptions::default()
+            },
+            "weak_edge_fraction",
+            "weak edge fraction must be at most 1, got 1.5",
+        ),
+        (
+            DetectOptions {
+                weak_edge_fraction: f64::NAN,
+                ..DetectOptions::default()
+            },
+            "weak_edge_fraction",
+            "weak edge fraction must be > 0, got NaN",
+        ),
     ] {
         let err = Detector::new(camera(), o, BackendChoice::Cpu)
             .err()
@@ -310,11 +326,10 @@ fn bad_detection_options_are_named() {
 }
 
 /// Issue 12's strongly tilted views (`FacadeScene::slanted_street`, `synth::slanted_reading`,
-/// `synth::slant_camera`), what holds before the voting fix: the scenes list their true plumb
+/// `synth::slant_camera`): the scenes list their true plumb
 /// segments, slanting 5-15 degrees and converging; every window of a column gives its own collinear
 /// segment, separated by gaps; the sky gradient crosses every facade's level along its sides. The
-/// issue's detection thresholds on these views come with the voting fix (`examples/slant_eval.rs`
-/// measures them today).
+/// detection thresholds on them: `slanted_views_meet_the_detection_thresholds`.
 #[test]
 fn slanted_views_list_their_truth() {
     use nalgebra::{Vector2, Vector3};
@@ -456,14 +471,12 @@ fn slanted_bars(cam: &Camera, slant_deg: f64) -> (Image, Vec<PlainEdge>) {
     (img, edges)
 }
 
-/// Issue 12 (fails today at D = 280 and 3 degrees, 0 of 12 edges in both modes): the 3x3 Sobel
-/// angle of most of a 3 degree staircase's pixels is 2-4 degrees off the line's normal, outside the
-/// 2.5 degree vote gate, so a 300 px edge gets under 90 votes in any (rho, theta) cell, below the
-/// peak threshold of D = 280 (112 votes). A 5 degree gate passes this test but fails
-/// `experiments::evaluate_levels_the_held_out_frames_to_within_half_a_pixel` (a kept line leans
-/// 1.28 degrees); a 4 degree gate passes that one, but the pencil then finds only 4 of 12 at 3 degrees.
+/// Issue 12: every 300 px edge of the plain slant test is found at every slant, at D = 100 and at
+/// D = 280 (where 112 votes make a peak), in both vote spaces and on both backends. Before the
+/// orientation was summed over five rows and the votes cast at sub-pixel positions, a 3 degree
+/// staircase's 3x3 Sobel angles fell 2-4 degrees off the normal, outside the 2.5 degree gate, and at
+/// D = 280 none of the 12 edges was found.
 #[test]
-#[ignore = "issue 12: slanted staircase edges lose their votes (gradient angle outside the gate); fails today"]
 fn slanted_plumb_edges_are_found_at_every_slant() {
     use nalgebra::Vector2;
     let cam = Camera::new(
@@ -478,12 +491,16 @@ fn slanted_plumb_edges_are_found_at_every_slant() {
     .expect("camera");
     let slants = [0.0, 1.0, 2.0, 3.0, 5.0, 8.0, 16.0];
     let mut failures = Vec::new();
-    for d_px in [100.0, 280.0] {
+    let backends = [BackendChoice::Cpu, BackendChoice::Gpu];
+    for (backend, d_px) in backends.into_iter().flat_map(|b| [(b, 100.0), (b, 280.0)]) {
+        if backend == BackendChoice::Gpu && gpu().is_none() {
+            continue;
+        }
         let options = DetectOptions {
             min_length_px: d_px,
             ..DetectOptions::default()
         };
-        let mut det = Detector::new(cam, options.clone(), BackendChoice::Cpu).expect("detector");
+        let mut det = Detector::new(cam, options.clone(), backend).expect("detector");
         for slant in slants {
             let (img, edges) = slanted_bars(&cam, slant);
             // The pencil mode about the bars' vanishing point (at infinity along them) as well.
@@ -545,18 +562,300 @@ fn slanted_plumb_edges_are_found_at_every_slant() {
                 })
                 .collect();
             eprintln!(
-                "D {d_px} slant {slant:>4}: {found}/{} edges found ({found_pencil} about the vanishing point), max votes near each {max_near:?}, peak threshold {}",
+                "{backend:?} D {d_px} slant {slant:>4}: {found}/{} edges found ({found_pencil} about the vanishing point), max votes near each {max_near:?}, peak threshold {}",
                 edges.len(),
                 (options.min_length_px * options.peak_vote_fraction) as u32
             );
             if found != edges.len() || found_pencil != edges.len() {
-                failures.push((d_px, slant, found, found_pencil));
+                failures.push((backend, d_px, slant, found, found_pencil));
             }
         }
     }
     assert!(
         failures.is_empty(),
-        "(D, slant, edges found of {}, about the vanishing point): {failures:?}",
+        "(backend, D, slant, edges found of {}, about the vanishing point): {failures:?}",
         2 * PLAIN_BARS
     );
+}
+
+/// Issue 12's thresholds on its rendered views: twelve strongly pitched and rolled views
+/// (`FacadeScene::slanted_street`, lines slanting 3-15 degrees and converging, 2048 x 1536, half of
+/// them with the wide `fx = 0.75 w`, division `lambda = -0.12`, a sky gradient crossing every facade's
+/// level, window columns), D = 100 px: recall of the true plumb segments at least 15% longer than D,
+/// precision and the median endpoint error, in both vote spaces and on both backends.
+#[test]
+fn slanted_views_meet_the_detection_thresholds() {
+    const SLANT_VIEWS: u64 = 12;
+    const SLANT_D_PX: f64 = 100.0;
+    const SLANT_MIN_RECALL: f64 = 0.95;
+    const SLANT_MIN_PRECISION: f64 = 0.98;
+    const SLANT_MAX_ENDPOINT_PX: f64 = 0.3;
+    let r_ic = synth::system1_nominal_mount();
+    let options = DetectOptions {
+        min_length_px: SLANT_D_PX,
+        ..DetectOptions::default()
+    };
+    let mut backends = vec![BackendChoice::Cpu];
+    if gpu().is_some() {
+        backends.push(BackendChoice::Gpu);
+    }
+    // [backend][mode]: wanted, found, detected, matched; per-view medians.
+    let mut totals = vec![[([0usize; 4], Vec::new()), ([0usize; 4], Vec::new())]; backends.len()];
+    let mut detectors: Vec<[Detector; 2]> = backends
+        .iter()
+        .map(|&b| {
+            [false, true].map(|wide| {
+                Detector::new(synth::slant_camera(wide), options.clone(), b).expect("detector")
+            })
+        })
+        .collect();
+    for v in 0..SLANT_VIEWS {
+        let wide = v % 2 == 1;
+        let camera = synth::slant_camera(wide);
+        let seed = 1200 + v;
+        let scene = FacadeScene::slanted_street(seed);
+        let reading = synth::slanted_reading(seed).expect("reading");
+        let img = scene
+            .render(&camera, &r_ic, &reading, PixelFormat::Gray8, seed)
+            .expect("render");
+        let truth = scene
+            .plumb_lines(&camera, &r_ic, &reading, 5.0)
+            .expect("truth");
+        let vp = predicted_vanishing_point(&camera, &r_ic, &reading).expect("vp");
+        for (bi, dets) in detectors.iter_mut().enumerate() {
+            for (mi, predicted) in [None, Some(vp)].into_iter().enumerate() {
+                let d = dets[wide as usize].detect(&img, predicted).expect("detect");
+                let s = score_detection(&camera, &d.plumb_lines(), &truth, 1.15 * SLANT_D_PX);
+                let (counts, medians) = &mut totals[bi][mi];
+                counts.iter_mut().zip(s.counts).for_each(|(a, b)| *a += b);
+                medians.push(s.median_endpoint_px);
+            }
+        }
+    }
+    let mut failures = Vec::new();
+    for (bi, backend) in backends.iter().enumerate() {
+        for (mi, mode) in ["rho-theta", "pencil"].into_iter().enumerate() {
+            let (c, medians) = &mut totals[bi][mi];
+            medians.sort_by(f64::total_cmp);
+            let median = medians[medians.len() / 2];
+            let recall = c[1] as f64 / c[0] as f64;
+            let precision = c[3] as f64 / c[2] as f64;
+            eprintln!(
+                "{backend:?} {mode}: recall {recall:.3} ({}/{}) precision {precision:.3} ({}/{}) median endpoint {median:.3} px",
+                c[1], c[0], c[3], c[2]
+            );
+            assert!(c[0] >= 300, "too few true lines ({}) for a statistic", c[0]);
+            if recall < SLANT_MIN_RECALL
+                || precision < SLANT_MIN_PRECISION
+                || median > SLANT_MAX_ENDPOINT_PX
+            {
+                failures.push((*backend, mode, recall, precision, median));
+            }
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "(backend, mode, recall, precision, median): {failures:?}"
+    );
+}
+
+/// A painted region: its level and which points lie inside it.
+type Region<'a> = (f64, &'a dyn Fn(nalgebra::Vector2<f64>) -> bool);
+
+/// A gray image of `width` x `height` at `ground`, with the regions `inside` painted at their levels
+/// (later ones over earlier ones), antialiased by 4x4 supersampling.
+fn paint(
+    width: u32,
+    height: u32,
+    ground: &dyn Fn(nalgebra::Vector2<f64>) -> f64,
+    regions: &[Region],
+) -> Image {
+    let mut img = Image::new(width, height, PixelFormat::Gray8);
+    for y in 0..height as usize {
+        for x in 0..width as usize {
+            let mut sum = 0.0;
+            for s in 0..16 {
+                let p = nalgebra::Vector2::new(
+                    x as f64 + ((s % 4) as f64 + 0.5) / 4.0 - 0.5,
+                    y as f64 + ((s / 4) as f64 + 0.5) / 4.0 - 0.5,
+                );
+                let level = regions
+                    .iter()
+                    .rev()
+                    .find(|(_, inside)| inside(p))
+                    .map_or_else(|| ground(p), |(l, _)| *l);
+                sum += level;
+            }
+            img.data[y * width as usize + x] = (sum / 16.0).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    img
+}
+
+/// The detected lines (raw endpoints, undistorted camera) lying along the line through `a` with unit
+/// direction `dir`: within `tol` px of it at both ends, as (start, end) along it.
+fn spans_along(
+    d: &plumbline::detect::Detection,
+    a: nalgebra::Vector2<f64>,
+    dir: nalgebra::Vector2<f64>,
+    tol: f64,
+) -> Vec<(f64, f64)> {
+    use nalgebra::Vector2;
+    let mut spans: Vec<(f64, f64)> = d
+        .lines
+        .iter()
+        .filter_map(|l| {
+            let (p, q) = (
+                Vector2::new(l.raw[0], l.raw[1]),
+                Vector2::new(l.raw[2], l.raw[3]),
+            );
+            let off = |r: Vector2<f64>| (r - a).perp(&dir).abs();
+            (off(p) <= tol && off(q) <= tol).then(|| {
+                let (s, t) = ((p - a).dot(&dir), (q - a).dot(&dir));
+                (s.min(t), s.max(t))
+            })
+        })
+        .collect();
+    spans.sort_by(|x, y| x.0.total_cmp(&y.0));
+    spans
+}
+
+/// Issue 12, edges that fade: a facade side 700 px long, slanted 6 degrees, against a sky whose level
+/// rises along it from darker than the facade to brighter, so the edge's contrast fades to zero and
+/// changes sign halfway. It is one line (the follower's hysteresis carries it where the contrast is
+/// weak and the polarity-flip gap rule bridges the crossing), in both vote spaces and on both
+/// backends; before, it came out as two pieces with a 60-row hole.
+#[test]
+fn an_edge_whose_contrast_fades_and_changes_sign_is_one_line() {
+    use nalgebra::Vector2;
+    const EDGE_PX: f64 = 700.0;
+    const COVERAGE: f64 = 0.95;
+    let cam = Camera::new(
+        640,
+        800,
+        900.0,
+        900.0,
+        320.0,
+        400.0,
+        plumbline::geometry::Distortion::None,
+    )
+    .expect("camera");
+    let s = 6.0f64.to_radians();
+    let dir = Vector2::new(s.sin(), s.cos());
+    let top = Vector2::new(260.3, 50.4);
+    let normal = Vector2::new(dir.y, -dir.x);
+    // The facade (level 120) left of the edge; the sky right of it, from 185 at the top to 55 at
+    // the bottom of the edge.
+    let facade = move |p: Vector2<f64>| (p - top).dot(&normal) <= 0.0;
+    let sky = move |p: Vector2<f64>| {
+        let t = ((p - top).dot(&dir) / EDGE_PX).clamp(0.0, 1.0);
+        185.0 - 130.0 * t
+    };
+    let mut img = paint(cam.width, cam.height, &sky, &[(120.0, &facade)]);
+    // Mild noise (deterministic), as a camera's.
+    let mut rng = synth::Rng::new(12);
+    for v in img.data.iter_mut() {
+        *v = (*v as f64 + rng.range(-2.0, 2.0)).round().clamp(0.0, 255.0) as u8;
+    }
+    // Only the edge's own extent counts: crop the frame to the rows it spans.
+    let (y0, y1) = (top.y, top.y + EDGE_PX * dir.y);
+    let mut backends = vec![BackendChoice::Cpu];
+    if gpu().is_some() {
+        backends.push(BackendChoice::Gpu);
+    }
+    for backend in backends {
+        let mut det = Detector::new(cam, DetectOptions::default(), backend).expect("detector");
+        for predicted in [None, Some(nalgebra::Vector3::new(dir.x, dir.y, 0.0))] {
+            let d = det.detect(&img, predicted).expect("detect");
+            let spans: Vec<(f64, f64)> = spans_along(&d, top, dir, 1.0)
+                .into_iter()
+                .filter(|(lo, hi)| hi > lo && *lo < (y1 - y0) / dir.y)
+                .collect();
+            assert_eq!(
+                spans.len(),
+                1,
+                "{backend:?} predicted {}: the edge came out as {spans:?}",
+                predicted.is_some()
+            );
+            let (lo, hi) = spans[0];
+            assert!(
+                hi - lo >= COVERAGE * EDGE_PX,
+                "{backend:?}: one line but {lo:.0}..{hi:.0} of 0..{EDGE_PX}"
+            );
+        }
+    }
+}
+
+/// Issue 12, every segment on a line: a column of four windows whose right edges run 2.5 px inside a
+/// facade's side (a long parallel edge). Each window edge is its own segment (the follower does not
+/// bridge the 12, 20 and 40 px gaps through the facade side beside them, and the side's peak does
+/// not hide the column's), and the facade side is found whole.
+#[test]
+fn collinear_window_edges_beside_a_facade_side_are_each_reported() {
+    use nalgebra::Vector2;
+    const WINDOW_PX: f64 = 120.0;
+    let cam = Camera::new(
+        640,
+        900,
+        900.0,
+        900.0,
+        320.0,
+        450.0,
+        plumbline::geometry::Distortion::None,
+    )
+    .expect("camera");
+    let s = 4.0f64.to_radians();
+    let dir = Vector2::new(s.sin(), s.cos());
+    let normal = Vector2::new(dir.y, -dir.x);
+    let side_top = Vector2::new(330.4, 40.2);
+    let edge_top = side_top - normal * 2.5;
+    // Window k spans [start, start + WINDOW_PX] along the column; gaps 12, 20 and 40 px.
+    let starts = [10.0, 142.0, 282.0, 442.0];
+    let facade = move |p: Vector2<f64>| {
+        let (a, u) = ((p - side_top).dot(&dir), (p - side_top).dot(&normal));
+        (-5.0..=800.0).contains(&a) && (-250.0..=0.0).contains(&u)
+    };
+    let window = move |p: Vector2<f64>| {
+        let (a, u) = ((p - edge_top).dot(&dir), (p - edge_top).dot(&normal));
+        (-60.0..=0.0).contains(&u) && starts.iter().any(|s| (*s..=s + WINDOW_PX).contains(&a))
+    };
+    let img = paint(
+        cam.width,
+        cam.height,
+        &|_| 40.0,
+        &[(150.0, &facade), (70.0, &window)],
+    );
+    let mut backends = vec![BackendChoice::Cpu];
+    if gpu().is_some() {
+        backends.push(BackendChoice::Gpu);
+    }
+    for backend in backends {
+        let mut det = Detector::new(cam, DetectOptions::default(), backend).expect("detector");
+        for predicted in [None, Some(nalgebra::Vector3::new(dir.x, dir.y, 0.0))] {
+            let d = det.detect(&img, predicted).expect("detect");
+            let windows = spans_along(&d, edge_top, dir, 0.8);
+
+            let want = [
+                (starts[0], starts[0] + WINDOW_PX),
+                (starts[1], starts[1] + WINDOW_PX),
+                (starts[2], starts[2] + WINDOW_PX),
+                (starts[3], starts[3] + WINDOW_PX),
+            ];
+            let ends_ok = windows.len() == want.len()
+                && windows
+                    .iter()
+                    .zip(&want)
+                    .all(|(g, w)| (g.0 - w.0).abs() <= 4.0 && (g.1 - w.1).abs() <= 4.0);
+            assert!(
+                ends_ok,
+                "{backend:?} predicted {}: window edges {windows:?}, want {want:?}",
+                predicted.is_some()
+            );
+            let side = spans_along(&d, side_top, dir, 0.8);
+            assert!(
+                side.len() == 1 && side[0].1 - side[0].0 >= 790.0,
+                "{backend:?}: facade side {side:?}"
+            );
+        }
+    }
 }

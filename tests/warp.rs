@@ -216,6 +216,7 @@ fn assert_close(what: &str, c: &Comparison) {
 #[test]
 fn every_shader_validates_with_naga() {
     use plumbline::detect::gpu as detect;
+    use plumbline::detect::gradient;
     use plumbline::detect::hough::HoughParams;
     use plumbline::warp::gpu as warp;
 
@@ -256,6 +257,12 @@ fn every_shader_validates_with_naga() {
             ],
             vec![
                 ("GRAY_PAD", detect::GRAY_PAD as u64),
+                (
+                    "ORIENTATION_HALF_ROWS",
+                    gradient::ORIENTATION_HALF_ROWS as u64,
+                ),
+                ("ORIENTATION_BITS", gradient::ORIENTATION_BITS as u64),
+                ("SUBPIXEL_STEPS", gradient::SUBPIXEL_STEPS as u64),
                 ("MAX_GROUPS_X", detect::MAX_GROUPS_X as u64),
                 (
                     "MODE_RHO_THETA",
@@ -267,10 +274,14 @@ fn every_shader_validates_with_naga() {
             "hough",
             detect::HOUGH_WGSL,
             vec![("main", wg(detect::WORKGROUP_SIZE))],
-            vec![(
-                "MODE_RHO_THETA",
-                plumbline::detect::hough::MODE_RHO_THETA as u64,
-            )],
+            vec![
+                (
+                    "MODE_RHO_THETA",
+                    plumbline::detect::hough::MODE_RHO_THETA as u64,
+                ),
+                ("ORIENTATION_BITS", gradient::ORIENTATION_BITS as u64),
+                ("SUBPIXEL_STEPS", gradient::SUBPIXEL_STEPS as u64),
+            ],
         ),
     ];
     assert!(warp::TEXTURE_ROW_WORDS.is_power_of_two());
@@ -320,6 +331,7 @@ fn every_shader_validates_with_naga() {
         vp_x,
         vp_y,
         vp_w,
+        gray_first_row,
     );
     for (name, text, entry_points, constants) in &shaders {
         let module = naga::front::wgsl::parse_str(text)

@@ -12,6 +12,7 @@
 use std::sync::atomic::AtomicU8;
 use std::sync::Arc;
 
+use super::gradient::ORIENTATION_HALF_ROWS;
 use super::hough::HoughParams;
 use crate::error::{Error, Result};
 use crate::gpu::checked;
@@ -45,6 +46,9 @@ pub const MAX_GROUPS_X: u32 = 65535;
 pub const GRAY_PAD: usize = 4;
 /// Zero bytes after them (the last invocation of a row reads two words past its start).
 const GRAY_TAIL: usize = 16;
+/// Frame rows the gradient kernel reads either side of its band: the 3x3 Sobel's row, and the
+/// orientation's [`ORIENTATION_HALF_ROWS`] Sobel rows beyond it.
+const GRAY_HALO_ROWS: usize = ORIENTATION_HALF_ROWS + 1;
 /// Bytes the band budget keeps back from the largest binding for the edge list's slack entries.
 const EDGE_LIST_RESERVE_BYTES: u64 = 64;
 
@@ -232,8 +236,9 @@ impl GpuDetector {
                 size_of::<HoughParams>() as u64,
                 U::UNIFORM | U::COPY_DST,
             );
-            let gray_bytes =
-                (GRAY_PAD + width as usize * (band_rows as usize + 2) + GRAY_TAIL) as u64;
+            let gray_bytes = (GRAY_PAD
+                + width as usize * (band_rows as usize + 2 * GRAY_HALO_ROWS)
+                + GRAY_TAIL) as u64;
             let gray = buf("detect gray", gray_bytes, U::STORAGE | U::COPY_DST);
             let edge_bytes = edge_capacity(width, band_rows) * EDGE_BYTES;
             let edges = buf("detect edges", edge_bytes, U::STORAGE | U::COPY_SRC);
@@ -312,8 +317,9 @@ impl GpuDetector {
         Ok(())
     }
 
-    /// Uploads band `[y0, y0 + rows)` (with a row either side) and its parameters, and records the
-    /// edge pass; with `vote`, also the dispatch-argument and voting passes.
+    /// Uploads band `[y0, y0 + rows)` (with [`GRAY_HALO_ROWS`] either side, within the frame) and its
+    /// parameters, and records the edge pass; with `vote`, also the dispatch-argument and voting
+    /// passes.
     #[allow(
         clippy::too_many_arguments,
         reason = "a band needs its frame, size, parameters and rows; a struct would only rename them"
@@ -330,8 +336,10 @@ impl GpuDetector {
     ) -> Result<()> {
         let b = self.buffers.as_ref().ok_or_else(unallocated)?;
         let w = width as usize;
-        let start = (y0 as usize - 1) * w;
-        let bytes = &gray[start..start + (rows as usize + 2) * w];
+        let height = gray.len() / w;
+        let first = (y0 as usize).saturating_sub(GRAY_HALO_ROWS);
+        let end = (y0 as usize + rows as usize + GRAY_HALO_ROWS).min(height);
+        let bytes = &gray[first * w..end * w];
         self.staging.clear();
         self.staging.resize(GRAY_PAD, 0);
         self.staging.extend_from_slice(bytes);
@@ -341,6 +349,7 @@ impl GpuDetector {
         let mut p = *params;
         p.first_row = y0;
         p.band_rows = rows;
+        p.gray_first_row = first as u32;
         p.edge_capacity = edge_capacity(width, rows).min(u32::MAX as u64) as u32;
         self.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&p));

@@ -1,31 +1,108 @@
 //! The gradient kernel's CPU twin: 3x3 Sobel on an 8-bit gray image (the undistorted frame) and the
 //! edge-pixel test, producing the list of edge pixels the voting kernel consumes, each as
-//! `[x | y << 16, gx | gy << 16]` (two's complement 16-bit halves), the layout
-//! `shaders/gradient.wgsl` appends. Integer arithmetic throughout: the twins find the same edge pixels
-//! bit for bit (the GPU's list comes in a different order).
+//! `[x | y << 16, packed vote]` ([`pack_edge`]), the layout `shaders/gradient.wgsl` appends. Integer
+//! arithmetic throughout: the twins find the same edge pixels with the same words, bit for bit (the
+//! GPU's list comes in a different order).
 //!
 //! An edge pixel is an interior pixel whose squared Sobel magnitude reaches the threshold, is a
 //! maximum along x (at least its left neighbour's, more than its right neighbour's; the first and last
 //! columns count as 0) and whose gradient lies within the orientation band, `|gy| <= |gx| tan(band +
 //! gate)`: plumb lines are near the image vertical, so their gradients are near horizontal.
+//!
+//! What an edge pixel votes with is measured more finely than the test (issue 12):
+//! * **orientation**: the sum of the Sobel vectors of the pixel and of the [`ORIENTATION_HALF_ROWS`]
+//!   pixels above and below it in its column (interior rows only). On a slightly slanted edge the
+//!   pixels form a staircase and a single 3x3 Sobel angle is 2-4 degrees off the line's normal (0 on a
+//!   tread, steep on a riser), outside the vote gate; summed over five rows the staircase averages out
+//!   (measured on 4x4-supersampled edges at 1-8 degrees of slant: 31-86% of 3x3 angles within 2.5
+//!   degrees of the truth, 99% of the summed ones);
+//! * **position**: the sub-pixel offset along x of the magnitude's peak, from the parabola through the
+//!   squared magnitudes at x-1, x, x+1, in sixteenths of a pixel, so a slanted edge's votes fall in one
+//!   rho (or pencil) bin instead of being spread over the two either side of the staircase.
 
 use rayon::prelude::*;
 
 use super::hough::HoughParams;
 
-/// Packs a gradient pair.
-#[inline]
-pub fn pack_gradient(gx: i32, gy: i32) -> u32 {
-    (gx as i16 as u16 as u32) | ((gy as i16 as u16 as u32) << 16)
+/// Sobel rows either side of an edge pixel summed into its vote orientation.
+pub const ORIENTATION_HALF_ROWS: usize = 2;
+/// Bits of each orientation component in a packed edge (two's complement): the sum of five Sobel
+/// components of 8-bit pixels is at most 5 * 1020 = 5100 in size, under 2^13.
+pub const ORIENTATION_BITS: u32 = 14;
+/// Sub-pixel steps per pixel of a packed edge's x offset (its top four bits).
+pub const SUBPIXEL_STEPS: i32 = 16;
+
+const _: () = assert!(2 * ORIENTATION_BITS + SUBPIXEL_STEPS.trailing_zeros() == 32);
+
+/// What an edge pixel votes with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EdgeVote {
+    /// Orientation (summed Sobel vector), x.
+    pub gx: i32,
+    /// Orientation, y.
+    pub gy: i32,
+    /// Sub-pixel x offset of the edge in [`SUBPIXEL_STEPS`]ths of a pixel, `0..SUBPIXEL_STEPS`:
+    /// the edge lies at `x + (sub + 0.5) / SUBPIXEL_STEPS - 0.5`.
+    pub sub: u32,
 }
 
-/// Unpacks a gradient pair.
+impl EdgeVote {
+    /// The sub-pixel x offset, pixels, in (-0.5, 0.5).
+    #[inline]
+    pub fn dx(&self) -> f32 {
+        (self.sub as f32 + 0.5) / SUBPIXEL_STEPS as f32 - 0.5
+    }
+}
+
+/// Packs an edge's vote: `gx` in bits 0-13, `gy` in bits 14-27 (two's complement), `sub` in bits
+/// 28-31.
 #[inline]
-pub fn unpack_gradient(g: u32) -> (i32, i32) {
-    (
-        (g & 0xffff) as u16 as i16 as i32,
-        (g >> 16) as u16 as i16 as i32,
-    )
+pub fn pack_edge(v: EdgeVote) -> u32 {
+    let mask = (1u32 << ORIENTATION_BITS) - 1;
+    (v.gx as u32 & mask)
+        | ((v.gy as u32 & mask) << ORIENTATION_BITS)
+        | (v.sub << (2 * ORIENTATION_BITS))
+}
+
+/// Unpacks an edge's vote.
+#[inline]
+pub fn unpack_edge(w: u32) -> EdgeVote {
+    let shift = 32 - ORIENTATION_BITS;
+    EdgeVote {
+        gx: ((w << shift) as i32) >> shift,
+        gy: ((w << (shift - ORIENTATION_BITS)) as i32) >> shift,
+        sub: w >> (2 * ORIENTATION_BITS),
+    }
+}
+
+/// The vote of edge pixel (x, y) of `gray` (`width` x `height`) whose squared Sobel magnitudes at
+/// x-1, x, x+1 are `left`, `m`, `right` (`m` the largest, `right` strictly smaller).
+#[inline]
+pub fn edge_vote(
+    gray: &[u8],
+    (width, height): (usize, usize),
+    (x, y): (usize, usize),
+    (left, m, right): (i32, i32, i32),
+) -> EdgeVote {
+    let (mut gx, mut gy) = (0, 0);
+    let lo = y.saturating_sub(ORIENTATION_HALF_ROWS).max(1);
+    let hi = (y + ORIENTATION_HALF_ROWS).min(height - 2);
+    for yy in lo..=hi {
+        let (sx, sy) = sobel_at(gray, width, x, yy);
+        gx += sx;
+        gy += sy;
+    }
+    // Parabola vertex offset (right - left) / (2 (2m - left - right)), in [-1/2, 1/2] as
+    // left <= m and right < m, stored as floor(SUBPIXEL_STEPS * (offset + 1/2)) (a non-negative
+    // quotient, so integer division floors on both twins).
+    let den = 2 * (2 * m - left - right);
+    let sub = if den > 0 {
+        ((SUBPIXEL_STEPS * (right - left) + (SUBPIXEL_STEPS / 2) * den) / den)
+            .clamp(0, SUBPIXEL_STEPS - 1) as u32
+    } else {
+        (SUBPIXEL_STEPS / 2) as u32
+    };
+    EdgeVote { gx, gy, sub }
 }
 
 /// Sobel gradient at interior pixel (x, y) of `gray` (row-major, `width` wide).
@@ -89,7 +166,8 @@ pub fn edges_cpu(gray: &[u8], width: usize, height: usize, p: &HoughParams) -> V
                     let gx = smooth[x + 1] - smooth[x - 1];
                     let gy = diff[x - 1] + 2 * diff[x] + diff[x + 1];
                     if is_edge(gx, gy, m, mag[x - 1], mag[x + 1], p) {
-                        out.push([x as u32 | (y as u32) << 16, pack_gradient(gx, gy)]);
+                        let v = edge_vote(gray, (w, height), (x, y), (mag[x - 1], m, mag[x + 1]));
+                        out.push([x as u32 | (y as u32) << 16, pack_edge(v)]);
                     }
                 }
                 (out, smooth, diff, mag)

@@ -1,6 +1,7 @@
 //! The Hough voting kernel's CPU twin and the vote spaces both twins share.
 //!
-//! Every edge pixel (see [`super::gradient`]) votes
+//! Every edge pixel (see [`super::gradient`]) votes at its sub-pixel position with its five-row
+//! orientation
 //! * in [`VoteSpace::RhoTheta`] (no calibration): for every theta within `gate` of its gradient angle,
 //!   the line `(x - cx) cos(theta) + (y - cy) sin(theta) = rho`, with theta (the normal's angle from +x)
 //!   restricted to `band` about 0, i.e. lines within `band` of the image vertical;
@@ -14,7 +15,7 @@
 use bytemuck::{Pod, Zeroable};
 use rayon::prelude::*;
 
-use super::gradient::unpack_gradient;
+use super::gradient::{unpack_edge, EdgeVote};
 
 /// A vote space.
 #[derive(Debug, Clone, PartialEq)]
@@ -186,8 +187,10 @@ pub struct HoughParams {
     pub vp_y: f32,
     /// Pencil: the vanishing point, w.
     pub vp_w: f32,
+    /// The frame row the gradient kernel's gray buffer starts with (set per band).
+    pub gray_first_row: u32,
     /// Padding to a multiple of 16 bytes (uniform blocks).
-    pad: [u32; 3],
+    pad: [u32; 2],
 }
 
 impl HoughParams {
@@ -250,21 +253,25 @@ impl HoughParams {
 /// fraction of its length never reach the reference row and do not vote (1e-6 in the shader too).
 const PARALLEL_TOLERANCE: f32 = 1e-6;
 
-/// Votes of the edge pixel (x, y) with gradient (gx, gy), passed to `vote(cell)`.
+/// Votes of the edge pixel (x, y) with vote `v` (orientation and sub-pixel offset), passed to
+/// `vote(cell)`.
 #[inline]
 pub fn votes_of(
     x: usize,
     y: usize,
-    gx: i32,
-    gy: i32,
+    v: EdgeVote,
     p: &HoughParams,
     table: &[[f32; 2]],
     mut vote: impl FnMut(usize),
 ) {
     // Orient the gradient to +x so both edge polarities vote for the same (rho, theta).
-    let (gx, gy) = if gx < 0 { (-gx, -gy) } else { (gx, gy) };
+    let (gx, gy) = if v.gx < 0 {
+        (-v.gx, -v.gy)
+    } else {
+        (v.gx, v.gy)
+    };
     let (gxf, gyf) = (gx as f32, gy as f32);
-    let (xf, yf) = (x as f32, y as f32);
+    let (xf, yf) = (x as f32 + v.dx(), y as f32);
     if p.mode == MODE_RHO_THETA {
         let thetas = p.thetas as i32;
         let angle = gyf.atan2(gxf);
@@ -313,8 +320,7 @@ pub fn vote_cpu(edges: &[[u32; 2]], p: &HoughParams, table: &[[f32; 2]], cells: 
             |mut acc, chunk| {
                 for e in chunk {
                     let (x, y) = ((e[0] & 0xffff) as usize, (e[0] >> 16) as usize);
-                    let (gx, gy) = unpack_gradient(e[1]);
-                    votes_of(x, y, gx, gy, p, table, |c| acc[c] += 1);
+                    votes_of(x, y, unpack_edge(e[1]), p, table, |c| acc[c] += 1);
                 }
                 acc
             },

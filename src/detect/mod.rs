@@ -63,6 +63,12 @@ pub struct DetectOptions {
     pub search_px: f64,
     /// Longest run of rows without an edge point inside one segment.
     pub max_gap_rows: usize,
+    /// Longest gap bridged where the edge's polarity flips across it, rows: a facade side whose
+    /// contrast against a sky gradient fades to zero and changes sign stays one line.
+    pub max_flip_gap_rows: usize,
+    /// Hysteresis: an edge point continuing a tracked line needs this fraction of
+    /// `edge_threshold` (one starting a line needs all of it).
+    pub weak_edge_fraction: f64,
     /// Edge points farther than this from a segment's refitted line are dropped, pixels.
     pub refit_px: f64,
     /// A segment agrees with a vanishing point if both its endpoints lie within this distance of the
@@ -88,6 +94,8 @@ impl Default for DetectOptions {
             peak_vote_fraction: 0.4,
             search_px: 2.0,
             max_gap_rows: 5,
+            max_flip_gap_rows: 60,
+            weak_edge_fraction: 0.5,
             refit_px: 1.0,
             consensus_px: 1.0,
             max_peaks: 3000,
@@ -113,6 +121,11 @@ impl DetectOptions {
             ("pencil_bin_px", "pencil bin width", self.pencil_bin_px),
             ("search_px", "edge search half-width", self.search_px),
             ("refit_px", "refit rejection distance", self.refit_px),
+            (
+                "weak_edge_fraction",
+                "weak edge fraction",
+                self.weak_edge_fraction,
+            ),
             ("consensus_px", "consensus distance", self.consensus_px),
         ];
         for (field, what, v) in positive {
@@ -122,6 +135,15 @@ impl DetectOptions {
                     format!("{what} must be > 0, got {v}"),
                 ));
             }
+        }
+        if self.weak_edge_fraction > 1.0 {
+            return Err(Error::setting(
+                "weak_edge_fraction",
+                format!(
+                    "weak edge fraction must be at most 1, got {}",
+                    self.weak_edge_fraction
+                ),
+            ));
         }
         if self.band_deg >= MAX_BAND_DEG {
             return Err(Error::setting(
@@ -145,12 +167,14 @@ impl DetectOptions {
     }
 
     /// The segment follower's settings, from these settings (its gate is twice the vote gate, at
-    /// least 5 degrees).
+    /// least 5 degrees; the flip gap at least the plain gap).
     pub fn segment_options(&self) -> SegmentOptions {
         SegmentOptions {
             min_length_px: self.min_length_px,
             max_gap_rows: self.max_gap_rows,
+            max_flip_gap_rows: self.max_flip_gap_rows.max(self.max_gap_rows),
             search_px: self.search_px,
+            weak_threshold: self.edge_threshold as f64 * self.weak_edge_fraction,
             threshold: self.edge_threshold as f64,
             gate: (2.0 * self.gate_deg).max(5.0).to_radians(),
             refit_px: self.refit_px,

@@ -1,7 +1,8 @@
-//! From accumulator peaks to plumb-line segments: peak extraction with non-maximum suppression,
-//! segment extraction along each peak's line (split at gaps, at least the minimum length, the paper's
-//! D), a sub-pixel least-squares refit of each segment on its edge points, and removal of duplicates.
-//! All in undistorted pixels.
+//! From accumulator peaks to plumb-line segments: peak extraction (two-bin support, non-maximum
+//! suppression), segment extraction along each peak's line (a follower that tracks the edge's own
+//! fit with hysteresis, split by the gap rule, at least the minimum length, the paper's D), a
+//! sub-pixel least-squares refit of each segment on its edge points, and removal of duplicates. All
+//! in undistorted pixels.
 
 use nalgebra::Vector2;
 
@@ -38,12 +39,33 @@ pub struct Peak {
     pub votes: u32,
 }
 
-/// Peak half-window in rho bins (rho-theta) or bins (pencil).
-const PEAK_HALF_RHO: i64 = 2;
+/// Peak half-window in rho bins (rho-theta; twice as many pencil bins of half the width). A line's
+/// sub-pixel votes fill at most two neighbouring bins, so one bin either side suffices, and an
+/// edge 2 px beside a stronger one (a window column just inside a facade's side) keeps its peak.
+const PEAK_HALF_RHO: i64 = 1;
 /// Peak half-window in theta bins.
 const PEAK_HALF_THETA: i64 = 6;
 
-/// Cells that are maxima of their neighbourhood with at least `min_votes`, strongest first.
+/// The two-bin support of cell `i` of a row of bins (one theta of the rho-theta space, or the
+/// pencil): its votes plus those of its larger neighbour, and the offset, in bins from the cell's
+/// centre, of the pair's vote-weighted centre. A straight edge's sub-pixel votes fall in one bin, or
+/// in two neighbours when its line runs near their boundary; the pair holds them all either way.
+/// `None` unless the cell is the larger of its pair (ties: both): the pair is represented once.
+#[inline]
+fn pair_support(row: &[u32], i: usize) -> Option<(u32, f64)> {
+    let v = row[i];
+    let left = if i > 0 { row[i - 1] } else { 0 };
+    let right = row.get(i + 1).copied().unwrap_or(0);
+    let (other, side) = if right >= left {
+        (right, 1.0)
+    } else {
+        (left, -1.0)
+    };
+    (v > 0 && v >= other).then(|| (v + other, side * other as f64 / (v + other) as f64))
+}
+
+/// Cells whose two-bin support ([`pair_support`]) reaches `min_votes` and is a maximum of their
+/// neighbourhood, strongest first; each peak's line runs through the pair's weighted centre.
 pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
     let mut out = Vec::new();
     match space {
@@ -57,9 +79,16 @@ pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
             centre,
         } => {
             let (nt, nr) = (*thetas as i64, *rhos as i64);
+            let row = |t: i64| &acc[(t * nr) as usize..((t + 1) * nr) as usize];
             for t in 0..nt {
                 for r in 0..nr {
-                    let v = acc[(t * nr + r) as usize];
+                    // A pair's support is at most twice its larger cell's votes.
+                    if 2 * acc[(t * nr + r) as usize] < min_votes {
+                        continue;
+                    }
+                    let Some((v, offset)) = pair_support(row(t), r as usize) else {
+                        continue;
+                    };
                     if v < min_votes {
                         continue;
                     }
@@ -72,7 +101,7 @@ pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
                             if (dt, dr) == (0, 0) || tt < 0 || rr < 0 || tt >= nt || rr >= nr {
                                 continue;
                             }
-                            let w = acc[(tt * nr + rr) as usize];
+                            let w = pair_support(row(tt), rr as usize).map_or(0, |p| p.0);
                             let earlier = (dt, dr) < (0, 0);
                             if w > v || (earlier && w == v) {
                                 is_max = false;
@@ -82,7 +111,7 @@ pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
                     }
                     if is_max {
                         let theta = *theta_min as f64 + t as f64 * *theta_step as f64;
-                        let rho = *rho_min as f64 + (r as f64 + 0.5) * *rho_step as f64;
+                        let rho = *rho_min as f64 + (r as f64 + 0.5 + offset) * *rho_step as f64;
                         let n = Vector2::new(theta.cos(), theta.sin());
                         let c = rho + n.x * centre.0 as f64 + n.y * centre.1 as f64;
                         out.push(Peak {
@@ -102,19 +131,24 @@ pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
         } => {
             let nb = *bins as i64;
             for b in 0..nb {
-                let v = acc[b as usize];
+                if 2 * acc[b as usize] < min_votes {
+                    continue;
+                }
+                let Some((v, offset)) = pair_support(acc, b as usize) else {
+                    continue;
+                };
                 if v < min_votes {
                     continue;
                 }
                 let is_max = (-PEAK_HALF_RHO * 2..=PEAK_HALF_RHO * 2).all(|d| {
                     let bb = b + d;
-                    d == 0
-                        || bb < 0
-                        || bb >= nb
-                        || (acc[bb as usize] < v || (d > 0 && acc[bb as usize] == v))
+                    d == 0 || bb < 0 || bb >= nb || {
+                        let w = pair_support(acc, bb as usize).map_or(0, |p| p.0);
+                        w < v || (d > 0 && w == v)
+                    }
                 });
                 if is_max {
-                    let x = *x_min as f64 + (b as f64 + 0.5) * *bin_px as f64;
+                    let x = *x_min as f64 + (b as f64 + 0.5 + offset) * *bin_px as f64;
                     let p = Vector2::new(x, *y_ref as f64);
                     let (vx, vy, vw) = (vp[0] as f64, vp[1] as f64, vp[2] as f64);
                     let d = Vector2::new(vx - p.x * vw, vy - p.y * vw);
@@ -166,10 +200,15 @@ pub struct SegmentOptions {
     pub min_length_px: f64,
     /// Largest run of rows without an edge point inside one segment.
     pub max_gap_rows: usize,
+    /// Largest gap bridged where the edge's polarity flips across it (its contrast passed through
+    /// zero), rows.
+    pub max_flip_gap_rows: usize,
     /// Half-width of the search about the peak's line, pixels.
     pub search_px: f64,
-    /// Smallest Sobel magnitude of an edge point.
+    /// Smallest Sobel magnitude of an edge point that starts a line.
     pub threshold: f64,
+    /// Smallest Sobel magnitude of an edge point that continues a tracked line (hysteresis).
+    pub weak_threshold: f64,
     /// Largest angle between an edge point's gradient and the line's normal, radians.
     pub gate: f64,
     /// Edge points farther than this from the refitted line are dropped, pixels.
@@ -182,22 +221,51 @@ pub const CORNER_ALLOWANCE_PX: f64 = 3.0;
 /// Refit rounds (fit, drop far points, fit again).
 const REFIT_ROUNDS: usize = 3;
 
-/// The sub-pixel edge point nearest to the line on row y, if any.
+/// Points along a peak's line (over all its runs) after which the follower tracks their own fit
+/// rather than the peak's line.
+const TRACK_MIN_POINTS: usize = 20;
+/// A gap is bridged as a polarity flip only where the edge has faded on both sides: the mean Sobel
+/// magnitude of the [`FLIP_CONFIRM_POINTS`] points either side of it under this multiple of the
+/// start threshold (collinear window edges end at full contrast, at their corners).
+const FADED_EDGE_FACTOR: f64 = 2.0;
+/// Points of a new run whose polarity decides whether it continues the run before its gap.
+const FLIP_CONFIRM_POINTS: usize = 3;
+
+/// An edge point: its sub-pixel position, its Sobel magnitude and its polarity across the line
+/// (+1 or -1).
+#[derive(Debug, Clone, Copy)]
+struct EdgePoint {
+    p: Vector2<f64>,
+    magnitude: f64,
+    polarity: i8,
+}
+
+/// Where the follower looks for the edge point of a row.
+struct Search<'a> {
+    /// The line the point must lie near.
+    guide: &'a NormalLine,
+    /// Largest distance from it, pixels.
+    tolerance_px: f64,
+    /// Smallest Sobel magnitude.
+    threshold: f64,
+}
+
+/// The sub-pixel edge point nearest to the guide on row y, if any.
 fn edge_point(
     gray: &[u8],
-    width: usize,
-    height: usize,
-    line: &NormalLine,
+    (width, height): (usize, usize),
     y: usize,
+    search: &Search,
     o: &SegmentOptions,
-) -> Option<Vector2<f64>> {
+) -> Option<EdgePoint> {
     if y < 1 || y + 1 >= height {
         return None;
     }
+    let line = search.guide;
     let xp = line.x_at(y as f64);
-    let lo = (xp - o.search_px).floor().max(2.0);
-    let hi = (xp + o.search_px).ceil().min(width as f64 - 3.0);
-    if lo > hi {
+    let lo = (xp - search.tolerance_px).floor().max(2.0);
+    let hi = (xp + search.tolerance_px).ceil().min(width as f64 - 3.0);
+    if lo.is_nan() || hi.is_nan() || lo > hi {
         return None;
     }
     let (lo, hi) = (lo as usize, hi as usize);
@@ -206,19 +274,19 @@ fn edge_point(
         ((gx * gx + gy * gy) as f64).sqrt()
     };
     let cos_gate = o.gate.cos();
-    let mut best: Option<(f64, Vector2<f64>)> = None;
+    let mut best: Option<(f64, EdgePoint)> = None;
     for x in lo..=hi {
         let (gx, gy) = sobel_at(gray, width, x, y);
         let m = ((gx * gx + gy * gy) as f64).sqrt();
-        if m < o.threshold {
+        if m < search.threshold {
             continue;
         }
         let (ml, mr) = (mag(x - 1), mag(x + 1));
         if m < ml || m <= mr {
             continue;
         }
-        let along_normal = (gx as f64 * line.n.x + gy as f64 * line.n.y).abs() / m;
-        if along_normal < cos_gate {
+        let across = gx as f64 * line.n.x + gy as f64 * line.n.y;
+        if across.abs() / m < cos_gate {
             continue;
         }
         // Parabola through the three magnitudes along x.
@@ -230,11 +298,80 @@ fn edge_point(
         };
         let p = Vector2::new(x as f64 + dx.clamp(-0.5, 0.5), y as f64);
         let dist = line.distance(&p).abs();
-        if best.is_none_or(|(d, _)| dist < d) {
-            best = Some((dist, p));
+        if dist <= search.tolerance_px && best.is_none_or(|(d, _)| dist < d) {
+            let polarity = if across >= 0.0 { 1 } else { -1 };
+            best = Some((
+                dist,
+                EdgePoint {
+                    p,
+                    magnitude: m,
+                    polarity,
+                },
+            ));
         }
     }
-    best.map(|(_, p)| p)
+    best.map(|(_, e)| e)
+}
+
+/// A total-least-squares line fit kept as running sums.
+#[derive(Debug, Clone, Copy, Default)]
+struct LineFit {
+    n: f64,
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    sxy: f64,
+    syy: f64,
+}
+
+impl LineFit {
+    fn add(&mut self, p: &Vector2<f64>) {
+        self.n += 1.0;
+        self.sx += p.x;
+        self.sy += p.y;
+        self.sxx += p.x * p.x;
+        self.sxy += p.x * p.y;
+        self.syy += p.y * p.y;
+    }
+
+    /// The fit of both sets of points.
+    fn merged(&self, other: &LineFit) -> LineFit {
+        LineFit {
+            n: self.n + other.n,
+            sx: self.sx + other.sx,
+            sy: self.sy + other.sy,
+            sxx: self.sxx + other.sxx,
+            sxy: self.sxy + other.sxy,
+            syy: self.syy + other.syy,
+        }
+    }
+
+    /// The fitted line (as [`fit_line`]); `None` for fewer than two points.
+    fn line(&self) -> Option<NormalLine> {
+        if self.n < 2.0 {
+            return None;
+        }
+        let mean = Vector2::new(self.sx / self.n, self.sy / self.n);
+        let sxx = self.sxx - self.n * mean.x * mean.x;
+        let sxy = self.sxy - self.n * mean.x * mean.y;
+        let syy = self.syy - self.n * mean.y * mean.y;
+        Some(normal_line(sxx, sxy, syy, &mean))
+    }
+}
+
+/// The line through `mean` whose normal is the scatter matrix's smallest eigenvector (oriented to
+/// +x).
+fn normal_line(sxx: f64, sxy: f64, syy: f64, mean: &Vector2<f64>) -> NormalLine {
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let dir = Vector2::new(theta.cos(), theta.sin());
+    let mut nrm = Vector2::new(-dir.y, dir.x);
+    if nrm.x < 0.0 {
+        nrm = -nrm;
+    }
+    NormalLine {
+        n: nrm,
+        c: nrm.dot(mean),
+    }
 }
 
 /// Total least squares line through points; `None` for fewer than two.
@@ -251,17 +388,7 @@ pub fn fit_line(points: &[Vector2<f64>]) -> Option<NormalLine> {
         sxy += d.x * d.y;
         syy += d.y * d.y;
     }
-    // Normal = eigenvector of the smallest eigenvalue of the scatter matrix.
-    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-    let dir = Vector2::new(theta.cos(), theta.sin());
-    let mut nrm = Vector2::new(-dir.y, dir.x);
-    if nrm.x < 0.0 {
-        nrm = -nrm;
-    }
-    Some(NormalLine {
-        n: nrm,
-        c: nrm.dot(&mean),
-    })
+    Some(normal_line(sxx, sxy, syy, &mean))
 }
 
 /// Fits a run of edge points; `None` if it is too short once refitted.
@@ -314,7 +441,98 @@ fn refit(points: &[Vector2<f64>], o: &SegmentOptions) -> Option<Segment> {
         .then_some(seg)
 }
 
+/// Whether `after`, whose first [`FLIP_CONFIRM_POINTS`] points are known, continues `before` across
+/// a polarity flip: both faded at the gap, opposite polarities, the gap within `max_flip_gap_rows`.
+fn flip_continues(before: &Run, after: &Run, o: &SegmentOptions) -> bool {
+    let k = FLIP_CONFIRM_POINTS;
+    before.faded(k, false, o)
+        && after.faded(k, true, o)
+        && before.polarity(k, false) == -after.polarity(k, true)
+        && after.first_row - before.last_row <= o.max_flip_gap_rows
+}
+
+/// Whether the ended run `after` is a fragment inside `before`'s fade: shorter than a segment,
+/// faded throughout, of `before`'s polarity, `before` faded at its end, within the flip gap.
+fn fade_fragment(before: &Run, after: &Run, o: &SegmentOptions) -> bool {
+    let k = FLIP_CONFIRM_POINTS;
+    let rows = (after.last_row - after.first_row + 1) as f64;
+    rows + 2.0 * CORNER_ALLOWANCE_PX < o.min_length_px
+        && after.faded(after.points.len(), true, o)
+        && before.faded(k, false, o)
+        && before.polarity(k, false) == after.polarity(after.points.len(), true)
+        && after.first_row - before.last_row <= o.max_flip_gap_rows
+}
+
+/// The first (`head`) or last `k` items of `v`.
+fn ends<T>(v: &[T], k: usize, head: bool) -> &[T] {
+    if head {
+        &v[..k.min(v.len())]
+    } else {
+        &v[v.len().saturating_sub(k)..]
+    }
+}
+
+/// A run of edge points along a peak's line and the row of its last point.
+#[derive(Debug, Default)]
+struct Run {
+    points: Vec<Vector2<f64>>,
+    polarities: Vec<i8>,
+    magnitudes: Vec<f64>,
+    first_row: usize,
+    last_row: usize,
+}
+
+impl Run {
+    fn push(&mut self, e: EdgePoint, y: usize) {
+        if self.points.is_empty() {
+            self.first_row = y;
+        }
+        self.points.push(e.p);
+        self.polarities.push(e.polarity);
+        self.magnitudes.push(e.magnitude);
+        self.last_row = y;
+    }
+
+    /// The sign of the polarity summed over the first (`head`) or last `k` points.
+    fn polarity(&self, k: usize, head: bool) -> i32 {
+        let part = ends(&self.polarities, k, head);
+        part.iter().map(|&p| p as i32).sum::<i32>().signum()
+    }
+
+    /// The mean Sobel magnitude of the first (`head`) or last `k` points.
+    fn magnitude(&self, k: usize, head: bool) -> f64 {
+        let part = ends(&self.magnitudes, k, head);
+        part.iter().sum::<f64>() / part.len().max(1) as f64
+    }
+
+    /// Whether the mean magnitude of the first (`head`) or last `k` points is under
+    /// [`FADED_EDGE_FACTOR`] times the start threshold.
+    fn faded(&self, k: usize, head: bool, o: &SegmentOptions) -> bool {
+        self.magnitude(k, head) < FADED_EDGE_FACTOR * o.threshold
+    }
+
+    /// Appends `after` (a later run on the same line).
+    fn extend(&mut self, after: Run) {
+        self.points.extend(after.points);
+        self.polarities.extend(after.polarities);
+        self.magnitudes.extend(after.magnitudes);
+        self.last_row = after.last_row;
+    }
+}
+
 /// Segments along a peak's line in the undistorted gray image.
+///
+/// The follower walks the rows, taking on each the edge point nearest to its guide: at first the
+/// peak's line (within `search_px`, magnitude at least `threshold`), and once [`TRACK_MIN_POINTS`]
+/// points lie along it (in the current run and in the runs before it that made segments), their
+/// fit (within `refit_px`, magnitude at least `weak_threshold`: the hysteresis that follows an
+/// edge where its contrast fades). Tracking the
+/// points' own line keeps the follower on one edge where a parallel one runs a pixel or two beside
+/// it (a window column just inside a facade's side), so the gaps between collinear segments stay
+/// gaps. The gap rule: a run ends after more than `max_gap_rows` rows without a point, except that
+/// a run that resumes with the opposite polarity within `max_flip_gap_rows`, where the edge has
+/// faded on both sides of the gap ([`FADED_EDGE_FACTOR`]), continues it (the contrast passed
+/// through zero, as a facade side's does against a sky that crosses its brightness).
 pub fn segments_along(
     gray: &[u8],
     width: usize,
@@ -323,31 +541,83 @@ pub fn segments_along(
     o: &SegmentOptions,
 ) -> Vec<Segment> {
     let mut out = Vec::new();
-    let mut run: Vec<Vector2<f64>> = Vec::new();
-    let mut gap = 0usize;
-    let mut close = |run: &mut Vec<Vector2<f64>>| {
-        if run.len() >= 2 {
-            if let Some(s) = refit(run, o) {
-                out.push(s);
-            }
+    let emit = |run: Run, out: &mut Vec<Segment>| {
+        if run.points.len() >= 2 {
+            out.extend(refit(&run.points, o));
         }
-        run.clear();
     };
+    // The guide's fit: the points of the runs along this peak that made segments (`committed`)
+    // and those of the current run not yet in it (`current`). A run too short to be a segment (a
+    // crossing pole's edge touching the peak's line) leaves no trace in the guide.
+    let mut committed = LineFit::default();
+    let mut current = LineFit::default();
+    let mut run = Run::default();
+    // A run ended by a gap, kept until the next run shows whether its polarity flipped.
+    let mut pending: Option<Run> = None;
     for y in 1..height.saturating_sub(1) {
-        match edge_point(gray, width, height, line, y, o) {
-            Some(p) => {
-                gap = 0;
-                run.push(p);
+        let fit = committed.merged(&current);
+        let tracked = (fit.n as usize >= TRACK_MIN_POINTS)
+            .then(|| fit.line())
+            .flatten();
+        let search = match &tracked {
+            Some(guide) => Search {
+                guide,
+                tolerance_px: o.refit_px,
+                threshold: o.weak_threshold,
+            },
+            None => Search {
+                guide: line,
+                tolerance_px: o.search_px,
+                threshold: o.threshold,
+            },
+        };
+        if let Some(e) = edge_point(gray, (width, height), y, &search, o) {
+            run.push(e, y);
+            current.add(&e.p);
+            if run.points.len() == FLIP_CONFIRM_POINTS {
+                if let Some(before) = pending.take() {
+                    if flip_continues(&before, &run, o) {
+                        let after = std::mem::take(&mut run);
+                        run = before;
+                        run.extend(after);
+                    } else if run.faded(FLIP_CONFIRM_POINTS, true, o) {
+                        // Same polarity but faded: perhaps a fragment inside a fade; settled
+                        // when it ends.
+                        pending = Some(before);
+                    } else {
+                        emit(before, &mut out);
+                    }
+                }
             }
-            None => {
-                gap += 1;
-                if gap > o.max_gap_rows {
-                    close(&mut run);
+            continue;
+        }
+        if !run.points.is_empty() && y - run.last_row > o.max_gap_rows {
+            let ended = std::mem::take(&mut run);
+            if refit(&ended.points, o).is_some() {
+                committed = committed.merged(&current);
+            }
+            current = LineFit::default();
+            match pending.as_mut() {
+                // Too short to show a polarity: a stray point in the pending run's gap.
+                Some(_) if ended.points.len() < FLIP_CONFIRM_POINTS => {}
+                Some(before) if fade_fragment(before, &ended, o) => before.extend(ended),
+                _ => {
+                    if let Some(before) = pending.replace(ended) {
+                        emit(before, &mut out);
+                    }
                 }
             }
         }
+        if run.points.is_empty() {
+            if let Some(before) = pending.take_if(|p| y - p.last_row > o.max_flip_gap_rows) {
+                emit(before, &mut out);
+            }
+        }
     }
-    close(&mut run);
+    if let Some(before) = pending.take() {
+        emit(before, &mut out);
+    }
+    emit(run, &mut out);
     out
 }
 
