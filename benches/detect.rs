@@ -80,7 +80,7 @@ fn bench_detect(c: &mut Criterion) {
                     segments_along(&undistorted.data, w as usize, h as usize, &p.line, &so)
                 })
                 .collect();
-            vanishing_consensus(&dedupe(segs, o.search_px), o.consensus_px, None)
+            vanishing_consensus(&dedupe(segs, o.search_px), &o.agreement(), None)
         })
     });
     for (backend, name) in [(BackendChoice::Cpu, "cpu"), (BackendChoice::Gpu, "gpu")] {

@@ -34,6 +34,14 @@ fn line_tol_px() -> f64 {
 }
 const PLANE_TOL_DEG: f64 = 1.0;
 
+/// A setting from the environment (`WEAK`, `FLIP_GAP`, `CONSENSUS_PX`: detection settings to compare), else `default`.
+fn env_f64(name: &str, default: f64) -> f64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
 struct Photo {
     name: String,
     path: PathBuf,
@@ -275,9 +283,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         });
     }
 
+    let defaults = DetectOptions::default();
     let options = DetectOptions {
         min_length_px: 30.0,
-        ..DetectOptions::default()
+        weak_edge_fraction: env_f64("WEAK", defaults.weak_edge_fraction),
+        max_flip_gap_rows: env_f64("FLIP_GAP", defaults.max_flip_gap_rows as f64) as usize,
+        consensus_px: env_f64("CONSENSUS_PX", defaults.consensus_px),
+        ..defaults
     };
     let mut det = Detector::new(camera, options.clone(), BackendChoice::Cpu)?;
     let (mut all_total, mut kept_total, mut true_total) =

@@ -859,3 +859,44 @@ fn collinear_window_edges_beside_a_facade_side_are_each_reported() {
         }
     }
 }
+
+/// Issue 12, precision on real photos: the consensus bounds a segment's angle to the vanishing
+/// point's direction as well as its endpoint distance. A 30 px segment 2.5 degrees off the
+/// direction to the point has its endpoints 0.65 px from it, inside the 1 px distance, but is
+/// refused by the 1 degree angle; a 300 px segment at 0.15 degrees (endpoints 0.4 px off) agrees.
+#[test]
+fn the_consensus_bounds_short_segments_by_angle() {
+    use nalgebra::{Vector2, Vector3};
+    use plumbline::detect::consensus::vanishing_consensus;
+    use plumbline::detect::segments::{fit_line, Segment};
+    let segment = |mid: Vector2<f64>, len: f64, tilt_deg: f64| {
+        let t = tilt_deg.to_radians();
+        let dir = Vector2::new(t.sin(), t.cos());
+        let (a, b) = (mid - dir * (0.5 * len), mid + dir * (0.5 * len));
+        Segment {
+            a,
+            b,
+            line: fit_line(&[a, b]).expect("line"),
+            points: len as usize,
+            rms_px: 0.1,
+        }
+    };
+    // The vertical vanishing point at infinity: plumb segments are vertical.
+    let vp = Vector3::new(0.0, 1.0, 0.0);
+    let segs = [
+        segment(Vector2::new(100.0, 300.0), 400.0, 0.0),
+        segment(Vector2::new(300.0, 300.0), 400.0, 0.0),
+        segment(Vector2::new(500.0, 200.0), 30.0, 2.5),
+        segment(Vector2::new(700.0, 300.0), 300.0, 0.15),
+    ];
+    let o = DetectOptions::default();
+    let (_, plumb) = vanishing_consensus(&segs, &o.agreement(), Some(vp));
+    assert_eq!(plumb, vec![true, true, false, true]);
+    // By distance alone (a 3 degree angle bound) the short one would pass.
+    let loose = DetectOptions {
+        consensus_deg: 3.0,
+        ..o
+    };
+    let (_, plumb) = vanishing_consensus(&segs, &loose.agreement(), Some(vp));
+    assert_eq!(plumb, vec![true, true, true, true]);
+}

@@ -33,9 +33,26 @@ fn homogeneous(s: &Segment) -> Vector3<f64> {
     Vector3::new(s.line.n.x, s.line.n.y, -s.line.c)
 }
 
-fn score(segs: &[Segment], v: &Vector3<f64>, tol: f64) -> f64 {
+/// How closely a segment must agree with a vanishing point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Agreement {
+    /// Largest endpoint distance from the line joining the segment's midpoint to the point, pixels.
+    pub px: f64,
+    /// Largest angle between the segment and that line, radians: binding for short segments, whose
+    /// endpoint distance allows a wide angle (1 px at the ends of a 30 px segment is 3.8 degrees).
+    pub angle: f64,
+}
+
+impl Agreement {
+    /// Whether `s` agrees with `v`.
+    pub fn holds(&self, s: &Segment, v: &Vector3<f64>) -> bool {
+        vp_residual(s, v) <= self.px.min(0.5 * s.length() * self.angle.sin())
+    }
+}
+
+fn score(segs: &[Segment], v: &Vector3<f64>, tol: &Agreement) -> f64 {
     segs.iter()
-        .filter(|s| vp_residual(s, v) <= tol)
+        .filter(|s| tol.holds(s, v))
         .map(|s| s.length())
         .sum()
 }
@@ -57,11 +74,11 @@ fn refine(segs: &[Segment], inliers: &[bool]) -> Option<Vector3<f64>> {
     Some(eig.eigenvectors.column(i).into_owned())
 }
 
-/// The consensus vanishing point and which segments agree with it (within `tol_px`). `hint` (the
-/// predicted point, when a calibration is known) is tried beside the pairs.
+/// The consensus vanishing point and which segments agree with it (`tol`). `hint` (the predicted
+/// point, when a calibration is known) is tried beside the pairs.
 pub fn vanishing_consensus(
     segs: &[Segment],
-    tol_px: f64,
+    tol: &Agreement,
     hint: Option<Vector3<f64>>,
 ) -> (Option<Vector3<f64>>, Vec<bool>) {
     let n = segs.len();
@@ -87,7 +104,7 @@ pub fn vanishing_consensus(
         if v.norm() == 0.0 || !v.iter().all(|x| x.is_finite()) {
             continue;
         }
-        let s = score(segs, &v, tol_px);
+        let s = score(segs, &v, tol);
         if best.is_none_or(|(b, _)| s > b) {
             best = Some((s, v));
         }
@@ -96,12 +113,11 @@ pub fn vanishing_consensus(
         // Fewer than two segments: nothing to agree with.
         return (hint, vec![hint.is_none() || n == 1; n]);
     };
-    let mut inliers: Vec<bool> = segs.iter().map(|s| vp_residual(s, &v) <= tol_px).collect();
+    let mut inliers: Vec<bool> = segs.iter().map(|s| tol.holds(s, &v)).collect();
     for _ in 0..2 {
         if inliers.iter().filter(|&&k| k).count() >= 2 {
             if let Some(r) = refine(segs, &inliers) {
-                let refined: Vec<bool> =
-                    segs.iter().map(|s| vp_residual(s, &r) <= tol_px).collect();
+                let refined: Vec<bool> = segs.iter().map(|s| tol.holds(s, &r)).collect();
                 if refined.iter().filter(|&&k| k).count() >= inliers.iter().filter(|&&k| k).count()
                 {
                     v = r;

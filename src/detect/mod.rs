@@ -30,7 +30,7 @@ use crate::image::{Image, PixelFormat};
 use crate::warp::canvas::{plan_canvas, Canvas};
 use crate::warp::{WarpMap, Warper};
 
-use consensus::vanishing_consensus;
+use consensus::{vanishing_consensus, Agreement};
 use hough::{EdgeGate, HoughParams, VoteSpace};
 use segments::{dedupe, peaks, segments_along, Segment, SegmentOptions};
 
@@ -74,6 +74,9 @@ pub struct DetectOptions {
     /// A segment agrees with a vanishing point if both its endpoints lie within this distance of the
     /// line from its midpoint to the point, pixels.
     pub consensus_px: f64,
+    /// ... and the angle between it and that line is at most this, degrees (binding for segments
+    /// shorter than `consensus_px / sin(consensus_deg) * 2`: 115 px at the defaults).
+    pub consensus_deg: f64,
     /// Most peaks followed per image (strongest first).
     pub max_peaks: usize,
     /// Largest frame read from a file by the detection jobs ([`files`]), pixels: a header claiming
@@ -98,6 +101,7 @@ impl Default for DetectOptions {
             weak_edge_fraction: 0.5,
             refit_px: 1.0,
             consensus_px: 1.0,
+            consensus_deg: 1.0,
             max_peaks: 3000,
             max_pixels: crate::image::DEFAULT_MAX_MEGAPIXELS * 1_000_000,
         }
@@ -127,6 +131,7 @@ impl DetectOptions {
                 self.weak_edge_fraction,
             ),
             ("consensus_px", "consensus distance", self.consensus_px),
+            ("consensus_deg", "consensus angle", self.consensus_deg),
         ];
         for (field, what, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -155,6 +160,14 @@ impl DetectOptions {
             ));
         }
         Ok(())
+    }
+
+    /// How closely a plumb segment agrees with the vanishing point, from these settings.
+    pub fn agreement(&self) -> Agreement {
+        Agreement {
+            px: self.consensus_px,
+            angle: self.consensus_deg.to_radians(),
+        }
     }
 
     /// The edge test of the gradient kernel and the vote gate, from these settings.
@@ -500,7 +513,7 @@ impl Detector {
                     .is_some_and(|m| m.x >= FRAME_BORDER_PX && m.x <= rw - 1.0 - FRAME_BORDER_PX)
             })
             .collect();
-        let (vp, plumb) = vanishing_consensus(&segs, o.consensus_px, predicted);
+        let (vp, plumb) = vanishing_consensus(&segs, &o.agreement(), predicted);
         let lines = segs
             .iter()
             .zip(plumb)
