@@ -32,7 +32,7 @@ use crate::warp::{WarpMap, Warper};
 
 use consensus::{vanishing_consensus, Agreement};
 use hough::{EdgeGate, HoughParams, VoteSpace};
-use segments::{dedupe, peaks, segments_along, Segment, SegmentOptions};
+use segments::{dedupe, drop_ridge_siblings, peaks, segments_along, Segment, SegmentOptions};
 
 /// Segments whose middle lies this close to the raw frame's left or right border are the border
 /// itself (image beside the undistorted frame's empty fill), pixels.
@@ -477,6 +477,10 @@ impl Detector {
         let o = &self.options;
         let min_votes = (o.min_length_px * o.peak_vote_fraction).max(2.0) as u32;
         let mut found = peaks(space, acc, min_votes);
+        if let VoteSpace::RhoTheta { rho_step, .. } = space {
+            let (w, h) = self.undistort.out_size;
+            found = drop_ridge_siblings(found, w as f64, h as f64, *rho_step as f64);
+        }
         found.truncate(o.max_peaks);
         let so = o.segment_options();
         let (w, h) = (

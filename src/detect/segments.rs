@@ -171,6 +171,43 @@ pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
     out
 }
 
+/// Peaks of the (rho, theta) space whose lines cross a stronger kept peak's line inside the frame at
+/// this angle or less, radians, may be its ridge siblings (see [`drop_ridge_siblings`]).
+const SIBLING_MAX_ANGLE: f64 = 0.021;
+/// A sibling's support is at most this multiple of what the stronger line's edge gives a cell it
+/// crosses at that angle.
+const SIBLING_SUPPORT_MARGIN: f64 = 1.25;
+
+/// Drops the ridge siblings of stronger peaks (`peaks` strongest first, a `width` x `height` frame,
+/// `rho_step` px bins). A straight edge votes for every line through its pixels: the cells of lines
+/// crossing it at a small angle collect the votes of the stretch where they run within a bin pair of
+/// it, `2 rho_step / sin(angle)` px, and outside the non-maximum window (the ridge of cells through
+/// its middle shifts in rho as theta turns) they make peaks of their own. Following them finds only
+/// parts of the stronger edge again (removed as duplicates later) at the cost of a walk down the
+/// frame each. A peak is dropped when its line crosses a kept stronger line inside the frame at
+/// under [`SIBLING_MAX_ANGLE`] and its support is no more than such a crossing explains.
+pub fn drop_ridge_siblings(peaks: Vec<Peak>, width: f64, height: f64, rho_step: f64) -> Vec<Peak> {
+    let mut kept: Vec<Peak> = Vec::with_capacity(peaks.len());
+    for p in peaks {
+        let sibling = kept.iter().any(|k| {
+            let sin = k.line.n.perp(&p.line.n).abs();
+            if sin > SIBLING_MAX_ANGLE.sin() || sin == 0.0 {
+                return false;
+            }
+            // Where the lines cross: n1 . x = c1, n2 . x = c2.
+            let det = k.line.n.x * p.line.n.y - k.line.n.y * p.line.n.x;
+            let x = (k.line.c * p.line.n.y - p.line.c * k.line.n.y) / det;
+            let y = (k.line.n.x * p.line.c - p.line.n.x * k.line.c) / det;
+            let inside = (0.0..width).contains(&x) && (0.0..height).contains(&y);
+            inside && (p.votes as f64) <= SIBLING_SUPPORT_MARGIN * 2.0 * rho_step / sin
+        });
+        if !sibling {
+            kept.push(p);
+        }
+    }
+    kept
+}
+
 /// A refitted segment in undistorted pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Segment {
@@ -228,6 +265,8 @@ const TRACK_MIN_POINTS: usize = 20;
 /// magnitude of the [`FLIP_CONFIRM_POINTS`] points either side of it under this multiple of the
 /// start threshold (collinear window edges end at full contrast, at their corners).
 const FADED_EDGE_FACTOR: f64 = 2.0;
+/// The tracked guide is refitted when the points along it have changed by this many.
+const GUIDE_REFIT_POINTS: usize = 8;
 /// Points of a new run whose polarity decides whether it continues the run before its gap.
 const FLIP_CONFIRM_POINTS: usize = 3;
 
@@ -555,11 +594,20 @@ pub fn segments_along(
     let mut run = Run::default();
     // A run ended by a gap, kept until the next run shows whether its polarity flipped.
     let mut pending: Option<Run> = None;
+    let (mut tracked, mut guide_points): (Option<NormalLine>, f64) = (None, 0.0);
     for y in 1..height.saturating_sub(1) {
         let fit = committed.merged(&current);
-        let tracked = (fit.n as usize >= TRACK_MIN_POINTS)
-            .then(|| fit.line())
-            .flatten();
+        // The tracked line, refitted every GUIDE_REFIT_POINTS points (a fit per row costs more than
+        // the search).
+        if fit.n as usize >= TRACK_MIN_POINTS
+            && (fit.n - guide_points).abs() >= GUIDE_REFIT_POINTS as f64
+        {
+            tracked = fit.line();
+            guide_points = fit.n;
+        } else if (fit.n as usize) < TRACK_MIN_POINTS {
+            tracked = None;
+            guide_points = 0.0;
+        }
         // Once tracking, the search window (still `search_px` wide) is centred on the points' own
         // fit rather than on the peak's line, and a weaker edge continues the line.
         let (guide, threshold) = match &tracked {
