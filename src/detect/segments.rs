@@ -64,8 +64,9 @@ fn pair_support(row: &[u32], i: usize) -> Option<(u32, f64)> {
     (v > 0 && v >= other).then(|| (v + other, side * other as f64 / (v + other) as f64))
 }
 
-/// Cells whose two-bin support ([`pair_support`]) reaches `min_votes` and is a maximum of their
-/// neighbourhood, strongest first; each peak's line runs through the pair's weighted centre.
+/// Cells whose two-bin support (a cell's votes plus its larger neighbour's) reaches `min_votes` and
+/// is a maximum of their neighbourhood, strongest first; each peak's line runs through the pair's
+/// weighted centre.
 pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
     let mut out = Vec::new();
     match space {
@@ -173,7 +174,7 @@ pub fn peaks(space: &VoteSpace, acc: &[u32], min_votes: u32) -> Vec<Peak> {
 
 /// Peaks of the (rho, theta) space whose lines cross a stronger kept peak's line inside the frame at
 /// this angle or less, radians, may be its ridge siblings (see [`drop_ridge_siblings`]).
-const SIBLING_MAX_ANGLE: f64 = 0.021;
+pub const SIBLING_MAX_ANGLE: f64 = 0.021;
 /// A sibling's support is at most this multiple of what the stronger line's edge gives a cell it
 /// crosses at that angle.
 const SIBLING_SUPPORT_MARGIN: f64 = 1.25;
@@ -260,15 +261,15 @@ const REFIT_ROUNDS: usize = 3;
 
 /// Points along a peak's line (over all its runs) after which the follower tracks their own fit
 /// rather than the peak's line.
-const TRACK_MIN_POINTS: usize = 20;
+pub const TRACK_MIN_POINTS: usize = 20;
 /// A gap is bridged as a polarity flip only where the edge has faded on both sides: the mean Sobel
 /// magnitude of the [`FLIP_CONFIRM_POINTS`] points either side of it under this multiple of the
 /// start threshold (collinear window edges end at full contrast, at their corners).
-const FADED_EDGE_FACTOR: f64 = 2.0;
+pub const FADED_EDGE_FACTOR: f64 = 2.0;
 /// The tracked guide is refitted when the points along it have changed by this many.
 const GUIDE_REFIT_POINTS: usize = 8;
 /// Points of a new run whose polarity decides whether it continues the run before its gap.
-const FLIP_CONFIRM_POINTS: usize = 3;
+pub const FLIP_CONFIRM_POINTS: usize = 3;
 
 /// An edge point: its sub-pixel position, its Sobel magnitude and its polarity across the line
 /// (+1 or -1).
