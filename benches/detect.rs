@@ -57,11 +57,12 @@ fn bench_detect(c: &mut Criterion) {
     group.bench_function("cpu/edges+vote", |b| {
         b.iter(|| {
             let edges = edges_cpu(&undistorted.data, w as usize, h as usize, &params);
-            vote_cpu(&edges, &params, &table, space.cells())
+            vote_cpu(&edges, &undistorted.data, &params, &table, space.cells())
         })
     });
     let acc = vote_cpu(
         &edges_cpu(&undistorted.data, w as usize, h as usize, &params),
+        &undistorted.data,
         &params,
         &table,
         space.cells(),

@@ -271,7 +271,7 @@ fn diagnose(
     let params = HoughParams::new(&space, &gate, w, h);
     let table = space.theta_table();
     let edges = edges_cpu(&frame.data, w as usize, h as usize, &params);
-    let acc = vote_cpu(&edges, &params, &table, space.cells());
+    let acc = vote_cpu(&edges, &frame.data, &params, &table, space.cells());
     let min_votes = (o.min_length_px * o.peak_vote_fraction).max(2.0) as u32;
     // Edge pixels on the line (within 1.5 px, inside its span) and those whose gradient is within
     // the gate of the line's normal.

@@ -55,3 +55,39 @@ struct Params {
     pad1: u32,
 }
 
+
+// Zero bytes before the gray rows in the gray buffer of both kernels (GRAY_PAD in src/detect/gpu.rs).
+const GRAY_PAD: u32 = 4u;
+
+// Pixel (x, y) of the frame from the band's gray buffer `gray` (declared by each kernel: the
+// gradient kernel's binding 1, the voting kernel's binding 5), which holds GRAY_PAD zero bytes and
+// then frame rows from gray_first_row.
+fn pixel(x: u32, y: u32) -> i32 {
+    let s = GRAY_PAD + (y - p.gray_first_row) * p.width + x;
+    return i32((gray[s >> 2u] >> ((s & 3u) * 8u)) & 0xffu);
+}
+
+// Sobel gradient at interior pixel (x, y) of the frame, read byte by byte.
+fn sobel_at(x: u32, y: u32) -> vec2<i32> {
+    let a = pixel(x - 1u, y - 1u);
+    let b = pixel(x, y - 1u);
+    let c = pixel(x + 1u, y - 1u);
+    let d = pixel(x - 1u, y);
+    let f = pixel(x + 1u, y);
+    let g = pixel(x - 1u, y + 1u);
+    let h = pixel(x, y + 1u);
+    let i = pixel(x + 1u, y + 1u);
+    return vec2<i32>((c + 2 * f + i) - (a + 2 * d + g), (g + 2 * h + i) - (a + 2 * b + c));
+}
+
+// The vote orientation of edge pixel (x, y): the sum of the Sobel vectors of the pixel and the
+// ORIENTATION_HALF_ROWS interior pixels above and below it (CPU twin: detect::gradient::orientation).
+fn orientation(x: u32, y: u32) -> vec2<i32> {
+    var o = vec2<i32>(0, 0);
+    let lo = max(y, ORIENTATION_HALF_ROWS + 1u) - ORIENTATION_HALF_ROWS;
+    let hi = min(y + ORIENTATION_HALF_ROWS, p.height - 2u);
+    for (var yy = lo; yy <= hi; yy++) {
+        o += sobel_at(x, yy);
+    }
+    return o;
+}

@@ -4,15 +4,15 @@
 // Each invocation handles four consecutive pixels of a row: it loads three words from each of three
 // rows (bytes x0-2 .. x0+5), computes the gradients at x0-1 .. x0+4 and tests x0 .. x0+3. An edge
 // pixel: squared magnitude >= threshold2, a maximum along x (>= left, > right; the first and last
-// columns count as 0), |gy| <= |gx| * tan_band. Appended as (x | y << 16, vote): the vote packs the
-// orientation (the sum of the Sobel vectors of the pixel and ORIENTATION_HALF_ROWS interior pixels
-// above and below it, 14 bits a component) and the sub-pixel x offset of the magnitude's parabola
-// vertex in sixteenths (the top four bits).
+// columns count as 0), |gy| <= |gx| * tan_band. Appended as (x | y << 16, word): the word packs the
+// 3x3 gradient (14 bits a component) and the sub-pixel x offset of the magnitude's parabola vertex
+// in sixteenths (the top four bits); the vote's five-row orientation is computed by the voting
+// kernel (`orientation` in shaders/detect_params.wgsl).
 // CPU twin: src/detect/gradient.rs (the same pixels and words, bit for bit).
 //
 // The gray buffer holds GRAY_PAD zero bytes, then frame rows [gray_first_row, ...): every row the
-// band's Sobel gradients and orientations read (ORIENTATION_HALF_ROWS + 1 either side, within the
-// frame).
+// band's Sobel gradients and (in the voting pass) orientations read (ORIENTATION_HALF_ROWS + 1 either
+// side, within the frame).
 // `Params`, WORKGROUP_SIZE and MAX_GROUPS_X come from shaders/detect_params.wgsl, prepended at load.
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -20,7 +20,6 @@
 @group(0) @binding(2) var<storage, read_write> edges: array<vec2<u32>>;
 @group(0) @binding(3) var<storage, read_write> count: array<atomic<u32>>;
 
-const GRAY_PAD: u32 = 4u;
 
 // Bytes x0-2 .. x0+5 of buffer row r, as two vectors of four.
 struct Run {
@@ -63,33 +62,11 @@ fn mag2(g: vec2<i32>, x: u32) -> i32 {
     return select(g.x * g.x + g.y * g.y, 0, x == 0u || x + 1u >= p.width);
 }
 
-// Pixel (x, y) of the frame.
-fn pixel(x: u32, y: u32) -> i32 {
-    let s = GRAY_PAD + (y - p.gray_first_row) * p.width + x;
-    return i32((gray[s >> 2u] >> ((s & 3u) * 8u)) & 0xffu);
-}
-
-// Sobel gradient at interior pixel (x, y) of the frame, read byte by byte.
-fn sobel_at(x: u32, y: u32) -> vec2<i32> {
-    let a = pixel(x - 1u, y - 1u);
-    let b = pixel(x, y - 1u);
-    let c = pixel(x + 1u, y - 1u);
-    let d = pixel(x - 1u, y);
-    let f = pixel(x + 1u, y);
-    let g = pixel(x - 1u, y + 1u);
-    let h = pixel(x, y + 1u);
-    let i = pixel(x + 1u, y + 1u);
-    return vec2<i32>((c + 2 * f + i) - (a + 2 * d + g), (g + 2 * h + i) - (a + 2 * b + c));
-}
-
-// The packed vote of edge pixel (x, y) whose squared magnitudes at x-1, x, x+1 are left, m, right.
-fn edge_vote(x: u32, y: u32, left: i32, m: i32, right: i32) -> u32 {
-    var o = vec2<i32>(0, 0);
-    let lo = max(y, ORIENTATION_HALF_ROWS + 1u) - ORIENTATION_HALF_ROWS;
-    let hi = min(y + ORIENTATION_HALF_ROWS, p.height - 2u);
-    for (var yy = lo; yy <= hi; yy++) {
-        o += sobel_at(x, yy);
-    }
+// The packed word of edge pixel (x, y) with 3x3 gradient g whose squared magnitudes at x-1, x, x+1
+// are left, m, right: g's components and the sub-pixel offset (the orientation the vote uses is
+// computed by the voting kernel, one invocation per edge, rather than here, where a SIMD group
+// would run it for each of its few edge pixels).
+fn edge_word(g: vec2<i32>, left: i32, m: i32, right: i32) -> u32 {
     let steps = i32(SUBPIXEL_STEPS);
     let den = 2 * (2 * m - left - right);
     var sub = steps / 2;
@@ -97,7 +74,7 @@ fn edge_vote(x: u32, y: u32, left: i32, m: i32, right: i32) -> u32 {
         sub = clamp((steps * (right - left) + (steps / 2) * den) / den, 0, steps - 1);
     }
     let mask = (1u << ORIENTATION_BITS) - 1u;
-    return (bitcast<u32>(o.x) & mask) | ((bitcast<u32>(o.y) & mask) << ORIENTATION_BITS)
+    return (bitcast<u32>(g.x) & mask) | ((bitcast<u32>(g.y) & mask) << ORIENTATION_BITS)
         | (u32(sub) << (2u * ORIENTATION_BITS));
 }
 
@@ -106,7 +83,7 @@ fn test_and_append(g: vec2<i32>, m: i32, left: i32, right: i32, x: u32, y: u32) 
         return;
     }
     if (f32(m) >= p.threshold2 && m >= left && m > right && f32(abs(g.y)) <= f32(abs(g.x)) * p.tan_band) {
-        let vote = edge_vote(x, y, left, m, right);
+        let vote = edge_word(g, left, m, right);
         let slot = atomicAdd(&count[0], 1u);
         if (slot < p.edge_capacity) {
             edges[slot] = vec2<u32>(x | (y << 16u), vote);

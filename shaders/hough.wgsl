@@ -14,6 +14,8 @@
 @group(0) @binding(2) var<storage, read> table: array<vec2<f32>>;
 @group(0) @binding(3) var<storage, read_write> acc: array<atomic<u32>>;
 @group(0) @binding(4) var<storage, read> count: array<u32>;
+// The band's gray rows (as the gradient kernel's): the orientation is computed here.
+@group(0) @binding(5) var<storage, read> gray: array<u32>;
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
@@ -22,13 +24,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let e = edges[i];
-    // The packed vote (shaders/gradient.wgsl): the orientation's components in two fields of
-    // ORIENTATION_BITS, then the sub-pixel x offset in SUBPIXEL_STEPS-ths of a pixel.
+    // The packed word (shaders/gradient.wgsl): the 3x3 gradient in two fields of ORIENTATION_BITS,
+    // then the sub-pixel x offset in SUBPIXEL_STEPS-ths of a pixel; the vote's orientation is the
+    // five-row sum, computed from the band's gray rows.
     let dx = (f32(e.y >> (2u * ORIENTATION_BITS)) + 0.5) / f32(SUBPIXEL_STEPS) - 0.5;
     let xf = f32(e.x & 0xffffu) + dx;
     let yf = f32(e.x >> 16u);
-    let shift = 32u - ORIENTATION_BITS;
-    var g = vec2<i32>(bitcast<i32>(e.y << shift) >> shift, bitcast<i32>(e.y << (shift - ORIENTATION_BITS)) >> shift);
+    var g = orientation(e.x & 0xffffu, e.x >> 16u);
     // Both edge polarities vote for the same line.
     if (g.x < 0) {
         g = -g;

@@ -170,7 +170,7 @@ fn gpu_edges_and_votes_match_their_cpu_twins() {
             cpu_edges.len()
         );
         let table = space.theta_table();
-        let want = vote_cpu(&cpu_edges, &p, &table, space.cells());
+        let want = vote_cpu(&cpu_edges, &img.data, &p, &table, space.cells());
         // Whole frame, then in bands of about 100 rows.
         for banded in [false, true] {
             let options = plumbline::detect::gpu::GpuDetectorOptions {
@@ -538,6 +538,7 @@ fn slanted_plumb_edges_are_found_at_every_slant() {
             let p = HoughParams::new(&space, &gate, w, h);
             let acc = vote_cpu(
                 &edges_cpu(&img.data, w as usize, h as usize, &p),
+                &img.data,
                 &p,
                 &space.theta_table(),
                 space.cells(),

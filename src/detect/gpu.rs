@@ -62,12 +62,13 @@ const GRADIENT_BINDINGS: [BindingKind; 5] = [
     BindingKind::StorageReadWrite,
 ];
 /// Bindings of `shaders/hough.wgsl`: the parameters, the edge list, the theta table, the
-/// accumulator and the edge count.
-const HOUGH_BINDINGS: [BindingKind; 5] = [
+/// accumulator, the edge count and the gray rows (the orientation is computed there).
+const HOUGH_BINDINGS: [BindingKind; 6] = [
     BindingKind::Uniform,
     BindingKind::StorageRead,
     BindingKind::StorageRead,
     BindingKind::StorageReadWrite,
+    BindingKind::StorageRead,
     BindingKind::StorageRead,
 ];
 
@@ -282,7 +283,10 @@ impl GpuDetector {
                 &self.grad_layout,
                 &[&params, &gray, &edges, &count, &dispatch],
             );
-            let hough_bind = bind(&self.hough_layout, &[&params, &edges, &table, &acc, &count]);
+            let hough_bind = bind(
+                &self.hough_layout,
+                &[&params, &edges, &table, &acc, &count, &gray],
+            );
             Buffers {
                 width,
                 band_rows,

@@ -10,13 +10,15 @@
 //! gate)`: plumb lines are near the image vertical, so their gradients are near horizontal.
 //!
 //! What an edge pixel votes with is measured more finely than the test (issue 12):
-//! * **orientation**: the sum of the Sobel vectors of the pixel and of the [`ORIENTATION_HALF_ROWS`]
+//! * **orientation** ([`orientation`], computed by the voting kernel and its twin, one invocation
+//!   per edge, so a SIMD group of the gradient kernel does not run it for each of its few edge
+//!   pixels): the sum of the Sobel vectors of the pixel and of the [`ORIENTATION_HALF_ROWS`]
 //!   pixels above and below it in its column (interior rows only). On a slightly slanted edge the
 //!   pixels form a staircase and a single 3x3 Sobel angle is 2-4 degrees off the line's normal (0 on a
 //!   tread, steep on a riser), outside the vote gate; summed over five rows the staircase averages out
 //!   (measured on 4x4-supersampled edges at 1-8 degrees of slant: 31-86% of 3x3 angles within 2.5
 //!   degrees of the truth, 99% of the summed ones);
-//! * **position**: the sub-pixel offset along x of the magnitude's peak, from the parabola through the
+//! * **position** (in the edge word, [`edge_word`]): the sub-pixel offset along x of the magnitude's peak, from the parabola through the
 //!   squared magnitudes at x-1, x, x+1, in sixteenths of a pixel, so a slanted edge's votes fall in one
 //!   rho (or pencil) bin instead of being spread over the two either side of the staircase.
 
@@ -26,20 +28,20 @@ use super::hough::HoughParams;
 
 /// Sobel rows either side of an edge pixel summed into its vote orientation.
 pub const ORIENTATION_HALF_ROWS: usize = 2;
-/// Bits of each orientation component in a packed edge (two's complement): the sum of five Sobel
-/// components of 8-bit pixels is at most 5 * 1020 = 5100 in size, under 2^13.
+/// Bits of each gradient component in a packed edge (two's complement; a Sobel component of 8-bit
+/// pixels is at most 1020 in size).
 pub const ORIENTATION_BITS: u32 = 14;
 /// Sub-pixel steps per pixel of a packed edge's x offset (its top four bits).
 pub const SUBPIXEL_STEPS: i32 = 16;
 
 const _: () = assert!(2 * ORIENTATION_BITS + SUBPIXEL_STEPS.trailing_zeros() == 32);
 
-/// What an edge pixel votes with.
+/// An edge pixel's packed word: its 3x3 gradient and sub-pixel offset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EdgeVote {
-    /// Orientation (summed Sobel vector), x.
+    /// 3x3 Sobel gradient, x.
     pub gx: i32,
-    /// Orientation, y.
+    /// 3x3 Sobel gradient, y.
     pub gy: i32,
     /// Sub-pixel x offset of the edge in [`SUBPIXEL_STEPS`]ths of a pixel, `0..SUBPIXEL_STEPS`:
     /// the edge lies at `x + (sub + 0.5) / SUBPIXEL_STEPS - 0.5`.
@@ -75,15 +77,15 @@ pub fn unpack_edge(w: u32) -> EdgeVote {
     }
 }
 
-/// The vote of edge pixel (x, y) of `gray` (`width` x `height`) whose squared Sobel magnitudes at
-/// x-1, x, x+1 are `left`, `m`, `right` (`m` the largest, `right` strictly smaller).
+/// The vote orientation of edge pixel (x, y) of `gray` (`width` x `height`): the sum of the Sobel
+/// vectors of the pixel and the [`ORIENTATION_HALF_ROWS`] interior pixels above and below it.
+/// Computed by the voting kernel and its twin ([`super::hough::vote_cpu`]), one per edge.
 #[inline]
-pub fn edge_vote(
+pub fn orientation(
     gray: &[u8],
     (width, height): (usize, usize),
     (x, y): (usize, usize),
-    (left, m, right): (i32, i32, i32),
-) -> EdgeVote {
+) -> (i32, i32) {
     let (mut gx, mut gy) = (0, 0);
     let lo = y.saturating_sub(ORIENTATION_HALF_ROWS).max(1);
     let hi = (y + ORIENTATION_HALF_ROWS).min(height - 2);
@@ -92,6 +94,13 @@ pub fn edge_vote(
         gx += sx;
         gy += sy;
     }
+    (gx, gy)
+}
+
+/// The packed word of an edge pixel with 3x3 gradient (gx, gy) whose squared Sobel magnitudes at
+/// x-1, x, x+1 are `left`, `m`, `right` (`m` the largest, `right` strictly smaller).
+#[inline]
+pub fn edge_word(gx: i32, gy: i32, (left, m, right): (i32, i32, i32)) -> EdgeVote {
     // Parabola vertex offset (right - left) / (2 (2m - left - right)), in [-1/2, 1/2] as
     // left <= m and right < m, stored as floor(SUBPIXEL_STEPS * (offset + 1/2)) (a non-negative
     // quotient, so integer division floors on both twins).
@@ -166,7 +175,7 @@ pub fn edges_cpu(gray: &[u8], width: usize, height: usize, p: &HoughParams) -> V
                     let gx = smooth[x + 1] - smooth[x - 1];
                     let gy = diff[x - 1] + 2 * diff[x] + diff[x + 1];
                     if is_edge(gx, gy, m, mag[x - 1], mag[x + 1], p) {
-                        let v = edge_vote(gray, (w, height), (x, y), (mag[x - 1], m, mag[x + 1]));
+                        let v = edge_word(gx, gy, (mag[x - 1], m, mag[x + 1]));
                         out.push([x as u32 | (y as u32) << 16, pack_edge(v)]);
                     }
                 }

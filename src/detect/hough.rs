@@ -15,7 +15,7 @@
 use bytemuck::{Pod, Zeroable};
 use rayon::prelude::*;
 
-use super::gradient::{unpack_edge, EdgeVote};
+use super::gradient::{orientation, unpack_edge, EdgeVote};
 
 /// A vote space.
 #[derive(Debug, Clone, PartialEq)]
@@ -253,8 +253,8 @@ impl HoughParams {
 /// fraction of its length never reach the reference row and do not vote (1e-6 in the shader too).
 const PARALLEL_TOLERANCE: f32 = 1e-6;
 
-/// Votes of the edge pixel (x, y) with vote `v` (orientation and sub-pixel offset), passed to
-/// `vote(cell)`.
+/// Votes of the edge pixel (x, y) with `v` (its orientation in `gx`, `gy` and its sub-pixel
+/// offset), passed to `vote(cell)`.
 #[inline]
 pub fn votes_of(
     x: usize,
@@ -310,8 +310,17 @@ pub fn votes_of(
 const VOTE_EDGES_PER_TASK: usize = 4096;
 
 /// The CPU twin of the voting kernel: the accumulator (`cells` long) for a list of edge pixels
-/// (`[x | y << 16, packed gradient]`, as [`super::gradient::edges_cpu`] and the GPU produce them).
-pub fn vote_cpu(edges: &[[u32; 2]], p: &HoughParams, table: &[[f32; 2]], cells: usize) -> Vec<u32> {
+/// (`[x | y << 16, packed word]`, as [`super::gradient::edges_cpu`] and the GPU produce them) of
+/// the `p.width` x `p.height` frame `gray`, each voting with its five-row orientation
+/// ([`orientation`]).
+pub fn vote_cpu(
+    edges: &[[u32; 2]],
+    gray: &[u8],
+    p: &HoughParams,
+    table: &[[f32; 2]],
+    cells: usize,
+) -> Vec<u32> {
+    let dims = (p.width as usize, p.height as usize);
     let per_task = VOTE_EDGES_PER_TASK.max(edges.len().div_ceil(2 * rayon::current_num_threads()));
     edges
         .par_chunks(per_task)
@@ -320,7 +329,13 @@ pub fn vote_cpu(edges: &[[u32; 2]], p: &HoughParams, table: &[[f32; 2]], cells: 
             |mut acc, chunk| {
                 for e in chunk {
                     let (x, y) = ((e[0] & 0xffff) as usize, (e[0] >> 16) as usize);
-                    votes_of(x, y, unpack_edge(e[1]), p, table, |c| acc[c] += 1);
+                    let (gx, gy) = orientation(gray, dims, (x, y));
+                    let v = EdgeVote {
+                        gx,
+                        gy,
+                        ..unpack_edge(e[1])
+                    };
+                    votes_of(x, y, v, p, table, |c| acc[c] += 1);
                 }
                 acc
             },

@@ -445,7 +445,13 @@ impl Detector {
             Voter::Cpu => {
                 let edges =
                     gradient::edges_cpu(&self.undistorted.data, w as usize, h as usize, &params);
-                hough::vote_cpu(&edges, &params, &table, space.cells())
+                hough::vote_cpu(
+                    &edges,
+                    &self.undistorted.data,
+                    &params,
+                    &table,
+                    space.cells(),
+                )
             }
             #[cfg(feature = "gpu")]
             Voter::Gpu(kernels) => {
