@@ -38,15 +38,16 @@ fn homogeneous(s: &Segment) -> Vector3<f64> {
 pub struct Agreement {
     /// Largest endpoint distance from the line joining the segment's midpoint to the point, pixels.
     pub px: f64,
-    /// Largest angle between the segment and that line, radians: binding for short segments, whose
-    /// endpoint distance allows a wide angle (1 px at the ends of a 30 px segment is 3.8 degrees).
-    pub angle: f64,
+    /// Sine of the largest angle between the segment and that line: binding for short segments,
+    /// whose endpoint distance allows a wide angle (1 px at the ends of a 30 px segment is 3.8
+    /// degrees). Kept as a sine: the test runs for every segment at every candidate point.
+    pub sin_angle: f64,
 }
 
 impl Agreement {
     /// Whether `s` agrees with `v`.
     pub fn holds(&self, s: &Segment, v: &Vector3<f64>) -> bool {
-        vp_residual(s, v) <= self.px.min(0.5 * s.length() * self.angle.sin())
+        vp_residual(s, v) <= self.px.min(0.5 * s.length() * self.sin_angle)
     }
 }
 

@@ -166,7 +166,7 @@ impl DetectOptions {
     pub fn agreement(&self) -> Agreement {
         Agreement {
             px: self.consensus_px,
-            angle: self.consensus_deg.to_radians(),
+            sin_angle: self.consensus_deg.to_radians().sin(),
         }
     }
 

@@ -520,6 +520,8 @@ struct Run {
     magnitudes: Vec<f64>,
     first_row: usize,
     last_row: usize,
+    /// The refit of `points`, once computed (cleared when the run is extended).
+    refitted: Option<Option<Segment>>,
 }
 
 impl Run {
@@ -531,6 +533,13 @@ impl Run {
         self.polarities.push(e.polarity);
         self.magnitudes.push(e.magnitude);
         self.last_row = y;
+        self.refitted = None;
+    }
+
+    /// The run's refitted segment, if it makes one: refitted once, whether it is asked at the
+    /// run's end (to feed the guide) or when it is emitted.
+    fn segment(&mut self, o: &SegmentOptions) -> Option<Segment> {
+        *self.refitted.get_or_insert_with(|| refit(&self.points, o))
     }
 
     /// The sign of the polarity summed over the first (`head`) or last `k` points.
@@ -557,6 +566,7 @@ impl Run {
         self.polarities.extend(after.polarities);
         self.magnitudes.extend(after.magnitudes);
         self.last_row = after.last_row;
+        self.refitted = None;
     }
 }
 
@@ -570,7 +580,10 @@ impl Run {
 /// where a parallel one runs a pixel or two beside it (a window column just inside a facade's side,
 /// whose peak the side's votes pull toward it), so the gaps between collinear segments stay gaps.
 /// (A tolerance of `refit_px` about the fit instead cut real photos' slightly bowed edges into
-/// pieces: York Urban calibration error 0.39 degrees against 0.24 at `search_px`.) The gap rule: a run ends after more than `max_gap_rows` rows without a point, except that
+/// pieces: York Urban calibration error 0.39 degrees against 0.24 at `search_px`, measured before
+/// the ridge-sibling rule; README "Real photos".)
+///
+/// The gap rule: a run ends after more than `max_gap_rows` rows without a point, except that
 /// a run that resumes with the opposite polarity within `max_flip_gap_rows`, where the edge has
 /// faded on both sides of the gap ([`FADED_EDGE_FACTOR`]), continues it (the contrast passed
 /// through zero, as a facade side's does against a sky that crosses its brightness).
@@ -582,11 +595,7 @@ pub fn segments_along(
     o: &SegmentOptions,
 ) -> Vec<Segment> {
     let mut out = Vec::new();
-    let emit = |run: Run, out: &mut Vec<Segment>| {
-        if run.points.len() >= 2 {
-            out.extend(refit(&run.points, o));
-        }
-    };
+    let emit = |mut run: Run, out: &mut Vec<Segment>| out.extend(run.segment(o));
     // The guide's fit: the points of the runs along this peak that made segments (`committed`)
     // and those of the current run not yet in it (`current`). A run too short to be a segment (a
     // crossing pole's edge touching the peak's line) leaves no trace in the guide.
@@ -641,8 +650,8 @@ pub fn segments_along(
             continue;
         }
         if !run.points.is_empty() && y - run.last_row > o.max_gap_rows {
-            let ended = std::mem::take(&mut run);
-            if refit(&ended.points, o).is_some() {
+            let mut ended = std::mem::take(&mut run);
+            if ended.segment(o).is_some() {
                 committed = committed.merged(&current);
             }
             current = LineFit::default();
