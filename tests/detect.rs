@@ -299,6 +299,14 @@ fn bad_detection_options_are_named() {
         ),
         (
             DetectOptions {
+                search_px: 31.0,
+                ..DetectOptions::default()
+            },
+            "search_px",
+            "edge search half-width must be at most 30 px, got 31",
+        ),
+        (
+            DetectOptions {
                 weak_edge_fraction: 1.5,
                 ..DetectOptions::default()
             },

@@ -257,6 +257,7 @@ fn every_shader_validates_with_naga() {
             ],
             vec![
                 ("GRAY_PAD", detect::GRAY_PAD as u64),
+                ("STRIP_ROWS", detect::GRADIENT_STRIP_ROWS as u64),
                 (
                     "ORIENTATION_HALF_ROWS",
                     gradient::ORIENTATION_HALF_ROWS as u64,

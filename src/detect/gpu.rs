@@ -42,6 +42,10 @@ pub const DISPATCH_ARGS_WORKGROUP_SIZE: u32 = 1;
 /// Largest workgroup count along x of a dispatch (`MAX_GROUPS_X` in the shaders; WebGPU's
 /// guaranteed minimum of `max_compute_workgroups_per_dimension`).
 pub const MAX_GROUPS_X: u32 = 65535;
+/// Rows each invocation of the gradient kernel's `main` handles (`STRIP_ROWS` in
+/// `shaders/gradient.wgsl`): down a strip, each row loads one new row of bytes and keeps the two
+/// above, and the edge pass's grid is sized from it.
+pub const GRADIENT_STRIP_ROWS: u32 = 16;
 /// Zero bytes before the gray rows in the gray buffer (`GRAY_PAD` in `shaders/gradient.wgsl`).
 pub const GRAY_PAD: usize = 4;
 /// Zero bytes after them (the last invocation of a row reads two words past its start).
@@ -365,7 +369,8 @@ impl GpuDetector {
             });
             pass.set_bind_group(0, &b.grad_bind, &[]);
             pass.set_pipeline(&self.edge_pipeline);
-            let (gx, gy) = grid(width.div_ceil(4) as u64 * rows as u64);
+            let (gx, gy) =
+                grid(width.div_ceil(4) as u64 * rows.div_ceil(GRADIENT_STRIP_ROWS) as u64);
             pass.dispatch_workgroups(gx, gy, 1);
             if vote {
                 pass.set_pipeline(&self.args_pipeline);

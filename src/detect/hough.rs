@@ -253,6 +253,54 @@ impl HoughParams {
 /// fraction of its length never reach the reference row and do not vote (1e-6 in the shader too).
 const PARALLEL_TOLERANCE: f32 = 1e-6;
 
+/// The rho-theta vote of one edge: its sub-pixel position relative to the centre of rho and the
+/// theta bins it votes in.
+#[derive(Debug, Clone, Copy)]
+struct ThetaVote {
+    dx: f32,
+    dy: f32,
+    /// First and last theta bin (inclusive, within the space).
+    lo: usize,
+    hi: usize,
+}
+
+impl ThetaVote {
+    /// The vote of edge pixel (x, y) with `v`, or `None` where no theta bin is within the gate.
+    #[inline]
+    fn of(x: usize, y: usize, v: EdgeVote, p: &HoughParams) -> Option<Self> {
+        let (gxf, gyf) = oriented(v);
+        let angle = gyf.atan2(gxf);
+        let lo = ((angle - p.gate - p.theta_min) / p.theta_step).ceil() as i32;
+        let hi = ((angle + p.gate - p.theta_min) / p.theta_step).floor() as i32;
+        let (lo, hi) = (lo.max(0), hi.min(p.thetas as i32 - 1));
+        (lo <= hi).then(|| ThetaVote {
+            dx: x as f32 + v.dx() - p.cx,
+            dy: y as f32 - p.cy,
+            lo: lo as usize,
+            hi: hi as usize,
+        })
+    }
+
+    /// The rho bin of its line at theta bin `t`, if within the space.
+    #[inline]
+    fn rho_bin(&self, t: usize, p: &HoughParams, table: &[[f32; 2]]) -> Option<usize> {
+        let [c, s] = table[t];
+        let rho = self.dx * c + self.dy * s;
+        let r = ((rho - p.rho_min) / p.rho_step).floor() as i32;
+        (r >= 0 && r < p.rhos as i32).then_some(r as usize)
+    }
+}
+
+/// The orientation of `v` turned to +x, so both edge polarities vote for the same line.
+#[inline]
+fn oriented(v: EdgeVote) -> (f32, f32) {
+    if v.gx < 0 {
+        (-v.gx as f32, -v.gy as f32)
+    } else {
+        (v.gx as f32, v.gy as f32)
+    }
+}
+
 /// Votes of the edge pixel (x, y) with `v` (its orientation in `gx`, `gy` and its sub-pixel
 /// offset), passed to `vote(cell)`.
 #[inline]
@@ -264,30 +312,18 @@ pub fn votes_of(
     table: &[[f32; 2]],
     mut vote: impl FnMut(usize),
 ) {
-    // Orient the gradient to +x so both edge polarities vote for the same (rho, theta).
-    let (gx, gy) = if v.gx < 0 {
-        (-v.gx, -v.gy)
-    } else {
-        (v.gx, v.gy)
-    };
-    let (gxf, gyf) = (gx as f32, gy as f32);
-    let (xf, yf) = (x as f32 + v.dx(), y as f32);
     if p.mode == MODE_RHO_THETA {
-        let thetas = p.thetas as i32;
-        let angle = gyf.atan2(gxf);
-        let lo = ((angle - p.gate - p.theta_min) / p.theta_step).ceil() as i32;
-        let hi = ((angle + p.gate - p.theta_min) / p.theta_step).floor() as i32;
-        let rhos = p.rhos as i32;
-        let (dx, dy) = (xf - p.cx, yf - p.cy);
-        for t in lo.max(0)..=hi.min(thetas - 1) {
-            let [c, s] = table[t as usize];
-            let rho = dx * c + dy * s;
-            let r = ((rho - p.rho_min) / p.rho_step).floor() as i32;
-            if r >= 0 && r < rhos {
-                vote(t as usize * rhos as usize + r as usize);
+        if let Some(tv) = ThetaVote::of(x, y, v, p) {
+            let rhos = p.rhos as usize;
+            for t in tv.lo..=tv.hi {
+                if let Some(r) = tv.rho_bin(t, p, table) {
+                    vote(t * rhos + r);
+                }
             }
         }
     } else {
+        let (gxf, gyf) = oriented(v);
+        let (xf, yf) = (x as f32 + v.dx(), y as f32);
         // Direction from the pixel to the vanishing point.
         let dxv = p.vp_x - xf * p.vp_w;
         let dyv = p.vp_y - yf * p.vp_w;
@@ -306,13 +342,22 @@ pub fn votes_of(
     }
 }
 
-/// Fewest edges per parallel task of the CPU vote (each task owns a whole accumulator).
+/// Theta bins (accumulator rows) per parallel task of the CPU rho-theta vote: each task owns its
+/// rows of the one accumulator (a few hundred kilobytes, cache-resident) and takes the votes of
+/// the edges whose theta range meets them.
+const VOTE_THETAS_PER_TASK: usize = 16;
+
+/// Fewest edges per parallel task of the CPU pencil vote (each task owns a whole accumulator).
 const VOTE_EDGES_PER_TASK: usize = 4096;
 
 /// The CPU twin of the voting kernel: the accumulator (`cells` long) for a list of edge pixels
 /// (`[x | y << 16, packed word]`, as [`super::gradient::edges_cpu`] and the GPU produce them) of
 /// the `p.width` x `p.height` frame `gray`, each voting with its five-row orientation
 /// ([`orientation`]).
+///
+/// In the rho-theta space the accumulator (megabytes) is not copied per thread: the edges' votes are
+/// prepared once, then each task fills its own 16 theta rows of the one accumulator from the edges
+/// whose theta range meets them. The pencil space (one row) is summed from per-task copies.
 pub fn vote_cpu(
     edges: &[[u32; 2]],
     gray: &[u8],
@@ -321,6 +366,55 @@ pub fn vote_cpu(
     cells: usize,
 ) -> Vec<u32> {
     let dims = (p.width as usize, p.height as usize);
+    let vote_of = |e: &[u32; 2]| {
+        let (x, y) = ((e[0] & 0xffff) as usize, (e[0] >> 16) as usize);
+        let (gx, gy) = orientation(gray, dims, (x, y));
+        let v = EdgeVote {
+            gx,
+            gy,
+            ..unpack_edge(e[1])
+        };
+        (x, y, v)
+    };
+    if p.mode == MODE_RHO_THETA {
+        let rhos = p.rhos as usize;
+        let mut acc = vec![0u32; cells];
+        if rhos == 0 || cells < p.thetas as usize * rhos {
+            return acc;
+        }
+        let votes: Vec<ThetaVote> = edges
+            .par_iter()
+            .filter_map(|e| {
+                let (x, y, v) = vote_of(e);
+                ThetaVote::of(x, y, v, p)
+            })
+            .collect();
+        // Each task's edges: those whose theta range meets its rows.
+        let tasks = (p.thetas as usize).div_ceil(VOTE_THETAS_PER_TASK);
+        let mut by_task: Vec<Vec<u32>> = vec![Vec::new(); tasks];
+        for (i, v) in votes.iter().enumerate() {
+            for list in &mut by_task[v.lo / VOTE_THETAS_PER_TASK..=v.hi / VOTE_THETAS_PER_TASK] {
+                list.push(i as u32);
+            }
+        }
+        acc[..p.thetas as usize * rhos]
+            .par_chunks_mut(rhos * VOTE_THETAS_PER_TASK)
+            .zip(&by_task)
+            .enumerate()
+            .for_each(|(k, (rows, list))| {
+                let t0 = k * VOTE_THETAS_PER_TASK;
+                let t1 = t0 + rows.len() / rhos;
+                for &i in list {
+                    let v = &votes[i as usize];
+                    for t in v.lo.max(t0)..=v.hi.min(t1 - 1) {
+                        if let Some(r) = v.rho_bin(t, p, table) {
+                            rows[(t - t0) * rhos + r] += 1;
+                        }
+                    }
+                }
+            });
+        return acc;
+    }
     let per_task = VOTE_EDGES_PER_TASK.max(edges.len().div_ceil(2 * rayon::current_num_threads()));
     edges
         .par_chunks(per_task)
@@ -328,13 +422,7 @@ pub fn vote_cpu(
             || vec![0u32; cells],
             |mut acc, chunk| {
                 for e in chunk {
-                    let (x, y) = ((e[0] & 0xffff) as usize, (e[0] >> 16) as usize);
-                    let (gx, gy) = orientation(gray, dims, (x, y));
-                    let v = EdgeVote {
-                        gx,
-                        gy,
-                        ..unpack_edge(e[1])
-                    };
+                    let (x, y, v) = vote_of(e);
                     votes_of(x, y, v, p, table, |c| acc[c] += 1);
                 }
                 acc

@@ -150,6 +150,16 @@ impl DetectOptions {
                 ),
             ));
         }
+        if self.search_px > segments::MAX_SEARCH_PX {
+            return Err(Error::setting(
+                "search_px",
+                format!(
+                    "edge search half-width must be at most {} px, got {}",
+                    segments::MAX_SEARCH_PX,
+                    self.search_px
+                ),
+            ));
+        }
         if self.band_deg >= MAX_BAND_DEG {
             return Err(Error::setting(
                 "band_deg",

@@ -290,6 +290,12 @@ struct Search<'a> {
     threshold: f64,
 }
 
+/// Largest half-width of the follower's search about its guide, pixels (`search_px` beyond it is
+/// refused by [`super::DetectOptions::validate`]); it sizes the per-row window of Sobel values.
+pub const MAX_SEARCH_PX: f64 = 30.0;
+/// Sobel values of a row's window: `2 search_px + 2` pixels and one either side.
+const WINDOW_CAP: usize = 2 * MAX_SEARCH_PX as usize + 4;
+
 /// The sub-pixel edge point nearest to the guide on row y, if any.
 fn edge_point(
     gray: &[u8],
@@ -309,19 +315,25 @@ fn edge_point(
         return None;
     }
     let (lo, hi) = (lo as usize, hi as usize);
-    let mag = |x: usize| {
-        let (gx, gy) = sobel_at(gray, width, x, y);
-        ((gx * gx + gy * gy) as f64).sqrt()
-    };
+    // The Sobel vectors and magnitudes of the window and one pixel either side, each computed once.
+    let mut sobel = [(0i32, 0i32, 0f64); WINDOW_CAP];
+    let n = hi - lo + 3;
+    if n > sobel.len() {
+        return None;
+    }
+    for (i, g) in sobel[..n].iter_mut().enumerate() {
+        let (gx, gy) = sobel_at(gray, width, lo - 1 + i, y);
+        *g = (gx, gy, ((gx * gx + gy * gy) as f64).sqrt());
+    }
     let cos_gate = o.gate.cos();
     let mut best: Option<(f64, EdgePoint)> = None;
     for x in lo..=hi {
-        let (gx, gy) = sobel_at(gray, width, x, y);
-        let m = ((gx * gx + gy * gy) as f64).sqrt();
+        let i = x + 1 - lo;
+        let (gx, gy, m) = sobel[i];
         if m < search.threshold {
             continue;
         }
-        let (ml, mr) = (mag(x - 1), mag(x + 1));
+        let (ml, mr) = (sobel[i - 1].2, sobel[i + 1].2);
         if m < ml || m <= mr {
             continue;
         }
