@@ -1,4 +1,6 @@
-//! The pinhole camera `K` (eq. 9) with the one-parameter division distortion model (eq. 21), both ways.
+//! The pinhole camera `K` (eq. 9) with its lens distortion model, both ways: the paper's
+//! one-parameter division model (eq. 21), here in closed form, and OpenCV's radial-tangential and
+//! equidistant (fisheye) models ([`super::lens`]).
 //!
 //! Conventions (see `README.md`, "Conventions"): pixel centres at integers, x right, y down; the division
 //! model acts on coordinates normalised by the focal lengths, `d = ((x - cx)/fx, (y - cy)/fy)`:
@@ -7,14 +9,25 @@
 //! * undistorted -> distorted, closed form: `r_d = (1 - sqrt(1 - 4 lambda r_u^2)) / (2 lambda r_u)`,
 //!   evaluated here in the rationalised, cancellation-free form `r_d = 2 r_u / (1 + sqrt(1 - 4 lambda r_u^2))`.
 //!
-//! A camera is valid only if the model is one-to-one over the whole image: `1 + lambda r_d^2 > 0` and
-//! `lambda r_d^2 <= 1` at every corner, which is exactly where the closed-form inverse (with
-//! `1 - 4 lambda r_u^2 >= 0`) returns the original point.
+//! A camera is valid only if its model is one-to-one over the whole image. Division: `1 + lambda
+//! r_d^2 > 0` and `lambda r_d^2 <= 1` at every corner, which is exactly where the closed-form inverse
+//! (with `1 - 4 lambda r_u^2 >= 0`) returns the original point. Radtan and equidistant: every point of
+//! the image's border (every [`BORDER_STEP_PX`] pixels) inverts, and between the centre and its
+//! undistorted position the radial profile rises and the Jacobian's determinant stays positive;
+//! otherwise the error names the border pixel where the model folds.
 
-use nalgebra::{Matrix3, Matrix3x2, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::lens;
 use crate::error::{Error, Result};
+
+/// Spacing of the border points at which a radtan or equidistant camera is checked to be
+/// one-to-one, pixels.
+pub const BORDER_STEP_PX: f64 = 4.0;
+/// Points checked between the centre and each border point's undistorted position (the Jacobian's
+/// determinant must stay positive).
+const FOLD_CHECK_SAMPLES: usize = 32;
 
 /// Smallest accepted `1 + lambda r_d^2` at the image corners: below it the undistorted image would be
 /// stretched by more than 1000x there (a fisheye beyond what one division parameter can model).
@@ -49,14 +62,137 @@ pub enum Distortion {
         /// The radial parameter (negative for barrel distortion).
         lambda: f64,
     },
+    /// OpenCV's radial-tangential model (ROS `plumb_bob` / `rational_polynomial`, Kalibr `radtan`):
+    /// the standard model with 4 or 5 coefficients, the rational one with 8.
+    #[serde(rename = "radtan")]
+    RadTan {
+        /// `[k1, k2, p1, p2, k3, k4, k5, k6]` in OpenCV's order; those beyond `count` are 0.
+        coefficients: [f64; 8],
+        /// How many coefficients the camera file gives: 4, 5 or 8.
+        count: u8,
+    },
+    /// The equidistant fisheye model (OpenCV `cv::fisheye`, Kalibr `equidistant`, Kannala-Brandt).
+    Equidistant {
+        /// `[k1, k2, k3, k4]`.
+        coefficients: [f64; 4],
+    },
 }
 
+/// Coefficient counts of the radtan model: OpenCV's standard model without and with `k3`, and
+/// its rational model.
+pub const RADTAN_COUNTS: [usize; 3] = [4, 5, 8];
+
 impl Distortion {
-    /// The division parameter (0 for no distortion).
+    /// The division parameter (0 for other models and for none).
     pub fn lambda(&self) -> f64 {
         match *self {
-            Distortion::None => 0.0,
             Distortion::Division { lambda } => lambda,
+            _ => 0.0,
+        }
+    }
+
+    /// A radtan model from OpenCV's coefficient list (4, 5 or 8 numbers, OpenCV's order).
+    pub fn radtan(coefficients: &[f64]) -> Result<Self> {
+        if !RADTAN_COUNTS.contains(&coefficients.len()) {
+            return Err(Error::invalid(
+                "distortion.coefficients",
+                format!(
+                    "the radtan model takes 4, 5 or 8 coefficients ([k1, k2, p1, p2, k3, k4, k5, k6]), \
+                     got {}",
+                    coefficients.len()
+                ),
+            ));
+        }
+        let mut c = [0.0; 8];
+        c[..coefficients.len()].copy_from_slice(coefficients);
+        Ok(Distortion::RadTan {
+            coefficients: c,
+            count: coefficients.len() as u8,
+        })
+    }
+
+    /// The model's name in camera files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Distortion::None => "none",
+            Distortion::Division { .. } => "division",
+            Distortion::RadTan { .. } => "radtan",
+            Distortion::Equidistant { .. } => "equidistant",
+        }
+    }
+
+    /// The coefficients as the camera file lists them (empty for none, `[lambda]` for division).
+    pub fn coefficients(&self) -> Vec<f64> {
+        match *self {
+            Distortion::None => Vec::new(),
+            Distortion::Division { lambda } => vec![lambda],
+            Distortion::RadTan {
+                coefficients,
+                count,
+            } => coefficients[..(count as usize).min(8)].to_vec(),
+            Distortion::Equidistant { coefficients } => coefficients.to_vec(),
+        }
+    }
+
+    /// Whether the model is the identity.
+    pub fn is_identity(&self) -> bool {
+        match self {
+            Distortion::None => true,
+            Distortion::Division { lambda } => *lambda == 0.0,
+            Distortion::RadTan { coefficients, .. } => coefficients.iter().all(|&c| c == 0.0),
+            Distortion::Equidistant { .. } => false,
+        }
+    }
+
+    /// Undistorted -> distorted, focal-normalised coordinates, with the Jacobian of the map; `None`
+    /// outside the model's domain (division: `1 - 4 lambda r_u^2 < 0`; radtan and equidistant:
+    /// beyond where the radial profile turns back or the Jacobian's determinant is not positive).
+    pub fn forward(&self, u: &Vector2<f64>) -> Option<(Vector2<f64>, Matrix2<f64>)> {
+        match self {
+            Distortion::None => Some((*u, Matrix2::identity())),
+            Distortion::Division { lambda } => {
+                let disc = 1.0 - 4.0 * lambda * u.norm_squared();
+                if disc < 0.0 {
+                    return None;
+                }
+                let d = u * (2.0 / (1.0 + disc.sqrt()));
+                // du/dd = I/q - 2 lambda d d^T / q^2 (q = 1 + lambda |d|^2), inverted.
+                let q = 1.0 + lambda * d.norm_squared();
+                let du_dd =
+                    Matrix2::identity() / q - (d * d.transpose()) * (2.0 * lambda / (q * q));
+                Some((d, du_dd.try_inverse()?))
+            }
+            Distortion::RadTan { coefficients, .. } => {
+                let r = u.norm();
+                if !lens::profile_rises(lens::radtan_slope(coefficients), r) {
+                    return None;
+                }
+                let (d, j) = lens::radtan_forward(coefficients, u);
+                (j.determinant() > 0.0).then_some((d, j))
+            }
+            Distortion::Equidistant { coefficients } => {
+                let r = u.norm();
+                if r.atan() > lens::MAX_RAY_ANGLE_DEG.to_radians()
+                    || !lens::profile_rises(lens::equidistant_slope(coefficients), r)
+                {
+                    return None;
+                }
+                let (d, j) = lens::equidistant_forward(coefficients, u);
+                (j.determinant() > 0.0).then_some((d, j))
+            }
+        }
+    }
+
+    /// Distorted -> undistorted, focal-normalised coordinates (closed form for division, Newton's
+    /// method to [`lens::INVERSE_TOLERANCE`] otherwise); `None` where it does not converge.
+    pub fn inverse(&self, d: &Vector2<f64>) -> Option<Vector2<f64>> {
+        match self {
+            Distortion::None => Some(*d),
+            Distortion::Division { lambda } => Some(d / (1.0 + lambda * d.norm_squared())),
+            Distortion::RadTan { coefficients, .. } => {
+                lens::newton_inverse(|u| lens::radtan_forward(coefficients, u), d, *d)
+            }
+            Distortion::Equidistant { coefficients } => lens::equidistant_inverse(coefficients, d),
         }
     }
 }
@@ -169,7 +305,46 @@ impl Camera {
                 ));
             }
         }
-        let lambda = self.distortion.lambda();
+        match self.distortion {
+            Distortion::None => Ok(()),
+            Distortion::Division { lambda } => self.validate_division(lambda, &field),
+            Distortion::RadTan {
+                coefficients,
+                count,
+            } => {
+                if !RADTAN_COUNTS.contains(&(count as usize)) {
+                    return Err(Error::invalid(
+                        field("distortion.coefficients"),
+                        format!("the radtan model takes 4, 5 or 8 coefficients, got {count}"),
+                    ));
+                }
+                self.validate_coefficients(&coefficients, &field)?;
+                if coefficients[count as usize..].iter().any(|&c| c != 0.0) {
+                    return Err(Error::invalid(
+                        field("distortion.coefficients"),
+                        format!("coefficients beyond the {count} given must be 0"),
+                    ));
+                }
+                self.validate_one_to_one(&field)
+            }
+            Distortion::Equidistant { coefficients } => {
+                self.validate_coefficients(&coefficients, &field)?;
+                self.validate_one_to_one(&field)
+            }
+        }
+    }
+
+    fn validate_coefficients(&self, c: &[f64], field: &dyn Fn(&str) -> String) -> Result<()> {
+        match c.iter().position(|v| !v.is_finite()) {
+            Some(i) => Err(Error::invalid(
+                field(&format!("distortion.coefficients[{i}]")),
+                format!("must be finite, got {}", c[i]),
+            )),
+            None => Ok(()),
+        }
+    }
+
+    fn validate_division(&self, lambda: f64, field: &dyn Fn(&str) -> String) -> Result<()> {
         if !lambda.is_finite() {
             return Err(Error::invalid(
                 field("distortion.lambda"),
@@ -196,6 +371,63 @@ impl Camera {
                     lambda * r2
                 ),
             ));
+        }
+        Ok(())
+    }
+
+    /// The image's border, every [`BORDER_STEP_PX`] pixels and at the corners (pixel edges).
+    pub fn border_points(&self) -> Vec<Vector2<f64>> {
+        let (x1, y1) = (self.width as f64 - 0.5, self.height as f64 - 0.5);
+        let along = |len: f64| {
+            let n = (len / BORDER_STEP_PX).ceil().max(1.0) as usize;
+            (0..=n).map(move |i| -0.5 + len * i as f64 / n as f64)
+        };
+        let mut out = Vec::new();
+        for x in along(x1 + 0.5) {
+            out.push(Vector2::new(x, -0.5));
+            out.push(Vector2::new(x, y1));
+        }
+        for y in along(y1 + 0.5) {
+            out.push(Vector2::new(-0.5, y));
+            out.push(Vector2::new(x1, y));
+        }
+        out
+    }
+
+    /// Radtan and equidistant: every border point inverts, and the forward map is one-to-one
+    /// between the centre and its undistorted position.
+    fn validate_one_to_one(&self, field: &dyn Fn(&str) -> String) -> Result<()> {
+        let model = self.distortion.name();
+        for b in self.border_points() {
+            let d = self.normalize(&b);
+            let folds = |why: String| {
+                Error::invalid(
+                    field("distortion.coefficients"),
+                    format!(
+                        "the {model} model is not one-to-one over the image: it folds at raw pixel \
+                         ({:.1}, {:.1}) ({why})",
+                        b.x, b.y
+                    ),
+                )
+            };
+            let Some(u) = self.distortion.inverse(&d) else {
+                return Err(folds("no undistorted point maps there".into()));
+            };
+            for i in 1..=FOLD_CHECK_SAMPLES {
+                let t = i as f64 / FOLD_CHECK_SAMPLES as f64;
+                if self.distortion.forward(&(u * t)).is_none() {
+                    return Err(folds(format!(
+                        "the map turns back at {:.0}% of the way from the centre, undistorted radius \
+                         {:.4}",
+                        t * 100.0,
+                        (u * t).norm()
+                    )));
+                }
+            }
+            let back = self.distortion.forward(&u).map(|(f, _)| f);
+            if back.is_none_or(|f| (f - d).norm() > 1e-9) {
+                return Err(folds("the inverse does not return to it".into()));
+            }
         }
         Ok(())
     }
@@ -243,19 +475,26 @@ impl Camera {
         Vector2::new(n.x * self.fx + self.cx, n.y * self.fy + self.cy)
     }
 
-    /// Distorted -> undistorted, normalised coordinates: `u = d / (1 + lambda |d|^2)` (eq. 21).
+    /// Distorted -> undistorted, normalised coordinates: for division `u = d / (1 + lambda |d|^2)`
+    /// (eq. 21); for radtan and equidistant Newton's method ([`Distortion::inverse`]). NaN where no
+    /// undistorted point maps to `d` (never inside a valid camera's image).
     pub fn undistort_normalized(&self, d: &Vector2<f64>) -> Vector2<f64> {
-        d / (1.0 + self.distortion.lambda() * d.norm_squared())
+        self.distortion
+            .inverse(d)
+            .unwrap_or(Vector2::new(f64::NAN, f64::NAN))
     }
 
-    /// Undistorted -> distorted, normalised coordinates, in closed form. `None` where
-    /// `1 - 4 lambda r_u^2 < 0` (no distorted point maps there).
+    /// Undistorted -> distorted, normalised coordinates, in closed form. `None` outside the model's
+    /// domain ([`Distortion::forward`]).
     pub fn distort_normalized(&self, u: &Vector2<f64>) -> Option<Vector2<f64>> {
-        let disc = 1.0 - 4.0 * self.distortion.lambda() * u.norm_squared();
-        if disc < 0.0 {
-            return None;
+        match self.distortion {
+            // The division model's closed form without its Jacobian (the warp's reference).
+            Distortion::Division { lambda } => {
+                let disc = 1.0 - 4.0 * lambda * u.norm_squared();
+                (disc >= 0.0).then(|| u * (2.0 / (1.0 + disc.sqrt())))
+            }
+            _ => self.distortion.forward(u).map(|(d, _)| d),
         }
-        Some(u * (2.0 / (1.0 + disc.sqrt())))
     }
 
     /// Raw (distorted) pixel -> undistorted pixel.
@@ -275,20 +514,32 @@ impl Camera {
         Vector3::new(u.x, u.y, 1.0)
     }
 
-    /// Derivative of [`Camera::ray`] with respect to the raw pixel (3x2, last row zero).
+    /// Derivative of [`Camera::ray`] with respect to the raw pixel (3x2, last row zero): for
+    /// division in closed form, otherwise the inverse of the forward map's Jacobian at the ray.
     pub fn ray_jacobian(&self, p: &Vector2<f64>) -> Matrix3x2<f64> {
         let d = self.normalize(p);
-        let lambda = self.distortion.lambda();
-        let q = 1.0 + lambda * d.norm_squared();
-        // du/dd = I/q - 2 lambda d d^T / q^2, then dd/dp = diag(1/fx, 1/fy).
-        let a = 1.0 / q;
-        let b = 2.0 * lambda / (q * q);
+        let du_dd = match self.distortion {
+            Distortion::None => Matrix2::identity(),
+            Distortion::Division { lambda } => {
+                let q = 1.0 + lambda * d.norm_squared();
+                // du/dd = I/q - 2 lambda d d^T / q^2.
+                Matrix2::identity() / q - (d * d.transpose()) * (2.0 * lambda / (q * q))
+            }
+            _ => {
+                let u = self.undistort_normalized(&d);
+                self.distortion
+                    .forward(&u)
+                    .and_then(|(_, j)| j.try_inverse())
+                    .unwrap_or(Matrix2::from_element(f64::NAN))
+            }
+        };
+        // Then dd/dp = diag(1/fx, 1/fy).
         let (sx, sy) = (1.0 / self.fx, 1.0 / self.fy);
         Matrix3x2::new(
-            (a - b * d.x * d.x) * sx,
-            (-b * d.x * d.y) * sy,
-            (-b * d.y * d.x) * sx,
-            (a - b * d.y * d.y) * sy,
+            du_dd[(0, 0)] * sx,
+            du_dd[(0, 1)] * sy,
+            du_dd[(1, 0)] * sx,
+            du_dd[(1, 1)] * sy,
             0.0,
             0.0,
         )
@@ -359,6 +610,108 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A wide 2048 x 1536 lens of each model (fx = 0.75 width for radtan, an about 145 degree diagonal
+    /// fisheye for equidistant).
+    fn wide(distortion: Distortion) -> Camera {
+        let f = match distortion {
+            Distortion::Equidistant { .. } => 1000.0,
+            _ => 1536.0,
+        };
+        Camera::new(2048, 1536, f, f * 1.001, 1030.5, 765.25, distortion).expect("valid camera")
+    }
+
+    fn wide_models() -> Vec<Distortion> {
+        vec![
+            Distortion::radtan(&[-0.28, 0.09, 0.0012, -0.0008]).expect("radtan4"),
+            Distortion::radtan(&[-0.3, 0.12, 0.0012, -0.0008, -0.02]).expect("radtan5"),
+            Distortion::radtan(&[0.8, -0.2, 0.001, 0.0005, 0.01, 1.1, -0.05, 0.02])
+                .expect("radtan8"),
+            Distortion::Equidistant {
+                coefficients: [-0.01, 0.03, -0.02, 0.004],
+            },
+            Distortion::Division { lambda: -0.2 },
+        ]
+    }
+
+    #[test]
+    fn every_model_round_trips_over_the_image_to_1e6_px() {
+        for model in wide_models() {
+            let c = wide(model);
+            let mut worst: f64 = 0.0;
+            for i in 0..=40 {
+                for j in 0..=30 {
+                    let p = Vector2::new(
+                        -0.5 + 2048.0 * i as f64 / 40.0,
+                        -0.5 + 1536.0 * j as f64 / 30.0,
+                    );
+                    let u = c.undistort_pixel(&p);
+                    let back = c.distort_pixel(&u).expect("inside the domain");
+                    worst = worst.max((back - p).norm());
+                }
+            }
+            assert!(worst < 1e-6, "{model:?}: round trip {worst:e} px");
+        }
+    }
+
+    #[test]
+    fn every_models_ray_jacobian_matches_finite_differences() {
+        for model in wide_models() {
+            let c = wide(model);
+            for p in [Vector2::new(10.0, 20.0), Vector2::new(1500.0, 900.0)] {
+                let j = c.ray_jacobian(&p);
+                let h = 1e-3;
+                for k in 0..2 {
+                    let mut dp = Vector2::zeros();
+                    dp[k] = h;
+                    let num = (c.ray(&(p + dp)) - c.ray(&(p - dp))) / (2.0 * h);
+                    assert!(
+                        (num - j.column(k)).norm() < 1e-9 * (1.0 + num.norm()) + 1e-10,
+                        "{model:?} at {p:?}: {num:?} vs {:?}",
+                        j.column(k)
+                    );
+                }
+                // The forward Jacobian against finite differences too.
+                let u = c.normalize(&c.undistort_pixel(&p));
+                let (_, jf) = c.distortion.forward(&u).expect("forward");
+                for k in 0..2 {
+                    let mut du = Vector2::zeros();
+                    du[k] = 1e-6;
+                    let a = c.distortion.forward(&(u + du)).expect("forward").0;
+                    let b = c.distortion.forward(&(u - du)).expect("forward").0;
+                    let num = (a - b) / 2e-6;
+                    assert!((num - jf.column(k)).norm() < 1e-7, "{model:?}: {num:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_model_that_folds_inside_the_image_is_refused_naming_where() {
+        // k1 = -0.6 with nothing to balance it turns back at r = 1/sqrt(1.8) = 0.75, inside a
+        // 2048-wide image at fx = 1000 (corner radius 1.28).
+        let c = Camera {
+            width: 2048,
+            height: 1536,
+            fx: 1000.0,
+            fy: 1000.0,
+            cx: 1024.0,
+            cy: 768.0,
+            distortion: Distortion::radtan(&[-0.6, 0.0, 0.0, 0.0]).expect("radtan"),
+        };
+        let e = c.validate("cam.json").unwrap_err().to_string();
+        assert!(
+            e.contains("cam.json") && e.contains("folds at raw pixel"),
+            "{e}"
+        );
+        let mut bad = c;
+        bad.distortion = Distortion::RadTan {
+            coefficients: [0.1, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            count: 4,
+        };
+        let e = bad.validate("cam.json").unwrap_err().to_string();
+        assert!(e.contains("distortion.coefficients[1]"), "{e}");
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 pub mod camera;
 pub mod inclinometer;
+pub mod lens;
 pub mod levelling;
 pub mod rotation;
 

@@ -1,5 +1,8 @@
-//! The camera file: `{"width", "height", "fx", "fy", "cx", "cy", "distortion": {"model": "none"} |
-//! {"model": "division", "lambda"}}`.
+//! The camera file: `{"width", "height", "fx", "fy", "cx", "cy", "distortion": D}` where `D` is
+//! `{"model": "none"}`, `{"model": "division", "lambda": l}`, `{"model": "radtan", "coefficients":
+//! [k1, k2, p1, p2]}` (or with `k3`, or all eight `[k1, k2, p1, p2, k3, k4, k5, k6]`: OpenCV's
+//! standard and rational models) or `{"model": "equidistant", "coefficients": [k1, k2, k3, k4]}`
+//! (OpenCV's fisheye model). A missing `distortion` is `none`.
 
 use std::path::Path;
 
@@ -23,9 +26,35 @@ pub fn camera_from_str(text: &str, file: &Path) -> Result<Camera> {
                 "division" => Distortion::Division {
                     lambda: d.field("lambda")?.f64()?,
                 },
+                name @ ("radtan" | "equidistant") => {
+                    let list = d.field("coefficients")?;
+                    let items = list.items()?;
+                    let values = items
+                        .iter()
+                        .map(|n| n.f64())
+                        .collect::<Result<Vec<f64>>>()?;
+                    if name == "radtan" {
+                        Distortion::radtan(&values).map_err(|_| {
+                            list.error(format!(
+                                "the radtan model takes 4, 5 or 8 coefficients ([k1, k2, p1, p2, k3, \
+                                 k4, k5, k6]), got {}",
+                                values.len()
+                            ))
+                        })?
+                    } else {
+                        let coefficients: [f64; 4] = values.as_slice().try_into().map_err(|_| {
+                            list.error(format!(
+                                "the equidistant model takes 4 coefficients ([k1, k2, k3, k4]), got {}",
+                                values.len()
+                            ))
+                        })?;
+                        Distortion::Equidistant { coefficients }
+                    }
+                }
                 other => {
                     return Err(model.error(format!(
-                        "unknown distortion model {other:?} (expected \"none\" or \"division\")"
+                        "unknown distortion model {other:?} (expected \"none\", \"division\", \
+                         \"radtan\" or \"equidistant\")"
                     )))
                 }
             }
@@ -54,6 +83,9 @@ pub fn camera_to_json(camera: &Camera) -> serde_json::Value {
     let distortion = match camera.distortion {
         Distortion::None => json!({"model": "none"}),
         Distortion::Division { lambda } => json!({"model": "division", "lambda": lambda}),
+        d @ (Distortion::RadTan { .. } | Distortion::Equidistant { .. }) => {
+            json!({"model": d.name(), "coefficients": d.coefficients()})
+        }
     };
     json!({
         "width": camera.width,
