@@ -1,8 +1,10 @@
 // Fused radial undistortion + homography warp (Algorithm 1, eqs. 11 and 21), one resampling pass.
 //
-// For every output pixel: map back through H^-1 to the undistorted input pixel, then through the inverse
-// division model in closed form to the raw (distorted) input pixel, and sample bilinearly. Sources outside
-// [0, w-1] x [0, h-1] give 0.
+// For every output pixel: map back through H^-1 to the undistorted input pixel, then through the
+// camera's forward lens model in closed form to the raw (distorted) input pixel, and sample bilinearly.
+// Sources outside [0, w-1] x [0, h-1] give 0. The model (MODEL: division, radtan or equidistant; CPU
+// twin: MapF32::span in src/warp/mod.rs) is an override constant fixed when the pipeline is created,
+// so no pixel branches on it.
 //
 // The input texture holds rows [src.z, src.z + src.w) of the frame, either one texel per pixel in
 // image coordinates (IMAGE_LAYOUT: r8/r16/r32/rg32uint by pixel size; one textureGather returns a
@@ -18,13 +20,20 @@ override CHANNELS: u32 = 3u;   // samples per pixel, 1..4
 override BYTES: u32 = 1u;      // bytes per sample, 1 or 2
 override SRC_BPP: u32 = 4u;    // bytes per input pixel in the texture (RGB8 / RGB16 arrive expanded to 4 / 8)
 override IMAGE_LAYOUT: bool = true; // one texel per input pixel (else bytes as words, 4096 a row)
+// The lens model (src/warp/mod.rs MODEL_DIVISION, MODEL_RADTAN, MODEL_EQUIDISTANT).
+override MODEL: u32 = 0u;
+const MODEL_DIVISION: u32 = 0u;
+const MODEL_RADTAN: u32 = 1u;
+const MODEL_EQUIDISTANT: u32 = 2u;
 
 struct Params {
     h0: vec4<f32>,    // rows of H^-1: output pixel -> undistorted input pixel (homogeneous)
     h1: vec4<f32>,
     h2: vec4<f32>,
     cam: vec4<f32>,   // fx, fy, cx, cy of the input camera
-    dist: vec4<f32>,  // 1/fx, 1/fy, lambda, 1.0 when the division model applies
+    dist: vec4<f32>,  // 1/fx, 1/fy, lambda (division), largest r_u^2 the forward model is used at
+    coef0: vec4<f32>, // radtan k1, k2, p1, p2; equidistant k1..k4
+    coef1: vec4<f32>, // radtan k3, k4, k5, k6
     src: vec4<u32>,   // frame width, frame height, first row held, rows held
     dst: vec4<u32>,   // output width, output height, first output pixel of this dispatch, pixels in it
 }
@@ -92,6 +101,50 @@ fn channel(t: vec2<u32>, c: u32) -> f32 {
     return f32((word >> (bit & 31u)) & 0xffffu);
 }
 
+// atan(x) for x >= 0: a degree-8 polynomial in x^2 on [0, 1] (1.1e-7 rad in f32) and pi/2 - atan(1/x)
+// beyond; WGSL's own atan may be 4096 ulp off. CPU twin: atan_nonneg_f32 in src/warp/mod.rs.
+const ATAN_POLY = array<f32, 9>(0.9999999, -0.33332658, 0.19986536, -0.14164317, 0.105072595,
+    -0.07247825, 0.039898083, -0.014457785, 0.002468016);
+fn atan_nonneg(x: f32) -> f32 {
+    let inv = x > 1.0;
+    let t = select(x, 1.0 / x, inv);
+    let t2 = t * t;
+    var q = ATAN_POLY[8];
+    for (var k = 7; k >= 0; k--) {
+        q = q * t2 + ATAN_POLY[k];
+    }
+    let a = t * q;
+    return select(a, 1.5707964 - a, inv);
+}
+
+// The forward lens model: undistorted normalised n -> distorted normalised; z = 1 where defined.
+fn forward_model(n: vec2<f32>) -> vec3<f32> {
+    let r2 = dot(n, n);
+    if (MODEL == MODEL_RADTAN) {
+        let k1 = p.coef0.x;
+        let k2 = p.coef0.y;
+        let p1 = p.coef0.z;
+        let p2 = p.coef0.w;
+        let a = 1.0 + r2 * (k1 + r2 * (k2 + r2 * p.coef1.x));
+        let b = 1.0 + r2 * (p.coef1.y + r2 * (p.coef1.z + r2 * p.coef1.w));
+        let f = a / b;
+        let d = vec2<f32>(n.x * f + 2.0 * p1 * n.x * n.y + p2 * (r2 + 2.0 * n.x * n.x),
+            n.y * f + p1 * (r2 + 2.0 * n.y * n.y) + 2.0 * p2 * n.x * n.y);
+        return vec3<f32>(d, select(-1.0, 1.0, r2 <= p.dist.w));
+    } else if (MODEL == MODEL_EQUIDISTANT) {
+        let r = sqrt(r2);
+        let theta = atan_nonneg(r);
+        let t2 = theta * theta;
+        let k = p.coef0;
+        let theta_d = theta * (1.0 + t2 * (k.x + t2 * (k.y + t2 * (k.z + t2 * k.w))));
+        let s = select(1.0, theta_d / r, r > 1e-8);
+        return vec3<f32>(n * s, select(-1.0, 1.0, r2 <= p.dist.w));
+    }
+    // Division, r_d = 2 r_u / (1 + sqrt(1 - 4 lambda r_u^2)); no distortion is lambda = 0.
+    let disc = 1.0 - 4.0 * p.dist.z * r2;
+    return vec3<f32>(n * (2.0 / (1.0 + sqrt(max(disc, 0.0)))), select(-1.0, 1.0, disc >= 0.0));
+}
+
 // Raw input pixel for output pixel (x, y); z < 0 flags "outside". Branch-free: every lane of a SIMD
 // implementation (lavapipe) runs the same instructions. Without distortion lambda = 0 and the
 // camera terms are (1, 1, 0, 0), so the radial step is exactly the identity.
@@ -99,13 +152,12 @@ fn source_of(x: f32, y: f32) -> vec3<f32> {
     let q = vec3<f32>(x, y, 1.0);
     let hw = dot(p.h2.xyz, q);
     let u = vec2<f32>(dot(p.h0.xyz, q), dot(p.h1.xyz, q)) * (1.0 / hw);
-    // Inverse division model, r_d = 2 r_u / (1 + sqrt(1 - 4 lambda r_u^2)).
     let n = (u - p.cam.zw) * p.dist.xy;
-    let disc = 1.0 - 4.0 * p.dist.z * dot(n, n);
-    let s = n * (2.0 / (1.0 + sqrt(max(disc, 0.0)))) * p.cam.xy + p.cam.zw;
+    let d = forward_model(n);
+    let s = d.xy * p.cam.xy + p.cam.zw;
     let w = f32(p.src.x - 1u);
     let h = f32(p.src.y - 1u);
-    let valid = hw > 0.0 && disc >= 0.0 && s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= h;
+    let valid = hw > 0.0 && d.z > 0.0 && s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= h;
     return vec3<f32>(s, select(-1.0, 1.0, valid));
 }
 

@@ -107,7 +107,7 @@ fn reference_source(map: &WarpMap, x: f64, y: f64) -> Option<Vector2<f64>> {
         return None;
     }
     let u = Vector2::new(q.x / q.z, q.y / q.z);
-    let s = match map.radial {
+    let s = match map.lens {
         None => u,
         Some(m) => Camera::new(
             map.src_size.0,
@@ -116,7 +116,7 @@ fn reference_source(map: &WarpMap, x: f64, y: f64) -> Option<Vector2<f64>> {
             m.fy,
             m.cx,
             m.cy,
-            Distortion::Division { lambda: m.lambda },
+            m.distortion,
         )
         .ok()?
         .distort_pixel(&u)?,

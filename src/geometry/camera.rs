@@ -25,6 +25,11 @@ use crate::error::{Error, Result};
 /// Spacing of the border points at which a radtan or equidistant camera is checked to be
 /// one-to-one, pixels.
 pub const BORDER_STEP_PX: f64 = 4.0;
+/// How far beyond the farthest undistorted border point the warp applies a radtan or equidistant
+/// model (an output canvas may reach past the image; past this, nothing of the image lies).
+pub const FORWARD_REACH_FACTOR: f64 = 2.0;
+/// Steps of the scan for the radius where a model's radial profile turns back.
+const REACH_STEPS: usize = 1024;
 /// Points checked between the centre and each border point's undistorted position (the Jacobian's
 /// determinant must stay positive).
 const FOLD_CHECK_SAMPLES: usize = 32;
@@ -373,6 +378,40 @@ impl Camera {
             ));
         }
         Ok(())
+    }
+
+    /// Largest squared undistorted normalised radius at which the forward model is used by the warp:
+    /// division and none, unbounded (the closed form's own domain applies); radtan and equidistant,
+    /// where the radial profile first turns back, at most [`FORWARD_REACH_FACTOR`] times the farthest
+    /// undistorted border point (and, for equidistant, [`lens::MAX_RAY_ANGLE_DEG`] off the axis).
+    /// Beyond the fold a ray would land on another ray's pixel; the warp leaves it empty.
+    pub fn forward_reach_sq(&self) -> f64 {
+        let slope: Box<dyn Fn(f64) -> f64> = match &self.distortion {
+            Distortion::None | Distortion::Division { .. } => return f64::INFINITY,
+            Distortion::RadTan { coefficients, .. } => Box::new(lens::radtan_slope(coefficients)),
+            Distortion::Equidistant { coefficients } => {
+                Box::new(lens::equidistant_slope(coefficients))
+            }
+        };
+        let farthest = self
+            .border_points()
+            .iter()
+            .map(|b| self.undistort_normalized(&self.normalize(b)).norm())
+            .filter(|r| r.is_finite())
+            .fold(0.0, f64::max);
+        let mut reach = FORWARD_REACH_FACTOR * farthest;
+        if let Distortion::Equidistant { .. } = self.distortion {
+            reach = reach.min(lens::MAX_RAY_ANGLE_DEG.to_radians().tan());
+        }
+        let steps = REACH_STEPS;
+        for i in 1..=steps {
+            let r = reach * i as f64 / steps as f64;
+            if !(slope(r) > 0.0) {
+                reach = reach * (i - 1) as f64 / steps as f64;
+                break;
+            }
+        }
+        reach * reach
     }
 
     /// The image's border, every [`BORDER_STEP_PX`] pixels and at the corners (pixel edges).

@@ -57,16 +57,19 @@ struct Params {
     h2: [f32; 4],
     cam: [f32; 4],
     dist: [f32; 4],
+    coef0: [f32; 4],
+    coef1: [f32; 4],
     src: [u32; 4],
     dst: [u32; 4],
 }
 
-/// The warp kernel: bind-group layout, pipeline layout, shader module, and one pipeline per pixel type.
+/// The warp kernel: bind-group layout, pipeline layout, shader module, and one pipeline per pixel type,
+/// input layout and lens model kind (the model is an override constant: no per-pixel branch on it).
 pub struct WarpKernel {
     layout: wgpu::BindGroupLayout,
     pipeline_layout: wgpu::PipelineLayout,
     module: wgpu::ShaderModule,
-    pipelines: HashMap<(PixelFormat, bool), wgpu::ComputePipeline>,
+    pipelines: HashMap<(PixelFormat, bool, u32), wgpu::ComputePipeline>,
 }
 
 impl WarpKernel {
@@ -92,17 +95,20 @@ impl WarpKernel {
         })
     }
 
-    /// The pipeline specialised for `format` and the input layout, created on first use.
+    /// The pipeline specialised for `format`, the input layout and the lens model kind
+    /// ([`crate::warp::MODEL_DIVISION`] and the others), created on first use.
     fn pipeline(
         &mut self,
         device: &wgpu::Device,
         format: PixelFormat,
         image_layout: bool,
+        model: u32,
     ) -> Result<wgpu::ComputePipeline> {
-        if let Some(p) = self.pipelines.get(&(format, image_layout)) {
+        if let Some(p) = self.pipelines.get(&(format, image_layout, model)) {
             return Ok(p.clone());
         }
         let constants = [
+            ("MODEL", model as f64),
             ("IMAGE_LAYOUT", if image_layout { 1.0 } else { 0.0 }),
             ("CHANNELS", format.channels() as f64),
             ("SRC_BPP", texture_bytes_per_pixel(format) as f64),
@@ -122,7 +128,7 @@ impl WarpKernel {
             })
         })?;
         self.pipelines
-            .insert((format, image_layout), pipeline.clone());
+            .insert((format, image_layout, model), pipeline.clone());
         Ok(pipeline)
     }
 }
@@ -534,18 +540,26 @@ impl GpuWarper {
     fn params(map: &WarpMap, tile: &Tile, pixels: u64) -> Params {
         let inv = map.inverse.map(|v| v as f32);
         let row = |i: usize| Vec4::new(inv[(i, 0)], inv[(i, 1)], inv[(i, 2)], 0.0).to_array();
-        let (cam, dist) = match map.radial {
-            Some(m) => (
-                [m.fx as f32, m.fy as f32, m.cx as f32, m.cy as f32],
-                [
-                    (1.0 / m.fx) as f32,
-                    (1.0 / m.fy) as f32,
-                    m.lambda as f32,
-                    1.0,
-                ],
+        let (cam, dist, coef) = match map.lens {
+            Some(m) => {
+                let c = m.kernel_coefficients().map(|v| v as f32);
+                (
+                    [m.fx as f32, m.fy as f32, m.cx as f32, m.cy as f32],
+                    [
+                        (1.0 / m.fx) as f32,
+                        (1.0 / m.fy) as f32,
+                        c[0],
+                        m.max_r2.min(f32::MAX as f64) as f32,
+                    ],
+                    c,
+                )
+            }
+            // lambda = 0 with unit focal lengths: the kernel's division step is exactly the identity.
+            None => (
+                [1.0, 1.0, 0.0, 0.0],
+                [1.0, 1.0, 0.0, f32::MAX],
+                [0.0; 8],
             ),
-            // lambda = 0 with unit focal lengths: the kernel's radial step is exactly the identity.
-            None => ([1.0, 1.0, 0.0, 0.0], [1.0, 1.0, 0.0, 0.0]),
         };
         Params {
             h0: row(0),
@@ -553,6 +567,8 @@ impl GpuWarper {
             h2: row(2),
             cam,
             dist,
+            coef0: [coef[0], coef[1], coef[2], coef[3]],
+            coef1: [coef[4], coef[5], coef[6], coef[7]],
             src: [map.src_size.0, map.src_size.1, tile.src_row0, tile.src_rows],
             dst: [
                 map.out_size.0,
@@ -618,7 +634,10 @@ impl GpuWarper {
         tile: &Tile,
     ) -> Result<()> {
         let image_layout = self.uses_image_layout(map.src_size.0);
-        let pipeline = self.kernel.pipeline(&self.device, format, image_layout)?;
+        let model = map.lens.map_or(crate::warp::MODEL_DIVISION, |l| l.kind());
+        let pipeline = self
+            .kernel
+            .pipeline(&self.device, format, image_layout, model)?;
         let bpp = format.bytes_per_pixel() as u64;
         let pixels = tile.out_rows as u64 * map.out_size.0 as u64;
         let bytes = pixels.div_ceil(GROUP_PIXELS) * GROUP_PIXELS * bpp;

@@ -3,7 +3,8 @@
 //! (GPU kernel or CPU twin) opened through the backend door.
 //!
 //! A [`WarpMap`] sends an output pixel back through `H^-1` to the undistorted input pixel, then through
-//! the inverse division model (closed form) to the raw input pixel. [`warp_cpu_into`] applies it with
+//! the camera's forward lens model (undistorted ray -> raw pixel, closed form for every model:
+//! division, radtan, equidistant) to the raw input pixel. [`warp_cpu_into`] applies it with
 //! bilinear sampling, in parallel over rows; the GPU kernel (`shaders/warp.wgsl`, [`gpu`]) does the same
 //! per pixel. Sources outside `[0, w-1] x [0, h-1]` give 0.
 
@@ -17,7 +18,8 @@ use rayon::prelude::*;
 
 use crate::backend::Backend;
 use crate::error::{Error, Result};
-use crate::geometry::Camera;
+use crate::geometry::lens;
+use crate::geometry::{Camera, Distortion};
 use crate::image::{Image, PixelFormat, MAX_IMAGE_SIDE};
 
 /// Condition number above which a homography counts as singular.
@@ -28,9 +30,10 @@ pub const MAX_OUTPUT_PIXELS: u64 = crate::image::MAX_IMAGE_BYTES / 4;
 /// Rows per parallel task of the CPU warp.
 const CPU_ROWS_PER_TASK: usize = 8;
 
-/// Radial model parameters carried by a map (the input camera's intrinsics and `lambda`).
+/// The input camera's lens model as a map applies it: the intrinsics, the distortion model and how
+/// far out the forward model is used.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RadialModel {
+pub struct LensModel {
     /// Focal length x, pixels.
     pub fx: f64,
     /// Focal length y, pixels.
@@ -39,8 +42,43 @@ pub struct RadialModel {
     pub cx: f64,
     /// Principal point y.
     pub cy: f64,
-    /// Division parameter.
-    pub lambda: f64,
+    /// The distortion model (never [`Distortion::None`] here).
+    pub distortion: Distortion,
+    /// Largest squared undistorted normalised radius at which the forward model is applied
+    /// ([`Camera::forward_reach_sq`]); an output pixel beyond it has no source.
+    pub max_r2: f64,
+}
+
+/// The model kinds of the warp kernel (`MODEL` in `shaders/warp.wgsl`, an override constant fixed
+/// when the pipeline is created): division (and none, as lambda 0), radtan, equidistant.
+pub const MODEL_DIVISION: u32 = 0;
+/// See [`MODEL_DIVISION`].
+pub const MODEL_RADTAN: u32 = 1;
+/// See [`MODEL_DIVISION`].
+pub const MODEL_EQUIDISTANT: u32 = 2;
+
+impl LensModel {
+    /// The kernel's model kind.
+    pub fn kind(&self) -> u32 {
+        match self.distortion {
+            Distortion::RadTan { .. } => MODEL_RADTAN,
+            Distortion::Equidistant { .. } => MODEL_EQUIDISTANT,
+            _ => MODEL_DIVISION,
+        }
+    }
+
+    /// The model's coefficients as the kernel takes them: division `[lambda, 0 ...]`, radtan
+    /// `[k1, k2, p1, p2, k3, k4, k5, k6]`, equidistant `[k1, k2, k3, k4, 0 ...]`.
+    pub fn kernel_coefficients(&self) -> [f64; 8] {
+        let mut c = [0.0; 8];
+        let list = self.distortion.coefficients();
+        let n = list.len().min(8);
+        c[..n].copy_from_slice(&list[..n]);
+        if let Distortion::RadTan { coefficients, .. } = self.distortion {
+            c = coefficients;
+        }
+        c
+    }
 }
 
 /// Output pixel -> raw input pixel, for one frame.
@@ -48,8 +86,8 @@ pub struct RadialModel {
 pub struct WarpMap {
     /// Output pixel -> undistorted input pixel (homogeneous), i.e. `H^-1`.
     pub inverse: Matrix3<f64>,
-    /// The division model, when the input is distorted.
-    pub radial: Option<RadialModel>,
+    /// The input camera's lens model, when the input is distorted.
+    pub lens: Option<LensModel>,
     /// Input frame size.
     pub src_size: (u32, u32),
     /// Output frame size.
@@ -124,29 +162,27 @@ impl WarpMap {
         check_size("input image", src_size)?;
         Ok(WarpMap {
             inverse: invert_homography(h)?,
-            radial: None,
+            lens: None,
             src_size,
             out_size,
         })
     }
 
-    /// A correction: `h12` maps the *undistorted* input pixel -> output pixel; the camera's division
+    /// A correction: `h12` maps the *undistorted* input pixel -> output pixel; the camera's lens
     /// model is undone in the same pass.
     pub fn correction(camera: &Camera, h12: &Matrix3<f64>, out_size: (u32, u32)) -> Result<Self> {
         check_output_size(out_size)?;
-        let radial = match camera.distortion.lambda() {
-            0.0 => None,
-            lambda => Some(RadialModel {
-                fx: camera.fx,
-                fy: camera.fy,
-                cx: camera.cx,
-                cy: camera.cy,
-                lambda,
-            }),
-        };
+        let lens = (!camera.distortion.is_identity()).then(|| LensModel {
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+            distortion: camera.distortion,
+            max_r2: camera.forward_reach_sq(),
+        });
         Ok(WarpMap {
             inverse: invert_homography(h12)?,
-            radial,
+            lens,
             src_size: (camera.width, camera.height),
             out_size,
         })
@@ -168,15 +204,27 @@ impl WarpMap {
 
     /// Undistorted input pixel -> raw input pixel (f64), `None` outside the model's domain.
     pub fn distort(&self, u: Vector2<f64>) -> Option<Vector2<f64>> {
-        let Some(m) = self.radial else {
+        let Some(m) = self.lens else {
             return Some(u);
         };
         let n = Vector2::new((u.x - m.cx) / m.fx, (u.y - m.cy) / m.fy);
-        let disc = 1.0 - 4.0 * m.lambda * n.norm_squared();
-        if disc < 0.0 {
+        if n.norm_squared() > m.max_r2 {
             return None;
         }
-        let d = n * (2.0 / (1.0 + disc.sqrt()));
+        let d = match m.distortion {
+            Distortion::RadTan { coefficients, .. } => lens::radtan_forward(&coefficients, &n).0,
+            Distortion::Equidistant { coefficients } => {
+                lens::equidistant_forward(&coefficients, &n).0
+            }
+            Distortion::Division { lambda } => {
+                let disc = 1.0 - 4.0 * lambda * n.norm_squared();
+                if disc < 0.0 {
+                    return None;
+                }
+                n * (2.0 / (1.0 + disc.sqrt()))
+            }
+            Distortion::None => n,
+        };
         Some(Vector2::new(d.x * m.fx + m.cx, d.y * m.fy + m.cy))
     }
 
@@ -333,31 +381,73 @@ fn swar_bilinear<const C: usize>(
 /// Output pixels whose source coordinates are computed together (a vectorisable pass), then sampled.
 const SPAN: usize = 64;
 
+/// The lens model in f32, as the GPU kernel evaluates it.
+#[derive(Clone, Copy)]
+struct LensF32 {
+    /// fx, fy, cx, cy.
+    cam: [f32; 4],
+    kind: u32,
+    coefficients: [f32; 8],
+    max_r2: f32,
+}
+
 /// The map in f32, as the GPU kernel evaluates it.
 #[derive(Clone, Copy)]
 struct MapF32 {
     inv: [[f32; 3]; 3],
-    radial: Option<[f32; 5]>, // fx, fy, cx, cy, lambda
+    lens: Option<LensF32>,
 }
+
+/// `atan(x)` for `x >= 0` in f32 as the warp kernel computes it (`atan_nonneg` in
+/// `shaders/warp.wgsl`): a degree-8 polynomial in `x^2` on [0, 1] (error 1.1e-7 rad in f32), and
+/// `pi/2 - atan(1/x)` beyond (WGSL's own `atan` may be 4096 ulp off).
+#[inline(always)]
+pub fn atan_nonneg_f32(x: f32) -> f32 {
+    let inv = x > 1.0;
+    let t = if inv { 1.0 / x } else { x };
+    let t2 = t * t;
+    let mut p = ATAN_POLY[8];
+    for k in (0..8).rev() {
+        p = p * t2 + ATAN_POLY[k];
+    }
+    let a = t * p;
+    if inv {
+        std::f32::consts::FRAC_PI_2 - a
+    } else {
+        a
+    }
+}
+
+/// Coefficients of `atan(x) / x` as a polynomial in `x^2` on [0, 1] (least squares on Chebyshev
+/// nodes), lowest first; the same numbers as `shaders/warp.wgsl`.
+pub const ATAN_POLY: [f32; 9] = [
+    0.999_999_9,
+    -0.333_326_58,
+    0.199_865_36,
+    -0.141_643_17,
+    0.105_072_595,
+    -0.072_478_25,
+    0.039_898_083,
+    -0.014_457_785,
+    0.002_468_016,
+];
 
 impl MapF32 {
     fn new(map: &WarpMap) -> Self {
         let m = map.inverse;
         MapF32 {
             inv: [0, 1, 2].map(|i| [m[(i, 0)] as f32, m[(i, 1)] as f32, m[(i, 2)] as f32]),
-            radial: map.radial.map(|r| {
-                [
-                    r.fx as f32,
-                    r.fy as f32,
-                    r.cx as f32,
-                    r.cy as f32,
-                    r.lambda as f32,
-                ]
+            lens: map.lens.map(|l| LensF32 {
+                cam: [l.fx as f32, l.fy as f32, l.cx as f32, l.cy as f32],
+                kind: l.kind(),
+                coefficients: l.kernel_coefficients().map(|c| c as f32),
+                max_r2: l.max_r2.min(f32::MAX as f64) as f32,
             }),
         }
     }
 
     /// Source coordinates of output pixels `x0 .. x0 + n` of row `y`; NaN where there is none.
+    /// The lens model is chosen once per span, not per pixel.
     #[inline(always)]
     fn span(&self, x0: usize, y: f32, sx: &mut [f32; SPAN], sy: &mut [f32; SPAN]) {
         let [r0, r1, r2] = self.inv;
@@ -369,16 +459,58 @@ impl MapF32 {
             sx[i] = (r0[0] * x + b0) * inv_z;
             sy[i] = (r1[0] * x + b1) * inv_z;
         }
-        if let Some([fx, fy, cx, cy, lambda]) = self.radial {
-            let (ifx, ify) = (1.0 / fx, 1.0 / fy);
-            for i in 0..SPAN {
-                let nx = (sx[i] - cx) * ifx;
-                let ny = (sy[i] - cy) * ify;
-                let disc = 1.0 - 4.0 * lambda * (nx * nx + ny * ny);
-                // sqrt of a negative discriminant is NaN, which marks "no source".
-                let k = 2.0 / (1.0 + disc.sqrt());
-                sx[i] = nx * k * fx + cx;
-                sy[i] = ny * k * fy + cy;
+        let Some(l) = self.lens else {
+            return;
+        };
+        let [fx, fy, cx, cy] = l.cam;
+        let (ifx, ify) = (1.0 / fx, 1.0 / fy);
+        let k = l.coefficients;
+        match l.kind {
+            MODEL_RADTAN => {
+                let [k1, k2, p1, p2, k3, k4, k5, k6] = k;
+                for i in 0..SPAN {
+                    let nx = (sx[i] - cx) * ifx;
+                    let ny = (sy[i] - cy) * ify;
+                    let r2 = nx * nx + ny * ny;
+                    let a = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+                    let b = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6));
+                    let f = a / b;
+                    let dx = nx * f + 2.0 * p1 * nx * ny + p2 * (r2 + 2.0 * nx * nx);
+                    let dy = ny * f + p1 * (r2 + 2.0 * ny * ny) + 2.0 * p2 * nx * ny;
+                    // Beyond the model's reach (and for NaN) there is no source.
+                    let ok = r2 <= l.max_r2;
+                    sx[i] = if ok { dx * fx + cx } else { f32::NAN };
+                    sy[i] = if ok { dy * fy + cy } else { f32::NAN };
+                }
+            }
+            MODEL_EQUIDISTANT => {
+                let [k1, k2, k3, k4, ..] = k;
+                for i in 0..SPAN {
+                    let nx = (sx[i] - cx) * ifx;
+                    let ny = (sy[i] - cy) * ify;
+                    let r2 = nx * nx + ny * ny;
+                    let r = r2.sqrt();
+                    let theta = atan_nonneg_f32(r);
+                    let t2 = theta * theta;
+                    let theta_d = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))));
+                    // theta_d / r -> 1 at the centre.
+                    let s = if r > 1e-8 { theta_d / r } else { 1.0 };
+                    let ok = r2 <= l.max_r2;
+                    sx[i] = if ok { nx * s * fx + cx } else { f32::NAN };
+                    sy[i] = if ok { ny * s * fy + cy } else { f32::NAN };
+                }
+            }
+            _ => {
+                let lambda = k[0];
+                for i in 0..SPAN {
+                    let nx = (sx[i] - cx) * ifx;
+                    let ny = (sy[i] - cy) * ify;
+                    let disc = 1.0 - 4.0 * lambda * (nx * nx + ny * ny);
+                    // sqrt of a negative discriminant is NaN, which marks "no source".
+                    let k = 2.0 / (1.0 + disc.sqrt());
+                    sx[i] = nx * k * fx + cx;
+                    sy[i] = ny * k * fy + cy;
+                }
             }
         }
     }
