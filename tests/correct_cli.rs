@@ -48,9 +48,45 @@ fn write_calibration(dir: &TempDir, r_ic: &Matrix3<f64>) -> PathBuf {
     )
 }
 
+/// Wide lenses of the other models (those of `tests/data/opencv_lens_reference.json`): radtan with
+/// 4, 5 (OpenCV's left sample calibration) and 8 coefficients at fx = 0.75 width, and an equidistant
+/// fisheye of about 150 degrees across the diagonal.
+fn wide_lenses() -> Vec<Camera> {
+    let radtan = |c: &[f64]| Distortion::radtan(c).expect("radtan");
+    [
+        (480.0, radtan(&[-0.28, 0.09, 0.0012, -0.0008])),
+        (
+            536.07,
+            radtan(&[-0.26509009, -0.04674442, 0.00183303, -0.00031469, 0.2523162]),
+        ),
+        (
+            480.0,
+            radtan(&[2.1, 0.45, 0.0011, -0.0007, 0.012, 2.45, 1.05, 0.06]),
+        ),
+        (
+            300.0,
+            Distortion::Equidistant {
+                coefficients: [-0.013, 0.021, -0.011, 0.0023],
+            },
+        ),
+    ]
+    .into_iter()
+    .map(|(f, d)| Camera::new(640, 480, f, f + 0.5, 321.5, 238.25, d).expect("wide lens"))
+    .collect()
+}
+
 /// A rendered tilted frame plus its camera and calibration files.
 fn scene(dir: &TempDir, format: PixelFormat) -> (PathBuf, PathBuf, PathBuf, StripeWall) {
-    let cam = camera();
+    scene_with(dir, format, &camera())
+}
+
+/// [`scene`] through `cam`.
+fn scene_with(
+    dir: &TempDir,
+    format: PixelFormat,
+    cam: &Camera,
+) -> (PathBuf, PathBuf, PathBuf, StripeWall) {
+    let cam = *cam;
     let wall = StripeWall::default();
     let img = wall
         .render(&cam, &synth::system1_r_ic(), &reading(), format, 1)
@@ -72,10 +108,15 @@ fn gpu_expected() -> bool {
 }
 
 /// Corrected (output) pixel of the wall point (X_g, Z_g) through the reported homography.
-fn corrected(wall: &StripeWall, h: &Matrix3<f64>, x_g: f64, z_g: f64) -> Option<Vector2<f64>> {
-    let cam = camera();
+fn corrected(
+    cam: &Camera,
+    wall: &StripeWall,
+    h: &Matrix3<f64>,
+    x_g: f64,
+    z_g: f64,
+) -> Option<Vector2<f64>> {
     let raw = wall
-        .project(&cam, &synth::system1_r_ic(), &reading(), x_g, z_g)
+        .project(cam, &synth::system1_r_ic(), &reading(), x_g, z_g)
         .ok()??;
     if !cam.contains(&raw, 0.0) {
         return None;
@@ -83,6 +124,36 @@ fn corrected(wall: &StripeWall, h: &Matrix3<f64>, x_g: f64, z_g: f64) -> Option<
     let u = cam.undistort_pixel(&raw);
     let q = h * Vector3::new(u.x, u.y, 1.0);
     Some(Vector2::new(q.x / q.z, q.y / q.z))
+}
+
+/// Sub-pixel x of the edge in row `y` of `img` between x0 and x1: the centroid of the absolute
+/// differences of neighbouring pixels (unbiased for a symmetrically blurred edge, whatever the
+/// blur's width; a level crossing of the bilinear interpolation is biased where the edge is
+/// magnified: 0.3 px on the wide radtan lens's levelled frame).
+fn edge_centroid(img: &Image, y: u32, x0: u32, x1: u32) -> Option<f64> {
+    let (mut sum, mut weighted) = (0.0, 0.0);
+    for x in x0..x1 {
+        let d = (img.sample(x + 1, y, 0) as f64 - img.sample(x, y, 0) as f64).abs();
+        sum += d;
+        weighted += d * (x as f64 + 0.5);
+    }
+    (sum > 0.0).then(|| weighted / sum)
+}
+
+/// Rows either side of a measured row whose edge positions are averaged: the renderer's 4 x 4
+/// samples a pixel place an edge to a quarter of a raw pixel, which a wide lens's levelling
+/// magnifies (row-to-row jitter of up to 0.1 px measured on the radtan lenses).
+const EDGE_BAND_ROWS: u32 = 15;
+
+/// Half-width of the window of an edge's centroid about its true position, pixels.
+const EDGE_WINDOW_PX: f64 = 3.5;
+
+/// The mean [`edge_centroid`] over rows `y - EDGE_BAND_ROWS ..= y + EDGE_BAND_ROWS`.
+fn band_centroid(img: &Image, y: u32, x0: u32, x1: u32) -> Option<f64> {
+    let xs: Vec<f64> = (y - EDGE_BAND_ROWS..=y + EDGE_BAND_ROWS)
+        .filter_map(|r| edge_centroid(img, r, x0, x1))
+        .collect();
+    (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
 }
 
 /// Sub-pixel x where row `y` of `img` crosses `level` between x0 and x1 (first crossing).
@@ -96,9 +167,9 @@ fn crossing(img: &Image, y: u32, x0: u32, x1: u32, level: f64) -> Option<f64> {
     None
 }
 
-fn check_vertical(backend: &str) {
+fn check_vertical(backend: &str, lens: &Camera) {
     let dir = TempDir::new("vertical");
-    let (frame, cam, calib, wall) = scene(&dir, PixelFormat::Rgb8);
+    let (frame, cam, calib, wall) = scene_with(&dir, PixelFormat::Rgb8, lens);
     Cmd::correct(dir.path(), backend, &cam, &calib, "4.5,-3.2")
         .io(&frame, "levelled.png")
         .flag("--homography-out", "h.json")
@@ -108,8 +179,8 @@ fn check_vertical(backend: &str) {
     let mut checked = 0;
     for x_g in wall.edge_positions(12) {
         let (Some(top), Some(bottom)) = (
-            corrected(&wall, &h, x_g, 1.5),
-            corrected(&wall, &h, x_g, -1.5),
+            corrected(lens, &wall, &h, x_g, 1.5),
+            corrected(lens, &wall, &h, x_g, -1.5),
         ) else {
             continue;
         };
@@ -121,28 +192,37 @@ fn check_vertical(backend: &str) {
         checked += 1;
     }
     assert!(checked >= 6, "only {checked} plumb lines visible");
-    // Image: each stripe edge crosses mid-level at the same x on rows far apart.
+    // Image: each stripe edge lies at the same x on rows far apart.
     let img = read_image(&dir.join("levelled.png")).expect("output");
     let mid = 0.5 * 255.0;
-    let (y1, y2) = (120, 360);
+    // Rows 300 px apart (a longer baseline than the sampling noise of a magnified edge needs).
+    let (y1, y2) = (90, 390);
     let mut edges = 0;
     for x_g in wall.edge_positions(12) {
-        let Some(p) = corrected(&wall, &h, x_g, 0.0) else {
+        let Some(p) = corrected(lens, &wall, &h, x_g, 0.0) else {
             continue;
         };
         if p.x < 20.0 || p.x > 620.0 {
             continue;
         }
         let (lo, hi) = ((p.x - 6.0) as u32, (p.x + 6.0) as u32);
+        // Both rows must cross mid-level inside the window (one edge in it), then its position.
+        if crossing(&img, y1, lo, hi, mid).is_none() || crossing(&img, y2, lo, hi, mid).is_none() {
+            continue;
+        }
+        // The edge's own differences only: the fisheye's stripes are 7-8 px wide, so the window is
+        // narrower than the crossing search's.
+        let (lo, hi) = ((p.x - EDGE_WINDOW_PX) as u32, (p.x + EDGE_WINDOW_PX) as u32);
         let (Some(a), Some(b)) = (
-            crossing(&img, y1, lo, hi, mid),
-            crossing(&img, y2, lo, hi, mid),
+            band_centroid(&img, y1, lo, hi),
+            band_centroid(&img, y2, lo, hi),
         ) else {
             continue;
         };
         assert!(
             (a - b).abs() <= VERTICAL_TOLERANCE * (y2 - y1) as f64,
-            "edge {x_g}: x {a} vs {b}"
+            "{:?}: edge {x_g}: x {a} vs {b}",
+            lens.distortion
         );
         edges += 1;
     }
@@ -151,13 +231,23 @@ fn check_vertical(backend: &str) {
 
 #[test]
 fn plumb_lines_are_vertical_after_correct_on_the_cpu() {
-    check_vertical("cpu");
+    check_vertical("cpu", &camera());
 }
 
 #[test]
 fn plumb_lines_are_vertical_after_correct_on_the_gpu() {
     if gpu_expected() {
-        check_vertical("gpu");
+        check_vertical("gpu", &camera());
+    }
+}
+
+#[test]
+fn plumb_lines_are_vertical_after_correct_with_every_lens_model() {
+    for lens in wide_lenses() {
+        check_vertical("cpu", &lens);
+        if gpu_expected() {
+            check_vertical("gpu", &lens);
+        }
     }
 }
 

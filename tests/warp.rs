@@ -634,3 +634,125 @@ fn a_50_megapixel_rgba16_frame_is_tiled_not_refused() {
         }
     }
 }
+
+/// The OpenCV cases of `tests/data/opencv_lens_reference.json` (`benches/opencv_lens_reference.py`):
+/// per wide lens (radtan with 4, 5 and 8 coefficients, equidistant), its camera, a levelling `H` and
+/// output pixels with the raw pixel OpenCV's `projectPoints` / `fisheye::projectPoints` gives their
+/// rays.
+fn opencv_lens_cases() -> Vec<(String, Camera, Matrix3<f64>, Vec<[f64; 4]>)> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("data")
+        .join("opencv_lens_reference.json");
+    let text = std::fs::read_to_string(&path).expect("reference file");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let cases = v["cases"].as_array().expect("cases");
+    cases
+        .iter()
+        .map(|c| {
+            let cam = plumbline::io::camera_from_str(&c["camera"].to_string(), &path)
+                .expect("reference camera");
+            let h = &c["H"];
+            let m = Matrix3::from_fn(|i, j| h[i][j].as_f64().expect("H entry"));
+            let samples = c["samples"]
+                .as_array()
+                .expect("samples")
+                .iter()
+                .map(|s| [0, 1, 2, 3].map(|k| s[k].as_f64().expect("sample")))
+                .collect();
+            (
+                c["name"].as_str().expect("name").to_string(),
+                cam,
+                m,
+                samples,
+            )
+        })
+        .collect()
+}
+
+/// Gray16 frames whose value is `RAMP_LEVELS_PER_PX * x + RAMP_OFFSET` (and the same in y): bilinear
+/// sampling of a ramp returns the source coordinate, to half a level (0.005 px) after rounding.
+const RAMP_LEVELS_PER_PX: f64 = 100.0;
+/// Ramp value at coordinate 0 (0 stays "no source").
+const RAMP_OFFSET: f64 = 1000.0;
+/// Agreement of the warp's source coordinates with OpenCV's (issue 13), pixels.
+const OPENCV_SOURCE_TOLERANCE_PX: f64 = 0.01;
+
+fn ramp(w: u32, h: u32, along_x: bool) -> Image {
+    let mut img = Image::new(w, h, PixelFormat::Gray16);
+    for y in 0..h {
+        for x in 0..w {
+            let c = if along_x { x } else { y } as f64;
+            let v = (RAMP_LEVELS_PER_PX * c + RAMP_OFFSET) as u16;
+            let o = 2 * (y * w + x) as usize;
+            img.data[o..o + 2].copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    img
+}
+
+/// The source coordinates a warp sampled, read back from its warped ramps.
+fn ramp_sources(out_x: &Image, out_y: &Image, x: u32, y: u32) -> Option<Vector2<f64>> {
+    let at = |img: &Image| {
+        let o = 2 * (y * img.width + x) as usize;
+        u16::from_le_bytes([img.data[o], img.data[o + 1]]) as f64
+    };
+    let (vx, vy) = (at(out_x), at(out_y));
+    (vx > 0.0 && vy > 0.0).then(|| {
+        Vector2::new(
+            (vx - RAMP_OFFSET) / RAMP_LEVELS_PER_PX,
+            (vy - RAMP_OFFSET) / RAMP_LEVELS_PER_PX,
+        )
+    })
+}
+
+#[test]
+fn the_warp_sources_agree_with_opencv_for_every_model() {
+    let gpu_ctx = gpu();
+    for (name, cam, h12, samples) in opencv_lens_cases() {
+        let (w, h) = (cam.width, cam.height);
+        let map = WarpMap::correction(&cam, &h12, (w, h)).expect("map");
+        let (rx, ry) = (ramp(w, h, true), ramp(w, h, false));
+        let mut outputs = vec![(
+            "cpu".to_string(),
+            warp_cpu(&map, &rx).expect("cpu"),
+            warp_cpu(&map, &ry).expect("cpu"),
+        )];
+        if let Some(ctx) = &gpu_ctx {
+            let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+            outputs.push((
+                format!("gpu ({})", ctx.describe()),
+                warper.warp(&map, &rx).expect("gpu"),
+                warper.warp(&map, &ry).expect("gpu"),
+            ));
+        }
+        // The f64 map first, then each backend's sampled coordinates.
+        let mut worst_f64: f64 = 0.0;
+        for s in &samples {
+            let want = Vector2::new(s[2], s[3]);
+            let got = map.source(s[0], s[1]).expect("the f64 map has a source");
+            worst_f64 = worst_f64.max((got - want).norm());
+        }
+        assert!(
+            worst_f64 < 1e-6,
+            "{name}: f64 map vs OpenCV {worst_f64:e} px"
+        );
+        for (backend, ox, oy) in &outputs {
+            let mut worst: f64 = 0.0;
+            for s in &samples {
+                let want = Vector2::new(s[2], s[3]);
+                let got = ramp_sources(ox, oy, s[0] as u32, s[1] as u32)
+                    .unwrap_or_else(|| panic!("{name} {backend}: no source at {s:?}"));
+                worst = worst.max((got - want).norm());
+            }
+            eprintln!(
+                "{name} {backend}: {} samples, worst {worst:.4} px (f64 map {worst_f64:.1e} px)",
+                samples.len()
+            );
+            assert!(
+                worst <= OPENCV_SOURCE_TOLERANCE_PX,
+                "{name} {backend}: source coordinates {worst} px from OpenCV's"
+            );
+        }
+    }
+}

@@ -555,11 +555,7 @@ impl GpuWarper {
                 )
             }
             // lambda = 0 with unit focal lengths: the kernel's division step is exactly the identity.
-            None => (
-                [1.0, 1.0, 0.0, 0.0],
-                [1.0, 1.0, 0.0, f32::MAX],
-                [0.0; 8],
-            ),
+            None => ([1.0, 1.0, 0.0, 0.0], [1.0, 1.0, 0.0, f32::MAX], [0.0; 8]),
         };
         Params {
             h0: row(0),
