@@ -17,7 +17,7 @@ use plumbline::detect::hough::{vote_cpu, HoughParams, VoteSpace};
 use plumbline::detect::score::score_detection;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
 use plumbline::geometry::rotation::{rot_x, rot_y, rot_z, rotation_angle_between};
-use plumbline::geometry::{Camera, Reading};
+use plumbline::geometry::{Camera, Distortion, Reading};
 use plumbline::image::{Image, PixelFormat};
 use plumbline::render::FacadeScene;
 use plumbline::solve::{calibrate, ImageObservation, SolverOptions};
@@ -46,16 +46,59 @@ fn mount() -> Matrix3<f64> {
 }
 
 fn view(i: usize) -> (FacadeScene, Reading, Image) {
+    view_with(&camera(), i)
+}
+
+fn view_with(cam: &Camera, i: usize) -> (FacadeScene, Reading, Image) {
     let scene = FacadeScene::street(1000 + i as u64);
     let reading = synth::system1_readings()[i % 12];
     let img = scene
-        .render(&camera(), &mount(), &reading, PixelFormat::Gray8, i as u64)
+        .render(cam, &mount(), &reading, PixelFormat::Gray8, i as u64)
         .expect("render");
     (scene, reading, img)
 }
 
 fn detection_statistics(backend: BackendChoice, predicted: bool) {
-    let cam = camera();
+    statistics_with(&camera(), VIEWS, backend, predicted);
+}
+
+/// The street camera with a wider lens of each other model: radtan (OpenCV's standard model, 5
+/// coefficients; and the rational one, 8) and equidistant.
+fn street_lenses() -> Vec<Camera> {
+    let base = camera();
+    [
+        Distortion::radtan(&[-0.2, 0.1, 0.001, -0.0005, -0.02]).expect("radtan"),
+        Distortion::radtan(&[1.2, 0.3, 0.001, -0.0005, 0.01, 1.4, 0.5, 0.03]).expect("radtan8"),
+        Distortion::Equidistant {
+            coefficients: [-0.02, 0.03, -0.01, 0.002],
+        },
+    ]
+    .into_iter()
+    .map(|distortion| {
+        let cam = Camera {
+            fx: 800.0,
+            fy: 800.0,
+            distortion,
+            ..base
+        };
+        cam.validate("street lens").expect("valid lens");
+        cam
+    })
+    .collect()
+}
+
+/// (The predicted mode differs from the free one only after undistortion, which the free mode
+/// covers; both are run on the division camera above.)
+#[test]
+fn detection_meets_its_thresholds_with_every_lens_model() {
+    for cam in street_lenses() {
+        eprintln!("{:?}", cam.distortion);
+        statistics_with(&cam, 3, BackendChoice::Cpu, false);
+    }
+}
+
+fn statistics_with(cam: &Camera, views: usize, backend: BackendChoice, predicted: bool) {
+    let cam = *cam;
     let options = DetectOptions::default();
     let mut det = match Detector::new(cam, options.clone(), backend) {
         Ok(d) => d,
@@ -67,8 +110,8 @@ fn detection_statistics(backend: BackendChoice, predicted: bool) {
     };
     let (mut wanted, mut found, mut detected, mut matched) = (0, 0, 0, 0);
     let mut medians = Vec::new();
-    for i in 0..VIEWS {
-        let (scene, reading, img) = view(i);
+    for i in 0..views {
+        let (scene, reading, img) = view_with(&cam, i);
         let truth = scene
             .plumb_lines(&cam, &mount(), &reading, 1.0)
             .expect("truth");

@@ -7,7 +7,7 @@ use nalgebra::{Matrix3, Vector3};
 use plumbline::geometry::rotation::{
     axis_aligned_rotations, rotation_angle_between, so3_exp, so3_log, EulerZyx,
 };
-use plumbline::geometry::Reading;
+use plumbline::geometry::{Camera, Distortion, Reading};
 use plumbline::solve::{calibrate, Calibration, ImageObservation, SolverOptions, Start};
 use plumbline::synth::{self, random_readings, Rng, SceneOptions};
 use plumbline::Error;
@@ -43,28 +43,87 @@ fn scene(noise_px: f64, outlier_fraction: f64) -> SceneOptions {
 }
 
 fn solve(views: &[ImageObservation]) -> Calibration {
-    calibrate(
-        &synth::system1_camera(true),
-        views,
-        &SolverOptions::default(),
-    )
-    .expect("calibrates")
+    solve_with(&synth::system1_camera(true), views)
+}
+
+fn solve_with(cam: &Camera, views: &[ImageObservation]) -> Calibration {
+    calibrate(cam, views, &SolverOptions::default()).expect("calibrates")
 }
 
 fn system1_trial(
     seed: u64,
     opts: &SceneOptions,
 ) -> (Calibration, Vec<ImageObservation>, Vec<Vec<bool>>) {
-    let cam = synth::system1_camera(true);
+    trial_with(&synth::system1_camera(true), seed, opts)
+}
+
+/// System 1's camera with the other lens models, distorting about as much as its division lambda:
+/// radtan with 5 coefficients (OpenCV's standard model), radtan with 8 (rational) and equidistant.
+fn system1_lenses() -> Vec<Camera> {
+    let base = synth::system1_camera(true);
+    [
+        Distortion::radtan(&[-0.1, 0.35, 0.0004, -0.0003, -0.8]).expect("radtan"),
+        Distortion::radtan(&[0.9, 0.2, 0.0004, -0.0003, 0.01, 1.0, 0.3, 0.02]).expect("radtan8"),
+        Distortion::Equidistant {
+            coefficients: [-0.08, 0.05, -0.01, 0.002],
+        },
+    ]
+    .into_iter()
+    .map(|distortion| {
+        let cam = Camera { distortion, ..base };
+        cam.validate("system 1 lens").expect("valid lens");
+        cam
+    })
+    .collect()
+}
+
+fn trial_with(
+    cam: &Camera,
+    seed: u64,
+    opts: &SceneOptions,
+) -> (Calibration, Vec<ImageObservation>, Vec<Vec<bool>>) {
     let (views, truth) = synth::synthetic_observations(
-        &cam,
+        cam,
         &synth::system1_r_ic(),
         &synth::system1_readings(),
         opts,
         seed,
     )
     .expect("scene");
-    (solve(&views), views, truth)
+    (solve_with(cam, &views), views, truth)
+}
+
+#[test]
+fn every_lens_model_reaches_the_same_floor_with_honest_covariance() {
+    let truth = synth::system1_r_ic();
+    for cam in system1_lenses() {
+        let name = format!("{:?}", cam.distortion);
+        for seed in 0..10 {
+            let (cal, _, _) = trial_with(&cam, seed, &scene(0.0, 0.0));
+            let err = error_deg(&cal, &truth);
+            assert!(
+                err < NOISE_FREE_TOLERANCE_DEG,
+                "{name} seed {seed}: {err:e}°"
+            );
+        }
+        let mut errors = Vec::new();
+        let mut chi2 = Vec::new();
+        for seed in 0..300 {
+            let (cal, _, _) = trial_with(&cam, 5000 + seed, &scene(1.0, 0.0));
+            errors.push(error_deg(&cal, &truth));
+            let delta = so3_log(&(cal.r_ic.transpose() * truth));
+            let c_inv = cal.covariance_rad2.try_inverse().expect("invertible");
+            chi2.push((delta.transpose() * c_inv * delta)[(0, 0)]);
+        }
+        let med = median(errors);
+        let mean = chi2.iter().sum::<f64>() / chi2.len() as f64;
+        eprintln!("{name}: 1 px median error {med:.4}°, mean chi2 {mean:.3} over 300 trials");
+        assert!(med <= FLOOR_MEDIAN_DEG, "{name}: median {med}°");
+        assert!(
+            (CHI2_MEAN_RANGE.0..=CHI2_MEAN_RANGE.1).contains(&mean),
+            "{name}: mean chi2 {mean}"
+        );
+    }
 }
 
 fn error_deg(cal: &Calibration, truth: &Matrix3<f64>) -> f64 {
