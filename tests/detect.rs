@@ -530,16 +530,8 @@ fn slanted_bars(cam: &Camera, slant_deg: f64) -> (Image, Vec<PlainEdge>) {
 #[test]
 fn slanted_plumb_edges_are_found_at_every_slant() {
     use nalgebra::Vector2;
-    let cam = Camera::new(
-        1024,
-        768,
-        1100.0,
-        1100.0,
-        515.3,
-        381.7,
-        plumbline::geometry::Distortion::None,
-    )
-    .expect("camera");
+    let cam =
+        Camera::new(1024, 768, 1100.0, 1100.0, 515.3, 381.7, Distortion::None).expect("camera");
     let slants = [0.0, 1.0, 2.0, 3.0, 5.0, 8.0, 16.0];
     let mut failures = Vec::new();
     let backends = [BackendChoice::Cpu, BackendChoice::Gpu];
@@ -782,16 +774,7 @@ fn an_edge_whose_contrast_fades_and_changes_sign_is_one_line() {
     use nalgebra::Vector2;
     const EDGE_PX: f64 = 700.0;
     const COVERAGE: f64 = 0.95;
-    let cam = Camera::new(
-        640,
-        800,
-        900.0,
-        900.0,
-        320.0,
-        400.0,
-        plumbline::geometry::Distortion::None,
-    )
-    .expect("camera");
+    let cam = Camera::new(640, 800, 900.0, 900.0, 320.0, 400.0, Distortion::None).expect("camera");
     let s = 6.0f64.to_radians();
     let dir = Vector2::new(s.sin(), s.cos());
     let top = Vector2::new(260.3, 50.4);
@@ -846,16 +829,7 @@ fn an_edge_whose_contrast_fades_and_changes_sign_is_one_line() {
 fn collinear_window_edges_beside_a_facade_side_are_each_reported() {
     use nalgebra::Vector2;
     const WINDOW_PX: f64 = 120.0;
-    let cam = Camera::new(
-        640,
-        900,
-        900.0,
-        900.0,
-        320.0,
-        450.0,
-        plumbline::geometry::Distortion::None,
-    )
-    .expect("camera");
+    let cam = Camera::new(640, 900, 900.0, 900.0, 320.0, 450.0, Distortion::None).expect("camera");
     let s = 4.0f64.to_radians();
     let dir = Vector2::new(s.sin(), s.cos());
     let normal = Vector2::new(dir.y, -dir.x);

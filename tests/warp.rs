@@ -635,11 +635,14 @@ fn a_50_megapixel_rgba16_frame_is_tiled_not_refused() {
     }
 }
 
+/// A case's name, camera, levelling homography and samples `[x_out, y_out, x_raw, y_raw]`.
+type OpenCvLensCase = (String, Camera, Matrix3<f64>, Vec<[f64; 4]>);
+
 /// The OpenCV cases of `tests/data/opencv_lens_reference.json` (`benches/opencv_lens_reference.py`):
 /// per wide lens (radtan with 4, 5 and 8 coefficients, equidistant), its camera, a levelling `H` and
 /// output pixels with the raw pixel OpenCV's `projectPoints` / `fisheye::projectPoints` gives their
 /// rays.
-fn opencv_lens_cases() -> Vec<(String, Camera, Matrix3<f64>, Vec<[f64; 4]>)> {
+fn opencv_lens_cases() -> Vec<OpenCvLensCase> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests")
         .join("data")

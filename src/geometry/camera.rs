@@ -406,7 +406,8 @@ impl Camera {
         let steps = REACH_STEPS;
         for i in 1..=steps {
             let r = reach * i as f64 / steps as f64;
-            if !(slope(r) > 0.0) {
+            let s = slope(r);
+            if s.is_nan() || s <= 0.0 {
                 reach = reach * (i - 1) as f64 / steps as f64;
                 break;
             }

@@ -97,8 +97,8 @@ pub fn equidistant_forward(k: &[f64; 4], u: &Vector2<f64>) -> (Vector2<f64>, Mat
     (u * s, j)
 }
 
-/// Whether the radial profile rises from the centre out to radius `r` (sampled at
-/// [`PROFILE_SAMPLES`] points): the model is one-to-one out there.
+/// Whether the radial profile rises from the centre out to radius `r` (sampled at 64 points): the
+/// model is one-to-one out there.
 pub fn profile_rises(slope: impl Fn(f64) -> f64, r: f64) -> bool {
     (1..=PROFILE_SAMPLES).all(|i| slope(r * i as f64 / PROFILE_SAMPLES as f64) > 0.0)
 }
@@ -165,7 +165,8 @@ pub fn equidistant_inverse(k: &[f64; 4], d: &Vector2<f64>) -> Option<Vector2<f64
             }
             return Some(d * (theta.tan() / theta_d));
         }
-        if !(df > 0.0) {
+        // A non-positive (or NaN) slope: the profile turned back; no unique theta.
+        if df.is_nan() || df <= 0.0 {
             return None;
         }
         theta = (theta - e / df).clamp(0.0, max_theta * 1.05);
