@@ -1,14 +1,34 @@
-//! Import of an OpenCV calibration (`cv::FileStorage` YAML or JSON, or plain JSON with
-//! `camera_matrix`, `distortion_coefficients` and the image size): `K` is kept and the division
-//! `lambda` is fitted by least squares to OpenCV's model (`k1, k2, p1, p2[, k3[, k4, k5, k6]]`) over a
-//! grid covering the image; the largest disagreement between the two models, in pixels, is reported.
+//! Import of a camera calibration made by another tool, keeping its model exactly:
+//!
+//! * OpenCV `cv::FileStorage` YAML or JSON (or plain JSON): `camera_matrix`, `distortion_coefficients`
+//!   (4, 5 or 8 numbers: OpenCV's radial-tangential model `k1, k2, p1, p2[, k3[, k4, k5, k6]]`; the 12-
+//!   and 14-number thin-prism and tilted-sensor models are refused by name), `image_width`,
+//!   `image_height`, and an optional `distortion_model`: `fisheye` or `equidistant` make the four
+//!   coefficients OpenCV's `cv::fisheye` model (as ROS and Kalibr name it);
+//! * ROS `camera_info` YAML: the same keys with `camera_matrix` and `distortion_coefficients` as
+//!   `{rows, cols, data}` and `distortion_model` one of `plumb_bob`, `rational_polynomial`, `equidistant`;
+//! * Kalibr camchain YAML: one camera (`cam0` unless another is named) with `intrinsics: [fu, fv, pu,
+//!   pv]`, `distortion_model: radtan | equidistant | none`, `distortion_coeffs` and `resolution: [w, h]`
+//!   (`camera_model`, where given, must be `pinhole`).
+//!
+//! The result ([`OpenCvCalibration`]) holds the camera matrix (normalised to `K[2][2] = 1`; skew is
+//! refused) and the model with the file's numbers, bit for bit ([`OpenCvCalibration::camera`]).
+//! Fitting the paper's one-parameter division model to it is a separate step, taken only when asked
+//! ([`fit_division`]): it reports the largest disagreement between the two models in pixels. The
+//! way back, a camera file written as OpenCV YAML, is [`export`].
+//!
+//! One YAML reader (the private `yaml` module: a subset of YAML, grown from the `FileStorage` reader
+//! to nested mappings and block sequences) serves the three formats.
+
+pub mod export;
+mod yaml;
 
 use std::path::Path;
 
 use nalgebra::{Matrix3, Vector2};
 
 use crate::error::{Error, Result};
-use crate::geometry::camera::{short_number, MAX_IMAGE_SIDE};
+use crate::geometry::camera::{short_number, MAX_IMAGE_SIDE, RADTAN_COUNTS};
 use crate::geometry::{Camera, Distortion};
 use crate::io::json::{parse_json, Node};
 use crate::io::read_text;
@@ -20,15 +40,114 @@ use crate::io::read_text;
 /// `K` and is divided out.)
 pub const CAMERA_MATRIX_ZERO_TOLERANCE: f64 = 1e-6;
 
-/// An OpenCV calibration.
+/// The Kalibr camera read when none is named.
+pub const DEFAULT_KALIBR_CAMERA: &str = "cam0";
+
+/// Coefficients of OpenCV's thin-prism model (`CALIB_THIN_PRISM_MODEL`: the rational model and
+/// `s1..s4`), refused by name.
+pub const THIN_PRISM_COUNT: usize = 12;
+
+/// Coefficients of OpenCV's tilted-sensor model (`CALIB_TILTED_MODEL`: the thin-prism model and
+/// `tauX, tauY`), refused by name.
+pub const TILTED_COUNT: usize = 14;
+
+/// Coefficients of the equidistant (fisheye) model.
+pub const EQUIDISTANT_COUNT: usize = 4;
+
+/// The file formats a calibration is imported from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CalibrationFormat {
+    /// OpenCV `cv::FileStorage` YAML or JSON (or plain JSON with the same keys).
+    #[default]
+    OpenCv,
+    /// ROS `camera_info` YAML (`camera_calibration_parsers`).
+    Ros,
+    /// Kalibr camchain YAML.
+    Kalibr,
+}
+
+impl CalibrationFormat {
+    /// The format's name in messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            CalibrationFormat::OpenCv => "OpenCV FileStorage",
+            CalibrationFormat::Ros => "ROS camera_info",
+            CalibrationFormat::Kalibr => "Kalibr camchain",
+        }
+    }
+
+    /// The distortion model names the format uses, as a message lists them.
+    fn model_names(self) -> &'static str {
+        match self {
+            CalibrationFormat::OpenCv => {
+                "`fisheye` or `equidistant` (cv::fisheye), or `plumb_bob`, `rational_polynomial` or \
+                 `radtan` (the default)"
+            }
+            CalibrationFormat::Ros => "`plumb_bob`, `rational_polynomial` or `equidistant`",
+            CalibrationFormat::Kalibr => "`radtan`, `equidistant` or `none`",
+        }
+    }
+}
+
+/// The two families of distortion models a file can name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelFamily {
+    /// OpenCV's radial-tangential model (4, 5 or 8 coefficients).
+    RadTan,
+    /// The equidistant fisheye model (4 coefficients).
+    Equidistant,
+}
+
+impl ModelFamily {
+    /// The family's name in camera files and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelFamily::RadTan => "radtan",
+            ModelFamily::Equidistant => "equidistant",
+        }
+    }
+}
+
+/// How to read a calibration file.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ImportOptions {
+    /// The file's format.
+    pub format: CalibrationFormat,
+    /// The model family the caller expects: tells a four-coefficient fisheye file without a
+    /// `distortion_model` key from a radtan one, and must agree with the key where the file has it.
+    pub model: Option<ModelFamily>,
+    /// The Kalibr camera to read ([`DEFAULT_KALIBR_CAMERA`] when `None`); other formats hold one.
+    pub camera: Option<String>,
+}
+
+/// An imported calibration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OpenCvCalibration {
     /// Image width and height.
     pub size: (u32, u32),
     /// The camera matrix, normalised to `K[2][2] = 1`.
     pub k: Matrix3<f64>,
-    /// Distortion coefficients in OpenCV's order (`k1, k2, p1, p2, k3, k4, k5, k6`), missing ones 0.
-    pub dist: [f64; 8],
+    /// The distortion model with the file's coefficients, unchanged.
+    pub distortion: Distortion,
+    /// The format it was read from.
+    pub format: CalibrationFormat,
+    /// How the model was told, for a report: the file's key and its value (`` `distortion_model`
+    /// plumb_bob ``), or that the file has no such key and what was taken.
+    pub model_name: String,
+}
+
+impl OpenCvCalibration {
+    /// The camera, exactly as the file describes it, validated (one-to-one over the image);
+    /// `context` (the file) opens the message of a camera that is refused.
+    pub fn camera(&self, context: &str) -> Result<Camera> {
+        let k = normalise_camera_matrix(&self.k).map_err(|m| Error::invalid("camera matrix", m))?;
+        let camera = Camera {
+            distortion: self.distortion,
+            ..pinhole(self.size, &k)
+        };
+        camera.validate(context)?;
+        Ok(camera)
+    }
 }
 
 /// `K` divided by `K[2][2]`, or why it is not a camera matrix without skew (values as given).
@@ -72,216 +191,164 @@ fn normalise_camera_matrix(k: &Matrix3<f64>) -> std::result::Result<Matrix3<f64>
     Ok(k)
 }
 
-/// What either format gives: the image size, `K` and the distortion coefficients as listed.
+/// What every format gives: the image size, `K` and the distortion coefficients as listed, the
+/// model's name where the file gives one, and the key paths of each for messages.
 struct Raw {
     size: (u32, u32),
     k: Vec<f64>,
     dist: Vec<f64>,
+    model: Option<String>,
+    keys: Keys,
 }
 
-/// One `key: value` entry of a YAML block mapping: its line, the text after the colon (tag and
-/// comment removed) and the lines below it that belong to it.
-struct YamlEntry<'a> {
-    key: String,
-    line: usize,
-    inline: String,
-    children: Vec<(usize, &'a str)>,
+/// The key paths of a format's fields, for messages.
+struct Keys {
+    width: String,
+    height: String,
+    k: String,
+    dist: String,
+    model: String,
 }
 
-fn indentation(line: &str) -> usize {
-    line.len() - line.trim_start_matches([' ', '\t']).len()
-}
-
-/// Unclosed `[` in `text` (flow lists that go on to the next lines).
-fn open_brackets(text: &str) -> i64 {
-    text.chars().fold(0, |n, c| match c {
-        '[' => n + 1,
-        ']' => n - 1,
-        _ => n,
-    })
-}
-
-/// The entries of the block mapping made of `lines`, each key once (`parent` prefixes the key paths
-/// in messages).
-fn yaml_mapping<'a>(
-    lines: &[(usize, &'a str)],
-    parent: &str,
-    file: &Path,
-) -> Result<Vec<YamlEntry<'a>>> {
-    let path = |key: &str| {
-        if parent.is_empty() {
-            key.to_string()
-        } else {
-            format!("{parent}.{key}")
-        }
-    };
-    let indent = lines.iter().map(|(_, l)| indentation(l)).min().unwrap_or(0);
-    let mut entries: Vec<YamlEntry<'a>> = Vec::new();
-    let mut open = 0;
-    for &(lineno, line) in lines {
-        if let Some(last) = entries.last_mut() {
-            if open > 0 || indentation(line) > indent {
-                open += open_brackets(line);
-                last.children.push((lineno, line));
-                continue;
-            }
-        }
-        let text = line.trim();
-        let colon = text.char_indices().find(|&(i, c)| {
-            c == ':' && text[i + 1..].chars().next().is_none_or(char::is_whitespace)
-        });
-        let Some((key, rest)) = colon.map(|(i, _)| (&text[..i], &text[i + 1..])) else {
-            return Err(Error::parse(
-                file,
-                format!("line {lineno}: expected `key: value`, got {text:?}"),
-            ));
-        };
-        let key = key.trim().trim_matches(['"', '\'']).to_string();
-        if let Some(first) = entries.iter().find(|e| e.key == key) {
-            return Err(Error::parse(
-                file,
-                format!(
-                    "line {lineno}: key `{}` appears twice (first on line {})",
-                    path(&key),
-                    first.line
-                ),
-            ));
-        }
-        let mut inline = rest.trim();
-        if inline.starts_with('!') {
-            inline = inline.split_once(' ').map_or("", |(_, v)| v.trim());
-        }
-        if !inline.contains('[') {
-            inline = inline.split_once(" #").map_or(inline, |(v, _)| v.trim());
-        }
-        open = open_brackets(inline);
-        entries.push(YamlEntry {
-            key,
-            line: lineno,
-            inline: inline.to_string(),
-            children: Vec::new(),
-        });
-    }
-    Ok(entries)
-}
-
-/// The numbers of a flow list `[a, b, ...]` in `text` (which may span lines); `key` names it.
-fn yaml_numbers(text: &str, key: &str, file: &Path) -> Result<Vec<f64>> {
-    let at = |m: String| Error::parse(file, format!("key `{key}`: {m}"));
-    let open = text
-        .find('[')
-        .ok_or_else(|| at("has no data list [...]".into()))?;
-    let close = text[open..]
-        .find(']')
-        .ok_or_else(|| at("unclosed data list".into()))?;
-    text[open + 1..open + close]
-        .split(|c: char| c == ',' || c.is_whitespace())
-        .filter(|t| !t.is_empty())
-        .map(|t| {
-            t.parse::<f64>()
-                .map_err(|_| at(format!("{t:?} is not a number")))
-        })
-        .collect()
-}
-
-/// The numbers of a YAML matrix entry: a `!!opencv-matrix` with `rows`, `cols` and `data`, or a bare
-/// list.
-fn yaml_matrix(entry: &YamlEntry<'_>, file: &Path) -> Result<Vec<f64>> {
-    let key = &entry.key;
-    let all = |first: &str, rest: &[(usize, &str)]| {
-        std::iter::once(first)
-            .chain(rest.iter().map(|(_, l)| *l))
-            .collect::<Vec<_>>()
-            .join("\n")
-    };
-    if entry.inline.starts_with('[') {
-        return yaml_numbers(&all(&entry.inline, &entry.children), key, file);
-    }
-    let fields = yaml_mapping(&entry.children, key, file)?;
-    let get = |name: &str| fields.iter().find(|e| e.key == name);
-    let data =
-        get("data").ok_or_else(|| Error::parse(file, format!("missing key `{key}.data`")))?;
-    let numbers = yaml_numbers(
-        &all(&data.inline, &data.children),
-        &format!("{key}.data"),
-        file,
-    )?;
-    let dim = |name: &str| -> Result<Option<u32>> {
-        get(name)
-            .map(|e| {
-                whole_number(&e.inline).ok_or_else(|| {
-                    Error::parse(
-                        file,
-                        format!(
-                            "key `{key}.{name}`: expected a whole number, got {:?}",
-                            e.inline
-                        ),
-                    )
-                })
-            })
-            .transpose()
-    };
-    if let (Some(rows), Some(cols)) = (dim("rows")?, dim("cols")?) {
-        if u64::from(rows) * u64::from(cols) != numbers.len() as u64 {
-            return Err(Error::parse(
-                file,
-                format!(
-                    "key `{key}`: {rows}x{cols} matrix but {} number(s) in `data`",
-                    numbers.len()
-                ),
-            ));
+impl Keys {
+    /// OpenCV's and ROS's key names.
+    fn opencv() -> Self {
+        Keys {
+            width: "image_width".into(),
+            height: "image_height".into(),
+            k: "camera_matrix".into(),
+            dist: "distortion_coefficients".into(),
+            model: "distortion_model".into(),
         }
     }
-    Ok(numbers)
 }
 
-/// A whole number written as an integer or as a float that is exactly one (`640`, `640.`).
-fn whole_number(text: &str) -> Option<u32> {
-    let text = text.trim();
-    text.parse::<u32>().ok().or_else(|| {
-        text.parse::<f64>()
-            .ok()
-            .filter(|v| v.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(v))
-            .map(|v| v as u32)
-    })
+/// Whether a top-level mapping looks like a Kalibr camchain (a camera entry with `intrinsics`).
+fn looks_like_kalibr(top: &yaml::Mapping<'_>, file: &Path) -> bool {
+    top.entries
+        .iter()
+        .any(|e| e.is_mapping() && e.mapping(file).is_ok_and(|m| m.get("intrinsics").is_some()))
 }
 
-fn from_yaml(text: &str, file: &Path) -> Result<Raw> {
-    let lines: Vec<(usize, &str)> = text
-        .split('\n')
-        .flat_map(|l| l.strip_suffix('\r').unwrap_or(l).split('\r'))
-        .enumerate()
-        .map(|(i, l)| (i + 1, l))
-        .filter(|(_, l)| {
-            let t = l.trim();
-            !(t.is_empty()
-                || t.starts_with('#')
-                || l.starts_with('%')
-                || t == "---"
-                || t == "..."
-                || t.starts_with("--- "))
-        })
-        .collect();
-    let top = yaml_mapping(&lines, "", file)?;
+/// OpenCV `FileStorage` YAML and ROS `camera_info` YAML.
+fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> {
+    let lines = yaml::document_lines(text);
+    let top = yaml::mapping(&lines, "", file)?;
+    let keys = Keys::opencv();
     let get = |key: &str| {
-        top.iter()
-            .find(|e| e.key == key)
-            .ok_or_else(|| Error::parse(file, format!("missing key `{key}`")))
-    };
-    let int = |key: &str| -> Result<u32> {
-        let e = get(key)?;
-        whole_number(&e.inline).ok_or_else(|| {
-            Error::parse(
-                file,
-                format!("key `{key}`: expected a whole number, got {:?}", e.inline),
-            )
+        top.require(key, "", file).map_err(|e| {
+            if looks_like_kalibr(&top, file) {
+                Error::parse(
+                    file,
+                    format!("missing key `{key}` (the file looks like a Kalibr camchain)"),
+                )
+            } else {
+                e
+            }
         })
+    };
+    let model = match top.get(&keys.model) {
+        Some(e) => Some(e.text(file)?),
+        None if format == CalibrationFormat::Ros => {
+            return Err(Error::parse(
+                file,
+                format!(
+                    "missing key `{}` ({})",
+                    keys.model,
+                    CalibrationFormat::Ros.model_names()
+                ),
+            ))
+        }
+        None => None,
     };
     Ok(Raw {
-        size: (int("image_width")?, int("image_height")?),
-        k: yaml_matrix(get("camera_matrix")?, file)?,
-        dist: yaml_matrix(get("distortion_coefficients")?, file)?,
+        size: (
+            get(&keys.width)?.whole(file)?,
+            get(&keys.height)?.whole(file)?,
+        ),
+        k: get(&keys.k)?.matrix(file)?,
+        dist: get(&keys.dist)?.matrix(file)?,
+        model,
+        keys,
     })
+}
+
+/// One camera of a Kalibr camchain.
+fn from_kalibr(text: &str, file: &Path, name: &str) -> Result<Raw> {
+    let lines = yaml::document_lines(text);
+    let top = yaml::mapping(&lines, "", file)?;
+    let Some(entry) = top.get(name) else {
+        let cameras: Vec<&str> = top
+            .entries
+            .iter()
+            .filter(|e| e.is_mapping())
+            .map(|e| e.key.as_str())
+            .collect();
+        let why = if top.get("camera_matrix").is_some() {
+            " (the file looks like an OpenCV or ROS calibration, not a Kalibr camchain)".to_string()
+        } else if cameras.is_empty() {
+            String::new()
+        } else {
+            format!(" (the file has {})", cameras.join(", "))
+        };
+        return Err(Error::parse(file, format!("missing key `{name}`{why}")));
+    };
+    let cam = entry.mapping(file)?;
+    let get = |key: &str| cam.require(key, name, file);
+    if let Some(model) = cam.get("camera_model") {
+        let model = model.text(file)?;
+        if model != "pinhole" {
+            return Err(Error::parse(
+                file,
+                format!(
+                    "key `{name}.camera_model`: the {model:?} camera model is not supported (only \
+                     \"pinhole\", with radtan or equidistant distortion)"
+                ),
+            ));
+        }
+    }
+    let intrinsics = get("intrinsics")?.numbers(file)?;
+    let [fu, fv, pu, pv] = intrinsics[..] else {
+        return Err(Error::parse(
+            file,
+            format!(
+                "key `{name}.intrinsics`: expected 4 numbers [fu, fv, pu, pv], got {}",
+                intrinsics.len()
+            ),
+        ));
+    };
+    let resolution = get("resolution")?.numbers(file)?;
+    let size = match resolution[..] {
+        [w, h] => whole_number_of(w).zip(whole_number_of(h)),
+        _ => None,
+    }
+    .ok_or_else(|| {
+        Error::parse(
+            file,
+            format!(
+                "key `{name}.resolution`: expected [width, height] in whole pixels, got {:?}",
+                resolution
+            ),
+        )
+    })?;
+    Ok(Raw {
+        size,
+        k: vec![fu, 0.0, pu, 0.0, fv, pv, 0.0, 0.0, 1.0],
+        dist: get("distortion_coeffs")?.numbers(file)?,
+        model: Some(get("distortion_model")?.text(file)?),
+        keys: Keys {
+            width: format!("{name}.resolution[0]"),
+            height: format!("{name}.resolution[1]"),
+            k: format!("{name}.intrinsics"),
+            dist: format!("{name}.distortion_coeffs"),
+            model: format!("{name}.distortion_model"),
+        },
+    })
+}
+
+/// `v` as a whole number of pixels, if it is one.
+fn whole_number_of(v: f64) -> Option<u32> {
+    (v.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&v)).then_some(v as u32)
 }
 
 /// The numbers of a JSON matrix: an array (nested or flat) or an `opencv-matrix` object with `data`.
@@ -344,27 +411,202 @@ fn from_json(text: &str, file: &Path) -> Result<Raw> {
             )),
         }
     };
+    let keys = Keys::opencv();
     Ok(Raw {
         size: (
             dim(["image_width", "width"], 0)?,
             dim(["image_height", "height"], 1)?,
         ),
-        k: json_matrix(&root.field("camera_matrix")?)?,
-        dist: json_matrix(&root.field("distortion_coefficients")?)?,
+        k: json_matrix(&root.field(&keys.k)?)?,
+        dist: json_matrix(&root.field(&keys.dist)?)?,
+        model: root
+            .opt_field(&keys.model)?
+            .map(|n| n.str().map(str::to_string))
+            .transpose()?,
+        keys,
     })
 }
 
-/// Parses an OpenCV calibration; `file` names it in errors. A leading byte order mark is skipped; a
-/// key given twice, a camera matrix with skew or a bottom row other than `[0, 0, s]`, and an
-/// implausible camera are refused. `K` is divided by `K[2][2]`.
-pub fn opencv_from_str(text: &str, file: &Path) -> Result<OpenCvCalibration> {
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let Raw { size, k, dist: d } = if text.trim_start().starts_with('{') {
-        from_json(text, file)?
-    } else {
-        from_yaml(text, file)?
+/// A distortion model named by a file: its family (or no distortion) and the coefficient counts
+/// that name allows.
+enum Named {
+    RadTan(&'static [usize]),
+    Equidistant,
+    NoDistortion,
+}
+
+/// What `name` means in `format`, or why it is refused.
+fn named_model(name: &str, format: CalibrationFormat) -> std::result::Result<Named, String> {
+    use CalibrationFormat::{Kalibr, OpenCv, Ros};
+    Ok(match (format, name) {
+        (OpenCv, "radtan" | "plumb_bob" | "rational_polynomial") => Named::RadTan(&RADTAN_COUNTS),
+        (OpenCv | Ros | Kalibr, "equidistant") | (OpenCv, "fisheye") => Named::Equidistant,
+        (Ros, "plumb_bob") => Named::RadTan(&[4, 5]),
+        (Ros, "rational_polynomial") => Named::RadTan(&[8]),
+        (Kalibr, "radtan") => Named::RadTan(&[4]),
+        (Kalibr, "none") => Named::NoDistortion,
+        (Kalibr, "fov") => return Err(
+            "the FOV (arctangent) model is not supported: recalibrate with radtan or equidistant"
+                .into(),
+        ),
+        _ => {
+            return Err(format!(
+                "unknown distortion model {name:?} for a {} file (expected {})",
+                format.name(),
+                format.model_names()
+            ))
+        }
+    })
+}
+
+/// The coefficient names of a radtan list of `n` numbers.
+fn radtan_names(n: usize) -> &'static str {
+    match n {
+        4 => "k1, k2, p1, p2",
+        5 => "k1, k2, p1, p2, k3",
+        _ => "k1, k2, p1, p2, k3, k4, k5, k6",
+    }
+}
+
+/// The distortion model of `raw`, with the file's coefficients, and its name for messages.
+fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distortion, String)> {
+    let format = options.format;
+    let keys = &raw.keys;
+    let named = raw
+        .model
+        .as_deref()
+        .map(|name| {
+            named_model(name, format)
+                .map_err(|m| Error::parse(file, format!("key `{}`: {m}", keys.model)))
+        })
+        .transpose()?;
+    if let (Some(asked), Some(named), Some(name)) = (options.model, &named, &raw.model) {
+        let agrees = matches!(
+            (asked, named),
+            (ModelFamily::RadTan, Named::RadTan(_))
+                | (ModelFamily::Equidistant, Named::Equidistant)
+        );
+        if !agrees {
+            return Err(Error::setting(
+                "model",
+                format!(
+                    "{}: key `{}` names the {name:?} model, not the {} model asked for",
+                    file.display(),
+                    keys.model,
+                    asked.name()
+                ),
+            ));
+        }
+    }
+    let no_key = format!("no `{}` key", keys.model);
+    let (named, name, told) = match (named, options.model) {
+        (Some(n), _) => {
+            let name = raw.model.clone().unwrap_or_default();
+            let told = format!("`{}` {name}", keys.model);
+            (n, name, told)
+        }
+        (None, Some(ModelFamily::Equidistant)) => (
+            Named::Equidistant,
+            "equidistant".into(),
+            format!("{no_key}; equidistant as asked"),
+        ),
+        (None, Some(ModelFamily::RadTan)) => (
+            Named::RadTan(&RADTAN_COUNTS),
+            "radtan".into(),
+            format!("{no_key}; radtan as asked"),
+        ),
+        (None, None) => (
+            Named::RadTan(&RADTAN_COUNTS),
+            "radtan".into(),
+            format!("{no_key}: OpenCV's radtan"),
+        ),
     };
-    for (key, v) in [("image_width", size.0), ("image_height", size.1)] {
+    let d = &raw.dist;
+    let n = d.len();
+    let at = |m: String| Error::parse(file, format!("key `{}`: {m}", keys.dist));
+    if let Some(v) = d.iter().find(|x| !x.is_finite()) {
+        return Err(at(format!("{v} is not a finite number")));
+    }
+    let model = match named {
+        Named::RadTan(_) if n == THIN_PRISM_COUNT => {
+            return Err(at(format!(
+                "{n} coefficients are OpenCV's thin-prism model (k1..k6, p1, p2 and s1..s4), which \
+                 plumbline does not support: recalibrate with 4, 5 or 8 coefficients"
+            )))
+        }
+        Named::RadTan(_) if n == TILTED_COUNT => {
+            return Err(at(format!(
+                "{n} coefficients are OpenCV's tilted-sensor model (thin prism s1..s4 and tauX, tauY), \
+                 which plumbline does not support: recalibrate with 4, 5 or 8 coefficients"
+            )))
+        }
+        Named::RadTan(counts) if !counts.contains(&n) => {
+            let list = if counts == RADTAN_COUNTS {
+                "4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])".to_string()
+            } else {
+                let list: Vec<String> = counts
+                    .iter()
+                    .map(|c| format!("{c} ({})", radtan_names(*c)))
+                    .collect();
+                list.join(" or ")
+            };
+            return Err(at(format!(
+                "the {name} model takes {list} coefficients, got {n}"
+            )));
+        }
+        Named::RadTan(_) => Distortion::radtan(d)?,
+        Named::Equidistant => {
+            let coefficients: [f64; EQUIDISTANT_COUNT] = d.as_slice().try_into().map_err(|_| {
+                at(format!(
+                    "the {name} model takes {EQUIDISTANT_COUNT} coefficients (k1, k2, k3, k4), got \
+                     {n}"
+                ))
+            })?;
+            Distortion::Equidistant { coefficients }
+        }
+        Named::NoDistortion => {
+            if d.iter().any(|&v| v != 0.0) {
+                return Err(at(format!(
+                    "the {name} model takes no coefficients (or zeros), got {d:?}"
+                )));
+            }
+            Distortion::None
+        }
+    };
+    Ok((model, told))
+}
+
+/// Parses a calibration file's text in the format of `options`; `file` names it in errors. A
+/// leading byte order mark is skipped; a key given twice, a camera matrix with skew or a bottom row
+/// other than `[0, 0, s]`, a model or coefficient count that is not supported, a number that is not
+/// finite and an implausible camera are refused. `K` is divided by `K[2][2]`. The model is checked
+/// to be one-to-one over the image only by [`OpenCvCalibration::camera`].
+pub fn import_from_str(
+    text: &str,
+    file: &Path,
+    options: &ImportOptions,
+) -> Result<OpenCvCalibration> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let json = text.trim_start().starts_with('{');
+    let raw = match options.format {
+        CalibrationFormat::OpenCv if json => from_json(text, file)?,
+        _ if json => {
+            return Err(Error::parse(
+                file,
+                format!("is JSON, but a {} file is YAML", options.format.name()),
+            ))
+        }
+        CalibrationFormat::OpenCv | CalibrationFormat::Ros => {
+            from_yaml(text, file, options.format)?
+        }
+        CalibrationFormat::Kalibr => from_kalibr(
+            text,
+            file,
+            options.camera.as_deref().unwrap_or(DEFAULT_KALIBR_CAMERA),
+        )?,
+    };
+    let keys = &raw.keys;
+    for (key, v) in [(&keys.width, raw.size.0), (&keys.height, raw.size.1)] {
         if v == 0 || v > MAX_IMAGE_SIDE {
             return Err(Error::parse(
                 file,
@@ -372,33 +614,39 @@ pub fn opencv_from_str(text: &str, file: &Path) -> Result<OpenCvCalibration> {
             ));
         }
     }
-    if k.len() != 9 {
+    if raw.k.len() != 9 {
         return Err(Error::parse(
             file,
-            format!("`camera_matrix` must hold 9 numbers, got {}", k.len()),
+            format!("`{}` must hold 9 numbers, got {}", keys.k, raw.k.len()),
         ));
     }
-    if !(4..=8).contains(&d.len()) {
-        return Err(Error::parse(
-            file,
-            format!(
-                "`distortion_coefficients` must hold 4 to 8 numbers (k1, k2, p1, p2, ...), got {}",
-                d.len()
-            ),
-        ));
-    }
-    if let Some(v) = d.iter().find(|x| !x.is_finite()) {
-        return Err(Error::parse(
-            file,
-            format!("key `distortion_coefficients`: {v} is not a finite number"),
-        ));
-    }
-    let k = normalise_camera_matrix(&Matrix3::from_row_slice(&k))
-        .map_err(|m| Error::parse(file, format!("key `camera_matrix`: {m}")))?;
-    pinhole(size, &k).validate(&format!("{}: key `camera_matrix`", file.display()))?;
-    let mut dist = [0.0; 8];
-    dist[..d.len()].copy_from_slice(&d);
-    Ok(OpenCvCalibration { size, k, dist })
+    let k = normalise_camera_matrix(&Matrix3::from_row_slice(&raw.k))
+        .map_err(|m| Error::parse(file, format!("key `{}`: {m}", keys.k)))?;
+    pinhole(raw.size, &k).validate(&format!("{}: key `{}`", file.display(), keys.k))?;
+    let (distortion, model_name) = distortion(&raw, options, file)?;
+    Ok(OpenCvCalibration {
+        size: raw.size,
+        k,
+        distortion,
+        format: options.format,
+        model_name,
+    })
+}
+
+/// Parses an OpenCV `FileStorage` calibration (the model from its `distortion_model` key, radtan
+/// where it has none); see [`import_from_str`].
+pub fn opencv_from_str(text: &str, file: &Path) -> Result<OpenCvCalibration> {
+    import_from_str(text, file, &ImportOptions::default())
+}
+
+/// Reads a calibration file in the format of `options`.
+pub fn read_calibration(path: &Path, options: &ImportOptions) -> Result<OpenCvCalibration> {
+    import_from_str(&read_text(path)?, path, options)
+}
+
+/// Reads an OpenCV `FileStorage` calibration file.
+pub fn read_opencv(path: &Path) -> Result<OpenCvCalibration> {
+    read_calibration(path, &ImportOptions::default())
 }
 
 /// The distortion-free camera of `K` for an image of `size`.
@@ -414,88 +662,72 @@ fn pinhole(size: (u32, u32), k: &Matrix3<f64>) -> Camera {
     }
 }
 
-/// Reads an OpenCV calibration file.
-pub fn read_opencv(path: &Path) -> Result<OpenCvCalibration> {
-    opencv_from_str(&read_text(path)?, path)
-}
-
-/// OpenCV's distortion of normalised undistorted coordinates.
-fn distort_opencv(d: &[f64; 8], u: Vector2<f64>) -> Vector2<f64> {
-    let (x, y) = (u.x, u.y);
-    let r2 = x * x + y * y;
-    let radial = (1.0 + d[0] * r2 + d[1] * r2 * r2 + d[4] * r2 * r2 * r2)
-        / (1.0 + d[5] * r2 + d[6] * r2 * r2 + d[7] * r2 * r2 * r2);
-    Vector2::new(
-        x * radial + 2.0 * d[2] * x * y + d[3] * (r2 + 2.0 * x * x),
-        y * radial + d[2] * (r2 + 2.0 * y * y) + 2.0 * d[3] * x * y,
-    )
-}
-
-/// OpenCV's undistortion by Newton's method on `distort(u) = dist` (more robust near the corners of
-/// strongly distorted images than the fixed-point iteration of `cv::undistortPoints`).
-fn undistort_opencv(d: &[f64; 8], dist: Vector2<f64>) -> Vector2<f64> {
-    let mut u = dist;
-    for _ in 0..UNDISTORT_ITERATIONS {
-        let f = distort_opencv(d, u) - dist;
-        if f.norm() < 1e-14 {
-            break;
-        }
-        let e = 1e-7;
-        let jx = (distort_opencv(d, u + Vector2::new(e, 0.0)) - distort_opencv(d, u)) / e;
-        let jy = (distort_opencv(d, u + Vector2::new(0.0, e)) - distort_opencv(d, u)) / e;
-        let j = nalgebra::Matrix2::from_columns(&[jx, jy]);
-        match j.try_inverse() {
-            Some(inv) => u -= inv * f,
-            None => break,
-        }
-    }
-    u
-}
-
-/// Iterations of the OpenCV undistortion.
-const UNDISTORT_ITERATIONS: usize = 50;
-/// Grid of the fit over the image (per side).
+/// Grid of the fits over the image (samples per side).
 const FIT_GRID: usize = 41;
+/// Gauss-Newton iterations of the division fit.
+const FIT_ITERATIONS: usize = 50;
+/// Step of lambda below which the division fit has converged.
+const FIT_STEP_TOLERANCE: f64 = 1e-14;
 
-/// How well the division model matches OpenCV's over the image, undistorted pixels.
+/// How well a fitted model matches the file's over the image, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Disagreement {
-    /// Largest difference (usually at a corner, where OpenCV's polynomial extrapolates).
+    /// Largest difference (usually at a corner, where a polynomial extrapolates).
     pub max_px: f64,
     /// RMS difference over the grid.
     pub rms_px: f64,
 }
 
-/// The imported camera and the disagreement between OpenCV's model and the fitted division model
-/// over a grid covering the image.
+impl Disagreement {
+    /// The largest and RMS length of pixel differences.
+    fn of(errors: &[f64]) -> Self {
+        Disagreement {
+            max_px: errors.iter().copied().fold(0.0, f64::max),
+            rms_px: (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt(),
+        }
+    }
+}
+
+/// Raw pixels on a [`FIT_GRID`] grid over the image (pixel edges included), focal-normalised.
+fn fit_samples(camera: &Camera) -> Vec<Vector2<f64>> {
+    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+    let step = (FIT_GRID - 1) as f64;
+    (0..FIT_GRID * FIT_GRID)
+        .map(|i| {
+            let (a, b) = ((i / FIT_GRID) as f64, (i % FIT_GRID) as f64);
+            camera.normalize(&Vector2::new(-0.5 + w * a / step, -0.5 + h * b / step))
+        })
+        .collect()
+}
+
+/// The camera with the paper's division model fitted by least squares to the imported model (its
+/// undistorted points over a grid covering the image), and the disagreement between the two in
+/// undistorted pixels. Only for a caller who asks: [`OpenCvCalibration::camera`] keeps the model.
 pub fn fit_division(cal: &OpenCvCalibration) -> Result<(Camera, Disagreement)> {
-    let (w, h) = cal.size;
     let k = normalise_camera_matrix(&cal.k).map_err(|m| Error::invalid("camera matrix", m))?;
-    pinhole(cal.size, &k).validate("imported camera")?;
-    if let Some(v) = cal.dist.iter().find(|x| !x.is_finite()) {
+    let base = pinhole(cal.size, &k);
+    base.validate("imported camera")?;
+    if let Some(v) = cal
+        .distortion
+        .coefficients()
+        .iter()
+        .find(|x| !x.is_finite())
+    {
         return Err(Error::invalid(
             "distortion coefficients",
             format!("{v} is not a finite number"),
         ));
     }
-    let (fx, fy, cx, cy) = (k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
-    // Samples: raw pixels over the image -> (distorted normalised d, OpenCV's undistorted u).
-    let mut samples = Vec::new();
-    for a in 0..FIT_GRID {
-        for b in 0..FIT_GRID {
-            let px = -0.5 + w as f64 * a as f64 / (FIT_GRID - 1) as f64;
-            let py = -0.5 + h as f64 * b as f64 / (FIT_GRID - 1) as f64;
-            let d = Vector2::new((px - cx) / fx, (py - cy) / fy);
-            let u = undistort_opencv(&cal.dist, d);
-            if u.iter().all(|v| v.is_finite()) {
-                samples.push((d, u));
-            }
-        }
-    }
+    // Samples: raw pixels over the image -> (distorted normalised d, the model's undistorted u).
+    let samples: Vec<(Vector2<f64>, Vector2<f64>)> = fit_samples(&base)
+        .into_iter()
+        .filter_map(|d| cal.distortion.inverse(&d).map(|u| (d, u)))
+        .filter(|(_, u)| u.iter().all(|v| v.is_finite()))
+        .collect();
     // Gauss-Newton on lambda, residuals in pixels.
-    let scale = Vector2::new(fx, fy);
+    let scale = Vector2::new(base.fx, base.fy);
     let mut lambda = 0.0;
-    for _ in 0..50 {
+    for _ in 0..FIT_ITERATIONS {
         let (mut jtj, mut jtr) = (0.0, 0.0);
         for (d, u) in &samples {
             let s = d.norm_squared();
@@ -510,11 +742,11 @@ pub fn fit_division(cal: &OpenCvCalibration) -> Result<(Camera, Disagreement)> {
         }
         let step = -jtr / jtj;
         lambda += step;
-        if step.abs() < 1e-14 {
+        if step.abs() < FIT_STEP_TOLERANCE {
             break;
         }
     }
-    let errs: Vec<f64> = samples
+    let errors: Vec<f64> = samples
         .iter()
         .map(|(d, u)| {
             (d / (1.0 + lambda * d.norm_squared()) - u)
@@ -522,23 +754,14 @@ pub fn fit_division(cal: &OpenCvCalibration) -> Result<(Camera, Disagreement)> {
                 .norm()
         })
         .collect();
-    let worst = Disagreement {
-        max_px: errs.iter().copied().fold(0.0, f64::max),
-        rms_px: (errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64).sqrt(),
-    };
     let camera = Camera {
-        width: w,
-        height: h,
-        fx,
-        fy,
-        cx,
-        cy,
         distortion: if lambda == 0.0 {
             Distortion::None
         } else {
             Distortion::Division { lambda }
         },
+        ..base
     };
     camera.validate("imported camera")?;
-    Ok((camera, worst))
+    Ok((camera, Disagreement::of(&errors)))
 }

@@ -1,0 +1,375 @@
+//! The subset of YAML that calibration files are written in: OpenCV's `cv::FileStorage` (with its
+//! `%YAML:1.0` header and `!!opencv-matrix` tags), ROS `camera_info` files and Kalibr camchains.
+//!
+//! What it reads: block mappings (`key: value`, nested by indentation, each key once), scalars
+//! (numbers, plain or quoted strings), flow lists (`[a, b, ...]`, nested, over several lines) and block
+//! sequences (`- item` lines, at the key's indentation or deeper, as PyYAML writes Kalibr's
+//! matrices). Comments, directives (`%YAML`), document markers and tags are skipped. Values are
+//! parsed when asked for, so a part of the file nobody reads (a ROS `projection_matrix`, a Kalibr
+//! `T_cn_cnm1`) may hold anything that keeps to the indentation.
+//!
+//! Every error names the file, the line or the key path (`cam0.intrinsics`) at fault.
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+/// One line of the document: its number (from 1) and its text.
+pub(super) type Line<'a> = (usize, &'a str);
+
+/// One `key: value` entry of a block mapping: its key path (`parent.key`), its line, the text after
+/// the colon (tag and comment removed) and the lines below it that belong to it.
+pub(super) struct Entry<'a> {
+    /// The key.
+    pub(super) key: String,
+    /// The key path from the top of the document, for messages.
+    pub(super) path: String,
+    /// The line of the key.
+    pub(super) line: usize,
+    /// The value's text on the key's line.
+    pub(super) inline: String,
+    /// The lines below the key that belong to its value.
+    pub(super) children: Vec<Line<'a>>,
+}
+
+/// A block mapping: its entries in file order.
+pub(super) struct Mapping<'a> {
+    /// The entries, each key once.
+    pub(super) entries: Vec<Entry<'a>>,
+}
+
+/// The lines of a YAML document that carry content (blank lines, comment lines, directives and
+/// document markers dropped), numbered from 1.
+pub(super) fn document_lines(text: &str) -> Vec<Line<'_>> {
+    text.split('\n')
+        .flat_map(|l| l.strip_suffix('\r').unwrap_or(l).split('\r'))
+        .enumerate()
+        .map(|(i, l)| (i + 1, l))
+        .filter(|(_, l)| {
+            let t = l.trim();
+            !(t.is_empty()
+                || t.starts_with('#')
+                || l.starts_with('%')
+                || t == "---"
+                || t == "..."
+                || t.starts_with("--- "))
+        })
+        .collect()
+}
+
+fn indentation(line: &str) -> usize {
+    line.len() - line.trim_start_matches([' ', '\t']).len()
+}
+
+/// Whether a line is an item of a block sequence (`- x`, or `-` alone).
+fn is_sequence_item(line: &str) -> bool {
+    let t = line.trim_start();
+    t == "-" || t.starts_with("- ")
+}
+
+/// Unclosed `[` in `text` (flow lists that go on to the next lines).
+fn open_brackets(text: &str) -> i64 {
+    text.chars().fold(0, |n, c| match c {
+        '[' => n + 1,
+        ']' => n - 1,
+        _ => n,
+    })
+}
+
+/// `text` without a trailing ` # comment`.
+fn strip_comment(text: &str) -> &str {
+    if text.starts_with('#') {
+        return "";
+    }
+    text.split_once(" #").map_or(text, |(v, _)| v).trim_end()
+}
+
+/// The block mapping made of `lines`, each key once; `parent` is the key path above it.
+pub(super) fn mapping<'a>(lines: &[Line<'a>], parent: &str, file: &Path) -> Result<Mapping<'a>> {
+    let path = |key: &str| {
+        if parent.is_empty() {
+            key.to_string()
+        } else {
+            format!("{parent}.{key}")
+        }
+    };
+    let indent = lines.iter().map(|(_, l)| indentation(l)).min().unwrap_or(0);
+    let mut entries: Vec<Entry<'a>> = Vec::new();
+    let mut open = 0;
+    for &(lineno, line) in lines {
+        if let Some(last) = entries.last_mut() {
+            let sequence = last.inline.is_empty() && is_sequence_item(line);
+            if open > 0 || indentation(line) > indent || sequence {
+                open += open_brackets(strip_comment(line));
+                last.children.push((lineno, line));
+                continue;
+            }
+        }
+        let text = line.trim();
+        let colon = text.char_indices().find(|&(i, c)| {
+            c == ':' && text[i + 1..].chars().next().is_none_or(char::is_whitespace)
+        });
+        let Some((key, rest)) = colon.map(|(i, _)| (&text[..i], &text[i + 1..])) else {
+            let what = if parent.is_empty() {
+                String::new()
+            } else {
+                format!(" (in `{parent}`)")
+            };
+            return Err(Error::parse(
+                file,
+                format!("line {lineno}: expected `key: value`{what}, got {text:?}"),
+            ));
+        };
+        let key = key.trim().trim_matches(['"', '\'']).to_string();
+        if let Some(first) = entries.iter().find(|e| e.key == key) {
+            return Err(Error::parse(
+                file,
+                format!(
+                    "line {lineno}: key `{}` appears twice (first on line {})",
+                    path(&key),
+                    first.line
+                ),
+            ));
+        }
+        let mut inline = rest.trim();
+        if inline.starts_with('!') {
+            inline = inline.split_once(' ').map_or("", |(_, v)| v.trim());
+        }
+        let inline = strip_comment(inline);
+        open = open_brackets(inline);
+        entries.push(Entry {
+            path: path(&key),
+            key,
+            line: lineno,
+            inline: inline.to_string(),
+            children: Vec::new(),
+        });
+    }
+    Ok(Mapping { entries })
+}
+
+impl<'a> Mapping<'a> {
+    /// The entry of `key`, if the mapping has it.
+    pub(super) fn get(&self, key: &str) -> Option<&Entry<'a>> {
+        self.entries.iter().find(|e| e.key == key)
+    }
+
+    /// The entry of `key`, or an error naming its path (`parent.key`) and the file.
+    pub(super) fn require(&self, key: &str, parent: &str, file: &Path) -> Result<&Entry<'a>> {
+        self.get(key).ok_or_else(|| {
+            let path = if parent.is_empty() {
+                key.to_string()
+            } else {
+                format!("{parent}.{key}")
+            };
+            Error::parse(file, format!("missing key `{path}`"))
+        })
+    }
+}
+
+/// A number in YAML: anything Rust reads as a finite `f64`; `.nan`, `.inf` and their kin are named
+/// as not finite.
+fn number(token: &str) -> std::result::Result<f64, String> {
+    match token.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(format!("{token} is not a finite number")),
+        Err(_) => {
+            let bare = token
+                .trim_start_matches(['+', '-'])
+                .trim_start_matches('.')
+                .to_ascii_lowercase();
+            if ["nan", "inf", "infinity"].contains(&bare.as_str()) {
+                Err(format!("{token} is not a finite number"))
+            } else {
+                Err(format!("{token:?} is not a number"))
+            }
+        }
+    }
+}
+
+/// A whole number written as an integer or as a float that is exactly one (`640`, `640.`).
+pub(super) fn whole_number(text: &str) -> Option<u32> {
+    let text = text.trim();
+    text.parse::<u32>().ok().or_else(|| {
+        text.parse::<f64>()
+            .ok()
+            .filter(|v| v.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(v))
+            .map(|v| v as u32)
+    })
+}
+
+/// The numbers of flow lists (`[a, [b, c], ...]`, brackets balanced, nothing outside them) in the
+/// given lines, flattened; `key` names them in errors.
+fn flow_numbers(lines: &[&str], key: &str, file: &Path) -> Result<Vec<f64>> {
+    let at = |m: String| Error::parse(file, format!("key `{key}`: {m}"));
+    let mut depth = 0usize;
+    let mut seen_list = false;
+    let mut out = Vec::new();
+    for line in lines {
+        let mut token = String::new();
+        let flush = |token: &mut String, out: &mut Vec<f64>| -> Result<()> {
+            if !token.is_empty() {
+                out.push(number(token).map_err(&at)?);
+                token.clear();
+            }
+            Ok(())
+        };
+        for c in strip_comment(line).chars() {
+            match c {
+                '[' => {
+                    flush(&mut token, &mut out)?;
+                    depth += 1;
+                    seen_list = true;
+                }
+                ']' => {
+                    flush(&mut token, &mut out)?;
+                    depth = depth
+                        .checked_sub(1)
+                        .ok_or_else(|| at("`]` without its `[`".into()))?;
+                }
+                ',' | ' ' | '\t' => flush(&mut token, &mut out)?,
+                c if depth == 0 => {
+                    return Err(at(format!(
+                        "unexpected {c:?} outside the list [...] of numbers"
+                    )))
+                }
+                c => token.push(c),
+            }
+        }
+        flush(&mut token, &mut out)?;
+    }
+    if !seen_list {
+        return Err(at("expected a list [...] of numbers".into()));
+    }
+    if depth > 0 {
+        return Err(at("unclosed list: a `[` has no `]`".into()));
+    }
+    Ok(out)
+}
+
+impl Entry<'_> {
+    /// The numbers of a list value: a flow list (`[a, b, ...]`, possibly nested or over several
+    /// lines) or a block sequence of numbers or flow lists, flattened.
+    pub(super) fn numbers(&self, file: &Path) -> Result<Vec<f64>> {
+        if self.inline.is_empty()
+            && self
+                .children
+                .first()
+                .is_some_and(|(_, l)| is_sequence_item(l))
+        {
+            let items = self.children.iter().map(|(lineno, line)| {
+                let t = line.trim_start();
+                match t.strip_prefix('-') {
+                    Some(rest) if is_sequence_item(t) => {
+                        let rest = rest.trim();
+                        Ok(if rest.starts_with('[') {
+                            rest.to_string()
+                        } else {
+                            format!("[{}]", strip_comment(rest))
+                        })
+                    }
+                    // A continuation of a flow list begun on an item's line.
+                    _ if !t.is_empty() => Ok(t.to_string()),
+                    _ => Err(Error::parse(
+                        file,
+                        format!("line {lineno}: key `{}`: expected `- item`", self.path),
+                    )),
+                }
+            });
+            let items = items.collect::<Result<Vec<String>>>()?;
+            let items: Vec<&str> = items.iter().map(String::as_str).collect();
+            return flow_numbers(&items, &self.path, file);
+        }
+        if !self.inline.starts_with('[') {
+            return Err(Error::parse(
+                file,
+                format!(
+                    "key `{}`: expected a list [...] of numbers, got {:?}",
+                    self.path, self.inline
+                ),
+            ));
+        }
+        let lines: Vec<&str> = std::iter::once(self.inline.as_str())
+            .chain(self.children.iter().map(|(_, l)| *l))
+            .collect();
+        flow_numbers(&lines, &self.path, file)
+    }
+
+    /// The nested block mapping of the value.
+    pub(super) fn mapping(&self, file: &Path) -> Result<Mapping<'_>> {
+        if !self.inline.is_empty() || self.children.is_empty() {
+            return Err(Error::parse(
+                file,
+                format!(
+                    "key `{}`: expected a nested mapping (`key: value` lines below it), got {:?}",
+                    self.path, self.inline
+                ),
+            ));
+        }
+        mapping(&self.children, &self.path, file)
+    }
+
+    /// Whether the value is a nested block mapping (not a scalar, list or sequence).
+    pub(super) fn is_mapping(&self) -> bool {
+        self.inline.is_empty()
+            && self
+                .children
+                .first()
+                .is_some_and(|(_, l)| !is_sequence_item(l))
+    }
+
+    /// The numbers of a matrix value: a `!!opencv-matrix` (or ROS) mapping with `rows`, `cols` and
+    /// `data` (the counts must agree), or a bare list.
+    pub(super) fn matrix(&self, file: &Path) -> Result<Vec<f64>> {
+        if !self.is_mapping() {
+            return self.numbers(file);
+        }
+        let fields = self.mapping(file)?;
+        let numbers = fields.require("data", &self.path, file)?.numbers(file)?;
+        let dim = |name: &str| -> Result<Option<u32>> {
+            fields.get(name).map(|e| e.whole(file)).transpose()
+        };
+        if let (Some(rows), Some(cols)) = (dim("rows")?, dim("cols")?) {
+            if u64::from(rows) * u64::from(cols) != numbers.len() as u64 {
+                return Err(Error::parse(
+                    file,
+                    format!(
+                        "key `{}`: {rows}x{cols} matrix but {} number(s) in `data`",
+                        self.path,
+                        numbers.len()
+                    ),
+                ));
+            }
+        }
+        Ok(numbers)
+    }
+
+    /// The value as a whole number.
+    pub(super) fn whole(&self, file: &Path) -> Result<u32> {
+        whole_number(&self.inline).ok_or_else(|| {
+            Error::parse(
+                file,
+                format!(
+                    "key `{}`: expected a whole number, got {:?}",
+                    self.path, self.inline
+                ),
+            )
+        })
+    }
+
+    /// The value as a string (quotes removed).
+    pub(super) fn text(&self, file: &Path) -> Result<String> {
+        let t = self.inline.trim();
+        let unquoted = ['"', '\'']
+            .iter()
+            .find_map(|&q| t.strip_prefix(q).and_then(|s| s.strip_suffix(q)));
+        match unquoted {
+            Some(s) => Ok(s.to_string()),
+            None if !t.is_empty() && self.children.is_empty() => Ok(t.to_string()),
+            None => Err(Error::parse(
+                file,
+                format!("key `{}`: expected a name, got {t:?}", self.path),
+            )),
+        }
+    }
+}
