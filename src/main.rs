@@ -40,8 +40,11 @@ enum Command {
     Compare(practical::Args),
     /// Camera intrinsics and the division lambda from chessboard photos (Zhang's method).
     CalibrateCamera(camera::CalibrateArgs),
-    /// Convert an OpenCV calibration (YAML or JSON) into a camera file, fitting the division lambda.
+    /// Convert an OpenCV, ROS or Kalibr calibration into a camera file, keeping its model exactly
+    /// (radtan or equidistant); `--fit division` fits the division lambda instead.
     ImportCamera(camera::ImportArgs),
+    /// Write a camera file as OpenCV cv::FileStorage YAML (`--fit radtan` for a division camera).
+    ExportCamera(camera::ExportArgs),
     /// List the GPU adapters wgpu can open.
     Devices,
     /// Warp an image by a homography (input pixel -> output pixel), bilinear, one pass.
@@ -62,6 +65,7 @@ fn run(command: Command, out: &mut dyn Write) -> anyhow::Result<()> {
         Command::Compare(a) => practical::run_compare(a, out),
         Command::CalibrateCamera(a) => camera::run_calibrate(a, out),
         Command::ImportCamera(a) => camera::run_import(a, out),
+        Command::ExportCamera(a) => camera::run_export(a, out),
         Command::Devices => devices::run(out),
         Command::Warp(a) => correct::run_warp(a),
         Command::Correct(a) => correct::run_correct(a, out),

@@ -1,16 +1,23 @@
-//! `plumbline calibrate-camera` (intrinsics and the division lambda from chessboard photos) and
-//! `plumbline import-camera` (an OpenCV calibration converted to a camera file).
+//! `plumbline calibrate-camera` (intrinsics and the division lambda from chessboard photos),
+//! `plumbline import-camera` (an OpenCV, ROS or Kalibr calibration converted to a camera file, its
+//! model kept exactly unless a division fit is asked for) and `plumbline export-camera` (a camera
+//! file written as OpenCV `FileStorage` YAML).
 
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use plumbline::detect::files::expand_inputs;
-use plumbline::intrinsics::opencv::{fit_division, read_opencv};
+use plumbline::geometry::{Camera, Distortion};
+use plumbline::intrinsics::opencv::export::{fit_radtan, write_opencv};
+use plumbline::intrinsics::opencv::{
+    fit_division, read_calibration, CalibrationFormat, ImportOptions, ModelFamily,
+    DEFAULT_KALIBR_CAMERA,
+};
 use plumbline::intrinsics::{calibrate_from_boards, write_calibrated_camera};
 use plumbline::io;
 
-use super::{guard, parse_size};
+use super::{guard, parse_size, CameraArgs};
 
 /// Camera intrinsics and the division lambda from chessboard photos (Zhang's method).
 #[derive(clap::Args, Debug)]
@@ -69,35 +76,174 @@ pub(crate) fn run_calibrate(a: CalibrateArgs, out: &mut dyn Write) -> Result<()>
     Ok(())
 }
 
-/// Convert an OpenCV calibration (YAML or JSON) into a camera file, fitting the division lambda.
+/// Convert a calibration made by OpenCV, ROS or Kalibr into a camera file, keeping its model exactly.
 #[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["opencv", "ros", "kalibr"])))]
 pub(crate) struct ImportArgs {
-    /// OpenCV calibration: camera_matrix, distortion_coefficients, image_width / image_height.
+    /// OpenCV cv::FileStorage YAML or JSON: camera_matrix, distortion_coefficients (4, 5 or 8
+    /// numbers), image_width, image_height; `distortion_model: fisheye` (or `equidistant`) for a
+    /// cv::fisheye calibration.
     #[arg(long, value_name = "FILE")]
-    opencv: PathBuf,
+    opencv: Option<PathBuf>,
+    /// ROS camera_info YAML: camera_matrix and distortion_coefficients as {rows, cols, data},
+    /// distortion_model plumb_bob, rational_polynomial or equidistant.
+    #[arg(long, value_name = "FILE")]
+    ros: Option<PathBuf>,
+    /// Kalibr camchain YAML: the camera's intrinsics [fu, fv, pu, pv], distortion_model (radtan,
+    /// equidistant or none), distortion_coeffs and resolution.
+    #[arg(long, value_name = "FILE")]
+    kalibr: Option<PathBuf>,
+    /// The camera of the Kalibr camchain to read (default cam0).
+    #[arg(long, value_name = "camN", conflicts_with_all = ["opencv", "ros"])]
+    camera_name: Option<String>,
+    /// The model of a file that names none (an OpenCV file of four coefficients is radtan unless
+    /// told equidistant); where the file names one, the two must agree.
+    #[arg(long, value_enum)]
+    model: Option<ModelArg>,
+    /// Fit the paper's one-parameter division model to the file's model instead of keeping it,
+    /// reporting the largest disagreement in pixels.
+    #[arg(long, value_enum)]
+    fit: Option<ImportFit>,
     /// Camera file to write.
     #[arg(long, value_name = "CAM")]
     output: PathBuf,
 }
 
+/// `--model`: the distortion family of a file.
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+enum ModelArg {
+    /// OpenCV's radial-tangential model (4, 5 or 8 coefficients).
+    Radtan,
+    /// The equidistant fisheye model (cv::fisheye, 4 coefficients).
+    Equidistant,
+}
+
+/// `import-camera --fit`: the model fitted to the file's.
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+enum ImportFit {
+    /// The one-parameter division model of the paper.
+    Division,
+}
+
+/// `export-camera --fit`: the model fitted to a division camera.
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+enum ExportFit {
+    /// OpenCV's five-coefficient radial-tangential model (k1, k2, 0, 0, k3).
+    Radtan,
+}
+
+/// A model's name and coefficients for the report.
+fn describe(d: &Distortion) -> String {
+    let c: Vec<String> = d.coefficients().iter().map(|v| format!("{v:?}")).collect();
+    match d {
+        Distortion::None => "no distortion".into(),
+        _ => format!("{} [{}]", d.name(), c.join(", ")),
+    }
+}
+
 /// Runs `import-camera`.
 pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
-    guard(&[Some(&a.opencv)], &[], &[Some(&a.output)])?;
-    let cal = read_opencv(&a.opencv)?;
-    let (cam, worst) = fit_division(&cal)?;
+    let (format, input) = match (&a.opencv, &a.ros, &a.kalibr) {
+        (Some(f), _, _) => (CalibrationFormat::OpenCv, f),
+        (_, Some(f), _) => (CalibrationFormat::Ros, f),
+        (_, _, Some(f)) => (CalibrationFormat::Kalibr, f),
+        _ => anyhow::bail!("give the calibration file with --opencv, --ros or --kalibr"),
+    };
+    guard(&[Some(input)], &[], &[Some(&a.output)])?;
+    let options = ImportOptions {
+        format,
+        model: a.model.map(|m| match m {
+            ModelArg::Radtan => ModelFamily::RadTan,
+            ModelArg::Equidistant => ModelFamily::Equidistant,
+        }),
+        camera: a.camera_name.clone(),
+    };
+    let cal = read_calibration(input, &options)?;
+    let source = match format {
+        CalibrationFormat::Kalibr => format!(
+            "{} {}",
+            format.name(),
+            a.camera_name.as_deref().unwrap_or(DEFAULT_KALIBR_CAMERA)
+        ),
+        _ => format.name().to_string(),
+    };
+    let (cam, how) = match a.fit {
+        None => {
+            let cam = cal.camera(&input.display().to_string())?;
+            let how = format!(
+                "{} kept exactly ({}), 0 px disagreement",
+                describe(&cam.distortion),
+                cal.model_name
+            );
+            (cam, how)
+        }
+        Some(ImportFit::Division) => {
+            let (cam, worst) = fit_division(&cal)
+                .with_context(|| format!("{}: fitting the division model", input.display()))?;
+            let how = format!(
+                "division lambda {:.5} fitted to the file's {}: largest disagreement {:.3} px over the image (RMS {:.3} px)",
+                cam.distortion.lambda(),
+                describe(&cal.distortion),
+                worst.max_px,
+                worst.rms_px
+            );
+            (cam, how)
+        }
+    };
     io::write_camera(&a.output, &cam)?;
     writeln!(
         out,
-        "fx {:.3}, fy {:.3}, cx {:.3}, cy {:.3}; division lambda {:.5} fitted to OpenCV's k1..k6, p1, p2: \
-         largest disagreement {:.3} px over the image (RMS {:.3} px); wrote {}",
+        "{source}: fx {:.3}, fy {:.3}, cx {:.3}, cy {:.3}; {how}; wrote {}",
         cam.fx,
         cam.fy,
         cam.cx,
         cam.cy,
-        cam.distortion.lambda(),
-        worst.max_px,
-        worst.rms_px,
         a.output.display()
     )?;
+    Ok(())
+}
+
+/// Write a camera file as OpenCV cv::FileStorage YAML.
+#[derive(clap::Args, Debug)]
+pub(crate) struct ExportArgs {
+    #[command(flatten)]
+    camera: CameraArgs,
+    /// OpenCV YAML to write: image_width, image_height, camera_matrix and distortion_coefficients
+    /// as !!opencv-matrix, and distortion_model (fisheye for an equidistant camera).
+    #[arg(long, value_name = "FILE")]
+    opencv: PathBuf,
+    /// Fit OpenCV's five-coefficient model to a division camera (which OpenCV cannot describe),
+    /// reporting the largest disagreement in pixels.
+    #[arg(long, value_enum)]
+    fit: Option<ExportFit>,
+}
+
+/// Runs `export-camera`.
+pub(crate) fn run_export(a: ExportArgs, out: &mut dyn Write) -> Result<()> {
+    let input = &a.camera.camera;
+    guard(&[Some(input)], &[], &[Some(&a.opencv)])?;
+    let camera: Camera = a.camera.read()?;
+    let (camera, how) = match (camera.distortion, a.fit) {
+        (Distortion::Division { lambda }, None) => anyhow::bail!(
+            "{}: the division model (lambda {lambda}) has no OpenCV counterpart; --fit radtan writes OpenCV's five-coefficient model fitted to it",
+            input.display()
+        ),
+        (Distortion::Division { .. }, Some(ExportFit::Radtan)) => {
+            let (fitted, worst) = fit_radtan(&camera).with_context(|| {
+                format!("{}: fitting the radtan model", input.display())
+            })?;
+            let how = format!(
+                "{} fitted to the division lambda {}: largest disagreement {:.3} px over the image (RMS {:.3} px)",
+                describe(&fitted.distortion),
+                camera.distortion.lambda(),
+                worst.max_px,
+                worst.rms_px
+            );
+            (fitted, how)
+        }
+        (d, _) => (camera, format!("{} written exactly", describe(&d))),
+    };
+    write_opencv(&a.opencv, &camera)?;
+    writeln!(out, "{how}; wrote {}", a.opencv.display())?;
     Ok(())
 }

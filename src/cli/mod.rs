@@ -145,6 +145,7 @@ pub(crate) fn flag_for_setting(field: &str) -> Option<&'static str> {
         "alpha" => "--alpha",
         "max_pixels" => "--max-megapixels",
         "size" => "--size",
+        "model" => "--model",
         _ => return None,
     })
 }
