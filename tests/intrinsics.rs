@@ -234,7 +234,9 @@ fn opencv_files_import_with_a_fitted_lambda() {
     let dir = TempDir::new("import");
     for f in ["left.yml", "left.json"] {
         let out = dir.join(&format!("{f}.cam.json"));
-        let run = Cmd::import_camera(dir.path(), assets().join("opencv").join(f), &out).ok();
+        let run = Cmd::import_camera(dir.path(), assets().join("opencv").join(f), &out)
+            .flag("--fit", "division")
+            .ok();
         let stdout = String::from_utf8_lossy(&run.stdout);
         assert!(stdout.contains("largest disagreement"), "{stdout}");
         let cam = io::read_camera(&out).expect("camera");

@@ -20,6 +20,7 @@ mod detect_cli;
 mod experiments;
 mod fuzz;
 mod images;
+mod import;
 mod intrinsics;
 mod parsers;
 mod safety;

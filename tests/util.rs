@@ -174,6 +174,27 @@ impl Cmd {
             .flag("--output", output)
     }
 
+    /// `import-camera FLAG FILE --output CAM`, FLAG one of `--opencv`, `--ros`, `--kalibr`.
+    pub fn import_camera_as(
+        dir: &Path,
+        flag: &str,
+        file: impl AsRef<OsStr>,
+        output: impl AsRef<OsStr>,
+    ) -> Self {
+        Cmd::new(dir)
+            .arg("import-camera")
+            .flag(flag, file)
+            .flag("--output", output)
+    }
+
+    /// `export-camera --camera CAM --opencv FILE`.
+    pub fn export_camera(dir: &Path, camera: impl AsRef<OsStr>, opencv: impl AsRef<OsStr>) -> Self {
+        Cmd::new(dir)
+            .arg("export-camera")
+            .flag("--camera", camera)
+            .flag("--opencv", opencv)
+    }
+
     /// One argument.
     pub fn arg(mut self, arg: impl AsRef<OsStr>) -> Self {
         self.args.push(arg.as_ref().to_os_string());

@@ -1120,6 +1120,8 @@ const INPUT_FLAGS: &[&str] = &[
     "--input",
     "--homography",
     "--opencv",
+    "--ros",
+    "--kalibr",
     "--initial",
 ];
 /// Flags whose value is a path the command writes.

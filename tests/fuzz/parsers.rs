@@ -288,6 +288,8 @@ fn opencv_seeds() -> Vec<Vec<u8>> {
     vec![
         asset("assets/opencv/left.yml"),
         asset("assets/opencv/left.json"),
+        asset("assets/opencv/opencv_fisheye.yml"),
+        asset("assets/opencv/opencv_rational.yml"),
         br#"{"image_size": [640, 480],
  "camera_matrix": [[536.07, 0, 342.37], [0, 536.02, 235.54], [0, 0, 1]],
  "distortion_coefficients": [-0.265, -0.0467, 0.0018, -0.0003]}

@@ -1,0 +1,719 @@
+//! `plumbline import-camera` and `export-camera` on real files: the fixtures of `assets/opencv/`
+//! (OpenCV `FileStorage` YAML and JSON, ROS `camera_info`, Kalibr camchains; radtan with 4, 5 and 8
+//! coefficients and equidistant) keep their model exactly, number for number; the division fit runs
+//! only when asked; what `export-camera` writes reads back through the importer to the same camera;
+//! and bad files (a missing key, a wrong count, NaN, malformed YAML, a model the file contradicts)
+//! fail with one line naming the file and the key, writing nothing.
+//!
+//! `tests/data/opencv_readback.py` checks the other half of the export: that OpenCV's own
+//! `cv2.FileStorage` reads the written YAML back to the same numbers.
+
+use std::path::{Path, PathBuf};
+
+use plumbline::geometry::{Camera, Distortion};
+use plumbline::intrinsics::opencv::export::opencv_yaml;
+use plumbline::io;
+
+use crate::util::{Cmd, TempDir};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/opencv")
+        .join(name)
+}
+
+/// The camera of a fixture: how to import it, and what the file says (its numbers as written).
+struct Expected {
+    flag: &'static str,
+    file: &'static str,
+    extra: &'static [&'static str],
+    size: (u32, u32),
+    k: [f64; 4],
+    model: &'static str,
+    coefficients: &'static [f64],
+}
+
+/// Every fixture that imports, with the numbers its file holds.
+#[allow(
+    clippy::excessive_precision,
+    reason = "the numbers are written as the files write them, digits beyond an f64's included"
+)]
+const FIXTURES: &[Expected] = &[
+    Expected {
+        flag: "--opencv",
+        file: "left.yml",
+        extra: &[],
+        size: (640, 480),
+        k: [
+            536.07343317891571,
+            536.01634142171145,
+            342.37047325936447,
+            235.53687503804318,
+        ],
+        model: "radtan",
+        coefficients: &[
+            -0.26509009,
+            -0.046744420000000002,
+            0.00183303,
+            -0.00031469000000000001,
+            0.25231619999999999,
+        ],
+    },
+    Expected {
+        flag: "--opencv",
+        file: "left.json",
+        extra: &[],
+        size: (640, 480),
+        k: [
+            536.07343317891571,
+            536.01634142171145,
+            342.37047325936447,
+            235.53687503804318,
+        ],
+        model: "radtan",
+        coefficients: &[
+            -0.26509009,
+            -0.046744420000000002,
+            0.00183303,
+            -0.00031469000000000001,
+            0.25231619999999999,
+        ],
+    },
+    Expected {
+        flag: "--opencv",
+        file: "opencv_rational.yml",
+        extra: &[],
+        size: (1280, 720),
+        k: [
+            7.0241250000000002e+02,
+            7.0195760000000001e+02,
+            6.4183330000000001e+02,
+            3.6227100000000002e+02,
+        ],
+        model: "radtan",
+        coefficients: &[
+            4.1503000000000001e-01,
+            -2.1469999999999999e-02,
+            2.1000000000000001e-04,
+            -4.6999999999999999e-04,
+            -2.8300000000000001e-03,
+            7.5161999999999995e-01,
+            9.3500000000000007e-03,
+            -7.3099999999999997e-03,
+        ],
+    },
+    Expected {
+        flag: "--opencv",
+        file: "opencv_fisheye.yml",
+        extra: &[],
+        size: (848, 800),
+        k: [
+            4.5231689453125000e+02,
+            4.5242071533203125e+02,
+            4.3013049316406250e+02,
+            3.9774649047851562e+02,
+        ],
+        model: "equidistant",
+        coefficients: &[
+            -6.9040398113429546e-03,
+            4.3188303709030151e-02,
+            -4.1431948542594910e-02,
+            7.6442401856184006e-03,
+        ],
+    },
+    Expected {
+        flag: "--ros",
+        file: "ros_plumb_bob.yaml",
+        extra: &[],
+        size: (640, 480),
+        k: [
+            536.07343317891571,
+            536.01634142171145,
+            342.37047325936447,
+            235.53687503804318,
+        ],
+        model: "radtan",
+        coefficients: &[
+            -0.26509009,
+            -0.046744420000000002,
+            0.00183303,
+            -0.00031469000000000001,
+            0.25231619999999999,
+        ],
+    },
+    Expected {
+        flag: "--ros",
+        file: "ros_rational_polynomial.yaml",
+        extra: &[],
+        size: (1280, 720),
+        k: [702.4125, 701.9576, 641.8333, 362.2710],
+        model: "radtan",
+        coefficients: &[
+            0.41503, -0.02147, 0.00021, -0.00047, -0.00283, 0.75162, 0.00935, -0.00731,
+        ],
+    },
+    Expected {
+        flag: "--ros",
+        file: "ros_equidistant.yaml",
+        extra: &[],
+        size: (848, 800),
+        k: [
+            452.31689453125,
+            452.42071533203125,
+            430.1304931640625,
+            397.7464904785156,
+        ],
+        model: "equidistant",
+        coefficients: &[
+            -0.006904039811342955,
+            0.04318830370903015,
+            -0.04143194854259491,
+            0.007644240185618401,
+        ],
+    },
+    Expected {
+        flag: "--kalibr",
+        file: "kalibr_radtan.yaml",
+        extra: &[],
+        size: (752, 480),
+        k: [458.654, 457.296, 367.215, 248.375],
+        model: "radtan",
+        coefficients: &[-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05],
+    },
+    Expected {
+        flag: "--kalibr",
+        file: "kalibr_radtan.yaml",
+        extra: &["--camera-name", "cam1"],
+        size: (752, 480),
+        k: [457.587, 456.134, 379.999, 255.238],
+        model: "radtan",
+        coefficients: &[-0.28368365, 0.07451284, -0.00010473, -3.55590700e-05],
+    },
+    Expected {
+        flag: "--kalibr",
+        file: "kalibr_equidistant.yaml",
+        extra: &[],
+        size: (512, 512),
+        k: [
+            290.97847715128717,
+            290.9733070521226,
+            254.93170605935475,
+            256.8974428996504,
+        ],
+        model: "equidistant",
+        coefficients: &[
+            0.0034823894022493434,
+            0.0007150348452162257,
+            -0.0020532361418706202,
+            0.00020293673591811182,
+        ],
+    },
+];
+
+/// Imports a fixture through the tool into `out` and reads the camera file back.
+fn import(dir: &TempDir, e: &Expected, out: &Path) -> (Camera, String) {
+    let run = Cmd::import_camera_as(dir.path(), e.flag, fixture(e.file), out)
+        .args(e.extra)
+        .ok();
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    (io::read_camera(out).expect("camera file"), stdout)
+}
+
+/// Asserts the camera holds exactly the fixture's numbers (bit for bit, no tolerance).
+fn assert_exact(cam: &Camera, e: &Expected) {
+    let what = format!("{} {:?}", e.file, e.extra);
+    assert_eq!((cam.width, cam.height), e.size, "{what}");
+    assert_eq!([cam.fx, cam.fy, cam.cx, cam.cy], e.k, "{what}");
+    assert_eq!(cam.distortion.name(), e.model, "{what}");
+    assert_eq!(cam.distortion.coefficients(), e.coefficients, "{what}");
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(
+        bits(&cam.distortion.coefficients()),
+        bits(e.coefficients),
+        "{what}"
+    );
+}
+
+#[test]
+fn left_yml_imports_the_exact_radtan_model() {
+    let dir = TempDir::new("import-left");
+    let out = dir.join("cam.json");
+    let (cam, stdout) = import(&dir, &FIXTURES[0], &out);
+    assert_exact(&cam, &FIXTURES[0]);
+    assert!(
+        matches!(cam.distortion, Distortion::RadTan { count: 5, .. }),
+        "{:?}",
+        cam.distortion
+    );
+    assert!(
+        stdout.contains("kept exactly") && stdout.contains("0 px") && !stdout.contains("lambda"),
+        "{stdout}"
+    );
+    // The written camera file names the model and lists the five coefficients.
+    let text = std::fs::read_to_string(&out).expect("camera text");
+    assert!(
+        text.contains("\"radtan\"") && !text.contains("lambda"),
+        "{text}"
+    );
+}
+
+#[test]
+fn every_fixture_imports_its_model_exactly() {
+    let dir = TempDir::new("import-all");
+    for (i, e) in FIXTURES.iter().enumerate() {
+        let out = dir.join(&format!("cam{i}.json"));
+        let (cam, stdout) = import(&dir, e, &out);
+        assert_exact(&cam, e);
+        assert!(stdout.contains("0 px disagreement"), "{}: {stdout}", e.file);
+    }
+}
+
+#[test]
+fn the_division_fit_runs_only_when_asked() {
+    let dir = TempDir::new("import-fit");
+    for e in [&FIXTURES[0], &FIXTURES[9]] {
+        let out = dir.join("fit.json");
+        let run = Cmd::import_camera_as(dir.path(), e.flag, fixture(e.file), &out)
+            .flag("--fit", "division")
+            .ok();
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(stdout.contains("largest disagreement"), "{stdout}");
+        let cam = io::read_camera(&out).expect("camera");
+        assert_eq!(cam.distortion.name(), "division", "{}", e.file);
+        assert_eq!([cam.fx, cam.fy, cam.cx, cam.cy], e.k);
+    }
+    // A fisheye wider than one division parameter can describe: refused, naming the file.
+    let out = dir.join("wide.json");
+    Cmd::import_camera_as(dir.path(), "--ros", fixture("ros_equidistant.yaml"), &out)
+        .flag("--fit", "division")
+        .fails(&[
+            "ros_equidistant.yaml",
+            "fitting the division model",
+            "lambda",
+        ]);
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_fisheye_file_without_its_model_key_is_told_by_the_model_flag() {
+    let dir = TempDir::new("import-model");
+    let text = std::fs::read_to_string(fixture("opencv_fisheye.yml")).expect("fixture");
+    let bare = dir.write("bare.yml", &text.replace("distortion_model: fisheye\n", ""));
+    // Four coefficients and no key: OpenCV's radtan model ...
+    let out = dir.join("radtan.json");
+    Cmd::import_camera(dir.path(), &bare, &out).ok();
+    let cam = io::read_camera(&out).expect("camera");
+    assert!(matches!(
+        cam.distortion,
+        Distortion::RadTan { count: 4, .. }
+    ));
+    // ... unless told otherwise.
+    let out = dir.join("fisheye.json");
+    Cmd::import_camera(dir.path(), &bare, &out)
+        .flag("--model", "equidistant")
+        .ok();
+    let cam = io::read_camera(&out).expect("camera");
+    assert_exact(&cam, &FIXTURES[3]);
+    // `equidistant` names it as well as `fisheye`.
+    let named = dir.write(
+        "named.yml",
+        &text.replace(
+            "distortion_model: fisheye",
+            "distortion_model: \"equidistant\"",
+        ),
+    );
+    Cmd::import_camera(dir.path(), &named, dir.join("named.json")).ok();
+    // A flag that contradicts the file is refused, naming both.
+    let refused = dir.join("refused.json");
+    Cmd::import_camera(dir.path(), fixture("opencv_fisheye.yml"), &refused)
+        .flag("--model", "radtan")
+        .fails(&[
+            "--model",
+            "opencv_fisheye.yml",
+            "distortion_model",
+            "fisheye",
+        ]);
+    Cmd::import_camera_as(dir.path(), "--ros", fixture("ros_plumb_bob.yaml"), &refused)
+        .flag("--model", "equidistant")
+        .fails(&["--model", "ros_plumb_bob.yaml", "plumb_bob"]);
+    assert!(!refused.exists());
+}
+
+#[test]
+fn export_round_trips_through_the_importer_exactly() {
+    let dir = TempDir::new("export");
+    for (i, e) in FIXTURES.iter().enumerate() {
+        let cam_path = dir.join(&format!("cam{i}.json"));
+        let (cam, _) = import(&dir, e, &cam_path);
+        let yml = dir.join(&format!("cam{i}.yml"));
+        let run = Cmd::export_camera(dir.path(), &cam_path, &yml).ok();
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(stdout.contains("written exactly"), "{stdout}");
+        let text = std::fs::read_to_string(&yml).expect("exported text");
+        assert_eq!(text, opencv_yaml(&cam).expect("yaml"), "{}", e.file);
+        assert!(text.starts_with("%YAML:1.0\n---\n"), "{text}");
+        for needle in [
+            "camera_matrix: !!opencv-matrix",
+            "distortion_coefficients: !!opencv-matrix",
+            "dt: d",
+            &format!("image_width: {}", e.size.0),
+            &format!("image_height: {}", e.size.1),
+            &format!("cols: {}", e.coefficients.len()),
+        ] {
+            assert!(
+                text.contains(needle),
+                "{}: no {needle:?} in\n{text}",
+                e.file
+            );
+        }
+        let model = if e.model == "equidistant" {
+            "distortion_model: fisheye\n"
+        } else {
+            "distortion_model: radtan\n"
+        };
+        assert!(text.contains(model), "{text}");
+        // Back through the importer: the same camera, bit for bit.
+        let back = dir.join(&format!("back{i}.json"));
+        Cmd::import_camera(dir.path(), &yml, &back).ok();
+        assert_eq!(io::read_camera(&back).expect("back"), cam, "{}", e.file);
+        assert_exact(&io::read_camera(&back).expect("back"), e);
+    }
+}
+
+#[test]
+fn a_division_camera_is_exported_only_with_a_fitted_radtan_model() {
+    let dir = TempDir::new("export-division");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene/camera.json");
+    let yml = dir.join("scene.yml");
+    Cmd::export_camera(dir.path(), &scene, &yml).fails(&[
+        "camera.json",
+        "division",
+        "--fit radtan",
+    ]);
+    assert!(!yml.exists());
+    let run = Cmd::export_camera(dir.path(), &scene, &yml)
+        .flag("--fit", "radtan")
+        .ok();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(stdout.contains("largest disagreement"), "{stdout}");
+    let back = dir.join("back.json");
+    Cmd::import_camera(dir.path(), &yml, &back).ok();
+    let cam = io::read_camera(&back).expect("back");
+    let original = io::read_camera(&scene).expect("scene camera");
+    assert_eq!(
+        [cam.fx, cam.fy, cam.cx, cam.cy],
+        [original.fx, original.fy, original.cx, original.cy]
+    );
+    let Distortion::RadTan {
+        coefficients,
+        count: 5,
+    } = cam.distortion
+    else {
+        panic!("{:?}", cam.distortion);
+    };
+    assert_eq!((coefficients[2], coefficients[3]), (0.0, 0.0));
+    // The fitted model is close to the division model over the image (the scene's lens is mild).
+    let worst = original
+        .border_points()
+        .iter()
+        .map(|p| {
+            let u = original.undistort_pixel(p);
+            let q = cam
+                .distort_pixel(&u)
+                .expect("inside the fitted model's domain");
+            (q - p).norm()
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1.0,
+        "fitted radtan misses the division model by {worst} px"
+    );
+}
+
+#[test]
+fn no_output_is_an_input() {
+    let dir = TempDir::new("import-guard");
+    let input = dir.write(
+        "left.yml",
+        &std::fs::read_to_string(fixture("left.yml")).expect("fixture"),
+    );
+    let before = std::fs::read(&input).expect("read");
+    Cmd::import_camera(dir.path(), &input, &input).fails(&["left.yml"]);
+    let cam = dir.join("cam.json");
+    Cmd::import_camera(dir.path(), &input, &cam).ok();
+    Cmd::export_camera(dir.path(), &cam, &cam).fails(&["cam.json"]);
+    assert_eq!(std::fs::read(&input).expect("read"), before);
+    io::read_camera(&cam).expect("still a camera file");
+}
+
+/// A fixture's text with `from` replaced by `to` (which must occur).
+fn edited(name: &str, from: &str, to: &str) -> String {
+    let text = std::fs::read_to_string(fixture(name)).expect("fixture");
+    assert!(text.contains(from), "{name} has no {from:?}");
+    text.replacen(from, to, 1)
+}
+
+#[test]
+fn bad_files_fail_with_one_line_naming_the_file_and_the_key() {
+    let dir = TempDir::new("import-bad");
+    let out = dir.join("cam.json");
+    let five = "-0.26509009, -0.046744420000000002, 0.00183303,\n       -0.00031469000000000001, 0.25231619999999999";
+    let cases: Vec<(&str, &str, String, Vec<&str>)> = vec![
+        // Missing keys.
+        (
+            "--opencv",
+            "no_dist.yml",
+            edited("left.yml", "distortion_coefficients:", "distortion:"),
+            vec!["`distortion_coefficients`", "missing"],
+        ),
+        (
+            "--ros",
+            "no_model.yaml",
+            edited("ros_plumb_bob.yaml", "distortion_model: plumb_bob\n", ""),
+            vec!["missing key `distortion_model`", "plumb_bob"],
+        ),
+        (
+            "--ros",
+            "no_data.yaml",
+            edited("ros_plumb_bob.yaml", "  data: [536.07", "  date: [536.07"),
+            vec!["missing key `camera_matrix.data`"],
+        ),
+        (
+            "--kalibr",
+            "no_intrinsics.yaml",
+            edited(
+                "kalibr_radtan.yaml",
+                "  intrinsics: [458",
+                "  intrinsic: [458",
+            ),
+            vec!["missing key `cam0.intrinsics`"],
+        ),
+        (
+            "--kalibr",
+            "no_resolution.yaml",
+            edited("kalibr_equidistant.yaml", "  resolution: [512, 512]\n", ""),
+            vec!["missing key `cam0.resolution`"],
+        ),
+        // Wrong counts.
+        (
+            "--opencv",
+            "three.yml",
+            edited("left.yml", "   cols: 5", "   cols: 3").replace(five, "-0.26, -0.04, 0.001"),
+            vec!["`distortion_coefficients`", "4, 5 or 8", "got 3"],
+        ),
+        (
+            "--opencv",
+            "tilted14.yml",
+            std::fs::read_to_string(fixture("opencv_tilted14.yml")).expect("fixture"),
+            vec!["`distortion_coefficients`", "14", "tilted-sensor"],
+        ),
+        (
+            "--opencv",
+            "prism12.yml",
+            edited("opencv_tilted14.yml", "   cols: 14", "   cols: 12")
+                .replace(", 0.002, -0.001 ]", " ]"),
+            vec!["`distortion_coefficients`", "12", "thin-prism"],
+        ),
+        (
+            "--opencv",
+            "fisheye5.yml",
+            edited("opencv_fisheye.yml", "   rows: 4", "   rows: 5")
+                .replace("7.6442401856184006e-03 ]", "7.6442401856184006e-03, 0. ]"),
+            vec![
+                "`distortion_coefficients`",
+                "fisheye",
+                "4 coefficients",
+                "got 5",
+            ],
+        ),
+        (
+            "--opencv",
+            "rows_cols.yml",
+            edited("left.yml", "   cols: 5", "   cols: 4"),
+            vec!["`distortion_coefficients`", "1x4 matrix but 5"],
+        ),
+        (
+            "--ros",
+            "plumb_bob8.yaml",
+            edited(
+                "ros_rational_polynomial.yaml",
+                "rational_polynomial",
+                "plumb_bob",
+            ),
+            vec!["`distortion_coefficients`", "plumb_bob", "got 8"],
+        ),
+        (
+            "--kalibr",
+            "intrinsics3.yaml",
+            edited(
+                "kalibr_radtan.yaml",
+                "[458.654, 457.296, 367.215, 248.375]",
+                "[458.654, 457.296, 367.215]",
+            ),
+            vec!["`cam0.intrinsics`", "4 numbers", "got 3"],
+        ),
+        (
+            "--kalibr",
+            "radtan5.yaml",
+            edited(
+                "kalibr_radtan.yaml",
+                "1.76187114e-05]",
+                "1.76187114e-05, 0.01]",
+            ),
+            vec!["`cam0.distortion_coeffs`", "got 5"],
+        ),
+        // Numbers that are not finite.
+        (
+            "--opencv",
+            "nan.yml",
+            edited("left.yml", "0.00183303", ".nan"),
+            vec!["`distortion_coefficients.data`", "not a finite number"],
+        ),
+        (
+            "--ros",
+            "nan_k.yaml",
+            edited("ros_plumb_bob.yaml", "536.07343317891571, 0,", "nan, 0,"),
+            vec!["`camera_matrix.data`", "not a finite number"],
+        ),
+        (
+            "--kalibr",
+            "inf.yaml",
+            edited("kalibr_radtan.yaml", "0.07395907", ".inf"),
+            vec!["`cam0.distortion_coeffs`", "not a finite number"],
+        ),
+        // Malformed YAML.
+        (
+            "--opencv",
+            "unclosed.yml",
+            edited("left.yml", "0.25231619999999999 ]", "0.25231619999999999"),
+            vec!["`distortion_coefficients.data`", "unclosed"],
+        ),
+        (
+            "--ros",
+            "no_colon.yaml",
+            edited(
+                "ros_plumb_bob.yaml",
+                "image_height: 480",
+                "image_height 480",
+            ),
+            vec!["line 2", "expected `key: value`"],
+        ),
+        (
+            "--kalibr",
+            "garbage.yaml",
+            edited("kalibr_radtan.yaml", "[458.654,", "[458.654 oops,"),
+            vec!["`cam0.intrinsics`", "\"oops\" is not a number"],
+        ),
+        (
+            "--kalibr",
+            "twice.yaml",
+            edited(
+                "kalibr_radtan.yaml",
+                "  rostopic: /cam0/image_raw\n",
+                "  rostopic: /cam0/image_raw\n  intrinsics: [1, 2, 3, 4]\n",
+            ),
+            vec!["`cam0.intrinsics`", "appears twice"],
+        ),
+        (
+            "--opencv",
+            "width.yml",
+            edited("left.yml", "image_width: 640", "image_width: 640.5"),
+            vec!["`image_width`", "whole number"],
+        ),
+        // Models that are not supported, and files of another format.
+        (
+            "--kalibr",
+            "omni.yaml",
+            edited(
+                "kalibr_radtan.yaml",
+                "camera_model: pinhole",
+                "camera_model: omni",
+            ),
+            vec!["`cam0.camera_model`", "omni"],
+        ),
+        (
+            "--kalibr",
+            "fov.yaml",
+            edited(
+                "kalibr_radtan.yaml",
+                "distortion_model: radtan",
+                "distortion_model: fov",
+            ),
+            vec!["`cam0.distortion_model`", "FOV"],
+        ),
+        (
+            "--ros",
+            "unknown.yaml",
+            edited("ros_plumb_bob.yaml", "plumb_bob", "mei"),
+            vec!["`distortion_model`", "\"mei\"", "plumb_bob"],
+        ),
+        (
+            "--opencv",
+            "kalibr.yaml",
+            std::fs::read_to_string(fixture("kalibr_radtan.yaml")).expect("fixture"),
+            vec!["missing key `image_width`", "Kalibr camchain"],
+        ),
+        (
+            "--kalibr",
+            "opencv.yml",
+            std::fs::read_to_string(fixture("left.yml")).expect("fixture"),
+            vec!["missing key `cam0`", "OpenCV or ROS"],
+        ),
+        (
+            "--ros",
+            "ros.json",
+            std::fs::read_to_string(fixture("left.json")).expect("fixture"),
+            vec!["is JSON", "YAML"],
+        ),
+    ];
+    for (flag, name, text, needles) in &cases {
+        let file = dir.write(name, text);
+        let mut all = vec![*name];
+        all.extend(needles);
+        Cmd::import_camera_as(dir.path(), flag, &file, &out).fails(&all);
+        assert!(!out.exists(), "{name}: wrote a camera file");
+    }
+    // A camera the camchain lacks: the ones it has are named.
+    Cmd::import_camera_as(dir.path(), "--kalibr", fixture("kalibr_radtan.yaml"), &out)
+        .flag("--camera-name", "cam7")
+        .fails(&["kalibr_radtan.yaml", "`cam7`", "cam0, cam1"]);
+    // `--camera-name` belongs to Kalibr files.
+    let line = Cmd::import_camera(dir.path(), fixture("left.yml"), &out)
+        .flag("--camera-name", "cam1")
+        .run();
+    assert_eq!(line.status.code(), Some(2));
+    // Exactly one source.
+    let both = Cmd::import_camera(dir.path(), fixture("left.yml"), &out)
+        .flag("--ros", fixture("ros_plumb_bob.yaml"))
+        .run();
+    assert_eq!(both.status.code(), Some(2));
+    assert!(!out.exists());
+}
+
+#[test]
+fn block_sequences_and_nested_lists_read_as_flow_lists_do() {
+    let dir = TempDir::new("import-yaml");
+    let block = edited(
+        "kalibr_radtan.yaml",
+        "  intrinsics: [458.654, 457.296, 367.215, 248.375]\n",
+        "  intrinsics:\n  - 458.654\n  - 457.296   # fv\n  -   367.215\n  - 248.375\n",
+    )
+    .replace(
+        "resolution: [752, 480]",
+        "resolution:\n    - [752,\n       480]",
+    );
+    let file = dir.write("block.yaml", &block);
+    let out = dir.join("cam.json");
+    Cmd::import_camera_as(dir.path(), "--kalibr", &file, &out).ok();
+    assert_exact(&io::read_camera(&out).expect("camera"), &FIXTURES[7]);
+    // A camera matrix as nested rows, and comments after values.
+    let nested = edited(
+        "left.yml",
+        "   data: [ 536.07343317891571, 0., 342.37047325936447, 0.,\n       536.01634142171145, 235.53687503804318, 0., 0., 1. ]",
+        "   data: [[536.07343317891571, 0., 342.37047325936447], # row 0\n          [0., 536.01634142171145, 235.53687503804318],\n          [0., 0., 1.]]",
+    )
+    .replace("image_width: 640", "image_width: 640 # px");
+    let file = dir.write("nested.yml", &nested);
+    Cmd::import_camera(dir.path(), &file, &out).ok();
+    assert_exact(&io::read_camera(&out).expect("camera"), &FIXTURES[0]);
+}
