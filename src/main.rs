@@ -38,7 +38,8 @@ enum Command {
     /// Table 7: the proposed levelling beside the PCA, Hough and Radon image-only baselines on the
     /// held-out images: time and correction error per method, corrected frames per method.
     Compare(practical::Args),
-    /// Camera intrinsics and the division lambda from chessboard photos (Zhang's method).
+    /// Camera intrinsics and a lens model (division, radtan, radtan8, equidistant) from chessboard
+    /// photos (Zhang's method).
     CalibrateCamera(camera::CalibrateArgs),
     /// Convert an OpenCV calibration (YAML or JSON) into a camera file, fitting the division lambda.
     ImportCamera(camera::ImportArgs),

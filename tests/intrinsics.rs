@@ -14,7 +14,7 @@ use nalgebra::{Vector2, Vector3};
 use plumbline::geometry::rotation::{rot_x, rot_y, rot_z};
 use plumbline::geometry::{Camera, Distortion};
 use plumbline::image::{write_image, Image, PixelFormat};
-use plumbline::intrinsics::calibrate_from_boards;
+use plumbline::intrinsics::{calibrate_from_boards, LensModel};
 use plumbline::io;
 
 use crate::util::{Cmd, TempDir};
@@ -181,7 +181,8 @@ fn synthetic_boards_recover_known_intrinsics() {
         write_image(&img, &p).expect("write");
         files.push(p);
     }
-    let cal = calibrate_from_boards(&files, cols, rows, square).expect("calibrate");
+    let cal =
+        calibrate_from_boards(&files, cols, rows, square, LensModel::Division).expect("calibrate");
     let c = &cal.result.camera;
     eprintln!(
         "synthetic: found {}/10, rms {:.3}, fx {:.2} fy {:.2} cx {:.2} cy {:.2} lambda {:.4}",
@@ -412,7 +413,7 @@ fn implausible_square_sizes_are_refused_before_any_work() {
         (-0.025, "-0.025"),
         (f64::NAN, "NaN"),
     ] {
-        match calibrate_from_boards(&files, 9, 6, square) {
+        match calibrate_from_boards(&files, 9, 6, square, LensModel::Division) {
             Err(plumbline::Error::Setting { field, message }) => {
                 assert_eq!(field, "square", "{message}");
                 assert!(message.contains(text), "names the value {text}: {message}");
@@ -421,7 +422,8 @@ fn implausible_square_sizes_are_refused_before_any_work() {
         }
     }
     for square in [MIN_SQUARE_M, 0.025, MAX_SQUARE_M] {
-        let e = calibrate_from_boards(&files, 9, 6, square).expect_err("no such image");
+        let e = calibrate_from_boards(&files, 9, 6, square, LensModel::Division)
+            .expect_err("no such image");
         assert!(e.to_string().contains("board.png"), "{square}: {e}");
     }
     let dir = TempDir::new("square");
@@ -444,4 +446,217 @@ fn implausible_square_sizes_are_refused_before_any_work() {
     .fails(&["--square", "1e20"]);
     assert!(start.elapsed().as_secs() < 20, "{:?}", start.elapsed());
     assert!(!dir.join("cam.json").exists());
+}
+
+/// OpenCV 5.1 on the sample views, `[RMS px over all corners, fx, fy, cx, cy]`, measured by
+/// `benches/opencv_calibrate.py` (its docstring gives the commands): `cv2.calibrateCamera` with its
+/// default five coefficients (k1, k2, p1, p2, k3), `CALIB_RATIONAL_MODEL` (eight) and
+/// `cv2.fisheye.calibrate`, fed exactly the corners `calibrate-camera` finds (written by the
+/// `board_corners` example, passed as float64), so both tools fit the same points; the RMS is
+/// OpenCV's returned value,
+/// recomputed with `projectPoints` as `sqrt(sum |e_i|^2 / N)` over all N corners, the statistic of
+/// `rms_reprojection_px`.
+const OPENCV_SAME_CORNERS: [(&str, &str, [f64; 5]); 6] = [
+    (
+        "left",
+        "radtan",
+        [0.200748014, 532.7049, 532.8365, 342.3543, 233.9220],
+    ),
+    (
+        "right",
+        "radtan",
+        [0.214256505, 537.2046, 536.7368, 327.5164, 248.8460],
+    ),
+    (
+        "left",
+        "radtan8",
+        [0.199479842, 532.3288, 532.4529, 342.3198, 233.9068],
+    ),
+    (
+        "right",
+        "radtan8",
+        [0.213845974, 537.0513, 536.5885, 327.5457, 248.8597],
+    ),
+    (
+        "left",
+        "equidistant",
+        [0.208311421, 532.2427, 532.6099, 342.2999, 233.3198],
+    ),
+    (
+        "right",
+        "equidistant",
+        [0.218009577, 536.3608, 535.9375, 327.3317, 248.9131],
+    ),
+];
+
+/// OpenCV 5.1 `calibrateCamera` (five coefficients) on its own corners: `findChessboardCorners` +
+/// `cornerSubPix` with `winSize` (5, 5), `[RMS, fx, fy, cx, cy]` (the same script). With the
+/// `winSize` (11, 11) of OpenCV's samples (`OPENCV_LEFT`, `OPENCV_RIGHT`: RMS 0.409 and 0.459 px)
+/// the 23 px window reaches past neighbouring corners where the board is small in the frame, some
+/// corners move 3 to 6 px, and fx comes out 0.6% (left) and 1.0% (right) longer; with (5, 5)
+/// OpenCV's corners agree with plumbline's to 0.03-0.05 px RMS per view.
+const OPENCV_OWN_CORNERS_RADTAN: [(&str, [f64; 5]); 2] = [
+    ("left", [0.195431, 532.8269, 532.9457, 342.4871, 233.8562]),
+    ("right", [0.207029, 537.4527, 536.9687, 327.5863, 248.8822]),
+];
+
+/// The radtan fit's focal lengths agree with OpenCV's to this (relative).
+const RADTAN_FOCAL_TOLERANCE: f64 = 0.003;
+/// ... and its principal point to this, pixels.
+const RADTAN_PRINCIPAL_PX: f64 = 1.0;
+/// The RMS may exceed OpenCV's on the same corners by this (the constants' rounding to nine
+/// decimals), pixels. Measured: the two agree to 1e-14 px.
+const RMS_ROUNDING_PX: f64 = 1e-9;
+/// Where OpenCV's rational or fisheye fit folds over the image's corners (left views: its model is
+/// not one-to-one there, which plumbline refuses), plumbline's best one-to-one fit may exceed its
+/// RMS by this, pixels.
+const FOLDED_FIT_RMS_PX: f64 = 0.002;
+
+/// Runs `calibrate-camera --model MODEL` on one side's views: the camera, the camera file as JSON,
+/// its RMS and stdout.
+fn calibrate_model(side: &str, model: &str) -> (Camera, serde_json::Value, f64, String) {
+    let dir = TempDir::new(&format!("{side}-{model}"));
+    let out = dir.join("camera.json");
+    let run = Cmd::calibrate_camera(dir.path(), "9x6", "0.025", &out, views(side))
+        .flag("--model", model)
+        .ok();
+    let cam = io::read_camera(&out).expect("a valid (one-to-one) camera file");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("read")).expect("json");
+    let rms = v["rms_reprojection_px"].as_f64().expect("rms");
+    assert_eq!(
+        v["views"].as_array().expect("views").len(),
+        13,
+        "all boards"
+    );
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    eprintln!(
+        "{side} {model}: rms {rms:.6} fx {:.4} fy {:.4} cx {:.4} cy {:.4} {:?}",
+        cam.fx,
+        cam.fy,
+        cam.cx,
+        cam.cy,
+        cam.distortion.coefficients()
+    );
+    (cam, v, rms, stdout)
+}
+
+fn assert_near(side: &str, what: &str, cam: &Camera, want: &[f64; 5]) {
+    for (got, w, name) in [(cam.fx, want[1], "fx"), (cam.fy, want[2], "fy")] {
+        assert!(
+            ((got - w) / w).abs() <= RADTAN_FOCAL_TOLERANCE,
+            "{side}: {name} {got} vs {what} {w}"
+        );
+    }
+    for (got, w, name) in [(cam.cx, want[3], "cx"), (cam.cy, want[4], "cy")] {
+        assert!(
+            (got - w).abs() <= RADTAN_PRINCIPAL_PX,
+            "{side}: {name} {got} vs {what} {w}"
+        );
+    }
+}
+
+fn reference(side: &str, model: &str) -> [f64; 5] {
+    OPENCV_SAME_CORNERS
+        .iter()
+        .find(|(s, m, _)| *s == side && *m == model)
+        .map(|(_, _, r)| *r)
+        .expect("a reference")
+}
+
+#[test]
+fn radtan_matches_opencv_calibrate_camera() {
+    for (side, own) in OPENCV_OWN_CORNERS_RADTAN {
+        let (cam, v, rms, stdout) = calibrate_model(side, "radtan");
+        let same = reference(side, "radtan");
+        assert_near(side, "OpenCV (same corners)", &cam, &same);
+        assert_near(side, "OpenCV (its own corners)", &cam, &own);
+        assert!(
+            rms <= same[0] + RMS_ROUNDING_PX,
+            "{side}: RMS {rms} vs OpenCV's {} on the same corners",
+            same[0]
+        );
+        // OpenCV's standard model: five coefficients, each with its standard deviation.
+        assert!(
+            matches!(cam.distortion, Distortion::RadTan { count: 5, .. }),
+            "{:?}",
+            cam.distortion
+        );
+        for name in ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"] {
+            let sd = v["std"][name].as_f64().unwrap_or(f64::NAN);
+            assert!(sd.is_finite() && sd > 0.0, "{side}: std of {name}: {sd}");
+        }
+        assert!(v["std"].get("lambda").is_none(), "{}", v["std"]);
+        let summary = stdout.lines().next().unwrap_or_default();
+        assert!(
+            summary.contains("radtan model: k1 ")
+                && summary.contains("k3 ")
+                && !summary.contains("lambda"),
+            "{summary}"
+        );
+    }
+}
+
+#[test]
+fn rational_and_fisheye_models_fit_the_views() {
+    for side in ["left", "right"] {
+        let (_, _, radtan_rms, _) = calibrate_model(side, "radtan");
+        for (model, names) in [
+            (
+                "radtan8",
+                &["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"][..],
+            ),
+            ("equidistant", &["k1", "k2", "k3", "k4"][..]),
+        ] {
+            let (cam, v, rms, stdout) = calibrate_model(side, model);
+            let same = reference(side, model);
+            assert!(
+                rms <= same[0] + FOLDED_FIT_RMS_PX,
+                "{side} {model}: RMS {rms} vs OpenCV's {}",
+                same[0]
+            );
+            assert_near(side, "OpenCV (same corners)", &cam, &same);
+            match (model, cam.distortion) {
+                ("radtan8", Distortion::RadTan { count: 8, .. }) => {
+                    // It starts from the five-coefficient fit: never worse.
+                    assert!(rms <= radtan_rms + 1e-9, "{side}: {rms} vs {radtan_rms}");
+                }
+                ("equidistant", Distortion::Equidistant { .. }) => {}
+                other => panic!("{side}: {other:?}"),
+            }
+            for name in names.iter().chain(&["fx", "fy", "cx", "cy"]) {
+                assert!(v["std"][*name].is_f64(), "{side} {model}: std {name}");
+            }
+            let summary = stdout.lines().next().unwrap_or_default();
+            assert!(
+                summary.contains(&format!("{model} model: k1 ")) && !summary.contains("lambda"),
+                "{summary}"
+            );
+        }
+    }
+}
+
+#[test]
+fn an_unknown_lens_model_is_refused_in_one_line() {
+    let dir = TempDir::new("badmodel");
+    let out = dir.join("cam.json");
+    let start = std::time::Instant::now();
+    for bad in ["fisheye", "", "radtan5"] {
+        Cmd::calibrate_camera(dir.path(), "9x6", "0.025", &out, views("left"))
+            .flag("--model", bad)
+            .fails(&[
+                "--model",
+                &format!("{bad:?}"),
+                "division, radtan, radtan8, equidistant",
+            ]);
+    }
+    // Refused before any image is read.
+    assert!(start.elapsed().as_secs() < 5, "{:?}", start.elapsed());
+    assert!(!out.exists());
+    // The name is case-insensitive, and division stays the default.
+    let run = Cmd::calibrate_camera(dir.path(), "9x6", "0.025", &out, views("left"))
+        .flag("--model", "Division")
+        .ok();
+    let summary = String::from_utf8_lossy(&run.stdout);
+    assert!(summary.contains("division model: lambda -0.3"), "{summary}");
 }

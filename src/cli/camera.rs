@@ -1,4 +1,4 @@
-//! `plumbline calibrate-camera` (intrinsics and the division lambda from chessboard photos) and
+//! `plumbline calibrate-camera` (intrinsics and a lens model from chessboard photos) and
 //! `plumbline import-camera` (an OpenCV calibration converted to a camera file).
 
 use std::io::Write;
@@ -7,14 +7,19 @@ use std::path::PathBuf;
 use anyhow::Result;
 use plumbline::detect::files::expand_inputs;
 use plumbline::intrinsics::opencv::{fit_division, read_opencv};
-use plumbline::intrinsics::{calibrate_from_boards, write_calibrated_camera};
+use plumbline::intrinsics::zhang::INTRINSIC_NAMES;
+use plumbline::intrinsics::{calibrate_from_boards, write_calibrated_camera, LensModel};
 use plumbline::io;
 
 use super::{guard, parse_size};
 
-/// Camera intrinsics and the division lambda from chessboard photos (Zhang's method).
+/// Camera intrinsics and a lens model from chessboard photos (Zhang's method).
 #[derive(clap::Args, Debug)]
 pub(crate) struct CalibrateArgs {
+    /// Lens model to fit: division (the paper's, one lambda), radtan (OpenCV's k1, k2, p1, p2, k3),
+    /// radtan8 (OpenCV's rational model, k1..k6, p1, p2) or equidistant (fisheye, k1..k4).
+    #[arg(long, value_name = "MODEL", default_value = "division")]
+    model: String,
     /// Inner corners of the board, COLSxROWS (e.g. 9x6).
     #[arg(long, value_name = "COLSxROWS")]
     board: String,
@@ -29,31 +34,40 @@ pub(crate) struct CalibrateArgs {
     images: Vec<PathBuf>,
 }
 
+/// Decimals of a lens coefficient and its standard deviation in the summary line.
+const COEFFICIENT_DECIMALS: usize = 5;
+
 /// Runs `calibrate-camera`.
 pub(crate) fn run_calibrate(a: CalibrateArgs, out: &mut dyn Write) -> Result<()> {
     let (cols, rows) = parse_size("--board", &a.board)?;
     let (cols, rows) = (cols as usize, rows as usize);
+    let model: LensModel = a.model.parse()?;
     guard(&[], &a.images, &[Some(&a.output)])?;
     let files = expand_inputs(&a.images)?;
-    let cal = calibrate_from_boards(&files, cols, rows, a.square)?;
+    let cal = calibrate_from_boards(&files, cols, rows, a.square, model)?;
     for n in &cal.not_found {
         let _ = writeln!(std::io::stderr(), "note: {n}");
     }
     write_calibrated_camera(&a.output, &cal, (cols, rows, a.square))?;
     let r = &cal.result;
+    let names = r.parameter_names();
+    let values = r.parameters();
+    let with_std = |i: usize, decimals: usize| {
+        format!(
+            "{} {:.*} ± {:.*}",
+            names[i], decimals, values[i], decimals, r.std[i]
+        )
+    };
+    let pinhole: Vec<String> = (0..INTRINSIC_NAMES.len()).map(|i| with_std(i, 3)).collect();
+    let lens: Vec<String> = (INTRINSIC_NAMES.len()..names.len())
+        .map(|i| with_std(i, COEFFICIENT_DECIMALS))
+        .collect();
     writeln!(
         out,
-        "fx {:.3} ± {:.3}, fy {:.3} ± {:.3}, cx {:.3} ± {:.3}, cy {:.3} ± {:.3}, lambda {:.5} ± {:.5}",
-        r.camera.fx,
-        r.std[0],
-        r.camera.fy,
-        r.std[1],
-        r.camera.cx,
-        r.std[2],
-        r.camera.cy,
-        r.std[3],
-        r.camera.distortion.lambda(),
-        r.std[4]
+        "{}; {} model: {}",
+        pinhole.join(", "),
+        r.model,
+        lens.join(", ")
     )?;
     for (n, rms, max) in &r.per_view {
         writeln!(out, "  {n:<24} rms {rms:.3} px  max {max:.3} px")?;

@@ -141,6 +141,7 @@ pub(crate) fn flag_for_setting(field: &str) -> Option<&'static str> {
         "repetitions" => "--repetitions",
         "noise_px" => "--noise-px",
         "square" => "--square",
+        "model" => "--model",
         "board" => "--board",
         "alpha" => "--alpha",
         "max_pixels" => "--max-megapixels",

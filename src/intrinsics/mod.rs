@@ -1,9 +1,14 @@
-//! Camera intrinsics with the division model: chessboard corners ([`chessboard`]), Zhang's method and
-//! its refinement ([`zhang`]), and the import of OpenCV calibrations ([`opencv`]).
+//! Camera intrinsics: chessboard corners ([`chessboard`]), Zhang's method and its refinement with a
+//! chosen lens model ([`zhang`], [`model`]: the paper's division model by default, OpenCV's
+//! radial-tangential models, the equidistant fisheye model), and the import of OpenCV calibrations
+//! ([`opencv`]).
 
 pub mod chessboard;
+pub mod model;
 pub mod opencv;
 pub mod zhang;
+
+pub use model::LensModel;
 
 use std::path::{Path, PathBuf};
 
@@ -30,15 +35,39 @@ pub struct BoardCalibration {
     pub not_found: Vec<String>,
 }
 
+/// The boards found in a set of photos.
+#[derive(Debug, Clone)]
+pub struct BoardViews {
+    /// The views in which the board was found, with its corners.
+    pub views: Vec<zhang::BoardView>,
+    /// Images in which the board was not found (one line each, naming the file).
+    pub not_found: Vec<String>,
+    /// The images' size (width, height), pixels.
+    pub size: (u32, u32),
+}
+
 /// Finds a `cols x rows` board (inner corners, squares `square` metres, within [`MIN_SQUARE_M`] ..
-/// [`MAX_SQUARE_M`]) in every image and calibrates.
+/// [`MAX_SQUARE_M`]) in every image and calibrates with the lens `model`.
 /// Views without the board are listed, not fatal, while three or more remain.
 pub fn calibrate_from_boards(
     files: &[PathBuf],
     cols: usize,
     rows: usize,
     square: f64,
+    model: LensModel,
 ) -> Result<BoardCalibration> {
+    let found = find_boards(files, cols, rows, square)?;
+    let (w, h) = found.size;
+    Ok(BoardCalibration {
+        result: zhang::calibrate_intrinsics(&found.views, w, h, model)?,
+        not_found: found.not_found,
+    })
+}
+
+/// Finds a `cols x rows` board (inner corners, squares `square` metres, within [`MIN_SQUARE_M`] ..
+/// [`MAX_SQUARE_M`]) in every image: the corners of each view found, and the images without it.
+/// Fewer than three views found is an error naming the first miss.
+pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> Result<BoardViews> {
     if !(MIN_SQUARE_M..=MAX_SQUARE_M).contains(&square) {
         return Err(Error::setting(
             "square",
@@ -99,15 +128,17 @@ pub fn calibrate_from_boards(
                 .unwrap_or_default()
         )));
     }
-    Ok(BoardCalibration {
-        result: zhang::calibrate_intrinsics(&views, w, h)?,
+    Ok(BoardViews {
+        views,
         not_found,
+        size: (w, h),
     })
 }
 
 /// Writes the camera file of the contract with the quality figures beside it (unknown keys are
-/// ignored by readers): `rms_reprojection_px`, `views` (name, RMS and largest error), standard
-/// deviations, and the images without a board.
+/// ignored by readers): `rms_reprojection_px`, `views` (name, RMS and largest error), `std` (the
+/// standard deviation of every parameter by name: `fx, fy, cx, cy` and the model's coefficients,
+/// `lambda` or `k1, k2, p1, p2, k3, ...`), and the images without a board.
 pub fn write_calibrated_camera(
     path: &Path,
     cal: &BoardCalibration,
@@ -125,10 +156,13 @@ pub fn write_calibrated_camera(
                 .map(|(n, rms, max)| json!({"name": n, "rms_px": rms, "max_px": max}))
                 .collect::<Vec<_>>()),
         );
-        o.insert(
-            "std".into(),
-            json!({"fx": r.std[0], "fy": r.std[1], "cx": r.std[2], "cy": r.std[3], "lambda": r.std[4]}),
-        );
+        let std: serde_json::Map<String, serde_json::Value> = r
+            .parameter_names()
+            .into_iter()
+            .zip(&r.std)
+            .map(|(name, s)| (name.to_string(), json!(s)))
+            .collect();
+        o.insert("std".into(), serde_json::Value::Object(std));
         o.insert(
             "board".into(),
             json!({"inner_corners": [board.0, board.1], "square_m": board.2}),
@@ -136,7 +170,10 @@ pub fn write_calibrated_camera(
         o.insert("boards_not_found".into(), json!(cal.not_found));
         o.insert(
             "method".into(),
-            json!("Zhang closed form + Levenberg-Marquardt, one-parameter division model"),
+            json!(format!(
+                "Zhang closed form + Levenberg-Marquardt, {}",
+                r.model.description()
+            )),
         );
     }
     io::write_atomic(path, &io::json_text(&v))

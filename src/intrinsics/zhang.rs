@@ -1,19 +1,25 @@
-//! Zhang's calibration with the one-parameter division model (the paper's section 5.2, eq. 21).
+//! Zhang's calibration with a chosen lens model ([`LensModel`]: the paper's one-parameter division
+//! model of section 5.2, eq. 21, by default; OpenCV's radial-tangential models; the equidistant
+//! fisheye model).
 //!
 //! 1. Per view, the board -> image homography by the normalised DLT (Hartley).
 //! 2. Zhang's closed form: `B = K^-T K^-1` from the two constraints each homography gives
 //!    (`h1^T B h2 = 0`, `h1^T B h1 = h2^T B h2`), solved by SVD; `K` from `B` (zero skew).
 //! 3. Poses from `K^-1 H` (rotation orthonormalised by SVD).
-//! 4. Levenberg-Marquardt over `fx, fy, cx, cy`, the division `lambda` and every pose (rotation
+//! 4. Levenberg-Marquardt over `fx, fy, cx, cy`, the model's coefficients and every pose (rotation
 //!    vector, translation), minimising the reprojection error in pixels; the projection is the
-//!    camera model the rest of plumbline uses ([`Camera::project`]).
+//!    camera model the rest of plumbline uses ([`Camera::project`]). A step that would make the
+//!    camera fold over the image ([`Camera::validate`]) is refused like one that raises the cost.
+//!    The rational model (`radtan8`), badly conditioned with few views, starts from the
+//!    five-coefficient fit with `k4 = k5 = k6 = 0`.
 //! 5. Uncertainty: `sigma^2 (J^T J)^-1` with `sigma^2 = SSR / (2N - p)`; per-view RMS errors.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3, SVD};
 
+pub use super::model::LensModel;
 use crate::error::{Error, Result};
 use crate::geometry::rotation::{orthonormalize, so3_exp, so3_log};
-use crate::geometry::{Camera, Distortion};
+use crate::geometry::Camera;
 
 /// One view: board points (metres, z = 0) and their pixels.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,16 +35,49 @@ pub struct BoardView {
 /// The result.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IntrinsicCalibration {
-    /// The camera (K and the division lambda).
+    /// The camera (K and the fitted distortion).
     pub camera: Camera,
-    /// RMS reprojection error over all corners, pixels.
+    /// The lens model fitted.
+    pub model: LensModel,
+    /// RMS reprojection error over all corners, pixels: `sqrt(sum |e_i|^2 / N)` over the `N`
+    /// corners (the statistic `cv::calibrateCamera` returns).
     pub rms_px: f64,
     /// Per view: (name, RMS px, largest error px).
     pub per_view: Vec<(String, f64, f64)>,
-    /// Standard deviations of fx, fy, cx, cy (pixels) and lambda.
-    pub std: [f64; 5],
-    /// Levenberg-Marquardt iterations.
+    /// Standard deviations in the order of [`IntrinsicCalibration::parameter_names`]: fx, fy, cx,
+    /// cy (pixels), then the model's coefficients.
+    pub std: Vec<f64>,
+    /// Levenberg-Marquardt iterations (both stages for `radtan8`).
     pub iterations: usize,
+}
+
+impl IntrinsicCalibration {
+    /// The names of the intrinsic parameters: `fx, fy, cx, cy`, then the model's coefficients.
+    pub fn parameter_names(&self) -> Vec<&'static str> {
+        let mut names = INTRINSIC_NAMES.to_vec();
+        names.extend_from_slice(self.model.coefficient_names());
+        names
+    }
+
+    /// The values of the intrinsic parameters, in the order of
+    /// [`IntrinsicCalibration::parameter_names`].
+    pub fn parameters(&self) -> Vec<f64> {
+        let c = &self.camera;
+        let mut values = vec![c.fx, c.fy, c.cx, c.cy];
+        values.extend(model_coefficients(self.model, c));
+        values
+    }
+}
+
+/// The names of the pinhole parameters that lead the parameter vector.
+pub const INTRINSIC_NAMES: [&str; 4] = ["fx", "fy", "cx", "cy"];
+
+/// The model's coefficients of a camera, in the model's order (the rational model's eight, the
+/// standard one's five).
+fn model_coefficients(model: LensModel, camera: &Camera) -> Vec<f64> {
+    let mut c = camera.distortion.coefficients();
+    c.resize(model.len(), 0.0);
+    c
 }
 
 /// Most LM iterations.
@@ -154,45 +193,242 @@ fn pose_from(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Option<(Matrix3<f64>, Vector
     Some((orthonormalize(&r), t))
 }
 
-/// Parameter vector: fx, fy, cx, cy, lambda, then per view (rotation vector, translation).
-fn unpack(p: &DVector<f64>, width: u32, height: u32) -> Camera {
-    Camera {
-        width,
-        height,
-        fx: p[0],
-        fy: p[1],
-        cx: p[2],
-        cy: p[3],
-        distortion: Distortion::Division { lambda: p[4] },
+/// Parameters per pose: rotation vector, translation.
+const POSE_PARAMETERS: usize = 6;
+/// Tries per Levenberg-Marquardt iteration (the damping grows tenfold after each refused step).
+const STEP_TRIES: usize = 10;
+/// The damping the iterations start with (relative to the diagonal of `J^T J`).
+const INITIAL_DAMPING: f64 = 1e-3;
+/// The damping's factor after an accepted step, and its floor.
+const DAMPING_DECREASE: f64 = 0.3;
+/// The smallest damping.
+const MIN_DAMPING: f64 = 1e-12;
+/// Bisections locating the boundary of valid cameras between the start and a folded free fit.
+const BOUNDARY_BISECTIONS: usize = 30;
+/// Pixel residual standing for a projection outside the model's domain (large rather than undefined).
+const OUTSIDE_DOMAIN_PX: f64 = 1e6;
+
+/// The parameter vector: `fx, fy, cx, cy`, the model's coefficients, then per view (rotation
+/// vector, translation).
+struct Layout {
+    model: LensModel,
+    width: u32,
+    height: u32,
+}
+
+impl Layout {
+    /// Where the poses begin.
+    fn pose_offset(&self) -> usize {
+        INTRINSIC_NAMES.len() + self.model.len()
+    }
+
+    /// The camera of a parameter vector.
+    fn camera(&self, p: &DVector<f64>) -> Camera {
+        let n = INTRINSIC_NAMES.len();
+        let coefficients: Vec<f64> = (n..self.pose_offset()).map(|i| p[i]).collect();
+        Camera {
+            width: self.width,
+            height: self.height,
+            fx: p[0],
+            fy: p[1],
+            cx: p[2],
+            cy: p[3],
+            distortion: self.model.distortion(&coefficients),
+        }
+    }
+
+    /// Whether the camera of `p` is valid (one-to-one over the image, plausible intrinsics).
+    fn valid(&self, p: &DVector<f64>) -> bool {
+        self.camera(p).validate("calibrated camera").is_ok()
     }
 }
 
-fn residuals(p: &DVector<f64>, views: &[BoardView], width: u32, height: u32) -> DVector<f64> {
-    let cam = unpack(p, width, height);
-    let n: usize = views.iter().map(|v| v.board.len()).sum();
-    let mut r = DVector::zeros(2 * n);
-    let mut k = 0;
-    for (vi, v) in views.iter().enumerate() {
-        let o = 5 + 6 * vi;
-        let rot = so3_exp(&Vector3::new(p[o], p[o + 1], p[o + 2]));
-        let t = Vector3::new(p[o + 3], p[o + 4], p[o + 5]);
-        for (b, px) in v.board.iter().zip(&v.pixels) {
-            let xc = rot * Vector3::new(b.x, b.y, 0.0) + t;
-            // Outside the model's domain the residual is made large rather than undefined.
-            let proj = cam.project(&xc).unwrap_or(Vector2::new(1e6, 1e6));
-            r[k] = proj.x - px.x;
-            r[k + 1] = proj.y - px.y;
-            k += 2;
-        }
+/// The residuals (projection minus pixel, x then y per corner) of one view at pose `pose` (rotation
+/// vector, translation) into `out`.
+fn view_residuals(cam: &Camera, pose: &[f64], view: &BoardView, out: &mut [f64]) {
+    let rot = so3_exp(&Vector3::new(pose[0], pose[1], pose[2]));
+    let t = Vector3::new(pose[3], pose[4], pose[5]);
+    for (k, (b, px)) in view.board.iter().zip(&view.pixels).enumerate() {
+        let xc = rot * Vector3::new(b.x, b.y, 0.0) + t;
+        let proj = cam
+            .project(&xc)
+            .unwrap_or(Vector2::new(OUTSIDE_DOMAIN_PX, OUTSIDE_DOMAIN_PX));
+        out[2 * k] = proj.x - px.x;
+        out[2 * k + 1] = proj.y - px.y;
+    }
+}
+
+/// The rows of each view in the residual vector.
+fn view_rows(views: &[BoardView]) -> Vec<std::ops::Range<usize>> {
+    let mut start = 0;
+    views
+        .iter()
+        .map(|v| {
+            let r = start..start + 2 * v.board.len();
+            start = r.end;
+            r
+        })
+        .collect()
+}
+
+fn residuals(p: &DVector<f64>, views: &[BoardView], layout: &Layout) -> DVector<f64> {
+    let cam = layout.camera(p);
+    let rows = view_rows(views);
+    let mut r = DVector::zeros(rows.last().map_or(0, |x| x.end));
+    let o = layout.pose_offset();
+    for (vi, (v, range)) in views.iter().zip(rows).enumerate() {
+        let pose = o + POSE_PARAMETERS * vi;
+        view_residuals(
+            &cam,
+            &p.as_slice()[pose..pose + POSE_PARAMETERS],
+            v,
+            &mut r.as_mut_slice()[range],
+        );
     }
     r
 }
 
-/// Calibrates a camera of `width x height` from board views (at least 3).
+/// The forward-difference Jacobian of the residuals at `p` (`r` its residuals): the intrinsic
+/// columns over every view, each pose's columns over its own view only (zero elsewhere).
+fn jacobian(
+    p: &DVector<f64>,
+    r: &DVector<f64>,
+    views: &[BoardView],
+    layout: &Layout,
+) -> DMatrix<f64> {
+    let np = p.len();
+    let mut jac = DMatrix::zeros(r.len(), np);
+    let step = |x: f64| FD_STEP * x.abs().max(1e-3);
+    for c in 0..layout.pose_offset() {
+        let h = step(p[c]);
+        let mut q = p.clone();
+        q[c] += h;
+        let rq = residuals(&q, views, layout);
+        jac.set_column(c, &((rq - r) / h));
+    }
+    let cam = layout.camera(p);
+    let o = layout.pose_offset();
+    for (vi, (v, range)) in views.iter().zip(view_rows(views)).enumerate() {
+        let at = o + POSE_PARAMETERS * vi;
+        let mut out = vec![0.0; range.len()];
+        for c in at..at + POSE_PARAMETERS {
+            let h = step(p[c]);
+            let mut pose = p.as_slice()[at..at + POSE_PARAMETERS].to_vec();
+            pose[c - at] += h;
+            view_residuals(&cam, &pose, v, &mut out);
+            for (i, row) in range.clone().enumerate() {
+                jac[(row, c)] = (out[i] - r[row]) / h;
+            }
+        }
+    }
+    jac
+}
+
+/// The state the refinement ends in.
+struct Refined {
+    p: DVector<f64>,
+    r: DVector<f64>,
+    cost: f64,
+    iterations: usize,
+}
+
+/// Levenberg-Marquardt from `p` (Marquardt's scaling: the damping multiplies the diagonal of
+/// `J^T J`). `constrained`: once the camera is valid, a step that makes it invalid is refused.
+fn refine(mut p: DVector<f64>, views: &[BoardView], layout: &Layout, constrained: bool) -> Refined {
+    let np = p.len();
+    let mut r = residuals(&p, views, layout);
+    let mut cost = r.norm_squared();
+    let mut mu = INITIAL_DAMPING;
+    let mut iterations = 0;
+    for _ in 0..MAX_ITERATIONS {
+        iterations += 1;
+        let jac = jacobian(&p, &r, views, layout);
+        let jtj = jac.transpose() * &jac;
+        let jtr = jac.transpose() * &r;
+        let keep_valid = constrained && layout.valid(&p);
+        let mut improved = false;
+        let mut converged = false;
+        for _ in 0..STEP_TRIES {
+            let mut a = jtj.clone();
+            for d in 0..np {
+                a[(d, d)] += mu * jtj[(d, d)].max(1e-12);
+            }
+            let Some(step) = a.cholesky().map(|c| c.solve(&(-&jtr))) else {
+                mu *= 10.0;
+                continue;
+            };
+            let q = &p + &step;
+            let rq = residuals(&q, views, layout);
+            let c2 = rq.norm_squared();
+            if c2 < cost && (!keep_valid || layout.valid(&q)) {
+                converged = (cost - c2) / cost.max(f64::MIN_POSITIVE) < COST_TOLERANCE;
+                p = q;
+                r = rq;
+                cost = c2;
+                mu = (mu * DAMPING_DECREASE).max(MIN_DAMPING);
+                improved = true;
+                break;
+            }
+            mu *= 10.0;
+        }
+        if !improved || converged {
+            break;
+        }
+    }
+    Refined {
+        p,
+        r,
+        cost,
+        iterations,
+    }
+}
+
+/// Refines from `p` freely (as OpenCV does: the path may cross cameras that fold over the image).
+/// Where the camera it ends in folds over the image (a fit that extrapolates badly beyond the
+/// board's corners), the constrained refinement (steps that would fold it refused) runs from two
+/// valid starts and the lower cost wins: `p` itself, and the free fit with its coefficients drawn
+/// back towards `p`'s as little as keeps the camera valid (by [`BOUNDARY_BISECTIONS`] bisections).
+fn refine_valid(p: DVector<f64>, views: &[BoardView], layout: &Layout) -> Refined {
+    let free = refine(p.clone(), views, layout, false);
+    if layout.valid(&free.p) {
+        return free;
+    }
+    let mut iterations = free.iterations;
+    let mut best: Option<Refined> = None;
+    let coefficients = INTRINSIC_NAMES.len()..layout.pose_offset();
+    let blend = |t: f64| {
+        let mut q = free.p.clone();
+        for i in coefficients.clone() {
+            q[i] = p[i] + t * (free.p[i] - p[i]);
+        }
+        q
+    };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..BOUNDARY_BISECTIONS {
+        let mid = 0.5 * (lo + hi);
+        if layout.valid(&blend(mid)) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    for start in [blend(lo), p] {
+        let held = refine(start, views, layout, true);
+        iterations += held.iterations;
+        if layout.valid(&held.p) && best.as_ref().is_none_or(|b| held.cost < b.cost) {
+            best = Some(held);
+        }
+    }
+    let best = best.unwrap_or(free);
+    Refined { iterations, ..best }
+}
+
+/// Calibrates a camera of `width x height` with the lens `model` from board views (at least 3).
 pub fn calibrate_intrinsics(
     views: &[BoardView],
     width: u32,
     height: u32,
+    model: LensModel,
 ) -> Result<IntrinsicCalibration> {
     if views.len() < 3 {
         return Err(Error::Degenerate(format!(
@@ -212,95 +448,76 @@ pub fn calibrate_intrinsics(
             "the board views do not determine K (tilt the board differently between views)".into(),
         )
     })?;
-    let np = 5 + 6 * views.len();
-    let mut p = DVector::zeros(np);
-    p[0] = k[(0, 0)];
-    p[1] = k[(1, 1)];
-    p[2] = k[(0, 2)];
-    p[3] = k[(1, 2)];
-    p[4] = 0.0;
-    for (vi, h) in hs.iter().enumerate() {
+    // The rational model starts from the standard model's fit.
+    let first = match model {
+        LensModel::RadTan8 => LensModel::RadTan,
+        m => m,
+    };
+    let mut p = vec![k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]];
+    p.extend(first.start());
+    for h in &hs {
         let (r, t) = pose_from(&k, h).ok_or_else(|| Error::Degenerate("singular K".into()))?;
-        let w = so3_log(&r);
-        for c in 0..3 {
-            p[5 + 6 * vi + c] = w[c];
-            p[5 + 6 * vi + 3 + c] = t[c];
-        }
+        p.extend(so3_log(&r).iter());
+        p.extend(t.iter());
     }
-    // Levenberg-Marquardt with a forward-difference Jacobian.
-    let mut r = residuals(&p, views, width, height);
-    let mut cost = r.norm_squared();
-    let mut mu = 1e-3;
-    let mut iterations = 0;
-    let mut jac = DMatrix::zeros(r.len(), np);
-    for _ in 0..MAX_ITERATIONS {
-        iterations += 1;
-        for c in 0..np {
-            let h = FD_STEP * p[c].abs().max(1e-3);
-            let mut q = p.clone();
-            q[c] += h;
-            let rq = residuals(&q, views, width, height);
-            jac.set_column(c, &((rq - &r) / h));
-        }
-        let jtj = jac.transpose() * &jac;
-        let jtr = jac.transpose() * &r;
-        let mut improved = false;
-        for _ in 0..10 {
-            let mut a = jtj.clone();
-            for d in 0..np {
-                a[(d, d)] += mu * jtj[(d, d)].max(1e-12);
-            }
-            let Some(step) = a.cholesky().map(|c| c.solve(&(-&jtr))) else {
-                mu *= 10.0;
-                continue;
-            };
-            let q = &p + &step;
-            let rq = residuals(&q, views, width, height);
-            let c2 = rq.norm_squared();
-            if c2 < cost {
-                let rel = (cost - c2) / cost.max(f64::MIN_POSITIVE);
-                p = q;
-                r = rq;
-                cost = c2;
-                mu = (mu * 0.3).max(1e-12);
-                improved = true;
-                if rel < COST_TOLERANCE {
-                    break;
-                }
-                break;
-            }
-            mu *= 10.0;
-        }
-        if !improved {
-            break;
-        }
+    let stage = Layout {
+        model: first,
+        width,
+        height,
+    };
+    let mut refined = refine_valid(DVector::from_vec(p), views, &stage);
+    let layout = Layout {
+        model,
+        width,
+        height,
+    };
+    if first != model {
+        // k4, k5, k6 = 0 inserted after the standard model's five coefficients.
+        let at = stage.pose_offset();
+        let extra = layout.pose_offset() - at;
+        let start = refined.p.clone().insert_rows(at, extra, 0.0);
+        let more = refine_valid(start, views, &layout);
+        refined = Refined {
+            iterations: refined.iterations + more.iterations,
+            ..more
+        };
     }
-    let camera = unpack(&p, width, height);
+    let Refined {
+        p,
+        r,
+        cost,
+        iterations,
+    } = refined;
+    let camera = layout.camera(&p);
     camera.validate("calibrated camera")?;
+    let np = p.len();
+    let jac = jacobian(&p, &r, views, &layout);
     let n = r.len() / 2;
     let rms = (cost / n as f64).sqrt();
     let dof = (r.len() as f64 - np as f64).max(1.0);
     let sigma2 = cost / dof;
     let cov = (jac.transpose() * &jac).try_inverse().map(|m| m * sigma2);
-    let std: [f64; 5] =
-        std::array::from_fn(|i| cov.as_ref().map_or(f64::NAN, |c| c[(i, i)].max(0.0).sqrt()));
-    let mut per_view = Vec::new();
-    let mut k = 0;
-    for v in views {
-        let m = v.board.len();
-        let errs: Vec<f64> = (0..m)
-            .map(|i| (r[k + 2 * i].powi(2) + r[k + 2 * i + 1].powi(2)).sqrt())
-            .collect();
-        k += 2 * m;
-        let rms_v = (errs.iter().map(|e| e * e).sum::<f64>() / m as f64).sqrt();
-        per_view.push((
-            v.name.clone(),
-            rms_v,
-            errs.iter().copied().fold(0.0, f64::max),
-        ));
-    }
+    let std: Vec<f64> = (0..layout.pose_offset())
+        .map(|i| cov.as_ref().map_or(f64::NAN, |c| c[(i, i)].max(0.0).sqrt()))
+        .collect();
+    let per_view = views
+        .iter()
+        .zip(view_rows(views))
+        .map(|(v, range)| {
+            let e = &r.as_slice()[range];
+            let errs: Vec<f64> = e.chunks(2).map(|c| c[0].hypot(c[1])).collect();
+            let m = errs.len().max(1) as f64;
+            let rms_v = (errs.iter().map(|e| e * e).sum::<f64>() / m).sqrt();
+            (
+                v.name.clone(),
+                rms_v,
+                errs.iter().copied().fold(0.0, f64::max),
+            )
+        })
+        .collect();
     Ok(IntrinsicCalibration {
         camera,
+        model,
         rms_px: rms,
         per_view,
         std,
