@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 use crate::geometry::{level, Camera, Reading};
 use crate::image::Image;
 use crate::warp::canvas::{plan_canvas, Canvas};
-use crate::warp::{WarpMap, Warper};
+use crate::warp::{LensModel, WarpMap, Warper};
 
 /// How a [`Corrector`] works.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -54,6 +54,8 @@ impl CorrectorOptions {
 /// Levels frames from one camera with one calibration.
 pub struct Corrector {
     camera: Camera,
+    /// The camera's lens model as maps apply it, made once.
+    lens: Option<LensModel>,
     r_ic: Matrix3<f64>,
     options: CorrectorOptions,
     warper: Warper,
@@ -80,6 +82,7 @@ impl Corrector {
         options.validate()?;
         Ok(Corrector {
             camera,
+            lens: LensModel::of(&camera),
             r_ic,
             options,
             warper: Warper::on(backend)?,
@@ -100,6 +103,7 @@ impl Corrector {
         options.validate()?;
         Ok(Corrector {
             camera,
+            lens: LensModel::of(&camera),
             r_ic,
             options,
             warper: Warper::with_device(device, queue)?,
@@ -135,7 +139,7 @@ impl Corrector {
     /// The warp map for a reading (map generation, separate from applying it).
     pub fn map(&self, reading: &Reading) -> Result<WarpMap> {
         let (h, size) = self.homography(reading)?;
-        WarpMap::correction(&self.camera, &h, size)
+        WarpMap::with_lens(self.lens, (self.camera.width, self.camera.height), &h, size)
     }
 
     /// Levels `frame` into `out` (reusing its allocation); returns the homography used.
@@ -155,7 +159,7 @@ impl Corrector {
             ));
         }
         let (h, size) = self.homography(reading)?;
-        let map = WarpMap::correction(&self.camera, &h, size)?;
+        let map = WarpMap::with_lens(self.lens, (frame.width, frame.height), &h, size)?;
         self.warper.warp_into(&map, frame, out)?;
         Ok(h)
     }
@@ -179,7 +183,10 @@ impl Corrector {
         for (frame, reading) in frames {
             let (h, size) = self.homography(&reading)?;
             maps.push(h);
-            jobs.push((WarpMap::correction(&self.camera, &h, size)?, frame));
+            jobs.push((
+                WarpMap::with_lens(self.lens, (self.camera.width, self.camera.height), &h, size)?,
+                frame,
+            ));
         }
         self.warper
             .warp_stream(jobs, |i, img| sink(i, img, &maps[i]))

@@ -759,3 +759,57 @@ fn the_warp_sources_agree_with_opencv_for_every_model() {
         }
     }
 }
+
+/// Mean absolute difference from OpenCV's undistortion of the same frame, levels (issue 13).
+const OPENCV_UNDISTORT_MEAN_LEVELS: f64 = 0.5;
+
+#[test]
+fn undistorting_with_the_imported_left_camera_matches_opencv() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = crate::util::TempDir::new("left-undistort");
+    crate::util::Cmd::import_camera(
+        dir.path(),
+        root.join("assets/opencv/left.yml"),
+        dir.join("left.json"),
+    )
+    .ok();
+    let cam = plumbline::io::read_camera(&dir.join("left.json")).expect("imported camera");
+    assert_eq!(cam.distortion.name(), "radtan", "kept exactly, not fitted");
+    let frame =
+        plumbline::image::read_image(&root.join("assets/chessboard/left01.jpg")).expect("frame");
+    let frame = if frame.format == PixelFormat::Gray8 {
+        frame
+    } else {
+        plumbline::detect::to_gray8(&frame)
+    };
+    let want =
+        plumbline::image::read_image(&root.join("assets/opencv/left01_undistorted_opencv.png"))
+            .expect("OpenCV's undistortion (benches/opencv_undistort_reference.py)");
+    // An identity levelling: the output is the undistorted frame with the same K.
+    let map =
+        WarpMap::correction(&cam, &Matrix3::identity(), (cam.width, cam.height)).expect("map");
+    let mut outputs = vec![("cpu".to_string(), warp_cpu(&map, &frame).expect("cpu"))];
+    if let Some(ctx) = gpu() {
+        let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
+        outputs.push((ctx.describe(), warper.warp(&map, &frame).expect("gpu")));
+    }
+    for (backend, got) in outputs {
+        // Pixels both sides sample (each leaves those without a source at 0).
+        let (mut sum, mut n, mut worst) = (0.0, 0usize, 0u8);
+        for (a, b) in got.data.iter().zip(&want.data) {
+            if *a > 0 && *b > 0 {
+                let d = a.abs_diff(*b);
+                sum += d as f64;
+                worst = worst.max(d);
+                n += 1;
+            }
+        }
+        let mean = sum / n as f64;
+        eprintln!("{backend}: mean {mean:.3} levels, largest {worst} over {n} pixels");
+        assert!(n > 280_000, "{backend}: only {n} pixels compared");
+        assert!(
+            mean <= OPENCV_UNDISTORT_MEAN_LEVELS,
+            "{backend}: mean difference {mean} levels from OpenCV's undistortion"
+        );
+    }
+}

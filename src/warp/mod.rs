@@ -58,6 +58,18 @@ pub const MODEL_RADTAN: u32 = 1;
 pub const MODEL_EQUIDISTANT: u32 = 2;
 
 impl LensModel {
+    /// The lens model of `camera` as a map applies it; `None` for an undistorted camera.
+    pub fn of(camera: &Camera) -> Option<Self> {
+        (!camera.distortion.is_identity()).then(|| LensModel {
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+            distortion: camera.distortion,
+            max_r2: camera.forward_reach_sq(),
+        })
+    }
+
     /// The kernel's model kind.
     pub fn kind(&self) -> u32 {
         match self.distortion {
@@ -70,14 +82,15 @@ impl LensModel {
     /// The model's coefficients as the kernel takes them: division `[lambda, 0 ...]`, radtan
     /// `[k1, k2, p1, p2, k3, k4, k5, k6]`, equidistant `[k1, k2, k3, k4, 0 ...]`.
     pub fn kernel_coefficients(&self) -> [f64; 8] {
-        let mut c = [0.0; 8];
-        let list = self.distortion.coefficients();
-        let n = list.len().min(8);
-        c[..n].copy_from_slice(&list[..n]);
-        if let Distortion::RadTan { coefficients, .. } = self.distortion {
-            c = coefficients;
+        // (No allocation: maps are made per frame.)
+        match self.distortion {
+            Distortion::None => [0.0; 8],
+            Distortion::Division { lambda } => [lambda, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            Distortion::RadTan { coefficients, .. } => coefficients,
+            Distortion::Equidistant {
+                coefficients: [a, b, c, d],
+            } => [a, b, c, d, 0.0, 0.0, 0.0, 0.0],
         }
-        c
     }
 }
 
@@ -171,19 +184,28 @@ impl WarpMap {
     /// A correction: `h12` maps the *undistorted* input pixel -> output pixel; the camera's lens
     /// model is undone in the same pass.
     pub fn correction(camera: &Camera, h12: &Matrix3<f64>, out_size: (u32, u32)) -> Result<Self> {
+        Self::with_lens(
+            LensModel::of(camera),
+            (camera.width, camera.height),
+            h12,
+            out_size,
+        )
+    }
+
+    /// [`WarpMap::correction`] with the camera's lens model made once ([`LensModel::of`]; its reach
+    /// costs a scan of the image border, so a stream of frames makes it once).
+    pub fn with_lens(
+        lens: Option<LensModel>,
+        src_size: (u32, u32),
+        h12: &Matrix3<f64>,
+        out_size: (u32, u32),
+    ) -> Result<Self> {
         check_output_size(out_size)?;
-        let lens = (!camera.distortion.is_identity()).then(|| LensModel {
-            fx: camera.fx,
-            fy: camera.fy,
-            cx: camera.cx,
-            cy: camera.cy,
-            distortion: camera.distortion,
-            max_r2: camera.forward_reach_sq(),
-        });
+        check_size("input image", src_size)?;
         Ok(WarpMap {
             inverse: invert_homography(h12)?,
             lens,
-            src_size: (camera.width, camera.height),
+            src_size,
             out_size,
         })
     }
