@@ -84,7 +84,7 @@ fn bench_warp(c: &mut Criterion) {
             let frames: Vec<Image> = (0..BATCH).map(|_| src.clone()).collect();
             group.bench_function(format!("gpu/stream_{BATCH}_frames"), |b| {
                 b.iter(|| {
-                    g.warp_stream(frames.iter().map(|f| (map, f)), |_, _| Ok(()))
+                    g.warp_stream(frames.iter().map(|f| (map, f)), |_, _, _| Ok(()))
                         .expect("stream");
                 })
             });

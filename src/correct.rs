@@ -132,8 +132,7 @@ impl Corrector {
 
     /// The homography (undistorted input pixel -> output pixel) and output size for a reading.
     pub fn homography(&self, reading: &Reading) -> Result<(Matrix3<f64>, (u32, u32))> {
-        let lv = level(&self.camera, &self.r_ic, reading, self.options.alpha, None)?;
-        plan_canvas(&self.camera, &lv.h12, self.options.canvas)
+        self.planner().homography(reading)
     }
 
     /// The warp map for a reading (map generation, separate from applying it).
@@ -149,17 +148,7 @@ impl Corrector {
         reading: &Reading,
         out: &mut Image,
     ) -> Result<Matrix3<f64>> {
-        if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
-            return Err(Error::invalid(
-                "frame",
-                format!(
-                    "is {}x{} but the camera file describes {}x{} images",
-                    frame.width, frame.height, self.camera.width, self.camera.height
-                ),
-            ));
-        }
-        let (h, size) = self.homography(reading)?;
-        let map = WarpMap::with_lens(self.lens, (frame.width, frame.height), &h, size)?;
+        let (map, h) = self.planner().map_for(frame, reading)?;
         self.warper.warp_into(&map, frame, out)?;
         Ok(h)
     }
@@ -171,25 +160,136 @@ impl Corrector {
         Ok((out, h))
     }
 
-    /// Levels a stream of frames, overlapping the upload of frame n+1 with the work on frame n on the
-    /// GPU; `sink` receives `(index, levelled frame, homography)` in order.
-    pub fn correct_stream<'a, I, F>(&mut self, frames: I, mut sink: F) -> Result<()>
+    /// Levels a stream of frames pulled one at a time, overlapping the upload of frame n+1 with the
+    /// work on frame n on the GPU. `frames` yields `(frame, reading)`; a frame may be owned (an
+    /// endless camera stream: at most two are held) or borrowed. `sink` receives `(index, frame,
+    /// levelled, homography)` in order as soon as each is done, the frame handed back for reuse. The
+    /// first frame that cannot be levelled (its reading, its size) ends the stream with its error,
+    /// after the frames before it were handed out.
+    pub fn correct_stream<I, T, F>(&mut self, frames: I, mut sink: F) -> Result<()>
     where
-        I: IntoIterator<Item = (&'a Image, Reading)>,
-        F: FnMut(usize, &Image, &Matrix3<f64>) -> Result<()>,
+        I: IntoIterator<Item = (T, Reading)>,
+        T: std::borrow::Borrow<Image>,
+        F: FnMut(usize, T, &Image, &Matrix3<f64>) -> Result<()>,
     {
-        let mut maps = Vec::new();
-        let mut jobs = Vec::new();
-        for (frame, reading) in frames {
-            let (h, size) = self.homography(&reading)?;
-            maps.push(h);
-            jobs.push((
-                WarpMap::with_lens(self.lens, (self.camera.width, self.camera.height), &h, size)?,
-                frame,
-            ));
+        let failed: std::cell::RefCell<Option<Error>> = Default::default();
+        // The homographies of the frames in flight (at most two), oldest first.
+        let pending: std::cell::RefCell<std::collections::VecDeque<Matrix3<f64>>> =
+            Default::default();
+        let planner = self.planner();
+        let jobs = frames.into_iter().map_while(|(frame, reading)| {
+            match planner.map_for(frame.borrow(), &reading) {
+                Ok((map, h)) => {
+                    pending.borrow_mut().push_back(h);
+                    Some((map, frame))
+                }
+                Err(e) => {
+                    *failed.borrow_mut() = Some(e);
+                    None
+                }
+            }
+        });
+        self.warper.warp_stream(jobs, |i, frame, levelled| {
+            let h = pending
+                .borrow_mut()
+                .pop_front()
+                .ok_or_else(|| Error::Gpu("a levelled frame came back without its map".into()))?;
+            sink(i, frame, levelled, &h)
+        })?;
+        match failed.into_inner() {
+            Some(e) => Err(e),
+            None => Ok(()),
         }
-        self.warper
-            .warp_stream(jobs, |i, img| sink(i, img, &maps[i]))
+    }
+
+    /// Levels `(map, frame)` pairs made by [`Corrector::planner`] (maps made ahead, e.g. on another
+    /// thread), pulled one at a time; `sink` gets `(index, frame, levelled)` in order.
+    pub fn warp_stream<I, T, F>(&mut self, jobs: I, sink: F) -> Result<()>
+    where
+        I: IntoIterator<Item = (WarpMap, T)>,
+        T: std::borrow::Borrow<Image>,
+        F: FnMut(usize, T, &Image) -> Result<()>,
+    {
+        self.warper.warp_stream(jobs, sink)
+    }
+
+    /// What makes a frame's map from its reading, apart from the warp engine (a copy: it may go to
+    /// another thread).
+    pub fn planner(&self) -> Planner {
+        Planner {
+            camera: self.camera,
+            lens: self.lens,
+            r_ic: self.r_ic,
+            options: self.options,
+        }
+    }
+}
+
+/// Makes the warp map of a frame from its reading: the levelling of [`Corrector::homography`] and the
+/// camera's lens model ([`Corrector::planner`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Planner {
+    camera: Camera,
+    lens: Option<LensModel>,
+    r_ic: Matrix3<f64>,
+    options: CorrectorOptions,
+}
+
+impl Planner {
+    /// The homography (undistorted input pixel -> output pixel) and output size for a reading.
+    pub fn homography(&self, reading: &Reading) -> Result<(Matrix3<f64>, (u32, u32))> {
+        let lv = level(&self.camera, &self.r_ic, reading, self.options.alpha, None)?;
+        plan_canvas(&self.camera, &lv.h12, self.options.canvas)
+    }
+
+    /// The map of `frame` (checked against the camera's size) for `reading`, and its homography.
+    pub fn map_for(&self, frame: &Image, reading: &Reading) -> Result<(WarpMap, Matrix3<f64>)> {
+        if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
+            return Err(self.wrong_size(frame));
+        }
+        let (h, size) = self.homography(reading)?;
+        let map = WarpMap::with_lens(self.lens, (self.camera.width, self.camera.height), &h, size)?;
+        Ok((map, h))
+    }
+
+    /// The map of `frame` for a homography `h` (undistorted input pixel -> output pixel) made
+    /// another way, with its output size.
+    pub fn map_for_homography(
+        &self,
+        frame: &Image,
+        h: &Matrix3<f64>,
+        size: (u32, u32),
+    ) -> Result<(WarpMap, Matrix3<f64>)> {
+        if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
+            return Err(self.wrong_size(frame));
+        }
+        let map = WarpMap::with_lens(self.lens, (self.camera.width, self.camera.height), h, size)?;
+        Ok((map, *h))
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The corrector's settings.
+    pub fn options(&self) -> &CorrectorOptions {
+        &self.options
+    }
+
+    /// The calibration's `R_ic`.
+    pub fn r_ic(&self) -> &Matrix3<f64> {
+        &self.r_ic
+    }
+
+    fn wrong_size(&self, frame: &Image) -> Error {
+        Error::invalid(
+            "frame",
+            format!(
+                "is {}x{} but the camera file describes {}x{} images",
+                frame.width, frame.height, self.camera.width, self.camera.height
+            ),
+        )
     }
 }
 
@@ -205,6 +305,39 @@ pub struct BatchReport {
     pub written: Vec<String>,
     /// Frames that failed, with a one-line reason naming them.
     pub failed: Vec<String>,
+    /// Frames left as they were because their outputs were already whole (`skip_existing`).
+    pub skipped: usize,
+}
+
+/// How a batch runs beyond its corrector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct BatchOptions {
+    /// Leaves frames whose output and sidecar both exist (outputs are written whole or not at all,
+    /// so an interrupted batch resumes where it stopped).
+    pub skip_existing: bool,
+    /// The pipeline's queue depth.
+    pub pipeline: crate::pipeline::PipelineOptions,
+}
+
+/// One frame of a batch or stream as it is written (the per-frame report's line).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    /// The frame's file name, or its 0-based index in a video.
+    pub frame: String,
+    /// Its time, seconds, where frames are timed.
+    pub t: Option<f64>,
+    /// The reading it was levelled with (`None` when levelled from its own vanishing point).
+    pub reading: Option<Reading>,
+    /// Where its levelling came from: `"reading"`, `"interpolated"` or `"vp"`.
+    pub source: &'static str,
+    /// Its homography (undistorted input pixel -> output pixel).
+    pub h: Matrix3<f64>,
+    /// Share of output pixels with a source ([`crate::pipeline::valid_fraction`]).
+    pub valid_fraction: f64,
+    /// Milliseconds from the start of its decoding to its output written.
+    pub ms: f64,
+    /// The mount-drift check's angle, degrees, where it ran and found enough lines.
+    pub drift_deg: Option<f64>,
 }
 
 /// The image files of a folder (regular files, or symlinks to them, with an image extension), sorted
@@ -245,18 +378,23 @@ fn not_a_frame(path: &std::path::Path) -> Option<String> {
 }
 
 /// Levels every image of `in_dir` that has a reading, writing `out_dir/<name>` and the sidecar
-/// `out_dir/<stem>.homography.json` together (both or neither). A frame without a reading, one with a
-/// reading that is not a regular file, or one that fails, is reported and skipped; the others are
-/// still written. `progress(done, total)` is called after each frame. The output folder may not be,
-/// hold or lie inside the input folder ([`crate::io::check_outputs`]).
+/// `out_dir/<stem>.homography.json` together (both or neither). Decoding, the warp and encoding
+/// overlap ([`crate::pipeline`]); memory is bounded by the queue depth whatever the number of frames.
+/// A frame without a reading, one with a reading that is not a regular file, or one that fails, is
+/// reported and skipped; the others are still written. `on_frame` gets each written frame's record,
+/// and `progress(done, total)` is called after each frame, both in order. The output folder may not
+/// be, hold or lie inside the input folder ([`crate::io::check_outputs`]).
 pub fn correct_batch(
     corrector: &mut Corrector,
     readings: &[crate::io::ReadingRow],
     in_dir: &std::path::Path,
     out_dir: &std::path::Path,
-    mut progress: impl FnMut(usize, usize),
+    options: &BatchOptions,
+    mut progress: impl FnMut(usize, usize) + Send,
+    mut on_frame: impl FnMut(&FrameRecord) -> Result<()> + Send,
 ) -> Result<BatchReport> {
     use crate::image::{encode_image, read_image_with};
+    use crate::pipeline::{Decoded, Levelling, Unavailable};
     crate::io::check_outputs(&[in_dir], &[out_dir])?;
     let files = image_entries(in_dir)?;
     if files.is_empty() {
@@ -270,40 +408,97 @@ pub fn correct_batch(
         .iter()
         .map(|r| (r.image.as_str(), &r.reading))
         .collect();
-    let mut report = BatchReport::default();
-    let mut out = Image::new(0, 0, crate::image::PixelFormat::Gray8);
-    for (i, path) in files.iter().enumerate() {
+    let outputs = |name: &str, path: &std::path::Path| {
+        let stem = crate::io::file_stem_of(path);
+        (
+            out_dir.join(name),
+            out_dir.join(format!("{stem}.homography.json")),
+        )
+    };
+    // The frames of the batch, in order; those already done are counted and left.
+    let mut skipped = 0usize;
+    let mut frames = Vec::new();
+    for path in &files {
         let name = crate::io::file_name_of(path);
-        let reading = by_name.get(name.as_str());
+        let reading = by_name.get(name.as_str()).copied().copied();
         let why_not = not_a_frame(path);
         if reading.is_none() && why_not.is_some() {
             // Not a frame and not meant as one (no reading): not part of the batch.
             continue;
         }
-        let result = (|| -> Result<()> {
-            let reading = reading.ok_or_else(|| {
-                Error::invalid(
-                    format!("frame {name}"),
-                    "has no reading in the readings file",
-                )
-            })?;
-            if let Some(why) = &why_not {
-                return Err(Error::invalid(format!("frame {name}"), why.clone()));
-            }
-            let frame = read_image_with(path, &corrector.read_options())?;
-            let h = corrector.correct_into(&frame, reading, &mut out)?;
-            let target = out_dir.join(&name);
-            let image = encode_image(&out, &target)?;
-            let stem = crate::io::file_stem_of(path);
-            let sidecar_path = out_dir.join(format!("{stem}.homography.json"));
-            let sidecar = crate::io::homography_json(&h);
-            crate::io::write_atomic_all(&[(&target, &image), (&sidecar_path, &sidecar)])
-        })();
-        match result {
-            Ok(()) => report.written.push(name),
-            Err(e) => report.failed.push(e.to_string()),
+        let (target, sidecar) = outputs(&name, path);
+        if options.skip_existing && target.is_file() && sidecar.is_file() {
+            skipped += 1;
+            continue;
         }
-        progress(i + 1, files.len());
+        frames.push((path.clone(), name, reading, why_not));
     }
+    let total = frames.len();
+    let read_options = corrector.read_options();
+    let source = frames.into_iter().map(|(path, name, reading, why_not)| {
+        let tag = (path.clone(), name.clone());
+        let Some(reading) = reading else {
+            let error = Error::invalid(
+                format!("frame {name}"),
+                "has no reading in the readings file",
+            );
+            return Err(Unavailable { tag, error });
+        };
+        if let Some(why) = why_not {
+            let error = Error::invalid(format!("frame {name}"), why);
+            return Err(Unavailable { tag, error });
+        }
+        match read_image_with(&path, &read_options) {
+            Ok(frame) => Ok(Decoded {
+                tag,
+                frame,
+                levelling: Levelling::Reading(reading),
+            }),
+            Err(error) => Err(Unavailable { tag, error }),
+        }
+    });
+    let mut report = BatchReport {
+        skipped,
+        ..BatchReport::default()
+    };
+    let report_ref = &mut report;
+    let mut done = 0usize;
+    crate::pipeline::run(
+        corrector,
+        options.pipeline,
+        source,
+        |(path, name): (std::path::PathBuf, String), result| {
+            let written = result.and_then(|l| {
+                let (target, sidecar_path) = outputs(&name, &path);
+                let image = encode_image(l.image, &target)?;
+                let sidecar = crate::io::homography_json(&l.h);
+                crate::io::write_atomic_all(&[(&target, &image), (&sidecar_path, &sidecar)])?;
+                let reading = match l.levelling {
+                    Levelling::Reading(r) => Some(r),
+                    Levelling::Homography(..) => None,
+                };
+                Ok(FrameRecord {
+                    frame: name.clone(),
+                    t: None,
+                    reading,
+                    source: if reading.is_some() { "reading" } else { "vp" },
+                    h: l.h,
+                    valid_fraction: crate::pipeline::valid_fraction(&l.map),
+                    ms: l.started.elapsed().as_secs_f64() * 1e3,
+                    drift_deg: None,
+                })
+            });
+            match written {
+                Ok(record) => {
+                    report_ref.written.push(name);
+                    on_frame(&record)?;
+                }
+                Err(e) => report_ref.failed.push(e.to_string()),
+            }
+            done += 1;
+            progress(done, total);
+            Ok(())
+        },
+    )?;
     Ok(report)
 }

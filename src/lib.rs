@@ -54,6 +54,7 @@ pub mod gpu;
 pub mod image;
 pub mod intrinsics;
 pub mod io;
+pub mod pipeline;
 #[cfg(feature = "app")]
 pub mod render;
 pub mod solve;

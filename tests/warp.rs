@@ -556,7 +556,7 @@ fn streamed_frames_equal_single_frames_and_gpu_agrees_with_cpu() {
     let maps: Vec<WarpMap> = (0..5).map(|_| correction_map(w, h)).collect();
     let mut streamed = Vec::new();
     warper
-        .warp_stream(maps.iter().copied().zip(frames.iter()), |i, img| {
+        .warp_stream(maps.iter().copied().zip(frames.iter()), |i, _, img| {
             streamed.push((i, img.clone()));
             Ok(())
         })

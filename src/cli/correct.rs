@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use plumbline::correct::{correct_batch, Corrector, CorrectorOptions};
+use plumbline::correct::{correct_batch, BatchOptions, Corrector, CorrectorOptions, FrameRecord};
 use plumbline::geometry::{parse_angle_deg, Reading};
 use plumbline::image::{check_output_type, format_for_path, read_image_with, write_image};
 use plumbline::io;
@@ -54,6 +54,13 @@ pub(crate) struct CorrectArgs {
     /// Heading rotation alpha in degrees (default: keep the camera's heading).
     #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
     alpha: Option<f64>,
+    /// Per-frame report: one JSON object per frame, a line each, as it is written (batch only).
+    #[arg(long, value_name = "FILE.jsonl", requires = "readings")]
+    report: Option<PathBuf>,
+    /// Leave frames whose output and homography sidecar already exist (outputs are written whole
+    /// or not at all, so an interrupted batch resumes).
+    #[arg(long, requires = "readings")]
+    skip_existing: bool,
 }
 
 /// Runs `correct`.
@@ -66,7 +73,11 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             a.readings.readings.as_deref(),
         ],
         &[],
-        &[Some(&a.output), a.homography_out.as_deref()],
+        &[
+            Some(&a.output),
+            a.homography_out.as_deref(),
+            a.report.as_deref(),
+        ],
     )?;
     let cam = a.camera.read()?;
     let cal = io::read_calibration(&a.calib)?;
@@ -102,13 +113,31 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             let rows = a.readings.read(csv)?;
             let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
             let start = std::time::Instant::now();
-            let report =
-                correct_batch(&mut corrector, &rows, &a.input, &a.output, |done, total| {
-                    progress("correcting", "frames", done, total, start)
-                })?;
+            let mut log = a.report.as_deref().map(FrameLog::create).transpose()?;
+            let batch = BatchOptions {
+                skip_existing: a.skip_existing,
+                ..BatchOptions::default()
+            };
+            let report = correct_batch(
+                &mut corrector,
+                &rows,
+                &a.input,
+                &a.output,
+                &batch,
+                |done, total| progress("correcting", "frames", done, total, start),
+                |record| match log.as_mut() {
+                    Some(l) => l.write(record),
+                    None => Ok(()),
+                },
+            )?;
+            let skipped = if a.skip_existing {
+                format!(", {} skipped (already whole)", report.skipped)
+            } else {
+                String::new()
+            };
             writeln!(
                 out,
-                "corrected {} frame(s) into {} ({})",
+                "corrected {} frame(s) into {}{skipped} ({})",
                 report.written.len(),
                 a.output.display(),
                 corrector.engine_name()
@@ -128,6 +157,48 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
         _ => {
             bail!("correct needs either --tilt THETA,PHI (one frame) or --readings CSV (a folder)")
         }
+    }
+}
+
+/// The per-frame report (`--report FILE.jsonl`): a JSON object a line, each written whole and
+/// flushed as its frame is written, so a killed run leaves whole lines for the frames it finished.
+pub(crate) struct FrameLog {
+    file: std::io::BufWriter<std::fs::File>,
+    path: PathBuf,
+}
+
+impl FrameLog {
+    pub(crate) fn create(path: &std::path::Path) -> Result<Self> {
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("{}: cannot create the report", path.display()))?;
+        Ok(FrameLog {
+            file: std::io::BufWriter::new(file),
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub(crate) fn write(&mut self, r: &FrameRecord) -> plumbline::Result<()> {
+        let frame = match r.frame.parse::<u64>() {
+            Ok(i) if r.t.is_some() => serde_json::json!(i),
+            _ => serde_json::json!(r.frame),
+        };
+        let h: Vec<Vec<f64>> = (0..3)
+            .map(|i| (0..3).map(|j| r.h[(i, j)]).collect())
+            .collect();
+        let line = serde_json::json!({
+            "frame": frame,
+            "t": r.t,
+            "theta_deg": r.reading.map(|x| x.theta_deg),
+            "phi_deg": r.reading.map(|x| x.phi_deg),
+            "source": r.source,
+            "H": h,
+            "valid_fraction": r.valid_fraction,
+            "ms": r.ms,
+            "drift_deg": r.drift_deg,
+        });
+        let io = |e| plumbline::Error::io(&self.path, e);
+        writeln!(self.file, "{line}").map_err(io)?;
+        self.file.flush().map_err(io)
     }
 }
 

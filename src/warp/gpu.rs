@@ -773,18 +773,23 @@ impl GpuWarper {
     }
 
     /// Warps a stream of frames, handing each result to `sink` in order. While frame n is computed,
-    /// frame n+1 is uploaded. `frames` yields `(map, image)`; `sink` gets `(index, &Image)`.
-    pub fn warp_stream<'a, I, F>(&mut self, frames: I, mut sink: F) -> Result<()>
+    /// frame n+1 is uploaded. `frames` yields `(map, frame)`, pulled one at a time (a frame may be
+    /// owned: at most two are held, the one in flight and the next); `sink` gets `(index, frame,
+    /// &levelled)` as soon as the frame is read back, the frame handed back for reuse.
+    pub fn warp_stream<I, T, F>(&mut self, frames: I, mut sink: F) -> Result<()>
     where
-        I: IntoIterator<Item = (WarpMap, &'a Image)>,
-        F: FnMut(usize, &Image) -> Result<()>,
+        I: IntoIterator<Item = (WarpMap, T)>,
+        T: std::borrow::Borrow<Image>,
+        F: FnMut(usize, T, &Image) -> Result<()>,
     {
         let mut outputs = [
             Image::new(0, 0, PixelFormat::Gray8),
             Image::new(0, 0, PixelFormat::Gray8),
         ];
-        let mut in_flight: Option<usize> = None;
-        for (n, (map, src)) in frames.into_iter().enumerate() {
+        // The frame in flight: its index and what the caller handed in.
+        let mut in_flight: Option<(usize, T)> = None;
+        for (n, (map, frame)) in frames.into_iter().enumerate() {
+            let src: &Image = frame.borrow();
             map.check_input(src)?;
             let limits = self.tile_limits();
             tiles::plan_into(
@@ -798,37 +803,37 @@ impl GpuWarper {
             let slot = n % SLOTS;
             if single.is_some_and(|t| !self.fits(self.tile_shape(&map, src.format, &t))) {
                 // The buffers must grow: finish the frame in flight first.
-                if let Some(prev) = in_flight.take() {
+                if let Some((prev, f)) = in_flight.take() {
                     let ps = prev % SLOTS;
                     self.readback(ps, &mut outputs[ps])?;
-                    sink(prev, &outputs[ps])?;
+                    sink(prev, f, &outputs[ps])?;
                 }
             }
             if let Some(tile) = single {
                 outputs[slot].try_reshape(map.out_size.0, map.out_size.1, src.format)?;
                 self.upload(slot, &map, src, &tile)?;
                 self.dispatch(slot, src.format, &map, &tile)?;
-                if let Some(prev) = in_flight.replace(n) {
+                if let Some((prev, f)) = in_flight.replace((n, frame)) {
                     let ps = prev % SLOTS;
                     self.readback(ps, &mut outputs[ps])?;
-                    sink(prev, &outputs[ps])?;
+                    sink(prev, f, &outputs[ps])?;
                 }
             } else {
-                if let Some(prev) = in_flight.take() {
+                if let Some((prev, f)) = in_flight.take() {
                     let ps = prev % SLOTS;
                     self.readback(ps, &mut outputs[ps])?;
-                    sink(prev, &outputs[ps])?;
+                    sink(prev, f, &outputs[ps])?;
                 }
                 let mut out = std::mem::replace(&mut outputs[slot], Image::new(0, 0, src.format));
-                self.warp_into(&map, src, &mut out)?;
-                sink(n, &out)?;
+                self.warp_into(&map, frame.borrow(), &mut out)?;
+                sink(n, frame, &out)?;
                 outputs[slot] = out;
             }
         }
-        if let Some(prev) = in_flight {
+        if let Some((prev, f)) = in_flight {
             let ps = prev % SLOTS;
             self.readback(ps, &mut outputs[ps])?;
-            sink(prev, &outputs[ps])?;
+            sink(prev, f, &outputs[ps])?;
         }
         Ok(())
     }

@@ -653,19 +653,22 @@ impl Warper {
         Ok(out)
     }
 
-    /// Applies each map to its frame in order; `sink` receives `(index, warped frame)`. On the GPU the
-    /// upload of frame n+1 overlaps the work on frame n.
-    pub fn warp_stream<'a, I, F>(&mut self, frames: I, mut sink: F) -> Result<()>
+    /// Applies each map to its frame in order, pulling one `(map, frame)` at a time (frames may be
+    /// owned; at most two are held); `sink` receives `(index, frame, warped frame)` as soon as each is
+    /// done, the frame handed back for reuse. On the GPU the upload of frame n+1 overlaps the work on
+    /// frame n.
+    pub fn warp_stream<I, T, F>(&mut self, frames: I, mut sink: F) -> Result<()>
     where
-        I: IntoIterator<Item = (WarpMap, &'a Image)>,
-        F: FnMut(usize, &Image) -> Result<()>,
+        I: IntoIterator<Item = (WarpMap, T)>,
+        T: std::borrow::Borrow<Image>,
+        F: FnMut(usize, T, &Image) -> Result<()>,
     {
         match self {
             Warper::Cpu => {
                 let mut out = Image::new(0, 0, PixelFormat::Gray8);
                 for (i, (map, frame)) in frames.into_iter().enumerate() {
-                    warp_cpu_into(&map, frame, &mut out)?;
-                    sink(i, &out)?;
+                    warp_cpu_into(&map, frame.borrow(), &mut out)?;
+                    sink(i, frame, &out)?;
                 }
                 Ok(())
             }
