@@ -23,6 +23,7 @@ mod images;
 mod import;
 mod intrinsics;
 mod parsers;
+mod readings;
 mod safety;
 mod solver;
 mod warp;

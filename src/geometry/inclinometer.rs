@@ -20,6 +20,9 @@ pub const DOMAIN_TOLERANCE: f64 = 1e-12;
 /// Smallest `cos(theta)` accepted: the X_i axis must not point (numerically) straight up or down.
 pub const MIN_COS_THETA: f64 = 1e-9;
 
+/// Shortest up vector [`Reading::from_up`] turns into a direction; shorter ones have none.
+pub const MIN_UP_NORM: f64 = 1e-12;
+
 /// One inclinometer reading, in degrees.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Reading {
@@ -51,6 +54,37 @@ impl Reading {
     /// = `(sin theta, sin phi, nu cos theta)`.
     pub fn up_in_inclinometer(&self) -> Result<Vector3<f64>> {
         Ok(self.rotation()?.row(2).transpose())
+    }
+
+    /// The reading whose up direction ([`Reading::up_in_inclinometer`]) is `up`, the inverse of that
+    /// map: `theta = asin(u_x)`, `phi = asin(u_y)` for the unit vector `u = up / |up|`, as the third row
+    /// `(sin theta, sin phi, nu cos theta)` of eq. (6) defines them. An error where `up` is not finite,
+    /// is (numerically) zero, points below the inclinometer's X_i-Y_i plane (`u_z < -`
+    /// [`DOMAIN_TOLERANCE`]: no reading has `nu cos theta < 0`) or lies outside the sensor's domain
+    /// (`|theta|` within [`MIN_COS_THETA`] of 90°).
+    pub fn from_up(up: &Vector3<f64>) -> Result<Self> {
+        let bad = |message: &str| {
+            Error::invalid(
+                format!("up direction ({}, {}, {})", up.x, up.y, up.z),
+                message,
+            )
+        };
+        let norm = up.norm();
+        if !norm.is_finite() {
+            return Err(bad("is not finite"));
+        }
+        if norm < MIN_UP_NORM {
+            return Err(bad("has no direction (zero length)"));
+        }
+        let u = up / norm;
+        if u.z < -DOMAIN_TOLERANCE {
+            return Err(bad(
+                "points below the inclinometer's X_i-Y_i plane, which no reading describes",
+            ));
+        }
+        let theta = u.x.clamp(-1.0, 1.0).asin().to_degrees();
+        let phi = u.y.clamp(-1.0, 1.0).asin().to_degrees();
+        Reading::new(theta, phi)
     }
 }
 
@@ -277,6 +311,26 @@ mod tests {
         // The readings are the elevation of each axis: asin of the up component.
         assert!((r[(2, 0)].asin() - t).abs() < 1e-14);
         assert!((r[(2, 1)].asin() - p).abs() < 1e-14);
+    }
+
+    #[test]
+    fn up_vector_round_trips_to_the_reading() {
+        for (t, p) in [
+            (0.0, 0.0),
+            (1.7, -0.4),
+            (-35.0, 20.0),
+            (60.0, 29.0),
+            (-5.6, -80.0),
+        ] {
+            let r = Reading::new(t, p).expect("in domain");
+            let back = Reading::from_up(&r.up_in_inclinometer().expect("up")).expect("back");
+            assert!((back.theta_deg - t).abs() < 1e-12, "{back:?}");
+            assert!((back.phi_deg - p).abs() < 1e-12, "{back:?}");
+        }
+        assert!(Reading::from_up(&Vector3::new(0.0, 0.1, -1.0)).is_err());
+        assert!(Reading::from_up(&Vector3::zeros()).is_err());
+        assert!(Reading::from_up(&Vector3::new(f64::NAN, 0.0, 1.0)).is_err());
+        assert!(Reading::from_up(&Vector3::new(1.0, 0.0, 0.0)).is_err());
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! Files in and out: camera, observations and calibration JSON, readings CSV, atomic writes.
+//! Files in and out: camera, observations and calibration JSON, readings CSV (by image name or by
+//! time), atomic writes.
 //!
 //! Formats follow the project contract (README, "Files"). Unknown keys are ignored; a missing or
 //! malformed required key is an error naming the file and the key's path (`images[2].lines[0]`).
@@ -25,7 +26,11 @@ pub use homography::{homography_from_str, homography_json, read_homography, writ
 pub use observations::{
     observations_from_str, observations_to_json, read_observations, write_observations,
 };
-pub use readings::{image_key, read_readings, readings_from_str, ReadingRow, ReadingsOptions};
+pub use readings::{
+    frame_time, image_key, parse_readings, read_readings, read_readings_file, readings_from_str,
+    ReadingRow, ReadingSource, Readings, ReadingsOptions, TimedReadings, TimedRow,
+    SLERP_MIN_ANGLE_RAD, TIME_TOLERANCE_S,
+};
 pub use safe::{
     check_outputs, remove_pending_temporaries, write_atomic, write_atomic_all, TEMP_MARKER,
 };
