@@ -309,6 +309,20 @@ pub struct BatchReport {
     pub skipped: usize,
 }
 
+/// Where a batch's frames get their readings.
+#[derive(Debug, Clone, Copy)]
+pub enum BatchReadings<'a> {
+    /// By file name.
+    ByImage(&'a [crate::io::ReadingRow]),
+    /// By time: the frame of index i (in file-name order) is at `i / fps` seconds.
+    ByIndex {
+        /// The timed readings.
+        timed: &'a crate::io::TimedReadings,
+        /// Frames per second.
+        fps: f64,
+    },
+}
+
 /// How a batch runs beyond its corrector.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct BatchOptions {
@@ -384,9 +398,13 @@ fn not_a_frame(path: &std::path::Path) -> Option<String> {
 /// reported and skipped; the others are still written. `on_frame` gets each written frame's record,
 /// and `progress(done, total)` is called after each frame, both in order. The output folder may not
 /// be, hold or lie inside the input folder ([`crate::io::check_outputs`]).
+#[allow(
+    clippy::result_large_err,
+    reason = "a frame that cannot be read travels as its tag and error, once per frame"
+)]
 pub fn correct_batch(
     corrector: &mut Corrector,
-    readings: &[crate::io::ReadingRow],
+    readings: &BatchReadings<'_>,
     in_dir: &std::path::Path,
     out_dir: &std::path::Path,
     options: &BatchOptions,
@@ -404,10 +422,13 @@ pub fn correct_batch(
         ));
     }
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-    let by_name: std::collections::HashMap<&str, &Reading> = readings
-        .iter()
-        .map(|r| (r.image.as_str(), &r.reading))
-        .collect();
+    let by_name: std::collections::HashMap<&str, &Reading> = match readings {
+        BatchReadings::ByImage(rows) => rows
+            .iter()
+            .map(|r| (r.image.as_str(), &r.reading))
+            .collect(),
+        BatchReadings::ByIndex { .. } => Default::default(),
+    };
     let outputs = |name: &str, path: &std::path::Path| {
         let stem = crate::io::file_stem_of(path);
         (
@@ -418,10 +439,27 @@ pub fn correct_batch(
     // The frames of the batch, in order; those already done are counted and left.
     let mut skipped = 0usize;
     let mut frames = Vec::new();
+    let mut index = 0u64;
     for path in &files {
         let name = crate::io::file_name_of(path);
-        let reading = by_name.get(name.as_str()).copied().copied();
         let why_not = not_a_frame(path);
+        // (reading, its source, the frame's time); a timed reading is matched by the frame's index.
+        let reading: Option<Result<(Reading, &'static str, Option<f64>)>> = match readings {
+            BatchReadings::ByImage(_) => by_name
+                .get(name.as_str())
+                .map(|r| Ok((**r, "reading", None))),
+            BatchReadings::ByIndex { timed, fps } if why_not.is_none() => {
+                let i = index;
+                index += 1;
+                Some(crate::io::frame_time(i, *fps).and_then(|t| {
+                    timed
+                        .at(t)
+                        .map(|(r, src)| (r, src.as_str(), Some(t)))
+                        .map_err(|e| Error::invalid(format!("frame {name}"), e.to_string()))
+                }))
+            }
+            BatchReadings::ByIndex { .. } => None,
+        };
         if reading.is_none() && why_not.is_some() {
             // Not a frame and not meant as one (no reading): not part of the batch.
             continue;
@@ -436,7 +474,7 @@ pub fn correct_batch(
     let total = frames.len();
     let read_options = corrector.read_options();
     let source = frames.into_iter().map(|(path, name, reading, why_not)| {
-        let tag = (path.clone(), name.clone());
+        let tag = (path.clone(), name.clone(), None, "reading");
         let Some(reading) = reading else {
             let error = Error::invalid(
                 format!("frame {name}"),
@@ -444,6 +482,11 @@ pub fn correct_batch(
             );
             return Err(Unavailable { tag, error });
         };
+        let (reading, source, t) = match reading {
+            Ok(x) => x,
+            Err(error) => return Err(Unavailable { tag, error }),
+        };
+        let tag = (path.clone(), name.clone(), t, source);
         if let Some(why) = why_not {
             let error = Error::invalid(format!("frame {name}"), why);
             return Err(Unavailable { tag, error });
@@ -467,7 +510,8 @@ pub fn correct_batch(
         corrector,
         options.pipeline,
         source,
-        |(path, name): (std::path::PathBuf, String), result| {
+        |(path, name, t, source): (std::path::PathBuf, String, Option<f64>, &'static str),
+         result| {
             let written = result.and_then(|l| {
                 let (target, sidecar_path) = outputs(&name, &path);
                 let image = encode_image(l.image, &target)?;
@@ -479,9 +523,9 @@ pub fn correct_batch(
                 };
                 Ok(FrameRecord {
                     frame: name.clone(),
-                    t: None,
+                    t,
                     reading,
-                    source: if reading.is_some() { "reading" } else { "vp" },
+                    source: if reading.is_some() { source } else { "vp" },
                     h: l.h,
                     valid_fraction: crate::pipeline::valid_fraction(&l.map),
                     ms: l.started.elapsed().as_secs_f64() * 1e3,
@@ -501,4 +545,120 @@ pub fn correct_batch(
         },
     )?;
     Ok(report)
+}
+
+/// How a frame of a timed stream (a video, or stills matched by index) gets its reading: from the
+/// frame's index and time, seconds, its reading and where it came from (`"reading"` or
+/// `"interpolated"`); an error names the frame.
+pub type ReadingAt<'a> = dyn Fn(usize, f64) -> Result<(Reading, &'static str)> + Sync + 'a;
+
+/// Levels the video `input` into `output` through `ffmpeg` ([`crate::video`]), decoding, warping
+/// and encoding overlapped ([`crate::pipeline`]): every frame levelled with `reading_at(index, t)`
+/// (t = index / fps from the video's start), frame rate and size kept (the corrector's canvas must
+/// be the same size), 16-bit where the source has more than 8 bits. `on_frame` gets each frame's
+/// record in order. The first frame that cannot be levelled stops the run with its error, and the
+/// output is then not written (it is whole or absent).
+#[allow(
+    clippy::result_large_err,
+    reason = "a frame that cannot be read travels as its tag and error, once per frame"
+)]
+pub fn correct_video(
+    corrector: &mut Corrector,
+    input: &std::path::Path,
+    output: &std::path::Path,
+    reading_at: &ReadingAt<'_>,
+    options: &BatchOptions,
+    mut progress: impl FnMut(usize) + Send,
+    mut on_frame: impl FnMut(&FrameRecord) -> Result<()> + Send,
+) -> Result<usize> {
+    use crate::pipeline::{Decoded, Levelling, Unavailable};
+    use crate::video::{VideoReader, VideoWriter};
+    crate::io::check_outputs(&[input], &[output])?;
+    if corrector.options.canvas != Canvas::Same {
+        return Err(Error::setting(
+            "canvas",
+            "a video keeps its frame size: levelling it needs the same-size canvas (no --fit or --crop)",
+        ));
+    }
+    let mut reader = VideoReader::open(input)?;
+    let info = reader.info().clone();
+    let (cw, ch) = (corrector.camera.width, corrector.camera.height);
+    if (info.width, info.height) != (cw, ch) {
+        return Err(Error::invalid(
+            input.display().to_string(),
+            format!(
+                "its frames are {}x{} but the camera file describes {cw}x{ch} images",
+                info.width, info.height
+            ),
+        ));
+    }
+    let mut writer = VideoWriter::create(output, &info.rate, (cw, ch), info.format())?;
+    let fps = info.fps;
+    let mut index = 0usize;
+    let mut ended = false;
+    let source = std::iter::from_fn(|| {
+        if ended {
+            return None;
+        }
+        let i = index;
+        index += 1;
+        let t = i as f64 / fps;
+        let tag = (i, t);
+        match reader.next_frame() {
+            Ok(Some(frame)) => Some(match reading_at(i, t) {
+                Ok((r, source)) => Ok(Decoded {
+                    tag: (i, t, source),
+                    frame,
+                    levelling: Levelling::Reading(r),
+                }),
+                Err(error) => Err(Unavailable {
+                    tag: (tag.0, tag.1, "reading"),
+                    error,
+                }),
+            }),
+            Ok(None) => None,
+            Err(error) => {
+                ended = true;
+                Some(Err(Unavailable {
+                    tag: (tag.0, tag.1, "reading"),
+                    error,
+                }))
+            }
+        }
+    });
+    let mut frames = 0usize;
+    crate::pipeline::run(
+        corrector,
+        options.pipeline,
+        source,
+        |(i, t, source): (usize, f64, &'static str), result| {
+            let l = result?;
+            writer.write(l.image)?;
+            let reading = match l.levelling {
+                Levelling::Reading(r) => Some(r),
+                Levelling::Homography(..) => None,
+            };
+            on_frame(&FrameRecord {
+                frame: i.to_string(),
+                t: Some(t),
+                reading,
+                source: if reading.is_some() { source } else { "vp" },
+                h: l.h,
+                valid_fraction: crate::pipeline::valid_fraction(&l.map),
+                ms: l.started.elapsed().as_secs_f64() * 1e3,
+                drift_deg: None,
+            })?;
+            frames += 1;
+            progress(frames);
+            Ok(())
+        },
+    )?;
+    if frames == 0 {
+        return Err(Error::invalid(
+            input.display().to_string(),
+            "holds no frames",
+        ));
+    }
+    writer.finish()?;
+    Ok(frames)
 }

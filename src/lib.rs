@@ -59,6 +59,7 @@ pub mod pipeline;
 pub mod render;
 pub mod solve;
 pub mod synth;
+pub mod video;
 pub mod warp;
 
 pub use backend::{Backend, BackendChoice};

@@ -91,6 +91,10 @@ pub struct Levelled<'a> {
 }
 
 /// What travels from the warp to the encoder.
+#[allow(
+    clippy::large_enum_variant,
+    reason = "one per frame through a channel of a few; boxing the frame's record would only add an allocation"
+)]
 enum Done<T> {
     Levelled {
         tag: T,

@@ -130,7 +130,7 @@ fn corrected(
 /// differences of neighbouring pixels (unbiased for a symmetrically blurred edge, whatever the
 /// blur's width; a level crossing of the bilinear interpolation is biased where the edge is
 /// magnified: 0.3 px on the wide radtan lens's levelled frame).
-fn edge_centroid(img: &Image, y: u32, x0: u32, x1: u32) -> Option<f64> {
+pub(crate) fn edge_centroid(img: &Image, y: u32, x0: u32, x1: u32) -> Option<f64> {
     let (mut sum, mut weighted) = (0.0, 0.0);
     for x in x0..x1 {
         let d = (img.sample(x + 1, y, 0) as f64 - img.sample(x, y, 0) as f64).abs();
@@ -149,7 +149,7 @@ const EDGE_BAND_ROWS: u32 = 15;
 const EDGE_WINDOW_PX: f64 = 3.5;
 
 /// The mean [`edge_centroid`] over rows `y - EDGE_BAND_ROWS ..= y + EDGE_BAND_ROWS`.
-fn band_centroid(img: &Image, y: u32, x0: u32, x1: u32) -> Option<f64> {
+pub(crate) fn band_centroid(img: &Image, y: u32, x0: u32, x1: u32) -> Option<f64> {
     let xs: Vec<f64> = (y - EDGE_BAND_ROWS..=y + EDGE_BAND_ROWS)
         .filter_map(|r| edge_centroid(img, r, x0, x1))
         .collect();

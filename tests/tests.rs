@@ -26,4 +26,5 @@ mod parsers;
 mod readings;
 mod safety;
 mod solver;
+mod stream;
 mod warp;

@@ -5,14 +5,20 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use plumbline::correct::{correct_batch, BatchOptions, Corrector, CorrectorOptions, FrameRecord};
+use plumbline::correct::{
+    correct_batch, correct_video, BatchOptions, BatchReadings, Corrector, CorrectorOptions,
+    FrameRecord,
+};
 use plumbline::geometry::{parse_angle_deg, Reading};
 use plumbline::image::{check_output_type, format_for_path, read_image_with, write_image};
 use plumbline::io;
+use plumbline::video::is_video;
 use plumbline::warp::canvas::Canvas;
 use plumbline::warp::{WarpMap, Warper};
 
-use super::{guard, parse_size, progress, BackendArgs, CameraArgs, ReadArgs, ReadingsArgs};
+use super::{
+    guard, parse_size, progress, progress_open, BackendArgs, CameraArgs, ReadArgs, ReadingsArgs,
+};
 
 /// Level tilted frames: undistortion and the levelling homography in one resampling pass.
 #[derive(clap::Args, Debug)]
@@ -57,6 +63,10 @@ pub(crate) struct CorrectArgs {
     /// Per-frame report: one JSON object per frame, a line each, as it is written (batch only).
     #[arg(long, value_name = "FILE.jsonl", requires = "readings")]
     report: Option<PathBuf>,
+    /// Frame rate of a folder of stills whose readings are timed (`t`): frame i (in name order) is at
+    /// i / FPS seconds.
+    #[arg(long, value_name = "FPS", requires = "readings")]
+    fps: Option<f64>,
     /// Leave frames whose output and homography sidecar already exist (outputs are written whole
     /// or not at all, so an interrupted batch resumes).
     #[arg(long, requires = "readings")]
@@ -110,7 +120,7 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             Ok(())
         }
         (None, Some(csv)) => {
-            let rows = a.readings.read(csv)?;
+            let readings = a.readings.read_any(csv)?;
             let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
             let start = std::time::Instant::now();
             let mut log = a.report.as_deref().map(FrameLog::create).transpose()?;
@@ -118,17 +128,58 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
                 skip_existing: a.skip_existing,
                 ..BatchOptions::default()
             };
+            let mut record = |r: &FrameRecord| match log.as_mut() {
+                Some(l) => l.write(r),
+                None => Ok(()),
+            };
+            if is_video(&a.input) {
+                let io::Readings::ByTime(timed) = &readings else {
+                    bail!(
+                        "--readings: {}: a video's readings are matched by time: the file needs a \
+                         `t` column (seconds from the video's start), not `image`",
+                        csv.display()
+                    );
+                };
+                let reading_at = |_: usize, t: f64| timed.at(t).map(|(r, s)| (r, s.as_str()));
+                let frames = correct_video(
+                    &mut corrector,
+                    &a.input,
+                    &a.output,
+                    &reading_at,
+                    &batch,
+                    |done| progress_open("correcting", "frames", done, start),
+                    &mut record,
+                )?;
+                writeln!(
+                    out,
+                    "corrected {frames} frame(s) of {} into {} ({})",
+                    a.input.display(),
+                    a.output.display(),
+                    corrector.engine_name()
+                )?;
+                return Ok(());
+            }
+            let by = match &readings {
+                io::Readings::ByImage(rows) => BatchReadings::ByImage(rows),
+                io::Readings::ByTime(timed) => BatchReadings::ByIndex {
+                    timed,
+                    fps: a.fps.ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "--readings: {}: timed readings (`t`) of a folder of stills need --fps \
+                             (frame i, in name order, is at i / FPS seconds)",
+                            csv.display()
+                        )
+                    })?,
+                },
+            };
             let report = correct_batch(
                 &mut corrector,
-                &rows,
+                &by,
                 &a.input,
                 &a.output,
                 &batch,
                 |done, total| progress("correcting", "frames", done, total, start),
-                |record| match log.as_mut() {
-                    Some(l) => l.write(record),
-                    None => Ok(()),
-                },
+                &mut record,
             )?;
             let skipped = if a.skip_existing {
                 format!(", {} skipped (already whole)", report.skipped)

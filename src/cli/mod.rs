@@ -69,10 +69,18 @@ pub(crate) struct ReadingsArgs {
 impl ReadingsArgs {
     /// Reads the CSV at `csv` with the counts scale, if any.
     pub(crate) fn read(&self, csv: &std::path::Path) -> Result<Vec<io::ReadingRow>> {
-        let options = io::ReadingsOptions {
+        Ok(io::read_readings(csv, &self.options()?)?)
+    }
+
+    /// Reads the CSV at `csv`, by image name or by time (`t`).
+    pub(crate) fn read_any(&self, csv: &std::path::Path) -> Result<io::Readings> {
+        Ok(io::read_readings_file(csv, &self.options()?)?)
+    }
+
+    fn options(&self) -> Result<io::ReadingsOptions> {
+        Ok(io::ReadingsOptions {
             degrees_per_count: self.counts_scale.as_deref().map(parse_scale).transpose()?,
-        };
-        Ok(io::read_readings(csv, &options)?)
+        })
     }
 }
 
@@ -146,6 +154,8 @@ pub(crate) fn flag_for_setting(field: &str) -> Option<&'static str> {
         "alpha" => "--alpha",
         "max_pixels" => "--max-megapixels",
         "size" => "--size",
+        "fps" => "--fps",
+        "canvas" => "--fit/--crop",
         _ => return None,
     })
 }
@@ -173,6 +183,18 @@ pub(crate) fn note_fallback(reason: Option<&str>) {
 }
 
 /// A progress bar on stderr when it is a terminal.
+/// Progress of a stream whose length is not known ahead (a video): frames done and the rate.
+pub(crate) fn progress_open(stage: &str, unit: &str, done: usize, start: Instant) {
+    if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        return;
+    }
+    let rate = done as f64 / start.elapsed().as_secs_f64().max(1e-9);
+    let _ = write!(
+        std::io::stderr(),
+        "\r{stage}: {done} {unit}, {rate:.1} {unit}/s"
+    );
+}
+
 pub(crate) fn progress(stage: &str, unit: &str, done: usize, total: usize, start: Instant) {
     if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         return;

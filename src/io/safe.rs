@@ -324,6 +324,62 @@ fn sync_dir(dir: &Path) {
     }
 }
 
+/// A registered temporary file beside an output that another writer fills (a video that `ffmpeg`
+/// encodes): [`Temporary::commit`] renames it over the output; dropped uncommitted, it is removed.
+#[derive(Debug)]
+pub struct Temporary {
+    tmp: PathBuf,
+    path: PathBuf,
+    dir: PathBuf,
+    committed: bool,
+}
+
+impl Temporary {
+    /// Creates `.<name>.plumbline-<pid>-<n>.tmp` beside `path` exclusively and registers it.
+    pub fn beside(path: &Path) -> Result<Self> {
+        let dir = parent_dir(path)?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "output".into());
+        let mut reg = registry();
+        sweep_stale(&dir, &mut reg);
+        let (file, tmp) = create_exclusive(&dir, &name)?;
+        drop(file);
+        reg.pending.push(tmp.clone());
+        Ok(Temporary {
+            tmp,
+            path: path.to_path_buf(),
+            dir,
+            committed: false,
+        })
+    }
+
+    /// The temporary's path, for the writer.
+    pub fn temp_path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// Renames the filled temporary over the output.
+    pub fn commit(mut self) -> Result<()> {
+        let mut reg = registry();
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| Error::io(&self.path, e))?;
+        reg.pending.retain(|p| p != &self.tmp);
+        drop(reg);
+        sync_dir(&self.dir);
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Temporary {
+    fn drop(&mut self) {
+        if !self.committed {
+            discard(std::slice::from_ref(&self.tmp));
+        }
+    }
+}
+
 /// Writes `bytes` to `path` atomically: whole or absent, never through a planted symlink.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic_all(&[(path, bytes)])

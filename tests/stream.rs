@@ -1,0 +1,484 @@
+//! Streams (issue 14): the corrector's stream API on owned frames, the pipelined batch against
+//! frame-by-frame correction, the per-frame report, a killed batch resumed with `--skip-existing`,
+//! and video through `ffmpeg`.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use nalgebra::Matrix3;
+use plumbline::correct::{Corrector, CorrectorOptions};
+use plumbline::geometry::{Camera, Distortion, Reading};
+use plumbline::image::{read_image, write_image, Image, PixelFormat};
+use plumbline::io;
+use plumbline::render::StripeWall;
+use plumbline::synth;
+use plumbline::BackendChoice;
+
+use crate::util::{plumbline, TempDir};
+
+fn camera() -> Camera {
+    Camera::new(
+        640,
+        480,
+        560.0,
+        560.0,
+        322.0,
+        236.0,
+        Distortion::Division { lambda: -0.2 },
+    )
+    .expect("camera")
+}
+
+fn reading(i: usize) -> Reading {
+    Reading::new(1.0 + 0.25 * i as f64, -2.0 + 0.1 * i as f64).expect("reading")
+}
+
+fn frame(i: usize, format: PixelFormat) -> Image {
+    StripeWall::default()
+        .render(
+            &camera(),
+            &synth::system1_r_ic(),
+            &reading(i),
+            format,
+            i as u64,
+        )
+        .expect("render")
+}
+
+fn write_calibration(dir: &TempDir) -> PathBuf {
+    let r = synth::system1_r_ic();
+    let rows: Vec<String> = (0..3)
+        .map(|i| format!("[{}, {}, {}]", r[(i, 0)], r[(i, 1)], r[(i, 2)]))
+        .collect();
+    dir.write(
+        "calib.json",
+        &format!("{{\"R_ic\": [{}]}}", rows.join(", ")),
+    )
+}
+
+/// Frames live at once while a stream runs (counted by a wrapper's drop).
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+struct Counted(Image);
+
+impl Counted {
+    fn new(img: Image) -> Self {
+        let n = LIVE.fetch_add(1, Ordering::SeqCst) + 1;
+        PEAK.fetch_max(n, Ordering::SeqCst);
+        Counted(img)
+    }
+}
+
+impl Drop for Counted {
+    fn drop(&mut self) {
+        LIVE.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+impl std::borrow::Borrow<Image> for Counted {
+    fn borrow(&self) -> &Image {
+        &self.0
+    }
+}
+
+#[test]
+fn the_stream_api_pulls_owned_frames_and_hands_each_result_out_in_order() {
+    let template = frame(0, PixelFormat::Rgb8);
+    for backend in [BackendChoice::Cpu, BackendChoice::Gpu] {
+        let options = CorrectorOptions {
+            backend,
+            ..CorrectorOptions::default()
+        };
+        let Ok(mut c) = Corrector::new(camera(), synth::system1_r_ic(), options) else {
+            assert!(
+                std::env::var_os("PLUMBLINE_REQUIRE_GPU").is_none()
+                    || backend == BackendChoice::Cpu,
+                "no GPU"
+            );
+            continue;
+        };
+        LIVE.store(0, Ordering::SeqCst);
+        PEAK.store(0, Ordering::SeqCst);
+        // An "endless" camera: frames made on demand, 12 of them here.
+        let frames = (0..12).map(|i| (Counted::new(template.clone()), reading(i)));
+        let mut got: Vec<(usize, Image, Matrix3<f64>)> = Vec::new();
+        c.correct_stream(frames, |i, input, levelled, h| {
+            // Results come out while frames are still being pulled: at most two are held.
+            assert!(
+                LIVE.load(Ordering::SeqCst) <= 2,
+                "frames held: {}",
+                LIVE.load(Ordering::SeqCst)
+            );
+            drop(input);
+            got.push((i, levelled.clone(), *h));
+            Ok(())
+        })
+        .expect("stream");
+        assert_eq!(got.len(), 12);
+        assert!(
+            PEAK.load(Ordering::SeqCst) <= 2,
+            "peak {}",
+            PEAK.load(Ordering::SeqCst)
+        );
+        for (i, img, h) in &got {
+            let (single, hs) = c.correct(&template, &reading(*i)).expect("single");
+            assert_eq!(h, &hs, "frame {i}");
+            assert_eq!(img, &single, "frame {i} ({backend:?})");
+        }
+        // A reading that cannot level its frame ends the stream with its error, after the frames
+        // before it came out.
+        let bad = Reading {
+            theta_deg: 89.9,
+            phi_deg: 89.9,
+        };
+        let mut n = 0;
+        let frames = (0..4).map(|i| (&template, if i == 2 { bad } else { reading(i) }));
+        let e = c.correct_stream(frames, |_, _, _, _| {
+            n += 1;
+            Ok(())
+        });
+        assert!(e.is_err() && n == 2, "{e:?} after {n} frames");
+    }
+}
+
+/// A folder of `n` rendered frames with a readings CSV, a camera and a calibration.
+fn batch_inputs(dir: &TempDir, n: usize, ext: &str) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).expect("mkdir");
+    let mut csv = String::from("image,theta,phi\n");
+    let img = frame(0, PixelFormat::Rgb8);
+    for i in 0..n {
+        let name = format!("f{i:03}.{ext}");
+        write_image(&img, &frames.join(&name)).expect("write");
+        let r = reading(i);
+        csv.push_str(&format!("{name},{},{}\n", r.theta_deg, r.phi_deg));
+    }
+    let cam = dir.join("camera.json");
+    io::write_camera(&cam, &camera()).expect("camera");
+    (
+        frames,
+        dir.write("readings.csv", &csv),
+        cam,
+        write_calibration(dir),
+    )
+}
+
+fn batch(
+    dir: &TempDir,
+    cam: &Path,
+    calib: &Path,
+    csv: &Path,
+    input: &Path,
+    out: &str,
+) -> crate::util::Cmd {
+    plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", cam)
+        .flag("--calib", calib)
+        .flag("--readings", csv)
+        .io(input, out)
+}
+
+#[test]
+fn the_pipelined_batch_equals_frame_by_frame_correct_and_reports_each_frame() {
+    let dir = TempDir::new("pipelined");
+    let n = 7;
+    let (frames, csv, cam, calib) = batch_inputs(&dir, n, "png");
+    batch(&dir, &cam, &calib, &csv, &frames, "out")
+        .flag("--report", "report.jsonl")
+        .ok();
+    let report = std::fs::read_to_string(dir.join("report.jsonl")).expect("report");
+    let lines: Vec<serde_json::Value> = report
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON object a line"))
+        .collect();
+    assert_eq!(lines.len(), n);
+    for (i, l) in lines.iter().enumerate() {
+        let name = format!("f{i:03}.png");
+        assert_eq!(l["frame"], serde_json::json!(name), "in order");
+        assert_eq!(l["source"], "reading");
+        assert!(l["t"].is_null() && l["drift_deg"].is_null());
+        assert!((l["theta_deg"].as_f64().expect("theta") - reading(i).theta_deg).abs() < 1e-12);
+        let vf = l["valid_fraction"].as_f64().expect("valid_fraction");
+        assert!(vf > 0.5 && vf <= 1.0, "{vf}");
+        assert!(l["ms"].as_f64().expect("ms") > 0.0);
+        // H as the sidecar has it, and the frame as `correct --tilt` writes it.
+        let sidecar =
+            io::read_homography(&dir.join("out").join(format!("f{i:03}.homography.json")))
+                .expect("sidecar");
+        for r in 0..3 {
+            for c in 0..3 {
+                assert_eq!(l["H"][r][c].as_f64(), Some(sidecar[(r, c)]));
+            }
+        }
+        let single = dir.join(&format!("single{i}.png"));
+        crate::util::Cmd::correct(
+            dir.path(),
+            "cpu",
+            &cam,
+            &calib,
+            &format!("{},{}", reading(i).theta_deg, reading(i).phi_deg),
+        )
+        .io(frames.join(&name), &single)
+        .ok();
+        let a = read_image(&single).expect("single");
+        let b = read_image(&dir.join("out").join(&name)).expect("batch");
+        assert_eq!(a, b, "frame {i}");
+    }
+}
+
+#[test]
+fn a_killed_batch_leaves_whole_outputs_and_skip_existing_completes_it() {
+    let dir = TempDir::new("killed");
+    let n = 40;
+    let (frames, csv, cam, calib) = batch_inputs(&dir, n, "png");
+    let out = dir.join("out");
+    let mut child = batch(&dir, &cam, &calib, &csv, &frames, "out")
+        .command()
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    // Kill it once a few frames are out, before the end.
+    let start = std::time::Instant::now();
+    loop {
+        let done = std::fs::read_dir(&out)
+            .map(|d| {
+                d.filter(|e| {
+                    e.as_ref()
+                        .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "png"))
+                })
+                .count()
+            })
+            .unwrap_or(0);
+        if done >= 4 || start.elapsed().as_secs() > 60 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().expect("kill -9");
+    let _ = child.wait();
+    let names = |suffix: &str| -> Vec<String> {
+        std::fs::read_dir(&out)
+            .expect("out")
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(suffix))
+            .collect()
+    };
+    let done = names(".png");
+    assert!(
+        !done.is_empty() && done.len() < n,
+        "killed after {} of {n} frames: not in the middle",
+        done.len()
+    );
+    // Every output present decodes whole, with its sidecar beside it.
+    for name in &done {
+        let img = read_image(&out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!((img.width, img.height), (640, 480));
+    }
+    // Resume: the rest is written, the finished ones are left and counted, temporaries removed.
+    let whole = done
+        .iter()
+        .filter(|n| out.join(n.replace(".png", ".homography.json")).is_file())
+        .count();
+    let o = batch(&dir, &cam, &calib, &csv, &frames, "out")
+        .arg("--skip-existing")
+        .ok();
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        said.contains(&format!("{} skipped", whole))
+            && said.contains(&format!("corrected {} frame", n - whole)),
+        "{said}"
+    );
+    assert_eq!(names(".png").len(), n);
+    assert!(
+        names(".tmp").is_empty(),
+        "temporaries left: {:?}",
+        names(".tmp")
+    );
+}
+
+/// Pipes raw RGB8 frames to `ffmpeg`, which writes `path` (H.264, nearly lossless) at `fps`.
+fn make_video(path: &Path, frames: &[Image], fps: u32) {
+    use std::io::Write;
+    let (w, h) = (frames[0].width, frames[0].height);
+    let mut child = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
+        .args(["-s", &format!("{w}x{h}"), "-r", &fps.to_string(), "-i", "-"])
+        .args([
+            "-c:v",
+            "libx264",
+            "-preset",
+            "ultrafast",
+            "-crf",
+            "4",
+            "-pix_fmt",
+            "yuv444p",
+        ])
+        .arg(path)
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .expect("ffmpeg (the test command installs it)");
+    let mut stdin = child.stdin.take().expect("stdin");
+    for f in frames {
+        stdin.write_all(&f.data).expect("frame to ffmpeg");
+    }
+    drop(stdin);
+    assert!(
+        child.wait().expect("ffmpeg").success(),
+        "ffmpeg made no video"
+    );
+}
+
+/// Frames of the corrected video, decoded.
+fn video_frames(path: &Path) -> Vec<Image> {
+    let mut r = plumbline::video::VideoReader::open(path).expect("open the output");
+    let mut out = Vec::new();
+    while let Some(f) = r.next_frame().expect("decode") {
+        out.push(f);
+    }
+    out
+}
+
+/// Largest |dx| / length of the stripe edges of a levelled frame, measured as `correct_cli` does.
+fn edge_tilt(img: &Image, cam: &Camera, h: &Matrix3<f64>, reading: &Reading) -> (f64, usize) {
+    let wall = StripeWall::default();
+    let (y1, y2) = (600u32, 2400u32);
+    let mut worst: f64 = 0.0;
+    let mut n = 0;
+    for x_g in wall.edge_positions(40) {
+        let Some(raw) = wall
+            .project(cam, &synth::system1_r_ic(), reading, x_g, 0.0)
+            .ok()
+            .flatten()
+        else {
+            continue;
+        };
+        if !cam.contains(&raw, 0.0) {
+            continue;
+        }
+        let u = cam.undistort_pixel(&raw);
+        let q = h * nalgebra::Vector3::new(u.x, u.y, 1.0);
+        let x = q.x / q.z;
+        if !(200.0..3890.0).contains(&x) {
+            continue;
+        }
+        let (lo, hi) = ((x - 3.5) as u32, (x + 3.5) as u32);
+        let (Some(a), Some(b)) = (
+            crate::correct_cli::band_centroid(img, y1, lo, hi),
+            crate::correct_cli::band_centroid(img, y2, lo, hi),
+        ) else {
+            continue;
+        };
+        worst = worst.max((a - b).abs() / (y2 - y1) as f64);
+        n += 1;
+    }
+    (worst, n)
+}
+
+/// Plumb lines of a levelled 12 MP video frame after the output codec (H.264 at ffmpeg's default
+/// quality): |dx| / length at most this, as for stills (measured: 4e-5 to 1e-4).
+const VIDEO_VERTICAL_TOLERANCE: f64 = 1e-3;
+
+#[test]
+fn a_12_megapixel_video_with_timed_readings_is_levelled_frame_for_frame() {
+    let dir = TempDir::new("video");
+    let cam = synth::system1_camera(true);
+    let wall = StripeWall {
+        supersample: 1,
+        ..StripeWall::default()
+    };
+    // Readings at t = 0 and 0.4 s; frames at 5 fps: 0, 0.2 (interpolated), 0.4.
+    let csv = dir.write("t.csv", "t,theta,phi\n0,2.5,-1.5\n0.4,3.5,-0.5\n");
+    let timed = match io::read_readings_file(&csv, &io::ReadingsOptions::default()).expect("csv") {
+        io::Readings::ByTime(t) => t,
+        io::Readings::ByImage(_) => panic!("timed"),
+    };
+    let truth: Vec<Reading> = [0.0, 0.2, 0.4]
+        .iter()
+        .map(|&t| timed.at(t).expect("reading").0)
+        .collect();
+    let frames: Vec<Image> = truth
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            wall.render(&cam, &synth::system1_r_ic(), r, PixelFormat::Rgb8, i as u64)
+                .expect("render")
+        })
+        .collect();
+    let input = dir.join("in.mp4");
+    make_video(&input, &frames, 5);
+    let cam_path = dir.join("camera.json");
+    io::write_camera(&cam_path, &cam).expect("camera");
+    let calib = write_calibration(&dir);
+    let o = plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", &cam_path)
+        .flag("--calib", &calib)
+        .flag("--readings", &csv)
+        .flag("--report", "r.jsonl")
+        .io(&input, "out.mp4")
+        .ok();
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(said.contains("corrected 3 frame(s)"), "{said}");
+    // Frame rate and size kept, every frame present.
+    let info = plumbline::video::probe(&dir.join("out.mp4")).expect("probe");
+    assert_eq!(
+        (info.width, info.height, info.rate.as_str()),
+        (4090, 3072, "5/1")
+    );
+    let out = video_frames(&dir.join("out.mp4"));
+    assert_eq!(out.len(), 3);
+    let report: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("r.jsonl"))
+        .expect("report")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json"))
+        .collect();
+    let sources: Vec<&str> = report
+        .iter()
+        .map(|l| l["source"].as_str().expect("source"))
+        .collect();
+    assert_eq!(sources, ["reading", "interpolated", "reading"]);
+    for (i, l) in report.iter().enumerate() {
+        assert_eq!(l["frame"], serde_json::json!(i));
+        assert!((l["t"].as_f64().expect("t") - 0.2 * i as f64).abs() < 1e-12);
+        let h = Matrix3::from_fn(|r, c| l["H"][r][c].as_f64().expect("H"));
+        let (tilt, edges) = edge_tilt(&out[i], &cam, &h, &truth[i]);
+        eprintln!("frame {i}: {edges} edges, worst |dx|/length {tilt:.2e}");
+        assert!(edges >= 10, "frame {i}: only {edges} edges measured");
+        assert!(tilt <= VIDEO_VERTICAL_TOLERANCE, "frame {i}: {tilt}");
+    }
+    // A frame beyond the readings' span is named, and nothing is written.
+    let short = dir.write("short.csv", "t,theta,phi\n0,2.5,-1.5\n0.3,3.5,-0.5\n");
+    plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", &cam_path)
+        .flag("--calib", &calib)
+        .flag("--readings", &short)
+        .io(&input, "out2.mp4")
+        .fails(&["t = 0.400 s", "outside"]);
+    assert!(!dir.join("out2.mp4").exists());
+}
+
+#[test]
+fn video_without_ffmpeg_gives_one_clear_line() {
+    let dir = TempDir::new("noffmpeg");
+    let cam_path = dir.join("camera.json");
+    io::write_camera(&cam_path, &camera()).expect("camera");
+    let calib = write_calibration(&dir);
+    let csv = dir.write("t.csv", "t,theta,phi\n0,2.5,-1.5\n");
+    let input = dir.write("in.mp4", "not really a video");
+    plumbline(dir.path())
+        .arg("correct")
+        .env("PATH", dir.path())
+        .flag("--camera", &cam_path)
+        .flag("--calib", &calib)
+        .flag("--readings", &csv)
+        .io(&input, "out.mp4")
+        .fails(&["ffprobe", "ffmpeg"]);
+}
