@@ -12,6 +12,11 @@
 //! before the frame is allocated; a frame buffer that cannot be allocated is an error, not an abort.
 //! Writing ([`write_image`]) picks the format from the extension and refuses a pixel type the format
 //! cannot hold rather than converting it.
+//!
+//! Codecs: JPEG by libjpeg-turbo with the default `turbojpeg` feature (`turbo`), otherwise by the
+//! `image` crate (zune-jpeg decoding, its own encoder); PNG by the `png` crate, written with its fast
+//! `fdeflate` compression and adaptive filtering ([`PNG_COMPRESSION`], [`PNG_FILTER`]); TIFF by the
+//! `tiff` crate; PNM by plumbline itself on writing and the `image` crate on reading.
 
 use image::{DynamicImage, ImageBuffer};
 
@@ -19,10 +24,14 @@ use crate::error::{Error, Result};
 
 mod jpeg;
 mod read;
+#[cfg(feature = "turbojpeg")]
+mod turbo;
 mod write;
 
 pub use read::{decode_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS};
-pub use write::{check_output_type, encode_image, format_for_path, write_image};
+pub use write::{
+    check_output_type, encode_image, format_for_path, write_image, PNG_COMPRESSION, PNG_FILTER,
+};
 
 /// Largest accepted image side in pixels.
 pub const MAX_IMAGE_SIDE: u32 = 1 << 16;

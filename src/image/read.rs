@@ -178,6 +178,12 @@ fn decode<R: BufRead + Seek>(
     path: &Path,
     options: &ReadOptions,
 ) -> Result<Image> {
+    #[cfg(feature = "turbojpeg")]
+    if let Some(stream) = jpeg {
+        if let Some(img) = super::turbo::decode(stream, path, options)? {
+            return Ok(img);
+        }
+    }
     let mut reader = ImageReader::with_format(reader, format);
     // The decoders' own allocations (tables, PNG chunks); the frame's size is checked below, with
     // messages of our own.
@@ -232,7 +238,7 @@ fn decode<R: BufRead + Seek>(
 }
 
 /// The header's size against the limits and the options.
-fn check_size(path: &Path, w: u32, h: u32, options: &ReadOptions) -> Result<()> {
+pub(super) fn check_size(path: &Path, w: u32, h: u32, options: &ReadOptions) -> Result<()> {
     if w == 0 || h == 0 {
         return Err(Error::parse(path, "image has zero width or height"));
     }

@@ -6,11 +6,21 @@ use std::borrow::Cow;
 use std::io::Cursor;
 use std::path::Path;
 
-use image::{ExtendedColorType, ImageFormat};
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::{ExtendedColorType, ImageEncoder, ImageFormat};
 
 use super::{alloc_error, frame_bytes, Image, PixelFormat};
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
+
+/// How PNG files are compressed: the `png` crate's `fdeflate` path, which on a 12 MP RGB8 frame is
+/// about 20x faster than its default (zlib-style) level and writes a file no larger (README "Images").
+/// PNG is lossless whatever the setting: only time and size change.
+pub const PNG_COMPRESSION: CompressionType = CompressionType::Fast;
+/// How PNG rows are filtered before compression: per row the filter that compresses best (the `png`
+/// crate's default); a single fixed filter (`Sub`, `Up`) saves a third of the time but writes 5%
+/// larger files.
+pub const PNG_FILTER: FilterType = FilterType::Adaptive;
 
 /// The files plumbline writes, by extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -119,6 +129,10 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
     if matches!(kind, Kind::Pgm | Kind::Ppm | Kind::Pnm | Kind::Pam) {
         return pnm(img, kind == Kind::Pam, path);
     }
+    #[cfg(feature = "turbojpeg")]
+    if kind == Kind::Jpeg {
+        return super::turbo::encode(img, path);
+    }
     // The encoders take 16-bit samples in native byte order; ours are little-endian.
     let samples: Cow<'_, [u8]> =
         if cfg!(target_endian = "big") && img.format.bytes_per_channel() == 2 {
@@ -132,15 +146,25 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
             Cow::Borrowed(&img.data)
         };
     let mut out = Cursor::new(Vec::new());
-    image::write_buffer_with_format(
-        &mut out,
-        &samples,
-        img.width,
-        img.height,
-        color_type(img.format),
-        format_for_path(path)?,
-    )
-    .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
+    let written = if kind == Kind::Png {
+        PngEncoder::new_with_quality(&mut out, PNG_COMPRESSION, PNG_FILTER).write_image(
+            &samples,
+            img.width,
+            img.height,
+            color_type(img.format),
+        )
+    } else {
+        image::write_buffer_with_format(
+            &mut out,
+            &samples,
+            img.width,
+            img.height,
+            color_type(img.format),
+            format_for_path(path)?,
+        )
+    };
+    written
+        .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
     Ok(out.into_inner())
 }
 
