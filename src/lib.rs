@@ -59,6 +59,7 @@ pub mod render;
 pub mod solve;
 pub mod synth;
 pub mod warp;
+pub mod watch;
 
 pub use backend::{Backend, BackendChoice};
 pub use error::{Error, Result};

@@ -26,3 +26,4 @@ mod parsers;
 mod safety;
 mod solver;
 mod warp;
+mod watch;

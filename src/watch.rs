@@ -1,0 +1,318 @@
+//! The mount-drift watch and image-only levelling: the vertical vanishing point of a frame's own plumb
+//! lines checked against, or used in place of, the inclinometer's prediction.
+//!
+//! * **Drift** ([`DriftWatch`]). A frame levelled with `H_12 = K_out R_12 K^-1` (eq. 11) is a pinhole
+//!   view (camera `K_out`, no distortion) in which the geodetic up direction is predicted to be the
+//!   level camera's `-e_y` (`R_12` maps the reading's up, `R_ic^T R_i^T e_z`, to it: eqs. 7, 10), so
+//!   the predicted vertical vanishing point lies at infinity straight down the image, `(0, 1, 0)` in
+//!   output pixels. The watch finds the frame's own vertical vanishing point `v` ([`own_vertical`]) and
+//!   reports `drift_deg`, the angle between the lines `K_out^-1 v` and `e_y` (sign-free). A correct
+//!   reading and mount give about 0; a mount that moved since calibration (or a reading that is off)
+//!   by `delta` gives about `delta`. Fewer than [`MIN_AGREEING_LINES`] agreeing plumb lines give no
+//!   figure.
+//! * **The frame's own vertical** ([`own_vertical`]): the detector's free (rho, theta) mode (lines
+//!   within `band_deg` of the image vertical), its consensus vanishing point, then a second detection
+//!   in a pencil about that point (the vote space of [`crate::detect::hough::VoteSpace::Pencil`], as
+//!   `calibrate --images` does in its second round), whose plumb lines refine it by angular residuals
+//!   (the interpretation planes of the lines, `K^-1` coordinates, eq. 1: each plane contains the
+//!   vertical direction). A pencil about the
+//!   *predicted* point is not used: its gate ([`DetectOptions::gate_deg`], 2.5°) loses most of the lines
+//!   of a frame whose roll drifted by 2°, the very frames the watch is for.
+//! * **Image-only levelling** ([`level_from_frame`]). The detector in its free (rho, theta) mode on a
+//!   raw frame gives its own vertical vanishing point ([`own_vertical`], undistorted pixels); `K^-1 v`,
+//!   signed to
+//!   point to the image top, is the camera-frame up direction, and
+//!   [`crate::geometry::levelling::level_from_up`] levels with it exactly as `level` does from
+//!   `R_i R_ic` (one shared core: same heading rule `alpha`, same `K_out`, same canvases). A frame with
+//!   fewer than [`MIN_AGREEING_LINES`] agreeing plumb lines is refused.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::backend::Backend;
+use crate::detect::{DetectOptions, Detection, Detector};
+use crate::error::{Error, Result};
+use crate::geometry::levelling::{level_from_up, up_from_vanishing_point, Levelling};
+use crate::geometry::{Camera, Distortion};
+use crate::image::Image;
+use crate::warp::canvas::{plan_canvas, Canvas};
+
+/// Fewest plumb lines that must agree on the vertical vanishing point for a drift figure or for
+/// levelling a frame from its own lines (two lines always meet; four that agree are a consensus).
+pub const MIN_AGREEING_LINES: usize = 4;
+
+/// The angular refinement of a vanishing point is used only where the smallest eigenvalue of its
+/// normal matrix is at most this fraction of the next (the lines pin one direction down).
+const MAX_REFINE_EIGEN_RATIO: f64 = 0.1;
+
+/// Largest skew or bottom-row entry of an output camera matrix `K_out` relative to its focal length:
+/// a canvas only translates `K`, so anything more is not a levelling's output.
+const MAX_K_OUT_SKEW: f64 = 1e-9;
+
+/// The angle, radians, between the lines along `a` and `b` (sign-free: 0 to 90°).
+fn line_angle(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.cross(b).norm().atan2(a.dot(b).abs())
+}
+
+/// The camera of a levelled frame: `K_out` of the canvas (a translation of the input's `K`, or the
+/// `k_out` the levelling used, which `H = T H_12` shifts), no distortion, the canvas's size; and the
+/// canvas's homography (undistorted input pixel -> output pixel) and size, exactly as
+/// [`crate::correct::Corrector`] plans them ([`plan_canvas`]). `levelling` must use the input's `K`
+/// as `K_out` (as [`crate::geometry::level`] with `k_out = None` does, and the corrector).
+pub fn levelled_camera(
+    camera: &Camera,
+    levelling: &Levelling,
+    canvas: Canvas,
+) -> Result<(Camera, Matrix3<f64>, (u32, u32))> {
+    let (h, size) = plan_canvas(camera, &levelling.h12, canvas)?;
+    // H = T K R_12 K^-1, so K_out = T K = H K R_12^T.
+    let k_out = h * camera.k() * levelling.r12.transpose();
+    let k_out = k_out / k_out[(2, 2)];
+    let f = k_out[(0, 0)].abs().max(k_out[(1, 1)].abs());
+    let off = [k_out[(0, 1)], k_out[(1, 0)], k_out[(2, 0)], k_out[(2, 1)]];
+    if !f.is_finite()
+        || off
+            .iter()
+            .any(|x| !x.is_finite() || x.abs() > MAX_K_OUT_SKEW * f)
+    {
+        return Err(Error::invalid(
+            "levelling",
+            "its output camera is not a translation of the input camera's K (a K_out with skew?)",
+        ));
+    }
+    let out = Camera::new(
+        size.0,
+        size.1,
+        k_out[(0, 0)],
+        k_out[(1, 1)],
+        k_out[(0, 2)],
+        k_out[(1, 2)],
+        Distortion::None,
+    )?;
+    Ok((out, h, size))
+}
+
+/// What the drift watch saw in one levelled frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriftMeasurement {
+    /// The angle between the predicted vertical and the frame's own, degrees; `None` where fewer than
+    /// [`MIN_AGREEING_LINES`] plumb lines agree.
+    pub drift_deg: Option<f64>,
+    /// Plumb lines that agree on the frame's vertical vanishing point.
+    pub plumb_lines: usize,
+    /// The frame's own up direction in the level camera's frame (unit, y < 0), where measured.
+    pub up: Option<Vector3<f64>>,
+    /// The detection the figure comes from (output pixels; the second pencil's where one ran).
+    pub detection: Detection,
+}
+
+/// The mount-drift watch of a stream of levelled frames: one [`Detector`] for the output camera,
+/// built once and reused frame after frame.
+pub struct DriftWatch {
+    detector: Detector,
+    backend: Backend,
+}
+
+impl DriftWatch {
+    /// A watch for frames levelled onto `output` (a pinhole camera, [`Distortion::None`]: its `K` is
+    /// the canvas's `K_out` and its size the output size; see [`levelled_camera`]), detecting with
+    /// `options` on `backend`.
+    pub fn new(output: Camera, options: DetectOptions, backend: &Backend) -> Result<Self> {
+        if output.distortion != Distortion::None {
+            return Err(Error::invalid(
+                "output camera",
+                "a levelled frame is a pinhole view: its camera must have no distortion",
+            ));
+        }
+        Ok(DriftWatch {
+            detector: Detector::on(output, options, backend)?,
+            backend: backend.clone(),
+        })
+    }
+
+    /// The output camera the watch measures frames of.
+    pub fn output(&self) -> &Camera {
+        self.detector.camera()
+    }
+
+    /// Switches to another output camera (a fit or crop canvas changes with the reading); the
+    /// detector is rebuilt only when the camera differs.
+    pub fn set_output(&mut self, output: Camera) -> Result<()> {
+        if output != *self.detector.camera() {
+            let options = self.detector.options().clone();
+            *self = DriftWatch::new(output, options, &self.backend)?;
+        }
+        Ok(())
+    }
+
+    /// The drift of one levelled frame, degrees (see [`DriftWatch::measure_detailed`]).
+    pub fn measure(&mut self, levelled: &Image) -> Result<Option<f64>> {
+        Ok(self.measure_detailed(levelled)?.drift_deg)
+    }
+
+    /// Finds the frame's own vertical in `levelled` (a frame of [`DriftWatch::output`];
+    /// [`own_vertical`]) and measures the angle between it and the predicted vertical.
+    pub fn measure_detailed(&mut self, levelled: &Image) -> Result<DriftMeasurement> {
+        let own = own_vertical(&mut self.detector, levelled)?;
+        let up = match own.vanishing_point {
+            Some(v) => {
+                let d = self.detector.camera().k_inv() * v;
+                (d.iter().all(|x| x.is_finite()) && d.norm() > 0.0).then(|| {
+                    let up = d.normalize();
+                    if up.y > 0.0 {
+                        -up
+                    } else {
+                        up
+                    }
+                })
+            }
+            None => None,
+        };
+        Ok(DriftMeasurement {
+            drift_deg: up.map(|u| line_angle(&u, &Vector3::y()).to_degrees()),
+            plumb_lines: own.plumb_lines,
+            up,
+            detection: own.detection,
+        })
+    }
+}
+
+/// A frame's own vertical vanishing point ([`own_vertical`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OwnVertical {
+    /// The consensus vertical vanishing point (undistorted pixels of the detector's camera,
+    /// homogeneous); `None` where fewer than [`MIN_AGREEING_LINES`] plumb lines agree.
+    pub vanishing_point: Option<Vector3<f64>>,
+    /// Plumb lines that agree on it (of the detection below).
+    pub plumb_lines: usize,
+    /// The detection it comes from: the pencil's, or the free one's where the pencil found fewer than
+    /// [`MIN_AGREEING_LINES`] agreeing lines.
+    pub detection: Detection,
+}
+
+/// The vertical vanishing point of `frame`'s own plumb lines: `detector` (built for the frame's
+/// camera) in its free mode, then in a pencil about the free consensus, whose consensus is kept where
+/// at least [`MIN_AGREEING_LINES`] lines agree on it (otherwise the free one, where as many agree).
+pub fn own_vertical(detector: &mut Detector, frame: &Image) -> Result<OwnVertical> {
+    let free = detector.detect(frame, None)?;
+    let Some(v) = agreed(&free) else {
+        return Ok(OwnVertical {
+            vanishing_point: None,
+            plumb_lines: free.len_plumb(),
+            detection: free,
+        });
+    };
+    let pencil = detector.detect(frame, Some(v))?;
+    let detection = if agreed(&pencil).is_some() {
+        pencil
+    } else {
+        free
+    };
+    let camera = *detector.camera();
+    Ok(OwnVertical {
+        vanishing_point: agreed(&detection).map(|v| refine_vertical(&camera, &detection, v)),
+        plumb_lines: detection.len_plumb(),
+        detection,
+    })
+}
+
+/// The vertical vanishing point refined from `d`'s plumb lines by angular residuals: `u` minimising
+/// `sum_i L_i (n_i . u)^2` over unit directions, `n_i` the unit normal of line `i`'s interpretation plane
+/// (through the camera centre and its endpoints, `K^-1` coordinates) and `L_i` its length (the inverse of
+/// its endpoints' variance); `v = K u`. The detector's consensus minimises algebraic residuals in pixels,
+/// which for a far point (a few degrees from infinity, as a drifted levelled frame's) leaves it tens of
+/// percent off in distance, i.e. tenths of a degree; the angular form is as well conditioned near
+/// infinity as anywhere. `v` (the consensus) is kept where the lines do not determine a direction.
+fn refine_vertical(camera: &Camera, d: &Detection, v: Vector3<f64>) -> Vector3<f64> {
+    let k_inv = camera.k_inv();
+    let mut m = Matrix3::zeros();
+    for l in d.lines.iter().filter(|l| l.plumb) {
+        let ray = |p: &nalgebra::Vector2<f64>| k_inv * Vector3::new(p.x, p.y, 1.0);
+        let n = ray(&l.segment.a).cross(&ray(&l.segment.b));
+        if n.norm() > 0.0 {
+            let n = n.normalize();
+            m += n * n.transpose() * l.segment.length();
+        }
+    }
+    let eig = m.symmetric_eigen();
+    let mut order: Vec<usize> = (0..3).collect();
+    order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
+    // The smallest eigenvalue must be clearly the smallest: lines all through one point.
+    let (e0, e1) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]]);
+    if !(e1 > 0.0 && e0 <= MAX_REFINE_EIGEN_RATIO * e1) {
+        return v;
+    }
+    let u = eig.eigenvectors.column(order[0]).into_owned();
+    let refined = camera.k() * u;
+    if refined.iter().all(|x| x.is_finite()) {
+        refined
+    } else {
+        v
+    }
+}
+
+/// Counting a detection's plumb lines.
+trait PlumbCount {
+    fn len_plumb(&self) -> usize;
+}
+
+impl PlumbCount for Detection {
+    fn len_plumb(&self) -> usize {
+        self.lines.iter().filter(|l| l.plumb).count()
+    }
+}
+
+/// The consensus vanishing point of `d`, where at least
+/// [`MIN_AGREEING_LINES`] agree.
+fn agreed(d: &Detection) -> Option<Vector3<f64>> {
+    d.vanishing_point
+        .filter(|_| d.len_plumb() >= MIN_AGREEING_LINES)
+}
+
+/// The refusal of a frame whose plumb lines are too few to level it from.
+fn too_few_lines(plumb_lines: usize) -> Error {
+    Error::Degenerate(format!(
+        "the frame has {plumb_lines} plumb line{} agreeing on a vertical vanishing point, fewer than \
+         the {MIN_AGREEING_LINES} needed to level it without a reading",
+        if plumb_lines == 1 { "" } else { "s" }
+    ))
+}
+
+/// A frame levelled from its own vertical vanishing point ([`level_from_frame`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameLevelling {
+    /// `alpha`, `R_12` and `H_12`, as [`crate::geometry::level`] gives them for a reading.
+    pub levelling: Levelling,
+    /// The camera-frame up direction the frame's lines give (unit, pointing to the image top).
+    pub up_cam: Vector3<f64>,
+    /// The consensus vertical vanishing point (undistorted pixels, homogeneous).
+    pub vanishing_point: Vector3<f64>,
+    /// Plumb lines that agree on it.
+    pub plumb_lines: usize,
+}
+
+/// Levels a raw frame without a reading: finds its own vertical vanishing point with `detector`
+/// (built for the frame's camera; [`own_vertical`]) and levels with the up direction it gives
+/// ([`level_from_up`]; `alpha` as there, measured from the camera's own heading; `k_out = None`
+/// uses the camera's `K`). Refused ([`Error::Degenerate`], naming the frame's count of agreeing
+/// plumb lines and [`MIN_AGREEING_LINES`]) where too few lines agree.
+pub fn level_from_frame(
+    detector: &mut Detector,
+    frame: &Image,
+    alpha: Option<f64>,
+    k_out: Option<&Matrix3<f64>>,
+) -> Result<FrameLevelling> {
+    let own = own_vertical(detector, frame)?;
+    let v = own
+        .vanishing_point
+        .ok_or_else(|| too_few_lines(own.plumb_lines))?;
+    let plumb_lines = own.plumb_lines;
+    let camera = *detector.camera();
+    let up_cam = up_from_vanishing_point(&camera, &v)?;
+    let levelling = level_from_up(&camera, &up_cam, alpha, k_out)?;
+    Ok(FrameLevelling {
+        levelling,
+        up_cam,
+        vanishing_point: v,
+        plumb_lines,
+    })
+}
