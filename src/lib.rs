@@ -61,6 +61,7 @@ pub mod solve;
 pub mod synth;
 pub mod video;
 pub mod warp;
+pub mod watch;
 
 pub use backend::{Backend, BackendChoice};
 pub use error::{Error, Result};

@@ -28,3 +28,4 @@ mod safety;
 mod solver;
 mod stream;
 mod warp;
+mod watch;
