@@ -331,6 +331,81 @@ pub struct BatchOptions {
     pub skip_existing: bool,
     /// The pipeline's queue depth.
     pub pipeline: crate::pipeline::PipelineOptions,
+    /// Measures each levelled frame's mount drift ([`crate::watch::DriftWatch`], CPU, on the encode
+    /// thread) into [`FrameRecord::drift_deg`].
+    pub check_drift: bool,
+    /// Levels a frame without a reading from its own vertical vanishing point
+    /// ([`crate::watch::level_from_frame`], on the decode thread), marked `"vp"`; a frame with too
+    /// few lines is still refused.
+    pub fallback_vp: bool,
+}
+
+/// The drift check of a stream: one watch, rebuilt only when the output camera changes.
+struct DriftCheck {
+    watch: Option<crate::watch::DriftWatch>,
+    camera: Camera,
+    r_ic: Matrix3<f64>,
+    options: CorrectorOptions,
+}
+
+impl DriftCheck {
+    fn new(planner: &Planner) -> Self {
+        DriftCheck {
+            watch: None,
+            camera: *planner.camera(),
+            r_ic: *planner.r_ic(),
+            options: *planner.options(),
+        }
+    }
+
+    /// The drift of a frame levelled with `reading`.
+    fn measure(&mut self, reading: &Reading, levelled: &Image) -> Result<Option<f64>> {
+        let lv = level(&self.camera, &self.r_ic, reading, self.options.alpha, None)?;
+        let (out, _, _) = crate::watch::levelled_camera(&self.camera, &lv, self.options.canvas)?;
+        let watch = match &mut self.watch {
+            Some(w) => {
+                w.set_output(out)?;
+                w
+            }
+            None => self.watch.insert(crate::watch::DriftWatch::new(
+                out,
+                crate::detect::DetectOptions::default(),
+                &Backend::Cpu,
+            )?),
+        };
+        watch.measure(levelled)
+    }
+}
+
+/// The image-only levelling of frames without a reading: one detector on the raw camera.
+struct VpFallback {
+    detector: crate::detect::Detector,
+    r_ic: Matrix3<f64>,
+    alpha: Option<f64>,
+}
+
+impl VpFallback {
+    fn new(planner: &Planner) -> Result<Self> {
+        Ok(VpFallback {
+            detector: crate::detect::Detector::on(
+                *planner.camera(),
+                crate::detect::DetectOptions::default(),
+                &Backend::Cpu,
+            )?,
+            r_ic: *planner.r_ic(),
+            alpha: planner.options().alpha,
+        })
+    }
+
+    /// The reading the frame's own vertical implies (levelling through it gives the vanishing
+    /// point's levelling).
+    fn reading(&mut self, frame: &Image, name: &str) -> Result<Reading> {
+        let fl = crate::watch::level_from_frame(&mut self.detector, frame, self.alpha, None)
+            .map_err(|e| {
+                Error::invalid(format!("frame {name}"), format!("has no reading, and {e}"))
+            })?;
+        crate::geometry::levelling::reading_from_up(&self.r_ic, &fl.up_cam)
+    }
 }
 
 /// One frame of a batch or stream as it is written (the per-frame report's line).
@@ -473,33 +548,55 @@ pub fn correct_batch(
     }
     let total = frames.len();
     let read_options = corrector.read_options();
-    let source = frames.into_iter().map(|(path, name, reading, why_not)| {
-        let tag = (path.clone(), name.clone(), None, "reading");
-        let Some(reading) = reading else {
-            let error = Error::invalid(
-                format!("frame {name}"),
-                "has no reading in the readings file",
-            );
-            return Err(Unavailable { tag, error });
-        };
-        let (reading, source, t) = match reading {
-            Ok(x) => x,
-            Err(error) => return Err(Unavailable { tag, error }),
-        };
-        let tag = (path.clone(), name.clone(), t, source);
-        if let Some(why) = why_not {
-            let error = Error::invalid(format!("frame {name}"), why);
-            return Err(Unavailable { tag, error });
-        }
-        match read_image_with(&path, &read_options) {
-            Ok(frame) => Ok(Decoded {
+    let planner = corrector.planner();
+    let mut vp = if options.fallback_vp {
+        Some(VpFallback::new(&planner)?)
+    } else {
+        None
+    };
+    let mut drift = options.check_drift.then(|| DriftCheck::new(&planner));
+    let source = frames
+        .into_iter()
+        .map(move |(path, name, reading, why_not)| {
+            let tag = (path.clone(), name.clone(), None, "reading");
+            let reading = match reading {
+                Some(r) => r,
+                None if vp.is_some() && why_not.is_none() => Err(Error::invalid(
+                    format!("frame {name}"),
+                    "has no reading in the readings file",
+                )),
+                None => {
+                    let error = Error::invalid(
+                        format!("frame {name}"),
+                        "has no reading in the readings file",
+                    );
+                    return Err(Unavailable { tag, error });
+                }
+            };
+            if let Some(why) = &why_not {
+                let error = Error::invalid(format!("frame {name}"), why.clone());
+                return Err(Unavailable { tag, error });
+            }
+            let frame = match read_image_with(&path, &read_options) {
+                Ok(f) => f,
+                Err(error) => return Err(Unavailable { tag, error }),
+            };
+            let (reading, source, t) = match (reading, vp.as_mut()) {
+                (Ok(x), _) => x,
+                // No reading (none by name, or outside the timed readings' span): the frame's own vertical.
+                (Err(_), Some(vp)) => match vp.reading(&frame, &name) {
+                    Ok(r) => (r, "vp", None),
+                    Err(error) => return Err(Unavailable { tag, error }),
+                },
+                (Err(error), None) => return Err(Unavailable { tag, error }),
+            };
+            let tag = (path.clone(), name.clone(), t, source);
+            Ok(Decoded {
                 tag,
                 frame,
                 levelling: Levelling::Reading(reading),
-            }),
-            Err(error) => Err(Unavailable { tag, error }),
-        }
-    });
+            })
+        });
     let mut report = BatchReport {
         skipped,
         ..BatchReport::default()
@@ -521,6 +618,10 @@ pub fn correct_batch(
                     Levelling::Reading(r) => Some(r),
                     Levelling::Homography(..) => None,
                 };
+                let drift_deg = match (&mut drift, &reading) {
+                    (Some(d), Some(r)) if source != "vp" => d.measure(r, l.image)?,
+                    _ => None,
+                };
                 Ok(FrameRecord {
                     frame: name.clone(),
                     t,
@@ -529,7 +630,7 @@ pub fn correct_batch(
                     h: l.h,
                     valid_fraction: crate::pipeline::valid_fraction(&l.map),
                     ms: l.started.elapsed().as_secs_f64() * 1e3,
-                    drift_deg: None,
+                    drift_deg,
                 })
             });
             match written {
@@ -592,6 +693,13 @@ pub fn correct_video(
             ),
         ));
     }
+    let planner = corrector.planner();
+    let mut vp = if options.fallback_vp {
+        Some(VpFallback::new(&planner)?)
+    } else {
+        None
+    };
+    let mut drift = options.check_drift.then(|| DriftCheck::new(&planner));
     let mut writer = VideoWriter::create(output, &info.rate, (cw, ch), info.format())?;
     let fps = info.fps;
     let mut index = 0usize;
@@ -605,17 +713,25 @@ pub fn correct_video(
         let t = i as f64 / fps;
         let tag = (i, t);
         match reader.next_frame() {
-            Ok(Some(frame)) => Some(match reading_at(i, t) {
-                Ok((r, source)) => Ok(Decoded {
-                    tag: (i, t, source),
-                    frame,
-                    levelling: Levelling::Reading(r),
-                }),
-                Err(error) => Err(Unavailable {
-                    tag: (tag.0, tag.1, "reading"),
-                    error,
-                }),
-            }),
+            Ok(Some(frame)) => {
+                let found = match (reading_at(i, t), vp.as_mut()) {
+                    (Ok(x), _) => Ok(x),
+                    // No reading at this time: the frame's own vertical.
+                    (Err(_), Some(vp)) => vp.reading(&frame, &i.to_string()).map(|r| (r, "vp")),
+                    (Err(e), None) => Err(e),
+                };
+                Some(match found {
+                    Ok((r, source)) => Ok(Decoded {
+                        tag: (i, t, source),
+                        frame,
+                        levelling: Levelling::Reading(r),
+                    }),
+                    Err(error) => Err(Unavailable {
+                        tag: (tag.0, tag.1, "reading"),
+                        error,
+                    }),
+                })
+            }
             Ok(None) => None,
             Err(error) => {
                 ended = true;
@@ -638,6 +754,10 @@ pub fn correct_video(
                 Levelling::Reading(r) => Some(r),
                 Levelling::Homography(..) => None,
             };
+            let drift_deg = match (&mut drift, &reading) {
+                (Some(d), Some(r)) if source != "vp" => d.measure(r, l.image)?,
+                _ => None,
+            };
             on_frame(&FrameRecord {
                 frame: i.to_string(),
                 t: Some(t),
@@ -646,7 +766,7 @@ pub fn correct_video(
                 h: l.h,
                 valid_fraction: crate::pipeline::valid_fraction(&l.map),
                 ms: l.started.elapsed().as_secs_f64() * 1e3,
-                drift_deg: None,
+                drift_deg,
             })?;
             frames += 1;
             progress(frames);

@@ -275,3 +275,94 @@ fn survey() {
         eprintln!("SURVEY seed {}: vp {vp}{drift}", 500 + i);
     }
 }
+
+/// `correct --check-drift 0.5 --fallback vp --report` on a folder: the frames levelled with an off
+/// reading are exactly those named, their `drift_deg` near the true offset; the frame without a
+/// reading is levelled from its own vertical (`"vp"` in the report) to within the tolerance.
+#[test]
+fn the_batch_names_drifted_frames_and_levels_unread_ones_from_their_vertical() {
+    let dir = crate::util::TempDir::new("drift-cli");
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).expect("mkdir");
+    let truth: Vec<Reading> = (0..4)
+        .map(|i| Reading::new(1.0 + 0.5 * i as f64, -1.5 + 0.3 * i as f64).expect("reading"))
+        .collect();
+    let mut csv = String::from("image,theta,phi\n");
+    for (i, r) in truth.iter().enumerate() {
+        let name = format!("f{i}.png");
+        plumbline::image::write_image(&render(DRIFT_SEED + i as u64, r), &frames.join(&name))
+            .expect("write");
+        // Frame 1's reading is off by 2 degrees; frame 3 has none.
+        let off = if i == 1 { OFFSET_DEG } else { 0.0 };
+        if i != 3 {
+            csv.push_str(&format!("{name},{},{}\n", r.theta_deg + off, r.phi_deg));
+        }
+    }
+    let csv = dir.write("readings.csv", &csv);
+    let cam = dir.join("camera.json");
+    plumbline::io::write_camera(&cam, &camera()).expect("camera");
+    let m = mount();
+    let rows: Vec<String> = (0..3)
+        .map(|i| format!("[{}, {}, {}]", m[(i, 0)], m[(i, 1)], m[(i, 2)]))
+        .collect();
+    let calib = dir.write(
+        "calib.json",
+        &format!("{{\"R_ic\": [{}]}}", rows.join(", ")),
+    );
+    let o = crate::util::plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", &cam)
+        .flag("--calib", &calib)
+        .flag("--readings", &csv)
+        .flag("--check-drift", "0.5")
+        .flag("--fallback", "vp")
+        .flag("--report", "r.jsonl")
+        .io(&frames, "out")
+        .ok();
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    let named: Vec<&str> = stderr.lines().filter(|l| l.starts_with("drift:")).collect();
+    assert_eq!(named.len(), 1, "{stderr}");
+    assert!(named[0].contains("frame f1.png"), "{stderr}");
+    assert!(stdout.contains("1 over the 0.5° drift limit"), "{stdout}");
+    let report: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("r.jsonl"))
+        .expect("report")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json"))
+        .collect();
+    assert_eq!(report.len(), 4);
+    let k = camera().k();
+    for (i, l) in report.iter().enumerate() {
+        let h = Matrix3::from_fn(|r, c| l["H"][r][c].as_f64().expect("H"));
+        // The levelling rotation the frame was levelled with (same-size canvas: K_out = K).
+        let r12 = k.try_inverse().expect("K") * h * k;
+        let r12 = r12 / r12.determinant().cbrt();
+        let err = levelled_error_deg(&r12, &true_up(&truth[i]));
+        eprintln!(
+            "frame {i}: source {} drift {} true error {err:.3}°",
+            l["source"], l["drift_deg"]
+        );
+        match i {
+            1 => {
+                let d = l["drift_deg"].as_f64().expect("drift measured");
+                assert!(
+                    (d - err).abs() <= MAX_DRIFT_ERROR_DEG,
+                    "drift {d} vs true {err}"
+                );
+            }
+            3 => {
+                assert_eq!(l["source"], "vp");
+                assert!(
+                    l["theta_deg"].is_number(),
+                    "the reading the vertical implies"
+                );
+                assert!(err <= MAX_VP_LEVEL_ERROR_DEG, "vp levelling {err}°");
+            }
+            _ => {
+                assert_eq!(l["source"], "reading");
+                assert!(l["drift_deg"].as_f64().expect("drift") < FLAG_DEG);
+            }
+        }
+    }
+}

@@ -63,6 +63,14 @@ pub(crate) struct CorrectArgs {
     /// Per-frame report: one JSON object per frame, a line each, as it is written (batch only).
     #[arg(long, value_name = "FILE.jsonl", requires = "readings")]
     report: Option<PathBuf>,
+    /// Mount-drift watch: measure each levelled frame's own vertical against the reading's
+    /// (`drift_deg` in the report) and name the frames over DEG degrees.
+    #[arg(long, value_name = "DEG", requires = "readings")]
+    check_drift: Option<f64>,
+    /// Level a frame that has no reading from its own vertical vanishing point (`vp`; marked in the
+    /// report); a frame with too few lines is still refused.
+    #[arg(long, value_name = "vp", value_parser = ["vp"], requires = "readings")]
+    fallback: Option<String>,
     /// Frame rate of a folder of stills whose readings are timed (`t`): frame i (in name order) is at
     /// i / FPS seconds.
     #[arg(long, value_name = "FPS", requires = "readings")]
@@ -124,13 +132,40 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
             let start = std::time::Instant::now();
             let mut log = a.report.as_deref().map(FrameLog::create).transpose()?;
+            if let Some(d) = a.check_drift {
+                if !(d.is_finite() && d >= 0.0) {
+                    bail!("--check-drift: the drift limit must be a finite number of degrees >= 0, got {d}");
+                }
+            }
             let batch = BatchOptions {
                 skip_existing: a.skip_existing,
+                check_drift: a.check_drift.is_some(),
+                fallback_vp: a.fallback.is_some(),
                 ..BatchOptions::default()
             };
-            let mut record = |r: &FrameRecord| match log.as_mut() {
-                Some(l) => l.write(r),
-                None => Ok(()),
+            let mut drifted: Vec<String> = Vec::new();
+            let mut unmeasured = 0usize;
+            let limit = a.check_drift;
+            let mut record = |r: &FrameRecord| {
+                if let Some(limit) = limit {
+                    match r.drift_deg {
+                        Some(d) if d > limit => {
+                            let _ = writeln!(
+                                std::io::stderr(),
+                                "drift: frame {}: its own vertical is {d:.2}° from the reading's \
+                                 (over {limit}°): the mount may have moved",
+                                r.frame
+                            );
+                            drifted.push(r.frame.clone());
+                        }
+                        None if r.source != "vp" => unmeasured += 1,
+                        _ => {}
+                    }
+                }
+                match log.as_mut() {
+                    Some(l) => l.write(r),
+                    None => Ok(()),
+                }
             };
             if is_video(&a.input) {
                 let io::Readings::ByTime(timed) = &readings else {
@@ -152,9 +187,10 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
                 )?;
                 writeln!(
                     out,
-                    "corrected {frames} frame(s) of {} into {} ({})",
+                    "corrected {frames} frame(s) of {} into {}{} ({})",
                     a.input.display(),
                     a.output.display(),
+                    drift_summary(limit, &drifted, unmeasured),
                     corrector.engine_name()
                 )?;
                 return Ok(());
@@ -188,9 +224,10 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             };
             writeln!(
                 out,
-                "corrected {} frame(s) into {}{skipped} ({})",
+                "corrected {} frame(s) into {}{skipped}{} ({})",
                 report.written.len(),
                 a.output.display(),
+                drift_summary(limit, &drifted, unmeasured),
                 corrector.engine_name()
             )?;
             if let Some((first, rest)) = report.failed.split_first() {
@@ -208,6 +245,17 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
         _ => {
             bail!("correct needs either --tilt THETA,PHI (one frame) or --readings CSV (a folder)")
         }
+    }
+}
+
+/// The summary's drift part: how many frames exceeded the limit, and how many had too few lines.
+fn drift_summary(limit: Option<f64>, drifted: &[String], unmeasured: usize) -> String {
+    match limit {
+        None => String::new(),
+        Some(l) => format!(
+            ", {} over the {l}° drift limit, {unmeasured} with too few lines to tell",
+            drifted.len()
+        ),
     }
 }
 
