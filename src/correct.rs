@@ -497,55 +497,8 @@ pub fn correct_batch(
         ));
     }
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-    let by_name: std::collections::HashMap<&str, &Reading> = match readings {
-        BatchReadings::ByImage(rows) => rows
-            .iter()
-            .map(|r| (r.image.as_str(), &r.reading))
-            .collect(),
-        BatchReadings::ByIndex { .. } => Default::default(),
-    };
-    let outputs = |name: &str, path: &std::path::Path| {
-        let stem = crate::io::file_stem_of(path);
-        (
-            out_dir.join(name),
-            out_dir.join(format!("{stem}.homography.json")),
-        )
-    };
-    // The frames of the batch, in order; those already done are counted and left.
-    let mut skipped = 0usize;
-    let mut frames = Vec::new();
-    let mut index = 0u64;
-    for path in &files {
-        let name = crate::io::file_name_of(path);
-        let why_not = not_a_frame(path);
-        // (reading, its source, the frame's time); a timed reading is matched by the frame's index.
-        let reading: Option<Result<(Reading, &'static str, Option<f64>)>> = match readings {
-            BatchReadings::ByImage(_) => by_name
-                .get(name.as_str())
-                .map(|r| Ok((**r, "reading", None))),
-            BatchReadings::ByIndex { timed, fps } if why_not.is_none() => {
-                let i = index;
-                index += 1;
-                Some(crate::io::frame_time(i, *fps).and_then(|t| {
-                    timed
-                        .at(t)
-                        .map(|(r, src)| (r, src.as_str(), Some(t)))
-                        .map_err(|e| Error::invalid(format!("frame {name}"), e.to_string()))
-                }))
-            }
-            BatchReadings::ByIndex { .. } => None,
-        };
-        if reading.is_none() && why_not.is_some() {
-            // Not a frame and not meant as one (no reading): not part of the batch.
-            continue;
-        }
-        let (target, sidecar) = outputs(&name, path);
-        if options.skip_existing && target.is_file() && sidecar.is_file() {
-            skipped += 1;
-            continue;
-        }
-        frames.push((path.clone(), name, reading, why_not));
-    }
+    let outputs = |name: &str, path: &std::path::Path| batch_outputs(out_dir, name, path);
+    let (frames, skipped) = batch_frames(&files, readings, out_dir, options.skip_existing);
     let total = frames.len();
     let read_options = corrector.read_options();
     let planner = corrector.planner();
@@ -618,10 +571,7 @@ pub fn correct_batch(
                     Levelling::Reading(r) => Some(r),
                     Levelling::Homography(..) => None,
                 };
-                let drift_deg = match (&mut drift, &reading) {
-                    (Some(d), Some(r)) if source != "vp" => d.measure(r, l.image)?,
-                    _ => None,
-                };
+                let drift_deg = drift_of(&mut drift, &reading, source, l.image)?;
                 Ok(FrameRecord {
                     frame: name.clone(),
                     t,
@@ -646,6 +596,94 @@ pub fn correct_batch(
         },
     )?;
     Ok(report)
+}
+
+/// A frame of a batch: its path, name, reading (with its source and time; an error where it has
+/// none) and why it is not a frame, if it is not.
+type BatchFrame = (
+    std::path::PathBuf,
+    String,
+    Option<Result<(Reading, &'static str, Option<f64>)>>,
+    Option<String>,
+);
+
+/// A batch frame's output and sidecar paths.
+fn batch_outputs(
+    out_dir: &std::path::Path,
+    name: &str,
+    path: &std::path::Path,
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let stem = crate::io::file_stem_of(path);
+    (
+        out_dir.join(name),
+        out_dir.join(format!("{stem}.homography.json")),
+    )
+}
+
+/// The frames of a batch, in order, each with its reading; those already done (`skip_existing`)
+/// are counted and left.
+fn batch_frames(
+    files: &[std::path::PathBuf],
+    readings: &BatchReadings<'_>,
+    out_dir: &std::path::Path,
+    skip_existing: bool,
+) -> (Vec<BatchFrame>, usize) {
+    let by_name: std::collections::HashMap<&str, &Reading> = match readings {
+        BatchReadings::ByImage(rows) => rows
+            .iter()
+            .map(|r| (r.image.as_str(), &r.reading))
+            .collect(),
+        BatchReadings::ByIndex { .. } => Default::default(),
+    };
+    // The frames of the batch, in order; those already done are counted and left.
+    let mut skipped = 0usize;
+    let mut frames = Vec::new();
+    let mut index = 0u64;
+    for path in files {
+        let name = crate::io::file_name_of(path);
+        let why_not = not_a_frame(path);
+        // (reading, its source, the frame's time); a timed reading is matched by the frame's index.
+        let reading: Option<Result<(Reading, &'static str, Option<f64>)>> = match readings {
+            BatchReadings::ByImage(_) => by_name
+                .get(name.as_str())
+                .map(|r| Ok((**r, "reading", None))),
+            BatchReadings::ByIndex { timed, fps } if why_not.is_none() => {
+                let i = index;
+                index += 1;
+                Some(crate::io::frame_time(i, *fps).and_then(|t| {
+                    timed
+                        .at(t)
+                        .map(|(r, src)| (r, src.as_str(), Some(t)))
+                        .map_err(|e| Error::invalid(format!("frame {name}"), e.to_string()))
+                }))
+            }
+            BatchReadings::ByIndex { .. } => None,
+        };
+        if reading.is_none() && why_not.is_some() {
+            // Not a frame and not meant as one (no reading): not part of the batch.
+            continue;
+        }
+        let (target, sidecar) = batch_outputs(out_dir, &name, path);
+        if skip_existing && target.is_file() && sidecar.is_file() {
+            skipped += 1;
+            continue;
+        }
+        frames.push((path.clone(), name, reading, why_not));
+    }
+    (frames, skipped)
+}
+
+/// The drift of a levelled frame, where the check runs and the frame was levelled by a reading.
+fn drift_of(
+    drift: &mut Option<DriftCheck>,
+    reading: &Option<Reading>,
+    source: &str,
+    image: &Image,
+) -> Result<Option<f64>> {
+    match (drift, reading) {
+        (Some(d), Some(r)) if source != "vp" => d.measure(r, image),
+        _ => Ok(None),
+    }
 }
 
 /// How a frame of a timed stream (a video, or stills matched by index) gets its reading: from the
@@ -754,10 +792,7 @@ pub fn correct_video(
                 Levelling::Reading(r) => Some(r),
                 Levelling::Homography(..) => None,
             };
-            let drift_deg = match (&mut drift, &reading) {
-                (Some(d), Some(r)) if source != "vp" => d.measure(r, l.image)?,
-                _ => None,
-            };
+            let drift_deg = drift_of(&mut drift, &reading, source, l.image)?;
             on_frame(&FrameRecord {
                 frame: i.to_string(),
                 t: Some(t),

@@ -127,125 +127,137 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             }
             Ok(())
         }
-        (None, Some(csv)) => {
-            let readings = a.readings.read_any(csv)?;
-            let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
-            let start = std::time::Instant::now();
-            let mut log = a.report.as_deref().map(FrameLog::create).transpose()?;
-            if let Some(d) = a.check_drift {
-                if !(d.is_finite() && d >= 0.0) {
-                    bail!("--check-drift: the drift limit must be a finite number of degrees >= 0, got {d}");
-                }
-            }
-            let batch = BatchOptions {
-                skip_existing: a.skip_existing,
-                check_drift: a.check_drift.is_some(),
-                fallback_vp: a.fallback.is_some(),
-                ..BatchOptions::default()
-            };
-            let mut drifted: Vec<String> = Vec::new();
-            let mut unmeasured = 0usize;
-            let limit = a.check_drift;
-            let mut record = |r: &FrameRecord| {
-                if let Some(limit) = limit {
-                    match r.drift_deg {
-                        Some(d) if d > limit => {
-                            let _ = writeln!(
-                                std::io::stderr(),
-                                "drift: frame {}: its own vertical is {d:.2}° from the reading's \
-                                 (over {limit}°): the mount may have moved",
-                                r.frame
-                            );
-                            drifted.push(r.frame.clone());
-                        }
-                        None if r.source != "vp" => unmeasured += 1,
-                        _ => {}
-                    }
-                }
-                match log.as_mut() {
-                    Some(l) => l.write(r),
-                    None => Ok(()),
-                }
-            };
-            if is_video(&a.input) {
-                let io::Readings::ByTime(timed) = &readings else {
-                    bail!(
-                        "--readings: {}: a video's readings are matched by time: the file needs a \
-                         `t` column (seconds from the video's start), not `image`",
-                        csv.display()
-                    );
-                };
-                let reading_at = |_: usize, t: f64| timed.at(t).map(|(r, s)| (r, s.as_str()));
-                let frames = correct_video(
-                    &mut corrector,
-                    &a.input,
-                    &a.output,
-                    &reading_at,
-                    &batch,
-                    |done| progress_open("correcting", "frames", done, start),
-                    &mut record,
-                )?;
-                writeln!(
-                    out,
-                    "corrected {frames} frame(s) of {} into {}{} ({})",
-                    a.input.display(),
-                    a.output.display(),
-                    drift_summary(limit, &drifted, unmeasured),
-                    corrector.engine_name()
-                )?;
-                return Ok(());
-            }
-            let by = match &readings {
-                io::Readings::ByImage(rows) => BatchReadings::ByImage(rows),
-                io::Readings::ByTime(timed) => BatchReadings::ByIndex {
-                    timed,
-                    fps: a.fps.ok_or_else(|| {
-                        anyhow::anyhow!(
-                            "--readings: {}: timed readings (`t`) of a folder of stills need --fps \
-                             (frame i, in name order, is at i / FPS seconds)",
-                            csv.display()
-                        )
-                    })?,
-                },
-            };
-            let report = correct_batch(
-                &mut corrector,
-                &by,
-                &a.input,
-                &a.output,
-                &batch,
-                |done, total| progress("correcting", "frames", done, total, start),
-                &mut record,
-            )?;
-            let skipped = if a.skip_existing {
-                format!(", {} skipped (already whole)", report.skipped)
-            } else {
-                String::new()
-            };
-            writeln!(
-                out,
-                "corrected {} frame(s) into {}{skipped}{} ({})",
-                report.written.len(),
-                a.output.display(),
-                drift_summary(limit, &drifted, unmeasured),
-                corrector.engine_name()
-            )?;
-            if let Some((first, rest)) = report.failed.split_first() {
-                for f in rest {
-                    let _ = writeln!(std::io::stderr(), "error: {f}");
-                }
-                bail!(
-                    "{} of {} frame(s) failed; first: {first}",
-                    report.failed.len(),
-                    report.failed.len() + report.written.len(),
-                );
-            }
-            Ok(())
-        }
+        (None, Some(csv)) => run_batch(&a, csv, cam, cal.r_ic, options, out),
         _ => {
             bail!("correct needs either --tilt THETA,PHI (one frame) or --readings CSV (a folder)")
         }
     }
+}
+
+/// `correct --readings CSV`: a folder of stills or a video, pipelined.
+fn run_batch(
+    a: &CorrectArgs,
+    csv: &std::path::Path,
+    cam: plumbline::geometry::Camera,
+    r_ic: nalgebra::Matrix3<f64>,
+    options: CorrectorOptions,
+    out: &mut dyn Write,
+) -> Result<()> {
+    let readings = a.readings.read_any(csv)?;
+    let mut corrector = Corrector::on(cam, r_ic, options, &a.backend.open()?)?;
+    let start = std::time::Instant::now();
+    let mut log = a.report.as_deref().map(FrameLog::create).transpose()?;
+    if let Some(d) = a.check_drift {
+        if !(d.is_finite() && d >= 0.0) {
+            bail!(
+                "--check-drift: the drift limit must be a finite number of degrees >= 0, got {d}"
+            );
+        }
+    }
+    let batch = BatchOptions {
+        skip_existing: a.skip_existing,
+        check_drift: a.check_drift.is_some(),
+        fallback_vp: a.fallback.is_some(),
+        ..BatchOptions::default()
+    };
+    let mut drifted: Vec<String> = Vec::new();
+    let mut unmeasured = 0usize;
+    let limit = a.check_drift;
+    let mut record = |r: &FrameRecord| {
+        if let Some(limit) = limit {
+            match r.drift_deg {
+                Some(d) if d > limit => {
+                    let _ = writeln!(
+                        std::io::stderr(),
+                        "drift: frame {}: its own vertical is {d:.2}° from the reading's \
+                         (over {limit}°): the mount may have moved",
+                        r.frame
+                    );
+                    drifted.push(r.frame.clone());
+                }
+                None if r.source != "vp" => unmeasured += 1,
+                _ => {}
+            }
+        }
+        match log.as_mut() {
+            Some(l) => l.write(r),
+            None => Ok(()),
+        }
+    };
+    if is_video(&a.input) {
+        let io::Readings::ByTime(timed) = &readings else {
+            bail!(
+                "--readings: {}: a video's readings are matched by time: the file needs a \
+                 `t` column (seconds from the video's start), not `image`",
+                csv.display()
+            );
+        };
+        let reading_at = |_: usize, t: f64| timed.at(t).map(|(r, s)| (r, s.as_str()));
+        let frames = correct_video(
+            &mut corrector,
+            &a.input,
+            &a.output,
+            &reading_at,
+            &batch,
+            |done| progress_open("correcting", "frames", done, start),
+            &mut record,
+        )?;
+        writeln!(
+            out,
+            "corrected {frames} frame(s) of {} into {}{} ({})",
+            a.input.display(),
+            a.output.display(),
+            drift_summary(limit, &drifted, unmeasured),
+            corrector.engine_name()
+        )?;
+        return Ok(());
+    }
+    let by = match &readings {
+        io::Readings::ByImage(rows) => BatchReadings::ByImage(rows),
+        io::Readings::ByTime(timed) => BatchReadings::ByIndex {
+            timed,
+            fps: a.fps.ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--readings: {}: timed readings (`t`) of a folder of stills need --fps \
+                     (frame i, in name order, is at i / FPS seconds)",
+                    csv.display()
+                )
+            })?,
+        },
+    };
+    let report = correct_batch(
+        &mut corrector,
+        &by,
+        &a.input,
+        &a.output,
+        &batch,
+        |done, total| progress("correcting", "frames", done, total, start),
+        &mut record,
+    )?;
+    let skipped = if a.skip_existing {
+        format!(", {} skipped (already whole)", report.skipped)
+    } else {
+        String::new()
+    };
+    writeln!(
+        out,
+        "corrected {} frame(s) into {}{skipped}{} ({})",
+        report.written.len(),
+        a.output.display(),
+        drift_summary(limit, &drifted, unmeasured),
+        corrector.engine_name()
+    )?;
+    if let Some((first, rest)) = report.failed.split_first() {
+        for f in rest {
+            let _ = writeln!(std::io::stderr(), "error: {f}");
+        }
+        bail!(
+            "{} of {} frame(s) failed; first: {first}",
+            report.failed.len(),
+            report.failed.len() + report.written.len(),
+        );
+    }
+    Ok(())
 }
 
 /// The summary's drift part: how many frames exceeded the limit, and how many had too few lines.
