@@ -28,7 +28,7 @@ use crate::image::{Image, PixelFormat};
 use crate::warp::WarpMap;
 
 /// Frames each channel between two stages holds by default.
-pub const DEFAULT_DEPTH: usize = 2;
+pub const DEFAULT_DEPTH: usize = 1;
 
 /// How a pipelined stream runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
