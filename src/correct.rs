@@ -248,8 +248,7 @@ impl Planner {
             return Err(self.wrong_size(frame));
         }
         let (h, size) = self.homography(reading)?;
-        let map = WarpMap::with_lens(self.lens, (self.camera.width, self.camera.height), &h, size)?;
-        Ok((map, h))
+        self.map_for_homography(frame, &h, size)
     }
 
     /// The map of `frame` for a homography `h` (undistorted input pixel -> output pixel) made
@@ -502,12 +501,7 @@ pub fn correct_batch(
     let total = frames.len();
     let read_options = corrector.read_options();
     let planner = corrector.planner();
-    let mut vp = if options.fallback_vp {
-        Some(VpFallback::new(&planner)?)
-    } else {
-        None
-    };
-    let mut drift = options.check_drift.then(|| DriftCheck::new(&planner));
+    let (mut vp, mut drift) = stream_checks(&planner, options)?;
     let source = frames
         .into_iter()
         .map(move |(path, name, reading, why_not)| {
@@ -673,6 +667,19 @@ fn batch_frames(
     (frames, skipped)
 }
 
+/// The image-only levelling and the drift check a stream's options ask for.
+fn stream_checks(
+    planner: &Planner,
+    options: &BatchOptions,
+) -> Result<(Option<VpFallback>, Option<DriftCheck>)> {
+    let vp = if options.fallback_vp {
+        Some(VpFallback::new(planner)?)
+    } else {
+        None
+    };
+    Ok((vp, options.check_drift.then(|| DriftCheck::new(planner))))
+}
+
 /// The drift of a levelled frame, where the check runs and the frame was levelled by a reading.
 fn drift_of(
     drift: &mut Option<DriftCheck>,
@@ -732,12 +739,7 @@ pub fn correct_video(
         ));
     }
     let planner = corrector.planner();
-    let mut vp = if options.fallback_vp {
-        Some(VpFallback::new(&planner)?)
-    } else {
-        None
-    };
-    let mut drift = options.check_drift.then(|| DriftCheck::new(&planner));
+    let (mut vp, mut drift) = stream_checks(&planner, options)?;
     let mut writer = VideoWriter::create(output, &info.rate, (cw, ch), info.format())?;
     let fps = info.fps;
     let mut index = 0usize;

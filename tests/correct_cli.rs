@@ -18,7 +18,7 @@ const VERTICAL_TOLERANCE: f64 = 1e-3;
 const GOLDEN_MEAN_TOLERANCE: f64 = 0.05;
 const GOLDEN_MAX_TOLERANCE: f64 = 1.0;
 
-fn camera() -> Camera {
+pub(crate) fn camera() -> Camera {
     Camera::new(
         640,
         480,
@@ -35,7 +35,7 @@ fn reading() -> Reading {
     Reading::new(4.5, -3.2).expect("reading")
 }
 
-fn write_calibration(dir: &TempDir, r_ic: &Matrix3<f64>) -> PathBuf {
+pub(crate) fn write_calibration(dir: &TempDir, r_ic: &Matrix3<f64>) -> PathBuf {
     let rows: Vec<String> = (0..3)
         .map(|i| format!("[{}, {}, {}]", r_ic[(i, 0)], r_ic[(i, 1)], r_ic[(i, 2)]))
         .collect();

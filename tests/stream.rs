@@ -7,27 +7,15 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Matrix3;
 use plumbline::correct::{Corrector, CorrectorOptions};
-use plumbline::geometry::{Camera, Distortion, Reading};
+use plumbline::geometry::{Camera, Reading};
 use plumbline::image::{read_image, write_image, Image, PixelFormat};
 use plumbline::io;
 use plumbline::render::StripeWall;
 use plumbline::synth;
 use plumbline::BackendChoice;
 
+use crate::correct_cli::{camera, write_calibration};
 use crate::util::{plumbline, TempDir};
-
-fn camera() -> Camera {
-    Camera::new(
-        640,
-        480,
-        560.0,
-        560.0,
-        322.0,
-        236.0,
-        Distortion::Division { lambda: -0.2 },
-    )
-    .expect("camera")
-}
 
 fn reading(i: usize) -> Reading {
     Reading::new(1.0 + 0.25 * i as f64, -2.0 + 0.1 * i as f64).expect("reading")
@@ -43,17 +31,6 @@ fn frame(i: usize, format: PixelFormat) -> Image {
             i as u64,
         )
         .expect("render")
-}
-
-fn write_calibration(dir: &TempDir) -> PathBuf {
-    let r = synth::system1_r_ic();
-    let rows: Vec<String> = (0..3)
-        .map(|i| format!("[{}, {}, {}]", r[(i, 0)], r[(i, 1)], r[(i, 2)]))
-        .collect();
-    dir.write(
-        "calib.json",
-        &format!("{{\"R_ic\": [{}]}}", rows.join(", ")),
-    )
 }
 
 /// Frames live at once while a stream runs (counted by a wrapper's drop).
@@ -160,7 +137,7 @@ fn batch_inputs(dir: &TempDir, n: usize, ext: &str) -> (PathBuf, PathBuf, PathBu
         frames,
         dir.write("readings.csv", &csv),
         cam,
-        write_calibration(dir),
+        write_calibration(dir, &synth::system1_r_ic()),
     )
 }
 
@@ -413,7 +390,7 @@ fn a_12_megapixel_video_with_timed_readings_is_levelled_frame_for_frame() {
     make_video(&input, &frames, 5);
     let cam_path = dir.join("camera.json");
     io::write_camera(&cam_path, &cam).expect("camera");
-    let calib = write_calibration(&dir);
+    let calib = write_calibration(&dir, &synth::system1_r_ic());
     let o = plumbline(dir.path())
         .arg("correct")
         .flag("--backend", "cpu")
@@ -470,7 +447,7 @@ fn video_without_ffmpeg_gives_one_clear_line() {
     let dir = TempDir::new("noffmpeg");
     let cam_path = dir.join("camera.json");
     io::write_camera(&cam_path, &camera()).expect("camera");
-    let calib = write_calibration(&dir);
+    let calib = write_calibration(&dir, &synth::system1_r_ic());
     let csv = dir.write("t.csv", "t,theta,phi\n0,2.5,-1.5\n");
     let input = dir.write("in.mp4", "not really a video");
     plumbline(dir.path())

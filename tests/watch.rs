@@ -301,14 +301,7 @@ fn the_batch_names_drifted_frames_and_levels_unread_ones_from_their_vertical() {
     let csv = dir.write("readings.csv", &csv);
     let cam = dir.join("camera.json");
     plumbline::io::write_camera(&cam, &camera()).expect("camera");
-    let m = mount();
-    let rows: Vec<String> = (0..3)
-        .map(|i| format!("[{}, {}, {}]", m[(i, 0)], m[(i, 1)], m[(i, 2)]))
-        .collect();
-    let calib = dir.write(
-        "calib.json",
-        &format!("{{\"R_ic\": [{}]}}", rows.join(", ")),
-    );
+    let calib = crate::correct_cli::write_calibration(&dir, &mount());
     let o = crate::util::plumbline(dir.path())
         .arg("correct")
         .flag("--backend", "cpu")

@@ -156,16 +156,11 @@ impl Distortion {
         match self {
             Distortion::None => Some((*u, Matrix2::identity())),
             Distortion::Division { lambda } => {
-                let disc = 1.0 - 4.0 * lambda * u.norm_squared();
-                if disc < 0.0 {
-                    return None;
-                }
-                let d = u * (2.0 / (1.0 + disc.sqrt()));
-                // du/dd = I/q - 2 lambda d d^T / q^2 (q = 1 + lambda |d|^2), inverted.
-                let q = 1.0 + lambda * d.norm_squared();
-                let du_dd =
-                    Matrix2::identity() / q - (d * d.transpose()) * (2.0 * lambda / (q * q));
-                Some((d, du_dd.try_inverse()?))
+                let d = lens::division_forward(*lambda, u)?;
+                Some((
+                    d,
+                    lens::division_inverse_jacobian(*lambda, &d).try_inverse()?,
+                ))
             }
             Distortion::RadTan { coefficients, .. } => {
                 let r = u.norm();
@@ -529,10 +524,7 @@ impl Camera {
     pub fn distort_normalized(&self, u: &Vector2<f64>) -> Option<Vector2<f64>> {
         match self.distortion {
             // The division model's closed form without its Jacobian (the warp's reference).
-            Distortion::Division { lambda } => {
-                let disc = 1.0 - 4.0 * lambda * u.norm_squared();
-                (disc >= 0.0).then(|| u * (2.0 / (1.0 + disc.sqrt())))
-            }
+            Distortion::Division { lambda } => lens::division_forward(lambda, u),
             _ => self.distortion.forward(u).map(|(d, _)| d),
         }
     }
@@ -560,11 +552,7 @@ impl Camera {
         let d = self.normalize(p);
         let du_dd = match self.distortion {
             Distortion::None => Matrix2::identity(),
-            Distortion::Division { lambda } => {
-                let q = 1.0 + lambda * d.norm_squared();
-                // du/dd = I/q - 2 lambda d d^T / q^2.
-                Matrix2::identity() / q - (d * d.transpose()) * (2.0 * lambda / (q * q))
-            }
+            Distortion::Division { lambda } => lens::division_inverse_jacobian(lambda, &d),
             _ => {
                 let u = self.undistort_normalized(&d);
                 self.distortion

@@ -33,6 +33,20 @@ const PROFILE_SAMPLES: usize = 64;
 /// output view needs `tan(theta)` finite), degrees.
 pub const MAX_RAY_ANGLE_DEG: f64 = 85.0;
 
+/// The division model's forward map in closed form, `d = 2 u / (1 + sqrt(1 - 4 lambda |u|^2))`;
+/// `None` where `1 - 4 lambda |u|^2 < 0` (no distorted point maps there).
+pub fn division_forward(lambda: f64, u: &Vector2<f64>) -> Option<Vector2<f64>> {
+    let disc = 1.0 - 4.0 * lambda * u.norm_squared();
+    (disc >= 0.0).then(|| u * (2.0 / (1.0 + disc.sqrt())))
+}
+
+/// The division model's inverse map `u = d / (1 + lambda |d|^2)` differentiated at the distorted
+/// point `d`: `du/dd = I / q - 2 lambda d d^T / q^2` with `q = 1 + lambda |d|^2`.
+pub fn division_inverse_jacobian(lambda: f64, d: &Vector2<f64>) -> Matrix2<f64> {
+    let q = 1.0 + lambda * d.norm_squared();
+    Matrix2::identity() / q - (d * d.transpose()) * (2.0 * lambda / (q * q))
+}
+
 /// OpenCV's radial-tangential coefficients in OpenCV's order `[k1, k2, p1, p2, k3, k4, k5, k6]`
 /// (unused ones zero).
 pub type RadTanCoefficients = [f64; 8];

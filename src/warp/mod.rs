@@ -238,13 +238,7 @@ impl WarpMap {
             Distortion::Equidistant { coefficients } => {
                 lens::equidistant_forward(&coefficients, &n).0
             }
-            Distortion::Division { lambda } => {
-                let disc = 1.0 - 4.0 * lambda * n.norm_squared();
-                if disc < 0.0 {
-                    return None;
-                }
-                n * (2.0 / (1.0 + disc.sqrt()))
-            }
+            Distortion::Division { lambda } => lens::division_forward(lambda, &n)?,
             Distortion::None => n,
         };
         Some(Vector2::new(d.x * m.fx + m.cx, d.y * m.fy + m.cy))
