@@ -1,6 +1,8 @@
 //! Decoding and encoding one 4090 x 3072 RGB8 frame (System 1's size) in memory, as `correct` does per
-//! frame: JPEG (libjpeg-turbo with the default `turbojpeg` feature, the `image` crate's codecs
-//! without it), PNG (the `png` crate at plumbline's settings) and binary PPM. Throughput is in pixels.
+//! frame: JPEG (libjpeg-turbo with the opt-in `turbojpeg` feature, the `image` crate's codecs
+//! without it), PNG (the `png` crate at plumbline's settings) and binary PPM; and PPM read from and
+//! written to a file, as the batch does (the file in the page cache; the write synced). Throughput
+//! is in pixels.
 //!
 //! The frame codes like a photo: smooth shading, vertical bands and sensor noise, as the frames of
 //! `benches/opencv_batch_baseline.py --make`, whose per-frame OpenCV times this bench is compared with
@@ -9,7 +11,9 @@
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use plumbline::image::{decode_image, encode_image, Image, PixelFormat, ReadOptions};
+use plumbline::image::{
+    decode_image, encode_image, read_image_with, write_image, Image, PixelFormat, ReadOptions,
+};
 use plumbline::synth::Rng;
 
 /// System 1's frame size.
@@ -58,7 +62,17 @@ fn bench_codecs(c: &mut Criterion) {
             b.iter(|| decode_image(&bytes, &name, &options).expect("decode"))
         });
     }
+    let dir = std::env::temp_dir().join(format!("plumbline-codec-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("bench folder");
+    let file = dir.join("frame.ppm");
+    group.bench_function("ppm/write_file", |b| {
+        b.iter(|| write_image(&img, &file).expect("write"))
+    });
+    group.bench_function("ppm/read_file", |b| {
+        b.iter(|| read_image_with(&file, &options).expect("read"))
+    });
     group.finish();
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 criterion_group!(benches, bench_codecs);

@@ -213,6 +213,18 @@ impl Corrector {
         self.warper.warp_stream(jobs, sink)
     }
 
+    /// [`Corrector::warp_stream`] with each levelled frame written into a buffer from `buffer` (a
+    /// caller's pool) and handed to `sink` by value (see [`Warper::warp_stream_into`]).
+    pub fn warp_stream_into<I, T, B, F>(&mut self, jobs: I, buffer: B, sink: F) -> Result<()>
+    where
+        I: IntoIterator<Item = (WarpMap, T)>,
+        T: std::borrow::Borrow<Image>,
+        B: FnMut() -> Result<Image>,
+        F: FnMut(usize, T, Image) -> Result<()>,
+    {
+        self.warper.warp_stream_into(jobs, buffer, sink)
+    }
+
     /// What makes a frame's map from its reading, apart from the warp engine (a copy: it may go to
     /// another thread).
     pub fn planner(&self) -> Planner {
@@ -485,7 +497,7 @@ pub fn correct_batch(
     mut progress: impl FnMut(usize, usize) + Send,
     mut on_frame: impl FnMut(&FrameRecord) -> Result<()> + Send,
 ) -> Result<BatchReport> {
-    use crate::image::{encode_image, read_image_with};
+    use crate::image::{encode_parts, read_image_with};
     use crate::pipeline::{Decoded, Levelling, Unavailable};
     crate::io::check_outputs(&[in_dir], &[out_dir])?;
     let files = image_entries(in_dir)?;
@@ -548,49 +560,88 @@ pub fn correct_batch(
         skipped,
         ..BatchReport::default()
     };
+    // Each frame's files are written (staged) on the encode thread and synced and put in place, in
+    // order, by a commit thread, so that one frame's sync overlaps the next one's writing.
+    let (commit_tx, commit_rx) = std::sync::mpsc::sync_channel::<Written>(1);
     let report_ref = &mut report;
-    let mut done = 0usize;
-    crate::pipeline::run(
-        corrector,
-        options.pipeline,
-        source,
-        |(path, name, t, source): (std::path::PathBuf, String, Option<f64>, &'static str),
-         result| {
-            let written = result.and_then(|l| {
-                let (target, sidecar_path) = outputs(&name, &path);
-                let image = encode_image(l.image, &target)?;
-                let sidecar = crate::io::homography_json(&l.h);
-                crate::io::write_atomic_all(&[(&target, &image), (&sidecar_path, &sidecar)])?;
-                let reading = match l.levelling {
-                    Levelling::Reading(r) => Some(r),
-                    Levelling::Homography(..) => None,
-                };
-                let drift_deg = drift_of(&mut drift, &reading, source, l.image)?;
-                Ok(FrameRecord {
-                    frame: name.clone(),
-                    t,
-                    reading,
-                    source: if reading.is_some() { source } else { "vp" },
-                    h: l.h,
-                    valid_fraction: crate::pipeline::valid_fraction(&l.map),
-                    ms: l.started.elapsed().as_secs_f64() * 1e3,
-                    drift_deg,
-                })
-            });
-            match written {
-                Ok(record) => {
-                    report_ref.written.push(name);
-                    on_frame(&record)?;
+    std::thread::scope(|scope| {
+        let committer = scope.spawn(move || -> Result<()> {
+            for (done, (name, written)) in commit_rx.into_iter().enumerate() {
+                match written.and_then(|(staged, record, started)| {
+                    staged.commit().map(|()| FrameRecord {
+                        ms: started.elapsed().as_secs_f64() * 1e3,
+                        ..record
+                    })
+                }) {
+                    Ok(record) => {
+                        report_ref.written.push(name);
+                        on_frame(&record)?;
+                    }
+                    Err(e) => report_ref.failed.push(e.to_string()),
                 }
-                Err(e) => report_ref.failed.push(e.to_string()),
+                progress(done + 1, total);
             }
-            done += 1;
-            progress(done, total);
             Ok(())
-        },
-    )?;
+        });
+        let ran = crate::pipeline::run(
+            corrector,
+            options.pipeline,
+            source,
+            move |(path, name, t, source): (
+                std::path::PathBuf,
+                String,
+                Option<f64>,
+                &'static str,
+            ),
+                  result| {
+                let written = result.and_then(|l| {
+                    let (target, sidecar_path) = outputs(&name, &path);
+                    let image = encode_parts(l.image, &target)?;
+                    let image: Vec<&[u8]> = image.iter().map(|p| p.as_ref()).collect();
+                    let sidecar = crate::io::homography_json(&l.h);
+                    let staged = crate::io::stage_atomic_parts(&[
+                        (&target, &image),
+                        (&sidecar_path, &[&sidecar]),
+                    ])?;
+                    let reading = match l.levelling {
+                        Levelling::Reading(r) => Some(r),
+                        Levelling::Homography(..) => None,
+                    };
+                    let drift_deg = drift_of(&mut drift, &reading, source, l.image)?;
+                    let record = FrameRecord {
+                        frame: name.clone(),
+                        t,
+                        reading,
+                        source: if reading.is_some() { source } else { "vp" },
+                        h: l.h,
+                        valid_fraction: crate::pipeline::valid_fraction(&l.map),
+                        ms: f64::NAN,
+                        drift_deg,
+                    };
+                    Ok((staged, record, l.started))
+                });
+                commit_tx
+                    .send((name, written))
+                    .map_err(|_| Error::invalid("batch", "the commit stage stopped"))
+            },
+        );
+        let committed = committer
+            .join()
+            .map_err(|_| Error::invalid("batch", "the commit stage panicked"))?;
+        // The commit stage's error (a report that cannot be written) first: the pipeline stops
+        // because of it.
+        committed.and(ran)
+    })?;
     Ok(report)
 }
+
+/// A batch frame on its way to the commit stage: its name and its staged files with its record, or
+/// why it failed.
+/// The record's `ms` is set when the files are in place, from the moment the frame's decoding began.
+type Written = (
+    String,
+    Result<(crate::io::Staged, FrameRecord, std::time::Instant)>,
+);
 
 /// A frame of a batch: its path, name, reading (with its source and time; an error where it has
 /// none) and why it is not a frame, if it is not.

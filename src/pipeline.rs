@@ -6,13 +6,14 @@
 //! * **decode** (a worker thread): pulls the caller's frame source (files, a video pipe) one frame
 //!   at a time;
 //! * **warp** (the calling thread, which owns the [`Corrector`] and its GPU device): its map from the
-//!   frame's levelling, then [`Corrector::warp_stream`] (on the GPU the upload of frame n+1 overlaps
-//!   the work on frame n);
+//!   frame's levelling, then [`Corrector::warp_stream_into`] straight into a buffer of a pool (on the
+//!   GPU the upload of frame n+1 overlaps the work on frame n);
 //! * **encode** (a worker thread): hands each levelled frame to the caller's sink, in order, as soon
-//!   as it is done; its buffer then returns to a pool.
+//!   as it is done; its buffer then returns to the pool.
 //!
-//! Memory is bounded by the depth whatever the number of frames: at most `depth` decoded frames wait
-//! for the warp, two are in the warp, and `depth + 1` levelled buffers exist. A frame that fails (it
+//! Memory is bounded by the depth whatever the number of frames: one decoded frame in the decoder,
+//! at most `depth` waiting for the warp, one in the warp (two on the GPU), and as many levelled
+//! buffers as the warp, the channel and the encoder hold. A frame that fails (it
 //! does not decode, its reading cannot level it) reaches the sink as a failure in its place, and the
 //! stream goes on; a sink error (a broken output pipe) stops every stage.
 
@@ -27,13 +28,18 @@ use crate::geometry::Reading;
 use crate::image::{Image, PixelFormat};
 use crate::warp::WarpMap;
 
-/// Frames each channel between two stages holds by default.
-pub const DEFAULT_DEPTH: usize = 1;
+/// Frames each channel between two stages holds by default: none, each frame handed straight from
+/// one stage to the next. The three stages still overlap, and the frames alive at once (two inputs and
+/// two levelled frames on the CPU, one more of each on the GPU) are all there from the third frame on,
+/// so a batch's memory is the same over 6 frames as over 60; a depth of 1 measured no faster on 12 MP
+/// batches and holds two frames more (README "Streams").
+pub const DEFAULT_DEPTH: usize = 0;
 
 /// How a pipelined stream runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PipelineOptions {
-    /// Frames each channel between two stages holds (at least 1).
+    /// Frames each channel between two stages holds besides those the stages work on (0: a frame
+    /// is handed over when the next stage takes it).
     pub depth: usize,
 }
 
@@ -125,10 +131,10 @@ where
     S: Iterator<Item = std::result::Result<Decoded<T>, Unavailable<T>>> + Send,
     K: FnMut(T, std::result::Result<Levelled<'_>, Error>) -> Result<()> + Send,
 {
-    let depth = options.depth.max(1);
+    let depth = options.depth;
     let (in_tx, in_rx) = sync_channel::<Incoming<T>>(depth);
     let (done_tx, done_rx) = sync_channel::<Done<T>>(depth);
-    let (pool_tx, pool_rx) = sync_channel::<Image>(depth + 2);
+    let (pool_tx, pool_rx) = sync_channel::<Image>(depth + 3);
     let planner = corrector.planner();
     std::thread::scope(|scope| {
         // Decode.
@@ -196,25 +202,25 @@ fn warp_stage<T>(
             }
         }
     });
+    // Levelled frames are warped straight into buffers of a pool that the encoder gives back:
+    // at most the warp's (two on the GPU), the channel's and the encoder's exist.
     let mut allocated = 0usize;
-    let result = corrector.warp_stream(jobs, |_, job, levelled| {
-        // A buffer from the pool, or a new one while fewer than the pool's size exist.
-        let mut buf = match pool.try_recv() {
-            Ok(b) => b,
-            Err(_) if allocated < depth + 1 => {
-                allocated += 1;
-                Image::new(0, 0, PixelFormat::Gray8)
-            }
-            Err(_) => pool
-                .recv()
-                .map_err(|_| Error::Gpu("the encode stage stopped".into()))?,
-        };
-        buf.try_reshape(levelled.width, levelled.height, levelled.format)?;
-        buf.data.copy_from_slice(&levelled.data);
+    let most = depth + 3;
+    let buffer = || match pool.try_recv() {
+        Ok(b) => Ok(b),
+        Err(_) if allocated < most => {
+            allocated += 1;
+            Ok(Image::new(0, 0, PixelFormat::Gray8))
+        }
+        Err(_) => pool
+            .recv()
+            .map_err(|_| Error::Gpu("the encode stage stopped".into())),
+    };
+    let result = corrector.warp_stream_into(jobs, buffer, |_, job, image| {
         let Job { d, h, map, started } = job;
         tx.send(Done::Levelled {
             tag: d.tag,
-            image: buf,
+            image,
             h,
             map,
             levelling: d.levelling,

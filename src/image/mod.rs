@@ -13,16 +13,19 @@
 //! Writing ([`write_image`]) picks the format from the extension and refuses a pixel type the format
 //! cannot hold rather than converting it.
 //!
-//! Codecs: JPEG by libjpeg-turbo with the default `turbojpeg` feature (`turbo`), otherwise by the
+//! Codecs: JPEG by libjpeg-turbo with the opt-in `turbojpeg` feature (`turbo`), otherwise by the
 //! `image` crate (zune-jpeg decoding, its own encoder); PNG by the `png` crate, written with its fast
 //! `fdeflate` compression and adaptive filtering ([`PNG_COMPRESSION`], [`PNG_FILTER`]); TIFF by the
-//! `tiff` crate; PNM by plumbline itself on writing and the `image` crate on reading.
+//! `tiff` crate; binary 8- and 16-bit PGM/PPM by plumbline itself both ways (`pnm`: read straight
+//! into the frame, written from it without a copy, [`encode_parts`]), other PNM kinds read by the
+//! `image` crate.
 
 use image::{DynamicImage, ImageBuffer};
 
 use crate::error::{Error, Result};
 
 mod jpeg;
+mod pnm;
 mod read;
 #[cfg(feature = "turbojpeg")]
 mod turbo;
@@ -30,7 +33,8 @@ mod write;
 
 pub use read::{decode_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS};
 pub use write::{
-    check_output_type, encode_image, format_for_path, write_image, PNG_COMPRESSION, PNG_FILTER,
+    check_output_type, encode_image, encode_parts, format_for_path, write_image, PNG_COMPRESSION,
+    PNG_FILTER,
 };
 
 /// Largest accepted image side in pixels.

@@ -83,6 +83,17 @@ pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
     if format == ImageFormat::Png && !png_complete(&mut file, len).map_err(io)? {
         return Err(ends_early(path, format));
     }
+    if format == ImageFormat::Pnm {
+        let mut header = Vec::with_capacity(super::pnm::HEADER_BYTES);
+        file.rewind().map_err(io)?;
+        (&mut file)
+            .take(super::pnm::HEADER_BYTES as u64)
+            .read_to_end(&mut header)
+            .map_err(io)?;
+        if let Some(img) = super::pnm::read(&mut file, &header, path, options)? {
+            return Ok(img);
+        }
+    }
     file.rewind().map_err(io)?;
     if format != ImageFormat::Jpeg {
         return decode(BufReader::new(file), format, None, path, options);
@@ -114,6 +125,11 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
             .map_err(|e| Error::io(path, e))?
     {
         return Err(ends_early(path, format));
+    }
+    if format == ImageFormat::Pnm {
+        if let Some(img) = super::pnm::decode(bytes, path, options)? {
+            return Ok(img);
+        }
     }
     let jpeg = (format == ImageFormat::Jpeg).then_some(bytes);
     decode(Cursor::new(bytes), format, jpeg, path, options)
@@ -209,18 +225,7 @@ fn decode<R: BufRead + Seek>(
         jpeg::check_complete(stream)
             .map_err(|d| Error::parse(path, format!("cannot decode: {}", d.message())))?;
     }
-    let bytes = frame_bytes(w, h, pixel);
-    if bytes > MAX_IMAGE_BYTES as u128 {
-        return Err(Error::parse(
-            path,
-            format!(
-                "{w}x{h} {} pixels need {} MB, over the {} MB limit",
-                pixel.name(),
-                bytes.div_ceil(1_000_000),
-                MAX_IMAGE_BYTES / 1_000_000
-            ),
-        ));
-    }
+    let bytes = check_bytes(path, w, h, pixel)?;
     let mut data = Vec::new();
     try_resize(&mut data, bytes, &path.display().to_string(), || {
         format!("its {w}x{h} {} pixels", pixel.name())
@@ -235,6 +240,23 @@ fn decode<R: BufRead + Seek>(
         }
     }
     Image::from_raw(w, h, pixel, data)
+}
+
+/// The bytes of a `w` x `h` frame of `pixel` pixels, refused over [`MAX_IMAGE_BYTES`].
+pub(super) fn check_bytes(path: &Path, w: u32, h: u32, pixel: PixelFormat) -> Result<u128> {
+    let bytes = frame_bytes(w, h, pixel);
+    if bytes > MAX_IMAGE_BYTES as u128 {
+        return Err(Error::parse(
+            path,
+            format!(
+                "{w}x{h} {} pixels need {} MB, over the {} MB limit",
+                pixel.name(),
+                bytes.div_ceil(1_000_000),
+                MAX_IMAGE_BYTES / 1_000_000
+            ),
+        ));
+    }
+    Ok(bytes)
 }
 
 /// The header's size against the limits and the options.
@@ -310,7 +332,7 @@ fn decode_error(path: &Path, format: ImageFormat, e: &ImageError) -> Error {
 }
 
 /// `"frame.png: cannot decode: the PNG data ends early (truncated file?)"`.
-fn ends_early(path: &Path, format: ImageFormat) -> Error {
+pub(super) fn ends_early(path: &Path, format: ImageFormat) -> Error {
     let name = match format {
         ImageFormat::Png => "PNG",
         ImageFormat::Jpeg => "JPEG",

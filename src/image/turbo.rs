@@ -1,4 +1,4 @@
-//! JPEG through libjpeg-turbo (the `turbojpeg` feature, on by default): the codec OpenCV ships, with
+//! JPEG through libjpeg-turbo (the opt-in `turbojpeg` feature): the codec OpenCV ships, with
 //! its SIMD kernels, about 6x faster than the `image` crate's encoder and 1.2x faster than its decoder
 //! on a 12 MP frame (README "Images").
 //!

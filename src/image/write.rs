@@ -11,7 +11,7 @@ use image::{ExtendedColorType, ImageEncoder, ImageFormat};
 
 use super::{alloc_error, frame_bytes, Image, PixelFormat};
 use crate::error::{Error, Result};
-use crate::io::write_atomic;
+use crate::io::write_atomic_parts;
 
 /// How PNG files are compressed: the `png` crate's `fdeflate` path, which on a 12 MP RGB8 frame is
 /// about 20x faster than its default (zlib-style) level and writes a file no larger (README "Images").
@@ -118,6 +118,26 @@ pub fn check_output_type(path: &Path, pixel: PixelFormat) -> Result<()> {
 /// Encodes to memory in the format named by `path`'s extension, refusing (see
 /// [`check_output_type`]) a pixel type the format cannot hold.
 pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
+    let parts = encode_parts(img, path)?;
+    let bytes: usize = parts.iter().map(|p| p.len()).sum();
+    let mut out = Vec::new();
+    out.try_reserve_exact(bytes).map_err(|_| {
+        alloc_error(
+            &path.display().to_string(),
+            bytes as u128,
+            "the encoded file".to_string(),
+        )
+    })?;
+    for part in &parts {
+        out.extend_from_slice(part);
+    }
+    Ok(out)
+}
+
+/// Encodes as [`encode_image`] does, as the runs of bytes the file holds one after the other, so
+/// that a writer need not join them: an 8-bit PNM file is its header and the frame's own samples,
+/// borrowed (no copy of the frame); every other file is one run.
+pub fn encode_parts<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
     check_output_type(path, img.format)?;
     if img.data.len() as u128 != frame_bytes(img.width, img.height, img.format) {
         return Err(Error::invalid(
@@ -131,7 +151,7 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
     }
     #[cfg(feature = "turbojpeg")]
     if kind == Kind::Jpeg {
-        return super::turbo::encode(img, path);
+        return Ok(vec![Cow::Owned(super::turbo::encode(img, path)?)]);
     }
     // The encoders take 16-bit samples in native byte order; ours are little-endian.
     let samples: Cow<'_, [u8]> =
@@ -165,13 +185,14 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
     };
     written
         .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
-    Ok(out.into_inner())
+    Ok(vec![Cow::Owned(out.into_inner())])
 }
 
 /// Encodes and writes an image atomically (whole or not at all).
 pub fn write_image(img: &Image, path: &Path) -> Result<()> {
-    let bytes = encode_image(img, path)?;
-    write_atomic(path, &bytes)
+    let parts = encode_parts(img, path)?;
+    let parts: Vec<&[u8]> = parts.iter().map(|p| p.as_ref()).collect();
+    write_atomic_parts(&[(path, &parts)])
 }
 
 /// The `image` crate's name for a pixel type.
@@ -190,7 +211,7 @@ fn color_type(pixel: PixelFormat) -> ExtendedColorType {
 
 /// A binary PNM file: `P5` (gray) or `P6` (RGB), or `P7` (PAM, any type) when `pam`; maxval 255 or
 /// 65535, 16-bit samples most significant byte first.
-fn pnm(img: &Image, pam: bool, path: &Path) -> Result<Vec<u8>> {
+fn pnm<'a>(img: &'a Image, pam: bool, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
     let (w, h, c) = (img.width, img.height, img.format.channels());
     let wide = img.format.bytes_per_channel() == 2;
     let maxval = if wide { 65535 } else { 255 };
@@ -207,20 +228,20 @@ fn pnm(img: &Image, pam: bool, path: &Path) -> Result<Vec<u8>> {
     } else {
         format!("P{}\n{w} {h}\n{maxval}\n", if c == 1 { 5 } else { 6 })
     };
-    let mut out = Vec::new();
-    let bytes = header.len() + img.data.len();
-    out.try_reserve_exact(bytes).map_err(|_| {
+    if !wide {
+        return Ok(vec![
+            Cow::Owned(header.into_bytes()),
+            Cow::Borrowed(&img.data),
+        ]);
+    }
+    let mut samples = Vec::new();
+    samples.try_reserve_exact(img.data.len()).map_err(|_| {
         alloc_error(
             &path.display().to_string(),
-            bytes as u128,
+            img.data.len() as u128,
             "the encoded file".to_string(),
         )
     })?;
-    out.extend_from_slice(header.as_bytes());
-    if wide {
-        out.extend(img.data.chunks_exact(2).flat_map(|s| [s[1], s[0]]));
-    } else {
-        out.extend_from_slice(&img.data);
-    }
-    Ok(out)
+    samples.extend(img.data.chunks_exact(2).flat_map(|s| [s[1], s[0]]));
+    Ok(vec![Cow::Owned(header.into_bytes()), Cow::Owned(samples)])
 }

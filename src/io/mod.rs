@@ -32,8 +32,8 @@ pub use readings::{
     SLERP_MIN_ANGLE_RAD, TIME_TOLERANCE_S,
 };
 pub use safe::{
-    check_outputs, remove_pending_temporaries, write_atomic, write_atomic_all, Temporary,
-    TEMP_MARKER,
+    check_outputs, remove_pending_temporaries, stage_atomic_parts, write_atomic, write_atomic_all,
+    write_atomic_parts, Staged, Temporary, TEMP_MARKER,
 };
 
 use crate::error::{Error, Result};

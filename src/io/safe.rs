@@ -285,13 +285,14 @@ fn create_exclusive(dir: &Path, name: &str) -> Result<(std::fs::File, PathBuf)> 
     }
 }
 
-/// Creates a fresh temporary file beside `path` exclusively, registers it and writes `bytes` to it.
-fn write_temporary(path: &Path, dir: &Path, bytes: &[u8]) -> Result<PathBuf> {
+/// Creates a fresh temporary file beside `path` exclusively, registers it and writes `parts` to it
+/// (not yet synced).
+fn write_temporary(path: &Path, dir: &Path, parts: &[&[u8]]) -> Result<(std::fs::File, PathBuf)> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "output".into());
-    let tmp = {
+    let (mut file, tmp) = {
         let mut reg = registry();
         sweep_stale(dir, &mut reg);
         let (file, tmp) = create_exclusive(dir, &name)?;
@@ -299,13 +300,11 @@ fn write_temporary(path: &Path, dir: &Path, bytes: &[u8]) -> Result<PathBuf> {
         drop(reg);
         (file, tmp)
     };
-    let (mut file, tmp) = tmp;
-    let written = file.write_all(bytes).and_then(|()| file.sync_all());
-    if let Err(e) = written {
+    if let Err(e) = parts.iter().try_for_each(|p| file.write_all(p)) {
         discard(std::slice::from_ref(&tmp));
         return Err(Error::io(path, e));
     }
-    Ok(tmp)
+    Ok((file, tmp))
 }
 
 /// Removes temporaries and forgets them.
@@ -389,48 +388,110 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// temporaries are written and synced first, then renamed under one lock; if a rename fails, the files
 /// already renamed by this call are removed again.
 pub fn write_atomic_all(files: &[(&Path, &[u8])]) -> Result<()> {
-    let mut tmps = Vec::with_capacity(files.len());
-    let mut dirs = Vec::with_capacity(files.len());
-    for (path, bytes) in files {
-        let dir = match parent_dir(path) {
-            Ok(d) => d,
-            Err(e) => {
-                discard(&tmps);
-                return Err(e);
-            }
-        };
-        match write_temporary(path, &dir, bytes) {
-            Ok(t) => tmps.push(t),
-            Err(e) => {
-                discard(&tmps);
-                return Err(e);
+    let parts: Vec<[&[u8]; 1]> = files.iter().map(|(_, b)| [*b]).collect();
+    let files: Vec<(&Path, &[&[u8]])> = files
+        .iter()
+        .zip(&parts)
+        .map(|((p, _), b)| (*p, b.as_slice()))
+        .collect();
+    write_atomic_parts(&files)
+}
+
+/// [`write_atomic_all`] of files each given as runs of bytes written one after the other (a PNM
+/// header and the frame's samples, see [`crate::image::encode_parts`]), so no run is copied to join them.
+pub fn write_atomic_parts(files: &[(&Path, &[&[u8]])]) -> Result<()> {
+    stage_atomic_parts(files)?.commit()
+}
+
+/// Writes each file's runs of bytes to a fresh temporary beside it and returns them staged: not yet
+/// synced nor in place. [`Staged::commit`] puts them in place together, as [`write_atomic_parts`]
+/// does, and may run on another thread, so that one file's sync overlaps the next one's writing
+/// (the batch does this). If any file cannot be written, the temporaries already written are removed.
+pub fn stage_atomic_parts(files: &[(&Path, &[&[u8]])]) -> Result<Staged> {
+    let mut staged = Staged {
+        files: Vec::with_capacity(files.len()),
+        committed: false,
+    };
+    for (path, parts) in files {
+        // An error drops `staged`, which removes what it holds.
+        let dir = parent_dir(path)?;
+        let (file, tmp) = write_temporary(path, &dir, parts)?;
+        staged.files.push(StagedFile {
+            path: path.to_path_buf(),
+            dir,
+            tmp,
+            file,
+        });
+    }
+    Ok(staged)
+}
+
+/// Files written to registered temporaries beside their targets by [`stage_atomic_parts`], not yet
+/// in place; dropped uncommitted, the temporaries are removed.
+#[derive(Debug)]
+#[must_use = "staged files are removed unless committed"]
+pub struct Staged {
+    files: Vec<StagedFile>,
+    committed: bool,
+}
+
+/// One file of a [`Staged`] group.
+#[derive(Debug)]
+struct StagedFile {
+    path: PathBuf,
+    dir: PathBuf,
+    tmp: PathBuf,
+    file: std::fs::File,
+}
+
+impl Staged {
+    /// Syncs every temporary, renames them all into place under one lock (if a rename fails, the
+    /// files already renamed by this call are removed again and the rest discarded) and syncs their
+    /// folders: the files appear together or not at all.
+    pub fn commit(mut self) -> Result<()> {
+        for f in &self.files {
+            // An error drops `self`, which removes the temporaries.
+            f.file.sync_all().map_err(|e| Error::io(&f.path, e))?;
+        }
+        let tmps: Vec<&PathBuf> = self.files.iter().map(|f| &f.tmp).collect();
+        let mut reg = registry();
+        let mut failed = None;
+        for (k, f) in self.files.iter().enumerate() {
+            if let Err(e) = std::fs::rename(&f.tmp, &f.path) {
+                for done in &self.files[..k] {
+                    let _ = std::fs::remove_file(&done.path);
+                }
+                for rest in &self.files[k..] {
+                    let _ = std::fs::remove_file(&rest.tmp);
+                }
+                failed = Some(Error::io(&f.path, e));
+                break;
             }
         }
-        dirs.push(dir);
+        reg.pending.retain(|p| !tmps.contains(&p));
+        drop(reg);
+        self.committed = true;
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        let mut synced: Vec<&PathBuf> = Vec::new();
+        for f in &self.files {
+            if !synced.contains(&&f.dir) {
+                sync_dir(&f.dir);
+                synced.push(&f.dir);
+            }
+        }
+        Ok(())
     }
-    let mut reg = registry();
-    for (k, ((path, _), tmp)) in files.iter().zip(&tmps).enumerate() {
-        if let Err(e) = std::fs::rename(tmp, path) {
-            for (done, _) in &files[..k] {
-                let _ = std::fs::remove_file(done);
-            }
-            for t in &tmps[k..] {
-                let _ = std::fs::remove_file(t);
-            }
-            reg.pending.retain(|p| !tmps.contains(p));
-            return Err(Error::io(path, e));
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        if !self.committed {
+            let tmps: Vec<PathBuf> = self.files.iter().map(|f| f.tmp.clone()).collect();
+            discard(&tmps);
         }
     }
-    reg.pending.retain(|p| !tmps.contains(p));
-    drop(reg);
-    let mut synced: Vec<&PathBuf> = Vec::new();
-    for d in &dirs {
-        if !synced.contains(&d) {
-            sync_dir(d);
-            synced.push(d);
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -442,6 +503,39 @@ mod tests {
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).expect("dir");
         d
+    }
+
+    #[test]
+    fn staged_files_appear_only_when_committed_and_vanish_when_dropped() {
+        let d = temp_dir("staged");
+        let (a, b) = (d.join("frame.ppm"), d.join("frame.homography.json"));
+        let temporaries = || {
+            std::fs::read_dir(&d)
+                .expect("dir")
+                .filter(|e| {
+                    e.as_ref()
+                        .is_ok_and(|e| e.file_name().to_string_lossy().contains(TEMP_MARKER))
+                })
+                .count()
+        };
+        let staged =
+            stage_atomic_parts(&[(&a, &[b"P5\n", b"12"]), (&b, &[b"{}"])]).expect("staged");
+        assert!(!a.exists() && !b.exists());
+        assert_eq!(temporaries(), 2);
+        drop(staged);
+        assert_eq!(temporaries(), 0);
+        assert!(!a.exists() && !b.exists());
+        let staged =
+            stage_atomic_parts(&[(&a, &[b"P5\n", b"12"]), (&b, &[b"{}"])]).expect("staged");
+        // Committed on another thread, as the batch does.
+        std::thread::spawn(move || staged.commit())
+            .join()
+            .expect("thread")
+            .expect("commit");
+        assert_eq!(std::fs::read(&a).expect("a"), b"P5\n12");
+        assert_eq!(std::fs::read(&b).expect("b"), b"{}");
+        assert_eq!(temporaries(), 0);
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]

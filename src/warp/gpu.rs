@@ -772,22 +772,42 @@ impl GpuWarper {
         Ok(dst)
     }
 
-    /// Warps a stream of frames, handing each result to `sink` in order. While frame n is computed,
-    /// frame n+1 is uploaded. `frames` yields `(map, frame)`, pulled one at a time (a frame may be
-    /// owned: at most two are held, the one in flight and the next); `sink` gets `(index, frame,
-    /// &levelled)` as soon as the frame is read back, the frame handed back for reuse.
+    /// Warps a stream of frames as [`GpuWarper::warp_stream_into`] does, into two buffers reused
+    /// from frame to frame; `sink` borrows each levelled frame.
     pub fn warp_stream<I, T, F>(&mut self, frames: I, mut sink: F) -> Result<()>
     where
         I: IntoIterator<Item = (WarpMap, T)>,
         T: std::borrow::Borrow<Image>,
         F: FnMut(usize, T, &Image) -> Result<()>,
     {
-        let mut outputs = [
-            Image::new(0, 0, PixelFormat::Gray8),
-            Image::new(0, 0, PixelFormat::Gray8),
-        ];
-        // The frame in flight: its index and what the caller handed in.
-        let mut in_flight: Option<(usize, T)> = None;
+        let spares = super::Spares::default();
+        self.warp_stream_into(
+            frames,
+            || Ok(spares.take()),
+            |i, frame, out| spares.lend(out, |out| sink(i, frame, out)),
+        )
+    }
+
+    /// Warps a stream of frames, handing each result to `sink` in order. While frame n is computed,
+    /// frame n+1 is uploaded. `frames` yields `(map, frame)`, pulled one at a time (a frame may be
+    /// owned: at most two are held, the one in flight and the next); each levelled frame is read
+    /// back into a buffer from `buffer` (reshaped to the map's output) and `sink` gets `(index,
+    /// frame, levelled)` as soon as it is read back, the frame handed back for reuse. At most two
+    /// buffers are out at once.
+    pub fn warp_stream_into<I, T, B, F>(
+        &mut self,
+        frames: I,
+        mut buffer: B,
+        mut sink: F,
+    ) -> Result<()>
+    where
+        I: IntoIterator<Item = (WarpMap, T)>,
+        T: std::borrow::Borrow<Image>,
+        B: FnMut() -> Result<Image>,
+        F: FnMut(usize, T, Image) -> Result<()>,
+    {
+        // The frame in flight: its index, what the caller handed in and the buffer it is read into.
+        let mut in_flight: Option<(usize, T, Image)> = None;
         for (n, (map, frame)) in frames.into_iter().enumerate() {
             let src: &Image = frame.borrow();
             map.check_input(src)?;
@@ -803,37 +823,33 @@ impl GpuWarper {
             let slot = n % SLOTS;
             if single.is_some_and(|t| !self.fits(self.tile_shape(&map, src.format, &t))) {
                 // The buffers must grow: finish the frame in flight first.
-                if let Some((prev, f)) = in_flight.take() {
-                    let ps = prev % SLOTS;
-                    self.readback(ps, &mut outputs[ps])?;
-                    sink(prev, f, &outputs[ps])?;
+                if let Some((prev, f, mut out)) = in_flight.take() {
+                    self.readback(prev % SLOTS, &mut out)?;
+                    sink(prev, f, out)?;
                 }
             }
             if let Some(tile) = single {
-                outputs[slot].try_reshape(map.out_size.0, map.out_size.1, src.format)?;
+                let mut out = buffer()?;
+                out.try_reshape(map.out_size.0, map.out_size.1, src.format)?;
                 self.upload(slot, &map, src, &tile)?;
                 self.dispatch(slot, src.format, &map, &tile)?;
-                if let Some((prev, f)) = in_flight.replace((n, frame)) {
-                    let ps = prev % SLOTS;
-                    self.readback(ps, &mut outputs[ps])?;
-                    sink(prev, f, &outputs[ps])?;
+                if let Some((prev, f, mut prev_out)) = in_flight.replace((n, frame, out)) {
+                    self.readback(prev % SLOTS, &mut prev_out)?;
+                    sink(prev, f, prev_out)?;
                 }
             } else {
-                if let Some((prev, f)) = in_flight.take() {
-                    let ps = prev % SLOTS;
-                    self.readback(ps, &mut outputs[ps])?;
-                    sink(prev, f, &outputs[ps])?;
+                if let Some((prev, f, mut out)) = in_flight.take() {
+                    self.readback(prev % SLOTS, &mut out)?;
+                    sink(prev, f, out)?;
                 }
-                let mut out = std::mem::replace(&mut outputs[slot], Image::new(0, 0, src.format));
+                let mut out = buffer()?;
                 self.warp_into(&map, frame.borrow(), &mut out)?;
-                sink(n, frame, &out)?;
-                outputs[slot] = out;
+                sink(n, frame, out)?;
             }
         }
-        if let Some((prev, f)) = in_flight {
-            let ps = prev % SLOTS;
-            self.readback(ps, &mut outputs[ps])?;
-            sink(prev, f, &outputs[ps])?;
+        if let Some((prev, f, mut out)) = in_flight {
+            self.readback(prev % SLOTS, &mut out)?;
+            sink(prev, f, out)?;
         }
         Ok(())
     }

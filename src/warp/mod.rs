@@ -650,7 +650,8 @@ impl Warper {
     /// Applies each map to its frame in order, pulling one `(map, frame)` at a time (frames may be
     /// owned; at most two are held); `sink` receives `(index, frame, warped frame)` as soon as each is
     /// done, the frame handed back for reuse. On the GPU the upload of frame n+1 overlaps the work on
-    /// frame n.
+    /// frame n. The warped frames are written into two buffers reused from frame to frame; see
+    /// [`Warper::warp_stream_into`] to hand them out instead.
     pub fn warp_stream<I, T, F>(&mut self, frames: I, mut sink: F) -> Result<()>
     where
         I: IntoIterator<Item = (WarpMap, T)>,
@@ -669,5 +670,60 @@ impl Warper {
             #[cfg(feature = "gpu")]
             Warper::Gpu(g) => g.warp_stream(frames, sink),
         }
+    }
+
+    /// [`Warper::warp_stream`] with the warped frames written into buffers that `buffer` hands out
+    /// (a caller's pool: any image, reshaped to the map's output and the frame's pixel type, its
+    /// allocation reused when it is large enough) and handed to `sink` by value, so that a stage
+    /// downstream can own them without a copy. At most two buffers are out at once on the GPU (the
+    /// frame in flight and the next), one on the CPU.
+    pub fn warp_stream_into<I, T, B, F>(
+        &mut self,
+        frames: I,
+        mut buffer: B,
+        mut sink: F,
+    ) -> Result<()>
+    where
+        I: IntoIterator<Item = (WarpMap, T)>,
+        T: std::borrow::Borrow<Image>,
+        B: FnMut() -> Result<Image>,
+        F: FnMut(usize, T, Image) -> Result<()>,
+    {
+        match self {
+            Warper::Cpu => {
+                for (i, (map, frame)) in frames.into_iter().enumerate() {
+                    let mut out = buffer()?;
+                    warp_cpu_into(&map, frame.borrow(), &mut out)?;
+                    sink(i, frame, out)?;
+                }
+                Ok(())
+            }
+            #[cfg(feature = "gpu")]
+            Warper::Gpu(g) => g.warp_stream_into(frames, buffer, sink),
+        }
+    }
+}
+
+/// The output buffers of a GPU stream whose sink borrows each levelled frame
+/// ([`gpu::GpuWarper::warp_stream`]): each buffer comes back after the sink and serves a later frame.
+#[cfg(feature = "gpu")]
+#[derive(Default)]
+pub(crate) struct Spares(std::cell::RefCell<Vec<Image>>);
+
+#[cfg(feature = "gpu")]
+impl Spares {
+    /// A buffer given back earlier, or a new empty one.
+    pub(crate) fn take(&self) -> Image {
+        self.0
+            .borrow_mut()
+            .pop()
+            .unwrap_or_else(|| Image::new(0, 0, PixelFormat::Gray8))
+    }
+
+    /// Lends `out` to `sink`, then keeps it for a later frame.
+    pub(crate) fn lend(&self, out: Image, sink: impl FnOnce(&Image) -> Result<()>) -> Result<()> {
+        let sunk = sink(&out);
+        self.0.borrow_mut().push(out);
+        sunk
     }
 }

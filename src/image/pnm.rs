@@ -1,0 +1,215 @@
+//! Binary PGM/PPM (`P5`, `P6`) at 8 or 16 bits read straight into the frame: the header parsed here
+//! and the samples read from the file into the frame's buffer in one call, with no buffered copy and
+//! no zeroing first (the `image` crate's PNM decoder goes through a `BufReader` and a zeroed
+//! buffer: 50-56 ms for a 12 MP RGB8 frame against about 15 ms this way). Anything else PNM (`P7`,
+//! ASCII `P2`/`P3`, other maxvals) is left to the `image` crate.
+
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::Path;
+
+use super::read::{check_bytes, check_size, ends_early, ReadOptions};
+use super::{alloc_error, Image, PixelFormat};
+use crate::error::{Error, Result};
+
+/// Bytes of a file's start that may hold its PNM header (comments included); a longer header is
+/// left to the `image` crate.
+pub(super) const HEADER_BYTES: usize = 1024;
+
+/// A `P5`/`P6` header: width, height, pixel type and the offset of the first sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Header {
+    width: u32,
+    height: u32,
+    pixel: PixelFormat,
+    data_at: usize,
+}
+
+/// Parses a binary PGM/PPM header at the start of `head` (magic, width, height, maxval separated by
+/// whitespace and `#` comments, then one whitespace byte); `None` where `head` is not one that this
+/// reader takes (another PNM kind, a maxval other than 255 and 65535, a header past `head`).
+fn parse_header(head: &[u8]) -> Option<Header> {
+    let color = match head.get(..2)? {
+        b"P5" => false,
+        b"P6" => true,
+        _ => return None,
+    };
+    let mut at = 2usize;
+    let mut fields = [0u32; 3];
+    for field in &mut fields {
+        // Whitespace and comments before each field; at least one whitespace byte or comment.
+        let start = at;
+        loop {
+            match head.get(at)? {
+                b' ' | b'\t' | b'\n' | b'\r' | 0x0b | 0x0c => at += 1,
+                b'#' => {
+                    while !matches!(head.get(at)?, b'\n' | b'\r') {
+                        at += 1;
+                    }
+                }
+                _ => break,
+            }
+        }
+        if at == start {
+            return None;
+        }
+        let digits = head[at..].iter().take_while(|b| b.is_ascii_digit()).count();
+        if digits == 0 || digits > 9 {
+            return None;
+        }
+        *field = std::str::from_utf8(&head[at..at + digits])
+            .ok()?
+            .parse()
+            .ok()?;
+        at += digits;
+    }
+    // Exactly one whitespace byte ends the header.
+    if !head.get(at)?.is_ascii_whitespace() {
+        return None;
+    }
+    let [width, height, maxval] = fields;
+    let pixel = match (color, maxval) {
+        (false, 255) => PixelFormat::Gray8,
+        (true, 255) => PixelFormat::Rgb8,
+        (false, 65535) => PixelFormat::Gray16,
+        (true, 65535) => PixelFormat::Rgb16,
+        _ => return None,
+    };
+    Some(Header {
+        width,
+        height,
+        pixel,
+        data_at: at + 1,
+    })
+}
+
+/// Reads a binary PGM/PPM file whose first bytes are `head` straight into its frame, checking the
+/// header against `options` first; `Ok(None)` where the file is a PNM kind this reader leaves to the
+/// `image` crate. A file with fewer samples than its header claims is refused as ending early.
+pub(super) fn read(
+    file: &mut File,
+    head: &[u8],
+    path: &Path,
+    options: &ReadOptions,
+) -> Result<Option<Image>> {
+    let Some((header, mut data, len)) = frame_for(head, path, options)? else {
+        return Ok(None);
+    };
+    file.seek(SeekFrom::Start(header.data_at as u64))
+        .map_err(|e| Error::io(path, e))?;
+    file.take(len as u64)
+        .read_to_end(&mut data)
+        .map_err(|e| Error::io(path, e))?;
+    finish(header, data, len, path).map(Some)
+}
+
+/// [`read`] of a file held in memory.
+pub(super) fn decode(bytes: &[u8], path: &Path, options: &ReadOptions) -> Result<Option<Image>> {
+    let Some((header, mut data, len)) = frame_for(bytes, path, options)? else {
+        return Ok(None);
+    };
+    let samples = &bytes[header.data_at.min(bytes.len())..];
+    data.extend_from_slice(&samples[..len.min(samples.len())]);
+    finish(header, data, len, path).map(Some)
+}
+
+/// The header at the start of `head` (see [`parse_header`]) checked against `options`, with an
+/// empty buffer that can hold the frame's `len` bytes.
+fn frame_for(
+    head: &[u8],
+    path: &Path,
+    options: &ReadOptions,
+) -> Result<Option<(Header, Vec<u8>, usize)>> {
+    let Some(header) = parse_header(head) else {
+        return Ok(None);
+    };
+    let (w, h, pixel) = (header.width, header.height, header.pixel);
+    check_size(path, w, h, options)?;
+    let bytes = check_bytes(path, w, h, pixel)?;
+    let what = || format!("its {w}x{h} {} pixels", pixel.name());
+    let context = path.display().to_string();
+    let len = usize::try_from(bytes).map_err(|_| alloc_error(&context, bytes, what()))?;
+    let mut data = Vec::new();
+    data.try_reserve_exact(len)
+        .map_err(|_| alloc_error(&context, bytes, what()))?;
+    Ok(Some((header, data, len)))
+}
+
+/// The frame from its samples as read: refused as ending early when fewer than `len` bytes came.
+fn finish(header: Header, mut data: Vec<u8>, len: usize, path: &Path) -> Result<Image> {
+    if data.len() < len {
+        return Err(ends_early(path, image::ImageFormat::Pnm));
+    }
+    if header.pixel.bytes_per_channel() == 2 && cfg!(target_endian = "little") {
+        // PNM samples are big-endian; ours little-endian.
+        for s in data.chunks_exact_mut(2) {
+            s.swap(0, 1);
+        }
+    }
+    Image::from_raw(header.width, header.height, header.pixel, data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn headers_with_comments_and_each_depth_parse() {
+        let h = parse_header(b"P6\n# made by hand\n4090 3072\n255\nxyz").expect("P6");
+        assert_eq!(
+            (h.width, h.height, h.pixel, h.data_at),
+            (4090, 3072, PixelFormat::Rgb8, 32)
+        );
+        let h = parse_header(b"P5 7\t5 # c\n65535 ").expect("P5");
+        assert_eq!((h.width, h.height, h.pixel), (7, 5, PixelFormat::Gray16));
+        assert_eq!(h.data_at, 17);
+    }
+
+    #[test]
+    fn frames_read_here_equal_the_image_crates_and_short_ones_are_refused() {
+        let options = ReadOptions::default();
+        let mut file = b"P6\n# camera 3\n5 3\n255\n".to_vec();
+        file.extend((0..45u8).map(|v| v.wrapping_mul(37)));
+        let ours = decode(&file, Path::new("f.ppm"), &options)
+            .expect("decode")
+            .expect("taken");
+        let theirs = image::load_from_memory(&file)
+            .expect("image crate")
+            .to_rgb8();
+        assert_eq!(ours.data, theirs.into_raw());
+        let mut wide = b"P5 2 2 65535\n".to_vec();
+        wide.extend([0x12, 0x34, 0, 1, 0xff, 0, 0, 0]);
+        let ours = decode(&wide, Path::new("f.pgm"), &options)
+            .expect("decode")
+            .expect("taken");
+        assert_eq!(ours.format, PixelFormat::Gray16);
+        assert_eq!(ours.data, [0x34, 0x12, 1, 0, 0, 0xff, 0, 0]);
+        let e = decode(&file[..file.len() - 1], Path::new("f.ppm"), &options).expect_err("short");
+        assert!(
+            e.to_string().contains("f.ppm") && e.to_string().contains("ends early"),
+            "{e}"
+        );
+        let e = decode(b"P6\n70000 2\n255\n", Path::new("big.ppm"), &options).expect_err("side");
+        assert!(e.to_string().contains("70000x2"), "{e}");
+    }
+
+    #[test]
+    fn other_pnm_kinds_are_left_to_the_image_crate() {
+        for head in [
+            &b"P3\n2 2\n255\n"[..],
+            b"P7\nWIDTH 2\n",
+            b"P6\n2 2\n1023\n",
+            b"P6\n2 2\n255",
+            b"P62 2\n255\n",
+            b"P6\n2 2\n255x",
+            b"P6\n1234567890 2\n255\n",
+        ] {
+            assert_eq!(
+                parse_header(head),
+                None,
+                "{:?}",
+                String::from_utf8_lossy(head)
+            );
+        }
+    }
+}
