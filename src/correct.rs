@@ -7,7 +7,7 @@ use nalgebra::Matrix3;
 use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::geometry::{level, Camera, Reading};
-use crate::image::Image;
+use crate::image::{Image, ImageView, ImageViewMut};
 use crate::warp::canvas::{plan_canvas, Canvas};
 use crate::warp::{LensModel, WarpMap, Warper};
 
@@ -142,19 +142,40 @@ impl Corrector {
     }
 
     /// Levels `frame` into `out` (reusing its allocation); returns the homography used.
-    pub fn correct_into(
+    pub fn correct_into<'a>(
         &mut self,
-        frame: &Image,
+        frame: impl Into<ImageView<'a>>,
         reading: &Reading,
         out: &mut Image,
     ) -> Result<Matrix3<f64>> {
+        let frame = frame.into();
         let (map, h) = self.planner().map_for(frame, reading)?;
         self.warper.warp_into(&map, frame, out)?;
         Ok(h)
     }
 
+    /// Levels a borrowed `frame` into a caller's buffer `out` (a numpy array), which must already
+    /// have the levelled frame's size (that of [`Corrector::homography`]) and the frame's pixel type;
+    /// returns the homography used.
+    pub fn correct_view<'a>(
+        &mut self,
+        frame: impl Into<ImageView<'a>>,
+        reading: &Reading,
+        out: ImageViewMut<'_>,
+    ) -> Result<Matrix3<f64>> {
+        let frame = frame.into();
+        let (map, h) = self.planner().map_for(frame, reading)?;
+        self.warper.warp_view(&map, frame, out)?;
+        Ok(h)
+    }
+
     /// Levels `frame` into a new image; returns it and the homography used.
-    pub fn correct(&mut self, frame: &Image, reading: &Reading) -> Result<(Image, Matrix3<f64>)> {
+    pub fn correct<'a>(
+        &mut self,
+        frame: impl Into<ImageView<'a>>,
+        reading: &Reading,
+    ) -> Result<(Image, Matrix3<f64>)> {
+        let frame = frame.into();
         let mut out = Image::new(0, 0, frame.format);
         let h = self.correct_into(frame, reading, &mut out)?;
         Ok((out, h))
@@ -255,7 +276,12 @@ impl Planner {
     }
 
     /// The map of `frame` (checked against the camera's size) for `reading`, and its homography.
-    pub fn map_for(&self, frame: &Image, reading: &Reading) -> Result<(WarpMap, Matrix3<f64>)> {
+    pub fn map_for<'a>(
+        &self,
+        frame: impl Into<ImageView<'a>>,
+        reading: &Reading,
+    ) -> Result<(WarpMap, Matrix3<f64>)> {
+        let frame = frame.into();
         if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
             return Err(self.wrong_size(frame));
         }
@@ -265,12 +291,13 @@ impl Planner {
 
     /// The map of `frame` for a homography `h` (undistorted input pixel -> output pixel) made
     /// another way, with its output size.
-    pub fn map_for_homography(
+    pub fn map_for_homography<'a>(
         &self,
-        frame: &Image,
+        frame: impl Into<ImageView<'a>>,
         h: &Matrix3<f64>,
         size: (u32, u32),
     ) -> Result<(WarpMap, Matrix3<f64>)> {
+        let frame = frame.into();
         if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
             return Err(self.wrong_size(frame));
         }
@@ -293,7 +320,7 @@ impl Planner {
         &self.r_ic
     }
 
-    fn wrong_size(&self, frame: &Image) -> Error {
+    fn wrong_size(&self, frame: ImageView<'_>) -> Error {
         Error::invalid(
             "frame",
             format!(

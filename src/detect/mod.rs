@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Reading};
-use crate::image::{Image, PixelFormat};
+use crate::image::{Image, ImageView, PixelFormat};
 use crate::warp::canvas::{plan_canvas, Canvas};
 use crate::warp::{WarpMap, Warper};
 
@@ -261,7 +261,8 @@ pub fn predicted_vanishing_point(
 }
 
 /// 8-bit luma of any supported frame (16-bit samples keep their top byte).
-pub fn to_gray8(img: &Image) -> Image {
+pub fn to_gray8<'a>(img: impl Into<ImageView<'a>>) -> Image {
+    let img = img.into();
     let (c, b) = (
         img.format.channels() as usize,
         img.format.bytes_per_channel() as usize,
@@ -417,7 +418,12 @@ impl Detector {
 
     /// Detects the plumb lines of `frame`; `predicted` is the vertical vanishing point when a
     /// calibration and a reading are known ([`predicted_vanishing_point`]).
-    pub fn detect(&mut self, frame: &Image, predicted: Option<Vector3<f64>>) -> Result<Detection> {
+    pub fn detect<'a>(
+        &mut self,
+        frame: impl Into<ImageView<'a>>,
+        predicted: Option<Vector3<f64>>,
+    ) -> Result<Detection> {
+        let frame = frame.into();
         if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
             return Err(Error::invalid(
                 "image",
@@ -433,7 +439,7 @@ impl Detector {
             frame
         } else {
             self.gray = to_gray8(frame);
-            &self.gray
+            self.gray.view()
         };
         self.warper
             .warp_into(&self.undistort, gray, &mut self.undistorted)?;

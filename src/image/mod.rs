@@ -150,6 +150,98 @@ impl PixelFormat {
     }
 }
 
+/// A frame's samples borrowed from elsewhere (a numpy array, a caller's buffer): [`Image`]'s layout
+/// (row-major, tightly packed, 16-bit samples little-endian) without owning it, so such a frame is
+/// levelled or searched without a copy. `&Image` converts into it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageView<'a> {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Pixel type.
+    pub format: PixelFormat,
+    /// Samples, as [`Image::data`].
+    pub data: &'a [u8],
+}
+
+/// A writable frame borrowed from elsewhere (a caller's output buffer): [`Image`]'s layout.
+#[derive(Debug, PartialEq, Eq)]
+pub struct ImageViewMut<'a> {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Pixel type.
+    pub format: PixelFormat,
+    /// Samples, as [`Image::data`].
+    pub data: &'a mut [u8],
+}
+
+/// The bytes a `width` x `height` frame of `format` needs, checked against a buffer's length.
+fn check_view_len(width: u32, height: u32, format: PixelFormat, len: usize) -> Result<()> {
+    let expected = frame_bytes(width, height, format);
+    if len as u128 != expected {
+        return Err(Error::invalid(
+            "image buffer",
+            format!(
+                "holds {len} bytes, but a {width}x{height} {} frame needs {expected}",
+                format.name()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+impl<'a> ImageView<'a> {
+    /// A view of `data` as a `width` x `height` frame of `format`; refused unless `data` holds
+    /// exactly its samples.
+    pub fn new(width: u32, height: u32, format: PixelFormat, data: &'a [u8]) -> Result<Self> {
+        check_view_len(width, height, format, data.len())?;
+        Ok(ImageView {
+            width,
+            height,
+            format,
+            data,
+        })
+    }
+
+    /// Number of pixels.
+    pub fn pixels(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// An owned copy.
+    pub fn to_image(&self) -> Image {
+        Image {
+            width: self.width,
+            height: self.height,
+            format: self.format,
+            data: self.data.to_vec(),
+        }
+    }
+}
+
+impl<'a> ImageViewMut<'a> {
+    /// A writable view of `data` as a `width` x `height` frame of `format`; refused unless `data`
+    /// holds exactly its samples.
+    pub fn new(width: u32, height: u32, format: PixelFormat, data: &'a mut [u8]) -> Result<Self> {
+        check_view_len(width, height, format, data.len())?;
+        Ok(ImageViewMut {
+            width,
+            height,
+            format,
+            data,
+        })
+    }
+}
+
+impl<'a> From<&'a Image> for ImageView<'a> {
+    fn from(img: &'a Image) -> Self {
+        img.view()
+    }
+}
+
 /// A frame: size, pixel type and tightly packed samples.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Image {
@@ -164,6 +256,26 @@ pub struct Image {
 }
 
 impl Image {
+    /// The frame as a borrowed view.
+    pub fn view(&self) -> ImageView<'_> {
+        ImageView {
+            width: self.width,
+            height: self.height,
+            format: self.format,
+            data: &self.data,
+        }
+    }
+
+    /// The frame as a writable borrowed view (its size and type fixed).
+    pub fn view_mut(&mut self) -> ImageViewMut<'_> {
+        ImageViewMut {
+            width: self.width,
+            height: self.height,
+            format: self.format,
+            data: &mut self.data,
+        }
+    }
+
     /// A black frame. Like `vec!`, this aborts the process if the memory cannot be had: frames whose
     /// size comes from outside should use [`Image::try_new`].
     pub fn new(width: u32, height: u32, format: PixelFormat) -> Self {

@@ -16,7 +16,7 @@ use super::WarpMap;
 use crate::error::{Error, Result};
 use crate::gpu::checked;
 use crate::gpu::layout::{bind_group_layout, BindingKind};
-use crate::image::{Image, PixelFormat};
+use crate::image::{Image, ImageView, ImageViewMut, PixelFormat};
 
 pub use super::tiles::Tile;
 
@@ -578,7 +578,14 @@ impl GpuWarper {
     /// Stage 1 (upload): writes the tile's input rows (RGB expanded to four or eight bytes a pixel)
     /// straight into slot `slot`'s mapped staging buffer, and its parameters; the copy into the
     /// texture is recorded with the dispatch.
-    pub fn upload(&mut self, slot: usize, map: &WarpMap, src: &Image, tile: &Tile) -> Result<()> {
+    pub fn upload<'a>(
+        &mut self,
+        slot: usize,
+        map: &WarpMap,
+        src: impl Into<ImageView<'a>>,
+        tile: &Tile,
+    ) -> Result<()> {
+        let src = src.into();
         let row_bytes = src.width as usize * src.format.bytes_per_pixel() as usize;
         let start = tile.src_row0 as usize * row_bytes;
         let len = tile.src_rows as usize * row_bytes;
@@ -696,6 +703,11 @@ impl GpuWarper {
 
     /// Stage 3 (readback): waits for slot `slot`'s work and copies its rows into `dst`.
     pub fn readback(&mut self, slot: usize, dst: &mut Image) -> Result<()> {
+        self.readback_into(slot, &mut dst.data)
+    }
+
+    /// [`GpuWarper::readback`] into a frame's samples.
+    fn readback_into(&mut self, slot: usize, dst: &mut [u8]) -> Result<()> {
         let Some(s) = self.slots.get_mut(slot % SLOTS) else {
             return Ok(());
         };
@@ -709,18 +721,36 @@ impl GpuWarper {
             let view = slice
                 .get_mapped_range()
                 .map_err(|e| Error::Gpu(format!("mapping the readback buffer: {e}")))?;
-            let end = (p.frame_offset + p.bytes as usize).min(dst.data.len());
+            let end = (p.frame_offset + p.bytes as usize).min(dst.len());
             let n = end - p.frame_offset;
-            dst.data[p.frame_offset..end].copy_from_slice(&view[..n]);
+            dst[p.frame_offset..end].copy_from_slice(&view[..n]);
         }
         s.readback.unmap();
         Ok(())
     }
 
     /// Warps one frame into `dst` (resized to the map's output, the input's pixel type).
-    pub fn warp_into(&mut self, map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
-        map.check_input(src)?;
-        dst.try_reshape(map.out_size.0, map.out_size.1, src.format)?;
+    pub fn warp_into<'a>(
+        &mut self,
+        map: &WarpMap,
+        src: impl Into<ImageView<'a>>,
+        dst: &mut Image,
+    ) -> Result<()> {
+        let src = src.into();
+        map.shape_output(&src, dst)?;
+        self.warp_view(map, src, dst.view_mut())
+    }
+
+    /// Warps one frame into a caller's buffer `dst`, which must already be the map's output size
+    /// with the input's pixel type ([`WarpMap::check_output`]).
+    pub fn warp_view<'a>(
+        &mut self,
+        map: &WarpMap,
+        src: impl Into<ImageView<'a>>,
+        dst: ImageViewMut<'_>,
+    ) -> Result<()> {
+        let src = src.into();
+        map.check_output(&src, &dst)?;
         let mut tiles = std::mem::take(&mut self.tiles);
         let planned = tiles::plan_into(
             map,
@@ -729,7 +759,7 @@ impl GpuWarper {
             &mut tiles,
             &mut self.tile_stack,
         );
-        let result = planned.and_then(|()| self.warp_tiles(map, src, dst, &tiles));
+        let result = planned.and_then(|()| self.warp_tiles(map, src, dst.data, &tiles));
         self.tiles = tiles;
         result
     }
@@ -737,8 +767,8 @@ impl GpuWarper {
     fn warp_tiles(
         &mut self,
         map: &WarpMap,
-        src: &Image,
-        dst: &mut Image,
+        src: ImageView<'_>,
+        dst: &mut [u8],
         tiles: &[Tile],
     ) -> Result<()> {
         // Size the buffers for the largest band up front: they cannot grow with bands in flight.
@@ -755,18 +785,19 @@ impl GpuWarper {
         for (i, tile) in tiles.iter().enumerate() {
             let slot = i % SLOTS;
             // Finish the previous use of this slot before overwriting its buffers.
-            self.readback(slot, dst)?;
+            self.readback_into(slot, dst)?;
             self.upload(slot, map, src, tile)?;
             self.dispatch(slot, src.format, map, tile)?;
         }
         for slot in 0..SLOTS {
-            self.readback(slot, dst)?;
+            self.readback_into(slot, dst)?;
         }
         Ok(())
     }
 
     /// Warps one frame into a new image.
-    pub fn warp(&mut self, map: &WarpMap, src: &Image) -> Result<Image> {
+    pub fn warp<'a>(&mut self, map: &WarpMap, src: impl Into<ImageView<'a>>) -> Result<Image> {
+        let src = src.into();
         let mut dst = Image::new(0, 0, src.format);
         self.warp_into(map, src, &mut dst)?;
         Ok(dst)

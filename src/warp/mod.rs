@@ -20,7 +20,7 @@ use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::geometry::lens;
 use crate::geometry::{Camera, Distortion};
-use crate::image::{Image, PixelFormat, MAX_IMAGE_SIDE};
+use crate::image::{Image, ImageView, ImageViewMut, PixelFormat, MAX_IMAGE_SIDE};
 
 /// Condition number above which a homography counts as singular.
 pub const MAX_HOMOGRAPHY_CONDITION: f64 = 1e10;
@@ -211,13 +211,42 @@ impl WarpMap {
     }
 
     /// Refuses an input whose size is not the one the map was made for.
-    pub fn check_input(&self, src: &Image) -> Result<()> {
+    pub fn check_input<'a>(&self, src: impl Into<ImageView<'a>>) -> Result<()> {
+        let src = src.into();
         if (src.width, src.height) != self.src_size {
             return Err(Error::invalid(
                 "input image",
                 format!(
                     "is {}x{}, the map expects {}x{}",
                     src.width, src.height, self.src_size.0, self.src_size.1
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks `src` ([`WarpMap::check_input`]) and reshapes `dst` to the map's output with `src`'s
+    /// pixel type, reusing its allocation.
+    pub fn shape_output(&self, src: &ImageView<'_>, dst: &mut Image) -> Result<()> {
+        self.check_input(*src)?;
+        dst.try_reshape(self.out_size.0, self.out_size.1, src.format)
+    }
+
+    /// Checks `src` ([`WarpMap::check_input`]) and refuses an output that is not the map's size with
+    /// `src`'s pixel type.
+    pub fn check_output(&self, src: &ImageView<'_>, dst: &ImageViewMut<'_>) -> Result<()> {
+        self.check_input(*src)?;
+        if (dst.width, dst.height) != self.out_size || dst.format != src.format {
+            return Err(Error::invalid(
+                "output image",
+                format!(
+                    "is {}x{} {}, the levelled frame is {}x{} {}",
+                    dst.width,
+                    dst.height,
+                    dst.format.name(),
+                    self.out_size.0,
+                    self.out_size.1,
+                    src.format.name()
                 ),
             ));
         }
@@ -258,16 +287,34 @@ impl WarpMap {
 }
 
 /// Warps `src` through `map` on the CPU into a new image (the input's pixel type, the map's size).
-pub fn warp_cpu(map: &WarpMap, src: &Image) -> Result<Image> {
+pub fn warp_cpu<'a>(map: &WarpMap, src: impl Into<ImageView<'a>>) -> Result<Image> {
+    let src = src.into();
     let mut dst = Image::new(0, 0, src.format);
     warp_cpu_into(map, src, &mut dst)?;
     Ok(dst)
 }
 
 /// Warps `src` through `map` on the CPU into `dst`, reusing its allocation.
-pub fn warp_cpu_into(map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
-    map.check_input(src)?;
-    dst.try_reshape(map.out_size.0, map.out_size.1, src.format)?;
+pub fn warp_cpu_into<'a>(
+    map: &WarpMap,
+    src: impl Into<ImageView<'a>>,
+    dst: &mut Image,
+) -> Result<()> {
+    let src = src.into();
+    map.shape_output(&src, dst)?;
+    warp_cpu_view(map, src, dst.view_mut())
+}
+
+/// Warps `src` through `map` on the CPU into a caller's buffer `dst`, which must already be the
+/// map's output size with `src`'s pixel type ([`WarpMap::check_output`]).
+pub fn warp_cpu_view<'a>(
+    map: &WarpMap,
+    src: impl Into<ImageView<'a>>,
+    dst: ImageViewMut<'_>,
+) -> Result<()> {
+    let src = src.into();
+    map.check_output(&src, &dst)?;
+    let dst = dst.data;
     match src.format {
         PixelFormat::Gray8 => run::<1, 1>(map, src, dst),
         PixelFormat::GrayAlpha8 => run::<2, 1>(map, src, dst),
@@ -532,7 +579,7 @@ impl MapF32 {
     }
 }
 
-fn run<const C: usize, const B: usize>(map: &WarpMap, src: &Image, dst: &mut Image) {
+fn run<const C: usize, const B: usize>(map: &WarpMap, src: ImageView<'_>, dst: &mut [u8]) {
     let out_w = map.out_size.0 as usize;
     let row_bytes = out_w * C * B;
     if row_bytes == 0 {
@@ -542,9 +589,8 @@ fn run<const C: usize, const B: usize>(map: &WarpMap, src: &Image, dst: &mut Ima
     let src_row = sw * C * B;
     let m = MapF32::new(map);
     let (wmax, hmax) = ((sw - 1) as f32, (sh - 1) as f32);
-    let data = &src.data[..];
-    dst.data
-        .par_chunks_mut(row_bytes * CPU_ROWS_PER_TASK)
+    let data = src.data;
+    dst.par_chunks_mut(row_bytes * CPU_ROWS_PER_TASK)
         .enumerate()
         .for_each(|(task, chunk)| {
             let mut sx = [0f32; SPAN];
@@ -632,7 +678,12 @@ impl Warper {
     }
 
     /// Applies `map` to `src` into `dst`, reusing `dst`'s allocation.
-    pub fn warp_into(&mut self, map: &WarpMap, src: &Image, dst: &mut Image) -> Result<()> {
+    pub fn warp_into<'a>(
+        &mut self,
+        map: &WarpMap,
+        src: impl Into<ImageView<'a>>,
+        dst: &mut Image,
+    ) -> Result<()> {
         match self {
             Warper::Cpu => warp_cpu_into(map, src, dst),
             #[cfg(feature = "gpu")]
@@ -640,8 +691,24 @@ impl Warper {
         }
     }
 
+    /// Applies `map` to `src` into a caller's buffer `dst`, which must already be the map's output
+    /// size with `src`'s pixel type ([`WarpMap::check_output`]).
+    pub fn warp_view<'a>(
+        &mut self,
+        map: &WarpMap,
+        src: impl Into<ImageView<'a>>,
+        dst: ImageViewMut<'_>,
+    ) -> Result<()> {
+        match self {
+            Warper::Cpu => warp_cpu_view(map, src, dst),
+            #[cfg(feature = "gpu")]
+            Warper::Gpu(g) => g.warp_view(map, src, dst),
+        }
+    }
+
     /// Applies `map` to `src` into a new image.
-    pub fn warp(&mut self, map: &WarpMap, src: &Image) -> Result<Image> {
+    pub fn warp<'a>(&mut self, map: &WarpMap, src: impl Into<ImageView<'a>>) -> Result<Image> {
+        let src = src.into();
         let mut out = Image::new(0, 0, src.format);
         self.warp_into(map, src, &mut out)?;
         Ok(out)

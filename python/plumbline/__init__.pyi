@@ -1,0 +1,139 @@
+"""Type stubs of plumbline (the Rust extension plumbline._plumbline)."""
+
+import os
+from typing import Any, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Frame = Union[npt.NDArray[np.uint8], npt.NDArray[np.uint16]]
+"""uint8 or uint16, shape (H, W) or (H, W, C) with C = 1 (gray), 2 (gray+alpha), 3 (RGB), 4 (RGBA),
+C-contiguous."""
+
+class Camera:
+    """A camera: intrinsics and lens model, as the command-line tool's camera files hold them."""
+
+    @staticmethod
+    def load(path: Union[str, os.PathLike[str]]) -> "Camera":
+        """Reads a camera file (JSON: width, height, fx, fy, cx, cy, distortion)."""
+    @staticmethod
+    def from_dict(d: Mapping[str, Any]) -> "Camera":
+        """A camera from a dict with the camera file's keys."""
+    def to_dict(self) -> dict:
+        """The camera as a dict with the camera file's keys."""
+    @property
+    def width(self) -> int:
+        """Image width, pixels."""
+    @property
+    def height(self) -> int:
+        """Image height, pixels."""
+    @property
+    def K(self) -> npt.NDArray[np.float64]:
+        """The intrinsic matrix (3, 3)."""
+
+class Calibration:
+    """A mounting calibration: the rotation R_ic (camera -> inclinometer) and its covariance."""
+
+    @staticmethod
+    def load(path: Union[str, os.PathLike[str]]) -> "Calibration":
+        """Reads a calibration file (from `plumbline calibrate`, or any JSON with an "R_ic" key)."""
+    @staticmethod
+    def from_matrix(R_ic: npt.ArrayLike) -> "Calibration":
+        """A calibration from a (3, 3) rotation, checked and re-orthonormalised as a file's is."""
+    @property
+    def R_ic(self) -> npt.NDArray[np.float64]:
+        """The rotation (3, 3): X_i = R_ic X_c (the paper's eq. 1)."""
+    @property
+    def covariance_rad2(self) -> Optional[npt.NDArray[np.float64]]:
+        """Covariance (3, 3) of the rotation error, rad^2, or None when unknown."""
+    @property
+    def sigma_px(self) -> Optional[float]:
+        """Estimated endpoint noise of the fit, pixels (None unless fitted by `calibrate`)."""
+    @property
+    def lines_used(self) -> Optional[int]:
+        """Lines the fit used (None unless fitted by `calibrate`)."""
+
+class Corrector:
+    """The levelling engine, opened once: undistortion and the levelling homography in one pass."""
+
+    def __init__(
+        self,
+        camera: Camera,
+        calibration: Calibration,
+        backend: str = "auto",
+        canvas: str = "same",
+    ) -> None:
+        """backend: "gpu", "cpu" or "auto" (the GPU when an adapter opens, else the CPU); canvas:
+        "same" (the input's size), "fit" (the whole levelled frame) or "crop" (the largest rectangle
+        without empty pixels)."""
+    @property
+    def backend(self) -> str:
+        """What levels the frames: "cpu" or the GPU adapter's name."""
+    @property
+    def fallback_reason(self) -> Optional[str]:
+        """Why "auto" fell back to the CPU, or None."""
+    def homography(self, theta_deg: float, phi_deg: float) -> npt.NDArray[np.float64]:
+        """The (3, 3) homography of a reading: undistorted input pixel -> output pixel."""
+    def output_size(self, theta_deg: float, phi_deg: float) -> Tuple[int, int]:
+        """The levelled frame's (width, height) for a reading."""
+    def correct(
+        self,
+        frame: Frame,
+        theta_deg: float,
+        phi_deg: float,
+        out: Optional[Frame] = None,
+    ) -> Frame:
+        """Levels `frame` (the camera's size) for the reading; writes into `out` when given (the
+        result's shape and dtype; returned) or into a new array. The frame is read in place and the
+        GIL is released while the work runs."""
+
+class Detector:
+    """Plumb-line detection, opened once (buffers and GPU kernels reused from frame to frame)."""
+
+    def __init__(self, camera: Camera, min_length: float = 60.0, backend: str = "auto") -> None:
+        """min_length: shortest line kept, pixels (the paper's D)."""
+    @property
+    def backend(self) -> str:
+        """What detects: "cpu" or the GPU adapter's name."""
+    def detect(
+        self,
+        frame: Frame,
+        calibration: Optional[Calibration] = None,
+        reading: Optional[Tuple[float, float]] = None,
+    ) -> npt.NDArray[np.float64]:
+        """The plumb lines as an (N, 4) float64 array of raw pixel endpoints x1, y1, x2, y2; with a
+        calibration and a reading (theta_deg, phi_deg), sought about the predicted vertical
+        vanishing point."""
+
+def detect(
+    frame: Frame,
+    camera: Camera,
+    min_length: float = 60.0,
+    calibration: Optional[Calibration] = None,
+    reading: Optional[Tuple[float, float]] = None,
+    backend: str = "auto",
+) -> npt.NDArray[np.float64]:
+    """`Detector(camera, min_length, backend).detect(frame, calibration, reading)`."""
+
+def calibrate(
+    camera: Camera,
+    views: Sequence[Tuple[float, float, npt.ArrayLike]],
+    robust: bool = True,
+) -> Calibration:
+    """Fits R_ic from views, each (theta_deg, phi_deg, lines), lines an (N, 4) array of raw pixel
+    endpoints of plumb lines (as `detect` returns). `robust` (the command-line tool's default)
+    rejects lines that are not plumb; False uses every line as given."""
+
+def read_image(path: Union[str, os.PathLike[str]], max_megapixels: int = 100) -> Frame:
+    """Reads an image file (PNG, JPEG, TIFF, PNM) as an array, keeping its pixel type: (H, W) for
+    gray, else (H, W, C). Damaged or truncated files are refused, never padded."""
+
+def read_readings(path: Union[str, os.PathLike[str]]) -> List[Tuple[str, float, float]]:
+    """Reads a readings CSV keyed by image (image,theta,phi; decimal degrees or DMS) as a list of
+    (image file name, theta_deg, phi_deg)."""
+
+def write_image(path: Union[str, os.PathLike[str]], frame: Frame) -> None:
+    """Writes a frame in the format its extension names (.png, .jpg, .tif, .pgm, .ppm, .pnm, .pam),
+    whole or not at all, refusing a pixel type the format cannot hold."""

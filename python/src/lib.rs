@@ -1,0 +1,759 @@
+//! Python bindings of plumbline: the module `plumbline._plumbline`, re-exported by the `plumbline`
+//! package (`python/plumbline/__init__.py`, typed by `__init__.pyi`).
+//!
+//! Conventions (README "Python"):
+//! * Frames are numpy arrays of `uint8` or `uint16`, shape `(H, W)` or `(H, W, C)` with `C` in 1..=4
+//!   (gray, gray+alpha, RGB, RGBA), C-contiguous. They are read in place, never copied: the library
+//!   works on a borrowed view of the array's memory ([`plumbline::image::ImageView`]), 16-bit samples
+//!   in the machine's order (numpy's native order; plumbline's own is little-endian, so big-endian
+//!   machines are refused by name).
+//! * The levelled frame is written straight into a new array, or into `out` when given (its shape and
+//!   dtype must be those of the result).
+//! * The GIL is released while the library works, so threads of one process level frames in parallel.
+//! * Errors are Python exceptions carrying the library's one-line messages: `ValueError` for bad input
+//!   (a file's content, a reading, an array's dtype, shape or layout), `OSError` for files that cannot
+//!   be read, `RuntimeError` for GPU failures.
+
+use std::path::PathBuf;
+
+use nalgebra::Matrix3;
+use numpy::{
+    IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn, PyReadwriteArrayDyn,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyFloat};
+
+use plumbline::correct::CorrectorOptions;
+use plumbline::detect::{predicted_vanishing_point, DetectOptions};
+use plumbline::geometry::Reading;
+use plumbline::image::{Image, ImageView, ImageViewMut, PixelFormat};
+use plumbline::io::StoredCalibration;
+use plumbline::solve::{ImageObservation, SolverOptions};
+use plumbline::warp::canvas::Canvas;
+use plumbline::{BackendChoice, Error};
+
+/// The library's error as the Python exception its kind calls for, with its message.
+fn py_error(e: Error) -> PyErr {
+    let message = e.to_string();
+    match e {
+        Error::Io { .. } | Error::RawIo(_) => PyOSError::new_err(message),
+        Error::NoAdapter(_) | Error::RequestDevice(_) | Error::Poll(_) | Error::Gpu(_) => {
+            PyRuntimeError::new_err(message)
+        }
+        _ => PyValueError::new_err(message),
+    }
+}
+
+/// A `ValueError` with `message`.
+fn value_error(message: impl Into<String>) -> PyErr {
+    PyValueError::new_err(message.into())
+}
+
+/// A validated reading from degrees.
+fn reading(theta_deg: f64, phi_deg: f64) -> PyResult<Reading> {
+    Reading::new(theta_deg, phi_deg).map_err(py_error)
+}
+
+/// A 3x3 numpy array of a matrix.
+fn matrix_array<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let rows: Vec<Vec<f64>> = (0..3)
+        .map(|r| (0..3).map(|c| m[(r, c)]).collect())
+        .collect();
+    PyArray2::from_vec2(py, &rows).map_err(|e| value_error(e.to_string()))
+}
+
+/// A camera: intrinsics and lens model, as the camera files of the command-line tool hold them.
+#[pyclass(module = "plumbline", frozen)]
+#[derive(Clone)]
+struct Camera {
+    inner: plumbline::geometry::Camera,
+}
+
+#[pymethods]
+impl Camera {
+    /// Reads a camera file (JSON: width, height, fx, fy, cx, cy, distortion).
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        let inner = plumbline::io::read_camera(&path).map_err(py_error)?;
+        Ok(Camera { inner })
+    }
+
+    /// A camera from a dict with the camera file's keys.
+    #[staticmethod]
+    fn from_dict(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<Self> {
+        check_finite(d, "")?;
+        let text: String = py.import("json")?.call_method1("dumps", (d,))?.extract()?;
+        let inner = plumbline::io::camera_from_str(&text, std::path::Path::new("<dict>"))
+            .map_err(py_error)?;
+        Ok(Camera { inner })
+    }
+
+    /// The camera as a dict with the camera file's keys.
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let text = plumbline::io::camera_to_json(&self.inner).to_string();
+        py.import("json")?.call_method1("loads", (text,))
+    }
+
+    /// Image width, pixels.
+    #[getter]
+    fn width(&self) -> u32 {
+        self.inner.width
+    }
+
+    /// Image height, pixels.
+    #[getter]
+    fn height(&self) -> u32 {
+        self.inner.height
+    }
+
+    /// The intrinsic matrix K (3, 3).
+    #[getter]
+    #[allow(non_snake_case)]
+    fn K<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix_array(py, &self.inner.k())
+    }
+
+    fn __repr__(&self) -> String {
+        let c = &self.inner;
+        format!(
+            "Camera({}x{}, fx={}, fy={}, cx={}, cy={})",
+            c.width, c.height, c.fx, c.fy, c.cx, c.cy
+        )
+    }
+}
+
+/// Refuses a dict holding a NaN or infinite float (which JSON, and so a camera file, cannot hold),
+/// naming its key (`distortion.lambda`).
+fn check_finite(d: &Bound<'_, PyDict>, prefix: &str) -> PyResult<()> {
+    for (k, v) in d.iter() {
+        let key = format!("{prefix}{}", k.str()?);
+        if let Ok(inner) = v.cast::<PyDict>() {
+            check_finite(inner, &format!("{key}."))?;
+        } else if v.is_instance_of::<PyFloat>() {
+            let x: f64 = v.extract()?;
+            if !x.is_finite() {
+                return Err(value_error(format!(
+                    "camera dict: {key} must be a finite number, got {x}"
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A mounting calibration: the rotation R_ic (camera -> inclinometer) and its covariance.
+#[pyclass(module = "plumbline", frozen)]
+#[derive(Clone)]
+struct Calibration {
+    r_ic: Matrix3<f64>,
+    covariance_rad2: Option<Matrix3<f64>>,
+    /// The solver's figures, when this calibration was fitted here.
+    fitted: Option<plumbline::solve::Calibration>,
+}
+
+impl Calibration {
+    fn stored(s: StoredCalibration) -> Self {
+        Calibration {
+            r_ic: s.r_ic,
+            covariance_rad2: s.covariance_rad2,
+            fitted: None,
+        }
+    }
+}
+
+#[pymethods]
+impl Calibration {
+    /// Reads a calibration file (from `plumbline calibrate`, or any JSON with an "R_ic" key).
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        plumbline::io::read_calibration(&path)
+            .map(Calibration::stored)
+            .map_err(py_error)
+    }
+
+    /// A calibration from a rotation matrix (3, 3), checked and re-orthonormalised as a calibration
+    /// file's is.
+    #[staticmethod]
+    #[allow(non_snake_case)]
+    fn from_matrix(R_ic: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        let shape = R_ic.shape();
+        if shape != [3, 3] {
+            return Err(value_error(format!(
+                "R_ic: must have shape (3, 3), not {shape:?}"
+            )));
+        }
+        let a = R_ic.as_array();
+        let rows: Vec<Vec<f64>> = (0..3)
+            .map(|r| (0..3).map(|c| a[[r, c]]).collect())
+            .collect();
+        // Through the file parser, so that a matrix is checked exactly as a file's is.
+        let text = serde_json::json!({ "R_ic": rows }).to_string();
+        plumbline::io::calibration_from_str(&text, std::path::Path::new("R_ic"))
+            .map(Calibration::stored)
+            .map_err(py_error)
+    }
+
+    /// The rotation R_ic (3, 3): X_i = R_ic X_c (the paper's eq. 1).
+    #[getter]
+    #[allow(non_snake_case)]
+    fn R_ic<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix_array(py, &self.r_ic)
+    }
+
+    /// Covariance (3, 3) of the rotation error, rad^2, or None when unknown.
+    #[getter]
+    fn covariance_rad2<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
+        self.covariance_rad2
+            .as_ref()
+            .map(|c| matrix_array(py, c))
+            .transpose()
+    }
+
+    /// Estimated endpoint noise of the fit, pixels (None unless fitted by `calibrate`).
+    #[getter]
+    fn sigma_px(&self) -> Option<f64> {
+        self.fitted.as_ref().map(|c| c.sigma_px)
+    }
+
+    /// Lines the fit used (None unless fitted by `calibrate`).
+    #[getter]
+    fn lines_used(&self) -> Option<usize> {
+        self.fitted.as_ref().map(|c| c.lines_used)
+    }
+
+    fn __repr__(&self) -> String {
+        let e = plumbline::geometry::rotation::EulerZyx::from_matrix(&self.r_ic);
+        format!(
+            "Calibration(yaw={:.4}°, pitch={:.4}°, roll={:.4}°)",
+            e.yaw.to_degrees(),
+            e.pitch.to_degrees(),
+            e.roll.to_degrees()
+        )
+    }
+}
+
+/// The samples of a frame argument, borrowed read-only.
+enum Samples<'py> {
+    U8(PyReadonlyArrayDyn<'py, u8>),
+    U16(PyReadonlyArrayDyn<'py, u16>),
+}
+
+/// The samples of an output argument, borrowed writable.
+enum SamplesMut<'py> {
+    U8(PyReadwriteArrayDyn<'py, u8>),
+    U16(PyReadwriteArrayDyn<'py, u16>),
+}
+
+/// The dtype of an object, for messages.
+fn dtype_name(obj: &Bound<'_, PyAny>) -> String {
+    obj.getattr("dtype")
+        .and_then(|d| d.str())
+        .map(|s| s.to_string())
+        .unwrap_or_else(|_| {
+            obj.get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_else(|_| "?".into())
+        })
+}
+
+/// `what` as a numpy array of uint8 or uint16.
+fn samples<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<Samples<'py>> {
+    if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'py, u8>>() {
+        return Ok(Samples::U8(a));
+    }
+    if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'py, u16>>() {
+        return Ok(Samples::U16(a));
+    }
+    Err(value_error(format!(
+        "{what}: must be a numpy array of uint8 or uint16, not {}",
+        dtype_name(obj)
+    )))
+}
+
+/// `what` as a writable numpy array of uint8 or uint16.
+fn samples_mut<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<SamplesMut<'py>> {
+    if let Ok(a) = obj.extract::<PyReadwriteArrayDyn<'py, u8>>() {
+        return Ok(SamplesMut::U8(a));
+    }
+    if let Ok(a) = obj.extract::<PyReadwriteArrayDyn<'py, u16>>() {
+        return Ok(SamplesMut::U16(a));
+    }
+    let writable = obj
+        .getattr("flags")
+        .and_then(|f| f.getattr("writeable"))
+        .and_then(|w| w.extract::<bool>())
+        .unwrap_or(true);
+    if !writable {
+        return Err(value_error(format!("{what}: is read-only")));
+    }
+    Err(value_error(format!(
+        "{what}: must be a numpy array of uint8 or uint16, not {}",
+        dtype_name(obj)
+    )))
+}
+
+/// The pixel type and size of an array of `shape`: `(H, W)` or `(H, W, C)`, C in 1..=4.
+fn frame_layout(shape: &[usize], wide: bool, what: &str) -> PyResult<(u32, u32, PixelFormat)> {
+    use PixelFormat::*;
+    let bad = || {
+        value_error(format!(
+            "{what}: must have shape (H, W) or (H, W, C) with C = 1 to 4, not {}",
+            shape_text(shape)
+        ))
+    };
+    let channels = match shape.len() {
+        2 => 1,
+        3 => shape[2],
+        _ => return Err(bad()),
+    };
+    let format = match (channels, wide) {
+        (1, false) => Gray8,
+        (2, false) => GrayAlpha8,
+        (3, false) => Rgb8,
+        (4, false) => Rgba8,
+        (1, true) => Gray16,
+        (2, true) => GrayAlpha16,
+        (3, true) => Rgb16,
+        (4, true) => Rgba16,
+        _ => return Err(bad()),
+    };
+    let side = |n: usize| u32::try_from(n).ok().filter(|&n| n > 0);
+    match (side(shape[1]), side(shape[0])) {
+        (Some(w), Some(h)) => Ok((w, h, format)),
+        _ => Err(bad()),
+    }
+}
+
+/// `(3000, 4000, 3)` as Python prints a shape.
+fn shape_text(shape: &[usize]) -> String {
+    match shape {
+        [one] => format!("({one},)"),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(|n| n.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
+fn not_contiguous(what: &str) -> PyErr {
+    value_error(format!(
+        "{what}: is not C-contiguous (numpy.ascontiguousarray makes a contiguous copy)"
+    ))
+}
+
+/// plumbline's 16-bit samples are little-endian; numpy's are the machine's.
+fn check_endian() -> PyResult<()> {
+    if cfg!(target_endian = "big") {
+        return Err(value_error(
+            "16-bit frames: plumbline's samples are little-endian and this machine is not",
+        ));
+    }
+    Ok(())
+}
+
+impl Samples<'_> {
+    /// The frame as a borrowed view of the array's memory (no copy).
+    fn view(&self, what: &str) -> PyResult<ImageView<'_>> {
+        let c_order = match self {
+            Samples::U8(a) => a.is_c_contiguous(),
+            Samples::U16(a) => a.is_c_contiguous(),
+        };
+        if !c_order {
+            return Err(not_contiguous(what));
+        }
+        let (shape, bytes): (&[usize], &[u8]) = match self {
+            Samples::U8(a) => (a.shape(), a.as_slice().map_err(|_| not_contiguous(what))?),
+            Samples::U16(a) => {
+                check_endian()?;
+                let s = a.as_slice().map_err(|_| not_contiguous(what))?;
+                (a.shape(), bytemuck::cast_slice(s))
+            }
+        };
+        let (w, h, format) = frame_layout(shape, matches!(self, Samples::U16(_)), what)?;
+        ImageView::new(w, h, format, bytes).map_err(py_error)
+    }
+
+    fn ndim(&self) -> usize {
+        match self {
+            Samples::U8(a) => a.ndim(),
+            Samples::U16(a) => a.ndim(),
+        }
+    }
+}
+
+/// The levelling engine, opened once: undistortion and the levelling homography in one pass, on the
+/// GPU or the CPU.
+#[pyclass(module = "plumbline")]
+struct Corrector {
+    inner: plumbline::correct::Corrector,
+    camera: plumbline::geometry::Camera,
+}
+
+#[pymethods]
+impl Corrector {
+    /// Opens the engine for `camera` and `calibration`. `backend`: "gpu", "cpu" or "auto" (the GPU
+    /// when an adapter opens, else the CPU); `canvas`: "same" (the input's size), "fit" (the whole
+    /// levelled frame) or "crop" (the largest rectangle without empty pixels).
+    #[new]
+    #[pyo3(signature = (camera, calibration, backend = "auto", canvas = "same"))]
+    fn new(
+        py: Python<'_>,
+        camera: &Camera,
+        calibration: &Calibration,
+        backend: &str,
+        canvas: &str,
+    ) -> PyResult<Self> {
+        let backend: BackendChoice = backend.parse().map_err(py_error)?;
+        let canvas = match canvas {
+            "same" => Canvas::Same,
+            "fit" => Canvas::Fit,
+            "crop" => Canvas::Crop,
+            other => {
+                return Err(value_error(format!(
+                    "canvas: must be \"same\", \"fit\" or \"crop\", not {other:?}"
+                )))
+            }
+        };
+        let options = CorrectorOptions {
+            backend,
+            canvas,
+            ..CorrectorOptions::default()
+        };
+        let (cam, r_ic) = (camera.inner, calibration.r_ic);
+        let inner = py
+            .detach(|| plumbline::correct::Corrector::new(cam, r_ic, options))
+            .map_err(py_error)?;
+        Ok(Corrector { inner, camera: cam })
+    }
+
+    /// What levels the frames: "cpu" or the GPU adapter's name.
+    #[getter]
+    fn backend(&self) -> String {
+        self.inner.engine_name()
+    }
+
+    /// Why "auto" fell back to the CPU, or None.
+    #[getter]
+    fn fallback_reason(&self) -> Option<String> {
+        self.inner.fallback_reason().map(str::to_string)
+    }
+
+    /// The homography (3, 3) of a reading: undistorted input pixel -> output pixel.
+    fn homography<'py>(
+        &self,
+        py: Python<'py>,
+        theta_deg: f64,
+        phi_deg: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (h, _) = self
+            .inner
+            .homography(&reading(theta_deg, phi_deg)?)
+            .map_err(py_error)?;
+        matrix_array(py, &h)
+    }
+
+    /// The levelled frame's (width, height) for a reading (the input's size on the "same" canvas).
+    fn output_size(&self, theta_deg: f64, phi_deg: f64) -> PyResult<(u32, u32)> {
+        let (_, size) = self
+            .inner
+            .homography(&reading(theta_deg, phi_deg)?)
+            .map_err(py_error)?;
+        Ok(size)
+    }
+
+    /// Levels `frame` (uint8 or uint16, (H, W) or (H, W, C), the camera's size) for the reading
+    /// (theta_deg, phi_deg). Writes into `out` when given (the result's shape and dtype; returned)
+    /// or into a new array.
+    #[pyo3(signature = (frame, theta_deg, phi_deg, out = None))]
+    fn correct<'py>(
+        &mut self,
+        py: Python<'py>,
+        frame: &Bound<'py, PyAny>,
+        theta_deg: f64,
+        phi_deg: f64,
+        out: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let r = reading(theta_deg, phi_deg)?;
+        let input = samples(frame, "frame")?;
+        let src = input.view("frame")?;
+        let (ow, oh) = self.inner.homography(&r).map_err(py_error)?.1;
+        let mut shape = vec![oh as usize, ow as usize];
+        if input.ndim() == 3 {
+            shape.push(src.format.channels() as usize);
+        }
+        let target = match out {
+            Some(o) => o.clone(),
+            None => match input {
+                Samples::U8(_) => PyArrayDyn::<u8>::zeros(py, shape.clone(), false).into_any(),
+                Samples::U16(_) => PyArrayDyn::<u16>::zeros(py, shape.clone(), false).into_any(),
+            },
+        };
+        let mut written = samples_mut(&target, "out")?;
+        let c_order = match &written {
+            SamplesMut::U8(a) => a.is_c_contiguous(),
+            SamplesMut::U16(a) => a.is_c_contiguous(),
+        };
+        if !c_order {
+            return Err(not_contiguous("out"));
+        }
+        let (dst_shape, dst): (Vec<usize>, &mut [u8]) = match (&input, &mut written) {
+            (Samples::U8(_), SamplesMut::U8(a)) => (
+                a.shape().to_vec(),
+                a.as_slice_mut().map_err(|_| not_contiguous("out"))?,
+            ),
+            (Samples::U16(_), SamplesMut::U16(a)) => (
+                a.shape().to_vec(),
+                bytemuck::cast_slice_mut(a.as_slice_mut().map_err(|_| not_contiguous("out"))?),
+            ),
+            _ => {
+                return Err(value_error(format!(
+                    "out: must have the frame's dtype ({}), not {}",
+                    dtype_name(frame),
+                    dtype_name(&target)
+                )))
+            }
+        };
+        if dst_shape != shape {
+            return Err(value_error(format!(
+                "out: has shape {}, the levelled frame needs {}",
+                shape_text(&dst_shape),
+                shape_text(&shape)
+            )));
+        }
+        let dst = ImageViewMut::new(ow, oh, src.format, dst).map_err(py_error)?;
+        let inner = &mut self.inner;
+        py.detach(|| inner.correct_view(src, &r, dst))
+            .map_err(py_error)?;
+        drop(written);
+        Ok(target)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Corrector({}x{}, backend={:?})",
+            self.camera.width,
+            self.camera.height,
+            self.inner.engine_name()
+        )
+    }
+}
+
+/// Plumb-line detection, opened once (its buffers and GPU kernels reused from frame to frame).
+#[pyclass(module = "plumbline")]
+struct Detector {
+    inner: plumbline::detect::Detector,
+}
+
+#[pymethods]
+impl Detector {
+    /// Opens detection for `camera`: lines shorter than `min_length` pixels are dropped (the paper's
+    /// D); `backend` as for `Corrector`.
+    #[new]
+    #[pyo3(signature = (camera, min_length = 60.0, backend = "auto"))]
+    fn new(py: Python<'_>, camera: &Camera, min_length: f64, backend: &str) -> PyResult<Self> {
+        let backend: BackendChoice = backend.parse().map_err(py_error)?;
+        let options = DetectOptions {
+            min_length_px: min_length,
+            ..DetectOptions::default()
+        };
+        let cam = camera.inner;
+        let inner = py
+            .detach(|| plumbline::detect::Detector::new(cam, options, backend))
+            .map_err(py_error)?;
+        Ok(Detector { inner })
+    }
+
+    /// What detects: "cpu" or the GPU adapter's name.
+    #[getter]
+    fn backend(&self) -> String {
+        self.inner.engine_name()
+    }
+
+    /// The plumb lines of `frame` as an (N, 4) float64 array of raw pixel endpoints x1, y1, x2, y2.
+    /// With a calibration and a reading (theta_deg, phi_deg), lines are sought about the view's
+    /// predicted vertical vanishing point.
+    #[pyo3(signature = (frame, calibration = None, reading = None))]
+    fn detect<'py>(
+        &mut self,
+        py: Python<'py>,
+        frame: &Bound<'py, PyAny>,
+        calibration: Option<&Calibration>,
+        reading: Option<(f64, f64)>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let predicted = match (calibration, reading) {
+            (Some(c), Some((t, p))) => Some(
+                predicted_vanishing_point(self.inner.camera(), &c.r_ic, &self::reading(t, p)?)
+                    .map_err(py_error)?,
+            ),
+            (None, None) => None,
+            _ => {
+                return Err(value_error(
+                    "calibration and reading: give both (the predicted vanishing point needs both) or neither",
+                ))
+            }
+        };
+        let input = samples(frame, "frame")?;
+        let src = input.view("frame")?;
+        let inner = &mut self.inner;
+        let detection = py
+            .detach(|| inner.detect(src, predicted))
+            .map_err(py_error)?;
+        let rows: Vec<Vec<f64>> = detection.plumb_lines().iter().map(|l| l.to_vec()).collect();
+        if rows.is_empty() {
+            return Ok(PyArray2::zeros(py, [0, 4], false));
+        }
+        PyArray2::from_vec2(py, &rows).map_err(|e| value_error(e.to_string()))
+    }
+}
+
+/// The plumb lines of `frame` (see `Detector.detect`), with a detector opened for this call.
+#[pyfunction]
+#[pyo3(signature = (frame, camera, min_length = 60.0, calibration = None, reading = None, backend = "auto"))]
+fn detect<'py>(
+    py: Python<'py>,
+    frame: &Bound<'py, PyAny>,
+    camera: &Camera,
+    min_length: f64,
+    calibration: Option<&Calibration>,
+    reading: Option<(f64, f64)>,
+    backend: &str,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let mut detector = Detector::new(py, camera, min_length, backend)?;
+    detector.detect(py, frame, calibration, reading)
+}
+
+/// Fits R_ic from views, each `(theta_deg, phi_deg, lines)` with `lines` an (N, 4) array of raw
+/// pixel endpoints of plumb lines (as `detect` returns). `robust` (the default, as the command-line
+/// tool's) rejects lines that are not plumb; False uses every line as given.
+#[pyfunction]
+#[pyo3(signature = (camera, views, robust = true))]
+fn calibrate(
+    py: Python<'_>,
+    camera: &Camera,
+    views: Vec<(f64, f64, PyReadonlyArray2<'_, f64>)>,
+    robust: bool,
+) -> PyResult<Calibration> {
+    let mut images = Vec::with_capacity(views.len());
+    for (i, (theta, phi, lines)) in views.iter().enumerate() {
+        let name = format!("view {i}");
+        let shape = lines.shape();
+        if shape.len() != 2 || shape[1] != 4 {
+            return Err(value_error(format!(
+                "{name}: lines must have shape (N, 4), not {}",
+                shape_text(shape)
+            )));
+        }
+        let a = lines.as_array();
+        let lines: Vec<[f64; 4]> = (0..shape[0])
+            .map(|r| [a[[r, 0]], a[[r, 1]], a[[r, 2]], a[[r, 3]]])
+            .collect();
+        let reading =
+            Reading::new(*theta, *phi).map_err(|e| value_error(format!("{name}: {e}")))?;
+        images.push(ImageObservation {
+            name,
+            reading,
+            lines,
+        });
+    }
+    let cam = camera.inner;
+    let fitted = py
+        .detach(|| {
+            let options = SolverOptions {
+                robust,
+                ..SolverOptions::default()
+            };
+            plumbline::solve::calibrate(&cam, &images, &options)
+        })
+        .map_err(py_error)?;
+    Ok(Calibration {
+        r_ic: fitted.r_ic,
+        covariance_rad2: Some(fitted.covariance_rad2),
+        fitted: Some(fitted),
+    })
+}
+
+/// A decoded frame as a numpy array: (H, W) for gray, else (H, W, C); uint8 or uint16.
+fn image_array<'py>(py: Python<'py>, img: Image) -> PyResult<Bound<'py, PyAny>> {
+    let (w, h, c) = (
+        img.width as usize,
+        img.height as usize,
+        img.format.channels() as usize,
+    );
+    let shape: Vec<usize> = if c == 1 { vec![h, w] } else { vec![h, w, c] };
+    let shaped = |e: numpy::ndarray::ShapeError| value_error(e.to_string());
+    if img.format.bytes_per_channel() == 1 {
+        // The decoded buffer becomes the array's memory: no copy.
+        let a = numpy::ndarray::Array::from_shape_vec(shape, img.data).map_err(shaped)?;
+        Ok(a.into_pyarray(py).into_any())
+    } else {
+        check_endian()?;
+        let samples: Vec<u16> = bytemuck::pod_collect_to_vec(&img.data);
+        let a = numpy::ndarray::Array::from_shape_vec(shape, samples).map_err(shaped)?;
+        Ok(a.into_pyarray(py).into_any())
+    }
+}
+
+/// Reads an image file (PNG, JPEG, TIFF, PNM; the format sniffed from its content) as a numpy array,
+/// keeping its pixel type; damaged or truncated files are refused, never padded. `max_megapixels`
+/// bounds what a header may claim before anything is allocated.
+#[pyfunction]
+#[pyo3(signature = (path, max_megapixels = plumbline::image::DEFAULT_MAX_MEGAPIXELS))]
+fn read_image<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    max_megapixels: u64,
+) -> PyResult<Bound<'py, PyAny>> {
+    let options = plumbline::image::ReadOptions {
+        max_pixels: max_megapixels.saturating_mul(1_000_000),
+        ..plumbline::image::ReadOptions::default()
+    };
+    let img = py
+        .detach(|| plumbline::image::read_image_with(&path, &options))
+        .map_err(py_error)?;
+    image_array(py, img)
+}
+
+/// Writes a frame to `path` in the format its extension names (.png, .jpg, .tif, .pgm, .ppm, .pnm,
+/// .pam), whole or not at all (a temporary renamed into place), refusing a pixel type the format
+/// cannot hold.
+#[pyfunction]
+fn write_image(py: Python<'_>, path: PathBuf, frame: &Bound<'_, PyAny>) -> PyResult<()> {
+    let input = samples(frame, "frame")?;
+    let view = input.view("frame")?;
+    py.detach(|| plumbline::image::write_image(&view.to_image(), &path))
+        .map_err(py_error)
+}
+
+/// Reads a readings CSV keyed by image (`image,theta,phi`; decimal degrees or DMS, as the
+/// command-line tool reads it) as a list of `(image file name, theta_deg, phi_deg)`.
+#[pyfunction]
+fn read_readings(path: PathBuf) -> PyResult<Vec<(String, f64, f64)>> {
+    let rows = plumbline::io::read_readings(&path, &plumbline::io::ReadingsOptions::default())
+        .map_err(py_error)?;
+    Ok(rows
+        .into_iter()
+        .map(|r| (r.image, r.reading.theta_deg, r.reading.phi_deg))
+        .collect())
+}
+
+#[pymodule]
+fn _plumbline(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(read_readings, m)?)?;
+    m.add_function(wrap_pyfunction!(read_image, m)?)?;
+    m.add_function(wrap_pyfunction!(write_image, m)?)?;
+    m.add_class::<Camera>()?;
+    m.add_class::<Calibration>()?;
+    m.add_class::<Corrector>()?;
+    m.add_class::<Detector>()?;
+    m.add_function(wrap_pyfunction!(detect, m)?)?;
+    m.add_function(wrap_pyfunction!(calibrate, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

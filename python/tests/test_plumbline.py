@@ -1,0 +1,292 @@
+"""The Python package against the command-line tool: levelled frames equal byte for byte on the CPU
+backend for every dtype and shape, detection and calibration equal, and every bad input refused with
+the library's message as a Python exception."""
+
+import json
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import plumbline
+
+# A frame with a few vertical bars, for the detection and GIL tests.
+BAR_WIDTH = 9
+
+
+def bars(height, width, seed=0):
+    rng = np.random.default_rng(seed)
+    img = np.full((height, width), 200, np.uint8)
+    for x in range(40, width - 40, 97):
+        img[20 : height - 20, x : x + BAR_WIDTH] = 40
+    noise = rng.integers(0, 4, size=img.shape, dtype=np.uint8)
+    return img + noise
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """A 320x240 division-model camera and a calibration close to System 1's mount."""
+    d = tmp_path_factory.mktemp("small")
+    cam = plumbline.Camera.from_dict(
+        {
+            "width": 320,
+            "height": 240,
+            "fx": 300.0,
+            "fy": 300.0,
+            "cx": 161.5,
+            "cy": 118.25,
+            "distortion": {"model": "division", "lambda": -0.08},
+        }
+    )
+    (d / "camera.json").write_text(json.dumps(cam.to_dict()))
+    r = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    a = np.radians(1.5)
+    twist = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    cal = plumbline.Calibration.from_matrix(twist @ r)
+    (d / "calib.json").write_text(json.dumps({"R_ic": cal.R_ic.tolist()}))
+    return d, cam, cal
+
+
+def random_frame(shape, dtype, seed):
+    rng = np.random.default_rng(seed)
+    top = 256 if dtype == np.uint8 else 65536
+    return rng.integers(0, top, size=shape, dtype=np.uint32).astype(dtype)
+
+
+SHAPES = [(240, 320), (240, 320, 1), (240, 320, 2), (240, 320, 3), (240, 320, 4)]
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("canvas", ["same", "fit", "crop"])
+def test_every_dtype_and_shape_equals_the_cli_byte_for_byte(small, run_cli, tmp_path, dtype, shape, canvas):
+    d, cam, cal = small
+    frame = random_frame(shape, dtype, seed=len(shape) * 10 + shape[-1])
+    src = tmp_path / "in.png"
+    plumbline.write_image(src, frame)
+    out = tmp_path / "out.png"
+    flags = {"same": [], "fit": ["--fit"], "crop": ["--crop"]}[canvas]
+    run_cli(
+        "correct", "--backend", "cpu", "--camera", d / "camera.json", "--calib", d / "calib.json",
+        "--tilt", "3.5,-2.25", "--input", src, "--output", out, *flags,
+    )
+    expected = plumbline.read_image(out)
+    corrector = plumbline.Corrector(cam, cal, backend="cpu", canvas=canvas)
+    got = corrector.correct(frame, 3.5, -2.25)
+    assert got.dtype == frame.dtype
+    # A single channel comes back with the input's own rank; the file reads back as (H, W).
+    assert got.ndim == frame.ndim
+    assert np.array_equal(got.reshape(expected.shape), expected)
+    w, h = corrector.output_size(3.5, -2.25)
+    assert got.shape[:2] == (h, w)
+
+
+def test_real_views_equal_the_cli_and_out_is_reused(scene, run_cli, tmp_path):
+    camera, calib, views = scene
+    cam, cal = plumbline.Camera.load(camera), plumbline.Calibration.load(calib)
+    corrector = plumbline.Corrector(cam, cal, backend="cpu")
+    assert corrector.backend == "cpu"
+    out = None
+    for path, theta, phi in views[:3]:
+        target = tmp_path / (path.stem + ".pnm")
+        h_file = tmp_path / (path.stem + ".h.json")
+        run_cli(
+            "correct", "--backend", "cpu", "--camera", camera, "--calib", calib,
+            "--tilt", f"{theta},{phi}", "--input", path, "--output", target, "--homography-out", h_file,
+        )
+        frame = plumbline.read_image(path)
+        assert frame.shape[:2] == (cam.height, cam.width)
+        first = out is None
+        result = corrector.correct(frame, theta, phi, out=out)
+        if first:
+            out = result
+        else:
+            assert result is out
+        assert np.array_equal(result, plumbline.read_image(target)), path.name
+        h = json.loads(h_file.read_text())
+        h = np.array(h["H"] if isinstance(h, dict) else h)
+        np.testing.assert_allclose(corrector.homography(theta, phi), h, rtol=1e-12, atol=1e-9)
+
+
+def test_a_read_only_frame_is_read_in_place(small):
+    _, cam, cal = small
+    frame = random_frame((240, 320, 3), np.uint8, 3)
+    frozen = np.frombuffer(frame.tobytes(), np.uint8).reshape(frame.shape)
+    assert not frozen.flags.writeable
+    corrector = plumbline.Corrector(cam, cal, backend="cpu")
+    assert np.array_equal(corrector.correct(frozen, 1.0, 2.0), corrector.correct(frame, 1.0, 2.0))
+
+
+def test_detection_and_calibration_equal_the_cli(scene, run_cli, tmp_path):
+    camera, _, views = scene
+    cam = plumbline.Camera.load(camera)
+    chosen = views[:6]
+    obs = tmp_path / "obs.json"
+    readings = tmp_path / "readings.csv"
+    readings.write_text("image,theta,phi\n" + "".join(f"{p.name},{t!r},{f!r}\n" for p, t, f in chosen))
+    run_cli(
+        "detect", "--backend", "cpu", "--camera", camera, "--readings", readings,
+        "--output", obs, *[p for p, _, _ in chosen],
+    )
+    stored = json.loads(obs.read_text())
+    images = stored["images"] if isinstance(stored, dict) else stored
+    detector = plumbline.Detector(cam, backend="cpu")
+    py_views = []
+    for (path, theta, phi), image in zip(chosen, images):
+        lines = detector.detect(plumbline.read_image(path))
+        assert lines.dtype == np.float64 and lines.shape[1] == 4
+        assert len(lines) >= 10, path.name
+        expected = np.array(image["lines"], dtype=np.float64).reshape(-1, 4)
+        assert np.array_equal(lines, expected), path.name
+        py_views.append((theta, phi, lines))
+    # The one-call function is the same detector.
+    first = plumbline.detect(plumbline.read_image(chosen[0][0]), cam, backend="cpu")
+    assert np.array_equal(first, py_views[0][2])
+    out = tmp_path / "calib.json"
+    run_cli("calibrate", "--camera", camera, "--observations", obs, "--output", out)
+    cli = plumbline.Calibration.load(out)
+    fitted = plumbline.calibrate(cam, py_views)
+    np.testing.assert_allclose(fitted.R_ic, cli.R_ic, atol=1e-12)
+    np.testing.assert_allclose(fitted.covariance_rad2, cli.covariance_rad2, rtol=1e-9, atol=1e-18)
+    assert fitted.lines_used > 0 and fitted.sigma_px > 0
+    # With the calibration and a reading, detection votes about the predicted vanishing point.
+    guided = detector.detect(plumbline.read_image(chosen[0][0]), calibration=fitted, reading=chosen[0][1:])
+    assert len(guided) >= 10
+
+
+def test_the_gil_is_released_while_a_frame_is_levelled(small):
+    _, _, cal = small
+    cam = plumbline.Camera.from_dict(
+        {"width": 2048, "height": 1536, "fx": 1900.0, "fy": 1900.0, "cx": 1023.5, "cy": 767.5}
+    )
+    corrector = plumbline.Corrector(cam, cal, backend="cpu")
+    frame = random_frame((1536, 2048, 3), np.uint8, 5)
+    out = corrector.correct(frame, 2.0, 1.0)
+    done = threading.Event()
+    took = []
+
+    def work():
+        t = time.perf_counter()
+        for _ in range(5):
+            corrector.correct(frame, 2.0, 1.0, out=out)
+        took.append(time.perf_counter() - t)
+        done.set()
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    last, widest = time.perf_counter(), 0.0
+    while not done.is_set():
+        now = time.perf_counter()
+        widest = max(widest, now - last)
+        last = now
+    worker.join()
+    per_call = took[0] / 5
+    # Held, the GIL would stop this loop for a whole call; released, only for the interpreter's
+    # switch interval (5 ms) at a time.
+    assert widest < 0.5 * per_call, f"the loop stalled {widest * 1e3:.1f} ms; a call takes {per_call * 1e3:.1f} ms"
+
+
+def error(kind, fn, *args, **kwargs):
+    with pytest.raises(kind) as info:
+        fn(*args, **kwargs)
+    return str(info.value)
+
+
+def test_bad_frames_and_outputs_are_refused_by_name(small):
+    _, cam, cal = small
+    c = plumbline.Corrector(cam, cal, backend="cpu")
+    good = random_frame((240, 320, 3), np.uint8, 1)
+    assert "uint8 or uint16, not float32" in error(ValueError, c.correct, good.astype(np.float32), 1, 2)
+    assert "uint8 or uint16" in error(ValueError, c.correct, [[1, 2], [3, 4]], 1, 2)
+    assert "not C-contiguous" in error(ValueError, c.correct, np.asfortranarray(good), 1, 2)
+    assert "not C-contiguous" in error(ValueError, c.correct, good[:, ::-1], 1, 2)
+    assert "(H, W) or (H, W, C)" in error(ValueError, c.correct, np.zeros((240, 320, 5), np.uint8), 1, 2)
+    assert "(H, W) or (H, W, C)" in error(ValueError, c.correct, np.zeros((2, 240, 320, 3), np.uint8), 1, 2)
+    assert "(H, W) or (H, W, C)" in error(ValueError, c.correct, np.zeros((0, 320), np.uint8), 1, 2)
+    assert "320x240" in error(ValueError, c.correct, np.zeros((100, 100), np.uint8), 1, 2)
+    assert "outside the sensor's domain" in error(ValueError, c.correct, good, 80.0, 80.0)
+    assert "theta" in error(ValueError, c.correct, good, float("nan"), 0.0)
+    out = np.zeros((240, 320, 3), np.uint8)
+    assert "the levelled frame needs (240, 320, 3)" in error(ValueError, c.correct, good, 1, 2, out=out[:100])
+    assert "frame's dtype" in error(ValueError, c.correct, good, 1, 2, out=out.astype(np.uint16))
+    assert "not C-contiguous" in error(ValueError, c.correct, good, 1, 2, out=np.zeros((240, 640, 3), np.uint8)[:, ::2])
+    assert "not C-contiguous" in error(ValueError, c.correct, good, 1, 2, out=np.asfortranarray(out))
+    frozen = np.frombuffer(out.tobytes(), np.uint8).reshape(out.shape)
+    assert "read-only" in error(ValueError, c.correct, good, 1, 2, out=frozen)
+
+
+def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
+    _, cam, cal = small
+    assert "canvas" in error(ValueError, plumbline.Corrector, cam, cal, canvas="wide")
+    assert "backend" in error(ValueError, plumbline.Corrector, cam, cal, backend="tpu").lower()
+    assert "fx" in error(ValueError, plumbline.Camera.from_dict, {"width": 320, "height": 240, "fy": 1.0, "cx": 1.0, "cy": 1.0})
+    bad = {"width": 320, "height": 240, "fx": float("nan"), "fy": 300.0, "cx": 160.0, "cy": 120.0}
+    assert "fx must be a finite number" in error(ValueError, plumbline.Camera.from_dict, bad)
+    bad = dict(bad, fx=300.0, distortion={"model": "division", "lambda": float("inf")})
+    assert "distortion.lambda" in error(ValueError, plumbline.Camera.from_dict, bad)
+    missing = tmp_path / "none.json"
+    assert "none.json" in error(OSError, plumbline.Camera.load, missing)
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"width": 320,')
+    assert "broken.json" in error(ValueError, plumbline.Camera.load, broken)
+    assert "broken.json" in error(ValueError, plumbline.Calibration.load, broken)
+    assert "(3, 3)" in error(ValueError, plumbline.Calibration.from_matrix, np.eye(2))
+    assert "R_ic" in error(ValueError, plumbline.Calibration.from_matrix, 2 * np.eye(3))
+    assert "both" in error(ValueError, plumbline.detect, bars(240, 320), cam, calibration=cal, backend="cpu")
+    assert "outside" in error(ValueError, plumbline.Corrector(cam, cal, backend="cpu").homography, 89.0, 60.0)
+
+
+def test_too_few_lines_and_degenerate_tilts_are_refused(small):
+    _, cam, _ = small
+    lines = np.array([[100.0, 20.0, 101.0, 200.0]])
+    assert "view 0" in error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, np.zeros((3, 5)))])
+    message = error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines)])
+    assert "degenerate" in message or "lines" in message
+    same = [(1.0, 2.0, np.repeat(lines, 5, axis=0))] * 3
+    assert "degenerate" in error(ValueError, plumbline.calibrate, cam, same)
+    assert "view 1" in error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines), (85.0, 80.0, lines)])
+
+
+def test_images_round_trip_and_damaged_files_are_refused(tmp_path):
+    for shape, dtype, ext in [((30, 40), np.uint8, "pgm"), ((30, 40, 3), np.uint16, "ppm"), ((30, 40, 4), np.uint8, "png"), ((30, 40, 2), np.uint16, "png")]:
+        frame = random_frame(shape, dtype, 7)
+        path = tmp_path / f"f.{ext}"
+        plumbline.write_image(path, frame)
+        back = plumbline.read_image(path)
+        assert back.dtype == dtype and np.array_equal(back, frame)
+    whole = (tmp_path / "f.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(whole[: len(whole) // 2])
+    assert "ends early" in error(ValueError, plumbline.read_image, tmp_path / "cut.png")
+    assert "cut.png" in error(ValueError, plumbline.read_image, tmp_path / "cut.png")
+    assert "JPEG holds" in error(ValueError, plumbline.write_image, tmp_path / "x.jpg", np.zeros((4, 4, 4), np.uint8))
+    big = tmp_path / "big.pgm"
+    big.write_bytes(b"P5\n20000 20000\n255\n")
+    assert "budget" in error(ValueError, plumbline.read_image, big, max_megapixels=100)
+
+
+def test_the_gpu_backend_agrees_with_the_cpu(small):
+    """On lavapipe in CI (PLUMBLINE_REQUIRE_GPU=1 makes a missing adapter a failure, not a skip): the
+    GPU kernel maps in f32, the CPU twin in f64, so on these noise frames (every pixel an edge, full
+    range) a sample may differ where the two positions round apart: by at most one 8-bit level, or
+    in 16-bit by what one step of the bilinear weights (2^-11) spans across the full range (32
+    levels)."""
+    _, cam, cal = small
+    try:
+        gpu = plumbline.Corrector(cam, cal, backend="gpu")
+    except RuntimeError as e:
+        if os.environ.get("PLUMBLINE_REQUIRE_GPU") == "1":
+            raise
+        pytest.skip(f"no GPU adapter: {e}")
+    assert gpu.backend != "cpu"
+    cpu = plumbline.Corrector(cam, cal, backend="cpu")
+    for shape, dtype in [((240, 320, 3), np.uint8), ((240, 320), np.uint16), ((240, 320, 4), np.uint8)]:
+        frame = random_frame(shape, dtype, 11)
+        a = gpu.correct(frame, 3.5, -2.25).astype(np.int64)
+        b = cpu.correct(frame, 3.5, -2.25).astype(np.int64)
+        differ = np.count_nonzero(a != b) / a.size
+        print(f"{shape} {dtype.__name__}: {differ:.5f} of samples differ, largest {np.abs(a - b).max()}")
+        tolerance = 1 if dtype == np.uint8 else 65536 >> 11
+        assert np.abs(a - b).max() <= tolerance, (shape, differ)
+        assert np.abs(a - b).mean() <= 0.25 * tolerance, (shape, differ)
