@@ -56,7 +56,8 @@ class Calibration:
         """Lines the fit used (None unless fitted by `calibrate`)."""
 
 class Corrector:
-    """The levelling engine, opened once: undistortion and the levelling homography in one pass."""
+    """The levelling engine, opened once: undistortion and the levelling homography in one pass.
+    One object serves one call at a time: threads that level in parallel open one each."""
 
     def __init__(
         self,

@@ -389,7 +389,8 @@ impl Samples<'_> {
 }
 
 /// The levelling engine, opened once: undistortion and the levelling homography in one pass, on the
-/// GPU or the CPU.
+/// GPU or the CPU. One object serves one call at a time (another thread's call meanwhile gets PyO3's
+/// "Already borrowed"): threads that level in parallel open one each.
 #[pyclass(module = "plumbline")]
 struct Corrector {
     inner: plumbline::correct::Corrector,
