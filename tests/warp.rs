@@ -18,16 +18,7 @@ const MEAN_TOLERANCE: f64 = 0.3;
 const P999_TOLERANCE: f64 = 1.0;
 const BOUNDARY_EXCLUSION_PX: f64 = 1e-3;
 
-const ALL_FORMATS: [PixelFormat; 8] = [
-    PixelFormat::Gray8,
-    PixelFormat::GrayAlpha8,
-    PixelFormat::Rgb8,
-    PixelFormat::Rgba8,
-    PixelFormat::Gray16,
-    PixelFormat::GrayAlpha16,
-    PixelFormat::Rgb16,
-    PixelFormat::Rgba16,
-];
+const ALL_FORMATS: [PixelFormat; 8] = PixelFormat::ALL;
 
 /// A test frame with sharp edges (checker), smooth shading and noise in every channel.
 fn test_image(width: u32, height: u32, format: PixelFormat, seed: u64) -> Image {

@@ -59,6 +59,28 @@ fn alloc_error(context: &str, bytes: u128, what: String) -> Error {
     )
 }
 
+/// `len` zero bytes from the allocator's zeroed path, or `None` if they cannot be had. A frame-sized
+/// request is fresh pages from the system, zero without anyone writing them, so a new frame costs no
+/// memset on one thread: its pages are first touched where it is filled (by the warp's threads). A
+/// 12 MP RGB8 `Corrector::correct` into a new image took 85-87 ms with `vec![0; n]`-style zeroing
+/// against 54-60 ms into a reused one.
+fn zeroed(len: usize) -> Option<Vec<u8>> {
+    let layout = std::alloc::Layout::array::<u8>(len).ok()?;
+    if layout.size() == 0 {
+        return Some(Vec::new());
+    }
+    // SAFETY: the layout has a non-zero size; `alloc_zeroed` returns null or a block of `len`
+    // initialised (zero) bytes aligned for `u8` from the global allocator, which is the allocator
+    // `Vec<u8>` frees with, so the vector owns exactly that block (length and capacity `len`).
+    unsafe {
+        let ptr = std::alloc::alloc_zeroed(layout);
+        if ptr.is_null() {
+            return None;
+        }
+        Some(Vec::from_raw_parts(ptr, len, len))
+    }
+}
+
 /// Grows `data` to `bytes` (new bytes zero) without aborting when memory runs out: the allocation is
 /// fallible ([`Vec::try_reserve_exact`]) and a failure is an error naming `context` and `what`. When
 /// the capacity suffices nothing is allocated.
@@ -71,6 +93,11 @@ fn try_resize(
     let Ok(len) = usize::try_from(bytes) else {
         return Err(alloc_error(context, bytes, what()));
     };
+    if data.capacity() == 0 && len > 0 {
+        // A fresh buffer comes zeroed from the allocator (no write of its own: see `zeroed`).
+        *data = zeroed(len).ok_or_else(|| alloc_error(context, bytes, what()))?;
+        return Ok(());
+    }
     if len > data.len() && data.try_reserve_exact(len - data.len()).is_err() {
         return Err(alloc_error(context, bytes, what()));
     }
@@ -100,6 +127,18 @@ pub enum PixelFormat {
 }
 
 impl PixelFormat {
+    /// Every pixel type, 8-bit ones first.
+    pub const ALL: [PixelFormat; 8] = [
+        PixelFormat::Gray8,
+        PixelFormat::GrayAlpha8,
+        PixelFormat::Rgb8,
+        PixelFormat::Rgba8,
+        PixelFormat::Gray16,
+        PixelFormat::GrayAlpha16,
+        PixelFormat::Rgb16,
+        PixelFormat::Rgba16,
+    ];
+
     /// Samples per pixel.
     pub fn channels(self) -> u32 {
         match self {

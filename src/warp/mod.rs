@@ -580,75 +580,139 @@ impl MapF32 {
 }
 
 fn run<const C: usize, const B: usize>(map: &WarpMap, src: ImageView<'_>, dst: &mut [u8]) {
+    run_with::<C, B>(map, src, dst, Simd::detect())
+}
+
+/// The instruction sets the CPU twin's row loop is compiled for; [`Simd::detect`] picks the widest
+/// the CPU has at run time. Every variant computes the same IEEE operations in the same order
+/// (no fused multiply-adds are formed), so all give the same bytes (a unit test checks it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Simd {
+    /// The portable build (SSE2 on x86_64, NEON on aarch64: the targets' baselines).
+    Baseline,
+    /// AVX2 on x86_64: the map's per-span arithmetic eight lanes wide.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+}
+
+impl Simd {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            return Simd::Avx2;
+        }
+        Simd::Baseline
+    }
+}
+
+/// What every task of a CPU warp reads: the map in f32 and the source frame.
+struct Task<'a> {
+    map: MapF32,
+    data: &'a [u8],
+    row_bytes: usize,
+    sw: usize,
+    sh: usize,
+    src_row: usize,
+    wmax: f32,
+    hmax: f32,
+}
+
+fn run_with<const C: usize, const B: usize>(
+    map: &WarpMap,
+    src: ImageView<'_>,
+    dst: &mut [u8],
+    simd: Simd,
+) {
     let out_w = map.out_size.0 as usize;
     let row_bytes = out_w * C * B;
     if row_bytes == 0 {
         return;
     }
     let (sw, sh) = (src.width as usize, src.height as usize);
-    let src_row = sw * C * B;
-    let m = MapF32::new(map);
-    let (wmax, hmax) = ((sw - 1) as f32, (sh - 1) as f32);
-    let data = src.data;
+    let t = Task {
+        map: MapF32::new(map),
+        data: src.data,
+        row_bytes,
+        sw,
+        sh,
+        src_row: sw * C * B,
+        wmax: (sw - 1) as f32,
+        hmax: (sh - 1) as f32,
+    };
     dst.par_chunks_mut(row_bytes * CPU_ROWS_PER_TASK)
         .enumerate()
-        .for_each(|(task, chunk)| {
-            let mut sx = [0f32; SPAN];
-            let mut sy = [0f32; SPAN];
-            for (r, row) in chunk.chunks_exact_mut(row_bytes).enumerate() {
-                let y = (task * CPU_ROWS_PER_TASK + r) as f32;
-                for (span, out) in row.chunks_mut(SPAN * C * B).enumerate() {
-                    m.span(span * SPAN, y, &mut sx, &mut sy);
-                    for ((px, &x), &yy) in out.chunks_exact_mut(C * B).zip(&sx).zip(&sy) {
-                        if !(x >= 0.0 && yy >= 0.0 && x <= wmax && yy <= hmax) {
-                            px.fill(0);
-                            continue;
-                        }
-                        // Fixed-point source position: coordinate error 2^-12 px, value error < 0.07
-                        // levels.
-                        // SAFETY: x and yy passed the range test above (NaN fails it), so both
-                        // products lie in [0, 2^27) and convert to i32 exactly.
-                        let (xi, yi) = unsafe {
-                            (
-                                (x * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>() as usize,
-                                (yy * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>() as usize,
-                            )
-                        };
-                        let (x0, y0) = (xi >> WEIGHT_BITS, yi >> WEIGHT_BITS);
-                        let wx = (xi & (WEIGHT_ONE as usize - 1)) as u64;
-                        let wy = (yi & (WEIGHT_ONE as usize - 1)) as u64;
-                        let dx = if x0 + 1 < sw { C * B } else { 0 };
-                        let dy = if y0 + 1 < sh { src_row } else { 0 };
-                        let o = y0 * src_row + x0 * C * B;
-                        #[cfg(target_arch = "x86_64")]
-                        if B == 1 && o + dy + 8 <= data.len() {
-                            let v =
-                                sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
-                            px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
-                            continue;
-                        }
-                        if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
-                            swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
-                            continue;
-                        }
-                        let top = &data[o..o + dx + C * B];
-                        let bottom = &data[o + dy..o + dy + dx + C * B];
-                        for c in 0..C {
-                            let k = c * B;
-                            let a = sample_int::<B>(top, k);
-                            let b = sample_int::<B>(top, dx + k);
-                            let cc = sample_int::<B>(bottom, k);
-                            let d = sample_int::<B>(bottom, dx + k);
-                            let t = a * (WEIGHT_ONE - wx) + b * wx;
-                            let u = cc * (WEIGHT_ONE - wx) + d * wx;
-                            let v = (t * (WEIGHT_ONE - wy) + u * wy + WEIGHT_HALF_SQ)
-                                >> (2 * WEIGHT_BITS);
-                            write_int::<B>(px, k, v);
-                        }
-                    }
+        .for_each(|(task, chunk)| match simd {
+            Simd::Baseline => task_rows::<C, B>(&t, task, chunk),
+            // SAFETY: `Simd::Avx2` is only made when the CPU reports AVX2.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { task_rows_avx2::<C, B>(&t, task, chunk) },
+        });
+}
+
+/// [`task_rows`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn task_rows_avx2<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chunk: &mut [u8]) {
+    task_rows::<C, B>(t, task, chunk)
+}
+
+/// One task's rows of the CPU warp: `chunk` holds output rows `task * CPU_ROWS_PER_TASK ..`.
+#[inline(always)]
+fn task_rows<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chunk: &mut [u8]) {
+    let data = t.data;
+    let mut sx = [0f32; SPAN];
+    let mut sy = [0f32; SPAN];
+    for (r, row) in chunk.chunks_exact_mut(t.row_bytes).enumerate() {
+        let y = (task * CPU_ROWS_PER_TASK + r) as f32;
+        for (span, out) in row.chunks_mut(SPAN * C * B).enumerate() {
+            t.map.span(span * SPAN, y, &mut sx, &mut sy);
+            for ((px, &x), &yy) in out.chunks_exact_mut(C * B).zip(&sx).zip(&sy) {
+                if !(x >= 0.0 && yy >= 0.0 && x <= t.wmax && yy <= t.hmax) {
+                    px.fill(0);
+                    continue;
+                }
+                // Fixed-point source position: coordinate error 2^-12 px, value error < 0.07
+                // levels.
+                // SAFETY: x and yy passed the range test above (NaN fails it), so both
+                // products lie in [0, 2^27) and convert to i32 exactly.
+                let (xi, yi) = unsafe {
+                    (
+                        (x * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>() as usize,
+                        (yy * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>() as usize,
+                    )
+                };
+                let (x0, y0) = (xi >> WEIGHT_BITS, yi >> WEIGHT_BITS);
+                let wx = (xi & (WEIGHT_ONE as usize - 1)) as u64;
+                let wy = (yi & (WEIGHT_ONE as usize - 1)) as u64;
+                let dx = if x0 + 1 < t.sw { C * B } else { 0 };
+                let dy = if y0 + 1 < t.sh { t.src_row } else { 0 };
+                let o = y0 * t.src_row + x0 * C * B;
+                #[cfg(target_arch = "x86_64")]
+                if B == 1 && o + dy + 8 <= data.len() {
+                    let v = sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
+                    px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
+                    continue;
+                }
+                if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
+                    swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
+                    continue;
+                }
+                let top = &data[o..o + dx + C * B];
+                let bottom = &data[o + dy..o + dy + dx + C * B];
+                for c in 0..C {
+                    let k = c * B;
+                    let a = sample_int::<B>(top, k);
+                    let b = sample_int::<B>(top, dx + k);
+                    let cc = sample_int::<B>(bottom, k);
+                    let d = sample_int::<B>(bottom, dx + k);
+                    let t = a * (WEIGHT_ONE - wx) + b * wx;
+                    let u = cc * (WEIGHT_ONE - wx) + d * wx;
+                    let v = (t * (WEIGHT_ONE - wy) + u * wy + WEIGHT_HALF_SQ) >> (2 * WEIGHT_BITS);
+                    write_int::<B>(px, k, v);
                 }
             }
-        });
+        }
+    }
 }
 
 /// The warp engine: the GPU kernel on a device, or the CPU twin. Built once, reused frame after frame.
@@ -792,5 +856,78 @@ impl Spares {
         let sunk = sink(&out);
         self.0.borrow_mut().push(out);
         sunk
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::level;
+    use crate::synth;
+
+    /// Every compiled variant of the CPU twin's row loop gives the same bytes, for every pixel type
+    /// and lens model (the issue-16 promise behind runtime dispatch).
+    #[test]
+    fn every_simd_variant_of_the_cpu_twin_gives_the_same_bytes() {
+        let mut variants = vec![Simd::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            variants.push(Simd::Avx2);
+        }
+        let mut cam = synth::system1_camera(true);
+        let scale = 0.08;
+        (cam.width, cam.height) = (327, 246);
+        (cam.fx, cam.fy, cam.cx, cam.cy) = (cam.fx * scale, cam.fy * scale, 163.2, 122.9);
+        let lenses = [
+            Distortion::Division { lambda: -0.12 },
+            Distortion::RadTan {
+                coefficients: [-0.28, 0.09, 0.001, -0.0007, -0.01, 0.0, 0.0, 0.0],
+                count: 5,
+            },
+            Distortion::Equidistant {
+                coefficients: [0.02, -0.005, 0.001, 0.0],
+            },
+        ];
+        let reading = synth::system1_readings()[2];
+        for lens in lenses {
+            cam.distortion = lens;
+            let lv = level(&cam, &synth::system1_r_ic(), &reading, None, None).expect("level");
+            let map = WarpMap::correction(&cam, &lv.h12, (cam.width, cam.height)).expect("map");
+            for format in PixelFormat::ALL {
+                let mut src = Image::new(cam.width, cam.height, format);
+                for (i, v) in src.data.iter_mut().enumerate() {
+                    *v = (i * 7919 % 251) as u8;
+                }
+                let outs: Vec<Vec<u8>> = variants
+                    .iter()
+                    .map(|&simd| {
+                        let mut dst = Image::new(cam.width, cam.height, format);
+                        let (c, b) = (format.channels(), format.bytes_per_channel());
+                        let run = match (c, b) {
+                            (1, 1) => run_with::<1, 1>,
+                            (2, 1) => run_with::<2, 1>,
+                            (3, 1) => run_with::<3, 1>,
+                            (4, 1) => run_with::<4, 1>,
+                            (1, _) => run_with::<1, 2>,
+                            (2, _) => run_with::<2, 2>,
+                            (3, _) => run_with::<3, 2>,
+                            _ => run_with::<4, 2>,
+                        };
+                        run(&map, src.view(), &mut dst.data, simd);
+                        dst.data
+                    })
+                    .collect();
+                for (v, out) in variants.iter().zip(&outs) {
+                    assert!(
+                        out == &outs[0],
+                        "{v:?} differs from the baseline on {format:?}, {lens:?}"
+                    );
+                }
+                assert!(
+                    outs[0].iter().any(|&v| v != 0),
+                    "an empty warp proves nothing"
+                );
+            }
+        }
     }
 }
