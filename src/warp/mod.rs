@@ -656,61 +656,95 @@ fn task_rows_avx2<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chu
     task_rows::<C, B>(t, task, chunk)
 }
 
+/// Scratch of one span: source positions, their fixed-point form and whether each has a source.
+struct SpanScratch {
+    sx: [f32; SPAN],
+    sy: [f32; SPAN],
+    fixed_x: [i32; SPAN],
+    fixed_y: [i32; SPAN],
+    inside: [bool; SPAN],
+}
+
 /// One task's rows of the CPU warp: `chunk` holds output rows `task * CPU_ROWS_PER_TASK ..`.
+/// (Walking them in column tiles, so a tilted map's source rows stay in L1 from row to row,
+/// measured within noise of this on 12 MP frames: 39-42 ms either way.)
 #[inline(always)]
 fn task_rows<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chunk: &mut [u8]) {
-    let data = t.data;
-    let mut sx = [0f32; SPAN];
-    let mut sy = [0f32; SPAN];
+    let mut s = SpanScratch {
+        sx: [0.0; SPAN],
+        sy: [0.0; SPAN],
+        fixed_x: [0; SPAN],
+        fixed_y: [0; SPAN],
+        inside: [false; SPAN],
+    };
     for (r, row) in chunk.chunks_exact_mut(t.row_bytes).enumerate() {
         let y = (task * CPU_ROWS_PER_TASK + r) as f32;
         for (span, out) in row.chunks_mut(SPAN * C * B).enumerate() {
-            t.map.span(span * SPAN, y, &mut sx, &mut sy);
-            for ((px, &x), &yy) in out.chunks_exact_mut(C * B).zip(&sx).zip(&sy) {
-                if !(x >= 0.0 && yy >= 0.0 && x <= t.wmax && yy <= t.hmax) {
-                    px.fill(0);
-                    continue;
-                }
-                // Fixed-point source position: coordinate error 2^-12 px, value error < 0.07
-                // levels.
-                // SAFETY: x and yy passed the range test above (NaN fails it), so both
-                // products lie in [0, 2^27) and convert to i32 exactly.
-                let (xi, yi) = unsafe {
-                    (
-                        (x * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>() as usize,
-                        (yy * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>() as usize,
-                    )
-                };
-                let (x0, y0) = (xi >> WEIGHT_BITS, yi >> WEIGHT_BITS);
-                let wx = (xi & (WEIGHT_ONE as usize - 1)) as u64;
-                let wy = (yi & (WEIGHT_ONE as usize - 1)) as u64;
-                let dx = if x0 + 1 < t.sw { C * B } else { 0 };
-                let dy = if y0 + 1 < t.sh { t.src_row } else { 0 };
-                let o = y0 * t.src_row + x0 * C * B;
-                #[cfg(target_arch = "x86_64")]
-                if B == 1 && o + dy + 8 <= data.len() {
-                    let v = sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
-                    px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
-                    continue;
-                }
-                if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
-                    swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
-                    continue;
-                }
-                let top = &data[o..o + dx + C * B];
-                let bottom = &data[o + dy..o + dy + dx + C * B];
-                for c in 0..C {
-                    let k = c * B;
-                    let a = sample_int::<B>(top, k);
-                    let b = sample_int::<B>(top, dx + k);
-                    let cc = sample_int::<B>(bottom, k);
-                    let d = sample_int::<B>(bottom, dx + k);
-                    let t = a * (WEIGHT_ONE - wx) + b * wx;
-                    let u = cc * (WEIGHT_ONE - wx) + d * wx;
-                    let v = (t * (WEIGHT_ONE - wy) + u * wy + WEIGHT_HALF_SQ) >> (2 * WEIGHT_BITS);
-                    write_int::<B>(px, k, v);
-                }
-            }
+            span_pixels::<C, B>(t, span * SPAN, y, out, &mut s);
+        }
+    }
+}
+
+/// Output pixels `x0 ..` of row `y` into `out` (at most [`SPAN`] pixels).
+#[inline(always)]
+fn span_pixels<const C: usize, const B: usize>(
+    t: &Task<'_>,
+    x0: usize,
+    y: f32,
+    out: &mut [u8],
+    s: &mut SpanScratch,
+) {
+    let data = t.data;
+    t.map.span(x0, y, &mut s.sx, &mut s.sy);
+    // Fixed-point source positions for the whole span at once (branch-free, so it runs as wide as
+    // the build allows): coordinate error 2^-12 px, value error < 0.07 levels.
+    for i in 0..SPAN {
+        let (x, yy) = (s.sx[i], s.sy[i]);
+        // `&` not `&&`: no branch. NaN fails every comparison.
+        let ok = (x >= 0.0) & (yy >= 0.0) & (x <= t.wmax) & (yy <= t.hmax);
+        let (x, yy) = if ok { (x, yy) } else { (0.0, 0.0) };
+        // SAFETY: after the select both coordinates lie in [0, 2^16], so both products lie in
+        // [0, 2^27) and convert to i32 exactly.
+        unsafe {
+            s.fixed_x[i] = (x * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>();
+            s.fixed_y[i] = (yy * WEIGHT_ONE as f32 + 0.5).to_int_unchecked::<i32>();
+        }
+        s.inside[i] = ok;
+    }
+    for (i, px) in out.chunks_exact_mut(C * B).enumerate() {
+        if !s.inside[i] {
+            px.fill(0);
+            continue;
+        }
+        let (xi, yi) = (s.fixed_x[i] as usize, s.fixed_y[i] as usize);
+        let (x0, y0) = (xi >> WEIGHT_BITS, yi >> WEIGHT_BITS);
+        let wx = (xi & (WEIGHT_ONE as usize - 1)) as u64;
+        let wy = (yi & (WEIGHT_ONE as usize - 1)) as u64;
+        let dx = if x0 + 1 < t.sw { C * B } else { 0 };
+        let dy = if y0 + 1 < t.sh { t.src_row } else { 0 };
+        let o = y0 * t.src_row + x0 * C * B;
+        #[cfg(target_arch = "x86_64")]
+        if B == 1 && o + dy + 8 <= data.len() {
+            let v = sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
+            px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
+            continue;
+        }
+        if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
+            swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
+            continue;
+        }
+        let top = &data[o..o + dx + C * B];
+        let bottom = &data[o + dy..o + dy + dx + C * B];
+        for c in 0..C {
+            let k = c * B;
+            let a = sample_int::<B>(top, k);
+            let b = sample_int::<B>(top, dx + k);
+            let cc = sample_int::<B>(bottom, k);
+            let d = sample_int::<B>(bottom, dx + k);
+            let t = a * (WEIGHT_ONE - wx) + b * wx;
+            let u = cc * (WEIGHT_ONE - wx) + d * wx;
+            let v = (t * (WEIGHT_ONE - wy) + u * wy + WEIGHT_HALF_SQ) >> (2 * WEIGHT_BITS);
+            write_int::<B>(px, k, v);
         }
     }
 }
