@@ -615,6 +615,8 @@ struct Task<'a> {
     src_row: usize,
     wmax: f32,
     hmax: f32,
+    /// Every byte offset of the source fits in 32 bits.
+    narrow: bool,
 }
 
 fn run_with<const C: usize, const B: usize>(
@@ -638,6 +640,7 @@ fn run_with<const C: usize, const B: usize>(
         src_row: sw * C * B,
         wmax: (sw - 1) as f32,
         hmax: (sh - 1) as f32,
+        narrow: u32::try_from(src.data.len()).is_ok(),
     };
     dst.par_chunks_mut(row_bytes * CPU_ROWS_PER_TASK)
         .enumerate()
@@ -663,6 +666,8 @@ struct SpanScratch {
     fixed_x: [i32; SPAN],
     fixed_y: [i32; SPAN],
     inside: [bool; SPAN],
+    /// Byte offset of each pixel's top-left source sample (frames under 4 GiB: see `Task::narrow`).
+    offset: [u32; SPAN],
 }
 
 /// One task's rows of the CPU warp: `chunk` holds output rows `task * CPU_ROWS_PER_TASK ..`.
@@ -676,6 +681,7 @@ fn task_rows<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chunk: &
         fixed_x: [0; SPAN],
         fixed_y: [0; SPAN],
         inside: [false; SPAN],
+        offset: [0; SPAN],
     };
     for (r, row) in chunk.chunks_exact_mut(t.row_bytes).enumerate() {
         let y = (task * CPU_ROWS_PER_TASK + r) as f32;
@@ -711,6 +717,14 @@ fn span_pixels<const C: usize, const B: usize>(
         }
         s.inside[i] = ok;
     }
+    if t.narrow {
+        // The top-left samples' byte offsets in 32-bit lanes, as wide as the fixed-point pass.
+        let (row, px) = (t.src_row as u32, (C * B) as u32);
+        for i in 0..SPAN {
+            let (xi, yi) = (s.fixed_x[i] as u32, s.fixed_y[i] as u32);
+            s.offset[i] = (yi >> WEIGHT_BITS) * row + (xi >> WEIGHT_BITS) * px;
+        }
+    }
     for (i, px) in out.chunks_exact_mut(C * B).enumerate() {
         if !s.inside[i] {
             px.fill(0);
@@ -722,7 +736,11 @@ fn span_pixels<const C: usize, const B: usize>(
         let wy = (yi & (WEIGHT_ONE as usize - 1)) as u64;
         let dx = if x0 + 1 < t.sw { C * B } else { 0 };
         let dy = if y0 + 1 < t.sh { t.src_row } else { 0 };
-        let o = y0 * t.src_row + x0 * C * B;
+        let o = if t.narrow {
+            s.offset[i] as usize
+        } else {
+            y0 * t.src_row + x0 * C * B
+        };
         #[cfg(target_arch = "x86_64")]
         if B == 1 && o + dy + 8 <= data.len() {
             let v = sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
