@@ -12,8 +12,8 @@ use super::read::{check_bytes, check_size, ends_early, ReadOptions};
 use super::{alloc_error, Image, PixelFormat};
 use crate::error::{Error, Result};
 
-/// Bytes of a file's start that may hold its PNM header (comments included); a longer header is
-/// left to the `image` crate.
+/// Bytes of a file's start read first: they serve to sniff its format and hold a PNM header
+/// (comments included); a longer header is left to the `image` crate.
 pub(super) const HEADER_BYTES: usize = 1024;
 
 /// A `P5`/`P6` header: width, height, pixel type and the offset of the first sample.

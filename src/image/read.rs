@@ -77,20 +77,18 @@ pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
     options.validate()?;
     let io = |e| Error::io(path, e);
     let (mut file, len) = open_regular(path)?;
-    let mut head = Vec::with_capacity(16);
-    (&mut file).take(16).read_to_end(&mut head).map_err(io)?;
+    // One read serves the format sniffing and, for PNM, the whole header.
+    let mut head = Vec::with_capacity(super::pnm::HEADER_BYTES);
+    (&mut file)
+        .take(super::pnm::HEADER_BYTES as u64)
+        .read_to_end(&mut head)
+        .map_err(io)?;
     let format = sniff(&head, path)?;
     if format == ImageFormat::Png && !png_complete(&mut file, len).map_err(io)? {
         return Err(ends_early(path, format));
     }
     if format == ImageFormat::Pnm {
-        let mut header = Vec::with_capacity(super::pnm::HEADER_BYTES);
-        file.rewind().map_err(io)?;
-        (&mut file)
-            .take(super::pnm::HEADER_BYTES as u64)
-            .read_to_end(&mut header)
-            .map_err(io)?;
-        if let Some(img) = super::pnm::read(&mut file, &header, path, options)? {
+        if let Some(img) = super::pnm::read(&mut file, &head, path, options)? {
             return Ok(img);
         }
     }
