@@ -230,6 +230,19 @@ fn shade(x: u32, y: u32) -> vec2<u32> {
     return select(vec2<u32>(0u), packed, vec2<bool>(mapped.z > 0.0));
 }
 
+// The output row holding pixel `i` (row-major), without an integer division: lavapipe has no
+// vector integer divide, so `i / width` would run lane by lane (it took a sixth of the kernel's
+// time in isolation). The f32 quotient is within 1/16 of the true one (quotients are at most 2^16,
+// the largest output side, and the conversion, WGSL's 2.5-ulp reciprocal and the product err by a
+// few 2^-24 together), so its truncation is off by at most one, and two exact integer checks
+// correct it (tested on the CPU in the same operations: src/warp/gpu.rs).
+fn row_of(i: u32) -> u32 {
+    let w = p.dst.x;
+    var q = u32(f32(i) * (1.0 / f32(w)));
+    q = select(q, q - 1u, q * w > i);
+    return select(q, q + 1u, (q + 1u) * w <= i);
+}
+
 // The next output pixel position in row-major order.
 fn advance(q: vec2<u32>) -> vec2<u32> {
     let wrap = q.x + 1u == p.dst.x;
@@ -245,7 +258,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     // Four consecutive pixels; those past the end of the dispatch are written as 0 into padding.
     let pixel0 = p.dst.z + first;
-    let q0 = vec2<u32>(pixel0 % p.dst.x, pixel0 / p.dst.x);
+    let row = row_of(pixel0);
+    let q0 = vec2<u32>(pixel0 - row * p.dst.x, row);
     let q1 = advance(q0);
     let q2 = advance(q1);
     let q3 = advance(q2);

@@ -935,3 +935,49 @@ pub(crate) fn map_for_reading(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::image::MAX_IMAGE_SIDE;
+    use crate::warp::MAX_OUTPUT_PIXELS;
+
+    /// `row_of` in `shaders/warp.wgsl`, in the same f32 and wrapping u32 operations.
+    fn row_of(i: u32, w: u32) -> u32 {
+        let mut q = (i as f32 * (1.0 / w as f32)) as u32;
+        if q.wrapping_mul(w) > i {
+            q -= 1;
+        }
+        if (q + 1).wrapping_mul(w) <= i {
+            q += 1;
+        }
+        q
+    }
+
+    /// The kernel's division-free row index equals `i / w` wherever a frame can put it: every
+    /// width near the sides' limits and awkward primes, indices at row ends and starts up to the
+    /// largest output frame.
+    #[test]
+    fn the_kernels_row_index_is_the_exact_quotient() {
+        let widths = [
+            1,
+            2,
+            3,
+            7,
+            1023,
+            4090,
+            4091,
+            65521,
+            MAX_IMAGE_SIDE - 1,
+            MAX_IMAGE_SIDE,
+        ];
+        for w in widths {
+            let rows = (MAX_OUTPUT_PIXELS / w as u64).min(MAX_IMAGE_SIDE as u64) as u32;
+            let step = (rows / 4096).max(1);
+            for r in (0..rows).step_by(step as usize).chain([rows - 1]) {
+                for i in [r * w, r * w + w / 2, r * w + w - 1] {
+                    assert_eq!(row_of(i, w), i / w, "pixel {i} of width {w}");
+                }
+            }
+        }
+    }
+}

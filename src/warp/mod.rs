@@ -8,6 +8,8 @@
 //! bilinear sampling, in parallel over rows; the GPU kernel (`shaders/warp.wgsl`, [`gpu`]) does the same
 //! per pixel. Sources outside `[0, w-1] x [0, h-1]` give 0.
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 pub mod canvas;
 #[cfg(feature = "gpu")]
 pub mod gpu;
@@ -617,6 +619,9 @@ struct Task<'a> {
     hmax: f32,
     /// Every byte offset of the source fits in 32 bits.
     narrow: bool,
+    /// The largest top-left byte offset whose 2x2 neighbourhood can be fetched as four 4-byte words
+    /// inside the frame (`avx2::block`); `None` when offsets do not fit an `i32`.
+    gather_limit: Option<usize>,
 }
 
 fn run_with<const C: usize, const B: usize>(
@@ -641,11 +646,15 @@ fn run_with<const C: usize, const B: usize>(
         wmax: (sw - 1) as f32,
         hmax: (sh - 1) as f32,
         narrow: u32::try_from(src.data.len()).is_ok(),
+        // A fetch reads 4 bytes at most one row and one pixel (at most 4 bytes) past the offset.
+        gather_limit: (i32::try_from(src.data.len()).is_ok())
+            .then(|| src.data.len().checked_sub(sw * C * B + 8))
+            .flatten(),
     };
     dst.par_chunks_mut(row_bytes * CPU_ROWS_PER_TASK)
         .enumerate()
         .for_each(|(task, chunk)| match simd {
-            Simd::Baseline => task_rows::<C, B>(&t, task, chunk),
+            Simd::Baseline => task_rows::<C, B, false>(&t, task, chunk),
             // SAFETY: `Simd::Avx2` is only made when the CPU reports AVX2.
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2 => unsafe { task_rows_avx2::<C, B>(&t, task, chunk) },
@@ -656,7 +665,7 @@ fn run_with<const C: usize, const B: usize>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn task_rows_avx2<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chunk: &mut [u8]) {
-    task_rows::<C, B>(t, task, chunk)
+    task_rows::<C, B, true>(t, task, chunk)
 }
 
 /// Scratch of one span: source positions, their fixed-point form and whether each has a source.
@@ -674,7 +683,11 @@ struct SpanScratch {
 /// (Walking them in column tiles, so a tilted map's source rows stay in L1 from row to row,
 /// measured within noise of this on 12 MP frames: 39-42 ms either way.)
 #[inline(always)]
-fn task_rows<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chunk: &mut [u8]) {
+fn task_rows<const C: usize, const B: usize, const AVX2: bool>(
+    t: &Task<'_>,
+    task: usize,
+    chunk: &mut [u8],
+) {
     let mut s = SpanScratch {
         sx: [0.0; SPAN],
         sy: [0.0; SPAN],
@@ -686,21 +699,20 @@ fn task_rows<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chunk: &
     for (r, row) in chunk.chunks_exact_mut(t.row_bytes).enumerate() {
         let y = (task * CPU_ROWS_PER_TASK + r) as f32;
         for (span, out) in row.chunks_mut(SPAN * C * B).enumerate() {
-            span_pixels::<C, B>(t, span * SPAN, y, out, &mut s);
+            span_pixels::<C, B, AVX2>(t, span * SPAN, y, out, &mut s);
         }
     }
 }
 
 /// Output pixels `x0 ..` of row `y` into `out` (at most [`SPAN`] pixels).
 #[inline(always)]
-fn span_pixels<const C: usize, const B: usize>(
+fn span_pixels<const C: usize, const B: usize, const AVX2: bool>(
     t: &Task<'_>,
     x0: usize,
     y: f32,
     out: &mut [u8],
     s: &mut SpanScratch,
 ) {
-    let data = t.data;
     t.map.span(x0, y, &mut s.sx, &mut s.sy);
     // Fixed-point source positions for the whole span at once (branch-free, so it runs as wide as
     // the build allows): coordinate error 2^-12 px, value error < 0.07 levels.
@@ -725,45 +737,68 @@ fn span_pixels<const C: usize, const B: usize>(
             s.offset[i] = (yi >> WEIGHT_BITS) * row + (xi >> WEIGHT_BITS) * px;
         }
     }
-    for (i, px) in out.chunks_exact_mut(C * B).enumerate() {
-        if !s.inside[i] {
-            px.fill(0);
-            continue;
+    let pixels = out.len() / (C * B);
+    let mut i = 0;
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 && B == 1 && C <= 4 {
+        while i + avx2::BLOCK <= pixels {
+            let block = &mut out[i * C..(i + avx2::BLOCK) * C];
+            // SAFETY: `AVX2` is only set by `task_rows_avx2`, which runs on CPUs with AVX2;
+            // `gather_limit` is made in `run_with` for this frame; `i + BLOCK <= pixels <= SPAN`.
+            if !unsafe { avx2::block::<C>(t, s, i, block) } {
+                for (j, px) in block.chunks_exact_mut(C).enumerate() {
+                    pixel::<C, B>(t, s, i + j, px);
+                }
+            }
+            i += avx2::BLOCK;
         }
-        let (xi, yi) = (s.fixed_x[i] as usize, s.fixed_y[i] as usize);
-        let (x0, y0) = (xi >> WEIGHT_BITS, yi >> WEIGHT_BITS);
-        let wx = (xi & (WEIGHT_ONE as usize - 1)) as u64;
-        let wy = (yi & (WEIGHT_ONE as usize - 1)) as u64;
-        let dx = if x0 + 1 < t.sw { C * B } else { 0 };
-        let dy = if y0 + 1 < t.sh { t.src_row } else { 0 };
-        let o = if t.narrow {
-            s.offset[i] as usize
-        } else {
-            y0 * t.src_row + x0 * C * B
-        };
-        #[cfg(target_arch = "x86_64")]
-        if B == 1 && o + dy + 8 <= data.len() {
-            let v = sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
-            px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
-            continue;
-        }
-        if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
-            swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
-            continue;
-        }
-        let top = &data[o..o + dx + C * B];
-        let bottom = &data[o + dy..o + dy + dx + C * B];
-        for c in 0..C {
-            let k = c * B;
-            let a = sample_int::<B>(top, k);
-            let b = sample_int::<B>(top, dx + k);
-            let cc = sample_int::<B>(bottom, k);
-            let d = sample_int::<B>(bottom, dx + k);
-            let t = a * (WEIGHT_ONE - wx) + b * wx;
-            let u = cc * (WEIGHT_ONE - wx) + d * wx;
-            let v = (t * (WEIGHT_ONE - wy) + u * wy + WEIGHT_HALF_SQ) >> (2 * WEIGHT_BITS);
-            write_int::<B>(px, k, v);
-        }
+    }
+    for (j, px) in out[i * C * B..].chunks_exact_mut(C * B).enumerate() {
+        pixel::<C, B>(t, s, i + j, px);
+    }
+}
+
+/// Output pixel `i` of the span in `s` into `px`, blended alone.
+#[inline(always)]
+fn pixel<const C: usize, const B: usize>(t: &Task<'_>, s: &SpanScratch, i: usize, px: &mut [u8]) {
+    let data = t.data;
+    if !s.inside[i] {
+        px.fill(0);
+        return;
+    }
+    let (xi, yi) = (s.fixed_x[i] as usize, s.fixed_y[i] as usize);
+    let (x0, y0) = (xi >> WEIGHT_BITS, yi >> WEIGHT_BITS);
+    let wx = (xi & (WEIGHT_ONE as usize - 1)) as u64;
+    let wy = (yi & (WEIGHT_ONE as usize - 1)) as u64;
+    let dx = if x0 + 1 < t.sw { C * B } else { 0 };
+    let dy = if y0 + 1 < t.sh { t.src_row } else { 0 };
+    let o = if t.narrow {
+        s.offset[i] as usize
+    } else {
+        y0 * t.src_row + x0 * C * B
+    };
+    #[cfg(target_arch = "x86_64")]
+    if B == 1 && o + dy + 8 <= data.len() {
+        let v = sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
+        px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
+        return;
+    }
+    if B == 1 && C >= 2 && o + dy + dx + 4 <= data.len() {
+        swar_bilinear::<C>(data, o, dx, dy, wx, wy, px);
+        return;
+    }
+    let top = &data[o..o + dx + C * B];
+    let bottom = &data[o + dy..o + dy + dx + C * B];
+    for c in 0..C {
+        let k = c * B;
+        let a = sample_int::<B>(top, k);
+        let b = sample_int::<B>(top, dx + k);
+        let cc = sample_int::<B>(bottom, k);
+        let d = sample_int::<B>(bottom, dx + k);
+        let t = a * (WEIGHT_ONE - wx) + b * wx;
+        let u = cc * (WEIGHT_ONE - wx) + d * wx;
+        let v = (t * (WEIGHT_ONE - wy) + u * wy + WEIGHT_HALF_SQ) >> (2 * WEIGHT_BITS);
+        write_int::<B>(px, k, v);
     }
 }
 
