@@ -680,8 +680,10 @@ struct SpanScratch {
 }
 
 /// One task's rows of the CPU warp: `chunk` holds output rows `task * CPU_ROWS_PER_TASK ..`.
-/// (Walking them in column tiles, so a tilted map's source rows stay in L1 from row to row,
-/// measured within noise of this on 12 MP frames: 39-42 ms either way.)
+/// The rows are walked in column tiles one span wide, so the source rows a tilted map reads for a
+/// span stay in L1 from one output row to the next (with the eight-pixel AVX2 blend, whose time is
+/// the fetches, this took 12 MP RGB8 from 27 to 23-24 ms; with the per-pixel blend it had made no
+/// difference). Taller tasks measured slower (12 rows 26 ms, 16 rows 28 ms).
 #[inline(always)]
 fn task_rows<const C: usize, const B: usize, const AVX2: bool>(
     t: &Task<'_>,
@@ -696,10 +698,14 @@ fn task_rows<const C: usize, const B: usize, const AVX2: bool>(
         inside: [false; SPAN],
         offset: [0; SPAN],
     };
-    for (r, row) in chunk.chunks_exact_mut(t.row_bytes).enumerate() {
-        let y = (task * CPU_ROWS_PER_TASK + r) as f32;
-        for (span, out) in row.chunks_mut(SPAN * C * B).enumerate() {
-            span_pixels::<C, B, AVX2>(t, span * SPAN, y, out, &mut s);
+    let rows = chunk.len() / t.row_bytes;
+    let span_bytes = SPAN * C * B;
+    for first in (0..t.row_bytes).step_by(span_bytes) {
+        let end = (first + span_bytes).min(t.row_bytes);
+        for r in 0..rows {
+            let y = (task * CPU_ROWS_PER_TASK + r) as f32;
+            let out = &mut chunk[r * t.row_bytes + first..r * t.row_bytes + end];
+            span_pixels::<C, B, AVX2>(t, first / (C * B), y, out, &mut s);
         }
     }
 }
