@@ -36,6 +36,7 @@ struct Params {
     coef1: vec4<f32>, // radtan k3, k4, k5, k6
     src: vec4<u32>,   // frame width, frame height, first row held, rows held
     dst: vec4<u32>,   // output width, output height, first output pixel of this dispatch, pixels in it
+    texel: vec4<f32>, // 1 / texture width, 1 / texture height, frame width - 1, frame height - 1
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -53,7 +54,7 @@ fn word(i: u32) -> u32 {
 // Output pixels per invocation.
 const GROUP_PIXELS: u32 = 4u;
 // Threads per workgroup.
-const WORKGROUP_SIZE: u32 = 64u;
+const WORKGROUP_SIZE: u32 = 256u;
 
 // The bytes of input pixel (x, y), shifted down so sample c starts at bit c * BYTES * 8 of the pair.
 // A pixel (at most 8 bytes, aligned to its sample size) always lies within two words.
@@ -155,9 +156,7 @@ fn source_of(x: f32, y: f32) -> vec3<f32> {
     let n = (u - p.cam.zw) * p.dist.xy;
     let d = forward_model(n);
     let s = d.xy * p.cam.xy + p.cam.zw;
-    let w = f32(p.src.x - 1u);
-    let h = f32(p.src.y - 1u);
-    let valid = hw > 0.0 && d.z > 0.0 && s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= h;
+    let valid = hw > 0.0 && d.z > 0.0 && s.x >= 0.0 && s.y >= 0.0 && s.x <= p.texel.z && s.y <= p.texel.w;
     return vec3<f32>(s, select(-1.0, 1.0, valid));
 }
 
@@ -166,7 +165,7 @@ fn shade(x: u32, y: u32) -> vec2<u32> {
     var packed = vec2<u32>(0u, 0u);
     let mapped = source_of(f32(x), f32(y));
     // Branch-free: outside sources are clamped for addressing and their result discarded.
-    let s = clamp(mapped.xy, vec2<f32>(0.0), vec2<f32>(f32(p.src.x - 1u), f32(p.src.y - 1u)));
+    let s = clamp(mapped.xy, vec2<f32>(0.0), p.texel.zw);
     let max_value = select(65535.0, 255.0, BYTES == 1u);
     // s >= 0 here, so truncation is the floor.
     let x0 = u32(s.x);
@@ -182,8 +181,9 @@ fn shade(x: u32, y: u32) -> vec2<u32> {
     if (IMAGE_LAYOUT) {
         // The 2x2 neighbourhood in one call: sample at the corner shared by (x0, y0) and
         // (x0 + 1, y0 + 1). Clamping to the edge repeats the last column or row, whose weight is 0.
-        let size = vec2<f32>(textureDimensions(src, 0));
-        let uv = (vec2<f32>(f32(x0), f32(y0 - p.src.z)) + 1.0) / size;
+        // (The product with the reciprocal lands within a few 2^-24 of the corner, half a texel from
+        // where the footprint would change.)
+        let uv = (vec2<f32>(f32(x0), f32(y0 - p.src.z)) + 1.0) * p.texel.xy;
         let lo = textureGather(0, src, taps, uv);
         var hi = vec4<u32>(0u);
         if (SRC_BPP == 8u) {

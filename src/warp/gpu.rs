@@ -27,7 +27,7 @@ pub const TEXTURE_ROW_WORDS: u32 = 4096;
 const TEXTURE_ROW_BYTES: u64 = TEXTURE_ROW_WORDS as u64 * 4;
 /// Threads per workgroup of the kernel's `main` (`WORKGROUP_SIZE` in the shader); the dispatch grid
 /// is sized from it.
-pub const WORKGROUP_SIZE: u32 = 64;
+pub const WORKGROUP_SIZE: u32 = 256;
 /// Output pixels per invocation (`GROUP_PIXELS` in the shader): the output is written in groups of
 /// this many pixels.
 pub const GROUP_PIXELS: u64 = 4;
@@ -61,6 +61,7 @@ struct Params {
     coef1: [f32; 4],
     src: [u32; 4],
     dst: [u32; 4],
+    texel: [f32; 4],
 }
 
 /// The warp kernel: bind-group layout, pipeline layout, shader module, and one pipeline per pixel type,
@@ -537,7 +538,7 @@ impl GpuWarper {
         Ok(())
     }
 
-    fn params(map: &WarpMap, tile: &Tile, pixels: u64) -> Params {
+    fn params(map: &WarpMap, tile: &Tile, pixels: u64, texture: (u32, u32)) -> Params {
         let inv = map.inverse.map(|v| v as f32);
         let row = |i: usize| Vec4::new(inv[(i, 0)], inv[(i, 1)], inv[(i, 2)], 0.0).to_array();
         let (cam, dist, coef) = match map.lens {
@@ -571,6 +572,12 @@ impl GpuWarper {
                 map.out_size.1,
                 tile.out_row0 * map.out_size.0,
                 pixels as u32,
+            ],
+            texel: [
+                1.0 / texture.0 as f32,
+                1.0 / texture.1 as f32,
+                (map.src_size.0 - 1) as f32,
+                (map.src_size.1 - 1) as f32,
             ],
         }
     }
@@ -621,7 +628,7 @@ impl GpuWarper {
         }
         s.staging.unmap();
         s.staged_rows = shape.rows;
-        let params = Self::params(map, tile, pixels);
+        let params = Self::params(map, tile, pixels, (s.shape.width, s.shape.rows));
         self.queue
             .write_buffer(&s.params, 0, bytemuck::bytes_of(&params));
         Ok(())
