@@ -77,9 +77,37 @@ fn zeroed(len: usize) -> Option<Vec<u8>> {
         if ptr.is_null() {
             return None;
         }
+        advise_huge_pages(ptr, len);
         Some(Vec::from_raw_parts(ptr, len, len))
     }
 }
+
+/// Buffers at least this large ask for transparent huge pages.
+const HUGE_PAGE_MIN_BYTES: usize = 4 << 20;
+
+/// Asks Linux to back the whole pages of a large fresh buffer with transparent huge pages (where
+/// the system allows them on request, as it does by default: `madvise` mode). A 12 MP RGB8 frame
+/// then takes about 20 page faults instead of 9000 when it is first written. Only advice: a refusal
+/// changes nothing, so its result is ignored.
+#[cfg(target_os = "linux")]
+fn advise_huge_pages(ptr: *mut u8, len: usize) {
+    const PAGE: usize = 4096;
+    if len < HUGE_PAGE_MIN_BYTES {
+        return;
+    }
+    let start = (ptr as usize).next_multiple_of(PAGE);
+    let end = (ptr as usize + len) / PAGE * PAGE;
+    if end > start {
+        // SAFETY: `[start, end)` lies inside the caller's live allocation and is page aligned;
+        // MADV_HUGEPAGE changes no contents and no permissions.
+        unsafe {
+            libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE);
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn advise_huge_pages(_ptr: *mut u8, _len: usize) {}
 
 /// Grows `data` to `bytes` (new bytes zero) without aborting when memory runs out: the allocation is
 /// fallible ([`Vec::try_reserve_exact`]) and a failure is an error naming `context` and `what`. When
