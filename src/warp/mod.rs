@@ -958,15 +958,71 @@ mod tests {
     use crate::geometry::level;
     use crate::synth;
 
-    /// Every compiled variant of the CPU twin's row loop gives the same bytes, for every pixel type
-    /// and lens model (the issue-16 promise behind runtime dispatch).
-    #[test]
-    fn every_simd_variant_of_the_cpu_twin_gives_the_same_bytes() {
+    /// The variants of [`run_with`] this CPU can run.
+    fn simd_variants() -> Vec<Simd> {
         let mut variants = vec![Simd::Baseline];
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             variants.push(Simd::Avx2);
         }
+        variants
+    }
+
+    /// An identity map reproduces the frame exactly in every variant, at every size around the
+    /// eight-pixel blocks and the 64-pixel spans (a block's fetches reach one pixel right and one
+    /// row down, which the last column and row must not need: their weights are 0, and blocks on
+    /// the last row fall back to single pixels).
+    #[test]
+    fn an_identity_map_copies_the_frame_in_every_variant() {
+        for (w, h) in [
+            (1, 1),
+            (1, 9),
+            (7, 3),
+            (8, 2),
+            (9, 5),
+            (63, 4),
+            (64, 3),
+            (65, 7),
+            (200, 2),
+        ] {
+            let map = WarpMap::homography(&Matrix3::identity(), (w, h), (w, h)).expect("map");
+            for format in PixelFormat::ALL {
+                let mut src = Image::new(w, h, format);
+                for (i, v) in src.data.iter_mut().enumerate() {
+                    *v = (i * 7919 % 251) as u8 + 1;
+                }
+                for simd in simd_variants() {
+                    let mut dst = Image::new(w, h, format);
+                    run_any(&map, &src, &mut dst, simd);
+                    assert!(
+                        dst.data == src.data,
+                        "{simd:?} changed a {w}x{h} {format:?} frame"
+                    );
+                }
+            }
+        }
+    }
+
+    /// [`run_with`] for the pixel type of `src`.
+    fn run_any(map: &WarpMap, src: &Image, dst: &mut Image, simd: Simd) {
+        let run = match (src.format.channels(), src.format.bytes_per_channel()) {
+            (1, 1) => run_with::<1, 1>,
+            (2, 1) => run_with::<2, 1>,
+            (3, 1) => run_with::<3, 1>,
+            (4, 1) => run_with::<4, 1>,
+            (1, _) => run_with::<1, 2>,
+            (2, _) => run_with::<2, 2>,
+            (3, _) => run_with::<3, 2>,
+            _ => run_with::<4, 2>,
+        };
+        run(map, src.view(), &mut dst.data, simd);
+    }
+
+    /// Every compiled variant of the CPU twin's row loop gives the same bytes, for every pixel type
+    /// and lens model (the issue-16 promise behind runtime dispatch).
+    #[test]
+    fn every_simd_variant_of_the_cpu_twin_gives_the_same_bytes() {
+        let variants = simd_variants();
         let mut cam = synth::system1_camera(true);
         let scale = 0.08;
         (cam.width, cam.height) = (327, 246);
@@ -995,18 +1051,7 @@ mod tests {
                     .iter()
                     .map(|&simd| {
                         let mut dst = Image::new(cam.width, cam.height, format);
-                        let (c, b) = (format.channels(), format.bytes_per_channel());
-                        let run = match (c, b) {
-                            (1, 1) => run_with::<1, 1>,
-                            (2, 1) => run_with::<2, 1>,
-                            (3, 1) => run_with::<3, 1>,
-                            (4, 1) => run_with::<4, 1>,
-                            (1, _) => run_with::<1, 2>,
-                            (2, _) => run_with::<2, 2>,
-                            (3, _) => run_with::<3, 2>,
-                            _ => run_with::<4, 2>,
-                        };
-                        run(&map, src.view(), &mut dst.data, simd);
+                        run_any(&map, &src, &mut dst, simd);
                         dst.data
                     })
                     .collect();
