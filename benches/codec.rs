@@ -65,6 +65,8 @@ fn bench_codecs(c: &mut Criterion) {
     let dir = std::env::temp_dir().join(format!("plumbline-codec-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("bench folder");
     let file = dir.join("frame.ppm");
+    // Written once first, so `read_file` has its file when run alone (`-- read_file`).
+    write_image(&img, &file).expect("write");
     group.bench_function("ppm/write_file", |b| {
         b.iter(|| write_image(&img, &file).expect("write"))
     });

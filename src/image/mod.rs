@@ -85,12 +85,12 @@ fn zeroed(len: usize) -> Option<Vec<u8>> {
 /// Buffers at least this large ask for transparent huge pages.
 const HUGE_PAGE_MIN_BYTES: usize = 4 << 20;
 
-/// Asks Linux to back the whole pages of a large fresh buffer with transparent huge pages (where
-/// the system allows them on request, as it does by default: `madvise` mode). A 12 MP RGB8 frame
-/// then takes about 20 page faults instead of 9000 when it is first written. Only advice: a refusal
-/// changes nothing, so its result is ignored.
+/// Asks Linux to back the whole pages of a large fresh buffer (`len` bytes at `ptr`, allocated and
+/// not yet written) with transparent huge pages, where the system allows them on request (its
+/// default `madvise` mode). A 12 MP RGB8 frame then takes about 20 page faults instead of 9000 when
+/// it is first written. Only advice: a refusal changes nothing, so its result is ignored.
 #[cfg(target_os = "linux")]
-fn advise_huge_pages(ptr: *mut u8, len: usize) {
+pub(crate) fn advise_huge_pages(ptr: *mut u8, len: usize) {
     const PAGE: usize = 4096;
     if len < HUGE_PAGE_MIN_BYTES {
         return;
@@ -98,8 +98,9 @@ fn advise_huge_pages(ptr: *mut u8, len: usize) {
     let start = (ptr as usize).next_multiple_of(PAGE);
     let end = (ptr as usize + len) / PAGE * PAGE;
     if end > start {
-        // SAFETY: `[start, end)` lies inside the caller's live allocation and is page aligned;
-        // MADV_HUGEPAGE changes no contents and no permissions.
+        // SAFETY: MADV_HUGEPAGE only changes how the kernel backs pages, never their contents or
+        // permissions (on a range that is not mapped it fails with ENOMEM); `[start, end)` is page
+        // aligned and lies inside the caller's allocation.
         unsafe {
             libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE);
         }
@@ -107,7 +108,7 @@ fn advise_huge_pages(ptr: *mut u8, len: usize) {
 }
 
 #[cfg(not(target_os = "linux"))]
-fn advise_huge_pages(_ptr: *mut u8, _len: usize) {}
+pub(crate) fn advise_huge_pages(_ptr: *mut u8, _len: usize) {}
 
 /// Grows `data` to `bytes` (new bytes zero) without aborting when memory runs out: the allocation is
 /// fallible ([`Vec::try_reserve_exact`]) and a failure is an error naming `context` and `what`. When

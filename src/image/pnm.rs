@@ -1,15 +1,16 @@
 //! Binary PGM/PPM (`P5`, `P6`) at 8 or 16 bits read straight into the frame: the header parsed here
 //! and the samples read from the file into the frame's buffer in one call, with no buffered copy and
 //! no zeroing first (the `image` crate's PNM decoder goes through a `BufReader` and a zeroed
-//! buffer: 50-56 ms for a 12 MP RGB8 frame against about 15 ms this way). Anything else PNM (`P7`,
-//! ASCII `P2`/`P3`, other maxvals) is left to the `image` crate.
+//! buffer: 50-56 ms for a 12 MP RGB8 frame against 6 ms this way from the page cache, the buffer
+//! backed by huge pages). Anything else PNM (`P7`, ASCII `P2`/`P3`, other maxvals) is left to the
+//! `image` crate.
 
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
 use super::read::{check_bytes, check_size, ends_early, ReadOptions};
-use super::{alloc_error, Image, PixelFormat};
+use super::{advise_huge_pages, alloc_error, Image, PixelFormat};
 use crate::error::{Error, Result};
 
 /// Bytes of a file's start read first: they serve to sniff its format and hold a PNM header
@@ -132,6 +133,8 @@ fn frame_for(
     let mut data = Vec::new();
     data.try_reserve_exact(len)
         .map_err(|_| alloc_error(&context, bytes, what()))?;
+    // The read fills the whole buffer: huge pages spare it thousands of page faults.
+    advise_huge_pages(data.as_mut_ptr(), data.capacity());
     Ok(Some((header, data, len)))
 }
 
