@@ -409,6 +409,55 @@ mod sse2 {
     }
 }
 
+/// Bilinear sampling of 8-bit pixels with NEON (part of every aarch64 CPU): the same integer steps
+/// as [`sse2::bilinear_u8`] (11-bit weights, the horizontal blend shifted down by 4 bits, the
+/// vertical one rounded off), so aarch64 gives the bytes x86_64 gives.
+#[cfg(target_arch = "aarch64")]
+mod neon {
+    use std::arch::aarch64::*;
+
+    use super::{WEIGHT_BITS, WEIGHT_ONE};
+
+    /// `sse2::bilinear_u8` in NEON, its arguments and result alike (weights unsigned here).
+    #[inline(always)]
+    pub(super) fn bilinear_u8<const C: usize>(
+        data: &[u8],
+        (o, dy): (usize, usize),
+        right: bool,
+        (wx, wy): (u32, u32),
+    ) -> u32 {
+        assert!(o + dy + 8 <= data.len());
+        let one = WEIGHT_ONE as u32;
+        // SAFETY: the assert above keeps both 8-byte loads inside `data`; NEON is baseline on
+        // aarch64.
+        unsafe {
+            let row = |off: usize| -> uint32x4_t {
+                let v = vmovl_u8(vld1_u8(data.as_ptr().add(off)));
+                let own = vget_low_u16(v);
+                let next = if !right {
+                    own
+                } else {
+                    match C {
+                        1 => vget_low_u16(vextq_u16::<1>(v, v)),
+                        2 => vget_low_u16(vextq_u16::<2>(v, v)),
+                        3 => vget_low_u16(vextq_u16::<3>(v, v)),
+                        _ => vget_high_u16(v),
+                    }
+                };
+                let sum = vmlal_n_u16(vmull_n_u16(own, (one - wx) as u16), next, wx as u16);
+                vshrq_n_u32::<4>(sum)
+            };
+            let (top, bottom) = (row(o), row(o + dy));
+            let v = vmlaq_n_u32(vmulq_n_u32(top, one - wy), bottom, wy);
+            let v = vaddq_u32(v, vdupq_n_u32(1 << (2 * WEIGHT_BITS - 5)));
+            let v = vshrq_n_u32::<{ 2 * WEIGHT_BITS as i32 - 4 }>(v);
+            let narrow = vmovn_u32(v);
+            let bytes = vmovn_u16(vcombine_u16(narrow, narrow));
+            vget_lane_u32::<0>(vreinterpret_u32_u8(bytes))
+        }
+    }
+}
+
 /// Bytes 0 and 2 / 1 and 3 of a little-endian word, each in a 32-bit lane of a u64.
 #[inline(always)]
 fn spread(data: &[u8], off: usize) -> (u64, u64) {
@@ -619,8 +668,9 @@ struct Task<'a> {
     hmax: f32,
     /// Every byte offset of the source fits in 32 bits.
     narrow: bool,
-    /// The largest top-left byte offset whose 2x2 neighbourhood can be fetched as four 4-byte words
+    /// The largest top-left byte offset whose 2x2 neighbourhood can be fetched as two 8-byte words
     /// inside the frame (`avx2::block`); `None` when offsets do not fit an `i32`.
+    #[cfg(target_arch = "x86_64")]
     gather_limit: Option<usize>,
 }
 
@@ -646,7 +696,8 @@ fn run_with<const C: usize, const B: usize>(
         wmax: (sw - 1) as f32,
         hmax: (sh - 1) as f32,
         narrow: u32::try_from(src.data.len()).is_ok(),
-        // A fetch reads 4 bytes at most one row and one pixel (at most 4 bytes) past the offset.
+        // A fetch reads 8 bytes at the offset and one row past it.
+        #[cfg(target_arch = "x86_64")]
         gather_limit: (i32::try_from(src.data.len()).is_ok())
             .then(|| src.data.len().checked_sub(sw * C * B + 8))
             .flatten(),
@@ -743,10 +794,25 @@ fn span_pixels<const C: usize, const B: usize, const AVX2: bool>(
             s.offset[i] = (yi >> WEIGHT_BITS) * row + (xi >> WEIGHT_BITS) * px;
         }
     }
-    let pixels = out.len() / (C * B);
-    let mut i = 0;
+    let done = blend_blocks::<C, B, AVX2>(t, s, out);
+    for (j, px) in out[done * C * B..].chunks_exact_mut(C * B).enumerate() {
+        pixel::<C, B>(t, s, done + j, px);
+    }
+}
+
+/// Blends the span's pixels eight at a time from its start where the build has a block blend (AVX2
+/// on x86_64, 8-bit pixels); returns how many it did (a multiple of eight), the rest are left to
+/// [`pixel`].
+#[inline(always)]
+fn blend_blocks<const C: usize, const B: usize, const AVX2: bool>(
+    t: &Task<'_>,
+    s: &SpanScratch,
+    out: &mut [u8],
+) -> usize {
     #[cfg(target_arch = "x86_64")]
     if AVX2 && B == 1 && C <= 4 {
+        let pixels = out.len() / C;
+        let mut i = 0;
         while i + avx2::BLOCK <= pixels {
             let block = &mut out[i * C..(i + avx2::BLOCK) * C];
             // SAFETY: `AVX2` is only set by `task_rows_avx2`, which runs on CPUs with AVX2;
@@ -758,10 +824,10 @@ fn span_pixels<const C: usize, const B: usize, const AVX2: bool>(
             }
             i += avx2::BLOCK;
         }
+        return i;
     }
-    for (j, px) in out[i * C * B..].chunks_exact_mut(C * B).enumerate() {
-        pixel::<C, B>(t, s, i + j, px);
-    }
+    let _ = (t, s, out);
+    0
 }
 
 /// Output pixel `i` of the span in `s` into `px`, blended alone.
@@ -786,6 +852,12 @@ fn pixel<const C: usize, const B: usize>(t: &Task<'_>, s: &SpanScratch, i: usize
     #[cfg(target_arch = "x86_64")]
     if B == 1 && o + dy + 8 <= data.len() {
         let v = sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
+        px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
+        return;
+    }
+    #[cfg(target_arch = "aarch64")]
+    if B == 1 && o + dy + 8 <= data.len() {
+        let v = neon::bilinear_u8::<C>(data, (o, dy), dx != 0, (wx as u32, wy as u32));
         px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
         return;
     }
@@ -1003,6 +1075,100 @@ mod tests {
         }
     }
 
+    /// Tilted-view correction maps of a small System 1 camera (`size`, the focal lengths scaled by
+    /// `scale`, principal point `centre`) through each lens model, with a test frame of every pixel
+    /// type for each: `(map, frame)` pairs.
+    fn tilted_cases(size: (u32, u32), scale: f64, centre: (f64, f64)) -> Vec<(WarpMap, Image)> {
+        let mut cam = synth::system1_camera(true);
+        (cam.width, cam.height) = size;
+        (cam.fx, cam.fy, cam.cx, cam.cy) = (cam.fx * scale, cam.fy * scale, centre.0, centre.1);
+        let lenses = [
+            Distortion::Division { lambda: -0.12 },
+            Distortion::RadTan {
+                coefficients: [-0.28, 0.09, 0.001, -0.0007, -0.01, 0.0, 0.0, 0.0],
+                count: 5,
+            },
+            Distortion::Equidistant {
+                coefficients: [0.02, -0.005, 0.001, 0.0],
+            },
+        ];
+        let reading = synth::system1_readings()[2];
+        let mut cases = Vec::new();
+        for lens in lenses {
+            cam.distortion = lens;
+            let lv = level(&cam, &synth::system1_r_ic(), &reading, None, None).expect("level");
+            let map = WarpMap::correction(&cam, &lv.h12, size).expect("map");
+            for format in PixelFormat::ALL {
+                let mut src = Image::new(size.0, size.1, format);
+                for (i, v) in src.data.iter_mut().enumerate() {
+                    *v = (i * 7919 % 251) as u8;
+                }
+                cases.push((map.clone(), src));
+            }
+        }
+        cases
+    }
+
+    /// FNV-1a, 64 bits.
+    fn fnv1a(bytes: &[u8]) -> u64 {
+        bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+        })
+    }
+
+    /// The CPU twin gives the same bytes on every platform: the map is IEEE f32 without fused
+    /// operations, and the 8-bit blend takes the same integer steps in SSE2 and AVX2 (x86_64), NEON
+    /// (aarch64) and the portable paths at the frame's end. The hashes below were made on x86_64 and
+    /// hold on aarch64 (run under qemu). A deliberate change to the warp's arithmetic changes them:
+    /// print the new ones with `--nocapture` and check them on both before replacing them.
+    #[test]
+    fn the_cpu_twin_gives_the_same_bytes_on_every_platform() {
+        let hashes: Vec<u64> = tilted_cases((205, 154), 0.05, (101.7, 77.2))
+            .iter()
+            .map(|(map, src)| {
+                let mut dst = Image::new(src.width, src.height, src.format);
+                run_any(map, src, &mut dst, Simd::detect());
+                fnv1a(&dst.data)
+            })
+            .collect();
+        println!("hashes: {hashes:#018x?}");
+        assert_eq!(
+            hashes, PLATFORM_HASHES,
+            "the warp's bytes changed (see the doc comment)"
+        );
+    }
+
+    /// [`the_cpu_twin_gives_the_same_bytes_on_every_platform`]: per lens, per pixel type.
+    const PLATFORM_HASHES: [u64; 24] = [
+        // division
+        0xf966_f19a_2a09_a622,
+        0xc508_c863_14e6_8eed,
+        0xb7ca_c61a_9496_912a,
+        0x7a3d_b755_70d3_37af,
+        0xabcb_224e_2570_e291,
+        0x12f7_ae09_64af_3e7d,
+        0x41be_fd77_cafe_c454,
+        0x3b23_f966_3642_ec68,
+        // radtan
+        0x16b1_289c_2e66_92f9,
+        0x0d1f_7391_54aa_3888,
+        0xaebe_2cc7_9c68_5238,
+        0x9ad9_de7d_9b8c_fd4a,
+        0x4aec_df1f_5e2e_d269,
+        0x698d_37a2_0bcb_3046,
+        0x517f_e311_7463_6a65,
+        0xd460_d9f9_f310_31b6,
+        // equidistant
+        0x847c_e46e_6ba4_3f75,
+        0x5058_bf77_7461_7595,
+        0xd387_ed62_bcc9_14c5,
+        0x7d52_8254_cebd_967d,
+        0xff17_d1a5_5dde_6124,
+        0x0851_d8d0_d2d7_f82c,
+        0x7188_aa66_08c0_fc68,
+        0xbcc0_a47a_c551_8c91,
+    ];
+
     /// [`run_with`] for the pixel type of `src`.
     fn run_any(map: &WarpMap, src: &Image, dst: &mut Image, simd: Simd) {
         let run = match (src.format.channels(), src.format.bytes_per_channel()) {
@@ -1023,49 +1189,26 @@ mod tests {
     #[test]
     fn every_simd_variant_of_the_cpu_twin_gives_the_same_bytes() {
         let variants = simd_variants();
-        let mut cam = synth::system1_camera(true);
-        let scale = 0.08;
-        (cam.width, cam.height) = (327, 246);
-        (cam.fx, cam.fy, cam.cx, cam.cy) = (cam.fx * scale, cam.fy * scale, 163.2, 122.9);
-        let lenses = [
-            Distortion::Division { lambda: -0.12 },
-            Distortion::RadTan {
-                coefficients: [-0.28, 0.09, 0.001, -0.0007, -0.01, 0.0, 0.0, 0.0],
-                count: 5,
-            },
-            Distortion::Equidistant {
-                coefficients: [0.02, -0.005, 0.001, 0.0],
-            },
-        ];
-        let reading = synth::system1_readings()[2];
-        for lens in lenses {
-            cam.distortion = lens;
-            let lv = level(&cam, &synth::system1_r_ic(), &reading, None, None).expect("level");
-            let map = WarpMap::correction(&cam, &lv.h12, (cam.width, cam.height)).expect("map");
-            for format in PixelFormat::ALL {
-                let mut src = Image::new(cam.width, cam.height, format);
-                for (i, v) in src.data.iter_mut().enumerate() {
-                    *v = (i * 7919 % 251) as u8;
-                }
-                let outs: Vec<Vec<u8>> = variants
-                    .iter()
-                    .map(|&simd| {
-                        let mut dst = Image::new(cam.width, cam.height, format);
-                        run_any(&map, &src, &mut dst, simd);
-                        dst.data
-                    })
-                    .collect();
-                for (v, out) in variants.iter().zip(&outs) {
-                    assert!(
-                        out == &outs[0],
-                        "{v:?} differs from the baseline on {format:?}, {lens:?}"
-                    );
-                }
+        for (map, src) in tilted_cases((327, 246), 0.08, (163.2, 122.9)) {
+            let (format, lens) = (src.format, map.lens.map(|l| l.distortion));
+            let outs: Vec<Vec<u8>> = variants
+                .iter()
+                .map(|&simd| {
+                    let mut dst = Image::new(src.width, src.height, format);
+                    run_any(&map, &src, &mut dst, simd);
+                    dst.data
+                })
+                .collect();
+            for (v, out) in variants.iter().zip(&outs) {
                 assert!(
-                    outs[0].iter().any(|&v| v != 0),
-                    "an empty warp proves nothing"
+                    out == &outs[0],
+                    "{v:?} differs from the baseline on {format:?}, {lens:?}"
                 );
             }
+            assert!(
+                outs[0].iter().any(|&v| v != 0),
+                "an empty warp proves nothing"
+            );
         }
     }
 }
