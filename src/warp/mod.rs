@@ -1103,7 +1103,7 @@ mod tests {
                 for (i, v) in src.data.iter_mut().enumerate() {
                     *v = (i * 7919 % 251) as u8;
                 }
-                cases.push((map.clone(), src));
+                cases.push((map, src));
             }
         }
         cases
