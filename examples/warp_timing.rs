@@ -1,5 +1,5 @@
 //! Quick timing of the CPU and GPU warps on a 4090 x 3072 frame (System 1 camera, distorted): best of
-//! several runs, per stage on the GPU. Flags: `--cpu-only`, `--gpu-only`, `--rgba`, `--gray`, `--staged`
+//! several runs, per stage on the GPU. Flags: `--cpu-only`, `--gpu-only`, `--rgba`, `--gray`, `--rgb16`, `--staged`
 //! (force the staging-buffer path discrete GPUs use). `cargo bench --bench warp` gives the statistics.
 use plumbline::geometry::level;
 use plumbline::gpu::GpuContext;
@@ -17,6 +17,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         PixelFormat::Rgba8
     } else if std::env::args().any(|a| a == "--gray") {
         PixelFormat::Gray8
+    } else if std::env::args().any(|a| a == "--rgb16") {
+        PixelFormat::Rgb16
     } else {
         PixelFormat::Rgb8
     };

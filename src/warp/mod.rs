@@ -696,10 +696,11 @@ fn run_with<const C: usize, const B: usize>(
         wmax: (sw - 1) as f32,
         hmax: (sh - 1) as f32,
         narrow: u32::try_from(src.data.len()).is_ok(),
-        // A fetch reads 8 bytes at the offset and one row past it.
+        // A fetch reads 8 bytes at the offset, one pixel (at most 8 bytes) right of it, and a row
+        // below both (the 16-bit pairs; the 8-bit blocks read one row and 8 bytes).
         #[cfg(target_arch = "x86_64")]
         gather_limit: (i32::try_from(src.data.len()).is_ok())
-            .then(|| src.data.len().checked_sub(sw * C * B + 8))
+            .then(|| src.data.len().checked_sub(sw * C * B + 8 * B))
             .flatten(),
     };
     dst.par_chunks_mut(row_bytes * CPU_ROWS_PER_TASK)
@@ -823,6 +824,22 @@ fn blend_blocks<const C: usize, const B: usize, const AVX2: bool>(
                 }
             }
             i += avx2::BLOCK;
+        }
+        return i;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 && B == 2 && C <= 4 {
+        let pixels = out.len() / (2 * C);
+        let mut i = 0;
+        while i + avx2::PAIR <= pixels {
+            let pair = &mut out[i * 2 * C..(i + avx2::PAIR) * 2 * C];
+            // SAFETY: as for the 8-bit blocks above; `i + PAIR <= pixels <= SPAN`.
+            if !unsafe { avx2::pair16::<C>(t, s, i, pair) } {
+                for (j, px) in pair.chunks_exact_mut(2 * C).enumerate() {
+                    pixel::<C, B>(t, s, i + j, px);
+                }
+            }
+            i += avx2::PAIR;
         }
         return i;
     }
