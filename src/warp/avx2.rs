@@ -1,15 +1,13 @@
-//! The CPU twin's bilinear blend of 8-bit pixels, eight output pixels at a time with AVX2 (x86_64,
-//! chosen at run time: `Simd::Avx2` in the parent module).
+//! The CPU twin's bilinear blend with AVX2 (x86_64, chosen at run time: `Simd::Avx2` in the parent
+//! module): 8-bit pixels eight at a time ([`block`]), 16-bit pixels two at a time ([`pair16`]).
 //!
-//! Each pixel's 2x2 neighbourhood is fetched as two 8-byte words, one per row (a pixel of one to four
-//! samples and its right neighbour's first bytes; bytes beyond those are discarded), by four 64-bit
-//! gathers for the eight pixels, then blended with exactly the
-//! integer operations of the per-pixel SSE2 path (`sse2::bilinear_u8`): 11-bit weights, the horizontal
-//! blend shifted down by 4 bits, the vertical one rounded off. The bytes are therefore identical, and
-//! the unit tests of the parent module check it on every pixel type and lens model.
-//!
-//! 16-bit pixels are blended two at a time ([`pair16`]), one sample per 32-bit lane, with the
-//! portable path's exact integer result.
+//! For 8-bit pixels each 2x2 neighbourhood is fetched as two 8-byte words, one per row (a pixel of one
+//! to four samples and its right neighbour's first bytes; bytes beyond those are discarded), by four
+//! 64-bit gathers for the eight pixels, then blended with exactly the integer operations of the
+//! per-pixel SSE2 path (`sse2::bilinear_u8`): 11-bit weights, the horizontal blend shifted down by 4
+//! bits, the vertical one rounded off. 16-bit pixels get the portable path's exact integer result,
+//! one sample per 32-bit lane. The bytes are therefore identical to the other paths', and the unit
+//! tests of the parent module check it on every pixel type and lens model.
 
 use std::arch::x86_64::*;
 
