@@ -418,16 +418,18 @@ mod neon {
 
     use super::{WEIGHT_BITS, WEIGHT_ONE};
 
-    /// `sse2::bilinear_u8` in NEON, its arguments and result alike (weights unsigned here).
+    /// `sse2::bilinear_u8` in NEON, its arguments and result alike.
     #[inline(always)]
     pub(super) fn bilinear_u8<const C: usize>(
         data: &[u8],
-        (o, dy): (usize, usize),
+        o: usize,
         right: bool,
-        (wx, wy): (u32, u32),
+        dy: usize,
+        wx: i32,
+        wy: i32,
     ) -> u32 {
         assert!(o + dy + 8 <= data.len());
-        let one = WEIGHT_ONE as u32;
+        let (one, wx, wy) = (WEIGHT_ONE as u32, wx as u32, wy as u32);
         // SAFETY: the assert above keeps both 8-byte loads inside `data`; NEON is baseline on
         // aarch64.
         unsafe {
@@ -457,6 +459,12 @@ mod neon {
         }
     }
 }
+
+/// The baseline vector 8-bit blend of the target (the same integer steps on each).
+#[cfg(target_arch = "aarch64")]
+use neon::bilinear_u8 as simd_bilinear_u8;
+#[cfg(target_arch = "x86_64")]
+use sse2::bilinear_u8 as simd_bilinear_u8;
 
 /// Bytes 0 and 2 / 1 and 3 of a little-endian word, each in a 32-bit lane of a u64.
 #[inline(always)]
@@ -669,7 +677,7 @@ struct Task<'a> {
     /// Every byte offset of the source fits in 32 bits.
     narrow: bool,
     /// The largest top-left byte offset whose 2x2 neighbourhood can be fetched as two 8-byte words
-    /// inside the frame (`avx2::block`); `None` when offsets do not fit an `i32`.
+    /// inside the frame (`avx2::block`, `avx2::pair16`); `None` when offsets do not fit an `i32`.
     #[cfg(target_arch = "x86_64")]
     gather_limit: Option<usize>,
 }
@@ -801,9 +809,9 @@ fn span_pixels<const C: usize, const B: usize, const AVX2: bool>(
     }
 }
 
-/// Blends the span's pixels eight at a time from its start where the build has a block blend (AVX2
-/// on x86_64, 8-bit pixels); returns how many it did (a multiple of eight), the rest are left to
-/// [`pixel`].
+/// Blends the span's pixels from its start in groups where the build has a group blend (AVX2 on
+/// x86_64: 8-bit pixels eight at a time, 16-bit pixels two at a time); returns how many it did (a
+/// whole number of groups), the rest are left to [`pixel`].
 #[inline(always)]
 fn blend_blocks<const C: usize, const B: usize, const AVX2: bool>(
     t: &Task<'_>,
@@ -811,40 +819,43 @@ fn blend_blocks<const C: usize, const B: usize, const AVX2: bool>(
     out: &mut [u8],
 ) -> usize {
     #[cfg(target_arch = "x86_64")]
-    if AVX2 && B == 1 && C <= 4 {
-        let pixels = out.len() / C;
-        let mut i = 0;
-        while i + avx2::BLOCK <= pixels {
-            let block = &mut out[i * C..(i + avx2::BLOCK) * C];
-            // SAFETY: `AVX2` is only set by `task_rows_avx2`, which runs on CPUs with AVX2;
-            // `gather_limit` is made in `run_with` for this frame; `i + BLOCK <= pixels <= SPAN`.
-            if !unsafe { avx2::block::<C>(t, s, i, block) } {
-                for (j, px) in block.chunks_exact_mut(C).enumerate() {
-                    pixel::<C, B>(t, s, i + j, px);
-                }
-            }
-            i += avx2::BLOCK;
-        }
-        return i;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if AVX2 && B == 2 && C <= 4 {
-        let pixels = out.len() / (2 * C);
-        let mut i = 0;
-        while i + avx2::PAIR <= pixels {
-            let pair = &mut out[i * 2 * C..(i + avx2::PAIR) * 2 * C];
-            // SAFETY: as for the 8-bit blocks above; `i + PAIR <= pixels <= SPAN`.
-            if !unsafe { avx2::pair16::<C>(t, s, i, pair) } {
-                for (j, px) in pair.chunks_exact_mut(2 * C).enumerate() {
-                    pixel::<C, B>(t, s, i + j, px);
-                }
-            }
-            i += avx2::PAIR;
-        }
-        return i;
+    if AVX2 && C <= 4 {
+        // SAFETY (both): `AVX2` is only set by `task_rows_avx2`, which runs on CPUs with AVX2;
+        // `gather_limit` is made in `run_with` for this frame; the loop below keeps `i + n <= SPAN`.
+        return match B {
+            1 => groups::<C, B>(t, s, out, avx2::BLOCK, |i, group| unsafe {
+                avx2::block::<C>(t, s, i, group)
+            }),
+            _ => groups::<C, B>(t, s, out, avx2::PAIR, |i, group| unsafe {
+                avx2::pair16::<C>(t, s, i, group)
+            }),
+        };
     }
     let _ = (t, s, out);
     0
+}
+
+/// The whole groups of `n` pixels at the span's start, each through `blend(first pixel, its bytes)`,
+/// or one pixel at a time where that declines; returns the pixels done.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn groups<const C: usize, const B: usize>(
+    t: &Task<'_>,
+    s: &SpanScratch,
+    out: &mut [u8],
+    n: usize,
+    mut blend: impl FnMut(usize, &mut [u8]) -> bool,
+) -> usize {
+    let px = C * B;
+    let done = out.len() / px / n * n;
+    for (g, group) in out[..done * px].chunks_exact_mut(n * px).enumerate() {
+        if !blend(g * n, group) {
+            for (j, one) in group.chunks_exact_mut(px).enumerate() {
+                pixel::<C, B>(t, s, g * n + j, one);
+            }
+        }
+    }
+    done
 }
 
 /// Output pixel `i` of the span in `s` into `px`, blended alone.
@@ -866,15 +877,9 @@ fn pixel<const C: usize, const B: usize>(t: &Task<'_>, s: &SpanScratch, i: usize
     } else {
         y0 * t.src_row + x0 * C * B
     };
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
     if B == 1 && o + dy + 8 <= data.len() {
-        let v = sse2::bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
-        px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
-        return;
-    }
-    #[cfg(target_arch = "aarch64")]
-    if B == 1 && o + dy + 8 <= data.len() {
-        let v = neon::bilinear_u8::<C>(data, (o, dy), dx != 0, (wx as u32, wy as u32));
+        let v = simd_bilinear_u8::<C>(data, o, dx != 0, dy, wx as i32, wy as i32);
         px[..C].copy_from_slice(&v.to_le_bytes()[..C]);
         return;
     }
