@@ -1,6 +1,7 @@
 //! Plumb-line detection on a rendered 12 MP gray street view (System 1's 4090 x 3072 camera with
 //! distortion), per stage and whole, on the CPU twins and the GPU (lavapipe where no GPU exists), in
-//! both vote spaces. Throughput is in frame pixels.
+//! both vote spaces. The stages are the detector's: edges of the raw frame voting through the edge
+//! map, then peaks and segments on the canvas undistorted tile by tile. Throughput is in frame pixels.
 //!
 //! `benches/opencv_detect_baseline.py` times OpenCV's Canny + HoughLinesP (0.1 degree) on the same
 //! frame (write it with `SAVE=/tmp/street12mp.png cargo run --release --example detect_timing`).
@@ -8,18 +9,18 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::Matrix3;
 use plumbline::detect::consensus::vanishing_consensus;
+use plumbline::detect::edgemap::EdgeMap;
 use plumbline::detect::gpu::GpuDetector;
 use plumbline::detect::gradient::edges_cpu;
-use plumbline::detect::hough::{vote_cpu, HoughParams, VoteSpace};
-use plumbline::detect::segments::{dedupe, peaks, segments_along};
-use plumbline::detect::{predicted_vanishing_point, to_gray8, DetectOptions, Detector};
+use plumbline::detect::hough::{vote_cpu_mapped, HoughParams, VoteSpace};
+use plumbline::detect::segments::{dedupe, peaks, segments_along_in};
+use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector, LazyCanvas};
 use plumbline::gpu::GpuContext;
-use plumbline::image::{Image, PixelFormat};
+use plumbline::image::PixelFormat;
 use plumbline::render::FacadeScene;
 use plumbline::synth;
 use plumbline::warp::canvas::{plan_canvas, Canvas};
-use plumbline::warp::gpu::GpuWarper;
-use plumbline::warp::{warp_cpu_into, WarpMap};
+use plumbline::warp::WarpMap;
 use plumbline::BackendChoice;
 use rayon::prelude::*;
 
@@ -38,35 +39,33 @@ fn bench_detect(c: &mut Criterion) {
     };
     let (canvas, size) = plan_canvas(&cam, &Matrix3::identity(), Canvas::Fit).expect("canvas");
     let map = WarpMap::correction(&cam, &canvas, size).expect("map");
-    let mut undistorted = Image::new(0, 0, PixelFormat::Gray8);
-    warp_cpu_into(&map, &to_gray8(&frame), &mut undistorted).expect("undistort");
+    let edge_map = EdgeMap::new(&cam, &canvas).expect("edge map");
     let (w, h) = size;
-    let gate = o.gate();
+    let (rw, rh) = (cam.width, cam.height);
+    let mut gate = o.gate();
     let space = VoteSpace::rho_theta(w, h, gate.band, o.theta_step_deg.to_radians() as f32, 1.0);
-    let params = HoughParams::new(&space, &gate, w, h);
+    // As the detector does: the raw frame's band widened by the most the map turns a gradient.
+    gate.band += edge_map.band_margin(gate.band + gate.gate);
+    let params = HoughParams::new(&space, &gate, rw, rh).with_map(&edge_map);
     let table = space.theta_table();
     let vp = predicted_vanishing_point(&cam, &r_ic, &reading).expect("vp");
 
     let mut group = c.benchmark_group("detect_4090x3072_gray8");
     group.sample_size(10);
     group.throughput(Throughput::Elements(frame.pixels() as u64));
-    let mut out = Image::new(0, 0, PixelFormat::Gray8);
-    group.bench_function("cpu/undistort", |b| {
-        b.iter(|| warp_cpu_into(&map, &to_gray8(&frame), &mut out).expect("undistort"))
-    });
-    group.bench_function("cpu/edges+vote", |b| {
-        b.iter(|| {
-            let edges = edges_cpu(&undistorted.data, w as usize, h as usize, &params);
-            vote_cpu(&edges, &undistorted.data, &params, &table, space.cells())
-        })
-    });
-    let acc = vote_cpu(
-        &edges_cpu(&undistorted.data, w as usize, h as usize, &params),
-        &undistorted.data,
-        &params,
-        &table,
-        space.cells(),
-    );
+    let vote = || {
+        let edges = edges_cpu(&frame.data, rw as usize, rh as usize, &params);
+        vote_cpu_mapped(
+            &edges,
+            &frame.data,
+            &params,
+            &table,
+            space.cells(),
+            Some(&edge_map),
+        )
+    };
+    group.bench_function("cpu/edges+vote", |b| b.iter(vote));
+    let acc = vote();
     let so = o.segment_options();
     group.bench_function("cpu/peaks+segments+consensus", |b| {
         b.iter(|| {
@@ -75,11 +74,11 @@ fn bench_detect(c: &mut Criterion) {
                 &acc,
                 (o.min_length_px * o.peak_vote_fraction) as u32,
             );
+            // A fresh canvas each time: making its tiles is part of the stage.
+            let lazy = LazyCanvas::new(&map, frame.view()).expect("canvas");
             let segs: Vec<_> = found
                 .par_iter()
-                .flat_map_iter(|p| {
-                    segments_along(&undistorted.data, w as usize, h as usize, &p.line, &so)
-                })
+                .flat_map_iter(|p| segments_along_in(&lazy, &p.line, &so))
                 .collect();
             vanishing_consensus(&dedupe(segs, o.search_px), &o.agreement(), None)
         })
@@ -98,16 +97,19 @@ fn bench_detect(c: &mut Criterion) {
     }
     if let Ok(ctx) = GpuContext::new_headless() {
         eprintln!("GPU: {}", ctx.describe());
-        let mut warper = GpuWarper::new(&ctx.device, &ctx.queue).expect("warper");
-        let gray = to_gray8(&frame);
-        group.bench_function("gpu/undistort", |b| {
-            b.iter(|| warper.warp_into(&map, &gray, &mut out).expect("undistort"))
-        });
         let mut kernels = GpuDetector::new(&ctx.device, &ctx.queue).expect("kernels");
         group.bench_function("gpu/edges+vote", |b| {
             b.iter(|| {
                 kernels
-                    .vote(&undistorted.data, w, h, &params, &table, space.cells())
+                    .vote_mapped(
+                        &frame.data,
+                        rw,
+                        rh,
+                        &params,
+                        &table,
+                        space.cells(),
+                        Some(&edge_map),
+                    )
                     .expect("vote")
             })
         });

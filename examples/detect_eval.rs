@@ -69,7 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!(
                 "view {v} {mode:6} render {render_ms:.0} ms | truth {} found {} det {} ok {} (all {}) | recall {:.3} precision {:.3} endpoint {:.3} px | {:.1}/{:.1}/{:.1} ms",
                 s.counts[0], s.counts[1], s.counts[2], s.counts[3], d.lines.len(), s.recall, s.precision, s.median_endpoint_px,
-                d.times.undistort_ms, d.times.vote_ms, d.times.segments_ms
+                d.times.gray_ms, d.times.vote_ms, d.times.segments_ms
             );
         }
     }

@@ -51,10 +51,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             times.sort_by(|a, b| a.0.total_cmp(&b.0));
             let (total, st) = times[times.len() / 2];
             println!(
-                "{:<40} {:6} total {total:7.1} ms: undistort {:6.1}, gradient+vote {:6.1}, segments {:6.1} ms; {lines} plumb lines",
+                "{:<40} {:6} total {total:7.1} ms: gray {:6.1}, gradient+vote {:6.1}, segments {:6.1} ms; {lines} plumb lines",
                 det.engine_name(),
                 if predicted { "pencil" } else { "free" },
-                st.undistort_ms,
+                st.gray_ms,
                 st.vote_ms,
                 st.segments_ms
             );

@@ -154,14 +154,14 @@ fn views(backend: BackendChoice) -> Res<()> {
             println!(
                 "  {mode:9} found {}/{} det {} ok {} (all {}) | recall {:.3} precision {:.3} endpoint {:.3} px | {:.0}/{:.0}/{:.0} ms",
                 s.counts[1], s.counts[0], s.counts[2], s.counts[3], d.lines.len(), s.recall, s.precision,
-                s.median_endpoint_px, d.times.undistort_ms, d.times.vote_ms, d.times.segments_ms
+                s.median_endpoint_px, d.times.gray_ms, d.times.vote_ms, d.times.segments_ms
             );
             for tl in &long {
                 let one = score_detection(&camera, &d.plumb_lines(), &[*tl], 0.0);
                 if one.counts[1] == 1 {
                     continue;
                 }
-                let why = diagnose(det, &d, tl, vp)?;
+                let why = diagnose(det, &img, &d, tl, vp)?;
                 tally.causes[why.cause as usize] += 1;
                 if diag {
                     println!(
@@ -235,7 +235,8 @@ struct Diagnosis {
 /// Re-runs the CPU edges and votes on the detector's undistorted frame and follows a missed true line
 /// (raw endpoints) through the pipeline.
 fn diagnose(
-    det: &Detector,
+    det: &mut Detector,
+    img: &Image,
     d: &Detection,
     truth: &[f64; 4],
     vp: Option<Vector3<f64>>,
@@ -243,7 +244,7 @@ fn diagnose(
     let camera = *det.camera();
     let o = det.options().clone();
     let canvas = *det.canvas();
-    let frame = det.undistorted();
+    let frame = det.undistort(img)?.clone();
     let (w, h) = (frame.width, frame.height);
     let to_canvas = |x: f64, y: f64| {
         let u = camera.undistort_pixel(&Vector2::new(x, y));
@@ -481,7 +482,7 @@ fn plain(backend: BackendChoice) -> Res<()> {
                 let mut votes = Vec::new();
                 let mut missed = String::new();
                 for tl in &truth {
-                    let why = diagnose(&det, &d, tl, pred)?;
+                    let why = diagnose(&mut det, &img, &d, tl, pred)?;
                     votes.push(why.peak_votes);
                     if diag
                         && score_detection(&camera, &d.plumb_lines(), &[*tl], 0.0).counts[1] == 0

@@ -1,7 +1,7 @@
 // The parameter block and shared constants of the detection kernels, prepended to
 // shaders/gradient.wgsl and shaders/hough.wgsl when they are loaded (src/detect/gpu.rs). Its Rust
 // twin is `HoughParams` in src/detect/hough.rs: the same fields in the same order, all four bytes
-// wide, 112 bytes in all (a multiple of 16, as uniform blocks need).
+// wide, 128 bytes in all (a multiple of 16, as uniform blocks need).
 
 // Threads per workgroup of both kernels' `main`; the voting dispatch is sized from it too.
 const WORKGROUP_SIZE: u32 = 64u;
@@ -50,6 +50,12 @@ struct Params {
     vp_w: f32,
     // The frame row the gray buffer starts with (the band's first row less its halo).
     gray_first_row: u32,
+    // Raw edges taken into the canvas through the edge map (1) or not (0); its nodes along x and
+    // y, and 1 / their spacing (src/detect/edgemap.rs).
+    mapped: u32,
+    map_nx: u32,
+    map_ny: u32,
+    map_inv_step: f32,
     // Padding to a multiple of 16 bytes.
     pad0: u32,
     pad1: u32,

@@ -1,7 +1,8 @@
 // Hough voting with atomics, one invocation per edge pixel of the list shaders/gradient.wgsl built
 // (dispatched indirectly from its count).
 //
-// Each edge votes at its sub-pixel position with its orientation (both from the gradient kernel).
+// Each edge votes at its sub-pixel position with its orientation (both from the gradient kernel),
+// taken into the canvas through the edge map first when the edges are a raw frame's.
 // MODE_RHO_THETA: the edge votes for every theta bin within `gate` of its gradient angle,
 // rho = (x - cx) cos + (y - cy) sin, cos and sin from the shared theta table. MODE_PENCIL: one vote
 // for the line through it and the vanishing point (vp_x, vp_y, vp_w), binned where that line crosses
@@ -16,6 +17,32 @@
 @group(0) @binding(4) var<storage, read> count: array<u32>;
 // The band's gray rows (as the gradient kernel's): the orientation is computed here.
 @group(0) @binding(5) var<storage, read> gray: array<u32>;
+// The edge map (src/detect/edgemap.rs): per node the canvas position and J^-T (two vec4 a node),
+// used when p.mapped == 1 (the edges are a raw frame's); a placeholder otherwise.
+@group(0) @binding(6) var<storage, read> emap: array<vec4<f32>>;
+
+struct MappedEdge {
+    pos: vec2<f32>,
+    grad: vec2<f32>,
+}
+
+// The canvas position and gradient of a raw edge: the nodes about it interpolated bilinearly
+// (CPU twin: EdgeMap::map, the same f32 operations).
+fn map_edge(pos: vec2<f32>, g: vec2<f32>) -> MappedEdge {
+    let f = pos * p.map_inv_step;
+    let cell = clamp(floor(f), vec2<f32>(0.0), vec2<f32>(f32(p.map_nx - 2u), f32(p.map_ny - 2u)));
+    let t = f.x - cell.x;
+    let s = f.y - cell.y;
+    let k = u32(cell.y) * p.map_nx + u32(cell.x);
+    let k1 = k + p.map_nx;
+    let top0 = emap[2u * k] + (emap[2u * (k + 1u)] - emap[2u * k]) * t;
+    let bottom0 = emap[2u * k1] + (emap[2u * (k1 + 1u)] - emap[2u * k1]) * t;
+    let v0 = top0 + (bottom0 - top0) * s;
+    let top1 = emap[2u * k + 1u] + (emap[2u * (k + 1u) + 1u] - emap[2u * k + 1u]) * t;
+    let bottom1 = emap[2u * k1 + 1u] + (emap[2u * (k1 + 1u) + 1u] - emap[2u * k1 + 1u]) * t;
+    let v1 = top1 + (bottom1 - top1) * s;
+    return MappedEdge(v0.xy, vec2<f32>(v0.z * g.x + v0.w * g.y, v1.x * g.x + v1.y * g.y));
+}
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
@@ -28,14 +55,27 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     // then the sub-pixel x offset in SUBPIXEL_STEPS-ths of a pixel; the vote's orientation is the
     // five-row sum, computed from the band's gray rows.
     let dx = (f32(e.y >> (2u * ORIENTATION_BITS)) + 0.5) / f32(SUBPIXEL_STEPS) - 0.5;
-    let xf = f32(e.x & 0xffffu) + dx;
-    let yf = f32(e.x >> 16u);
-    var g = orientation(e.x & 0xffffu, e.x >> 16u);
-    // Both edge polarities vote for the same line.
-    if (g.x < 0) {
-        g = -g;
+    var xf = f32(e.x & 0xffffu) + dx;
+    var yf = f32(e.x >> 16u);
+    var gf = vec2<f32>(orientation(e.x & 0xffffu, e.x >> 16u));
+    if (p.mapped == 1u) {
+        // The edge test's magnitude again, in the canvas: the 3x3 gradient of the edge word
+        // (two's complement fields) through the map.
+        let sobel = vec2<i32>(bitcast<i32>(e.y << (32u - ORIENTATION_BITS)),
+            bitcast<i32>(e.y << (32u - 2u * ORIENTATION_BITS))) >> vec2<u32>(32u - ORIENTATION_BITS);
+        let s = map_edge(vec2<f32>(xf, yf), vec2<f32>(sobel)).grad;
+        if (s.x * s.x + s.y * s.y < p.threshold2) {
+            return;
+        }
+        let m = map_edge(vec2<f32>(xf, yf), gf);
+        xf = m.pos.x;
+        yf = m.pos.y;
+        gf = m.grad;
     }
-    let gf = vec2<f32>(g);
+    // Both edge polarities vote for the same line.
+    if (gf.x < 0.0) {
+        gf = -gf;
+    }
     if (p.mode == MODE_RHO_THETA) {
         let thetas = i32(p.thetas);
         let angle = atan2(gf.y, gf.x);

@@ -10,18 +10,22 @@
 //! `R_ic` within `MAX_CALIBRATION_ERROR_DEG`.
 
 use crate::util::gpu;
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Vector2, Vector3};
+use plumbline::detect::edgemap::{EdgeMap, EDGE_MAP_MAX_ERROR_PX};
 use plumbline::detect::gpu::GpuDetector;
 use plumbline::detect::gradient::edges_cpu;
-use plumbline::detect::hough::{vote_cpu, HoughParams, VoteSpace};
+use plumbline::detect::hough::{vote_cpu, vote_cpu_mapped, HoughParams, VoteSpace};
 use plumbline::detect::score::score_detection;
-use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector};
+use plumbline::detect::segments::GrayRows;
+use plumbline::detect::{predicted_vanishing_point, DetectOptions, Detector, LazyCanvas};
 use plumbline::geometry::rotation::{rot_x, rot_y, rot_z, rotation_angle_between};
 use plumbline::geometry::{Camera, Distortion, Reading};
 use plumbline::image::{Image, PixelFormat};
 use plumbline::render::FacadeScene;
 use plumbline::solve::{calibrate, ImageObservation, SolverOptions};
-use plumbline::synth;
+use plumbline::synth::{self, Rng};
+use plumbline::warp::canvas::{plan_canvas, Canvas};
+use plumbline::warp::{warp_cpu, WarpMap};
 use plumbline::BackendChoice;
 
 const MIN_RECALL: f64 = 0.90;
@@ -29,6 +33,9 @@ const MIN_PRECISION: f64 = 0.95;
 const MAX_ENDPOINT_PX: f64 = 0.5;
 const MAX_VOTE_COUNT_DIFF: f64 = 1e-3;
 const MAX_VOTE_L1_DIFF: f64 = 5e-3;
+/// Largest angle between a canvas line's normal and a raw normal of it taken through the edge map,
+/// degrees (a fiftieth of the default vote gate).
+const MAX_EDGE_MAP_ANGLE_DEG: f64 = 0.05;
 const MAX_CALIBRATION_ERROR_DEG: f64 = 0.1;
 /// Views in the detection statistics.
 const VIEWS: usize = 8;
@@ -168,7 +175,7 @@ fn the_consensus_rejects_leaning_poles() {
     let reading = Reading::new(1.0, -2.0).expect("reading");
     let mut scene = FacadeScene::street(7);
     for (k, p) in scene.poles.iter_mut().enumerate() {
-        p.base = nalgebra::Vector3::new(-3.0 + 6.0 * k as f64, 10.0, scene.ground_z);
+        p.base = Vector3::new(-3.0 + 6.0 * k as f64, 10.0, scene.ground_z);
         p.size = (40.0, 0.5);
     }
     let img = scene
@@ -193,6 +200,86 @@ fn the_consensus_rejects_leaning_poles() {
     assert_eq!(s.counts[2], s.counts[3], "a kept line is not plumb: {s:?}");
 }
 
+/// The detection canvas of `cam` (undistorted pixel -> canvas) and its size.
+fn fit_canvas(cam: &Camera) -> (Matrix3<f64>, (u32, u32)) {
+    plan_canvas(cam, &Matrix3::identity(), Canvas::Fit).expect("canvas")
+}
+
+#[test]
+fn the_edge_map_follows_the_exact_undistortion_for_every_lens_model() {
+    let mut cams = vec![camera(), synth::system1_camera(true)];
+    cams.extend(street_lenses());
+    for cam in cams {
+        let (canvas, _) = fit_canvas(&cam);
+        let map = EdgeMap::new(&cam, &canvas).expect("edge map");
+        let to_canvas = |p: Vector2<f64>| {
+            let u = cam.undistort_pixel(&p);
+            let q = canvas * Vector3::new(u.x, u.y, 1.0);
+            Vector2::new(q.x / q.z, q.y / q.z)
+        };
+        let mut rng = Rng::new(11);
+        let (mut worst_px, mut worst_deg) = (0.0f64, 0.0f64);
+        for _ in 0..20_000 {
+            let p = Vector2::new(
+                rng.range(1.0, cam.width as f64 - 2.0),
+                rng.range(1.0, cam.height as f64 - 2.0),
+            );
+            // A raw curve through p with tangent t and normal n: its image in the canvas runs
+            // along J t there, and the mapped normal must be perpendicular to that.
+            let a = rng.range(0.0, std::f64::consts::PI);
+            let t = Vector2::new(a.cos(), a.sin());
+            let along = (to_canvas(p + t * 1e-3) - to_canvas(p - t * 1e-3)) / 2e-3;
+            let e = map.map(p.x as f32, p.y as f32, -t.y as f32, t.x as f32);
+            let exact = to_canvas(p);
+            worst_px = worst_px.max((Vector2::new(e.x as f64, e.y as f64) - exact).norm());
+            let g = Vector2::new(e.gx as f64, e.gy as f64);
+            let off = (g.dot(&along) / (g.norm() * along.norm())).asin().abs();
+            worst_deg = worst_deg.max(off.to_degrees());
+        }
+        eprintln!(
+            "{:?}: position {worst_px:.4} px, normal {worst_deg:.4} deg",
+            cam.distortion
+        );
+        assert!(worst_px <= EDGE_MAP_MAX_ERROR_PX, "{worst_px} px");
+        assert!(worst_deg <= MAX_EDGE_MAP_ANGLE_DEG, "{worst_deg} deg");
+    }
+}
+
+#[test]
+fn the_lazy_canvas_holds_the_whole_frame_warps_pixels() {
+    for cam in [camera(), street_lenses()[1]] {
+        let (_, _, img) = view_with(&cam, 1);
+        let (canvas, size) = fit_canvas(&cam);
+        let map = WarpMap::correction(&cam, &canvas, size).expect("map");
+        let whole = warp_cpu(&map, &img).expect("warp");
+        let lazy = LazyCanvas::new(&map, img.view()).expect("lazy canvas");
+        let (w, h) = (size.0 as usize, size.1 as usize);
+        let mut rng = Rng::new(5);
+        let mut got = [0u8; 200];
+        for _ in 0..3_000 {
+            let y = (rng.uniform() * h as f64) as usize % h;
+            let x0 = (rng.uniform() * w as f64) as usize % w;
+            let n = (1 + (rng.uniform() * 199.0) as usize).min(w - x0);
+            lazy.row_into(y, x0, &mut got[..n]);
+            assert_eq!(
+                &got[..n],
+                &whole.data[y * w + x0..y * w + x0 + n],
+                "row {y} from {x0}"
+            );
+        }
+        // Rows read at random touch most tiles; a band of rows far fewer.
+        let band = LazyCanvas::new(&map, img.view()).expect("lazy canvas");
+        for y in 100..140 {
+            band.row_into(y, 300, &mut got[..10]);
+        }
+        assert_eq!(
+            band.tiles_made(),
+            6,
+            "rows 100..140 at x 300..310: 6 tiles tall, 1 wide"
+        );
+    }
+}
+
 #[test]
 fn gpu_edges_and_votes_match_their_cpu_twins() {
     let Some(ctx) = gpu() else { return };
@@ -201,11 +288,30 @@ fn gpu_edges_and_votes_match_their_cpu_twins() {
     let o = DetectOptions::default();
     let gate = o.gate();
     let vp = predicted_vanishing_point(&camera(), &mount(), &reading).expect("vp");
-    for space in [
-        VoteSpace::rho_theta(w, h, gate.band, o.theta_step_deg.to_radians() as f32, 1.0),
-        VoteSpace::pencil(w, h, [vp.x, vp.y, vp.z], 0.5),
+    // The raw edges voting in the undistorted canvas, as detection runs them, and the same edges
+    // voting where they are.
+    let (canvas, (cw, ch)) = fit_canvas(&camera());
+    let edge_map = EdgeMap::new(&camera(), &canvas).expect("edge map");
+    let cvp = canvas * vp;
+    for (space, map) in [
+        (
+            VoteSpace::rho_theta(w, h, gate.band, o.theta_step_deg.to_radians() as f32, 1.0),
+            None,
+        ),
+        (VoteSpace::pencil(w, h, [vp.x, vp.y, vp.z], 0.5), None),
+        (
+            VoteSpace::rho_theta(cw, ch, gate.band, o.theta_step_deg.to_radians() as f32, 1.0),
+            Some(&edge_map),
+        ),
+        (
+            VoteSpace::pencil(cw, ch, [cvp.x, cvp.y, cvp.z], 0.5),
+            Some(&edge_map),
+        ),
     ] {
-        let p = HoughParams::new(&space, &gate, w, h);
+        let mut p = HoughParams::new(&space, &gate, w, h);
+        if let Some(m) = map {
+            p = p.with_map(m);
+        }
         let cpu_edges = edges_cpu(&img.data, w as usize, h as usize, &p);
         assert!(
             cpu_edges.len() > 2_000,
@@ -213,7 +319,7 @@ fn gpu_edges_and_votes_match_their_cpu_twins() {
             cpu_edges.len()
         );
         let table = space.theta_table();
-        let want = vote_cpu(&cpu_edges, &img.data, &p, &table, space.cells());
+        let want = vote_cpu_mapped(&cpu_edges, &img.data, &p, &table, space.cells(), map);
         // Whole frame, then in bands of about 100 rows.
         for banded in [false, true] {
             let options = plumbline::detect::gpu::GpuDetectorOptions {
@@ -231,7 +337,7 @@ fn gpu_edges_and_votes_match_their_cpu_twins() {
                 "edge pixels differ (banded: {banded})"
             );
             let got = kernels
-                .vote(&img.data, w, h, &p, &table, space.cells())
+                .vote_mapped(&img.data, w, h, &p, &table, space.cells(), map)
                 .expect("gpu votes");
             let total: u64 = want.iter().map(|&v| v as u64).sum();
             let got_total: u64 = got.iter().map(|&v| v as u64).sum();
@@ -240,7 +346,10 @@ fn gpu_edges_and_votes_match_their_cpu_twins() {
                 .zip(&got)
                 .map(|(&a, &b)| (a as i64 - b as i64).unsigned_abs())
                 .sum();
-            eprintln!("{space:?}: cpu {total} votes, gpu {got_total}, L1 {l1}");
+            eprintln!(
+                "{space:?} (mapped: {}): cpu {total} votes, gpu {got_total}, L1 {l1}",
+                map.is_some()
+            );
             assert!(total > 2_000, "too few votes for a comparison");
             assert!(
                 (total as f64 - got_total as f64).abs() <= MAX_VOTE_COUNT_DIFF * total as f64,
@@ -475,7 +584,7 @@ const PLAIN_BARS: usize = 6;
 const PLAIN_BAR_PX: f64 = 30.0;
 
 /// A long edge of the plain slant test: its top and its unit direction, pixels.
-type PlainEdge = (nalgebra::Vector2<f64>, nalgebra::Vector2<f64>);
+type PlainEdge = (Vector2<f64>, Vector2<f64>);
 
 /// The plain slant test's image: six dark bars on a bright ground, each `PLAIN_EDGE_PX` long and
 /// slanted `slant_deg` from the image vertical, antialiased by 4x4 supersampling; and their long
@@ -549,7 +658,7 @@ fn slanted_plumb_edges_are_found_at_every_slant() {
             // The pencil mode about the bars' vanishing point (at infinity along them) as well.
             let dir = edges[0].1;
             let pencil = det
-                .detect(&img, Some(nalgebra::Vector3::new(dir.x, dir.y, 0.0)))
+                .detect(&img, Some(Vector3::new(dir.x, dir.y, 0.0)))
                 .expect("detect");
             let d = det.detect(&img, None).expect("detect");
             let found_in = |d: &plumbline::detect::Detection| {
@@ -704,14 +813,14 @@ fn slanted_views_meet_the_detection_thresholds() {
 }
 
 /// A painted region: its level and which points lie inside it.
-type Region<'a> = (f64, &'a dyn Fn(nalgebra::Vector2<f64>) -> bool);
+type Region<'a> = (f64, &'a dyn Fn(Vector2<f64>) -> bool);
 
 /// A gray image of `width` x `height` at `ground`, with the regions `inside` painted at their levels
 /// (later ones over earlier ones), antialiased by 4x4 supersampling.
 fn paint(
     width: u32,
     height: u32,
-    ground: &dyn Fn(nalgebra::Vector2<f64>) -> f64,
+    ground: &dyn Fn(Vector2<f64>) -> f64,
     regions: &[Region],
 ) -> Image {
     let mut img = Image::new(width, height, PixelFormat::Gray8);
@@ -719,7 +828,7 @@ fn paint(
         for x in 0..width as usize {
             let mut sum = 0.0;
             for s in 0..16 {
-                let p = nalgebra::Vector2::new(
+                let p = Vector2::new(
                     x as f64 + ((s % 4) as f64 + 0.5) / 4.0 - 0.5,
                     y as f64 + ((s / 4) as f64 + 0.5) / 4.0 - 0.5,
                 );
@@ -740,8 +849,8 @@ fn paint(
 /// direction `dir`: within `tol` px of it at both ends, as (start, end) along it.
 fn spans_along(
     d: &plumbline::detect::Detection,
-    a: nalgebra::Vector2<f64>,
-    dir: nalgebra::Vector2<f64>,
+    a: Vector2<f64>,
+    dir: Vector2<f64>,
     tol: f64,
 ) -> Vec<(f64, f64)> {
     use nalgebra::Vector2;
@@ -788,7 +897,7 @@ fn an_edge_whose_contrast_fades_and_changes_sign_is_one_line() {
     };
     let mut img = paint(cam.width, cam.height, &sky, &[(120.0, &facade)]);
     // Mild noise (deterministic), as a camera's.
-    let mut rng = synth::Rng::new(12);
+    let mut rng = Rng::new(12);
     for v in img.data.iter_mut() {
         *v = (*v as f64 + rng.range(-2.0, 2.0)).round().clamp(0.0, 255.0) as u8;
     }
@@ -800,7 +909,7 @@ fn an_edge_whose_contrast_fades_and_changes_sign_is_one_line() {
     }
     for backend in backends {
         let mut det = Detector::new(cam, DetectOptions::default(), backend).expect("detector");
-        for predicted in [None, Some(nalgebra::Vector3::new(dir.x, dir.y, 0.0))] {
+        for predicted in [None, Some(Vector3::new(dir.x, dir.y, 0.0))] {
             let d = det.detect(&img, predicted).expect("detect");
             let spans: Vec<(f64, f64)> = spans_along(&d, top, dir, 1.0)
                 .into_iter()
@@ -857,7 +966,7 @@ fn collinear_window_edges_beside_a_facade_side_are_each_reported() {
     }
     for backend in backends {
         let mut det = Detector::new(cam, DetectOptions::default(), backend).expect("detector");
-        for predicted in [None, Some(nalgebra::Vector3::new(dir.x, dir.y, 0.0))] {
+        for predicted in [None, Some(Vector3::new(dir.x, dir.y, 0.0))] {
             let d = det.detect(&img, predicted).expect("detect");
             let windows = spans_along(&d, edge_top, dir, 0.8);
 

@@ -324,6 +324,10 @@ fn every_shader_validates_with_naga() {
         vp_y,
         vp_w,
         gray_first_row,
+        mapped,
+        map_nx,
+        map_ny,
+        map_inv_step,
     );
     for (name, text, entry_points, constants) in &shaders {
         let module = naga::front::wgsl::parse_str(text)

@@ -12,6 +12,7 @@
 use std::sync::atomic::AtomicU8;
 use std::sync::Arc;
 
+use super::edgemap::{EdgeMap, NODE_FLOATS};
 use super::gradient::ORIENTATION_HALF_ROWS;
 use super::hough::HoughParams;
 use crate::error::{Error, Result};
@@ -66,12 +67,13 @@ const GRADIENT_BINDINGS: [BindingKind; 5] = [
     BindingKind::StorageReadWrite,
 ];
 /// Bindings of `shaders/hough.wgsl`: the parameters, the edge list, the theta table, the
-/// accumulator, the edge count and the gray rows (the orientation is computed there).
-const HOUGH_BINDINGS: [BindingKind; 6] = [
+/// accumulator, the edge count, the gray rows (the orientation is computed there) and the edge map.
+const HOUGH_BINDINGS: [BindingKind; 7] = [
     BindingKind::Uniform,
     BindingKind::StorageRead,
     BindingKind::StorageRead,
     BindingKind::StorageReadWrite,
+    BindingKind::StorageRead,
     BindingKind::StorageRead,
     BindingKind::StorageRead,
 ];
@@ -92,6 +94,9 @@ struct Buffers {
     band_rows: u32,
     cells: u64,
     table_len: u64,
+    /// Nodes the edge-map buffer holds, and the id of the map in it (0: none yet).
+    map_nodes: u64,
+    map_id: u64,
     params: wgpu::Buffer,
     gray: wgpu::Buffer,
     edges: wgpu::Buffer,
@@ -99,6 +104,7 @@ struct Buffers {
     dispatch: wgpu::Buffer,
     table: wgpu::Buffer,
     acc: wgpu::Buffer,
+    edge_map: wgpu::Buffer,
     readback: wgpu::Buffer,
     grad_bind: wgpu::BindGroup,
     hough_bind: wgpu::BindGroup,
@@ -212,13 +218,21 @@ impl GpuDetector {
             .clamp(1, height.max(1))
     }
 
-    fn ensure(&mut self, width: u32, height: u32, cells: u64, table_len: u64) -> Result<()> {
+    fn ensure(
+        &mut self,
+        width: u32,
+        height: u32,
+        cells: u64,
+        table_len: u64,
+        map_nodes: u64,
+    ) -> Result<()> {
         let band_rows = self.band_rows(width, height);
         if let Some(b) = &self.buffers {
             if b.width == width
                 && b.band_rows >= band_rows.min(height)
                 && b.cells >= cells
                 && b.table_len >= table_len
+                && b.map_nodes >= map_nodes
             {
                 return Ok(());
             }
@@ -226,6 +240,7 @@ impl GpuDetector {
         let device = self.device.clone();
         let cells = cells.max(1);
         let table_len = table_len.max(1);
+        let map_nodes = map_nodes.max(1);
         let buffers = checked(&device, "allocating detection buffers", || {
             let buf = |label: &str, size: u64, usage| {
                 device.create_buffer(&wgpu::BufferDescriptor {
@@ -263,6 +278,11 @@ impl GpuDetector {
                 cells * 4,
                 U::STORAGE | U::COPY_SRC | U::COPY_DST,
             );
+            let edge_map = buf(
+                "detect edge map",
+                map_nodes * NODE_FLOATS as u64 * 4,
+                U::STORAGE | U::COPY_DST,
+            );
             let readback = buf(
                 "detect readback",
                 (cells * 4).max(edge_bytes + 16),
@@ -289,13 +309,15 @@ impl GpuDetector {
             );
             let hough_bind = bind(
                 &self.hough_layout,
-                &[&params, &edges, &table, &acc, &count, &gray],
+                &[&params, &edges, &table, &acc, &count, &gray, &edge_map],
             );
             Buffers {
                 width,
                 band_rows,
                 cells,
                 table_len,
+                map_nodes,
+                map_id: 0,
                 params,
                 gray,
                 edges,
@@ -303,6 +325,7 @@ impl GpuDetector {
                 dispatch,
                 table,
                 acc,
+                edge_map,
                 readback,
                 grad_bind,
                 hough_bind,
@@ -399,7 +422,7 @@ impl GpuDetector {
         params: &HoughParams,
     ) -> Result<Vec<[u32; 2]>> {
         Self::check_frame(gray, width, height)?;
-        self.ensure(width, height, 1, 1)?;
+        self.ensure(width, height, 1, 1, 1)?;
         let device = self.device.clone();
         let band = self.band_rows(width, height);
         let mut out = Vec::new();
@@ -442,6 +465,32 @@ impl GpuDetector {
         table: &[[f32; 2]],
         cells: usize,
     ) -> Result<Vec<u32>> {
+        self.vote_mapped(gray, width, height, params, table, cells, None)
+    }
+
+    /// [`GpuDetector::vote`] on a raw frame whose edges `map` takes into the vote space's canvas
+    /// (the GPU side of [`super::hough::vote_cpu_mapped`]); `params` must carry the map
+    /// ([`HoughParams::with_map`]). The map is uploaded once and kept while it is the same.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "vote's arguments and the map; a struct would only rename them"
+    )]
+    pub fn vote_mapped(
+        &mut self,
+        gray: &[u8],
+        width: u32,
+        height: u32,
+        params: &HoughParams,
+        table: &[[f32; 2]],
+        cells: usize,
+        map: Option<&EdgeMap>,
+    ) -> Result<Vec<u32>> {
+        if (params.mapped == 1) != map.is_some() {
+            return Err(Error::invalid(
+                "detection parameters",
+                "the edge map and the parameters' mapped flag disagree",
+            ));
+        }
         Self::check_frame(gray, width, height)?;
         let acc_bytes = cells as u64 * 4;
         if acc_bytes > self.device.limits().max_storage_buffer_binding_size {
@@ -452,13 +501,21 @@ impl GpuDetector {
                 ),
             ));
         }
-        self.ensure(width, height, cells as u64, table.len() as u64)?;
+        let map_nodes = map.map_or(0, |m| m.data.len() as u64);
+        self.ensure(width, height, cells as u64, table.len() as u64, map_nodes)?;
         let device = self.device.clone();
         {
-            let b = self.buffers.as_ref().ok_or_else(unallocated)?;
+            let b = self.buffers.as_mut().ok_or_else(unallocated)?;
             if !table.is_empty() {
                 self.queue
                     .write_buffer(&b.table, 0, bytemuck::cast_slice(table));
+            }
+            if let Some(m) = map {
+                if b.map_id != m.id {
+                    self.queue
+                        .write_buffer(&b.edge_map, 0, bytemuck::cast_slice(&m.data));
+                    b.map_id = m.id;
+                }
             }
         }
         let band = self.band_rows(width, height);

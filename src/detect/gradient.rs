@@ -117,7 +117,14 @@ pub fn edge_word(gx: i32, gy: i32, (left, m, right): (i32, i32, i32)) -> EdgeVot
 /// Sobel gradient at interior pixel (x, y) of `gray` (row-major, `width` wide).
 #[inline]
 pub fn sobel_at(gray: &[u8], width: usize, x: usize, y: usize) -> (i32, i32) {
-    let p = |dx: usize, dy: usize| gray[(y + dy - 1) * width + x + dx - 1] as i32;
+    sobel_3x3(|dx, dy| gray[(y + dy - 1) * width + x + dx - 1])
+}
+
+/// The Sobel gradient of the 3x3 neighbourhood `p(dx, dy)` (`dx`, `dy` in 0..3, the pixel at
+/// (1, 1)).
+#[inline(always)]
+pub fn sobel_3x3(p: impl Fn(usize, usize) -> u8) -> (i32, i32) {
+    let p = |dx, dy| p(dx, dy) as i32;
     let gx = (p(2, 0) + 2 * p(2, 1) + p(2, 2)) - (p(0, 0) + 2 * p(0, 1) + p(0, 2));
     let gy = (p(0, 2) + 2 * p(1, 2) + p(2, 2)) - (p(0, 0) + 2 * p(1, 0) + p(2, 0));
     (gx, gy)

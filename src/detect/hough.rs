@@ -15,6 +15,7 @@
 use bytemuck::{Pod, Zeroable};
 use rayon::prelude::*;
 
+use super::edgemap::{EdgeMap, MappedEdge};
 use super::gradient::{orientation, unpack_edge, EdgeVote};
 
 /// A vote space.
@@ -189,11 +190,32 @@ pub struct HoughParams {
     pub vp_w: f32,
     /// The frame row the gradient kernel's gray buffer starts with (set per band).
     pub gray_first_row: u32,
+    /// 1 when the edges are raw ones taken into the canvas through an [`EdgeMap`] (bound to the
+    /// voting kernel), else 0.
+    pub mapped: u32,
+    /// The map's nodes along x.
+    pub map_nx: u32,
+    /// The map's nodes along y.
+    pub map_ny: u32,
+    /// `1 / step` of the map's nodes, per raw pixel.
+    pub map_inv_step: f32,
     /// Padding to a multiple of 16 bytes (uniform blocks).
     pad: [u32; 2],
 }
 
 impl HoughParams {
+    /// These parameters with the edges taken into the canvas through `map` (see
+    /// [`vote_cpu_mapped`]).
+    pub fn with_map(self, map: &EdgeMap) -> Self {
+        HoughParams {
+            mapped: 1,
+            map_nx: map.nodes.0,
+            map_ny: map.nodes.1,
+            map_inv_step: map.inv_step(),
+            ..self
+        }
+    }
+
     /// The parameters for `space` and `gate` over a `width` x `height` image (one band: the
     /// whole frame).
     pub fn new(space: &VoteSpace, gate: &EdgeGate, width: u32, height: u32) -> Self {
@@ -265,17 +287,16 @@ struct ThetaVote {
 }
 
 impl ThetaVote {
-    /// The vote of edge pixel (x, y) with `v`, or `None` where no theta bin is within the gate.
+    /// The vote of edge `e`, or `None` where no theta bin is within the gate.
     #[inline]
-    fn of(x: usize, y: usize, v: EdgeVote, p: &HoughParams) -> Option<Self> {
-        let (gxf, gyf) = oriented(v);
-        let angle = gyf.atan2(gxf);
+    fn of(e: MappedEdge, p: &HoughParams) -> Option<Self> {
+        let angle = e.gy.atan2(e.gx);
         let lo = ((angle - p.gate - p.theta_min) / p.theta_step).ceil() as i32;
         let hi = ((angle + p.gate - p.theta_min) / p.theta_step).floor() as i32;
         let (lo, hi) = (lo.max(0), hi.min(p.thetas as i32 - 1));
-        (lo <= hi).then(|| ThetaVote {
-            dx: x as f32 + v.dx() - p.cx,
-            dy: y as f32 - p.cy,
+        (lo <= hi).then_some(ThetaVote {
+            dx: e.x - p.cx,
+            dy: e.y - p.cy,
             lo: lo as usize,
             hi: hi as usize,
         })
@@ -291,29 +312,55 @@ impl ThetaVote {
     }
 }
 
-/// The orientation of `v` turned to +x, so both edge polarities vote for the same line.
+/// What edge pixel (x, y) with `v` (its orientation in `gx`, `gy` and its sub-pixel offset) votes
+/// with: its sub-pixel position and orientation, taken through `map` into the canvas when the
+/// edges are raw ones, its orientation turned to +x so both edge polarities vote for the same
+/// line (the same steps as `shaders/hough.wgsl`).
+/// With a map, the edge must also pass the edge test's magnitude in the canvas: `sobel`, its 3x3
+/// gradient, taken through the map, must reach `threshold2` (squared), else `None`. (Undistortion
+/// stretches the frame where it is barrel-distorted, and the raw frame's edges there are stronger
+/// than the canvas's.)
 #[inline]
-fn oriented(v: EdgeVote) -> (f32, f32) {
-    if v.gx < 0 {
-        (-v.gx as f32, -v.gy as f32)
-    } else {
-        (v.gx as f32, v.gy as f32)
-    }
-}
-
-/// Votes of the edge pixel (x, y) with `v` (its orientation in `gx`, `gy` and its sub-pixel
-/// offset), passed to `vote(cell)`.
-#[inline]
-pub fn votes_of(
+pub fn vote_input(
     x: usize,
     y: usize,
     v: EdgeVote,
-    p: &HoughParams,
-    table: &[[f32; 2]],
-    mut vote: impl FnMut(usize),
-) {
+    sobel: (i32, i32),
+    threshold2: f32,
+    map: Option<&EdgeMap>,
+) -> Option<MappedEdge> {
+    let e = MappedEdge {
+        x: x as f32 + v.dx(),
+        y: y as f32,
+        gx: v.gx as f32,
+        gy: v.gy as f32,
+    };
+    let e = match map {
+        Some(m) => {
+            let s = m.map(e.x, e.y, sobel.0 as f32, sobel.1 as f32);
+            if s.gx * s.gx + s.gy * s.gy < threshold2 {
+                return None;
+            }
+            m.map(e.x, e.y, e.gx, e.gy)
+        }
+        None => e,
+    };
+    Some(if e.gx < 0.0 {
+        MappedEdge {
+            gx: -e.gx,
+            gy: -e.gy,
+            ..e
+        }
+    } else {
+        e
+    })
+}
+
+/// Votes of edge `e` ([`vote_input`]), passed to `vote(cell)`.
+#[inline]
+pub fn votes_of(e: MappedEdge, p: &HoughParams, table: &[[f32; 2]], mut vote: impl FnMut(usize)) {
     if p.mode == MODE_RHO_THETA {
-        if let Some(tv) = ThetaVote::of(x, y, v, p) {
+        if let Some(tv) = ThetaVote::of(e, p) {
             let rhos = p.rhos as usize;
             for t in tv.lo..=tv.hi {
                 if let Some(r) = tv.rho_bin(t, p, table) {
@@ -322,8 +369,7 @@ pub fn votes_of(
             }
         }
     } else {
-        let (gxf, gyf) = oriented(v);
-        let (xf, yf) = (x as f32 + v.dx(), y as f32);
+        let (gxf, gyf, xf, yf) = (e.gx, e.gy, e.x, e.y);
         // Direction from the pixel to the vanishing point.
         let dxv = p.vp_x - xf * p.vp_w;
         let dyv = p.vp_y - yf * p.vp_w;
@@ -365,16 +411,26 @@ pub fn vote_cpu(
     table: &[[f32; 2]],
     cells: usize,
 ) -> Vec<u32> {
+    vote_cpu_mapped(edges, gray, p, table, cells, None)
+}
+
+/// [`vote_cpu`] for edges of a raw (distorted) frame `gray`, whose positions and orientations
+/// `map` takes into the vote space's canvas ([`EdgeMap`]); `None` is [`vote_cpu`].
+pub fn vote_cpu_mapped(
+    edges: &[[u32; 2]],
+    gray: &[u8],
+    p: &HoughParams,
+    table: &[[f32; 2]],
+    cells: usize,
+    map: Option<&EdgeMap>,
+) -> Vec<u32> {
     let dims = (p.width as usize, p.height as usize);
     let vote_of = |e: &[u32; 2]| {
         let (x, y) = ((e[0] & 0xffff) as usize, (e[0] >> 16) as usize);
         let (gx, gy) = orientation(gray, dims, (x, y));
-        let v = EdgeVote {
-            gx,
-            gy,
-            ..unpack_edge(e[1])
-        };
-        (x, y, v)
+        let word = unpack_edge(e[1]);
+        let v = EdgeVote { gx, gy, ..word };
+        vote_input(x, y, v, (word.gx, word.gy), p.threshold2, map)
     };
     if p.mode == MODE_RHO_THETA {
         let rhos = p.rhos as usize;
@@ -384,10 +440,7 @@ pub fn vote_cpu(
         }
         let votes: Vec<ThetaVote> = edges
             .par_iter()
-            .filter_map(|e| {
-                let (x, y, v) = vote_of(e);
-                ThetaVote::of(x, y, v, p)
-            })
+            .filter_map(|e| vote_of(e).and_then(|v| ThetaVote::of(v, p)))
             .collect();
         // Each task's edges: those whose theta range meets its rows.
         let tasks = (p.thetas as usize).div_ceil(VOTE_THETAS_PER_TASK);
@@ -422,8 +475,9 @@ pub fn vote_cpu(
             || vec![0u32; cells],
             |mut acc, chunk| {
                 for e in chunk {
-                    let (x, y, v) = vote_of(e);
-                    votes_of(x, y, v, p, table, |c| acc[c] += 1);
+                    if let Some(v) = vote_of(e) {
+                        votes_of(v, p, table, |c| acc[c] += 1);
+                    }
                 }
                 acc
             },

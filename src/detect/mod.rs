@@ -1,7 +1,14 @@
-//! Plumb-line detection: raw frame -> undistorted gray frame (the warp kernel with `H = I`) ->
-//! Sobel gradients and Hough votes (GPU kernels or their CPU twins) -> peaks -> segments along each
-//! peak, split at gaps and refitted to sub-pixel edge points -> vanishing-point consensus -> plumb-line
-//! endpoints in raw (distorted) pixels, as the observations file holds them.
+//! Plumb-line detection: raw gray frame -> Sobel gradients and Hough votes (GPU kernels or their
+//! CPU twins) -> peaks -> segments along each peak, split at gaps and refitted to sub-pixel edge
+//! points -> vanishing-point consensus -> plumb-line endpoints in raw (distorted) pixels, as the
+//! observations file holds them.
+//!
+//! The lines are straight only in the undistorted frame, which lives on a canvas that holds all of
+//! it. The frame itself is not undistorted (issue 16): the edges are found on the raw frame and
+//! vote at their undistorted positions and orientations ([`edgemap`]); the segment follower reads
+//! the undistorted canvas only along the peaks' lines, where [`LazyCanvas`] makes it tile by tile,
+//! bit for bit the whole-frame warp's pixels. A camera without distortion votes on its frame
+//! directly, as before.
 //!
 //! Two vote spaces (see [`hough`]): with a calibration and a reading the vertical vanishing point is
 //! predicted and every plumb line passes through it (a one-dimensional pencil); without them a
@@ -9,6 +16,7 @@
 //! vanishing-point consensus that keeps the lines that agree.
 
 pub mod consensus;
+pub mod edgemap;
 pub mod files;
 #[cfg(feature = "gpu")]
 pub mod gpu;
@@ -28,11 +36,16 @@ use crate::error::{Error, Result};
 use crate::geometry::{Camera, Reading};
 use crate::image::{Image, ImageView, PixelFormat};
 use crate::warp::canvas::{plan_canvas, Canvas};
-use crate::warp::{WarpMap, Warper};
+use crate::warp::{warp_cpu_tile, WarpMap, Warper, TILE_SPAN};
+use std::sync::OnceLock;
 
 use consensus::{vanishing_consensus, Agreement};
+use edgemap::EdgeMap;
 use hough::{EdgeGate, HoughParams, VoteSpace};
-use segments::{dedupe, drop_ridge_siblings, peaks, segments_along, Segment, SegmentOptions};
+use segments::{
+    dedupe, drop_ridge_siblings, peaks, segments_along_in, GrayFrame, GrayRows, Segment,
+    SegmentOptions,
+};
 
 /// Segments whose middle lies this close to the raw frame's left or right border are the border
 /// itself (image beside the undistorted frame's empty fill), pixels.
@@ -219,11 +232,12 @@ pub struct DetectedLine {
 /// Time spent per stage, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StageTimes {
-    /// Gray conversion and undistortion.
-    pub undistort_ms: f64,
+    /// Gray conversion (the frame is not undistorted whole: the tiles the segment follower reads
+    /// are made in `segments_ms`).
+    pub gray_ms: f64,
     /// Gradients and votes, accumulator readback included.
     pub vote_ms: f64,
-    /// Peaks, segments, refits, consensus.
+    /// Peaks, the undistorted tiles along them, segments, refits, consensus.
     pub segments_ms: f64,
 }
 
@@ -322,8 +336,89 @@ pub struct Detector {
     undistort: WarpMap,
     /// Undistorted pixel -> canvas pixel (a translation: the canvas holds the whole undistorted frame).
     canvas: Matrix3<f64>,
+    /// Raw edges -> canvas; `None` where the undistortion is the identity (no distortion).
+    edge_map: Option<EdgeMap>,
+    /// How far the raw frame's edge test widens its orientation band ([`EdgeMap::band_margin`]).
+    band_margin: f32,
     gray: Image,
     undistorted: Image,
+}
+
+/// Rows per tile of [`LazyCanvas`].
+pub const LAZY_TILE_ROWS: usize = 8;
+
+/// Detection's undistorted canvas, made tile by tile where the segment follower reads it: column
+/// tiles [`TILE_SPAN`] wide and [`LAZY_TILE_ROWS`] tall through [`warp_cpu_tile`], so exactly the
+/// pixels the whole-frame CPU warp gives. Along a 12 MP view's peaks the follower reads 13% (with a
+/// predicted vanishing point) to 30% of the tiles.
+pub struct LazyCanvas<'a> {
+    map: &'a WarpMap,
+    src: ImageView<'a>,
+    tiles: Vec<OnceLock<Box<[u8]>>>,
+    across: usize,
+}
+
+impl<'a> LazyCanvas<'a> {
+    /// The canvas of `map` (one gray frame in, `src`), no tile made yet.
+    pub fn new(map: &'a WarpMap, src: ImageView<'a>) -> Result<Self> {
+        map.check_input(src)?;
+        if src.format != PixelFormat::Gray8 {
+            return Err(Error::invalid("detection frame", "must be 8-bit gray"));
+        }
+        let (w, h) = (map.out_size.0 as usize, map.out_size.1 as usize);
+        let across = w.div_ceil(TILE_SPAN);
+        let tiles = (0..across * h.div_ceil(LAZY_TILE_ROWS))
+            .map(|_| OnceLock::new())
+            .collect();
+        Ok(LazyCanvas {
+            map,
+            src,
+            tiles,
+            across,
+        })
+    }
+
+    /// Tiles made so far.
+    pub fn tiles_made(&self) -> usize {
+        self.tiles.iter().filter(|t| t.get().is_some()).count()
+    }
+
+    fn tile(&self, tx: usize, ty: usize) -> &[u8] {
+        self.tiles[ty * self.across + tx].get_or_init(|| {
+            let (w, h) = (self.map.out_size.0 as usize, self.map.out_size.1 as usize);
+            let (x0, y0) = (tx * TILE_SPAN, ty * LAZY_TILE_ROWS);
+            let rows = LAZY_TILE_ROWS.min(h - y0);
+            let mut out = vec![0u8; TILE_SPAN.min(w - x0) * rows].into_boxed_slice();
+            // The tile is inside the canvas and the source was checked in `new`, so this cannot
+            // fail; were it to, the tile would stay black (no edges), never wrong pixels.
+            if warp_cpu_tile(self.map, self.src, (x0, y0), rows, &mut out).is_err() {
+                out.fill(0);
+            }
+            out
+        })
+    }
+}
+
+impl GrayRows for LazyCanvas<'_> {
+    fn size(&self) -> (usize, usize) {
+        (self.map.out_size.0 as usize, self.map.out_size.1 as usize)
+    }
+
+    fn row_into(&self, y: usize, x0: usize, out: &mut [u8]) {
+        let w = self.map.out_size.0 as usize;
+        let (ty, r) = (y / LAZY_TILE_ROWS, y % LAZY_TILE_ROWS);
+        let mut x = x0;
+        let end = x0 + out.len();
+        while x < end {
+            let tx = x / TILE_SPAN;
+            let tile_x0 = tx * TILE_SPAN;
+            let tile_w = TILE_SPAN.min(w - tile_x0);
+            let take = (tile_x0 + tile_w).min(end) - x;
+            let row = &self.tile(tx, ty)[r * tile_w..(r + 1) * tile_w];
+            out[x - x0..x - x0 + take].copy_from_slice(&row[x - tile_x0..x - tile_x0 + take]);
+            x += take;
+        }
+    }
 }
 
 impl Detector {
@@ -372,6 +467,18 @@ impl Detector {
         // frame's edges undistort beyond the input's size, and lines there must not be lost.
         let (canvas, size) = plan_canvas(&camera, &Matrix3::identity(), Canvas::Fit)?;
         let undistort = WarpMap::correction(&camera, &canvas, size)?;
+        let identity = undistort.lens.is_none()
+            && undistort.inverse == Matrix3::identity()
+            && undistort.out_size == undistort.src_size;
+        let edge_map = if identity {
+            None
+        } else {
+            Some(EdgeMap::new(&camera, &canvas)?)
+        };
+        let gate = options.gate();
+        let band_margin = edge_map
+            .as_ref()
+            .map_or(0.0, |m| m.band_margin(gate.band + gate.gate));
         Ok(Detector {
             camera,
             options,
@@ -381,6 +488,8 @@ impl Detector {
             fallback: None,
             undistort,
             canvas,
+            edge_map,
+            band_margin,
             gray: Image::new(0, 0, PixelFormat::Gray8),
             undistorted: Image::new(0, 0, PixelFormat::Gray8),
         })
@@ -406,14 +515,25 @@ impl Detector {
         &self.camera
     }
 
-    /// Undistorted pixel -> pixel of [`Detector::undistorted`] (a translation).
+    /// Undistorted pixel -> pixel of the detection canvas ([`Detector::undistort`], [`LazyCanvas`]; a
+    /// translation).
     pub fn canvas(&self) -> &Matrix3<f64> {
         &self.canvas
     }
 
-    /// The undistorted gray frame of the last detection (on the canvas of [`Detector::canvas`]).
-    pub fn undistorted(&self) -> &Image {
-        &self.undistorted
+    /// `frame` in gray, undistorted whole onto the canvas of [`Detector::canvas`] (detection
+    /// itself only undistorts the tiles it reads: [`LazyCanvas`]).
+    pub fn undistort<'a>(&mut self, frame: impl Into<ImageView<'a>>) -> Result<&Image> {
+        let frame = frame.into();
+        let gray = if frame.format == PixelFormat::Gray8 {
+            frame
+        } else {
+            self.gray = to_gray8(frame);
+            self.gray.view()
+        };
+        self.warper
+            .warp_into(&self.undistort, gray, &mut self.undistorted)?;
+        Ok(&self.undistorted)
     }
 
     /// Detects the plumb lines of `frame`; `predicted` is the vertical vanishing point when a
@@ -441,8 +561,6 @@ impl Detector {
             self.gray = to_gray8(frame);
             self.gray.view()
         };
-        self.warper
-            .warp_into(&self.undistort, gray, &mut self.undistorted)?;
         let t1 = Instant::now();
         let (w, h) = self.undistort.out_size;
         let space = match predicted.map(|v| self.canvas * v) {
@@ -455,34 +573,59 @@ impl Detector {
                 self.options.rho_step_px as f32,
             ),
         };
-        let params = HoughParams::new(&space, &self.options.gate(), w, h);
+        // The edges are the raw frame's (of the canvas itself without distortion), and the vote
+        // takes them into the canvas through the edge map; the band of the edge test is widened by
+        // the most the map turns a gradient.
+        let (rw, rh) = (gray.width, gray.height);
+        let mut gate = self.options.gate();
+        gate.band += self.band_margin;
+        let mut params = HoughParams::new(&space, &gate, rw, rh);
+        if let Some(m) = &self.edge_map {
+            params = params.with_map(m);
+        }
         let table = space.theta_table();
         let acc = match &mut self.voter {
             Voter::Cpu => {
-                let edges =
-                    gradient::edges_cpu(&self.undistorted.data, w as usize, h as usize, &params);
-                hough::vote_cpu(
+                let edges = gradient::edges_cpu(gray.data, rw as usize, rh as usize, &params);
+                hough::vote_cpu_mapped(
                     &edges,
-                    &self.undistorted.data,
+                    gray.data,
                     &params,
                     &table,
                     space.cells(),
+                    self.edge_map.as_ref(),
                 )
             }
             #[cfg(feature = "gpu")]
-            Voter::Gpu(kernels) => {
-                kernels.vote(&self.undistorted.data, w, h, &params, &table, space.cells())?
-            }
+            Voter::Gpu(kernels) => kernels.vote_mapped(
+                gray.data,
+                rw,
+                rh,
+                &params,
+                &table,
+                space.cells(),
+                self.edge_map.as_ref(),
+            )?,
         };
         let t2 = Instant::now();
-        let lines = self.lines_from(&space, &acc, predicted);
+        let lines = if self.edge_map.is_some() {
+            let canvas = LazyCanvas::new(&self.undistort, gray)?;
+            self.lines_from(&space, &acc, predicted, &canvas)
+        } else {
+            let frame = GrayFrame {
+                data: gray.data,
+                width: w as usize,
+                height: h as usize,
+            };
+            self.lines_from(&space, &acc, predicted, &frame)
+        };
         let t3 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok(Detection {
             lines: lines.0,
             vanishing_point: lines.1,
             times: StageTimes {
-                undistort_ms: ms(t0, t1),
+                gray_ms: ms(t0, t1),
                 vote_ms: ms(t1, t2),
                 segments_ms: ms(t2, t3),
             },
@@ -495,9 +638,13 @@ impl Detector {
         space: &VoteSpace,
         acc: &[u32],
         predicted: Option<Vector3<f64>>,
+        frame: &impl GrayRows,
     ) -> (Vec<DetectedLine>, Option<Vector3<f64>>) {
         let o = &self.options;
-        let min_votes = (o.min_length_px * o.peak_vote_fraction).max(2.0) as u32;
+        // Raw edges vote once a raw row, and a line where undistortion stretches the frame has
+        // fewer rows than canvas pixels (the follower then measures its length on the canvas).
+        let stretch = self.edge_map.as_ref().map_or(1.0, |m| m.max_stretch);
+        let min_votes = (o.min_length_px * o.peak_vote_fraction / stretch).max(2.0) as u32;
         let mut found = peaks(space, acc, min_votes);
         if let VoteSpace::RhoTheta { rho_step, .. } = space {
             let (w, h) = self.undistort.out_size;
@@ -505,14 +652,9 @@ impl Detector {
         }
         found.truncate(o.max_peaks);
         let so = o.segment_options();
-        let (w, h) = (
-            self.undistort.out_size.0 as usize,
-            self.undistort.out_size.1 as usize,
-        );
-        let gray = &self.undistorted.data;
         let segs: Vec<Segment> = found
             .par_iter()
-            .flat_map_iter(|p| segments_along(gray, w, h, &p.line, &so))
+            .flat_map_iter(|p| segments_along_in(frame, &p.line, &so))
             .collect();
         // Canvas -> undistorted pixels (undo the translation).
         let shift = Vector2::new(self.canvas[(0, 2)], self.canvas[(1, 2)]);

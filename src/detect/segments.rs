@@ -6,7 +6,7 @@
 
 use nalgebra::Vector2;
 
-use super::gradient::sobel_at;
+use super::gradient::sobel_3x3;
 use super::hough::VoteSpace;
 
 /// A line in normal form `n . p = c` with `|n| = 1`, undistorted pixels.
@@ -296,14 +296,45 @@ pub const MAX_SEARCH_PX: f64 = 30.0;
 /// Sobel values of a row's window: `2 search_px + 2` pixels and one either side.
 const WINDOW_CAP: usize = 2 * MAX_SEARCH_PX as usize + 4;
 
+/// Rows of a gray frame as the segment follower reads them: a frame held whole ([`GrayFrame`]) or
+/// one made tile by tile where it is read (detection's undistorted canvas, `super::LazyCanvas`).
+pub trait GrayRows: Sync {
+    /// Width and height, pixels.
+    fn size(&self) -> (usize, usize);
+    /// Pixels `x0 .. x0 + out.len()` of row `y` (inside the frame) into `out`.
+    fn row_into(&self, y: usize, x0: usize, out: &mut [u8]);
+}
+
+/// A gray frame held whole, row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct GrayFrame<'a> {
+    /// The pixels.
+    pub data: &'a [u8],
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+}
+
+impl GrayRows for GrayFrame<'_> {
+    fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    fn row_into(&self, y: usize, x0: usize, out: &mut [u8]) {
+        let start = y * self.width + x0;
+        out.copy_from_slice(&self.data[start..start + out.len()]);
+    }
+}
+
 /// The sub-pixel edge point nearest to the guide on row y, if any.
 fn edge_point(
-    gray: &[u8],
-    (width, height): (usize, usize),
+    frame: &impl GrayRows,
     y: usize,
     search: &Search,
     o: &SegmentOptions,
 ) -> Option<EdgePoint> {
+    let (width, height) = frame.size();
     if y < 1 || y + 1 >= height {
         return None;
     }
@@ -315,14 +346,19 @@ fn edge_point(
         return None;
     }
     let (lo, hi) = (lo as usize, hi as usize);
-    // The Sobel vectors and magnitudes of the window and one pixel either side, each computed once.
+    // The Sobel vectors and magnitudes of the window and one pixel either side, each computed once
+    // (as `sobel_at`), from the three rows' pixels about them.
     let mut sobel = [(0i32, 0i32, 0f64); WINDOW_CAP];
     let n = hi - lo + 3;
     if n > sobel.len() {
         return None;
     }
+    let mut rows = [[0u8; WINDOW_CAP + 2]; 3];
+    for (dy, row) in rows.iter_mut().enumerate() {
+        frame.row_into(y + dy - 1, lo - 2, &mut row[..n + 2]);
+    }
     for (i, g) in sobel[..n].iter_mut().enumerate() {
-        let (gx, gy) = sobel_at(gray, width, lo - 1 + i, y);
+        let (gx, gy) = sobel_3x3(|dx, dy| rows[dy][i + dx]);
         *g = (gx, gy, ((gx * gx + gy * gy) as f64).sqrt());
     }
     let cos_gate = o.gate.cos();
@@ -606,6 +642,24 @@ pub fn segments_along(
     line: &NormalLine,
     o: &SegmentOptions,
 ) -> Vec<Segment> {
+    segments_along_in(
+        &GrayFrame {
+            data: gray,
+            width,
+            height,
+        },
+        line,
+        o,
+    )
+}
+
+/// [`segments_along`] on any [`GrayRows`] frame.
+pub fn segments_along_in(
+    frame: &impl GrayRows,
+    line: &NormalLine,
+    o: &SegmentOptions,
+) -> Vec<Segment> {
+    let height = frame.size().1;
     let mut out = Vec::new();
     let emit = |mut run: Run, out: &mut Vec<Segment>| out.extend(run.segment(o));
     // The guide's fit: the points of the runs along this peak that made segments (`committed`)
@@ -641,7 +695,7 @@ pub fn segments_along(
             tolerance_px: o.search_px,
             threshold,
         };
-        if let Some(e) = edge_point(gray, (width, height), y, &search, o) {
+        if let Some(e) = edge_point(frame, y, &search, o) {
             run.push(e, y);
             current.add(&e.p);
             if run.points.len() == FLIP_CONFIRM_POINTS {

@@ -6,7 +6,8 @@
 //! the camera's forward lens model (undistorted ray -> raw pixel, closed form for every model:
 //! division, radtan, equidistant) to the raw input pixel. [`warp_cpu_into`] applies it with
 //! bilinear sampling, in parallel over rows; the GPU kernel (`shaders/warp.wgsl`, [`gpu`]) does the same
-//! per pixel. Sources outside `[0, w-1] x [0, h-1]` give 0.
+//! per pixel. Sources outside `[0, w-1] x [0, h-1]` give 0. [`warp_cpu_tile`] makes one column tile
+//! of the CPU twin's output alone, with the same bytes (detection undistorts only what it reads).
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
@@ -693,24 +694,7 @@ fn run_with<const C: usize, const B: usize>(
     if row_bytes == 0 {
         return;
     }
-    let (sw, sh) = (src.width as usize, src.height as usize);
-    let t = Task {
-        map: MapF32::new(map),
-        data: src.data,
-        row_bytes,
-        sw,
-        sh,
-        src_row: sw * C * B,
-        wmax: (sw - 1) as f32,
-        hmax: (sh - 1) as f32,
-        narrow: u32::try_from(src.data.len()).is_ok(),
-        // A fetch reads 8 bytes at the offset, one pixel (at most 8 bytes) right of it, and a row
-        // below both (the 16-bit pairs; the 8-bit blocks read one row and 8 bytes).
-        #[cfg(target_arch = "x86_64")]
-        gather_limit: (i32::try_from(src.data.len()).is_ok())
-            .then(|| src.data.len().checked_sub(sw * C * B + 8 * B))
-            .flatten(),
-    };
+    let t = Task::new(map, &src, row_bytes);
     dst.par_chunks_mut(row_bytes * CPU_ROWS_PER_TASK)
         .enumerate()
         .for_each(|(task, chunk)| match simd {
@@ -719,6 +703,119 @@ fn run_with<const C: usize, const B: usize>(
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2 => unsafe { task_rows_avx2::<C, B>(&t, task, chunk) },
         });
+}
+
+impl<'a> Task<'a> {
+    fn new(map: &WarpMap, src: &ImageView<'a>, row_bytes: usize) -> Self {
+        let (c, b) = (
+            src.format.channels() as usize,
+            src.format.bytes_per_channel() as usize,
+        );
+        let (sw, sh) = (src.width as usize, src.height as usize);
+        Task {
+            map: MapF32::new(map),
+            data: src.data,
+            row_bytes,
+            sw,
+            sh,
+            src_row: sw * c * b,
+            wmax: (sw - 1) as f32,
+            hmax: (sh - 1) as f32,
+            narrow: u32::try_from(src.data.len()).is_ok(),
+            // A fetch reads 8 bytes at the offset, one pixel (at most 8 bytes) right of it, and a
+            // row below both (the 16-bit pairs; the 8-bit blocks read one row and 8 bytes).
+            #[cfg(target_arch = "x86_64")]
+            gather_limit: (i32::try_from(src.data.len()).is_ok())
+                .then(|| src.data.len().checked_sub(sw * c * b + 8 * b))
+                .flatten(),
+        }
+    }
+}
+
+/// Width of the column tiles [`warp_cpu_tile`] makes, output pixels: the span the CPU twin maps at
+/// once.
+pub const TILE_SPAN: usize = SPAN;
+
+/// Output rows `y0 .. y0 + rows` of the column tile that starts at output pixel `x0` (a multiple of
+/// [`TILE_SPAN`]) and is `min(TILE_SPAN, width - x0)` pixels wide, into `out` (those rows of the
+/// tile, tightly packed): exactly the bytes [`warp_cpu_view`] writes there. Detection undistorts
+/// only the tiles its segment follower reads.
+pub fn warp_cpu_tile<'a>(
+    map: &WarpMap,
+    src: impl Into<ImageView<'a>>,
+    (x0, y0): (usize, usize),
+    rows: usize,
+    out: &mut [u8],
+) -> Result<()> {
+    let src = src.into();
+    map.check_input(src)?;
+    let (out_w, out_h) = (map.out_size.0 as usize, map.out_size.1 as usize);
+    let px = src.format.bytes_per_pixel() as usize;
+    if x0 % TILE_SPAN != 0 || x0 >= out_w || y0 + rows > out_h {
+        return Err(Error::invalid(
+            "warp tile",
+            format!("tile at ({x0}, {y0}) with {rows} rows is not a span tile of the {out_w}x{out_h} output"),
+        ));
+    }
+    let tile_w = TILE_SPAN.min(out_w - x0);
+    if out.len() != tile_w * rows * px {
+        return Err(Error::invalid(
+            "warp tile",
+            format!("buffer of {} bytes for {tile_w}x{rows} pixels", out.len()),
+        ));
+    }
+    match src.format {
+        PixelFormat::Gray8 => tile::<1, 1>(map, src, (x0, y0), out),
+        PixelFormat::GrayAlpha8 => tile::<2, 1>(map, src, (x0, y0), out),
+        PixelFormat::Rgb8 => tile::<3, 1>(map, src, (x0, y0), out),
+        PixelFormat::Rgba8 => tile::<4, 1>(map, src, (x0, y0), out),
+        PixelFormat::Gray16 => tile::<1, 2>(map, src, (x0, y0), out),
+        PixelFormat::GrayAlpha16 => tile::<2, 2>(map, src, (x0, y0), out),
+        PixelFormat::Rgb16 => tile::<3, 2>(map, src, (x0, y0), out),
+        PixelFormat::Rgba16 => tile::<4, 2>(map, src, (x0, y0), out),
+    }
+    Ok(())
+}
+
+fn tile<const C: usize, const B: usize>(
+    map: &WarpMap,
+    src: ImageView<'_>,
+    at: (usize, usize),
+    out: &mut [u8],
+) {
+    let t = Task::new(map, &src, map.out_size.0 as usize * C * B);
+    match Simd::detect() {
+        Simd::Baseline => tile_rows::<C, B, false>(&t, at, out),
+        // SAFETY: `Simd::Avx2` is only made when the CPU reports AVX2.
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => unsafe { tile_rows_avx2::<C, B>(&t, at, out) },
+    }
+}
+
+/// [`tile_rows`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tile_rows_avx2<const C: usize, const B: usize>(
+    t: &Task<'_>,
+    at: (usize, usize),
+    out: &mut [u8],
+) {
+    tile_rows::<C, B, true>(t, at, out)
+}
+
+/// The rows of one column tile (see [`warp_cpu_tile`]): the spans the whole-frame warp computes
+/// for the same pixels, so the same bytes.
+#[inline(always)]
+fn tile_rows<const C: usize, const B: usize, const AVX2: bool>(
+    t: &Task<'_>,
+    (x0, y0): (usize, usize),
+    out: &mut [u8],
+) {
+    let mut s = SpanScratch::new();
+    let tile_bytes = (t.row_bytes - x0 * C * B).min(SPAN * C * B);
+    for (r, row) in out.chunks_exact_mut(tile_bytes).enumerate() {
+        span_pixels::<C, B, AVX2>(t, x0, (y0 + r) as f32, row, &mut s);
+    }
 }
 
 /// [`task_rows`] compiled for AVX2.
@@ -739,6 +836,19 @@ struct SpanScratch {
     offset: [u32; SPAN],
 }
 
+impl SpanScratch {
+    fn new() -> Self {
+        SpanScratch {
+            sx: [0.0; SPAN],
+            sy: [0.0; SPAN],
+            fixed_x: [0; SPAN],
+            fixed_y: [0; SPAN],
+            inside: [false; SPAN],
+            offset: [0; SPAN],
+        }
+    }
+}
+
 /// One task's rows of the CPU warp: `chunk` holds output rows `task * CPU_ROWS_PER_TASK ..`.
 /// The rows are walked in column tiles one span wide, so the source rows a tilted map reads for a
 /// span stay in L1 from one output row to the next (with the eight-pixel AVX2 blend, whose time is
@@ -750,14 +860,7 @@ fn task_rows<const C: usize, const B: usize, const AVX2: bool>(
     task: usize,
     chunk: &mut [u8],
 ) {
-    let mut s = SpanScratch {
-        sx: [0.0; SPAN],
-        sy: [0.0; SPAN],
-        fixed_x: [0; SPAN],
-        fixed_y: [0; SPAN],
-        inside: [false; SPAN],
-        offset: [0; SPAN],
-    };
+    let mut s = SpanScratch::new();
     let rows = chunk.len() / t.row_bytes;
     let span_bytes = SPAN * C * B;
     for first in (0..t.row_bytes).step_by(span_bytes) {
