@@ -65,6 +65,10 @@ fn bench_detect(c: &mut Criterion) {
         )
     };
     group.bench_function("cpu/edges+vote", |b| b.iter(vote));
+    // Once per detector, not per frame: System 1's division lens undistorts in closed form.
+    group.bench_function("cpu/edge map (once per detector)", |b| {
+        b.iter(|| EdgeMap::new(&cam, &canvas).expect("edge map"))
+    });
     let acc = vote();
     let so = o.segment_options();
     group.bench_function("cpu/peaks+segments+consensus", |b| {

@@ -51,14 +51,14 @@ struct Params {
     // The frame row the gray buffer starts with (the band's first row less its halo).
     gray_first_row: u32,
     // Raw edges taken into the canvas through the edge map (1) or not (0); its nodes along x and
-    // y, and 1 / their spacing (src/detect/edgemap.rs).
+    // y, and 1 / their spacing along each (src/detect/edgemap.rs).
     mapped: u32,
     map_nx: u32,
     map_ny: u32,
-    map_inv_step: f32,
+    map_inv_step_x: f32,
+    map_inv_step_y: f32,
     // Padding to a multiple of 16 bytes.
     pad0: u32,
-    pad1: u32,
 }
 
 

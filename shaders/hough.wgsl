@@ -29,7 +29,7 @@ struct MappedEdge {
 // The canvas position and gradient of a raw edge: the nodes about it interpolated bilinearly
 // (CPU twin: EdgeMap::map, the same f32 operations).
 fn map_edge(pos: vec2<f32>, g: vec2<f32>) -> MappedEdge {
-    let f = pos * p.map_inv_step;
+    let f = pos * vec2<f32>(p.map_inv_step_x, p.map_inv_step_y);
     let cell = clamp(floor(f), vec2<f32>(0.0), vec2<f32>(f32(p.map_nx - 2u), f32(p.map_ny - 2u)));
     let t = f.x - cell.x;
     let s = f.y - cell.y;

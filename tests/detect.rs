@@ -237,8 +237,8 @@ fn the_edge_map_follows_the_exact_undistortion_for_every_lens_model() {
             worst_deg = worst_deg.max(off.to_degrees());
         }
         eprintln!(
-            "{:?}: position {worst_px:.4} px, normal {worst_deg:.4} deg",
-            cam.distortion
+            "{:?}: nodes {:?}, position {worst_px:.4} px, normal {worst_deg:.4} deg",
+            cam.distortion, map.nodes
         );
         assert!(worst_px <= EDGE_MAP_MAX_ERROR_PX, "{worst_px} px");
         assert!(worst_deg <= MAX_EDGE_MAP_ANGLE_DEG, "{worst_deg} deg");

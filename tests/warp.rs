@@ -327,7 +327,8 @@ fn every_shader_validates_with_naga() {
         mapped,
         map_nx,
         map_ny,
-        map_inv_step,
+        map_inv_step_x,
+        map_inv_step_y,
     );
     for (name, text, entry_points, constants) in &shaders {
         let module = naga::front::wgsl::parse_str(text)

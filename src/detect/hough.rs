@@ -197,10 +197,12 @@ pub struct HoughParams {
     pub map_nx: u32,
     /// The map's nodes along y.
     pub map_ny: u32,
-    /// `1 / step` of the map's nodes, per raw pixel.
-    pub map_inv_step: f32,
+    /// The map's nodes per raw pixel along x (`1 / step`).
+    pub map_inv_step_x: f32,
+    /// The map's nodes per raw pixel along y.
+    pub map_inv_step_y: f32,
     /// Padding to a multiple of 16 bytes (uniform blocks).
-    pad: [u32; 2],
+    pad: [u32; 1],
 }
 
 impl HoughParams {
@@ -211,7 +213,8 @@ impl HoughParams {
             mapped: 1,
             map_nx: map.nodes.0,
             map_ny: map.nodes.1,
-            map_inv_step: map.inv_step(),
+            map_inv_step_x: map.inv_step.0,
+            map_inv_step_y: map.inv_step.1,
             ..self
         }
     }
