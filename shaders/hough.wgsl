@@ -21,14 +21,15 @@
 // used when p.mapped == 1 (the edges are a raw frame's); a placeholder otherwise.
 @group(0) @binding(6) var<storage, read> emap: array<vec4<f32>>;
 
-struct MappedEdge {
+// The edge map at a raw point: canvas position and J^-T (row-major).
+struct MapAt {
     pos: vec2<f32>,
-    grad: vec2<f32>,
+    inv_t: vec4<f32>,
 }
 
-// The canvas position and gradient of a raw edge: the nodes about it interpolated bilinearly
-// (CPU twin: EdgeMap::map, the same f32 operations).
-fn map_edge(pos: vec2<f32>, g: vec2<f32>) -> MappedEdge {
+// The nodes about raw point `pos` interpolated bilinearly (CPU twin: EdgeMap::at, the same f32
+// operations).
+fn map_at(pos: vec2<f32>) -> MapAt {
     let f = pos * vec2<f32>(p.map_inv_step_x, p.map_inv_step_y);
     let cell = clamp(floor(f), vec2<f32>(0.0), vec2<f32>(f32(p.map_nx - 2u), f32(p.map_ny - 2u)));
     let t = f.x - cell.x;
@@ -41,7 +42,12 @@ fn map_edge(pos: vec2<f32>, g: vec2<f32>) -> MappedEdge {
     let top1 = emap[2u * k + 1u] + (emap[2u * (k + 1u) + 1u] - emap[2u * k + 1u]) * t;
     let bottom1 = emap[2u * k1 + 1u] + (emap[2u * (k1 + 1u) + 1u] - emap[2u * k1 + 1u]) * t;
     let v1 = top1 + (bottom1 - top1) * s;
-    return MappedEdge(v0.xy, vec2<f32>(v0.z * g.x + v0.w * g.y, v1.x * g.x + v1.y * g.y));
+    return MapAt(v0.xy, vec4<f32>(v0.zw, v1.xy));
+}
+
+// A raw gradient in the canvas: J^-T times it (CPU twin: MapAt::gradient).
+fn map_gradient(a: MapAt, g: vec2<f32>) -> vec2<f32> {
+    return vec2<f32>(a.inv_t.x * g.x + a.inv_t.y * g.y, a.inv_t.z * g.x + a.inv_t.w * g.y);
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -63,14 +69,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         // (two's complement fields) through the map.
         let sobel = vec2<i32>(bitcast<i32>(e.y << (32u - ORIENTATION_BITS)),
             bitcast<i32>(e.y << (32u - 2u * ORIENTATION_BITS))) >> vec2<u32>(32u - ORIENTATION_BITS);
-        let s = map_edge(vec2<f32>(xf, yf), vec2<f32>(sobel)).grad;
+        // (The table interpolated once, for both gradients.)
+        let at = map_at(vec2<f32>(xf, yf));
+        let s = map_gradient(at, vec2<f32>(sobel));
         if (s.x * s.x + s.y * s.y < p.threshold2) {
             return;
         }
-        let m = map_edge(vec2<f32>(xf, yf), gf);
-        xf = m.pos.x;
-        yf = m.pos.y;
-        gf = m.grad;
+        xf = at.pos.x;
+        yf = at.pos.y;
+        gf = map_gradient(at, gf);
     }
     // Both edge polarities vote for the same line.
     if (gf.x < 0.0) {

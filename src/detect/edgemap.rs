@@ -81,6 +81,27 @@ pub struct MappedEdge {
     pub gy: f32,
 }
 
+/// The table interpolated at one raw point ([`EdgeMap::at`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapAt {
+    /// Canvas position, pixels.
+    pub x: f32,
+    /// See `x`.
+    pub y: f32,
+    /// `J^-T`, row-major.
+    pub inv_t: [f32; 4],
+}
+
+impl MapAt {
+    /// A raw gradient (gx, gy) in the canvas: `J^-T` times it (as `map_gradient` in
+    /// `shaders/hough.wgsl`).
+    #[inline]
+    pub fn gradient(&self, gx: f32, gy: f32) -> (f32, f32) {
+        let m = &self.inv_t;
+        (m[0] * gx + m[1] * gy, m[2] * gx + m[3] * gy)
+    }
+}
+
 impl EdgeMap {
     /// The table for raw frames of `camera`, onto the canvas `canvas` (undistorted pixel -> canvas
     /// pixel).
@@ -190,10 +211,10 @@ impl EdgeMap {
             .reduce(|| 0.0, f64::max)
     }
 
-    /// The canvas position and gradient of a raw edge at (x, y) with gradient (gx, gy): the same
-    /// f32 operations as `map_edge` in `shaders/hough.wgsl`.
+    /// The table at raw point (x, y): its canvas position and `J^-T`, the nodes about it
+    /// interpolated bilinearly with the same f32 operations as `map_at` in `shaders/hough.wgsl`.
     #[inline]
-    pub fn map(&self, x: f32, y: f32, gx: f32, gy: f32) -> MappedEdge {
+    pub fn at(&self, x: f32, y: f32) -> MapAt {
         let (nx, ny) = self.nodes;
         let fx = x * self.inv_step.0;
         let fy = y * self.inv_step.1;
@@ -208,11 +229,24 @@ impl EdgeMap {
             let bottom = c[q] + (d[q] - c[q]) * t;
             top + (bottom - top) * s
         });
-        MappedEdge {
+        MapAt {
             x: v[0],
             y: v[1],
-            gx: v[2] * gx + v[3] * gy,
-            gy: v[4] * gx + v[5] * gy,
+            inv_t: [v[2], v[3], v[4], v[5]],
+        }
+    }
+
+    /// The canvas position and gradient of a raw edge at (x, y) with gradient (gx, gy)
+    /// ([`EdgeMap::at`], then [`MapAt::gradient`]).
+    #[inline]
+    pub fn map(&self, x: f32, y: f32, gx: f32, gy: f32) -> MappedEdge {
+        let at = self.at(x, y);
+        let (gx, gy) = at.gradient(gx, gy);
+        MappedEdge {
+            x: at.x,
+            y: at.y,
+            gx,
+            gy,
         }
     }
 
@@ -223,9 +257,13 @@ impl EdgeMap {
         let angles = [-half_band, 0.0, half_band];
         let mut most = 0.0f32;
         for n in &self.data {
+            let node = MapAt {
+                x: n[0],
+                y: n[1],
+                inv_t: [n[2], n[3], n[4], n[5]],
+            };
             for a in angles {
-                let (gx, gy) = (a.cos(), a.sin());
-                let (ux, uy) = (n[2] * gx + n[3] * gy, n[4] * gx + n[5] * gy);
+                let (ux, uy) = node.gradient(a.cos(), a.sin());
                 let turned = (uy.atan2(ux) - a).abs();
                 if turned.is_finite() {
                     most = most.max(turned);

@@ -340,11 +340,19 @@ pub fn vote_input(
     };
     let e = match map {
         Some(m) => {
-            let s = m.map(e.x, e.y, sobel.0 as f32, sobel.1 as f32);
-            if s.gx * s.gx + s.gy * s.gy < threshold2 {
+            // The table interpolated once, for both gradients.
+            let at = m.at(e.x, e.y);
+            let (sx, sy) = at.gradient(sobel.0 as f32, sobel.1 as f32);
+            if sx * sx + sy * sy < threshold2 {
                 return None;
             }
-            m.map(e.x, e.y, e.gx, e.gy)
+            let (gx, gy) = at.gradient(e.gx, e.gy);
+            MappedEdge {
+                x: at.x,
+                y: at.y,
+                gx,
+                gy,
+            }
         }
         None => e,
     };
