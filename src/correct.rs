@@ -808,17 +808,24 @@ pub fn correct_video(
     let info = reader.info().clone();
     let (cw, ch) = (corrector.camera.width, corrector.camera.height);
     if (info.width, info.height) != (cw, ch) {
-        return Err(Error::invalid(
-            input.display().to_string(),
-            format!(
-                "its frames are {}x{} but the camera file describes {cw}x{ch} images",
-                info.width, info.height
-            ),
-        ));
+        let mut why = format!(
+            "its frames are {}x{} but the camera file describes {cw}x{ch} images",
+            info.width, info.height
+        );
+        if info.rotation.rem_euclid(180) == 90 && (info.height, info.width) == (cw, ch) {
+            why += &format!(
+                " (players turn them {}° to {cw}x{ch}, but plumbline levels frames as stored, the \
+                 sensor's layout: calibrate the camera on stored frames, e.g. extracted with \
+                 `ffmpeg -noautorotate`)",
+                info.rotation
+            );
+        }
+        return Err(Error::invalid(input.display().to_string(), why));
     }
     let planner = corrector.planner();
     let (mut vp, mut drift) = stream_checks(&planner, options)?;
-    let mut writer = VideoWriter::create(output, &info.rate, (cw, ch), info.format())?;
+    let mut writer =
+        VideoWriter::create_rotated(output, &info.rate, (cw, ch), info.format(), info.rotation)?;
     let fps = info.fps;
     let mut index = 0usize;
     let mut ended = false;

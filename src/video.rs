@@ -7,6 +7,14 @@
 //!
 //! Frame times are `index / fps` from the video's start (constant frame rate, the rate `ffprobe`
 //! reports as `r_frame_rate`).
+//!
+//! Frames are decoded as stored (`-noautorotate`), never turned by the container's display rotation
+//! (phones tag portrait video with one): the stored layout is the sensor's, fixed to the camera body
+//! and its inclinometer, and it is the size `ffprobe` reports. (`ffmpeg` turns such frames for
+//! display by default, which piped a 320x240 video as 240x320 frames into 320x240 buffers, scrambling
+//! every row.) The rotation is read ([`VideoInfo::rotation`]) and written back onto the output
+//! ([`VideoWriter::create_rotated`]), so players show the levelled video turned as they showed the
+//! input.
 
 use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
@@ -56,6 +64,9 @@ pub struct VideoInfo {
     pub deep: bool,
     /// The stream's pixel format as `ffprobe` names it.
     pub pix_fmt: String,
+    /// The display rotation the container asks players for, whole degrees as `ffprobe` gives it
+    /// (the display matrix's `rotation`; 0 without one). Frames are decoded as stored, not turned.
+    pub rotation: i32,
 }
 
 impl VideoInfo {
@@ -84,7 +95,7 @@ fn missing(tool: &str, e: std::io::Error) -> Error {
 pub fn probe(path: &Path) -> Result<VideoInfo> {
     let out = Command::new("ffprobe")
         .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
-        .arg("stream=width,height,r_frame_rate,pix_fmt,bits_per_raw_sample")
+        .arg("stream=width,height,r_frame_rate,pix_fmt,bits_per_raw_sample:stream_side_data=rotation")
         .args(["-of", "json"])
         .arg(path)
         .stdin(Stdio::null())
@@ -125,6 +136,11 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         .as_str()
         .and_then(|b| b.parse::<u32>().ok());
     let deep = bits.is_some_and(|b| b > 8) || deep_pix_fmt(&pix_fmt);
+    let rotation = s["side_data_list"]
+        .as_array()
+        .and_then(|list| list.iter().find_map(|d| d["rotation"].as_f64()))
+        .filter(|r| r.is_finite() && r.abs() <= 360.0)
+        .map_or(0, |r| r.round() as i32);
     Ok(VideoInfo {
         width,
         height,
@@ -132,6 +148,7 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         rate,
         deep,
         pix_fmt,
+        rotation,
     })
 }
 
@@ -175,7 +192,8 @@ impl VideoReader {
     pub fn open(path: &Path) -> Result<Self> {
         let info = probe(path)?;
         let mut child = Command::new("ffmpeg")
-            .args(["-v", "error", "-nostdin", "-i"])
+            // Frames as stored, the size probed (see the module docs).
+            .args(["-v", "error", "-nostdin", "-noautorotate", "-i"])
             .arg(path)
             .args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt"])
             .arg(raw_pix_fmt(info.format()))
@@ -267,6 +285,8 @@ pub struct VideoWriter {
     size: (u32, u32),
     format: PixelFormat,
     path: PathBuf,
+    /// The display rotation to tag the finished video with (degrees in 1..360) and its muxer.
+    rotate: Option<(i32, &'static str)>,
 }
 
 impl VideoWriter {
@@ -274,6 +294,19 @@ impl VideoWriter {
     /// `rate` frames per second (`ffmpeg`'s form, e.g. `30000/1001`), frames of `size` and `format`
     /// (RGB8 or RGB16).
     pub fn create(path: &Path, rate: &str, size: (u32, u32), format: PixelFormat) -> Result<Self> {
+        Self::create_rotated(path, rate, size, format, 0)
+    }
+
+    /// As [`VideoWriter::create`], and tags the video with a display rotation of `rotation`
+    /// degrees (a [`VideoInfo::rotation`]; 0 tags nothing). Only MP4 and MOV hold one; other
+    /// containers are written without it.
+    pub fn create_rotated(
+        path: &Path,
+        rate: &str,
+        size: (u32, u32),
+        format: PixelFormat,
+        rotation: i32,
+    ) -> Result<Self> {
         let muxer = muxer_for(path).ok_or_else(|| {
             Error::invalid(
                 path.display().to_string(),
@@ -309,6 +342,8 @@ impl VideoWriter {
             };
             cmd.args(["-pix_fmt", pix]);
         }
+        let turn = rotation.rem_euclid(360);
+        let rotate = (turn != 0 && (muxer == "mp4" || muxer == "mov")).then_some((turn, muxer));
         cmd.args(["-f", muxer]).arg(temporary.temp_path());
         let mut child = cmd
             .stdin(Stdio::piped())
@@ -324,6 +359,7 @@ impl VideoWriter {
             size,
             format,
             path: path.to_path_buf(),
+            rotate,
         })
     }
 
@@ -378,11 +414,41 @@ impl VideoWriter {
                 format!("ffmpeg failed writing it: {why}"),
             ));
         }
-        match self.temporary.take() {
-            Some(t) => t.commit(),
-            None => Ok(()),
+        let Some(encoded) = self.temporary.take() else {
+            return Ok(());
+        };
+        match self.rotate {
+            Some((turn, muxer)) => tag_rotation(&encoded, &self.path, turn, muxer),
+            None => encoded.commit(),
         }
     }
+}
+
+/// Copies the encoded video `encoded` (a temporary beside `path`) into a second temporary with the
+/// display rotation `turn` and renames that over `path`. `ffmpeg` writes the `rotate` tag as a
+/// display matrix only when it copies a stream, not while it encodes one.
+fn tag_rotation(encoded: &crate::io::Temporary, path: &Path, turn: i32, muxer: &str) -> Result<()> {
+    let tagged = crate::io::Temporary::beside(path)?;
+    let out = Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-y", "-i"])
+        .arg(encoded.temp_path())
+        .args(["-map", "0", "-c", "copy", "-metadata:s:v:0"])
+        .arg(format!("rotate={turn}"))
+        .args(["-f", muxer])
+        .arg(tagged.temp_path())
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| missing("ffmpeg", e))?;
+    if !out.status.success() {
+        return Err(Error::invalid(
+            path.display().to_string(),
+            format!(
+                "ffmpeg failed tagging its display rotation: {}",
+                first_line(&out.stderr)
+            ),
+        ));
+    }
+    tagged.commit()
 }
 
 impl Drop for VideoWriter {

@@ -96,8 +96,28 @@ fn jpeg_claiming(bytes: &[u8], w: u16, h: u16) -> Vec<u8> {
 /// `main` with an EXIF-style APP1 segment holding a whole JPEG thumbnail (with its own EOI) put
 /// right after SOI, as cameras write them.
 fn with_thumbnail(main: &[u8], thumbnail: &[u8]) -> Vec<u8> {
+    with_exif(main, thumbnail)
+}
+
+/// An EXIF block as cameras write it (a little-endian TIFF header and one IFD) holding only the
+/// orientation tag (0x0112, one SHORT) with value `tag`.
+fn exif_orientation(tag: u16) -> Vec<u8> {
+    let mut tiff = b"II*\0".to_vec();
+    tiff.extend_from_slice(&8u32.to_le_bytes());
+    tiff.extend_from_slice(&1u16.to_le_bytes());
+    tiff.extend_from_slice(&0x0112u16.to_le_bytes());
+    tiff.extend_from_slice(&3u16.to_le_bytes());
+    tiff.extend_from_slice(&1u32.to_le_bytes());
+    tiff.extend_from_slice(&tag.to_le_bytes());
+    tiff.extend_from_slice(&[0, 0]);
+    tiff.extend_from_slice(&0u32.to_le_bytes());
+    tiff
+}
+
+/// `main` with an APP1 segment `Exif\0\0` + `body` put right after SOI.
+fn with_exif(main: &[u8], body: &[u8]) -> Vec<u8> {
     let mut app1 = b"Exif\0\0".to_vec();
-    app1.extend_from_slice(thumbnail);
+    app1.extend_from_slice(body);
     let mut out = main[..2].to_vec();
     out.extend_from_slice(&[0xff, 0xe1]);
     out.extend_from_slice(&((app1.len() + 2) as u16).to_be_bytes());
@@ -545,4 +565,111 @@ fn pnm_refuses_pixel_types_it_cannot_hold() {
     Cmd::warp(dir.path(), "cpu", &h)
         .io(&input, dir.join("out.ppm"))
         .fails(&["out.ppm", "rgba8", ".pam", ".png"]);
+}
+
+/// Phones tag a JPEG with how they were held; plumbline keeps the pixels as stored (the sensor's
+/// layout, fixed to the inclinometer), and where a camera file describes the frame with its sides
+/// swapped, as OpenCV's `imread` turns such a file, the message names the tag.
+#[test]
+fn exif_orientation_is_not_applied_and_a_quarter_turn_is_named_when_the_sides_are_swapped() {
+    let dir = TempDir::new("exif");
+    let img = frame(64, 48, PixelFormat::Rgb8, 5);
+    let plain = jpeg(&img);
+    let stored = decode_image(&plain, "plain.jpg", &ReadOptions::default()).expect("plain");
+    let swapped = ReadOptions {
+        expected_size: Some((48, 64)),
+        ..ReadOptions::default()
+    };
+    for tag in 1..=8u16 {
+        let tagged = with_exif(&plain, &exif_orientation(tag));
+        let path = dir.join(&format!("o{tag}.jpg"));
+        std::fs::write(&path, &tagged).expect("write");
+        // The same pixels, as stored, whatever the tag.
+        assert_eq!(read_image(&path).expect("tagged"), stored, "tag {tag}");
+        let e = read_image_with(&path, &swapped)
+            .map(|i| i.width)
+            .expect_err("sides swapped")
+            .to_string();
+        let plain_message = format!(
+            "{}: is 64x48 but the camera file describes 48x64 images",
+            path.display()
+        );
+        if tag >= 5 {
+            // 5..=8 turn the frame a quarter (transpose, 90 CW, transverse, 90 CCW).
+            assert!(e.starts_with(&plain_message), "{e}");
+            assert!(
+                e.contains(&format!("its EXIF orientation {tag} turns it to 48x64")),
+                "{e}"
+            );
+            assert!(e.contains("IMREAD_IGNORE_ORIENTATION"), "{e}");
+            assert_eq!(e.lines().count(), 1, "{e}");
+            let m = decode_image(&tagged, "o.jpg", &swapped)
+                .map(|i| i.width)
+                .expect_err("sides swapped")
+                .to_string();
+            assert!(m.contains(&format!("EXIF orientation {tag}")), "{m}");
+        } else {
+            assert_eq!(e, plain_message);
+        }
+        // A size that is not the swapped one gets no word of the tag.
+        let other = ReadOptions {
+            expected_size: Some((32, 64)),
+            ..ReadOptions::default()
+        };
+        let e = read_image_with(&path, &other)
+            .map(|i| i.width)
+            .expect_err("other size")
+            .to_string();
+        assert!(!e.contains("EXIF"), "{e}");
+    }
+    // A PNG's eXIf chunk is read the same way.
+    let png_path = dir.join("view.png");
+    write_image(&img, &png_path).expect("png");
+    let png = std::fs::read(&png_path).expect("read png");
+    let mut tagged_png = png[..33].to_vec();
+    tagged_png.extend(png_chunk(b"eXIf", &exif_orientation(6)));
+    tagged_png.extend_from_slice(&png[33..]);
+    let tagged_path = dir.join("tagged.png");
+    std::fs::write(&tagged_path, &tagged_png).expect("write");
+    assert_eq!(
+        read_image(&tagged_path).expect("tagged png"),
+        read_image(&png_path).expect("png")
+    );
+    let e = read_image_with(&tagged_path, &swapped)
+        .map(|i| i.width)
+        .expect_err("sides swapped")
+        .to_string();
+    assert!(
+        e.contains("its EXIF orientation 6 turns it to 48x64"),
+        "{e}"
+    );
+    // Through the tool: the frame levelled as stored, and the swapped camera's refusal names the
+    // tag.
+    let tagged = dir.join("o6.jpg");
+    let cam = |w: u32, h: u32| {
+        dir.write(
+            &format!("cam{w}x{h}.json"),
+            &format!(
+                r#"{{"width": {w}, "height": {h}, "fx": 60, "fy": 60, "cx": {}, "cy": {},
+                   "distortion": {{"model": "division", "lambda": 0}}}}"#,
+                w as f64 / 2.0,
+                h as f64 / 2.0
+            ),
+        )
+    };
+    let calib = dir.write(
+        "calib.json",
+        r#"{"R_ic": [[1, 0, 0], [0, 0, 1], [0, -1, 0]]}"#,
+    );
+    Cmd::correct(dir.path(), "cpu", cam(64, 48), &calib, "1,-2")
+        .io(&tagged, dir.join("levelled.png"))
+        .ok();
+    assert_eq!(
+        read_image(&dir.join("levelled.png")).expect("out").width,
+        64
+    );
+    Cmd::correct(dir.path(), "cpu", cam(48, 64), &calib, "1,-2")
+        .io(&tagged, dir.join("refused.png"))
+        .fails(&["o6.jpg", "EXIF orientation 6", "as stored"]);
+    assert!(!dir.join("refused.png").exists());
 }

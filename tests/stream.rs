@@ -459,3 +459,110 @@ fn video_without_ffmpeg_gives_one_clear_line() {
         .io(&input, "out.mp4")
         .fails(&["ffprobe", "ffmpeg"]);
 }
+
+/// Mean absolute difference of two frames' samples.
+fn mean_abs_diff(a: &Image, b: &Image) -> f64 {
+    assert_eq!((a.width, a.height, a.format), (b.width, b.height, b.format));
+    let sum: u64 = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(&x, &y)| x.abs_diff(y) as u64)
+        .sum();
+    sum as f64 / a.data.len() as f64
+}
+
+/// The levelled frames of a tagged video may differ from the untagged one's by the codec's noise
+/// only (measured: 0, as the same frames are encoded the same way); a turned or scrambled frame
+/// differs by tens of levels.
+const SAME_FRAMES_MEAN_ABS: f64 = 0.5;
+
+/// Phones tag portrait video with a display rotation, which `ffmpeg` applies when decoding unless
+/// told not to: that gave 480x640 frames for a video probed as 640x480, read row by row into the
+/// wrong shape. Frames are levelled as stored, the output carries the tag, and a camera file with
+/// the sides swapped is refused with the rotation named.
+#[test]
+fn a_video_with_a_display_rotation_is_levelled_as_stored_and_keeps_its_rotation() {
+    let dir = TempDir::new("rotated");
+    let frames: Vec<Image> = (0..2).map(|i| frame(i, PixelFormat::Rgb8)).collect();
+    let plain = dir.join("plain.mp4");
+    make_video(&plain, &frames, 5);
+    let turned = dir.join("turned.mp4");
+    let tagged = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-i"])
+        .arg(&plain)
+        .args(["-c", "copy", "-metadata:s:v:0", "rotate=90"])
+        .arg(&turned)
+        .status()
+        .expect("ffmpeg");
+    assert!(tagged.success(), "ffmpeg could not tag the video");
+    let info = plumbline::video::probe(&turned).expect("probe");
+    assert_eq!(
+        (info.width, info.height, info.rotation),
+        (640, 480, 90),
+        "this ffmpeg did not write the rotation as a display matrix"
+    );
+    assert_eq!(plumbline::video::probe(&plain).expect("probe").rotation, 0);
+    // The decoder gives the stored frames: those of the untagged video.
+    let stored = video_frames(&turned);
+    let reference = video_frames(&plain);
+    assert_eq!(stored.len(), 2);
+    for (a, b) in stored.iter().zip(&reference) {
+        assert!(mean_abs_diff(a, b) <= SAME_FRAMES_MEAN_ABS);
+    }
+    let cam_path = dir.join("camera.json");
+    io::write_camera(&cam_path, &camera()).expect("camera");
+    let calib = write_calibration(&dir, &synth::system1_r_ic());
+    let csv = dir.write("t.csv", "t,theta,phi\n0,1,-2\n0.2,1.25,-1.9\n");
+    let level = |input: &Path, output: &str| {
+        plumbline(dir.path())
+            .arg("correct")
+            .flag("--backend", "cpu")
+            .flag("--camera", &cam_path)
+            .flag("--calib", &calib)
+            .flag("--readings", &csv)
+            .io(input, output)
+            .ok();
+        dir.join(output)
+    };
+    let out_turned = level(&turned, "out_turned.mp4");
+    let out_plain = level(&plain, "out_plain.mp4");
+    let info = plumbline::video::probe(&out_turned).expect("probe");
+    assert_eq!((info.width, info.height, info.rotation), (640, 480, 90));
+    assert_eq!(
+        plumbline::video::probe(&out_plain).expect("probe").rotation,
+        0
+    );
+    let (a, b) = (video_frames(&out_turned), video_frames(&out_plain));
+    assert_eq!(a.len(), 2);
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        let d = mean_abs_diff(x, y);
+        eprintln!("frame {i}: mean |difference| {d:.3}");
+        assert!(d <= SAME_FRAMES_MEAN_ABS, "frame {i}: {d}");
+    }
+    // Only the finished outputs are left (the untagged encoding was a temporary).
+    let mut names: Vec<String> = std::fs::read_dir(dir.path())
+        .expect("dir")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("mp4"))
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["out_plain.mp4", "out_turned.mp4", "plain.mp4", "turned.mp4"]
+    );
+    // A camera file of the displayed size is refused, naming the rotation.
+    let swapped =
+        Camera::new(480, 640, 560.0, 560.0, 236.0, 322.0, camera().distortion).expect("camera");
+    let swapped_path = dir.join("swapped.json");
+    io::write_camera(&swapped_path, &swapped).expect("camera");
+    plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", &swapped_path)
+        .flag("--calib", &calib)
+        .flag("--readings", &csv)
+        .io(&turned, "refused.mp4")
+        .fails(&["turned.mp4", "640x480", "turn them 90°", "-noautorotate"]);
+    assert!(!dir.join("refused.mp4").exists());
+}

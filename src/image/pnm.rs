@@ -125,7 +125,7 @@ fn frame_for(
         return Ok(None);
     };
     let (w, h, pixel) = (header.width, header.height, header.pixel);
-    check_size(path, w, h, options)?;
+    check_size(path, w, h, options, || None)?;
     let bytes = check_bytes(path, w, h, pixel)?;
     let what = || format!("its {w}x{h} {} pixels", pixel.name());
     let context = path.display().to_string();

@@ -1,11 +1,18 @@
 //! Reading frames: regular files only (never blocking on a FIFO), the header checked against the
 //! pixel budget and the expected size before the frame is allocated, the allocation fallible, and
 //! damaged or truncated data refused.
+//!
+//! Pixels are kept as stored: an EXIF orientation tag (which phones set from how they were held) is
+//! not applied. The stored layout is the sensor's, fixed to the camera body and its inclinometer, so
+//! one camera file and one calibration serve every shot. OpenCV's `imread` applies the tag, so a
+//! camera calibrated there on quarter-turned JPEGs describes frames with the sides swapped; the size
+//! check then names the tag ([`check_size`]).
 
 use std::fs::{File, Metadata, OpenOptions};
 use std::io::{BufRead, BufReader, Cursor, Read, Seek, SeekFrom};
 use std::path::Path;
 
+use image::metadata::Orientation;
 use image::{ColorType, ImageDecoder, ImageError, ImageFormat, ImageReader, Limits};
 
 use super::{
@@ -204,11 +211,11 @@ fn decode<R: BufRead + Seek>(
     let mut limits = Limits::default();
     limits.max_alloc = Some(MAX_IMAGE_BYTES);
     reader.limits(limits);
-    let decoder = reader
+    let mut decoder = reader
         .into_decoder()
         .map_err(|e| decode_error(path, format, &e))?;
     let (w, h) = decoder.dimensions();
-    check_size(path, w, h, options)?;
+    check_size(path, w, h, options, || decoder.orientation().ok())?;
     let color = decoder.color_type();
     let pixel = pixel_format(color).ok_or_else(|| {
         Error::parse(
@@ -257,8 +264,16 @@ pub(super) fn check_bytes(path: &Path, w: u32, h: u32, pixel: PixelFormat) -> Re
     Ok(bytes)
 }
 
-/// The header's size against the limits and the options.
-pub(super) fn check_size(path: &Path, w: u32, h: u32, options: &ReadOptions) -> Result<()> {
+/// The header's size against the limits and the options. `orientation` reads the file's
+/// orientation tag; it is asked only when the size is the expected one with its sides swapped, and a
+/// quarter turn is then named in the message.
+pub(super) fn check_size(
+    path: &Path,
+    w: u32,
+    h: u32,
+    options: &ReadOptions,
+    orientation: impl FnOnce() -> Option<Orientation>,
+) -> Result<()> {
     if w == 0 || h == 0 {
         return Err(Error::parse(path, "image has zero width or height"));
     }
@@ -280,12 +295,34 @@ pub(super) fn check_size(path: &Path, w: u32, h: u32, options: &ReadOptions) -> 
         ));
     }
     match options.expected_size {
-        Some((ew, eh)) if (ew, eh) != (w, h) => Err(Error::parse(
-            path,
-            format!("is {w}x{h} but the camera file describes {ew}x{eh} images"),
-        )),
+        Some((ew, eh)) if (ew, eh) != (w, h) => {
+            let mut why = format!("is {w}x{h} but the camera file describes {ew}x{eh} images");
+            if (h, w) == (ew, eh) {
+                if let Some(tag) = orientation().filter(|&o| quarter_turn(o)) {
+                    why += &format!(
+                        " (its EXIF orientation {} turns it to {ew}x{eh} for display, as OpenCV's \
+                         imread reads it, but plumbline levels pixels as stored, the sensor's \
+                         layout: calibrate the camera on stored frames, e.g. read with \
+                         cv2.IMREAD_IGNORE_ORIENTATION)",
+                        tag.to_exif()
+                    );
+                }
+            }
+            Err(Error::parse(path, why))
+        }
         _ => Ok(()),
     }
+}
+
+/// Whether an orientation tag turns the frame a quarter, swapping its sides for display.
+fn quarter_turn(o: Orientation) -> bool {
+    matches!(
+        o,
+        Orientation::Rotate90
+            | Orientation::Rotate270
+            | Orientation::Rotate90FlipH
+            | Orientation::Rotate270FlipH
+    )
 }
 
 /// `n` pixels in megapixels, as short as it stays meaningful: 4295, 12.3, 0.5.

@@ -41,7 +41,11 @@ pub(super) fn decode(stream: &[u8], path: &Path, options: &ReadOptions) -> Resul
     let (Ok(w), Ok(h)) = (u32::try_from(header.width), u32::try_from(header.height)) else {
         return Ok(None);
     };
-    check_size(path, w, h, options)?;
+    check_size(path, w, h, options, || {
+        image::codecs::jpeg::JpegDecoder::new(std::io::Cursor::new(stream))
+            .and_then(|mut d| image::ImageDecoder::orientation(&mut d))
+            .ok()
+    })?;
     jpeg::check_complete(stream)
         .map_err(|damage| Error::parse(path, format!("cannot decode: {}", damage.message())))?;
     let mut data = Vec::new();
