@@ -88,6 +88,24 @@ fn a_header_with_both_image_and_t_or_neither_is_refused_naming_it() {
             "both `image` and `t`",
         ],
     );
+    // A spreadsheet's export with `;` or tabs is named as such (a comma header gets no hint).
+    refused(
+        "image;theta;phi\na.png;1,5;2\n",
+        &["line 1", "neither", "separated by `;`", "comma-separated"],
+    );
+    refused(
+        "t\ttheta\tphi\n0\t1\t2\n",
+        &["line 1", "neither", "separated by tabs"],
+    );
+    let e = parse_readings(
+        "frame;x,theta,phi\n0,1,2\n",
+        Path::new(FILE),
+        &ReadingsOptions::default(),
+    )
+    .map(|_| ())
+    .expect_err("no key column")
+    .to_string();
+    assert!(!e.contains("separated by"), "{e}");
     refused(
         "# x\nframe,theta,phi\n0,1,2\n",
         &["line 2", "`frame,theta,phi`", "neither"],

@@ -377,9 +377,18 @@ pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Res
                     )))
                 }
                 (None, None) => {
+                    // A spreadsheet's export in a locale with decimal commas separates by `;`.
+                    let foreign = [(';', "`;`"), ('\t', "tabs")]
+                        .into_iter()
+                        .find(|&(sep, _)| fields.len() == 1 && line.contains(sep));
+                    let hint = foreign.map_or(String::new(), |(_, name)| {
+                        format!(
+                            " (it is separated by {name}: readings files are comma-separated, with decimal points)"
+                        )
+                    });
                     return Err(at(format!(
-                        "header `{line}` must name the columns image,theta,phi or t,theta,phi; it has neither `image` nor `t`"
-                    )))
+                        "header `{line}` must name the columns image,theta,phi or t,theta,phi; it has neither `image` nor `t`{hint}"
+                    )));
                 }
             };
             let find = |name: &str| -> Result<usize> {
