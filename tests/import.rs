@@ -33,6 +33,51 @@ struct Expected {
     coefficients: &'static [f64],
 }
 
+/// `left.yml`'s calibration (also `left.json` and `left.xml`): fx, fy, cx, cy and its coefficients.
+#[allow(
+    clippy::excessive_precision,
+    reason = "the numbers are written as the files write them, digits beyond an f64's included"
+)]
+const LEFT_K: [f64; 4] = [
+    536.07343317891571,
+    536.01634142171145,
+    342.37047325936447,
+    235.53687503804318,
+];
+#[allow(
+    clippy::excessive_precision,
+    reason = "the numbers are written as the files write them, digits beyond an f64's included"
+)]
+const LEFT_COEFFICIENTS: &[f64] = &[
+    -0.26509009,
+    -0.046744420000000002,
+    0.00183303,
+    -0.00031469000000000001,
+    0.25231619999999999,
+];
+
+/// `opencv_fisheye.yml`'s (also `opencv_fisheye.xml`).
+#[allow(
+    clippy::excessive_precision,
+    reason = "the numbers are written as the files write them, digits beyond an f64's included"
+)]
+const FISHEYE_K: [f64; 4] = [
+    4.5231689453125000e+02,
+    4.5242071533203125e+02,
+    4.3013049316406250e+02,
+    3.9774649047851562e+02,
+];
+#[allow(
+    clippy::excessive_precision,
+    reason = "the numbers are written as the files write them, digits beyond an f64's included"
+)]
+const FISHEYE_COEFFICIENTS: &[f64] = &[
+    -6.9040398113429546e-03,
+    4.3188303709030151e-02,
+    -4.1431948542594910e-02,
+    7.6442401856184006e-03,
+];
+
 /// Every fixture that imports, with the numbers its file holds.
 #[allow(
     clippy::excessive_precision,
@@ -44,40 +89,18 @@ const FIXTURES: &[Expected] = &[
         file: "left.yml",
         extra: &[],
         size: (640, 480),
-        k: [
-            536.07343317891571,
-            536.01634142171145,
-            342.37047325936447,
-            235.53687503804318,
-        ],
+        k: LEFT_K,
         model: "radtan",
-        coefficients: &[
-            -0.26509009,
-            -0.046744420000000002,
-            0.00183303,
-            -0.00031469000000000001,
-            0.25231619999999999,
-        ],
+        coefficients: LEFT_COEFFICIENTS,
     },
     Expected {
         flag: "--opencv",
         file: "left.json",
         extra: &[],
         size: (640, 480),
-        k: [
-            536.07343317891571,
-            536.01634142171145,
-            342.37047325936447,
-            235.53687503804318,
-        ],
+        k: LEFT_K,
         model: "radtan",
-        coefficients: &[
-            -0.26509009,
-            -0.046744420000000002,
-            0.00183303,
-            -0.00031469000000000001,
-            0.25231619999999999,
-        ],
+        coefficients: LEFT_COEFFICIENTS,
     },
     Expected {
         flag: "--opencv",
@@ -107,19 +130,9 @@ const FIXTURES: &[Expected] = &[
         file: "opencv_fisheye.yml",
         extra: &[],
         size: (848, 800),
-        k: [
-            4.5231689453125000e+02,
-            4.5242071533203125e+02,
-            4.3013049316406250e+02,
-            3.9774649047851562e+02,
-        ],
+        k: FISHEYE_K,
         model: "equidistant",
-        coefficients: &[
-            -6.9040398113429546e-03,
-            4.3188303709030151e-02,
-            -4.1431948542594910e-02,
-            7.6442401856184006e-03,
-        ],
+        coefficients: FISHEYE_COEFFICIENTS,
     },
     Expected {
         flag: "--ros",
@@ -207,6 +220,24 @@ const FIXTURES: &[Expected] = &[
             -0.0020532361418706202,
             0.00020293673591811182,
         ],
+    },
+    Expected {
+        flag: "--opencv",
+        file: "left.xml",
+        extra: &[],
+        size: (640, 480),
+        k: LEFT_K,
+        model: "radtan",
+        coefficients: LEFT_COEFFICIENTS,
+    },
+    Expected {
+        flag: "--opencv",
+        file: "opencv_fisheye.xml",
+        extra: &[],
+        size: (848, 800),
+        k: FISHEYE_K,
+        model: "equidistant",
+        coefficients: FISHEYE_COEFFICIENTS,
     },
 ];
 
@@ -665,6 +696,70 @@ fn bad_files_fail_with_one_line_naming_the_file_and_the_key() {
             std::fs::read_to_string(fixture("left.json")).expect("fixture"),
             vec!["is JSON", "YAML"],
         ),
+        // FileStorage XML.
+        (
+            "--kalibr",
+            "kalibr.xml",
+            std::fs::read_to_string(fixture("left.xml")).expect("fixture"),
+            vec!["is XML", "YAML"],
+        ),
+        (
+            "--opencv",
+            "cut.xml",
+            edited("left.xml", "</opencv_storage>", ""),
+            vec!["not well-formed XML"],
+        ),
+        (
+            "--opencv",
+            "root.xml",
+            "<?xml version=\"1.0\"?>\n<storage><image_width>640</image_width></storage>\n"
+                .to_string(),
+            vec!["root element is <storage>", "<opencv_storage>"],
+        ),
+        (
+            "--opencv",
+            "no_k.xml",
+            edited("left.xml", "<camera_matrix type", "<camera_matrx type").replacen(
+                "</camera_matrix>",
+                "</camera_matrx>",
+                1,
+            ),
+            vec!["missing key `camera_matrix`"],
+        ),
+        (
+            "--opencv",
+            "twice.xml",
+            edited(
+                "left.xml",
+                "<image_height>480</image_height>",
+                "<image_height>480</image_height>\n<image_width>640</image_width>",
+            ),
+            vec!["line 5", "`image_width`", "given twice (again on line 7)"],
+        ),
+        (
+            "--opencv",
+            "count.xml",
+            edited("left.xml", "<cols>5</cols>", "<cols>4</cols>"),
+            vec!["`distortion_coefficients`", "1x4 matrix but 5 number(s)"],
+        ),
+        (
+            "--opencv",
+            "nan.xml",
+            edited("left.xml", "0.00183303", ".nan"),
+            vec!["`distortion_coefficients`", "not a finite number"],
+        ),
+        (
+            "--opencv",
+            "word.xml",
+            edited("left.xml", "0.00183303", "0.0018x"),
+            vec!["`distortion_coefficients`", "\"0.0018x\" is not a number"],
+        ),
+        (
+            "--opencv",
+            "width.xml",
+            edited("left.xml", "<image_width>640<", "<image_width>640.5<"),
+            vec!["`image_width`", "whole number", "640.5"],
+        ),
     ];
     for (flag, name, text, needles) in &cases {
         let file = dir.write(name, text);
@@ -716,4 +811,29 @@ fn block_sequences_and_nested_lists_read_as_flow_lists_do() {
     let file = dir.write("nested.yml", &nested);
     Cmd::import_camera(dir.path(), &file, &out).ok();
     assert_exact(&io::read_camera(&out).expect("camera"), &FIXTURES[0]);
+}
+
+/// FileStorage XML as older OpenCV builds and hand edits write it: three-digit exponents, comments,
+/// a distortion vector written as a plain sequence, a quoted model name.
+#[test]
+fn filestorage_xml_variants_read_as_the_yaml_does() {
+    let dir = TempDir::new("import-xml");
+    let text = "<?xml version=\"1.0\"?>\n<!-- from camera_calibration -->\n<opencv_storage>\n\
+        <image_width>640</image_width>\n<image_height>480.</image_height>\n\
+        <camera_matrix type_id=\"opencv-matrix\">\n  <rows>3</rows>\n  <cols>3</cols>\n  <dt>d</dt>\n\
+        <data>\n 5.3607343317891571e+002 0. 3.4237047325936447e+002 0.\n\
+        5.3601634142171145e+002 2.3553687503804318e+002 0. 0. 1.</data></camera_matrix>\n\
+        <!-- k1 k2 p1 p2 k3 -->\n\
+        <distortion_coefficients>-0.26509009 -0.046744420000000002 0.00183303\n\
+        -0.00031469000000000001 0.25231619999999999</distortion_coefficients>\n\
+        <distortion_model>\"plumb_bob\"</distortion_model>\n</opencv_storage>\n";
+    let file = dir.write("old.xml", text);
+    let out = dir.join("old.json");
+    Cmd::import_camera(dir.path(), &file, &out).ok();
+    let reference = dir.join("left.json");
+    Cmd::import_camera(dir.path(), fixture("left.yml"), &reference).ok();
+    assert_eq!(
+        io::read_camera(&out).expect("camera"),
+        io::read_camera(&reference).expect("camera")
+    );
 }

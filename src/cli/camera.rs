@@ -94,7 +94,7 @@ pub(crate) fn run_calibrate(a: CalibrateArgs, out: &mut dyn Write) -> Result<()>
 #[derive(clap::Args, Debug)]
 #[command(group(clap::ArgGroup::new("source").required(true).args(["opencv", "ros", "kalibr"])))]
 pub(crate) struct ImportArgs {
-    /// OpenCV cv::FileStorage YAML or JSON: camera_matrix, distortion_coefficients (4, 5 or 8
+    /// OpenCV cv::FileStorage YAML, XML or JSON: camera_matrix, distortion_coefficients (4, 5 or 8
     /// numbers), image_width, image_height; `distortion_model: fisheye` (or `equidistant`) for a
     /// cv::fisheye calibration.
     #[arg(long, value_name = "FILE")]

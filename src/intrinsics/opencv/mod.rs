@@ -1,6 +1,6 @@
 //! Import of a camera calibration made by another tool, keeping its model exactly:
 //!
-//! * OpenCV `cv::FileStorage` YAML or JSON (or plain JSON): `camera_matrix`, `distortion_coefficients`
+//! * OpenCV `cv::FileStorage` YAML, XML or JSON (or plain JSON): `camera_matrix`, `distortion_coefficients`
 //!   (4, 5 or 8 numbers: OpenCV's radial-tangential model `k1, k2, p1, p2[, k3[, k4, k5, k6]]`; the 12-
 //!   and 14-number thin-prism and tilted-sensor models are refused by name), `image_width`,
 //!   `image_height`, and an optional `distortion_model`: `fisheye` or `equidistant` make the four
@@ -18,9 +18,11 @@
 //! way back, a camera file written as OpenCV YAML, is [`export`].
 //!
 //! One YAML reader (the private `yaml` module: a subset of YAML, grown from the `FileStorage` reader
-//! to nested mappings and block sequences) serves the three formats.
+//! to nested mappings and block sequences) serves the three formats; `FileStorage` XML has its own
+//! (the private `xml` module, on `roxmltree`) and JSON the crate's.
 
 pub mod export;
+mod xml;
 mod yaml;
 
 use std::path::Path;
@@ -57,7 +59,7 @@ pub const EQUIDISTANT_COUNT: usize = 4;
 /// The file formats a calibration is imported from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum CalibrationFormat {
-    /// OpenCV `cv::FileStorage` YAML or JSON (or plain JSON with the same keys).
+    /// OpenCV `cv::FileStorage` YAML, XML or JSON (or plain JSON with the same keys).
     #[default]
     OpenCv,
     /// ROS `camera_info` YAML (`camera_calibration_parsers`).
@@ -388,6 +390,22 @@ fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
     Ok(out)
 }
 
+/// OpenCV `FileStorage` XML (what OpenCV's calibration tutorial writes by default).
+fn from_xml(text: &str, file: &Path) -> Result<Raw> {
+    let storage = xml::Storage::parse(text, file)?;
+    let keys = Keys::opencv();
+    Ok(Raw {
+        size: (
+            storage.require(&keys.width)?.whole()?,
+            storage.require(&keys.height)?.whole()?,
+        ),
+        k: storage.require(&keys.k)?.numbers()?,
+        dist: storage.require(&keys.dist)?.numbers()?,
+        model: storage.get(&keys.model)?.map(|k| k.text()).transpose()?,
+        keys,
+    })
+}
+
 fn from_json(text: &str, file: &Path) -> Result<Raw> {
     let value = parse_json(text, file)?;
     let root = Node::root(&value, file);
@@ -588,12 +606,18 @@ pub fn import_from_str(
 ) -> Result<OpenCvCalibration> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let json = text.trim_start().starts_with('{');
+    let xml = text.trim_start().starts_with('<');
     let raw = match options.format {
         CalibrationFormat::OpenCv if json => from_json(text, file)?,
-        _ if json => {
+        CalibrationFormat::OpenCv if xml => from_xml(text, file)?,
+        _ if json || xml => {
             return Err(Error::parse(
                 file,
-                format!("is JSON, but a {} file is YAML", options.format.name()),
+                format!(
+                    "is {}, but a {} file is YAML",
+                    if json { "JSON" } else { "XML" },
+                    options.format.name()
+                ),
             ))
         }
         CalibrationFormat::OpenCv | CalibrationFormat::Ros => {

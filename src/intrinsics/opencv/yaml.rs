@@ -169,7 +169,7 @@ impl<'a> Mapping<'a> {
 
 /// A number in YAML: anything Rust reads as a finite `f64`; `.nan`, `.inf` and their kin are named
 /// as not finite.
-fn number(token: &str) -> std::result::Result<f64, String> {
+pub(super) fn number(token: &str) -> std::result::Result<f64, String> {
     match token.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
         Ok(_) => Err(format!("{token} is not a finite number")),
