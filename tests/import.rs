@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 
 use plumbline::geometry::{Camera, Distortion};
-use plumbline::intrinsics::opencv::export::opencv_yaml;
+use plumbline::intrinsics::opencv::export::{opencv_xml, opencv_yaml};
 use plumbline::io;
 
 use crate::util::{Cmd, TempDir};
@@ -408,6 +408,27 @@ fn export_round_trips_through_the_importer_exactly() {
         Cmd::import_camera(dir.path(), &yml, &back).ok();
         assert_eq!(io::read_camera(&back).expect("back"), cam, "{}", e.file);
         assert_exact(&io::read_camera(&back).expect("back"), e);
+        // A `.xml` path gets FileStorage XML, read back the same.
+        let xml = dir.join(&format!("cam{i}.XML"));
+        Cmd::export_camera(dir.path(), &cam_path, &xml).ok();
+        let text = std::fs::read_to_string(&xml).expect("exported xml");
+        assert_eq!(text, opencv_xml(&cam).expect("xml"), "{}", e.file);
+        assert!(
+            text.starts_with("<?xml version=\"1.0\"?>\n<opencv_storage>\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains(&format!("<cols>{}</cols>", e.coefficients.len())),
+            "{text}"
+        );
+        let back = dir.join(&format!("back{i}_xml.json"));
+        Cmd::import_camera(dir.path(), &xml, &back).ok();
+        assert_eq!(
+            io::read_camera(&back).expect("back"),
+            cam,
+            "{} as XML",
+            e.file
+        );
     }
 }
 

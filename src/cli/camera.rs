@@ -217,13 +217,14 @@ pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
     Ok(())
 }
 
-/// Write a camera file as OpenCV cv::FileStorage YAML.
+/// Write a camera file as OpenCV cv::FileStorage YAML (XML for a .xml path).
 #[derive(clap::Args, Debug)]
 pub(crate) struct ExportArgs {
     #[command(flatten)]
     camera: CameraArgs,
-    /// OpenCV YAML to write: image_width, image_height, camera_matrix and distortion_coefficients
-    /// as !!opencv-matrix, and distortion_model (fisheye for an equidistant camera).
+    /// OpenCV file to write (FileStorage YAML; XML where the name ends in .xml): image_width,
+    /// image_height, camera_matrix and distortion_coefficients as opencv-matrix, and
+    /// distortion_model (fisheye for an equidistant camera).
     #[arg(long, value_name = "FILE")]
     opencv: PathBuf,
     /// Fit OpenCV's five-coefficient model to a division camera (which OpenCV cannot describe),

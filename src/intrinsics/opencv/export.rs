@@ -23,6 +23,9 @@
 //!        0.2523162 ]
 //! ```
 //!
+//! A path ending in `.xml` gets the same entries as `FileStorage` XML ([`opencv_xml`]), which both
+//! read back just as well.
+//!
 //! Numbers are written in Rust's shortest form that reads back to the same `f64`. The radtan model
 //! keeps its 4, 5 or 8 coefficients (`distortion_model: radtan`); the equidistant model is written
 //! with `distortion_model: fisheye`, as `cv::fisheye` calibrations are tagged; no distortion is five
@@ -45,17 +48,22 @@ const NUMBERS_PER_LINE: usize = 4;
 /// Coefficients written for a camera without distortion (OpenCV's standard five, all zero).
 const NO_DISTORTION_COUNT: usize = 5;
 
-/// One `!!opencv-matrix` entry of `rows x cols` doubles, as `cv::FileStorage` writes it.
-fn matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
-    let lines: Vec<String> = data
-        .chunks(NUMBERS_PER_LINE)
+/// `data`'s numbers, [`NUMBERS_PER_LINE`] a line, separated by `sep`, each in the shortest form that
+/// reads back to the same `f64`.
+fn number_lines(data: &[f64], sep: &str) -> Vec<String> {
+    data.chunks(NUMBERS_PER_LINE)
         .map(|c| {
             c.iter()
                 .map(|v| format!("{v:?}"))
                 .collect::<Vec<_>>()
-                .join(", ")
+                .join(sep)
         })
-        .collect();
+        .collect()
+}
+
+/// One `!!opencv-matrix` entry of `rows x cols` doubles, as `cv::FileStorage` writes it.
+fn matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
+    let lines = number_lines(data, ", ");
     // `let _`: writing to a String cannot fail.
     let _ = write!(
         out,
@@ -64,9 +72,19 @@ fn matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
     );
 }
 
-/// The camera as OpenCV `FileStorage` YAML; a division camera is refused (fit a radtan model to it
-/// first with [`fit_radtan`]).
-pub fn opencv_yaml(camera: &Camera) -> Result<String> {
+/// One `opencv-matrix` element of `rows x cols` doubles, as `cv::FileStorage` writes it in XML.
+fn xml_matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
+    let lines = number_lines(data, " ");
+    let _ = write!(
+        out,
+        "<{key} type_id=\"opencv-matrix\">\n  <rows>{rows}</rows>\n  <cols>{cols}</cols>\n  \
+         <dt>d</dt>\n  <data>\n    {}</data></{key}>\n",
+        lines.join("\n    ")
+    );
+}
+
+/// What a camera's OpenCV file holds: `distortion_model`, the coefficients and `K` row-major.
+fn entries(camera: &Camera) -> Result<(&'static str, Vec<f64>, Vec<f64>)> {
     let (model, coefficients) = match camera.distortion {
         Distortion::Division { lambda } => {
             return Err(Error::invalid(
@@ -81,12 +99,22 @@ pub fn opencv_yaml(camera: &Camera) -> Result<String> {
         Distortion::RadTan { .. } => ("radtan", camera.distortion.coefficients()),
         Distortion::Equidistant { .. } => ("fisheye", camera.distortion.coefficients()),
     };
+    let k = camera.k();
+    Ok((
+        model,
+        coefficients,
+        (0..9).map(|i| k[(i / 3, i % 3)]).collect(),
+    ))
+}
+
+/// The camera as OpenCV `FileStorage` YAML; a division camera is refused (fit a radtan model to it
+/// first with [`fit_radtan`]).
+pub fn opencv_yaml(camera: &Camera) -> Result<String> {
+    let (model, coefficients, k) = entries(camera)?;
     let mut out = format!(
         "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\n",
         camera.width, camera.height
     );
-    let k = camera.k();
-    let k: Vec<f64> = (0..9).map(|i| k[(i / 3, i % 3)]).collect();
     matrix(&mut out, "camera_matrix", 3, 3, &k);
     out.push_str(&format!("distortion_model: {model}\n"));
     matrix(
@@ -99,9 +127,40 @@ pub fn opencv_yaml(camera: &Camera) -> Result<String> {
     Ok(out)
 }
 
-/// Writes the camera as OpenCV `FileStorage` YAML, atomically (see [`opencv_yaml`]).
+/// The camera as OpenCV `FileStorage` XML, the entries of [`opencv_yaml`]; a division camera is
+/// refused likewise.
+pub fn opencv_xml(camera: &Camera) -> Result<String> {
+    let (model, coefficients, k) = entries(camera)?;
+    let mut out = format!(
+        "<?xml version=\"1.0\"?>\n<opencv_storage>\n<image_width>{}</image_width>\n\
+         <image_height>{}</image_height>\n",
+        camera.width, camera.height
+    );
+    xml_matrix(&mut out, "camera_matrix", 3, 3, &k);
+    let _ = writeln!(out, "<distortion_model>{model}</distortion_model>");
+    xml_matrix(
+        &mut out,
+        "distortion_coefficients",
+        1,
+        coefficients.len(),
+        &coefficients,
+    );
+    out.push_str("</opencv_storage>\n");
+    Ok(out)
+}
+
+/// Writes the camera as OpenCV `FileStorage` YAML, or XML where `path` ends in `.xml` (any case),
+/// atomically (see [`opencv_yaml`], [`opencv_xml`]).
 pub fn write_opencv(path: &Path, camera: &Camera) -> Result<()> {
-    write_atomic(path, opencv_yaml(camera)?.as_bytes())
+    let xml = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("xml"));
+    let text = if xml {
+        opencv_xml(camera)?
+    } else {
+        opencv_yaml(camera)?
+    };
+    write_atomic(path, text.as_bytes())
 }
 
 /// The camera with OpenCV's five-coefficient radtan model `(k1, k2, 0, 0, k3)` fitted by linear
