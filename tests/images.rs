@@ -673,3 +673,60 @@ fn exif_orientation_is_not_applied_and_a_quarter_turn_is_named_when_the_sides_ar
         .fails(&["o6.jpg", "EXIF orientation 6", "as stored"]);
     assert!(!dir.join("refused.png").exists());
 }
+
+/// A little-endian TIFF of one strip holding `w x h` 32-bit float gray samples (SampleFormat 3), as
+/// scientific cameras and image tools write them.
+fn float_tiff(w: u32, h: u32) -> Vec<u8> {
+    let entries: [(u16, u16, u32); 9] = [
+        (256, 4, w),                  // ImageWidth
+        (257, 4, h),                  // ImageLength
+        (258, 3, 32),                 // BitsPerSample
+        (259, 3, 1),                  // Compression: none
+        (262, 3, 1),                  // PhotometricInterpretation: black is zero
+        (273, 4, 8 + 2 + 9 * 12 + 4), // StripOffsets: right after the IFD
+        (278, 4, h),                  // RowsPerStrip
+        (279, 4, w * h * 4),          // StripByteCounts
+        (339, 3, 3),                  // SampleFormat: IEEE float
+    ];
+    let mut out = b"II*\0".to_vec();
+    out.extend_from_slice(&8u32.to_le_bytes());
+    out.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+    for (tag, kind, value) in entries {
+        out.extend_from_slice(&tag.to_le_bytes());
+        out.extend_from_slice(&kind.to_le_bytes());
+        out.extend_from_slice(&1u32.to_le_bytes());
+        if kind == 3 {
+            out.extend_from_slice(&(value as u16).to_le_bytes());
+            out.extend_from_slice(&[0, 0]);
+        } else {
+            out.extend_from_slice(&value.to_le_bytes());
+        }
+    }
+    out.extend_from_slice(&0u32.to_le_bytes());
+    for i in 0..w * h {
+        out.extend_from_slice(&(i as f32 / (w * h) as f32).to_le_bytes());
+    }
+    out
+}
+
+/// A pixel type no decoder here reads (float samples) is named as unsupported, listing those that
+/// are, not reported as a decoder's bare complaint.
+#[test]
+fn an_unsupported_pixel_type_is_named() {
+    let dir = TempDir::new("float");
+    let path = dir.join("float.tif");
+    std::fs::write(&path, float_tiff(16, 8)).expect("write");
+    let e = read_error(&path);
+    assert!(
+        e.starts_with(&format!("{}: unsupported image (", path.display())),
+        "{e}"
+    );
+    assert!(
+        e.ends_with("plumbline handles 8- and 16-bit gray, gray+alpha, RGB and RGBA"),
+        "{e}"
+    );
+    Cmd::warp(dir.path(), "cpu", identity(&dir))
+        .io(&path, dir.join("out.png"))
+        .fails(&["float.tif", "unsupported image"]);
+    assert!(!dir.join("out.png").exists());
+}

@@ -361,6 +361,15 @@ fn pixel_format(color: ColorType) -> Option<PixelFormat> {
 fn decode_error(path: &Path, format: ImageFormat, e: &ImageError) -> Error {
     if is_eof(e) {
         ends_early(path, format)
+    } else if let ImageError::Unsupported(why) = e {
+        // A decoder refusing what it does not read (float TIFF samples, 12-bit JPEG, ...).
+        Error::parse(
+            path,
+            format!(
+                "unsupported image ({why}): plumbline handles 8- and 16-bit gray, gray+alpha, RGB \
+                 and RGBA"
+            ),
+        )
     } else {
         Error::parse(path, format!("cannot decode image: {e}"))
     }
