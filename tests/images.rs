@@ -674,39 +674,189 @@ fn exif_orientation_is_not_applied_and_a_quarter_turn_is_named_when_the_sides_ar
     assert!(!dir.join("refused.png").exists());
 }
 
-/// A little-endian TIFF of one strip holding `w x h` 32-bit float gray samples (SampleFormat 3), as
-/// scientific cameras and image tools write them.
-fn float_tiff(w: u32, h: u32) -> Vec<u8> {
-    let entries: [(u16, u16, u32); 9] = [
-        (256, 4, w),                  // ImageWidth
-        (257, 4, h),                  // ImageLength
-        (258, 3, 32),                 // BitsPerSample
-        (259, 3, 1),                  // Compression: none
-        (262, 3, 1),                  // PhotometricInterpretation: black is zero
-        (273, 4, 8 + 2 + 9 * 12 + 4), // StripOffsets: right after the IFD
-        (278, 4, h),                  // RowsPerStrip
-        (279, 4, w * h * 4),          // StripByteCounts
-        (339, 3, 3),                  // SampleFormat: IEEE float
-    ];
-    let mut out = b"II*\0".to_vec();
-    out.extend_from_slice(&8u32.to_le_bytes());
-    out.extend_from_slice(&(entries.len() as u16).to_le_bytes());
-    for (tag, kind, value) in entries {
-        out.extend_from_slice(&tag.to_le_bytes());
-        out.extend_from_slice(&kind.to_le_bytes());
-        out.extend_from_slice(&1u32.to_le_bytes());
-        if kind == 3 {
-            out.extend_from_slice(&(value as u16).to_le_bytes());
-            out.extend_from_slice(&[0, 0]);
-        } else {
-            out.extend_from_slice(&value.to_le_bytes());
+/// One image of a hand-made TIFF: `w x h` gray samples of `bits` bits (`float`: IEEE floats), and
+/// its `NewSubfileType` where it has one.
+#[derive(Clone, Copy)]
+struct Page {
+    w: u32,
+    h: u32,
+    bits: u16,
+    float: bool,
+    subfile: Option<u32>,
+}
+
+impl Page {
+    fn gray8(w: u32, h: u32) -> Self {
+        Page {
+            w,
+            h,
+            bits: 8,
+            float: false,
+            subfile: None,
         }
     }
-    out.extend_from_slice(&0u32.to_le_bytes());
-    for i in 0..w * h {
-        out.extend_from_slice(&(i as f32 / (w * h) as f32).to_le_bytes());
+}
+
+/// A TIFF of `pages` (each one uncompressed strip after its directory), in either byte order,
+/// classic or BigTIFF, as cameras, scanners and image tools write them.
+fn tiff_file(pages: &[Page], big_endian: bool, big_tiff: bool) -> Vec<u8> {
+    let word = if big_tiff { 8 } else { 4 };
+    let put = |out: &mut Vec<u8>, v: u64, n: usize| {
+        let b = if big_endian {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        };
+        if big_endian {
+            out.extend_from_slice(&b[8 - n..]);
+        } else {
+            out.extend_from_slice(&b[..n]);
+        }
+    };
+    let mut out = if big_endian {
+        b"MM".to_vec()
+    } else {
+        b"II".to_vec()
+    };
+    let header = if big_tiff { 16 } else { 8 };
+    if big_tiff {
+        put(&mut out, 43, 2);
+        put(&mut out, 8, 2);
+        put(&mut out, 0, 2);
+    } else {
+        put(&mut out, 42, 2);
+    }
+    put(&mut out, header as u64, word);
+    for (n, p) in pages.iter().enumerate() {
+        // (tag, SHORT?, value)
+        let mut entries: Vec<(u16, bool, u64)> = Vec::new();
+        if let Some(kind) = p.subfile {
+            entries.push((254, false, kind.into()));
+        }
+        let data_len = (p.w * p.h * u32::from(p.bits) / 8) as u64;
+        let count = 8 + usize::from(p.subfile.is_some());
+        let entry_bytes = if big_tiff { 20 } else { 12 };
+        let ifd_len = if big_tiff { 8 } else { 2 } + count * entry_bytes + word;
+        let data_at = (out.len() + ifd_len) as u64;
+        entries.extend([
+            (256, false, p.w.into()),
+            (257, false, p.h.into()),
+            (258, true, p.bits.into()),
+            (262, true, 1),
+            (273, false, data_at),
+            (278, false, p.h.into()),
+            (279, false, data_len),
+            (339, true, if p.float { 3 } else { 1 }),
+        ]);
+        put(&mut out, entries.len() as u64, if big_tiff { 8 } else { 2 });
+        for (tag, short, value) in entries {
+            put(&mut out, tag.into(), 2);
+            put(&mut out, if short { 3 } else { 4 }, 2);
+            put(&mut out, 1, word);
+            if short {
+                put(&mut out, value, 2);
+                out.extend(std::iter::repeat_n(0, word - 2));
+            } else {
+                put(&mut out, value, 4);
+                out.extend(std::iter::repeat_n(0, word - 4));
+            }
+        }
+        let next = if n + 1 < pages.len() {
+            data_at + data_len
+        } else {
+            0
+        };
+        put(&mut out, next, word);
+        assert_eq!(out.len() as u64, data_at);
+        out.extend((0..data_len).map(|i| (i * 7 % 251) as u8));
     }
     out
+}
+
+/// A single-page 32-bit float gray TIFF.
+fn float_tiff(w: u32, h: u32) -> Vec<u8> {
+    let page = Page {
+        bits: 32,
+        float: true,
+        ..Page::gray8(w, h)
+    };
+    tiff_file(&[page], false, false)
+}
+
+/// A stack of frames in one TIFF is refused (decoders read the first page and drop the rest),
+/// counting its full-resolution images in either byte order, classic or BigTIFF; a preview page
+/// (`NewSubfileType` reduced resolution) or a transparency mask beside one frame is no second frame.
+#[test]
+fn a_multi_page_tiff_is_refused_and_a_preview_page_is_not_a_frame() {
+    let dir = TempDir::new("pages");
+    let frame = Page::gray8(16, 8);
+    let preview = Page {
+        subfile: Some(1),
+        ..Page::gray8(4, 2)
+    };
+    let mask = Page {
+        subfile: Some(4),
+        ..Page::gray8(16, 8)
+    };
+    let full = Page {
+        subfile: Some(0),
+        ..frame
+    };
+    let h = identity(&dir);
+    for big_endian in [false, true] {
+        for big_tiff in [false, true] {
+            let tag = format!(
+                "{}{}",
+                if big_endian { "mm" } else { "ii" },
+                if big_tiff { "_big" } else { "" }
+            );
+            let cases: [(&[Page], usize); 5] = [
+                (&[frame], 1),
+                (&[frame, preview], 1),
+                (&[frame, mask, preview], 1),
+                (&[frame, frame], 2),
+                (&[frame, preview, full, frame], 3),
+            ];
+            for (k, (pages, frames)) in cases.into_iter().enumerate() {
+                let name = format!("{tag}_{k}.tif");
+                let path = dir.join(&name);
+                let bytes = tiff_file(pages, big_endian, big_tiff);
+                std::fs::write(&path, &bytes).expect("write");
+                if frames == 1 {
+                    let img = read_image(&path).expect(&name);
+                    assert_eq!((img.width, img.height), (16, 8), "{name}");
+                    assert_eq!(img.data[..3], [0, 7, 14], "{name}");
+                    continue;
+                }
+                let needle = format!("holds {frames} images (a multi-page TIFF)");
+                let e = read_error(&path);
+                assert_eq!(
+                    e,
+                    format!(
+                        "{}: {needle}, and plumbline reads one frame a file: split it first \
+                         (e.g. libtiff's `tiffsplit`)",
+                        path.display()
+                    )
+                );
+                let m = decode_image(&bytes, &name, &ReadOptions::default())
+                    .map(|i| i.width)
+                    .expect_err(&name)
+                    .to_string();
+                assert!(m.contains(&needle), "{m}");
+                Cmd::warp(dir.path(), "cpu", &h)
+                    .io(&path, dir.join("out.png"))
+                    .fails(&[&name, &needle]);
+                assert!(!dir.join("out.png").exists());
+            }
+        }
+    }
+    // A chain that loops back on itself ends the walk (no hang): one frame, as decoders see it.
+    let mut looped = tiff_file(&[frame], false, false);
+    let last = looped.len() - 16 * 8 - 4;
+    looped[last..last + 4].copy_from_slice(&8u32.to_le_bytes());
+    let path = dir.join("loop.tif");
+    std::fs::write(&path, &looped).expect("write");
+    let _ = read_image(&path);
 }
 
 /// A pixel type no decoder here reads (float samples) is named as unsupported, listing those that

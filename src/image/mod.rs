@@ -27,6 +27,7 @@ use crate::error::{Error, Result};
 mod jpeg;
 mod pnm;
 mod read;
+mod tiff;
 #[cfg(feature = "turbojpeg")]
 mod turbo;
 mod write;

@@ -94,6 +94,9 @@ pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
     if format == ImageFormat::Png && !png_complete(&mut file, len).map_err(io)? {
         return Err(ends_early(path, format));
     }
+    if format == ImageFormat::Tiff {
+        one_frame(super::tiff::frames(&mut file).map_err(io)?, path)?;
+    }
     if format == ImageFormat::Pnm {
         if let Some(img) = super::pnm::read(&mut file, &head, path, options)? {
             return Ok(img);
@@ -131,6 +134,11 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
     {
         return Err(ends_early(path, format));
     }
+    if format == ImageFormat::Tiff {
+        let frames =
+            super::tiff::frames(&mut Cursor::new(bytes)).map_err(|e| Error::io(path, e))?;
+        one_frame(frames, path)?;
+    }
     if format == ImageFormat::Pnm {
         if let Some(img) = super::pnm::decode(bytes, path, options)? {
             return Ok(img);
@@ -144,6 +152,11 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
 fn sniff(head: &[u8], path: &Path) -> Result<ImageFormat> {
     if head.is_empty() {
         return Err(Error::parse(path, "is empty, not an image"));
+    }
+    // BigTIFF (TIFF with 64-bit offsets), which the TIFF decoder reads but `guess_format` does not
+    // know.
+    if head.starts_with(b"II+\0") || head.starts_with(b"MM\0+") {
+        return Ok(ImageFormat::Tiff);
     }
     match image::guess_format(head) {
         Ok(f @ (ImageFormat::Png | ImageFormat::Jpeg | ImageFormat::Tiff | ImageFormat::Pnm)) => {
@@ -164,6 +177,21 @@ fn sniff(head: &[u8], path: &Path) -> Result<ImageFormat> {
             "not a recognised image (PNG, JPEG, TIFF or PNM expected)",
         )),
     }
+}
+
+/// A TIFF of `frames` full-resolution images is refused unless it holds one: decoders read the
+/// first and would drop the others silently.
+fn one_frame(frames: usize, path: &Path) -> Result<()> {
+    if frames == 1 {
+        return Ok(());
+    }
+    Err(Error::parse(
+        path,
+        format!(
+            "holds {frames} images (a multi-page TIFF), and plumbline reads one frame a file: split \
+             it first (e.g. libtiff's `tiffsplit`)"
+        ),
+    ))
 }
 
 /// Whether a PNG stream of `len` bytes runs to its IEND chunk. The decoder stops after the image

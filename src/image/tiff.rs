@@ -1,0 +1,161 @@
+//! The check TIFF decoders skip: that the file holds one frame. A TIFF is a chain of image file
+//! directories (IFDs), one per image; decoders read the first and ignore the rest, so a stack of
+//! frames (a burst, a multi-page scan) would pass as its first frame with the others silently
+//! dropped. [`frames`] walks the chain (classic TIFF and BigTIFF, either byte order) and counts the
+//! full-resolution images, leaving out those `NewSubfileType` marks as reduced-resolution previews or
+//! transparency masks.
+
+use std::io::{self, Read, Seek, SeekFrom};
+
+/// Most directories walked: a file with more (or whose chain loops) is counted as this many.
+const MAX_DIRECTORIES: usize = 4096;
+
+/// The `NewSubfileType` tag and its bits for a reduced-resolution image and a transparency mask.
+const NEW_SUBFILE_TYPE: u16 = 254;
+const REDUCED_RESOLUTION: u64 = 1;
+const TRANSPARENCY_MASK: u64 = 4;
+
+/// The TIFF field types a `NewSubfileType` value may come as (LONG otherwise).
+const SHORT: u16 = 3;
+const LONG8: u16 = 16;
+
+/// How the header says numbers are laid out.
+#[derive(Clone, Copy)]
+struct Layout {
+    little: bool,
+    big_tiff: bool,
+}
+
+impl Layout {
+    fn u16(self, b: &[u8]) -> u16 {
+        let a = [b[0], b[1]];
+        if self.little {
+            u16::from_le_bytes(a)
+        } else {
+            u16::from_be_bytes(a)
+        }
+    }
+
+    fn u32(self, b: &[u8]) -> u32 {
+        let a = [b[0], b[1], b[2], b[3]];
+        if self.little {
+            u32::from_le_bytes(a)
+        } else {
+            u32::from_be_bytes(a)
+        }
+    }
+
+    fn u64(self, b: &[u8]) -> u64 {
+        let mut a = [0u8; 8];
+        a.copy_from_slice(&b[..8]);
+        if self.little {
+            u64::from_le_bytes(a)
+        } else {
+            u64::from_be_bytes(a)
+        }
+    }
+
+    /// An offset or a count of the file's width (4 bytes, 8 in BigTIFF).
+    fn word(self, b: &[u8]) -> u64 {
+        if self.big_tiff {
+            self.u64(b)
+        } else {
+            u64::from(self.u32(b))
+        }
+    }
+}
+
+/// The full-resolution images of the TIFF read by `r` (positioned anywhere). A directory that cannot
+/// be read ends the walk: the decoder reports damage in the first one itself.
+pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<usize> {
+    r.seek(SeekFrom::Start(0))?;
+    let mut head = [0u8; 16];
+    let n = read_up_to(r, &mut head)?;
+    let little = match &head[..2] {
+        b"II" => true,
+        b"MM" => false,
+        _ => return Ok(1),
+    };
+    let probe = Layout {
+        little,
+        big_tiff: false,
+    };
+    let layout = match probe.u16(&head[2..4]) {
+        42 => probe,
+        43 => Layout {
+            little,
+            big_tiff: true,
+        },
+        _ => return Ok(1),
+    };
+    let (mut next, need) = if layout.big_tiff {
+        (layout.u64(&head[8..16]), 16)
+    } else {
+        (u64::from(layout.u32(&head[4..8])), 8)
+    };
+    if n < need {
+        return Ok(1);
+    }
+    let (count_bytes, entry_bytes) = if layout.big_tiff { (8, 20) } else { (2, 12) };
+    let mut seen = Vec::new();
+    let mut images = 0;
+    while next != 0 && seen.len() < MAX_DIRECTORIES && !seen.contains(&next) {
+        seen.push(next);
+        r.seek(SeekFrom::Start(next))?;
+        let mut count = [0u8; 8];
+        if read_up_to(r, &mut count[..count_bytes])? < count_bytes {
+            break;
+        }
+        let entries = if layout.big_tiff {
+            layout.u64(&count)
+        } else {
+            u64::from(layout.u16(&count))
+        };
+        let Some(len) = entries
+            .checked_mul(entry_bytes as u64)
+            .and_then(|l| usize::try_from(l).ok())
+            .filter(|&l| l <= entry_bytes * usize::from(u16::MAX))
+        else {
+            break;
+        };
+        let mut table = vec![0u8; len + 8];
+        let want = len + if layout.big_tiff { 8 } else { 4 };
+        if read_up_to(r, &mut table[..want])? < want {
+            break;
+        }
+        let mut kind = 0u64;
+        for e in table[..len].chunks_exact(entry_bytes) {
+            if layout.u16(&e[0..2]) == NEW_SUBFILE_TYPE {
+                // One value, held in the entry itself: a LONG as the specification says (LONG8 in
+                // BigTIFF), or a SHORT as some writers put it.
+                let value = if layout.big_tiff {
+                    &e[12..20]
+                } else {
+                    &e[8..12]
+                };
+                kind = match layout.u16(&e[2..4]) {
+                    SHORT => u64::from(layout.u16(value)),
+                    LONG8 => layout.u64(value),
+                    _ => u64::from(layout.u32(value)),
+                };
+            }
+        }
+        if kind & (REDUCED_RESOLUTION | TRANSPARENCY_MASK) == 0 {
+            images += 1;
+        }
+        next = layout.word(&table[len..]);
+    }
+    Ok(images.max(1))
+}
+
+/// Reads into `buf` until it is full or the data ends; the bytes read.
+fn read_up_to<R: Read>(r: &mut R, buf: &mut [u8]) -> io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
+}
