@@ -93,12 +93,35 @@ pub struct MapAt {
 }
 
 impl MapAt {
+    /// The first six values of a node (or of nodes interpolated): canvas x, y, then `J^-T`.
+    #[inline]
+    fn from_values(v: &[f32]) -> Self {
+        MapAt {
+            x: v[0],
+            y: v[1],
+            inv_t: [v[2], v[3], v[4], v[5]],
+        }
+    }
+
     /// A raw gradient (gx, gy) in the canvas: `J^-T` times it (as `map_gradient` in
     /// `shaders/hough.wgsl`).
     #[inline]
     pub fn gradient(&self, gx: f32, gy: f32) -> (f32, f32) {
         let m = &self.inv_t;
         (m[0] * gx + m[1] * gy, m[2] * gx + m[3] * gy)
+    }
+
+    /// A raw edge here with gradient (gx, gy), in the canvas: this position, the gradient through
+    /// [`MapAt::gradient`].
+    #[inline]
+    pub fn edge(&self, gx: f32, gy: f32) -> MappedEdge {
+        let (gx, gy) = self.gradient(gx, gy);
+        MappedEdge {
+            x: self.x,
+            y: self.y,
+            gx,
+            gy,
+        }
     }
 }
 
@@ -229,25 +252,14 @@ impl EdgeMap {
             let bottom = c[q] + (d[q] - c[q]) * t;
             top + (bottom - top) * s
         });
-        MapAt {
-            x: v[0],
-            y: v[1],
-            inv_t: [v[2], v[3], v[4], v[5]],
-        }
+        MapAt::from_values(&v)
     }
 
     /// The canvas position and gradient of a raw edge at (x, y) with gradient (gx, gy)
-    /// ([`EdgeMap::at`], then [`MapAt::gradient`]).
+    /// ([`EdgeMap::at`], then [`MapAt::edge`]).
     #[inline]
     pub fn map(&self, x: f32, y: f32, gx: f32, gy: f32) -> MappedEdge {
-        let at = self.at(x, y);
-        let (gx, gy) = at.gradient(gx, gy);
-        MappedEdge {
-            x: at.x,
-            y: at.y,
-            gx,
-            gy,
-        }
+        self.at(x, y).edge(gx, gy)
     }
 
     /// The largest angle by which the map turns a gradient whose angle from the x axis is within
@@ -257,11 +269,7 @@ impl EdgeMap {
         let angles = [-half_band, 0.0, half_band];
         let mut most = 0.0f32;
         for n in &self.data {
-            let node = MapAt {
-                x: n[0],
-                y: n[1],
-                inv_t: [n[2], n[3], n[4], n[5]],
-            };
+            let node = MapAt::from_values(n);
             for a in angles {
                 let (ux, uy) = node.gradient(a.cos(), a.sin());
                 let turned = (uy.atan2(ux) - a).abs();

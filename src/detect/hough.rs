@@ -346,13 +346,7 @@ pub fn vote_input(
             if sx * sx + sy * sy < threshold2 {
                 return None;
             }
-            let (gx, gy) = at.gradient(e.gx, e.gy);
-            MappedEdge {
-                x: at.x,
-                y: at.y,
-                gx,
-                gy,
-            }
+            at.edge(e.gx, e.gy)
         }
         None => e,
     };
