@@ -857,6 +857,15 @@ fn a_multi_page_tiff_is_refused_and_a_preview_page_is_not_a_frame() {
     let path = dir.join("loop.tif");
     std::fs::write(&path, &looped).expect("write");
     let _ = read_image(&path);
+    // A `NewSubfileType` typed LONG8 in a classic TIFF (8 bytes claimed in a 4-byte field) is read
+    // from its field, not past it: the preview page still counts as none.
+    let mut long8 = tiff_file(&[frame, preview], false, false);
+    let second = 8 + 2 + 8 * 12 + 4 + 16 * 8;
+    assert_eq!(long8[second + 2..second + 4], 254u16.to_le_bytes());
+    long8[second + 4..second + 6].copy_from_slice(&16u16.to_le_bytes());
+    let path = dir.join("long8.tif");
+    std::fs::write(&path, &long8).expect("write");
+    assert_eq!(read_image(&path).expect("long8").width, 16);
 }
 
 /// A pixel type no decoder here reads (float samples) is named as unsupported, listing those that

@@ -91,12 +91,7 @@ pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
         .read_to_end(&mut head)
         .map_err(io)?;
     let format = sniff(&head, path)?;
-    if format == ImageFormat::Png && !png_complete(&mut file, len).map_err(io)? {
-        return Err(ends_early(path, format));
-    }
-    if format == ImageFormat::Tiff {
-        one_frame(super::tiff::frames(&mut file).map_err(io)?, path)?;
-    }
+    check_container(&mut file, len, format, path)?;
     if format == ImageFormat::Pnm {
         if let Some(img) = super::pnm::read(&mut file, &head, path, options)? {
             return Ok(img);
@@ -128,17 +123,7 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
     options.validate()?;
     let path = Path::new(name);
     let format = sniff(bytes, path)?;
-    if format == ImageFormat::Png
-        && !png_complete(&mut Cursor::new(bytes), bytes.len() as u64)
-            .map_err(|e| Error::io(path, e))?
-    {
-        return Err(ends_early(path, format));
-    }
-    if format == ImageFormat::Tiff {
-        let frames =
-            super::tiff::frames(&mut Cursor::new(bytes)).map_err(|e| Error::io(path, e))?;
-        one_frame(frames, path)?;
-    }
+    check_container(&mut Cursor::new(bytes), bytes.len() as u64, format, path)?;
     if format == ImageFormat::Pnm {
         if let Some(img) = super::pnm::decode(bytes, path, options)? {
             return Ok(img);
@@ -179,8 +164,24 @@ fn sniff(head: &[u8], path: &Path) -> Result<ImageFormat> {
     }
 }
 
-/// A TIFF of `frames` full-resolution images is refused unless it holds one: decoders read the
-/// first and would drop the others silently.
+/// The checks the decoders skip, on the file's `len` bytes read by `r` (which may be left anywhere):
+/// a PNG must run to its IEND chunk ([`png_complete`]), and a TIFF must hold one full-resolution
+/// image, since decoders read the first and would drop the others silently.
+fn check_container<R: Read + Seek>(
+    r: &mut R,
+    len: u64,
+    format: ImageFormat,
+    path: &Path,
+) -> Result<()> {
+    let io = |e| Error::io(path, e);
+    match format {
+        ImageFormat::Png if !png_complete(r, len).map_err(io)? => Err(ends_early(path, format)),
+        ImageFormat::Tiff => one_frame(super::tiff::frames(r).map_err(io)?, path),
+        _ => Ok(()),
+    }
+}
+
+/// A TIFF of `frames` full-resolution images is refused unless it holds one.
 fn one_frame(frames: usize, path: &Path) -> Result<()> {
     if frames == 1 {
         return Ok(());

@@ -27,41 +27,23 @@ struct Layout {
 }
 
 impl Layout {
+    /// The unsigned number in the bytes `b` (at most 8), in the file's byte order.
+    fn uint(self, b: &[u8]) -> u64 {
+        let digit = |n: u64, &byte: &u8| n << 8 | u64::from(byte);
+        if self.little {
+            b.iter().rev().fold(0, digit)
+        } else {
+            b.iter().fold(0, digit)
+        }
+    }
+
     fn u16(self, b: &[u8]) -> u16 {
-        let a = [b[0], b[1]];
-        if self.little {
-            u16::from_le_bytes(a)
-        } else {
-            u16::from_be_bytes(a)
-        }
-    }
-
-    fn u32(self, b: &[u8]) -> u32 {
-        let a = [b[0], b[1], b[2], b[3]];
-        if self.little {
-            u32::from_le_bytes(a)
-        } else {
-            u32::from_be_bytes(a)
-        }
-    }
-
-    fn u64(self, b: &[u8]) -> u64 {
-        let mut a = [0u8; 8];
-        a.copy_from_slice(&b[..8]);
-        if self.little {
-            u64::from_le_bytes(a)
-        } else {
-            u64::from_be_bytes(a)
-        }
+        self.uint(&b[..2]) as u16
     }
 
     /// An offset or a count of the file's width (4 bytes, 8 in BigTIFF).
     fn word(self, b: &[u8]) -> u64 {
-        if self.big_tiff {
-            self.u64(b)
-        } else {
-            u64::from(self.u32(b))
-        }
+        self.uint(&b[..if self.big_tiff { 8 } else { 4 }])
     }
 }
 
@@ -88,12 +70,11 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<usize> {
         },
         _ => return Ok(1),
     };
-    let (mut next, need) = if layout.big_tiff {
-        (layout.u64(&head[8..16]), 16)
-    } else {
-        (u64::from(layout.u32(&head[4..8])), 8)
-    };
-    if n < need {
+    // The first directory's offset follows the version (and, in BigTIFF, the offsets' size and
+    // padding): a word at byte 4, or 8.
+    let at = if layout.big_tiff { 8 } else { 4 };
+    let mut next = layout.word(&head[at..]);
+    if n < 2 * at {
         return Ok(1);
     }
     let (count_bytes, entry_bytes) = if layout.big_tiff { (8, 20) } else { (2, 12) };
@@ -106,11 +87,7 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<usize> {
         if read_up_to(r, &mut count[..count_bytes])? < count_bytes {
             break;
         }
-        let entries = if layout.big_tiff {
-            layout.u64(&count)
-        } else {
-            u64::from(layout.u16(&count))
-        };
+        let entries = layout.uint(&count[..count_bytes]);
         let Some(len) = entries
             .checked_mul(entry_bytes as u64)
             .and_then(|l| usize::try_from(l).ok())
@@ -133,11 +110,13 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<usize> {
                 } else {
                     &e[8..12]
                 };
-                kind = match layout.u16(&e[2..4]) {
-                    SHORT => u64::from(layout.u16(value)),
-                    LONG8 => layout.u64(value),
-                    _ => u64::from(layout.u32(value)),
+                let bytes = match layout.u16(&e[2..4]) {
+                    SHORT => 2,
+                    LONG8 => 8,
+                    _ => 4,
                 };
+                // (A LONG8 in a classic TIFF's 4-byte field reads only those 4 bytes.)
+                kind = layout.uint(&value[..bytes.min(value.len())]);
             }
         }
         if kind & (REDUCED_RESOLUTION | TRANSPARENCY_MASK) == 0 {
