@@ -353,6 +353,17 @@ fn whole_number_of(v: f64) -> Option<u32> {
     (v.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&v)).then_some(v as u32)
 }
 
+/// That a matrix of `rows x cols` holds the `count` numbers of its `data` (as the format writes
+/// that key), or why not; every format's matrix is checked by this.
+fn matrix_shape(rows: u64, cols: u64, count: usize, data: &str) -> std::result::Result<(), String> {
+    if rows.checked_mul(cols) == Some(count as u64) {
+        return Ok(());
+    }
+    Err(format!(
+        "{rows}x{cols} matrix but {count} number(s) in {data}"
+    ))
+}
+
 /// The numbers of a JSON matrix: an array (nested or flat) or an `opencv-matrix` object with `data`.
 fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
     fn flatten(node: &Node<'_>, out: &mut Vec<f64>) -> Result<()> {
@@ -374,13 +385,8 @@ fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
         }
         flatten(&data, &mut out)?;
         if let (Some(rows), Some(cols)) = (node.opt_field("rows")?, node.opt_field("cols")?) {
-            let (rows, cols) = (rows.u32()?, cols.u32()?);
-            if u64::from(rows) * u64::from(cols) != out.len() as u64 {
-                return Err(node.error(format!(
-                    "{rows}x{cols} matrix but {} number(s) in `data`",
-                    out.len()
-                )));
-            }
+            matrix_shape(rows.u32()?.into(), cols.u32()?.into(), out.len(), "`data`")
+                .map_err(|m| node.error(m))?;
         }
     } else if node.value.is_array() {
         flatten(node, &mut out)?;

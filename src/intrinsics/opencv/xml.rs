@@ -143,12 +143,7 @@ impl Key<'_, '_> {
                 .transpose()
         };
         if let (Some(rows), Some(cols)) = (dim("rows")?, dim("cols")?) {
-            if rows * cols != values.len() as u64 {
-                return Err(self.error(format!(
-                    "{rows}x{cols} matrix but {} number(s) in <data>",
-                    values.len()
-                )));
-            }
+            super::matrix_shape(rows, cols, values.len(), "<data>").map_err(|m| self.error(m))?;
         }
         Ok(values)
     }

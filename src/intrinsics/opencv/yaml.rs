@@ -330,16 +330,8 @@ impl Entry<'_> {
             fields.get(name).map(|e| e.whole(file)).transpose()
         };
         if let (Some(rows), Some(cols)) = (dim("rows")?, dim("cols")?) {
-            if u64::from(rows) * u64::from(cols) != numbers.len() as u64 {
-                return Err(Error::parse(
-                    file,
-                    format!(
-                        "key `{}`: {rows}x{cols} matrix but {} number(s) in `data`",
-                        self.path,
-                        numbers.len()
-                    ),
-                ));
-            }
+            super::matrix_shape(rows.into(), cols.into(), numbers.len(), "`data`")
+                .map_err(|m| Error::parse(file, format!("key `{}`: {m}", self.path)))?;
         }
         Ok(numbers)
     }
