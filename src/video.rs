@@ -5,6 +5,8 @@
 //! keeps the frame rate, and is written to a temporary beside it and renamed when `ffmpeg` finished,
 //! so it is whole or absent.
 //!
+//! The video is the file's first video stream that is not a cover picture (`ffmpeg`'s `V:0`).
+//!
 //! Frame times are `index / fps` from the video's start (constant frame rate, the rate `ffprobe`
 //! reports as `r_frame_rate`).
 //!
@@ -15,16 +17,28 @@
 //! every row.) The rotation is read ([`VideoInfo::rotation`]) and written back onto the output
 //! ([`VideoWriter::create_rotated`]), so players show the levelled video turned as they showed the
 //! input.
+//!
+//! Damaged video is refused, never concealed: `ffmpeg` decodes at `-v error`, which is silent on a
+//! sound stream, and any message it writes stops the video with that message (a cut-off transport
+//! stream's last frame, or bytes damaged mid-stream, decode as smeared or grey blocks, and `ffmpeg`
+//! exits 0). The messages are read as they come, on a thread of their own.
+//!
+//! MP4 and MOV are written 4:2:0 (8 or 10 bits), what players expect, or 4:4:4 where a side is odd
+//! (`libx264` has no 4:2:0 of an odd side); other containers take the encoder's own choice for RGB
+//! input (4:4:4 for H.264 in Matroska).
 
 use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 
 use crate::error::{Error, Result};
 use crate::image::{Image, PixelFormat};
 
-/// File extensions read and written as video, and the `ffmpeg` muxer each is written with.
-pub const VIDEO_EXTENSIONS: [(&str, &str); 9] = [
+/// File extensions a video is written with, and the `ffmpeg` muxer of each. Any file `ffprobe`
+/// finds a video stream in is read, whatever its name (`.MTS`, `.3gp`, `.mxf`, ...).
+pub const VIDEO_EXTENSIONS: [(&str, &str); 11] = [
     ("mp4", "mp4"),
     ("m4v", "mp4"),
     ("mov", "mov"),
@@ -32,11 +46,13 @@ pub const VIDEO_EXTENSIONS: [(&str, &str); 9] = [
     ("webm", "webm"),
     ("avi", "avi"),
     ("ts", "mpegts"),
+    ("mts", "mpegts"),
+    ("m2ts", "mpegts"),
     ("mpg", "mpeg"),
     ("mpeg", "mpeg"),
 ];
 
-/// Whether `path` names a video (by its extension).
+/// Whether `path` has the name of a video plumbline writes (its extension, [`VIDEO_EXTENSIONS`]).
 pub fn is_video(path: &Path) -> bool {
     muxer_for(path).is_some()
 }
@@ -94,7 +110,7 @@ fn missing(tool: &str, e: std::io::Error) -> Error {
 /// Probes `path` with `ffprobe`.
 pub fn probe(path: &Path) -> Result<VideoInfo> {
     let out = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
+        .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
         .arg("stream=width,height,r_frame_rate,pix_fmt,bits_per_raw_sample:stream_side_data=rotation")
         .args(["-of", "json"])
         .arg(path)
@@ -110,9 +126,9 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
     }
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
         .map_err(|e| Error::invalid(&name, format!("ffprobe's answer is not JSON: {e}")))?;
-    let s = v["streams"]
-        .get(0)
-        .ok_or_else(|| Error::invalid(&name, "holds no video stream"))?;
+    let s = v["streams"].get(0).ok_or_else(|| {
+        Error::invalid(&name, "holds no video stream (a cover picture is not one)")
+    })?;
     let dim = |k: &str| {
         s[k].as_u64()
             .filter(|&d| d > 0 && d <= crate::image::MAX_IMAGE_SIDE as u64)
@@ -164,10 +180,22 @@ fn deep_pix_fmt(f: &str) -> bool {
 fn first_line(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes)
         .lines()
-        .find(|l| !l.trim().is_empty())
-        .unwrap_or("no message")
-        .trim()
-        .to_string()
+        .map(str::trim)
+        .find(|l| !l.is_empty())
+        .map_or_else(|| "no message".to_string(), tidy)
+}
+
+/// An `ffmpeg` line without its context's address: `[h264 @ 0x55d1c0] error while decoding` reads
+/// `h264: error while decoding`.
+fn tidy(line: &str) -> String {
+    let parts = line
+        .strip_prefix('[')
+        .and_then(|rest| rest.split_once("] "))
+        .and_then(|(context, text)| Some((context.split_once(" @ 0x")?.0, text)));
+    match parts {
+        Some((component, text)) => format!("{component}: {}", text.trim()),
+        None => line.trim().to_string(),
+    }
 }
 
 fn raw_pix_fmt(format: PixelFormat) -> &'static str {
@@ -178,9 +206,69 @@ fn raw_pix_fmt(format: PixelFormat) -> &'static str {
     }
 }
 
-/// Frames of a video, decoded by `ffmpeg` into a pipe, one at a time.
+/// How much of an `ffmpeg`'s standard error is kept for its message.
+const DIAGNOSTICS_KEPT: usize = 64 << 10;
+
+/// An `ffmpeg`'s standard error, read to its end on a thread of its own and its first
+/// [`DIAGNOSTICS_KEPT`] bytes kept. Left in its pipe, a damaged video's stream of decoder errors
+/// filled the pipe while plumbline waited for frames, and both waited for ever.
+struct Diagnostics {
+    kept: Arc<Mutex<Vec<u8>>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Diagnostics {
+    /// Starts reading `child`'s standard error (nothing to read if it was not piped).
+    fn drain(child: &mut Child) -> Self {
+        let kept = Arc::new(Mutex::new(Vec::new()));
+        let thread = child.stderr.take().map(|mut pipe| {
+            let kept = Arc::clone(&kept);
+            std::thread::spawn(move || {
+                let mut buf = [0u8; 4096];
+                loop {
+                    match pipe.read(&mut buf) {
+                        Ok(0) => break,
+                        Ok(n) => {
+                            if let Ok(mut k) = kept.lock() {
+                                let room = DIAGNOSTICS_KEPT.saturating_sub(k.len());
+                                k.extend_from_slice(&buf[..n.min(room)]);
+                            }
+                        }
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                        Err(_) => break,
+                    }
+                }
+            })
+        });
+        Diagnostics { kept, thread }
+    }
+
+    /// The first line written so far, if any line has text.
+    fn message(&self) -> Option<String> {
+        let kept = self.kept.lock().ok()?;
+        String::from_utf8_lossy(&kept)
+            .lines()
+            .map(str::trim)
+            .find(|l| !l.is_empty())
+            .map(tidy)
+    }
+
+    /// Waits for the pipe to close (the child has exited), then gives the first line.
+    fn finish(&mut self) -> Option<String> {
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        self.message()
+    }
+}
+
+/// Frames of a video, decoded by `ffmpeg` into a pipe, one at a time. Any message the decoder
+/// writes (it runs at `-v error`, silent on a sound video) is taken as damaged data and stops the
+/// video with it: `ffmpeg` conceals a damaged frame (smeared or grey blocks) and goes on, and a
+/// concealed frame is never levelled as if it were whole.
 pub struct VideoReader {
     child: Child,
+    diagnostics: Diagnostics,
     stdout: BufReader<ChildStdout>,
     info: VideoInfo,
     path: PathBuf,
@@ -195,7 +283,7 @@ impl VideoReader {
             // Frames as stored, the size probed (see the module docs).
             .args(["-v", "error", "-nostdin", "-noautorotate", "-i"])
             .arg(path)
-            .args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt"])
+            .args(["-map", "0:V:0", "-f", "rawvideo", "-pix_fmt"])
             .arg(raw_pix_fmt(info.format()))
             .arg("-")
             .stdin(Stdio::null())
@@ -207,8 +295,10 @@ impl VideoReader {
             .stdout
             .take()
             .ok_or_else(|| Error::invalid("ffmpeg", "gave no output pipe"))?;
+        let diagnostics = Diagnostics::drain(&mut child);
         Ok(VideoReader {
             child,
+            diagnostics,
             stdout: BufReader::with_capacity(1 << 20, stdout),
             info,
             path: path.to_path_buf(),
@@ -234,26 +324,29 @@ impl VideoReader {
                 Err(e) => return Err(Error::io(&self.path, e)),
             }
         }
+        let name = self.path.display().to_string();
         if filled == img.data.len() {
+            if let Some(line) = self.diagnostics.message() {
+                return Err(damaged(name, self.index, &line));
+            }
             self.index += 1;
             return Ok(Some(img));
         }
-        // The end: ffmpeg must have finished cleanly, and no frame may be cut short.
+        // The end: ffmpeg must have finished cleanly and silently, and no frame may be cut short.
         let status = self.child.wait().map_err(|e| Error::io(&self.path, e))?;
-        let mut err = Vec::new();
-        if let Some(mut e) = self.child.stderr.take() {
-            let _ = e.read_to_end(&mut err);
-        }
-        let name = self.path.display().to_string();
+        let message = self.diagnostics.finish();
         if !status.success() {
             return Err(Error::invalid(
                 name,
                 format!(
                     "frame {}: ffmpeg failed decoding it: {}",
                     self.index,
-                    first_line(&err)
+                    message.as_deref().unwrap_or("no message")
                 ),
             ));
+        }
+        if let Some(line) = message {
+            return Err(damaged(name, self.index, &line));
         }
         if filled > 0 {
             return Err(Error::invalid(
@@ -269,6 +362,17 @@ impl VideoReader {
     }
 }
 
+/// The error of a video whose decoder reported damaged data near frame `index`.
+fn damaged(name: String, index: usize, line: &str) -> Error {
+    Error::invalid(
+        name,
+        format!(
+            "damaged near frame {index}: ffmpeg reported `{line}` (it would conceal the damage; \
+             plumbline levels only whole frames: repair or cut the video first)"
+        ),
+    )
+}
+
 impl Drop for VideoReader {
     fn drop(&mut self) {
         let _ = self.child.kill();
@@ -280,6 +384,7 @@ impl Drop for VideoReader {
 /// [`VideoWriter::finish`] renames over it.
 pub struct VideoWriter {
     child: Child,
+    diagnostics: Diagnostics,
     stdin: Option<ChildStdin>,
     temporary: Option<crate::io::Temporary>,
     size: (u32, u32),
@@ -308,9 +413,13 @@ impl VideoWriter {
         rotation: i32,
     ) -> Result<Self> {
         let muxer = muxer_for(path).ok_or_else(|| {
+            let names: Vec<&str> = VIDEO_EXTENSIONS.iter().map(|(e, _)| *e).collect();
             Error::invalid(
                 path.display().to_string(),
-                "is not a video file name (mp4, m4v, mov, mkv, webm, avi, ts, mpg)",
+                format!(
+                    "is not a video file name plumbline writes ({})",
+                    names.join(", ")
+                ),
             )
         })?;
         if !matches!(format, PixelFormat::Rgb8 | PixelFormat::Rgb16) {
@@ -334,13 +443,7 @@ impl VideoWriter {
             "-",
         ]);
         if muxer == "mp4" || muxer == "mov" {
-            // Players expect 4:2:0 in MP4; 16-bit sources keep 10 bits where the encoder can.
-            let pix = if format == PixelFormat::Rgb16 {
-                "yuv420p10le"
-            } else {
-                "yuv420p"
-            };
-            cmd.args(["-pix_fmt", pix]);
+            cmd.args(["-pix_fmt", mp4_pix_fmt(size, format)]);
         }
         let turn = rotation.rem_euclid(360);
         let rotate = (turn != 0 && (muxer == "mp4" || muxer == "mov")).then_some((turn, muxer));
@@ -352,8 +455,10 @@ impl VideoWriter {
             .spawn()
             .map_err(|e| missing("ffmpeg", e))?;
         let stdin = child.stdin.take();
+        let diagnostics = Diagnostics::drain(&mut child);
         Ok(VideoWriter {
             child,
+            diagnostics,
             stdin,
             temporary: Some(temporary),
             size,
@@ -396,11 +501,9 @@ impl VideoWriter {
     fn failure(&mut self) -> String {
         self.stdin = None;
         let _ = self.child.wait();
-        let mut err = Vec::new();
-        if let Some(mut e) = self.child.stderr.take() {
-            let _ = e.read_to_end(&mut err);
-        }
-        first_line(&err)
+        self.diagnostics
+            .finish()
+            .unwrap_or_else(|| "no message".to_string())
     }
 
     /// Closes the pipe, waits for `ffmpeg` and renames the video into place.
@@ -421,6 +524,19 @@ impl VideoWriter {
             Some((turn, muxer)) => tag_rotation(&encoded, &self.path, turn, muxer),
             None => encoded.commit(),
         }
+    }
+}
+
+/// The pixel format an MP4 or MOV of `size` and `format` is encoded in: 4:2:0, which players
+/// expect, where both sides are even (it halves them), else 4:4:4 (`libx264` refuses 4:2:0 of an
+/// odd side); 10 bits where the frames have 16.
+fn mp4_pix_fmt(size: (u32, u32), format: PixelFormat) -> &'static str {
+    let even = size.0 % 2 == 0 && size.1 % 2 == 0;
+    match (even, format == PixelFormat::Rgb16) {
+        (true, false) => "yuv420p",
+        (true, true) => "yuv420p10le",
+        (false, false) => "yuv444p",
+        (false, true) => "yuv444p10le",
     }
 }
 
@@ -458,5 +574,24 @@ impl Drop for VideoWriter {
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tidy;
+
+    #[test]
+    fn ffmpeg_lines_lose_their_context_address() {
+        assert_eq!(
+            tidy("[h264 @ 0x5592fd7f1340] error while decoding MB 28 19, bytestream -6"),
+            "h264: error while decoding MB 28 19, bytestream -6"
+        );
+        assert_eq!(
+            tidy("[mov,mp4,m4a,3gp,3g2,mj2 @ 0x55a7c0b62ac0] moov atom not found"),
+            "mov,mp4,m4a,3gp,3g2,mj2: moov atom not found"
+        );
+        assert_eq!(tidy("  in.mp4: No such file  "), "in.mp4: No such file");
+        assert_eq!(tidy("[not an address] text"), "[not an address] text");
     }
 }

@@ -15,7 +15,7 @@ use plumbline::synth;
 use plumbline::BackendChoice;
 
 use crate::correct_cli::{camera, write_calibration};
-use crate::util::{plumbline, TempDir};
+use crate::util::{plumbline, Cmd, TempDir};
 
 fn reading(i: usize) -> Reading {
     Reading::new(1.0 + 0.25 * i as f64, -2.0 + 0.1 * i as f64).expect("reading")
@@ -141,14 +141,7 @@ fn batch_inputs(dir: &TempDir, n: usize, ext: &str) -> (PathBuf, PathBuf, PathBu
     )
 }
 
-fn batch(
-    dir: &TempDir,
-    cam: &Path,
-    calib: &Path,
-    csv: &Path,
-    input: &Path,
-    out: &str,
-) -> crate::util::Cmd {
+fn batch(dir: &TempDir, cam: &Path, calib: &Path, csv: &Path, input: &Path, out: &str) -> Cmd {
     plumbline(dir.path())
         .arg("correct")
         .flag("--backend", "cpu")
@@ -191,7 +184,7 @@ fn the_pipelined_batch_equals_frame_by_frame_correct_and_reports_each_frame() {
             }
         }
         let single = dir.join(&format!("single{i}.png"));
-        crate::util::Cmd::correct(
+        Cmd::correct(
             dir.path(),
             "cpu",
             &cam,
@@ -310,6 +303,60 @@ fn make_video(path: &Path, frames: &[Image], fps: u32) {
     );
 }
 
+/// Runs `ffmpeg -v error -y BEFORE -i INPUT AFTER OUTPUT` (the options split at spaces; the test
+/// command installs `ffmpeg`), asserting it succeeded.
+fn ffmpeg(before: &str, input: &Path, after: &str, output: &Path) {
+    let out = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-nostdin"])
+        .args(before.split_whitespace())
+        .arg("-i")
+        .arg(input)
+        .args(after.split_whitespace())
+        .arg(output)
+        .output()
+        .expect("ffmpeg (the test command installs it)");
+    assert!(
+        out.status.success(),
+        "ffmpeg {before} -i {} {after} {}: {}",
+        input.display(),
+        output.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `plumbline correct --backend cpu` of videos taken with a camera, levelled with the System 1
+/// calibration and timed readings (their files written into the test's folder).
+struct VideoJob {
+    dir: PathBuf,
+    camera: PathBuf,
+    calib: PathBuf,
+    readings: PathBuf,
+}
+
+impl VideoJob {
+    fn new(dir: &TempDir, cam: &Camera, csv: &str) -> Self {
+        let camera = dir.join(&format!("camera_{}x{}.json", cam.width, cam.height));
+        io::write_camera(&camera, cam).expect("camera");
+        VideoJob {
+            dir: dir.path().to_path_buf(),
+            camera,
+            calib: write_calibration(dir, &synth::system1_r_ic()),
+            readings: dir.write("t.csv", csv),
+        }
+    }
+
+    /// The command levelling `input` into `output` (in the folder).
+    fn cmd(&self, input: &Path, output: &str) -> Cmd {
+        plumbline(&self.dir)
+            .arg("correct")
+            .flag("--backend", "cpu")
+            .flag("--camera", &self.camera)
+            .flag("--calib", &self.calib)
+            .flag("--readings", &self.readings)
+            .io(input, output)
+    }
+}
+
 /// Frames of the corrected video, decoded.
 fn video_frames(path: &Path) -> Vec<Image> {
     let mut r = plumbline::video::VideoReader::open(path).expect("open the output");
@@ -369,7 +416,8 @@ fn a_12_megapixel_video_with_timed_readings_is_levelled_frame_for_frame() {
         ..StripeWall::default()
     };
     // Readings at t = 0 and 0.4 s; frames at 5 fps: 0, 0.2 (interpolated), 0.4.
-    let csv = dir.write("t.csv", "t,theta,phi\n0,2.5,-1.5\n0.4,3.5,-0.5\n");
+    let csv_text = "t,theta,phi\n0,2.5,-1.5\n0.4,3.5,-0.5\n";
+    let csv = dir.write("t.csv", csv_text);
     let timed = match io::read_readings_file(&csv, &io::ReadingsOptions::default()).expect("csv") {
         io::Readings::ByTime(t) => t,
         io::Readings::ByImage(_) => panic!("timed"),
@@ -388,17 +436,9 @@ fn a_12_megapixel_video_with_timed_readings_is_levelled_frame_for_frame() {
         .collect();
     let input = dir.join("in.mp4");
     make_video(&input, &frames, 5);
-    let cam_path = dir.join("camera.json");
-    io::write_camera(&cam_path, &cam).expect("camera");
-    let calib = write_calibration(&dir, &synth::system1_r_ic());
-    let o = plumbline(dir.path())
-        .arg("correct")
-        .flag("--backend", "cpu")
-        .flag("--camera", &cam_path)
-        .flag("--calib", &calib)
-        .flag("--readings", &csv)
+    let o = VideoJob::new(&dir, &cam, csv_text)
+        .cmd(&input, "out.mp4")
         .flag("--report", "r.jsonl")
-        .io(&input, "out.mp4")
         .ok();
     let said = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(said.contains("corrected 3 frame(s)"), "{said}");
@@ -430,14 +470,8 @@ fn a_12_megapixel_video_with_timed_readings_is_levelled_frame_for_frame() {
         assert!(tilt <= VIDEO_VERTICAL_TOLERANCE, "frame {i}: {tilt}");
     }
     // A frame beyond the readings' span is named, and nothing is written.
-    let short = dir.write("short.csv", "t,theta,phi\n0,2.5,-1.5\n0.3,3.5,-0.5\n");
-    plumbline(dir.path())
-        .arg("correct")
-        .flag("--backend", "cpu")
-        .flag("--camera", &cam_path)
-        .flag("--calib", &calib)
-        .flag("--readings", &short)
-        .io(&input, "out2.mp4")
+    VideoJob::new(&dir, &cam, "t,theta,phi\n0,2.5,-1.5\n0.3,3.5,-0.5\n")
+        .cmd(&input, "out2.mp4")
         .fails(&["t = 0.400 s", "outside"]);
     assert!(!dir.join("out2.mp4").exists());
 }
@@ -488,14 +522,7 @@ fn a_video_with_a_display_rotation_is_levelled_as_stored_and_keeps_its_rotation(
     let plain = dir.join("plain.mp4");
     make_video(&plain, &frames, 5);
     let turned = dir.join("turned.mp4");
-    let tagged = std::process::Command::new("ffmpeg")
-        .args(["-v", "error", "-y", "-i"])
-        .arg(&plain)
-        .args(["-c", "copy", "-metadata:s:v:0", "rotate=90"])
-        .arg(&turned)
-        .status()
-        .expect("ffmpeg");
-    assert!(tagged.success(), "ffmpeg could not tag the video");
+    ffmpeg("", &plain, "-c copy -metadata:s:v:0 rotate=90", &turned);
     let info = plumbline::video::probe(&turned).expect("probe");
     assert_eq!(
         (info.width, info.height, info.rotation),
@@ -510,19 +537,10 @@ fn a_video_with_a_display_rotation_is_levelled_as_stored_and_keeps_its_rotation(
     for (a, b) in stored.iter().zip(&reference) {
         assert!(mean_abs_diff(a, b) <= SAME_FRAMES_MEAN_ABS);
     }
-    let cam_path = dir.join("camera.json");
-    io::write_camera(&cam_path, &camera()).expect("camera");
-    let calib = write_calibration(&dir, &synth::system1_r_ic());
-    let csv = dir.write("t.csv", "t,theta,phi\n0,1,-2\n0.2,1.25,-1.9\n");
+    let csv = "t,theta,phi\n0,1,-2\n0.2,1.25,-1.9\n";
+    let job = VideoJob::new(&dir, &camera(), csv);
     let level = |input: &Path, output: &str| {
-        plumbline(dir.path())
-            .arg("correct")
-            .flag("--backend", "cpu")
-            .flag("--camera", &cam_path)
-            .flag("--calib", &calib)
-            .flag("--readings", &csv)
-            .io(input, output)
-            .ok();
+        job.cmd(input, output).ok();
         dir.join(output)
     };
     let out_turned = level(&turned, "out_turned.mp4");
@@ -554,15 +572,185 @@ fn a_video_with_a_display_rotation_is_levelled_as_stored_and_keeps_its_rotation(
     // A camera file of the displayed size is refused, naming the rotation.
     let swapped =
         Camera::new(480, 640, 560.0, 560.0, 236.0, 322.0, camera().distortion).expect("camera");
-    let swapped_path = dir.join("swapped.json");
-    io::write_camera(&swapped_path, &swapped).expect("camera");
-    plumbline(dir.path())
-        .arg("correct")
-        .flag("--backend", "cpu")
-        .flag("--camera", &swapped_path)
-        .flag("--calib", &calib)
-        .flag("--readings", &csv)
-        .io(&turned, "refused.mp4")
+    VideoJob::new(&dir, &swapped, csv)
+        .cmd(&turned, "refused.mp4")
         .fails(&["turned.mp4", "640x480", "turn them 90°", "-noautorotate"]);
     assert!(!dir.join("refused.mp4").exists());
+}
+
+/// How long a video that should be refused at once may take (it takes well under a second; a run
+/// that stalls on a full pipe never ends).
+const REFUSAL_LIMIT: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// `correct --readings t.csv` of `input` into `output`, which must fail within [`REFUSAL_LIMIT`]
+/// with one line holding every needle and leave no output.
+fn refuses_video(
+    dir: &TempDir,
+    cam: &Camera,
+    input: &Path,
+    output: &str,
+    needles: &[&str],
+) -> String {
+    let out = VideoJob::new(dir, cam, "t,theta,phi\n0,1,-2\n100,1.25,-1.9\n")
+        .cmd(input, output)
+        .run_within(REFUSAL_LIMIT);
+    let line = crate::util::assert_clean_failure(&out, needles);
+    assert!(!dir.join(output).exists(), "{output} was written");
+    line
+}
+
+/// A video with bytes damaged through it: `ffmpeg` conceals the damaged frames and writes one error
+/// line after another, more than a pipe holds. plumbline left them in the pipe while it waited for
+/// frames, and both waited for ever; now it reads them as they come and refuses the video.
+#[test]
+fn a_damaged_video_is_refused_not_concealed_and_does_not_stall() {
+    let dir = TempDir::new("damaged_video");
+    // 40 s of small frames, bytes flipped through the middle of the stream (the index at its end
+    // left whole).
+    let sound = dir.join("sound.mp4");
+    let options = "-frames:v 1200 -c:v libx264 -preset ultrafast -crf 4 -pix_fmt yuv444p";
+    let source = Path::new("testsrc2=size=160x120:rate=30");
+    ffmpeg("-f lavfi", source, options, &sound);
+    let mut bytes = std::fs::read(&sound).expect("video");
+    let n = bytes.len();
+    for p in (n / 10..n * 7 / 10).step_by(2503) {
+        bytes[p] ^= 0xA5;
+    }
+    let damaged = dir.join("damaged.mp4");
+    std::fs::write(&damaged, &bytes).expect("write");
+    // The damage makes ffmpeg write more than a pipe's 64 KiB of errors (so the stall is tested).
+    let said = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-i"])
+        .arg(&damaged)
+        .args(["-f", "null", "-"])
+        .output()
+        .expect("ffmpeg");
+    assert!(
+        said.stderr.len() > 64 << 10,
+        "only {} bytes of errors",
+        said.stderr.len()
+    );
+    let small =
+        Camera::new(160, 120, 140.0, 140.0, 79.5, 59.5, camera().distortion).expect("camera");
+    refuses_video(
+        &dir,
+        &small,
+        &damaged,
+        "out.mp4",
+        &["damaged.mp4", "damaged near frame"],
+    );
+}
+
+/// A transport stream cut off mid-frame (a recording that stopped, a partial copy): `ffmpeg`
+/// decodes the last frame's half, conceals the rest and exits 0. That frame is refused.
+#[test]
+fn a_transport_stream_cut_off_mid_frame_is_refused() {
+    let dir = TempDir::new("cut_video");
+    let frames: Vec<Image> = (0..6).map(|i| frame(i, PixelFormat::Rgb8)).collect();
+    let whole = dir.join("whole.ts");
+    make_video(&whole, &frames, 5);
+    assert_eq!(video_frames(&whole).len(), 6);
+    let bytes = std::fs::read(&whole).expect("video");
+    let cut = dir.join("cut.ts");
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4 + 777]).expect("write");
+    refuses_video(
+        &dir,
+        &camera(),
+        &cut,
+        "out.mp4",
+        &["cut.ts", "damaged near frame", "h264"],
+    );
+}
+
+/// The codec's noise between a frame levelled by the library and the same frame after the
+/// output's H.264 at ffmpeg's default quality (4:4:4; measured: about 0.4 levels).
+const CODEC_MEAN_ABS: f64 = 1.5;
+
+/// Frames with an odd side (a cropped or 4:4:4 source): `libx264` refuses MP4's usual 4:2:0 for
+/// them, which failed the whole video after it started; such an MP4 or MOV is written in 4:4:4.
+#[test]
+fn a_video_of_odd_size_is_written_as_mp4_in_4_4_4() {
+    let dir = TempDir::new("odd_video");
+    let base = camera();
+    let cam = Camera::new(641, 481, 560.0, 560.0, 322.0, 236.0, base.distortion).expect("camera");
+    let readings = [
+        Reading::new(1.0, -2.0).expect("reading"),
+        Reading::new(1.0, -2.0).expect("reading"),
+    ];
+    let frames: Vec<Image> = readings
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            StripeWall::default()
+                .render(&cam, &synth::system1_r_ic(), r, PixelFormat::Rgb8, i as u64)
+                .expect("render")
+        })
+        .collect();
+    let input = dir.join("odd.mkv");
+    make_video(&input, &frames, 5);
+    let job = VideoJob::new(&dir, &cam, "t,theta,phi\n0,1,-2\n1,1,-2\n");
+    let decoded = video_frames(&input);
+    let mut corrector = Corrector::new(
+        cam,
+        synth::system1_r_ic(),
+        CorrectorOptions {
+            backend: BackendChoice::Cpu,
+            ..CorrectorOptions::default()
+        },
+    )
+    .expect("corrector");
+    for ext in ["mp4", "mov"] {
+        let output = format!("out.{ext}");
+        job.cmd(&input, &output).ok();
+        let info = plumbline::video::probe(&dir.join(&output)).expect("probe");
+        assert_eq!((info.width, info.height), (641, 481));
+        assert_eq!(info.pix_fmt, "yuv444p");
+        let out = video_frames(&dir.join(&output));
+        assert_eq!(out.len(), 2);
+        for (i, (got, src)) in out.iter().zip(&decoded).enumerate() {
+            let (want, _) = corrector.correct(src, &readings[i]).expect("correct");
+            let d = mean_abs_diff(got, &want);
+            eprintln!("{output} frame {i}: mean |difference| {d:.3} from the library's");
+            assert!(d <= CODEC_MEAN_ABS, "{output} frame {i}: {d}");
+        }
+    }
+}
+
+/// A batch's `--input` file is a video whatever its name (`ffprobe` decides): a camcorder's
+/// `.MTS` is levelled; an audio file with a cover picture holds no video; an image is pointed to
+/// `--tilt`; a video name plumbline does not write is refused before anything is decoded.
+#[test]
+fn a_batch_input_file_is_a_video_by_its_content() {
+    let dir = TempDir::new("video_names");
+    let frames: Vec<Image> = (0..2).map(|i| frame(i, PixelFormat::Rgb8)).collect();
+    let mp4 = dir.join("clip.mp4");
+    make_video(&mp4, &frames, 5);
+    let mts = dir.join("CLIP0001.MTS");
+    ffmpeg("", &mp4, "-c copy -f mpegts", &mts);
+    let job = VideoJob::new(&dir, &camera(), "t,theta,phi\n0,1,-2\n1,1.25,-1.9\n");
+    let correct = |input: &Path, output: &str| job.cmd(input, output);
+    correct(&mts, "levelled.m2ts").ok();
+    assert_eq!(video_frames(&dir.join("levelled.m2ts")).len(), 2);
+    // The same frames as the MP4 it was copied from gives.
+    correct(&mp4, "levelled.ts").ok();
+    for (a, b) in video_frames(&dir.join("levelled.m2ts"))
+        .iter()
+        .zip(&video_frames(&dir.join("levelled.ts")))
+    {
+        let d = mean_abs_diff(a, b);
+        assert!(d <= CODEC_MEAN_ABS, "{d}");
+    }
+    // Sound with a cover picture: `ffprobe` sees a video stream, but it is a picture.
+    let png = dir.join("cover.png");
+    write_image(&frames[0], &png).expect("png");
+    let m4a = dir.join("song.m4a");
+    let cover = "-map 0 -map 1 -c:a aac -c:v png -disposition:v:0 attached_pic";
+    ffmpeg("-f lavfi -i sine=d=1", &png, cover, &m4a);
+    correct(&m4a, "out.mp4").fails(&["song.m4a", "no video stream", "cover picture"]);
+    correct(&png, "out.mp4").fails(&["--input", "cover.png", "one image", "--tilt"]);
+    correct(&mts, "out.3gp").fails(&["out.3gp", "not a video file name", "mp4"]);
+    correct(&dir.join("absent.mp4"), "out.mp4").fails(&["--input", "absent.mp4"]);
+    for gone in ["out.mp4", "out.3gp"] {
+        assert!(!dir.join(gone).exists());
+    }
 }

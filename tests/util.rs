@@ -268,6 +268,29 @@ impl Cmd {
             .unwrap_or_else(|e| panic!("{}: {e}", self.line()))
     }
 
+    /// Runs it, failing the test if it has not ended within `limit` (a run that stalls).
+    pub fn run_within(&self, limit: std::time::Duration) -> Output {
+        let child = self
+            .command()
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{}: {e}", self.line()));
+        let pid = child.id();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(child.wait_with_output());
+        });
+        match rx.recv_timeout(limit) {
+            Ok(out) => out.unwrap_or_else(|e| panic!("{}: {e}", self.line())),
+            Err(_) => {
+                let _ = Command::new("kill").arg(pid.to_string()).status();
+                panic!("{}: still running after {limit:?}", self.line())
+            }
+        }
+    }
+
     /// Runs it and asserts it succeeded, showing its stderr otherwise.
     pub fn ok(&self) -> Output {
         let out = self.run();

@@ -12,7 +12,6 @@ use plumbline::correct::{
 use plumbline::geometry::{parse_angle_deg, Reading};
 use plumbline::image::{check_output_type, format_for_path, read_image_with, write_image};
 use plumbline::io;
-use plumbline::video::is_video;
 use plumbline::warp::canvas::Canvas;
 use plumbline::warp::{WarpMap, Warper};
 
@@ -134,6 +133,28 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
     }
 }
 
+/// Whether a batch's `--input` is a video (any file that is not an image: `ffprobe` decides what
+/// it holds) rather than a folder of stills.
+fn input_is_video(input: &std::path::Path) -> Result<bool> {
+    let meta = std::fs::metadata(input)
+        .map_err(|e| anyhow::anyhow!("--input: {}: {e}", input.display()))?;
+    if meta.is_dir() {
+        return Ok(false);
+    }
+    let ext = input
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if ext.is_some_and(|e| plumbline::correct::IMAGE_EXTENSIONS.contains(&e.as_str())) {
+        bail!(
+            "--input: {}: is one image: level it with --tilt THETA,PHI (--readings takes a folder \
+             of images or a video)",
+            input.display()
+        );
+    }
+    Ok(true)
+}
+
 /// `correct --readings CSV`: a folder of stills or a video, pipelined.
 fn run_batch(
     a: &CorrectArgs,
@@ -143,6 +164,7 @@ fn run_batch(
     options: CorrectorOptions,
     out: &mut dyn Write,
 ) -> Result<()> {
+    let video = input_is_video(&a.input)?;
     let readings = a.readings.read_any(csv)?;
     let mut corrector = Corrector::on(cam, r_ic, options, &a.backend.open()?)?;
     let start = std::time::Instant::now();
@@ -184,7 +206,7 @@ fn run_batch(
             None => Ok(()),
         }
     };
-    if is_video(&a.input) {
+    if video {
         let io::Readings::ByTime(timed) = &readings else {
             bail!(
                 "--readings: {}: a video's readings are matched by time: the file needs a \
