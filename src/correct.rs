@@ -826,6 +826,9 @@ pub fn correct_video(
     let (mut vp, mut drift) = stream_checks(&planner, options)?;
     let mut writer =
         VideoWriter::create_rotated(output, &info.rate, (cw, ch), info.format(), info.rotation)?;
+    if info.audio.is_some() {
+        writer.keep_audio_of(input);
+    }
     let fps = info.fps;
     let mut index = 0usize;
     let mut ended = false;

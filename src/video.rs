@@ -23,9 +23,10 @@
 //! stream's last frame, or bytes damaged mid-stream, decode as smeared or grey blocks, and `ffmpeg`
 //! exits 0). The messages are read as they come, on a thread of their own.
 //!
-//! MP4 and MOV are written 4:2:0 (8 or 10 bits), what players expect, or 4:4:4 where a side is odd
-//! (`libx264` has no 4:2:0 of an odd side); other containers take the encoder's own choice for RGB
-//! input (4:4:4 for H.264 in Matroska).
+//! MP4, MOV and MPEG-TS are written as H.264 in 4:2:0 (8 or 10 bits), what players expect, or
+//! 4:4:4 where a side is odd (`libx264` has no 4:2:0 of an odd side); other containers take
+//! `ffmpeg`'s codec for them and its choice for RGB input (H.264 4:4:4 in Matroska, VP9 in WebM).
+//! The sound of the input is carried over ([`VideoWriter::keep_audio_of`]).
 
 use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
@@ -83,6 +84,8 @@ pub struct VideoInfo {
     /// The display rotation the container asks players for, whole degrees as `ffprobe` gives it
     /// (the display matrix's `rotation`; 0 without one). Frames are decoded as stored, not turned.
     pub rotation: i32,
+    /// The codec of the file's first audio stream (`aac`, `pcm_s16le`, ...), `None` without sound.
+    pub audio: Option<String>,
 }
 
 impl VideoInfo {
@@ -165,7 +168,23 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         deep,
         pix_fmt,
         rotation,
+        audio: probe_audio(path),
     })
+}
+
+/// The codec of `path`'s first audio stream, if it has one.
+fn probe_audio(path: &Path) -> Option<String> {
+    let out = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "a:0", "-show_entries"])
+        .args(["stream=codec_name", "-of", "csv=p=0"])
+        .arg(path)
+        .stdin(Stdio::null())
+        .output()
+        .ok()?;
+    // (An MPEG-TS lists its streams twice, once within their program.)
+    let text = String::from_utf8_lossy(&out.stdout);
+    let codec = text.lines().map(str::trim).find(|l| !l.is_empty())?;
+    out.status.success().then(|| codec.to_string())
 }
 
 /// Pixel formats of more than 8 bits a sample (`yuv420p10le`, `rgb48be`, `gray16le`, ...).
@@ -390,8 +409,12 @@ pub struct VideoWriter {
     size: (u32, u32),
     format: PixelFormat,
     path: PathBuf,
-    /// The display rotation to tag the finished video with (degrees in 1..360) and its muxer.
-    rotate: Option<(i32, &'static str)>,
+    /// The container's muxer.
+    muxer: &'static str,
+    /// The display rotation to tag the finished video with (degrees in 1..360; 0 none).
+    turn: i32,
+    /// The video whose sound the finished one is to carry.
+    audio_of: Option<PathBuf>,
 }
 
 impl VideoWriter {
@@ -442,11 +465,14 @@ impl VideoWriter {
             "-i",
             "-",
         ]);
-        if muxer == "mp4" || muxer == "mov" {
-            cmd.args(["-pix_fmt", mp4_pix_fmt(size, format)]);
+        if matches!(muxer, "mp4" | "mov" | "mpegts") {
+            // H.264 (MPEG-TS would take MPEG-2 by default), in the chroma players expect.
+            cmd.args(["-c:v", "libx264", "-pix_fmt", mp4_pix_fmt(size, format)]);
         }
-        let turn = rotation.rem_euclid(360);
-        let rotate = (turn != 0 && (muxer == "mp4" || muxer == "mov")).then_some((turn, muxer));
+        let turn = match muxer {
+            "mp4" | "mov" => rotation.rem_euclid(360),
+            _ => 0,
+        };
         cmd.args(["-f", muxer]).arg(temporary.temp_path());
         let mut child = cmd
             .stdin(Stdio::piped())
@@ -464,8 +490,17 @@ impl VideoWriter {
             size,
             format,
             path: path.to_path_buf(),
-            rotate,
+            muxer,
+            turn,
+            audio_of: None,
         })
+    }
+
+    /// Gives the finished video the sound of `source` (its audio streams, copied, or encoded anew
+    /// in the container's own codec where it cannot hold theirs, e.g. AAC into WebM). Their
+    /// timestamps are kept, as the frames keep theirs ([`VideoReader`]'s frame i at `i / fps`).
+    pub fn keep_audio_of(&mut self, source: &Path) {
+        self.audio_of = Some(source.to_path_buf());
     }
 
     /// Appends a frame (its size and type must be the writer's).
@@ -506,7 +541,8 @@ impl VideoWriter {
             .unwrap_or_else(|| "no message".to_string())
     }
 
-    /// Closes the pipe, waits for `ffmpeg` and renames the video into place.
+    /// Closes the pipe, waits for `ffmpeg` and renames the video into place (through a stream copy
+    /// that adds the rotation and the sound, where it has them).
     pub fn finish(mut self) -> Result<()> {
         self.stdin = None;
         let status = self.child.wait().map_err(|e| Error::io(&self.path, e))?;
@@ -520,14 +556,61 @@ impl VideoWriter {
         let Some(encoded) = self.temporary.take() else {
             return Ok(());
         };
-        match self.rotate {
-            Some((turn, muxer)) => tag_rotation(&encoded, &self.path, turn, muxer),
-            None => encoded.commit(),
+        if self.turn == 0 && self.audio_of.is_none() {
+            return encoded.commit();
         }
+        let finished = crate::io::Temporary::beside(&self.path)?;
+        let remux = |audio: AudioCopy| {
+            let mut cmd = Command::new("ffmpeg");
+            cmd.args(["-v", "error", "-nostdin", "-y", "-i"])
+                .arg(encoded.temp_path());
+            if let Some(source) = &self.audio_of {
+                cmd.arg("-i")
+                    .arg(source)
+                    .args(["-map", "0:v", "-map", "1:a"]);
+            }
+            cmd.args(["-c:v", "copy"]);
+            if audio == AudioCopy::Copied {
+                cmd.args(["-c:a", "copy"]);
+            }
+            if self.turn != 0 {
+                cmd.arg("-metadata:s:v:0")
+                    .arg(format!("rotate={}", self.turn));
+            }
+            cmd.args(["-f", self.muxer])
+                .arg(finished.temp_path())
+                .stdin(Stdio::null())
+                .output()
+                .map_err(|e| missing("ffmpeg", e))
+        };
+        // A copy the container cannot hold fails, or (PCM into MPEG-TS) turns the sound into a
+        // data stream: then the sound is encoded anew.
+        let sounded = || probe_audio(finished.temp_path()).is_some();
+        let mut out = remux(AudioCopy::Copied)?;
+        if self.audio_of.is_some() && !(out.status.success() && sounded()) {
+            out = remux(AudioCopy::Encoded)?;
+            if out.status.success() && !sounded() {
+                return Err(Error::invalid(
+                    self.path.display().to_string(),
+                    "ffmpeg wrote no sound into it (the container takes none of its codecs)",
+                ));
+            }
+        }
+        if !out.status.success() {
+            let what = match &self.audio_of {
+                Some(source) => format!("adding the sound of {}", source.display()),
+                None => "tagging its display rotation".to_string(),
+            };
+            return Err(Error::invalid(
+                self.path.display().to_string(),
+                format!("ffmpeg failed {what}: {}", first_line(&out.stderr)),
+            ));
+        }
+        finished.commit()
     }
 }
 
-/// The pixel format an MP4 or MOV of `size` and `format` is encoded in: 4:2:0, which players
+/// The pixel format an MP4, MOV or MPEG-TS of `size` and `format` is encoded in: 4:2:0, which players
 /// expect, where both sides are even (it halves them), else 4:4:4 (`libx264` refuses 4:2:0 of an
 /// odd side); 10 bits where the frames have 16.
 fn mp4_pix_fmt(size: (u32, u32), format: PixelFormat) -> &'static str {
@@ -540,31 +623,13 @@ fn mp4_pix_fmt(size: (u32, u32), format: PixelFormat) -> &'static str {
     }
 }
 
-/// Copies the encoded video `encoded` (a temporary beside `path`) into a second temporary with the
-/// display rotation `turn` and renames that over `path`. `ffmpeg` writes the `rotate` tag as a
-/// display matrix only when it copies a stream, not while it encodes one.
-fn tag_rotation(encoded: &crate::io::Temporary, path: &Path, turn: i32, muxer: &str) -> Result<()> {
-    let tagged = crate::io::Temporary::beside(path)?;
-    let out = Command::new("ffmpeg")
-        .args(["-v", "error", "-nostdin", "-y", "-i"])
-        .arg(encoded.temp_path())
-        .args(["-map", "0", "-c", "copy", "-metadata:s:v:0"])
-        .arg(format!("rotate={turn}"))
-        .args(["-f", muxer])
-        .arg(tagged.temp_path())
-        .stdin(Stdio::null())
-        .output()
-        .map_err(|e| missing("ffmpeg", e))?;
-    if !out.status.success() {
-        return Err(Error::invalid(
-            path.display().to_string(),
-            format!(
-                "ffmpeg failed tagging its display rotation: {}",
-                first_line(&out.stderr)
-            ),
-        ));
-    }
-    tagged.commit()
+/// How the finishing stream copy treats the sound.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum AudioCopy {
+    /// Copied as it is.
+    Copied,
+    /// Encoded anew with the container's default codec (it cannot hold the source's).
+    Encoded,
 }
 
 impl Drop for VideoWriter {

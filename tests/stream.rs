@@ -754,3 +754,74 @@ fn a_batch_input_file_is_a_video_by_its_content() {
         assert!(!dir.join(gone).exists());
     }
 }
+
+/// The MD5 of `path`'s audio packets as stored (a stream copy into `ffmpeg`'s md5 muxer).
+fn audio_md5(path: &Path) -> String {
+    let out = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-i"])
+        .arg(path)
+        .args(["-map", "0:a", "-c", "copy", "-f", "md5", "-"])
+        .output()
+        .expect("ffmpeg");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// A levelled video keeps its input's sound: copied as it is where the container holds its codec
+/// (AAC into MP4, PCM into MOV), encoded anew where it does not (PCM into MPEG-TS, which
+/// `ffmpeg` would copy as a data stream, and into MP4); the frames are those of the silent input.
+#[test]
+fn a_levelled_video_keeps_its_sound() {
+    let dir = TempDir::new("sound");
+    let frames: Vec<Image> = (0..2).map(|i| frame(i, PixelFormat::Rgb8)).collect();
+    let silent = dir.join("silent.mp4");
+    make_video(&silent, &frames, 5);
+    let tone = "-f lavfi -i sine=f=440:d=0.4";
+    let aac = dir.join("aac.mp4");
+    ffmpeg(tone, &silent, "-map 1:v -map 0:a -c:v copy -c:a aac", &aac);
+    let pcm = dir.join("pcm.mov");
+    ffmpeg(
+        tone,
+        &silent,
+        "-map 1:v -map 0:a -c:v copy -c:a pcm_s16le",
+        &pcm,
+    );
+    assert_eq!(plumbline::video::probe(&silent).expect("probe").audio, None);
+    let job = VideoJob::new(&dir, &camera(), "t,theta,phi\n0,1,-2\n1,1.25,-1.9\n");
+    job.cmd(&silent, "silent_out.mp4").ok();
+    let reference = video_frames(&dir.join("silent_out.mp4"));
+    assert_eq!(
+        plumbline::video::probe(&dir.join("silent_out.mp4"))
+            .expect("probe")
+            .audio,
+        None
+    );
+    for (input, output, codec, copied) in [
+        (&aac, "aac_out.mp4", "aac", true),
+        (&pcm, "pcm_out.mov", "pcm_s16le", true),
+        (&pcm, "pcm_out.ts", "mp2", false),
+        (&pcm, "pcm_out.mp4", "aac", false),
+    ] {
+        job.cmd(input, output).ok();
+        let out = dir.join(output);
+        let info = plumbline::video::probe(&out).expect("probe");
+        assert_eq!(info.audio.as_deref(), Some(codec), "{output}");
+        if copied {
+            assert_eq!(
+                audio_md5(&out),
+                audio_md5(input),
+                "{output}: sound not copied"
+            );
+        }
+        let got = video_frames(&out);
+        assert_eq!(got.len(), 2, "{output}");
+        for (a, b) in got.iter().zip(&reference) {
+            let d = mean_abs_diff(a, b);
+            assert!(d <= SAME_FRAMES_MEAN_ABS, "{output}: {d}");
+        }
+    }
+}
