@@ -142,32 +142,6 @@ fn png_claiming(w: u32, h: u32) -> Vec<u8> {
     out
 }
 
-/// Runs `cmd`, killing it if it is still running after `limit`; returns its output and how long it
-/// took. A run that had to be killed fails the test.
-fn run_within(cmd: &Cmd, limit: Duration) -> (std::process::Output, Duration) {
-    let start = Instant::now();
-    let mut child = cmd
-        .command()
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("spawn plumbline");
-    loop {
-        if child.try_wait().expect("wait").is_some() {
-            break;
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("plumbline still running after {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let elapsed = start.elapsed();
-    (child.wait_with_output().expect("output"), elapsed)
-}
-
 #[test]
 fn a_truncated_jpeg_is_refused() {
     let dir = TempDir::new("jpegcut");
@@ -262,10 +236,9 @@ fn a_decompression_bomb_is_refused_from_its_header() {
         ),
         "{e}"
     );
-    let (out, tool) = run_within(
-        &Cmd::warp(dir.path(), "cpu", &h).io(&path, dir.join("out.png")),
-        Duration::from_secs(20),
-    );
+    let (out, tool) = Cmd::warp(dir.path(), "cpu", &h)
+        .io(&path, dir.join("out.png"))
+        .run_within(Duration::from_secs(20));
     assert_clean_failure(&out, &["big.jpg", "65535x65535", "100 MP budget"]);
     eprintln!("bomb refused in {library:?} (library), {tool:?} (tool)");
     assert!(library < Duration::from_secs(2), "library took {library:?}");
@@ -411,10 +384,9 @@ fn special_files_are_refused_without_blocking() {
     let fifo = dir.join("frame.png");
     let made = Command::new("mkfifo").arg(&fifo).status().expect("mkfifo");
     assert!(made.success(), "mkfifo failed");
-    let (out, took) = run_within(
-        &Cmd::warp(dir.path(), "cpu", &h).io(&fifo, dir.join("out.png")),
-        Duration::from_secs(10),
-    );
+    let (out, took) = Cmd::warp(dir.path(), "cpu", &h)
+        .io(&fifo, dir.join("out.png"))
+        .run_within(Duration::from_secs(10));
     assert_clean_failure(&out, &["frame.png: is not a regular file (a FIFO)"]);
     eprintln!("FIFO refused in {took:?}");
     assert!(took < Duration::from_secs(1), "FIFO refusal took {took:?}");
@@ -444,10 +416,9 @@ fn special_files_are_refused_without_blocking() {
         .io(&dangling, dir.join("out.png"))
         .fails(&["gone.png", "No such file"]);
     if Path::new("/dev/zero").exists() {
-        let (out, _) = run_within(
-            &Cmd::warp(dir.path(), "cpu", &h).io("/dev/zero", dir.join("out.png")),
-            Duration::from_secs(10),
-        );
+        let (out, _) = Cmd::warp(dir.path(), "cpu", &h)
+            .io("/dev/zero", dir.join("out.png"))
+            .run_within(Duration::from_secs(10));
         assert_clean_failure(
             &out,
             &["/dev/zero: is not a regular file (a character device)"],
@@ -887,5 +858,44 @@ fn an_unsupported_pixel_type_is_named() {
     Cmd::warp(dir.path(), "cpu", identity(&dir))
         .io(&path, dir.join("out.png"))
         .fails(&["float.tif", "unsupported image"]);
+    assert!(!dir.join("out.png").exists());
+}
+
+/// An arithmetic-coded JPEG (`assets/photos/building_arithmetic.jpg`, `building.jpg` re-coded by
+/// `jpegtran -arithmetic`, losslessly): the default build's decoder does not read the coding, and
+/// says so with the lossless way back, instead of "Parsing of the following header `DAC` is not
+/// supported"; the `turbojpeg` build reads it, every pixel as the Huffman-coded file's.
+#[test]
+fn an_arithmetic_coded_jpeg_is_named_or_read() {
+    let dir = TempDir::new("arithmetic");
+    let photos = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/photos");
+    let arithmetic = photos.join("building_arithmetic.jpg");
+    let segments = jpeg_segments(&std::fs::read(&arithmetic).expect("asset"));
+    assert!(
+        segments.iter().any(|&(m, _)| m == 0xc9 || m == 0xca),
+        "the asset is not arithmetic-coded: {segments:?}"
+    );
+    if cfg!(feature = "turbojpeg") {
+        let huffman = read_image(&photos.join("building.jpg")).expect("huffman");
+        let decoded = read_image(&arithmetic).expect("the turbojpeg build reads it");
+        assert_eq!(
+            (decoded.width, decoded.height, decoded.format),
+            (huffman.width, huffman.height, huffman.format)
+        );
+        assert!(decoded.data == huffman.data, "pixels differ");
+        return;
+    }
+    let e = read_error(&arithmetic);
+    assert!(
+        e.starts_with(&format!(
+            "{}: unsupported image: arithmetic-coded JPEG",
+            arithmetic.display()
+        )),
+        "{e}"
+    );
+    assert!(e.contains("jpegtran -optimize") && e.contains("turbojpeg"), "{e}");
+    Cmd::warp(dir.path(), "cpu", identity(&dir))
+        .io(&arithmetic, dir.join("out.png"))
+        .fails(&["building_arithmetic.jpg", "arithmetic-coded JPEG"]);
     assert!(!dir.join("out.png").exists());
 }

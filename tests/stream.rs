@@ -591,7 +591,7 @@ fn refuses_video(
     output: &str,
     needles: &[&str],
 ) -> String {
-    let out = VideoJob::new(dir, cam, "t,theta,phi\n0,1,-2\n100,1.25,-1.9\n")
+    let (out, _) = VideoJob::new(dir, cam, "t,theta,phi\n0,1,-2\n100,1.25,-1.9\n")
         .cmd(input, output)
         .run_within(REFUSAL_LIMIT);
     let line = crate::util::assert_clean_failure(&out, needles);

@@ -2,9 +2,11 @@
 //! of the real `plumbline` binary on real files together with the checks made on those runs.
 
 use std::ffi::{OsStr, OsString};
+use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 /// A fresh folder under the system temp dir, removed when dropped.
 pub struct TempDir(PathBuf);
@@ -268,27 +270,46 @@ impl Cmd {
             .unwrap_or_else(|e| panic!("{}: {e}", self.line()))
     }
 
-    /// Runs it, failing the test if it has not ended within `limit` (a run that stalls).
-    pub fn run_within(&self, limit: std::time::Duration) -> Output {
-        let child = self
+    /// Runs it, killing it and failing the test if it is still running after `limit` (a run that
+    /// stalls); returns its output and how long it took.
+    pub fn run_within(&self, limit: Duration) -> (Output, Duration) {
+        let start = Instant::now();
+        let mut child = self
             .command()
-            .stdin(std::process::Stdio::null())
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
             .spawn()
             .unwrap_or_else(|e| panic!("{}: {e}", self.line()));
-        let pid = child.id();
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            let _ = tx.send(child.wait_with_output());
-        });
-        match rx.recv_timeout(limit) {
-            Ok(out) => out.unwrap_or_else(|e| panic!("{}: {e}", self.line())),
-            Err(_) => {
-                let _ = Command::new("kill").arg(pid.to_string()).status();
-                panic!("{}: still running after {limit:?}", self.line())
-            }
+        // Both pipes are read as the run goes, so that it never waits on a full one.
+        fn drain(pipe: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+            std::thread::spawn(move || {
+                let mut bytes = Vec::new();
+                if let Some(mut p) = pipe {
+                    let _ = p.read_to_end(&mut bytes);
+                }
+                bytes
+            })
         }
+        let (stdout, stderr) = (drain(child.stdout.take()), drain(child.stderr.take()));
+        let status = loop {
+            if let Some(status) = child.try_wait().expect("wait") {
+                break status;
+            }
+            if start.elapsed() > limit {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("{}: still running after {limit:?}", self.line());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        let elapsed = start.elapsed();
+        let output = Output {
+            status,
+            stdout: stdout.join().expect("stdout"),
+            stderr: stderr.join().expect("stderr"),
+        };
+        (output, elapsed)
     }
 
     /// Runs it and asserts it succeeded, showing its stderr otherwise.

@@ -68,6 +68,48 @@ pub(super) fn check_complete(bytes: &[u8]) -> Result<(), Damage> {
     }
 }
 
+/// Why the pure-Rust decoder cannot read a JPEG stream whose frame header (SOFn) is `marker` with
+/// sample `precision`: it reads Huffman-coded baseline, extended (8-bit) and progressive JPEG.
+fn unsupported_frame(marker: u8, precision: u8) -> Option<&'static str> {
+    match marker {
+        0xc9..=0xcb | 0xcd..=0xcf => Some(
+            "arithmetic-coded JPEG, which the default build does not decode (`jpegtran -optimize IN \
+             OUT` re-codes it with Huffman tables, losslessly; the `turbojpeg` build reads it)",
+        ),
+        0xc3 | 0xc7 => Some("lossless JPEG (SOF3), which plumbline does not decode"),
+        0xc5 | 0xc6 => Some("hierarchical JPEG, which plumbline does not decode"),
+        0xc0..=0xc2 if precision != 8 => Some(
+            "a JPEG of 12-bit samples, which plumbline does not decode (it reads 8-bit JPEG; 16-bit \
+             TIFF or PNG keep the depth)",
+        ),
+        _ => None,
+    }
+}
+
+/// Why the default build cannot decode `bytes` (a JPEG stream starting with SOI), from its first
+/// frame header; `None` where it can, or where no frame header is found before the first scan
+/// (the decoder then says what is wrong).
+pub(super) fn unsupported_coding(bytes: &[u8]) -> Option<&'static str> {
+    let mut i = 2;
+    loop {
+        let at = next_marker(bytes, i, false)?;
+        let marker = bytes[at + 1];
+        i = at + 2;
+        match marker {
+            EOI | SOS => return None,
+            SOI | TEM | 0xd0..=0xd7 => {}
+            // A frame header: every SOFn but DHT (C4), JPG (C8) and DAC (CC).
+            0xc0..=0xcf if !matches!(marker, 0xc4 | 0xc8 | 0xcc) => {
+                return unsupported_frame(marker, *bytes.get(i + 2)?);
+            }
+            _ => {
+                let len = u16::from_be_bytes([*bytes.get(i)?, *bytes.get(i + 1)?]) as usize;
+                i += len.max(2);
+            }
+        }
+    }
+}
+
 /// The offset of the next marker's `FF` at or after `from`, or `None` if the data ends first. Fill
 /// bytes (`FF FF ...`) before a marker are skipped. Inside entropy-coded data (`in_scan`) a stuffed
 /// `FF 00` and the restart markers belong to the scan; between segments, stray bytes are passed
@@ -146,6 +188,36 @@ mod tests {
         for cut in [thumb_end, thumb_end + 10, whole.len() - 2, whole.len() - 1] {
             assert_eq!(check_complete(&whole[..cut]), Err(Damage::EndsEarly));
         }
+    }
+
+    #[test]
+    fn the_frame_header_tells_the_codings_the_decoder_lacks() {
+        let with_frame = |marker: u8, precision: u8| {
+            let mut s = vec![0xff, SOI];
+            s.extend(segment(0xe0, b"JFIF\0\x01\x01"));
+            s.extend(segment(0xdb, &[0; 65]));
+            s.extend(segment(marker, &[precision, 0, 8, 0, 8, 1, 1, 0x11, 0]));
+            s.extend(segment(SOS, &[1, 1, 0, 0, 63, 0]));
+            s.extend([0x12, 0x34, 0xff, EOI]);
+            s
+        };
+        for marker in [0xc0, 0xc1, 0xc2] {
+            assert_eq!(unsupported_coding(&with_frame(marker, 8)), None);
+            let twelve = unsupported_coding(&with_frame(marker, 12)).expect("12-bit");
+            assert!(twelve.contains("12-bit"), "{twelve}");
+        }
+        for marker in [0xc9, 0xca, 0xcb, 0xcd, 0xce, 0xcf] {
+            let why = unsupported_coding(&with_frame(marker, 8)).expect("arithmetic");
+            assert!(
+                why.contains("arithmetic") && why.contains("jpegtran"),
+                "{why}"
+            );
+        }
+        let lossless = unsupported_coding(&with_frame(0xc3, 8)).expect("lossless");
+        assert!(lossless.contains("lossless"));
+        // Tables (DHT C4, DAC CC) are not frame headers; a cut stream gives no verdict.
+        assert_eq!(unsupported_coding(&with_frame(0xc4, 8)), None);
+        assert_eq!(unsupported_coding(&with_frame(0xc9, 8)[..30]), None);
     }
 
     #[test]

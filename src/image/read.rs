@@ -234,6 +234,9 @@ fn decode<R: BufRead + Seek>(
             return Ok(img);
         }
     }
+    if let Some(why) = jpeg.and_then(jpeg::unsupported_coding) {
+        return Err(Error::parse(path, format!("unsupported image: {why}")));
+    }
     let mut reader = ImageReader::with_format(reader, format);
     // The decoders' own allocations (tables, PNG chunks); the frame's size is checked below, with
     // messages of our own.

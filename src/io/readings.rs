@@ -391,8 +391,10 @@ pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Res
                     )));
                 }
             };
+            // `theta_deg` / `phi_deg`, as the per-frame report and the observations name them.
             let find = |name: &str| -> Result<usize> {
-                position(name).ok_or_else(|| {
+                let unit = format!("{name}_deg");
+                position(name).or_else(|| position(&unit)).ok_or_else(|| {
                     at(format!(
                         "header must name the columns image,theta,phi (or t,theta,phi); column `{name}` is missing"
                     ))
@@ -519,6 +521,22 @@ mod tests {
         assert_eq!(rows[0].image, "a.png");
         assert!((rows[0].reading.phi_deg + (26.0 / 60.0 + 12.0 / 3600.0)).abs() < 1e-12);
         assert_eq!(rows[1].reading.theta_deg, 0.5);
+    }
+
+    #[test]
+    fn angle_columns_may_carry_their_unit_as_the_report_names_them() {
+        let text = "image,theta_deg,phi_deg\na.png,1.5,-0.25\n";
+        let rows = readings_from_str(text, Path::new("r.csv"), &ReadingsOptions::default())
+            .expect("parses");
+        assert_eq!(
+            (rows[0].reading.theta_deg, rows[0].reading.phi_deg),
+            (1.5, -0.25)
+        );
+        // The plain name wins where a file has both.
+        let text = "image,theta_deg,theta,phi\na.png,9,1.5,-0.25\n";
+        let rows = readings_from_str(text, Path::new("r.csv"), &ReadingsOptions::default())
+            .expect("parses");
+        assert_eq!(rows[0].reading.theta_deg, 1.5);
     }
 
     #[test]
