@@ -893,7 +893,10 @@ fn an_arithmetic_coded_jpeg_is_named_or_read() {
         )),
         "{e}"
     );
-    assert!(e.contains("jpegtran -optimize") && e.contains("turbojpeg"), "{e}");
+    assert!(
+        e.contains("jpegtran -optimize") && e.contains("turbojpeg"),
+        "{e}"
+    );
     Cmd::warp(dir.path(), "cpu", identity(&dir))
         .io(&arithmetic, dir.join("out.png"))
         .fails(&["building_arithmetic.jpg", "arithmetic-coded JPEG"]);

@@ -505,6 +505,61 @@ fn edited(name: &str, from: &str, to: &str) -> String {
     text.replacen(from, to, 1)
 }
 
+/// Calibration tools write OpenCV's 12 or 14 numbers whatever model was fitted: with the thin-prism
+/// and tilt terms all 0 the file is the 8-number rational model exactly, and is read as that; one
+/// term that is not 0 is named.
+#[test]
+fn twelve_or_fourteen_coefficients_with_the_extra_terms_zero_are_the_rational_model() {
+    let dir = TempDir::new("import-14");
+    let extra = "0.0012, -0.0003, 0.0007, 0.0001, 0.002, -0.001 ]";
+    let cases = [
+        (
+            "zero14.yml",
+            edited("opencv_tilted14.yml", extra, "0., 0., 0., 0., 0., 0. ]"),
+        ),
+        (
+            "zero12.yml",
+            edited("opencv_tilted14.yml", extra, "0., 0., 0., 0. ]")
+                .replace("cols: 14", "cols: 12"),
+        ),
+    ];
+    for (name, text) in cases {
+        let path = dir.write(name, &text);
+        let out = dir.join("cam.json");
+        let run = Cmd::import_camera(dir.path(), &path, &out).ok();
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(
+            stdout.contains("all 0: the 8-number rational model") && stdout.contains("0 px"),
+            "{stdout}"
+        );
+        let cam = io::read_camera(&out).expect("camera");
+        let want = [
+            -0.26509009,
+            -0.04674442,
+            0.00183303,
+            -0.00031469,
+            0.2523162,
+            0.0,
+            0.0,
+            0.0,
+        ];
+        match cam.distortion {
+            Distortion::RadTan {
+                count: 8,
+                coefficients,
+            } => assert_eq!(coefficients, want, "{name}"),
+            d => panic!("{name}: {d:?}"),
+        }
+    }
+    let tau = dir.write(
+        "tau.yml",
+        &edited("opencv_tilted14.yml", extra, "0., 0., 0., 0., 0., -0.001 ]"),
+    );
+    Cmd::import_camera(dir.path(), &tau, dir.join("tau.json"))
+        .fails(&["tau.yml", "tauY = -0.001 is not 0"]);
+    assert!(!dir.join("tau.json").exists());
+}
+
 #[test]
 fn bad_files_fail_with_one_line_naming_the_file_and_the_key() {
     let dir = TempDir::new("import-bad");
@@ -557,14 +612,24 @@ fn bad_files_fail_with_one_line_naming_the_file_and_the_key() {
             "--opencv",
             "tilted14.yml",
             std::fs::read_to_string(fixture("opencv_tilted14.yml")).expect("fixture"),
-            vec!["`distortion_coefficients`", "14", "tilted-sensor"],
+            vec![
+                "`distortion_coefficients`",
+                "14",
+                "tilted-sensor",
+                "s1 = 0.0012 is not 0",
+            ],
         ),
         (
             "--opencv",
             "prism12.yml",
             edited("opencv_tilted14.yml", "   cols: 14", "   cols: 12")
                 .replace(", 0.002, -0.001 ]", " ]"),
-            vec!["`distortion_coefficients`", "12", "thin-prism"],
+            vec![
+                "`distortion_coefficients`",
+                "12",
+                "thin-prism",
+                "s1 = 0.0012",
+            ],
         ),
         (
             "--opencv",

@@ -2,7 +2,8 @@
 //!
 //! * OpenCV `cv::FileStorage` YAML, XML or JSON (or plain JSON): `camera_matrix`, `distortion_coefficients`
 //!   (4, 5 or 8 numbers: OpenCV's radial-tangential model `k1, k2, p1, p2[, k3[, k4, k5, k6]]`; the 12-
-//!   and 14-number thin-prism and tilted-sensor models are refused by name), `image_width`,
+//!   and 14-number thin-prism and tilted-sensor models are read where their extra terms are all 0, the
+//!   8-number model exactly, and refused naming the first that is not), `image_width`,
 //!   `image_height`, and an optional `distortion_model`: `fisheye` or `equidistant` make the four
 //!   coefficients OpenCV's `cv::fisheye` model (as ROS and Kalibr name it);
 //! * ROS `camera_info` YAML: the same keys with `camera_matrix` and `distortion_coefficients` as
@@ -523,7 +524,7 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
         }
     }
     let no_key = format!("no `{}` key", keys.model);
-    let (named, name, told) = match (named, options.model) {
+    let (named, name, mut told) = match (named, options.model) {
         (Some(n), _) => {
             let name = raw.model.clone().unwrap_or_default();
             let told = format!("`{}` {name}", keys.model);
@@ -552,17 +553,28 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
         return Err(at(format!("{v} is not a finite number")));
     }
     let model = match named {
-        Named::RadTan(_) if n == THIN_PRISM_COUNT => {
-            return Err(at(format!(
-                "{n} coefficients are OpenCV's thin-prism model (k1..k6, p1, p2 and s1..s4), which \
-                 plumbline does not support: recalibrate with 4, 5 or 8 coefficients"
-            )))
-        }
-        Named::RadTan(_) if n == TILTED_COUNT => {
-            return Err(at(format!(
-                "{n} coefficients are OpenCV's tilted-sensor model (thin prism s1..s4 and tauX, tauY), \
-                 which plumbline does not support: recalibrate with 4, 5 or 8 coefficients"
-            )))
+        // The thin-prism and tilted-sensor models with those terms all 0 are the rational model
+        // exactly (calibration tools write all 14 numbers whatever the flags).
+        Named::RadTan(_) if n == THIN_PRISM_COUNT || n == TILTED_COUNT => {
+            let what = if n == THIN_PRISM_COUNT {
+                "thin-prism model (k1..k6, p1, p2 and s1..s4)"
+            } else {
+                "tilted-sensor model (the thin prism's s1..s4 and tauX, tauY)"
+            };
+            const EXTRA: [&str; 6] = ["s1", "s2", "s3", "s4", "tauX", "tauY"];
+            if let Some((k, v)) = d[8..].iter().enumerate().find(|(_, &v)| v != 0.0) {
+                return Err(at(format!(
+                    "{n} coefficients are OpenCV's {what}, and {} = {v} is not 0: plumbline \
+                     supports them only as 0 (the 8-number rational model); recalibrate with 4, 5 \
+                     or 8 coefficients",
+                    EXTRA[k]
+                )));
+            }
+            told += &format!(
+                "; {n} coefficients with {} all 0: the 8-number rational model",
+                EXTRA[..n - 8].join(", ")
+            );
+            Distortion::radtan(&d[..8])?
         }
         Named::RadTan(counts) if !counts.contains(&n) => {
             let list = if counts == RADTAN_COUNTS {
