@@ -12,6 +12,7 @@ use plumbline::correct::{
 use plumbline::geometry::{parse_angle_deg, Reading};
 use plumbline::image::{check_output_type, format_for_path, read_image_with, write_image};
 use plumbline::io;
+use plumbline::video::is_video;
 use plumbline::warp::canvas::Canvas;
 use plumbline::warp::{WarpMap, Warper};
 
@@ -133,9 +134,11 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
     }
 }
 
-/// Whether a batch's `--input` is a video (any file that is not an image: `ffprobe` decides what
-/// it holds) rather than a folder of stills.
-fn input_is_video(input: &std::path::Path) -> Result<bool> {
+/// Whether a batch's `--input` is a video rather than a folder of stills: a file with a video's
+/// name, or any other file that is not an image where the readings are timed (`ffprobe` then
+/// decides what it holds: a camcorder's `.MTS`, a `.3gp`...). A file given with readings by image
+/// name is listed as the folder they call for, and the listing's error says it is none.
+fn input_is_video(input: &std::path::Path, readings: &io::Readings) -> Result<bool> {
     let meta = std::fs::metadata(input)
         .map_err(|e| anyhow::anyhow!("--input: {}: {e}", input.display()))?;
     if meta.is_dir() {
@@ -152,7 +155,7 @@ fn input_is_video(input: &std::path::Path) -> Result<bool> {
             input.display()
         );
     }
-    Ok(true)
+    Ok(is_video(input) || matches!(readings, io::Readings::ByTime(_)))
 }
 
 /// `correct --readings CSV`: a folder of stills or a video, pipelined.
@@ -164,8 +167,8 @@ fn run_batch(
     options: CorrectorOptions,
     out: &mut dyn Write,
 ) -> Result<()> {
-    let video = input_is_video(&a.input)?;
     let readings = a.readings.read_any(csv)?;
+    let video = input_is_video(&a.input, &readings)?;
     let mut corrector = Corrector::on(cam, r_ic, options, &a.backend.open()?)?;
     let start = std::time::Instant::now();
     let mut log = a.report.as_deref().map(FrameLog::create).transpose()?;
