@@ -9,6 +9,8 @@
 //! atan2 and fused multiply-adds may move a vote to the next bin); `calibrate` from 12 views recovers
 //! `R_ic` within `MAX_CALIBRATION_ERROR_DEG`.
 
+use std::path::Path;
+
 use crate::util::gpu;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use plumbline::detect::edgemap::{EdgeMap, EDGE_MAP_MAX_ERROR_PX};
@@ -1034,4 +1036,58 @@ fn the_consensus_bounds_short_segments_by_angle() {
     };
     let (_, plumb) = vanishing_consensus(&segs, &loose.agreement(), Some(vp));
     assert_eq!(plumb, vec![true, true, true, true]);
+}
+
+/// 16-bit frames whose samples fill only 10 or 12 bits (a machine-vision sensor's Mono10/Mono12
+/// written unshifted) are seen at their full contrast: the real photo `assets/photos/building.jpg`
+/// in gray gives the same lines, to the last bit, as 8-bit, as full-range 16-bit (`v * 257`) and
+/// as 12- and 10-bit samples in a 16-bit frame (`v << 4`, `v << 2`), on every backend. (Keeping
+/// the top byte, the 12-bit frame lost half its lines and the 10-bit one all of them.)
+#[test]
+fn sixteen_bit_frames_of_10_or_12_significant_bits_give_the_8_bit_lines() {
+    let photo = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/photos/building.jpg");
+    let rgb = plumbline::image::read_image(&photo).expect("photo");
+    let gray = plumbline::detect::to_gray8(&rgb);
+    let (w, h) = (gray.width, gray.height);
+    let cam = Camera::new(
+        w,
+        h,
+        0.9 * w as f64,
+        0.9 * w as f64,
+        (w as f64 - 1.0) / 2.0,
+        (h as f64 - 1.0) / 2.0,
+        Distortion::None,
+    )
+    .expect("camera");
+    let wide = |f: &dyn Fn(u16) -> u16| {
+        let mut img = Image::new(w, h, PixelFormat::Gray16);
+        for (o, &v) in img.data.chunks_exact_mut(2).zip(&gray.data) {
+            o.copy_from_slice(&f(v as u16).to_le_bytes());
+        }
+        img
+    };
+    let frames = [
+        ("full", wide(&|v| v * 257)),
+        ("12-bit", wide(&|v| v << 4)),
+        ("10-bit", wide(&|v| v << 2)),
+    ];
+    for backend in [BackendChoice::Cpu, BackendChoice::Gpu] {
+        let Ok(mut det) = Detector::new(cam, DetectOptions::default(), backend) else {
+            assert!(
+                std::env::var_os("PLUMBLINE_REQUIRE_GPU").is_none(),
+                "no GPU adapter"
+            );
+            continue;
+        };
+        let reference = det.detect(&gray, None).expect("8-bit").plumb_lines();
+        assert!(
+            reference.len() >= 20,
+            "{backend:?}: {} lines",
+            reference.len()
+        );
+        for (name, frame) in &frames {
+            let lines = det.detect(frame, None).expect("16-bit").plumb_lines();
+            assert_eq!(lines, reference, "{backend:?}: {name}");
+        }
+    }
 }

@@ -274,18 +274,27 @@ pub fn predicted_vanishing_point(
     Ok(camera.k() * up_c)
 }
 
-/// 8-bit luma of any supported frame (16-bit samples keep their top byte).
+/// 8-bit luma of any supported frame. 16-bit samples keep the top 8 of the bits the frame's largest
+/// colour sample uses ([`significant_bits`]): the top byte of a frame that fills 16 bits, bits 4-11
+/// of a 12-bit sensor's samples written unshifted into a 16-bit file (as machine-vision cameras'
+/// Mono12 often is). Their top byte alone held 4 bits of the picture there, and detection found half
+/// the lines of the same view in 8 bits (none in 10-bit data).
 pub fn to_gray8<'a>(img: impl Into<ImageView<'a>>) -> Image {
     let img = img.into();
     let (c, b) = (
         img.format.channels() as usize,
         img.format.bytes_per_channel() as usize,
     );
+    let shift = if b == 2 {
+        significant_bits(&img).saturating_sub(8)
+    } else {
+        0
+    };
     let sample = |px: &[u8], ch: usize| -> u32 {
         if b == 1 {
             px[ch] as u32
         } else {
-            px[ch * 2 + 1] as u32
+            u16::from_le_bytes([px[ch * 2], px[ch * 2 + 1]]) as u32 >> shift
         }
     };
     let mut out = Image::new(img.width, img.height, PixelFormat::Gray8);
@@ -303,6 +312,25 @@ pub fn to_gray8<'a>(img: impl Into<ImageView<'a>>) -> Image {
             };
         });
     out
+}
+
+/// How many bits the largest colour sample of a 16-bit frame uses (alpha not counted): 16 for a
+/// frame that reaches 32768, 12 for a 12-bit sensor's samples written unshifted, 0 for a black one.
+pub fn significant_bits(img: &ImageView<'_>) -> u32 {
+    let c = img.format.channels() as usize;
+    let colours = if c == 2 || c == 4 { c - 1 } else { c };
+    let largest = img
+        .data
+        .par_chunks(c * 2)
+        .map(|px| {
+            (0..colours)
+                .map(|ch| u16::from_le_bytes([px[ch * 2], px[ch * 2 + 1]]))
+                .max()
+                .unwrap_or(0)
+        })
+        .max()
+        .unwrap_or(0);
+    u16::BITS - largest.leading_zeros()
 }
 
 /// What computes the edges and votes: the CPU twins or the GPU kernels.
