@@ -7,8 +7,13 @@
 //!
 //! The video is the file's first video stream that is not a cover picture (`ffmpeg`'s `V:0`).
 //!
-//! Frame times are `index / fps` from the video's start (constant frame rate, the rate `ffprobe`
-//! reports as `r_frame_rate`).
+//! Frame times are `index / fps` from the video's start: frames are decoded at that constant rate
+//! through `ffmpeg`'s `fps` filter, which puts each frame at the time nearest its timestamp, fills a
+//! gap of a variable-rate video with repeats of the frame before it and drops frames that share a
+//! time. (Its output's own constant-rate
+//! timing, which the raw pipe had before, shows the frame after a gap one frame early.) The rate is the stream's `r_frame_rate`, or its `avg_frame_rate` where that is under
+//! [`AVERAGE_RATE_BELOW`] and `r_frame_rate` is over [`TIMEBASE_RATE_ABOVE`] (a millisecond
+//! timebase's `1000/1`), as `ffmpeg` itself guesses it ([`frame_rate`]).
 //!
 //! Frames are decoded as stored (`-noautorotate`), never turned by the container's display rotation
 //! (phones tag portrait video with one): the stored layout is the sensor's, fixed to the camera body
@@ -73,7 +78,7 @@ pub struct VideoInfo {
     pub width: u32,
     /// Frame height, pixels.
     pub height: u32,
-    /// Frames per second (`r_frame_rate`).
+    /// Frames per second ([`frame_rate`]).
     pub fps: f64,
     /// The rate as `ffmpeg` writes it (`30000/1001`).
     pub rate: String,
@@ -114,7 +119,10 @@ fn missing(tool: &str, e: std::io::Error) -> Error {
 pub fn probe(path: &Path) -> Result<VideoInfo> {
     let out = Command::new("ffprobe")
         .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
-        .arg("stream=width,height,r_frame_rate,pix_fmt,bits_per_raw_sample:stream_side_data=rotation")
+        .arg(
+            "stream=width,height,r_frame_rate,avg_frame_rate,pix_fmt,bits_per_raw_sample\
+             :stream_side_data=rotation",
+        )
         .args(["-of", "json"])
         .arg(path)
         .stdin(Stdio::null())
@@ -139,17 +147,16 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
             .ok_or_else(|| Error::invalid(&name, format!("has no usable {k} ({})", s[k])))
     };
     let (width, height) = (dim("width")?, dim("height")?);
-    let rate = s["r_frame_rate"].as_str().unwrap_or("0/0").to_string();
-    let fps = match rate.split_once('/') {
-        Some((a, b)) => a.parse::<f64>().unwrap_or(0.0) / b.parse::<f64>().unwrap_or(0.0),
-        None => rate.parse().unwrap_or(0.0),
-    };
-    if !(fps.is_finite() && fps > 0.0) {
-        return Err(Error::invalid(
+    let (r, avg) = (
+        s["r_frame_rate"].as_str().unwrap_or("0/0"),
+        s["avg_frame_rate"].as_str().unwrap_or("0/0"),
+    );
+    let (rate, fps) = frame_rate(r, avg).ok_or_else(|| {
+        Error::invalid(
             &name,
-            format!("has no usable frame rate ({rate})"),
-        ));
-    }
+            format!("has no usable frame rate (r_frame_rate {r}, avg_frame_rate {avg})"),
+        )
+    })?;
     let pix_fmt = s["pix_fmt"].as_str().unwrap_or("").to_string();
     let bits = s["bits_per_raw_sample"]
         .as_str()
@@ -185,6 +192,32 @@ fn probe_audio(path: &Path) -> Option<String> {
     let text = String::from_utf8_lossy(&out.stdout);
     let codec = text.lines().map(str::trim).find(|l| !l.is_empty())?;
     out.status.success().then(|| codec.to_string())
+}
+
+/// An `r_frame_rate` over this is a timebase's tick rather than a frame rate...
+pub const TIMEBASE_RATE_ABOVE: f64 = 210.0;
+/// ... where the average rate is under this (`ffmpeg`'s `av_guess_frame_rate`).
+pub const AVERAGE_RATE_BELOW: f64 = 70.0;
+
+/// Frames per second of a stream from `ffprobe`'s `r_frame_rate` and `avg_frame_rate`
+/// (`30000/1001`, `25/1`, `0/0`), as the rate to decode at and its value: `r_frame_rate`, unless it
+/// is a timebase's tick (over [`TIMEBASE_RATE_ABOVE`]) and the average is a plausible frame rate
+/// (under [`AVERAGE_RATE_BELOW`]). `None` where neither is a positive finite rate.
+pub fn frame_rate(r_frame_rate: &str, avg_frame_rate: &str) -> Option<(String, f64)> {
+    let parse = |rate: &str| {
+        let value = match rate.split_once('/') {
+            Some((a, b)) => a.trim().parse::<f64>().ok()? / b.trim().parse::<f64>().ok()?,
+            None => rate.trim().parse().ok()?,
+        };
+        (value.is_finite() && value > 0.0).then(|| (rate.trim().to_string(), value))
+    };
+    match (parse(r_frame_rate), parse(avg_frame_rate)) {
+        (Some((_, r)), Some(avg)) if r > TIMEBASE_RATE_ABOVE && avg.1 < AVERAGE_RATE_BELOW => {
+            Some(avg)
+        }
+        (Some(r), _) => Some(r),
+        (None, avg) => avg,
+    }
 }
 
 /// Pixel formats of more than 8 bits a sample (`yuv420p10le`, `rgb48be`, `gray16le`, ...).
@@ -302,7 +335,9 @@ impl VideoReader {
             // Frames as stored, the size probed (see the module docs).
             .args(["-v", "error", "-nostdin", "-noautorotate", "-i"])
             .arg(path)
-            .args(["-map", "0:V:0", "-f", "rawvideo", "-pix_fmt"])
+            .args(["-map", "0:V:0", "-vf"])
+            .arg(format!("fps={}", info.rate))
+            .args(["-f", "rawvideo", "-pix_fmt"])
             .arg(raw_pix_fmt(info.format()))
             .arg("-")
             .stdin(Stdio::null())
@@ -644,7 +679,29 @@ impl Drop for VideoWriter {
 
 #[cfg(test)]
 mod tests {
-    use super::tidy;
+    use super::{frame_rate, tidy};
+
+    #[test]
+    fn the_frame_rate_is_guessed_as_ffmpeg_guesses_it() {
+        assert_eq!(
+            frame_rate("30000/1001", "0/0").expect("rate").0,
+            "30000/1001"
+        );
+        assert_eq!(
+            frame_rate("25/1", "24/1").expect("rate"),
+            ("25/1".to_string(), 25.0)
+        );
+        // A millisecond timebase's tick, with a plausible average: the average.
+        assert_eq!(
+            frame_rate("1000/1", "16000/533").expect("rate").0,
+            "16000/533"
+        );
+        // A high-speed camera's true 240 fps (its average as high) stays.
+        assert_eq!(frame_rate("240/1", "240/1").expect("rate").1, 240.0);
+        assert_eq!(frame_rate("0/0", "30/1").expect("rate").1, 30.0);
+        assert_eq!(frame_rate("0/0", "0/0"), None);
+        assert_eq!(frame_rate("1/0", "nan"), None);
+    }
 
     #[test]
     fn ffmpeg_lines_lose_their_context_address() {

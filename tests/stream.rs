@@ -825,3 +825,43 @@ fn a_levelled_video_keeps_its_sound() {
         }
     }
 }
+
+/// A variable-frame-rate video (phones write them; here ten frames at 10 fps with half a second
+/// missing after the fifth) is decoded at its constant rate on its own timeline: frame i shows the
+/// scene at i / fps, the gap filled with repeats of the frame before it, so each frame's reading
+/// (by `t`) is the one of its time. (`ffmpeg`'s constant-rate output timing, which the raw pipe had
+/// before, showed frame 5 at 0.9 s, a frame early.)
+#[test]
+fn a_variable_rate_video_is_decoded_on_its_timeline() {
+    let dir = TempDir::new("vfr");
+    let frames: Vec<Image> = (0..10).map(|i| frame(i, PixelFormat::Rgb8)).collect();
+    let steady = dir.join("steady.mp4");
+    make_video(&steady, &frames, 10);
+    let gap = dir.join("gap.mkv");
+    ffmpeg(
+        "",
+        &steady,
+        "-vf setpts=(if(lt(N\\,5)\\,N\\,N+5))/10/TB -fps_mode vfr -c:v libx264 -preset ultrafast \
+         -crf 4 -pix_fmt yuv444p",
+        &gap,
+    );
+    let info = plumbline::video::probe(&gap).expect("probe");
+    assert_eq!(info.fps, 10.0, "{}", info.rate);
+    let got = video_frames(&gap);
+    assert_eq!(got.len(), 15);
+    // Frame i of the output against the source frame shown at i / 10 s.
+    let shown = [0, 1, 2, 3, 4, 4, 4, 4, 4, 4, 5, 6, 7, 8, 9];
+    for (i, (g, &s)) in got.iter().zip(&shown).enumerate() {
+        let d = mean_abs_diff(g, &frames[s]);
+        let others = frames
+            .iter()
+            .enumerate()
+            .filter(|&(k, _)| k != s)
+            .map(|(_, f)| mean_abs_diff(g, f))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            d <= CODEC_MEAN_ABS && d < others,
+            "frame {i}: {d} against {others}"
+        );
+    }
+}
