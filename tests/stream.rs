@@ -824,6 +824,46 @@ fn a_levelled_video_keeps_its_sound() {
             assert!(d <= SAME_FRAMES_MEAN_ABS, "{output}: {d}");
         }
     }
+    // Pictures starting 0.4 s after the sound: times are the container's, the first frame shown
+    // from 0 (two more frames at 5 fps), and the output's pictures start with its sound.
+    let late = dir.join("late.mp4");
+    ffmpeg(
+        "-f lavfi -i sine=f=440:d=1 -itsoffset 0.4",
+        &silent,
+        "-map 1:v -map 0:a -c:v copy -c:a aac",
+        &late,
+    );
+    let steady = VideoJob::new(&dir, &camera(), "t,theta,phi\n0,1,-2\n1,1,-2\n");
+    steady.cmd(&silent, "steady_out.mp4").ok();
+    let reference = video_frames(&dir.join("steady_out.mp4"));
+    steady.cmd(&late, "late_out.mp4").ok();
+    let got = video_frames(&dir.join("late_out.mp4"));
+    assert_eq!(got.len(), 4);
+    for (i, g) in got.iter().enumerate() {
+        let shown = i.saturating_sub(2);
+        let d = mean_abs_diff(g, &reference[shown]);
+        let other = mean_abs_diff(g, &reference[1 - shown]);
+        eprintln!("late frame {i}: {d:.3} from frame {shown}, {other:.3} from the other");
+        assert!(d <= CODEC_MEAN_ABS && d < other, "late frame {i}: {d}, {other}");
+    }
+    let starts = std::process::Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-show_entries",
+            "stream=start_time",
+            "-of",
+            "csv=p=0",
+        ])
+        .arg(dir.join("late_out.mp4"))
+        .output()
+        .expect("ffprobe");
+    let starts: Vec<f64> = String::from_utf8_lossy(&starts.stdout)
+        .split_whitespace()
+        .map(|v| v.parse().expect("start time"))
+        .collect();
+    assert_eq!(starts.len(), 2);
+    assert!((starts[0] - starts[1]).abs() < 0.05, "{starts:?}");
 }
 
 /// A variable-frame-rate video (phones write them; here ten frames at 10 fps with half a second
