@@ -755,6 +755,10 @@ fn a_batch_input_file_is_a_video_by_its_content() {
     }
 }
 
+/// The codec's noise between a levelled frame of two videos that are not the same sequence (the
+/// encoder's rate control differs): measured 1.2-1.4 levels, against 7.3 from the other frame.
+const RE_ENCODED_MEAN_ABS: f64 = 3.0;
+
 /// The MD5 of `path`'s audio packets as stored (a stream copy into `ffmpeg`'s md5 muxer).
 fn audio_md5(path: &Path) -> String {
     let out = std::process::Command::new("ffmpeg")
@@ -844,7 +848,7 @@ fn a_levelled_video_keeps_its_sound() {
         let d = mean_abs_diff(g, &reference[shown]);
         let other = mean_abs_diff(g, &reference[1 - shown]);
         eprintln!("late frame {i}: {d:.3} from frame {shown}, {other:.3} from the other");
-        assert!(d <= CODEC_MEAN_ABS && d < other, "late frame {i}: {d}, {other}");
+        assert!(d <= RE_ENCODED_MEAN_ABS && d < other, "late frame {i}: {d}, {other}");
     }
     let starts = std::process::Command::new("ffprobe")
         .args([
