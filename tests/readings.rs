@@ -279,6 +279,15 @@ fn a_frame_outside_the_time_span_is_refused_naming_it_and_the_span() {
     assert!(!r.covers(10.00001) && r.covers(10.0) && r.covers(5.0));
     let e = r.at(f64::NAN).expect_err("NaN").to_string();
     assert!(e.contains("not finite"), "{e}");
+    // A logger's wall clock (Unix time) against frame times from 0: said so.
+    let clock = timed("t,theta,phi\n1702909800,1,2\n1702909810,2,3\n");
+    let e = clock.at(0.0).expect_err("wall clock").to_string();
+    assert!(e.contains("wall clock") && e.contains("subtract"), "{e}");
+    assert!(!r
+        .at(12.5)
+        .expect_err("after")
+        .to_string()
+        .contains("wall clock"));
 }
 
 #[test]

@@ -848,7 +848,10 @@ fn a_levelled_video_keeps_its_sound() {
         let d = mean_abs_diff(g, &reference[shown]);
         let other = mean_abs_diff(g, &reference[1 - shown]);
         eprintln!("late frame {i}: {d:.3} from frame {shown}, {other:.3} from the other");
-        assert!(d <= RE_ENCODED_MEAN_ABS && d < other, "late frame {i}: {d}, {other}");
+        assert!(
+            d <= RE_ENCODED_MEAN_ABS && d < other,
+            "late frame {i}: {d}, {other}"
+        );
     }
     let starts = std::process::Command::new("ffprobe")
         .args([

@@ -141,6 +141,10 @@ impl ReadingSource {
     }
 }
 
+/// Readings timed from this many seconds on (2001-09-09 as Unix time; over 31 years from any
+/// recording's start) are taken to be a wall clock when a frame's time is not.
+const UNIX_TIME_FROM_S: f64 = 1e9;
+
 /// Time-stamped readings: at least one row, in strictly increasing time (each row more than
 /// [`TIME_TOLERANCE_S`] after the one before; rows out of order are refused, not sorted), every time
 /// finite. A single row serves only frames at its own time.
@@ -250,8 +254,15 @@ impl TimedReadings {
                 .into_iter()
                 .find(|&d| format!("{t:.d$}") != format!("{end:.d$}"))
                 .unwrap_or(SPAN_MESSAGE_DECIMALS[SPAN_MESSAGE_DECIMALS.len() - 1]);
+            // A logger's wall clock (seconds since 1970) instead of seconds from the start.
+            let clock = if first >= UNIX_TIME_FROM_S && t < UNIX_TIME_FROM_S {
+                " (the readings' times look like a wall clock, seconds since 1970: `t` counts from \
+                 the first frame, so subtract the first frame's time)"
+            } else {
+                ""
+            };
             return Err(fail(format!(
-                "frame at t = {t:.decimals$} s lies outside the readings' time span {first:.decimals$}-{last:.decimals$} s"
+                "frame at t = {t:.decimals$} s lies outside the readings' time span {first:.decimals$}-{last:.decimals$} s{clock}"
             )));
         }
         let after = self.rows.partition_point(|r| r.t <= t);
