@@ -707,6 +707,9 @@ fn batch_frames(
             .collect(),
         BatchReadings::ByIndex { .. } => Default::default(),
     };
+    // Names are matched exactly; one that differs only in case is named in the frame's error.
+    let by_lower: std::collections::HashMap<String, &str> =
+        by_name.keys().map(|n| (n.to_lowercase(), *n)).collect();
     // The frames of the batch, in order; those already done are counted and left.
     let mut skipped = 0usize;
     let mut frames = Vec::new();
@@ -716,9 +719,18 @@ fn batch_frames(
         let why_not = not_a_frame(path);
         // (reading, its source, the frame's time); a timed reading is matched by the frame's index.
         let reading: Option<Result<(Reading, &'static str, Option<f64>)>> = match readings {
-            BatchReadings::ByImage(_) => by_name
-                .get(name.as_str())
-                .map(|r| Ok((**r, "reading", None))),
+            BatchReadings::ByImage(_) => match by_name.get(name.as_str()) {
+                Some(r) => Some(Ok((**r, "reading", None))),
+                None => by_lower.get(&name.to_lowercase()).map(|other| {
+                    Err(Error::invalid(
+                        format!("frame {name}"),
+                        format!(
+                            "has no reading in the readings file (it names {other}, which differs \
+                             in case: names are matched exactly)"
+                        ),
+                    ))
+                }),
+            },
             BatchReadings::ByIndex { timed, fps } if why_not.is_none() => {
                 let i = index;
                 index += 1;

@@ -393,6 +393,19 @@ fn a_batch_writes_every_frame_with_a_reading_and_names_the_one_without() {
     assert!(h.determinant().abs() > 0.0);
     // Output folder = input folder is refused.
     batch(&frames).fails(&["overwritten"]);
+    // A name that differs in case (a camera's `B.PNG` logged as `b.png`) is named as such.
+    let cased = dir.write(
+        "cased.csv",
+        "image,theta,phi\na.png,1,-2\nB.PNG,2,-2\nc.png,3,-2\n",
+    );
+    plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", &cam)
+        .flag("--calib", &calib)
+        .flag("--readings", &cased)
+        .io(&frames, "cased")
+        .fails(&["b.png", "it names B.PNG", "differs in case"]);
 }
 
 /// A PNG header claiming `w x h` pixels (no image data follows).
