@@ -115,8 +115,19 @@ fn missing(tool: &str, e: std::io::Error) -> Error {
     )
 }
 
-/// Probes `path` with `ffprobe`.
+/// Probes `path` with `ffprobe`. Only a regular file (or a symlink to one) is probed: `ffprobe`
+/// would wait on a FIFO for ever.
 pub fn probe(path: &Path) -> Result<VideoInfo> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::invalid(
+            path.display().to_string(),
+            format!(
+                "is not a regular file ({}); a video is read from a file",
+                crate::io::file_kind(&meta)
+            ),
+        ));
+    }
     let out = Command::new("ffprobe")
         .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
         .arg(

@@ -641,6 +641,25 @@ fn a_damaged_video_is_refused_not_concealed_and_does_not_stall() {
     );
 }
 
+/// A FIFO named as a video is refused at once: `ffprobe` would wait on it for ever.
+#[test]
+fn a_fifo_given_as_a_video_is_refused_without_blocking() {
+    let dir = TempDir::new("fifo_video");
+    let fifo = dir.join("live.mp4");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .expect("mkfifo");
+    assert!(made.success(), "mkfifo failed");
+    refuses_video(
+        &dir,
+        &camera(),
+        &fifo,
+        "out.mp4",
+        &["live.mp4", "not a regular file (a FIFO)"],
+    );
+}
+
 /// A transport stream cut off mid-frame (a recording that stopped, a partial copy): `ffmpeg`
 /// decodes the last frame's half, conceals the rest and exits 0. That frame is refused.
 #[test]
