@@ -1157,6 +1157,10 @@ mod tests {
 
     /// The variants of [`run_with`] this CPU can run.
     fn simd_variants() -> Vec<Simd> {
+        #[cfg_attr(
+            not(target_arch = "x86_64"),
+            allow(unused_mut, reason = "only x86_64 has a second variant")
+        )]
         let mut variants = vec![Simd::Baseline];
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
