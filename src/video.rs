@@ -10,9 +10,9 @@
 //! Frame times are `index / fps` from the video's start: frames are decoded at that constant rate
 //! through `ffmpeg`'s `fps` filter, which puts each frame at the time nearest its timestamp, fills a
 //! gap of a variable-rate video with repeats of the frame before it and drops frames that share a
-//! time. (Its output's own constant-rate
-//! timing, which the raw pipe had before, shows the frame after a gap one frame early.) The rate is the stream's `r_frame_rate`, or its `avg_frame_rate` where that is under
-//! [`AVERAGE_RATE_BELOW`] and `r_frame_rate` is over [`TIMEBASE_RATE_ABOVE`] (a millisecond
+//! time. (The raw pipe's own constant-rate timing, used before, showed the frame after a gap one
+//! frame early.) The rate is the stream's `r_frame_rate`, or its `avg_frame_rate` where the average
+//! is under [`AVERAGE_RATE_BELOW`] and `r_frame_rate` is over [`TIMEBASE_RATE_ABOVE`] (a millisecond
 //! timebase's `1000/1`), as `ffmpeg` itself guesses it ([`frame_rate`]).
 //!
 //! Frames are decoded as stored (`-noautorotate`), never turned by the container's display rotation
