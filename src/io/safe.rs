@@ -33,6 +33,9 @@ const TEMP_SUFFIX: &str = ".tmp";
 struct Registry {
     pending: Vec<PathBuf>,
     swept: HashSet<PathBuf>,
+    /// Set by [`remove_pending_temporaries`]: the process is stopping, and no temporary is created
+    /// any more (one created between the removal and the exit was left behind).
+    closed: bool,
 }
 
 fn registry() -> MutexGuard<'static, Registry> {
@@ -43,9 +46,12 @@ fn registry() -> MutexGuard<'static, Registry> {
 }
 
 /// Removes this process's temporary files still in flight; returns how many were removed. Waits for
-/// a group of renames in progress to finish first, so a frame never loses its sidecar.
+/// a group of renames in progress to finish first, so a frame never loses its sidecar. The process is
+/// taken to be stopping: from then on no temporary is created (a write in flight on another thread
+/// fails instead of leaving one behind at the exit).
 pub fn remove_pending_temporaries() -> usize {
     let mut reg = registry();
+    reg.closed = true;
     let pending = std::mem::take(&mut reg.pending);
     pending
         .iter()
@@ -256,9 +262,20 @@ fn temp_pid(name: &str) -> Option<u32> {
 const TEMP_ATTEMPTS: usize = 16;
 
 /// Creates `.<name>.plumbline-<pid>-<n>.tmp` in `dir` with `O_CREAT | O_EXCL` (an existing file or
-/// symlink of that name is skipped, never opened).
-fn create_exclusive(dir: &Path, name: &str) -> Result<(std::fs::File, PathBuf)> {
+/// symlink of that name is skipped, never opened) and registers it in `reg`; refused once the
+/// process is stopping.
+fn create_exclusive(
+    reg: &mut Registry,
+    dir: &Path,
+    name: &str,
+) -> Result<(std::fs::File, PathBuf)> {
     static COUNT: AtomicU64 = AtomicU64::new(0);
+    if reg.closed {
+        return Err(Error::io(
+            dir.join(name),
+            std::io::Error::other("not written: plumbline is stopping"),
+        ));
+    }
     let mut last = None;
     for _ in 0..TEMP_ATTEMPTS {
         let n = COUNT.fetch_add(1, Ordering::Relaxed);
@@ -271,7 +288,10 @@ fn create_exclusive(dir: &Path, name: &str) -> Result<(std::fs::File, PathBuf)> 
             .create_new(true)
             .open(&tmp)
         {
-            Ok(f) => return Ok((f, tmp)),
+            Ok(f) => {
+                reg.pending.push(tmp.clone());
+                return Ok((f, tmp));
+            }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
             Err(e) => return Err(Error::io(&tmp, e)),
         }
@@ -295,10 +315,7 @@ fn write_temporary(path: &Path, dir: &Path, parts: &[&[u8]]) -> Result<(std::fs:
     let (mut file, tmp) = {
         let mut reg = registry();
         sweep_stale(dir, &mut reg);
-        let (file, tmp) = create_exclusive(dir, &name)?;
-        reg.pending.push(tmp.clone());
-        drop(reg);
-        (file, tmp)
+        create_exclusive(&mut reg, dir, &name)?
     };
     if let Err(e) = parts.iter().try_for_each(|p| file.write_all(p)) {
         discard(std::slice::from_ref(&tmp));
@@ -343,9 +360,8 @@ impl Temporary {
             .unwrap_or_else(|| "output".into());
         let mut reg = registry();
         sweep_stale(&dir, &mut reg);
-        let (file, tmp) = create_exclusive(&dir, &name)?;
+        let (file, tmp) = create_exclusive(&mut reg, &dir, &name)?;
         drop(file);
-        reg.pending.push(tmp.clone());
         Ok(Temporary {
             tmp,
             path: path.to_path_buf(),
