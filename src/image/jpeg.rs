@@ -39,32 +39,82 @@ const TEM: u8 = 0x01;
 /// Checks that `bytes`, a JPEG stream starting with SOI (`FF D8`), runs to the EOI marker after its
 /// last scan. Bytes after the EOI (some cameras append data) are not looked at.
 pub(super) fn check_complete(bytes: &[u8]) -> Result<(), Damage> {
-    let mut i = 2;
-    loop {
-        let at = next_marker(bytes, i, false).ok_or(Damage::EndsEarly)?;
-        let marker = bytes[at + 1];
-        i = at + 2;
-        match marker {
-            EOI => return Ok(()),
-            SOI | TEM | 0xd0..=0xd7 => {}
-            _ => {
-                let len = match bytes.get(i..i + 2) {
-                    Some(&[hi, lo]) => u16::from_be_bytes([hi, lo]) as usize,
-                    _ => return Err(Damage::EndsEarly),
-                };
-                if len < 2 {
-                    return Err(Damage::BadLength(at));
-                }
-                i += len;
-                if i > bytes.len() {
-                    return Err(Damage::EndsEarly);
-                }
-                if marker == SOS {
-                    // The entropy-coded data runs to the next marker.
-                    i = next_marker(bytes, i, true).ok_or(Damage::EndsEarly)?;
-                }
-            }
+    for segment in Segments::of(bytes) {
+        if segment?.marker == EOI {
+            return Ok(());
         }
+    }
+    Err(Damage::EndsEarly)
+}
+
+/// A marker the walk from SOI meets, and its segment's body (empty for the markers without a
+/// length; cut short where the data ends inside it).
+struct Segment<'a> {
+    marker: u8,
+    body: &'a [u8],
+}
+
+/// The walk over a stream's markers after SOI, segment by segment by their lengths, passing over
+/// each scan's entropy-coded data, up to and including EOI. Where the data ends early or a length is
+/// damaged it yields that error, and ends.
+struct Segments<'a> {
+    bytes: &'a [u8],
+    /// Where the next marker is looked for.
+    at: usize,
+    /// The last segment was a scan's header: its entropy-coded data comes first.
+    in_scan: bool,
+    done: bool,
+}
+
+impl<'a> Segments<'a> {
+    fn of(bytes: &'a [u8]) -> Self {
+        Segments {
+            bytes,
+            at: 2,
+            in_scan: false,
+            done: false,
+        }
+    }
+
+    fn fail(&mut self, damage: Damage) -> Option<Result<Segment<'a>, Damage>> {
+        self.done = true;
+        Some(Err(damage))
+    }
+}
+
+impl<'a> Iterator for Segments<'a> {
+    type Item = Result<Segment<'a>, Damage>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        let bytes = self.bytes;
+        if self.at > bytes.len() {
+            return self.fail(Damage::EndsEarly);
+        }
+        let Some(at) = next_marker(bytes, self.at, self.in_scan) else {
+            return self.fail(Damage::EndsEarly);
+        };
+        let marker = bytes[at + 1];
+        let i = at + 2;
+        self.in_scan = false;
+        if matches!(marker, EOI | SOI | TEM | 0xd0..=0xd7) {
+            self.done = marker == EOI;
+            self.at = i;
+            return Some(Ok(Segment { marker, body: &[] }));
+        }
+        let len = match bytes.get(i..i + 2) {
+            Some(&[hi, lo]) => u16::from_be_bytes([hi, lo]) as usize,
+            _ => return self.fail(Damage::EndsEarly),
+        };
+        if len < 2 {
+            return self.fail(Damage::BadLength(at));
+        }
+        self.at = i + len;
+        self.in_scan = marker == SOS;
+        let body = &bytes[(i + 2).min(bytes.len())..self.at.min(bytes.len())];
+        Some(Ok(Segment { marker, body }))
     }
 }
 
@@ -90,24 +140,18 @@ fn unsupported_frame(marker: u8, precision: u8) -> Option<&'static str> {
 /// frame header; `None` where it can, or where no frame header is found before the first scan
 /// (the decoder then says what is wrong).
 pub(super) fn unsupported_coding(bytes: &[u8]) -> Option<&'static str> {
-    let mut i = 2;
-    loop {
-        let at = next_marker(bytes, i, false)?;
-        let marker = bytes[at + 1];
-        i = at + 2;
+    for segment in Segments::of(bytes) {
+        let Segment { marker, body } = segment.ok()?;
         match marker {
             EOI | SOS => return None,
-            SOI | TEM | 0xd0..=0xd7 => {}
             // A frame header: every SOFn but DHT (C4), JPG (C8) and DAC (CC).
             0xc0..=0xcf if !matches!(marker, 0xc4 | 0xc8 | 0xcc) => {
-                return unsupported_frame(marker, *bytes.get(i + 2)?);
+                return unsupported_frame(marker, *body.first()?);
             }
-            _ => {
-                let len = u16::from_be_bytes([*bytes.get(i)?, *bytes.get(i + 1)?]) as usize;
-                i += len.max(2);
-            }
+            _ => {}
         }
     }
+    None
 }
 
 /// The offset of the next marker's `FF` at or after `from`, or `None` if the data ends first. Fill
