@@ -336,6 +336,13 @@ pub const IMAGE_EXTENSIONS: [&str; 9] = [
     "png", "jpg", "jpeg", "tif", "tiff", "pnm", "pgm", "ppm", "pam",
 ];
 
+/// Whether `path` has an image's name: one of [`IMAGE_EXTENSIONS`], in any case.
+pub fn is_image_name(path: &std::path::Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
 /// What a batch did.
 #[derive(Debug, Default)]
 pub struct BatchReport {
@@ -482,11 +489,7 @@ fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut files: Vec<_> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
-        })
+        .filter(|p| is_image_name(p))
         .collect();
     files.sort();
     Ok(files)

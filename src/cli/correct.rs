@@ -144,11 +144,7 @@ fn input_is_video(input: &std::path::Path, readings: &io::Readings) -> Result<bo
     if meta.is_dir() {
         return Ok(false);
     }
-    let ext = input
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
-    if ext.is_some_and(|e| plumbline::correct::IMAGE_EXTENSIONS.contains(&e.as_str())) {
+    if plumbline::correct::is_image_name(input) {
         bail!(
             "--input: {}: is one image: level it with --tilt THETA,PHI (--readings takes a folder \
              of images or a video)",
