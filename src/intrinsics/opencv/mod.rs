@@ -47,12 +47,20 @@ pub const CAMERA_MATRIX_ZERO_TOLERANCE: f64 = 1e-6;
 pub const DEFAULT_KALIBR_CAMERA: &str = "cam0";
 
 /// Coefficients of OpenCV's thin-prism model (`CALIB_THIN_PRISM_MODEL`: the rational model and
-/// `s1..s4`), refused by name.
+/// `s1..s4`): read as the rational model where `s1..s4` are all 0, refused naming one that is not.
 pub const THIN_PRISM_COUNT: usize = 12;
 
 /// Coefficients of OpenCV's tilted-sensor model (`CALIB_TILTED_MODEL`: the thin-prism model and
-/// `tauX, tauY`), refused by name.
+/// `tauX, tauY`): read as the rational model where the six are all 0, refused naming one that is not.
 pub const TILTED_COUNT: usize = 14;
+
+/// Coefficients of OpenCV's rational model (`CALIB_RATIONAL_MODEL`, `k1, k2, p1, p2, k3, k4, k5,
+/// k6`), the first of the thin-prism and tilted-sensor models'.
+const RATIONAL_COUNT: usize = 8;
+
+/// The thin-prism and tilted-sensor models' terms after the rational model's, in OpenCV's order.
+const PRISM_AND_TILT_TERMS: [&str; TILTED_COUNT - RATIONAL_COUNT] =
+    ["s1", "s2", "s3", "s4", "tauX", "tauY"];
 
 /// Coefficients of the equidistant (fisheye) model.
 pub const EQUIDISTANT_COUNT: usize = 4;
@@ -561,20 +569,20 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
             } else {
                 "tilted-sensor model (the thin prism's s1..s4 and tauX, tauY)"
             };
-            const EXTRA: [&str; 6] = ["s1", "s2", "s3", "s4", "tauX", "tauY"];
-            if let Some((k, v)) = d[8..].iter().enumerate().find(|(_, &v)| v != 0.0) {
+            let (rational, extra) = d.split_at(RATIONAL_COUNT);
+            if let Some((k, v)) = extra.iter().enumerate().find(|(_, &v)| v != 0.0) {
                 return Err(at(format!(
                     "{n} coefficients are OpenCV's {what}, and {} = {v} is not 0: plumbline \
                      supports them only as 0 (the 8-number rational model); recalibrate with 4, 5 \
                      or 8 coefficients",
-                    EXTRA[k]
+                    PRISM_AND_TILT_TERMS[k]
                 )));
             }
             told += &format!(
                 "; {n} coefficients with {} all 0: the 8-number rational model",
-                EXTRA[..n - 8].join(", ")
+                PRISM_AND_TILT_TERMS[..extra.len()].join(", ")
             );
-            Distortion::radtan(&d[..8])?
+            Distortion::radtan(rational)?
         }
         Named::RadTan(counts) if !counts.contains(&n) => {
             let list = if counts == RADTAN_COUNTS {
