@@ -376,36 +376,29 @@ fn a_batch_writes_every_frame_with_a_reading_and_names_the_one_without() {
         "readings.csv",
         "image,theta,phi\na.png,1,-2\nc.png,3°0'0\",−2\n",
     );
-    let batch = |output: &Path| {
+    let batch = |readings: &Path, output: &Path| {
         plumbline(dir.path())
             .arg("correct")
             .flag("--backend", "cpu")
             .flag("--camera", &cam)
             .flag("--calib", &calib)
-            .flag("--readings", &csv)
+            .flag("--readings", readings)
             .io(&frames, output)
     };
-    batch(Path::new("levelled")).fails(&["b.png", "no reading"]);
+    batch(&csv, Path::new("levelled")).fails(&["b.png", "no reading"]);
     let o = dir.join("levelled");
     assert!(o.join("a.png").is_file() && o.join("c.png").is_file());
     assert!(!o.join("b.png").exists());
     let h = io::read_homography(&o.join("c.homography.json")).expect("sidecar");
     assert!(h.determinant().abs() > 0.0);
     // Output folder = input folder is refused.
-    batch(&frames).fails(&["overwritten"]);
+    batch(&csv, &frames).fails(&["overwritten"]);
     // A name that differs in case (a camera's `B.PNG` logged as `b.png`) is named as such.
     let cased = dir.write(
         "cased.csv",
         "image,theta,phi\na.png,1,-2\nB.PNG,2,-2\nc.png,3,-2\n",
     );
-    plumbline(dir.path())
-        .arg("correct")
-        .flag("--backend", "cpu")
-        .flag("--camera", &cam)
-        .flag("--calib", &calib)
-        .flag("--readings", &cased)
-        .io(&frames, "cased")
-        .fails(&["b.png", "it names B.PNG", "differs in case"]);
+    batch(&cased, Path::new("cased")).fails(&["b.png", "it names B.PNG", "differs in case"]);
 }
 
 /// A PNG header claiming `w x h` pixels (no image data follows).

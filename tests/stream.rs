@@ -357,6 +357,14 @@ impl VideoJob {
     }
 }
 
+/// The two rendered frames and the video `name` of them in `dir` (5 fps), as most video tests start.
+fn two_frame_video(dir: &TempDir, name: &str) -> (Vec<Image>, PathBuf) {
+    let frames: Vec<Image> = (0..2).map(|i| frame(i, PixelFormat::Rgb8)).collect();
+    let path = dir.join(name);
+    make_video(&path, &frames, 5);
+    (frames, path)
+}
+
 /// Frames of the corrected video, decoded.
 fn video_frames(path: &Path) -> Vec<Image> {
     let mut r = plumbline::video::VideoReader::open(path).expect("open the output");
@@ -518,9 +526,7 @@ const SAME_FRAMES_MEAN_ABS: f64 = 0.5;
 #[test]
 fn a_video_with_a_display_rotation_is_levelled_as_stored_and_keeps_its_rotation() {
     let dir = TempDir::new("rotated");
-    let frames: Vec<Image> = (0..2).map(|i| frame(i, PixelFormat::Rgb8)).collect();
-    let plain = dir.join("plain.mp4");
-    make_video(&plain, &frames, 5);
+    let (_, plain) = two_frame_video(&dir, "plain.mp4");
     let turned = dir.join("turned.mp4");
     ffmpeg("", &plain, "-c copy -metadata:s:v:0 rotate=90", &turned);
     let info = plumbline::video::probe(&turned).expect("probe");
@@ -741,9 +747,7 @@ fn a_video_of_odd_size_is_written_as_mp4_in_4_4_4() {
 #[test]
 fn a_batch_input_file_is_a_video_by_its_content() {
     let dir = TempDir::new("video_names");
-    let frames: Vec<Image> = (0..2).map(|i| frame(i, PixelFormat::Rgb8)).collect();
-    let mp4 = dir.join("clip.mp4");
-    make_video(&mp4, &frames, 5);
+    let (frames, mp4) = two_frame_video(&dir, "clip.mp4");
     let mts = dir.join("CLIP0001.MTS");
     ffmpeg("", &mp4, "-c copy -f mpegts", &mts);
     let job = VideoJob::new(&dir, &camera(), "t,theta,phi\n0,1,-2\n1,1.25,-1.9\n");
@@ -800,9 +804,7 @@ fn audio_md5(path: &Path) -> String {
 #[test]
 fn a_levelled_video_keeps_its_sound() {
     let dir = TempDir::new("sound");
-    let frames: Vec<Image> = (0..2).map(|i| frame(i, PixelFormat::Rgb8)).collect();
-    let silent = dir.join("silent.mp4");
-    make_video(&silent, &frames, 5);
+    let (_, silent) = two_frame_video(&dir, "silent.mp4");
     let tone = "-f lavfi -i sine=f=440:d=0.4";
     let aac = dir.join("aac.mp4");
     ffmpeg(tone, &silent, "-map 1:v -map 0:a -c:v copy -c:a aac", &aac);
