@@ -23,6 +23,8 @@ class Camera:
         """A camera from a dict with the camera file's keys."""
     def to_dict(self) -> dict:
         """The camera as a dict with the camera file's keys."""
+    def save(self, path: Union[str, os.PathLike[str]]) -> None:
+        """Writes the camera file (the command-line tool's JSON), whole or not at all."""
     @property
     def width(self) -> int:
         """Image width, pixels."""
@@ -42,6 +44,13 @@ class Calibration:
     @staticmethod
     def from_matrix(R_ic: npt.ArrayLike) -> "Calibration":
         """A calibration from a (3, 3) rotation, checked and re-orthonormalised as a file's is."""
+    @staticmethod
+    def from_dict(d: Mapping[str, Any]) -> "Calibration":
+        """A calibration from a dict with the calibration file's keys (R_ic may be an array)."""
+    def to_dict(self) -> dict:
+        """The calibration as a dict with its file's keys (`calibrate`'s whole report for a fit)."""
+    def save(self, path: Union[str, os.PathLike[str]]) -> None:
+        """Writes the calibration file that `plumbline correct` reads, whole or not at all."""
     @property
     def R_ic(self) -> npt.NDArray[np.float64]:
         """The rotation (3, 3): X_i = R_ic X_c (the paper's eq. 1)."""
@@ -50,14 +59,16 @@ class Calibration:
         """Covariance (3, 3) of the rotation error, rad^2, or None when unknown."""
     @property
     def sigma_px(self) -> Optional[float]:
-        """Estimated endpoint noise of the fit, pixels (None unless fitted by `calibrate`)."""
+        """Estimated endpoint noise of the fit, pixels (None unless fitted by `calibrate`, here or
+        by the command-line tool, whose file holds it)."""
     @property
     def lines_used(self) -> Optional[int]:
-        """Lines the fit used (None unless fitted by `calibrate`)."""
+        """Lines the fit used (None unless fitted by `calibrate`, here or by the tool)."""
 
 class Corrector:
     """The levelling engine, opened once: undistortion and the levelling homography in one pass.
-    One object serves one call at a time: threads that level in parallel open one each."""
+    Calls on one object from several threads take turns; threads that level in parallel open one
+    each. Pickles (reopened with the same arguments in the receiving process)."""
 
     def __init__(
         self,
@@ -91,7 +102,8 @@ class Corrector:
         GIL is released while the work runs."""
 
 class Detector:
-    """Plumb-line detection, opened once (buffers and GPU kernels reused from frame to frame)."""
+    """Plumb-line detection, opened once (buffers and GPU kernels reused from frame to frame).
+    Calls from several threads take turns; pickles as Corrector does."""
 
     def __init__(self, camera: Camera, min_length: float = 60.0, backend: str = "auto") -> None:
         """min_length: shortest line kept, pixels (the paper's D)."""

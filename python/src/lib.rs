@@ -15,6 +15,7 @@
 //!   be read, `RuntimeError` for GPU failures.
 
 use std::path::PathBuf;
+use std::sync::{Mutex, MutexGuard, PoisonError};
 
 use nalgebra::Matrix3;
 use numpy::{
@@ -23,13 +24,12 @@ use numpy::{
 };
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyFloat};
+use pyo3::types::{IntoPyDict, PyDict, PyFloat, PyList};
 
 use plumbline::correct::CorrectorOptions;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions};
 use plumbline::geometry::Reading;
 use plumbline::image::{Image, ImageView, ImageViewMut, PixelFormat};
-use plumbline::io::StoredCalibration;
 use plumbline::solve::{ImageObservation, SolverOptions};
 use plumbline::warp::canvas::Canvas;
 use plumbline::{BackendChoice, Error};
@@ -83,8 +83,7 @@ impl Camera {
     /// A camera from a dict with the camera file's keys.
     #[staticmethod]
     fn from_dict(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<Self> {
-        check_finite(d, "")?;
-        let text: String = py.import("json")?.call_method1("dumps", (d,))?.extract()?;
+        let text = dict_json(py, d, "camera dict")?;
         let inner = plumbline::io::camera_from_str(&text, std::path::Path::new("<dict>"))
             .map_err(py_error)?;
         Ok(Camera { inner })
@@ -94,6 +93,23 @@ impl Camera {
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let text = plumbline::io::camera_to_json(&self.inner).to_string();
         py.import("json")?.call_method1("loads", (text,))
+    }
+
+    /// Writes the camera file (the command-line tool's JSON), whole or not at all.
+    fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let camera = self.inner;
+        py.detach(|| plumbline::io::write_camera(&path, &camera))
+            .map_err(py_error)
+    }
+
+    /// Pickling (multiprocessing, Ray): rebuilt by `Camera.from_dict` from the camera file's keys,
+    /// which hold every value exactly.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+        let rebuild = py.get_type::<Camera>().getattr("from_dict")?;
+        Ok((rebuild, (self.to_dict(py)?,)))
     }
 
     /// Image width, pixels.
@@ -124,24 +140,52 @@ impl Camera {
     }
 }
 
-/// Refuses a dict holding a NaN or infinite float (which JSON, and so a camera file, cannot hold),
-/// naming its key (`distortion.lambda`).
-fn check_finite(d: &Bound<'_, PyDict>, prefix: &str) -> PyResult<()> {
-    for (k, v) in d.iter() {
-        let key = format!("{prefix}{}", k.str()?);
-        if let Ok(inner) = v.cast::<PyDict>() {
-            check_finite(inner, &format!("{key}."))?;
-        } else if v.is_instance_of::<PyFloat>() {
-            let x: f64 = v.extract()?;
-            if !x.is_finite() {
-                return Err(value_error(format!(
-                    "camera dict: {key} must be a finite number, got {x}"
-                )));
-            }
+/// A dict as the JSON text of the file it stands for (`what` names it in errors): numpy arrays and
+/// scalars in it are taken as lists and numbers, and a NaN or infinite float (which JSON, and so the
+/// file, cannot hold) is refused naming its key (`distortion.lambda`, `R_ic[0][2]`).
+fn dict_json(py: Python<'_>, d: &Bound<'_, PyDict>, what: &str) -> PyResult<String> {
+    let plain = py.import("json")?.call_method1(
+        "loads",
+        (py.import("json")?.call_method(
+            "dumps",
+            (d,),
+            Some(&[("default", py.eval(c"lambda o: o.tolist()", None, None)?)].into_py_dict(py)?),
+        )?,),
+    )?;
+    check_finite(&plain, "", what)?;
+    let dumps = py.import("json")?.getattr("dumps")?;
+    dumps.call1((plain,))?.extract()
+}
+
+/// Refuses a NaN or infinite float anywhere in `v`, naming its key path.
+fn check_finite(v: &Bound<'_, PyAny>, key: &str, what: &str) -> PyResult<()> {
+    if let Ok(d) = v.cast::<PyDict>() {
+        for (k, item) in d.iter() {
+            let sub = if key.is_empty() {
+                k.str()?.to_string()
+            } else {
+                format!("{key}.{}", k.str()?)
+            };
+            check_finite(&item, &sub, what)?;
+        }
+    } else if let Ok(l) = v.cast::<PyList>() {
+        for (i, item) in l.iter().enumerate() {
+            check_finite(&item, &format!("{key}[{i}]"), what)?;
+        }
+    } else if v.is_instance_of::<PyFloat>() {
+        let x: f64 = v.extract()?;
+        if !x.is_finite() {
+            return Err(value_error(format!(
+                "{what}: {key} must be a finite number, got {x}"
+            )));
         }
     }
     Ok(())
 }
+
+/// How far a pickled rotation may lie from its file keys' re-orthonormalised one and still be taken
+/// as it was (rounding moves the last bits only).
+const PICKLED_ROTATION_TOLERANCE: f64 = 1e-12;
 
 /// A mounting calibration: the rotation R_ic (camera -> inclinometer) and its covariance.
 #[pyclass(module = "plumbline", frozen)]
@@ -149,17 +193,38 @@ fn check_finite(d: &Bound<'_, PyDict>, prefix: &str) -> PyResult<()> {
 struct Calibration {
     r_ic: Matrix3<f64>,
     covariance_rad2: Option<Matrix3<f64>>,
-    /// The solver's figures, when this calibration was fitted here.
-    fitted: Option<plumbline::solve::Calibration>,
+    /// The fit's endpoint noise, pixels, when known (fitted here, or read from `calibrate`'s file).
+    sigma_px: Option<f64>,
+    /// The lines the fit used, when known.
+    lines_used: Option<usize>,
+    /// The calibration as its file holds it: what `save` writes, `to_dict` returns and pickling
+    /// carries (a loaded file's every key, as read).
+    document: serde_json::Value,
 }
 
 impl Calibration {
-    fn stored(s: StoredCalibration) -> Self {
-        Calibration {
-            r_ic: s.r_ic,
-            covariance_rad2: s.covariance_rad2,
-            fitted: None,
-        }
+    /// A calibration from the text of a calibration file (`file` names it in errors): `R_ic` and
+    /// `covariance_rad2` checked by the file parser, `sigma_px` and `lines_used` taken when they are
+    /// numbers of their kind (other keys are kept, unread, as the command-line tool ignores them).
+    fn from_text(text: &str, file: &std::path::Path) -> PyResult<Self> {
+        let stored = plumbline::io::calibration_from_str(text, file).map_err(py_error)?;
+        let document: serde_json::Value = serde_json::from_str(text)
+            .map_err(|e| value_error(format!("{}: {e}", file.display())))?;
+        let sigma_px = document
+            .get("sigma_px")
+            .and_then(serde_json::Value::as_f64)
+            .filter(|s| s.is_finite() && *s >= 0.0);
+        let lines_used = document
+            .get("lines_used")
+            .and_then(serde_json::Value::as_u64)
+            .and_then(|n| usize::try_from(n).ok());
+        Ok(Calibration {
+            r_ic: stored.r_ic,
+            covariance_rad2: stored.covariance_rad2,
+            sigma_px,
+            lines_used,
+            document,
+        })
     }
 }
 
@@ -168,9 +233,16 @@ impl Calibration {
     /// Reads a calibration file (from `plumbline calibrate`, or any JSON with an "R_ic" key).
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
-        plumbline::io::read_calibration(&path)
-            .map(Calibration::stored)
-            .map_err(py_error)
+        let text = plumbline::io::read_text(&path).map_err(py_error)?;
+        Calibration::from_text(&text, &path)
+    }
+
+    /// A calibration from a dict with the calibration file's keys (as `to_dict` gives; `R_ic` may
+    /// be a numpy array), checked as a file's is.
+    #[staticmethod]
+    fn from_dict(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<Self> {
+        let text = dict_json(py, d, "calibration dict")?;
+        Calibration::from_text(&text, std::path::Path::new("<dict>"))
     }
 
     /// A calibration from a rotation matrix (3, 3), checked and re-orthonormalised as a calibration
@@ -190,9 +262,46 @@ impl Calibration {
             .collect();
         // Through the file parser, so that a matrix is checked exactly as a file's is.
         let text = serde_json::json!({ "R_ic": rows }).to_string();
-        plumbline::io::calibration_from_str(&text, std::path::Path::new("R_ic"))
-            .map(Calibration::stored)
+        Calibration::from_text(&text, std::path::Path::new("R_ic"))
+    }
+
+    /// The calibration as a dict with its file's keys (`calibrate`'s whole report for a fit).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        py.import("json")?
+            .call_method1("loads", (self.document.to_string(),))
+    }
+
+    /// Writes the calibration file (`plumbline calibrate`'s JSON, which `correct` reads), whole or
+    /// not at all.
+    fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let text = plumbline::io::json_text(&self.document);
+        py.detach(|| plumbline::io::write_atomic(&path, &text))
             .map_err(py_error)
+    }
+
+    /// Pickling (multiprocessing, Ray): rebuilt from its file's keys and its rotation's exact
+    /// values (the file parser re-orthonormalises, which may move the last bits).
+    #[allow(clippy::type_complexity)]
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>, Vec<f64>))> {
+        let rebuild = py.get_type::<Calibration>().getattr("_restore")?;
+        Ok((rebuild, (self.to_dict(py)?, self.r_ic.as_slice().to_vec())))
+    }
+
+    /// The other half of pickling: `d` checked as a file's keys are, and the rotation taken as
+    /// `r_ic` (column-major) holds it where that is the same rotation to rounding.
+    #[staticmethod]
+    fn _restore(py: Python<'_>, d: &Bound<'_, PyDict>, r_ic: Vec<f64>) -> PyResult<Self> {
+        let mut c = Calibration::from_dict(py, d)?;
+        if r_ic.len() == 9 {
+            let exact = Matrix3::from_column_slice(&r_ic);
+            if (exact - c.r_ic).norm() <= PICKLED_ROTATION_TOLERANCE {
+                c.r_ic = exact;
+            }
+        }
+        Ok(c)
     }
 
     /// The rotation R_ic (3, 3): X_i = R_ic X_c (the paper's eq. 1).
@@ -211,16 +320,17 @@ impl Calibration {
             .transpose()
     }
 
-    /// Estimated endpoint noise of the fit, pixels (None unless fitted by `calibrate`).
+    /// Estimated endpoint noise of the fit, pixels (None unless fitted by `calibrate`, here or by
+    /// the command-line tool, whose file holds it).
     #[getter]
     fn sigma_px(&self) -> Option<f64> {
-        self.fitted.as_ref().map(|c| c.sigma_px)
+        self.sigma_px
     }
 
-    /// Lines the fit used (None unless fitted by `calibrate`).
+    /// Lines the fit used (None unless fitted by `calibrate`, here or by the command-line tool).
     #[getter]
     fn lines_used(&self) -> Option<usize> {
-        self.fitted.as_ref().map(|c| c.lines_used)
+        self.lines_used
     }
 
     fn __repr__(&self) -> String {
@@ -288,6 +398,15 @@ fn samples_mut<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<SamplesMut<
         .unwrap_or(true);
     if !writable {
         return Err(value_error(format!("{what}: is read-only")));
+    }
+    let dtype = dtype_name(obj);
+    if dtype == "uint8" || dtype == "uint16" {
+        // A writable array of a right dtype that numpy's borrow checker refused: it shares memory
+        // with an array this call reads.
+        return Err(value_error(format!(
+            "{what}: shares memory with the frame (a frame cannot be levelled in place: give \
+             another array)"
+        )));
     }
     Err(value_error(format!(
         "{what}: must be a numpy array of uint8 or uint16, not {}",
@@ -388,13 +507,26 @@ impl Samples<'_> {
     }
 }
 
+/// `m` locked, whatever an earlier holder did: a call that panicked (PyO3 raised it as
+/// `PanicException`) leaves only buffers that the next call sizes afresh.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
 /// The levelling engine, opened once: undistortion and the levelling homography in one pass, on the
-/// GPU or the CPU. One object serves one call at a time (another thread's call meanwhile gets PyO3's
-/// "Already borrowed"): threads that level in parallel open one each.
-#[pyclass(module = "plumbline")]
+/// GPU or the CPU. Calls on one object from several threads take turns (each waits, with the GIL
+/// released, for the one before it); threads that level in parallel open one each.
+#[pyclass(module = "plumbline", frozen)]
 struct Corrector {
-    inner: plumbline::correct::Corrector,
-    camera: plumbline::geometry::Camera,
+    inner: Mutex<plumbline::correct::Corrector>,
+    camera: Camera,
+    calibration: Calibration,
+    /// The arguments it was opened with, for pickling.
+    backend_arg: String,
+    canvas_arg: String,
+    /// The engine's name and why "auto" fell back, fixed when it opened.
+    engine: String,
+    fallback: Option<String>,
 }
 
 #[pymethods]
@@ -411,8 +543,8 @@ impl Corrector {
         backend: &str,
         canvas: &str,
     ) -> PyResult<Self> {
-        let backend: BackendChoice = backend.parse().map_err(py_error)?;
-        let canvas = match canvas {
+        let choice: BackendChoice = backend.parse().map_err(py_error)?;
+        let shape = match canvas {
             "same" => Canvas::Same,
             "fit" => Canvas::Fit,
             "crop" => Canvas::Crop,
@@ -423,27 +555,35 @@ impl Corrector {
             }
         };
         let options = CorrectorOptions {
-            backend,
-            canvas,
+            backend: choice,
+            canvas: shape,
             ..CorrectorOptions::default()
         };
         let (cam, r_ic) = (camera.inner, calibration.r_ic);
         let inner = py
             .detach(|| plumbline::correct::Corrector::new(cam, r_ic, options))
             .map_err(py_error)?;
-        Ok(Corrector { inner, camera: cam })
+        Ok(Corrector {
+            engine: inner.engine_name(),
+            fallback: inner.fallback_reason().map(str::to_string),
+            inner: Mutex::new(inner),
+            camera: camera.clone(),
+            calibration: calibration.clone(),
+            backend_arg: backend.to_string(),
+            canvas_arg: canvas.to_string(),
+        })
     }
 
     /// What levels the frames: "cpu" or the GPU adapter's name.
     #[getter]
     fn backend(&self) -> String {
-        self.inner.engine_name()
+        self.engine.clone()
     }
 
     /// Why "auto" fell back to the CPU, or None.
     #[getter]
     fn fallback_reason(&self) -> Option<String> {
-        self.inner.fallback_reason().map(str::to_string)
+        self.fallback.clone()
     }
 
     /// The homography (3, 3) of a reading: undistorted input pixel -> output pixel.
@@ -453,18 +593,18 @@ impl Corrector {
         theta_deg: f64,
         phi_deg: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (h, _) = self
-            .inner
-            .homography(&reading(theta_deg, phi_deg)?)
+        let r = reading(theta_deg, phi_deg)?;
+        let (h, _) = py
+            .detach(|| lock(&self.inner).homography(&r))
             .map_err(py_error)?;
         matrix_array(py, &h)
     }
 
     /// The levelled frame's (width, height) for a reading (the input's size on the "same" canvas).
-    fn output_size(&self, theta_deg: f64, phi_deg: f64) -> PyResult<(u32, u32)> {
-        let (_, size) = self
-            .inner
-            .homography(&reading(theta_deg, phi_deg)?)
+    fn output_size(&self, py: Python<'_>, theta_deg: f64, phi_deg: f64) -> PyResult<(u32, u32)> {
+        let r = reading(theta_deg, phi_deg)?;
+        let (_, size) = py
+            .detach(|| lock(&self.inner).homography(&r))
             .map_err(py_error)?;
         Ok(size)
     }
@@ -474,7 +614,7 @@ impl Corrector {
     /// or into a new array.
     #[pyo3(signature = (frame, theta_deg, phi_deg, out = None))]
     fn correct<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         frame: &Bound<'py, PyAny>,
         theta_deg: f64,
@@ -484,7 +624,10 @@ impl Corrector {
         let r = reading(theta_deg, phi_deg)?;
         let input = samples(frame, "frame")?;
         let src = input.view("frame")?;
-        let (ow, oh) = self.inner.homography(&r).map_err(py_error)?.1;
+        let (ow, oh) = py
+            .detach(|| lock(&self.inner).homography(&r))
+            .map_err(py_error)?
+            .1;
         let mut shape = vec![oh as usize, ow as usize];
         if input.ndim() == 3 {
             shape.push(src.format.channels() as usize);
@@ -529,27 +672,47 @@ impl Corrector {
             )));
         }
         let dst = ImageViewMut::new(ow, oh, src.format, dst).map_err(py_error)?;
-        let inner = &mut self.inner;
-        py.detach(|| inner.correct_view(src, &r, dst))
+        py.detach(|| lock(&self.inner).correct_view(src, &r, dst))
             .map_err(py_error)?;
         drop(written);
         Ok(target)
     }
 
+    /// Pickling (multiprocessing, Ray): reopened in the receiving process with the same camera,
+    /// calibration, backend choice and canvas.
+    #[allow(clippy::type_complexity)]
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Camera, Calibration, String, String))> {
+        Ok((
+            py.get_type::<Corrector>().into_any(),
+            (
+                self.camera.clone(),
+                self.calibration.clone(),
+                self.backend_arg.clone(),
+                self.canvas_arg.clone(),
+            ),
+        ))
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "Corrector({}x{}, backend={:?})",
-            self.camera.width,
-            self.camera.height,
-            self.inner.engine_name()
+            self.camera.inner.width, self.camera.inner.height, self.engine
         )
     }
 }
 
 /// Plumb-line detection, opened once (its buffers and GPU kernels reused from frame to frame).
-#[pyclass(module = "plumbline")]
+/// Calls from several threads take turns, as `Corrector`'s do.
+#[pyclass(module = "plumbline", frozen)]
 struct Detector {
-    inner: plumbline::detect::Detector,
+    inner: Mutex<plumbline::detect::Detector>,
+    camera: Camera,
+    min_length: f64,
+    backend_arg: String,
+    engine: String,
 }
 
 #[pymethods]
@@ -559,22 +722,28 @@ impl Detector {
     #[new]
     #[pyo3(signature = (camera, min_length = 60.0, backend = "auto"))]
     fn new(py: Python<'_>, camera: &Camera, min_length: f64, backend: &str) -> PyResult<Self> {
-        let backend: BackendChoice = backend.parse().map_err(py_error)?;
+        let choice: BackendChoice = backend.parse().map_err(py_error)?;
         let options = DetectOptions {
             min_length_px: min_length,
             ..DetectOptions::default()
         };
         let cam = camera.inner;
         let inner = py
-            .detach(|| plumbline::detect::Detector::new(cam, options, backend))
+            .detach(|| plumbline::detect::Detector::new(cam, options, choice))
             .map_err(py_error)?;
-        Ok(Detector { inner })
+        Ok(Detector {
+            engine: inner.engine_name(),
+            inner: Mutex::new(inner),
+            camera: camera.clone(),
+            min_length,
+            backend_arg: backend.to_string(),
+        })
     }
 
     /// What detects: "cpu" or the GPU adapter's name.
     #[getter]
     fn backend(&self) -> String {
-        self.inner.engine_name()
+        self.engine.clone()
     }
 
     /// The plumb lines of `frame` as an (N, 4) float64 array of raw pixel endpoints x1, y1, x2, y2.
@@ -582,7 +751,7 @@ impl Detector {
     /// predicted vertical vanishing point.
     #[pyo3(signature = (frame, calibration = None, reading = None))]
     fn detect<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         frame: &Bound<'py, PyAny>,
         calibration: Option<&Calibration>,
@@ -590,7 +759,7 @@ impl Detector {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let predicted = match (calibration, reading) {
             (Some(c), Some((t, p))) => Some(
-                predicted_vanishing_point(self.inner.camera(), &c.r_ic, &self::reading(t, p)?)
+                predicted_vanishing_point(&self.camera.inner, &c.r_ic, &self::reading(t, p)?)
                     .map_err(py_error)?,
             ),
             (None, None) => None,
@@ -602,15 +771,39 @@ impl Detector {
         };
         let input = samples(frame, "frame")?;
         let src = input.view("frame")?;
-        let inner = &mut self.inner;
-        let detection = py
-            .detach(|| inner.detect(src, predicted))
+        let rows: Vec<Vec<f64>> = py
+            .detach(|| {
+                lock(&self.inner)
+                    .detect(src, predicted)
+                    .map(|d| d.plumb_lines().iter().map(|l| l.to_vec()).collect())
+            })
             .map_err(py_error)?;
-        let rows: Vec<Vec<f64>> = detection.plumb_lines().iter().map(|l| l.to_vec()).collect();
         if rows.is_empty() {
             return Ok(PyArray2::zeros(py, [0, 4], false));
         }
         PyArray2::from_vec2(py, &rows).map_err(|e| value_error(e.to_string()))
+    }
+
+    /// Pickling: reopened in the receiving process with the same camera, length and backend choice.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Camera, f64, String))> {
+        Ok((
+            py.get_type::<Detector>().into_any(),
+            (
+                self.camera.clone(),
+                self.min_length,
+                self.backend_arg.clone(),
+            ),
+        ))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Detector({}x{}, min_length={}, backend={:?})",
+            self.camera.inner.width, self.camera.inner.height, self.min_length, self.engine
+        )
     }
 }
 
@@ -626,7 +819,7 @@ fn detect<'py>(
     reading: Option<(f64, f64)>,
     backend: &str,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let mut detector = Detector::new(py, camera, min_length, backend)?;
+    let detector = Detector::new(py, camera, min_length, backend)?;
     detector.detect(py, frame, calibration, reading)
 }
 
@@ -676,7 +869,9 @@ fn calibrate(
     Ok(Calibration {
         r_ic: fitted.r_ic,
         covariance_rad2: Some(fitted.covariance_rad2),
-        fitted: Some(fitted),
+        sigma_px: Some(fitted.sigma_px),
+        lines_used: Some(fitted.lines_used),
+        document: plumbline::io::calibration_to_json(&fitted, &images),
     })
 }
 

@@ -4,6 +4,7 @@ the library's message as a Python exception."""
 
 import json
 import os
+import pickle
 import threading
 import time
 
@@ -186,6 +187,84 @@ def test_the_gil_is_released_while_a_frame_is_levelled(small):
     # Held, the GIL would stop this loop for a whole call; released, only for the interpreter's
     # switch interval (5 ms) at a time.
     assert widest < 0.5 * per_call, f"the loop stalled {widest * 1e3:.1f} ms; a call takes {per_call * 1e3:.1f} ms"
+
+
+def test_threads_sharing_one_corrector_take_turns(small):
+    """Calls on one object from several threads wait for each other (the GIL released meanwhile)
+    instead of failing, and every result is the single-threaded one."""
+    _, cam, cal = small
+    corrector = plumbline.Corrector(cam, cal, backend="cpu")
+    detector = plumbline.Detector(cam, backend="cpu")
+    frame = random_frame((240, 320, 3), np.uint8, 9)
+    expected = corrector.correct(frame, 2.0, -1.0)
+    gray = bars(240, 320)
+    lines = detector.detect(gray)
+    failures = []
+
+    def work():
+        try:
+            for _ in range(20):
+                if not np.array_equal(corrector.correct(frame, 2.0, -1.0), expected):
+                    failures.append("a levelled frame differs")
+                corrector.homography(2.0, -1.0)
+                if not np.array_equal(detector.detect(gray), lines):
+                    failures.append("detected lines differ")
+        except Exception as e:  # noqa: BLE001 - any failure is the test's finding
+            failures.append(repr(e))
+
+    workers = [threading.Thread(target=work) for _ in range(4)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert failures == []
+
+
+def test_cameras_calibrations_and_engines_pickle_and_save(small, tmp_path, scene):
+    _, cam, cal = small
+    assert pickle.loads(pickle.dumps(cam)).to_dict() == cam.to_dict()
+    back = pickle.loads(pickle.dumps(cal))
+    assert np.array_equal(back.R_ic, cal.R_ic)
+    corrector = plumbline.Corrector(cam, cal, backend="cpu", canvas="fit")
+    frame = random_frame((240, 320), np.uint8, 3)
+    reopened = pickle.loads(pickle.dumps(corrector))
+    assert reopened.backend == "cpu"
+    assert np.array_equal(reopened.correct(frame, 3.0, 1.0), corrector.correct(frame, 3.0, 1.0))
+    detector = pickle.loads(pickle.dumps(plumbline.Detector(cam, min_length=40.0, backend="cpu")))
+    assert "min_length=40" in repr(detector)
+
+    # A fit keeps its figures through save/load and pickling, and its file is calibrate's.
+    camera_file, _, views = scene
+    camera = plumbline.Camera.load(camera_file)
+    detector = plumbline.Detector(camera, backend="cpu")
+    fitted = plumbline.calibrate(camera, [(t, p, detector.detect(plumbline.read_image(f))) for f, t, p in views[:8]])
+    fitted.save(tmp_path / "calib.json")
+    on_disk = json.loads((tmp_path / "calib.json").read_text())
+    assert on_disk["lines_used"] == fitted.lines_used and "euler_deg" in on_disk
+    loaded, unpickled = plumbline.Calibration.load(tmp_path / "calib.json"), pickle.loads(pickle.dumps(fitted))
+    # Read from the file, R_ic is re-orthonormalised (as the command-line tool reads it): the last
+    # bits may move. Unpickled, it is exact.
+    assert np.abs(loaded.R_ic - fitted.R_ic).max() < 1e-15
+    assert np.array_equal(unpickled.R_ic, fitted.R_ic)
+    for again in (loaded, unpickled):
+        assert np.array_equal(again.covariance_rad2, fitted.covariance_rad2)
+        assert (again.sigma_px, again.lines_used) == (fitted.sigma_px, fitted.lines_used)
+    camera.save(tmp_path / "camera.json")
+    assert plumbline.Camera.load(tmp_path / "camera.json").to_dict() == camera.to_dict()
+    as_dict = dict(fitted.to_dict(), R_ic=np.array(fitted.R_ic))
+    assert np.abs(plumbline.Calibration.from_dict(as_dict).R_ic - fitted.R_ic).max() < 1e-15
+    bad = dict(fitted.to_dict(), R_ic=[[1.0, 0.0, 0.0], [0.0, float("nan"), 0.0], [0.0, 0.0, 1.0]])
+    assert "R_ic[1][1] must be a finite number" in error(ValueError, plumbline.Calibration.from_dict, bad)
+
+
+def test_an_out_sharing_the_frames_memory_is_refused(small):
+    _, cam, cal = small
+    c = plumbline.Corrector(cam, cal, backend="cpu")
+    frame = random_frame((241, 320, 3), np.uint8, 4)
+    before = frame.copy()
+    assert "shares memory with the frame" in error(ValueError, c.correct, frame[:240], 1, 2, out=frame[:240])
+    assert "shares memory with the frame" in error(ValueError, c.correct, frame[1:], 1, 2, out=frame[:240])
+    assert np.array_equal(frame, before)
 
 
 def error(kind, fn, *args, **kwargs):
