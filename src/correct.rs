@@ -2,7 +2,7 @@
 //! paper: reading -> alpha, `H_12` -> fused undistortion + levelling warp), on the GPU when one is
 //! available, reusing its buffers and pipelines, or on the CPU twin.
 
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
@@ -286,7 +286,40 @@ impl Planner {
             return Err(self.wrong_size(frame));
         }
         let (h, size) = self.homography(reading)?;
-        self.map_for_homography(frame, &h, size)
+        let (map, h) = self.map_for_homography(frame, &h, size)?;
+        if !self.shows_input(&map, &h) {
+            return Err(Error::Degenerate(format!(
+                "the reading theta={}°, phi={}° turns the whole view off the canvas: the levelled \
+                 frame would hold no pixel of the input (is the reading this frame's?)",
+                reading.theta_deg, reading.phi_deg
+            )));
+        }
+        Ok((map, h))
+    }
+
+    /// Whether any output pixel of `map` has a source: the grid of
+    /// [`crate::pipeline::valid_fraction`]; failing that, every pixel of the canvas's border (a
+    /// view crossing the canvas crosses its border) and the image of the input's centre (a view
+    /// inside the canvas holds it).
+    fn shows_input(&self, map: &WarpMap, h: &Matrix3<f64>) -> bool {
+        if crate::pipeline::valid_fraction(map) > 0.0 {
+            return true;
+        }
+        let (w, ht) = map.out_size;
+        let (wf, hf) = (w as f64 - 1.0, ht as f64 - 1.0);
+        let on = |x: f64, y: f64| map.source(x, y).is_some();
+        if (0..w).any(|x| on(x as f64, 0.0) || on(x as f64, hf))
+            || (0..ht).any(|y| on(0.0, y as f64) || on(wf, y as f64))
+        {
+            return true;
+        }
+        let centre = Vector2::new(
+            (self.camera.width as f64 - 1.0) / 2.0,
+            (self.camera.height as f64 - 1.0) / 2.0,
+        );
+        let u = self.camera.undistort_pixel(&centre);
+        let q = h * Vector3::new(u.x, u.y, 1.0);
+        q.z > 0.0 && (0.0..=wf).contains(&(q.x / q.z)) && (0.0..=hf).contains(&(q.y / q.z))
     }
 
     /// The map of `frame` for a homography `h` (undistorted input pixel -> output pixel) made
@@ -537,6 +570,7 @@ pub fn correct_batch(
             format!("holds no images ({})", IMAGE_EXTENSIONS.join(", ")),
         ));
     }
+    check_sidecars_distinct(&files, readings, out_dir)?;
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let outputs = |name: &str, path: &std::path::Path| batch_outputs(out_dir, name, path);
     let (frames, skipped) = batch_frames(&files, readings, out_dir, options.skip_existing);
@@ -681,6 +715,97 @@ type BatchFrame = (
     Option<Result<(Reading, &'static str, Option<f64>)>>,
     Option<String>,
 );
+
+/// Refuses, before a batch starts, a file the run writes besides its frames (`what`, e.g. the
+/// per-frame report) that is one of the input folder's images (a hard link to one too) or one of
+/// the files the batch writes (`out_dir/<name>`, `out_dir/<stem>.homography.json`): the report would
+/// replace the frame, or the frame the report. `in_dir` that is not a folder (a video) is left to
+/// [`crate::io::check_outputs`].
+pub fn check_batch_side_output(
+    in_dir: &std::path::Path,
+    out_dir: &std::path::Path,
+    path: &std::path::Path,
+) -> Result<()> {
+    if !in_dir.is_dir() {
+        return Ok(());
+    }
+    let files = image_entries(in_dir)?;
+    let inputs: Vec<&std::path::Path> = files.iter().map(|p| p.as_path()).collect();
+    crate::io::check_outputs(&inputs, &[path])?;
+    let (Ok(out_dir), Some(parent), Some(name)) = (
+        out_dir.canonicalize(),
+        path.parent()
+            .map(|p| {
+                if p.as_os_str().is_empty() {
+                    std::path::Path::new(".")
+                } else {
+                    p
+                }
+            })
+            .and_then(|p| p.canonicalize().ok()),
+        path.file_name(),
+    ) else {
+        return Ok(());
+    };
+    if parent != out_dir {
+        return Ok(());
+    }
+    for f in &files {
+        let (frame, sidecar) = batch_outputs(&out_dir, &crate::io::file_name_of(f), f);
+        if [&frame, &sidecar]
+            .iter()
+            .any(|o| o.file_name() == Some(name))
+        {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                format!(
+                    "is where the batch writes {} (for the frame {}); give it another name",
+                    crate::io::file_name_of(if frame.file_name() == Some(name) {
+                        &frame
+                    } else {
+                        &sidecar
+                    }),
+                    f.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses two frames of a batch that would write one sidecar (`view01.jpg` and `view01.png` both
+/// write `view01.homography.json`), before any work: the last would replace the other's. Frames
+/// already done count too (`skip_existing` would otherwise let the second replace the first's).
+fn check_sidecars_distinct(
+    files: &[std::path::PathBuf],
+    readings: &BatchReadings<'_>,
+    out_dir: &std::path::Path,
+) -> Result<()> {
+    let named: std::collections::HashSet<&str> = match readings {
+        BatchReadings::ByImage(rows) => rows.iter().map(|r| r.image.as_str()).collect(),
+        BatchReadings::ByIndex { .. } => Default::default(),
+    };
+    let mut seen: std::collections::HashMap<std::path::PathBuf, String> =
+        std::collections::HashMap::new();
+    for path in files {
+        let name = crate::io::file_name_of(path);
+        if matches!(readings, BatchReadings::ByImage(_)) && !named.contains(name.as_str()) {
+            continue; // not levelled (reported as without a reading): writes nothing
+        }
+        let (_, sidecar) = batch_outputs(out_dir, &name, path);
+        if let Some(other) = seen.insert(sidecar.clone(), name.clone()) {
+            return Err(Error::invalid(
+                format!("frames {other} and {name}"),
+                format!(
+                    "would both write the homography sidecar {}: rename one, or level them \
+                     in separate batches",
+                    sidecar.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// A batch frame's output and sidecar paths.
 fn batch_outputs(

@@ -69,10 +69,11 @@ pub enum Error {
         message: String,
     },
 
-    /// An inclinometer reading outside the domain of eqs. (2)-(6): `sin^2(phi) <= cos^2(theta)`.
+    /// An inclinometer reading outside the domain of eqs. (2)-(6): `|theta| < 90°`, `|phi| <= 90°`,
+    /// `sin^2(phi) <= cos^2(theta)`.
     #[error(
         "inclinometer reading theta={theta_deg}°, phi={phi_deg}° is outside the sensor's domain \
-         (needs sin²(phi) <= cos²(theta) and |theta| < 90°)"
+         (needs |theta| < 90°, |phi| <= 90° and sin²(phi) <= cos²(theta))"
     )]
     ReadingDomain {
         /// X_i-axis reading in degrees.

@@ -417,6 +417,21 @@ fn bad_images_and_homographies_get_one_clear_line() {
     let (frame, cam, calib, _) = scene(&dir, PixelFormat::Rgb8);
     let correct =
         |input: &Path| Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,1").io(input, "out.png");
+    // A reading that turns the whole view off the same-size canvas (the demo scene's mount): no
+    // black frame written.
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene");
+    for tilt in ["45,45", "0,89", "0,60"] {
+        Cmd::correct(
+            dir.path(),
+            "cpu",
+            assets.join("camera.json"),
+            assets.join("truth.json"),
+            tilt,
+        )
+        .io(assets.join("view01.jpg"), "empty.png")
+        .fails(&["turns the whole view off the canvas"]);
+        assert!(!dir.join("empty.png").exists());
+    }
     // Corrupt and truncated images.
     let corrupt = dir.write("corrupt.png", "this is not a PNG at all");
     correct(&corrupt).fails(&["corrupt.png"]);

@@ -160,6 +160,17 @@ fn observation_file_errors_name_the_key() {
             r#"{"images": [{"name": "a", "theta_deg": 60, "phi_deg": 50, "lines": []}]}"#,
             "domain",
         ),
+        // A quarter turn and more is no pendulum reading, though its sines are a level one's.
+        (
+            r#"{"images": [{"name": "a", "theta_deg": 360, "phi_deg": 0, "lines": []}]}"#,
+            "domain",
+        ),
+        // One view twice (here with two readings) would count its lines twice.
+        (
+            r#"{"images": [{"name": "a", "theta_deg": 1, "phi_deg": 0, "lines": []},
+                           {"name": "a", "theta_deg": 5, "phi_deg": 0, "lines": []}]}"#,
+            "images[1].name",
+        ),
     ];
     for (text, needle) in cases {
         let e = observations_from_str(text, f).expect_err(text).to_string();

@@ -345,3 +345,120 @@ fn the_frame_budget_and_the_camera_size_are_checked_from_the_header() {
         .io(&small, dir.join("out.png"))
         .fails(&["small.png", "64x48", "1024x768"]);
 }
+
+/// `correct --readings` over `scene` into `out`, the CPU backend, with `extra` flags.
+fn batch_cmd(dir: &TempDir, scene: &Path, csv: &Path, out: &Path) -> Cmd {
+    plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", scene.join("camera.json"))
+        .flag("--calib", r_ic_file(dir))
+        .flag("--readings", csv)
+        .io(scene, out)
+}
+
+#[test]
+fn a_batch_report_or_sidecar_never_replaces_a_frame_and_a_resumed_report_goes_on() {
+    let dir = TempDir::new("report");
+    let scene = scene_copy(&dir);
+    let csv = scene.join("readings.csv");
+    let out = dir.join("out");
+    // The report as a hard link to a frame of the input folder (outside it): refused before the
+    // report is created, so the frame keeps its bytes.
+    let link = dir.join("report.jsonl");
+    std::fs::hard_link(scene.join("view02.jpg"), &link).expect("link");
+    refused_unchanged(
+        dir.path(),
+        batch_cmd(&dir, &scene, &csv, &out).flag("--report", &link),
+        &["--report", "would overwrite the input", "view02.jpg"],
+    );
+    std::fs::remove_file(&link).expect("unlink");
+    // The report where the batch writes a frame or a sidecar.
+    std::fs::create_dir_all(&out).expect("out");
+    for name in ["view01.jpg", "view01.homography.json"] {
+        refused_unchanged(
+            dir.path(),
+            batch_cmd(&dir, &scene, &csv, &out).flag("--report", out.join(name)),
+            &["--report", "is where the batch writes", name],
+        );
+    }
+    // Two frames of one stem would write one sidecar: refused before any work.
+    let mut both = std::fs::read_to_string(&csv).expect("csv");
+    std::fs::copy(scene.join("view03.jpg"), scene.join("view01.png")).expect("copy");
+    both.push_str("view01.png,2.0,1.0\n");
+    let both_csv = dir.write("both.csv", &both);
+    refused_unchanged(
+        dir.path(),
+        batch_cmd(&dir, &scene, &both_csv, &out),
+        &["view01.jpg and view01.png", "view01.homography.json"],
+    );
+    std::fs::remove_file(scene.join("view01.png")).expect("rm");
+    // A report inside the output folder under its own name is fine; resumed with --skip-existing,
+    // it keeps the lines of the frames already done and adds the others'.
+    let report = out.join("report.jsonl");
+    let half: String = std::fs::read_to_string(&csv)
+        .expect("csv")
+        .lines()
+        .take(7)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let half_csv = dir.write("half.csv", &half);
+    // (The six frames without a reading fail, as a stopped batch leaves them undone.)
+    let first = batch_cmd(&dir, &scene, &half_csv, &out)
+        .flag("--report", &report)
+        .run();
+    assert_eq!(first.status.code(), Some(1));
+    let lines = |p: &Path| std::fs::read_to_string(p).expect("report").lines().count();
+    assert_eq!(lines(&report), 6);
+    batch_cmd(&dir, &scene, &csv, &out)
+        .flag("--report", &report)
+        .arg("--skip-existing")
+        .ok();
+    assert_eq!(
+        lines(&report),
+        12,
+        "the resumed report holds every frame once"
+    );
+}
+
+#[test]
+fn detect_refuses_two_images_of_one_name_or_overlay() {
+    let dir = TempDir::new("names");
+    let scene = scene_copy(&dir);
+    for sub in ["a", "b"] {
+        std::fs::create_dir_all(dir.join(sub)).expect("dir");
+        std::fs::copy(scene.join("view01.jpg"), dir.join(sub).join("view01.jpg")).expect("copy");
+    }
+    std::fs::copy(scene.join("view02.jpg"), dir.join("a/view01.png")).expect("copy");
+    let camera = scene.join("camera.json");
+    let obs = dir.join("obs.json");
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(
+            dir.path(),
+            &camera,
+            [dir.join("a/view01.jpg"), dir.join("b/view01.jpg")],
+        )
+        .flag("--output", &obs),
+        &["two images of one name", "view01.jpg"],
+    );
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(
+            dir.path(),
+            &camera,
+            [dir.join("a/view01.jpg"), dir.join("a/view01.png")],
+        )
+        .flag("--output", &obs)
+        .flag("--overlay", dir.join("overlays")),
+        &["both overlays would be view01.png"],
+    );
+    // Without overlays, one stem is fine.
+    Cmd::detect(
+        dir.path(),
+        &camera,
+        [dir.join("a/view01.jpg"), dir.join("a/view01.png")],
+    )
+    .flag("--output", &obs)
+    .ok();
+}

@@ -167,7 +167,16 @@ fn run_batch(
     let video = input_is_video(&a.input, &readings)?;
     let mut corrector = Corrector::on(cam, r_ic, options, &a.backend.open()?)?;
     let start = std::time::Instant::now();
-    let mut log = a.report.as_deref().map(FrameLog::create).transpose()?;
+    if let Some(report) = &a.report {
+        plumbline::correct::check_batch_side_output(&a.input, &a.output, report)
+            .context("--report")?;
+    }
+    // Resuming (--skip-existing), the report goes on after the lines of the frames already done.
+    let mut log = a
+        .report
+        .as_deref()
+        .map(|p| FrameLog::create(p, a.skip_existing))
+        .transpose()?;
     if let Some(d) = a.check_drift {
         if !(d.is_finite() && d >= 0.0) {
             bail!(
@@ -300,8 +309,14 @@ pub(crate) struct FrameLog {
 }
 
 impl FrameLog {
-    pub(crate) fn create(path: &std::path::Path) -> Result<Self> {
-        let file = std::fs::File::create(path)
+    /// Creates the report, or opens it to go on after its last line (`append`).
+    pub(crate) fn create(path: &std::path::Path, append: bool) -> Result<Self> {
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .append(append)
+            .truncate(!append)
+            .open(path)
             .with_context(|| format!("{}: cannot create the report", path.display()))?;
         Ok(FrameLog {
             file: std::io::BufWriter::new(file),

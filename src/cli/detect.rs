@@ -53,6 +53,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         &[Some(&a.output), a.overlay.as_deref()],
     )?;
     let files = expand_inputs(&a.images)?;
+    check_names_distinct(&files, a.overlay.is_some())?;
     let cam = a.camera.read()?;
     let per_file = match &a.readings.readings {
         Some(csv) => Some(readings_for(&files, &a.readings.read(csv)?, csv)?),
@@ -110,6 +111,37 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
              edges or lower --min-length",
             detector.options().min_length_px
         );
+    }
+    Ok(())
+}
+
+/// Refuses, before any work, two images of one file name (`a/view01.jpg`, `b/view01.jpg`): the
+/// observations file names its views by file name, as readings files do, so the two would be one
+/// view; and, with overlays, two images of one stem (`view01.jpg`, `view01.png`), whose overlays
+/// would both be `view01.png`.
+pub(super) fn check_names_distinct(files: &[PathBuf], overlays: bool) -> Result<()> {
+    let mut names = std::collections::HashMap::new();
+    let mut stems = std::collections::HashMap::new();
+    for f in files {
+        if let Some(other) = names.insert(io::file_name_of(f), f) {
+            bail!(
+                "{} and {}: two images of one name; the observations file names views by file \
+                 name (as readings files do), so give each image its own name",
+                other.display(),
+                f.display()
+            );
+        }
+        if overlays {
+            if let Some(other) = stems.insert(io::file_stem_of(f), f) {
+                bail!(
+                    "{} and {}: both overlays would be {}.png; give each image its own stem, or \
+                     leave out --overlay",
+                    other.display(),
+                    f.display(),
+                    io::file_stem_of(f)
+                );
+            }
+        }
     }
     Ok(())
 }

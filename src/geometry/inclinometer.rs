@@ -89,9 +89,16 @@ impl Reading {
 }
 
 /// `R_i(theta, phi)` (eq. 6, angles in radians); `None` outside `sin^2(phi) <= cos^2(theta)`, for
-/// `|theta| >= 90°` or for non-finite angles.
+/// `|theta| >= 90°`, `|phi| > 90°` or for non-finite angles. The angles are a pendulum's, each
+/// within ±90°: eq. (6) alone would take `theta = 180°` or `phi = 360°` as a reading (their sines and
+/// cosines are a level sensor's), so a raw count or a unit slip would level a frame as if level.
 pub fn inclinometer_rotation(theta: f64, phi: f64) -> Option<Matrix3<f64>> {
     if !(theta.is_finite() && phi.is_finite()) {
+        return None;
+    }
+    if theta.abs() >= std::f64::consts::FRAC_PI_2
+        || phi.abs() > std::f64::consts::FRAC_PI_2 + DOMAIN_TOLERANCE
+    {
         return None;
     }
     let (st, ct) = theta.sin_cos();
@@ -340,6 +347,26 @@ mod tests {
         assert!(inclinometer_rotation(f64::NAN, 0.0).is_none());
         assert!(Reading::new(60.0, 40.0).is_err());
         assert!(Reading::new(60.0, 29.0).is_ok());
+    }
+
+    #[test]
+    fn angles_beyond_a_quarter_turn_are_refused_not_wrapped() {
+        // Each of these has a level sensor's sines and cosines (or, for the raw counts, some
+        // in-domain pair's): eq. (6) alone would take them.
+        for (t, p) in [
+            (0.0, 180.0),
+            (360.0, 0.0),
+            (180.0, 0.0),
+            (0.0, -180.0),
+            (0.0, 1e10),
+            (6081.0, -1572.0),
+            (21_891_600.0, 0.0),
+        ] {
+            assert!(Reading::new(t, p).is_err(), "({t}, {p}) was taken");
+        }
+        for (t, p) in [(0.0, 90.0), (45.0, 45.0), (-45.0, -45.0), (89.9, 0.0)] {
+            assert!(Reading::new(t, p).is_ok(), "({t}, {p}) was refused");
+        }
     }
 
     #[test]

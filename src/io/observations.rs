@@ -17,9 +17,15 @@ use crate::solve::ImageObservation;
 pub fn observations_from_str(text: &str, file: &Path) -> Result<Vec<ImageObservation>> {
     let value = parse_json(text, file)?;
     let root = Node::root(&value, file);
-    let mut out = Vec::new();
+    let mut out: Vec<ImageObservation> = Vec::new();
     for img in root.field("images")?.items()? {
         let name = img.field("name")?.str()?.to_string();
+        if let Some(k) = out.iter().position(|o| o.name == name) {
+            // One view given twice (perhaps with two readings) would count its lines twice.
+            return Err(img.field("name")?.error(format!(
+                "{name:?} is also images[{k}]'s name; each view appears once"
+            )));
+        }
         let theta = img.field("theta_deg")?.angle_deg()?;
         let phi = img.field("phi_deg")?.angle_deg()?;
         let reading = Reading::new(theta, phi)

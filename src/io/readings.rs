@@ -368,6 +368,7 @@ pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Res
     let mut rows = Vec::new();
     let mut timed = Vec::new();
     let mut columns: Option<(Key, usize, usize)> = None;
+    let mut header_fields = 0usize;
     let mut seen: HashMap<String, usize> = HashMap::new();
     for (i, raw) in lines(text).enumerate() {
         let lineno = i + 1;
@@ -411,9 +412,34 @@ pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Res
                     ))
                 })
             };
+            // A column named twice: which one holds the readings? (`theta` beside `theta_deg` is
+            // no clash: the plain name is read.)
+            for (k, f) in fields.iter().enumerate() {
+                let known = ["image", "t", "theta", "phi", "theta_deg", "phi_deg"];
+                if known.iter().any(|n| f.eq_ignore_ascii_case(n))
+                    && fields[..k].iter().any(|g| g.eq_ignore_ascii_case(f))
+                {
+                    return Err(at(format!(
+                        "header `{line}` names the column `{f}` twice; which one holds the readings?"
+                    )));
+                }
+            }
             columns = Some((key, find("theta")?, find("phi")?));
+            header_fields = fields.len();
             continue;
         };
+        // More fields than the header: most often decimal commas (`1,689167`), which would
+        // silently read as `1` and a stray column.
+        if fields[header_fields.min(fields.len())..]
+            .iter()
+            .any(|f| !f.is_empty())
+        {
+            return Err(at(format!(
+                "has {} fields but the header has {header_fields}: decimal commas? Readings files \
+                 are comma-separated with decimal points (`1.689167`), or quote a field holding a comma",
+                fields.len()
+            )));
+        }
         let get = |c: usize, name: &str| -> Result<&str> {
             fields
                 .get(c)
@@ -445,7 +471,13 @@ pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Res
         };
         let theta = angle(ct, "theta")?;
         let phi = angle(cp, "phi")?;
-        let reading = Reading::new(theta, phi).map_err(|e| at(format!("{label}: {e}")))?;
+        let reading = Reading::new(theta, phi).map_err(|e| match options.degrees_per_count {
+            // Counts times a scale the other way up land far outside the domain.
+            Some(scale) => at(format!(
+                "{label}: {e} (read as counts x {scale} degrees per count: is the scale right?)"
+            )),
+            None => at(format!("{label}: {e}")),
+        })?;
         if let Some(t) = t {
             timed.push(TimedRow {
                 t,
@@ -470,6 +502,10 @@ pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Res
         None => Err(Error::parse(
             file,
             "is empty; expected a header line image,theta,phi (or t,theta,phi) and one row per frame",
+        )),
+        Some((Key::Image(_), ..)) if rows.is_empty() => Err(Error::parse(
+            file,
+            "holds a header but no readings; expected one row per frame after it",
         )),
         Some((Key::Image(_), ..)) => Ok(Readings::ByImage(rows)),
         Some((Key::Time(_), ..)) => Ok(Readings::ByTime(TimedReadings::new(file, timed)?)),
@@ -548,6 +584,37 @@ mod tests {
         let rows = readings_from_str(text, Path::new("r.csv"), &ReadingsOptions::default())
             .expect("parses");
         assert_eq!(rows[0].reading.theta_deg, 1.5);
+    }
+
+    #[test]
+    fn decimal_commas_doubled_columns_and_a_bare_header_are_refused() {
+        let o = ReadingsOptions::default();
+        let f = Path::new("r.csv");
+        let e = readings_from_str("image,theta,phi\nview01.jpg,1,689167,-0,436667\n", f, &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 2") && e.contains("decimal commas"), "{e}");
+        // A trailing empty field is no extra column.
+        let rows = readings_from_str("image,theta,phi\na.png,1.5,-0.25,\n", f, &o).expect("ok");
+        assert_eq!(rows[0].reading.phi_deg, -0.25);
+        let e = readings_from_str("image,theta,phi,theta\na.png,1,2,3\n", f, &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`theta` twice"), "{e}");
+        let e = readings_from_str("image,theta,phi\n\n", f, &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no readings"), "{e}");
+        let counts = ReadingsOptions {
+            degrees_per_count: Some(3600.0),
+        };
+        let e = readings_from_str("image,theta,phi\na.png,6081,-1572\n", f, &counts)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("outside") && e.contains("is the scale right"),
+            "{e}"
+        );
     }
 
     #[test]
