@@ -176,6 +176,54 @@ fn a_truncated_jpeg_is_refused() {
 }
 
 #[test]
+fn a_jpeg_cut_and_closed_with_an_end_marker_or_holed_is_refused_not_padded() {
+    // "Repairing" a cut JPEG by appending FF D9 gets past the walk to EOI; the decoder would pad
+    // the rest of the frame with grey and report success.
+    let dir = TempDir::new("jpegeoi");
+    let h = identity(&dir);
+    let photos = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/photos");
+    let mut streams = vec![(
+        "generated".to_string(),
+        jpeg(&frame(96, 64, PixelFormat::Rgb8, 4)),
+    )];
+    for name in [
+        "building.jpg",
+        "building_progressive.jpg",
+        "building_restart.jpg",
+    ] {
+        streams.push((
+            name.to_string(),
+            std::fs::read(photos.join(name)).expect("asset"),
+        ));
+    }
+    for (name, whole) in streams {
+        let sos = jpeg_segments(&whole).last().expect("SOS").1;
+        let mut closed = whole[..sos + (whole.len() - sos) / 2].to_vec();
+        closed.extend_from_slice(&[0xff, 0xd9]);
+        let mut holed = whole.clone();
+        let (a, b) = (sos + (whole.len() - sos) / 3, sos + (whole.len() - sos) / 2);
+        holed[a..b].fill(0);
+        for (how, bytes) in [("closed", closed), ("holed", holed)] {
+            let path = dir.join("view01.jpg");
+            std::fs::write(&path, &bytes).expect("write");
+            let e = read_error(&path);
+            assert!(
+                e.contains("view01.jpg") && (e.contains("ends early") || e.contains("damaged")),
+                "{name} {how}: {e}"
+            );
+            let out = dir.join("out.png");
+            Cmd::warp(dir.path(), "cpu", &h)
+                .io(&path, &out)
+                .fails(&["view01.jpg", "cannot decode"]);
+            assert!(!out.exists(), "{name} {how}: an output was written");
+        }
+        let path = dir.join("whole.jpg");
+        std::fs::write(&path, &whole).expect("write");
+        read_image(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
+
+#[test]
 fn a_truncated_jpeg_is_refused_even_with_a_whole_thumbnail_before_its_scan() {
     // The thumbnail's own EOI (FF D9) must not pass for the main image's.
     let dir = TempDir::new("jpegthumb");
@@ -839,6 +887,54 @@ fn a_multi_page_tiff_is_refused_and_a_preview_page_is_not_a_frame() {
     assert_eq!(read_image(&path).expect("long8").width, 16);
 }
 
+/// A TIFF whose first directory is a preview (DNG-like: the full image after it or in a SubIFD)
+/// would be read as the preview; an animated PNG as its first frame. Both are refused by name.
+#[test]
+fn a_tiff_led_by_its_preview_and_an_animated_png_are_refused() {
+    let dir = TempDir::new("previewfirst");
+    let h = identity(&dir);
+    let preview = Page {
+        subfile: Some(1),
+        ..Page::gray8(4, 2)
+    };
+    for pages in [vec![preview, Page::gray8(16, 8)], vec![preview]] {
+        let path = dir.join("dng_like.tif");
+        std::fs::write(&path, tiff_file(&pages, false, false)).expect("write");
+        let e = read_error(&path);
+        assert!(
+            e.contains("first image is a reduced-resolution preview"),
+            "{e}"
+        );
+        Cmd::warp(dir.path(), "cpu", &h)
+            .io(&path, dir.join("out.png"))
+            .fails(&["dng_like.tif", "preview"]);
+        assert!(!dir.join("out.png").exists());
+    }
+    // An APNG: acTL (3 frames) before the image data of a whole PNG.
+    let whole = {
+        let p = dir.join("still.png");
+        write_image(&frame(16, 8, PixelFormat::Gray8, 3), &p).expect("write");
+        std::fs::read(&p).expect("read")
+    };
+    let mut actl = 3u32.to_be_bytes().to_vec();
+    actl.extend_from_slice(&0u32.to_be_bytes());
+    let ihdr_end = 8 + 12 + 13;
+    let mut animated = whole[..ihdr_end].to_vec();
+    animated.extend(png_chunk(b"acTL", &actl));
+    animated.extend_from_slice(&whole[ihdr_end..]);
+    let path = dir.join("anim.png");
+    std::fs::write(&path, &animated).expect("write");
+    let e = read_error(&path);
+    assert!(e.contains("animated PNG of 3 frames"), "{e}");
+    // One frame's acTL is a still.
+    let mut one = whole[..ihdr_end].to_vec();
+    actl[..4].copy_from_slice(&1u32.to_be_bytes());
+    one.extend(png_chunk(b"acTL", &actl));
+    one.extend_from_slice(&whole[ihdr_end..]);
+    std::fs::write(&path, &one).expect("write");
+    read_image(&path).expect("a one-frame APNG");
+}
+
 /// A pixel type no decoder here reads (float samples) is named as unsupported, listing those that
 /// are, not reported as a decoder's bare complaint.
 #[test]
@@ -901,4 +997,48 @@ fn an_arithmetic_coded_jpeg_is_named_or_read() {
         .io(&arithmetic, dir.join("out.png"))
         .fails(&["building_arithmetic.jpg", "arithmetic-coded JPEG"]);
     assert!(!dir.join("out.png").exists());
+}
+
+/// The TIFF writer: every type it keeps reads back exactly (one strip and many), RGBA declares its
+/// alpha (`ExtraSamples` = 2, unassociated, as TIFF 6.0 requires of a fourth sample and as Pillow
+/// writes it), and no tag an uncompressed file does not need (no `Predictor`).
+#[test]
+fn tiff_output_is_baseline_with_its_alpha_declared() {
+    let dir = TempDir::new("tiffout");
+    let tags = |bytes: &[u8]| -> Vec<(u16, u32)> {
+        let at = u32::from_le_bytes(bytes[4..8].try_into().expect("offset")) as usize;
+        let n = u16::from_le_bytes([bytes[at], bytes[at + 1]]) as usize;
+        (0..n)
+            .map(|k| {
+                let e = &bytes[at + 2 + 12 * k..at + 14 + 12 * k];
+                let tag = u16::from_le_bytes([e[0], e[1]]);
+                (tag, u32::from_le_bytes(e[8..12].try_into().expect("value")))
+            })
+            .collect()
+    };
+    for (format, w, h) in [
+        (PixelFormat::Rgba8, 33, 7),
+        (PixelFormat::Rgb8, 5, 3),
+        (PixelFormat::Gray16, 300, 700),
+        (PixelFormat::Rgba16, 1000, 300),
+        (PixelFormat::Gray8, 1, 1),
+    ] {
+        let img = frame(w, h, format, 9);
+        let path = dir.join("out.tif");
+        write_image(&img, &path).expect("write");
+        let back = read_image(&path).expect("read");
+        assert_eq!((back.format, back.width, back.height), (format, w, h));
+        assert!(back.data == img.data, "{format:?} {w}x{h} round trip");
+        let t = tags(&std::fs::read(&path).expect("bytes"));
+        let alpha = matches!(format, PixelFormat::Rgba8 | PixelFormat::Rgba16);
+        assert_eq!(t.contains(&(338, 2)), alpha, "{format:?}: {t:?}");
+        assert!(
+            !t.iter().any(|&(tag, _)| tag == 317),
+            "Predictor written: {t:?}"
+        );
+        assert!(
+            t.windows(2).all(|p| p[0].0 < p[1].0),
+            "tags in order: {t:?}"
+        );
+    }
 }

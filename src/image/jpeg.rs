@@ -15,6 +15,18 @@ pub(super) enum Damage {
     EndsEarly,
     /// A marker segment at this offset has a length field below 2.
     BadLength(usize),
+    /// Scan number `scan` (from 1) stops before its last block: cut, and closed with a marker.
+    ScanEndsEarly {
+        /// The scan, counted from 1.
+        scan: usize,
+    },
+    /// Scan number `scan` holds data no encoder writes.
+    Corrupt {
+        /// The scan, counted from 1.
+        scan: usize,
+        /// What is wrong.
+        why: &'static str,
+    },
 }
 
 impl Damage {
@@ -24,6 +36,13 @@ impl Damage {
             Damage::EndsEarly => "the JPEG data ends early (truncated file?)".to_string(),
             Damage::BadLength(at) => {
                 format!("the JPEG data is damaged (a marker segment at byte {at} has no length)")
+            }
+            Damage::ScanEndsEarly { scan } => format!(
+                "the JPEG data ends early: scan {scan} stops before its last block (a cut file \
+                 closed with an end marker, or a lost piece?)"
+            ),
+            Damage::Corrupt { scan, why } => {
+                format!("the JPEG data is damaged: scan {scan} holds {why}")
             }
         }
     }
@@ -49,15 +68,15 @@ pub(super) fn check_complete(bytes: &[u8]) -> Result<(), Damage> {
 
 /// A marker the walk from SOI meets, and its segment's body (empty for the markers without a
 /// length; cut short where the data ends inside it).
-struct Segment<'a> {
-    marker: u8,
-    body: &'a [u8],
+pub(super) struct Segment<'a> {
+    pub(super) marker: u8,
+    pub(super) body: &'a [u8],
 }
 
 /// The walk over a stream's markers after SOI, segment by segment by their lengths, passing over
 /// each scan's entropy-coded data, up to and including EOI. Where the data ends early or a length is
 /// damaged it yields that error, and ends.
-struct Segments<'a> {
+pub(super) struct Segments<'a> {
     bytes: &'a [u8],
     /// Where the next marker is looked for.
     at: usize,
@@ -67,7 +86,7 @@ struct Segments<'a> {
 }
 
 impl<'a> Segments<'a> {
-    fn of(bytes: &'a [u8]) -> Self {
+    pub(super) fn of(bytes: &'a [u8]) -> Self {
         Segments {
             bytes,
             at: 2,

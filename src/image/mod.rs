@@ -25,6 +25,7 @@ use image::{DynamicImage, ImageBuffer};
 use crate::error::{Error, Result};
 
 mod jpeg;
+mod jpeg_entropy;
 mod pnm;
 mod read;
 mod tiff;

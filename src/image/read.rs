@@ -16,7 +16,8 @@ use image::metadata::Orientation;
 use image::{ColorType, ImageDecoder, ImageError, ImageFormat, ImageReader, Limits};
 
 use super::{
-    alloc_error, frame_bytes, jpeg, try_resize, Image, PixelFormat, MAX_IMAGE_BYTES, MAX_IMAGE_SIDE,
+    alloc_error, frame_bytes, jpeg, jpeg_entropy, try_resize, Image, PixelFormat, MAX_IMAGE_BYTES,
+    MAX_IMAGE_SIDE,
 };
 use crate::error::{Error, Result};
 
@@ -175,8 +176,30 @@ fn check_container<R: Read + Seek>(
 ) -> Result<()> {
     let io = |e| Error::io(path, e);
     match format {
-        ImageFormat::Png if !png_complete(r, len).map_err(io)? => Err(ends_early(path, format)),
-        ImageFormat::Tiff => one_frame(super::tiff::frames(r).map_err(io)?, path),
+        ImageFormat::Png => match png_chunks(r, len).map_err(io)? {
+            PngChunks::Whole => Ok(()),
+            PngChunks::EndsEarly => Err(ends_early(path, format)),
+            PngChunks::Animated(frames) => Err(Error::parse(
+                path,
+                format!(
+                    "is an animated PNG of {frames} frames, and plumbline reads one frame a file \
+                     (decoders give the first and drop the others): extract the frames first \
+                     (e.g. `ffmpeg -i IN.png frame%03d.png`)"
+                ),
+            )),
+        },
+        ImageFormat::Tiff => {
+            let d = super::tiff::frames(r).map_err(io)?;
+            if !d.first_is_full {
+                return Err(Error::parse(
+                    path,
+                    "its first image is a reduced-resolution preview or a mask (NewSubfileType), \
+                     which decoders read in place of the full image (stored after it, or in a \
+                     SubIFD as DNG stores it): save the full image as a TIFF of its own first",
+                ));
+            }
+            one_frame(d.images, path)
+        }
         _ => Ok(()),
     }
 }
@@ -195,25 +218,44 @@ fn one_frame(frames: usize, path: &Path) -> Result<()> {
     ))
 }
 
-/// Whether a PNG stream of `len` bytes runs to its IEND chunk. The decoder stops after the image
-/// data, so a file cut in its trailing chunks would pass; walking the chunks' lengths reads only
-/// their 8-byte headers.
-fn png_complete<R: Read + Seek>(r: &mut R, len: u64) -> std::io::Result<bool> {
+/// What the walk over a PNG's chunks finds.
+enum PngChunks {
+    /// It runs to its IEND chunk.
+    Whole,
+    /// It ends before IEND.
+    EndsEarly,
+    /// Its `acTL` chunk makes it an animation of this many frames (more than one).
+    Animated(u32),
+}
+
+/// Walks a PNG stream of `len` bytes to its IEND chunk. The decoder stops after the image data, so
+/// a file cut in its trailing chunks would pass; and it decodes an animated PNG's first frame
+/// only, so an `acTL` chunk of more than one frame is found here. The walk reads the chunks' 8-byte
+/// headers (and `acTL`'s frame count).
+fn png_chunks<R: Read + Seek>(r: &mut R, len: u64) -> std::io::Result<PngChunks> {
     let mut at = 8u64;
     loop {
         if at + 12 > len {
-            return Ok(false);
+            return Ok(PngChunks::EndsEarly);
         }
         r.seek(SeekFrom::Start(at))?;
-        let mut head = [0u8; 8];
-        r.read_exact(&mut head)?;
+        let mut head = [0u8; 12];
+        r.read_exact(&mut head[..8])?;
         let data = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as u64;
         let end = at + 12 + data;
         if end > len {
-            return Ok(false);
+            return Ok(PngChunks::EndsEarly);
         }
-        if &head[4..] == b"IEND" {
-            return Ok(true);
+        match &head[4..8] {
+            b"IEND" => return Ok(PngChunks::Whole),
+            b"acTL" if data >= 4 => {
+                r.read_exact(&mut head[8..12])?;
+                let frames = u32::from_be_bytes([head[8], head[9], head[10], head[11]]);
+                if frames > 1 {
+                    return Ok(PngChunks::Animated(frames));
+                }
+            }
+            _ => {}
         }
         at = end;
     }
@@ -258,18 +300,33 @@ fn decode<R: BufRead + Seek>(
             ),
         )
     })?;
+    let damaged = |d: jpeg::Damage| Error::parse(path, format!("cannot decode: {}", d.message()));
     if let Some(stream) = jpeg {
-        jpeg::check_complete(stream)
-            .map_err(|d| Error::parse(path, format!("cannot decode: {}", d.message())))?;
+        jpeg::check_complete(stream).map_err(damaged)?;
     }
     let bytes = check_bytes(path, w, h, pixel)?;
     let mut data = Vec::new();
     try_resize(&mut data, bytes, &path.display().to_string(), || {
         format!("its {w}x{h} {} pixels", pixel.name())
     })?;
-    decoder
-        .read_image(&mut data)
-        .map_err(|e| decode_error(path, format, &e))?;
+    // A JPEG's scans are walked on a second thread while the decoder runs (the walk costs about
+    // half a decode); damage found there refuses the frame all the same.
+    let (decoded, scans) = std::thread::scope(|scope| {
+        let walk = jpeg.map(|stream| scope.spawn(move || jpeg_entropy::check_scans(stream)));
+        let decoded = decoder.read_image(&mut data);
+        let scans = match walk.map(|w| w.join()) {
+            None | Some(Ok(Ok(()))) => Ok(()),
+            Some(Ok(Err(d))) => Err(damaged(d)),
+            Some(Err(_)) => Err(Error::parse(
+                path,
+                "cannot decode: the JPEG scan check failed",
+            )),
+        };
+        (decoded, scans)
+    });
+    // Damage found by the walk explains a decoder's error better than the decoder does.
+    scans?;
+    decoded.map_err(|e| decode_error(path, format, &e))?;
     if cfg!(target_endian = "big") && pixel.bytes_per_channel() == 2 {
         // Decoders give native-endian samples; ours are little-endian.
         for s in data.chunks_exact_mut(2) {

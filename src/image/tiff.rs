@@ -47,16 +47,29 @@ impl Layout {
     }
 }
 
-/// The full-resolution images of the TIFF read by `r` (positioned anywhere). A directory that cannot
-/// be read ends the walk: the decoder reports damage in the first one itself.
-pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<usize> {
+/// What the chain of directories holds.
+pub(super) struct Directories {
+    /// Full-resolution images (at least 1).
+    pub(super) images: usize,
+    /// Whether the first directory, the one decoders read, is one of them (not a preview or a
+    /// mask, which DNG-like files put first with the full image after it or in a SubIFD).
+    pub(super) first_is_full: bool,
+}
+
+/// The directories of the TIFF read by `r` (positioned anywhere). A directory that cannot be read
+/// ends the walk: the decoder reports damage in the first one itself.
+pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<Directories> {
+    let whole = |images: usize, first_is_full: bool| Directories {
+        images: images.max(1),
+        first_is_full,
+    };
     r.seek(SeekFrom::Start(0))?;
     let mut head = [0u8; 16];
     let n = read_up_to(r, &mut head)?;
     let little = match &head[..2] {
         b"II" => true,
         b"MM" => false,
-        _ => return Ok(1),
+        _ => return Ok(whole(1, true)),
     };
     let probe = Layout {
         little,
@@ -68,18 +81,19 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<usize> {
             little,
             big_tiff: true,
         },
-        _ => return Ok(1),
+        _ => return Ok(whole(1, true)),
     };
     // The first directory's offset follows the version (and, in BigTIFF, the offsets' size and
     // padding): a word at byte 4, or 8.
     let at = if layout.big_tiff { 8 } else { 4 };
     let mut next = layout.word(&head[at..]);
     if n < 2 * at {
-        return Ok(1);
+        return Ok(whole(1, true));
     }
     let (count_bytes, entry_bytes) = if layout.big_tiff { (8, 20) } else { (2, 12) };
     let mut seen = Vec::new();
     let mut images = 0;
+    let mut first_is_full = true;
     while next != 0 && seen.len() < MAX_DIRECTORIES && !seen.contains(&next) {
         seen.push(next);
         r.seek(SeekFrom::Start(next))?;
@@ -119,12 +133,16 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<usize> {
                 kind = layout.uint(&value[..bytes.min(value.len())]);
             }
         }
-        if kind & (REDUCED_RESOLUTION | TRANSPARENCY_MASK) == 0 {
+        let full = kind & (REDUCED_RESOLUTION | TRANSPARENCY_MASK) == 0;
+        if seen.len() == 1 {
+            first_is_full = full;
+        }
+        if full {
             images += 1;
         }
         next = layout.word(&table[len..]);
     }
-    Ok(images.max(1))
+    Ok(whole(images, first_is_full))
 }
 
 /// Reads into `buf` until it is full or the data ends; the bytes read.

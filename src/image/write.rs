@@ -149,6 +149,9 @@ pub fn encode_parts<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>
     if matches!(kind, Kind::Pgm | Kind::Ppm | Kind::Pnm | Kind::Pam) {
         return pnm(img, kind == Kind::Pam, path);
     }
+    if kind == Kind::Tiff {
+        return tiff(img, path);
+    }
     #[cfg(feature = "turbojpeg")]
     if kind == Kind::Jpeg {
         return Ok(vec![Cow::Owned(super::turbo::encode(img, path)?)]);
@@ -207,6 +210,126 @@ fn color_type(pixel: PixelFormat) -> ExtendedColorType {
         PixelFormat::Rgb16 => ExtendedColorType::Rgb16,
         PixelFormat::Rgba16 => ExtendedColorType::Rgba16,
     }
+}
+
+/// Bytes of pixel data a TIFF strip holds at most (whole rows; one row where a row is longer).
+const TIFF_STRIP_BYTES: usize = 256 << 10;
+
+/// An uncompressed baseline TIFF (little-endian, classic): the header, the frame's own samples
+/// (borrowed: our 16-bit samples are little-endian, as the header says) in strips of whole rows,
+/// then the directory. RGBA carries `ExtraSamples` = unassociated alpha, which TIFF 6.0 requires of a
+/// fourth sample (libtiff warns without it, and strict readers take it as no alpha); no tag is
+/// written that an uncompressed file does not need.
+fn tiff<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
+    use PixelFormat::*;
+    const SHORT: u16 = 3;
+    const LONG: u16 = 4;
+    let (w, h) = (img.width as usize, img.height as usize);
+    let spp = img.format.channels() as usize;
+    let bits = 8 * img.format.bytes_per_channel() as u16;
+    let row = w * spp * img.format.bytes_per_channel() as usize;
+    let rows_per_strip = (TIFF_STRIP_BYTES / row.max(1)).clamp(1, h);
+    let strips = h.div_ceil(rows_per_strip);
+    let header_len = 8usize;
+    let data_len = img.data.len();
+    // After the data: BitsPerSample (when it does not fit its entry), the strips' offsets and
+    // byte counts, then the directory; each starts on an even offset.
+    let even = |n: usize| n + (n & 1);
+    let bits_at = even(header_len + data_len);
+    let bits_len = if spp > 2 { 2 * spp } else { 0 };
+    let offsets_at = even(bits_at + bits_len);
+    let counts_at = offsets_at + 4 * strips;
+    let ifd_at = even(counts_at + 4 * strips);
+    let photometric = match img.format {
+        Gray8 | Gray16 => 1,
+        Rgb8 | Rgb16 | Rgba8 | Rgba16 => 2,
+        GrayAlpha8 | GrayAlpha16 => {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                "TIFF output has no gray+alpha; use .png or .pam",
+            ))
+        }
+    };
+    let alpha = matches!(img.format, Rgba8 | Rgba16);
+    let entries_len = 10 + usize::from(alpha);
+    let total = ifd_at + 2 + 12 * entries_len + 4;
+    let offset = |n: usize| {
+        u32::try_from(n).map_err(|_| {
+            Error::invalid(
+                path.display().to_string(),
+                format!("a TIFF of {total} bytes is over the 4 GiB of a classic TIFF; use .png"),
+            )
+        })
+    };
+    offset(total)?;
+    let mut head = Vec::with_capacity(header_len);
+    head.extend_from_slice(b"II");
+    head.extend_from_slice(&42u16.to_le_bytes());
+    head.extend_from_slice(&offset(ifd_at)?.to_le_bytes());
+    let mut tail = vec![0u8; bits_at - (header_len + data_len)];
+    tail.extend(
+        std::iter::repeat_n(bits, if spp > 2 { spp } else { 0 }).flat_map(u16::to_le_bytes),
+    );
+    tail.resize(offsets_at - (header_len + data_len), 0);
+    for k in 0..strips {
+        tail.extend_from_slice(&offset(header_len + k * rows_per_strip * row)?.to_le_bytes());
+    }
+    for k in 0..strips {
+        let rows = rows_per_strip.min(h - k * rows_per_strip);
+        tail.extend_from_slice(&offset(rows * row)?.to_le_bytes());
+    }
+    tail.resize(ifd_at - (header_len + data_len), 0);
+    // (tag, type, count, value or offset): a value of at most 4 bytes sits in its entry,
+    // left-justified.
+    let inline_shorts = |a: u16, b: u16| u32::from(a) | u32::from(b) << 16;
+    let many = |n: usize, at: usize, one: u32| if n == 1 { Ok(one) } else { offset(at) };
+    let mut entries: Vec<(u16, u16, u32, u32)> = vec![
+        (256, LONG, 1, img.width),
+        (257, LONG, 1, img.height),
+        (
+            258,
+            SHORT,
+            spp as u32,
+            if spp > 2 {
+                offset(bits_at)?
+            } else {
+                inline_shorts(bits, if spp == 2 { bits } else { 0 })
+            },
+        ),
+        (259, SHORT, 1, 1),
+        (262, SHORT, 1, photometric),
+        (
+            273,
+            LONG,
+            strips as u32,
+            many(strips, offsets_at, header_len as u32)?,
+        ),
+        (277, SHORT, 1, spp as u32),
+        (278, LONG, 1, rows_per_strip as u32),
+        (
+            279,
+            LONG,
+            strips as u32,
+            many(strips, counts_at, offset(data_len)?)?,
+        ),
+        (284, SHORT, 1, 1),
+    ];
+    if alpha {
+        entries.push((338, SHORT, 1, 2));
+    }
+    tail.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+    for (tag, kind, count, value) in entries {
+        tail.extend_from_slice(&tag.to_le_bytes());
+        tail.extend_from_slice(&kind.to_le_bytes());
+        tail.extend_from_slice(&count.to_le_bytes());
+        tail.extend_from_slice(&value.to_le_bytes());
+    }
+    tail.extend_from_slice(&0u32.to_le_bytes());
+    Ok(vec![
+        Cow::Owned(head),
+        Cow::Borrowed(&img.data[..]),
+        Cow::Owned(tail),
+    ])
 }
 
 /// A binary PNM file: `P5` (gray) or `P6` (RGB), or `P7` (PAM, any type) when `pam`; maxval 255 or
