@@ -371,6 +371,107 @@ fn a_fisheye_file_without_its_model_key_is_told_by_the_model_flag() {
 }
 
 #[test]
+fn the_calibration_tutorials_fisheye_flag_and_comments_are_read_as_opencv_reads_them() {
+    // OpenCV's calibration tutorial (camera_calibration.cpp) marks a cv::fisheye calibration with
+    // `fisheye_model: 1`, writes no `distortion_model`, and writes its flags as a comment, which
+    // its JSON output holds as a `//` line.
+    let dir = TempDir::new("import-tutorial");
+    let text = std::fs::read_to_string(fixture("opencv_fisheye.yml")).expect("fixture");
+    let yml = dir.write(
+        "tutorial.yml",
+        &text.replace(
+            "distortion_model: fisheye\n",
+            "# flags: +fix_skew +recompute_extrinsic\nflags: 14\nfisheye_model: 1\n",
+        ),
+    );
+    let json = dir.write(
+        "tutorial.json",
+        r#"{
+    "image_width": 848,
+    "image_height": 800
+    // flags: +fix_skew +recompute_extrinsic
+    ,
+    "flags": 14,
+    "fisheye_model": 1,
+    "camera_matrix": { "type_id": "opencv-matrix", "rows": 3, "cols": 3, "dt": "d",
+        "data": [ 4.5231689453125000e+02, 0.0, 4.3013049316406250e+02, 0.0,
+            4.5242071533203125e+02, 3.9774649047851562e+02, 0.0, 0.0, 1.0 ] },
+    "distortion_coefficients": { "type_id": "opencv-matrix", "rows": 4, "cols": 1, "dt": "d",
+        "data": [ -6.9040398113429546e-03, 4.3188303709030151e-02,
+            -4.1431948542594910e-02, 7.6442401856184006e-03 ] }
+}"#,
+    );
+    for (name, file) in [("yml", &yml), ("json", &json)] {
+        let out = dir.join(&format!("{name}.json"));
+        let said = Cmd::import_camera(dir.path(), file, &out).ok();
+        assert!(
+            String::from_utf8_lossy(&said.stdout).contains("fisheye_model"),
+            "{name}: the summary names the key it took the model from"
+        );
+        assert_exact(&io::read_camera(&out).expect("camera"), &FIXTURES[3]);
+    }
+    // The flag against a radtan model name is refused; `fisheye_model: 0` is radtan.
+    let both = dir.write(
+        "both.yml",
+        &text.replace("fisheye\n", "plumb_bob\nfisheye_model: 1\n"),
+    );
+    Cmd::import_camera(dir.path(), &both, dir.join("both.json"))
+        .fails(&["fisheye_model", "plumb_bob"]);
+    let zero = dir.write(
+        "zero.yml",
+        &text.replace("distortion_model: fisheye\n", "fisheye_model: 0\n"),
+    );
+    Cmd::import_camera(dir.path(), &zero, dir.join("zero.json")).ok();
+    assert!(matches!(
+        io::read_camera(&dir.join("zero.json"))
+            .expect("camera")
+            .distortion,
+        Distortion::RadTan { count: 4, .. }
+    ));
+    // cv::omnidir's `xi`: refused by name, never read as radtan.
+    let omni = dir.write(
+        "omni.yml",
+        &text.replace("distortion_model: fisheye\n", "xi: 1.2\n"),
+    );
+    Cmd::import_camera(dir.path(), &omni, dir.join("omni.json")).fails(&["`xi`", "omnidir"]);
+    // OpenCV's .Nan in its JSON names the key; an empty file and a gzip'd one say what they are.
+    let nan = dir.write(
+        "nan.json",
+        &std::fs::read_to_string(&json)
+            .expect("json")
+            .replace("-6.9040398113429546e-03", ".Nan"),
+    );
+    Cmd::import_camera(dir.path(), &nan, dir.join("n.json")).fails(&[
+        "distortion_coefficients.data[0]",
+        ".Nan is not a finite number",
+    ]);
+    let empty = dir.write("empty.yml", "");
+    Cmd::import_camera(dir.path(), &empty, dir.join("e.json")).fails(&["empty.yml", "is empty"]);
+    let gz = dir.join("left.yml.gz");
+    std::fs::write(&gz, [0x1f, 0x8b, 8, 0, 0, 0, 0, 0]).expect("gz");
+    Cmd::import_camera(dir.path(), &gz, dir.join("g.json")).fails(&["left.yml.gz", "gzip"]);
+}
+
+#[test]
+fn a_fisheye_wider_than_a_pinhole_view_is_refused_as_such_not_as_folding() {
+    // A plain equidistant lens (all k = 0) whose corners are about 115° off the axis: one-to-one,
+    // but beyond the 85° a levelled view holds.
+    let dir = TempDir::new("import-wide");
+    let wide = dir.write(
+        "wide.yml",
+        &std::fs::read_to_string(fixture("opencv_fisheye.yml"))
+            .expect("fixture")
+            .replace("4.5231689453125000e+02, 0.", "2.0e+02, 0.")
+            .replace("4.5242071533203125e+02", "2.0e+02")
+            .replace("-6.9040398113429546e-03, 4.3188303709030151e-02", "0., 0.")
+            .replace("-4.1431948542594910e-02, 7.6442401856184006e-03", "0., 0."),
+    );
+    let e = Cmd::import_camera(dir.path(), &wide, dir.join("w.json"))
+        .fails(&["off the optical axis", "beyond the 85°"]);
+    assert!(!e.contains("folds"), "{e}");
+}
+
+#[test]
 fn export_round_trips_through_the_importer_exactly() {
     let dir = TempDir::new("export");
     for (i, e) in FIXTURES.iter().enumerate() {

@@ -310,7 +310,7 @@ fn opencv_json(k: &str) -> String {
 }
 
 #[test]
-fn import_camera_refuses_skew_an_unnormalised_k_and_duplicated_keys() {
+fn import_camera_refuses_skew_a_k22_other_than_1_and_duplicated_keys() {
     use plumbline::intrinsics::opencv::{fit_division, opencv_from_str};
     let good = "500., 0., 320., 0., 500., 240., 0., 0., 1.";
     for (name, text) in [("k.yml", opencv_yaml(good)), ("k.json", opencv_json(good))] {
@@ -318,18 +318,17 @@ fn import_camera_refuses_skew_an_unnormalised_k_and_duplicated_keys() {
         assert_eq!(cal.k[(0, 0)], 500.0);
         fit_division(&cal).expect("imports");
     }
-    // K and 2K are the same camera: a plain scale is normalised away.
+    // K[2][2] other than 1: OpenCV ignores it (fx, fy, cx, cy as they stand), a projective
+    // reading divides by it: two cameras, so refused, naming the entry.
     let scaled = "1000., 0., 640., 0., 1000., 480., 0., 0., 2.";
     for (name, text) in [
         ("s.yml", opencv_yaml(scaled)),
         ("s.json", opencv_json(scaled)),
     ] {
-        let cal = opencv_from_str(&text, Path::new(name)).expect(name);
-        assert_eq!(
-            (cal.k[(0, 0)], cal.k[(1, 2)], cal.k[(2, 2)]),
-            (500.0, 240.0, 1.0),
-            "{name}"
-        );
+        let e = opencv_from_str(&text, Path::new(name))
+            .expect_err(name)
+            .to_string();
+        assert!(e.contains("K[2][2] = 2 is not 1"), "{name}: {e}");
     }
     // Skew, a non-zero K[1][0] or bottom row, a zero K[2][2]: refused, naming the key.
     for (bad, needle) in [

@@ -446,6 +446,26 @@ impl Camera {
                 )
             };
             let Some(u) = self.distortion.inverse(&d) else {
+                // A wide fisheye is one-to-one there but its ray lies beyond what a pinhole view
+                // holds: say that, not that it folds.
+                if let Distortion::Equidistant { coefficients } = &self.distortion {
+                    let max = lens::MAX_RAY_ANGLE_DEG;
+                    if let Some(angle) = lens::equidistant_ray_angle(coefficients, d.norm())
+                        .map(f64::to_degrees)
+                        .filter(|a| *a > max)
+                    {
+                        return Err(Error::invalid(
+                            field("distortion.coefficients"),
+                            format!(
+                                "the equidistant model maps raw pixel ({:.1}, {:.1}) to a ray \
+                                 {angle:.1}° off the optical axis, beyond the {max}° a levelled \
+                                 (pinhole) view can hold; plumbline cannot level this lens's \
+                                 whole field (crop the frames to within {max}°)",
+                                b.x, b.y
+                            ),
+                        ));
+                    }
+                }
                 return Err(folds("no undistorted point maps there".into()));
             };
             for i in 1..=FOLD_CHECK_SAMPLES {

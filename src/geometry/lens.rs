@@ -95,6 +95,28 @@ fn equidistant_theta_d(k: &[f64; 4], theta: f64) -> (f64, f64) {
     (theta * poly, dpoly)
 }
 
+/// Step of [`equidistant_ray_angle`]'s walk along the profile, radians (0.05°).
+pub const RAY_ANGLE_STEP: f64 = 0.05 * std::f64::consts::PI / 180.0;
+
+/// The angle off the optical axis (radians, below 180°) of the ray the equidistant profile
+/// `theta_d(theta)` maps to the distorted radius `theta_d`, found along the profile while it rises
+/// from the centre (to [`RAY_ANGLE_STEP`]); `None` where it turns back first. For messages: a
+/// lens one-to-one over the image whose corners lie beyond [`MAX_RAY_ANGLE_DEG`].
+pub fn equidistant_ray_angle(k: &[f64; 4], theta_d: f64) -> Option<f64> {
+    let mut theta = 0.0;
+    while theta < std::f64::consts::PI {
+        let (f, df) = equidistant_theta_d(k, theta);
+        if f >= theta_d {
+            return Some(theta);
+        }
+        if df.is_nan() || df <= 0.0 {
+            return None;
+        }
+        theta += RAY_ANGLE_STEP;
+    }
+    None
+}
+
 /// The equidistant forward map and its Jacobian at `u`.
 pub fn equidistant_forward(k: &[f64; 4], u: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
     let r2 = u.norm_squared();

@@ -104,6 +104,13 @@ pub fn read_text(path: &Path) -> Result<String> {
         ));
     }
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    if bytes.starts_with(&[0x1f, 0x8b]) {
+        // OpenCV reads `.yml.gz` itself; plumbline reads text.
+        return Err(Error::parse(
+            path,
+            "is gzip-compressed: decompress it first (`gunzip -k FILE`)",
+        ));
+    }
     String::from_utf8(bytes).map_err(|e| {
         Error::parse(
             path,

@@ -12,7 +12,7 @@
 //!   pv]`, `distortion_model: radtan | equidistant | none`, `distortion_coeffs` and `resolution: [w, h]`
 //!   (`camera_model`, where given, must be `pinhole`).
 //!
-//! The result ([`OpenCvCalibration`]) holds the camera matrix (normalised to `K[2][2] = 1`; skew is
+//! The result ([`OpenCvCalibration`]) holds the camera matrix (`K[2][2]` must be 1; skew is
 //! refused) and the model with the file's numbers, bit for bit ([`OpenCvCalibration::camera`]).
 //! Fitting the paper's one-parameter division model to it is a separate step, taken only when asked
 //! ([`fit_division`]): it reports the largest disagreement between the two models in pixels. The
@@ -39,8 +39,9 @@ use crate::io::read_text;
 /// Largest magnitude accepted in the entries of an imported camera matrix that must be zero, relative
 /// to the entry they are compared with: the skew `K[0][1]` to `fx`, `K[1][0]` to `fy`, and the bottom
 /// row's `K[2][0]`, `K[2][1]` to `K[2][2]`. The camera model has no skew and `K` is upper triangular;
-/// a file with more is refused, not silently truncated. (A `K[2][2]` other than 1 is a plain scale of
-/// `K` and is divided out.)
+/// a file with more is refused, not silently truncated. A `K[2][2]` other than 1 is refused too:
+/// OpenCV (and ROS's `image_geometry`) read fx, fy, cx, cy as they stand and never look at it, while a
+/// projective reading would divide `K` by it, so such a file means two different cameras.
 pub const CAMERA_MATRIX_ZERO_TOLERANCE: f64 = 1e-6;
 
 /// The Kalibr camera read when none is named.
@@ -136,7 +137,7 @@ pub struct ImportOptions {
 pub struct OpenCvCalibration {
     /// Image width and height.
     pub size: (u32, u32),
-    /// The camera matrix, normalised to `K[2][2] = 1`.
+    /// The camera matrix as the file gives it (checked to have `K[2][2] = 1` when used).
     pub k: Matrix3<f64>,
     /// The distortion model with the file's coefficients, unchanged.
     pub distortion: Distortion,
@@ -161,14 +162,20 @@ impl OpenCvCalibration {
     }
 }
 
-/// `K` divided by `K[2][2]`, or why it is not a camera matrix without skew (values as given).
+/// `K` with its must-be-zero entries zeroed, or why it is not a camera matrix without skew with
+/// `K[2][2] = 1` (values as given).
 fn normalise_camera_matrix(k: &Matrix3<f64>) -> std::result::Result<Matrix3<f64>, String> {
     if let Some(v) = k.iter().find(|v| !v.is_finite()) {
         return Err(format!("entry {v} is not a finite number"));
     }
     let k22 = k[(2, 2)];
-    if k22 == 0.0 {
-        return Err("K[2][2] = 0: the matrix cannot be normalised to K[2][2] = 1".into());
+    if k22 != 1.0 {
+        return Err(format!(
+            "K[2][2] = {} is not 1: OpenCV reads fx, fy, cx, cy as they stand and ignores K[2][2], \
+             a projective reading would divide K by it, so the file describes two different \
+             cameras; write the intended K with K[2][2] = 1",
+            short_number(k22)
+        ));
     }
     let tol = CAMERA_MATRIX_ZERO_TOLERANCE;
     let (fx, fy) = (k[(0, 0)], k[(1, 1)]);
@@ -188,7 +195,7 @@ fn normalise_camera_matrix(k: &Matrix3<f64>) -> std::result::Result<Matrix3<f64>
     }
     if k[(2, 0)].abs() > tol * k22.abs() || k[(2, 1)].abs() > tol * k22.abs() {
         return Err(format!(
-            "the bottom row [{}, {}, {}] must be [0, 0, K[2][2]]",
+            "the bottom row [{}, {}, {}] must be [0, 0, 1]",
             short_number(k[(2, 0)]),
             short_number(k[(2, 1)]),
             short_number(k22)
@@ -210,6 +217,64 @@ struct Raw {
     dist: Vec<f64>,
     model: Option<String>,
     keys: Keys,
+    /// OpenCV's calibration tutorial (`camera_calibration.cpp`) tags a `cv::fisheye` calibration
+    /// with `fisheye_model: 1` instead of a `distortion_model`: the key's text, where present.
+    fisheye_model: Option<String>,
+    /// Whether the file holds `xi`, the mirror parameter of a `cv::omnidir` (Mei) calibration,
+    /// whose `distortion_coefficients` are not a pinhole model's.
+    omnidir_xi: bool,
+}
+
+/// The key OpenCV's calibration tutorial marks a fisheye calibration with.
+const FISHEYE_FLAG_KEY: &str = "fisheye_model";
+/// The key of the mirror parameter in `cv::omnidir` calibrations.
+const OMNIDIR_XI_KEY: &str = "xi";
+
+impl Raw {
+    /// Takes the OpenCV tutorial's `fisheye_model` flag as the model where the file names none,
+    /// and refuses an omnidirectional calibration by name.
+    fn with_opencv_flags(mut self, file: &Path) -> Result<Self> {
+        if self.omnidir_xi {
+            return Err(Error::parse(
+                file,
+                format!(
+                    "holds `{OMNIDIR_XI_KEY}`: an omnidirectional (cv::omnidir, Mei) calibration, whose \
+                     distortion is not a pinhole camera's; plumbline supports radtan and cv::fisheye \
+                     (equidistant) calibrations"
+                ),
+            ));
+        }
+        let Some(flag) = self.fisheye_model.take() else {
+            return Ok(self);
+        };
+        let fisheye = match flag.trim() {
+            "1" | "true" => true,
+            "0" | "false" => false,
+            other => {
+                return Err(Error::parse(
+                    file,
+                    format!("key `{FISHEYE_FLAG_KEY}`: expected 0 or 1, got {other:?}"),
+                ))
+            }
+        };
+        match (&self.model, fisheye) {
+            (None, true) => {
+                self.model = Some("fisheye".into());
+                self.keys.model = FISHEYE_FLAG_KEY.into();
+            }
+            (Some(m), true) if !matches!(m.as_str(), "fisheye" | "equidistant") => {
+                return Err(Error::parse(
+                    file,
+                    format!(
+                        "key `{FISHEYE_FLAG_KEY}` is 1 (cv::fisheye) but `{}` names {m:?}",
+                        self.keys.model
+                    ),
+                ))
+            }
+            _ => {}
+        }
+        Ok(self)
+    }
 }
 
 /// The key paths of a format's fields, for messages.
@@ -281,6 +346,11 @@ fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> 
         dist: get(&keys.dist)?.matrix(file)?,
         model,
         keys,
+        fisheye_model: top
+            .get(FISHEYE_FLAG_KEY)
+            .map(|e| e.text(file))
+            .transpose()?,
+        omnidir_xi: top.get(OMNIDIR_XI_KEY).is_some(),
     })
 }
 
@@ -354,6 +424,8 @@ fn from_kalibr(text: &str, file: &Path, name: &str) -> Result<Raw> {
             dist: format!("{name}.distortion_coeffs"),
             model: format!("{name}.distortion_model"),
         },
+        fisheye_model: None,
+        omnidir_xi: false,
     })
 }
 
@@ -381,6 +453,13 @@ fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
                 flatten(&item, out)?;
             }
             Ok(())
+        } else if let Some(t) = node
+            .value
+            .as_str()
+            .filter(|t| t.ends_with(".Nan") || t.ends_with(".Inf"))
+        {
+            // OpenCV's non-finite numbers (see `opencv_json_text`).
+            Err(node.error(format!("{t} is not a finite number")))
         } else {
             out.push(node.f64()?);
             Ok(())
@@ -418,11 +497,60 @@ fn from_xml(text: &str, file: &Path) -> Result<Raw> {
         dist: storage.require(&keys.dist)?.numbers()?,
         model: storage.get(&keys.model)?.map(|k| k.text()).transpose()?,
         keys,
+        fisheye_model: storage
+            .get(FISHEYE_FLAG_KEY)?
+            .map(|k| k.text())
+            .transpose()?,
+        omnidir_xi: storage.get(OMNIDIR_XI_KEY)?.is_some(),
     })
 }
 
+/// OpenCV's own JSON as standard JSON: `cv::FileStorage` writes comments (`writeComment`, which
+/// the calibration tutorial uses for its flags) as `//` lines, and non-finite numbers as `.Nan`,
+/// `.Inf`, `-.Inf`. Comments become blanks (line numbers kept); the non-finite tokens become
+/// strings, which [`json_matrix`] names as not finite.
+fn opencv_json_text(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    let mut in_string = false;
+    while let Some(c) = rest.chars().next() {
+        if in_string {
+            let len = if c == '\\' {
+                rest.chars().take(2).map(char::len_utf8).sum()
+            } else {
+                c.len_utf8()
+            };
+            in_string = c != '"';
+            out.push_str(&rest[..len]);
+            rest = &rest[len..];
+            continue;
+        }
+        if rest.starts_with("//") {
+            let end = rest.find('\n').unwrap_or(rest.len());
+            out.extend(std::iter::repeat_n(' ', end));
+            rest = &rest[end..];
+            continue;
+        }
+        if let Some(token) = [".Nan", "-.Inf", "+.Inf", ".Inf"]
+            .into_iter()
+            .find(|t| rest.starts_with(t))
+        {
+            out.push('"');
+            out.push_str(token);
+            out.push('"');
+            rest = &rest[token.len()..];
+            continue;
+        }
+        in_string = c == '"';
+        out.push(c);
+        rest = &rest[c.len_utf8()..];
+    }
+    out
+}
+
 fn from_json(text: &str, file: &Path) -> Result<Raw> {
-    let value = parse_json(text, file)?;
+    let text = opencv_json_text(text);
+    let value = parse_json(&text, file)?;
     let root = Node::root(&value, file);
     let dim = |keys: [&str; 2], index: usize| -> Result<u32> {
         for key in keys {
@@ -457,6 +585,11 @@ fn from_json(text: &str, file: &Path) -> Result<Raw> {
             .map(|n| n.str().map(str::to_string))
             .transpose()?,
         keys,
+        fisheye_model: root.opt_field(FISHEYE_FLAG_KEY)?.map(|n| match n.value {
+            serde_json::Value::String(s) => s.clone(),
+            other => other.to_string(),
+        }),
+        omnidir_xi: root.opt_field(OMNIDIR_XI_KEY)?.is_some(),
     })
 }
 
@@ -623,7 +756,7 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
 /// Parses a calibration file's text in the format of `options`; `file` names it in errors. A
 /// leading byte order mark is skipped; a key given twice, a camera matrix with skew or a bottom row
 /// other than `[0, 0, s]`, a model or coefficient count that is not supported, a number that is not
-/// finite and an implausible camera are refused. `K` is divided by `K[2][2]`. The model is checked
+/// finite and an implausible camera are refused. `K[2][2]` must be 1. The model is checked
 /// to be one-to-one over the image only by [`OpenCvCalibration::camera`].
 pub fn import_from_str(
     text: &str,
@@ -631,11 +764,20 @@ pub fn import_from_str(
     options: &ImportOptions,
 ) -> Result<OpenCvCalibration> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    if text.trim().is_empty() {
+        return Err(Error::parse(
+            file,
+            format!(
+                "is empty; expected {} calibration data",
+                options.format.name()
+            ),
+        ));
+    }
     let json = text.trim_start().starts_with('{');
     let xml = text.trim_start().starts_with('<');
     let raw = match options.format {
-        CalibrationFormat::OpenCv if json => from_json(text, file)?,
-        CalibrationFormat::OpenCv if xml => from_xml(text, file)?,
+        CalibrationFormat::OpenCv if json => from_json(text, file)?.with_opencv_flags(file)?,
+        CalibrationFormat::OpenCv if xml => from_xml(text, file)?.with_opencv_flags(file)?,
         _ if json || xml => {
             return Err(Error::parse(
                 file,
@@ -646,9 +788,10 @@ pub fn import_from_str(
                 ),
             ))
         }
-        CalibrationFormat::OpenCv | CalibrationFormat::Ros => {
-            from_yaml(text, file, options.format)?
+        CalibrationFormat::OpenCv => {
+            from_yaml(text, file, options.format)?.with_opencv_flags(file)?
         }
+        CalibrationFormat::Ros => from_yaml(text, file, options.format)?,
         CalibrationFormat::Kalibr => from_kalibr(
             text,
             file,
