@@ -113,7 +113,15 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     cli::remove_temporaries_on_signals();
     let mut out = std::io::stdout().lock();
-    match run(cli.command, &mut out) {
+    let result = run(cli.command, &mut out);
+    if cli::stopping_on_signal() {
+        // A signal's handler is stopping the run (its ffmpeg killed, so this run failed for that):
+        // it exits with 128 + the signal once the temporaries are gone.
+        loop {
+            std::thread::park();
+        }
+    }
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {

@@ -36,7 +36,7 @@
 use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 use std::thread::JoinHandle;
 
 use crate::error::{Error, Result};
@@ -325,12 +325,66 @@ impl Diagnostics {
     }
 }
 
+/// The pids of the `ffmpeg` processes this process runs (decoders, encoders, remuxes), so that a
+/// run stopped by a signal stops them too ([`stop_running`]). Left running after the tool exits, an
+/// encoder would go on writing, and recreate the temporary that the signal handler removed.
+fn running() -> MutexGuard<'static, Vec<u32>> {
+    static RUNNING: OnceLock<Mutex<Vec<u32>>> = OnceLock::new();
+    RUNNING
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+}
+
+/// A child's place in [`running`], left when this is dropped (after the child was waited for).
+struct Tracked(u32);
+
+impl Tracked {
+    fn of(child: &Child) -> Self {
+        running().push(child.id());
+        Tracked(child.id())
+    }
+}
+
+impl Drop for Tracked {
+    fn drop(&mut self) {
+        running().retain(|&p| p != self.0);
+    }
+}
+
+/// Kills every `ffmpeg` this process runs and waits for each to be gone: for a signal handler,
+/// before it removes the run's temporaries and exits. Returns how many it stopped.
+pub fn stop_running() -> usize {
+    let pids = running().clone();
+    #[cfg(target_os = "linux")]
+    for &pid in &pids {
+        let Ok(pid) = libc::pid_t::try_from(pid) else {
+            continue;
+        };
+        // SAFETY: plain system calls on a child's pid; `waitpid` fails harmlessly (ECHILD) where
+        // the thread that owns the child reaped it first.
+        unsafe {
+            libc::kill(pid, libc::SIGKILL);
+            libc::waitpid(pid, std::ptr::null_mut(), 0);
+        }
+    }
+    pids.len()
+}
+
+/// Runs `cmd` to its end as [`Command::output`] does, tracked in [`running`] meanwhile.
+fn output_tracked(cmd: &mut Command) -> std::io::Result<std::process::Output> {
+    let child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn()?;
+    let _tracked = Tracked::of(&child);
+    child.wait_with_output()
+}
+
 /// Frames of a video, decoded by `ffmpeg` into a pipe, one at a time. Any message the decoder
 /// writes (it runs at `-v error`, silent on a sound video) is taken as damaged data and stops the
 /// video with it: `ffmpeg` conceals a damaged frame (smeared or grey blocks) and goes on, and a
 /// concealed frame is never levelled as if it were whole.
 pub struct VideoReader {
     child: Child,
+    _tracked: Tracked,
     diagnostics: Diagnostics,
     stdout: BufReader<ChildStdout>,
     info: VideoInfo,
@@ -362,6 +416,7 @@ impl VideoReader {
             .ok_or_else(|| Error::invalid("ffmpeg", "gave no output pipe"))?;
         let diagnostics = Diagnostics::drain(&mut child);
         Ok(VideoReader {
+            _tracked: Tracked::of(&child),
             child,
             diagnostics,
             stdout: BufReader::with_capacity(1 << 20, stdout),
@@ -449,6 +504,7 @@ impl Drop for VideoReader {
 /// [`VideoWriter::finish`] renames over it.
 pub struct VideoWriter {
     child: Child,
+    _tracked: Tracked,
     diagnostics: Diagnostics,
     stdin: Option<ChildStdin>,
     temporary: Option<crate::io::Temporary>,
@@ -529,6 +585,7 @@ impl VideoWriter {
         let stdin = child.stdin.take();
         let diagnostics = Diagnostics::drain(&mut child);
         Ok(VideoWriter {
+            _tracked: Tracked::of(&child),
             child,
             diagnostics,
             stdin,
@@ -625,9 +682,8 @@ impl VideoWriter {
             }
             cmd.args(["-f", self.muxer])
                 .arg(finished.temp_path())
-                .stdin(Stdio::null())
-                .output()
-                .map_err(|e| missing("ffmpeg", e))
+                .stdin(Stdio::null());
+            output_tracked(&mut cmd).map_err(|e| missing("ffmpeg", e))
         };
         // A copy the container cannot hold fails, or (PCM into MPEG-TS) turns the sound into a
         // data stream: then the sound is encoded anew.

@@ -933,3 +933,74 @@ fn a_variable_rate_video_is_decoded_on_its_timeline() {
         );
     }
 }
+
+/// The processes whose command line names `needle` (from /proc: the test needs no `pgrep`).
+fn processes_naming(needle: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").expect("/proc").flatten() {
+        if let Ok(cmdline) = std::fs::read(e.path().join("cmdline")) {
+            let text = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            if text.contains(needle) {
+                out.push(text);
+            }
+        }
+    }
+    out
+}
+
+/// SIGTERM while a video is levelled: the run exits 143, its `ffmpeg` decoder and encoder stop
+/// with it (left running, the encoder recreated its temporary after the handler removed it), and
+/// the output folder holds nothing, at once and a moment later.
+#[test]
+fn a_video_stopped_by_sigterm_stops_its_ffmpeg_and_leaves_nothing() {
+    let dir = TempDir::new("video_sigterm");
+    let source = dir.join("long.mp4");
+    let options = "-frames:v 900 -c:v libx264 -preset ultrafast -crf 20 -pix_fmt yuv420p";
+    ffmpeg(
+        "-f lavfi",
+        Path::new("testsrc2=size=640x480:rate=30"),
+        options,
+        &source,
+    );
+    let cam =
+        Camera::new(640, 480, 560.0, 560.0, 319.5, 239.5, camera().distortion).expect("camera");
+    let job = VideoJob::new(&dir, &cam, "t,theta,phi\n0,1.5,-0.5\n100,2,-1\n");
+    let out_dir = dir.join("out");
+    std::fs::create_dir_all(&out_dir).expect("out");
+    for delay_ms in [150u64, 600] {
+        let mut child = job
+            .cmd(&source, "out/levelled.mp4")
+            .command()
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("spawn");
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        let killed = std::process::Command::new("kill")
+            .arg("-TERM")
+            .arg(child.id().to_string())
+            .status();
+        assert!(killed.is_ok_and(|s| s.success()), "kill -TERM");
+        let status = child.wait().expect("wait");
+        assert_eq!(
+            status.code(),
+            Some(128 + 15),
+            "after {delay_ms} ms: {status:?}"
+        );
+        let needle = out_dir.display().to_string();
+        for _ in 0..2 {
+            let left: Vec<_> = std::fs::read_dir(&out_dir)
+                .expect("out")
+                .flatten()
+                .map(|e| e.file_name())
+                .collect();
+            assert!(left.is_empty(), "after {delay_ms} ms: {left:?} left");
+            let running = processes_naming(&needle);
+            assert!(
+                running.is_empty(),
+                "after {delay_ms} ms, still running: {running:?}"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(300));
+        }
+    }
+}

@@ -160,8 +160,18 @@ pub(crate) fn flag_for_setting(field: &str) -> Option<&'static str> {
     })
 }
 
-/// On SIGINT, SIGTERM or SIGHUP: waits for a group of renames in progress (a frame and its sidecar),
-/// removes this run's temporary files and exits with 128 + the signal, as a shell reports it.
+/// Set by the signal handler when it starts stopping the run.
+static STOPPING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether a signal's handler is stopping the run: a command that failed meanwhile (its `ffmpeg`
+/// killed) leaves the exit, and its status, to the handler.
+pub(crate) fn stopping_on_signal() -> bool {
+    STOPPING.load(std::sync::atomic::Ordering::SeqCst)
+}
+
+/// On SIGINT, SIGTERM or SIGHUP: stops the run's `ffmpeg` processes, waits for a group of renames in
+/// progress (a frame and its sidecar), removes this run's temporary files and exits with 128 + the
+/// signal, as a shell reports it.
 pub(crate) fn remove_temporaries_on_signals() {
     use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
     let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) else {
@@ -169,6 +179,10 @@ pub(crate) fn remove_temporaries_on_signals() {
     };
     std::thread::spawn(move || {
         if let Some(sig) = signals.forever().next() {
+            STOPPING.store(true, std::sync::atomic::Ordering::SeqCst);
+            // The run's ffmpeg processes first: an encoder left running would recreate its
+            // temporary after it was removed.
+            plumbline::video::stop_running();
             io::remove_pending_temporaries();
             std::process::exit(128 + sig);
         }
