@@ -355,6 +355,51 @@ fn scene_assets() -> std::path::PathBuf {
 }
 
 #[test]
+fn flags_a_command_would_not_use_are_refused_not_ignored() {
+    let dir = TempDir::new("unused");
+    let scene = scene_assets();
+    let calib = r_ic_only(&dir, "calib.json", &synth::system1_r_ic());
+    let one = || {
+        Cmd::correct(dir.path(), "cpu", scene.join("camera.json"), &calib, "1,1")
+            .io(scene.join("view01.jpg"), "out.png")
+    };
+    for (flag, value) in [
+        ("--report", Some("r.jsonl")),
+        ("--skip-existing", None),
+        ("--fps", Some("0")),
+        ("--counts-scale", Some("1/3600")),
+    ] {
+        let cmd = match value {
+            Some(v) => one().flag(flag, v),
+            None => one().arg(flag),
+        };
+        cmd.fails(&[flag, "applies to a batch"]);
+        assert!(!dir.join("out.png").exists() && !dir.join("r.jsonl").exists());
+    }
+    Cmd::correct(dir.path(), "cpu", scene.join("camera.json"), &calib, "1,1")
+        .io(&scene, "levelled")
+        .fails(&["--input", "is a folder", "--readings"]);
+    // A batch by image name: an --fps that is no rate is still refused.
+    plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", scene.join("camera.json"))
+        .flag("--calib", &calib)
+        .flag("--readings", scene.join("readings.csv"))
+        .flag("--fps", "nan")
+        .io(&scene, "levelled")
+        .fails(&["--fps", "finite number > 0"]);
+    assert!(!dir.join("levelled").exists());
+    // calibrate --observations: the detection flags would go unused.
+    let (camera, observations) = system1_files(&dir, 3);
+    Cmd::calibrate(dir.path(), &camera, &observations)
+        .flag("--readings", scene.join("readings.csv"))
+        .flag("--output", "calib_out.json")
+        .fails(&["--readings", "applies to --images"]);
+    assert!(!dir.join("calib_out.json").exists());
+}
+
+#[test]
 fn a_non_finite_alpha_is_refused_as_a_setting_not_blamed_on_the_image() {
     use plumbline::correct::{Corrector, CorrectorOptions};
     let cam = synth::street_camera();

@@ -447,6 +447,14 @@ fn the_calibration_tutorials_fisheye_flag_and_comments_are_read_as_opencv_reads_
     ]);
     let empty = dir.write("empty.yml", "");
     Cmd::import_camera(dir.path(), &empty, dir.join("e.json")).fails(&["empty.yml", "is empty"]);
+    // A Kalibr camchain read as ROS says what it looks like.
+    Cmd::import_camera_as(
+        dir.path(),
+        "--ros",
+        fixture("kalibr_radtan.yaml"),
+        dir.join("k.json"),
+    )
+    .fails(&["distortion_model", "looks like a Kalibr camchain"]);
     let gz = dir.join("left.yml.gz");
     std::fs::write(&gz, [0x1f, 0x8b, 8, 0, 0, 0, 0, 0]).expect("gz");
     Cmd::import_camera(dir.path(), &gz, dir.join("g.json")).fails(&["left.yml.gz", "gzip"]);

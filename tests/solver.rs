@@ -370,9 +370,15 @@ fn degenerate_inputs_get_a_clear_error() {
         let m = degenerate_message(&readings, 10);
         assert!(m.contains("one axis only"), "{m}");
     }
-    // One view only.
+    // One view only; two (whose readings always lie on one tilt line), even tilted about both
+    // axes.
     let m = degenerate_message(&[reading(1.0, 2.0)], 10);
-    assert!(m.contains("at least 2"), "{m}");
+    assert!(m.contains("at least 3"), "{m}");
+    let m = degenerate_message(&[reading(1.0, 2.0), reading(-4.0, -3.0)], 10);
+    assert!(
+        m.contains("two views cannot fix") && m.contains("at least 3"),
+        "{m}"
+    );
     // Too few lines.
     let m = degenerate_message(
         &[reading(1.0, 2.0), reading(-3.0, 0.5), reading(2.0, -4.0)],

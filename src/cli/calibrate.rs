@@ -75,6 +75,20 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     let cam = a.camera.read()?;
     let (cal, views, first_round) = match &a.observations {
         Some(obs) => {
+            // An observations file holds its readings and lines: flags for detection would be
+            // silently unused.
+            let unused = [
+                ("--readings", a.readings.readings.is_some()),
+                ("--counts-scale", a.readings.counts_scale.is_some()),
+                ("--observations-out", a.observations_out.is_some()),
+            ];
+            if let Some((flag, _)) = unused.iter().find(|(_, given)| *given) {
+                bail!(
+                    "{flag} applies to --images (detection); --observations {} holds each view's \
+                     readings and lines already",
+                    obs.display()
+                );
+            }
             let views = io::read_observations(obs)?;
             let cal = calibrate(&cam, &views, &options)
                 .with_context(|| format!("calibrating from {}", obs.display()))?;

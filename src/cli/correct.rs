@@ -114,6 +114,28 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
     };
     match (&a.tilt, &a.readings.readings) {
         (Some(tilt), None) => {
+            // The batch's flags mean nothing for one frame: refused, not ignored.
+            let batch_only = [
+                ("--report", a.report.is_some()),
+                ("--skip-existing", a.skip_existing),
+                ("--fps", a.fps.is_some()),
+                ("--check-drift", a.check_drift.is_some()),
+                ("--fallback", a.fallback.is_some()),
+                ("--counts-scale", a.readings.counts_scale.is_some()),
+            ];
+            if let Some((flag, _)) = batch_only.iter().find(|(_, given)| *given) {
+                bail!(
+                    "{flag} applies to a batch (--readings CSV over a folder or a video), not to one \
+                     frame levelled with --tilt"
+                );
+            }
+            if a.input.is_dir() {
+                bail!(
+                    "--input: {}: is a folder; a folder is levelled with --readings CSV, --tilt \
+                     levels one image",
+                    a.input.display()
+                );
+            }
             let reading = parse_tilt(tilt)?;
             format_for_path(&a.output)?;
             let size = Some((cam.width, cam.height));
@@ -177,6 +199,11 @@ fn run_batch(
         .as_deref()
         .map(|p| FrameLog::create(p, a.skip_existing))
         .transpose()?;
+    if let Some(fps) = a.fps {
+        if !(fps.is_finite() && fps > 0.0) {
+            bail!("--fps: the frame rate must be a finite number > 0, got {fps}");
+        }
+    }
     if let Some(d) = a.check_drift {
         if !(d.is_finite() && d >= 0.0) {
             bail!(

@@ -293,7 +293,9 @@ fn create_exclusive(
                 return Ok((f, tmp));
             }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
-            Err(e) => return Err(Error::io(&tmp, e)),
+            // Named by the output the user gave (a read-only folder, a full disk), not by the
+            // temporary's hidden name.
+            Err(e) => return Err(Error::io(dir.join(name), e)),
         }
     }
     match last {

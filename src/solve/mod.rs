@@ -36,6 +36,9 @@ pub const ENDPOINT_MARGIN_PX: f64 = 2.0;
 pub const MIN_TOTAL_LINES: usize = 6;
 /// Fewest views with lines.
 pub const MIN_VIEWS: usize = 2;
+/// Fewest views whose readings can fix `R_ic`: two always lie on one tilt line (see
+/// [`MIN_TILT_SPREAD_DEG`]).
+pub const MIN_VIEWS_TILTED: usize = 3;
 /// Least spread of the views' vertical directions, degrees, both overall and out of their best-fit
 /// great circle (the "one axis only" case); below it the data cannot fix `R_ic`.
 pub const MIN_TILT_SPREAD_DEG: f64 = 0.5;
@@ -266,6 +269,13 @@ fn check_tilt_geometry(ups: &[Vector3<f64>], used: &[bool]) -> Result<()> {
              about both inclinometer axes"
         )));
     }
+    if off_axis < MIN_TILT_SPREAD_DEG && n < 3.0 {
+        return Err(Error::Degenerate(format!(
+            "two views cannot fix the mounting: the readings of any two lie on one tilt line, which \
+             leaves two mountings a half-turn apart equally good; capture at least {MIN_VIEWS_TILTED} \
+             views (better 6 or more), tilted about both inclinometer axes"
+        )));
+    }
     if off_axis < MIN_TILT_SPREAD_DEG {
         return Err(Error::Degenerate(format!(
             "the inclinometer readings vary about one axis only (they lie within {off_axis:.3}° of one \
@@ -379,7 +389,7 @@ fn check_counts(lines: &[PlumbLine], views: usize) -> Result<Vec<usize>> {
     let views_with_lines = per_view.iter().filter(|&&c| c > 0).count();
     if views_with_lines < MIN_VIEWS {
         return Err(Error::Degenerate(format!(
-            "only {views_with_lines} of {views} view(s) have plumb lines; capture at least {MIN_VIEWS} (better 6 or \
+            "only {views_with_lines} of {views} view(s) have plumb lines; capture at least {MIN_VIEWS_TILTED} (better 6 or \
              more) views at different tilts, each showing two or more plumb lines"
         )));
     }

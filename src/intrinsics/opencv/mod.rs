@@ -326,14 +326,19 @@ fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> 
     let model = match top.get(&keys.model) {
         Some(e) => Some(e.text(file)?),
         None if format == CalibrationFormat::Ros => {
+            let kalibr = if looks_like_kalibr(&top, file) {
+                "; the file looks like a Kalibr camchain, not a ROS camera_info file"
+            } else {
+                ""
+            };
             return Err(Error::parse(
                 file,
                 format!(
-                    "missing key `{}` ({})",
+                    "missing key `{}` ({}){kalibr}",
                     keys.model,
                     CalibrationFormat::Ros.model_names()
                 ),
-            ))
+            ));
         }
         None => None,
     };
