@@ -944,16 +944,20 @@ fn an_unsupported_pixel_type_is_named() {
     std::fs::write(&path, float_tiff(16, 8)).expect("write");
     let e = read_error(&path);
     assert!(
-        e.starts_with(&format!("{}: unsupported image (", path.display())),
+        e.starts_with(&format!("{}: unsupported TIFF (", path.display())),
         "{e}"
     );
     assert!(
-        e.ends_with("plumbline handles 8- and 16-bit gray, gray+alpha, RGB and RGBA"),
+        e.contains("not gray+alpha") && e.contains("float samples"),
+        "{e}"
+    );
+    assert!(
+        e.ends_with("save it as PNG (which keeps every type plumbline handles)"),
         "{e}"
     );
     Cmd::warp(dir.path(), "cpu", identity(&dir))
         .io(&path, dir.join("out.png"))
-        .fails(&["float.tif", "unsupported image"]);
+        .fails(&["float.tif", "unsupported TIFF"]);
     assert!(!dir.join("out.png").exists());
 }
 
@@ -1040,5 +1044,52 @@ fn tiff_output_is_baseline_with_its_alpha_declared() {
             t.windows(2).all(|p| p[0].0 < p[1].0),
             "tags in order: {t:?}"
         );
+    }
+}
+
+/// A PGM/PPM of another maxval (10-bit, 12-bit) is scaled by the decoder, which would clamp a sample
+/// above its maxval silently: refused, naming the sample, from a file and from memory.
+#[test]
+fn a_pnm_sample_above_its_maxval_is_refused_not_clamped() {
+    let dir = TempDir::new("maxval");
+    let mut within = b"P5\n3 2\n1023\n".to_vec();
+    for v in [0u16, 1023, 512, 7, 1000, 1] {
+        within.extend_from_slice(&v.to_be_bytes());
+    }
+    let mut over = within.clone();
+    let last = over.len() - 2;
+    over[last..].copy_from_slice(&2000u16.to_be_bytes());
+    let mut over8 = b"P6\n1 1\n100\n".to_vec();
+    over8.extend_from_slice(&[5, 101, 7]);
+    for (name, bytes, refused) in [
+        ("within.pgm", &within, None),
+        (
+            "over.pgm",
+            &over,
+            Some("sample 5 is 2000, above the header's maxval 1023"),
+        ),
+        (
+            "over8.ppm",
+            &over8,
+            Some("sample 1 is 101, above the header's maxval 100"),
+        ),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).expect("write");
+        match refused {
+            None => {
+                let img = read_image(&path).expect(name);
+                assert_eq!(img.format, PixelFormat::Gray16);
+            }
+            Some(needle) => {
+                let e = read_error(&path);
+                assert!(e.contains(needle), "{e}");
+                let m = decode_image(bytes, name, &ReadOptions::default())
+                    .map(|i| i.width)
+                    .expect_err(name)
+                    .to_string();
+                assert!(m.contains(needle), "{m}");
+            }
+        }
     }
 }

@@ -30,6 +30,25 @@ struct Header {
 /// whitespace and `#` comments, then one whitespace byte); `None` where `head` is not one that this
 /// reader takes (another PNM kind, a maxval other than 255 and 65535, a header past `head`).
 fn parse_header(head: &[u8]) -> Option<Header> {
+    let (color, [width, height, maxval], data_at) = parse_fields(head)?;
+    let pixel = match (color, maxval) {
+        (false, 255) => PixelFormat::Gray8,
+        (true, 255) => PixelFormat::Rgb8,
+        (false, 65535) => PixelFormat::Gray16,
+        (true, 65535) => PixelFormat::Rgb16,
+        _ => return None,
+    };
+    Some(Header {
+        width,
+        height,
+        pixel,
+        data_at,
+    })
+}
+
+/// A binary PGM/PPM header's fields: whether it is `P6` (colour), width, height and maxval, and
+/// the offset of the first sample; `None` where `head` is not such a header.
+fn parse_fields(head: &[u8]) -> Option<(bool, [u32; 3], usize)> {
     let color = match head.get(..2)? {
         b"P5" => false,
         b"P6" => true,
@@ -68,20 +87,76 @@ fn parse_header(head: &[u8]) -> Option<Header> {
     if !head.get(at)?.is_ascii_whitespace() {
         return None;
     }
-    let [width, height, maxval] = fields;
-    let pixel = match (color, maxval) {
-        (false, 255) => PixelFormat::Gray8,
-        (true, 255) => PixelFormat::Rgb8,
-        (false, 65535) => PixelFormat::Gray16,
-        (true, 65535) => PixelFormat::Rgb16,
-        _ => return None,
+    Some((color, fields, at + 1))
+}
+
+/// Where a binary PGM/PPM header's samples start.
+pub(super) fn data_offset(head: &[u8]) -> Option<usize> {
+    parse_fields(head).map(|(_, _, at)| at)
+}
+
+/// Refuses a binary PGM/PPM of a maxval other than 255 and 65535 (which the `image` crate reads,
+/// scaling its samples) holding a sample above its maxval: the decoder would clamp it silently,
+/// and such a file is damaged or mislabelled. `data` gives the samples from the first on.
+pub(super) fn check_samples_within_maxval(
+    head: &[u8],
+    data: &mut dyn Read,
+    path: &Path,
+) -> Result<()> {
+    let Some((_, [_, _, maxval], _)) = parse_fields(head) else {
+        return Ok(());
     };
-    Some(Header {
-        width,
-        height,
-        pixel,
-        data_at: at + 1,
-    })
+    if maxval == 255 || maxval == 65535 || maxval == 0 || maxval > 65535 {
+        return Ok(()); // read here, or refused by the decoder
+    }
+    let wide = maxval > 255;
+    let mut buf = vec![0u8; 1 << 16];
+    let mut index = 0u64;
+    let mut carry: Option<u8> = None;
+    loop {
+        let n = data.read(&mut buf).map_err(|e| Error::io(path, e))?;
+        if n == 0 {
+            return Ok(()); // a short file is the decoder's to name
+        }
+        let mut bytes = &buf[..n];
+        if wide {
+            if let Some(hi) = carry.take() {
+                let (lo, rest) = (bytes[0], &bytes[1..]);
+                check_sample(u32::from(u16::from_be_bytes([hi, lo])), maxval, index, path)?;
+                index += 1;
+                bytes = rest;
+            }
+            let pairs = bytes.chunks_exact(2);
+            carry = pairs.remainder().first().copied();
+            for p in pairs {
+                check_sample(
+                    u32::from(u16::from_be_bytes([p[0], p[1]])),
+                    maxval,
+                    index,
+                    path,
+                )?;
+                index += 1;
+            }
+        } else {
+            for &b in bytes {
+                check_sample(u32::from(b), maxval, index, path)?;
+                index += 1;
+            }
+        }
+    }
+}
+
+fn check_sample(v: u32, maxval: u32, index: u64, path: &Path) -> Result<()> {
+    if v > maxval {
+        return Err(Error::parse(
+            path,
+            format!(
+                "sample {index} is {v}, above the header's maxval {maxval}: the file is damaged \
+                 or its maxval wrong (decoders clamp such samples silently)"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Reads a binary PGM/PPM file whose first bytes are `head` straight into its frame, checking the

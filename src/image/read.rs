@@ -97,6 +97,11 @@ pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
         if let Some(img) = super::pnm::read(&mut file, &head, path, options)? {
             return Ok(img);
         }
+        file.rewind().map_err(io)?;
+        let mut data = BufReader::new(&mut file);
+        let skip = super::pnm::data_offset(&head).unwrap_or(0) as u64;
+        std::io::copy(&mut (&mut data).take(skip), &mut std::io::sink()).map_err(io)?;
+        super::pnm::check_samples_within_maxval(&head, &mut data, path)?;
     }
     file.rewind().map_err(io)?;
     if format != ImageFormat::Jpeg {
@@ -129,6 +134,8 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
         if let Some(img) = super::pnm::decode(bytes, path, options)? {
             return Ok(img);
         }
+        let skip = super::pnm::data_offset(bytes).unwrap_or(0).min(bytes.len());
+        super::pnm::check_samples_within_maxval(bytes, &mut &bytes[skip..], path)?;
     }
     let jpeg = (format == ImageFormat::Jpeg).then_some(bytes);
     decode(Cursor::new(bytes), format, jpeg, path, options)
@@ -151,11 +158,13 @@ fn sniff(head: &[u8], path: &Path) -> Result<ImageFormat> {
         Ok(other) => Err(Error::parse(
             path,
             format!(
-                "is a {} image; plumbline reads PNG, JPEG, TIFF and PNM",
-                other
-                    .extensions_str()
-                    .first()
-                    .map_or_else(|| format!("{other:?}"), |e| e.to_ascii_uppercase())
+                "is {} image; plumbline reads PNG, JPEG, TIFF and PNM",
+                with_article(
+                    &other
+                        .extensions_str()
+                        .first()
+                        .map_or_else(|| format!("{other:?}"), |e| e.to_ascii_uppercase())
+                )
             ),
         )),
         Err(_) => Err(Error::parse(
@@ -448,8 +457,28 @@ fn pixel_format(color: ColorType) -> Option<PixelFormat> {
 
 /// A decoder's error as one line naming the file; data that ends early says so in plain words.
 fn decode_error(path: &Path, format: ImageFormat, e: &ImageError) -> Error {
-    if is_eof(e) {
+    let text = e.to_string();
+    if format == ImageFormat::Tiff && text.contains(NO_LZW_END_CODE) {
+        // Not a cut file: the tile or strip is whole and libtiff reads it.
+        Error::parse(
+            path,
+            "cannot decode: an LZW-compressed tile or strip has no end code, which this TIFF \
+             decoder needs and libtiff does not (image-rs/image-tiff#395, tiled LZW files); \
+             re-save it with Deflate or uncompressed (`tiffcp -c zip IN OUT`)",
+        )
+    } else if is_eof(e) {
         ends_early(path, format)
+    } else if let (ImageFormat::Tiff, ImageError::Unsupported(why)) = (format, e) {
+        // The TIFF decoder names a layout it lacks as an unknown colour type (`Unknown(16)` for
+        // gray+alpha, `Unknown(24)` for YCbCr or JPEG-in-TIFF, `Unknown(4)` for 4-bit samples).
+        Error::parse(
+            path,
+            format!(
+                "unsupported TIFF ({why}): the TIFF decoder reads gray, RGB, RGBA and CMYK of 8 or \
+                 16 bits, not gray+alpha, YCbCr or JPEG-compressed data, nor float samples or \
+                 other depths; save it as PNG (which keeps every type plumbline handles)"
+            ),
+        )
     } else if let ImageError::Unsupported(why) = e {
         // A decoder refusing what it does not read (float TIFF samples, 12-bit JPEG, ...).
         Error::parse(
@@ -460,8 +489,50 @@ fn decode_error(path: &Path, format: ImageFormat, e: &ImageError) -> Error {
             ),
         )
     } else {
-        Error::parse(path, format!("cannot decode image: {e}"))
+        Error::parse(
+            path,
+            format!("cannot decode image: {}", without_debug_structs(&text)),
+        )
     }
+}
+
+/// `name` with "a" or "an" as it is read aloud: "an AVIF", "a GIF", "an HDR", "an EXR".
+fn with_article(name: &str) -> String {
+    // Initialisms read letter by letter start with a vowel sound at A, E, F, H, I, L, M, N, O,
+    // R, S, X; words read as words (GIF, WEBP, TGA) by their first letter.
+    let words = ["GIF", "WEBP", "TGA", "QOI", "PCX"];
+    let vowel_sound = match name.chars().next() {
+        Some(c) if words.contains(&name) => "AEIOU".contains(c),
+        Some(c) => "AEFHILMNORSX".contains(c),
+        None => false,
+    };
+    format!("{} {name}", if vowel_sound { "an" } else { "a" })
+}
+
+/// The message the TIFF decoder's LZW reader gives where a stream lacks its end code.
+const NO_LZW_END_CODE: &str = "no lzw end code found";
+
+/// A decoder's message with the Rust structures it prints (the PNG decoder's `ChunkType { type:
+/// IDAT, critical: true, ... }`) shortened to their first field's value (`IDAT`).
+fn without_debug_structs(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(at) = rest.find(" { ") {
+        let name_start = rest[..at]
+            .rfind(|c: char| !c.is_alphanumeric())
+            .map_or(0, |i| i + 1);
+        let Some(end) = rest[at..].find(" }").map(|e| at + e + 2) else {
+            break;
+        };
+        let inside = &rest[at + 3..end - 2];
+        let first = inside.split(", ").next().unwrap_or("");
+        let value = first.split_once(": ").map_or(first, |(_, v)| v);
+        out.push_str(&rest[..name_start]);
+        out.push_str(value);
+        rest = &rest[end..];
+    }
+    out.push_str(rest);
+    out
 }
 
 /// `"frame.png: cannot decode: the PNG data ends early (truncated file?)"`.
@@ -566,6 +637,38 @@ fn require_regular(path: &Path, meta: &Metadata) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn decoder_messages_are_made_plain() {
+        assert_eq!(
+            without_debug_structs(
+                "CRC error while decoding ChunkType { type: IDAT, critical: true, private: false } chunk."
+            ),
+            "CRC error while decoding IDAT chunk."
+        );
+        assert_eq!(
+            without_debug_structs("no struct { here"),
+            "no struct { here"
+        );
+        for (name, said) in [
+            ("AVIF", "an AVIF"),
+            ("GIF", "a GIF"),
+            ("BMP", "a BMP"),
+            ("HDR", "an HDR"),
+        ] {
+            assert_eq!(with_article(name), said);
+        }
+        // The TIFF decoder's missing LZW end code is no cut file.
+        let lzw = ImageError::IoError(std::io::Error::new(
+            std::io::ErrorKind::UnexpectedEof,
+            NO_LZW_END_CODE,
+        ));
+        let e = decode_error(Path::new("t.tif"), ImageFormat::Tiff, &lzw).to_string();
+        assert!(e.contains("no end code") && !e.contains("truncated"), "{e}");
+        let cut = ImageError::IoError(std::io::ErrorKind::UnexpectedEof.into());
+        let e = decode_error(Path::new("t.tif"), ImageFormat::Tiff, &cut).to_string();
+        assert!(e.contains("ends early"), "{e}");
+    }
 
     #[test]
     fn megapixels_read_well() {

@@ -92,16 +92,23 @@ pub fn check_output_type(path: &Path, pixel: PixelFormat) -> Result<()> {
         return Ok(());
     }
     let name = pixel.name();
+    // A PNG with a `tRNS` chunk (one colour marked transparent) reads as gray+alpha or RGBA.
+    let trns = if alpha {
+        " (an alpha channel comes from the input's alpha, or from a PNG's tRNS transparency chunk)"
+    } else {
+        ""
+    };
     let message = match kind {
         Kind::Jpeg => format!(
             "JPEG holds 8-bit gray and RGB only, not {name} pixels; use .png or .tif \
-             (plumbline keeps pixel types)"
+             (plumbline keeps pixel types){trns}"
         ),
         Kind::Tiff => {
             format!("TIFF output has no gray+alpha, so not {name} pixels; use .png or .pam")
         }
         _ if alpha => format!(
-            "PGM, PPM and PNM have no alpha channel, so cannot hold {name} pixels; use .pam or .png"
+            "PGM, PPM and PNM have no alpha channel, so cannot hold {name} pixels; use .pam or \
+             .png{trns}"
         ),
         Kind::Pgm => format!(
             "a .pgm file holds gray pixels, not {name}; use .ppm, .pnm or .png \
