@@ -163,6 +163,7 @@ fn images_without_lines_are_refused_clearly() {
         Cmd::detect(dir.path(), &cam, [dir.join(name)])
             .flag("--output", &obs)
             .fails(&["no plumb lines"]);
+        assert!(!obs.exists(), "a refused detect wrote its observations");
     }
     // calibrate --images on line-free images names the problem too.
     let csv = dir.write(

@@ -227,10 +227,27 @@ fn experiment_commands_refuse_bad_input_clearly() {
     )
     .flag("--output", &out)
     .fails(&["at least 3 images"]);
+    assert!(!out.exists(), "a refused evaluate left its report folder");
     let csv = dir.write("readings.csv", "image,theta,phi\nview01.jpg,1,2\n");
     Cmd::on_images(dir.path(), "compare", &cam, [scene()], &csv)
         .flag("--output", &out)
         .fails(&["view02.jpg"]);
+    // Three views whose readings cannot fix the mount: compare refuses before any folder.
+    let csv = dir.write(
+        "line.csv",
+        "image,theta,phi\nview01.jpg,1,0\nview02.jpg,2,0\nview03.jpg,3,0\n",
+    );
+    let three = dir.join("three");
+    std::fs::create_dir_all(&three).expect("dir");
+    for f in ["view01.jpg", "view02.jpg", "view03.jpg"] {
+        std::fs::copy(scene().join(f), three.join(f)).expect("copy");
+    }
+    for command in ["compare", "evaluate"] {
+        Cmd::on_images(dir.path(), command, &cam, [&three], &csv)
+            .flag("--output", &out)
+            .fails(&["degenerate"]);
+        assert!(!out.exists(), "a refused {command} left its report folder");
+    }
 }
 
 #[test]

@@ -661,3 +661,23 @@ fn an_unknown_lens_model_is_refused_in_one_line() {
     let summary = String::from_utf8_lossy(&run.stdout);
     assert!(summary.contains("division model: lambda -0.3"), "{summary}");
 }
+
+/// A board size one short along a side (8x6 or 9x5 for the 9x6 board) would be found inside the
+/// real board in every view with a healthy RMS and a fit of fewer corners: refused, naming the
+/// larger grid. The right size, either way round, is taken; a photo given twice is refused.
+#[test]
+fn a_board_size_smaller_than_the_photographed_board_is_refused() {
+    let dir = TempDir::new("board_size");
+    let left = views("left");
+    for board in ["8x6", "9x5"] {
+        let out = dir.join(&format!("{board}.json"));
+        Cmd::calibrate_camera(dir.path(), board, "0.025", &out, &left)
+            .fails(&["the board photographed is larger", "9x6 grid"]);
+        assert!(!out.exists());
+    }
+    Cmd::calibrate_camera(dir.path(), "6x9", "0.025", dir.join("ok.json"), &left).ok();
+    let mut twice = left.clone();
+    twice.push(left[0].clone());
+    Cmd::calibrate_camera(dir.path(), "9x6", "0.025", dir.join("twice.json"), &twice)
+        .fails(&["two images of one name (or one image twice)"]);
+}

@@ -79,6 +79,14 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         r_ic.as_ref(),
         |d, t| progress("detecting", "images", d, t, start),
     )?;
+    // Nothing to write where no image has a plumb line: refused before the file is written.
+    if found.iter().all(|f| f.detection.plumb_lines().is_empty()) {
+        bail!(
+            "no plumb lines found in any image (none at least {} px long); photograph long vertical \
+             edges or lower --min-length",
+            detector.options().min_length_px
+        );
+    }
     write_detections(&a.output, &found)?;
     if let Some(dir) = &a.overlay {
         write_overlays(dir, &cam, &found)?;
@@ -105,13 +113,6 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         detector.engine_name(),
         a.output.display()
     )?;
-    if found.iter().all(|f| f.detection.plumb_lines().is_empty()) {
-        bail!(
-            "no plumb lines found in any image (none at least {} px long); photograph long vertical \
-             edges or lower --min-length",
-            detector.options().min_length_px
-        );
-    }
     Ok(())
 }
 
@@ -125,8 +126,9 @@ pub(super) fn check_names_distinct(files: &[PathBuf], overlays: bool) -> Result<
     for f in files {
         if let Some(other) = names.insert(io::file_name_of(f), f) {
             bail!(
-                "{} and {}: two images of one name; the observations file names views by file \
-                 name (as readings files do), so give each image its own name",
+                "{} and {}: two images of one name (or one image twice); views are named by \
+                 file name (in readings, observations and camera files), so give each image its \
+                 own name",
                 other.display(),
                 f.display()
             );

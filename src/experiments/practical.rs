@@ -212,13 +212,15 @@ pub fn evaluate(
     o: &PracticalOptions,
     backend: &Backend,
 ) -> Result<Evaluation> {
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let inp = inputs(images, csv)?;
     let mut detector = Detector::on(*camera, o.detect.clone(), backend)?;
     let (cal, calibrate_s) = calibrate_part(&inp, &mut detector)?;
     let r_ic = cal.calibration.r_ic;
     let mut after_detector = Detector::on(levelled_camera(camera), o.detect.clone(), backend)?;
     let mut warper = Warper::on(backend)?;
+    // The report folder only once the readings, images and calibration are known good: a run
+    // refused for them leaves nothing behind.
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let overlays = out.join("overlays");
     std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
     let mut held_out = Vec::new();
@@ -450,13 +452,15 @@ pub fn compare(
     o: &PracticalOptions,
     backend: &Backend,
 ) -> Result<Vec<MethodResult>> {
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let inp = inputs(images, csv)?;
     let mut detector = Detector::on(*camera, o.detect.clone(), backend)?;
     let mut after_detector = Detector::on(levelled_camera(camera), o.detect.clone(), backend)?;
     let mut warper = Warper::on(backend)?;
-    let overlays = out.join("overlays");
-    std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
+    // The proposed method's calibration first (its time counted in its row): a run refused for
+    // its readings or views leaves no report folder behind.
+    let started = Instant::now();
+    let proposed_r_ic = calibrate_part(&inp, &mut detector)?.0.calibration.r_ic;
+    let calibrate_time = started.elapsed();
     let frames: Vec<(String, Image, Reading)> = inp
         .held
         .iter()
@@ -468,16 +472,19 @@ pub fn compare(
             ))
         })
         .collect::<Result<_>>()?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let overlays = out.join("overlays");
+    std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
     let principal = Vector2::new(camera.cx, camera.cy);
     let mut results = Vec::new();
     for method in ["proposed", "pca", "hough", "radon"] {
         let dir = out.join(method);
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         let t = Instant::now();
-        let r_ic = if method == "proposed" {
-            Some(calibrate_part(&inp, &mut detector)?.0.calibration.r_ic)
+        let (r_ic, earlier) = if method == "proposed" {
+            (Some(proposed_r_ic), calibrate_time)
         } else {
-            None
+            (None, std::time::Duration::ZERO)
         };
         let mut levelled_frames = Vec::new();
         for (_, frame, reading) in &frames {
@@ -507,7 +514,7 @@ pub fn compare(
             let map = WarpMap::correction(camera, &h, (camera.width, camera.height))?;
             levelled_frames.push(warper.warp(&map, frame)?);
         }
-        let time_s = t.elapsed().as_secs_f64();
+        let time_s = (t.elapsed() + earlier).as_secs_f64();
         let (mut sum, mut count) = (0.0, 0);
         for ((name, _, _), levelled) in frames.iter().zip(&levelled_frames) {
             write_image(levelled, &dir.join(name))?;

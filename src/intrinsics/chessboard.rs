@@ -29,7 +29,15 @@ pub struct BoardCorners {
     pub rows: usize,
     /// Corner positions, pixels (OpenCV's centre-of-pixel convention).
     pub points: Vec<Vector2<f64>>,
+    /// A full row or column of corners as strong as the board's found just beyond it, as the
+    /// board size one larger along a side (`(cols + 1, rows)` or `(cols, rows + 1)`): the photo
+    /// may show a larger board than was asked for.
+    pub larger: Option<(usize, usize)>,
 }
+
+/// Least strength, as a share of the board's median corner, of the corners of a row or column
+/// beyond the board for it to count as more board (a border's or clutter's are weaker or missing).
+const LARGER_BOARD_STRENGTH: f64 = 0.25;
 
 /// Strongest candidates tried as seeds.
 const SEEDS: usize = 40;
@@ -330,6 +338,35 @@ pub fn find_chessboard(img: &Image, cols: usize, rows: usize) -> Option<BoardCor
         let Some((_, imin, jmin, transpose)) = best else {
             continue;
         };
+        let (ni, nj) = if transpose {
+            (rows, cols)
+        } else {
+            (cols, rows)
+        };
+        let (ni, nj) = (ni as i32, nj as i32);
+        let mut strengths: Vec<f64> = (0..ni)
+            .flat_map(|di| (0..nj).map(move |dj| (imin + di, jmin + dj)))
+            .filter_map(|c| cells.get(&c).map(|&k| cands[k].1))
+            .collect();
+        strengths.sort_by(f64::total_cmp);
+        let floor =
+            LARGER_BOARD_STRENGTH * strengths.get(strengths.len() / 2).copied().unwrap_or(0.0);
+        let strong = |c: (i32, i32)| cells.get(&c).is_some_and(|&k| cands[k].1 >= floor);
+        // A row (along i) or column (along j) just outside the window, every corner strong.
+        let beyond_i = [imin - 1, imin + ni]
+            .iter()
+            .any(|&i| (0..nj).all(|dj| strong((i, jmin + dj))));
+        let beyond_j = [jmin - 1, jmin + nj]
+            .iter()
+            .any(|&j| (0..ni).all(|di| strong((imin + di, j))));
+        let larger = match (beyond_i, beyond_j) {
+            (false, false) => None,
+            // i runs along `cols` unless transposed.
+            (true, _) if !transpose => Some((cols + 1, rows)),
+            (true, _) => Some((cols, rows + 1)),
+            (false, true) if !transpose => Some((cols, rows + 1)),
+            (false, true) => Some((cols + 1, rows)),
+        };
         // Cell (a, b) with a along `cols`.
         let get = |a: usize, b: usize| -> Option<Vector2<f64>> {
             let key = if transpose {
@@ -371,7 +408,12 @@ pub fn find_chessboard(img: &Image, cols: usize, rows: usize) -> Option<BoardCor
                 refine(&g, w, h, *p, half)
             })
             .collect();
-        return Some(BoardCorners { cols, rows, points });
+        return Some(BoardCorners {
+            cols,
+            rows,
+            points,
+            larger,
+        });
     }
     None
 }

@@ -85,6 +85,7 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
     }
     let mut views = Vec::new();
     let mut not_found = Vec::new();
+    let mut larger = Vec::new();
     let mut size: Option<(u32, u32)> = None;
     for f in files {
         let img = read_image(f)?;
@@ -104,7 +105,10 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
         let name = io::file_name_of(f);
         match chessboard::find_chessboard(&img, cols, rows) {
             Some(b) => views.push(zhang::BoardView {
-                name,
+                name: {
+                    larger.push(b.larger);
+                    name
+                },
                 board: (0..cols * rows)
                     .map(|k| Vector2::new((k % cols) as f64 * square, (k / cols) as f64 * square))
                     .collect(),
@@ -117,6 +121,21 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
         }
     }
     let (w, h) = size.ok_or_else(|| Error::invalid("images", "no images given"))?;
+    // A board size one short along a side (8x6 for a 9x6 board) is found inside the real board in
+    // every view, with a healthy RMS: refused where most views show the larger grid whole.
+    if let Some(bigger) = mostly_larger(&larger, views.len()) {
+        return Err(Error::invalid(
+            "board",
+            format!(
+                "{} of {} views show a full {}x{} grid of corners around the {cols}x{rows} asked \
+                 for: the board photographed is larger; give its inner-corner count",
+                larger.iter().filter(|l| **l == Some(bigger)).count(),
+                views.len(),
+                bigger.0,
+                bigger.1
+            ),
+        ));
+    }
     if views.len() < 3 {
         return Err(Error::Degenerate(format!(
             "the board was found in {} of {} image(s); at least 3 are needed{}",
@@ -133,6 +152,22 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
         not_found,
         size: (w, h),
     })
+}
+
+/// The larger board size most views show whole around the one asked for, if more than half do.
+fn mostly_larger(larger: &[Option<(usize, usize)>], views: usize) -> Option<(usize, usize)> {
+    let mut counts: Vec<((usize, usize), usize)> = Vec::new();
+    for l in larger.iter().flatten() {
+        match counts.iter_mut().find(|(s, _)| s == l) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((*l, 1)),
+        }
+    }
+    counts
+        .into_iter()
+        .max_by_key(|(_, n)| *n)
+        .filter(|(_, n)| 2 * n > views)
+        .map(|(s, _)| s)
 }
 
 /// Writes the camera file of the contract with the quality figures beside it (unknown keys are
