@@ -734,14 +734,8 @@ pub fn check_batch_side_output(
     crate::io::check_outputs(&inputs, &[path])?;
     let (Ok(out_dir), Some(parent), Some(name)) = (
         out_dir.canonicalize(),
-        path.parent()
-            .map(|p| {
-                if p.as_os_str().is_empty() {
-                    std::path::Path::new(".")
-                } else {
-                    p
-                }
-            })
+        crate::io::parent_dir(path)
+            .ok()
             .and_then(|p| p.canonicalize().ok()),
         path.file_name(),
     ) else {
@@ -752,19 +746,15 @@ pub fn check_batch_side_output(
     }
     for f in &files {
         let (frame, sidecar) = batch_outputs(&out_dir, &crate::io::file_name_of(f), f);
-        if [&frame, &sidecar]
-            .iter()
-            .any(|o| o.file_name() == Some(name))
+        if let Some(hit) = [frame, sidecar]
+            .into_iter()
+            .find(|o| o.file_name() == Some(name))
         {
             return Err(Error::invalid(
                 path.display().to_string(),
                 format!(
                     "is where the batch writes {} (for the frame {}); give it another name",
-                    crate::io::file_name_of(if frame.file_name() == Some(name) {
-                        &frame
-                    } else {
-                        &sidecar
-                    }),
+                    crate::io::file_name_of(&hit),
                     f.display()
                 ),
             ));

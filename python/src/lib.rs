@@ -144,17 +144,12 @@ impl Camera {
 /// scalars in it are taken as lists and numbers, and a NaN or infinite float (which JSON, and so the
 /// file, cannot hold) is refused naming its key (`distortion.lambda`, `R_ic[0][2]`).
 fn dict_json(py: Python<'_>, d: &Bound<'_, PyDict>, what: &str) -> PyResult<String> {
-    let plain = py.import("json")?.call_method1(
-        "loads",
-        (py.import("json")?.call_method(
-            "dumps",
-            (d,),
-            Some(&[("default", py.eval(c"lambda o: o.tolist()", None, None)?)].into_py_dict(py)?),
-        )?,),
-    )?;
+    let json = py.import("json")?;
+    // Through JSON and back: numpy values become lists and floats, which `check_finite` walks.
+    let tolist = [("default", py.eval(c"lambda o: o.tolist()", None, None)?)].into_py_dict(py)?;
+    let plain = json.call_method1("loads", (json.call_method("dumps", (d,), Some(&tolist))?,))?;
     check_finite(&plain, "", what)?;
-    let dumps = py.import("json")?.getattr("dumps")?;
-    dumps.call1((plain,))?.extract()
+    json.call_method1("dumps", (plain,))?.extract()
 }
 
 /// Refuses a NaN or infinite float anywhere in `v`, naming its key path.
@@ -409,8 +404,7 @@ fn samples_mut<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<SamplesMut<
         )));
     }
     Err(value_error(format!(
-        "{what}: must be a numpy array of uint8 or uint16, not {}",
-        dtype_name(obj)
+        "{what}: must be a numpy array of uint8 or uint16, not {dtype}"
     )))
 }
 

@@ -114,7 +114,7 @@ fn from_images(
         .as_deref()
         .context("--images needs --readings CSV")?;
     let files = expand_inputs(&a.images)?;
-    super::detect::check_names_distinct(&files, false)?;
+    super::check_names_distinct(&files)?;
     let rows = a.readings.read(csv)?;
     let per_file = readings_for(&files, &rows, csv)?;
     let mut detector = Detector::on(cam, a.detect.options()?, &a.backend.open()?)?;

@@ -53,7 +53,7 @@ pub(crate) fn run_calibrate(a: CalibrateArgs, out: &mut dyn Write) -> Result<()>
     let files = expand_inputs(&a.images)?;
     // Views are named by file name in the camera file's per-view errors; one photo given twice
     // would count twice.
-    super::detect::check_names_distinct(&files, false)?;
+    super::check_names_distinct(&files)?;
     let cal = calibrate_from_boards(&files, cols, rows, a.square, model)?;
     for n in &cal.not_found {
         let _ = writeln!(std::io::stderr(), "note: {n}");

@@ -14,7 +14,9 @@ use plumbline::geometry::Camera;
 use plumbline::image::{read_image, write_image};
 use plumbline::io;
 
-use super::{guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
+use super::{
+    check_names_distinct, guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs,
+};
 
 /// Find plumb lines in images and write them as an observations file.
 #[derive(clap::Args, Debug)]
@@ -53,7 +55,10 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         &[Some(&a.output), a.overlay.as_deref()],
     )?;
     let files = expand_inputs(&a.images)?;
-    check_names_distinct(&files, a.overlay.is_some())?;
+    check_names_distinct(&files)?;
+    if a.overlay.is_some() {
+        check_overlay_stems_distinct(&files)?;
+    }
     let cam = a.camera.read()?;
     let per_file = match &a.readings.readings {
         Some(csv) => Some(readings_for(&files, &a.readings.read(csv)?, csv)?),
@@ -116,33 +121,19 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     Ok(())
 }
 
-/// Refuses, before any work, two images of one file name (`a/view01.jpg`, `b/view01.jpg`): the
-/// observations file names its views by file name, as readings files do, so the two would be one
-/// view; and, with overlays, two images of one stem (`view01.jpg`, `view01.png`), whose overlays
+/// Refuses, before any work, two images of one stem (`view01.jpg`, `view01.png`), whose overlays
 /// would both be `view01.png`.
-pub(super) fn check_names_distinct(files: &[PathBuf], overlays: bool) -> Result<()> {
-    let mut names = std::collections::HashMap::new();
+fn check_overlay_stems_distinct(files: &[PathBuf]) -> Result<()> {
     let mut stems = std::collections::HashMap::new();
     for f in files {
-        if let Some(other) = names.insert(io::file_name_of(f), f) {
+        if let Some(other) = stems.insert(io::file_stem_of(f), f) {
             bail!(
-                "{} and {}: two images of one name (or one image twice); views are named by \
-                 file name (in readings, observations and camera files), so give each image its \
-                 own name",
+                "{} and {}: both overlays would be {}.png; give each image its own stem, or leave \
+                 out --overlay",
                 other.display(),
-                f.display()
+                f.display(),
+                io::file_stem_of(f)
             );
-        }
-        if overlays {
-            if let Some(other) = stems.insert(io::file_stem_of(f), f) {
-                bail!(
-                    "{} and {}: both overlays would be {}.png; give each image its own stem, or \
-                     leave out --overlay",
-                    other.display(),
-                    f.display(),
-                    io::file_stem_of(f)
-                );
-            }
         }
     }
     Ok(())

@@ -243,6 +243,24 @@ pub(crate) fn parse_size(flag: &str, text: &str) -> Result<(u32, u32)> {
     Ok((w, h))
 }
 
+/// Refuses, before any work, two images of one file name (`a/view01.jpg`, `b/view01.jpg`, or one
+/// image given twice): readings, observations and camera files name views by file name, so the two
+/// would be one view (`detect`, `calibrate --images`, `calibrate-camera`).
+pub(crate) fn check_names_distinct(files: &[PathBuf]) -> Result<()> {
+    let mut names = std::collections::HashMap::new();
+    for f in files {
+        if let Some(other) = names.insert(io::file_name_of(f), f) {
+            anyhow::bail!(
+                "{} and {}: two images of one name (or one image twice); views are named by file \
+                 name (in readings, observations and camera files), so give each image its own name",
+                other.display(),
+                f.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The output policy, before any work: no output may be, hold or lie inside an input
 /// ([`io::check_outputs`]). `None`s (flags not given) are skipped.
 pub(crate) fn guard(

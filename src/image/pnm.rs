@@ -90,31 +90,30 @@ fn parse_fields(head: &[u8]) -> Option<(bool, [u32; 3], usize)> {
     Some((color, fields, at + 1))
 }
 
-/// Where a binary PGM/PPM header's samples start.
-pub(super) fn data_offset(head: &[u8]) -> Option<usize> {
-    parse_fields(head).map(|(_, _, at)| at)
-}
-
 /// Refuses a binary PGM/PPM of a maxval other than 255 and 65535 (which the `image` crate reads,
 /// scaling its samples) holding a sample above its maxval: the decoder would clamp it silently,
-/// and such a file is damaged or mislabelled. `data` gives the samples from the first on.
+/// and such a file is damaged or mislabelled. `head` is the file's first bytes and `file` reads it
+/// from its start.
 pub(super) fn check_samples_within_maxval(
     head: &[u8],
-    data: &mut dyn Read,
+    file: &mut dyn Read,
     path: &Path,
 ) -> Result<()> {
-    let Some((_, [_, _, maxval], _)) = parse_fields(head) else {
+    let Some((_, [_, _, maxval], data_at)) = parse_fields(head) else {
         return Ok(());
     };
     if maxval == 255 || maxval == 65535 || maxval == 0 || maxval > 65535 {
         return Ok(()); // read here, or refused by the decoder
     }
+    let io = |e| Error::io(path, e);
+    std::io::copy(&mut file.take(data_at as u64), &mut std::io::sink()).map_err(io)?;
+    let data = file;
     let wide = maxval > 255;
     let mut buf = vec![0u8; 1 << 16];
     let mut index = 0u64;
     let mut carry: Option<u8> = None;
     loop {
-        let n = data.read(&mut buf).map_err(|e| Error::io(path, e))?;
+        let n = data.read(&mut buf).map_err(io)?;
         if n == 0 {
             return Ok(()); // a short file is the decoder's to name
         }

@@ -98,10 +98,7 @@ pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
             return Ok(img);
         }
         file.rewind().map_err(io)?;
-        let mut data = BufReader::new(&mut file);
-        let skip = super::pnm::data_offset(&head).unwrap_or(0) as u64;
-        std::io::copy(&mut (&mut data).take(skip), &mut std::io::sink()).map_err(io)?;
-        super::pnm::check_samples_within_maxval(&head, &mut data, path)?;
+        super::pnm::check_samples_within_maxval(&head, &mut BufReader::new(&mut file), path)?;
     }
     file.rewind().map_err(io)?;
     if format != ImageFormat::Jpeg {
@@ -134,8 +131,7 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
         if let Some(img) = super::pnm::decode(bytes, path, options)? {
             return Ok(img);
         }
-        let skip = super::pnm::data_offset(bytes).unwrap_or(0).min(bytes.len());
-        super::pnm::check_samples_within_maxval(bytes, &mut &bytes[skip..], path)?;
+        super::pnm::check_samples_within_maxval(bytes, &mut &bytes[..], path)?;
     }
     let jpeg = (format == ImageFormat::Jpeg).then_some(bytes);
     decode(Cursor::new(bytes), format, jpeg, path, options)

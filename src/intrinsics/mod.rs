@@ -104,16 +104,17 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
         }
         let name = io::file_name_of(f);
         match chessboard::find_chessboard(&img, cols, rows) {
-            Some(b) => views.push(zhang::BoardView {
-                name: {
-                    larger.push(b.larger);
-                    name
-                },
-                board: (0..cols * rows)
-                    .map(|k| Vector2::new((k % cols) as f64 * square, (k / cols) as f64 * square))
-                    .collect(),
-                pixels: b.points,
-            }),
+            Some(b) => {
+                larger.push(b.larger);
+                let square_at = |k: usize| {
+                    Vector2::new((k % cols) as f64 * square, (k / cols) as f64 * square)
+                };
+                views.push(zhang::BoardView {
+                    name,
+                    board: (0..cols * rows).map(square_at).collect(),
+                    pixels: b.points,
+                });
+            }
             None => not_found.push(format!(
                 "{}: no {cols}x{rows} board found (the whole board must be visible, sharp and not too small)",
                 f.display()

@@ -31,6 +31,7 @@ pub use readings::{
     ReadingRow, ReadingSource, Readings, ReadingsOptions, TimedReadings, TimedRow,
     SLERP_MIN_ANGLE_RAD, TIME_TOLERANCE_S,
 };
+pub(crate) use safe::parent_dir;
 pub use safe::{
     check_outputs, remove_pending_temporaries, stage_atomic_parts, write_atomic, write_atomic_all,
     write_atomic_parts, Staged, Temporary, TEMP_MARKER,

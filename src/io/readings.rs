@@ -471,12 +471,12 @@ pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Res
         };
         let theta = angle(ct, "theta")?;
         let phi = angle(cp, "phi")?;
-        let reading = Reading::new(theta, phi).map_err(|e| match options.degrees_per_count {
+        let reading = Reading::new(theta, phi).map_err(|e| {
             // Counts times a scale the other way up land far outside the domain.
-            Some(scale) => at(format!(
-                "{label}: {e} (read as counts x {scale} degrees per count: is the scale right?)"
-            )),
-            None => at(format!("{label}: {e}")),
+            let hint = options.degrees_per_count.map_or(String::new(), |scale| {
+                format!(" (read as counts x {scale} degrees per count: is the scale right?)")
+            });
+            at(format!("{label}: {e}{hint}"))
         })?;
         if let Some(t) = t {
             timed.push(TimedRow {

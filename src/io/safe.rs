@@ -202,7 +202,7 @@ pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
 }
 
 /// The folder `path` is written into ("." for a bare name); it must exist.
-fn parent_dir(path: &Path) -> Result<PathBuf> {
+pub(crate) fn parent_dir(path: &Path) -> Result<PathBuf> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),

@@ -38,8 +38,8 @@ use crate::io::read_text;
 
 /// Largest magnitude accepted in the entries of an imported camera matrix that must be zero, relative
 /// to the entry they are compared with: the skew `K[0][1]` to `fx`, `K[1][0]` to `fy`, and the bottom
-/// row's `K[2][0]`, `K[2][1]` to `K[2][2]`. The camera model has no skew and `K` is upper triangular;
-/// a file with more is refused, not silently truncated. A `K[2][2]` other than 1 is refused too:
+/// row's `K[2][0]`, `K[2][1]` to `K[2][2]` (which must be 1). The camera model has no skew and
+/// `K` is upper triangular; a file with more is refused, not silently truncated. A `K[2][2]` other than 1 is refused too:
 /// OpenCV (and ROS's `image_geometry`) read fx, fy, cx, cy as they stand and never look at it, while a
 /// projective reading would divide `K` by it, so such a file means two different cameras.
 pub const CAMERA_MATRIX_ZERO_TOLERANCE: f64 = 1e-6;
@@ -193,7 +193,7 @@ fn normalise_camera_matrix(k: &Matrix3<f64>) -> std::result::Result<Matrix3<f64>
             short_number(fy)
         ));
     }
-    if k[(2, 0)].abs() > tol * k22.abs() || k[(2, 1)].abs() > tol * k22.abs() {
+    if k[(2, 0)].abs() > tol || k[(2, 1)].abs() > tol {
         return Err(format!(
             "the bottom row [{}, {}, {}] must be [0, 0, 1]",
             short_number(k[(2, 0)]),
@@ -201,7 +201,7 @@ fn normalise_camera_matrix(k: &Matrix3<f64>) -> std::result::Result<Matrix3<f64>
             short_number(k22)
         ));
     }
-    let mut k = k / k22;
+    let mut k = *k;
     k[(0, 1)] = 0.0;
     k[(1, 0)] = 0.0;
     k[(2, 0)] = 0.0;
@@ -760,7 +760,7 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
 
 /// Parses a calibration file's text in the format of `options`; `file` names it in errors. A
 /// leading byte order mark is skipped; a key given twice, a camera matrix with skew or a bottom row
-/// other than `[0, 0, s]`, a model or coefficient count that is not supported, a number that is not
+/// other than `[0, 0, 1]`, a model or coefficient count that is not supported, a number that is not
 /// finite and an implausible camera are refused. `K[2][2]` must be 1. The model is checked
 /// to be one-to-one over the image only by [`OpenCvCalibration::camera`].
 pub fn import_from_str(
@@ -781,8 +781,8 @@ pub fn import_from_str(
     let json = text.trim_start().starts_with('{');
     let xml = text.trim_start().starts_with('<');
     let raw = match options.format {
-        CalibrationFormat::OpenCv if json => from_json(text, file)?.with_opencv_flags(file)?,
-        CalibrationFormat::OpenCv if xml => from_xml(text, file)?.with_opencv_flags(file)?,
+        CalibrationFormat::OpenCv if json => from_json(text, file)?,
+        CalibrationFormat::OpenCv if xml => from_xml(text, file)?,
         _ if json || xml => {
             return Err(Error::parse(
                 file,
@@ -793,15 +793,19 @@ pub fn import_from_str(
                 ),
             ))
         }
-        CalibrationFormat::OpenCv => {
-            from_yaml(text, file, options.format)?.with_opencv_flags(file)?
+        CalibrationFormat::OpenCv | CalibrationFormat::Ros => {
+            from_yaml(text, file, options.format)?
         }
-        CalibrationFormat::Ros => from_yaml(text, file, options.format)?,
         CalibrationFormat::Kalibr => from_kalibr(
             text,
             file,
             options.camera.as_deref().unwrap_or(DEFAULT_KALIBR_CAMERA),
         )?,
+    };
+    // The calibration tutorial's flags, in any of OpenCV's three syntaxes.
+    let raw = match options.format {
+        CalibrationFormat::OpenCv => raw.with_opencv_flags(file)?,
+        _ => raw,
     };
     let keys = &raw.keys;
     for (key, v) in [(&keys.width, raw.size.0), (&keys.height, raw.size.1)] {
