@@ -424,6 +424,30 @@ fn detection_refuses_a_frame_of_the_wrong_size() {
 }
 
 #[test]
+fn a_small_minimum_length_keeps_no_pixel_long_segments() {
+    // The corner allowance stands in for at most a quarter of the minimum: with 4 px asked, no
+    // segment under 3 px (a pixel or two has no direction) is reported, plumb or not.
+    const MIN_PX: f64 = 4.0;
+    let (_, _, img) = view(0);
+    let o = DetectOptions {
+        min_length_px: MIN_PX,
+        ..DetectOptions::default()
+    };
+    let mut det = Detector::new(camera(), o, BackendChoice::Cpu).expect("detector");
+    let d = det.detect(&img, None).expect("detect");
+    assert!(!d.lines.is_empty());
+    let shortest = d
+        .lines
+        .iter()
+        .map(|l| l.segment.length())
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        shortest >= 0.75 * MIN_PX,
+        "a {shortest:.2} px segment kept with a {MIN_PX} px minimum"
+    );
+}
+
+#[test]
 fn bad_detection_options_are_named() {
     // The library names the options field and speaks of the value; it never names a CLI flag.
     for (o, field, text) in [

@@ -159,6 +159,57 @@ fn evaluate_levels_the_held_out_frames_to_within_half_a_pixel() {
     }
     assert_png(&out.join("line_angles.png"));
     assert_png(&out.join("overlays/view03_after.png"));
+
+    // Rerun on six of the views into the same folder: the earlier run's frames of view09 and view12
+    // are gone (they would read as part of the new report), a file of the user's stays.
+    let listed = |r: &serde_json::Value| -> Vec<String> {
+        r["files"]
+            .as_array()
+            .expect("files")
+            .iter()
+            .map(|f| f.as_str().expect("name").to_string())
+            .collect()
+    };
+    assert!(listed(&r).contains(&"overlays/view12_before.png".to_string()));
+    std::fs::write(out.join("notes.txt"), "mine").expect("notes");
+    let six = dir.join("six");
+    std::fs::create_dir_all(&six).expect("dir");
+    for i in 1..=6 {
+        let f = format!("view{i:02}.jpg");
+        std::fs::copy(scene().join(&f), six.join(&f)).expect("copy");
+    }
+    Cmd::on_images(
+        dir.path(),
+        "evaluate",
+        scene().join("camera.json"),
+        [&six],
+        scene().join("readings.csv"),
+    )
+    .flag("--output", &out)
+    .ok();
+    let r = json(&out.join("report.json"));
+    for f in listed(&r) {
+        assert!(out.join(&f).is_file(), "{f} listed but missing");
+    }
+    for stale in [
+        "view09_levelled.png",
+        "view12_levelled.png",
+        "overlays/view09_before.png",
+        "overlays/view12_after.png",
+    ] {
+        assert!(!out.join(stale).exists(), "{stale} of the earlier run left");
+    }
+    assert!(out.join("view06_levelled.png").is_file());
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).expect("notes"),
+        "mine"
+    );
+    // A simulate report is not written over an evaluate one.
+    plumbline(dir.path())
+        .arg("simulate")
+        .flag("--camera", scene().join("camera.json"))
+        .flag("--output", &out)
+        .fails(&["`evaluate` report", "new or empty folder"]);
 }
 
 #[test]
@@ -211,6 +262,25 @@ fn experiment_commands_refuse_bad_input_clearly() {
             .flag("--output", &out)
     };
     simulate("--groups", "0").fails(&["--groups"]);
+    // A folder of the user's own files is not a report folder: nothing in it is overwritten.
+    let mine = dir.join("mine");
+    std::fs::create_dir_all(&mine).expect("dir");
+    std::fs::write(mine.join("report.md"), "my notes").expect("notes");
+    for command in ["evaluate", "compare"] {
+        on_scene(dir.path(), command)
+            .flag("--output", &mine)
+            .fails(&["already holds files", "no report.json"]);
+    }
+    plumbline(dir.path())
+        .arg("simulate")
+        .flag("--camera", &cam)
+        .flag("--output", &mine)
+        .fails(&["already holds files"]);
+    assert_eq!(
+        std::fs::read_to_string(mine.join("report.md")).expect("notes"),
+        "my notes"
+    );
+    assert_eq!(std::fs::read_dir(&mine).expect("dir").count(), 1);
     simulate("--noise-px", "NaN").fails(&["--noise-px"]);
     // Two images cannot be split 2/3 : 1/3.
     let few = dir.join("few");

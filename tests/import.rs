@@ -445,6 +445,31 @@ fn the_calibration_tutorials_fisheye_flag_and_comments_are_read_as_opencv_reads_
         "distortion_coefficients.data[0]",
         ".Nan is not a finite number",
     ]);
+    // A camera matrix as nested arrays must be rectangular: nine numbers in ragged rows are refused,
+    // the same rows whole are read.
+    let tutorial = std::fs::read_to_string(&json).expect("json");
+    let cm_start = tutorial
+        .find("{ \"type_id\"")
+        .expect("camera_matrix object");
+    let cm_end = cm_start + tutorial[cm_start..].find('}').expect("its end") + 1;
+    let nested = |rows: &str| format!("{}{rows}{}", &tutorial[..cm_start], &tutorial[cm_end..]);
+    let whole = dir.write(
+        "nested.json",
+        &nested("[[4.5231689453125000e+02, 0.0, 4.3013049316406250e+02], [0.0, 4.5242071533203125e+02, 3.9774649047851562e+02], [0.0, 0.0, 1.0]]"),
+    );
+    Cmd::import_camera(dir.path(), &whole, dir.join("nested-out.json")).ok();
+    assert_exact(
+        &io::read_camera(&dir.join("nested-out.json")).expect("camera"),
+        &FIXTURES[3],
+    );
+    let ragged = dir.write(
+        "ragged.json",
+        &nested("[[4.5231689453125000e+02, 0.0, 4.3013049316406250e+02, 0.0], [4.5242071533203125e+02, 3.9774649047851562e+02], [0.0, 0.0, 1.0]]"),
+    );
+    Cmd::import_camera(dir.path(), &ragged, dir.join("r.json")).fails(&[
+        "camera_matrix",
+        "ragged matrix: item 1 holds 2 numbers but item 0 holds 4 numbers",
+    ]);
     let empty = dir.write("empty.yml", "");
     Cmd::import_camera(dir.path(), &empty, dir.join("e.json")).fails(&["empty.yml", "is empty"]);
     // A Kalibr camchain read as ROS says what it looks like.

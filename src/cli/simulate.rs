@@ -4,6 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Result;
+use plumbline::experiments::report_dir::ReportDir;
 use plumbline::experiments::simulate::{
     rendered_views, simulate, write_simulation_report, SimulateOptions,
 };
@@ -53,6 +54,8 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         &[],
         &[Some(&a.output)],
     )?;
+    // Checked before the (long) simulation: a folder of other files is refused up front.
+    let report = ReportDir::open(&a.output, "simulate")?;
     let cam = a.camera.read()?;
     let options = SimulateOptions {
         groups: a.groups,
@@ -93,7 +96,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     let sim = simulate(&cam, &views, truth, &options, |d, t| {
         progress("simulating", "calibrations", d, t, start)
     })?;
-    let files = write_simulation_report(&a.output, &sim, &source)?;
+    let files = write_simulation_report(report, &sim, &source)?;
     let s = sim.average_std_deg;
     writeln!(
         out,

@@ -254,8 +254,18 @@ pub struct SegmentOptions {
 }
 
 /// Length a segment loses at each end to the 3x3 gradient near a corner, pixels; a segment counts as
-/// reaching the minimum length when its length plus twice this does.
+/// reaching the minimum length when its length plus twice this does (see [`corner_allowance_px`]).
 pub const CORNER_ALLOWANCE_PX: f64 = 3.0;
+
+/// The most of the minimum length the corner allowance may stand in for: without this cap a
+/// minimum of 6 px or less would keep segments of a pixel or two, whose direction is noise.
+const MAX_ALLOWANCE_FRACTION: f64 = 0.25;
+
+/// What a segment's length is allowed short of `min_length_px` for its two ends (both corners):
+/// `2 * CORNER_ALLOWANCE_PX`, but never more than a quarter of the minimum itself.
+pub fn corner_allowance_px(min_length_px: f64) -> f64 {
+    (2.0 * CORNER_ALLOWANCE_PX).min(MAX_ALLOWANCE_FRACTION * min_length_px)
+}
 /// Refit rounds (fit, drop far points, fit again).
 const REFIT_ROUNDS: usize = 3;
 
@@ -525,7 +535,8 @@ fn refit(points: &[Vector2<f64>], o: &SegmentOptions) -> Option<Segment> {
     };
     // Most rows of the segment must have contributed a point.
     let rows = (b.y - a.y).abs() + 1.0;
-    (seg.length() + 2.0 * CORNER_ALLOWANCE_PX >= o.min_length_px && kept.len() as f64 >= 0.5 * rows)
+    (seg.length() + corner_allowance_px(o.min_length_px) >= o.min_length_px
+        && kept.len() as f64 >= 0.5 * rows)
         .then_some(seg)
 }
 
@@ -544,7 +555,7 @@ fn flip_continues(before: &Run, after: &Run, o: &SegmentOptions) -> bool {
 fn fade_fragment(before: &Run, after: &Run, o: &SegmentOptions) -> bool {
     let k = FLIP_CONFIRM_POINTS;
     let rows = (after.last_row - after.first_row + 1) as f64;
-    rows + 2.0 * CORNER_ALLOWANCE_PX < o.min_length_px
+    rows + corner_allowance_px(o.min_length_px) < o.min_length_px
         && after.faded(after.points.len(), true, o)
         && before.faded(k, false, o)
         && before.polarity(k, false) == after.polarity(after.points.len(), true)

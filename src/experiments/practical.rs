@@ -25,6 +25,7 @@ use serde_json::json;
 
 use super::baselines::{estimate_roll, roll_homography, Baseline};
 use super::plot;
+use super::report_dir::{ReportDir, REPORT_JSON};
 use crate::backend::Backend;
 use crate::correct::image_files;
 use crate::detect::files::{calibrate_from_images, readings_for, ImageCalibration};
@@ -212,6 +213,7 @@ pub fn evaluate(
     o: &PracticalOptions,
     backend: &Backend,
 ) -> Result<Evaluation> {
+    let mut dir = ReportDir::open(out, "evaluate")?;
     let inp = inputs(images, csv)?;
     let mut detector = Detector::on(*camera, o.detect.clone(), backend)?;
     let (cal, calibrate_s) = calibrate_part(&inp, &mut detector)?;
@@ -220,9 +222,7 @@ pub fn evaluate(
     let mut warper = Warper::on(backend)?;
     // The report folder only once the readings, images and calibration are known good: a run
     // refused for them leaves nothing behind.
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    let overlays = out.join("overlays");
-    std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
+    dir.create("overlays")?;
     let mut held_out = Vec::new();
     let mut correct_s = 0.0;
     let (mut sum, mut count) = (0.0, 0);
@@ -239,16 +239,16 @@ pub fn evaluate(
             &frame,
         )?;
         correct_s += t.elapsed().as_secs_f64();
-        write_image(&levelled, &out.join(format!("{stem}_levelled.png")))?;
+        write_image(&levelled, &dir.file(format!("{stem}_levelled.png")))?;
         let before = detector.detect(&frame, None)?;
         write_image(
             &draw_overlay(&frame, camera, &before),
-            &overlays.join(format!("{stem}_before.png")),
+            &dir.file(format!("overlays/{stem}_before.png")),
         )?;
         let (after, kept) = lines_after(&mut after_detector, &levelled)?;
         write_image(
             &draw_overlay(&levelled, &levelled_camera(camera), &after),
-            &overlays.join(format!("{stem}_after.png")),
+            &dir.file(format!("overlays/{stem}_after.png")),
         )?;
         let (s, c) = x_spread(&kept);
         sum += s;
@@ -290,7 +290,8 @@ pub fn evaluate(
         calibrate_s,
         correct_s,
     };
-    write_evaluation_report(out, camera, &ev)?;
+    write_evaluation_report(&mut dir, camera, &ev)?;
+    dir.sweep()?;
     Ok(ev)
 }
 
@@ -298,9 +299,9 @@ fn fmt_point(x: f64, y: f64) -> String {
     format!("({x:.1}, {y:.1})")
 }
 
-fn write_evaluation_report(out: &Path, camera: &Camera, ev: &Evaluation) -> Result<()> {
+fn write_evaluation_report(dir: &mut ReportDir, camera: &Camera, ev: &Evaluation) -> Result<()> {
     let cal = &ev.calibration.calibration;
-    let fig = out.join("line_angles.png");
+    let fig = dir.file("line_angles.png");
     let mut before_pts = Vec::new();
     let mut after_pts = Vec::new();
     let mut k = 0.0;
@@ -407,9 +408,10 @@ fn write_evaluation_report(out: &Path, camera: &Camera, ev: &Evaluation) -> Resu
         t,
         "## Line angles before and after\n\n![angles](line_angles.png)"
     );
-    io::write_atomic(&out.join("report.md"), t.as_bytes())?;
+    io::write_atomic(&dir.file("report.md"), t.as_bytes())?;
     let js = json!({
         "experiment": "evaluate",
+        "files": dir.listing(),
         "calibration_images": ev.calibration_images,
         "R_ic": (0..3).map(|i| (0..3).map(|j| cal.r_ic[(i, j)]).collect::<Vec<_>>()).collect::<Vec<_>>(),
         "euler_deg": cal.euler.as_vector().map(f64::to_degrees).as_slice(),
@@ -427,7 +429,7 @@ fn write_evaluation_report(out: &Path, camera: &Camera, ev: &Evaluation) -> Resu
             "detected_after": h.detected_after,
         })).collect::<Vec<_>>(),
     });
-    io::write_atomic(&out.join("report.json"), &io::json_text(&js))
+    io::write_atomic(&dir.file(REPORT_JSON), &io::json_text(&js))
 }
 
 /// One method's row of Table 7.
@@ -452,6 +454,7 @@ pub fn compare(
     o: &PracticalOptions,
     backend: &Backend,
 ) -> Result<Vec<MethodResult>> {
+    let mut report = ReportDir::open(out, "compare")?;
     let inp = inputs(images, csv)?;
     let mut detector = Detector::on(*camera, o.detect.clone(), backend)?;
     let mut after_detector = Detector::on(levelled_camera(camera), o.detect.clone(), backend)?;
@@ -472,14 +475,11 @@ pub fn compare(
             ))
         })
         .collect::<Result<_>>()?;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    let overlays = out.join("overlays");
-    std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
+    report.create("overlays")?;
     let principal = Vector2::new(camera.cx, camera.cy);
     let mut results = Vec::new();
     for method in ["proposed", "pca", "hough", "radon"] {
-        let dir = out.join(method);
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        report.create(method)?;
         let t = Instant::now();
         let (r_ic, earlier) = if method == "proposed" {
             (Some(proposed_r_ic), calibrate_time)
@@ -517,12 +517,12 @@ pub fn compare(
         let time_s = (t.elapsed() + earlier).as_secs_f64();
         let (mut sum, mut count) = (0.0, 0);
         for ((name, _, _), levelled) in frames.iter().zip(&levelled_frames) {
-            write_image(levelled, &dir.join(name))?;
+            write_image(levelled, &report.file(Path::new(method).join(name)))?;
             let (after, kept) = lines_after(&mut after_detector, levelled)?;
             let stem = io::file_stem_of(Path::new(name));
             write_image(
                 &draw_overlay(levelled, &levelled_camera(camera), &after),
-                &overlays.join(format!("{method}_{stem}.png")),
+                &report.file(format!("overlays/{method}_{stem}.png")),
             )?;
             let (s, c) = x_spread(&kept);
             sum += s;
@@ -540,10 +540,11 @@ pub fn compare(
         });
     }
     write_compare_report(
-        out,
+        &mut report,
         &frames.iter().map(|f| f.0.clone()).collect::<Vec<_>>(),
         &results,
     )?;
+    report.sweep()?;
     Ok(results)
 }
 
@@ -555,8 +556,12 @@ pub const PAPER_TABLE7: [(&str, f64, f64); 4] = [
     ("radon", 9.3188, 0.91),
 ];
 
-fn write_compare_report(out: &Path, frames: &[String], results: &[MethodResult]) -> Result<()> {
-    let fig = out.join("table7_comparison.png");
+fn write_compare_report(
+    report: &mut ReportDir,
+    frames: &[String],
+    results: &[MethodResult],
+) -> Result<()> {
+    let fig = report.file("table7_comparison.png");
     plot::bars(
         &fig,
         &[
@@ -678,8 +683,10 @@ fn write_compare_report(out: &Path, frames: &[String], results: &[MethodResult])
             );
         }
     }
-    io::write_atomic(&out.join("report.md"), t.as_bytes())?;
+    io::write_atomic(&report.file("report.md"), t.as_bytes())?;
     let js = json!({
+        "experiment": "compare",
+        "files": report.listing(),
         "methods": results.iter().map(|r| json!({
             "name": r.name,
             "time_s": r.time_s,
@@ -689,5 +696,5 @@ fn write_compare_report(out: &Path, frames: &[String], results: &[MethodResult])
         "held_out": frames,
         "paper_table7": PAPER_TABLE7.iter().map(|p| json!({"name": p.0, "time_s": p.1, "correction_error_px": p.2})).collect::<Vec<_>>(),
     });
-    io::write_atomic(&out.join("report.json"), &io::json_text(&js))
+    io::write_atomic(&report.file(REPORT_JSON), &io::json_text(&js))
 }

@@ -11,12 +11,13 @@
 //! standard deviation per group, which needs several estimates per group.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use nalgebra::Matrix3;
 use serde_json::json;
 
 use super::plot;
+use super::report_dir::{ReportDir, REPORT_JSON};
 use crate::backend::Backend;
 use crate::detect::{DetectOptions, Detector};
 use crate::error::{Error, Result};
@@ -248,11 +249,16 @@ pub fn simulate(
 /// The paper's Table 5 (b) average standard deviations, degrees (yaw, pitch, roll).
 pub const PAPER_TABLE5_AVE_STD: [f64; 3] = [0.9276, 0.4029, 1.0732];
 
-/// Writes `report.md`, `report.json` and `figure11_euler.png` into `dir`; `source` says where the
-/// views came from. Returns the files written.
-pub fn write_simulation_report(dir: &Path, sim: &Simulation, source: &str) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let fig = dir.join("figure11_euler.png");
+/// Writes `report.md`, `report.json` and `figure11_euler.png` into the report folder `dir` (opened
+/// with [`ReportDir::open`] for `"simulate"` before the simulation); `source` says where the views
+/// came from. Returns the files written.
+pub fn write_simulation_report(
+    mut dir: ReportDir,
+    sim: &Simulation,
+    source: &str,
+) -> Result<Vec<PathBuf>> {
+    dir.create("")?;
+    let fig = dir.file("figure11_euler.png");
     let axes = ["Yaw", "Pitch", "Roll"];
     let mut panels = Vec::new();
     for (a, name) in axes.iter().enumerate() {
@@ -354,10 +360,11 @@ pub fn write_simulation_report(dir: &Path, sim: &Simulation, source: &str) -> Re
         t,
         "## Figure 11: Euler angles of each experiment\n\n![Figure 11](figure11_euler.png)"
     );
-    let md = dir.join("report.md");
+    let md = dir.file("report.md");
     io::write_atomic(&md, t.as_bytes())?;
     let js = json!({
         "experiment": "simulate",
+        "files": dir.listing(),
         "source": source,
         "groups": o.groups,
         "images_per_group": o.images_per_group,
@@ -378,8 +385,9 @@ pub fn write_simulation_report(dir: &Path, sim: &Simulation, source: &str) -> Re
         "truth_euler_deg": sim.truth.map(|t| t.1),
         "worst_error_deg": sim.worst_error_deg,
     });
-    let jp = dir.join("report.json");
+    let jp = dir.file(REPORT_JSON);
     io::write_atomic(&jp, &io::json_text(&js))?;
+    dir.sweep()?;
     Ok(vec![md, jp, fig])
 }
 

@@ -451,13 +451,31 @@ fn matrix_shape(rows: u64, cols: u64, count: usize, data: &str) -> std::result::
 }
 
 /// The numbers of a JSON matrix: an array (nested or flat) or an `opencv-matrix` object with `data`.
+/// A nested array must be rectangular: `[[1, 0, 2], [0, 1], [0, 0, 1, 5]]` holds nine numbers but
+/// is no 3x3 matrix, and read in order it would shift every number after the short row.
 fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
-    fn flatten(node: &Node<'_>, out: &mut Vec<f64>) -> Result<()> {
+    /// Appends the numbers of `node` to `out`; returns its shape (empty for a number).
+    fn flatten(node: &Node<'_>, out: &mut Vec<f64>) -> Result<Vec<usize>> {
         if node.value.is_array() {
-            for item in node.items()? {
-                flatten(&item, out)?;
+            let items = node.items()?;
+            let mut first: Option<Vec<usize>> = None;
+            for (i, item) in items.iter().enumerate() {
+                let shape = flatten(item, out)?;
+                match &first {
+                    None => first = Some(shape),
+                    Some(f) if *f != shape => {
+                        return Err(node.error(format!(
+                            "a ragged matrix: item {i} holds {} but item 0 holds {}",
+                            shape_text(&shape),
+                            shape_text(f)
+                        )))
+                    }
+                    Some(_) => {}
+                }
             }
-            Ok(())
+            let mut shape = vec![items.len()];
+            shape.extend(first.unwrap_or_default());
+            Ok(shape)
         } else if let Some(t) = node
             .value
             .as_str()
@@ -467,8 +485,16 @@ fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
             Err(node.error(format!("{t} is not a finite number")))
         } else {
             out.push(node.f64()?);
-            Ok(())
+            Ok(Vec::new())
         }
+    }
+    /// "a number", "3 numbers", "2x3 numbers".
+    fn shape_text(shape: &[usize]) -> String {
+        if shape.is_empty() {
+            return "a number".into();
+        }
+        let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
+        format!("{} numbers", dims.join("x"))
     }
     let mut out = Vec::new();
     if node.value.is_object() {
