@@ -37,13 +37,19 @@ impl Default for CorrectorOptions {
 }
 
 impl CorrectorOptions {
-    /// Checks the settings, naming the bad one: `alpha`, when given, must be finite.
+    /// Checks the settings, naming the bad one: `alpha`, when given, must be a finite angle within
+    /// a turn either way (`|alpha| <= 2 pi`; more is a unit slip, degrees given as radians, or
+    /// radians as degrees by a caller that converts twice).
     pub fn validate(&self) -> Result<()> {
         if let Some(alpha) = self.alpha {
-            if !alpha.is_finite() {
+            if !alpha.is_finite() || alpha.abs() > std::f64::consts::TAU {
                 return Err(Error::setting(
                     "alpha",
-                    format!("the heading rotation alpha must be a finite angle, got {alpha}"),
+                    format!(
+                        "the heading rotation alpha must be a finite angle within a turn (±360°), \
+                         got {}°",
+                        alpha.to_degrees()
+                    ),
                 ));
             }
         }
@@ -288,38 +294,32 @@ impl Planner {
         let (h, size) = self.homography(reading)?;
         let (map, h) = self.map_for_homography(frame, &h, size)?;
         if !self.shows_input(&map, &h) {
+            let (with, suspect) = match self.options.alpha {
+                Some(a) => (
+                    format!(" with the heading rotation alpha={}°", a.to_degrees()),
+                    "the reading this frame's, and alpha the heading you meant",
+                ),
+                None => (String::new(), "the reading this frame's"),
+            };
             return Err(Error::Degenerate(format!(
-                "the reading theta={}°, phi={}° turns the whole view off the canvas: the levelled \
-                 frame would hold no pixel of the input (is the reading this frame's?)",
+                "the reading theta={}°, phi={}°{with} turns the whole view off the canvas: the \
+                 levelled frame would hold no pixel of the input (is {suspect}?)",
                 reading.theta_deg, reading.phi_deg
             )));
         }
         Ok((map, h))
     }
 
-    /// Whether any output pixel of `map` has a source: the grid of
-    /// [`crate::pipeline::valid_fraction`]; failing that, every pixel of the canvas's border (a
-    /// view crossing the canvas crosses its border) and the image of the input's centre (a view
-    /// inside the canvas holds it).
+    /// Whether any output pixel of `map` has a source ([`WarpMap::shows_input`], with the image of
+    /// the input's centre through the lens and `h`).
     fn shows_input(&self, map: &WarpMap, h: &Matrix3<f64>) -> bool {
-        if crate::pipeline::valid_fraction(map) > 0.0 {
-            return true;
-        }
-        let (w, ht) = map.out_size;
-        let (wf, hf) = (w as f64 - 1.0, ht as f64 - 1.0);
-        let on = |x: f64, y: f64| map.source(x, y).is_some();
-        if (0..w).any(|x| on(x as f64, 0.0) || on(x as f64, hf))
-            || (0..ht).any(|y| on(0.0, y as f64) || on(wf, y as f64))
-        {
-            return true;
-        }
         let centre = Vector2::new(
             (self.camera.width as f64 - 1.0) / 2.0,
             (self.camera.height as f64 - 1.0) / 2.0,
         );
         let u = self.camera.undistort_pixel(&centre);
         let q = h * Vector3::new(u.x, u.y, 1.0);
-        q.z > 0.0 && (0.0..=wf).contains(&(q.x / q.z)) && (0.0..=hf).contains(&(q.y / q.z))
+        map.shows_input((q.z > 0.0).then(|| Vector2::new(q.x / q.z, q.y / q.z)))
     }
 
     /// The map of `frame` for a homography `h` (undistorted input pixel -> output pixel) made

@@ -475,6 +475,40 @@ fn bad_images_and_homographies_get_one_clear_line() {
     warp(&ok_h, "100x100", "w.png", &dir.join("nope.png")).fails(&["nope.png"]);
     let bad_h = dir.write("bad.json", r#"{"H": [[1, 0], [0, 1, 0], [0, 0, 1]]}"#);
     warp(&bad_h, "100x100", "w.png", &frame).fails(&["bad.json", "H[0]"]);
+    // A homography that maps the whole input off the output is refused, not written black.
+    let away = dir.write(
+        "away.json",
+        r#"{"H": [[1, 0, -5000], [0, 1, 0], [0, 0, 1]]}"#,
+    );
+    warp(&away, "100x100", "w.png", &frame).fails(&["away.json", "maps no pixel", "all black"]);
+    // A homography's scale, sign included, is arbitrary: -2 I and 1e300 I are the identity, and a
+    // shift by many pixels is not singular.
+    let identity = dir.join("identity.png");
+    warp(&ok_h, "100x100", "identity.png", &frame).ok();
+    for (name, h) in [
+        (
+            "minus.json",
+            r#"{"H": [[-2, 0, 0], [0, -2, 0], [0, 0, -2]]}"#,
+        ),
+        (
+            "huge.json",
+            r#"{"H": [[1e300, 0, 0], [0, 1e300, 0], [0, 0, 1e300]]}"#,
+        ),
+    ] {
+        let h = dir.write(name, h);
+        let scaled = dir.join("scaled.png");
+        warp(&h, "100x100", "scaled.png", &frame).ok();
+        assert_eq!(
+            read_image(&scaled).expect("read").data,
+            read_image(&identity).expect("read").data,
+            "{name} is the identity"
+        );
+    }
+    let shift = dir.write(
+        "shift.json",
+        r#"{"H": [[1, 0, -100000], [0, 1, 0], [0, 0, 1]]}"#,
+    );
+    warp(&shift, "100x100", "w.png", &frame).fails(&["maps no pixel"]);
     // Nothing was written by any failure.
     for name in ["out.png", "o.png", "w.png", "w.bmp"] {
         assert!(!dir.join(name).exists(), "{name} written despite the error");

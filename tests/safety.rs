@@ -104,6 +104,21 @@ fn secondary_outputs_never_overwrite_inputs() {
             .flag("--overlay", &scene),
         &["holding the input"],
     );
+    // ... and onto a folder holding only a link to an image elsewhere: an overlay written there
+    // under the link's name would replace the link.
+    let links = dir.join("links");
+    std::fs::create_dir_all(&links).expect("dir");
+    let link = links.join("view01.jpg");
+    std::os::unix::fs::symlink(&view, &link).expect("symlink");
+    Cmd::detect(dir.path(), &cam, [&link])
+        .flag("--output", dir.join("obs.json"))
+        .flag("--overlay", &links)
+        .fails(&["links: is a folder holding the input", "view01.jpg"]);
+    assert!(std::fs::symlink_metadata(&link)
+        .expect("link")
+        .file_type()
+        .is_symlink());
+    assert_eq!(std::fs::read_dir(&links).expect("dir").count(), 1);
     // compare --output onto the images.
     refused_unchanged(
         dir.path(),

@@ -429,6 +429,26 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
     let out_size = size.unwrap_or((src.width, src.height));
     let map = WarpMap::homography(&h, (src.width, src.height), out_size)
         .with_context(|| a.homography.display().to_string())?;
+    let centre = map.inverse.try_inverse().and_then(|fwd| {
+        let q = fwd
+            * nalgebra::Vector3::new(
+                (f64::from(src.width) - 1.0) / 2.0,
+                (f64::from(src.height) - 1.0) / 2.0,
+                1.0,
+            );
+        (q.z > 0.0).then(|| nalgebra::Vector2::new(q.x / q.z, q.y / q.z))
+    });
+    if !map.shows_input(centre) {
+        anyhow::bail!(
+            "{}: maps no pixel of the {}x{} input into the {}x{} output (the warped frame would be \
+             all black): is the homography input -> output, and the --size right?",
+            a.homography.display(),
+            src.width,
+            src.height,
+            out_size.0,
+            out_size.1
+        );
+    }
     let img = Warper::on(&a.backend.open()?)?.warp(&map, &src)?;
     write_image(&img, &a.output)?;
     Ok(())

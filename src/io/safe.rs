@@ -113,6 +113,9 @@ fn resolve(path: &Path) -> PathBuf {
 struct Place {
     given: PathBuf,
     path: PathBuf,
+    /// Where the name itself lies: its folder resolved, its last component not (a symbolic link's
+    /// own place, which a rename onto that name would replace; `path` for anything else).
+    entry: PathBuf,
     id: Option<FileId>,
     is_dir: bool,
 }
@@ -120,12 +123,36 @@ struct Place {
 impl Place {
     fn new(p: &Path) -> Self {
         let path = resolve(p);
+        let entry = match (p.parent(), p.file_name()) {
+            (Some(dir), Some(name)) => {
+                let dir = if dir.as_os_str().is_empty() {
+                    Path::new(".")
+                } else {
+                    dir
+                };
+                resolve(dir).join(name)
+            }
+            _ => path.clone(),
+        };
         Place {
             given: p.to_path_buf(),
             id: file_id(&path),
             is_dir: path.is_dir(),
+            entry,
             path,
         }
+    }
+
+    /// Whether `self`'s name (a symbolic link, say, wherever it points) lies inside `other`.
+    fn entry_within(&self, other: &Place) -> bool {
+        let entry = Place {
+            given: self.given.clone(),
+            path: self.entry.clone(),
+            entry: self.entry.clone(),
+            id: None,
+            is_dir: false,
+        };
+        entry.within(other)
     }
 
     /// Whether `self` is `other` or lies inside it (by path, or by the identity of an ancestor).
@@ -182,7 +209,9 @@ pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
                     i.given.display()
                 )));
             }
-            if i.within(o) {
+            // A folder holding an input's name counts even where the name is a link to a file
+            // elsewhere: an output written there under that name would replace the link.
+            if i.within(o) || i.entry_within(o) {
                 return Err(refuse(format!(
                     "is a folder holding the input {}; write outputs elsewhere",
                     i.given.display()

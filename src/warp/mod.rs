@@ -147,12 +147,41 @@ pub fn check_output_size((w, h): (u32, u32)) -> Result<()> {
     Ok(())
 }
 
-/// Inverts a homography, refusing singular or non-finite ones.
+/// Inverts a homography, refusing singular or non-finite ones. Neither the homography's scale
+/// (`1e300 * I` is the identity) nor a translation by many pixels counts as singularity: the
+/// condition number is that of `h` scaled to its largest entry (see [`invert_homography_between`]
+/// for frames of known sizes).
 pub fn invert_homography(h: &Matrix3<f64>) -> Result<Matrix3<f64>> {
+    invert_homography_between(h, (1, 1), (1, 1))
+}
+
+/// [`invert_homography`] for a homography from a `src_size` frame to an `out_size` one: the
+/// condition number is taken where both frames span about `[0, 1]` (`S_out^-1 h S_in`, `S` scaling
+/// by the frame's longer side), so a shift of the view by its own size is well conditioned, and
+/// above [`MAX_HOMOGRAPHY_CONDITION`] the map is refused as singular.
+pub fn invert_homography_between(
+    h: &Matrix3<f64>,
+    src_size: (u32, u32),
+    out_size: (u32, u32),
+) -> Result<Matrix3<f64>> {
     if h.iter().any(|v| !v.is_finite()) {
         return Err(Error::invalid("homography", "has a non-finite entry"));
     }
-    let sv = h.singular_values();
+    let largest = h.amax();
+    if largest == 0.0 {
+        return Err(Error::invalid("homography", "is all zeros"));
+    }
+    let scaled = h / largest;
+    let frame = |(w, ht): (u32, u32)| {
+        let s = f64::from(w.max(ht).max(1));
+        Matrix3::new(s, 0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, 1.0)
+    };
+    let s_in = frame(src_size);
+    let s_out_inv = frame(out_size)
+        .try_inverse()
+        .unwrap_or_else(Matrix3::identity);
+    let normalised = s_out_inv * scaled * s_in;
+    let sv = (normalised / normalised.amax()).singular_values();
     let (max, min) = (sv.max(), sv.min());
     if min.is_nan() || min <= 0.0 || max / min > MAX_HOMOGRAPHY_CONDITION {
         return Err(Error::invalid(
@@ -163,9 +192,22 @@ pub fn invert_homography(h: &Matrix3<f64>) -> Result<Matrix3<f64>> {
             ),
         ));
     }
-    h.try_inverse()
-        .ok_or_else(|| Error::invalid("homography", "is singular"))
+    // The inverse of `h` as given where its scale is ordinary (the warp's bytes depend on it to the
+    // last bit); of `h` scaled to its largest entry, and scaled so, where an f32 copy (the GPU's)
+    // of it would overflow or underflow.
+    let ordinary = |m: &Matrix3<f64>| (ORDINARY_SCALE.recip()..=ORDINARY_SCALE).contains(&m.amax());
+    if let Some(inverse) = h.try_inverse().filter(|i| ordinary(h) && ordinary(i)) {
+        return Ok(inverse);
+    }
+    let inverse = scaled
+        .try_inverse()
+        .ok_or_else(|| Error::invalid("homography", "is singular"))?;
+    Ok(inverse / inverse.amax())
 }
+
+/// The largest entry of a homography (and of its inverse) inverted as given: beyond it, or below its
+/// reciprocal, both are scaled to their largest entry first (f32 spans about 1e±38).
+const ORDINARY_SCALE: f64 = 1e12;
 
 impl WarpMap {
     /// A plain homography warp: `h` maps input pixel -> output pixel (no distortion).
@@ -176,8 +218,24 @@ impl WarpMap {
     ) -> Result<Self> {
         check_output_size(out_size)?;
         check_size("input image", src_size)?;
+        let mut inverse = invert_homography_between(h, src_size, out_size)?;
+        // A homography file's sign is arbitrary (`-H` is `H`; an unnormalised DLT solve comes out
+        // negative half the time), but `source` takes w <= 0 as behind the camera: the sign is
+        // chosen so that the input's centre maps in front (failing that, the output's centre).
+        let centre = |(w, ht): (u32, u32)| {
+            Vector3::new((f64::from(w) - 1.0) / 2.0, (f64::from(ht) - 1.0) / 2.0, 1.0)
+        };
+        let w_centre = (h * centre(src_size)).z;
+        let behind = if w_centre != 0.0 {
+            w_centre < 0.0
+        } else {
+            (inverse * centre(out_size)).z < 0.0
+        };
+        if behind {
+            inverse = -inverse;
+        }
         Ok(WarpMap {
-            inverse: invert_homography(h)?,
+            inverse,
             lens: None,
             src_size,
             out_size,
@@ -206,7 +264,7 @@ impl WarpMap {
         check_output_size(out_size)?;
         check_size("input image", src_size)?;
         Ok(WarpMap {
-            inverse: invert_homography(h12)?,
+            inverse: invert_homography_between(h12, src_size, out_size)?,
             lens,
             src_size,
             out_size,
@@ -254,6 +312,25 @@ impl WarpMap {
             ));
         }
         Ok(())
+    }
+
+    /// Whether any output pixel has a source (a map that holds none would write a black frame):
+    /// the grid of [`crate::pipeline::valid_fraction`]; failing that, every pixel of the output's
+    /// border (a view crossing the output crosses its border) and `centre`, where the input's
+    /// centre lands in the output if it does (a view inside the output holds it).
+    pub fn shows_input(&self, centre: Option<Vector2<f64>>) -> bool {
+        if crate::pipeline::valid_fraction(self) > 0.0 {
+            return true;
+        }
+        let (w, ht) = self.out_size;
+        let on = |x: f64, y: f64| self.source(x, y).is_some();
+        let (wf, hf) = (f64::from(w) - 1.0, f64::from(ht) - 1.0);
+        if (0..w).any(|x| on(f64::from(x), 0.0) || on(f64::from(x), hf))
+            || (0..ht).any(|y| on(0.0, f64::from(y)) || on(wf, f64::from(y)))
+        {
+            return true;
+        }
+        centre.is_some_and(|c| (0.0..=wf).contains(&c.x) && (0.0..=hf).contains(&c.y))
     }
 
     /// Undistorted input pixel -> raw input pixel (f64), `None` outside the model's domain.
