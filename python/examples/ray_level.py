@@ -64,6 +64,18 @@ def frames(input_dir, readings):
     return rows
 
 
+def check_output_folder(input_dir, output_dir):
+    """Refuses an output folder that is the input folder, or lies inside it, as the command line
+    refuses it: each levelled frame is written under its input's name, so it would replace it."""
+    src = pathlib.Path(input_dir).resolve()
+    dst = pathlib.Path(output_dir).resolve()
+    if dst == src or src in dst.parents or (dst.exists() and os.path.samefile(src, dst)):
+        raise ValueError(
+            f"{output_dir}: is the input folder {input_dir} or lies inside it: its frames would be "
+            "overwritten; write the output elsewhere"
+        )
+
+
 def level_with_ray(items, camera, calib, output_dir, workers=2, backend="cpu"):
     """Levels `items` (dicts of path, theta, phi) on the running Ray cluster; returns the outputs."""
     import ray
@@ -104,6 +116,9 @@ def main():
     a = p.parse_args()
     import ray
 
+    check_output_folder(a.input, a.output)
+    if a.loop:
+        check_output_folder(a.input, a.output + "-loop")
     items = frames(a.input, a.readings)
     if a.address:
         ray.init(address=a.address)

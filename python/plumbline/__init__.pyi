@@ -8,7 +8,7 @@ import numpy.typing as npt
 
 __version__: str
 
-Frame = Union[npt.NDArray[np.uint8], npt.NDArray[np.uint16]]
+_Frame = Union[npt.NDArray[np.uint8], npt.NDArray[np.uint16]]
 """uint8 or uint16, shape (H, W) or (H, W, C) with C = 1 (gray), 2 (gray+alpha), 3 (RGB), 4 (RGBA),
 C-contiguous."""
 
@@ -92,11 +92,11 @@ class Corrector:
         """The levelled frame's (width, height) for a reading."""
     def correct(
         self,
-        frame: Frame,
+        frame: _Frame,
         theta_deg: float,
         phi_deg: float,
-        out: Optional[Frame] = None,
-    ) -> Frame:
+        out: Optional[_Frame] = None,
+    ) -> _Frame:
         """Levels `frame` (the camera's size) for the reading; writes into `out` when given (the
         result's shape and dtype; returned) or into a new array. The frame is read in place and the
         GIL is released while the work runs."""
@@ -112,7 +112,7 @@ class Detector:
         """What detects: "cpu" or the GPU adapter's name."""
     def detect(
         self,
-        frame: Frame,
+        frame: _Frame,
         calibration: Optional[Calibration] = None,
         reading: Optional[Tuple[float, float]] = None,
     ) -> npt.NDArray[np.float64]:
@@ -121,7 +121,7 @@ class Detector:
         vanishing point."""
 
 def detect(
-    frame: Frame,
+    frame: _Frame,
     camera: Camera,
     min_length: float = 60.0,
     calibration: Optional[Calibration] = None,
@@ -139,7 +139,7 @@ def calibrate(
     endpoints of plumb lines (as `detect` returns). `robust` (the command-line tool's default)
     rejects lines that are not plumb; False uses every line as given."""
 
-def read_image(path: Union[str, os.PathLike[str]], max_megapixels: int = 100) -> Frame:
+def read_image(path: Union[str, os.PathLike[str]], max_megapixels: int = 100) -> _Frame:
     """Reads an image file (PNG, JPEG, TIFF, PNM) as an array, keeping its pixel type: (H, W) for
     gray, else (H, W, C). Damaged or truncated files are refused, never padded."""
 
@@ -147,6 +147,6 @@ def read_readings(path: Union[str, os.PathLike[str]]) -> List[Tuple[str, float, 
     """Reads a readings CSV keyed by image (image,theta,phi; decimal degrees or DMS) as a list of
     (image file name, theta_deg, phi_deg)."""
 
-def write_image(path: Union[str, os.PathLike[str]], frame: Frame) -> None:
+def write_image(path: Union[str, os.PathLike[str]], frame: _Frame) -> None:
     """Writes a frame in the format its extension names (.png, .jpg, .tif, .pgm, .ppm, .pnm, .pam),
     whole or not at all, refusing a pixel type the format cannot hold."""

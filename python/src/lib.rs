@@ -19,8 +19,8 @@ use std::sync::{Mutex, MutexGuard, PoisonError};
 
 use nalgebra::Matrix3;
 use numpy::{
-    IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn, PyReadwriteArrayDyn,
-    PyUntypedArrayMethods,
+    IntoPyArray, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray2, PyReadonlyArrayDyn,
+    PyReadwriteArrayDyn, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -98,8 +98,7 @@ impl Camera {
     /// Writes the camera file (the command-line tool's JSON), whole or not at all.
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         let camera = self.inner;
-        py.detach(|| plumbline::io::write_camera(&path, &camera))
-            .map_err(py_error)
+        detached(py, || plumbline::io::write_camera(&path, &camera)).map_err(py_error)
     }
 
     /// Pickling (multiprocessing, Ray): rebuilt by `Camera.from_dict` from the camera file's keys,
@@ -248,10 +247,16 @@ impl Calibration {
         let shape = R_ic.shape();
         if shape != [3, 3] {
             return Err(value_error(format!(
-                "R_ic: must have shape (3, 3), not {shape:?}"
+                "R_ic: must have shape (3, 3), not {}",
+                shape_text(shape)
             )));
         }
         let a = R_ic.as_array();
+        if let Some(((r, c), v)) = a.indexed_iter().find(|(_, v)| !v.is_finite()) {
+            return Err(value_error(format!(
+                "R_ic[{r}][{c}]: must be a finite number, got {v}"
+            )));
+        }
         let rows: Vec<Vec<f64>> = (0..3)
             .map(|r| (0..3).map(|c| a[[r, c]]).collect())
             .collect();
@@ -270,8 +275,7 @@ impl Calibration {
     /// not at all.
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         let text = plumbline::io::json_text(&self.document);
-        py.detach(|| plumbline::io::write_atomic(&path, &text))
-            .map_err(py_error)
+        detached(py, || plumbline::io::write_atomic(&path, &text)).map_err(py_error)
     }
 
     /// Pickling (multiprocessing, Ray): rebuilt from its file's keys and its rotation's exact
@@ -372,10 +376,28 @@ fn samples<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<Samples<'py>> {
     if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'py, u16>>() {
         return Ok(Samples::U16(a));
     }
-    Err(value_error(format!(
-        "{what}: must be a numpy array of uint8 or uint16, not {}",
-        dtype_name(obj)
-    )))
+    Err(not_samples(obj, what))
+}
+
+/// Why `obj` is not a frame of uint8 or uint16 samples: its dtype or type, a numpy scalar, or an
+/// array of a right dtype that another call is writing (numpy's borrow checker lends it to one).
+fn not_samples(obj: &Bound<'_, PyAny>, what: &str) -> PyErr {
+    let dtype = dtype_name(obj);
+    let is_array = obj.cast::<numpy::PyUntypedArray>().is_ok();
+    if is_array && (dtype == "uint8" || dtype == "uint16") {
+        return value_error(format!(
+            "{what}: is being written by another call at this moment (numpy lends an array to \
+             one writer at a time): give each call its own array"
+        ));
+    }
+    let kind = if is_array || !obj.hasattr("dtype").unwrap_or(false) {
+        dtype
+    } else {
+        format!("a numpy scalar ({dtype})")
+    };
+    value_error(format!(
+        "{what}: must be a numpy array of uint8 or uint16, not {kind}"
+    ))
 }
 
 /// `what` as a writable numpy array of uint8 or uint16.
@@ -397,10 +419,10 @@ fn samples_mut<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<SamplesMut<
     let dtype = dtype_name(obj);
     if dtype == "uint8" || dtype == "uint16" {
         // A writable array of a right dtype that numpy's borrow checker refused: it shares memory
-        // with an array this call reads.
+        // with an array this call reads, or another call is using it.
         return Err(value_error(format!(
-            "{what}: shares memory with the frame (a frame cannot be levelled in place: give \
-             another array)"
+            "{what}: shares memory with the frame, or another call is using it at this moment (a \
+             frame cannot be levelled in place: give another array)"
         )));
     }
     Err(value_error(format!(
@@ -471,9 +493,24 @@ fn check_endian() -> PyResult<()> {
     Ok(())
 }
 
+/// Refuses 16-bit samples at an odd address (a `numpy.memmap` or `frombuffer` at an odd offset):
+/// they cannot be read as `u16`, and `numpy.ascontiguousarray` would hand the same array back.
+fn check_aligned(data: *const u16, what: &str) -> PyResult<()> {
+    if data as usize % std::mem::align_of::<u16>() != 0 {
+        return Err(value_error(format!(
+            "{what}: its 16-bit samples are not aligned to 2 bytes (an array at an odd byte \
+             offset, as from numpy.memmap or frombuffer; .copy() makes an aligned one)"
+        )));
+    }
+    Ok(())
+}
+
 impl Samples<'_> {
     /// The frame as a borrowed view of the array's memory (no copy).
     fn view(&self, what: &str) -> PyResult<ImageView<'_>> {
+        if let Samples::U16(a) = self {
+            check_aligned(a.data().cast_const(), what)?;
+        }
         let c_order = match self {
             Samples::U8(a) => a.is_c_contiguous(),
             Samples::U16(a) => a.is_c_contiguous(),
@@ -501,6 +538,88 @@ impl Samples<'_> {
     }
 }
 
+const _: () = assert!(plumbline::image::DEFAULT_MAX_MEGAPIXELS == 100);
+
+/// The thread pool this process's calls run their parallel loops in. rayon's global pool does not
+/// survive `fork()` (multiprocessing's default start on Linux): the child inherits the pool's
+/// state but none of its threads, and its first parallel loop would wait forever. So every call
+/// runs in a pool made by this process, and a forked child makes its own (the parent's, whose
+/// threads the child lacks, is left alone, never dropped).
+fn pool() -> Option<std::sync::Arc<rayon::ThreadPool>> {
+    static POOL: Mutex<Option<(u32, std::sync::Arc<rayon::ThreadPool>)>> = Mutex::new(None);
+    let pid = std::process::id();
+    let mut held = lock(&POOL);
+    if let Some((owner, pool)) = held.as_ref() {
+        if *owner == pid {
+            return Some(pool.clone());
+        }
+    }
+    let pool = std::sync::Arc::new(rayon::ThreadPoolBuilder::new().build().ok()?);
+    if let Some(inherited) = held.replace((pid, pool.clone())) {
+        std::mem::forget(inherited);
+    }
+    Some(pool)
+}
+
+/// `f` with the GIL released, its parallel loops in this process's own pool ([`pool`]; where no
+/// pool can be made, on the calling thread's default).
+fn detached<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> T {
+    py.detach(move || match pool() {
+        Some(p) => p.install(f),
+        None => f(),
+    })
+}
+
+/// `f` on the engine behind `m`, locked, with the GIL released and its parallel loops in this
+/// process's own pool. The lock is taken before entering the pool, never inside it: a pool thread
+/// waiting in a parallel loop may run another queued call, which would wait for the lock its own
+/// thread holds.
+fn detached_locked<C: Send, T: Send>(
+    py: Python<'_>,
+    m: &Mutex<C>,
+    f: impl FnOnce(&mut C) -> T + Send,
+) -> T {
+    py.detach(move || {
+        let mut held = lock(m);
+        let engine: &mut C = &mut held;
+        match pool() {
+            Some(p) => p.install(move || f(engine)),
+            None => f(engine),
+        }
+    })
+}
+
+/// Refuses a GPU engine used in another process than the one that opened it (a `fork()` child):
+/// the device's driver threads and mappings do not survive the fork, and a call would hang.
+fn check_process(opened_in: u32, engine: &str, what: &str) -> PyResult<()> {
+    if engine != "cpu" && std::process::id() != opened_in {
+        return Err(PyRuntimeError::new_err(format!(
+            "{what}: its GPU device ({engine}) was opened in process {opened_in}, before a fork; a \
+             GPU device does not survive fork(): open a new {what} in this process, or start the \
+             workers with multiprocessing's \"spawn\" or \"forkserver\" (pickling reopens it there)"
+        )));
+    }
+    Ok(())
+}
+
+/// Refuses an `out` whose memory overlaps the frame's, however the two arrays were made (numpy's
+/// own check sees only views of one base array; two arrays over one `bytearray`, `mmap` or
+/// shared-memory buffer pass it).
+fn check_disjoint(frame: &[u8], out: &[u8]) -> PyResult<()> {
+    let range = |s: &[u8]| {
+        let start = s.as_ptr() as usize;
+        start..start + s.len()
+    };
+    let (a, b) = (range(frame), range(out));
+    if a.start < b.end && b.start < a.end {
+        return Err(value_error(
+            "out: shares memory with the frame (a frame cannot be levelled in place: give another \
+             array)",
+        ));
+    }
+    Ok(())
+}
+
 /// `m` locked, whatever an earlier holder did: a call that panicked (PyO3 raised it as
 /// `PanicException`) leaves only buffers that the next call sizes afresh.
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -521,6 +640,8 @@ struct Corrector {
     /// The engine's name and why "auto" fell back, fixed when it opened.
     engine: String,
     fallback: Option<String>,
+    /// The process that opened it ([`check_process`]).
+    opened_in: u32,
 }
 
 #[pymethods]
@@ -554,9 +675,10 @@ impl Corrector {
             ..CorrectorOptions::default()
         };
         let (cam, r_ic) = (camera.inner, calibration.r_ic);
-        let inner = py
-            .detach(|| plumbline::correct::Corrector::new(cam, r_ic, options))
-            .map_err(py_error)?;
+        let inner = detached(py, || {
+            plumbline::correct::Corrector::new(cam, r_ic, options)
+        })
+        .map_err(py_error)?;
         Ok(Corrector {
             engine: inner.engine_name(),
             fallback: inner.fallback_reason().map(str::to_string),
@@ -565,6 +687,7 @@ impl Corrector {
             calibration: calibration.clone(),
             backend_arg: backend.to_string(),
             canvas_arg: canvas.to_string(),
+            opened_in: std::process::id(),
         })
     }
 
@@ -588,18 +711,14 @@ impl Corrector {
         phi_deg: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let r = reading(theta_deg, phi_deg)?;
-        let (h, _) = py
-            .detach(|| lock(&self.inner).homography(&r))
-            .map_err(py_error)?;
+        let (h, _) = detached_locked(py, &self.inner, |c| c.homography(&r)).map_err(py_error)?;
         matrix_array(py, &h)
     }
 
     /// The levelled frame's (width, height) for a reading (the input's size on the "same" canvas).
     fn output_size(&self, py: Python<'_>, theta_deg: f64, phi_deg: f64) -> PyResult<(u32, u32)> {
         let r = reading(theta_deg, phi_deg)?;
-        let (_, size) = py
-            .detach(|| lock(&self.inner).homography(&r))
-            .map_err(py_error)?;
+        let (_, size) = detached_locked(py, &self.inner, |c| c.homography(&r)).map_err(py_error)?;
         Ok(size)
     }
 
@@ -615,11 +734,11 @@ impl Corrector {
         phi_deg: f64,
         out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
+        check_process(self.opened_in, &self.engine, "Corrector")?;
         let r = reading(theta_deg, phi_deg)?;
         let input = samples(frame, "frame")?;
         let src = input.view("frame")?;
-        let (ow, oh) = py
-            .detach(|| lock(&self.inner).homography(&r))
+        let (ow, oh) = detached_locked(py, &self.inner, |c| c.homography(&r))
             .map_err(py_error)?
             .1;
         let mut shape = vec![oh as usize, ow as usize];
@@ -634,6 +753,9 @@ impl Corrector {
             },
         };
         let mut written = samples_mut(&target, "out")?;
+        if let SamplesMut::U16(a) = &written {
+            check_aligned(a.data().cast_const(), "out")?;
+        }
         let c_order = match &written {
             SamplesMut::U8(a) => a.is_c_contiguous(),
             SamplesMut::U16(a) => a.is_c_contiguous(),
@@ -665,9 +787,9 @@ impl Corrector {
                 shape_text(&shape)
             )));
         }
+        check_disjoint(src.data, dst)?;
         let dst = ImageViewMut::new(ow, oh, src.format, dst).map_err(py_error)?;
-        py.detach(|| lock(&self.inner).correct_view(src, &r, dst))
-            .map_err(py_error)?;
+        detached_locked(py, &self.inner, |c| c.correct_view(src, &r, dst)).map_err(py_error)?;
         drop(written);
         Ok(target)
     }
@@ -707,6 +829,8 @@ struct Detector {
     min_length: f64,
     backend_arg: String,
     engine: String,
+    /// The process that opened it ([`check_process`]).
+    opened_in: u32,
 }
 
 #[pymethods]
@@ -722,15 +846,17 @@ impl Detector {
             ..DetectOptions::default()
         };
         let cam = camera.inner;
-        let inner = py
-            .detach(|| plumbline::detect::Detector::new(cam, options, choice))
-            .map_err(py_error)?;
+        let inner = detached(py, || {
+            plumbline::detect::Detector::new(cam, options, choice)
+        })
+        .map_err(py_error)?;
         Ok(Detector {
             engine: inner.engine_name(),
             inner: Mutex::new(inner),
             camera: camera.clone(),
             min_length,
             backend_arg: backend.to_string(),
+            opened_in: std::process::id(),
         })
     }
 
@@ -751,6 +877,7 @@ impl Detector {
         calibration: Option<&Calibration>,
         reading: Option<(f64, f64)>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        check_process(self.opened_in, &self.engine, "Detector")?;
         let predicted = match (calibration, reading) {
             (Some(c), Some((t, p))) => Some(
                 predicted_vanishing_point(&self.camera.inner, &c.r_ic, &self::reading(t, p)?)
@@ -765,13 +892,11 @@ impl Detector {
         };
         let input = samples(frame, "frame")?;
         let src = input.view("frame")?;
-        let rows: Vec<Vec<f64>> = py
-            .detach(|| {
-                lock(&self.inner)
-                    .detect(src, predicted)
-                    .map(|d| d.plumb_lines().iter().map(|l| l.to_vec()).collect())
-            })
-            .map_err(py_error)?;
+        let rows: Vec<Vec<f64>> = detached_locked(py, &self.inner, |c| {
+            c.detect(src, predicted)
+                .map(|d| d.plumb_lines().iter().map(|l| l.to_vec()).collect())
+        })
+        .map_err(py_error)?;
         if rows.is_empty() {
             return Ok(PyArray2::zeros(py, [0, 4], false));
         }
@@ -851,15 +976,14 @@ fn calibrate(
         });
     }
     let cam = camera.inner;
-    let fitted = py
-        .detach(|| {
-            let options = SolverOptions {
-                robust,
-                ..SolverOptions::default()
-            };
-            plumbline::solve::calibrate(&cam, &images, &options)
-        })
-        .map_err(py_error)?;
+    let fitted = detached(py, || {
+        let options = SolverOptions {
+            robust,
+            ..SolverOptions::default()
+        };
+        plumbline::solve::calibrate(&cam, &images, &options)
+    })
+    .map_err(py_error)?;
     Ok(Calibration {
         r_ic: fitted.r_ic,
         covariance_rad2: Some(fitted.covariance_rad2),
@@ -894,7 +1018,9 @@ fn image_array<'py>(py: Python<'py>, img: Image) -> PyResult<Bound<'py, PyAny>> 
 /// keeping its pixel type; damaged or truncated files are refused, never padded. `max_megapixels`
 /// bounds what a header may claim before anything is allocated.
 #[pyfunction]
-#[pyo3(signature = (path, max_megapixels = plumbline::image::DEFAULT_MAX_MEGAPIXELS))]
+// The default written out, so that help() and inspect show it (a path shows as `...`); it is the
+// library's, as the assertion below keeps it.
+#[pyo3(signature = (path, max_megapixels = 100))]
 fn read_image<'py>(
     py: Python<'py>,
     path: PathBuf,
@@ -904,9 +1030,8 @@ fn read_image<'py>(
         max_pixels: max_megapixels.saturating_mul(1_000_000),
         ..plumbline::image::ReadOptions::default()
     };
-    let img = py
-        .detach(|| plumbline::image::read_image_with(&path, &options))
-        .map_err(py_error)?;
+    let img =
+        detached(py, || plumbline::image::read_image_with(&path, &options)).map_err(py_error)?;
     image_array(py, img)
 }
 
@@ -917,8 +1042,10 @@ fn read_image<'py>(
 fn write_image(py: Python<'_>, path: PathBuf, frame: &Bound<'_, PyAny>) -> PyResult<()> {
     let input = samples(frame, "frame")?;
     let view = input.view("frame")?;
-    py.detach(|| plumbline::image::write_image(&view.to_image(), &path))
-        .map_err(py_error)
+    detached(py, || {
+        plumbline::image::write_image(&view.to_image(), &path)
+    })
+    .map_err(py_error)
 }
 
 /// Reads a readings CSV keyed by image (`image,theta,phi`; decimal degrees or DMS, as the

@@ -265,6 +265,65 @@ def test_an_out_sharing_the_frames_memory_is_refused(small):
     assert "shares memory with the frame" in error(ValueError, c.correct, frame[:240], 1, 2, out=frame[:240])
     assert "shares memory with the frame" in error(ValueError, c.correct, frame[1:], 1, 2, out=frame[:240])
     assert np.array_equal(frame, before)
+    # Two arrays over one buffer: numpy sees no common base, the memory is still one.
+    buf = bytearray(before[:240].tobytes())
+    a = np.frombuffer(buf, np.uint8).reshape((240, 320, 3))
+    b = np.frombuffer(buf, np.uint8).reshape((240, 320, 3))
+    assert "shares memory with the frame" in error(ValueError, c.correct, a, 1, 2, out=b)
+    assert bytes(buf) == before[:240].tobytes()
+    # Disjoint halves of one buffer are two arrays.
+    both = bytearray(2 * 240 * 320 * 3)
+    both[: 240 * 320 * 3] = before[:240].tobytes()
+    src = np.frombuffer(both, np.uint8, count=240 * 320 * 3).reshape((240, 320, 3))
+    dst = np.frombuffer(both, np.uint8, offset=240 * 320 * 3).reshape((240, 320, 3))
+    assert np.array_equal(c.correct(src, 1, 2, out=dst), c.correct(before[:240], 1, 2))
+
+
+def test_unaligned_16_bit_samples_are_named_with_a_way_out(small):
+    _, cam, cal = small
+    c = plumbline.Corrector(cam, cal, backend="cpu")
+    frame = random_frame((240, 320), np.uint16, 5)
+    raw = bytearray(1) + bytearray(frame.tobytes())
+    odd = np.frombuffer(raw, np.uint16, offset=1).reshape(frame.shape)
+    message = error(ValueError, c.correct, odd, 1, 2)
+    assert "not aligned to 2 bytes" in message and ".copy()" in message
+    assert np.array_equal(c.correct(odd.copy(), 1, 2), c.correct(frame, 1, 2))
+    assert "a numpy scalar (uint8)" in error(ValueError, c.correct, np.uint8(3), 1, 2)
+
+
+def _level_in_child(args):
+    corrector, frame = args
+    return corrector.correct(frame, 1.0, 2.0)
+
+
+def test_a_forked_child_levels_with_what_its_parent_made(small):
+    # rayon's global pool does not survive fork(): calls in a forked child run in a pool of the
+    # child's own. (Before, the child's first parallel loop waited forever.)
+    import multiprocessing
+
+    _, cam, cal = small
+    c = plumbline.Corrector(cam, cal, backend="cpu")
+    frame = random_frame((240, 320, 3), np.uint8, 6)
+    expected = c.correct(frame, 1.0, 2.0)
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        results = pool.map_async(_level_in_child, [(c, frame)] * 2).get(timeout=60)
+    for r in results:
+        assert np.array_equal(r, expected)
+    pid = os.fork()
+    if pid == 0:
+        # The inherited object itself (no pickling) in a bare fork.
+        ok = np.array_equal(c.correct(frame, 1.0, 2.0), expected)
+        os._exit(0 if ok else 1)
+    deadline = time.time() + 60
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.time() > deadline:
+            os.kill(pid, 9)
+            pytest.fail("a forked child hung levelling a frame")
+        time.sleep(0.05)
+    assert os.waitstatus_to_exitcode(status) == 0
 
 
 def error(kind, fn, *args, **kwargs):
@@ -311,7 +370,10 @@ def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
     broken.write_text('{"width": 320,')
     assert "broken.json" in error(ValueError, plumbline.Camera.load, broken)
     assert "broken.json" in error(ValueError, plumbline.Calibration.load, broken)
-    assert "(3, 3)" in error(ValueError, plumbline.Calibration.from_matrix, np.eye(2))
+    assert "(3, 3), not (2, 2)" in error(ValueError, plumbline.Calibration.from_matrix, np.eye(2))
+    nan = np.eye(3)
+    nan[1, 2] = np.nan
+    assert "R_ic[1][2]: must be a finite number, got NaN" in error(ValueError, plumbline.Calibration.from_matrix, nan)
     assert "R_ic" in error(ValueError, plumbline.Calibration.from_matrix, 2 * np.eye(3))
     assert "both" in error(ValueError, plumbline.detect, bars(240, 320), cam, calibration=cal, backend="cpu")
     assert "outside" in error(ValueError, plumbline.Corrector(cam, cal, backend="cpu").homography, 89.0, 60.0)

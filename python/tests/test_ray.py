@@ -51,3 +51,13 @@ def test_ray_data_levels_a_folder_as_the_cli_does(cluster, scene, run_cli, tmp_p
     shutil.copy(chosen[0][0], folder / "unnamed.jpg")
     with pytest.raises(ValueError, match="unnamed.jpg"):
         ray_level.frames(folder, readings)
+
+
+def test_the_example_never_writes_over_its_input_folder(tmp_path):
+    # Each levelled frame is written under its input's name: the input folder, or one inside it,
+    # is refused before any frame is read.
+    (tmp_path / "in" / "sub").mkdir(parents=True)
+    for out in [tmp_path / "in", tmp_path / "in" / "sub", tmp_path / "in" / ".." / "in"]:
+        with pytest.raises(ValueError, match="its frames would be overwritten"):
+            ray_level.check_output_folder(tmp_path / "in", out)
+    ray_level.check_output_folder(tmp_path / "in", tmp_path / "out")
