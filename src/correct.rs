@@ -517,15 +517,64 @@ pub fn image_files(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
 }
 
 /// Every entry of a folder with an image extension, whatever it is (a FIFO, a folder, a dangling
-/// symlink...), sorted by name: a batch names the ones that have a reading but are not frames.
+/// symlink...), in natural name order ([`natural_order`]): a batch names the ones that have a
+/// reading but are not frames. Hidden names (a leading `.`: macOS's `._view01.jpg` AppleDouble
+/// files on FAT, exFAT and network shares, editors' and plumbline's own temporaries) are not
+/// frames and are left out, so they never take a frame's place in a timed batch.
 fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut files: Vec<_> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| is_image_name(p))
+        .filter(|p| is_image_name(p) && !is_hidden(p))
         .collect();
-    files.sort();
+    files.sort_by(|a, b| natural_order(a.as_os_str(), b.as_os_str()));
     Ok(files)
+}
+
+/// Whether the file name starts with a `.`.
+fn is_hidden(path: &std::path::Path) -> bool {
+    path.file_name()
+        .is_some_and(|n| n.as_encoded_bytes().first() == Some(&b'.'))
+}
+
+/// Names compared with their runs of digits as numbers: `frame2.jpg` before `frame10.jpg`, as
+/// `ffmpeg -i clip.mp4 frame%d.jpg` numbers them (byte order would put frame10 second and give it
+/// frame 2's time in a `--fps` batch). Equal numbers written differently (`01`, `1`) and everything
+/// else fall back to byte order, so the order is total.
+pub fn natural_order(a: &std::ffi::OsStr, b: &std::ffi::OsStr) -> std::cmp::Ordering {
+    use std::cmp::Ordering;
+    let (x, y) = (a.as_encoded_bytes(), b.as_encoded_bytes());
+    let (mut i, mut j) = (0, 0);
+    while i < x.len() && j < y.len() {
+        if x[i].is_ascii_digit() && y[j].is_ascii_digit() {
+            let run = |s: &[u8], k: usize| {
+                let end = s[k..]
+                    .iter()
+                    .position(|c| !c.is_ascii_digit())
+                    .map_or(s.len(), |n| k + n);
+                (k, end)
+            };
+            let ((xs, xe), (ys, ye)) = (run(x, i), run(y, j));
+            let trim = |s: &[u8]| {
+                let zeros = s.iter().take_while(|&&c| c == b'0').count();
+                s[zeros..].to_vec()
+            };
+            let (nx, ny) = (trim(&x[xs..xe]), trim(&y[ys..ye]));
+            let by_value = nx.len().cmp(&ny.len()).then_with(|| nx.cmp(&ny));
+            if by_value != Ordering::Equal {
+                return by_value;
+            }
+            i = xe;
+            j = ye;
+        } else {
+            if x[i] != y[j] {
+                return x[i].cmp(&y[j]);
+            }
+            i += 1;
+            j += 1;
+        }
+    }
+    (x.len() - i).cmp(&(y.len() - j)).then_with(|| x.cmp(y))
 }
 
 /// Why `path` is not a frame: a FIFO, a folder, a dangling symlink or loop, or another special file.
@@ -849,7 +898,10 @@ fn batch_frames(
                     ))
                 }),
             },
-            BatchReadings::ByIndex { timed, fps } if why_not.is_none() => {
+            // Every entry of an image name takes its place in a timed batch, a frame or not (a
+            // dangling link, a folder): one dropped would give every later frame the reading of
+            // the frame before it. One that is not a frame is named as failed.
+            BatchReadings::ByIndex { timed, fps } => {
                 let i = index;
                 index += 1;
                 Some(crate::io::frame_time(i, *fps).and_then(|t| {
@@ -859,7 +911,6 @@ fn batch_frames(
                         .map_err(|e| Error::invalid(format!("frame {name}"), e.to_string()))
                 }))
             }
-            BatchReadings::ByIndex { .. } => None,
         };
         if reading.is_none() && why_not.is_some() {
             // Not a frame and not meant as one (no reading): not part of the batch.
@@ -1036,4 +1087,40 @@ pub fn correct_video(
     }
     writer.finish()?;
     Ok(frames)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::natural_order;
+    use std::ffi::OsStr;
+
+    #[test]
+    fn names_sort_with_their_numbers_as_numbers() {
+        let mut names = vec![
+            "frame10.jpg",
+            "frame2.jpg",
+            "frame1.jpg",
+            "frame02.jpg",
+            "b.jpg",
+            "a10b2.jpg",
+            "a10b10.jpg",
+            "a9.jpg",
+            "frame.jpg",
+        ];
+        names.sort_by(|a, b| natural_order(OsStr::new(a), OsStr::new(b)));
+        assert_eq!(
+            names,
+            [
+                "a9.jpg",
+                "a10b2.jpg",
+                "a10b10.jpg",
+                "b.jpg",
+                "frame.jpg",
+                "frame1.jpg",
+                "frame02.jpg",
+                "frame2.jpg",
+                "frame10.jpg",
+            ]
+        );
+    }
 }

@@ -105,6 +105,15 @@ impl VideoInfo {
 }
 
 /// The one line a missing tool gives.
+/// `path` as `ffmpeg` and `ffprobe` take it: behind the `file:` protocol, so that a name with a
+/// colon (`2024-01-01T12:30:00.mp4`, as cameras name clips) is not read as a protocol
+/// (`Protocol not found`).
+fn ff_path(path: &Path) -> std::ffi::OsString {
+    let mut p = std::ffi::OsString::from("file:");
+    p.push(path.as_os_str());
+    p
+}
+
 fn missing(tool: &str, e: std::io::Error) -> Error {
     Error::invalid(
         tool,
@@ -135,7 +144,7 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
              :stream_side_data=rotation",
         )
         .args(["-of", "json"])
-        .arg(path)
+        .arg(ff_path(path))
         .stdin(Stdio::null())
         .output()
         .map_err(|e| missing("ffprobe", e))?;
@@ -195,7 +204,7 @@ fn probe_audio(path: &Path) -> Option<String> {
     let out = Command::new("ffprobe")
         .args(["-v", "error", "-select_streams", "a:0", "-show_entries"])
         .args(["stream=codec_name", "-of", "csv=p=0"])
-        .arg(path)
+        .arg(ff_path(path))
         .stdin(Stdio::null())
         .output()
         .ok()?;
@@ -399,7 +408,7 @@ impl VideoReader {
         let mut child = Command::new("ffmpeg")
             // Frames as stored, the size probed (see the module docs).
             .args(["-v", "error", "-nostdin", "-noautorotate", "-i"])
-            .arg(path)
+            .arg(ff_path(path))
             .args(["-map", "0:V:0", "-vf"])
             .arg(format!("fps={}", info.rate))
             .args(["-f", "rawvideo", "-pix_fmt"])
@@ -575,7 +584,7 @@ impl VideoWriter {
             "mp4" | "mov" => rotation.rem_euclid(360),
             _ => 0,
         };
-        cmd.args(["-f", muxer]).arg(temporary.temp_path());
+        cmd.args(["-f", muxer]).arg(ff_path(temporary.temp_path()));
         let mut child = cmd
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
@@ -666,10 +675,10 @@ impl VideoWriter {
         let remux = |audio: AudioCopy| {
             let mut cmd = Command::new("ffmpeg");
             cmd.args(["-v", "error", "-nostdin", "-y", "-i"])
-                .arg(encoded.temp_path());
+                .arg(ff_path(encoded.temp_path()));
             if let Some(source) = &self.audio_of {
                 cmd.arg("-i")
-                    .arg(source)
+                    .arg(ff_path(source))
                     .args(["-map", "0:v", "-map", "1:a"]);
             }
             cmd.args(["-c:v", "copy"]);
@@ -681,7 +690,7 @@ impl VideoWriter {
                     .arg(format!("rotate={}", self.turn));
             }
             cmd.args(["-f", self.muxer])
-                .arg(finished.temp_path())
+                .arg(ff_path(finished.temp_path()))
                 .stdin(Stdio::null());
             output_tracked(&mut cmd).map_err(|e| missing("ffmpeg", e))
         };

@@ -260,6 +260,70 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
 }
 
 #[test]
+fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() {
+    // Frames as `ffmpeg -i clip.mp4 frame%d.jpg` names them (unpadded), frame 3 a dangling link,
+    // macOS AppleDouble files beside them: frame n is levelled at t = (n - 1) / fps, always.
+    let dir = TempDir::new("timed");
+    let scene = scene_copy(&dir);
+    let calib = r_ic_file(&dir);
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).expect("dir");
+    for i in 1..=12 {
+        let f = frames.join(format!("frame{i}.jpg"));
+        if i == 3 {
+            std::os::unix::fs::symlink(dir.join("gone.jpg"), &f).expect("link");
+        } else {
+            std::fs::copy(scene.join(format!("view{i:02}.jpg")), &f).expect("copy");
+        }
+    }
+    for junk in ["._frame1.jpg", "._frame2.jpg"] {
+        std::fs::write(frames.join(junk), [0u8, 5, 22, 7]).expect("junk");
+    }
+    let rows = std::fs::read_to_string(scene.join("readings.csv")).expect("csv");
+    let mut timed = String::from("t,theta,phi\n");
+    for (i, row) in rows.lines().skip(1).take(12).enumerate() {
+        let (_, angles) = row.split_once(',').expect("row");
+        timed.push_str(&format!("{:.1},{angles}\n", i as f64 / 5.0));
+    }
+    let csv = dir.write("timed.csv", &timed);
+    let report = dir.join("report.jsonl");
+    let run = plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", scene.join("camera.json"))
+        .flag("--calib", &calib)
+        .flag("--readings", &csv)
+        .flag("--fps", "5")
+        .flag("--report", &report)
+        .io(&frames, dir.join("out"))
+        .run();
+    assert_eq!(run.status.code(), Some(1), "frame 3 failed");
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("frame3.jpg") && !stderr.contains("._frame"),
+        "{stderr}"
+    );
+    let text = std::fs::read_to_string(&report).expect("report");
+    let mut seen = Vec::new();
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).expect("json line");
+        let name = v["frame"].as_str().expect("frame").to_string();
+        let n: f64 = name
+            .trim_start_matches("frame")
+            .trim_end_matches(".jpg")
+            .parse()
+            .expect("number");
+        let t = v["t"].as_f64().expect("t");
+        assert!(
+            (t - (n - 1.0) / 5.0).abs() < 1e-9,
+            "{name} levelled at t = {t}"
+        );
+        seen.push(n as u32);
+    }
+    assert_eq!(seen, [1, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12], "natural order");
+}
+
+#[test]
 fn a_stopped_batch_leaves_no_temporaries_and_stale_ones_are_swept() {
     let dir = TempDir::new("signal");
     let scene = scene_copy(&dir);

@@ -477,11 +477,34 @@ fn a_12_megapixel_video_with_timed_readings_is_levelled_frame_for_frame() {
         assert!(edges >= 10, "frame {i}: only {edges} edges measured");
         assert!(tilt <= VIDEO_VERTICAL_TOLERANCE, "frame {i}: {tilt}");
     }
-    // A frame beyond the readings' span is named, and nothing is written.
+    // A frame beyond the readings' span is named, and nothing is written: neither the video nor
+    // its report, and the earlier report is left as it was.
+    let before = std::fs::read(dir.join("r.jsonl")).expect("report");
     VideoJob::new(&dir, &cam, "t,theta,phi\n0,2.5,-1.5\n0.3,3.5,-0.5\n")
         .cmd(&input, "out2.mp4")
+        .flag("--report", "r2.jsonl")
         .fails(&["t = 0.400 s", "outside"]);
     assert!(!dir.join("out2.mp4").exists());
+    assert!(!dir.join("r2.jsonl").exists(), "a report of no video");
+    // A refused run (flags a video cannot take, readings by image) leaves the report alone.
+    for (flag, value, needle) in [
+        ("--skip-existing", None, "nothing to resume"),
+        ("--fps", Some("25"), "their own times"),
+    ] {
+        let cmd = VideoJob::new(&dir, &cam, csv_text)
+            .cmd(&input, "out.mp4")
+            .flag("--report", "r.jsonl");
+        let cmd = match value {
+            Some(v) => cmd.flag(flag, v),
+            None => cmd.arg(flag),
+        };
+        cmd.fails(&[flag, needle]);
+    }
+    VideoJob::new(&dir, &cam, "image,theta,phi\nx.jpg,1,2\n")
+        .cmd(&input, "out.mp4")
+        .flag("--report", "r.jsonl")
+        .fails(&["matched by time"]);
+    assert_eq!(std::fs::read(dir.join("r.jsonl")).expect("report"), before);
 }
 
 #[test]
@@ -754,6 +777,11 @@ fn a_batch_input_file_is_a_video_by_its_content() {
     let correct = |input: &Path, output: &str| job.cmd(input, output);
     correct(&mts, "levelled.m2ts").ok();
     assert_eq!(video_frames(&dir.join("levelled.m2ts")).len(), 2);
+    // A clip named with its time of day holds colons, which ffmpeg would read as a protocol.
+    let timed = dir.join("2024-01-01T12:30:00.mp4");
+    std::fs::copy(&mp4, &timed).expect("copy");
+    correct(&timed, "12:30:00-levelled.mp4").ok();
+    assert_eq!(video_frames(&dir.join("12:30:00-levelled.mp4")).len(), 2);
     // The same frames as the MP4 it was copied from gives.
     correct(&mp4, "levelled.ts").ok();
     for (a, b) in video_frames(&dir.join("levelled.m2ts"))

@@ -193,12 +193,16 @@ fn run_batch(
         plumbline::correct::check_batch_side_output(&a.input, &a.output, report)
             .context("--report")?;
     }
-    // Resuming (--skip-existing), the report goes on after the lines of the frames already done.
-    let mut log = a
-        .report
-        .as_deref()
-        .map(|p| FrameLog::create(p, a.skip_existing))
-        .transpose()?;
+    if video {
+        // A video is written whole or not at all: there is no half-done one to resume, and its
+        // frames carry their own times.
+        if a.skip_existing {
+            bail!("--skip-existing: a video is written whole or not at all, so there is nothing to resume; leave it out");
+        }
+        if a.fps.is_some() {
+            bail!("--fps: a video's frames carry their own times (ffprobe's); leave it out");
+        }
+    }
     if let Some(fps) = a.fps {
         if !(fps.is_finite() && fps > 0.0) {
             bail!("--fps: the frame rate must be a finite number > 0, got {fps}");
@@ -216,6 +220,14 @@ fn run_batch(
         check_drift: a.check_drift.is_some(),
         fallback_vp: a.fallback.is_some(),
         ..BatchOptions::default()
+    };
+    // Opened only now, every argument checked, so a refused run leaves an earlier report alone:
+    // a video's report is staged beside it and committed with the video; a folder's goes on
+    // after the lines of the frames already done when resuming (--skip-existing).
+    let mut log = match &a.report {
+        Some(p) if video => Some(FrameLog::staged(p)?),
+        Some(p) => Some(FrameLog::streamed(p, a.skip_existing)),
+        None => None,
     };
     let mut drifted: Vec<String> = Vec::new();
     let mut unmeasured = 0usize;
@@ -259,6 +271,9 @@ fn run_batch(
             |done| progress_open("correcting", "frames", done, start),
             &mut record,
         )?;
+        if let Some(l) = log {
+            l.finish()?;
+        }
         writeln!(
             out,
             "corrected {frames} frame(s) of {} into {}{} ({})",
@@ -291,6 +306,9 @@ fn run_batch(
         |done, total| progress("correcting", "frames", done, total, start),
         &mut record,
     )?;
+    if let Some(l) = log {
+        l.finish()?;
+    }
     let skipped = if a.skip_existing {
         format!(", {} skipped (already whole)", report.skipped)
     } else {
@@ -329,26 +347,80 @@ fn drift_summary(limit: Option<f64>, drifted: &[String], unmeasured: usize) -> S
 }
 
 /// The per-frame report (`--report FILE.jsonl`): a JSON object a line, each written whole and
-/// flushed as its frame is written, so a killed run leaves whole lines for the frames it finished.
+/// flushed as its frame is written. A folder's report ([`FrameLog::streamed`]) is the file itself,
+/// opened at its first line (a run refused before any frame leaves an earlier report alone), so a
+/// killed run leaves whole lines for the frames it finished, which a resumed run goes on after. A
+/// video's ([`FrameLog::staged`]) is a temporary beside it, committed with the video: whole or
+/// absent, as the video is.
 pub(crate) struct FrameLog {
-    file: std::io::BufWriter<std::fs::File>,
+    file: Option<std::io::BufWriter<std::fs::File>>,
     path: PathBuf,
+    append: bool,
+    staged: Option<io::Temporary>,
 }
 
 impl FrameLog {
-    /// Creates the report, or opens it to go on after its last line (`append`).
-    pub(crate) fn create(path: &std::path::Path, append: bool) -> Result<Self> {
+    /// The report of a folder batch, created (or, `append`ing, opened to go on after its last
+    /// line) when its first line is written.
+    pub(crate) fn streamed(path: &std::path::Path, append: bool) -> Self {
+        FrameLog {
+            file: None,
+            path: path.to_path_buf(),
+            append,
+            staged: None,
+        }
+    }
+
+    /// The report of a video: written into a temporary beside `path`, renamed over it by
+    /// [`FrameLog::finish`], removed if the run fails or is stopped.
+    pub(crate) fn staged(path: &std::path::Path) -> Result<Self> {
+        let tmp = io::Temporary::beside(path)
+            .with_context(|| format!("{}: cannot create the report", path.display()))?;
         let file = std::fs::OpenOptions::new()
             .write(true)
-            .create(true)
-            .append(append)
-            .truncate(!append)
-            .open(path)
+            .truncate(true)
+            .open(tmp.temp_path())
             .with_context(|| format!("{}: cannot create the report", path.display()))?;
         Ok(FrameLog {
-            file: std::io::BufWriter::new(file),
+            file: Some(std::io::BufWriter::new(file)),
             path: path.to_path_buf(),
+            append: false,
+            staged: Some(tmp),
         })
+    }
+
+    /// The open report, opening a streamed one at its first line.
+    fn file(&mut self) -> plumbline::Result<&mut std::io::BufWriter<std::fs::File>> {
+        if self.file.is_none() {
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .create(true)
+                .append(self.append)
+                .truncate(!self.append)
+                .open(&self.path)
+                .map_err(|e| plumbline::Error::io(&self.path, e))?;
+            self.file = Some(std::io::BufWriter::new(file));
+        }
+        match self.file.as_mut() {
+            Some(f) => Ok(f),
+            None => Err(plumbline::Error::invalid(
+                self.path.display().to_string(),
+                "the report is not open",
+            )),
+        }
+    }
+
+    /// Ends the run's report: a streamed one that got no line is still made (this run's report
+    /// is empty, not an earlier run's); a staged one is renamed over the report.
+    pub(crate) fn finish(mut self) -> Result<()> {
+        let path = self.path.clone();
+        let io = |e| plumbline::Error::io(&path, e);
+        self.file()?.flush().map_err(io)?;
+        drop(self.file.take());
+        if let Some(tmp) = self.staged.take() {
+            tmp.commit()?;
+        }
+        Ok(())
     }
 
     pub(crate) fn write(&mut self, r: &FrameRecord) -> plumbline::Result<()> {
@@ -370,9 +442,11 @@ impl FrameLog {
             "ms": r.ms,
             "drift_deg": r.drift_deg,
         });
-        let io = |e| plumbline::Error::io(&self.path, e);
-        writeln!(self.file, "{line}").map_err(io)?;
-        self.file.flush().map_err(io)
+        let path = self.path.clone();
+        let io = |e| plumbline::Error::io(&path, e);
+        let file = self.file()?;
+        writeln!(file, "{line}").map_err(io)?;
+        file.flush().map_err(io)
     }
 }
 
