@@ -288,6 +288,24 @@ fn a_bad_setting_is_named_by_its_flag_and_its_value() {
     .flag("--output", "obs.json")
     .fails(&["--min-length: minimum line length must be > 0, got -5"]);
     assert!(!dir.join("obs.json").exists(), "no output on a bad setting");
+    // Lines of a pixel: refused as the flag's, not later by calibration as a line's.
+    Cmd::detect(
+        dir.path(),
+        assets.join("camera.json"),
+        [assets.join("view01.jpg")],
+    )
+    .flag("--min-length", "1")
+    .flag("--output", "obs.json")
+    .fails(&["--min-length: minimum line length must be at least 4 px"]);
+    // A device is no image file, and is named as what it is.
+    Cmd::detect(dir.path(), assets.join("camera.json"), ["/dev/null"])
+        .flag("--output", "obs.json")
+        .fails(&[
+            "/dev/null",
+            "is not a regular file or folder",
+            "character device",
+        ]);
+    assert!(!dir.join("obs.json").exists(), "no output on a bad setting");
     let (c, o) = system1_files(&dir, 1);
     plumbline(dir.path())
         .arg("simulate")

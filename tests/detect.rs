@@ -461,11 +461,19 @@ fn bad_detection_options_are_named() {
         ),
         (
             DetectOptions {
+                min_length_px: 1.0,
+                ..DetectOptions::default()
+            },
+            "min_length_px",
+            "minimum line length must be at least 4 px (a shorter segment has no direction to speak of, and calibration takes no line under 2 px), got 1",
+        ),
+        (
+            DetectOptions {
                 min_length_px: f64::NAN,
                 ..DetectOptions::default()
             },
             "min_length_px",
-            "minimum line length must be > 0, got NaN",
+            "minimum line length must be a finite number > 0, got NaN",
         ),
         (
             DetectOptions {
@@ -497,7 +505,7 @@ fn bad_detection_options_are_named() {
                 ..DetectOptions::default()
             },
             "weak_edge_fraction",
-            "weak edge fraction must be > 0, got NaN",
+            "weak edge fraction must be a finite number > 0, got NaN",
         ),
     ] {
         let err = Detector::new(camera(), o, BackendChoice::Cpu)

@@ -532,6 +532,30 @@ fn detect_refuses_two_images_of_one_name_or_overlay() {
         .flag("--overlay", dir.join("overlays")),
         &["both overlays would be view01.png"],
     );
+    // One photo under two names, through a link or as a copy: it would weigh twice in a fit.
+    std::os::unix::fs::symlink(dir.join("a/view01.jpg"), dir.join("a/again.jpg")).expect("link");
+    std::fs::copy(scene.join("view03.jpg"), dir.join("b/copy03.jpg")).expect("copy");
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(
+            dir.path(),
+            &camera,
+            [dir.join("a/view01.jpg"), dir.join("a/again.jpg")],
+        )
+        .flag("--output", &obs),
+        &["one photo given twice", "through a link"],
+    );
+    refused_unchanged(
+        dir.path(),
+        plumbline(dir.path())
+            .arg("calibrate-camera")
+            .flag("--board", "9x6")
+            .flag("--square", "0.025")
+            .flag("--output", dir.join("cam.json"))
+            .arg(scene.join("view03.jpg"))
+            .arg(dir.join("b/copy03.jpg")),
+        &["one photo given twice", "the same bytes"],
+    );
     // Without overlays, one stem is fine.
     Cmd::detect(
         dir.path(),

@@ -258,7 +258,89 @@ pub(crate) fn check_names_distinct(files: &[PathBuf]) -> Result<()> {
             );
         }
     }
+    check_files_distinct(files)
+}
+
+/// Refuses one photo given twice under two names (a link, a hard link or a copy): counted as two
+/// views it weighs twice in a fit and shrinks the fit's reported uncertainty while biasing it.
+/// Files are compared by identity (device and inode, through links), then byte for byte among
+/// those of one size.
+fn check_files_distinct(files: &[PathBuf]) -> Result<()> {
+    use std::os::unix::fs::MetadataExt;
+    let mut by_id = std::collections::HashMap::new();
+    let mut by_size: std::collections::HashMap<u64, Vec<&PathBuf>> =
+        std::collections::HashMap::new();
+    let twice = |a: &PathBuf, b: &PathBuf, how: &str| {
+        anyhow::anyhow!(
+            "{} and {}: one photo given twice ({how}); as two views it would weigh twice in the \
+             fit: give each photo once",
+            a.display(),
+            b.display()
+        )
+    };
+    for f in files {
+        // Unreadable files are left to the reader, which names them.
+        let Ok(m) = std::fs::metadata(f) else {
+            continue;
+        };
+        if let Some(other) = by_id.insert((m.dev(), m.ino()), f) {
+            return Err(twice(other, f, "one file, through a link"));
+        }
+        by_size.entry(m.len()).or_default().push(f);
+    }
+    for same_size in by_size.values().filter(|v| v.len() > 1) {
+        // The ends first (a frame stream's files are all of one size): only files whose ends
+        // agree are compared whole.
+        let mut seen: Vec<(&PathBuf, Vec<u8>)> = Vec::new();
+        for f in same_size {
+            let Ok(ends) = file_ends(f) else {
+                continue;
+            };
+            for (other, _) in seen.iter().filter(|(_, e)| *e == ends) {
+                if same_bytes(other, f).unwrap_or(false) {
+                    return Err(twice(other, f, "the same bytes"));
+                }
+            }
+            seen.push((f, ends));
+        }
+    }
     Ok(())
+}
+
+/// Bytes read from each end of a file to tell files of one size apart.
+const END_BYTES: u64 = 64 * 1024;
+
+/// The first and last [`END_BYTES`] of a file.
+fn file_ends(path: &std::path::Path) -> std::io::Result<Vec<u8>> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path)?;
+    let len = f.metadata()?.len();
+    let mut out = Vec::new();
+    (&mut f).take(END_BYTES).read_to_end(&mut out)?;
+    if len > END_BYTES {
+        f.seek(SeekFrom::Start(
+            len.saturating_sub(END_BYTES).max(END_BYTES),
+        ))?;
+        f.take(END_BYTES).read_to_end(&mut out)?;
+    }
+    Ok(out)
+}
+
+/// Whether two files hold the same bytes, read a block at a time.
+fn same_bytes(a: &std::path::Path, b: &std::path::Path) -> std::io::Result<bool> {
+    use std::io::Read;
+    let (mut x, mut y) = (std::fs::File::open(a)?, std::fs::File::open(b)?);
+    let (mut bx, mut by) = (vec![0u8; 1 << 20], vec![0u8; 1 << 20]);
+    loop {
+        let n = x.read(&mut bx)?;
+        if n == 0 {
+            return Ok(y.read(&mut by[..1])? == 0);
+        }
+        y.read_exact(&mut by[..n])?;
+        if bx[..n] != by[..n] {
+            return Ok(false);
+        }
+    }
 }
 
 /// The output policy, before any work: no output may be, hold or lie inside an input

@@ -46,6 +46,14 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
             out.extend(files);
         } else if p.is_file() {
             out.push(p.clone());
+        } else if let Ok(m) = std::fs::metadata(p) {
+            return Err(Error::invalid(
+                p.display().to_string(),
+                format!(
+                    "is not a regular file or folder ({}); images are read from files",
+                    crate::io::file_kind(&m)
+                ),
+            ));
         } else {
             return Err(Error::io(
                 p,

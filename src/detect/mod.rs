@@ -121,6 +121,11 @@ impl Default for DetectOptions {
     }
 }
 
+/// The shortest minimum line length: twice the shortest line calibration takes
+/// ([`crate::solve::MIN_LINE_LENGTH_PX`]), so that every segment detection keeps (at least three
+/// quarters of the minimum, [`segments::corner_allowance_px`]) is one calibration can use.
+pub const MIN_MIN_LENGTH_PX: f64 = 2.0 * crate::solve::MIN_LINE_LENGTH_PX;
+
 impl DetectOptions {
     /// Checks the settings, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
@@ -147,12 +152,30 @@ impl DetectOptions {
             ("consensus_deg", "consensus angle", self.consensus_deg),
         ];
         for (field, what, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
+            if !v.is_finite() {
+                return Err(Error::setting(
+                    field,
+                    format!("{what} must be a finite number > 0, got {v}"),
+                ));
+            }
+            if v <= 0.0 {
                 return Err(Error::setting(
                     field,
                     format!("{what} must be > 0, got {v}"),
                 ));
             }
+        }
+        if self.min_length_px < MIN_MIN_LENGTH_PX {
+            return Err(Error::setting(
+                "min_length_px",
+                format!(
+                    "minimum line length must be at least {MIN_MIN_LENGTH_PX} px (a shorter \
+                     segment has no direction to speak of, and calibration takes no line under \
+                     {} px), got {}",
+                    crate::solve::MIN_LINE_LENGTH_PX,
+                    self.min_length_px
+                ),
+            ));
         }
         if self.weak_edge_fraction > 1.0 {
             return Err(Error::setting(
