@@ -605,4 +605,9 @@ fn os_errors_print_once_on_one_line() {
         .flag("--output", "no/such/dir/cal.json")
         .fails(&["no/such/dir"]);
     assert_eq!(line.matches("does not exist").count(), 1, "{line}");
+    // A file where the output's folder should be: said as such.
+    std::fs::write(dir.join("afile"), "x").expect("file");
+    Cmd::calibrate(dir.path(), &c, &o)
+        .flag("--output", "afile/cal.json")
+        .fails(&["output folder afile is not a folder"]);
 }

@@ -458,6 +458,8 @@ fn bad_images_and_homographies_get_one_clear_line() {
         |tilt: &str| Cmd::correct(dir.path(), "cpu", &cam, &calib, tilt).io(&frame, "o.png");
     correct_tilt("60,45").fails(&["domain"]);
     correct_tilt("abc").fails(&["--tilt"]);
+    correct_tilt("5,5,5").fails(&["--tilt", "two angles", "got 3 value(s)"]);
+    correct_tilt("5").fails(&["--tilt", "two angles", "got 1 value(s)"]);
     // Singular homography, zero size, unknown output format, missing input.
     let singular = dir.write(
         "singular.json",

@@ -799,6 +799,15 @@ fn a_batch_input_file_is_a_video_by_its_content() {
     ffmpeg("-f lavfi -i sine=d=1", &png, cover, &m4a);
     correct(&m4a, "out.mp4").fails(&["song.m4a", "no video stream", "cover picture"]);
     correct(&png, "out.mp4").fails(&["--input", "cover.png", "one image", "--tilt"]);
+    // The content decides, not the name: a JPEG named .mp4 is one image, an MP4 named .jpg a video.
+    let photo = dir.join("photo.mp4");
+    write_image(&frames[0], &dir.join("photo.jpg")).expect("jpeg");
+    std::fs::rename(dir.join("photo.jpg"), &photo).expect("rename");
+    correct(&photo, "out.mp4").fails(&["photo.mp4", "one image", "--tilt"]);
+    let misnamed = dir.join("clip.jpg");
+    std::fs::copy(&mp4, &misnamed).expect("copy");
+    correct(&misnamed, "misnamed.mp4").ok();
+    assert_eq!(video_frames(&dir.join("misnamed.mp4")).len(), 2);
     correct(&mts, "out.3gp").fails(&["out.3gp", "not a video file name", "mp4"]);
     correct(&dir.join("absent.mp4"), "out.mp4").fails(&["--input", "absent.mp4"]);
     for gone in ["out.mp4", "out.3gp"] {

@@ -166,14 +166,26 @@ fn input_is_video(input: &std::path::Path, readings: &io::Readings) -> Result<bo
     if meta.is_dir() {
         return Ok(false);
     }
-    if plumbline::correct::is_image_name(input) {
+    // The content decides where there is one to read (a FIFO is not opened: it would block): a
+    // JPEG named `.mp4` is one image, an MP4 named `.jpg` a video.
+    let head = if meta.is_file() {
+        let mut head = Vec::new();
+        std::fs::File::open(input)
+            .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64), &mut head))
+            .map_err(|e| anyhow::anyhow!("--input: {}: {e}", input.display()))?;
+        head
+    } else {
+        Vec::new()
+    };
+    let named_image = plumbline::correct::is_image_name(input);
+    if plumbline::image::is_still_image(&head) || (named_image && head.is_empty()) {
         bail!(
             "--input: {}: is one image: level it with --tilt THETA,PHI (--readings takes a folder \
              of images or a video)",
             input.display()
         );
     }
-    Ok(is_video(input) || matches!(readings, io::Readings::ByTime(_)))
+    Ok(is_video(input) || named_image || matches!(readings, io::Readings::ByTime(_)))
 }
 
 /// `correct --readings CSV`: a folder of stills or a video, pipelined.
@@ -452,9 +464,13 @@ impl FrameLog {
 
 /// `--tilt THETA,PHI`.
 fn parse_tilt(text: &str) -> Result<Reading> {
-    let (t, p) = text
-        .split_once(',')
-        .ok_or_else(|| anyhow::anyhow!("--tilt {text:?}: expected THETA,PHI in degrees"))?;
+    let parts: Vec<&str> = text.split(',').collect();
+    let [t, p] = parts[..] else {
+        bail!(
+            "--tilt {text:?}: expected THETA,PHI in degrees (two angles), got {} value(s)",
+            parts.len()
+        );
+    };
     let theta = parse_angle_deg(t).with_context(|| "--tilt theta")?;
     let phi = parse_angle_deg(p).with_context(|| "--tilt phi")?;
     Reading::new(theta, phi).with_context(|| "--tilt")

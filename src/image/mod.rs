@@ -33,7 +33,9 @@ mod tiff;
 mod turbo;
 mod write;
 
-pub use read::{decode_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS};
+pub use read::{
+    decode_image, is_still_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS,
+};
 pub use write::{
     check_output_type, encode_image, encode_parts, format_for_path, write_image, PNG_COMPRESSION,
     PNG_FILTER,

@@ -137,6 +137,17 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
     decode(Cursor::new(bytes), format, jpeg, path, options)
 }
 
+/// Whether a file starting with `head` is a still image of a kind plumbline reads (PNG, JPEG, TIFF
+/// or PNM), whatever its name says: a JPEG named `.mp4` is one image, an MP4 named `.jpg` is not.
+pub fn is_still_image(head: &[u8]) -> bool {
+    head.starts_with(b"II+\0")
+        || head.starts_with(b"MM\0+")
+        || matches!(
+            image::guess_format(head),
+            Ok(ImageFormat::Png | ImageFormat::Jpeg | ImageFormat::Tiff | ImageFormat::Pnm)
+        )
+}
+
 /// The format of an image starting with `head`; one that plumbline does not read is refused.
 fn sniff(head: &[u8], path: &Path) -> Result<ImageFormat> {
     if head.is_empty() {

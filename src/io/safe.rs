@@ -237,12 +237,14 @@ pub(crate) fn parent_dir(path: &Path) -> Result<PathBuf> {
         _ => PathBuf::from("."),
     };
     if !dir.is_dir() {
+        let (kind, why) = if dir.exists() {
+            (std::io::ErrorKind::NotADirectory, "is not a folder")
+        } else {
+            (std::io::ErrorKind::NotFound, "does not exist")
+        };
         return Err(Error::io(
             path,
-            std::io::Error::new(
-                std::io::ErrorKind::NotFound,
-                format!("output folder {} does not exist", dir.display()),
-            ),
+            std::io::Error::new(kind, format!("output folder {} {why}", dir.display())),
         ));
     }
     Ok(dir)
