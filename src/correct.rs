@@ -1005,8 +1005,7 @@ pub fn correct_video(
     }
     let planner = corrector.planner();
     let (mut vp, mut drift) = stream_checks(&planner, options)?;
-    let mut writer =
-        VideoWriter::create_rotated(output, &info.rate, (cw, ch), info.format(), info.rotation)?;
+    let mut writer = VideoWriter::create_like(output, &info, (cw, ch), info.format())?;
     if info.audio.is_some() {
         writer.keep_audio_of(input);
     }

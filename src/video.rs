@@ -91,6 +91,41 @@ pub struct VideoInfo {
     pub rotation: i32,
     /// The codec of the file's first audio stream (`aac`, `pcm_s16le`, ...), `None` without sound.
     pub audio: Option<String>,
+    /// The sample (pixel) aspect ratio where it is not square (`(4, 3)`: anamorphic), which
+    /// players stretch the frames by; `None` for square pixels or none given.
+    pub sample_aspect: Option<(u32, u32)>,
+    /// The stream's colour tags, as `ffprobe` names them.
+    pub colour: ColourTags,
+}
+
+/// A video stream's colour description (`ffprobe`'s names; `None` where unknown or unspecified):
+/// which matrix turns its YUV into RGB, its primaries, its transfer curve and its range. A
+/// levelled video is converted back to YUV with the same matrix and range and carries the same
+/// tags, so players show its colours as they showed the input's.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ColourTags {
+    /// The YUV matrix (`bt709`, `smpte170m`, `bt2020nc`, ...).
+    pub space: Option<String>,
+    /// The primaries (`bt709`, `bt2020`, ...).
+    pub primaries: Option<String>,
+    /// The transfer curve (`bt709`, `smpte2084`, `arib-std-b67`, ...).
+    pub transfer: Option<String>,
+    /// `tv` (limited) or `pc` (full).
+    pub range: Option<String>,
+}
+
+impl ColourTags {
+    /// `swscale`'s name for the matrix (`scale=out_color_matrix=`), where it has one.
+    fn scale_matrix(&self) -> Option<&'static str> {
+        Some(match self.space.as_deref()? {
+            "bt709" => "bt709",
+            "smpte170m" | "bt470bg" => "bt601",
+            "fcc" => "fcc",
+            "smpte240m" => "smpte240m",
+            "bt2020nc" | "bt2020c" => "bt2020",
+            _ => return None,
+        })
+    }
 }
 
 impl VideoInfo {
@@ -140,7 +175,8 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
     let out = Command::new("ffprobe")
         .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
         .arg(
-            "stream=width,height,r_frame_rate,avg_frame_rate,pix_fmt,bits_per_raw_sample\
+            "stream=width,height,r_frame_rate,avg_frame_rate,pix_fmt,bits_per_raw_sample,\
+             sample_aspect_ratio,color_space,color_primaries,color_transfer,color_range\
              :stream_side_data=rotation",
         )
         .args(["-of", "json"])
@@ -187,6 +223,16 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         .and_then(|list| list.iter().find_map(|d| d["rotation"].as_f64()))
         .filter(|r| r.is_finite() && r.abs() <= 360.0)
         .map_or(0, |r| r.round() as i32);
+    let sample_aspect = s["sample_aspect_ratio"].as_str().and_then(|r| {
+        let (n, d) = r.split_once(':')?;
+        let (n, d) = (n.parse::<u32>().ok()?, d.parse::<u32>().ok()?);
+        (n > 0 && d > 0 && n != d).then_some((n, d))
+    });
+    let tag = |k: &str| {
+        s[k].as_str()
+            .filter(|v| !v.is_empty() && *v != "unknown" && *v != "unspecified")
+            .map(str::to_string)
+    };
     Ok(VideoInfo {
         width,
         height,
@@ -196,6 +242,13 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         pix_fmt,
         rotation,
         audio: probe_audio(path),
+        sample_aspect,
+        colour: ColourTags {
+            space: tag("color_space"),
+            primaries: tag("color_primaries"),
+            transfer: tag("color_transfer"),
+            range: tag("color_range").filter(|r| r == "tv" || r == "pc"),
+        },
     })
 }
 
@@ -546,6 +599,47 @@ impl VideoWriter {
         format: PixelFormat,
         rotation: i32,
     ) -> Result<Self> {
+        Self::spawn(
+            path,
+            rate,
+            size,
+            format,
+            rotation,
+            None,
+            &ColourTags::default(),
+        )
+    }
+
+    /// As [`VideoWriter::create_rotated`] with `like`'s rate and rotation, and its sample aspect
+    /// ratio and colour ([`ColourTags`]: an MP4, MOV or MPEG-TS is converted to YUV with the
+    /// input's matrix and range and tagged as the input was; other containers get the aspect
+    /// ratio only): frames of `size` and `format` levelled from the video `like` describes.
+    pub fn create_like(
+        path: &Path,
+        like: &VideoInfo,
+        size: (u32, u32),
+        format: PixelFormat,
+    ) -> Result<Self> {
+        Self::spawn(
+            path,
+            &like.rate,
+            size,
+            format,
+            like.rotation,
+            like.sample_aspect,
+            &like.colour,
+        )
+    }
+
+    fn spawn(
+        path: &Path,
+        rate: &str,
+        size: (u32, u32),
+        format: PixelFormat,
+        rotation: i32,
+        sample_aspect: Option<(u32, u32)>,
+        colour: &ColourTags,
+    ) -> Result<Self> {
         let muxer = muxer_for(path).ok_or_else(|| {
             let names: Vec<&str> = VIDEO_EXTENSIONS.iter().map(|(e, _)| *e).collect();
             Error::invalid(
@@ -576,9 +670,38 @@ impl VideoWriter {
             "-i",
             "-",
         ]);
+        let mut filters = Vec::new();
         if matches!(muxer, "mp4" | "mov" | "mpegts") {
             // H.264 (MPEG-TS would take MPEG-2 by default), in the chroma players expect.
-            cmd.args(["-c:v", "libx264", "-pix_fmt", mp4_pix_fmt(size, format)]);
+            let pix_fmt = mp4_pix_fmt(size, format);
+            cmd.args(["-c:v", "libx264", "-pix_fmt", pix_fmt]);
+            // Back to YUV with the input's matrix and range (swscale would take BT.601 and limited
+            // range, and an HD input's BT.709 colours would shift), tagged as the input was.
+            if let Some(matrix) = colour.scale_matrix() {
+                let range = colour.range.as_deref().unwrap_or("tv");
+                filters.push(format!(
+                    "scale=out_color_matrix={matrix}:out_range={range},format={pix_fmt}"
+                ));
+                cmd.args(["-color_range", range]);
+                if let Some(space) = &colour.space {
+                    cmd.args(["-colorspace", space.as_str()]);
+                }
+            }
+            // Primaries and transfer describe the RGB samples, which levelling keeps as they are.
+            for (flag, value) in [
+                ("-color_primaries", &colour.primaries),
+                ("-color_trc", &colour.transfer),
+            ] {
+                if let Some(v) = value {
+                    cmd.args([flag, v.as_str()]);
+                }
+            }
+        }
+        if let Some((n, d)) = sample_aspect {
+            filters.push(format!("setsar={n}/{d}"));
+        }
+        if !filters.is_empty() {
+            cmd.arg("-vf").arg(filters.join(","));
         }
         let turn = match muxer {
             "mp4" | "mov" => rotation.rem_euclid(360),

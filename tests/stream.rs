@@ -1041,3 +1041,34 @@ fn a_video_stopped_by_sigterm_stops_its_ffmpeg_and_leaves_nothing() {
         }
     }
 }
+
+/// An anamorphic HD clip tagged BT.709 (what camcorders and phones write): the levelled video keeps
+/// its sample aspect ratio and colour tags, and is converted back to YUV with the clip's own matrix,
+/// so players stretch and colour it as they did the input (untagged, players take an HD frame as
+/// BT.709 and swscale's default conversion is BT.601).
+#[test]
+fn a_video_keeps_its_aspect_ratio_and_colour_tags() {
+    let dir = TempDir::new("video_tags");
+    let (_, plain) = two_frame_video(&dir, "plain.mp4");
+    let tagged = dir.join("tagged.mp4");
+    ffmpeg(
+        "",
+        &plain,
+        "-c:v libx264 -pix_fmt yuv420p -vf setsar=4/3 -colorspace bt709 -color_primaries bt709 \
+         -color_trc bt709 -color_range tv",
+        &tagged,
+    );
+    let before = plumbline::video::probe(&tagged).expect("probe");
+    assert_eq!(before.sample_aspect, Some((4, 3)));
+    assert_eq!(before.colour.space.as_deref(), Some("bt709"));
+    let job = VideoJob::new(&dir, &camera(), "t,theta,phi\n0,1,-2\n1,1.25,-1.9\n");
+    for name in ["levelled.mp4", "levelled.mkv"] {
+        job.cmd(&tagged, name).ok();
+        let after = plumbline::video::probe(&dir.join(name)).expect("probe");
+        assert_eq!(after.sample_aspect, Some((4, 3)), "{name}");
+        if name.ends_with(".mp4") {
+            assert_eq!(after.colour, before.colour, "{name}");
+        }
+        assert_eq!(video_frames(&dir.join(name)).len(), 2);
+    }
+}
