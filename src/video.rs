@@ -656,6 +656,15 @@ impl VideoWriter {
                 format!("video frames must be RGB8 or RGB16, got {}", format.name()),
             ));
         }
+        if muxer == "mpeg" && !mpeg1_rate(rate) {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                format!(
+                    "is MPEG-1 video, which has no frame rate of {rate} (it takes 24000/1001, 24, \
+                     25, 30000/1001, 30, 50, 60000/1001 and 60): write .mp4, .mkv or .ts"
+                ),
+            ));
+        }
         let temporary = crate::io::Temporary::beside(path)?;
         let mut cmd = Command::new("ffmpeg");
         cmd.args([
@@ -847,6 +856,25 @@ impl VideoWriter {
 /// The pixel format an MP4, MOV or MPEG-TS of `size` and `format` is encoded in: 4:2:0, which players
 /// expect, where both sides are even (it halves them), else 4:4:4 (`libx264` refuses 4:2:0 of an
 /// odd side); 10 bits where the frames have 16.
+/// Whether `rate` (`ffmpeg`'s `n/d` or a whole number) is one of MPEG-1 video's frame rates.
+fn mpeg1_rate(rate: &str) -> bool {
+    const RATES: [(u64, u64); 8] = [
+        (24000, 1001),
+        (24, 1),
+        (25, 1),
+        (30000, 1001),
+        (30, 1),
+        (50, 1),
+        (60000, 1001),
+        (60, 1),
+    ];
+    let (n, d) = rate.split_once('/').unwrap_or((rate, "1"));
+    let (Ok(n), Ok(d)) = (n.trim().parse::<u64>(), d.trim().parse::<u64>()) else {
+        return false;
+    };
+    d > 0 && RATES.iter().any(|&(a, b)| n * b == a * d)
+}
+
 fn mp4_pix_fmt(size: (u32, u32), format: PixelFormat) -> &'static str {
     let even = size.0 % 2 == 0 && size.1 % 2 == 0;
     match (even, format == PixelFormat::Rgb16) {

@@ -809,8 +809,10 @@ fn a_batch_input_file_is_a_video_by_its_content() {
     correct(&misnamed, "misnamed.mp4").ok();
     assert_eq!(video_frames(&dir.join("misnamed.mp4")).len(), 2);
     correct(&mts, "out.3gp").fails(&["out.3gp", "not a video file name", "mp4"]);
+    // MPEG-1 has eight frame rates, and 5 fps is none of them: refused before anything is decoded.
+    correct(&mts, "out.mpg").fails(&["out.mpg", "MPEG-1", "no frame rate of 5/1"]);
     correct(&dir.join("absent.mp4"), "out.mp4").fails(&["--input", "absent.mp4"]);
-    for gone in ["out.mp4", "out.3gp"] {
+    for gone in ["out.mp4", "out.3gp", "out.mpg"] {
         assert!(!dir.join(gone).exists());
     }
 }

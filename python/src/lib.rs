@@ -37,8 +37,21 @@ use plumbline::{BackendChoice, Error};
 /// The library's error as the Python exception its kind calls for, with its message.
 fn py_error(e: Error) -> PyErr {
     let message = e.to_string();
+    // OSError's own subclasses where the kind says which (as Python's open() raises them).
+    let kind = e.io_error().map(std::io::Error::kind);
     match e {
-        Error::Io { .. } | Error::RawIo(_) => PyOSError::new_err(message),
+        Error::Io { .. } | Error::RawIo(_) => match kind {
+            Some(std::io::ErrorKind::NotFound) => {
+                pyo3::exceptions::PyFileNotFoundError::new_err(message)
+            }
+            Some(std::io::ErrorKind::IsADirectory) => {
+                pyo3::exceptions::PyIsADirectoryError::new_err(message)
+            }
+            Some(std::io::ErrorKind::PermissionDenied) => {
+                pyo3::exceptions::PyPermissionError::new_err(message)
+            }
+            _ => PyOSError::new_err(message),
+        },
         Error::NoAdapter(_) | Error::RequestDevice(_) | Error::Poll(_) | Error::Gpu(_) => {
             PyRuntimeError::new_err(message)
         }
@@ -659,7 +672,8 @@ impl Corrector {
         canvas: &str,
     ) -> PyResult<Self> {
         let choice: BackendChoice = backend.parse().map_err(py_error)?;
-        let shape = match canvas {
+        // Any case, as `backend` is taken.
+        let shape = match canvas.to_ascii_lowercase().as_str() {
             "same" => Canvas::Same,
             "fit" => Canvas::Fit,
             "crop" => Canvas::Crop,

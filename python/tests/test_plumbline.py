@@ -358,6 +358,8 @@ def test_bad_frames_and_outputs_are_refused_by_name(small):
 def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
     _, cam, cal = small
     assert "canvas" in error(ValueError, plumbline.Corrector, cam, cal, canvas="wide")
+    assert plumbline.Corrector(cam, cal, backend="CPU", canvas="FIT").output_size(1, 2) == plumbline.Corrector(cam, cal, backend="cpu", canvas="fit").output_size(1, 2)
+    assert "/" in error(IsADirectoryError, plumbline.Camera.load, tmp_path)
     assert "backend" in error(ValueError, plumbline.Corrector, cam, cal, backend="tpu").lower()
     assert "fx" in error(ValueError, plumbline.Camera.from_dict, {"width": 320, "height": 240, "fy": 1.0, "cx": 1.0, "cy": 1.0})
     bad = {"width": 320, "height": 240, "fx": float("nan"), "fy": 300.0, "cx": 160.0, "cy": 120.0}

@@ -188,6 +188,30 @@ fn input_is_video(input: &std::path::Path, readings: &io::Readings) -> Result<bo
     Ok(is_video(input) || named_image || matches!(readings, io::Readings::ByTime(_)))
 }
 
+/// The batch flags' values, and those a video cannot take: a video is written whole or not at
+/// all, so there is no half-done one to resume, and its frames carry their own times.
+fn check_batch_flags(a: &CorrectArgs, video: bool) -> Result<()> {
+    if video && a.skip_existing {
+        bail!("--skip-existing: a video is written whole or not at all, so there is nothing to resume; leave it out");
+    }
+    if video && a.fps.is_some() {
+        bail!("--fps: a video's frames carry their own times (ffprobe's); leave it out");
+    }
+    if let Some(fps) = a.fps {
+        if !(fps.is_finite() && fps > 0.0) {
+            bail!("--fps: the frame rate must be a finite number > 0, got {fps}");
+        }
+    }
+    if let Some(d) = a.check_drift {
+        if !(d.is_finite() && d >= 0.0) {
+            bail!(
+                "--check-drift: the drift limit must be a finite number of degrees >= 0, got {d}"
+            );
+        }
+    }
+    Ok(())
+}
+
 /// `correct --readings CSV`: a folder of stills or a video, pipelined.
 fn run_batch(
     a: &CorrectArgs,
@@ -205,28 +229,7 @@ fn run_batch(
         plumbline::correct::check_batch_side_output(&a.input, &a.output, report)
             .context("--report")?;
     }
-    if video {
-        // A video is written whole or not at all: there is no half-done one to resume, and its
-        // frames carry their own times.
-        if a.skip_existing {
-            bail!("--skip-existing: a video is written whole or not at all, so there is nothing to resume; leave it out");
-        }
-        if a.fps.is_some() {
-            bail!("--fps: a video's frames carry their own times (ffprobe's); leave it out");
-        }
-    }
-    if let Some(fps) = a.fps {
-        if !(fps.is_finite() && fps > 0.0) {
-            bail!("--fps: the frame rate must be a finite number > 0, got {fps}");
-        }
-    }
-    if let Some(d) = a.check_drift {
-        if !(d.is_finite() && d >= 0.0) {
-            bail!(
-                "--check-drift: the drift limit must be a finite number of degrees >= 0, got {d}"
-            );
-        }
-    }
+    check_batch_flags(a, video)?;
     let batch = BatchOptions {
         skip_existing: a.skip_existing,
         check_drift: a.check_drift.is_some(),

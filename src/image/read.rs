@@ -635,9 +635,15 @@ fn require_regular(path: &Path, meta: &Metadata) -> Result<()> {
         return Ok(());
     }
     let kind = crate::io::file_kind(meta);
-    Err(Error::invalid(
-        path.display().to_string(),
-        format!("is not a regular file ({kind})"),
+    // An I/O error (Python's OSError: IsADirectoryError's family), not a value's.
+    let error_kind = if meta.is_dir() {
+        std::io::ErrorKind::IsADirectory
+    } else {
+        std::io::ErrorKind::InvalidInput
+    };
+    Err(Error::io(
+        path,
+        std::io::Error::new(error_kind, format!("is not a regular file ({kind})")),
     ))
 }
 

@@ -86,13 +86,23 @@ pub fn file_kind(meta: &std::fs::Metadata) -> &'static str {
 /// read: a FIFO, a device or a folder is refused before it is opened, so no read ever blocks.
 pub fn read_text(path: &Path) -> Result<String> {
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    // I/O errors (the file cannot be read as text at all), not a content's.
     if meta.is_dir() {
-        return Err(Error::parse(path, "is a directory, expected a file"));
+        return Err(Error::io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::IsADirectory,
+                "is a directory, expected a file",
+            ),
+        ));
     }
     if !meta.is_file() {
-        return Err(Error::parse(
+        return Err(Error::io(
             path,
-            format!("is not a regular file ({})", file_kind(&meta)),
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("is not a regular file ({})", file_kind(&meta)),
+            ),
         ));
     }
     if meta.len() > MAX_TEXT_FILE_BYTES {
