@@ -313,10 +313,7 @@ impl Planner {
     /// Whether any output pixel of `map` has a source ([`WarpMap::shows_input`], with the image of
     /// the input's centre through the lens and `h`).
     fn shows_input(&self, map: &WarpMap, h: &Matrix3<f64>) -> bool {
-        let centre = Vector2::new(
-            (self.camera.width as f64 - 1.0) / 2.0,
-            (self.camera.height as f64 - 1.0) / 2.0,
-        );
+        let centre = crate::warp::frame_centre((self.camera.width, self.camera.height));
         let u = self.camera.undistort_pixel(&centre);
         let q = h * Vector3::new(u.x, u.y, 1.0);
         map.shows_input((q.z > 0.0).then(|| Vector2::new(q.x / q.z, q.y / q.z)))

@@ -139,7 +139,6 @@ impl VideoInfo {
     }
 }
 
-/// The one line a missing tool gives.
 /// `path` as `ffmpeg` and `ffprobe` take it: behind the `file:` protocol, so that a name with a
 /// colon (`2024-01-01T12:30:00.mp4`, as cameras name clips) is not read as a protocol
 /// (`Protocol not found`).
@@ -149,6 +148,7 @@ fn ff_path(path: &Path) -> std::ffi::OsString {
     p
 }
 
+/// The one line a missing tool gives.
 fn missing(tool: &str, e: std::io::Error) -> Error {
     Error::invalid(
         tool,
@@ -853,9 +853,6 @@ impl VideoWriter {
     }
 }
 
-/// The pixel format an MP4, MOV or MPEG-TS of `size` and `format` is encoded in: 4:2:0, which players
-/// expect, where both sides are even (it halves them), else 4:4:4 (`libx264` refuses 4:2:0 of an
-/// odd side); 10 bits where the frames have 16.
 /// Whether `rate` (`ffmpeg`'s `n/d` or a whole number) is one of MPEG-1 video's frame rates.
 fn mpeg1_rate(rate: &str) -> bool {
     const RATES: [(u64, u64); 8] = [
@@ -875,6 +872,9 @@ fn mpeg1_rate(rate: &str) -> bool {
     d > 0 && RATES.iter().any(|&(a, b)| n * b == a * d)
 }
 
+/// The pixel format an MP4, MOV or MPEG-TS of `size` and `format` is encoded in: 4:2:0, which players
+/// expect, where both sides are even (it halves them), else 4:4:4 (`libx264` refuses 4:2:0 of an
+/// odd side); 10 bits where the frames have 16.
 fn mp4_pix_fmt(size: (u32, u32), format: PixelFormat) -> &'static str {
     let even = size.0 % 2 == 0 && size.1 % 2 == 0;
     match (even, format == PixelFormat::Rgb16) {

@@ -442,28 +442,21 @@ fn a_non_finite_alpha_is_refused_as_a_setting_not_blamed_on_the_image() {
     }
     let dir = TempDir::new("alpha");
     let calib = r_ic_only(&dir, "calib.json", &synth::system1_r_ic());
-    let line = Cmd::correct(
-        dir.path(),
-        "cpu",
-        scene_assets().join("camera.json"),
-        &calib,
-        "1.5,-2",
-    )
-    .io(scene_assets().join("view01.jpg"), "out.png")
-    .flag("--alpha", "nan")
-    .fails(&["alpha", "NaN"]);
+    let with_alpha = |alpha: &str| {
+        Cmd::correct(
+            dir.path(),
+            "cpu",
+            scene_assets().join("camera.json"),
+            &calib,
+            "1.5,-2",
+        )
+        .io(scene_assets().join("view01.jpg"), "out.png")
+        .flag("--alpha", alpha)
+    };
+    let line = with_alpha("nan").fails(&["alpha", "NaN"]);
     assert!(!line.contains("view01.jpg"), "blames the image: {line}");
     // More than a turn is a unit slip, named as the flag's, never blamed on the reading.
-    let line = Cmd::correct(
-        dir.path(),
-        "cpu",
-        scene_assets().join("camera.json"),
-        &calib,
-        "1.5,-2",
-    )
-    .io(scene_assets().join("view01.jpg"), "out.png")
-    .flag("--alpha", "1e9")
-    .fails(&["--alpha", "within a turn"]);
+    let line = with_alpha("1e9").fails(&["--alpha", "within a turn"]);
     assert!(!line.contains("reading"), "blames the reading: {line}");
     assert!(!dir.join("out.png").exists());
 }

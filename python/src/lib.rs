@@ -577,10 +577,15 @@ fn pool() -> Option<std::sync::Arc<rayon::ThreadPool>> {
 /// `f` with the GIL released, its parallel loops in this process's own pool ([`pool`]; where no
 /// pool can be made, on the calling thread's default).
 fn detached<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> T {
-    py.detach(move || match pool() {
+    py.detach(move || in_pool(f))
+}
+
+/// `f` in this process's own pool ([`pool`]), or on the calling thread where none can be made.
+fn in_pool<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    match pool() {
         Some(p) => p.install(f),
         None => f(),
-    })
+    }
 }
 
 /// `f` on the engine behind `m`, locked, with the GIL released and its parallel loops in this
@@ -595,10 +600,7 @@ fn detached_locked<C: Send, T: Send>(
     py.detach(move || {
         let mut held = lock(m);
         let engine: &mut C = &mut held;
-        match pool() {
-            Some(p) => p.install(move || f(engine)),
-            None => f(engine),
-        }
+        in_pool(move || f(engine))
     })
 }
 

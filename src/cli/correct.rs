@@ -406,23 +406,19 @@ impl FrameLog {
 
     /// The open report, opening a streamed one at its first line.
     fn file(&mut self) -> plumbline::Result<&mut std::io::BufWriter<std::fs::File>> {
-        if self.file.is_none() {
-            let file = std::fs::OpenOptions::new()
-                .write(true)
-                .create(true)
-                .append(self.append)
-                .truncate(!self.append)
-                .open(&self.path)
-                .map_err(|e| plumbline::Error::io(&self.path, e))?;
-            self.file = Some(std::io::BufWriter::new(file));
-        }
-        match self.file.as_mut() {
-            Some(f) => Ok(f),
-            None => Err(plumbline::Error::invalid(
-                self.path.display().to_string(),
-                "the report is not open",
-            )),
-        }
+        let file = match self.file.take() {
+            Some(file) => file,
+            None => std::io::BufWriter::new(
+                std::fs::OpenOptions::new()
+                    .write(true)
+                    .create(true)
+                    .append(self.append)
+                    .truncate(!self.append)
+                    .open(&self.path)
+                    .map_err(|e| plumbline::Error::io(&self.path, e))?,
+            ),
+        };
+        Ok(self.file.insert(file))
     }
 
     /// Ends the run's report: a streamed one that got no line is still made (this run's report
@@ -522,15 +518,10 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
     let out_size = size.unwrap_or((src.width, src.height));
     let map = WarpMap::homography(&h, (src.width, src.height), out_size)
         .with_context(|| a.homography.display().to_string())?;
-    let centre = map.inverse.try_inverse().and_then(|fwd| {
-        let q = fwd
-            * nalgebra::Vector3::new(
-                (f64::from(src.width) - 1.0) / 2.0,
-                (f64::from(src.height) - 1.0) / 2.0,
-                1.0,
-            );
-        (q.z > 0.0).then(|| nalgebra::Vector2::new(q.x / q.z, q.y / q.z))
-    });
+    // The input's centre in the output: the map's sign puts it in front wherever `h` maps it
+    // anywhere at all (w != 0).
+    let q = h * plumbline::warp::frame_centre((src.width, src.height)).push(1.0);
+    let centre = (q.z != 0.0).then(|| nalgebra::Vector2::new(q.x / q.z, q.y / q.z));
     if !map.shows_input(centre) {
         anyhow::bail!(
             "{}: maps no pixel of the {}x{} input into the {}x{} output (the warped frame would be \

@@ -266,7 +266,6 @@ pub(crate) fn check_names_distinct(files: &[PathBuf]) -> Result<()> {
 /// Files are compared by identity (device and inode, through links), then byte for byte among
 /// those of one size.
 fn check_files_distinct(files: &[PathBuf]) -> Result<()> {
-    use std::os::unix::fs::MetadataExt;
     let mut by_id = std::collections::HashMap::new();
     let mut by_size: std::collections::HashMap<u64, Vec<&PathBuf>> =
         std::collections::HashMap::new();
@@ -280,10 +279,10 @@ fn check_files_distinct(files: &[PathBuf]) -> Result<()> {
     };
     for f in files {
         // Unreadable files are left to the reader, which names them.
-        let Ok(m) = std::fs::metadata(f) else {
+        let (Ok(m), Some(id)) = (std::fs::metadata(f), io::file_id(f)) else {
             continue;
         };
-        if let Some(other) = by_id.insert((m.dev(), m.ino()), f) {
+        if let Some(other) = by_id.insert(id, f) {
             return Err(twice(other, f, "one file, through a link"));
         }
         by_size.entry(m.len()).or_default().push(f);

@@ -60,19 +60,22 @@ pub fn remove_pending_temporaries() -> usize {
 }
 
 /// A file's identity: device and inode (hard links and bind mounts share it).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct FileId(u64, u64);
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FileId(u64, u64);
 
+/// The identity of the file `path` names, through links (`None` where it cannot be read, and off
+/// Unix).
 #[cfg(unix)]
-fn file_id(path: &Path) -> Option<FileId> {
+pub fn file_id(path: &Path) -> Option<FileId> {
     use std::os::unix::fs::MetadataExt;
     std::fs::metadata(path)
         .ok()
         .map(|m| FileId(m.dev(), m.ino()))
 }
 
+/// The identity of the file `path` names (`None` off Unix).
 #[cfg(not(unix))]
-fn file_id(_path: &Path) -> Option<FileId> {
+pub fn file_id(_path: &Path) -> Option<FileId> {
     None
 }
 
@@ -145,33 +148,31 @@ impl Place {
 
     /// Whether `self`'s name (a symbolic link, say, wherever it points) lies inside `other`.
     fn entry_within(&self, other: &Place) -> bool {
-        let entry = Place {
-            given: self.given.clone(),
-            path: self.entry.clone(),
-            entry: self.entry.clone(),
-            id: None,
-            is_dir: false,
-        };
-        entry.within(other)
+        lies_within(&self.entry, other)
     }
 
     /// Whether `self` is `other` or lies inside it (by path, or by the identity of an ancestor).
     fn within(&self, other: &Place) -> bool {
-        if self.path.starts_with(&other.path) {
+        lies_within(&self.path, other)
+    }
+}
+
+/// Whether `path` is `other` or lies inside it (by path, or by the identity of an ancestor).
+fn lies_within(path: &Path, other: &Place) -> bool {
+    if path.starts_with(&other.path) {
+        return true;
+    }
+    let Some(target) = other.id else {
+        return false;
+    };
+    let mut at = Some(path);
+    while let Some(p) = at {
+        if file_id(p) == Some(target) {
             return true;
         }
-        let Some(target) = other.id else {
-            return false;
-        };
-        let mut at = Some(self.path.as_path());
-        while let Some(p) = at {
-            if file_id(p) == Some(target) {
-                return true;
-            }
-            at = p.parent();
-        }
-        false
+        at = p.parent();
     }
+    false
 }
 
 /// Refuses, before any work starts, an output that is an input, lies inside an input folder or is a

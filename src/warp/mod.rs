@@ -209,6 +209,11 @@ pub fn invert_homography_between(
 /// reciprocal, both are scaled to their largest entry first (f32 spans about 1e±38).
 const ORDINARY_SCALE: f64 = 1e12;
 
+/// The centre of a frame of `size`, pixels (pixel centres at whole coordinates).
+pub fn frame_centre((w, h): (u32, u32)) -> Vector2<f64> {
+    Vector2::new((f64::from(w) - 1.0) / 2.0, (f64::from(h) - 1.0) / 2.0)
+}
+
 impl WarpMap {
     /// A plain homography warp: `h` maps input pixel -> output pixel (no distortion).
     pub fn homography(
@@ -222,9 +227,7 @@ impl WarpMap {
         // A homography file's sign is arbitrary (`-H` is `H`; an unnormalised DLT solve comes out
         // negative half the time), but `source` takes w <= 0 as behind the camera: the sign is
         // chosen so that the input's centre maps in front (failing that, the output's centre).
-        let centre = |(w, ht): (u32, u32)| {
-            Vector3::new((f64::from(w) - 1.0) / 2.0, (f64::from(ht) - 1.0) / 2.0, 1.0)
-        };
+        let centre = |size| frame_centre(size).push(1.0);
         let w_centre = (h * centre(src_size)).z;
         let behind = if w_centre != 0.0 {
             w_centre < 0.0
