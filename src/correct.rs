@@ -949,6 +949,16 @@ fn drift_of(
     }
 }
 
+/// What [`correct_video`] levelled: its frame count and what `ffprobe` said of the input.
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct VideoLevelled {
+    /// Frames levelled and written.
+    pub frames: usize,
+    /// The input's stream (an interlaced one was deinterlaced: [`crate::video::VideoInfo::interlaced`]).
+    pub info: crate::video::VideoInfo,
+}
+
 /// How a frame of a timed stream (a video, or stills matched by index) gets its reading: from the
 /// frame's index and time, seconds, its reading and where it came from (`"reading"` or
 /// `"interpolated"`); an error names the frame.
@@ -959,7 +969,8 @@ pub type ReadingAt<'a> = dyn Fn(usize, f64) -> Result<(Reading, &'static str)> +
 /// (t = index / fps from the video's start), frame rate and size kept (the corrector's canvas must
 /// be the same size), 16-bit where the source has more than 8 bits. `on_frame` gets each frame's
 /// record in order. The first frame that cannot be levelled stops the run with its error, and the
-/// output is then not written (it is whole or absent).
+/// output is then not written (it is whole or absent). An interlaced video is deinterlaced first,
+/// and a video whose frames change size is refused ([`crate::video`]).
 #[allow(
     clippy::result_large_err,
     reason = "a frame that cannot be read travels as its tag and error, once per frame"
@@ -972,7 +983,7 @@ pub fn correct_video(
     options: &BatchOptions,
     mut progress: impl FnMut(usize) + Send,
     mut on_frame: impl FnMut(&FrameRecord) -> Result<()> + Send,
-) -> Result<usize> {
+) -> Result<VideoLevelled> {
     use crate::pipeline::{Decoded, Levelling, Unavailable};
     use crate::video::{VideoReader, VideoWriter};
     crate::io::check_outputs(&[input], &[output])?;
@@ -1082,7 +1093,7 @@ pub fn correct_video(
         ));
     }
     writer.finish()?;
-    Ok(frames)
+    Ok(VideoLevelled { frames, info })
 }
 
 #[cfg(test)]

@@ -28,6 +28,11 @@
 //! stream's last frame, or bytes damaged mid-stream, decode as smeared or grey blocks, and `ffmpeg`
 //! exits 0). The messages are read as they come, on a thread of their own.
 //!
+//! An interlaced stream (`ffprobe`'s `field_order` `tt`, `bb`, `tb` or `bt`) is deinterlaced by
+//! `bwdif` into one progressive frame a frame before levelling, and the output is progressive. A
+//! stream whose frames change size mid-stream is refused where the size changes, never rescaled
+//! ([`VideoInfo::interlaced`], the filters of `decode_filters`).
+//!
 //! MP4, MOV and MPEG-TS are written as H.264 in 4:2:0 (8 or 10 bits), what players expect, or
 //! 4:4:4 where a side is odd (`libx264` has no 4:2:0 of an odd side); other containers take
 //! `ffmpeg`'s codec for them and its choice for RGB input (H.264 4:4:4 in Matroska, VP9 in WebM).
@@ -96,6 +101,10 @@ pub struct VideoInfo {
     pub sample_aspect: Option<(u32, u32)>,
     /// The stream's colour tags, as `ffprobe` names them.
     pub colour: ColourTags,
+    /// The field order of an interlaced stream (`tt`, `bb`, `tb` or `bt`, `ffprobe`'s
+    /// `field_order`), whose frames are deinterlaced before levelling; `None` for progressive
+    /// video (or an order not given).
+    pub interlaced: Option<String>,
 }
 
 /// A video stream's colour description (`ffprobe`'s names; `None` where unknown or unspecified):
@@ -176,8 +185,8 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
         .arg(
             "stream=width,height,r_frame_rate,avg_frame_rate,pix_fmt,bits_per_raw_sample,\
-             sample_aspect_ratio,color_space,color_primaries,color_transfer,color_range\
-             :stream_side_data=rotation",
+             sample_aspect_ratio,field_order,color_space,color_primaries,color_transfer,\
+             color_range:stream_side_data=rotation",
         )
         .args(["-of", "json"])
         .arg(ff_path(path))
@@ -249,6 +258,7 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
             transfer: tag("color_transfer"),
             range: tag("color_range").filter(|r| r == "tv" || r == "pc"),
         },
+        interlaced: tag("field_order").filter(|f| ["tt", "bb", "tb", "bt"].contains(&f.as_str())),
     })
 }
 
@@ -463,7 +473,7 @@ impl VideoReader {
             .args(["-v", "error", "-nostdin", "-noautorotate", "-i"])
             .arg(ff_path(path))
             .args(["-map", "0:V:0", "-vf"])
-            .arg(format!("fps={}", info.rate))
+            .arg(decode_filters(&info))
             .args(["-f", "rawvideo", "-pix_fmt"])
             .arg(raw_pix_fmt(info.format()))
             .arg("-")
@@ -509,7 +519,7 @@ impl VideoReader {
         let name = self.path.display().to_string();
         if filled == img.data.len() {
             if let Some(line) = self.diagnostics.message() {
-                return Err(damaged(name, self.index, &line));
+                return Err(damaged(name, self.index, &line, &self.info));
             }
             self.index += 1;
             return Ok(Some(img));
@@ -518,17 +528,22 @@ impl VideoReader {
         let status = self.child.wait().map_err(|e| Error::io(&self.path, e))?;
         let message = self.diagnostics.finish();
         if !status.success() {
-            return Err(Error::invalid(
-                name,
-                format!(
-                    "frame {}: ffmpeg failed decoding it: {}",
-                    self.index,
-                    message.as_deref().unwrap_or("no message")
+            return Err(match message {
+                Some(line) if line.starts_with(&format!("Parsed_{SIZE_CHECK}_")) => {
+                    damaged(name, self.index, &line, &self.info)
+                }
+                message => Error::invalid(
+                    name,
+                    format!(
+                        "frame {}: ffmpeg failed decoding it: {}",
+                        self.index,
+                        message.as_deref().unwrap_or("no message")
+                    ),
                 ),
-            ));
+            });
         }
         if let Some(line) = message {
-            return Err(damaged(name, self.index, &line));
+            return Err(damaged(name, self.index, &line, &self.info));
         }
         if filled > 0 {
             return Err(Error::invalid(
@@ -544,8 +559,43 @@ impl VideoReader {
     }
 }
 
-/// The error of a video whose decoder reported damaged data near frame `index`.
-fn damaged(name: String, index: usize, line: &str) -> Error {
+/// The filter chain frames are decoded through: an interlaced stream's fields woven into whole
+/// frames by `bwdif` (one frame a frame, each frame flagged interlaced; levelling two fields
+/// captured 1/50 s apart as one picture would smear every moving edge and turn the combs), the
+/// constant rate of the module docs, and [`SIZE_CHECK`]: a `crop` to the whole frame that fails
+/// `ffmpeg`'s filters where a frame is not the size probed. `ffmpeg` otherwise rescales every frame
+/// after a mid-stream change of size (concatenated clips, a broadcast capture) to the first frame's
+/// size, and a 16:9 frame squeezed into 4:3 would be levelled as a picture of a different scene.
+fn decode_filters(info: &VideoInfo) -> String {
+    let (w, h) = (info.width, info.height);
+    let deinterlace = if info.interlaced.is_some() {
+        "bwdif=mode=send_frame:parity=auto:deint=interlaced,"
+    } else {
+        ""
+    };
+    format!(
+        "{deinterlace}fps={},{SIZE_CHECK}=w='if(eq(iw,{w})*eq(ih,{h}),iw,0)':h=ih:x=0:y=0",
+        info.rate
+    )
+}
+
+/// The name `ffmpeg` gives the frame-size check of [`decode_filters`] in its messages
+/// (`Parsed_crop_2`).
+const SIZE_CHECK: &str = "crop";
+
+/// The error of a video whose decoder reported `line` near frame `index`: damaged data, or a
+/// frame not of the size probed ([`decode_filters`]).
+fn damaged(name: String, index: usize, line: &str, info: &VideoInfo) -> Error {
+    if line.starts_with(&format!("Parsed_{SIZE_CHECK}_")) {
+        return Error::invalid(
+            name,
+            format!(
+                "changes frame size near frame {index} (it starts {}x{}): plumbline levels a \
+                 video of one frame size (one camera); cut it where the size changes",
+                info.width, info.height
+            ),
+        );
+    }
     Error::invalid(
         name,
         format!(

@@ -1074,3 +1074,136 @@ fn a_video_keeps_its_aspect_ratio_and_colour_tags() {
         assert_eq!(video_frames(&dir.join(name)).len(), 2);
     }
 }
+
+/// A video whose frames change size mid-stream (two clips of different sizes joined, as a
+/// transport stream allows): `ffmpeg` rescaled the second clip's frames to the first clip's size
+/// and plumbline levelled them, squeezed 16:9 into 4:3, as if they were the camera's. Refused.
+#[test]
+fn a_video_that_changes_frame_size_is_refused() {
+    let dir = TempDir::new("resized_video");
+    let options = "-c:v libx264 -preset ultrafast -pix_fmt yuv420p -frames:v 10";
+    let (first, second) = (dir.join("a.ts"), dir.join("b.ts"));
+    ffmpeg(
+        "-f lavfi",
+        Path::new("testsrc2=size=160x120:rate=10"),
+        options,
+        &first,
+    );
+    let later = format!("{options} -output_ts_offset 1");
+    ffmpeg(
+        "-f lavfi",
+        Path::new("testsrc2=size=320x180:rate=10"),
+        &later,
+        &second,
+    );
+    let mut joined = std::fs::read(&first).expect("a.ts");
+    joined.extend(std::fs::read(&second).expect("b.ts"));
+    let both = dir.join("joined.ts");
+    std::fs::write(&both, joined).expect("write");
+    let small =
+        Camera::new(160, 120, 140.0, 140.0, 79.5, 59.5, camera().distortion).expect("camera");
+    refuses_video(
+        &dir,
+        &small,
+        &both,
+        "out.mp4",
+        &["joined.ts", "changes frame size", "160x120", "cut it"],
+    );
+    // Each clip alone is levelled.
+    let (out, _) = VideoJob::new(&dir, &small, "t,theta,phi\n0,1,-2\n100,1.25,-1.9\n")
+        .cmd(&first, "first.mp4")
+        .run_within(REFUSAL_LIMIT);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The 320x240 RGB8 frames of the video `source` as `ffmpeg` decodes them, through `dir/name`.
+fn raw_frames(dir: &TempDir, source: &Path, name: &str) -> Vec<Image> {
+    let raw = dir.join(name);
+    ffmpeg("", source, "-f rawvideo -pix_fmt rgb24", &raw);
+    let bytes = std::fs::read(&raw).expect("raw frames");
+    bytes
+        .chunks(320 * 240 * 3)
+        .map(|c| Image::from_raw(320, 240, PixelFormat::Rgb8, c.to_vec()).expect("frame"))
+        .collect()
+}
+
+/// A sample this far from the picture (of 255) is another picture's (the output codec's error on
+/// the bar's edges stays well under it).
+const FAR_LEVELS: u8 = 100;
+
+/// Woven fields of a moving picture are deinterlaced before levelling (levelled as one picture,
+/// two fields 1/50 s apart smear every moving edge into combs), one frame a frame, and the run says
+/// so.
+#[test]
+fn an_interlaced_video_is_deinterlaced_frame_for_frame() {
+    let dir = TempDir::new("interlaced_video");
+    // 50 pictures a second of a white bar moving 16 pixels a picture, woven two by two into 25
+    // frames (the top field first).
+    let pictures: Vec<Image> = (0..16u32)
+        .map(|n| {
+            let mut img = Image::new(320, 240, PixelFormat::Rgb8);
+            for (i, px) in img.data.chunks_mut(3).enumerate() {
+                let x = i as u32 % 320;
+                if (16 * n..16 * n + 40).contains(&x) {
+                    px.fill(255);
+                }
+            }
+            img
+        })
+        .collect();
+    let raw = dir.join("pictures.rgb");
+    let bytes: Vec<u8> = pictures
+        .iter()
+        .flat_map(|p| p.data.iter().copied())
+        .collect();
+    std::fs::write(&raw, bytes).expect("write");
+    let woven = dir.join("woven.mp4");
+    ffmpeg(
+        "-f rawvideo -pix_fmt rgb24 -s 320x240 -r 50",
+        &raw,
+        "-vf tinterlace=interleave_top,setfield=tff -c:v libx264 -preset ultrafast -crf 0 \
+         -flags +ildct+ilme -x264opts tff=1 -pix_fmt yuv444p",
+        &woven,
+    );
+    let info = plumbline::video::probe(&woven).expect("probe");
+    assert_eq!(info.interlaced.as_deref(), Some("tt"));
+    let before = raw_frames(&dir, &woven, "woven.rgb");
+    // A level camera (its optical axis the inclinometer's Y, its y axis down) reading level: the
+    // identity, so the output is the picture itself.
+    let flat =
+        Camera::new(320, 240, 300.0, 300.0, 159.5, 119.5, Default::default()).expect("camera");
+    let mut job = VideoJob::new(&dir, &flat, "t,theta,phi\n0,0,0\n100,0,0\n");
+    let level = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+    job.calib = write_calibration(&dir, &level);
+    let out = job.cmd(&woven, "levelled.mp4").ok();
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("deinterlaced (field order tt)"), "{said}");
+    let after = video_frames(&dir.join("levelled.mp4"));
+    assert_eq!(after.len(), before.len());
+    // Frame k shows picture 2k (its top field's): deinterlaced, hardly a sample is far from that
+    // picture; woven, every other row of the bar's edges is the next picture's.
+    let far = |a: &Image, b: &Image| {
+        a.data
+            .iter()
+            .zip(&b.data)
+            .filter(|(&x, &y)| x.abs_diff(y) > FAR_LEVELS)
+            .count()
+    };
+    for (k, (b, a)) in before.iter().zip(&after).enumerate() {
+        let (woven, levelled) = (far(b, &pictures[2 * k]), far(a, &pictures[2 * k]));
+        assert!(
+            woven > 5000,
+            "frame {k} is not woven: {woven} samples far from picture {}",
+            2 * k
+        );
+        assert!(
+            levelled < woven / 10,
+            "frame {k}: {levelled} samples far from picture {} (woven {woven})",
+            2 * k
+        );
+    }
+}

@@ -277,7 +277,7 @@ fn run_batch(
             );
         };
         let reading_at = |_: usize, t: f64| timed.at(t).map(|(r, s)| (r, s.as_str()));
-        let frames = correct_video(
+        let done = correct_video(
             &mut corrector,
             &a.input,
             &a.output,
@@ -289,9 +289,14 @@ fn run_batch(
         if let Some(l) = log {
             l.finish()?;
         }
+        let deinterlaced = match &done.info.interlaced {
+            Some(order) => format!(", deinterlaced (field order {order})"),
+            None => String::new(),
+        };
         writeln!(
             out,
-            "corrected {frames} frame(s) of {} into {}{} ({})",
+            "corrected {} frame(s) of {}{deinterlaced} into {}{} ({})",
+            done.frames,
             a.input.display(),
             a.output.display(),
             drift_summary(limit, &drifted, unmeasured),
