@@ -146,7 +146,11 @@ fn forward_model(n: vec2<f32>) -> vec3<f32> {
     return vec3<f32>(n * (2.0 / (1.0 + sqrt(max(disc, 0.0)))), select(-1.0, 1.0, disc >= 0.0));
 }
 
-// Raw input pixel for output pixel (x, y); z < 0 flags "outside". Branch-free: every lane of a SIMD
+// How far outside the pixel centres a source is still on the border, pixels (warp::SOURCE_SLACK_PX).
+const SOURCE_SLACK: f32 = 0.0078125;
+
+// Raw input pixel for output pixel (x, y); z < 0 flags "outside" (by more than SOURCE_SLACK; a source
+// within it is clamped onto the border by the caller). Branch-free: every lane of a SIMD
 // implementation (lavapipe) runs the same instructions. Without distortion lambda = 0 and the
 // camera terms are (1, 1, 0, 0), so the radial step is exactly the identity.
 fn source_of(x: f32, y: f32) -> vec3<f32> {
@@ -156,7 +160,9 @@ fn source_of(x: f32, y: f32) -> vec3<f32> {
     let n = (u - p.cam.zw) * p.dist.xy;
     let d = forward_model(n);
     let s = d.xy * p.cam.xy + p.cam.zw;
-    let valid = hw > 0.0 && d.z > 0.0 && s.x >= 0.0 && s.y >= 0.0 && s.x <= p.texel.z && s.y <= p.texel.w;
+    let lo = vec2<f32>(-SOURCE_SLACK);
+    let hi = p.texel.zw + SOURCE_SLACK;
+    let valid = hw > 0.0 && d.z > 0.0 && all(s >= lo) && all(s <= hi);
     return vec3<f32>(s, select(-1.0, 1.0, valid));
 }
 

@@ -251,7 +251,8 @@ fn plumb_lines_are_vertical_after_correct_with_every_lens_model() {
     }
 }
 
-/// The corrected stripe scene against `assets/golden/`; `PLUMBLINE_REGENERATE=1` rewrites it.
+/// The corrected stripe scene against `assets/golden/`; `PLUMBLINE_REGENERATE=1` rewrites it from
+/// the committed input frame (delete `assets/frames/stripes_tilted.png` to render that anew too).
 #[test]
 fn correct_matches_the_golden_image() {
     let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets");
@@ -261,7 +262,7 @@ fn correct_matches_the_golden_image() {
     let cam = dir.join("camera.json");
     io::write_camera(&cam, &camera()).expect("camera");
     let calib = write_calibration(&dir, &synth::system1_r_ic());
-    if std::env::var_os("PLUMBLINE_REGENERATE").is_some() {
+    if std::env::var_os("PLUMBLINE_REGENERATE").is_some() && !input.exists() {
         let img = StripeWall {
             noise: 2.0,
             ..StripeWall::default()
@@ -555,4 +556,68 @@ fn auto_falls_back_to_the_cpu_once_when_no_adapter_opens_and_gpu_fails() {
     assert!(dir.join("auto.png").is_file());
     run("gpu", "gpu.png").fails(&["no GPU adapter"]);
     assert!(!dir.join("gpu.png").exists());
+}
+
+/// A level camera reading level is the identity correction, whose border maps onto the input's to
+/// rounding (column 0 to -1e-13): every canvas is the input, every pixel kept, on both backends. The
+/// first column came out black (its source "outside"), `--fit` gave 641x481 with black borders and
+/// `--crop` 637x479.
+#[test]
+fn the_identity_correction_keeps_every_pixel_on_every_canvas() {
+    let dir = TempDir::new("identity");
+    let mut img = Image::new(640, 480, PixelFormat::Gray8);
+    for (i, v) in img.data.iter_mut().enumerate() {
+        *v = 1 + (i * 7919 % 251) as u8;
+    }
+    let input = dir.join("in.png");
+    write_image(&img, &input).expect("input");
+    let cam = dir.write(
+        "camera.json",
+        r#"{"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240,
+            "distortion": {"model": "none"}}"#,
+    );
+    let calib = write_calibration(
+        &dir,
+        &Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0),
+    );
+    let mut backends = vec!["cpu"];
+    if gpu_expected() {
+        backends.push("gpu");
+    }
+    for backend in backends {
+        for canvas in [None, Some("--fit"), Some("--crop")] {
+            let name = format!("{backend}{}.png", canvas.unwrap_or(""));
+            let out = dir.join(&name);
+            Cmd::correct(dir.path(), backend, &cam, &calib, "0,0")
+                .args(canvas)
+                .io(&input, &out)
+                .ok();
+            let got = read_image(&out).expect("output");
+            assert_eq!((got.width, got.height), (640, 480), "{name}");
+            assert!(got.data == img.data, "{name}: pixels changed");
+        }
+    }
+}
+
+/// A wide lens whose undistorted frame alone is over the fit canvas's limit is named as the cause,
+/// not the tilt (there is none).
+#[test]
+fn a_fit_canvas_too_large_for_the_lens_names_the_lens() {
+    let dir = TempDir::new("wide_fit");
+    let input = dir.join("in.png");
+    write_image(&Image::new(640, 480, PixelFormat::Gray8), &input).expect("input");
+    let cam = dir.write(
+        "camera.json",
+        r#"{"width": 640, "height": 480, "fx": 300, "fy": 300, "cx": 320, "cy": 240,
+            "distortion": {"model": "equidistant", "coefficients": [0, 0, 0, 0]}}"#,
+    );
+    let calib = write_calibration(
+        &dir,
+        &Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0),
+    );
+    let line = Cmd::correct(dir.path(), "cpu", &cam, &calib, "0,0")
+        .arg("--fit")
+        .io(&input, dir.join("out.png"))
+        .fails(&["the lens alone", "same-size canvas"]);
+    assert!(!line.contains("tilt is too strong"), "{line}");
 }

@@ -112,8 +112,11 @@ fn reference_source(map: &WarpMap, x: f64, y: f64) -> Option<Vector2<f64>> {
         .ok()?
         .distort_pixel(&u)?,
     };
+    // Inside the pixel centres, or within the slack of them and sampled on the border.
     let (w, hh) = (map.src_size.0 as f64 - 1.0, map.src_size.1 as f64 - 1.0);
-    (s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= hh).then_some(s)
+    let e = plumbline::warp::SOURCE_SLACK_PX;
+    let inside = s.x >= -e && s.y >= -e && s.x <= w + e && s.y <= hh + e;
+    inside.then(|| Vector2::new(s.x.clamp(0.0, w), s.y.clamp(0.0, hh)))
 }
 
 /// Independent float64 reference: the reference mapping and bilinear in f64, rounded.
@@ -277,6 +280,18 @@ fn every_shader_validates_with_naga() {
         ),
     ];
     assert!(warp::TEXTURE_ROW_WORDS.is_power_of_two());
+    // The warp's border slack is the CPU twin's.
+    let module = naga::front::wgsl::parse_str(warp::WARP_WGSL).expect("warp parses");
+    let slack = module
+        .constants
+        .iter()
+        .find(|(_, c)| c.name.as_deref() == Some("SOURCE_SLACK"))
+        .map(|(_, c)| &module.global_expressions[c.init]);
+    assert!(
+        matches!(slack, Some(naga::Expression::Literal(naga::Literal::F32(v)))
+            if f64::from(*v) == plumbline::warp::SOURCE_SLACK_PX),
+        "warp.wgsl's SOURCE_SLACK is {slack:?}, not warp::SOURCE_SLACK_PX"
+    );
     // Every file under shaders/ is (part of) a source the library compiles.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
     for entry in std::fs::read_dir(&dir).expect("shaders/") {

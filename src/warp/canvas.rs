@@ -77,6 +77,28 @@ fn corrected_border(
     Ok(pts)
 }
 
+/// The corrected frame's bounding box on whole pixels, `(x0, y0, w, h)`: its top-left pixel and
+/// size. A border within the warp's slack of a whole pixel is on it: the identity's -1e-13 .. 639
+/// spans 640 columns, not 641 (a black column each side).
+fn bounds(camera: &Camera, h12: &Matrix3<f64>, canvas: Canvas) -> Result<(f64, f64, f64, f64)> {
+    let pts = corrected_border(camera, h12, canvas)?;
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for p in &pts {
+        x0 = x0.min(p.x);
+        y0 = y0.min(p.y);
+        x1 = x1.max(p.x);
+        y1 = y1.max(p.y);
+    }
+    let e = super::SOURCE_SLACK_PX;
+    let (x0, y0) = ((x0 + e).floor(), (y0 + e).floor());
+    Ok((
+        x0,
+        y0,
+        (x1 - e).ceil() - x0 + 1.0,
+        (y1 - e).ceil() - y0 + 1.0,
+    ))
+}
+
 /// The canvas holding the whole corrected frame: the homography and size. `canvas` is the canvas
 /// being planned (fit, or crop, which is searched inside it), named in the errors; neither can be
 /// suggested when this fails.
@@ -86,21 +108,23 @@ fn fit_canvas(
     canvas: Canvas,
 ) -> Result<(Matrix3<f64>, (u32, u32))> {
     let size = (camera.width, camera.height);
-    let pts = corrected_border(camera, h12, canvas)?;
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for p in &pts {
-        x0 = x0.min(p.x);
-        y0 = y0.min(p.y);
-        x1 = x1.max(p.x);
-        y1 = y1.max(p.y);
-    }
-    let (x0, y0) = (x0.floor(), y0.floor());
-    let (w, h) = ((x1.ceil() - x0 + 1.0), (y1.ceil() - y0 + 1.0));
+    let (x0, y0, w, h) = bounds(camera, h12, canvas)?;
     let what = match canvas {
         Canvas::Crop => "the crop canvas (searched inside that frame)",
         _ => "the fit canvas",
     };
-    if w * h > MAX_FIT_AREA_RATIO * size.0 as f64 * size.1 as f64 {
+    let area_limit = MAX_FIT_AREA_RATIO * size.0 as f64 * size.1 as f64;
+    if w * h > area_limit {
+        // Undistorted alone (no tilt), does the frame fit? If not, the lens is the cause.
+        let (_, _, lw, lh) = bounds(camera, &Matrix3::identity(), canvas)?;
+        if lw * lh > area_limit {
+            return Err(Error::Degenerate(format!(
+                "the corrected frame would span {w:.0}x{h:.0} pixels, more than {MAX_FIT_AREA_RATIO}x \
+                 the input, and the lens alone makes it so (undistorted at no tilt, the frame spans \
+                 {lw:.0}x{lh:.0}: a wide lens's corners undistort far out) for {what}; use the \
+                 same-size canvas"
+            )));
+        }
         return Err(Error::Degenerate(format!(
             "the corrected frame would span {w:.0}x{h:.0} pixels, more than {MAX_FIT_AREA_RATIO}x the \
              input: the tilt is too strong for {what}; use the same-size canvas"
@@ -212,7 +236,7 @@ fn largest_valid_rectangle(map: &WarpMap) -> Option<(u32, u32, u32, u32)> {
         let left = (y0..=y1).all(|y| map.source(x0 as f64, y as f64).is_some());
         let right = (y0..=y1).all(|y| map.source(x1 as f64, y as f64).is_some());
         if top && bottom && left && right {
-            return Some((x0, y0, x1 - x0 + 1, y1 - y0 + 1));
+            return Some(grown(map, (x0, y0, x1, y1), step));
         }
         if !top {
             y0 += 1;
@@ -227,4 +251,32 @@ fn largest_valid_rectangle(map: &WarpMap) -> Option<(u32, u32, u32, u32)> {
             x1 = x1.saturating_sub(1);
         }
     }
+}
+
+/// The valid rectangle `(x0, y0, x1, y1)` (inclusive) of `map` grown by up to `step - 1` pixels a
+/// side while each new row or column has sources throughout, as `(x, y, w, h)`: the grid samples
+/// every `step` pixels, so an edge of the valid region between two samples (the last column of an
+/// identity's 640, at a step of 2) is found here.
+fn grown(map: &WarpMap, rect: (u32, u32, u32, u32), step: u32) -> (u32, u32, u32, u32) {
+    let (w, h) = map.out_size;
+    let (mut x0, mut y0, mut x1, mut y1) = rect;
+    let row =
+        |y: u32, x0: u32, x1: u32| (x0..=x1).all(|x| map.source(x as f64, y as f64).is_some());
+    let column =
+        |x: u32, y0: u32, y1: u32| (y0..=y1).all(|y| map.source(x as f64, y as f64).is_some());
+    for _ in 1..step.max(2) {
+        if y0 > 0 && row(y0 - 1, x0, x1) {
+            y0 -= 1;
+        }
+        if y1 + 1 < h && row(y1 + 1, x0, x1) {
+            y1 += 1;
+        }
+        if x0 > 0 && column(x0 - 1, y0, y1) {
+            x0 -= 1;
+        }
+        if x1 + 1 < w && column(x1 + 1, y0, y1) {
+            x1 += 1;
+        }
+    }
+    (x0, y0, x1 - x0 + 1, y1 - y0 + 1)
 }

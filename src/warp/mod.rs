@@ -6,7 +6,8 @@
 //! the camera's forward lens model (undistorted ray -> raw pixel, closed form for every model:
 //! division, radtan, equidistant) to the raw input pixel. [`warp_cpu_into`] applies it with
 //! bilinear sampling, in parallel over rows; the GPU kernel (`shaders/warp.wgsl`, [`gpu`]) does the same
-//! per pixel. Sources outside `[0, w-1] x [0, h-1]` give 0. [`warp_cpu_tile`] makes one column tile
+//! per pixel. Sources outside `[0, w-1] x [0, h-1]` give 0; a source within [`SOURCE_SLACK_PX`] of
+//! that border is on it (the identity's column 0 maps to -1e-13, and was black). [`warp_cpu_tile`] makes one column tile
 //! of the CPU twin's output alone, with the same bytes (detection undistorts only what it reads).
 
 #[cfg(target_arch = "x86_64")]
@@ -30,6 +31,14 @@ pub const MAX_HOMOGRAPHY_CONDITION: f64 = 1e10;
 /// Largest output frame of a warp, in pixels: an RGBA8 frame of this size fills
 /// [`crate::image::MAX_IMAGE_BYTES`], the most an image read may allocate.
 pub const MAX_OUTPUT_PIXELS: u64 = crate::image::MAX_IMAGE_BYTES / 4;
+/// How far outside the input's pixel centres `[0, w-1] x [0, h-1]` a source may fall and still be
+/// sampled (at the border, clamped): a source that close is on the border to the map's precision
+/// (an f32 coordinate up to 16384 is good to 2^-10 px, and the map adds a few such roundings), and
+/// without it a correction whose border maps exactly onto the input's (the identity, a pure shift)
+/// left its first or last column and row black: `-1e-13` is outside `[0, w-1]`. 1/128 px.
+pub const SOURCE_SLACK_PX: f64 = 1.0 / 128.0;
+/// [`SOURCE_SLACK_PX`] as the f32 maps use it.
+const SLACK: f32 = SOURCE_SLACK_PX as f32;
 /// Rows per parallel task of the CPU warp.
 const CPU_ROWS_PER_TASK: usize = 8;
 
@@ -357,7 +366,8 @@ impl WarpMap {
     }
 
     /// Raw input pixel sampled for output pixel (x, y), in f64 (the reference mapping), or `None` when
-    /// it falls outside the input.
+    /// it falls outside the input (by more than [`SOURCE_SLACK_PX`]; a source within it is clamped
+    /// onto the border).
     pub fn source(&self, x: f64, y: f64) -> Option<Vector2<f64>> {
         let q = self.inverse * Vector3::new(x, y, 1.0);
         if q.z <= 0.0 {
@@ -365,7 +375,9 @@ impl WarpMap {
         }
         let s = self.distort(Vector2::new(q.x / q.z, q.y / q.z))?;
         let (w, h) = (self.src_size.0 as f64 - 1.0, self.src_size.1 as f64 - 1.0);
-        (s.x >= 0.0 && s.y >= 0.0 && s.x <= w && s.y <= h).then_some(s)
+        let e = SOURCE_SLACK_PX;
+        let inside = s.x >= -e && s.y >= -e && s.x <= w + e && s.y <= h + e;
+        inside.then(|| Vector2::new(s.x.clamp(0.0, w), s.y.clamp(0.0, h)))
     }
 }
 
@@ -967,9 +979,13 @@ fn span_pixels<const C: usize, const B: usize, const AVX2: bool>(
     // the build allows): coordinate error 2^-12 px, value error < 0.07 levels.
     for i in 0..SPAN {
         let (x, yy) = (s.sx[i], s.sy[i]);
-        // `&` not `&&`: no branch. NaN fails every comparison.
-        let ok = (x >= 0.0) & (yy >= 0.0) & (x <= t.wmax) & (yy <= t.hmax);
-        let (x, yy) = if ok { (x, yy) } else { (0.0, 0.0) };
+        // `&` not `&&`: no branch. NaN fails every comparison. Within the slack, on the border.
+        let ok = (x >= -SLACK) & (yy >= -SLACK) & (x <= t.wmax + SLACK) & (yy <= t.hmax + SLACK);
+        let (x, yy) = if ok {
+            (x.clamp(0.0, t.wmax), yy.clamp(0.0, t.hmax))
+        } else {
+            (0.0, 0.0)
+        };
         // SAFETY: after the select both coordinates lie in [0, 2^16], so both products lie in
         // [0, 2^27) and convert to i32 exactly.
         unsafe {
@@ -1349,33 +1365,30 @@ mod tests {
 
     /// [`the_cpu_twin_gives_the_same_bytes_on_every_platform`]: per lens, per pixel type.
     const PLATFORM_HASHES: [u64; 24] = [
-        // division
-        0xf966_f19a_2a09_a622,
-        0xc508_c863_14e6_8eed,
-        0xb7ca_c61a_9496_912a,
-        0x7a3d_b755_70d3_37af,
-        0xabcb_224e_2570_e291,
-        0x12f7_ae09_64af_3e7d,
-        0x41be_fd77_cafe_c454,
-        0x3b23_f966_3642_ec68,
-        // radtan
-        0x16b1_289c_2e66_92f9,
-        0x0d1f_7391_54aa_3888,
-        0xaebe_2cc7_9c68_5238,
-        0x9ad9_de7d_9b8c_fd4a,
-        0x4aec_df1f_5e2e_d269,
-        0x698d_37a2_0bcb_3046,
-        0x517f_e311_7463_6a65,
-        0xd460_d9f9_f310_31b6,
-        // equidistant
-        0x847c_e46e_6ba4_3f75,
-        0x5058_bf77_7461_7595,
-        0xd387_ed62_bcc9_14c5,
-        0x7d52_8254_cebd_967d,
-        0xff17_d1a5_5dde_6124,
-        0x0851_d8d0_d2d7_f82c,
-        0x7188_aa66_08c0_fc68,
-        0xbcc0_a47a_c551_8c91,
+        0x76e9_f141_fa78_499a,
+        0x54bc_a0e9_d85b_076c,
+        0x5f31_3764_4619_6685,
+        0xc0c6_efee_78b8_289f,
+        0x9142_1f57_a34a_3157,
+        0xb3a2_f30b_cc67_984d,
+        0x3753_fa17_65cd_804a,
+        0x8414_48f7_6479_624b,
+        0x1459_5899_268e_36ab,
+        0x1b1b_a67d_d513_6adf,
+        0xee44_e050_b721_bea6,
+        0xb05e_f99c_39fc_9730,
+        0x9609_e04d_028f_759e,
+        0x5e27_31d9_8d76_4780,
+        0x7cca_fd7f_4b84_d486,
+        0x9ecd_736d_3690_ee67,
+        0x43d9_7a16_5125_fb15,
+        0xd5cb_e805_347e_52e7,
+        0x5979_ff9d_de06_822d,
+        0x10ac_554e_06ec_1a91,
+        0x9990_d297_861b_f4d3,
+        0x75c8_bfaf_4394_2a24,
+        0xb586_3780_9118_ce8a,
+        0x0f20_1fd8_e30b_7d38,
     ];
 
     /// [`run_with`] for the pixel type of `src`.
