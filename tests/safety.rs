@@ -565,3 +565,61 @@ fn detect_refuses_two_images_of_one_name_or_overlay() {
     .flag("--output", &obs)
     .ok();
 }
+
+/// An output that cannot be written as what it is (a file output that is a folder or in a folder
+/// that does not exist, a folder output that is a file) is refused before any work: found only
+/// when written, it failed after the first output was in place (the levelled frame written, then
+/// `--homography-out` a folder; `detect`'s observations written, then `--overlay` a file).
+#[test]
+fn outputs_of_the_wrong_kind_are_refused_before_anything_is_written() {
+    let dir = TempDir::new("output_kinds");
+    let scene = scene_copy(&dir);
+    let cam = scene.join("camera.json");
+    let csv = scene.join("readings.csv");
+    let view = scene.join("view01.jpg");
+    let calib = r_ic_file(&dir);
+    let folder = dir.join("folder");
+    std::fs::create_dir_all(&folder).expect("dir");
+    let file = dir.write("file", "x");
+    let single =
+        || Cmd::correct(dir.path(), "cpu", &cam, &calib, "1,2").io(&view, dir.join("out.png"));
+    refused_unchanged(
+        dir.path(),
+        single().flag("--homography-out", &folder),
+        &["folder: is a folder", "give its file name"],
+    );
+    refused_unchanged(
+        dir.path(),
+        single().flag("--homography-out", dir.join("nowhere/h.json")),
+        &["output folder", "nowhere", "does not exist"],
+    );
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(dir.path(), &cam, [&view])
+            .flag("--output", dir.join("obs.json"))
+            .flag("--overlay", &file),
+        &["file: is not a folder"],
+    );
+    refused_unchanged(
+        dir.path(),
+        Cmd::on_images(dir.path(), "calibrate", &cam, [&scene], &csv)
+            .flag("--output", dir.join("cal.json"))
+            .flag("--observations-out", &folder),
+        &["folder: is a folder"],
+    );
+    refused_unchanged(
+        dir.path(),
+        Cmd::warp(
+            dir.path(),
+            "cpu",
+            dir.write("h.json", "[[1,0,0],[0,1,0],[0,0,1]]"),
+        )
+        .io(&view, &folder),
+        &["folder: is a folder"],
+    );
+    refused_unchanged(
+        dir.path(),
+        batch_cmd(&dir, &scene, &csv, &file),
+        &["file: is not a folder"],
+    );
+}

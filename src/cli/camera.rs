@@ -50,6 +50,7 @@ pub(crate) fn run_calibrate(a: CalibrateArgs, out: &mut dyn Write) -> Result<()>
     let (cols, rows) = (cols as usize, rows as usize);
     let model: LensModel = a.model.parse()?;
     guard(&[], &a.images, &[Some(&a.output)])?;
+    io::check_output_kinds(&[&a.output], &[])?;
     let files = expand_inputs(&a.images)?;
     // Views are named by file name in the camera file's per-view errors; one photo given twice
     // would count twice.
@@ -167,6 +168,7 @@ pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
         _ => anyhow::bail!("give the calibration file with --opencv, --ros or --kalibr"),
     };
     guard(&[Some(input)], &[], &[Some(&a.output)])?;
+    io::check_output_kinds(&[&a.output], &[])?;
     let options = ImportOptions {
         format,
         model: a.model.map(|m| match m {
@@ -240,6 +242,7 @@ pub(crate) struct ExportArgs {
 pub(crate) fn run_export(a: ExportArgs, out: &mut dyn Write) -> Result<()> {
     let input = &a.camera.camera;
     guard(&[Some(input)], &[], &[Some(&a.opencv)])?;
+    io::check_output_kinds(&[&a.opencv], &[])?;
     let camera: Camera = a.camera.read()?;
     let (camera, how) = match (camera.distortion, a.fit) {
         (Distortion::Division { lambda }, None) => anyhow::bail!(

@@ -138,6 +138,12 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             }
             let reading = parse_tilt(tilt)?;
             format_for_path(&a.output)?;
+            let files: Vec<&std::path::Path> =
+                [Some(a.output.as_path()), a.homography_out.as_deref()]
+                    .into_iter()
+                    .flatten()
+                    .collect();
+            io::check_output_kinds(&files, &[])?;
             let size = Some((cam.width, cam.height));
             let frame = read_image_with(&a.input, &a.read.options(size)?)?;
             check_output_type(&a.output, frame.format)?;
@@ -230,6 +236,14 @@ fn run_batch(
             .context("--report")?;
     }
     check_batch_flags(a, video)?;
+    // A video is written as one file, a folder's frames into a folder.
+    let output = [a.output.as_path()];
+    let (files, folders): (&[&std::path::Path], &[&std::path::Path]) = if video {
+        (&output, &[])
+    } else {
+        (&[], &output)
+    };
+    io::check_output_kinds(files, folders)?;
     let batch = BatchOptions {
         skip_existing: a.skip_existing,
         check_drift: a.check_drift.is_some(),
@@ -508,6 +522,7 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
         &[],
         &[Some(&a.output)],
     )?;
+    io::check_output_kinds(&[&a.output], &[])?;
     format_for_path(&a.output)?;
     let size = a
         .size

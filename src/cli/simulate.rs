@@ -98,10 +98,20 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     })?;
     let files = write_simulation_report(report, &sim, &source)?;
     let s = sim.average_std_deg;
+    let failed: usize = sim.groups.iter().map(|g| g.failures.len()).sum();
+    let failed = match (failed, sim.failed_groups()) {
+        (0, _) => String::new(),
+        (n, 0) => format!("; {n} calibration(s) failed (listed in the report)"),
+        (n, g) => format!(
+            "; {n} calibration(s) failed, {g} of {} groups in every repetition (n/a, left out of \
+             the average)",
+            sim.groups.len()
+        ),
+    };
     writeln!(
         out,
         "{} groups x {} views x {} repetitions, sigma {} px: average std yaw {:.4}°, pitch {:.4}°, roll {:.4}° \
-         (paper: {PAPER_AVERAGE_STD_DEG}); {:.1} s",
+         (paper: {PAPER_AVERAGE_STD_DEG}){failed}; {:.1} s",
         a.groups, a.images, a.repetitions, a.noise_px, s[0], s[1], s[2], sim.seconds
     )?;
     let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();

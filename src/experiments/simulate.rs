@@ -9,6 +9,12 @@
 //!
 //! Reading of the pseudocode: step (IV) calibrates once per group and repetition, since Table 5 gives a
 //! standard deviation per group, which needs several estimates per group.
+//!
+//! Angles are averaged on the circle (a yaw of 177° and one of -179° average to 179°, not -1°), and
+//! a repetition that lands on the mounting's half-turn twin (more than [`TWIN_SPLIT_DEG`] from the
+//! true mounting, or, without one, from most of the group's calibrations) is set aside as a failure
+//! naming its angle: averaged in, one such twin made a yaw deviation of 205°. A group none of whose
+//! repetitions calibrated shows as `n/a` in the tables (and `null` in `report.json`), never as 0.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -92,11 +98,11 @@ pub struct GroupResult {
     pub images: Vec<String>,
     /// Euler angles (yaw, pitch, roll), degrees, per successful repetition.
     pub euler_deg: Vec<[f64; 3]>,
-    /// Their mean and standard deviation, degrees.
+    /// Their circular mean, degrees (NaN where no repetition calibrated).
     pub mean_deg: [f64; 3],
-    /// Standard deviation (n - 1), degrees.
+    /// Standard deviation (n - 1) about that mean, degrees (NaN where none calibrated).
     pub std_deg: [f64; 3],
-    /// Repetitions whose calibration failed, with the reason.
+    /// Repetitions whose calibration failed or landed on the half-turn twin, with the reason.
     pub failures: Vec<String>,
 }
 
@@ -117,19 +123,78 @@ pub struct Simulation {
     pub seconds: f64,
 }
 
+/// A calibration more than this far from the reference mounting (the truth, or the group's
+/// consensus) is taken for its half-turn twin, degrees.
+pub const TWIN_SPLIT_DEG: f64 = 90.0;
+
+/// `a - b` wrapped into [-180, 180), degrees.
+fn wrapped(a: f64, b: f64) -> f64 {
+    (a - b + 180.0).rem_euclid(360.0) - 180.0
+}
+
+/// Circular mean and standard deviation (n - 1) of each angle, degrees: the mean's direction is the
+/// mean of the unit vectors, and the deviations are taken from it wrapped into [-180, 180). NaN for
+/// no values; a deviation of 0 for one.
 fn mean_std(values: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
     let n = values.len() as f64;
+    if values.is_empty() {
+        return ([f64::NAN; 3], [f64::NAN; 3]);
+    }
     let mut mean = [0.0; 3];
     let mut std = [0.0; 3];
     for a in 0..3 {
-        mean[a] = values.iter().map(|v| v[a]).sum::<f64>() / n.max(1.0);
+        let (sin, cos) = values.iter().fold((0.0, 0.0), |(s, c), v| {
+            let r = v[a].to_radians();
+            (s + r.sin(), c + r.cos())
+        });
+        mean[a] = sin.atan2(cos).to_degrees();
         std[a] = if values.len() > 1 {
-            (values.iter().map(|v| (v[a] - mean[a]).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+            let ss: f64 = values.iter().map(|v| wrapped(v[a], mean[a]).powi(2)).sum();
+            (ss / (n - 1.0)).sqrt()
         } else {
             0.0
         };
     }
     (mean, std)
+}
+
+/// A repetition's index and its calibrated `R_ic`.
+type Repetition = (usize, Matrix3<f64>);
+
+/// The repetitions of `found` (repetition index, `R_ic`) that lie on the reference mounting, and a
+/// failure line for each that lies on its half-turn twin: the reference is `truth` when known, or
+/// else the calibration with the most others within [`TWIN_SPLIT_DEG`] of it.
+fn split_twins(
+    found: Vec<Repetition>,
+    truth: Option<Matrix3<f64>>,
+) -> (Vec<Repetition>, Vec<(usize, String)>) {
+    let near = |a: &Matrix3<f64>, b: &Matrix3<f64>| {
+        rotation_angle_between(a, b).to_degrees() <= TWIN_SPLIT_DEG
+    };
+    let (reference, what) = match truth {
+        Some(t) => (t, "the true mounting"),
+        None => match found
+            .iter()
+            .max_by_key(|(_, r)| found.iter().filter(|(_, o)| near(r, o)).count())
+        {
+            Some((_, r)) => (*r, "the group's other calibrations"),
+            None => return (found, Vec::new()),
+        },
+    };
+    let (kept, twins): (Vec<_>, Vec<_>) = found.into_iter().partition(|(_, r)| near(r, &reference));
+    let lines = twins
+        .iter()
+        .map(|(k, r)| {
+            let line = format!(
+                "repetition {}: a mounting {:.1}° from {what} (its half-turn twin): these views do \
+                 not tell the two apart",
+                k + 1,
+                rotation_angle_between(r, &reference).to_degrees()
+            );
+            (*k, line)
+        })
+        .collect();
+    (kept, lines)
 }
 
 /// Runs the experiment on `views` (their lines are the noise-free base). `progress(done, total)` is
@@ -168,7 +233,7 @@ pub fn simulate(
     for g in 0..options.groups {
         let members: Vec<&ImageObservation> =
             (0..m).map(|j| views[(g * m + j) % views.len()]).collect();
-        let mut euler = Vec::new();
+        let mut found = Vec::new();
         let mut failures = Vec::new();
         for k in 0..options.repetitions {
             let mut rng =
@@ -198,18 +263,25 @@ pub fn simulate(
                 })
                 .collect();
             match calibrate(camera, &noisy, &SolverOptions::default()) {
-                Ok(cal) => {
-                    let e = cal.euler.as_vector().map(f64::to_degrees);
-                    euler.push([e.x, e.y, e.z]);
-                    if let Some(t) = truth {
-                        let err = rotation_angle_between(&cal.r_ic, &t).to_degrees();
-                        worst = Some(worst.map_or(err, |w: f64| w.max(err)));
-                    }
-                }
-                Err(e) => failures.push(format!("repetition {}: {e}", k + 1)),
+                Ok(cal) => found.push((k, cal.r_ic)),
+                Err(e) => failures.push((k, format!("repetition {}: {e}", k + 1))),
             }
             progress(g * options.repetitions + k + 1, total);
         }
+        let (kept, twins) = split_twins(found, truth);
+        let mut euler = Vec::new();
+        for (_, r_ic) in &kept {
+            let e = EulerZyx::from_matrix(r_ic).as_vector().map(f64::to_degrees);
+            euler.push([e.x, e.y, e.z]);
+            if let Some(t) = truth {
+                let err = rotation_angle_between(r_ic, &t).to_degrees();
+                worst = Some(worst.map_or(err, |w: f64| w.max(err)));
+            }
+        }
+        // Failures in repetition order, twins among them.
+        failures.extend(twins);
+        failures.sort_by_key(|(k, _)| *k);
+        let failures: Vec<String> = failures.into_iter().map(|(_, f)| f).collect();
         let (mean_deg, std_deg) = mean_std(&euler);
         groups.push(GroupResult {
             images: members.iter().map(|v| v.name.clone()).collect(),
@@ -244,6 +316,25 @@ pub fn simulate(
         worst_error_deg: worst,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// A table cell of group `g`: `value` to four places, `n/a` where no repetition calibrated.
+fn cell(g: &GroupResult, value: f64) -> String {
+    if g.euler_deg.is_empty() {
+        "n/a".to_string()
+    } else {
+        format!("{value:.4}")
+    }
+}
+
+impl Simulation {
+    /// Groups none of whose repetitions calibrated (left out of the average).
+    pub fn failed_groups(&self) -> usize {
+        self.groups
+            .iter()
+            .filter(|g| g.euler_deg.is_empty())
+            .count()
+    }
 }
 
 /// The paper's Table 5 (b) average standard deviations, degrees (yaw, pitch, roll).
@@ -316,11 +407,11 @@ pub fn write_simulation_report(
     for (i, g) in sim.groups.iter().enumerate() {
         let _ = writeln!(
             t,
-            "| {} | {:.4} | {:.4} | {:.4} | {} |",
+            "| {} | {} | {} | {} | {} |",
             i + 1,
-            g.mean_deg[0],
-            g.mean_deg[1],
-            g.mean_deg[2],
+            cell(g, g.mean_deg[0]),
+            cell(g, g.mean_deg[1]),
+            cell(g, g.mean_deg[2]),
             g.images.join(", ")
         );
     }
@@ -333,13 +424,14 @@ pub fn write_simulation_report(
     for (i, g) in sim.groups.iter().enumerate() {
         let _ = writeln!(
             t,
-            "| {} | {:.4} | {:.4} | {:.4} |",
+            "| {} | {} | {} | {} |",
             i + 1,
-            g.std_deg[0],
-            g.std_deg[1],
-            g.std_deg[2]
+            cell(g, g.std_deg[0]),
+            cell(g, g.std_deg[1]),
+            cell(g, g.std_deg[2])
         );
     }
+
     let a = sim.average_std_deg;
     let _ = writeln!(t, "| AVE | {:.4} | {:.4} | {:.4} |", a[0], a[1], a[2]);
     let p = PAPER_TABLE5_AVE_STD;
@@ -348,6 +440,15 @@ pub fn write_simulation_report(
         "| paper's AVE (Table 5 (b)) | {:.4} | {:.4} | {:.4} |\n",
         p[0], p[1], p[2]
     );
+    let failed = sim.failed_groups();
+    if failed > 0 {
+        let _ = writeln!(
+            t,
+            "{failed} of {} groups calibrated in no repetition (n/a): the average is over the \
+             others.\n",
+            sim.groups.len()
+        );
+    }
     let failures: Vec<&String> = sim.groups.iter().flat_map(|g| &g.failures).collect();
     if !failures.is_empty() {
         let _ = writeln!(t, "Failed calibrations ({}):\n", failures.len());
@@ -375,8 +476,9 @@ pub fn write_simulation_report(
         "euler_convention": "ZYX: R = Rz(yaw) Ry(pitch) Rx(roll), degrees",
         "table5": sim.groups.iter().map(|g| json!({
             "images": g.images,
-            "mean_deg": g.mean_deg,
-            "std_deg": g.std_deg,
+            "calibrated": g.euler_deg.len(),
+            "mean_deg": (!g.euler_deg.is_empty()).then_some(g.mean_deg),
+            "std_deg": (!g.euler_deg.is_empty()).then_some(g.std_deg),
             "euler_deg": g.euler_deg,
             "failures": g.failures,
         })).collect::<Vec<_>>(),
@@ -414,4 +516,44 @@ pub fn rendered_views(
         });
     }
     Ok((views, truth))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rotation::{rot_x, rot_y, rot_z};
+
+    #[test]
+    fn angles_are_averaged_on_the_circle() {
+        // Yaws either side of 180 average to 180, with the spread they have (not 205°).
+        let (mean, std) = mean_std(&[[177.0, 1.0, 88.0], [-179.0, 1.0, 88.0], [176.0, 1.0, 88.0]]);
+        assert!((wrapped(mean[0], 178.0)).abs() < 0.01, "mean {}", mean[0]);
+        assert!((std[0] - 2.6458).abs() < 1e-3, "std {}", std[0]);
+        assert!((mean[1] - 1.0).abs() < 1e-12 && std[1].abs() < 1e-12);
+        let (mean, std) = mean_std(&[]);
+        assert!(mean[0].is_nan() && std[0].is_nan());
+    }
+
+    #[test]
+    fn half_turn_twins_are_set_aside() {
+        let truth = rot_x(1.5);
+        let twin = rot_z(std::f64::consts::PI) * truth;
+        let near = rot_y(0.01) * truth;
+        let found = vec![(0, near), (1, twin), (2, truth)];
+        // Against the truth.
+        let (kept, twins) = split_twins(found.clone(), Some(truth));
+        assert_eq!(kept.iter().map(|k| k.0).collect::<Vec<_>>(), [0, 2]);
+        assert_eq!(twins.len(), 1);
+        assert!(twins[0]
+            .1
+            .starts_with("repetition 2: a mounting 180.0° from the true mounting"));
+        // Without it, against the group's majority.
+        let (kept, twins) = split_twins(found, None);
+        assert_eq!(kept.len(), 2);
+        assert!(
+            twins[0].1.contains("the group's other calibrations"),
+            "{}",
+            twins[0].1
+        );
+    }
 }

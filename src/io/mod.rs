@@ -33,8 +33,8 @@ pub use readings::{
 };
 pub(crate) use safe::parent_dir;
 pub use safe::{
-    check_outputs, file_id, remove_pending_temporaries, stage_atomic_parts, write_atomic,
-    write_atomic_all, write_atomic_parts, FileId, Staged, Temporary, TEMP_MARKER,
+    check_output_kinds, check_outputs, file_id, remove_pending_temporaries, stage_atomic_parts,
+    write_atomic, write_atomic_all, write_atomic_parts, FileId, Staged, Temporary, TEMP_MARKER,
 };
 
 use crate::error::{Error, Result};

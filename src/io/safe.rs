@@ -231,6 +231,38 @@ pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses, before any work starts, outputs that cannot be written as what they are: a file output
+/// that is a folder or whose folder does not exist, and a folder output that is something else (it
+/// is made where it does not exist). Found only when written, each of these failed after a first
+/// output was already in place (a levelled frame written, then `--homography-out` a folder).
+pub fn check_output_kinds(files: &[&Path], folders: &[&Path]) -> Result<()> {
+    for f in files {
+        if f.is_dir() {
+            return Err(Error::io(
+                *f,
+                std::io::Error::new(
+                    std::io::ErrorKind::IsADirectory,
+                    "is a folder; this output is a file: give its file name",
+                ),
+            ));
+        }
+        parent_dir(f)?;
+    }
+    for d in folders {
+        if d.exists() && !d.is_dir() {
+            return Err(Error::io(
+                *d,
+                std::io::Error::new(
+                    std::io::ErrorKind::NotADirectory,
+                    "is not a folder; this output is a folder of files: give a folder (made where \
+                     it does not exist)",
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The folder `path` is written into ("." for a bare name); it must exist.
 pub(crate) fn parent_dir(path: &Path) -> Result<PathBuf> {
     let dir = match path.parent() {
