@@ -563,7 +563,59 @@ fn export_round_trips_through_the_importer_exactly() {
             "{} as XML",
             e.file
         );
+        // A `.json` path gets FileStorage JSON (it was YAML under a .json name), valid JSON with
+        // OpenCV's matrix objects, read back the same.
+        let js = dir.join(&format!("cam{i}.json.out.json"));
+        Cmd::export_camera(dir.path(), &cam_path, &js).ok();
+        let text = std::fs::read_to_string(&js).expect("exported json");
+        let v: serde_json::Value = serde_json::from_str(&text).expect("valid JSON");
+        assert_eq!(v["camera_matrix"]["type_id"], "opencv-matrix", "{text}");
+        assert_eq!(v["image_width"], e.size.0, "{text}");
+        assert_eq!(
+            v["distortion_coefficients"]["cols"],
+            e.coefficients.len(),
+            "{text}"
+        );
+        let back = dir.join(&format!("back{i}_json.json"));
+        Cmd::import_camera(dir.path(), &js, &back).ok();
+        assert_eq!(
+            io::read_camera(&back).expect("back"),
+            cam,
+            "{} as JSON",
+            e.file
+        );
+        // --fit radtan is for the division model: refused, not ignored, on any other.
+        Cmd::export_camera(dir.path(), &cam_path, dir.join("fitted.yml"))
+            .flag("--fit", "radtan")
+            .fails(&["--fit radtan", "written exactly without --fit"]);
     }
+    // A compressed name is refused (FileStorage would gzip it).
+    let cam_path = dir.join("cam0.json");
+    Cmd::export_camera(dir.path(), &cam_path, dir.join("cam.yml.gz"))
+        .fails(&["cam.yml.gz", "gzip"]);
+    assert!(!dir.join("cam.yml.gz").exists());
+}
+
+/// An uncalibrated driver's camera_info (`plumb_bob` with an empty D) is a camera without
+/// distortion, as ROS's image_geometry reads it.
+#[test]
+fn an_empty_distortion_list_is_no_distortion() {
+    let dir = TempDir::new("empty_d");
+    let ros = dir.write(
+        "empty.yaml",
+        &edited(
+            "ros_plumb_bob.yaml",
+            "cols: 5\n  data: [-0.26509009, -0.046744420000000002, 0.00183303, -0.00031469000000000001, 0.25231619999999999]",
+            "cols: 0\n  data: []",
+        ),
+    );
+    let out = dir.join("cam.json");
+    let run = Cmd::import_camera_as(dir.path(), "--ros", &ros, &out).ok();
+    assert!(String::from_utf8_lossy(&run.stdout).contains("no coefficients: no distortion"));
+    assert_eq!(
+        io::read_camera(&out).expect("camera").distortion,
+        Distortion::None
+    );
 }
 
 #[test]

@@ -222,12 +222,13 @@ pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
     Ok(())
 }
 
-/// Write a camera file as OpenCV cv::FileStorage YAML (XML for a .xml path).
+/// Write a camera file as OpenCV cv::FileStorage YAML (XML or JSON for a .xml or .json path).
 #[derive(clap::Args, Debug)]
 pub(crate) struct ExportArgs {
     #[command(flatten)]
     camera: CameraArgs,
-    /// OpenCV file to write (FileStorage YAML; XML where the name ends in .xml): image_width,
+    /// OpenCV file to write (FileStorage YAML; XML or JSON where the name ends in .xml or .json,
+    /// as cv::FileStorage chooses; .gz is refused): image_width,
     /// image_height, camera_matrix and distortion_coefficients as opencv-matrix, and
     /// distortion_model (fisheye for an equidistant camera).
     #[arg(long, value_name = "FILE")]
@@ -262,7 +263,13 @@ pub(crate) fn run_export(a: ExportArgs, out: &mut dyn Write) -> Result<()> {
             );
             (fitted, how)
         }
-        (d, _) => (camera, format!("{} written exactly", describe(&d))),
+        (d, Some(ExportFit::Radtan)) => anyhow::bail!(
+            "--fit radtan: {} is a {} camera, which OpenCV describes as it is (written exactly \
+             without --fit); the fit is for the division model",
+            input.display(),
+            describe(&d)
+        ),
+        (d, None) => (camera, format!("{} written exactly", describe(&d))),
     };
     write_opencv(&a.opencv, &camera)?;
     writeln!(out, "{how}; wrote {}", a.opencv.display())?;

@@ -2,8 +2,8 @@
 
 For each calibration fixture in assets/opencv/ (OpenCV, ROS and Kalibr files of every model) and the
 division camera of assets/scene/ (exported with --fit radtan), this imports it with
-`plumbline import-camera`, exports the camera file with `plumbline export-camera --opencv` (as YAML and
-as XML), opens each with cv2.FileStorage and checks that image_width, image_height, camera_matrix,
+`plumbline import-camera`, exports the camera file with `plumbline export-camera --opencv` (as YAML,
+XML and JSON), opens each with cv2.FileStorage and checks that image_width, image_height, camera_matrix,
 distortion_coefficients and distortion_model are exactly those of the camera file (float equality,
 no tolerance). Exits non-zero on the first difference.
 
@@ -78,6 +78,9 @@ with tempfile.TemporaryDirectory() as tmp:
         xml = os.path.join(tmp, f"cam{i}.xml")
         run("export-camera", "--camera", cam, "--opencv", xml)
         check(cam, xml, f"{flag} {path} {' '.join(extra)}".strip() + " as XML")
+        js = os.path.join(tmp, f"cam{i}_opencv.json")
+        run("export-camera", "--camera", cam, "--opencv", js)
+        check(cam, js, f"{flag} {path} {' '.join(extra)}".strip() + " as JSON")
     # The division camera of the scene assets, exported with a fitted radtan model.
     yml = os.path.join(tmp, "scene.yml")
     said = run("export-camera", "--camera", "assets/scene/camera.json", "--opencv", yml, "--fit", "radtan")

@@ -23,8 +23,8 @@
 //!        0.2523162 ]
 //! ```
 //!
-//! A path ending in `.xml` gets the same entries as `FileStorage` XML ([`opencv_xml`]), which both
-//! read back just as well.
+//! A path ending in `.xml` gets the same entries as `FileStorage` XML ([`opencv_xml`]), one ending in
+//! `.json` as `FileStorage` JSON ([`opencv_json`]), which both read back just as well.
 //!
 //! Numbers are written in Rust's shortest form that reads back to the same `f64`. The radtan model
 //! keeps its 4, 5 or 8 coefficients (`distortion_model: radtan`); the equidistant model is written
@@ -149,17 +149,47 @@ pub fn opencv_xml(camera: &Camera) -> Result<String> {
     Ok(out)
 }
 
-/// Writes the camera as OpenCV `FileStorage` YAML, or XML where `path` ends in `.xml` (any case),
-/// atomically (see [`opencv_yaml`], [`opencv_xml`]).
-pub fn write_opencv(path: &Path, camera: &Camera) -> Result<()> {
-    let xml = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("xml"));
-    let text = if xml {
-        opencv_xml(camera)?
-    } else {
-        opencv_yaml(camera)?
+/// The camera as OpenCV `FileStorage` JSON (what `cv::FileStorage` writes for a `.json` name), the
+/// entries of [`opencv_yaml`]; a division camera is refused likewise.
+pub fn opencv_json(camera: &Camera) -> Result<String> {
+    let (model, coefficients, k) = entries(camera)?;
+    let json_matrix = |rows: usize, cols: usize, data: &[f64]| {
+        format!(
+            "{{\n        \"type_id\": \"opencv-matrix\",\n        \"rows\": {rows},\n        \
+             \"cols\": {cols},\n        \"dt\": \"d\",\n        \"data\": [ {} ]\n    }}",
+            number_lines(data, ", ").join(",\n            ")
+        )
     };
+    Ok(format!(
+        "{{\n    \"image_width\": {},\n    \"image_height\": {},\n    \"camera_matrix\": {},\n    \
+         \"distortion_model\": \"{model}\",\n    \"distortion_coefficients\": {}\n}}\n",
+        camera.width,
+        camera.height,
+        json_matrix(3, 3, &k),
+        json_matrix(1, coefficients.len(), &coefficients)
+    ))
+}
+
+/// Writes the camera as OpenCV `FileStorage` YAML, or XML or JSON where `path` ends in `.xml` or
+/// `.json` (any case), as `cv::FileStorage` picks its format by name, atomically (see
+/// [`opencv_yaml`], [`opencv_xml`], [`opencv_json`]). A compressed name (`.gz`, which
+/// `cv::FileStorage` would gzip) is refused: the file would not be what its name says.
+pub fn write_opencv(path: &Path, camera: &Camera) -> Result<()> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let text =
+        match ext.as_deref() {
+            Some("xml") => opencv_xml(camera)?,
+            Some("json") => opencv_json(camera)?,
+            Some("gz") => return Err(Error::invalid(
+                path.display().to_string(),
+                "a compressed FileStorage (.gz) is not written: write the .yml, .xml or .json and \
+                 gzip it",
+            )),
+            _ => opencv_yaml(camera)?,
+        };
     write_atomic(path, text.as_bytes())
 }
 

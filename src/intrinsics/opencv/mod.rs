@@ -748,6 +748,12 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
             );
             Distortion::radtan(rational)?
         }
+        // An empty D (uncalibrated drivers publish `plumb_bob` with `D: []`): no distortion, as
+        // ROS's image_geometry and OpenCV read it.
+        Named::RadTan(_) if n == 0 => {
+            told += "; no coefficients: no distortion";
+            Distortion::None
+        }
         Named::RadTan(counts) if !counts.contains(&n) => {
             let list = if counts == RADTAN_COUNTS {
                 "4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])".to_string()
