@@ -72,8 +72,10 @@ pub enum Error {
     /// An inclinometer reading outside the domain of eqs. (2)-(6): `|theta| < 90°`, `|phi| <= 90°`,
     /// `sin^2(phi) <= cos^2(theta)`.
     #[error(
-        "inclinometer reading theta={theta_deg}°, phi={phi_deg}° is outside the sensor's domain \
-         (needs |theta| < 90°, |phi| <= 90° and sin²(phi) <= cos²(theta))"
+        "inclinometer reading theta={}°, phi={}° is outside the sensor's domain \
+         (needs |theta| < 90°, |phi| <= 90° and sin²(phi) <= cos²(theta))",
+        shown(*theta_deg),
+        shown(*phi_deg)
     )]
     ReadingDomain {
         /// X_i-axis reading in degrees.
@@ -213,5 +215,16 @@ impl Error {
             path: path.into(),
             error,
         }
+    }
+}
+
+/// A number from a user's file as an error shows it: as written where that is short, in
+/// scientific notation beyond `1e15` in size (`1e308` printed in full is 309 digits, which turned a
+/// one-line error into a screenful).
+pub fn shown(v: f64) -> String {
+    if v.is_finite() && v.abs() >= 1e15 {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
     }
 }

@@ -168,6 +168,17 @@ fn bad_inputs_get_one_clear_line() {
     let mut bad = v.clone();
     bad["images"][2]["lines"][0] = serde_json::json!([10.0, 10.0, 9000.0, 20.0]);
     calibrate_fails(CAM, &bad.to_string(), &["view03", "line 1", "outside"]);
+    // ... at 1e308: named short (printed in full it was 309 digits, a 735-byte line), and a reading
+    // and a lambda likewise.
+    bad["images"][2]["lines"][0] = serde_json::json!([1e308, 10.0, 9000.0, 20.0]);
+    let line = calibrate_fails(CAM, &bad.to_string(), &["view03", "(1e308, 10)", "outside"]);
+    assert!(line.len() < 200, "{line}");
+    let mut bad = v.clone();
+    bad["images"][1]["theta_deg"] = 1e300.into();
+    let line = calibrate_fails(CAM, &bad.to_string(), &["view02", "theta=1e300°", "domain"]);
+    assert!(line.len() < 300, "{line}");
+    let line = calibrate_fails(&CAM.replace("-0.0994", "-1e300"), &obs, &["lambda=-1e300"]);
+    assert!(line.len() < 300, "{line}");
     // Too few lines, too few views, degenerate tilts.
     let mut bad = v.clone();
     for img in bad["images"].as_array_mut().expect("images") {

@@ -282,10 +282,11 @@ fn experiment_commands_refuse_bad_input_clearly() {
     );
     assert_eq!(std::fs::read_dir(&mine).expect("dir").count(), 1);
     simulate("--noise-px", "NaN").fails(&["--noise-px"]);
-    // Two images cannot be split 2/3 : 1/3.
+    // Three images leave two to calibrate, fewer than a calibration needs: the count is named
+    // (it said "two views cannot fix the mounting" of the three given).
     let few = dir.join("few");
     std::fs::create_dir_all(&few).expect("dir");
-    for f in ["view01.jpg", "view02.jpg"] {
+    for f in ["view01.jpg", "view02.jpg", "view03.jpg"] {
         std::fs::copy(scene().join(f), few.join(f)).expect("copy");
     }
     Cmd::on_images(
@@ -296,7 +297,7 @@ fn experiment_commands_refuse_bad_input_clearly() {
         scene().join("readings.csv"),
     )
     .flag("--output", &out)
-    .fails(&["at least 3 images"]);
+    .fails(&["at least 4 images, got 3", "2 here", "needs 3 views"]);
     assert!(!out.exists(), "a refused evaluate left its report folder");
     let csv = dir.write("readings.csv", "image,theta,phi\nview01.jpg,1,2\n");
     Cmd::on_images(dir.path(), "compare", &cam, [scene()], &csv)

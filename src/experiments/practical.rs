@@ -63,13 +63,22 @@ pub fn angle_with_x_deg(l: &[f64; 4]) -> f64 {
     }
 }
 
+/// Fewest images the practical experiment takes: 2/3 of 4 (rounded up) is the
+/// [`crate::solve::MIN_VIEWS_TILTED`] views a calibration needs, and one is held out.
+pub const MIN_PRACTICAL_IMAGES: usize = 4;
+
 /// Indices of the calibration and the held-out images among `n` (every third held out).
 pub fn split(n: usize) -> Result<(Vec<usize>, Vec<usize>)> {
     let held: Vec<usize> = (0..n).filter(|i| i % 3 == 2).collect();
     let calib: Vec<usize> = (0..n).filter(|i| i % 3 != 2).collect();
-    if held.is_empty() || calib.len() < 2 {
+    if held.is_empty() || calib.len() < crate::solve::MIN_VIEWS_TILTED {
         return Err(Error::Degenerate(format!(
-            "the practical experiment needs at least 3 images (2/3 to calibrate, 1/3 held out), got {n}"
+            "the practical experiment needs at least {MIN_PRACTICAL_IMAGES} images, got {n}: it \
+             calibrates on 2/3 of them ({} here; a calibration needs {} views tilted about both \
+             axes) and levels the other 1/3 ({} here)",
+            calib.len(),
+            crate::solve::MIN_VIEWS_TILTED,
+            held.len()
         )));
     }
     Ok((calib, held))

@@ -357,8 +357,10 @@ impl Camera {
             return Err(Error::invalid(
                 field("distortion.lambda"),
                 format!(
-                    "lambda={lambda} is too strong for this image: 1 + lambda*r_d^2 = {denominator:.4} at the \
-                     corners (the undistorted image would be unbounded)"
+                    "lambda={} is too strong for this image: 1 + lambda*r_d^2 = {} at the \
+                     corners (the undistorted image would be unbounded)",
+                    crate::error::shown(lambda),
+                    crate::error::shown((denominator * 1e4).round() / 1e4)
                 ),
             ));
         }
@@ -366,9 +368,10 @@ impl Camera {
             return Err(Error::invalid(
                 field("distortion.lambda"),
                 format!(
-                    "lambda={lambda} folds the image over: lambda*r_d^2 = {:.4} > 1 at the corners, so the \
+                    "lambda={} folds the image over: lambda*r_d^2 = {} > 1 at the corners, so the \
                      model is not invertible there (1 - 4*lambda*r_u^2 >= 0 fails for the inverse)",
-                    lambda * r2
+                    crate::error::shown(lambda),
+                    crate::error::shown((lambda * r2 * 1e4).round() / 1e4)
                 ),
             ));
         }

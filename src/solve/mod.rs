@@ -228,7 +228,10 @@ fn prepare(
                         lctx(),
                         format!(
                             "endpoint ({}, {}) lies outside the {}x{} image",
-                            p.x, p.y, camera.width, camera.height
+                            crate::error::shown(p.x),
+                            crate::error::shown(p.y),
+                            camera.width,
+                            camera.height
                         ),
                     ));
                 }
