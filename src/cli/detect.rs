@@ -91,9 +91,12 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     // Nothing to write where no image has a plumb line: refused before the file is written.
     if found.iter().all(|f| f.detection.plumb_lines().is_empty()) {
         bail!(
-            "no plumb lines found in any image (none at least {} px long); photograph long vertical \
-             edges or lower --min-length",
-            detector.options().min_length_px
+            "no plumb lines found in any image (none at least {} px long within {}° of the image \
+             vertical); photograph long vertical edges or lower --min-length (a camera rolled further \
+             about its optical axis needs --calib and --readings, whose vanishing points widen the \
+             search to 45°)",
+            detector.options().min_length_px,
+            detector.options().band_deg
         );
     }
     write_detections(&a.output, &found)?;

@@ -98,6 +98,19 @@ pub fn detect_files(
     files: &[PathBuf],
     readings: Option<&[Reading]>,
     r_ic: Option<&Matrix3<f64>>,
+    progress: impl FnMut(usize, usize),
+) -> Result<Vec<FileDetection>> {
+    detect_files_with(detector, files, readings, r_ic.map(|r| (r, true)), progress)
+}
+
+/// [`detect_files`] with the mounting `(R_ic, exact)`: an exact one (a calibration) holds every
+/// line to its predicted vanishing point, a rough one (`--initial`) only widens the band searched
+/// ([`Detector::detect_roughly`]).
+fn detect_files_with(
+    detector: &mut Detector,
+    files: &[PathBuf],
+    readings: Option<&[Reading]>,
+    mounting: Option<(&Matrix3<f64>, bool)>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<FileDetection>> {
     let mut out = Vec::with_capacity(files.len());
@@ -110,15 +123,19 @@ pub fn detect_files(
                 expected_size: Some((detector.camera().width, detector.camera().height)),
             },
         )?;
-        let predicted = match (r_ic, reading) {
-            (Some(r), Some(reading)) => {
-                Some(predicted_vanishing_point(detector.camera(), r, &reading)?)
-            }
+        let predicted = match (mounting, reading) {
+            (Some((r, exact)), Some(reading)) => Some((
+                predicted_vanishing_point(detector.camera(), r, &reading)?,
+                exact,
+            )),
             _ => None,
         };
-        let detection = detector
-            .detect(&image, predicted)
-            .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
+        let detection = match predicted {
+            Some((v, false)) => detector.detect_roughly(&image, v),
+            Some((v, true)) => detector.detect(&image, Some(v)),
+            None => detector.detect(&image, None),
+        }
+        .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
         out.push(FileDetection {
             path: path.clone(),
             name: crate::io::file_name_of(path),
@@ -167,14 +184,22 @@ pub fn calibrate_from_images(
     solver: &SolverOptions,
     mut progress: impl FnMut(&str, usize, usize),
 ) -> Result<ImageCalibration> {
-    let first = detect_files(detector, files, Some(readings), None, |d, t| {
-        progress("detecting", d, t)
-    })?;
+    // A starting mounting (`--initial`) predicts each view's vanishing point roughly: the first
+    // round searches the band about it (a camera mounted rolled by 30° has no plumb lines in the
+    // default band about the image vertical).
+    let first = detect_files_with(
+        detector,
+        files,
+        Some(readings),
+        solver.initial.as_ref().map(|r| (r, false)),
+        |d, t| progress("detecting", d, t),
+    )?;
     let first_obs = observations(&first)?;
     if first_obs.iter().all(|o| o.lines.is_empty()) {
         return Err(Error::Degenerate(
             "no plumb lines were found in any image; photograph scenes with long vertical edges \
-             (buildings, door frames) or lower the minimum line length"
+             (buildings, door frames) or lower the minimum line length (a camera mounted rolled by \
+             more than 20° about its optical axis needs --initial with a rough mounting)"
                 .into(),
         ));
     }

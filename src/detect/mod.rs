@@ -53,6 +53,36 @@ const FRAME_BORDER_PX: f64 = 4.0;
 /// The widest band about the image vertical searched without a calibration, degrees.
 const MAX_BAND_DEG: f64 = 60.0;
 
+/// With a predicted vanishing point, the edge test's band is the largest angle between the image
+/// vertical and the direction toward the point over the frame plus this, degrees.
+const PENCIL_BAND_MARGIN_DEG: f64 = 5.0;
+/// With a rough vanishing point (a starting mounting), the margin, degrees: the mounting may be
+/// this far off about the optical axis.
+pub const ROUGH_BAND_MARGIN_DEG: f64 = 15.0;
+/// ... and at most this: the segment follower walks rows, one edge point a row, which holds for
+/// lines up to 45° from the vertical.
+pub const MAX_PENCIL_BAND_DEG: f64 = 45.0;
+
+/// The largest angle, radians, between the image vertical and the direction from a point of the
+/// `size` canvas toward the vanishing point `v` (homogeneous canvas pixels), over a grid of points.
+fn pencil_slant(v: &Vector3<f64>, size: (u32, u32)) -> f64 {
+    const GRID: u32 = 8;
+    let mut most: f64 = 0.0;
+    for i in 0..=GRID {
+        for j in 0..=GRID {
+            let p = Vector2::new(
+                f64::from(size.0 - 1) * f64::from(i) / f64::from(GRID),
+                f64::from(size.1 - 1) * f64::from(j) / f64::from(GRID),
+            );
+            let d = Vector2::new(v.x - p.x * v.z, v.y - p.y * v.z);
+            if d.norm() > 0.0 {
+                most = most.max(d.x.abs().atan2(d.y.abs()));
+            }
+        }
+    }
+    most
+}
+
 /// Detection settings. The defaults suit 8-bit photos from 1 to 50 MP.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetectOptions {
@@ -594,7 +624,28 @@ impl Detector {
         frame: impl Into<ImageView<'a>>,
         predicted: Option<Vector3<f64>>,
     ) -> Result<Detection> {
-        let frame = frame.into();
+        self.detect_with(frame.into(), predicted, None)
+    }
+
+    /// Detects the plumb lines of `frame` where only a rough vertical vanishing point is known
+    /// (from a starting mounting, `calibrate --initial`): no line is held to pass through it, but
+    /// the band searched about the image vertical widens to the directions toward it (plus
+    /// [`ROUGH_BAND_MARGIN_DEG`] for its error, at most [`MAX_PENCIL_BAND_DEG`]), so that a camera
+    /// mounted rolled by 30° finds its plumb lines in the first round.
+    pub fn detect_roughly<'a>(
+        &mut self,
+        frame: impl Into<ImageView<'a>>,
+        rough: Vector3<f64>,
+    ) -> Result<Detection> {
+        self.detect_with(frame.into(), None, Some(rough))
+    }
+
+    fn detect_with(
+        &mut self,
+        frame: ImageView<'_>,
+        predicted: Option<Vector3<f64>>,
+        rough: Option<Vector3<f64>>,
+    ) -> Result<Detection> {
         if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
             return Err(Error::invalid(
                 "image",
@@ -614,22 +665,44 @@ impl Detector {
         };
         let t1 = Instant::now();
         let (w, h) = self.undistort.out_size;
+        // The band about the image vertical: the setting, or wider to cover the directions toward a
+        // vanishing point known exactly (plus a margin) or roughly (plus a larger one).
+        let widened = |v: Vector3<f64>, margin_deg: f64| {
+            let slant = pencil_slant(&(self.canvas * v), (w, h)) + margin_deg.to_radians();
+            slant.min(MAX_PENCIL_BAND_DEG.to_radians())
+        };
+        let band = match (predicted, rough) {
+            (Some(v), _) => widened(v, PENCIL_BAND_MARGIN_DEG),
+            (None, Some(v)) => widened(v, ROUGH_BAND_MARGIN_DEG),
+            (None, None) => 0.0,
+        }
+        .max(self.options.band_deg.to_radians());
         let space = match predicted.map(|v| self.canvas * v) {
             Some(v) => VoteSpace::pencil(w, h, [v.x, v.y, v.z], self.options.pencil_bin_px as f32),
             None => VoteSpace::rho_theta(
                 w,
                 h,
-                self.options.band_deg.to_radians() as f32,
+                band as f32,
                 self.options.theta_step_deg.to_radians() as f32,
                 self.options.rho_step_px as f32,
             ),
         };
         // The edges are the raw frame's (of the canvas itself without distortion), and the vote
         // takes them into the canvas through the edge map; the band of the edge test is widened by
-        // the most the map turns a gradient.
+        // the most the map turns a gradient. With a predicted vanishing point the band covers the
+        // directions toward it over the frame (a camera rolled 30° has its plumb lines 30° off the
+        // image vertical, outside the default band, and none were found).
         let (rw, rh) = (gray.width, gray.height);
         let mut gate = self.options.gate();
-        gate.band += self.band_margin;
+        if band > f64::from(gate.band) {
+            gate.band = band as f32;
+            gate.band += self
+                .edge_map
+                .as_ref()
+                .map_or(0.0, |m| m.band_margin(gate.band + gate.gate));
+        } else {
+            gate.band += self.band_margin;
+        }
         let mut params = HoughParams::new(&space, &gate, rw, rh);
         if let Some(m) = &self.edge_map {
             params = params.with_map(m);
