@@ -1125,66 +1125,68 @@ fn sixteen_bit_frames_of_10_or_12_significant_bits_give_the_8_bit_lines() {
 }
 
 /// A rough mounting (`calibrate --initial`) may be this far off about the optical axis in
-/// [`a_camera_rolled_30_degrees_finds_its_plumb_lines_about_its_vanishing_points`], degrees.
+/// [`a_rolled_camera_finds_its_plumb_lines_about_its_vanishing_points`], degrees.
 const ROUGH_MOUNT_ERROR_DEG: f64 = 8.0;
 /// A first-round calibration from the lines found about a rough mounting lands this close to the
 /// truth, degrees (measured 0.03-0.1 on these views; the second round refines it further).
 const FIRST_ROUND_ERROR_DEG: f64 = 0.5;
 
-/// A camera mounted rolled by 30° about its optical axis: its plumb lines lie about 30° off the
-/// image vertical, outside the default 20° band, and neither round found them. With a calibration's
-/// predicted vanishing points the band widens to them and the lines are found as well as on an
-/// unrolled camera; about a rough mounting (8° off) the first round's free search widens likewise,
-/// and the calibration from its lines lands on the truth.
+/// A camera mounted rolled about its optical axis by 30°, 60° and 90° (portrait): its plumb lines
+/// lie that far off the image vertical, outside the default 20° band, and neither round found them.
+/// With a calibration's predicted vanishing points the band widens to them (to 45°; beyond, the
+/// transposed frame is searched, where the lines lie within 45° of the vertical), and the lines are
+/// found as well as on an unrolled camera; about a rough mounting (8° off) the first round's free
+/// search widens likewise, and the calibration from its lines lands on the truth.
 #[test]
-fn a_camera_rolled_30_degrees_finds_its_plumb_lines_about_its_vanishing_points() {
+fn a_rolled_camera_finds_its_plumb_lines_about_its_vanishing_points() {
     let cam = camera();
-    let rolled = mount() * rot_z(30f64.to_radians());
-    let rough = rolled * rot_z(ROUGH_MOUNT_ERROR_DEG.to_radians());
     let options = DetectOptions::default();
     let mut det = Detector::new(cam, options.clone(), BackendChoice::Cpu).expect("detector");
-    let (mut wanted, mut found, mut detected, mut matched, mut free) = (0, 0, 0, 0, 0);
-    let mut views = Vec::new();
-    for i in 0..VIEWS {
-        let scene = FacadeScene::street(1000 + i as u64);
-        let reading = synth::system1_readings()[i % 12];
-        let img = scene
-            .render(&cam, &rolled, &reading, PixelFormat::Gray8, i as u64)
-            .expect("render");
-        let truth = scene
-            .plumb_lines(&cam, &rolled, &reading, 1.0)
-            .expect("truth");
-        let vp = predicted_vanishing_point(&cam, &rolled, &reading).expect("vp");
-        let d = det.detect(&img, Some(vp)).expect("detect");
-        let s = score_detection(&cam, &d.plumb_lines(), &truth, options.min_length_px);
-        wanted += s.counts[0];
-        found += s.counts[1];
-        detected += s.counts[2];
-        matched += s.counts[3];
-        free += det.detect(&img, None).expect("detect").plumb_lines().len();
-        let about = predicted_vanishing_point(&cam, &rough, &reading).expect("vp");
-        views.push(ImageObservation {
-            name: format!("rolled{i}"),
-            reading,
-            lines: det
-                .detect_roughly(&img, about)
-                .expect("detect")
-                .plumb_lines(),
-        });
+    for roll in [30.0f64, 60.0, 90.0] {
+        let rolled = mount() * rot_z(roll.to_radians());
+        let rough = rolled * rot_z(ROUGH_MOUNT_ERROR_DEG.to_radians());
+        let (mut wanted, mut found, mut detected, mut matched) = (0, 0, 0, 0);
+        let mut views = Vec::new();
+        for i in 0..VIEWS {
+            let scene = FacadeScene::street(1000 + i as u64);
+            let reading = synth::system1_readings()[i % 12];
+            let img = scene
+                .render(&cam, &rolled, &reading, PixelFormat::Gray8, i as u64)
+                .expect("render");
+            let truth = scene
+                .plumb_lines(&cam, &rolled, &reading, 1.0)
+                .expect("truth");
+            let vp = predicted_vanishing_point(&cam, &rolled, &reading).expect("vp");
+            let d = det.detect(&img, Some(vp)).expect("detect");
+            let s = score_detection(&cam, &d.plumb_lines(), &truth, options.min_length_px);
+            wanted += s.counts[0];
+            found += s.counts[1];
+            detected += s.counts[2];
+            matched += s.counts[3];
+            let about = predicted_vanishing_point(&cam, &rough, &reading).expect("vp");
+            views.push(ImageObservation {
+                name: format!("rolled{i}"),
+                reading,
+                lines: det
+                    .detect_roughly(&img, about)
+                    .expect("detect")
+                    .plumb_lines(),
+            });
+        }
+        let (recall, precision) = (
+            found as f64 / wanted as f64,
+            matched as f64 / detected as f64,
+        );
+        eprintln!("rolled {roll}°: recall {recall:.3}, precision {precision:.3}");
+        assert!(
+            wanted > 100,
+            "{roll}°: too few true lines ({wanted}) for a statistic"
+        );
+        assert!(recall >= MIN_RECALL, "{roll}°: recall {recall}");
+        assert!(precision >= MIN_PRECISION, "{roll}°: precision {precision}");
+        let cal = calibrate(&cam, &views, &SolverOptions::default()).expect("first round");
+        let error = rotation_angle_between(&cal.r_ic, &rolled).to_degrees();
+        eprintln!("{roll}°: first round about the rough mounting {error:.3}° from the truth");
+        assert!(error <= FIRST_ROUND_ERROR_DEG, "{roll}°: {error}°");
     }
-    let (recall, precision) = (
-        found as f64 / wanted as f64,
-        matched as f64 / detected as f64,
-    );
-    eprintln!("rolled 30°: recall {recall:.3}, precision {precision:.3}; {free} lines in the default band");
-    assert!(
-        wanted > 100,
-        "too few true lines ({wanted}) for a statistic"
-    );
-    assert!(recall >= MIN_RECALL, "recall {recall}");
-    assert!(precision >= MIN_PRECISION, "precision {precision}");
-    let cal = calibrate(&cam, &views, &SolverOptions::default()).expect("first round");
-    let error = rotation_angle_between(&cal.r_ic, &rolled).to_degrees();
-    eprintln!("first round about the rough mounting: {error:.3}° from the truth");
-    assert!(error <= FIRST_ROUND_ERROR_DEG, "{error}°");
 }

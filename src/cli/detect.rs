@@ -93,8 +93,8 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         bail!(
             "no plumb lines found in any image (none at least {} px long within {}° of the image \
              vertical); photograph long vertical edges or lower --min-length (a camera rolled further \
-             about its optical axis needs --calib and --readings, whose vanishing points widen the \
-             search to 45°)",
+             about its optical axis, or portrait, needs --calib and --readings, whose vanishing \
+             points turn the search toward them)",
             detector.options().min_length_px,
             detector.options().band_deg
         );

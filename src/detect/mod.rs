@@ -60,14 +60,19 @@ const PENCIL_BAND_MARGIN_DEG: f64 = 5.0;
 /// this far off about the optical axis.
 pub const ROUGH_BAND_MARGIN_DEG: f64 = 15.0;
 /// ... and at most this: the segment follower walks rows, one edge point a row, which holds for
-/// lines up to 45° from the vertical.
+/// lines up to 45° from the vertical; lines beyond it are found in the transposed frame.
 pub const MAX_PENCIL_BAND_DEG: f64 = 45.0;
 
 /// The largest angle, radians, between the image vertical and the direction from a point of the
 /// `size` canvas toward the vanishing point `v` (homogeneous canvas pixels), over a grid of points.
 fn pencil_slant(v: &Vector3<f64>, size: (u32, u32)) -> f64 {
+    pencil_slants(v, size).1
+}
+
+/// The smallest and the largest of the angles of [`pencil_slant`], radians.
+fn pencil_slants(v: &Vector3<f64>, size: (u32, u32)) -> (f64, f64) {
     const GRID: u32 = 8;
-    let mut most: f64 = 0.0;
+    let (mut least, mut most): (f64, f64) = (std::f64::consts::FRAC_PI_2, 0.0);
     for i in 0..=GRID {
         for j in 0..=GRID {
             let p = Vector2::new(
@@ -76,11 +81,51 @@ fn pencil_slant(v: &Vector3<f64>, size: (u32, u32)) -> f64 {
             );
             let d = Vector2::new(v.x - p.x * v.z, v.y - p.y * v.z);
             if d.norm() > 0.0 {
-                most = most.max(d.x.abs().atan2(d.y.abs()));
+                let a = d.x.abs().atan2(d.y.abs());
+                (least, most) = (least.min(a), most.max(a));
             }
         }
     }
-    most
+    (least, most)
+}
+
+/// The camera of the transposed frame (pixel (x, y) is (y, x)): `fx` and `fy`, `cx` and `cy`
+/// swapped, and radtan's tangential `p1` and `p2` (the radial terms and the division and
+/// equidistant models are symmetric in x and y).
+fn transposed_camera(c: &Camera) -> Result<Camera> {
+    let distortion = match c.distortion {
+        crate::geometry::Distortion::RadTan {
+            mut coefficients,
+            count,
+        } => {
+            coefficients.swap(2, 3);
+            crate::geometry::Distortion::RadTan {
+                coefficients,
+                count,
+            }
+        }
+        d => d,
+    };
+    Camera::new(c.height, c.width, c.fy, c.fx, c.cy, c.cx, distortion)
+}
+
+/// `src` (gray, one byte a pixel) transposed into `dst` (its width its height), in 64-pixel
+/// blocks so both sides stay in cache.
+fn transpose_into(src: ImageView<'_>, dst: &mut Image) {
+    const BLOCK: usize = 64;
+    let (w, h) = (src.width as usize, src.height as usize);
+    if (dst.width, dst.height, dst.format) != (src.height, src.width, PixelFormat::Gray8) {
+        *dst = Image::new(src.height, src.width, PixelFormat::Gray8);
+    }
+    for y0 in (0..h).step_by(BLOCK) {
+        for x0 in (0..w).step_by(BLOCK) {
+            for y in y0..(y0 + BLOCK).min(h) {
+                for x in x0..(x0 + BLOCK).min(w) {
+                    dst.data[x * h + y] = src.data[y * w + x];
+                }
+            }
+        }
+    }
 }
 
 /// Detection settings. The defaults suit 8-bit photos from 1 to 50 MP.
@@ -423,6 +468,12 @@ pub struct Detector {
     band_margin: f32,
     gray: Image,
     undistorted: Image,
+    /// The detector of the transposed frame (made when first needed), which finds the plumb lines
+    /// of a camera rolled by more than 45° (portrait): the segment follower walks rows, and their
+    /// lines are nearer the image horizontal than the vertical. On the CPU.
+    transposed: Option<Box<Detector>>,
+    /// The transposed gray frame.
+    gray_t: Image,
 }
 
 /// Rows per tile of [`LazyCanvas`].
@@ -573,6 +624,8 @@ impl Detector {
             band_margin,
             gray: Image::new(0, 0, PixelFormat::Gray8),
             undistorted: Image::new(0, 0, PixelFormat::Gray8),
+            transposed: None,
+            gray_t: Image::new(0, 0, PixelFormat::Gray8),
         })
     }
 
@@ -646,6 +699,11 @@ impl Detector {
         predicted: Option<Vector3<f64>>,
         rough: Option<Vector3<f64>>,
     ) -> Result<Detection> {
+        if let Some(v) = predicted.or(rough) {
+            if self.portrait(&v) {
+                return self.detect_transposed(frame, predicted, rough);
+            }
+        }
         if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
             return Err(Error::invalid(
                 "image",
@@ -756,6 +814,61 @@ impl Detector {
         })
     }
 
+    /// Whether the plumb lines toward the vanishing point `v` (undistorted pixels) are better found
+    /// in the transposed frame: some lie beyond [`MAX_PENCIL_BAND_DEG`] of the image vertical and
+    /// they lie nearer the horizontal than the vertical over the frame.
+    fn portrait(&self, v: &Vector3<f64>) -> bool {
+        let (least, most) = pencil_slants(&(self.canvas * v), self.undistort.out_size);
+        let limit = MAX_PENCIL_BAND_DEG.to_radians();
+        most > limit && std::f64::consts::FRAC_PI_2 - least < most
+    }
+
+    /// [`Detector::detect_with`] on the transposed frame, by the detector of the transposed camera
+    /// (x and y swapped: `fx` with `fy`, `cx` with `cy`, radtan's `p1` with `p2`), the lines
+    /// transposed back.
+    fn detect_transposed(
+        &mut self,
+        frame: ImageView<'_>,
+        predicted: Option<Vector3<f64>>,
+        rough: Option<Vector3<f64>>,
+    ) -> Result<Detection> {
+        let swap3 = |v: Vector3<f64>| Vector3::new(v.y, v.x, v.z);
+        let swap2 = |v: Vector2<f64>| Vector2::new(v.y, v.x);
+        if self.transposed.is_none() {
+            let camera = transposed_camera(&self.camera)?;
+            let engines = (Warper::on(&Backend::Cpu)?, Voter::Cpu);
+            let inner = Detector::build(camera, self.options.clone(), engines, "cpu".into())?;
+            self.transposed = Some(Box::new(inner));
+        }
+        let gray = if frame.format == PixelFormat::Gray8 {
+            frame
+        } else {
+            self.gray = to_gray8(frame);
+            self.gray.view()
+        };
+        transpose_into(gray, &mut self.gray_t);
+        let inner = self
+            .transposed
+            .as_mut()
+            .ok_or_else(|| Error::invalid("detector", "has no transposed view"))?;
+        let mut d =
+            inner.detect_with(self.gray_t.view(), predicted.map(swap3), rough.map(swap3))?;
+        for l in &mut d.lines {
+            let [ax, ay, bx, by] = l.raw;
+            let s = &mut l.segment;
+            let (a, b) = (swap2(s.a), swap2(s.b));
+            s.line.n = swap2(s.line.n);
+            // Top first, as in the frame's own orientation.
+            if a.y <= b.y {
+                (s.a, s.b, l.raw) = (a, b, [ay, ax, by, bx]);
+            } else {
+                (s.a, s.b, l.raw) = (b, a, [by, bx, ay, ax]);
+            }
+        }
+        d.vanishing_point = d.vanishing_point.map(swap3);
+        Ok(d)
+    }
+
     /// Peaks -> segments -> consensus -> raw endpoints.
     fn lines_from(
         &self,
@@ -826,4 +939,33 @@ impl Detector {
 /// A raw-pixel point of an undistorted-pixel segment at parameter `t` in [0, 1] (for drawing).
 pub fn raw_point(camera: &Camera, s: &Segment, t: f64) -> Option<Vector2<f64>> {
     camera.distort_pixel(&(s.a + (s.b - s.a) * t))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Distortion;
+
+    #[test]
+    fn the_transposed_camera_distorts_the_transposed_pixel() {
+        let lenses = [
+            Distortion::radtan(&[-0.2, 0.1, 0.003, -0.002, -0.02]).expect("radtan"),
+            Distortion::Division { lambda: -0.1 },
+            Distortion::Equidistant {
+                coefficients: [-0.02, 0.03, -0.01, 0.002],
+            },
+        ];
+        for distortion in lenses {
+            let c = Camera::new(640, 480, 600.0, 590.0, 330.0, 235.0, distortion).expect("camera");
+            let t = transposed_camera(&c).expect("transposed");
+            for (x, y) in [(10.0, 20.0), (600.0, 30.0), (320.0, 470.0), (5.0, 400.0)] {
+                let raw = c.distort_pixel(&Vector2::new(x, y)).expect("distort");
+                let swapped = t.distort_pixel(&Vector2::new(y, x)).expect("distort");
+                assert!(
+                    (raw.x - swapped.y).abs() < 1e-9 && (raw.y - swapped.x).abs() < 1e-9,
+                    "{distortion:?}: {raw:?} vs {swapped:?}"
+                );
+            }
+        }
+    }
 }
