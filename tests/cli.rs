@@ -615,3 +615,20 @@ fn os_errors_print_once_on_one_line() {
         .flag("--output", "afile/cal.json")
         .fails(&["output folder afile is not a folder"]);
 }
+
+/// Nine numbers given as `--initial` must be a rotation (to what typing allows): twice one
+/// (determinant 8) was taken and orthonormalised silently, while determinant -1 was refused.
+#[test]
+fn an_initial_that_is_not_a_rotation_is_refused() {
+    let dir = TempDir::new("initial");
+    let (cam, obs) = system1_files(&dir, 3);
+    let run = |initial: &str| {
+        Cmd::calibrate(dir.path(), &cam, &obs)
+            .flag("--initial", initial)
+            .flag("--output", dir.join("cal.json"))
+    };
+    run("2,0,0,0,0,2,0,-2,0").fails(&["--initial", "not a rotation matrix", "det = 8.000"]);
+    run("1,0,0,0,0,1,0,1,0").fails(&["not a rotation matrix", "det = -1.000"]);
+    // Typed to four decimals, a rotation is one.
+    run("0.7071,0.7071,0,0,0,1,0.7071,-0.7071,0").ok();
+}

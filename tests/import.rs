@@ -963,10 +963,19 @@ fn bad_files_fail_with_one_line_naming_the_file_and_the_key() {
             vec!["missing key `cam0`", "OpenCV or ROS"],
         ),
         (
-            "--ros",
-            "ros.json",
+            "--kalibr",
+            "kalibr.json",
             std::fs::read_to_string(fixture("left.json")).expect("fixture"),
             vec!["is JSON", "YAML"],
+        ),
+        // A whole document in flow style (PyYAML's default_flow_style=True).
+        (
+            "--ros",
+            "flow.yaml",
+            "{image_width: 640, image_height: 480, camera_matrix: {rows: 3, cols: 3, data: [1, 0, 0, \
+             0, 1, 0, 0, 0, 1]}}\n"
+                .to_string(),
+            vec!["flow.yaml", "flow-style YAML", "block style"],
         ),
         // FileStorage XML.
         (
@@ -1108,4 +1117,59 @@ fn filestorage_xml_variants_read_as_the_yaml_does() {
         io::read_camera(&out).expect("camera"),
         io::read_camera(&reference).expect("camera")
     );
+}
+
+/// Matrices written as flow mappings (`{rows: 3, cols: 3, data: [...]}`, which PyYAML writes for
+/// short mappings and cv2.FileStorage reads) and a ROS camera_info as JSON (which is YAML too) read
+/// as their block-style originals do; a flow matrix whose counts disagree is named.
+#[test]
+fn flow_style_matrices_and_json_camera_info_read_as_block_yaml_does() {
+    let dir = TempDir::new("flow");
+    let block = dir.join("block.json");
+    Cmd::import_camera_as(dir.path(), "--ros", fixture("ros_plumb_bob.yaml"), &block).ok();
+    let want = io::read_camera(&block).expect("block");
+    let k = "[536.07343317891571, 0, 342.37047325936447, 0, 536.01634142171145, 235.53687503804318, 0, 0, 1]";
+    let d = "[-0.26509009, -0.046744420000000002, 0.00183303, -0.00031469000000000001, 0.25231619999999999]";
+    let ros = dir.write(
+        "flow_ros.yaml",
+        &format!(
+            "image_width: 640\nimage_height: 480\ncamera_matrix: {{rows: 3, cols: 3,\n  data: {k}}}\n\
+             distortion_model: plumb_bob\ndistortion_coefficients: {{rows: 1, cols: 5, data: {d}}}\n"
+        ),
+    );
+    let cv = dir.write(
+        "flow_cv.yml",
+        &format!(
+            "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix \
+             {{rows: 3, cols: 3, dt: d, data: {k}}}\ndistortion_coefficients: !!opencv-matrix \
+             {{rows: 1, cols: 5, dt: d, data: {d}}}\n"
+        ),
+    );
+    let json = dir.write(
+        "ros.json",
+        &format!(
+            "{{\"image_width\": 640, \"image_height\": 480, \"camera_matrix\": {{\"rows\": 3, \"cols\": 3, \
+             \"data\": {k}}}, \"distortion_model\": \"plumb_bob\", \"distortion_coefficients\": \
+             {{\"rows\": 1, \"cols\": 5, \"data\": {d}}}}}"
+        ),
+    );
+    for (flag, file) in [("--ros", &ros), ("--opencv", &cv), ("--ros", &json)] {
+        let out = dir.join("out.json");
+        let _ = std::fs::remove_file(&out);
+        Cmd::import_camera_as(dir.path(), flag, file, &out).ok();
+        assert_eq!(
+            io::read_camera(&out).expect("camera"),
+            want,
+            "{}",
+            file.display()
+        );
+    }
+    let bad = dir.write(
+        "bad.yaml",
+        &std::fs::read_to_string(&ros)
+            .expect("ros")
+            .replace("{rows: 3, cols: 3,", "{rows: 3, cols: 2,"),
+    );
+    Cmd::import_camera_as(dir.path(), "--ros", &bad, dir.join("bad.json"))
+        .fails(&["bad.yaml", "camera_matrix"]);
 }

@@ -171,6 +171,10 @@ fn summary(out: &mut dyn Write, cal: &Calibration, first_round: Option<&[usize]>
 }
 
 /// `--initial`: nine numbers row-major, or a calibration-like JSON file with an `R_ic` key.
+/// How far nine numbers given as `--initial` may be from a rotation, `|R^T R - I|` (Frobenius): a
+/// rotation typed to three decimals is within 0.005; the solver orthonormalises what it is given.
+const INITIAL_TOLERANCE: f64 = 0.05;
+
 fn parse_initial(text: &str) -> Result<Matrix3<f64>> {
     let numbers: Vec<&str> = text
         .split(|c: char| c == ',' || c.is_whitespace())
@@ -178,7 +182,17 @@ fn parse_initial(text: &str) -> Result<Matrix3<f64>> {
         .collect();
     if numbers.len() == 9 && numbers.iter().all(|s| s.parse::<f64>().is_ok()) {
         let v: Vec<f64> = numbers.iter().filter_map(|s| s.parse().ok()).collect();
-        return Ok(Matrix3::from_row_slice(&v));
+        let r = Matrix3::from_row_slice(&v);
+        // Typed to a few decimals (0.7071) it is close to a rotation; twice one (determinant 8) is not.
+        let err = (r.transpose() * r - Matrix3::identity()).norm();
+        if !(err <= INITIAL_TOLERANCE && r.determinant() > 0.0) {
+            bail!(
+                "--initial {text:?}: not a rotation matrix (|R^T R - I| = {err:.3}, det = {:.3}); give \
+                 one row-major, rows of unit length at right angles, e.g. 1,0,0,0,0,1,0,-1,0 (eq. 19)",
+                r.determinant()
+            );
+        }
+        return Ok(r);
     }
     let path = Path::new(text);
     if !path.exists() {

@@ -812,9 +812,23 @@ pub fn import_from_str(
     }
     let json = text.trim_start().starts_with('{');
     let xml = text.trim_start().starts_with('<');
+    // A document that is one flow mapping: JSON (which is YAML too), or flow-style YAML (unquoted
+    // keys, as PyYAML's `default_flow_style=True` writes), which the YAML reader does not take.
+    let strict_json =
+        json && serde_json::from_str::<serde_json::Value>(&opencv_json_text(text)).is_ok();
+    if json && !strict_json && !text.contains("\"") {
+        return Err(Error::parse(
+            file,
+            "is one flow-style YAML mapping (`{key: value, ...}` around the whole file), which \
+             plumbline's YAML reader does not take: write it in block style (PyYAML \
+             `default_flow_style=False`) or as JSON",
+        ));
+    }
     let raw = match options.format {
         CalibrationFormat::OpenCv if json => from_json(text, file)?,
         CalibrationFormat::OpenCv if xml => from_xml(text, file)?,
+        // A ROS camera_info as JSON: the same keys as OpenCV's.
+        CalibrationFormat::Ros if strict_json => from_json(text, file)?,
         _ if json || xml => {
             return Err(Error::parse(
                 file,

@@ -4,7 +4,7 @@
 //! What it reads: block mappings (`key: value`, nested by indentation, each key once), scalars
 //! (numbers, plain or quoted strings), flow lists (`[a, b, ...]`, nested, over several lines) and block
 //! sequences (`- item` lines, at the key's indentation or deeper, as PyYAML writes Kalibr's
-//! matrices). Comments, directives (`%YAML`), document markers and tags are skipped. Values are
+//! matrices), and a matrix written as a flow mapping (`{rows: 3, cols: 3, data: [...]}`). Comments, directives (`%YAML`), document markers and tags are skipped. Values are
 //! parsed when asked for, so a part of the file nobody reads (a ROS `projection_matrix`, a Kalibr
 //! `T_cn_cnm1`) may hold anything that keeps to the indentation.
 //!
@@ -67,11 +67,11 @@ fn is_sequence_item(line: &str) -> bool {
     t == "-" || t.starts_with("- ")
 }
 
-/// Unclosed `[` in `text` (flow lists that go on to the next lines).
+/// Unclosed `[` and `{` in `text` (flow lists and mappings that go on to the next lines).
 fn open_brackets(text: &str) -> i64 {
     text.chars().fold(0, |n, c| match c {
-        '[' => n + 1,
-        ']' => n - 1,
+        '[' | '{' => n + 1,
+        ']' | '}' => n - 1,
         _ => n,
     })
 }
@@ -319,8 +319,13 @@ impl Entry<'_> {
     }
 
     /// The numbers of a matrix value: a `!!opencv-matrix` (or ROS) mapping with `rows`, `cols` and
-    /// `data` (the counts must agree), or a bare list.
+    /// `data` (the counts must agree), in block style or in flow style on the key's line
+    /// (`{rows: 3, cols: 3, data: [...]}`, as PyYAML's `default_flow_style` writes it), or a bare
+    /// list.
     pub(super) fn matrix(&self, file: &Path) -> Result<Vec<f64>> {
+        if self.inline.starts_with('{') {
+            return self.flow_matrix(file);
+        }
         if !self.is_mapping() {
             return self.numbers(file);
         }
@@ -332,6 +337,65 @@ impl Entry<'_> {
         if let (Some(rows), Some(cols)) = (dim("rows")?, dim("cols")?) {
             super::matrix_shape(rows.into(), cols.into(), numbers.len(), "`data`")
                 .map_err(|m| Error::parse(file, format!("key `{}`: {m}", self.path)))?;
+        }
+        Ok(numbers)
+    }
+
+    /// [`Entry::matrix`] of a flow mapping, `{key: value, ...}` over the key's line and the lines
+    /// below it: `data` a flow list, `rows` and `cols` whole numbers, other keys (`dt`) skipped.
+    fn flow_matrix(&self, file: &Path) -> Result<Vec<f64>> {
+        let at = |m: String| Error::parse(file, format!("key `{}`: {m}", self.path));
+        let text: String = std::iter::once(self.inline.as_str())
+            .chain(self.children.iter().map(|(_, l)| strip_comment(l)))
+            .collect::<Vec<_>>()
+            .join(" ");
+        let body = text
+            .trim()
+            .strip_prefix('{')
+            .and_then(|t| t.strip_suffix('}'))
+            .ok_or_else(|| at("a flow mapping `{...}` has no closing `}`".into()))?;
+        // Split at the commas outside brackets.
+        let (mut fields, mut depth, mut start) = (Vec::new(), 0i64, 0);
+        for (i, c) in body.char_indices() {
+            match c {
+                '[' | '{' => depth += 1,
+                ']' | '}' => depth -= 1,
+                ',' if depth == 0 => {
+                    fields.push(&body[start..i]);
+                    start = i + 1;
+                }
+                _ => {}
+            }
+        }
+        fields.push(&body[start..]);
+        let (mut data, mut rows, mut cols) = (None, None, None);
+        for field in fields.iter().map(|f| f.trim()).filter(|f| !f.is_empty()) {
+            let (key, value) = field.split_once(':').ok_or_else(|| {
+                at(format!(
+                    "expected `key: value` in the flow mapping, got {field:?}"
+                ))
+            })?;
+            let (key, value) = (key.trim().trim_matches(['"', '\'']), value.trim());
+            let whole = || {
+                whole_number(value)
+                    .ok_or_else(|| at(format!("`{key}`: expected a whole number, got {value:?}")))
+            };
+            match key {
+                "data" => {
+                    data = Some(flow_numbers(
+                        &[value],
+                        &format!("{}.data", self.path),
+                        file,
+                    )?)
+                }
+                "rows" => rows = Some(whole()?),
+                "cols" => cols = Some(whole()?),
+                _ => {}
+            }
+        }
+        let numbers = data.ok_or_else(|| at("the flow mapping has no `data`".into()))?;
+        if let (Some(rows), Some(cols)) = (rows, cols) {
+            super::matrix_shape(rows.into(), cols.into(), numbers.len(), "`data`").map_err(at)?;
         }
         Ok(numbers)
     }
