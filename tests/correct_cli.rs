@@ -600,7 +600,7 @@ fn the_identity_correction_keeps_every_pixel_on_every_canvas() {
 }
 
 /// A wide lens whose undistorted frame alone is over the fit canvas's limit is named as the cause,
-/// not the tilt (there is none).
+/// not the tilt (there is none); its crop canvas, which was refused with the fit, is found.
 #[test]
 fn a_fit_canvas_too_large_for_the_lens_names_the_lens() {
     let dir = TempDir::new("wide_fit");
@@ -620,4 +620,16 @@ fn a_fit_canvas_too_large_for_the_lens_names_the_lens() {
         .io(&input, dir.join("out.png"))
         .fails(&["the lens alone", "same-size canvas"]);
     assert!(!line.contains("tilt is too strong"), "{line}");
+    // The crop canvas is searched about the frame's centre instead, and has no empty pixel.
+    let mut img = Image::new(640, 480, PixelFormat::Gray8);
+    img.data.fill(200);
+    write_image(&img, &input).expect("input");
+    let out = dir.join("crop.png");
+    Cmd::correct(dir.path(), "cpu", &cam, &calib, "3,2")
+        .arg("--crop")
+        .io(&input, &out)
+        .ok();
+    let got = read_image(&out).expect("crop");
+    assert!(got.width > 640 && got.height > 480, "{}x{}", got.width, got.height);
+    assert!(got.data.iter().all(|&v| v == 200), "the crop has empty pixels");
 }

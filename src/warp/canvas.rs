@@ -166,7 +166,7 @@ pub fn plan_canvas(
         }
         Canvas::Fit => fit_canvas(camera, h12, Canvas::Fit),
         Canvas::Crop => {
-            let (fit_h, (fw, fh)) = fit_canvas(camera, h12, Canvas::Crop)?;
+            let (fit_h, (fw, fh)) = crop_search_canvas(camera, h12)?;
             let map = WarpMap::correction(camera, &fit_h, (fw, fh))?;
             let rect = largest_valid_rectangle(&map).ok_or_else(|| {
                 Error::Degenerate(
@@ -179,6 +179,34 @@ pub fn plan_canvas(
             Ok((translation(-(rx as f64), -(ry as f64)) * fit_h, (rw, rh)))
         }
     }
+}
+
+/// The canvas the crop rectangle is searched in: the fit canvas, or where that is over
+/// [`MAX_FIT_AREA_RATIO`] times the input (a wide lens, whose corners undistort far out), the part
+/// of it twice the input's width and height about the corrected frame's centre, which holds the
+/// region without empty pixels of any lens plumbline accepts (a rectangle found there has sources
+/// throughout whatever it misses).
+fn crop_search_canvas(camera: &Camera, h12: &Matrix3<f64>) -> Result<(Matrix3<f64>, (u32, u32))> {
+    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+    let (x0, y0, bw, bh) = bounds(camera, h12, Canvas::Crop)?;
+    if bw * bh <= MAX_FIT_AREA_RATIO * w * h {
+        return fit_canvas(camera, h12, Canvas::Crop);
+    }
+    let centre = camera.undistort_pixel(&Vector2::new((w - 1.0) / 2.0, (h - 1.0) / 2.0));
+    let q = h12 * Vector3::new(centre.x, centre.y, 1.0);
+    if q.z <= 0.0 {
+        return fit_canvas(camera, h12, Canvas::Crop);
+    }
+    let (cx, cy) = ((q.x / q.z).round(), (q.y / q.z).round());
+    let left = (cx - w).max(x0);
+    let top = (cy - h).max(y0);
+    let right = (cx + w).min(x0 + bw - 1.0);
+    let bottom = (cy + h).min(y0 + bh - 1.0);
+    if right < left || bottom < top {
+        return fit_canvas(camera, h12, Canvas::Crop);
+    }
+    let size = ((right - left + 1.0) as u32, (bottom - top + 1.0) as u32);
+    Ok((translation(-left, -top) * h12, size))
 }
 
 /// Largest axis-aligned rectangle `(x, y, w, h)` of output pixels all of which have a source.
