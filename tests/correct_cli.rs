@@ -630,6 +630,14 @@ fn a_fit_canvas_too_large_for_the_lens_names_the_lens() {
         .io(&input, &out)
         .ok();
     let got = read_image(&out).expect("crop");
-    assert!(got.width > 640 && got.height > 480, "{}x{}", got.width, got.height);
-    assert!(got.data.iter().all(|&v| v == 200), "the crop has empty pixels");
+    assert!(
+        got.width > 640 && got.height > 480,
+        "{}x{}",
+        got.width,
+        got.height
+    );
+    assert!(
+        got.data.iter().all(|&v| v == 200),
+        "the crop has empty pixels"
+    );
 }
