@@ -158,8 +158,16 @@ fn bad_inputs_get_one_clear_line() {
         &obs,
         &["cam.json", "lambda"],
     );
-    // Out-of-domain reading.
+    // An empty view name (every message about the view names it).
     let v: serde_json::Value = serde_json::from_str(&obs).expect("json");
+    let mut bad = v.clone();
+    bad["images"][1]["name"] = "".into();
+    calibrate_fails(
+        CAM,
+        &bad.to_string(),
+        &["obs.json", "images[1].name", "is empty"],
+    );
+    // Out-of-domain reading.
     let mut bad = v.clone();
     bad["images"][1]["theta_deg"] = 60.0.into();
     bad["images"][1]["phi_deg"] = 45.0.into();

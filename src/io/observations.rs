@@ -20,6 +20,12 @@ pub fn observations_from_str(text: &str, file: &Path) -> Result<Vec<ImageObserva
     let mut out: Vec<ImageObservation> = Vec::new();
     for img in root.field("images")?.items()? {
         let name = img.field("name")?.str()?.to_string();
+        if name.trim().is_empty() {
+            // Every message about the view names it.
+            return Err(img
+                .field("name")?
+                .error("is empty; name each view (its image's file name)"));
+        }
         if let Some(k) = out.iter().position(|o| o.name == name) {
             // One view given twice (perhaps with two readings) would count its lines twice.
             return Err(img.field("name")?.error(format!(
