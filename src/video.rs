@@ -529,9 +529,7 @@ impl VideoReader {
         let message = self.diagnostics.finish();
         if !status.success() {
             return Err(match message {
-                Some(line) if line.starts_with(&format!("Parsed_{SIZE_CHECK}_")) => {
-                    damaged(name, self.index, &line, &self.info)
-                }
+                Some(line) if is_size_change(&line) => damaged(name, self.index, &line, &self.info),
                 message => Error::invalid(
                     name,
                     format!(
@@ -583,10 +581,15 @@ fn decode_filters(info: &VideoInfo) -> String {
 /// (`Parsed_crop_2`).
 const SIZE_CHECK: &str = "crop";
 
+/// Whether `ffmpeg`'s message `line` is the frame-size check's ([`SIZE_CHECK`]) failing.
+fn is_size_change(line: &str) -> bool {
+    line.starts_with(&format!("Parsed_{SIZE_CHECK}_"))
+}
+
 /// The error of a video whose decoder reported `line` near frame `index`: damaged data, or a
 /// frame not of the size probed ([`decode_filters`]).
 fn damaged(name: String, index: usize, line: &str, info: &VideoInfo) -> Error {
-    if line.starts_with(&format!("Parsed_{SIZE_CHECK}_")) {
+    if is_size_change(line) {
         return Error::invalid(
             name,
             format!(

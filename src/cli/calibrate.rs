@@ -67,11 +67,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         &a.images,
         &[Some(&a.output), a.observations_out.as_deref()],
     )?;
-    let files: Vec<&Path> = [Some(a.output.as_path()), a.observations_out.as_deref()]
-        .into_iter()
-        .flatten()
-        .collect();
-    io::check_output_kinds(&files, &[])?;
+    super::check_kinds(&[Some(&a.output), a.observations_out.as_deref()], &[])?;
     let options = SolverOptions {
         initial: a.initial.as_deref().map(parse_initial).transpose()?,
         robust: !a.no_robust,

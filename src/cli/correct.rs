@@ -138,12 +138,7 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             }
             let reading = parse_tilt(tilt)?;
             format_for_path(&a.output)?;
-            let files: Vec<&std::path::Path> =
-                [Some(a.output.as_path()), a.homography_out.as_deref()]
-                    .into_iter()
-                    .flatten()
-                    .collect();
-            io::check_output_kinds(&files, &[])?;
+            super::check_kinds(&[Some(&a.output), a.homography_out.as_deref()], &[])?;
             let size = Some((cam.width, cam.height));
             let frame = read_image_with(&a.input, &a.read.options(size)?)?;
             check_output_type(&a.output, frame.format)?;
@@ -237,13 +232,13 @@ fn run_batch(
     }
     check_batch_flags(a, video)?;
     // A video is written as one file, a folder's frames into a folder.
-    let output = [a.output.as_path()];
-    let (files, folders): (&[&std::path::Path], &[&std::path::Path]) = if video {
-        (&output, &[])
+    let output = Some(a.output.as_path());
+    let (files, folders) = if video {
+        ([output], [None])
     } else {
-        (&[], &output)
+        ([None], [output])
     };
-    io::check_output_kinds(files, folders)?;
+    super::check_kinds(&files, &folders)?;
     let batch = BatchOptions {
         skip_existing: a.skip_existing,
         check_drift: a.check_drift.is_some(),

@@ -54,10 +54,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         &a.images,
         &[Some(&a.output), a.overlay.as_deref()],
     )?;
-    io::check_output_kinds(
-        &[&a.output],
-        &a.overlay.as_deref().into_iter().collect::<Vec<_>>(),
-    )?;
+    super::check_kinds(&[Some(&a.output)], &[a.overlay.as_deref()])?;
     let files = expand_inputs(&a.images)?;
     check_names_distinct(&files)?;
     if a.overlay.is_some() {

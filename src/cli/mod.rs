@@ -342,6 +342,19 @@ fn same_bytes(a: &std::path::Path, b: &std::path::Path) -> std::io::Result<bool>
     }
 }
 
+/// [`io::check_output_kinds`] of the outputs given: file outputs and folder outputs, as
+/// [`guard`] takes its paths (`None`s, flags not given, skipped).
+pub(crate) fn check_kinds(
+    files: &[Option<&std::path::Path>],
+    folders: &[Option<&std::path::Path>],
+) -> Result<()> {
+    let (files, folders): (Vec<&std::path::Path>, Vec<&std::path::Path>) = (
+        files.iter().flatten().copied().collect(),
+        folders.iter().flatten().copied().collect(),
+    );
+    Ok(io::check_output_kinds(&files, &folders)?)
+}
+
 /// The output policy, before any work: no output may be, hold or lie inside an input
 /// ([`io::check_outputs`]). `None`s (flags not given) are skipped.
 pub(crate) fn guard(

@@ -63,13 +63,9 @@ pub const ROUGH_BAND_MARGIN_DEG: f64 = 15.0;
 /// lines up to 45° from the vertical; lines beyond it are found in the transposed frame.
 pub const MAX_PENCIL_BAND_DEG: f64 = 45.0;
 
-/// The largest angle, radians, between the image vertical and the direction from a point of the
-/// `size` canvas toward the vanishing point `v` (homogeneous canvas pixels), over a grid of points.
-fn pencil_slant(v: &Vector3<f64>, size: (u32, u32)) -> f64 {
-    pencil_slants(v, size).1
-}
-
-/// The smallest and the largest of the angles of [`pencil_slant`], radians.
+/// The smallest and the largest angle, radians, between the image vertical and the direction from
+/// a point of the `size` canvas toward the vanishing point `v` (homogeneous canvas pixels), over a
+/// grid of points.
 fn pencil_slants(v: &Vector3<f64>, size: (u32, u32)) -> (f64, f64) {
     const GRID: u32 = 8;
     let (mut least, mut most): (f64, f64) = (std::f64::consts::FRAC_PI_2, 0.0);
@@ -699,11 +695,6 @@ impl Detector {
         predicted: Option<Vector3<f64>>,
         rough: Option<Vector3<f64>>,
     ) -> Result<Detection> {
-        if let Some(v) = predicted.or(rough) {
-            if self.portrait(&v) {
-                return self.detect_transposed(frame, predicted, rough);
-            }
-        }
         if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
             return Err(Error::invalid(
                 "image",
@@ -721,12 +712,18 @@ impl Detector {
             self.gray = to_gray8(frame);
             self.gray.view()
         };
+        if let Some(v) = predicted.or(rough) {
+            if self.portrait(&v) {
+                transpose_into(gray, &mut self.gray_t);
+                return self.detect_transposed(predicted, rough);
+            }
+        }
         let t1 = Instant::now();
         let (w, h) = self.undistort.out_size;
         // The band about the image vertical: the setting, or wider to cover the directions toward a
         // vanishing point known exactly (plus a margin) or roughly (plus a larger one).
         let widened = |v: Vector3<f64>, margin_deg: f64| {
-            let slant = pencil_slant(&(self.canvas * v), (w, h)) + margin_deg.to_radians();
+            let slant = pencil_slants(&(self.canvas * v), (w, h)).1 + margin_deg.to_radians();
             slant.min(MAX_PENCIL_BAND_DEG.to_radians())
         };
         let band = match (predicted, rough) {
@@ -823,34 +820,31 @@ impl Detector {
         most > limit && std::f64::consts::FRAC_PI_2 - least < most
     }
 
-    /// [`Detector::detect_with`] on the transposed frame, by the detector of the transposed camera
+    /// [`Detector::detect_with`] on the transposed gray frame (`gray_t`, filled by the caller), by
+    /// the detector of the transposed camera
     /// (x and y swapped: `fx` with `fy`, `cx` with `cy`, radtan's `p1` with `p2`), the lines
     /// transposed back.
     fn detect_transposed(
         &mut self,
-        frame: ImageView<'_>,
         predicted: Option<Vector3<f64>>,
         rough: Option<Vector3<f64>>,
     ) -> Result<Detection> {
         let swap3 = |v: Vector3<f64>| Vector3::new(v.y, v.x, v.z);
         let swap2 = |v: Vector2<f64>| Vector2::new(v.y, v.x);
-        if self.transposed.is_none() {
-            let camera = transposed_camera(&self.camera)?;
-            let engines = (Warper::on(&Backend::Cpu)?, Voter::Cpu);
-            let inner = Detector::build(camera, self.options.clone(), engines, "cpu".into())?;
-            self.transposed = Some(Box::new(inner));
-        }
-        let gray = if frame.format == PixelFormat::Gray8 {
-            frame
-        } else {
-            self.gray = to_gray8(frame);
-            self.gray.view()
+        let inner = match &mut self.transposed {
+            Some(inner) => inner,
+            slot @ None => {
+                let camera = transposed_camera(&self.camera)?;
+                let engines = (Warper::on(&Backend::Cpu)?, Voter::Cpu);
+                let options = self.options.clone();
+                slot.insert(Box::new(Detector::build(
+                    camera,
+                    options,
+                    engines,
+                    "cpu".into(),
+                )?))
+            }
         };
-        transpose_into(gray, &mut self.gray_t);
-        let inner = self
-            .transposed
-            .as_mut()
-            .ok_or_else(|| Error::invalid("detector", "has no transposed view"))?;
         let mut d =
             inner.detect_with(self.gray_t.view(), predicted.map(swap3), rough.map(swap3))?;
         for l in &mut d.lines {

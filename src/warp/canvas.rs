@@ -107,8 +107,17 @@ fn fit_canvas(
     h12: &Matrix3<f64>,
     canvas: Canvas,
 ) -> Result<(Matrix3<f64>, (u32, u32))> {
+    fit_within(camera, h12, canvas, bounds(camera, h12, canvas)?)
+}
+
+/// [`fit_canvas`] of the corrected frame's [`bounds`] already found.
+fn fit_within(
+    camera: &Camera,
+    h12: &Matrix3<f64>,
+    canvas: Canvas,
+    (x0, y0, w, h): (f64, f64, f64, f64),
+) -> Result<(Matrix3<f64>, (u32, u32))> {
     let size = (camera.width, camera.height);
-    let (x0, y0, w, h) = bounds(camera, h12, canvas)?;
     let what = match canvas {
         Canvas::Crop => "the crop canvas (searched inside that frame)",
         _ => "the fit canvas",
@@ -188,14 +197,15 @@ pub fn plan_canvas(
 /// throughout whatever it misses).
 fn crop_search_canvas(camera: &Camera, h12: &Matrix3<f64>) -> Result<(Matrix3<f64>, (u32, u32))> {
     let (w, h) = (f64::from(camera.width), f64::from(camera.height));
-    let (x0, y0, bw, bh) = bounds(camera, h12, Canvas::Crop)?;
+    let found = bounds(camera, h12, Canvas::Crop)?;
+    let (x0, y0, bw, bh) = found;
     if bw * bh <= MAX_FIT_AREA_RATIO * w * h {
-        return fit_canvas(camera, h12, Canvas::Crop);
+        return fit_within(camera, h12, Canvas::Crop, found);
     }
-    let centre = camera.undistort_pixel(&Vector2::new((w - 1.0) / 2.0, (h - 1.0) / 2.0));
+    let centre = camera.undistort_pixel(&super::frame_centre((camera.width, camera.height)));
     let q = h12 * Vector3::new(centre.x, centre.y, 1.0);
     if q.z <= 0.0 {
-        return fit_canvas(camera, h12, Canvas::Crop);
+        return fit_within(camera, h12, Canvas::Crop, found);
     }
     let (cx, cy) = ((q.x / q.z).round(), (q.y / q.z).round());
     let left = (cx - w).max(x0);
@@ -203,7 +213,7 @@ fn crop_search_canvas(camera: &Camera, h12: &Matrix3<f64>) -> Result<(Matrix3<f6
     let right = (cx + w).min(x0 + bw - 1.0);
     let bottom = (cy + h).min(y0 + bh - 1.0);
     if right < left || bottom < top {
-        return fit_canvas(camera, h12, Canvas::Crop);
+        return fit_within(camera, h12, Canvas::Crop, found);
     }
     let size = ((right - left + 1.0) as u32, (bottom - top + 1.0) as u32);
     Ok((translation(-left, -top) * h12, size))
