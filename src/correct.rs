@@ -413,6 +413,10 @@ pub struct BatchOptions {
     /// ([`crate::watch::level_from_frame`], on the decode thread), marked `"vp"`; a frame with too
     /// few lines is still refused.
     pub fallback_vp: bool,
+    /// Writes each output's pixels only. By default an output carries its input's ICC profile and
+    /// EXIF block where its format holds them, the EXIF made true of the levelled frame (its size,
+    /// no thumbnail, orientation 1: [`crate::image::metadata`]).
+    pub strip_metadata: bool,
 }
 
 /// The drift check of a stream: one watch, rebuilt only when the output camera changes.
@@ -592,7 +596,8 @@ fn not_a_frame(path: &std::path::Path) -> Option<String> {
 /// A frame without a reading, one with a reading that is not a regular file, or one that fails, is
 /// reported and skipped; the others are still written. `on_frame` gets each written frame's record,
 /// and `progress(done, total)` is called after each frame, both in order. The output folder may not
-/// be, hold or lie inside the input folder ([`crate::io::check_outputs`]).
+/// be, hold or lie inside the input folder ([`crate::io::check_outputs`]). Each output carries its
+/// input's ICC profile and EXIF block unless [`BatchOptions::strip_metadata`].
 #[allow(
     clippy::result_large_err,
     reason = "a frame that cannot be read travels as its tag and error, once per frame"
@@ -606,8 +611,8 @@ pub fn correct_batch(
     mut progress: impl FnMut(usize, usize) + Send,
     mut on_frame: impl FnMut(&FrameRecord) -> Result<()> + Send,
 ) -> Result<BatchReport> {
-    use crate::image::{encode_parts, read_image_with};
-    use crate::pipeline::{Decoded, Levelling, Unavailable};
+    use crate::image::encode_parts_with;
+    use crate::pipeline::Levelling;
     crate::io::check_outputs(&[in_dir], &[out_dir])?;
     let files = image_entries(in_dir)?;
     if files.is_empty() {
@@ -624,48 +629,10 @@ pub fn correct_batch(
     let read_options = corrector.read_options();
     let planner = corrector.planner();
     let (mut vp, mut drift) = stream_checks(&planner, options)?;
+    let strip_metadata = options.strip_metadata;
     let source = frames
         .into_iter()
-        .map(move |(path, name, reading, why_not)| {
-            let tag = (path.clone(), name.clone(), None, "reading");
-            let reading = match reading {
-                Some(r) => r,
-                None if vp.is_some() && why_not.is_none() => Err(Error::invalid(
-                    format!("frame {name}"),
-                    "has no reading in the readings file",
-                )),
-                None => {
-                    let error = Error::invalid(
-                        format!("frame {name}"),
-                        "has no reading in the readings file",
-                    );
-                    return Err(Unavailable { tag, error });
-                }
-            };
-            if let Some(why) = &why_not {
-                let error = Error::invalid(format!("frame {name}"), why.clone());
-                return Err(Unavailable { tag, error });
-            }
-            let frame = match read_image_with(&path, &read_options) {
-                Ok(f) => f,
-                Err(error) => return Err(Unavailable { tag, error }),
-            };
-            let (reading, source, t) = match (reading, vp.as_mut()) {
-                (Ok(x), _) => x,
-                // No reading (none by name, or outside the timed readings' span): the frame's own vertical.
-                (Err(_), Some(vp)) => match vp.reading(&frame, &name) {
-                    Ok(r) => (r, "vp", None),
-                    Err(error) => return Err(Unavailable { tag, error }),
-                },
-                (Err(error), None) => return Err(Unavailable { tag, error }),
-            };
-            let tag = (path.clone(), name.clone(), t, source);
-            Ok(Decoded {
-                tag,
-                frame,
-                levelling: Levelling::Reading(reading),
-            })
-        });
+        .map(move |frame| decode_batch_frame(frame, &read_options, vp.as_mut(), strip_metadata));
     let mut report = BatchReport {
         skipped,
         ..BatchReport::default()
@@ -697,16 +664,10 @@ pub fn correct_batch(
             corrector,
             options.pipeline,
             source,
-            move |(path, name, t, source): (
-                std::path::PathBuf,
-                String,
-                Option<f64>,
-                &'static str,
-            ),
-                  result| {
+            move |(path, name, t, source, metadata): BatchTag, result| {
                 let written = result.and_then(|l| {
                     let (target, sidecar_path) = outputs(&name, &path);
-                    let image = encode_parts(l.image, &target)?;
+                    let image = encode_parts_with(l.image, &target, &metadata)?;
                     let image: Vec<&[u8]> = image.iter().map(|p| p.as_ref()).collect();
                     let sidecar = crate::io::homography_json(&l.h);
                     let staged = crate::io::stage_atomic_parts(&[
@@ -743,6 +704,87 @@ pub fn correct_batch(
         committed.and(ran)
     })?;
     Ok(report)
+}
+
+/// A batch frame's tag through the pipeline: its path, name, time, where its reading came from,
+/// and the metadata its output carries.
+type BatchTag = (
+    std::path::PathBuf,
+    String,
+    Option<f64>,
+    &'static str,
+    crate::image::Metadata,
+);
+
+/// Reads a batch frame, its metadata (unless `strip_metadata`) and its reading (or, with `vp`, the
+/// frame's own vertical where it has none); why not, naming the frame.
+#[allow(
+    clippy::result_large_err,
+    reason = "a frame that cannot be read travels as its tag and error, once per frame"
+)]
+fn decode_batch_frame(
+    (path, name, reading, why_not): BatchFrame,
+    read_options: &crate::image::ReadOptions,
+    vp: Option<&mut VpFallback>,
+    strip_metadata: bool,
+) -> std::result::Result<crate::pipeline::Decoded<BatchTag>, crate::pipeline::Unavailable<BatchTag>>
+{
+    use crate::image::{read_image_with, read_metadata, Metadata};
+    use crate::pipeline::{Decoded, Levelling, Unavailable};
+    let tag = (
+        path.clone(),
+        name.clone(),
+        None,
+        "reading",
+        Metadata::default(),
+    );
+    let no_reading = || {
+        Error::invalid(
+            format!("frame {name}"),
+            "has no reading in the readings file",
+        )
+    };
+    let reading = match reading {
+        Some(r) => r,
+        None if vp.is_some() && why_not.is_none() => Err(no_reading()),
+        None => {
+            return Err(Unavailable {
+                tag,
+                error: no_reading(),
+            })
+        }
+    };
+    if let Some(why) = &why_not {
+        let error = Error::invalid(format!("frame {name}"), why.clone());
+        return Err(Unavailable { tag, error });
+    }
+    let frame = match read_image_with(&path, read_options) {
+        Ok(f) => f,
+        Err(error) => return Err(Unavailable { tag, error }),
+    };
+    // A levelled frame is upright as stored (module `image::metadata`).
+    let metadata = match strip_metadata {
+        true => Ok(Metadata::default()),
+        false => read_metadata(&path).map(|m| Metadata { upright: true, ..m }),
+    };
+    let metadata = match metadata {
+        Ok(m) => m,
+        Err(error) => return Err(Unavailable { tag, error }),
+    };
+    let (reading, source, t) = match (reading, vp) {
+        (Ok(x), _) => x,
+        // No reading (none by name, or outside the timed readings' span): the frame's own vertical.
+        (Err(_), Some(vp)) => match vp.reading(&frame, &name) {
+            Ok(r) => (r, "vp", None),
+            Err(error) => return Err(Unavailable { tag, error }),
+        },
+        (Err(error), None) => return Err(Unavailable { tag, error }),
+    };
+    Ok(Decoded {
+        tag: (path, name, t, source, metadata),
+        frame,
+        levelling: Levelling::Reading(reading),
+    })
 }
 
 /// A batch frame on its way to the commit stage: its name and its staged files with its record, or
@@ -970,7 +1012,9 @@ pub type ReadingAt<'a> = dyn Fn(usize, f64) -> Result<(Reading, &'static str)> +
 /// be the same size), 16-bit where the source has more than 8 bits. `on_frame` gets each frame's
 /// record in order. The first frame that cannot be levelled stops the run with its error, and the
 /// output is then not written (it is whole or absent). An interlaced video is deinterlaced first,
-/// and a video whose frames change size is refused ([`crate::video`]).
+/// and a video whose frames change size is refused ([`crate::video`]). The output keeps the
+/// input's sound, sample aspect ratio and colour tags, but no display rotation: its frames are
+/// upright as stored.
 #[allow(
     clippy::result_large_err,
     reason = "a frame that cannot be read travels as its tag and error, once per frame"
@@ -1013,7 +1057,14 @@ pub fn correct_video(
     }
     let planner = corrector.planner();
     let (mut vp, mut drift) = stream_checks(&planner, options)?;
-    let mut writer = VideoWriter::create_like(output, &info, (cw, ch), info.format())?;
+    // A levelled frame is upright as stored, so the output carries no display rotation: players
+    // turning it by the input's (a phone's portrait tag, a camera's upside-down setting) would
+    // turn it away from upright.
+    let upright = crate::video::VideoInfo {
+        rotation: 0,
+        ..info.clone()
+    };
+    let mut writer = VideoWriter::create_like(output, &upright, (cw, ch), info.format())?;
     if info.audio.is_some() {
         writer.keep_audio_of(input);
     }

@@ -19,9 +19,10 @@
 //! (phones tag portrait video with one): the stored layout is the sensor's, fixed to the camera body
 //! and its inclinometer, and it is the size `ffprobe` reports. (`ffmpeg` turns such frames for
 //! display by default, which piped a 320x240 video as 240x320 frames into 320x240 buffers, scrambling
-//! every row.) The rotation is read ([`VideoInfo::rotation`]) and written back onto the output
-//! ([`VideoWriter::create_rotated`]), so players show the levelled video turned as they showed the
-//! input.
+//! every row.) The rotation is read ([`VideoInfo::rotation`]); a writer can tag its output with one
+//! ([`VideoWriter::create_rotated`]), but a levelled video gets none
+//! ([`crate::correct::correct_video`]): its frames are upright as stored, and a player turning them
+//! by the input's rotation would turn them away from upright.
 //!
 //! Damaged video is refused, never concealed: `ffmpeg` decodes at `-v error`, which is silent on a
 //! sound stream, and any message it writes stops the video with that message (a cut-off transport

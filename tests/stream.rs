@@ -490,6 +490,7 @@ fn a_12_megapixel_video_with_timed_readings_is_levelled_frame_for_frame() {
     for (flag, value, needle) in [
         ("--skip-existing", None, "nothing to resume"),
         ("--fps", Some("25"), "their own times"),
+        ("--strip-metadata", None, "still outputs"),
     ] {
         let cmd = VideoJob::new(&dir, &cam, csv_text)
             .cmd(&input, "out.mp4")
@@ -544,10 +545,11 @@ const SAME_FRAMES_MEAN_ABS: f64 = 0.5;
 
 /// Phones tag portrait video with a display rotation, which `ffmpeg` applies when decoding unless
 /// told not to: that gave 480x640 frames for a video probed as 640x480, read row by row into the
-/// wrong shape. Frames are levelled as stored, the output carries the tag, and a camera file with
-/// the sides swapped is refused with the rotation named.
+/// wrong shape. Frames are levelled as stored, and written upright without the tag (levelled
+/// frames are upright as stored: a player turning them by the input's tag would show them on their
+/// side); a camera file with the sides swapped is refused with the rotation named.
 #[test]
-fn a_video_with_a_display_rotation_is_levelled_as_stored_and_keeps_its_rotation() {
+fn a_video_with_a_display_rotation_is_levelled_as_stored_and_written_upright_without_it() {
     let dir = TempDir::new("rotated");
     let (_, plain) = two_frame_video(&dir, "plain.mp4");
     let turned = dir.join("turned.mp4");
@@ -575,7 +577,7 @@ fn a_video_with_a_display_rotation_is_levelled_as_stored_and_keeps_its_rotation(
     let out_turned = level(&turned, "out_turned.mp4");
     let out_plain = level(&plain, "out_plain.mp4");
     let info = plumbline::video::probe(&out_turned).expect("probe");
-    assert_eq!((info.width, info.height, info.rotation), (640, 480, 90));
+    assert_eq!((info.width, info.height, info.rotation), (640, 480, 0));
     assert_eq!(
         plumbline::video::probe(&out_plain).expect("probe").rotation,
         0

@@ -22,6 +22,7 @@ mod fuzz;
 mod images;
 mod import;
 mod intrinsics;
+mod metadata;
 mod parsers;
 mod readings;
 mod safety;

@@ -147,6 +147,14 @@ def read_readings(path: Union[str, os.PathLike[str]]) -> List[Tuple[str, float, 
     """Reads a readings CSV keyed by image (image,theta,phi; decimal degrees or DMS) as a list of
     (image file name, theta_deg, phi_deg)."""
 
-def write_image(path: Union[str, os.PathLike[str]], frame: _Frame) -> None:
+def write_image(
+    path: Union[str, os.PathLike[str]],
+    frame: _Frame,
+    metadata_from: Optional[Union[str, os.PathLike[str]]] = None,
+    upright: bool = True,
+) -> None:
     """Writes a frame in the format its extension names (.png, .jpg, .tif, .pgm, .ppm, .pnm, .pam),
-    whole or not at all, refusing a pixel type the format cannot hold."""
+    whole or not at all, refusing a pixel type the format cannot hold. With metadata_from (the
+    input file), the output carries its ICC profile and EXIF block where the format holds them,
+    the EXIF made true of the frame (size, no thumbnail) and, where upright (a levelled frame),
+    its orientation written as 1; path may not be that file."""

@@ -1053,13 +1053,33 @@ fn read_image<'py>(
 
 /// Writes a frame to `path` in the format its extension names (.png, .jpg, .tif, .pgm, .ppm, .pnm,
 /// .pam), whole or not at all (a temporary renamed into place), refusing a pixel type the format
-/// cannot hold.
+/// cannot hold. With `metadata_from` (the input file the frame came from), the output carries that
+/// file's ICC profile and EXIF block where its format holds them, the EXIF made true of the frame
+/// (its size, no thumbnail) and, where `upright` (a levelled frame is upright as stored), its
+/// orientation written as 1; `path` may not be that file.
 #[pyfunction]
-fn write_image(py: Python<'_>, path: PathBuf, frame: &Bound<'_, PyAny>) -> PyResult<()> {
+#[pyo3(signature = (path, frame, metadata_from = None, upright = true))]
+fn write_image(
+    py: Python<'_>,
+    path: PathBuf,
+    frame: &Bound<'_, PyAny>,
+    metadata_from: Option<PathBuf>,
+    upright: bool,
+) -> PyResult<()> {
     let input = samples(frame, "frame")?;
     let view = input.view("frame")?;
     detached(py, || {
-        plumbline::image::write_image(&view.to_image(), &path)
+        let metadata = match &metadata_from {
+            Some(from) => {
+                plumbline::io::check_outputs(&[from.as_path()], &[path.as_path()])?;
+                plumbline::image::Metadata {
+                    upright,
+                    ..plumbline::image::read_metadata(from)?
+                }
+            }
+            None => plumbline::image::Metadata::default(),
+        };
+        plumbline::image::write_image_with(&view.to_image(), &path, &metadata)
     })
     .map_err(py_error)
 }

@@ -7,6 +7,7 @@ import os
 import pickle
 import threading
 import time
+import zlib
 
 import numpy as np
 import pytest
@@ -407,6 +408,54 @@ def test_images_round_trip_and_damaged_files_are_refused(tmp_path):
     big = tmp_path / "big.pgm"
     big.write_bytes(b"P5\n20000 20000\n255\n")
     assert "budget" in error(ValueError, plumbline.read_image, big, max_megapixels=100)
+
+
+def png_chunks(data):
+    """The (type, body) chunks of a PNG file's bytes."""
+    chunks, at = [], 8
+    while at < len(data):
+        n = int.from_bytes(data[at : at + 4], "big")
+        chunks.append((data[at + 4 : at + 8], data[at + 8 : at + 8 + n]))
+        at += 12 + n
+    return chunks
+
+
+def png_chunk(kind, body):
+    return len(body).to_bytes(4, "big") + kind + body + zlib.crc32(kind + body).to_bytes(4, "big")
+
+
+def test_write_image_carries_a_files_profile_and_exif_made_true_of_the_frame(tmp_path):
+    """The profile and EXIF block of the file a frame came from, put into a PNG by hand (iCCP,
+    eXIf), are carried into the output: the profile as it was, the EXIF's orientation 6 written
+    as 1 for an upright (levelled) frame and kept with upright=False."""
+    frame = random_frame((30, 40, 3), np.uint8, 3)
+    src = tmp_path / "src.png"
+    plumbline.write_image(src, frame)
+    profile = bytearray(i * 11 % 256 for i in range(600))
+    profile[16:20] = b"RGB "
+    profile[36:40] = b"acsp"
+    # Little-endian EXIF: IFD0 with one entry, Orientation (SHORT) 6.
+    exif = b"II*\0" + (8).to_bytes(4, "little") + (1).to_bytes(2, "little")
+    exif += (0x0112).to_bytes(2, "little") + (3).to_bytes(2, "little") + (1).to_bytes(4, "little")
+    exif += (6).to_bytes(2, "little") + b"\0\0" + (0).to_bytes(4, "little")
+    data = src.read_bytes()
+    ihdr_end = 8 + 12 + 13
+    tagged = data[:ihdr_end] + png_chunk(b"iCCP", b"p\0\0" + zlib.compress(bytes(profile)))
+    tagged += png_chunk(b"eXIf", exif) + data[ihdr_end:]
+    src.write_bytes(tagged)
+    for upright, orientation in [(True, 1), (False, 6)]:
+        out = tmp_path / f"out_{upright}.png"
+        plumbline.write_image(out, frame, metadata_from=src, upright=upright)
+        chunks = dict(png_chunks(out.read_bytes()))
+        name, rest = chunks[b"iCCP"].split(b"\0", 1)
+        assert zlib.decompress(rest[1:]) == bytes(profile)
+        assert int.from_bytes(chunks[b"eXIf"][18:20], "little") == orientation
+        assert np.array_equal(plumbline.read_image(out), frame)
+    plain = tmp_path / "plain.png"
+    plumbline.write_image(plain, frame)
+    assert b"iCCP" not in dict(png_chunks(plain.read_bytes()))
+    assert "src.png" in error(ValueError, plumbline.write_image, src, frame, metadata_from=src)
+    assert src.read_bytes() == tagged
 
 
 def test_the_gpu_backend_agrees_with_the_cpu(small):

@@ -10,7 +10,7 @@ use plumbline::correct::{
     FrameRecord,
 };
 use plumbline::geometry::{parse_angle_deg, Reading};
-use plumbline::image::{check_output_type, format_for_path, read_image_with, write_image};
+use plumbline::image::{check_output_type, format_for_path, read_image_with, write_image_with};
 use plumbline::io;
 use plumbline::video::is_video;
 use plumbline::warp::canvas::Canvas;
@@ -18,6 +18,7 @@ use plumbline::warp::{WarpMap, Warper};
 
 use super::{
     guard, parse_size, progress, progress_open, BackendArgs, CameraArgs, ReadArgs, ReadingsArgs,
+    WriteArgs,
 };
 
 /// Level tilted frames: undistortion and the levelling homography in one resampling pass.
@@ -42,6 +43,8 @@ pub(crate) struct CorrectArgs {
     readings: ReadingsArgs,
     #[command(flatten)]
     read: ReadArgs,
+    #[command(flatten)]
+    write: WriteArgs,
     /// Input image, or folder with --readings.
     #[arg(long, value_name = "IMG|DIR")]
     input: PathBuf,
@@ -143,8 +146,9 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             let frame = read_image_with(&a.input, &a.read.options(size)?)?;
             check_output_type(&a.output, frame.format)?;
             let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
+            let metadata = a.write.metadata(&a.input, true)?;
             let (img, h) = corrector.correct(&frame, &reading)?;
-            write_image(&img, &a.output)?;
+            write_image_with(&img, &a.output, &metadata)?;
             if let Some(hp) = &a.homography_out {
                 io::write_homography(hp, &h)?;
             }
@@ -195,6 +199,11 @@ fn check_batch_flags(a: &CorrectArgs, video: bool) -> Result<()> {
     if video && a.skip_existing {
         bail!("--skip-existing: a video is written whole or not at all, so there is nothing to resume; leave it out");
     }
+    if video && a.write.strip_metadata {
+        bail!(
+            "--strip-metadata applies to still outputs; a levelled video keeps its streams' tags"
+        );
+    }
     if video && a.fps.is_some() {
         bail!("--fps: a video's frames carry their own times (ffprobe's); leave it out");
     }
@@ -243,6 +252,7 @@ fn run_batch(
         skip_existing: a.skip_existing,
         check_drift: a.check_drift.is_some(),
         fallback_vp: a.fallback.is_some(),
+        strip_metadata: a.write.strip_metadata,
         ..BatchOptions::default()
     };
     // Opened only now, every argument checked, so a refused run leaves an earlier report alone:
@@ -508,6 +518,8 @@ pub(crate) struct WarpArgs {
     size: Option<String>,
     #[command(flatten)]
     read: ReadArgs,
+    #[command(flatten)]
+    write: WriteArgs,
 }
 
 /// Runs `warp`.
@@ -548,7 +560,9 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
             out_size.1
         );
     }
+    // A homography of the caller's own: the orientation tag stays as the input's.
+    let metadata = a.write.metadata(&a.input, false)?;
     let img = Warper::on(&a.backend.open()?)?.warp(&map, &src)?;
-    write_image(&img, &a.output)?;
+    write_image_with(&img, &a.output, &metadata)?;
     Ok(())
 }

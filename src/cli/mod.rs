@@ -108,6 +108,31 @@ impl DetectArgs {
     }
 }
 
+/// `--strip-metadata`: what a still output carries over from its input.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub(crate) struct WriteArgs {
+    /// Write the output's pixels only, without the ICC colour profile and EXIF block (time, camera,
+    /// GPS, ...) it carries over from its input by default.
+    #[arg(long)]
+    pub(crate) strip_metadata: bool,
+}
+
+impl WriteArgs {
+    /// The metadata an output of `input` carries: none with `--strip-metadata`; `upright` for a
+    /// levelled frame, whose EXIF orientation is written as 1.
+    pub(crate) fn metadata(
+        &self,
+        input: &std::path::Path,
+        upright: bool,
+    ) -> Result<plumbline::image::Metadata> {
+        if self.strip_metadata {
+            return Ok(plumbline::image::Metadata::default());
+        }
+        let read = plumbline::image::read_metadata(input)?;
+        Ok(plumbline::image::Metadata { upright, ..read })
+    }
+}
+
 /// `--max-megapixels`: the decoding budget of every frame read from a file.
 #[derive(clap::Args, Debug, Clone, Copy)]
 pub(crate) struct ReadArgs {

@@ -26,6 +26,7 @@ use crate::error::{Error, Result};
 
 mod jpeg;
 mod jpeg_entropy;
+pub mod metadata;
 mod pnm;
 mod read;
 mod tiff;
@@ -33,12 +34,13 @@ mod tiff;
 mod turbo;
 mod write;
 
+pub use metadata::{decode_metadata, read_metadata, Metadata};
 pub use read::{
     decode_image, is_still_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS,
 };
 pub use write::{
-    check_output_type, encode_image, encode_parts, format_for_path, write_image, PNG_COMPRESSION,
-    PNG_FILTER,
+    check_output_type, encode_image, encode_parts, encode_parts_with, format_for_path, write_image,
+    write_image_with, PNG_COMPRESSION, PNG_FILTER,
 };
 
 /// Largest accepted image side in pixels.

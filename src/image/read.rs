@@ -613,7 +613,7 @@ const O_NONBLOCK: i32 = if cfg!(all(
 /// Opens `path` for reading if it is a regular file (or a symlink to one), without blocking on a
 /// FIFO, and checks the opened file again (the path may have changed in between). Returns the file
 /// and its length.
-fn open_regular(path: &Path) -> Result<(File, u64)> {
+pub(super) fn open_regular(path: &Path) -> Result<(File, u64)> {
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
     require_regular(path, &meta)?;
     let mut options = OpenOptions::new();

@@ -9,6 +9,7 @@ use std::path::Path;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder, ImageFormat};
 
+use super::metadata::{jpeg_with, Metadata};
 use super::{alloc_error, frame_bytes, Image, PixelFormat};
 use crate::error::{Error, Result};
 use crate::io::write_atomic_parts;
@@ -145,6 +146,17 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
 /// that a writer need not join them: an 8-bit PNM file is its header and the frame's own samples,
 /// borrowed (no copy of the frame); every other file is one run.
 pub fn encode_parts<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
+    encode_parts_with(img, path, &Metadata::default())
+}
+
+/// [`encode_parts`] carrying `metadata` where the format holds it (module [`super::metadata`]):
+/// PNG and JPEG take the ICC profile and the EXIF block (made true of the frame's size), TIFF the
+/// profile; PNM neither.
+pub fn encode_parts_with<'a>(
+    img: &'a Image,
+    path: &Path,
+    metadata: &Metadata,
+) -> Result<Vec<Cow<'a, [u8]>>> {
     check_output_type(path, img.format)?;
     if img.data.len() as u128 != frame_bytes(img.width, img.height, img.format) {
         return Err(Error::invalid(
@@ -157,11 +169,15 @@ pub fn encode_parts<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>
         return pnm(img, kind == Kind::Pam, path);
     }
     if kind == Kind::Tiff {
-        return tiff(img, path);
+        return tiff(img, metadata.icc_for(img.format), path);
     }
+    let exif = metadata.exif_for(img.width, img.height);
+    let icc = metadata.icc_for(img.format);
+    let with_metadata = |jpeg: Vec<u8>| jpeg_with(jpeg, exif.as_deref(), icc);
     #[cfg(feature = "turbojpeg")]
     if kind == Kind::Jpeg {
-        return Ok(vec![Cow::Owned(super::turbo::encode(img, path)?)]);
+        let jpeg = super::turbo::encode(img, path)?;
+        return Ok(vec![Cow::Owned(with_metadata(jpeg))]);
     }
     // The encoders take 16-bit samples in native byte order; ours are little-endian.
     let samples: Cow<'_, [u8]> =
@@ -177,12 +193,15 @@ pub fn encode_parts<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>
         };
     let mut out = Cursor::new(Vec::new());
     let written = if kind == Kind::Png {
-        PngEncoder::new_with_quality(&mut out, PNG_COMPRESSION, PNG_FILTER).write_image(
-            &samples,
-            img.width,
-            img.height,
-            color_type(img.format),
-        )
+        let mut png = PngEncoder::new_with_quality(&mut out, PNG_COMPRESSION, PNG_FILTER);
+        // The PNG encoder takes both; its errors are for formats that take neither.
+        if let Some(icc) = icc {
+            let _ = png.set_icc_profile(icc.to_vec());
+        }
+        if let Some(exif) = &exif {
+            let _ = png.set_exif_metadata(exif.clone());
+        }
+        png.write_image(&samples, img.width, img.height, color_type(img.format))
     } else {
         image::write_buffer_with_format(
             &mut out,
@@ -195,12 +214,22 @@ pub fn encode_parts<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>
     };
     written
         .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
-    Ok(vec![Cow::Owned(out.into_inner())])
+    let out = out.into_inner();
+    Ok(vec![Cow::Owned(if kind == Kind::Jpeg {
+        with_metadata(out)
+    } else {
+        out
+    })])
 }
 
 /// Encodes and writes an image atomically (whole or not at all).
 pub fn write_image(img: &Image, path: &Path) -> Result<()> {
-    let parts = encode_parts(img, path)?;
+    write_image_with(img, path, &Metadata::default())
+}
+
+/// [`write_image`] carrying `metadata` where the format holds it ([`encode_parts_with`]).
+pub fn write_image_with(img: &Image, path: &Path, metadata: &Metadata) -> Result<()> {
+    let parts = encode_parts_with(img, path, metadata)?;
     let parts: Vec<&[u8]> = parts.iter().map(|p| p.as_ref()).collect();
     write_atomic_parts(&[(path, &parts)])
 }
@@ -226,11 +255,13 @@ const TIFF_STRIP_BYTES: usize = 256 << 10;
 /// (borrowed: our 16-bit samples are little-endian, as the header says) in strips of whole rows,
 /// then the directory. RGBA carries `ExtraSamples` = unassociated alpha, which TIFF 6.0 requires of a
 /// fourth sample (libtiff warns without it, and strict readers take it as no alpha); no tag is
-/// written that an uncompressed file does not need.
-fn tiff<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
+/// written that an uncompressed file does not need, but the ICC profile `icc` where given.
+fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
     use PixelFormat::*;
     const SHORT: u16 = 3;
     const LONG: u16 = 4;
+    const UNDEFINED: u16 = 7;
+    const ICC_PROFILE: u16 = 34675;
     let (w, h) = (img.width as usize, img.height as usize);
     let spp = img.format.channels() as usize;
     let bits = 8 * img.format.bytes_per_channel() as u16;
@@ -246,7 +277,9 @@ fn tiff<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
     let bits_len = if spp > 2 { 2 * spp } else { 0 };
     let offsets_at = even(bits_at + bits_len);
     let counts_at = offsets_at + 4 * strips;
-    let ifd_at = even(counts_at + 4 * strips);
+    let icc_at = even(counts_at + 4 * strips);
+    let icc = icc.unwrap_or_default();
+    let ifd_at = even(icc_at + icc.len());
     let photometric = match img.format {
         Gray8 | Gray16 => 1,
         Rgb8 | Rgb16 | Rgba8 | Rgba16 => 2,
@@ -258,7 +291,7 @@ fn tiff<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
         }
     };
     let alpha = matches!(img.format, Rgba8 | Rgba16);
-    let entries_len = 10 + usize::from(alpha);
+    let entries_len = 10 + usize::from(alpha) + usize::from(!icc.is_empty());
     let total = ifd_at + 2 + 12 * entries_len + 4;
     let offset = |n: usize| {
         u32::try_from(n).map_err(|_| {
@@ -285,6 +318,8 @@ fn tiff<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
         let rows = rows_per_strip.min(h - k * rows_per_strip);
         tail.extend_from_slice(&offset(rows * row)?.to_le_bytes());
     }
+    tail.resize(icc_at - (header_len + data_len), 0);
+    tail.extend_from_slice(icc);
     tail.resize(ifd_at - (header_len + data_len), 0);
     // (tag, type, count, value or offset): a value of at most 4 bytes sits in its entry,
     // left-justified.
@@ -323,6 +358,10 @@ fn tiff<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
     ];
     if alpha {
         entries.push((338, SHORT, 1, 2));
+    }
+    if !icc.is_empty() {
+        // A profile is over 4 bytes (its header alone is 128), so it lies outside its entry.
+        entries.push((ICC_PROFILE, UNDEFINED, icc.len() as u32, offset(icc_at)?));
     }
     tail.extend_from_slice(&(entries.len() as u16).to_le_bytes());
     for (tag, kind, count, value) in entries {
