@@ -24,7 +24,7 @@ use numpy::{
 };
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{IntoPyDict, PyDict, PyFloat, PyList};
+use pyo3::types::{IntoPyDict, PyDict, PyFloat, PyInt, PyList};
 
 use plumbline::correct::CorrectorOptions;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions};
@@ -153,12 +153,22 @@ impl Camera {
 }
 
 /// A dict as the JSON text of the file it stands for (`what` names it in errors): numpy arrays and
-/// scalars in it are taken as lists and numbers, and a NaN or infinite float (which JSON, and so the
-/// file, cannot hold) is refused naming its key (`distortion.lambda`, `R_ic[0][2]`).
+/// scalars in it are taken as lists and numbers, a `Decimal` as a float; a NaN or infinite float
+/// (which JSON, and so the file, cannot hold), an integer beyond a float's range and a value of
+/// any other type (a `Path`, a set) are refused naming its key (`distortion.lambda`,
+/// `R_ic[0][2]`).
 fn dict_json(py: Python<'_>, d: &Bound<'_, PyDict>, what: &str) -> PyResult<String> {
     let json = py.import("json")?;
-    // Through JSON and back: numpy values become lists and floats, which `check_finite` walks.
-    let tolist = [("default", py.eval(c"lambda o: o.tolist()", None, None)?)].into_py_dict(py)?;
+    // Through JSON and back: numpy values become lists and floats, which `check_finite` walks;
+    // a value JSON cannot hold becomes a marker naming its type, refused there with its key.
+    let default = py.eval(
+        c"lambda o: o.tolist() if hasattr(o, 'tolist') \
+            else float(o) if isinstance(o, __import__('decimal').Decimal) \
+            else {'__plumbline_unsupported__': type(o).__name__}",
+        None,
+        None,
+    )?;
+    let tolist = [("default", default)].into_py_dict(py)?;
     let plain = json.call_method1("loads", (json.call_method("dumps", (d,), Some(&tolist))?,))?;
     check_finite(&plain, "", what)?;
     json.call_method1("dumps", (plain,))?.extract()
@@ -167,6 +177,11 @@ fn dict_json(py: Python<'_>, d: &Bound<'_, PyDict>, what: &str) -> PyResult<Stri
 /// Refuses a NaN or infinite float anywhere in `v`, naming its key path.
 fn check_finite(v: &Bound<'_, PyAny>, key: &str, what: &str) -> PyResult<()> {
     if let Ok(d) = v.cast::<PyDict>() {
+        if let Some(kind) = d.get_item("__plumbline_unsupported__")? {
+            return Err(value_error(format!(
+                "{what}: {key} must be a number, a string or a list of them, not a {kind}"
+            )));
+        }
         for (k, item) in d.iter() {
             let sub = if key.is_empty() {
                 k.str()?.to_string()
@@ -186,6 +201,11 @@ fn check_finite(v: &Bound<'_, PyAny>, key: &str, what: &str) -> PyResult<()> {
                 "{what}: {key} must be a finite number, got {x}"
             )));
         }
+    } else if v.is_instance_of::<PyInt>() && v.extract::<f64>().is_err() {
+        return Err(value_error(format!(
+            "{what}: {key} is {} digits long, beyond any number a camera or calibration file holds",
+            v.str()?.len()?
+        )));
     }
     Ok(())
 }
@@ -256,14 +276,8 @@ impl Calibration {
     /// file's is.
     #[staticmethod]
     #[allow(non_snake_case)]
-    fn from_matrix(R_ic: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
-        let shape = R_ic.shape();
-        if shape != [3, 3] {
-            return Err(value_error(format!(
-                "R_ic: must have shape (3, 3), not {}",
-                shape_text(shape)
-            )));
-        }
+    fn from_matrix(R_ic: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let R_ic = float_matrix(R_ic, "R_ic", Some(3), 3)?;
         let a = R_ic.as_array();
         if let Some(((r, c), v)) = a.indexed_iter().find(|(_, v)| !v.is_finite()) {
             return Err(value_error(format!(
@@ -476,6 +490,29 @@ fn frame_layout(shape: &[usize], wide: bool, what: &str) -> PyResult<(u32, u32, 
 }
 
 /// `(3000, 4000, 3)` as Python prints a shape.
+/// `value` (a numpy array of any number type, or nested lists of numbers) as a float64 matrix of
+/// `rows` (any where `None`) x `cols`; `name` names it in errors.
+fn float_matrix<'py>(
+    value: &Bound<'py, PyAny>,
+    name: &str,
+    rows: Option<usize>,
+    cols: usize,
+) -> PyResult<PyReadonlyArray2<'py, f64>> {
+    let numpy = value.py().import("numpy")?;
+    let array = numpy
+        .call_method1("asarray", (value, "float64"))
+        .map_err(|e| value_error(format!("{name}: is not an array of numbers ({e})")))?;
+    let shape: Vec<usize> = array.getattr("shape")?.extract()?;
+    if shape.len() != 2 || shape[1] != cols || rows.is_some_and(|r| shape[0] != r) {
+        let wanted = rows.map_or("N".to_string(), |r| r.to_string());
+        return Err(value_error(format!(
+            "{name}: must have shape ({wanted}, {cols}), not {}",
+            shape_text(&shape)
+        )));
+    }
+    array.extract()
+}
+
 fn shape_text(shape: &[usize]) -> String {
     match shape {
         [one] => format!("({one},)"),
@@ -966,19 +1003,14 @@ fn detect<'py>(
 fn calibrate(
     py: Python<'_>,
     camera: &Camera,
-    views: Vec<(f64, f64, PyReadonlyArray2<'_, f64>)>,
+    views: Vec<(f64, f64, Bound<'_, PyAny>)>,
     robust: bool,
 ) -> PyResult<Calibration> {
     let mut images = Vec::with_capacity(views.len());
     for (i, (theta, phi, lines)) in views.iter().enumerate() {
         let name = format!("view {i}");
+        let lines = float_matrix(lines, &format!("{name}: lines"), None, 4)?;
         let shape = lines.shape();
-        if shape.len() != 2 || shape[1] != 4 {
-            return Err(value_error(format!(
-                "{name}: lines must have shape (N, 4), not {}",
-                shape_text(shape)
-            )));
-        }
         let a = lines.as_array();
         let lines: Vec<[f64; 4]> = (0..shape[0])
             .map(|r| [a[[r, 0]], a[[r, 1]], a[[r, 2]], a[[r, 3]]])

@@ -2,8 +2,10 @@
 backend for every dtype and shape, detection and calibration equal, and every bad input refused with
 the library's message as a Python exception."""
 
+import decimal
 import json
 import os
+import pathlib
 import pickle
 import threading
 import time
@@ -367,6 +369,12 @@ def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
     assert "fx must be a finite number" in error(ValueError, plumbline.Camera.from_dict, bad)
     bad = dict(bad, fx=300.0, distortion={"model": "division", "lambda": float("inf")})
     assert "distortion.lambda" in error(ValueError, plumbline.Camera.from_dict, bad)
+    # A Decimal is a number; a Path, a set or an integer beyond a float's range is named by key.
+    good = dict(bad, distortion={"model": "division", "lambda": decimal.Decimal("-0.1")})
+    assert plumbline.Camera.from_dict(good).to_dict()["distortion"]["lambda"] == -0.1
+    assert "fx must be a number, a string or a list of them, not a PosixPath" in error(ValueError, plumbline.Camera.from_dict, dict(good, fx=pathlib.Path("300")))
+    assert "distortion.lambda must be" in error(ValueError, plumbline.Camera.from_dict, dict(good, distortion={"model": "division", "lambda": {1}}))
+    assert "cy is 401 digits long" in error(ValueError, plumbline.Camera.from_dict, dict(good, cy=10**400))
     missing = tmp_path / "none.json"
     assert "none.json" in error(OSError, plumbline.Camera.load, missing)
     broken = tmp_path / "broken.json"
@@ -378,6 +386,10 @@ def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
     nan[1, 2] = np.nan
     assert "R_ic[1][2]: must be a finite number, got NaN" in error(ValueError, plumbline.Calibration.from_matrix, nan)
     assert "R_ic" in error(ValueError, plumbline.Calibration.from_matrix, 2 * np.eye(3))
+    # Array-like, as the stubs say: nested lists and float32 arrays are matrices too.
+    listed = plumbline.Calibration.from_matrix([[1, 0, 0], [0, 0, 1], [0, -1, 0]])
+    assert np.array_equal(listed.R_ic, plumbline.Calibration.from_matrix(np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float32)).R_ic)
+    assert "not an array of numbers" in error(ValueError, plumbline.Calibration.from_matrix, [[1, 0, 0], [0, 1]])
     assert "both" in error(ValueError, plumbline.detect, bars(240, 320), cam, calibration=cal, backend="cpu")
     assert "outside" in error(ValueError, plumbline.Corrector(cam, cal, backend="cpu").homography, 89.0, 60.0)
 
@@ -388,6 +400,8 @@ def test_too_few_lines_and_degenerate_tilts_are_refused(small):
     assert "view 0" in error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, np.zeros((3, 5)))])
     message = error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines)])
     assert "degenerate" in message or "lines" in message
+    # Lines as a list of lists are the same lines.
+    assert error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines.tolist())]) == message
     same = [(1.0, 2.0, np.repeat(lines, 5, axis=0))] * 3
     assert "degenerate" in error(ValueError, plumbline.calibrate, cam, same)
     assert "view 1" in error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines), (85.0, 80.0, lines)])
