@@ -57,6 +57,25 @@ impl CorrectorOptions {
     }
 }
 
+/// Refuses a camera its own checks refuse ([`Camera::validate`]) and an `R_ic` that is not a
+/// rotation (to [`crate::io::ROTATION_TOLERANCE`], as a calibration file's is checked): values an
+/// embedder built in memory, whose errors would otherwise surface later blaming a reading or a
+/// homography.
+fn check_mounting(camera: &Camera, r_ic: &Matrix3<f64>) -> Result<()> {
+    camera.validate("camera")?;
+    let err = (r_ic.transpose() * r_ic - Matrix3::identity()).norm();
+    if !(err <= crate::io::ROTATION_TOLERANCE && r_ic.determinant() > 0.0) {
+        return Err(Error::invalid(
+            "R_ic",
+            format!(
+                "is not a rotation matrix (|R^T R - I| = {err:.2e}, det = {:.4})",
+                r_ic.determinant()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Levels frames from one camera with one calibration.
 pub struct Corrector {
     camera: Camera,
@@ -86,6 +105,7 @@ impl Corrector {
         backend: &Backend,
     ) -> Result<Self> {
         options.validate()?;
+        check_mounting(&camera, &r_ic)?;
         Ok(Corrector {
             camera,
             lens: LensModel::of(&camera),
@@ -107,6 +127,7 @@ impl Corrector {
         queue: &wgpu::Queue,
     ) -> Result<Self> {
         options.validate()?;
+        check_mounting(&camera, &r_ic)?;
         Ok(Corrector {
             camera,
             lens: LensModel::of(&camera),

@@ -4,8 +4,9 @@
 //! plumb lines and the inclinometer's readings, and levels tilted frames (Kong et al., Sensors 2018).
 //!
 //! Rooms (see `README.md`, "Architecture"), each depending only on rooms listed after it:
-//! * application code, feature `app` (not what an embedder links): [`demo`], [`experiments`] (the
-//!   paper's section 5 with plots), [`render`] (ray-traced scenes with known truth);
+//! * application code, feature `app` (not what an embedder links, so named here without links,
+//!   which a build without it could not resolve): `demo`, `experiments` (the paper's section 5 with
+//!   plots), `render` (ray-traced scenes with known truth);
 //! * jobs: [`correct`] (the [`correct::Corrector`], batches), [`detect`] (plumb-line detection and its
 //!   file jobs), [`intrinsics`] (chessboard calibration, OpenCV import);
 //! * the backend door: [`backend`] (one function opens the GPU or the CPU twins, with the reason for a

@@ -105,7 +105,7 @@ pub fn slant_camera(wide: bool) -> Camera {
 }
 
 /// A seeded reading that tilts a camera on [`system1_nominal_mount`] so strongly that the plumb lines
-/// of [`crate::render::FacadeScene::slanted_street`] slant by 5-15 degrees in the image and converge
+/// of `render::FacadeScene::slanted_street` (feature `app`) slant by 5-15 degrees in the image and converge
 /// strongly: `|theta|` of 6-10 degrees and `|phi|` of 4-7 degrees, signs drawn.
 pub fn slanted_reading(seed: u64) -> Result<Reading> {
     let mut rng = Rng::new(seed ^ 0x7117_5EED);

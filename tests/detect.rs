@@ -1190,3 +1190,55 @@ fn a_rolled_camera_finds_its_plumb_lines_about_its_vanishing_points() {
         assert!(error <= FIRST_ROUND_ERROR_DEG, "{roll}°: {error}°");
     }
 }
+
+/// How close `calibrate --images` without a starting mounting lands on a rolled camera's mounting,
+/// degrees (measured 0.001-0.008 on these views).
+const ROLLED_IMAGES_ERROR_DEG: f64 = 0.05;
+
+/// A camera mounted rolled about its optical axis, calibrated from image files with no starting
+/// mounting: the first round's band about the image vertical finds no lines at 45°, and at 70° and
+/// 120° a few lines or a building's horizontals, which calibrated to a mounting 91° and 163° off
+/// the truth without a word. The searches 30° and 60° off the vertical find the plumb lines, and
+/// the calibration lands on the truth; an upright camera keeps the band about the vertical.
+#[test]
+fn a_rolled_camera_is_calibrated_from_images_without_a_starting_mounting() {
+    use plumbline::detect::files::calibrate_from_images;
+    let dir = crate::util::TempDir::new("rolled-images");
+    let cam = camera();
+    let mut det =
+        Detector::new(cam, DetectOptions::default(), BackendChoice::Cpu).expect("detector");
+    for (roll, searched) in [
+        (0.0f64, None),
+        (45.0, Some(30.0)),
+        (70.0, Some(60.0)),
+        (120.0, Some(60.0)),
+    ] {
+        let rolled = synth::system1_r_ic() * rot_z(roll.to_radians());
+        let (mut files, mut readings) = (Vec::new(), Vec::new());
+        for i in 0..VIEWS {
+            let reading = synth::system1_readings()[i % 12];
+            let img = FacadeScene::street(2000 + i as u64)
+                .render(&cam, &rolled, &reading, PixelFormat::Gray8, i as u64)
+                .expect("render");
+            let path = dir.join(&format!("roll{roll}_{i}.png"));
+            plumbline::image::write_image(&img, &path).expect("write");
+            files.push(path);
+            readings.push(reading);
+        }
+        let result = calibrate_from_images(
+            &mut det,
+            &files,
+            &readings,
+            &SolverOptions::default(),
+            |_, _, _| {},
+        )
+        .expect("calibrated");
+        let error = rotation_angle_between(&result.calibration.r_ic, &rolled).to_degrees();
+        eprintln!(
+            "rolled {roll}°: first round searched {:?}, {error:.4}° from the truth",
+            result.first_round_rolled_deg
+        );
+        assert_eq!(result.first_round_rolled_deg, searched, "{roll}°");
+        assert!(error <= ROLLED_IMAGES_ERROR_DEG, "{roll}°: {error}°");
+    }
+}

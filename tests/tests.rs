@@ -17,6 +17,7 @@ mod cli;
 mod correct_cli;
 mod detect;
 mod detect_cli;
+mod embedding;
 mod experiments;
 mod fuzz;
 mod images;

@@ -98,17 +98,21 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         None => from_images(&a, cam, &options)?,
     };
     io::write_calibration(&a.output, &cal, &views)?;
-    summary(out, &cal, first_round.as_deref())?;
+    summary(out, &cal, first_round.as_ref())?;
     writeln!(out, "wrote {}", a.output.display())?;
     Ok(())
 }
+
+/// The first round of `--images`: its line counts per view, and the slant it searched where that
+/// was not about the image vertical (a camera mounted rolled).
+type FirstRound = (Vec<usize>, Option<f64>);
 
 /// Detection in `--images`, then the two-round calibration; also the first round's line counts.
 fn from_images(
     a: &Args,
     cam: plumbline::geometry::Camera,
     options: &SolverOptions,
-) -> Result<(Calibration, Vec<ImageObservation>, Option<Vec<usize>>)> {
+) -> Result<(Calibration, Vec<ImageObservation>, Option<FirstRound>)> {
     let csv = a
         .readings
         .readings
@@ -130,12 +134,12 @@ fn from_images(
     Ok((
         result.calibration,
         result.observations,
-        Some(result.first_round_lines),
+        Some((result.first_round_lines, result.first_round_rolled_deg)),
     ))
 }
 
 /// The calibration's summary: `R_ic`, Euler angles, misalignment, counts, one line per view.
-fn summary(out: &mut dyn Write, cal: &Calibration, first_round: Option<&[usize]>) -> Result<()> {
+fn summary(out: &mut dyn Write, cal: &Calibration, first_round: Option<&FirstRound>) -> Result<()> {
     write!(out, "R_ic =\n{}", format_matrix(&cal.r_ic, "  "))?;
     writeln!(out, "{}", cal.euler_summary())?;
     writeln!(
@@ -153,9 +157,16 @@ fn summary(out: &mut dyn Write, cal: &Calibration, first_round: Option<&[usize]>
         cal.rejected.len(),
         cal.residual_rms_px
     )?;
+    if let Some((_, Some(slant))) = first_round {
+        writeln!(
+            out,
+            "first round: the plumb lines lie about {slant}° off the image vertical (a camera mounted \
+             rolled about its optical axis), found without --initial"
+        )?;
+    }
     for (i, v) in cal.views.iter().enumerate() {
         let first = first_round
-            .map(|f| format!("  (first round {:>3})", f[i]))
+            .map(|f| format!("  (first round {:>3})", f.0[i]))
             .unwrap_or_default();
         writeln!(
             out,

@@ -1,9 +1,10 @@
 //! Detection and calibration on image files: the `detect` and `calibrate --images` jobs.
 //!
 //! Calibration from images runs in two rounds: detection without a calibration ((rho, theta) votes
-//! plus vanishing-point consensus), the solver, then detection again with the vertical vanishing point
-//! each view's reading predicts from that first estimate (pencil votes: tighter and more complete),
-//! and the solver once more.
+//! plus vanishing-point consensus; about the image vertical and, for a camera mounted rolled,
+//! [`ROLLED_SEARCHES_DEG`] off it, the search that calibrates best kept), the solver, then detection
+//! again with the vertical vanishing point each view's reading predicts from that first estimate
+//! (pencil votes: tighter and more complete), and the solver once more.
 
 use std::path::{Path, PathBuf};
 
@@ -100,20 +101,42 @@ pub fn detect_files(
     r_ic: Option<&Matrix3<f64>>,
     progress: impl FnMut(usize, usize),
 ) -> Result<Vec<FileDetection>> {
-    detect_files_with(detector, files, readings, r_ic.map(|r| (r, true)), progress)
+    let search = match r_ic {
+        Some(r) => Search::Exact(r),
+        None => Search::Band,
+    };
+    let mut rounds = detect_files_with(detector, files, readings, &[search], progress)?;
+    Ok(rounds.pop().unwrap_or_default())
 }
 
-/// [`detect_files`] with the mounting `(R_ic, exact)`: an exact one (a calibration) holds every
-/// line to its predicted vanishing point, a rough one (`--initial`) only widens the band searched
-/// ([`Detector::detect_roughly`]).
+/// How a round of detection searches each view.
+#[derive(Debug, Clone, Copy)]
+enum Search<'a> {
+    /// The band about the image vertical (the detector's setting).
+    Band,
+    /// Widened to the directions toward the vanishing points a rough mounting (`--initial`)
+    /// predicts ([`Detector::detect_roughly`]).
+    Rough(&'a Matrix3<f64>),
+    /// Every line held to the vanishing point a calibration predicts.
+    Exact(&'a Matrix3<f64>),
+    /// Widened to lines slanted this many degrees off the image vertical, toward a vanishing point
+    /// at infinity (a camera mounted rolled about its optical axis, no mounting known yet).
+    Rolled(f64),
+}
+
+/// [`detect_files`] with each of `searches`, every file read once: one list of detections per
+/// search, in order.
 fn detect_files_with(
     detector: &mut Detector,
     files: &[PathBuf],
     readings: Option<&[Reading]>,
-    mounting: Option<(&Matrix3<f64>, bool)>,
+    searches: &[Search<'_>],
     mut progress: impl FnMut(usize, usize),
-) -> Result<Vec<FileDetection>> {
-    let mut out = Vec::with_capacity(files.len());
+) -> Result<Vec<Vec<FileDetection>>> {
+    let mut out: Vec<Vec<FileDetection>> = searches
+        .iter()
+        .map(|_| Vec::with_capacity(files.len()))
+        .collect();
     for (i, path) in files.iter().enumerate() {
         let reading = readings.map(|r| r[i]);
         let image = read_image_with(
@@ -123,25 +146,36 @@ fn detect_files_with(
                 expected_size: Some((detector.camera().width, detector.camera().height)),
             },
         )?;
-        let predicted = match (mounting, reading) {
-            (Some((r, exact)), Some(reading)) => Some((
-                predicted_vanishing_point(detector.camera(), r, &reading)?,
-                exact,
-            )),
-            _ => None,
-        };
-        let detection = match predicted {
-            Some((v, false)) => detector.detect_roughly(&image, v),
-            Some((v, true)) => detector.detect(&image, Some(v)),
-            None => detector.detect(&image, None),
+        for (search, found) in searches.iter().zip(&mut out) {
+            let vp = |r: &Matrix3<f64>| match reading {
+                Some(reading) => {
+                    predicted_vanishing_point(detector.camera(), r, &reading).map(Some)
+                }
+                None => Ok(None),
+            };
+            let detection = match *search {
+                Search::Rough(r) => match vp(r)? {
+                    Some(v) => detector.detect_roughly(&image, v),
+                    None => detector.detect(&image, None),
+                },
+                Search::Exact(r) => {
+                    let v = vp(r)?;
+                    detector.detect(&image, v)
+                }
+                Search::Rolled(deg) => {
+                    let a = deg.to_radians();
+                    detector.detect_roughly(&image, nalgebra::Vector3::new(a.sin(), a.cos(), 0.0))
+                }
+                Search::Band => detector.detect(&image, None),
+            }
+            .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
+            found.push(FileDetection {
+                path: path.clone(),
+                name: crate::io::file_name_of(path),
+                reading,
+                detection,
+            });
         }
-        .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
-        out.push(FileDetection {
-            path: path.clone(),
-            name: crate::io::file_name_of(path),
-            reading,
-            detection,
-        });
         progress(i + 1, files.len());
     }
     Ok(out)
@@ -174,9 +208,31 @@ pub struct ImageCalibration {
     pub detections: Vec<FileDetection>,
     /// Plumb lines found per image in the first round (no calibration yet).
     pub first_round_lines: Vec<usize>,
+    /// Where the first round found the lines it went on with, when not about the image vertical
+    /// nor a starting mounting: the slant searched, degrees ([`ROLLED_SEARCHES_DEG`]; a camera
+    /// mounted rolled about its optical axis).
+    pub first_round_rolled_deg: Option<f64>,
 }
 
-/// Detects, calibrates, re-detects with the predicted vanishing points and calibrates again.
+/// Where the first round looks besides the band about the image vertical when no starting mounting
+/// is given, degrees off the vertical: toward lines slanted 30° (the band widens to 45°) and 60°
+/// (the transposed frame, 45° about the horizontal), which cover a camera mounted rolled by any
+/// angle about its optical axis (portrait included). The search whose lines calibrate with the
+/// smallest residual wins ([`ROLLED_SIGMA_RATIO`]): a camera's plumb lines fit one mounting to a
+/// few hundredths of a pixel on rendered views, while a building's horizontals (what a search about
+/// the wrong direction finds) leave two mountings a half-turn apart (degenerate) or fit with
+/// residuals of a pixel or more.
+pub const ROLLED_SEARCHES_DEG: [f64; 2] = [30.0, 60.0];
+/// A rolled search replaces the band about the vertical only where its residual is under this
+/// share of the band's: an upright camera's lines fit about equally from both (0.031 / 0.030 px
+/// on rendered views rolled 25°), a rolled camera's band catches a few lines or a building's
+/// horizontals (1.7 px against 0.031 at 70°, 0.68 against 0.030 at 120°).
+pub const ROLLED_SIGMA_RATIO: f64 = 0.5;
+
+/// Detects, calibrates, re-detects with the predicted vanishing points and calibrates again. The
+/// first round searches about a starting mounting (`solver.initial`) where one is given, otherwise
+/// about the image vertical and [`ROLLED_SEARCHES_DEG`] off it, each image read once, and goes on
+/// with the search that calibrates best.
 pub fn calibrate_from_images(
     detector: &mut Detector,
     files: &[PathBuf],
@@ -187,23 +243,54 @@ pub fn calibrate_from_images(
     // A starting mounting (`--initial`) predicts each view's vanishing point roughly: the first
     // round searches the band about it (a camera mounted rolled by 30° has no plumb lines in the
     // default band about the image vertical).
-    let first = detect_files_with(
-        detector,
-        files,
-        Some(readings),
-        solver.initial.as_ref().map(|r| (r, false)),
-        |d, t| progress("detecting", d, t),
-    )?;
-    let first_obs = observations(&first)?;
-    if first_obs.iter().all(|o| o.lines.is_empty()) {
-        return Err(Error::Degenerate(
-            "no plumb lines were found in any image; photograph scenes with long vertical edges \
-             (buildings, door frames) or lower the minimum line length (a camera mounted rolled by \
-             more than 20° about its optical axis needs --initial with a rough mounting)"
-                .into(),
-        ));
+    let searches: Vec<Search<'_>> = match solver.initial.as_ref() {
+        Some(r) => vec![Search::Rough(r)],
+        None => std::iter::once(Search::Band)
+            .chain(ROLLED_SEARCHES_DEG.map(Search::Rolled))
+            .collect(),
+    };
+    let rounds = detect_files_with(detector, files, Some(readings), &searches, |d, t| {
+        progress("detecting", d, t)
+    })?;
+    // The band about the vertical (or the starting mounting's) stands unless a rolled search
+    // calibrates clearly better; of the rolled ones, the best.
+    let mut best: Option<(Calibration, Vec<ImageObservation>, Search<'_>)> = None;
+    let mut first_error = None;
+    for (detections, search) in rounds.iter().zip(searches) {
+        let obs = observations(detections)?;
+        if obs.iter().all(|o| o.lines.is_empty()) {
+            continue;
+        }
+        match calibrate(detector.camera(), &obs, solver) {
+            Ok(c) => {
+                let better = match &best {
+                    None => true,
+                    Some((b, _, Search::Rolled(_))) => c.sigma_px < b.sigma_px,
+                    Some((b, _, _)) => c.sigma_px < ROLLED_SIGMA_RATIO * b.sigma_px,
+                };
+                if better {
+                    best = Some((c, obs, search));
+                }
+            }
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
     }
-    let first_cal = calibrate(detector.camera(), &first_obs, solver)?;
+    let Some((first_cal, first_obs, search)) = best else {
+        return Err(first_error.unwrap_or_else(|| {
+            Error::Degenerate(
+                "no plumb lines were found in any image; photograph scenes with long vertical \
+                 edges (buildings, door frames) or lower the minimum line length"
+                    .into(),
+            )
+        }));
+    };
+    let first_round_rolled_deg = match search {
+        Search::Rolled(deg) => Some(deg),
+        _ => None,
+    };
+
     let second = detect_files(
         detector,
         files,
@@ -225,6 +312,7 @@ pub fn calibrate_from_images(
         observations: second_obs,
         detections: second,
         first_round_lines: first_obs.iter().map(|o| o.lines.len()).collect(),
+        first_round_rolled_deg,
     })
 }
 

@@ -704,6 +704,7 @@ impl Detector {
                 ),
             ));
         }
+        frame.check()?;
         let t0 = Instant::now();
         // Gray frames are used as they are; others are converted once.
         let gray = if frame.format == PixelFormat::Gray8 {

@@ -285,6 +285,12 @@ impl<'a> ImageView<'a> {
         self.width as usize * self.height as usize
     }
 
+    /// Refuses a view (its fields are public, and `&Image` converts without a check) whose buffer
+    /// does not hold exactly its samples: what [`ImageView::new`] checks.
+    pub fn check(&self) -> Result<()> {
+        check_view_len(self.width, self.height, self.format, self.data.len())
+    }
+
     /// An owned copy.
     pub fn to_image(&self) -> Image {
         Image {
@@ -307,6 +313,11 @@ impl<'a> ImageViewMut<'a> {
             format,
             data,
         })
+    }
+
+    /// Refuses a view whose buffer does not hold exactly its samples ([`ImageView::check`]).
+    pub fn check(&self) -> Result<()> {
+        check_view_len(self.width, self.height, self.format, self.data.len())
     }
 }
 

@@ -158,6 +158,15 @@ pub fn encode_parts_with<'a>(
     metadata: &Metadata,
 ) -> Result<Vec<Cow<'a, [u8]>>> {
     check_output_type(path, img.format)?;
+    if img.width == 0 || img.height == 0 {
+        return Err(Error::invalid(
+            path.display().to_string(),
+            format!(
+                "cannot hold a {}x{} image: an image file holds at least 1x1 pixels",
+                img.width, img.height
+            ),
+        ));
+    }
     if img.data.len() as u128 != frame_bytes(img.width, img.height, img.format) {
         return Err(Error::invalid(
             "image buffer",

@@ -283,9 +283,20 @@ impl WarpMap {
         })
     }
 
-    /// Refuses an input whose size is not the one the map was made for.
+    /// Refuses an input whose size is not the one the map was made for, or whose buffer does not
+    /// hold its samples ([`ImageView::check`]), and a map whose public fields were set to what its
+    /// constructors refuse (an output size over the limits, [`check_output_size`]; a non-finite
+    /// `inverse`).
     pub fn check_input<'a>(&self, src: impl Into<ImageView<'a>>) -> Result<()> {
         let src = src.into();
+        check_output_size(self.out_size)?;
+        if self.inverse.iter().any(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                "map",
+                "its inverse homography has a non-finite entry",
+            ));
+        }
+        src.check()?;
         if (src.width, src.height) != self.src_size {
             return Err(Error::invalid(
                 "input image",
@@ -309,6 +320,7 @@ impl WarpMap {
     /// `src`'s pixel type.
     pub fn check_output(&self, src: &ImageView<'_>, dst: &ImageViewMut<'_>) -> Result<()> {
         self.check_input(*src)?;
+        dst.check()?;
         if (dst.width, dst.height) != self.out_size || dst.format != src.format {
             return Err(Error::invalid(
                 "output image",
