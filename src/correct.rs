@@ -39,8 +39,15 @@ impl Default for CorrectorOptions {
 impl CorrectorOptions {
     /// Checks the settings, naming the bad one: `alpha`, when given, must be a finite angle within
     /// a turn either way (`|alpha| <= 2 pi`; more is a unit slip, degrees given as radians, or
-    /// radians as degrees by a caller that converts twice).
+    /// radians as degrees by a caller that converts twice); `max_pixels` must be above 0 (no frame
+    /// could be read).
     pub fn validate(&self) -> Result<()> {
+        if self.max_pixels == 0 {
+            return Err(Error::setting(
+                "max_pixels",
+                "pixel budget must be > 0, got 0",
+            ));
+        }
         if let Some(alpha) = self.alpha {
             if !alpha.is_finite() || alpha.abs() > std::f64::consts::TAU {
                 return Err(Error::setting(

@@ -112,6 +112,14 @@ fn a_corrector_refuses_a_camera_or_mounting_its_readers_would_refuse() {
     ] {
         refused(Corrector::new(cam, r, cpu()), &["R_ic", "not a rotation"]);
     }
+    let no_budget = CorrectorOptions {
+        max_pixels: 0,
+        ..cpu()
+    };
+    refused(
+        Corrector::new(cam, synth::system1_r_ic(), no_budget),
+        &["pixel budget must be > 0"],
+    );
 }
 
 #[test]
@@ -124,6 +132,25 @@ fn an_empty_image_is_not_written() {
             refused(write_image(&img, &path), &["cannot hold a", "at least 1x1"]);
             assert!(!path.exists(), "{}", path.display());
             refused(encode_image(&img, &path), &["at least 1x1"]);
+        }
+    }
+}
+
+#[test]
+fn a_frame_under_3x3_has_no_edges_on_either_engine() {
+    for backend in [BackendChoice::Cpu, BackendChoice::Gpu] {
+        if backend == BackendChoice::Gpu && crate::util::gpu().is_none() {
+            continue;
+        }
+        for (w, h) in [(1, 1), (2, 2), (3, 1), (1, 5)] {
+            let cam =
+                plumbline::geometry::Camera::new(w, h, 10.0, 10.0, 0.5, 0.5, Default::default())
+                    .expect("camera");
+            let mut det = Detector::new(cam, DetectOptions::default(), backend).expect("detector");
+            let found = det
+                .detect(&Image::new(w, h, PixelFormat::Gray8), None)
+                .unwrap_or_else(|e| panic!("{backend:?} {w}x{h}: {e}"));
+            assert!(found.lines.is_empty(), "{backend:?} {w}x{h}");
         }
     }
 }

@@ -357,6 +357,9 @@ impl Detection {
     }
 }
 
+/// The side of the Sobel stencil: a frame narrower or shorter has no gradient, so no edges.
+const SOBEL_SIDE: u32 = 3;
+
 /// The vertical vanishing point predicted from a calibration and a reading: the image of the
 /// geodetic up direction, `K R_ic^T R_i^T e_z` (eq. 1 inverted; undistorted pixels, homogeneous).
 pub fn predicted_vanishing_point(
@@ -705,6 +708,14 @@ impl Detector {
             ));
         }
         frame.check()?;
+        if frame.width < SOBEL_SIDE || frame.height < SOBEL_SIDE {
+            // No 3x3 gradient fits: no edge, on either engine (the GPU's kernel needs 3x3).
+            return Ok(Detection {
+                lines: Vec::new(),
+                vanishing_point: None,
+                times: StageTimes::default(),
+            });
+        }
         let t0 = Instant::now();
         // Gray frames are used as they are; others are converted once.
         let gray = if frame.format == PixelFormat::Gray8 {
