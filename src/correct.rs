@@ -70,14 +70,12 @@ impl CorrectorOptions {
 /// homography.
 fn check_mounting(camera: &Camera, r_ic: &Matrix3<f64>) -> Result<()> {
     camera.validate("camera")?;
-    let err = (r_ic.transpose() * r_ic - Matrix3::identity()).norm();
-    if !(err <= crate::io::ROTATION_TOLERANCE && r_ic.determinant() > 0.0) {
+    if let Some((err, det)) =
+        crate::geometry::rotation::rotation_defect(r_ic, crate::io::ROTATION_TOLERANCE)
+    {
         return Err(Error::invalid(
             "R_ic",
-            format!(
-                "is not a rotation matrix (|R^T R - I| = {err:.2e}, det = {:.4})",
-                r_ic.determinant()
-            ),
+            format!("is not a rotation matrix (|R^T R - I| = {err:.2e}, det = {det:.4})"),
         ));
     }
     Ok(())

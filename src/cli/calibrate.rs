@@ -10,7 +10,7 @@ use plumbline::detect::files::{
     calibrate_from_images, expand_inputs, readings_for, write_detections,
 };
 use plumbline::detect::Detector;
-use plumbline::geometry::rotation::format_matrix;
+use plumbline::geometry::rotation::{format_matrix, rotation_defect};
 use plumbline::io;
 use plumbline::solve::{calibrate, Calibration, ImageObservation, SolverOptions};
 
@@ -191,12 +191,10 @@ fn parse_initial(text: &str) -> Result<Matrix3<f64>> {
         let v: Vec<f64> = numbers.iter().filter_map(|s| s.parse().ok()).collect();
         let r = Matrix3::from_row_slice(&v);
         // Typed to a few decimals (0.7071) it is close to a rotation; twice one (determinant 8) is not.
-        let err = (r.transpose() * r - Matrix3::identity()).norm();
-        if !(err <= INITIAL_TOLERANCE && r.determinant() > 0.0) {
+        if let Some((err, det)) = rotation_defect(&r, INITIAL_TOLERANCE) {
             bail!(
-                "--initial {text:?}: not a rotation matrix (|R^T R - I| = {err:.3}, det = {:.3}); give \
-                 one row-major, rows of unit length at right angles, e.g. 1,0,0,0,0,1,0,-1,0 (eq. 19)",
-                r.determinant()
+                "--initial {text:?}: not a rotation matrix (|R^T R - I| = {err:.3}, det = {det:.3}); give \
+                 one row-major, rows of unit length at right angles, e.g. 1,0,0,0,0,1,0,-1,0 (eq. 19)"
             );
         }
         return Ok(r);

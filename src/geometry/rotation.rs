@@ -49,6 +49,15 @@ pub fn so3_log(r: &Matrix3<f64>) -> Vector3<f64> {
     w * (theta / s)
 }
 
+/// How far `r` is from a rotation where it is not one to `tolerance`: `|R^T R - I|` (Frobenius)
+/// and its determinant, `None` where the first is within `tolerance` and the second positive (a
+/// non-finite entry is never a rotation).
+pub fn rotation_defect(r: &Matrix3<f64>, tolerance: f64) -> Option<(f64, f64)> {
+    let err = (r.transpose() * r - Matrix3::identity()).norm();
+    let det = r.determinant();
+    (!(err <= tolerance && det > 0.0)).then_some((err, det))
+}
+
 /// Angle in radians of the rotation `a^T b` (the geodesic distance between `a` and `b`).
 pub fn rotation_angle_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
     so3_log(&(a.transpose() * b)).norm()

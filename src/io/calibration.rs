@@ -8,7 +8,7 @@ use serde_json::json;
 use super::json::{matrix_json, parse_json, Node};
 use super::{json_text, read_text, write_atomic};
 use crate::error::Result;
-use crate::geometry::rotation::orthonormalize;
+use crate::geometry::rotation::{orthonormalize, rotation_defect};
 use crate::solve::{Calibration, ImageObservation, Start};
 
 /// Largest deviation from orthonormality accepted in a stored `R_ic` (4-digit prints pass).
@@ -81,11 +81,9 @@ pub fn calibration_from_str(text: &str, file: &Path) -> Result<StoredCalibration
     let root = Node::root(&value, file);
     let r_node = root.field("R_ic")?;
     let r = r_node.matrix3()?;
-    let err = (r.transpose() * r - nalgebra::Matrix3::identity()).norm();
-    if err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
+    if let Some((err, det)) = rotation_defect(&r, ROTATION_TOLERANCE) {
         return Err(r_node.error(format!(
-            "is not a rotation matrix (|R^T R - I| = {err:.2e}, det = {:.4})",
-            r.determinant()
+            "is not a rotation matrix (|R^T R - I| = {err:.2e}, det = {det:.4})"
         )));
     }
     let covariance_rad2 = match root.opt_field("covariance_rad2")? {
