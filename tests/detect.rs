@@ -1199,7 +1199,10 @@ const ROLLED_IMAGES_ERROR_DEG: f64 = 0.05;
 /// mounting: the first round's band about the image vertical finds no lines at 45°, and at 70° and
 /// 120° a few lines or a building's horizontals, which calibrated to a mounting 91° and 163° off
 /// the truth without a word. The searches 30° and 60° off the vertical find the plumb lines, and
-/// the calibration lands on the truth; an upright camera keeps the band about the vertical.
+/// the calibration lands on the truth; an upright camera keeps the band about the vertical. At -45°
+/// and 135° a rolled search holds the plumb lines on one side of the vertical and the horizontals,
+/// as many, on the other: together they were degenerate (two mountings a half-turn apart), and the
+/// side holding the plumb lines alone calibrates.
 #[test]
 fn a_rolled_camera_is_calibrated_from_images_without_a_starting_mounting() {
     use plumbline::detect::files::calibrate_from_images;
@@ -1210,8 +1213,10 @@ fn a_rolled_camera_is_calibrated_from_images_without_a_starting_mounting() {
     for (roll, searched) in [
         (0.0f64, None),
         (45.0, Some(30.0)),
+        (-45.0, Some(30.0)),
         (70.0, Some(60.0)),
         (120.0, Some(60.0)),
+        (135.0, Some(60.0)),
     ] {
         let rolled = synth::system1_r_ic() * rot_z(roll.to_radians());
         let (mut files, mut readings) = (Vec::new(), Vec::new());

@@ -1005,7 +1005,8 @@ fn an_arithmetic_coded_jpeg_is_named_or_read() {
 
 /// The TIFF writer: every type it keeps reads back exactly (one strip and many), RGBA declares its
 /// alpha (`ExtraSamples` = 2, unassociated, as TIFF 6.0 requires of a fourth sample and as Pillow
-/// writes it), and no tag an uncompressed file does not need (no `Predictor`).
+/// writes it), the resolution fields the baseline requires (72 pixels per inch, libtiff's
+/// `tiffinfo` shows them), and no tag an uncompressed file does not need (no `Predictor`).
 #[test]
 fn tiff_output_is_baseline_with_its_alpha_declared() {
     let dir = TempDir::new("tiffout");
@@ -1033,8 +1034,17 @@ fn tiff_output_is_baseline_with_its_alpha_declared() {
         let back = read_image(&path).expect("read");
         assert_eq!((back.format, back.width, back.height), (format, w, h));
         assert!(back.data == img.data, "{format:?} {w}x{h} round trip");
-        let t = tags(&std::fs::read(&path).expect("bytes"));
+        let bytes = std::fs::read(&path).expect("bytes");
+        let t = tags(&bytes);
         let alpha = matches!(format, PixelFormat::Rgba8 | PixelFormat::Rgba16);
+        assert!(t.contains(&(296, 2)), "ResolutionUnit inch: {t:?}");
+        for tag in [282u16, 283] {
+            let &(_, at) = t.iter().find(|e| e.0 == tag).expect("resolution written");
+            let at = at as usize;
+            let rational = [&bytes[at..at + 4], &bytes[at + 4..at + 8]]
+                .map(|b| u32::from_le_bytes(b.try_into().expect("rational")));
+            assert_eq!(rational, [72, 1], "{format:?}: tag {tag}");
+        }
         assert_eq!(t.contains(&(338, 2)), alpha, "{format:?}: {t:?}");
         assert!(
             !t.iter().any(|&(tag, _)| tag == 317),

@@ -2,7 +2,8 @@
 //!
 //! Calibration from images runs in two rounds: detection without a calibration ((rho, theta) votes
 //! plus vanishing-point consensus; about the image vertical and, for a camera mounted rolled,
-//! [`ROLLED_SEARCHES_DEG`] off it, the search that calibrates best kept), the solver, then detection
+//! [`ROLLED_SEARCHES_DEG`] off it, each rolled search's lines also split by the side of the vertical
+//! they lean to, the hypothesis that calibrates best kept), the solver, then detection
 //! again with the vertical vanishing point each view's reading predicts from that first estimate
 //! (pencil votes: tighter and more complete), and the solver once more.
 
@@ -229,6 +230,46 @@ pub const ROLLED_SEARCHES_DEG: [f64; 2] = [30.0, 60.0];
 /// horizontals (1.7 px against 0.031 at 70°, 0.68 against 0.030 at 120°).
 pub const ROLLED_SIGMA_RATIO: f64 = 0.5;
 
+/// A one-sided hypothesis of a rolled search (its lines slanted one way off the image vertical)
+/// is calibrated only where it keeps at least this share of the search's lines: a camera rolled
+/// about 45° has its plumb lines on one side and a building's horizontals, as many, on the other
+/// (both families together leave two mountings a half-turn apart), while a side holding a few
+/// stray lines could fit some mounting closely by chance.
+pub const ROLLED_SIDE_MIN_SHARE: f64 = 0.3;
+
+/// What a search's lines offer the solver: all of them and, for a rolled search, each side of the
+/// image vertical alone (lines leaning right, lines leaning left; an upright line belongs to both)
+/// where it keeps [`ROLLED_SIDE_MIN_SHARE`] of the lines.
+fn hypotheses<'a>(
+    obs: Vec<ImageObservation>,
+    search: Search<'a>,
+) -> Vec<(Vec<ImageObservation>, Search<'a>)> {
+    let mut out = Vec::with_capacity(3);
+    if let Search::Rolled(_) = search {
+        let total: usize = obs.iter().map(|o| o.lines.len()).sum();
+        for sign in [1.0, -1.0] {
+            let side: Vec<ImageObservation> = obs
+                .iter()
+                .map(|o| ImageObservation {
+                    lines: o
+                        .lines
+                        .iter()
+                        .filter(|l| sign * (l[2] - l[0]) * (l[3] - l[1]) >= 0.0)
+                        .copied()
+                        .collect(),
+                    ..o.clone()
+                })
+                .collect();
+            let kept: usize = side.iter().map(|o| o.lines.len()).sum();
+            if kept < total && kept as f64 >= ROLLED_SIDE_MIN_SHARE * total as f64 {
+                out.push((side, search));
+            }
+        }
+    }
+    out.insert(0, (obs, search));
+    out
+}
+
 /// Detects, calibrates, re-detects with the predicted vanishing points and calibrates again. The
 /// first round searches about a starting mounting (`solver.initial`) where one is given, otherwise
 /// about the image vertical and [`ROLLED_SEARCHES_DEG`] off it, each image read once, and goes on
@@ -256,24 +297,29 @@ pub fn calibrate_from_images(
     // calibrates clearly better; of the rolled ones, the best.
     let mut best: Option<(Calibration, Vec<ImageObservation>, Search<'_>)> = None;
     let mut first_error = None;
-    for (detections, search) in rounds.iter().zip(searches) {
-        let obs = observations(detections)?;
-        if obs.iter().all(|o| o.lines.is_empty()) {
-            continue;
-        }
-        match calibrate(detector.camera(), &obs, solver) {
-            Ok(c) => {
-                let better = match &best {
-                    None => true,
-                    Some((b, _, Search::Rolled(_))) => c.sigma_px < b.sigma_px,
-                    Some((b, _, _)) => c.sigma_px < ROLLED_SIGMA_RATIO * b.sigma_px,
-                };
-                if better {
-                    best = Some((c, obs, search));
-                }
+    let candidates = rounds
+        .iter()
+        .zip(searches)
+        .map(|(detections, search)| observations(detections).map(|obs| hypotheses(obs, search)));
+    for candidate in candidates {
+        for (obs, search) in candidate? {
+            if obs.iter().all(|o| o.lines.is_empty()) {
+                continue;
             }
-            Err(e) => {
-                first_error.get_or_insert(e);
+            match calibrate(detector.camera(), &obs, solver) {
+                Ok(c) => {
+                    let better = match &best {
+                        None => true,
+                        Some((b, _, Search::Rolled(_))) => c.sigma_px < b.sigma_px,
+                        Some((b, _, _)) => c.sigma_px < ROLLED_SIGMA_RATIO * b.sigma_px,
+                    };
+                    if better {
+                        best = Some((c, obs, search));
+                    }
+                }
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
             }
         }
     }

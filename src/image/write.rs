@@ -260,16 +260,24 @@ fn color_type(pixel: PixelFormat) -> ExtendedColorType {
 /// Bytes of pixel data a TIFF strip holds at most (whole rows; one row where a row is longer).
 const TIFF_STRIP_BYTES: usize = 256 << 10;
 
+/// The resolution a TIFF output declares, pixels per inch: TIFF 6.0's baseline requires
+/// `XResolution`, `YResolution` and `ResolutionUnit`, and a frame has no physical size, so the
+/// value EXIF takes when none is given (square pixels).
+const TIFF_PIXELS_PER_INCH: u32 = 72;
+
 /// An uncompressed baseline TIFF (little-endian, classic): the header, the frame's own samples
 /// (borrowed: our 16-bit samples are little-endian, as the header says) in strips of whole rows,
 /// then the directory. RGBA carries `ExtraSamples` = unassociated alpha, which TIFF 6.0 requires of a
-/// fourth sample (libtiff warns without it, and strict readers take it as no alpha); no tag is
-/// written that an uncompressed file does not need, but the ICC profile `icc` where given.
+/// fourth sample (libtiff warns without it, and strict readers take it as no alpha); the resolution
+/// fields the baseline requires are written ([`TIFF_PIXELS_PER_INCH`]); no tag is written that an
+/// uncompressed file does not need, but the ICC profile `icc` where given.
 fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
     use PixelFormat::*;
     const SHORT: u16 = 3;
     const LONG: u16 = 4;
+    const RATIONAL: u16 = 5;
     const UNDEFINED: u16 = 7;
+    const RESOLUTION_UNIT_INCH: u32 = 2;
     const ICC_PROFILE: u16 = 34675;
     let (w, h) = (img.width as usize, img.height as usize);
     let spp = img.format.channels() as usize;
@@ -286,7 +294,9 @@ fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'
     let bits_len = if spp > 2 { 2 * spp } else { 0 };
     let offsets_at = even(bits_at + bits_len);
     let counts_at = offsets_at + 4 * strips;
-    let icc_at = even(counts_at + 4 * strips);
+    // XResolution and YResolution (RATIONAL, eight bytes each, so outside their entries).
+    let resolution_at = even(counts_at + 4 * strips);
+    let icc_at = resolution_at + 16;
     let icc = icc.unwrap_or_default();
     let ifd_at = even(icc_at + icc.len());
     let photometric = match img.format {
@@ -300,7 +310,7 @@ fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'
         }
     };
     let alpha = matches!(img.format, Rgba8 | Rgba16);
-    let entries_len = 10 + usize::from(alpha) + usize::from(!icc.is_empty());
+    let entries_len = 13 + usize::from(alpha) + usize::from(!icc.is_empty());
     let total = ifd_at + 2 + 12 * entries_len + 4;
     let offset = |n: usize| {
         u32::try_from(n).map_err(|_| {
@@ -326,6 +336,10 @@ fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'
     for k in 0..strips {
         let rows = rows_per_strip.min(h - k * rows_per_strip);
         tail.extend_from_slice(&offset(rows * row)?.to_le_bytes());
+    }
+    for _ in 0..2 {
+        tail.extend_from_slice(&TIFF_PIXELS_PER_INCH.to_le_bytes());
+        tail.extend_from_slice(&1u32.to_le_bytes());
     }
     tail.resize(icc_at - (header_len + data_len), 0);
     tail.extend_from_slice(icc);
@@ -363,7 +377,10 @@ fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'
             strips as u32,
             many(strips, counts_at, offset(data_len)?)?,
         ),
+        (282, RATIONAL, 1, offset(resolution_at)?),
+        (283, RATIONAL, 1, offset(resolution_at + 8)?),
         (284, SHORT, 1, 1),
+        (296, SHORT, 1, RESOLUTION_UNIT_INCH),
     ];
     if alpha {
         entries.push((338, SHORT, 1, 2));
