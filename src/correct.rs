@@ -392,6 +392,28 @@ pub const IMAGE_EXTENSIONS: [&str; 9] = [
     "png", "jpg", "jpeg", "tif", "tiff", "pnm", "pgm", "ppm", "pam",
 ];
 
+/// Extensions of image formats plumbline does not read (in lower case). A batch's folder entry of
+/// one takes its place and is named as failed, as a folder or a dangling link of an image name is:
+/// left out, a `.webp` among the `.jpg`s of a `--fps` batch gave every later frame the time and
+/// reading of the one before it, and a name-matched batch dropped a frame that had a reading
+/// without a word.
+pub const FOREIGN_IMAGE_EXTENSIONS: [&str; 24] = [
+    "bmp", "dib", "gif", "webp", "heic", "heif", "avif", "jxl", "jp2", "j2k", "jpx", "tga", "exr",
+    "hdr", "psd", "ico", "pbm", "dng", "cr2", "cr3", "nef", "arw", "orf", "rw2",
+];
+
+/// Why an entry of a foreign image format ([`FOREIGN_IMAGE_EXTENSIONS`]) is not a frame.
+fn foreign_format(path: &std::path::Path) -> Option<String> {
+    let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+    FOREIGN_IMAGE_EXTENSIONS.contains(&ext.as_str()).then(|| {
+        format!(
+            "is a .{ext} file, a format plumbline does not read (it reads PNG, JPEG, TIFF and \
+             PNM): convert it first, e.g. `magick {} frame.png`",
+            crate::io::file_name_of(path)
+        )
+    })
+}
+
 /// Whether `path` has an image's name: one of [`IMAGE_EXTENSIONS`], in any case.
 pub fn is_image_name(path: &std::path::Path) -> bool {
     path.extension()
@@ -539,20 +561,21 @@ pub struct FrameRecord {
 pub fn image_files(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
     Ok(image_entries(dir)?
         .into_iter()
-        .filter(|p| p.is_file())
+        .filter(|p| is_image_name(p) && p.is_file())
         .collect())
 }
 
-/// Every entry of a folder with an image extension, whatever it is (a FIFO, a folder, a dangling
-/// symlink...), in natural name order ([`natural_order`]): a batch names the ones that have a
-/// reading but are not frames. Hidden names (a leading `.`: macOS's `._view01.jpg` AppleDouble
+/// Every entry of a folder with an image extension, ours or a foreign format's
+/// ([`FOREIGN_IMAGE_EXTENSIONS`]), whatever it is (a FIFO, a folder, a dangling symlink...), in
+/// natural name order ([`natural_order`]): a batch names the ones that have a reading but are not
+/// frames. Hidden names (a leading `.`: macOS's `._view01.jpg` AppleDouble
 /// files on FAT, exFAT and network shares, editors' and plumbline's own temporaries) are not
 /// frames and are left out, so they never take a frame's place in a timed batch.
 fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut files: Vec<_> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| is_image_name(p) && !is_hidden(p))
+        .filter(|p| (is_image_name(p) || foreign_format(p).is_some()) && !is_hidden(p))
         .collect();
     files.sort_by(|a, b| natural_order(a.as_os_str(), b.as_os_str()));
     Ok(files)
@@ -604,10 +627,11 @@ pub fn natural_order(a: &std::ffi::OsStr, b: &std::ffi::OsStr) -> std::cmp::Orde
     (x.len() - i).cmp(&(y.len() - j)).then_with(|| x.cmp(y))
 }
 
-/// Why `path` is not a frame: a FIFO, a folder, a dangling symlink or loop, or another special file.
+/// Why `path` is not a frame: a FIFO, a folder, a dangling symlink or loop, another special file,
+/// or a file of a format plumbline does not read.
 fn not_a_frame(path: &std::path::Path) -> Option<String> {
     match std::fs::metadata(path) {
-        Ok(m) if m.is_file() => None,
+        Ok(m) if m.is_file() => foreign_format(path),
         Ok(m) => Some(format!(
             "is not a regular file ({})",
             crate::io::file_kind(&m)
@@ -846,15 +870,16 @@ pub fn check_batch_side_output(
     let files = image_entries(in_dir)?;
     let inputs: Vec<&std::path::Path> = files.iter().map(|p| p.as_path()).collect();
     crate::io::check_outputs(&inputs, &[path])?;
-    let (Ok(out_dir), Some(parent), Some(name)) = (
-        out_dir.canonicalize(),
-        crate::io::parent_dir(path)
-            .ok()
-            .and_then(|p| p.canonicalize().ok()),
-        path.file_name(),
-    ) else {
+    // Either folder may not exist yet (the batch creates the output folder): compared as they
+    // will be, symlinks resolved in what exists.
+    let Some(name) = path.file_name() else {
         return Ok(());
     };
+    let parent = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    let (out_dir, parent) = (crate::io::resolve(out_dir), crate::io::resolve(parent));
     if parent != out_dir {
         return Ok(());
     }
@@ -895,6 +920,9 @@ fn check_sidecars_distinct(
         let name = crate::io::file_name_of(path);
         if matches!(readings, BatchReadings::ByImage(_)) && !named.contains(name.as_str()) {
             continue; // not levelled (reported as without a reading): writes nothing
+        }
+        if foreign_format(path).is_some() {
+            continue; // named as failed: writes nothing
         }
         let (_, sidecar) = batch_outputs(out_dir, &name, path);
         if let Some(other) = seen.insert(sidecar.clone(), name.clone()) {

@@ -24,10 +24,13 @@
 //! ([`crate::correct::correct_video`]): its frames are upright as stored, and a player turning them
 //! by the input's rotation would turn them away from upright.
 //!
-//! Damaged video is refused, never concealed: `ffmpeg` decodes at `-v error`, which is silent on a
-//! sound stream, and any message it writes stops the video with that message (a cut-off transport
-//! stream's last frame, or bytes damaged mid-stream, decode as smeared or grey blocks, and `ffmpeg`
-//! exits 0). The messages are read as they come, on a thread of their own.
+//! Damaged video that `ffmpeg` notices is refused, never concealed: it decodes at `-v
+//! level+warning`, and any error it writes (silent on a sound stream), or a warning that it passed
+//! corrupt data on ("Packet corrupt", "corrupt decoded frame"), stops the video with that message
+//! (a cut-off transport stream's last frame, or bytes damaged mid-stream, decode as smeared or grey
+//! blocks, and `ffmpeg` exits 0). Damage no layer reports (bytes changed inside an HEVC or VP9
+//! frame of a container without checksums) decodes without a word and cannot be told from
+//! picture. The messages are read as they come, on a thread of their own.
 //!
 //! An interlaced stream (`ffprobe`'s `field_order` `tt`, `bb`, `tb` or `bt`) is deinterlaced by
 //! `bwdif` into one progressive frame a frame before levelling, and the output is progressive. A
@@ -342,6 +345,52 @@ fn raw_pix_fmt(format: PixelFormat) -> &'static str {
     }
 }
 
+/// What `ffmpeg` says at warning level when it passes damaged data on (a demuxer's "Packet
+/// corrupt", its "corrupt input packet", a decoder's "corrupt decoded frame": the frame was
+/// concealed and is delivered as if whole). Measured on a transport stream with 200 bytes
+/// overwritten: where only the packet was flagged, 19 of its 20 frames decoded differently from
+/// the sound file's. Other warnings (a guessed channel layout, timestamps put in order) are not
+/// about the picture.
+const DAMAGE_WARNINGS: [&str; 1] = ["corrupt"];
+
+/// What a message of a packet flagged corrupt adds: transport streams joined byte for byte (`cat
+/// a.ts b.ts`) flag the packet at each join, their frames whole, and the concat demuxer's remux
+/// joins them cleanly.
+const JOINED_STREAM_HINT: &str = "; a transport stream joined end to end from separate recordings \
+     (`cat a.ts b.ts`) has its packet at each join flagged so: join them with ffmpeg's concat \
+     demuxer instead (`ffmpeg -f concat -safe 0 -i list.txt -c copy joined.ts`)";
+
+/// The level tags `ffmpeg` writes at `-v level+warning`: a message of one of the first four stops
+/// a video; one of the last only where it names damage ([`DAMAGE_WARNINGS`]).
+const ERROR_LEVELS: [&str; 4] = ["[error] ", "[fatal] ", "[panic] ", "[quiet] "];
+const WARNING_LEVEL: &str = "[warning] ";
+
+/// `line` of an `ffmpeg` at `-v level+warning` without its level tag, where it reports an error,
+/// or damage at warning level; `None` for other warnings and blank lines. A line without a tag (a
+/// message before logging was set up) counts as an error.
+fn reports_damage(line: &str) -> Option<String> {
+    if line.is_empty() {
+        return None;
+    }
+    let untag = |tag: &str| {
+        line.find(tag)
+            .map(|at| format!("{}{}", &line[..at], &line[at + tag.len()..]))
+    };
+    if let Some(text) = untag(WARNING_LEVEL) {
+        let lower = text.to_ascii_lowercase();
+        return DAMAGE_WARNINGS
+            .iter()
+            .any(|w| lower.contains(w))
+            .then_some(text);
+    }
+    Some(
+        ERROR_LEVELS
+            .iter()
+            .find_map(|t| untag(t))
+            .unwrap_or_else(|| line.to_string()),
+    )
+}
+
 /// How much of an `ffmpeg`'s standard error is kept for its message.
 const DIAGNOSTICS_KEPT: usize = 64 << 10;
 
@@ -379,14 +428,15 @@ impl Diagnostics {
         Diagnostics { kept, thread }
     }
 
-    /// The first line written so far, if any line has text.
+    /// The first line written so far that reports an error, or damage at warning level
+    /// ([`reports_damage`]), its level tag removed.
     fn message(&self) -> Option<String> {
         let kept = self.kept.lock().ok()?;
         String::from_utf8_lossy(&kept)
             .lines()
             .map(str::trim)
-            .find(|l| !l.is_empty())
-            .map(tidy)
+            .find_map(reports_damage)
+            .map(|l| tidy(&l))
     }
 
     /// Waits for the pipe to close (the child has exited), then gives the first line.
@@ -451,10 +501,10 @@ fn output_tracked(cmd: &mut Command) -> std::io::Result<std::process::Output> {
     child.wait_with_output()
 }
 
-/// Frames of a video, decoded by `ffmpeg` into a pipe, one at a time. Any message the decoder
-/// writes (it runs at `-v error`, silent on a sound video) is taken as damaged data and stops the
-/// video with it: `ffmpeg` conceals a damaged frame (smeared or grey blocks) and goes on, and a
-/// concealed frame is never levelled as if it were whole.
+/// Frames of a video, decoded by `ffmpeg` into a pipe, one at a time. Any error the decoder writes
+/// (silent on a sound video), and any warning of damage ([`DAMAGE_WARNINGS`]), is taken as damaged
+/// data and stops the video with it: `ffmpeg` conceals a damaged frame (smeared or grey blocks) and
+/// goes on, and a concealed frame is never levelled as if it were whole.
 pub struct VideoReader {
     child: Child,
     _tracked: Tracked,
@@ -471,7 +521,7 @@ impl VideoReader {
         let info = probe(path)?;
         let mut child = Command::new("ffmpeg")
             // Frames as stored, the size probed (see the module docs).
-            .args(["-v", "error", "-nostdin", "-noautorotate", "-i"])
+            .args(["-v", "level+warning", "-nostdin", "-noautorotate", "-i"])
             .arg(ff_path(path))
             .args(["-map", "0:V:0", "-vf"])
             .arg(decode_filters(&info))
@@ -600,11 +650,16 @@ fn damaged(name: String, index: usize, line: &str, info: &VideoInfo) -> Error {
             ),
         );
     }
+    let joined = if line.contains("Packet corrupt") || line.contains("corrupt input packet") {
+        JOINED_STREAM_HINT
+    } else {
+        ""
+    };
     Error::invalid(
         name,
         format!(
             "damaged near frame {index}: ffmpeg reported `{line}` (it would conceal the damage; \
-             plumbline levels only whole frames: repair or cut the video first)"
+             plumbline levels only whole frames: repair or cut the video first{joined})"
         ),
     )
 }

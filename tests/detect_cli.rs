@@ -59,6 +59,47 @@ fn calibrate_from_the_asset_images_recovers_r_ic() {
         views.iter().all(|v| v.lines.len() >= 10),
         "every view has lines"
     );
+    assert!(
+        stdout.contains("camera roll in the views (median)"),
+        "{stdout}"
+    );
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!stderr.contains("upside down"), "{stderr}");
+    readings_mirrored_are_named(&dir, &views);
+}
+
+/// Readings with their axes swapped, or one sign flipped, fit a mounting a half-turn from the truth
+/// as well as the truth (plumb lines have no sign), and every levelled frame came out upside down
+/// without a word: `calibrate` now warns, naming the likely causes.
+fn readings_mirrored_are_named(dir: &TempDir, views: &[plumbline::solve::ImageObservation]) {
+    type Mirror = fn(f64, f64) -> (f64, f64);
+    let mirrors: [(&str, Mirror); 2] = [("swapped", |t, p| (p, t)), ("flipped", |t, p| (t, -p))];
+    for (name, mirror) in mirrors {
+        let mirrored: Vec<_> = views
+            .iter()
+            .map(|v| {
+                let (t, p) = mirror(v.reading.theta_deg, v.reading.phi_deg);
+                plumbline::solve::ImageObservation {
+                    reading: plumbline::geometry::Reading::new(t, p).expect("reading"),
+                    ..v.clone()
+                }
+            })
+            .collect();
+        let obs = dir.join(&format!("{name}.json"));
+        io::write_observations(&obs, &mirrored).expect("observations");
+        let out = dir.join(&format!("{name}_cal.json"));
+        let run = Cmd::calibrate(dir.path(), scene().join("camera.json"), &obs)
+            .flag("--output", &out)
+            .ok();
+        let cal = io::read_calibration(&out).expect("calibration");
+        let off = rotation_angle_between(&cal.r_ic, &truth()).to_degrees();
+        assert!(off > 170.0, "{name}: {off}° from the truth");
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(
+            stderr.contains("upside down") && stderr.contains("axes are swapped"),
+            "{name}: {stderr}"
+        );
+    }
 }
 
 #[test]

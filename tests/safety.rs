@@ -213,9 +213,19 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
     std::fs::create_dir_all(scene.join("folder.jpg")).expect("folder");
     std::os::unix::fs::symlink(scene.join("gone.jpg"), scene.join("dangling.jpg")).expect("link");
     std::os::unix::fs::symlink(scene.join("loop.jpg"), scene.join("loop.jpg")).expect("loop");
+    // A frame in a format plumbline does not read, with a reading (it was dropped without a
+    // word), and one without a reading (not part of the batch).
+    std::fs::copy(scene.join("view01.jpg"), scene.join("bitmap.bmp")).expect("bmp");
+    std::fs::copy(scene.join("view01.jpg"), scene.join("preview.gif")).expect("gif");
     let mut csv = std::fs::read_to_string(scene.join("readings.csv")).expect("csv");
-    for n in ["fifo", "folder", "dangling", "loop"] {
-        csv.push_str(&format!("{n}.jpg,1.0,2.0\n"));
+    for n in [
+        "fifo.jpg",
+        "folder.jpg",
+        "dangling.jpg",
+        "loop.jpg",
+        "bitmap.bmp",
+    ] {
+        csv.push_str(&format!("{n},1.0,2.0\n"));
     }
     let csv_path = dir.write("readings.csv", &csv);
     let out_dir = dir.join("levelled");
@@ -243,13 +253,15 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
         ("folder.jpg", "folder"),
         ("dangling.jpg", "cannot be opened"),
         ("loop.jpg", "cannot be opened"),
+        ("bitmap.bmp", "a format plumbline does not read"),
     ] {
         assert!(
             stderr.lines().any(|l| l.contains(n) && l.contains(why)),
             "{n} not named with {why:?}: {stderr}"
         );
     }
-    assert!(stderr.contains("4 of 16 frame(s) failed"), "{stderr}");
+    assert!(stderr.contains("5 of 17 frame(s) failed"), "{stderr}");
+    assert!(!stderr.contains("preview.gif"), "{stderr}");
     let (frames, sidecars, temps) = batch_outputs(&out_dir);
     assert_eq!(frames.len(), 12, "{frames:?}");
     assert_eq!(
@@ -262,7 +274,9 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
 #[test]
 fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() {
     // Frames as `ffmpeg -i clip.mp4 frame%d.jpg` names them (unpadded), frame 3 a dangling link,
-    // macOS AppleDouble files beside them: frame n is levelled at t = (n - 1) / fps, always.
+    // frame 7 a WebP (a format plumbline does not read: it was left out, and every later frame got
+    // the time and reading of the one before it), macOS AppleDouble files beside them: frame n is
+    // levelled at t = (n - 1) / fps, always.
     let dir = TempDir::new("timed");
     let scene = scene_copy(&dir);
     let calib = r_ic_file(&dir);
@@ -272,6 +286,9 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
         let f = frames.join(format!("frame{i}.jpg"));
         if i == 3 {
             std::os::unix::fs::symlink(dir.join("gone.jpg"), &f).expect("link");
+        } else if i == 7 {
+            let webp = frames.join("frame7.webp");
+            std::fs::copy(scene.join("view07.jpg"), webp).expect("copy");
         } else {
             std::fs::copy(scene.join(format!("view{i:02}.jpg")), &f).expect("copy");
         }
@@ -297,10 +314,16 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
         .flag("--report", &report)
         .io(&frames, dir.join("out"))
         .run();
-    assert_eq!(run.status.code(), Some(1), "frame 3 failed");
+    assert_eq!(run.status.code(), Some(1), "frames 3 and 7 failed");
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(
         stderr.contains("frame3.jpg") && !stderr.contains("._frame"),
+        "{stderr}"
+    );
+    assert!(
+        stderr
+            .lines()
+            .any(|l| l.contains("frame7.webp") && l.contains("a format plumbline does not read")),
         "{stderr}"
     );
     let text = std::fs::read_to_string(&report).expect("report");
@@ -320,7 +343,7 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
         );
         seen.push(n as u32);
     }
-    assert_eq!(seen, [1, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12], "natural order");
+    assert_eq!(seen, [1, 2, 4, 5, 6, 8, 9, 10, 11, 12], "natural order");
 }
 
 #[test]
@@ -452,7 +475,16 @@ fn a_batch_report_or_sidecar_never_replaces_a_frame_and_a_resumed_report_goes_on
         &["--report", "would overwrite the input", "view02.jpg"],
     );
     std::fs::remove_file(&link).expect("unlink");
-    // The report where the batch writes a frame or a sidecar.
+    // The report where the batch writes a frame or a sidecar, in an output folder that the batch
+    // creates (the report replaced the frame, exit 0) and in one that exists.
+    for name in ["view01.jpg", "view01.homography.json"] {
+        refused_unchanged(
+            dir.path(),
+            batch_cmd(&dir, &scene, &csv, &out).flag("--report", out.join(name)),
+            &["--report", "is where the batch writes", name],
+        );
+        assert!(!out.exists(), "{name}: the output folder was created");
+    }
     std::fs::create_dir_all(&out).expect("out");
     for name in ["view01.jpg", "view01.homography.json"] {
         refused_unchanged(

@@ -712,6 +712,82 @@ fn a_transport_stream_cut_off_mid_frame_is_refused() {
     );
 }
 
+/// What `ffmpeg` writes decoding `path` at `level` (`error`, `level+warning`).
+fn ffmpeg_says(path: &Path, level: &str) -> String {
+    let out = std::process::Command::new("ffmpeg")
+        .args(["-v", level, "-nostdin", "-i"])
+        .arg(path)
+        .args(["-f", "null", "-"])
+        .output()
+        .expect("ffmpeg");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A transport stream with a run of bytes overwritten: `ffmpeg` says only, at warning level, that
+/// the packets are corrupt, passes them on and exits 0, and at `-v error` (what plumbline decoded
+/// at) it says nothing: the video was levelled with smeared frames, exit 0. Refused now.
+#[test]
+fn damage_ffmpeg_reports_only_as_a_warning_is_refused() {
+    let dir = TempDir::new("warned_video");
+    let whole = dir.join("whole.ts");
+    let source = Path::new("testsrc2=size=320x240:rate=10");
+    ffmpeg(
+        "-f lavfi",
+        source,
+        "-frames:v 20 -c:v libx264 -pix_fmt yuv420p",
+        &whole,
+    );
+    assert!(ffmpeg_says(&whole, "level+warning").is_empty());
+    let cam =
+        Camera::new(320, 240, 280.0, 280.0, 159.5, 119.5, camera().distortion).expect("camera");
+    let bytes = std::fs::read(&whole).expect("video");
+    // The first place whose damage ffmpeg names only as a warning (most are, in a transport
+    // stream: the sync bytes and counters of its 188-byte packets are overwritten).
+    let damaged = dir.join("damaged.ts");
+    let found = (1..20).map(|k| bytes.len() * k / 20).find(|&at| {
+        let mut b = bytes.clone();
+        for (i, x) in b[at..at + 200].iter_mut().enumerate() {
+            *x = [0xDE, 0xAD, 0xBE, 0xEF][i % 4];
+        }
+        std::fs::write(&damaged, &b).expect("write");
+        ffmpeg_says(&damaged, "error").is_empty()
+            && ffmpeg_says(&damaged, "level+warning").contains("corrupt")
+    });
+    assert!(
+        found.is_some(),
+        "no damage that ffmpeg names only as a warning"
+    );
+    refuses_video(
+        &dir,
+        &cam,
+        &damaged,
+        "out.mp4",
+        &["damaged.ts", "damaged near frame", "corrupt"],
+    );
+    // Two sound streams joined byte for byte: ffmpeg flags the packet at the join (the frames
+    // decode whole); refused with the way to join them cleanly.
+    let mut joined = bytes.clone();
+    joined.extend_from_slice(&bytes);
+    let cat = dir.join("cat.ts");
+    std::fs::write(&cat, &joined).expect("write");
+    refuses_video(
+        &dir,
+        &cam,
+        &cat,
+        "cat_out.mp4",
+        &["cat.ts", "corrupt", "-f concat"],
+    );
+    // The sound video (nothing said at warning level) is levelled.
+    let (out, _) = VideoJob::new(&dir, &cam, "t,theta,phi\n0,1,-2\n100,1.25,-1.9\n")
+        .cmd(&whole, "whole_out.mp4")
+        .run_within(REFUSAL_LIMIT);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// The codec's noise between a frame levelled by the library and the same frame after the
 /// output's H.264 at ffmpeg's default quality (4:4:4; measured: about 0.4 levels).
 const CODEC_MEAN_ABS: f64 = 1.5;
@@ -1098,10 +1174,14 @@ fn a_video_that_changes_frame_size_is_refused() {
         &later,
         &second,
     );
-    let mut joined = std::fs::read(&first).expect("a.ts");
-    joined.extend(std::fs::read(&second).expect("b.ts"));
+    // Joined by the concat demuxer (joined byte for byte, the packet at the join is flagged
+    // corrupt, which is refused as damage first: `damage_ffmpeg_reports_only_as_a_warning_...`).
+    let list = dir.write(
+        "list.txt",
+        &format!("file '{}'\nfile '{}'\n", first.display(), second.display()),
+    );
     let both = dir.join("joined.ts");
-    std::fs::write(&both, joined).expect("write");
+    ffmpeg("-f concat -safe 0", &list, "-c copy", &both);
     let small =
         Camera::new(160, 120, 140.0, 140.0, 79.5, 59.5, camera().distortion).expect("camera");
     refuses_video(

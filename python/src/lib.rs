@@ -656,20 +656,98 @@ fn check_process(opened_in: u32, engine: &str, what: &str) -> PyResult<()> {
 
 /// Refuses an `out` whose memory overlaps the frame's, however the two arrays were made (numpy's
 /// own check sees only views of one base array; two arrays over one `bytearray`, `mmap` or
-/// shared-memory buffer pass it).
-fn check_disjoint(frame: &[u8], out: &[u8]) -> PyResult<()> {
+/// shared-memory buffer pass it). Memory that neither array's numpy allocation owns may be one
+/// file's bytes mapped twice (a `numpy.memmap` of a file opened `"r"` beside one opened `"r+"`, a
+/// `SharedMemory` segment attached twice): one memory at two addresses, which the addresses alone
+/// do not show; there the process's mappings are compared ([`shared_file_bytes`]).
+fn check_disjoint(
+    frame: (&Bound<'_, PyAny>, &[u8]),
+    out: (&Bound<'_, PyAny>, &[u8]),
+) -> PyResult<()> {
     let range = |s: &[u8]| {
         let start = s.as_ptr() as usize;
         start..start + s.len()
     };
-    let (a, b) = (range(frame), range(out));
-    if a.start < b.end && b.start < a.end {
-        return Err(value_error(
-            "out: shares memory with the frame (a frame cannot be levelled in place: give another \
-             array)",
-        ));
+    let (a, b) = (range(frame.1), range(out.1));
+    let shared = if a.start < b.end && b.start < a.end {
+        Some(None)
+    } else if numpy_owned(frame.0) || numpy_owned(out.0) {
+        None
+    } else {
+        shared_file_bytes(a, b).map(Some)
+    };
+    match shared {
+        None => Ok(()),
+        Some(file) => Err(value_error(format!(
+            "out: shares memory with the frame{} (a frame cannot be levelled in place: give \
+             another array)",
+            file.map(|f| format!(" (both map the same bytes of {f})"))
+                .unwrap_or_default()
+        ))),
     }
-    Ok(())
+}
+
+/// Whether `array`'s memory is a numpy allocation (its own or, through views, a base array's): the
+/// process's private memory, which no other address maps.
+fn numpy_owned(array: &Bound<'_, PyAny>) -> bool {
+    let mut at = array.clone();
+    // A view's chain of bases is short; the bound only guards against a cycle.
+    for _ in 0..MAX_BASE_CHAIN {
+        let owns = at
+            .getattr("flags")
+            .and_then(|f| f.getattr("owndata"))
+            .and_then(|o| o.extract::<bool>())
+            .unwrap_or(false);
+        if owns {
+            return true;
+        }
+        match at.getattr("base") {
+            Ok(base) if base.hasattr("flags").unwrap_or(false) => at = base,
+            _ => return false,
+        }
+    }
+    false
+}
+
+/// Longest chain of numpy bases [`numpy_owned`] follows.
+const MAX_BASE_CHAIN: usize = 64;
+
+/// The file whose same bytes the address ranges `a` and `b` both map, where one does, from the
+/// process's mappings (`/proc/self/maps`: each line's addresses, file offset, device and inode);
+/// `None` where none does, or where the mappings cannot be read (not Linux).
+fn shared_file_bytes(a: std::ops::Range<usize>, b: std::ops::Range<usize>) -> Option<String> {
+    let maps = std::fs::read_to_string("/proc/self/maps").ok()?;
+    // (device, inode, file bytes, path) of every file mapping under `r`.
+    let extents = |r: &std::ops::Range<usize>| -> Vec<(&str, u64, std::ops::Range<u64>, &str)> {
+        maps.lines()
+            .filter_map(|line| {
+                let mut f = line.split_ascii_whitespace();
+                let (lo, hi) = f.next()?.split_once('-')?;
+                let (lo, hi) = (
+                    usize::from_str_radix(lo, 16).ok()?,
+                    usize::from_str_radix(hi, 16).ok()?,
+                );
+                let _perms = f.next()?;
+                let offset = u64::from_str_radix(f.next()?, 16).ok()?;
+                let device = f.next()?;
+                let inode: u64 = f.next()?.parse().ok()?;
+                let path = f.next().unwrap_or("");
+                let (s, e) = (lo.max(r.start), hi.min(r.end));
+                (inode != 0 && s < e).then(|| {
+                    let at = offset + (s - lo) as u64;
+                    (device, inode, at..at + (e - s) as u64, path)
+                })
+            })
+            .collect()
+    };
+    let (ea, eb) = (extents(&a), extents(&b));
+    ea.iter().find_map(|(dev, inode, bytes, path)| {
+        eb.iter()
+            .any(|(d, i, o, _)| {
+                d == dev && i == inode && bytes.start < o.end && o.start < bytes.end
+            })
+            .then(|| path.to_string())
+    })
 }
 
 /// `m` locked, whatever an earlier holder did: a call that panicked (PyO3 raised it as
@@ -840,7 +918,7 @@ impl Corrector {
                 shape_text(&shape)
             )));
         }
-        check_disjoint(src.data, dst)?;
+        check_disjoint((frame, src.data), (&target, dst))?;
         let dst = ImageViewMut::new(ow, oh, src.format, dst).map_err(py_error)?;
         detached_locked(py, &self.inner, |c| c.correct_view(src, &r, dst)).map_err(py_error)?;
         drop(written);

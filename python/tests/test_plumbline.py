@@ -282,6 +282,42 @@ def test_an_out_sharing_the_frames_memory_is_refused(small):
     assert np.array_equal(c.correct(src, 1, 2, out=dst), c.correct(before[:240], 1, 2))
 
 
+def test_an_out_mapping_the_frames_file_bytes_again_is_refused(small, tmp_path):
+    """One file mapped twice (a read-only memmap and a writable one) or one shared-memory segment
+    attached twice is one memory at two addresses: the levelled frame was written over the frame
+    it was reading, wrong without a word. Disjoint parts of one file are two frames."""
+    from multiprocessing import shared_memory
+
+    _, cam, cal = small
+    c = plumbline.Corrector(cam, cal, backend="cpu")
+    frame = random_frame((240, 320, 3), np.uint8, 6)
+    expected = c.correct(frame, 1, 2)
+    path = tmp_path / "frames.raw"
+    np.concatenate([frame, frame]).tofile(path)
+    src = np.memmap(path, np.uint8, "r", shape=frame.shape)
+    dst = np.memmap(path, np.uint8, "r+", shape=frame.shape)
+    message = error(ValueError, c.correct, src, 1, 2, out=dst)
+    assert "shares memory with the frame" in message and "frames.raw" in message
+    assert np.array_equal(np.asarray(src), frame)
+    other = np.memmap(path, np.uint8, "r+", offset=frame.nbytes, shape=frame.shape)
+    assert np.array_equal(c.correct(src, 1, 2, out=other), expected)
+    del src, dst, other
+
+    shm = shared_memory.SharedMemory(create=True, size=frame.nbytes)
+    again = shared_memory.SharedMemory(name=shm.name)
+    try:
+        a = np.ndarray(frame.shape, np.uint8, buffer=shm.buf)
+        a[:] = frame
+        b = np.ndarray(frame.shape, np.uint8, buffer=again.buf)
+        assert "shares memory with the frame" in error(ValueError, c.correct, a, 1, 2, out=b)
+        assert np.array_equal(a, frame)
+        del a, b
+    finally:
+        again.close()
+        shm.close()
+        shm.unlink()
+
+
 def test_unaligned_16_bit_samples_are_named_with_a_way_out(small):
     _, cam, cal = small
     c = plumbline.Corrector(cam, cal, backend="cpu")

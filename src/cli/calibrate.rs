@@ -98,9 +98,53 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         None => from_images(&a, cam, &options)?,
     };
     io::write_calibration(&a.output, &cal, &views)?;
-    summary(out, &cal, first_round.as_ref())?;
+    let roll = median_roll_deg(&cam, &cal, &views);
+    summary(out, &cal, first_round.as_ref(), roll)?;
+    if let Some(r) = roll.filter(|r| r.abs() > UPSIDE_DOWN_DEG) {
+        let _ = writeln!(
+            std::io::stderr(),
+            "plumbline: warning: levelling turns these views by about {r:.0}°, so levelled frames \
+             come out upside down from the camera's own image: right for a camera mounted upside \
+             down; otherwise the readings' axes are swapped (theta and phi) or one sign is \
+             flipped, which the plumb lines fit as well as the truth (check the readings file's \
+             columns against the inclinometer's axes)"
+        );
+    }
     writeln!(out, "wrote {}", a.output.display())?;
     Ok(())
+}
+
+/// The camera's roll beyond which `calibrate` warns that levelled frames come out upside down,
+/// degrees ([`plumbline::geometry::levelling::image_roll`]): readings with swapped axes or a flipped
+/// sign fit a mounting a half-turn from the truth as well as the truth (measured on York Urban's
+/// photos: 179.9° off, the residual unchanged), and only this shows it.
+const UPSIDE_DOWN_DEG: f64 = 135.0;
+
+/// The median over the views of the camera's roll, degrees (`None` where no view has one).
+fn median_roll_deg(
+    cam: &plumbline::geometry::Camera,
+    cal: &Calibration,
+    views: &[ImageObservation],
+) -> Option<f64> {
+    let mut rolls: Vec<f64> = views
+        .iter()
+        .filter_map(|v| {
+            plumbline::geometry::levelling::image_roll(cam, &cal.r_ic, &v.reading)
+                .ok()
+                .flatten()
+        })
+        .map(f64::to_degrees)
+        .collect();
+    if rolls.is_empty() {
+        return None;
+    }
+    // Near a half-turn the rolls straddle +-180°: taken about the first view's, then put back.
+    let about = rolls[0];
+    let wrap = |r: f64| (r - about + 540.0).rem_euclid(360.0) - 180.0;
+    rolls.iter_mut().for_each(|r| *r = wrap(*r));
+    rolls.sort_by(f64::total_cmp);
+    let m = rolls[rolls.len() / 2] + about;
+    Some((m + 540.0).rem_euclid(360.0) - 180.0)
 }
 
 /// The first round of `--images`: its line counts per view, and the slant it searched where that
@@ -139,7 +183,12 @@ fn from_images(
 }
 
 /// The calibration's summary: `R_ic`, Euler angles, misalignment, counts, one line per view.
-fn summary(out: &mut dyn Write, cal: &Calibration, first_round: Option<&FirstRound>) -> Result<()> {
+fn summary(
+    out: &mut dyn Write,
+    cal: &Calibration,
+    first_round: Option<&FirstRound>,
+    roll_deg: Option<f64>,
+) -> Result<()> {
     write!(out, "R_ic =\n{}", format_matrix(&cal.r_ic, "  "))?;
     writeln!(out, "{}", cal.euler_summary())?;
     writeln!(
@@ -158,10 +207,17 @@ fn summary(out: &mut dyn Write, cal: &Calibration, first_round: Option<&FirstRou
         cal.residual_rms_px
     )?;
     if let Some((_, Some(slant))) = first_round {
+        let about = roll_deg.map_or(String::new(), |r| format!(", the camera rolled {r:.1}°"));
         writeln!(
             out,
-            "first round: the plumb lines lie about {slant}° off the image vertical (a camera mounted \
-             rolled about its optical axis), found without --initial"
+            "first round: the plumb lines were found by the search {slant}° off the image vertical \
+             (a camera mounted rolled about its optical axis{about}), without --initial"
+        )?;
+    }
+    if let Some(r) = roll_deg {
+        writeln!(
+            out,
+            "camera roll in the views (median): {r:.1}° (the turn levelling gives a frame)"
         )?;
     }
     for (i, v) in cal.views.iter().enumerate() {

@@ -296,7 +296,7 @@ pub fn calibrate_from_images(
     // The band about the vertical (or the starting mounting's) stands unless a rolled search
     // calibrates clearly better; of the rolled ones, the best.
     let mut best: Option<(Calibration, Vec<ImageObservation>, Search<'_>)> = None;
-    let mut first_error = None;
+    let mut first_error: Option<(usize, Error)> = None;
     let candidates = rounds
         .iter()
         .zip(searches)
@@ -318,13 +318,18 @@ pub fn calibrate_from_images(
                     }
                 }
                 Err(e) => {
-                    first_error.get_or_insert(e);
+                    // The error of the hypothesis with the most lines: "only 4 plumb lines" from
+                    // the band about the vertical said nothing of a rolled camera's 160.
+                    let lines: usize = obs.iter().map(|o| o.lines.len()).sum();
+                    if first_error.as_ref().is_none_or(|(n, _)| lines > *n) {
+                        first_error = Some((lines, e));
+                    }
                 }
             }
         }
     }
     let Some((first_cal, first_obs, search)) = best else {
-        return Err(first_error.unwrap_or_else(|| {
+        return Err(first_error.map(|(_, e)| e).unwrap_or_else(|| {
             Error::Degenerate(
                 "no plumb lines were found in any image; photograph scenes with long vertical \
                  edges (buildings, door frames) or lower the minimum line length"

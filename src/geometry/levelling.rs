@@ -190,6 +190,21 @@ pub fn reading_from_up(r_ic: &Matrix3<f64>, up_cam: &Vector3<f64>) -> Result<Rea
     )
 }
 
+/// The camera's roll in a view, radians: the angle from the image's up (`-y`) to the world's up at
+/// the principal point, `(fx u_x, fy u_y)` with `u = (R_i R_ic)^T e_z` (the up direction in camera
+/// coordinates), positive clockwise as the image is shown (toward `+x`), in `(-pi, pi]`. It is
+/// about the angle the levelling turns the frame by: near 0 for an upright camera, near 90° for a
+/// portrait one, near 180° where the levelled frame comes out upside down from the camera's own
+/// image (a camera mounted so, or readings with their axes swapped or a sign flipped, which fit a
+/// mounting turned a half-turn as well as the true one). `None` where the camera looks within
+/// [`MIN_UPRIGHT_DEG`] of straight up or down (the roll is undefined there).
+pub fn image_roll(camera: &Camera, r_ic: &Matrix3<f64>, reading: &Reading) -> Result<Option<f64>> {
+    let up = (reading.rotation()? * r_ic).transpose() * Vector3::z();
+    let (x, y) = (camera.fx * up.x, camera.fy * up.y);
+    let across = (up.x * up.x + up.y * up.y).sqrt();
+    Ok((across > MIN_UPRIGHT_DEG.to_radians().sin()).then(|| x.atan2(-y)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -291,5 +306,29 @@ mod tests {
         // Up below the inclinometer's horizon.
         let r_ic = Matrix3::identity();
         assert!(reading_from_up(&r_ic, &Vector3::new(0.0, 0.2, -1.0)).is_err());
+    }
+
+    /// A camera on the nominal mount (eq. 19) rolled by `a` about its optical axis: its roll in an
+    /// unrolled reading is `-a` (the world's up turns the other way in the image), a half-turn
+    /// included; looking straight up it has none.
+    #[test]
+    fn image_roll_is_the_turn_about_the_optical_axis() {
+        let square =
+            Camera::new(1000, 800, 900.0, 900.0, 500.0, 400.0, Distortion::None).expect("camera");
+        let r0 = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+        let level = Reading::new(0.0, 0.0).expect("reading");
+        for a in [0.0f64, 30.0, -45.0, 90.0, 179.0] {
+            let r_ic = r0 * rot_z(a.to_radians());
+            let roll = image_roll(&square, &r_ic, &level)
+                .expect("roll")
+                .expect("defined");
+            assert!(
+                (roll.to_degrees() + a).abs() < 1e-9,
+                "{a}°: {}",
+                roll.to_degrees()
+            );
+        }
+        let up = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        assert_eq!(image_roll(&square, &up, &level).expect("roll"), None);
     }
 }

@@ -31,7 +31,7 @@ pub use readings::{
     ReadingRow, ReadingSource, Readings, ReadingsOptions, TimedReadings, TimedRow,
     SLERP_MIN_ANGLE_RAD, TIME_TOLERANCE_S,
 };
-pub(crate) use safe::parent_dir;
+pub(crate) use safe::resolve;
 pub use safe::{
     check_output_kinds, check_outputs, file_id, remove_pending_temporaries, stage_atomic_parts,
     write_atomic, write_atomic_all, write_atomic_parts, FileId, Staged, Temporary, TEMP_MARKER,

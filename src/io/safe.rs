@@ -81,7 +81,7 @@ pub fn file_id(_path: &Path) -> Option<FileId> {
 
 /// `path` made absolute and cleaned: symlinks resolved in the longest prefix that exists, `.` and
 /// `..` applied to the rest.
-fn resolve(path: &Path) -> PathBuf {
+pub(crate) fn resolve(path: &Path) -> PathBuf {
     let abs = if path.is_absolute() {
         path.to_path_buf()
     } else {
