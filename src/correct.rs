@@ -70,6 +70,21 @@ impl CorrectorOptions {
 /// homography.
 fn check_mounting(camera: &Camera, r_ic: &Matrix3<f64>) -> Result<()> {
     camera.validate("camera")?;
+    // No canvas of such a camera can be levelled (its frames are over the largest output, the fit
+    // canvas larger still): refused here, not at every call.
+    let pixels = u64::from(camera.width) * u64::from(camera.height);
+    if pixels > crate::warp::MAX_OUTPUT_PIXELS {
+        return Err(Error::invalid(
+            "camera",
+            format!(
+                "its {}x{} frames ({pixels} pixels) are over the largest frame plumbline levels, \
+                 {} pixels",
+                camera.width,
+                camera.height,
+                crate::warp::MAX_OUTPUT_PIXELS
+            ),
+        ));
+    }
     if let Some((err, det)) =
         crate::geometry::rotation::rotation_defect(r_ic, crate::io::ROTATION_TOLERANCE)
     {

@@ -37,9 +37,10 @@
 //! stream whose frames change size mid-stream is refused where the size changes, never rescaled
 //! ([`VideoInfo::interlaced`], the filters of `decode_filters`).
 //!
-//! MP4, MOV and MPEG-TS are written as H.264 in 4:2:0 (8 or 10 bits), what players expect, or
-//! 4:4:4 where a side is odd (`libx264` has no 4:2:0 of an odd side); other containers take
-//! `ffmpeg`'s codec for them and its choice for RGB input (H.264 4:4:4 in Matroska, VP9 in WebM).
+//! MP4, MOV, MPEG-TS and Matroska are written as H.264 in 4:2:0 (8 or 10 bits), what players
+//! expect, or 4:4:4 where a side is odd (`libx264` has no 4:2:0 of an odd side), WebM as VP9 in
+//! 4:2:0 (profile 0, or 2 for 10 bits), each with the input's colour matrix, range and tags; AVI
+//! and MPEG take `ffmpeg`'s codec for them. A `.m2ts` or `.mts` gets BDAV's 192-byte packets.
 //! The sound of the input is carried over ([`VideoWriter::keep_audio_of`]).
 
 use std::io::{BufReader, Read, Write};
@@ -264,6 +265,31 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         },
         interlaced: tag("field_order").filter(|f| ["tt", "bb", "tb", "bt"].contains(&f.as_str())),
     })
+}
+
+/// How many audio streams `path` holds (0 where `ffprobe` cannot say).
+fn audio_streams(path: &Path) -> usize {
+    let Ok(out) = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "a", "-show_entries"])
+        .args(["stream=index", "-of", "csv=p=0"])
+        .arg(ff_path(path))
+        .stdin(Stdio::null())
+        .output()
+    else {
+        return 0;
+    };
+    // (An MPEG-TS lists its streams twice, once within their program.)
+    let text = String::from_utf8_lossy(&out.stdout);
+    let indices: std::collections::BTreeSet<&str> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect();
+    if out.status.success() {
+        indices.len()
+    } else {
+        0
+    }
 }
 
 /// The codec of `path`'s first audio stream, if it has one.
@@ -789,10 +815,20 @@ impl VideoWriter {
             "-",
         ]);
         let mut filters = Vec::new();
-        if matches!(muxer, "mp4" | "mov" | "mpegts") {
-            // H.264 (MPEG-TS would take MPEG-2 by default), in the chroma players expect.
-            let pix_fmt = mp4_pix_fmt(size, format);
-            cmd.args(["-c:v", "libx264", "-pix_fmt", pix_fmt]);
+        let codec = match muxer {
+            // H.264 (MPEG-TS would take MPEG-2 by default, Matroska 4:4:4), in the chroma players
+            // expect.
+            "mp4" | "mov" | "mpegts" | "matroska" => Some(("libx264", mp4_pix_fmt(size, format))),
+            // VP9 in 4:2:0 (profiles 0 and 2, what browsers and hardware decode; from RGB ffmpeg
+            // chose 4:4:4 RGB, profiles 1 and 3, which most do not), at constant quality.
+            "webm" => {
+                cmd.args(["-crf", VP9_CRF, "-b:v", "0", "-row-mt", "1"]);
+                Some(("libvpx-vp9", vp9_pix_fmt(format)))
+            }
+            _ => None,
+        };
+        if let Some((encoder, pix_fmt)) = codec {
+            cmd.args(["-c:v", encoder, "-pix_fmt", pix_fmt]);
             // Back to YUV with the input's matrix and range (swscale would take BT.601 and limited
             // range, and an HD input's BT.709 colours would shift), tagged as the input was.
             if let Some(matrix) = colour.scale_matrix() {
@@ -825,7 +861,9 @@ impl VideoWriter {
             "mp4" | "mov" => rotation.rem_euclid(360),
             _ => 0,
         };
-        cmd.args(["-f", muxer]).arg(ff_path(temporary.temp_path()));
+        cmd.args(["-f", muxer])
+            .args(muxer_options(path))
+            .arg(ff_path(temporary.temp_path()));
         let mut child = cmd
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
@@ -931,13 +969,16 @@ impl VideoWriter {
                     .arg(format!("rotate={}", self.turn));
             }
             cmd.args(["-f", self.muxer])
+                .args(muxer_options(&self.path))
                 .arg(ff_path(finished.temp_path()))
                 .stdin(Stdio::null());
             output_tracked(&mut cmd).map_err(|e| missing("ffmpeg", e))
         };
         // A copy the container cannot hold fails, or (PCM into MPEG-TS) turns the sound into a
-        // data stream: then the sound is encoded anew.
-        let sounded = || probe_audio(finished.temp_path()).is_some();
+        // data stream: then the sound is encoded anew. Every audio stream is counted (a PCM track
+        // second of two became a data stream unseen where only the first was looked at).
+        let tracks = self.audio_of.as_deref().map_or(0, audio_streams);
+        let sounded = || audio_streams(finished.temp_path()) >= tracks.max(1);
         let mut out = remux(AudioCopy::Copied)?;
         if self.audio_of.is_some() && !(out.status.success() && sounded()) {
             out = remux(AudioCopy::Encoded)?;
@@ -981,7 +1022,35 @@ fn mpeg1_rate(rate: &str) -> bool {
     d > 0 && RATES.iter().any(|&(a, b)| n * b == a * d)
 }
 
-/// The pixel format an MP4, MOV or MPEG-TS of `size` and `format` is encoded in: 4:2:0, which players
+/// VP9's constant quality for WebM (`-crf` with `-b:v 0`; libvpx's default without it is a 256
+/// kbit/s target, which blurs a 12 MP frame).
+const VP9_CRF: &str = "30";
+
+/// The pixel format a WebM of `format` is encoded in: VP9 4:2:0, 10 bits where the frames have 16
+/// (VP9 takes odd sides in 4:2:0).
+fn vp9_pix_fmt(format: PixelFormat) -> &'static str {
+    if format == PixelFormat::Rgb16 {
+        "yuv420p10le"
+    } else {
+        "yuv420p"
+    }
+}
+
+/// The muxer's options for `path`: a `.m2ts` or `.mts` (Blu-ray's and AVCHD cameras' BDAV) gets
+/// 192-byte packets, as `ffmpeg` writes them for a `.m2ts` by its name (the temporary written
+/// first has another name, and plain 188-byte transport packets came out).
+fn muxer_options(path: &Path) -> &'static [&'static str] {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("m2ts" | "mts") => &["-mpegts_m2ts_mode", "1"],
+        _ => &[],
+    }
+}
+
+/// The pixel format an MP4, MOV, MPEG-TS or Matroska of `size` and `format` is encoded in: 4:2:0, which players
 /// expect, where both sides are even (it halves them), else 4:4:4 (`libx264` refuses 4:2:0 of an
 /// odd side); 10 bits where the frames have 16.
 fn mp4_pix_fmt(size: (u32, u32), format: PixelFormat) -> &'static str {

@@ -105,6 +105,15 @@ fn a_corrector_refuses_a_camera_or_mounting_its_readers_would_refuse() {
         Corrector::new(bad, synth::system1_r_ic(), cpu()),
         &["camera"],
     );
+    // A camera no canvas can level opened and failed at every call (the fit canvas's error
+    // pointing to the same-size canvas, which failed the same way).
+    bad = cam;
+    (bad.width, bad.height) = (65536, 65536);
+    (bad.cx, bad.cy, bad.fx, bad.fy) = (32767.5, 32767.5, 60000.0, 60000.0);
+    refused(
+        Corrector::new(bad, synth::system1_r_ic(), cpu()),
+        &["camera", "65536x65536", "over the largest frame"],
+    );
     for r in [
         2.0 * Matrix3::identity(),
         Matrix3::zeros(),

@@ -429,3 +429,28 @@ fn bad_lines_are_named() {
         .to_string();
     assert!(e.contains("outside"), "{e}");
 }
+
+/// A view given twice (the same reading and the same lines) counted twice and shrank every reported
+/// standard deviation by about sqrt(2) though it is no new evidence: refused, naming both; the same
+/// lines under another reading are another view.
+#[test]
+fn a_view_given_twice_is_refused_naming_both() {
+    let cam = synth::system1_camera(true);
+    let (_, views, _) = system1_trial(4, &scene(0.3, 0.0));
+    let mut twice = views.clone();
+    twice.push(views[2].clone());
+    let message = calibrate(&cam, &twice, &SolverOptions::default())
+        .expect_err("a repeated view was not refused")
+        .to_string();
+    assert!(
+        message.contains("(#3)")
+            && message.contains(&format!("(#{})", twice.len()))
+            && message.contains("one view given twice"),
+        "{message}"
+    );
+    let mut moved = views[2].clone();
+    moved.reading = reading(moved.reading.theta_deg + 1.0, moved.reading.phi_deg);
+    twice.pop();
+    twice.push(moved);
+    assert!(calibrate(&cam, &twice, &SolverOptions::default()).is_ok());
+}

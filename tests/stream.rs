@@ -895,6 +895,78 @@ fn a_batch_input_file_is_a_video_by_its_content() {
     }
 }
 
+/// `ffprobe`'s `entries` of `path`'s first video stream, comma-separated.
+fn probe_video(path: &Path, entries: &str) -> String {
+    let out = std::process::Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
+        .arg(format!("stream={entries}"))
+        .args(["-of", "csv=p=0"])
+        .arg(path)
+        .output()
+        .expect("ffprobe");
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// Containers are written in what players decode: Matroska as H.264 4:2:0 with the input's colour
+/// matrix and tags (it took 4:4:4 converted with BT.601, untagged: an HD BT.709 input's greens off
+/// by 25 levels), WebM as VP9 profile 0 (it took 4:4:4 RGB, profile 1, which few browsers play), a
+/// `.m2ts` with BDAV's 192-byte packets (it got plain 188-byte ones), and every audio track of the
+/// input kept as audio (a PCM track second of two became a data stream in MPEG-TS).
+#[test]
+fn containers_are_written_in_what_players_decode() {
+    let dir = TempDir::new("containers");
+    let (_, plain) = two_frame_video(&dir, "plain.mp4");
+    let hd = dir.join("hd.mkv");
+    let tags = "-colorspace bt709 -color_primaries bt709 -color_trc bt709";
+    let encode = format!("-c:v libx264 -pix_fmt yuv420p -vf scale=out_color_matrix=bt709 {tags}");
+    ffmpeg("", &plain, &encode, &hd);
+    let job = VideoJob::new(&dir, &camera(), "t,theta,phi\n0,1,-2\n1,1.25,-1.9\n");
+    job.cmd(&hd, "hd_out.mkv").ok();
+    assert_eq!(
+        probe_video(&dir.join("hd_out.mkv"), "codec_name,pix_fmt,color_space"),
+        "h264,yuv420p,bt709"
+    );
+    let reference = video_frames(&dir.join("hd_out.mkv"));
+    job.cmd(&hd, "hd_out.mp4").ok();
+    for (a, b) in video_frames(&dir.join("hd_out.mp4")).iter().zip(&reference) {
+        let d = mean_abs_diff(a, b);
+        assert!(d <= SAME_FRAMES_MEAN_ABS, "MKV against MP4: {d}");
+    }
+    job.cmd(&plain, "out.webm").ok();
+    assert_eq!(
+        probe_video(&dir.join("out.webm"), "codec_name,profile,pix_fmt"),
+        "vp9,Profile 0,yuv420p"
+    );
+    assert_eq!(video_frames(&dir.join("out.webm")).len(), 2);
+    job.cmd(&plain, "out.m2ts").ok();
+    let bytes = std::fs::read(dir.join("out.m2ts")).expect("m2ts");
+    assert!(
+        bytes.len() % 192 == 0 && bytes[4] == 0x47 && bytes[196] == 0x47,
+        "not 192-byte packets"
+    );
+    // Two sound tracks, PCM second: both stay audio in MPEG-TS.
+    let two = dir.join("two.mkv");
+    let tones = "-f lavfi -i sine=f=440:d=0.4 -f lavfi -i sine=f=880:d=0.4";
+    ffmpeg(
+        tones,
+        &plain,
+        "-map 2:v -map 0:a -map 1:a -c:v copy -c:a:0 aac -c:a:1 pcm_s16le",
+        &two,
+    );
+    job.cmd(&two, "two_out.ts").ok();
+    let out = std::process::Command::new("ffprobe")
+        .args(["-v", "error", "-show_entries", "stream=index,codec_type"])
+        .args(["-of", "csv=p=0"])
+        .arg(dir.join("two_out.ts"))
+        .output()
+        .expect("ffprobe");
+    let listed = String::from_utf8_lossy(&out.stdout);
+    let kinds: std::collections::BTreeSet<&str> = listed.lines().map(str::trim).collect();
+    let audio = kinds.iter().filter(|k| k.ends_with(",audio")).count();
+    assert_eq!(audio, 2, "{kinds:?}");
+    assert!(!listed.contains("data"), "{listed}");
+}
+
 /// The codec's noise between a levelled frame of two videos that are not the same sequence (the
 /// encoder's rate control differs): measured 1.2-1.4 levels, against 7.3 from the other frame.
 const RE_ENCODED_MEAN_ABS: f64 = 3.0;

@@ -506,6 +506,12 @@ def test_write_image_carries_a_files_profile_and_exif_made_true_of_the_frame(tmp
     assert b"iCCP" not in dict(png_chunks(plain.read_bytes()))
     assert "src.png" in error(ValueError, plumbline.write_image, src, frame, metadata_from=src)
     assert src.read_bytes() == tagged
+    # A file that is no image (a readings CSV given by mistake) carried nothing without a word.
+    csv = tmp_path / "readings.csv"
+    csv.write_text("image,theta,phi\nsrc.png,1,2\n")
+    message = error(ValueError, plumbline.write_image, tmp_path / "x.png", frame, metadata_from=csv)
+    assert "readings.csv" in message and "is not an image" in message
+    assert not (tmp_path / "x.png").exists()
 
 
 def test_the_gpu_backend_agrees_with_the_cpu(small):

@@ -103,16 +103,29 @@ impl Metadata {
 /// read is absent.
 pub fn read_metadata(path: &Path) -> Result<Metadata> {
     let (file, _) = super::read::open_regular(path)?;
-    metadata_from(BufReader::new(file)).map_err(|e| Error::io(path, e))
+    metadata_from(BufReader::new(file))
+        .map_err(|e| Error::io(path, e))?
+        .ok_or_else(|| {
+            Error::invalid(
+                path.display().to_string(),
+                "is not an image plumbline reads (JPEG, PNG, TIFF, PNM), so it has no metadata \
+                 to carry",
+            )
+        })
 }
 
-/// [`read_metadata`] of an image held in memory.
+/// [`read_metadata`] of an image held in memory (none for bytes of no image format it reads).
 pub fn decode_metadata(bytes: &[u8]) -> Metadata {
-    metadata_from(Cursor::new(bytes)).unwrap_or_default()
+    metadata_from(Cursor::new(bytes))
+        .ok()
+        .flatten()
+        .unwrap_or_default()
 }
 
-/// The metadata of the image `r` reads, by its format.
-fn metadata_from<R: BufRead + Seek>(mut r: R) -> std::io::Result<Metadata> {
+/// The metadata of the image `r` reads, by its format; `None` where `r` holds none of the formats
+/// plumbline reads (a readings CSV given for an image: carrying nothing from it without a word hid
+/// the mistake).
+fn metadata_from<R: BufRead + Seek>(mut r: R) -> std::io::Result<Option<Metadata>> {
     let mut head = [0u8; 8];
     let n = read_up_to(&mut r, &mut head)?;
     r.rewind()?;
@@ -124,7 +137,8 @@ fn metadata_from<R: BufRead + Seek>(mut r: R) -> std::io::Result<Metadata> {
         exif,
         upright: false,
     };
-    Ok(if head.starts_with(&[0xff, 0xd8]) {
+    let pnm = head.len() >= 2 && head[0] == b'P' && (b'1'..=b'7').contains(&head[1]);
+    Ok(Some(if head.starts_with(&[0xff, 0xd8]) {
         jpeg_metadata(&mut r)?
     } else if head.starts_with(b"\x89PNG") {
         // `iCCP` precedes the image data, as the format requires, and the decoder inflates it;
@@ -140,9 +154,11 @@ fn metadata_from<R: BufRead + Seek>(mut r: R) -> std::io::Result<Metadata> {
             Ok(mut d) => read(d.icc_profile().ok().flatten(), None),
             Err(_) => Metadata::default(),
         }
-    } else {
+    } else if pnm {
         Metadata::default()
-    })
+    } else {
+        return Ok(None);
+    }))
 }
 
 /// A PNG's first `eXIf` chunk, wherever it lies (without the `Exif\0\0` prefix some writers
