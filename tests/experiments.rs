@@ -123,6 +123,57 @@ fn simulate_on_rendered_scenes_knows_the_truth() {
     assert!(worst < 2.0, "worst repetition {worst}° from the truth");
 }
 
+/// `evaluate` on a camera mounted rolled 90° (portrait): Table 6's lines before levelling were
+/// found about the image vertical, which holds the scene's horizontals there, and were listed as
+/// plumb lines levelled to horizontal (the frames themselves levelled right). They are found about
+/// the vanishing point the calibration predicts now, and every one stands vertical after.
+#[test]
+fn evaluate_lists_a_rolled_cameras_plumb_lines_in_table_6() {
+    use plumbline::geometry::rotation::rot_z;
+    use plumbline::image::{write_image, PixelFormat};
+    use plumbline::render::FacadeScene;
+    let dir = TempDir::new("eval_rolled");
+    let cam = synth::street_camera();
+    let rolled = synth::system1_r_ic() * rot_z(90f64.to_radians());
+    let views = dir.join("views");
+    std::fs::create_dir_all(&views).expect("views");
+    let mut csv = String::from("image,theta,phi\n");
+    for i in 0..9 {
+        let reading = synth::system1_readings()[i];
+        let img = FacadeScene::street(3000 + i as u64)
+            .render(&cam, &rolled, &reading, PixelFormat::Gray8, i as u64)
+            .expect("render");
+        write_image(&img, &views.join(format!("v{i}.png"))).expect("write");
+        csv.push_str(&format!(
+            "v{i}.png,{},{}\n",
+            reading.theta_deg, reading.phi_deg
+        ));
+    }
+    let camera_file = dir.join("camera.json");
+    io::write_camera(&camera_file, &cam).expect("camera");
+    let readings = dir.write("readings.csv", &csv);
+    let out = dir.join("report");
+    Cmd::on_images(dir.path(), "evaluate", &camera_file, [&views], &readings)
+        .flag("--output", &out)
+        .ok();
+    let r = json(&out.join("report.json"));
+    let mut leans = Vec::new();
+    for h in r["held_out"].as_array().expect("held out") {
+        for l in h["lines"].as_array().expect("lines") {
+            let after = l["angle_after_deg"].as_f64().expect("angle");
+            leans.push((after.abs() - 90.0).abs());
+        }
+    }
+    assert!(leans.len() >= 10, "{} lines in Table 6", leans.len());
+    leans.sort_by(f64::total_cmp);
+    let (median, worst) = (leans[leans.len() / 2], leans[leans.len() - 1]);
+    assert!(median < MAX_MEDIAN_LEAN_DEG, "median lean {median}°");
+    assert!(
+        worst < MAX_LEAN_DEG,
+        "a listed line leans {worst}° after levelling"
+    );
+}
+
 #[test]
 fn evaluate_levels_the_held_out_frames_to_within_half_a_pixel() {
     let dir = TempDir::new("eval");

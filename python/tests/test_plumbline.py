@@ -438,8 +438,11 @@ def test_too_few_lines_and_degenerate_tilts_are_refused(small):
     assert "degenerate" in message or "lines" in message
     # Lines as a list of lists are the same lines.
     assert error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines.tolist())]) == message
-    same = [(1.0, 2.0, np.repeat(lines, 5, axis=0))] * 3
+    # Views all at one reading are degenerate; one view given twice is refused as such.
+    same = [(1.0, 2.0, np.repeat(lines, 5, axis=0) + [k, 0, k, 0]) for k in range(3)]
     assert "degenerate" in error(ValueError, plumbline.calibrate, cam, same)
+    twice = error(ValueError, plumbline.calibrate, cam, [same[0], same[1], same[0]])
+    assert "one view given twice" in twice and "view 0" in twice and "view 2" in twice
     assert "view 1" in error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines), (85.0, 80.0, lines)])
 
 

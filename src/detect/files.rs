@@ -75,23 +75,50 @@ pub fn readings_for(
     readings: &[ReadingRow],
     csv: &Path,
 ) -> Result<Vec<Reading>> {
-    files
-        .iter()
-        .map(|f| {
-            let key = image_key(&crate::io::file_name_of(f));
-            readings
-                .iter()
-                .find(|r| image_key(&r.image) == key)
-                .map(|r| r.reading)
-                .ok_or_else(|| {
-                    Error::invalid(
-                        csv.display().to_string(),
-                        format!("has no reading for image {}", crate::io::file_name_of(f)),
-                    )
-                })
-        })
-        .collect()
+    let mut found = Vec::with_capacity(files.len());
+    let mut missing = Vec::new();
+    for f in files {
+        let key = image_key(&crate::io::file_name_of(f));
+        match readings.iter().find(|r| image_key(&r.image) == key) {
+            Some(r) => found.push(r.reading),
+            None => {
+                // A near miss is named: a name that differs in case, or the stem alone.
+                let stem = crate::io::file_stem_of(f);
+                let near = readings
+                    .iter()
+                    .map(|r| image_key(&r.image))
+                    .find(|k| k.to_lowercase() == key.to_lowercase() || *k == stem);
+                missing.push(match near {
+                    Some(k) => format!("{key} (it names {k}, which differs from the file's name)"),
+                    None => key,
+                });
+            }
+        }
+    }
+    if missing.is_empty() {
+        return Ok(found);
+    }
+    let more = missing.len().saturating_sub(MISSING_READINGS_NAMED);
+    let mut named = missing[..missing.len().min(MISSING_READINGS_NAMED)].join(", ");
+    if more > 0 {
+        named += &format!(" and {more} more");
+    }
+    let hint = if missing.iter().any(|m| m.contains("it names")) {
+        ": names are matched exactly, extension included"
+    } else {
+        ""
+    };
+    Err(Error::invalid(
+        csv.display().to_string(),
+        format!(
+            "has no reading for image{} {named}{hint}",
+            if missing.len() == 1 { "" } else { "s" }
+        ),
+    ))
 }
+
+/// Images without a reading that [`readings_for`]'s error names (the rest are counted).
+const MISSING_READINGS_NAMED: usize = 5;
 
 /// Detects plumb lines in every file; with `r_ic` and readings, each view votes about its predicted
 /// vertical vanishing point. `progress(done, total)` is called after each image.

@@ -249,7 +249,12 @@ pub fn evaluate(
         )?;
         correct_s += t.elapsed().as_secs_f64();
         write_image(&levelled, &dir.file(format!("{stem}_levelled.png")))?;
-        let before = detector.detect(&frame, None)?;
+        // The plumb lines are found about the vertical vanishing point the calibration predicts
+        // for this reading, as the calibration's own second round finds them: the search about the
+        // image vertical found a rolled camera's chair edges and, at 90° of roll, the scene's
+        // horizontals, which Table 6 listed as plumb lines levelled to 40-81° or to horizontal.
+        let vp = crate::detect::predicted_vanishing_point(camera, &r_ic, &reading)?;
+        let before = detector.detect(&frame, Some(vp))?;
         write_image(
             &draw_overlay(&frame, camera, &before),
             &dir.file(format!("overlays/{stem}_before.png")),
