@@ -530,6 +530,28 @@ fn a_batch_report_or_sidecar_never_replaces_a_frame_and_a_resumed_report_goes_on
         12,
         "the resumed report holds every frame once"
     );
+    // A frame redone (its output removed after the run) had its line twice, and the line a killed
+    // run tore had the next one glued to it: the resumed report keeps each frame's last line
+    // once, in name order, every line JSON.
+    std::fs::remove_file(out.join("view03.jpg")).expect("rm");
+    let mut torn = std::fs::read_to_string(&report).expect("report");
+    torn.truncate(torn.len() - 40);
+    std::fs::write(&report, &torn).expect("tear");
+    std::fs::remove_file(out.join("view12.jpg")).expect("rm");
+    batch_cmd(&dir, &scene, &csv, &out)
+        .flag("--report", &report)
+        .arg("--skip-existing")
+        .ok();
+    let text = std::fs::read_to_string(&report).expect("report");
+    let frames: Vec<String> = text
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).expect("every line is JSON");
+            v["frame"].as_str().expect("frame").to_string()
+        })
+        .collect();
+    let want: Vec<String> = (1..=12).map(|i| format!("view{i:02}.jpg")).collect();
+    assert_eq!(frames, want, "{text}");
 }
 
 #[test]

@@ -428,32 +428,51 @@ impl FrameLog {
         })
     }
 
-    /// The open report, opening a streamed one at its first line.
+    /// The open report, opening a streamed one at its first line. Appended to, a report whose
+    /// last line a killed run tore gets its line ended first: the next line was glued to it, and
+    /// both were lost as one line that is no JSON ([`FrameLog::finish`] drops the torn one).
     fn file(&mut self) -> plumbline::Result<&mut std::io::BufWriter<std::fs::File>> {
+        let io = |e| plumbline::Error::io(&self.path, e);
         let file = match self.file.take() {
             Some(file) => file,
-            None => std::io::BufWriter::new(
-                std::fs::OpenOptions::new()
+            None => {
+                let mut file = std::fs::OpenOptions::new()
+                    .read(true)
                     .write(true)
                     .create(true)
                     .append(self.append)
                     .truncate(!self.append)
                     .open(&self.path)
-                    .map_err(|e| plumbline::Error::io(&self.path, e))?,
-            ),
+                    .map_err(io)?;
+                if self.append && !ends_with_newline(&mut file).map_err(io)? {
+                    file.write_all(b"\n").map_err(io)?;
+                }
+                std::io::BufWriter::new(file)
+            }
         };
         Ok(self.file.insert(file))
     }
 
     /// Ends the run's report: a streamed one that got no line is still made (this run's report
-    /// is empty, not an earlier run's); a staged one is renamed over the report.
+    /// is empty, not an earlier run's); a staged one is renamed over the report. A resumed
+    /// folder's report (appended to) is put in order whole: a frame redone (its output removed
+    /// after an earlier run) had its line twice, and a torn line stayed; each frame now keeps its
+    /// last line, the frames in name order (`correct::natural_order`), and lines that are no
+    /// JSON object are dropped, the file replaced whole (a temporary renamed over it).
     pub(crate) fn finish(mut self) -> Result<()> {
         let path = self.path.clone();
-        let io = |e| plumbline::Error::io(&path, e);
-        self.file()?.flush().map_err(io)?;
+        let failed = |e| plumbline::Error::io(&path, e);
+        self.file()?.flush().map_err(failed)?;
         drop(self.file.take());
         if let Some(tmp) = self.staged.take() {
             tmp.commit()?;
+        }
+        if self.append {
+            let text = std::fs::read_to_string(&path).map_err(failed)?;
+            let tidy = tidy_report(&text);
+            if tidy != text {
+                io::write_atomic(&path, tidy.as_bytes())?;
+            }
         }
         Ok(())
     }
@@ -483,6 +502,37 @@ impl FrameLog {
         writeln!(file, "{line}").map_err(io)?;
         file.flush().map_err(io)
     }
+}
+
+/// Whether `file` is empty or its last byte ends a line.
+fn ends_with_newline(file: &mut std::fs::File) -> std::io::Result<bool> {
+    use std::io::{Read, Seek, SeekFrom};
+    if file.metadata()?.len() == 0 {
+        return Ok(true);
+    }
+    file.seek(SeekFrom::End(-1))?;
+    let mut last = [0u8; 1];
+    file.read_exact(&mut last)?;
+    Ok(last[0] == b'\n')
+}
+
+/// A folder batch's report put in order ([`FrameLog::finish`]): the last line of each frame, in
+/// the frames' name order; lines that are no JSON object with a `frame` are dropped.
+fn tidy_report(text: &str) -> String {
+    let mut last: std::collections::HashMap<String, &str> = std::collections::HashMap::new();
+    for line in text.lines() {
+        let frame = serde_json::from_str::<serde_json::Value>(line)
+            .ok()
+            .and_then(|v| v.get("frame").map(|f| f.to_string()));
+        if let Some(frame) = frame {
+            last.insert(frame, line);
+        }
+    }
+    let mut frames: Vec<(&String, &&str)> = last.iter().collect();
+    frames.sort_by(|a, b| {
+        plumbline::correct::natural_order(std::ffi::OsStr::new(a.0), std::ffi::OsStr::new(b.0))
+    });
+    frames.iter().map(|(_, l)| format!("{l}\n")).collect()
 }
 
 /// `--tilt THETA,PHI`.
