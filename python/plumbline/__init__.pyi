@@ -1,10 +1,23 @@
 """Type stubs of plumbline (the Rust extension plumbline._plumbline)."""
 
 import os
-from typing import Any, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union, final
 
 import numpy as np
 import numpy.typing as npt
+
+__all__ = [
+    "Calibration",
+    "Camera",
+    "Corrector",
+    "Detector",
+    "__version__",
+    "calibrate",
+    "detect",
+    "read_image",
+    "read_readings",
+    "write_image",
+]
 
 __version__: str
 
@@ -12,6 +25,7 @@ _Frame = Union[npt.NDArray[np.uint8], npt.NDArray[np.uint16]]
 """uint8 or uint16, shape (H, W) or (H, W, C) with C = 1 (gray), 2 (gray+alpha), 3 (RGB), 4 (RGBA),
 C-contiguous."""
 
+@final
 class Camera:
     """A camera: intrinsics and lens model, as the command-line tool's camera files hold them."""
 
@@ -19,7 +33,7 @@ class Camera:
     def load(path: Union[str, os.PathLike[str]]) -> "Camera":
         """Reads a camera file (JSON: width, height, fx, fy, cx, cy, distortion)."""
     @staticmethod
-    def from_dict(d: Mapping[str, Any]) -> "Camera":
+    def from_dict(d: Dict[str, Any]) -> "Camera":
         """A camera from a dict with the camera file's keys."""
     def to_dict(self) -> dict:
         """The camera as a dict with the camera file's keys."""
@@ -35,6 +49,7 @@ class Camera:
     def K(self) -> npt.NDArray[np.float64]:
         """The intrinsic matrix (3, 3)."""
 
+@final
 class Calibration:
     """A mounting calibration: the rotation R_ic (camera -> inclinometer) and its covariance."""
 
@@ -45,7 +60,7 @@ class Calibration:
     def from_matrix(R_ic: npt.ArrayLike) -> "Calibration":
         """A calibration from a (3, 3) rotation, checked and re-orthonormalised as a file's is."""
     @staticmethod
-    def from_dict(d: Mapping[str, Any]) -> "Calibration":
+    def from_dict(d: Dict[str, Any]) -> "Calibration":
         """A calibration from a dict with the calibration file's keys (R_ic may be an array)."""
     def to_dict(self) -> dict:
         """The calibration as a dict with its file's keys (`calibrate`'s whole report for a fit)."""
@@ -65,18 +80,19 @@ class Calibration:
     def lines_used(self) -> Optional[int]:
         """Lines the fit used (None unless fitted by `calibrate`, here or by the tool)."""
 
+@final
 class Corrector:
     """The levelling engine, opened once: undistortion and the levelling homography in one pass.
     Calls on one object from several threads take turns; threads that level in parallel open one
     each. Pickles (reopened with the same arguments in the receiving process)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         camera: Camera,
         calibration: Calibration,
         backend: str = "auto",
         canvas: str = "same",
-    ) -> None:
+    ) -> "Corrector":
         """backend: "gpu", "cpu" or "auto" (the GPU when an adapter opens, else the CPU); canvas:
         "same" (the input's size), "fit" (the whole levelled frame) or "crop" (the largest rectangle
         without empty pixels)."""
@@ -101,11 +117,12 @@ class Corrector:
         result's shape and dtype; returned) or into a new array. The frame is read in place and the
         GIL is released while the work runs."""
 
+@final
 class Detector:
     """Plumb-line detection, opened once (buffers and GPU kernels reused from frame to frame).
     Calls from several threads take turns; pickles as Corrector does."""
 
-    def __init__(self, camera: Camera, min_length: float = 60.0, backend: str = "auto") -> None:
+    def __new__(cls, camera: Camera, min_length: float = 60.0, backend: str = "auto") -> "Detector":
         """min_length: shortest line kept, pixels (the paper's D)."""
     @property
     def backend(self) -> str:

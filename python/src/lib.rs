@@ -55,8 +55,25 @@ fn py_error(e: Error) -> PyErr {
         Error::NoAdapter(_) | Error::RequestDevice(_) | Error::Poll(_) | Error::Gpu(_) => {
             PyRuntimeError::new_err(message)
         }
+        // A setting is named by the argument that set it ("min_length: minimum line length must
+        // be > 0, got -5"), as the command-line tool names its flag.
+        Error::Setting { field, .. } => match argument_for_setting(field) {
+            Some(arg) => PyValueError::new_err(format!("{arg}: {message}")),
+            None => PyValueError::new_err(message),
+        },
         _ => PyValueError::new_err(message),
     }
+}
+
+/// The argument of this package that sets the library's options field `field`.
+fn argument_for_setting(field: &str) -> Option<&'static str> {
+    Some(match field {
+        "min_length_px" => "min_length",
+        "max_pixels" => "max_megapixels",
+        "backend" => "backend",
+        "canvas" => "canvas",
+        _ => return None,
+    })
 }
 
 /// A `ValueError` with `message`.
@@ -82,36 +99,66 @@ fn matrix_array<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, P
 #[derive(Clone)]
 struct Camera {
     inner: plumbline::geometry::Camera,
+    /// The file's other keys (`calibrate-camera`'s `rms_reprojection_px`, `std`, `views`, ...),
+    /// kept as they were: saving a loaded camera dropped them.
+    others: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Camera {
+    /// A camera from a camera file's text (`file` names it in errors), its other keys kept.
+    fn from_text(text: &str, file: &std::path::Path) -> PyResult<Self> {
+        let inner = plumbline::io::camera_from_str(text, file).map_err(py_error)?;
+        let own = plumbline::io::camera_to_json(&inner);
+        let others = match serde_json::from_str::<serde_json::Value>(text) {
+            Ok(serde_json::Value::Object(all)) => all
+                .into_iter()
+                .filter(|(k, _)| own.get(k).is_none())
+                .collect(),
+            _ => serde_json::Map::new(),
+        };
+        Ok(Camera { inner, others })
+    }
+
+    /// The camera file's document: the camera's keys, then the other keys it was read with.
+    fn document(&self) -> serde_json::Value {
+        let mut doc = plumbline::io::camera_to_json(&self.inner);
+        if let Some(map) = doc.as_object_mut() {
+            for (k, v) in &self.others {
+                map.insert(k.clone(), v.clone());
+            }
+        }
+        doc
+    }
 }
 
 #[pymethods]
 impl Camera {
-    /// Reads a camera file (JSON: width, height, fx, fy, cx, cy, distortion).
+    /// Reads a camera file (JSON: width, height, fx, fy, cx, cy, distortion); its other keys
+    /// (`calibrate-camera`'s residuals and views) are kept for `to_dict` and `save`.
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
-        let inner = plumbline::io::read_camera(&path).map_err(py_error)?;
-        Ok(Camera { inner })
+        let text = plumbline::io::read_text(&path).map_err(py_error)?;
+        Camera::from_text(&text, &path)
     }
 
-    /// A camera from a dict with the camera file's keys.
+    /// A camera from a dict with the camera file's keys (other keys are kept).
     #[staticmethod]
     fn from_dict(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<Self> {
         let text = dict_json(py, d, "camera dict")?;
-        let inner = plumbline::io::camera_from_str(&text, std::path::Path::new("<dict>"))
-            .map_err(py_error)?;
-        Ok(Camera { inner })
+        Camera::from_text(&text, std::path::Path::new("<dict>"))
     }
 
-    /// The camera as a dict with the camera file's keys.
+    /// The camera as a dict with the camera file's keys, and the other keys it was read with.
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let text = plumbline::io::camera_to_json(&self.inner).to_string();
+        let text = self.document().to_string();
         py.import("json")?.call_method1("loads", (text,))
     }
 
-    /// Writes the camera file (the command-line tool's JSON), whole or not at all.
+    /// Writes the camera file (the command-line tool's JSON, the other keys it was read with
+    /// kept), whole or not at all.
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
-        let camera = self.inner;
-        detached(py, || plumbline::io::write_camera(&path, &camera)).map_err(py_error)
+        let text = plumbline::io::json_text(&self.document());
+        detached(py, || plumbline::io::write_atomic(&path, &text)).map_err(py_error)
     }
 
     /// Pickling (multiprocessing, Ray): rebuilt by `Camera.from_dict` from the camera file's keys,
@@ -143,11 +190,26 @@ impl Camera {
         matrix_array(py, &self.inner.k())
     }
 
+    /// The size, intrinsics and lens model (two cameras that differ only in their lens printed
+    /// alike).
     fn __repr__(&self) -> String {
         let c = &self.inner;
+        let coefficients: Vec<String> = c
+            .distortion
+            .coefficients()
+            .iter()
+            .map(|k| k.to_string())
+            .collect();
         format!(
-            "Camera({}x{}, fx={}, fy={}, cx={}, cy={})",
-            c.width, c.height, c.fx, c.fy, c.cx, c.cy
+            "Camera({}x{}, fx={}, fy={}, cx={}, cy={}, distortion={}({}))",
+            c.width,
+            c.height,
+            c.fx,
+            c.fy,
+            c.cx,
+            c.cy,
+            c.distortion.name(),
+            coefficients.join(", ")
         )
     }
 }
@@ -422,8 +484,15 @@ fn not_samples(obj: &Bound<'_, PyAny>, what: &str) -> PyErr {
     } else {
         format!("a numpy scalar ({dtype})")
     };
+    // A byte-swapped 16-bit array (`>u2`, from a big-endian file) is the right samples in the
+    // wrong order.
+    let hint = if kind == ">u2" {
+        " (big-endian: `frame.astype('=u2')` gives the machine's order)"
+    } else {
+        ""
+    };
     value_error(format!(
-        "{what}: must be a numpy array of uint8 or uint16, not {kind}"
+        "{what}: must be a numpy array of uint8 or uint16, not {kind}{hint}"
     ))
 }
 
@@ -485,6 +554,10 @@ fn frame_layout(shape: &[usize], wide: bool, what: &str) -> PyResult<(u32, u32, 
     let side = |n: usize| u32::try_from(n).ok().filter(|&n| n > 0);
     match (side(shape[1]), side(shape[0])) {
         (Some(w), Some(h)) => Ok((w, h, format)),
+        _ if shape[0] == 0 || shape[1] == 0 => Err(value_error(format!(
+            "{what}: is empty (shape {}): a frame has at least one row and one column",
+            shape_text(shape)
+        ))),
         _ => Err(bad()),
     }
 }
@@ -528,9 +601,14 @@ fn shape_text(shape: &[usize]) -> String {
 }
 
 fn not_contiguous(what: &str) -> PyErr {
-    value_error(format!(
-        "{what}: is not C-contiguous (numpy.ascontiguousarray makes a contiguous copy)"
-    ))
+    // A copy is the way out for a frame read; for `out`, the result would land in the copy.
+    let way_out = if what == "out" {
+        "give a C-contiguous array, e.g. numpy.empty(shape, dtype), and copy the result where it \
+         is wanted"
+    } else {
+        "numpy.ascontiguousarray makes a contiguous copy"
+    };
+    value_error(format!("{what}: is not C-contiguous ({way_out})"))
 }
 
 /// plumbline's 16-bit samples are little-endian; numpy's are the machine's.
@@ -1150,10 +1228,15 @@ fn image_array<'py>(py: Python<'py>, img: Image) -> PyResult<Bound<'py, PyAny>> 
 fn read_image<'py>(
     py: Python<'py>,
     path: PathBuf,
-    max_megapixels: u64,
+    max_megapixels: i64,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let Ok(megapixels) = u64::try_from(max_megapixels) else {
+        return Err(value_error(format!(
+            "max_megapixels: must be > 0, got {max_megapixels}"
+        )));
+    };
     let options = plumbline::image::ReadOptions {
-        max_pixels: max_megapixels.saturating_mul(1_000_000),
+        max_pixels: megapixels.saturating_mul(1_000_000),
         ..plumbline::image::ReadOptions::default()
     };
     let img =

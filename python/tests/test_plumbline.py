@@ -254,6 +254,16 @@ def test_cameras_calibrations_and_engines_pickle_and_save(small, tmp_path, scene
         assert (again.sigma_px, again.lines_used) == (fitted.sigma_px, fitted.lines_used)
     camera.save(tmp_path / "camera.json")
     assert plumbline.Camera.load(tmp_path / "camera.json").to_dict() == camera.to_dict()
+    # A camera file's other keys (calibrate-camera's residuals and views) were dropped by save,
+    # to_dict and pickling; they are kept, the camera's own keys written from its values.
+    rich = dict(camera.to_dict(), rms_reprojection_px=0.2, views=["left01.jpg"], method="zhang")
+    (tmp_path / "rich.json").write_text(json.dumps(rich))
+    kept = plumbline.Camera.load(tmp_path / "rich.json")
+    kept.save(tmp_path / "rich.json")
+    assert json.loads((tmp_path / "rich.json").read_text()) == rich
+    assert pickle.loads(pickle.dumps(kept)).to_dict() == rich
+    assert plumbline.Camera.from_dict(rich).to_dict() == rich
+    assert "distortion=" in repr(kept) and camera.to_dict()["distortion"]["model"] in repr(kept)
     as_dict = dict(fitted.to_dict(), R_ic=np.array(fitted.R_ic))
     assert np.abs(plumbline.Calibration.from_dict(as_dict).R_ic - fitted.R_ic).max() < 1e-15
     bad = dict(fitted.to_dict(), R_ic=[[1.0, 0.0, 0.0], [0.0, float("nan"), 0.0], [0.0, 0.0, 1.0]])
@@ -381,7 +391,8 @@ def test_bad_frames_and_outputs_are_refused_by_name(small):
     assert "not C-contiguous" in error(ValueError, c.correct, good[:, ::-1], 1, 2)
     assert "(H, W) or (H, W, C)" in error(ValueError, c.correct, np.zeros((240, 320, 5), np.uint8), 1, 2)
     assert "(H, W) or (H, W, C)" in error(ValueError, c.correct, np.zeros((2, 240, 320, 3), np.uint8), 1, 2)
-    assert "(H, W) or (H, W, C)" in error(ValueError, c.correct, np.zeros((0, 320), np.uint8), 1, 2)
+    assert "is empty (shape (0, 320))" in error(ValueError, c.correct, np.zeros((0, 320), np.uint8), 1, 2)
+    assert "astype('=u2')" in error(ValueError, c.correct, good.astype(">u2"), 1, 2)
     assert "320x240" in error(ValueError, c.correct, np.zeros((100, 100), np.uint8), 1, 2)
     assert "outside the sensor's domain" in error(ValueError, c.correct, good, 80.0, 80.0)
     assert "theta" in error(ValueError, c.correct, good, float("nan"), 0.0)
@@ -389,7 +400,8 @@ def test_bad_frames_and_outputs_are_refused_by_name(small):
     assert "the levelled frame needs (240, 320, 3)" in error(ValueError, c.correct, good, 1, 2, out=out[:100])
     assert "frame's dtype" in error(ValueError, c.correct, good, 1, 2, out=out.astype(np.uint16))
     assert "not C-contiguous" in error(ValueError, c.correct, good, 1, 2, out=np.zeros((240, 640, 3), np.uint8)[:, ::2])
-    assert "not C-contiguous" in error(ValueError, c.correct, good, 1, 2, out=np.asfortranarray(out))
+    message = error(ValueError, c.correct, good, 1, 2, out=np.asfortranarray(out))
+    assert "not C-contiguous" in message and "ascontiguousarray" not in message
     frozen = np.frombuffer(out.tobytes(), np.uint8).reshape(out.shape)
     assert "read-only" in error(ValueError, c.correct, good, 1, 2, out=frozen)
 
@@ -400,6 +412,12 @@ def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
     assert plumbline.Corrector(cam, cal, backend="CPU", canvas="FIT").output_size(1, 2) == plumbline.Corrector(cam, cal, backend="cpu", canvas="fit").output_size(1, 2)
     assert "/" in error(IsADirectoryError, plumbline.Camera.load, tmp_path)
     assert "backend" in error(ValueError, plumbline.Corrector, cam, cal, backend="tpu").lower()
+    # Settings are named by the argument that set them, as the tool names its flags.
+    assert error(ValueError, plumbline.Detector, cam, min_length=-5).startswith("min_length: ")
+    image = tmp_path / "one.png"
+    plumbline.write_image(image, np.zeros((4, 4), np.uint8))
+    for budget in (0, -1):
+        assert error(ValueError, plumbline.read_image, image, max_megapixels=budget).startswith("max_megapixels: ")
     assert "fx" in error(ValueError, plumbline.Camera.from_dict, {"width": 320, "height": 240, "fy": 1.0, "cx": 1.0, "cy": 1.0})
     bad = {"width": 320, "height": 240, "fx": float("nan"), "fy": 300.0, "cx": 160.0, "cy": 120.0}
     assert "fx must be a finite number" in error(ValueError, plumbline.Camera.from_dict, bad)
@@ -541,3 +559,14 @@ def test_the_gpu_backend_agrees_with_the_cpu(small):
         tolerance = 1 if dtype == np.uint8 else 65536 >> 11
         assert np.abs(a - b).max() <= tolerance, (shape, differ)
         assert np.abs(a - b).mean() <= 0.25 * tolerance, (shape, differ)
+
+
+def test_the_type_stubs_match_the_module():
+    """mypy's stubtest compares __init__.pyi with the extension as it runs (23 differences were
+    found by a probe: classes not final, __init__ stubbed where the runtime has __new__, no
+    __all__)."""
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-m", "mypy.stubtest", "plumbline"], capture_output=True, text=True, cwd=os.path.dirname(os.path.abspath(__file__)))
+    assert run.returncode == 0, run.stdout + run.stderr
