@@ -1153,7 +1153,10 @@ pub fn correct_video(
                 let found = match (reading_at(i, t), vp.as_mut()) {
                     (Ok(x), _) => Ok(x),
                     // No reading at this time: the frame's own vertical.
-                    (Err(_), Some(vp)) => vp.reading(&frame, &i.to_string()).map(|r| (r, "vp")),
+                    (Err(_), Some(vp)) => {
+                        let name = format!("{i} (t = {t:.3} s) of {}", input.display());
+                        vp.reading(&frame, &name).map(|r| (r, "vp"))
+                    }
                     (Err(e), None) => Err(e),
                 };
                 Some(match found {

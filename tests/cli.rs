@@ -427,6 +427,21 @@ fn flags_a_command_would_not_use_are_refused_not_ignored() {
         .io(&scene, "levelled")
         .fails(&["--fps", "finite number > 0"]);
     assert!(!dir.join("levelled").exists());
+    // A fraction with no denominator is no rate; a bad counts scale names its flag (it was blamed
+    // on an "inclinometer scale").
+    let batch = |flag: &str, value: &str| {
+        plumbline(dir.path())
+            .arg("correct")
+            .flag("--backend", "cpu")
+            .flag("--camera", scene.join("camera.json"))
+            .flag("--calib", &calib)
+            .flag("--readings", scene.join("readings.csv"))
+            .flag(flag, value)
+            .io(&scene, "levelled")
+    };
+    batch("--fps", "30/0").fails(&["--fps", "denominator is 0"]);
+    batch("--counts-scale", "0").fails(&["--counts-scale"]);
+    assert!(!dir.join("levelled").exists());
     // calibrate --observations: the detection flags would go unused.
     let (camera, observations) = system1_files(&dir, 3);
     Cmd::calibrate(dir.path(), &camera, &observations)

@@ -310,7 +310,8 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
         .flag("--camera", scene.join("camera.json"))
         .flag("--calib", &calib)
         .flag("--readings", &csv)
-        .flag("--fps", "5")
+        // A rate as ffmpeg writes it (N/D, as 30000/1001) is a rate.
+        .flag("--fps", "10/2")
         .flag("--report", &report)
         .io(&frames, dir.join("out"))
         .run();

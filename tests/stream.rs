@@ -882,6 +882,15 @@ fn a_batch_input_file_is_a_video_by_its_content() {
     write_image(&frames[0], &dir.join("photo.jpg")).expect("jpeg");
     std::fs::rename(dir.join("photo.jpg"), &photo).expect("rename");
     correct(&photo, "out.mp4").fails(&["photo.mp4", "one image", "--tilt"]);
+    // A video given to --tilt is named as a video (it was "not a recognised image").
+    plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", &job.camera)
+        .flag("--calib", &job.calib)
+        .flag("--tilt", "1,2")
+        .io(&mp4, dir.join("one.png"))
+        .fails(&["clip.mp4", "is a video", "`t` column"]);
     let misnamed = dir.join("clip.jpg");
     std::fs::copy(&mp4, &misnamed).expect("copy");
     correct(&misnamed, "misnamed.mp4").ok();

@@ -75,9 +75,9 @@ pub(crate) struct CorrectArgs {
     #[arg(long, value_name = "vp", value_parser = ["vp"], requires = "readings")]
     fallback: Option<String>,
     /// Frame rate of a folder of stills whose readings are timed (`t`): frame i (in name order) is at
-    /// i / FPS seconds.
+    /// i / FPS seconds (a number, or a fraction as ffmpeg writes rates: 30000/1001).
     #[arg(long, value_name = "FPS", requires = "readings")]
-    fps: Option<f64>,
+    fps: Option<String>,
     /// Leave frames whose output and homography sidecar already exist (outputs are written whole
     /// or not at all, so an interrupted batch resumes).
     #[arg(long, requires = "readings")]
@@ -140,6 +140,15 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
                 );
             }
             let reading = parse_tilt(tilt)?;
+            // A video given with --tilt: said so, not "not a recognised image" (the content
+            // decides: a JPEG named .mp4 is one image).
+            if is_video(&a.input) && !starts_as_image(&a.input) {
+                bail!(
+                    "--input: {}: is a video; --tilt levels one image: a video's frames take \
+                     their readings by time (--readings CSV with a `t` column)",
+                    a.input.display()
+                );
+            }
             format_for_path(&a.output)?;
             super::check_kinds(&[Some(&a.output), a.homography_out.as_deref()], &[])?;
             let size = Some((cam.width, cam.height));
@@ -207,7 +216,7 @@ fn check_batch_flags(a: &CorrectArgs, video: bool) -> Result<()> {
     if video && a.fps.is_some() {
         bail!("--fps: a video's frames carry their own times (ffprobe's); leave it out");
     }
-    if let Some(fps) = a.fps {
+    if let Some(fps) = a.fps.as_deref().map(parse_rate).transpose()? {
         if !(fps.is_finite() && fps > 0.0) {
             bail!("--fps: the frame rate must be a finite number > 0, got {fps}");
         }
@@ -327,13 +336,18 @@ fn run_batch(
         io::Readings::ByImage(rows) => BatchReadings::ByImage(rows),
         io::Readings::ByTime(timed) => BatchReadings::ByIndex {
             timed,
-            fps: a.fps.ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--readings: {}: timed readings (`t`) of a folder of stills need --fps \
+            fps: a
+                .fps
+                .as_deref()
+                .map(parse_rate)
+                .transpose()?
+                .ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "--readings: {}: timed readings (`t`) of a folder of stills need --fps \
                      (frame i, in name order, is at i / FPS seconds)",
-                    csv.display()
-                )
-            })?,
+                        csv.display()
+                    )
+                })?,
         },
     };
     let report = correct_batch(
@@ -533,6 +547,36 @@ fn tidy_report(text: &str) -> String {
         plumbline::correct::natural_order(std::ffi::OsStr::new(a.0), std::ffi::OsStr::new(b.0))
     });
     frames.iter().map(|(_, l)| format!("{l}\n")).collect()
+}
+
+/// Whether the file at `path` starts as a still image plumbline reads (false where it cannot be
+/// read: the reader names why).
+fn starts_as_image(path: &std::path::Path) -> bool {
+    let mut head = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64), &mut head))
+        .is_ok_and(|_| plumbline::image::is_still_image(&head))
+}
+
+/// `--fps`: a number or a fraction `N/D` (`30000/1001`, as `ffprobe` reports NTSC's 29.97).
+fn parse_rate(text: &str) -> Result<f64> {
+    let number = |t: &str| {
+        t.trim().parse::<f64>().map_err(|_| {
+            anyhow::anyhow!(
+                "--fps {text:?}: not a frame rate (a number such as 25, or N/D such as 30000/1001)"
+            )
+        })
+    };
+    match text.split_once('/') {
+        Some((n, d)) => {
+            let (n, d) = (number(n)?, number(d)?);
+            if d == 0.0 {
+                bail!("--fps {text:?}: the fraction's denominator is 0");
+            }
+            Ok(n / d)
+        }
+        None => number(text),
+    }
 }
 
 /// `--tilt THETA,PHI`.

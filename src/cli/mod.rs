@@ -18,7 +18,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use plumbline::detect::DetectOptions;
 use plumbline::geometry::inclinometer::parse_scale;
 use plumbline::{io, BackendChoice};
@@ -79,7 +79,11 @@ impl ReadingsArgs {
 
     fn options(&self) -> Result<io::ReadingsOptions> {
         Ok(io::ReadingsOptions {
-            degrees_per_count: self.counts_scale.as_deref().map(parse_scale).transpose()?,
+            degrees_per_count: self
+                .counts_scale
+                .as_deref()
+                .map(|t| parse_scale(t).with_context(|| "--counts-scale"))
+                .transpose()?,
         })
     }
 }
