@@ -332,24 +332,7 @@ fn run_batch(
         )?;
         return Ok(());
     }
-    let by = match &readings {
-        io::Readings::ByImage(rows) => BatchReadings::ByImage(rows),
-        io::Readings::ByTime(timed) => BatchReadings::ByIndex {
-            timed,
-            fps: a
-                .fps
-                .as_deref()
-                .map(parse_rate)
-                .transpose()?
-                .ok_or_else(|| {
-                    anyhow::anyhow!(
-                        "--readings: {}: timed readings (`t`) of a folder of stills need --fps \
-                     (frame i, in name order, is at i / FPS seconds)",
-                        csv.display()
-                    )
-                })?,
-        },
-    };
+    let by = batch_readings(&readings, a.fps.as_deref(), csv)?;
     let report = correct_batch(
         &mut corrector,
         &by,
@@ -547,6 +530,28 @@ fn tidy_report(text: &str) -> String {
         plumbline::correct::natural_order(std::ffi::OsStr::new(a.0), std::ffi::OsStr::new(b.0))
     });
     frames.iter().map(|(_, l)| format!("{l}\n")).collect()
+}
+
+/// How a folder's frames get their readings: by name, or by time at `--fps` (which timed readings
+/// of stills need).
+fn batch_readings<'a>(
+    readings: &'a io::Readings,
+    fps: Option<&str>,
+    csv: &std::path::Path,
+) -> Result<BatchReadings<'a>> {
+    Ok(match readings {
+        io::Readings::ByImage(rows) => BatchReadings::ByImage(rows),
+        io::Readings::ByTime(timed) => BatchReadings::ByIndex {
+            timed,
+            fps: fps.map(parse_rate).transpose()?.ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--readings: {}: timed readings (`t`) of a folder of stills need --fps \
+                     (frame i, in name order, is at i / FPS seconds)",
+                    csv.display()
+                )
+            })?,
+        },
+    })
 }
 
 /// Whether the file at `path` starts as a still image plumbline reads (false where it cannot be
