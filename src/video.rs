@@ -528,7 +528,7 @@ fn output_tracked(cmd: &mut Command) -> std::io::Result<std::process::Output> {
 }
 
 /// Frames of a video, decoded by `ffmpeg` into a pipe, one at a time. Any error the decoder writes
-/// (silent on a sound video), and any warning of damage ([`DAMAGE_WARNINGS`]), is taken as damaged
+/// (silent on a sound video), and any warning of damage (`DAMAGE_WARNINGS`), is taken as damaged
 /// data and stops the video with it: `ffmpeg` conceals a damaged frame (smeared or grey blocks) and
 /// goes on, and a concealed frame is never levelled as if it were whole.
 pub struct VideoReader {
