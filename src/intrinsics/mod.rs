@@ -129,9 +129,12 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
             "board",
             format!(
                 "{} of {} views show a full {}x{} grid of corners around the {cols}x{rows} asked \
-                 for: the board photographed is larger; give its inner-corner count",
+                 for: the board photographed is larger (at least {}x{}, perhaps more along either \
+                 side); count its inner corners and give that",
                 larger.iter().filter(|l| **l == Some(bigger)).count(),
                 views.len(),
+                bigger.0,
+                bigger.1,
                 bigger.0,
                 bigger.1
             ),
