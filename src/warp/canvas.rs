@@ -129,14 +129,14 @@ fn fit_within(
         if lw * lh > area_limit {
             return Err(Error::Degenerate(format!(
                 "the corrected frame would span {w:.0}x{h:.0} pixels, more than {MAX_FIT_AREA_RATIO}x \
-                 the input, and the lens alone makes it so (undistorted at no tilt, the frame spans \
+                 the input's pixels, and the lens alone makes it so (undistorted at no tilt, the frame spans \
                  {lw:.0}x{lh:.0}: a wide lens's corners undistort far out) for {what}; use the \
                  same-size canvas"
             )));
         }
         return Err(Error::Degenerate(format!(
             "the corrected frame would span {w:.0}x{h:.0} pixels, more than {MAX_FIT_AREA_RATIO}x the \
-             input: the tilt is too strong for {what}; use the same-size canvas"
+             input's pixels: the tilt is too strong for {what}; use the same-size canvas"
         )));
     }
     if w > f64::from(MAX_IMAGE_SIDE)

@@ -155,8 +155,17 @@ pub fn plan_into(
             stack.push((mid, r1));
             stack.push((r0, mid));
         } else {
+            // What overflows is the input one row reads, not the row itself (a 16-bit panorama
+            // wider than the largest texture, turned by the levelling, reads most of its rows).
             return Err(Error::Gpu(format!(
-                "one output row needs more than the device's {max_binding}-byte storage binding"
+                "one output row of this {}x{} frame ({} bytes) and the {sn} input rows it reads \
+                 ({} bytes) do not fit the device's {max_binding}-byte storage binding and its \
+                 {}-row limit; the CPU backend (--backend cpu) levels it",
+                map.src_size.0,
+                map.src_size.1,
+                cost.out_bytes(w as u64),
+                cost.src_bytes(map.src_size.0, sn),
+                limits.max_src_rows
             )));
         }
     }
