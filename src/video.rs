@@ -392,10 +392,14 @@ const ERROR_LEVELS: [&str; 4] = ["[error] ", "[fatal] ", "[panic] ", "[quiet] "]
 const WARNING_LEVEL: &str = "[warning] ";
 
 /// `line` of an `ffmpeg` at `-v level+warning` without its level tag, where it reports an error,
-/// or damage at warning level; `None` for other warnings and blank lines. A line without a tag (a
-/// message before logging was set up) counts as an error.
+/// or damage at warning level; `None` for other warnings, blank lines and ffmpeg's note that a
+/// message repeated. Another line without a tag (a message before logging was set up) counts as an
+/// error.
 fn reports_damage(line: &str) -> Option<String> {
-    if line.is_empty() {
+    let line = line.trim();
+    // ffmpeg folds a message repeated into "Last message repeated N times", untagged: the message
+    // itself was judged when it came.
+    if line.is_empty() || line.starts_with("Last message repeated") {
         return None;
     }
     let untag = |tag: &str| {
@@ -688,6 +692,36 @@ fn damaged(name: String, index: usize, line: &str, info: &VideoInfo) -> Error {
              plumbline levels only whole frames: repair or cut the video first{joined})"
         ),
     )
+}
+
+#[cfg(test)]
+mod diagnostics_tests {
+    use super::reports_damage;
+
+    /// What stops a video among `ffmpeg`'s lines at `-v level+warning`: errors and warnings of
+    /// corrupt data, not other warnings nor the note that a warning repeated (a sound video whose
+    /// demuxer warns on every packet would have been refused by that note).
+    #[test]
+    fn errors_and_corrupt_data_stop_a_video_other_warnings_do_not() {
+        let tidy = |l: &str| reports_damage(l).map(|t| super::tidy(&t));
+        assert_eq!(
+            tidy("[h264 @ 0x55d] [error] error while decoding MB 28 19"),
+            Some("h264: error while decoding MB 28 19".to_string())
+        );
+        assert_eq!(
+            tidy("[mpegts @ 0x55d] [warning] Packet corrupt (stream = 0, dts = 207000)."),
+            Some("mpegts: Packet corrupt (stream = 0, dts = 207000).".to_string())
+        );
+        assert!(tidy("[warning] in.mp4: corrupt decoded frame in stream 0").is_some());
+        assert_eq!(
+            tidy("[mov,mp4,m4a @ 0x55d] [warning] stream 2, timescale not set"),
+            None
+        );
+        assert_eq!(tidy("    Last message repeated 3 times"), None);
+        assert_eq!(tidy("Last message repeated 1 times"), None);
+        assert_eq!(tidy(""), None);
+        assert!(tidy("something said before logging was set up").is_some());
+    }
 }
 
 impl Drop for VideoReader {
