@@ -416,19 +416,7 @@ fn flags_a_command_would_not_use_are_refused_not_ignored() {
     Cmd::correct(dir.path(), "cpu", scene.join("camera.json"), &calib, "1,1")
         .io(&scene, "levelled")
         .fails(&["--input", "is a folder", "--readings"]);
-    // A batch by image name: an --fps that is no rate is still refused.
-    plumbline(dir.path())
-        .arg("correct")
-        .flag("--backend", "cpu")
-        .flag("--camera", scene.join("camera.json"))
-        .flag("--calib", &calib)
-        .flag("--readings", scene.join("readings.csv"))
-        .flag("--fps", "nan")
-        .io(&scene, "levelled")
-        .fails(&["--fps", "finite number > 0"]);
-    assert!(!dir.join("levelled").exists());
-    // A fraction with no denominator is no rate; a bad counts scale names its flag (it was blamed
-    // on an "inclinometer scale").
+    // A batch by image name with one flag more.
     let batch = |flag: &str, value: &str| {
         plumbline(dir.path())
             .arg("correct")
@@ -439,6 +427,11 @@ fn flags_a_command_would_not_use_are_refused_not_ignored() {
             .flag(flag, value)
             .io(&scene, "levelled")
     };
+    // An --fps that is no rate is still refused.
+    batch("--fps", "nan").fails(&["--fps", "finite number > 0"]);
+    assert!(!dir.join("levelled").exists());
+    // A fraction with no denominator is no rate; a bad counts scale names its flag (it was blamed
+    // on an "inclinometer scale").
     batch("--fps", "30/0").fails(&["--fps", "denominator is 0"]);
     batch("--counts-scale", "0").fails(&["--counts-scale"]);
     assert!(!dir.join("levelled").exists());

@@ -236,26 +236,21 @@ fn a_readings_file_missing_an_image_names_it() {
     )
     .flag("--output", dir.join("cal.json"))
     .fails(&["readings.csv", "view02.jpg"]);
-    Cmd::detect(
-        dir.path(),
-        scene().join("camera.json"),
-        [scene().join("view02.jpg")],
-    )
-    .flag("--readings", &csv)
-    .flag("--output", dir.join("obs.json"))
-    .fails(&["view02.jpg"]);
-    assert!(!dir.join("obs.json").exists());
-    // A near miss, in case or without the extension, is named (as `correct` names it).
-    for (row, near) in [("VIEW02.JPG", "VIEW02.JPG"), ("view02", "view02")] {
-        let csv = dir.write("near.csv", &format!("image,theta,phi\n{row},1,2\n"));
+    let detect = |csv: &Path| {
         Cmd::detect(
             dir.path(),
             scene().join("camera.json"),
             [scene().join("view02.jpg")],
         )
-        .flag("--readings", &csv)
+        .flag("--readings", csv)
         .flag("--output", dir.join("obs.json"))
-        .fails(&[
+    };
+    detect(&csv).fails(&["view02.jpg"]);
+    assert!(!dir.join("obs.json").exists());
+    // A near miss, in case or without the extension, is named (as `correct` names it).
+    for (row, near) in [("VIEW02.JPG", "VIEW02.JPG"), ("view02", "view02")] {
+        let csv = dir.write("near.csv", &format!("image,theta,phi\n{row},1,2\n"));
+        detect(&csv).fails(&[
             "no reading for image view02.jpg",
             &format!("it names {near}"),
         ]);

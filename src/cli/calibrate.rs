@@ -140,11 +140,12 @@ fn median_roll_deg(
     }
     // Near a half-turn the rolls straddle +-180°: taken about the first view's, then put back.
     let about = rolls[0];
-    let wrap = |r: f64| (r - about + 540.0).rem_euclid(360.0) - 180.0;
-    rolls.iter_mut().for_each(|r| *r = wrap(*r));
+    let within_half_turn = |d: f64| (d + 540.0).rem_euclid(360.0) - 180.0;
+    rolls
+        .iter_mut()
+        .for_each(|r| *r = within_half_turn(*r - about));
     rolls.sort_by(f64::total_cmp);
-    let m = rolls[rolls.len() / 2] + about;
-    Some((m + 540.0).rem_euclid(360.0) - 180.0)
+    Some(within_half_turn(rolls[rolls.len() / 2] + about))
 }
 
 /// The first round of `--images`: its line counts per view, and the slant it searched where that

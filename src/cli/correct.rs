@@ -183,11 +183,7 @@ fn input_is_video(input: &std::path::Path, readings: &io::Readings) -> Result<bo
     // The content decides where there is one to read (a FIFO is not opened: it would block): a
     // JPEG named `.mp4` is one image, an MP4 named `.jpg` a video.
     let head = if meta.is_file() {
-        let mut head = Vec::new();
-        std::fs::File::open(input)
-            .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64), &mut head))
-            .map_err(|e| anyhow::anyhow!("--input: {}: {e}", input.display()))?;
-        head
+        file_head(input).map_err(|e| anyhow::anyhow!("--input: {}: {e}", input.display()))?
     } else {
         Vec::new()
     };
@@ -557,10 +553,15 @@ fn batch_readings<'a>(
 /// Whether the file at `path` starts as a still image plumbline reads (false where it cannot be
 /// read: the reader names why).
 fn starts_as_image(path: &std::path::Path) -> bool {
+    file_head(path).is_ok_and(|head| plumbline::image::is_still_image(&head))
+}
+
+/// The first bytes of the file at `path`, as many as tell an image format from a video.
+fn file_head(path: &std::path::Path) -> std::io::Result<Vec<u8>> {
     let mut head = Vec::new();
-    std::fs::File::open(path)
-        .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64), &mut head))
-        .is_ok_and(|_| plumbline::image::is_still_image(&head))
+    let file = std::fs::File::open(path)?;
+    std::io::Read::read_to_end(&mut std::io::Read::take(file, 64), &mut head)?;
+    Ok(head)
 }
 
 /// `--fps`: a number or a fraction `N/D` (`30000/1001`, as `ffprobe` reports NTSC's 29.97).
