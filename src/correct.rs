@@ -14,7 +14,8 @@ use crate::warp::{LensModel, WarpMap, Warper};
 /// How a [`Corrector`] works.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CorrectorOptions {
-    /// GPU, CPU, or GPU when available (used by [`Corrector::new`], which opens its own backend).
+    /// GPU, CPU, or GPU when available (used by [`Corrector::new`], which opens its own backend);
+    /// with `Auto`, a frame the GPU cannot hold is levelled on the CPU instead of failing.
     pub backend: BackendChoice,
     /// Output canvas.
     pub canvas: Canvas,
@@ -117,7 +118,8 @@ impl Corrector {
         Ok(c)
     }
 
-    /// A corrector on an open backend (`options.backend` is not consulted).
+    /// A corrector on an open backend; `options.backend` only says what becomes of a frame the GPU
+    /// cannot hold: with `Auto` the CPU twin levels it ([`Corrector::cpu_frames`]), else it fails.
     pub fn on(
         camera: Camera,
         r_ic: Matrix3<f64>,
@@ -131,7 +133,7 @@ impl Corrector {
             lens: LensModel::of(&camera),
             r_ic,
             options,
-            warper: Warper::on(backend)?,
+            warper: Warper::for_choice(backend, options.backend)?,
             engine_name: backend.describe(),
             fallback: None,
         })
@@ -153,7 +155,13 @@ impl Corrector {
             lens: LensModel::of(&camera),
             r_ic,
             options,
-            warper: Warper::with_device(device, queue)?,
+            warper: match Warper::with_device(device, queue)? {
+                Warper::Gpu(mut g) => {
+                    g.set_cpu_fallback(options.backend == BackendChoice::Auto);
+                    Warper::Gpu(g)
+                }
+                cpu => cpu,
+            },
             engine_name: "gpu: caller's device".into(),
             fallback: None,
         })
@@ -170,6 +178,13 @@ impl Corrector {
     /// Why `Auto` fell back to the CPU, if it did.
     pub fn fallback_reason(&self) -> Option<&str> {
         self.fallback.as_deref()
+    }
+
+    /// How many frames the CPU twin levelled because the GPU could not hold them: with
+    /// [`BackendChoice::Auto`] such a frame (a 16-bit frame wider than the device's largest texture,
+    /// turned by the levelling) goes to the CPU instead of failing; with `Gpu` it fails.
+    pub fn cpu_frames(&self) -> u64 {
+        self.warper.cpu_frames()
     }
 
     /// What runs the warp ("cpu" or "gpu: " and the adapter).

@@ -106,6 +106,11 @@ pub enum Error {
     #[error("GPU: {}", one_line(.0))]
     Gpu(String),
 
+    /// A frame the device cannot hold even one output row of (its binding size and largest texture
+    /// side); the CPU twin levels it, and [`crate::BackendChoice::Auto`] hands it there itself.
+    #[error("GPU: {}", one_line(.0))]
+    DeviceLimit(String),
+
     /// An image codec error without a file attached (the codec's text is the message, not the
     /// `source`).
     #[error("image: {}", one_line(.0))]

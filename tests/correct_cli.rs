@@ -528,6 +528,65 @@ fn bad_images_and_homographies_get_one_clear_line() {
 }
 
 #[test]
+fn a_panorama_the_gpu_cannot_hold_is_refused_by_gpu_and_levelled_on_the_cpu_by_auto() {
+    let Some(ctx) = crate::util::gpu() else {
+        return;
+    };
+    let dir = TempDir::new("panorama");
+    // A 20000x1000 RGB16 panorama (four 16-bit words a pixel on the device: 160 MB) turned 3°:
+    // each output row reads all 1000 input rows, more than lavapipe's 128 MiB binding holds.
+    let (w, h) = (20000u32, 1000u32);
+    let data: Vec<u8> = (0..w as usize * h as usize * 3)
+        .flat_map(|i| (((i * 2654435761) >> 7) as u16).to_le_bytes())
+        .collect();
+    let frame = dir.join("pano.ppm");
+    write_image(
+        &Image::from_raw(w, h, PixelFormat::Rgb16, data).expect("image"),
+        &frame,
+    )
+    .expect("write");
+    let (s, c) = 3f64.to_radians().sin_cos();
+    let (cx, cy) = ((w - 1) as f64 / 2.0, (h - 1) as f64 / 2.0);
+    let hm = dir.write(
+        "turn.json",
+        &format!(
+            r#"{{"H": [[{c}, {}, {}], [{s}, {c}, {}], [0, 0, 1]]}}"#,
+            -s,
+            cx - c * cx + s * cy,
+            cy - s * cx - c * cy
+        ),
+    );
+    let run = |backend: &str, out: &str| Cmd::warp(dir.path(), backend, &hm).io(&frame, out);
+    let device_holds_it = ctx.limits.max_storage_buffer_binding_size >= 8 * w as u64 * h as u64
+        && ctx.limits.max_texture_dimension_2d >= w;
+    let cpu = run("cpu", "cpu.ppm").ok();
+    assert!(
+        cpu.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&cpu.stderr)
+    );
+    let auto = run("auto", "auto.ppm").ok();
+    let note = String::from_utf8_lossy(&auto.stderr).to_string();
+    let levelled = |name: &str| read_image(&dir.join(name)).expect("read");
+    if device_holds_it {
+        assert!(note.is_empty(), "{note}");
+        return;
+    }
+    assert!(
+        note.contains("1 frame(s) over the GPU's limits") && note.contains("CPU backend"),
+        "{note}"
+    );
+    assert_eq!(
+        levelled("auto.ppm"),
+        levelled("cpu.ppm"),
+        "auto is the CPU's result"
+    );
+    let refused = run("gpu", "gpu.ppm").fails(&["pano.ppm", "--backend cpu", "20000x1000"]);
+    assert!(!refused.contains('\n'), "one line: {refused}");
+    assert!(!dir.join("gpu.ppm").exists(), "a refused frame left output");
+}
+
+#[test]
 fn devices_lists_the_adapter_the_tests_run_on() {
     let dir = TempDir::new("devices");
     let out = plumbline(dir.path()).arg("devices").ok();

@@ -556,6 +556,74 @@ fn tiled_frames_equal_untiled_frames() {
     assert_eq!(got, expected, "tiling changed the result");
 }
 
+/// Each frame warped by its map through [`GpuWarper::warp_stream`], with its index, as handed out.
+fn stream_all(warper: &mut GpuWarper, maps: &[WarpMap], frames: &[Image]) -> Vec<(usize, Image)> {
+    let mut streamed = Vec::new();
+    warper
+        .warp_stream(maps.iter().copied().zip(frames.iter()), |i, _, img| {
+            streamed.push((i, img.clone()));
+            Ok(())
+        })
+        .expect("stream");
+    streamed
+}
+
+/// A frame turned a quarter turn about its centre: each output row reads every input row.
+fn quarter_turn(w: u32, h: u32) -> WarpMap {
+    let cy = (h - 1) as f64 / 2.0;
+    // Input centre (cx, cy) onto the output's (cy, cx): x' = 2 cy - y, y' = x.
+    let hm = Matrix3::new(0.0, -1.0, 2.0 * cy, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    WarpMap::homography(&hm, (w, h), (h, w)).expect("map")
+}
+
+#[test]
+fn a_frame_over_the_device_limits_fails_on_gpu_and_goes_to_the_cpu_on_auto() {
+    let Some(ctx) = gpu() else { return };
+    let (w, h) = (64, 96);
+    let turned = quarter_turn(w, h);
+    let straight = correction_map(w, h);
+    let frames: Vec<Image> = (0..3)
+        .map(|i| test_image(w, h, PixelFormat::Rgba16, 60 + i))
+        .collect();
+    // A 16 KiB binding holds 32 input rows of 512 bytes: enough for the slight tilt of the
+    // correction map in bands, never for the quarter turn, whose every output row reads all 96.
+    let strict = plumbline::warp::gpu::GpuWarperOptions {
+        max_binding_bytes: Some(16384),
+        ..Default::default()
+    };
+    let mut refusing = GpuWarper::with_options(&ctx.device, &ctx.queue, strict).expect("warper");
+    let err = refusing
+        .warp(&turned, &frames[0])
+        .expect_err("over the limits");
+    assert!(
+        matches!(err, plumbline::Error::DeviceLimit(_))
+            && err.to_string().contains("--backend cpu"),
+        "{err}"
+    );
+    assert_eq!(refusing.cpu_frames(), 0);
+    // Auto's warper levels it on the CPU: the CPU twin's result, byte for byte, one or many.
+    let falling = plumbline::warp::gpu::GpuWarperOptions {
+        cpu_fallback: true,
+        ..strict
+    };
+    let mut warper = GpuWarper::with_options(&ctx.device, &ctx.queue, falling).expect("warper");
+    let single = warper.warp(&turned, &frames[0]).expect("fallback");
+    assert_eq!(single, warp_cpu(&turned, &frames[0]).expect("cpu"));
+    assert_eq!(warper.cpu_frames(), 1);
+    let streamed = stream_all(&mut warper, &[straight, turned, straight], &frames);
+    let order: Vec<usize> = streamed.iter().map(|(i, _)| *i).collect();
+    assert_eq!(order, [0, 1, 2], "frames handed out in order");
+    assert_eq!(streamed[1].1, warp_cpu(&turned, &frames[1]).expect("cpu"));
+    let mut alone = GpuWarper::with_options(&ctx.device, &ctx.queue, strict).expect("warper");
+    for i in [0, 2] {
+        let expected = alone
+            .warp(&straight, &frames[i])
+            .expect("within the limits");
+        assert_eq!(streamed[i].1, expected, "frame {i} stays on the GPU");
+    }
+    assert_eq!(warper.cpu_frames(), 2);
+}
+
 #[test]
 fn streamed_frames_equal_single_frames_and_gpu_agrees_with_cpu() {
     let Some(ctx) = gpu() else { return };
@@ -565,13 +633,7 @@ fn streamed_frames_equal_single_frames_and_gpu_agrees_with_cpu() {
         .map(|i| test_image(w, h, PixelFormat::Rgb8, 40 + i))
         .collect();
     let maps: Vec<WarpMap> = (0..5).map(|_| correction_map(w, h)).collect();
-    let mut streamed = Vec::new();
-    warper
-        .warp_stream(maps.iter().copied().zip(frames.iter()), |i, _, img| {
-            streamed.push((i, img.clone()));
-            Ok(())
-        })
-        .expect("stream");
+    let streamed = stream_all(&mut warper, &maps, &frames);
     assert_eq!(streamed.len(), 5);
     for (i, img) in &streamed {
         let single = warper.warp(&maps[*i], &frames[*i]).expect("single");

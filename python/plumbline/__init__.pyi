@@ -102,6 +102,11 @@ class Corrector:
     @property
     def fallback_reason(self) -> Optional[str]:
         """Why "auto" fell back to the CPU, or None."""
+    @property
+    def cpu_frames(self) -> int:
+        """How many frames "auto" levelled on the CPU because the GPU could not hold them (a
+        16-bit frame wider than the device's largest texture, turned by the levelling); "gpu"
+        refuses them."""
     def homography(self, theta_deg: float, phi_deg: float) -> npt.NDArray[np.float64]:
         """The (3, 3) homography of a reading: undistorted input pixel -> output pixel."""
     def output_size(self, theta_deg: float, phi_deg: float) -> Tuple[int, int]:

@@ -52,9 +52,11 @@ fn py_error(e: Error) -> PyErr {
             }
             _ => PyOSError::new_err(message),
         },
-        Error::NoAdapter(_) | Error::RequestDevice(_) | Error::Poll(_) | Error::Gpu(_) => {
-            PyRuntimeError::new_err(message)
-        }
+        Error::NoAdapter(_)
+        | Error::RequestDevice(_)
+        | Error::Poll(_)
+        | Error::Gpu(_)
+        | Error::DeviceLimit(_) => PyRuntimeError::new_err(message),
         // A setting is named by the argument that set it ("min_length: minimum line length must
         // be > 0, got -5"), as the command-line tool names its flag.
         Error::Setting { field, .. } => match argument_for_setting(field) {
@@ -910,6 +912,13 @@ impl Corrector {
     #[getter]
     fn fallback_reason(&self) -> Option<String> {
         self.fallback.clone()
+    }
+
+    /// How many frames "auto" levelled on the CPU because the GPU could not hold them (a 16-bit
+    /// frame wider than the device's largest texture, turned by the levelling); "gpu" refuses them.
+    #[getter]
+    fn cpu_frames(&self) -> u64 {
+        lock(&self.inner).cpu_frames()
     }
 
     /// The homography (3, 3) of a reading: undistorted input pixel -> output pixel.

@@ -156,7 +156,10 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             check_output_type(&a.output, frame.format)?;
             let mut corrector = Corrector::on(cam, cal.r_ic, options, &a.backend.open()?)?;
             let metadata = a.write.metadata(&a.input, true)?;
-            let (img, h) = corrector.correct(&frame, &reading)?;
+            let (img, h) = corrector
+                .correct(&frame, &reading)
+                .with_context(|| a.input.display().to_string())?;
+            super::note_cpu_frames(corrector.cpu_frames());
             write_image_with(&img, &a.output, &metadata)?;
             if let Some(hp) = &a.homography_out {
                 io::write_homography(hp, &h)?;
@@ -310,6 +313,7 @@ fn run_batch(
             |done| progress_open("correcting", "frames", done, start),
             &mut record,
         )?;
+        super::note_cpu_frames(corrector.cpu_frames());
         if let Some(l) = log {
             l.finish()?;
         }
@@ -338,6 +342,7 @@ fn run_batch(
         |done, total| progress("correcting", "frames", done, total, start),
         &mut record,
     )?;
+    super::note_cpu_frames(corrector.cpu_frames());
     if let Some(l) = log {
         l.finish()?;
     }
@@ -662,7 +667,11 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
     }
     // A homography of the caller's own: the orientation tag stays as the input's.
     let metadata = a.write.metadata(&a.input, false)?;
-    let img = Warper::on(&a.backend.open()?)?.warp(&map, &src)?;
+    let mut warper = Warper::for_choice(&a.backend.open()?, a.backend.backend)?;
+    let img = warper
+        .warp(&map, &src)
+        .with_context(|| a.input.display().to_string())?;
+    super::note_cpu_frames(warper.cpu_frames());
     write_image_with(&img, &a.output, &metadata)?;
     Ok(())
 }

@@ -225,6 +225,17 @@ pub(crate) fn note_fallback(reason: Option<&str>) {
     }
 }
 
+/// Notes on stderr the frames `auto` levelled on the CPU because the GPU could not hold them.
+pub(crate) fn note_cpu_frames(frames: u64) {
+    if frames > 0 {
+        let _ = writeln!(
+            std::io::stderr(),
+            "plumbline: {frames} frame(s) over the GPU's limits (a binding or texture too small for \
+             one output row); levelled on the CPU backend"
+        );
+    }
+}
+
 /// A progress bar on stderr when it is a terminal.
 /// Progress of a stream whose length is not known ahead (a video): frames done and the rate.
 pub(crate) fn progress_open(stage: &str, unit: &str, done: usize, start: Instant) {

@@ -281,6 +281,11 @@ pub struct GpuWarperOptions {
     pub max_binding_bytes: Option<u64>,
     /// How the input rows are held.
     pub input_layout: InputLayout,
+    /// Warps a frame the device cannot hold even one output row of ([`Error::DeviceLimit`]: a
+    /// 16-bit frame wider than the largest texture, turned by the levelling) with the CPU twin
+    /// instead of refusing it, counted in [`GpuWarper::cpu_frames`]. Off by default: a caller that
+    /// asked for the GPU gets the error.
+    pub cpu_fallback: bool,
 }
 
 /// Warps frames on a borrowed device, reusing buffers and pipelines from frame to frame.
@@ -304,6 +309,10 @@ pub struct GpuWarper {
     /// The output storage buffer is mapped directly (device created with
     /// `MAPPABLE_PRIMARY_BUFFERS`): no copy into a separate readback buffer.
     unified: bool,
+    /// Frames over the device's limits go to the CPU twin ([`GpuWarperOptions::cpu_fallback`]).
+    cpu_fallback: bool,
+    /// How many frames the CPU twin warped for that reason.
+    cpu_frames: u64,
 }
 
 /// Buffers in flight for overlapping upload and compute.
@@ -347,7 +356,29 @@ impl GpuWarper {
             unified: device
                 .features()
                 .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS),
+            cpu_fallback: options.cpu_fallback,
+            cpu_frames: 0,
         })
+    }
+
+    /// Whether frames over the device's limits go to the CPU twin
+    /// ([`GpuWarperOptions::cpu_fallback`]).
+    pub fn set_cpu_fallback(&mut self, on: bool) {
+        self.cpu_fallback = on;
+    }
+
+    /// How many frames the CPU twin warped because the device could not hold them (with
+    /// [`GpuWarperOptions::cpu_fallback`]), since this warper was made.
+    pub fn cpu_frames(&self) -> u64 {
+        self.cpu_frames
+    }
+
+    /// Whether `planned` failed on the device's limits and the CPU twin takes the frame instead
+    /// (counting it); any other outcome is left to the caller.
+    fn falls_back(&mut self, planned: &Result<()>) -> bool {
+        let over = self.cpu_fallback && matches!(planned, Err(Error::DeviceLimit(_)));
+        self.cpu_frames += u64::from(over);
+        over
     }
 
     /// Whether frames `width` pixels wide use the image layout (`textureGather`).
@@ -766,6 +797,10 @@ impl GpuWarper {
             &mut tiles,
             &mut self.tile_stack,
         );
+        if self.falls_back(&planned) {
+            self.tiles = tiles;
+            return super::warp_cpu_view(map, src, dst);
+        }
         let result = planned.and_then(|()| self.warp_tiles(map, src, dst.data, &tiles));
         self.tiles = tiles;
         result
@@ -850,13 +885,25 @@ impl GpuWarper {
             let src: &Image = frame.borrow();
             map.check_input(src)?;
             let limits = self.tile_limits();
-            tiles::plan_into(
+            let planned = tiles::plan_into(
                 &map,
                 &tile_cost(src.format),
                 &limits,
                 &mut self.tiles,
                 &mut self.tile_stack,
-            )?;
+            );
+            if self.falls_back(&planned) {
+                // In order: the frame in flight is handed out before this one.
+                if let Some((prev, f, mut out)) = in_flight.take() {
+                    self.readback(prev % SLOTS, &mut out)?;
+                    sink(prev, f, out)?;
+                }
+                let mut out = buffer()?;
+                super::warp_cpu_into(&map, src, &mut out)?;
+                sink(n, frame, out)?;
+                continue;
+            }
+            planned?;
             let single = (self.tiles.len() == 1).then(|| self.tiles[0]);
             let slot = n % SLOTS;
             if single.is_some_and(|t| !self.fits(self.tile_shape(&map, src.format, &t))) {

@@ -20,7 +20,7 @@ pub mod tiles;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
-use crate::backend::Backend;
+use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::geometry::lens;
 use crate::geometry::{Camera, Distortion};
@@ -1149,6 +1149,32 @@ impl Warper {
     #[cfg(feature = "gpu")]
     pub fn with_device(device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Self> {
         Ok(Warper::Gpu(Box::new(gpu::GpuWarper::new(device, queue)?)))
+    }
+
+    /// The warp engine of `backend` as `choice` opened it: with [`BackendChoice::Auto`] a frame the
+    /// device cannot hold goes to the CPU twin instead of failing
+    /// ([`gpu::GpuWarperOptions::cpu_fallback`]; counted in [`Warper::cpu_frames`]).
+    pub fn for_choice(backend: &Backend, choice: BackendChoice) -> Result<Self> {
+        Ok(match Self::on(backend)? {
+            #[cfg(feature = "gpu")]
+            Warper::Gpu(mut g) => {
+                g.set_cpu_fallback(choice == BackendChoice::Auto);
+                Warper::Gpu(g)
+            }
+            cpu => {
+                let _ = choice;
+                cpu
+            }
+        })
+    }
+
+    /// How many frames the CPU twin warped because the GPU could not hold them (0 on the CPU).
+    pub fn cpu_frames(&self) -> u64 {
+        match self {
+            Warper::Cpu => 0,
+            #[cfg(feature = "gpu")]
+            Warper::Gpu(g) => g.cpu_frames(),
+        }
     }
 
     /// Applies `map` to `src` into `dst`, reusing `dst`'s allocation.

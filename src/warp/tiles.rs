@@ -157,7 +157,7 @@ pub fn plan_into(
         } else {
             // What overflows is the input one row reads, not the row itself (a 16-bit panorama
             // wider than the largest texture, turned by the levelling, reads most of its rows).
-            return Err(Error::Gpu(format!(
+            return Err(Error::DeviceLimit(format!(
                 "one output row of this {}x{} frame ({} bytes) and the {sn} input rows it reads \
                  ({} bytes) do not fit the device's {max_binding}-byte storage binding and its \
                  {}-row limit; the CPU backend (--backend cpu) levels it",
