@@ -143,6 +143,34 @@ fn png_claiming(w: u32, h: u32) -> Vec<u8> {
 }
 
 #[test]
+fn a_jpeg_with_a_scan_per_component_decodes_as_its_interleaved_twin() {
+    // Baseline JPEGs whose components come in separate scans (jpegtran -scans, lossless), with
+    // vertical chroma subsampling: zune-jpeg 0.5.15 decoded them into green stripes (tests/data/jpeg).
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/jpeg");
+    let pairs: [(&str, &[&str]); 2] = [
+        (
+            "interleaved-420.jpg",
+            &["scan-per-component-420.jpg", "luma-then-chroma-420.jpg"],
+        ),
+        ("interleaved-440.jpg", &["scan-per-component-440.jpg"]),
+    ];
+    for (twin, layouts) in pairs {
+        let expected = read_image(&data.join(twin)).expect(twin);
+        assert_eq!(
+            (expected.width, expected.height, expected.format),
+            (160, 120, PixelFormat::Rgb8)
+        );
+        for name in layouts {
+            let got = read_image(&data.join(name)).expect(name);
+            assert!(
+                got.data == expected.data,
+                "{name} decodes differently from {twin}"
+            );
+        }
+    }
+}
+
+#[test]
 fn a_truncated_jpeg_is_refused() {
     let dir = TempDir::new("jpegcut");
     let h = identity(&dir);
@@ -702,6 +730,7 @@ struct Page {
     bits: u16,
     float: bool,
     subfile: Option<u32>,
+    fill_order: Option<u64>,
 }
 
 impl Page {
@@ -712,6 +741,7 @@ impl Page {
             bits: 8,
             float: false,
             subfile: None,
+            fill_order: None,
         }
     }
 }
@@ -753,7 +783,7 @@ fn tiff_file(pages: &[Page], big_endian: bool, big_tiff: bool) -> Vec<u8> {
             entries.push((254, false, kind.into()));
         }
         let data_len = (p.w * p.h * u32::from(p.bits) / 8) as u64;
-        let count = 8 + usize::from(p.subfile.is_some());
+        let count = 8 + usize::from(p.subfile.is_some()) + usize::from(p.fill_order.is_some());
         let entry_bytes = if big_tiff { 20 } else { 12 };
         let ifd_len = if big_tiff { 8 } else { 2 } + count * entry_bytes + word;
         let data_at = (out.len() + ifd_len) as u64;
@@ -762,6 +792,9 @@ fn tiff_file(pages: &[Page], big_endian: bool, big_tiff: bool) -> Vec<u8> {
             (257, false, p.h.into()),
             (258, true, p.bits.into()),
             (262, true, 1),
+        ]);
+        entries.extend(p.fill_order.map(|f| (266, true, f)));
+        entries.extend([
             (273, false, data_at),
             (278, false, p.h.into()),
             (279, false, data_len),
@@ -1003,6 +1036,86 @@ fn an_arithmetic_coded_jpeg_is_named_or_read() {
     assert!(!dir.join("out.png").exists());
 }
 
+/// What a TIFF's `ExtraSamples` and `FillOrder` say of its samples, which decoders ignore: an
+/// associated (premultiplied) alpha is divided out, as libtiff's readers do; an extra sample of
+/// unspecified meaning (which decoders drop) and bits in reversed order are refused by name.
+#[test]
+fn a_tiffs_premultiplied_alpha_is_divided_out_and_unread_samples_are_refused() {
+    let dir = TempDir::new("tiff-samples");
+    // Straight RGBA with every alpha from 0 to 255, premultiplied as a compositor stores it.
+    let (w, h) = (64u32, 4u32);
+    let straight: Vec<u8> = (0..w * h)
+        .flat_map(|i| {
+            let a = (i % 256) as u8;
+            [(i * 37 % 256) as u8, (i * 91 % 256) as u8, 200, a]
+        })
+        .collect();
+    let straight = Image::from_raw(w, h, PixelFormat::Rgba8, straight).expect("image");
+    let mut premultiplied = straight.clone();
+    for px in premultiplied.data.chunks_exact_mut(4) {
+        let a = u32::from(px[3]);
+        for c in &mut px[..3] {
+            *c = ((u32::from(*c) * a + 127) / 255) as u8;
+        }
+    }
+    let path = dir.join("assoc.tif");
+    write_image(&premultiplied, &path).expect("write");
+    // The writer declares ExtraSamples 2 (unassociated): made 1 (associated), then 0 (unspecified).
+    let mut bytes = std::fs::read(&path).expect("bytes");
+    let at = u32::from_le_bytes(bytes[4..8].try_into().expect("offset")) as usize;
+    let n = u16::from_le_bytes([bytes[at], bytes[at + 1]]) as usize;
+    let extra = (0..n)
+        .map(|k| at + 2 + 12 * k)
+        .find(|&e| bytes[e..e + 2] == 338u16.to_le_bytes())
+        .expect("an ExtraSamples entry")
+        + 8;
+    bytes[extra] = 1;
+    std::fs::write(&path, &bytes).expect("write");
+    let back = read_image(&path).expect("associated alpha");
+    assert_eq!(back.format, PixelFormat::Rgba8);
+    let decoded = decode_image(&bytes, "assoc.tif", &ReadOptions::default()).expect("memory");
+    assert!(
+        decoded.data == back.data,
+        "the file and memory readers agree"
+    );
+    // Dividing out the rounding of an 8-bit premultiplication: within 255 / (2 alpha) + 1 levels.
+    let mut worst = 0i32;
+    for (got, want) in back.data.chunks_exact(4).zip(straight.data.chunks_exact(4)) {
+        let a = i32::from(want[3]);
+        assert_eq!(got[3], want[3], "alpha kept");
+        let bound = if a == 0 { 255 } else { 255 / (2 * a) + 1 };
+        for c in 0..3 {
+            let e = (i32::from(got[c]) - i32::from(want[c])).abs();
+            assert!(e <= bound, "alpha {a}: {} for {}", got[c], want[c]);
+            if a >= 64 {
+                worst = worst.max(e);
+            }
+        }
+    }
+    assert!(worst <= 2, "at alpha >= 64 off by {worst}");
+    bytes[extra] = 0;
+    std::fs::write(&path, &bytes).expect("write");
+    let e = read_error(&path);
+    assert!(
+        e.contains("assoc.tif") && e.contains("unspecified meaning"),
+        "{e}"
+    );
+    let reversed = dir.join("fill2.tif");
+    let page = Page {
+        fill_order: Some(2),
+        ..Page::gray8(16, 8)
+    };
+    std::fs::write(&reversed, tiff_file(&[page], false, false)).expect("write");
+    let e = read_error(&reversed);
+    assert!(e.contains("fill2.tif") && e.contains("FillOrder 2"), "{e}");
+    let usual = Page {
+        fill_order: Some(1),
+        ..page
+    };
+    std::fs::write(&reversed, tiff_file(&[usual], true, true)).expect("write");
+    assert_eq!(read_image(&reversed).expect("FillOrder 1").width, 16);
+}
+
 /// The TIFF writer: every type it keeps reads back exactly (one strip and many), RGBA declares its
 /// alpha (`ExtraSamples` = 2, unassociated, as TIFF 6.0 requires of a fourth sample and as Pillow
 /// writes it), the resolution fields the baseline requires (72 pixels per inch, libtiff's
@@ -1057,6 +1170,47 @@ fn tiff_output_is_baseline_with_its_alpha_declared() {
     }
 }
 
+/// A stream of PNM images in one file (`ffmpeg -f image2pipe -c:v pgm`, `cat`): the decoders read
+/// the first and drop the rest; refused, whichever reader takes the kind, from a file and from
+/// memory. Whitespace after the last sample is not another image.
+#[test]
+fn a_pnm_file_holding_more_than_one_image_is_refused() {
+    let dir = TempDir::new("pnm-stream");
+    let one = |magic: &str, maxval: u32, samples: &[u8]| {
+        [format!("{magic}\n2 1\n{maxval}\n").as_bytes(), samples].concat()
+    };
+    let p5 = one("P5", 255, &[1, 2]);
+    let p5_10bit = one("P5", 1023, &[0, 1, 3, 255]);
+    let p2 = one("P2", 255, b"1 2\n");
+    let pam = b"P7\nWIDTH 2\nHEIGHT 1\nDEPTH 1\nMAXVAL 255\nTUPLTYPE GRAYSCALE\nENDHDR\n\x01\x02"
+        .to_vec();
+    for (name, first) in [
+        ("p5.pgm", &p5),
+        ("p5_10bit.pgm", &p5_10bit),
+        ("p2.pgm", &p2),
+        ("frame.pam", &pam),
+    ] {
+        let path = dir.join(name);
+        let trailing = [&first[..], b"\n\n"].concat();
+        std::fs::write(&path, &trailing).expect("write");
+        assert_eq!(
+            read_image(&path).expect(name).width,
+            2,
+            "{name} with a newline after"
+        );
+        let two = [&first[..], &first[..]].concat();
+        std::fs::write(&path, &two).expect("write");
+        let needle = "holds more than one image";
+        let e = read_error(&path);
+        assert!(e.contains(needle) && e.contains(name), "{e}");
+        let m = decode_image(&two, name, &ReadOptions::default())
+            .map(|i| i.width)
+            .expect_err(name)
+            .to_string();
+        assert!(m.contains(needle), "{m}");
+    }
+}
+
 /// A PGM/PPM of another maxval (10-bit, 12-bit) is scaled by the decoder, which would clamp a sample
 /// above its maxval silently: refused, naming the sample, from a file and from memory.
 #[test]
@@ -1071,8 +1225,26 @@ fn a_pnm_sample_above_its_maxval_is_refused_not_clamped() {
     over[last..].copy_from_slice(&2000u16.to_be_bytes());
     let mut over8 = b"P6\n1 1\n100\n".to_vec();
     over8.extend_from_slice(&[5, 101, 7]);
+    // Plain (ASCII) and PAM files are parsed by the decoder, which clamps as well.
+    let plain = b"P2\n3 2\n100\n0 100 50\n7 99 1\n".to_vec();
+    let plain_over = b"P3 1 2 100 1 2 3\n4 5 300\n".to_vec();
+    let pam_header = b"P7\nWIDTH 3\nHEIGHT 2\nDEPTH 1\nMAXVAL 1023\nTUPLTYPE GRAYSCALE\nENDHDR\n";
+    let pam = [&pam_header[..], &within[within.len() - 12..]].concat();
+    let pam_over = [&pam_header[..], &over[over.len() - 12..]].concat();
     for (name, bytes, refused) in [
         ("within.pgm", &within, None),
+        ("plain.pgm", &plain, None),
+        ("within.pam", &pam, None),
+        (
+            "plain_over.ppm",
+            &plain_over,
+            Some("sample 5 is 300, above the header's maxval 100"),
+        ),
+        (
+            "over.pam",
+            &pam_over,
+            Some("sample 5 is 2000, above the header's maxval 1023"),
+        ),
         (
             "over.pgm",
             &over,
@@ -1089,7 +1261,7 @@ fn a_pnm_sample_above_its_maxval_is_refused_not_clamped() {
         match refused {
             None => {
                 let img = read_image(&path).expect(name);
-                assert_eq!(img.format, PixelFormat::Gray16);
+                assert_eq!((img.width, img.height), (3, 2), "{name}");
             }
             Some(needle) => {
                 let e = read_error(&path);

@@ -12,8 +12,10 @@
 //! that component's own size), and checks the restart markers' sequence. It neither dequantises
 //! nor transforms, so it costs a fraction of a decode.
 //!
-//! Tolerated, as libjpeg tolerates them (it only warns): a few extraneous bytes between a scan's
-//! last block and the next marker, which some cameras write (more are a scan decoded out of step). Not checked: arithmetic-coded scans (the
+//! Tolerated, as libjpeg tolerates them (it only warns): up to [`MAX_EXTRANEOUS_BYTES`] extraneous
+//! bytes between a scan's last block and the next marker, which some webcams write (more are a
+//! scan decoded out of step). A flipped bit that keeps the Huffman codes in step (a coefficient
+//! changed) cannot be seen without the picture, by this walk or by libjpeg. Not checked: arithmetic-coded scans (the
 //! default build refuses them by name; the `turbojpeg` build's decoder reports their damage) and
 //! frames whose height comes later in a DNL segment.
 
@@ -32,9 +34,11 @@ const SOF_PROGRESSIVE: u8 = 0xc2;
 const LOOKUP_BITS: u32 = 9;
 
 /// Bytes tolerated between a scan's (or restart interval's) last block and the marker after it.
-/// libjpeg only warns of them ("N extraneous bytes before marker"), and some cameras write a byte
-/// or two; a scan decoded out of step after a lost piece leaves hundreds.
-const MAX_EXTRANEOUS_BYTES: usize = 64;
+/// libjpeg only warns of them ("N extraneous bytes before marker"), and some webcams write a byte
+/// or two; a scan decoded out of step after a lost piece leaves hundreds, after one flipped bit
+/// as few as a dozen or two. Measured on single-bit flips of the project's photos (600 each,
+/// seeded): 64 let through half the flips that 4 refuses, and 0 refuses only one more.
+const MAX_EXTRANEOUS_BYTES: usize = 4;
 
 /// The last coefficient index of a block (zig-zag order).
 const LAST_COEFFICIENT: usize = 63;
@@ -761,6 +765,30 @@ mod tests {
                 check_scans(&holed).is_err(),
                 "{name} with a zeroed hole passed"
             );
+        }
+    }
+
+    #[test]
+    fn a_few_extraneous_bytes_pass_and_more_are_a_scan_out_of_step() {
+        // Webcams write a byte or two before EOI (libjpeg: "2 extraneous bytes before marker
+        // 0xd9"); a stream decoded out of step after a flipped bit can leave as few as 23.
+        for name in ["building.jpg", "building_restart.jpg"] {
+            let whole = asset(name);
+            let eoi = whole.len() - 2;
+            for n in [1, MAX_EXTRANEOUS_BYTES, MAX_EXTRANEOUS_BYTES + 1, 23] {
+                let mut padded = whole[..eoi].to_vec();
+                padded.extend(std::iter::repeat_n(0x55, n));
+                padded.extend_from_slice(&whole[eoi..]);
+                let checked = check_scans(&padded);
+                if n <= MAX_EXTRANEOUS_BYTES {
+                    assert_eq!(checked, Ok(()), "{name} with {n} extraneous bytes");
+                } else {
+                    assert!(
+                        matches!(checked, Err(Damage::Corrupt { .. })),
+                        "{name} with {n} extraneous bytes: {checked:?}"
+                    );
+                }
+            }
         }
     }
 

@@ -3,7 +3,9 @@
 //! no zeroing first (the `image` crate's PNM decoder goes through a `BufReader` and a zeroed
 //! buffer: 50-56 ms for a 12 MP RGB8 frame against 6 ms this way from the page cache, the buffer
 //! backed by huge pages). Anything else PNM (`P7`, ASCII `P2`/`P3`, other maxvals) is left to the
-//! `image` crate.
+//! `image` crate, after a pass here that refuses a sample above the maxval (which it would clamp).
+//! A file holding a second image after the first (a stream of PGMs) is refused, whoever decodes
+//! it.
 
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
@@ -49,9 +51,17 @@ fn parse_header(head: &[u8]) -> Option<Header> {
 /// A binary PGM/PPM header's fields: whether it is `P6` (colour), width, height and maxval, and
 /// the offset of the first sample; `None` where `head` is not such a header.
 fn parse_fields(head: &[u8]) -> Option<(bool, [u32; 3], usize)> {
-    let color = match head.get(..2)? {
-        b"P5" => false,
-        b"P6" => true,
+    match head.get(..2)? {
+        b"P5" | b"P6" => parse_any_fields(head).map(|(kind, f, at)| (kind == b'6', f, at)),
+        _ => None,
+    }
+}
+
+/// The header fields of a PGM/PPM, binary or plain (`P2`, `P3`, `P5`, `P6`): the magic's digit,
+/// width, height and maxval, and the offset of the first sample.
+fn parse_any_fields(head: &[u8]) -> Option<(u8, [u32; 3], usize)> {
+    let kind = match head.get(..2)? {
+        [b'P', k @ (b'2' | b'3' | b'5' | b'6')] => *k,
         _ => return None,
     };
     let mut at = 2usize;
@@ -87,35 +97,130 @@ fn parse_fields(head: &[u8]) -> Option<(bool, [u32; 3], usize)> {
     if !head.get(at)?.is_ascii_whitespace() {
         return None;
     }
-    Some((color, fields, at + 1))
+    Some((kind, fields, at + 1))
 }
 
-/// Refuses a binary PGM/PPM of a maxval other than 255 and 65535 (which the `image` crate reads,
-/// scaling its samples) holding a sample above its maxval: the decoder would clamp it silently,
-/// and such a file is damaged or mislabelled. `head` is the file's first bytes and `file` reads it
-/// from its start.
+/// How a PNM file's samples are laid out after its header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Layout {
+    /// Samples in the image (pixels times channels).
+    samples: u64,
+    /// Plain (`P2`, `P3`: decimal numbers) rather than binary.
+    plain: bool,
+    maxval: u32,
+    /// Offset of the first sample.
+    data_at: usize,
+}
+
+/// The sample layout of a PGM/PPM (`P2`, `P3`, `P5`, `P6`) or PAM (`P7`) whose header is at the
+/// start of `head`; `None` where it is none of these (or its header runs past `head`: the decoder
+/// names what is wrong).
+fn layout(head: &[u8]) -> Option<Layout> {
+    if head.starts_with(b"P7") {
+        return pam_layout(head);
+    }
+    let (kind, [w, h, maxval], data_at) = parse_any_fields(head)?;
+    let channels = if matches!(kind, b'3' | b'6') { 3 } else { 1 };
+    Some(Layout {
+        samples: u64::from(w) * u64::from(h) * channels,
+        plain: matches!(kind, b'2' | b'3'),
+        maxval,
+        data_at,
+    })
+}
+
+/// A PAM header (`P7`, then `WIDTH`, `HEIGHT`, `DEPTH`, `MAXVAL`, `TUPLTYPE` lines and comments,
+/// up to `ENDHDR`) as a [`Layout`].
+fn pam_layout(head: &[u8]) -> Option<Layout> {
+    let end = head.windows(7).position(|w| w == b"ENDHDR\n")? + 7;
+    let text = std::str::from_utf8(&head[2..end]).ok()?;
+    let (mut w, mut h, mut depth, mut maxval) = (None, None, None, None);
+    for line in text.lines().map(str::trim) {
+        let mut words = line.split_ascii_whitespace();
+        let field = match words.next() {
+            Some("WIDTH") => &mut w,
+            Some("HEIGHT") => &mut h,
+            Some("DEPTH") => &mut depth,
+            Some("MAXVAL") => &mut maxval,
+            _ => continue,
+        };
+        *field = Some(words.next()?.parse::<u32>().ok()?);
+    }
+    Some(Layout {
+        samples: u64::from(w?) * u64::from(h?) * u64::from(depth?),
+        plain: false,
+        maxval: maxval?,
+        data_at: end,
+    })
+}
+
+/// Refuses a PNM file holding another image after its first (`ffmpeg -f image2pipe -c:v pgm`
+/// writes such streams): the decoder would read the first and drop the rest. `rest` reads the
+/// file from just after the first image's last sample.
+fn check_one_image(rest: &mut dyn Read, path: &Path) -> Result<()> {
+    let mut after = Vec::with_capacity(PNM_TRAILER_BYTES);
+    rest.take(PNM_TRAILER_BYTES as u64)
+        .read_to_end(&mut after)
+        .map_err(|e| Error::io(path, e))?;
+    let next = after.iter().position(|b| !b.is_ascii_whitespace());
+    match next.map(|i| &after[i..]) {
+        Some([b'P', b'1'..=b'7', sep, ..]) if sep.is_ascii_whitespace() => Err(Error::parse(
+            path,
+            "holds more than one image (another PNM header follows the first image's samples), \
+             and plumbline reads one frame a file: split it first (e.g. `pamsplit`)",
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Bytes after a PNM image's samples looked at for another image's header.
+const PNM_TRAILER_BYTES: usize = 64;
+
+/// Refuses a PNM file (`P2`, `P3`, `P5`, `P6`, `P7`) that the `image` crate reads, scaling or
+/// parsing its samples, holding a sample above its maxval (the decoder would clamp it silently:
+/// the file is damaged or mislabelled), or another image after its first ([`check_one_image`]).
+/// Binary samples are checked where the maxval is other than 255 and 65535 (every value fits
+/// those), plain ones always. `head` is the file's first bytes and `file` reads it from its start;
+/// a file that ends early or holds what is not a sample is left to the decoder to name.
 pub(super) fn check_samples_within_maxval(
     head: &[u8],
     file: &mut dyn Read,
     path: &Path,
 ) -> Result<()> {
-    let Some((_, [_, _, maxval], data_at)) = parse_fields(head) else {
+    let Some(layout) = layout(head) else {
         return Ok(());
     };
-    if maxval == 255 || maxval == 65535 || maxval == 0 || maxval > 65535 {
-        return Ok(()); // read here, or refused by the decoder
+    if layout.maxval == 0 || layout.maxval > 65535 {
+        return Ok(()); // refused by the decoder
     }
     let io = |e| Error::io(path, e);
-    std::io::copy(&mut file.take(data_at as u64), &mut std::io::sink()).map_err(io)?;
-    let data = file;
-    let wide = maxval > 255;
+    std::io::copy(&mut file.take(layout.data_at as u64), &mut std::io::sink()).map_err(io)?;
+    if layout.plain {
+        check_plain_samples(&layout, file, path)
+    } else if check_binary_samples(&layout, file, path)? {
+        check_one_image(file, path)
+    } else {
+        Ok(())
+    }
+}
+
+/// [`check_samples_within_maxval`] of binary samples: whether all of them were there.
+fn check_binary_samples(layout: &Layout, data: &mut dyn Read, path: &Path) -> Result<bool> {
+    let (maxval, wide) = (layout.maxval, layout.maxval > 255);
+    let bytes = layout.samples * if wide { 2 } else { 1 };
+    let mut data = data.take(bytes);
+    if maxval == 255 || maxval == 65535 {
+        let read =
+            std::io::copy(&mut data, &mut std::io::sink()).map_err(|e| Error::io(path, e))?;
+        return Ok(read == bytes);
+    }
     let mut buf = vec![0u8; 1 << 16];
     let mut index = 0u64;
     let mut carry: Option<u8> = None;
     loop {
-        let n = data.read(&mut buf).map_err(io)?;
+        let n = data.read(&mut buf).map_err(|e| Error::io(path, e))?;
         if n == 0 {
-            return Ok(()); // a short file is the decoder's to name
+            return Ok(index == layout.samples);
         }
         let mut bytes = &buf[..n];
         if wide {
@@ -143,6 +248,51 @@ pub(super) fn check_samples_within_maxval(
             }
         }
     }
+}
+
+/// [`check_samples_within_maxval`] of plain samples (decimal numbers between whitespace), and of
+/// what follows the last of them.
+fn check_plain_samples(layout: &Layout, data: &mut dyn Read, path: &Path) -> Result<()> {
+    let mut reader = std::io::BufReader::new(data);
+    let (mut index, mut value, mut digits) = (0u64, 0u64, 0u32);
+    while index < layout.samples {
+        let buf = std::io::BufRead::fill_buf(&mut reader).map_err(|e| Error::io(path, e))?;
+        if buf.is_empty() {
+            break;
+        }
+        let mut used = 0;
+        for &b in buf {
+            used += 1;
+            if b.is_ascii_digit() {
+                value = (value * 10 + u64::from(b - b'0')).min(u64::from(u32::MAX));
+                digits += 1;
+            } else if b.is_ascii_whitespace() {
+                if digits > 0 {
+                    check_sample(value as u32, layout.maxval, index, path)?;
+                    index += 1;
+                    (value, digits) = (0, 0);
+                    if index == layout.samples {
+                        break;
+                    }
+                }
+            } else {
+                return Ok(()); // not a sample: the decoder's to name
+            }
+        }
+        std::io::BufRead::consume(&mut reader, used);
+    }
+    if digits > 0 && index < layout.samples {
+        check_sample(value as u32, layout.maxval, index, path)?;
+        index += 1;
+    }
+    if index < layout.samples {
+        return Ok(()); // ends early: the decoder's to name
+    }
+    // What the buffer holds past the last sample is the start of the rest of the file.
+    let held = std::io::BufRead::fill_buf(&mut reader)
+        .map_err(|e| Error::io(path, e))?
+        .to_vec();
+    check_one_image(&mut held.as_slice().chain(reader.into_inner()), path)
 }
 
 fn check_sample(v: u32, maxval: u32, index: u64, path: &Path) -> Result<()> {
@@ -175,7 +325,9 @@ pub(super) fn read(
     file.take(len as u64)
         .read_to_end(&mut data)
         .map_err(|e| Error::io(path, e))?;
-    finish(header, data, len, path).map(Some)
+    let img = finish(header, data, len, path)?;
+    check_one_image(file, path)?;
+    Ok(Some(img))
 }
 
 /// [`read`] of a file held in memory.
@@ -185,7 +337,9 @@ pub(super) fn decode(bytes: &[u8], path: &Path, options: &ReadOptions) -> Result
     };
     let samples = &bytes[header.data_at.min(bytes.len())..];
     data.extend_from_slice(&samples[..len.min(samples.len())]);
-    finish(header, data, len, path).map(Some)
+    let img = finish(header, data, len, path)?;
+    check_one_image(&mut &samples[len.min(samples.len())..], path)?;
+    Ok(Some(img))
 }
 
 /// The header at the start of `head` (see [`parse_header`]) checked against `options`, with an

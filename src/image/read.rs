@@ -92,7 +92,7 @@ pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
         .read_to_end(&mut head)
         .map_err(io)?;
     let format = sniff(&head, path)?;
-    check_container(&mut file, len, format, path)?;
+    let premultiplied = check_container(&mut file, len, format, path)?;
     if format == ImageFormat::Pnm {
         if let Some(img) = super::pnm::read(&mut file, &head, path, options)? {
             return Ok(img);
@@ -102,7 +102,11 @@ pub fn read_image_with(path: &Path, options: &ReadOptions) -> Result<Image> {
     }
     file.rewind().map_err(io)?;
     if format != ImageFormat::Jpeg {
-        return decode(BufReader::new(file), format, None, path, options);
+        let mut img = decode(BufReader::new(file), format, None, path, options)?;
+        if premultiplied {
+            unpremultiply(&mut img);
+        }
+        return Ok(img);
     }
     // The JPEG decoder reads the whole stream into memory first anyway, and the completeness check
     // walks it.
@@ -126,7 +130,7 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
     options.validate()?;
     let path = Path::new(name);
     let format = sniff(bytes, path)?;
-    check_container(&mut Cursor::new(bytes), bytes.len() as u64, format, path)?;
+    let premultiplied = check_container(&mut Cursor::new(bytes), bytes.len() as u64, format, path)?;
     if format == ImageFormat::Pnm {
         if let Some(img) = super::pnm::decode(bytes, path, options)? {
             return Ok(img);
@@ -134,7 +138,11 @@ pub fn decode_image(bytes: &[u8], name: &str, options: &ReadOptions) -> Result<I
         super::pnm::check_samples_within_maxval(bytes, &mut &bytes[..], path)?;
     }
     let jpeg = (format == ImageFormat::Jpeg).then_some(bytes);
-    decode(Cursor::new(bytes), format, jpeg, path, options)
+    let mut img = decode(Cursor::new(bytes), format, jpeg, path, options)?;
+    if premultiplied {
+        unpremultiply(&mut img);
+    }
+    Ok(img)
 }
 
 /// Whether a file starting with `head` is a still image of a kind plumbline reads (PNG, JPEG, TIFF
@@ -183,17 +191,19 @@ fn sniff(head: &[u8], path: &Path) -> Result<ImageFormat> {
 
 /// The checks the decoders skip, on the file's `len` bytes read by `r` (which may be left anywhere):
 /// a PNG must run to its IEND chunk ([`png_complete`]), and a TIFF must hold one full-resolution
-/// image, since decoders read the first and would drop the others silently.
+/// image, since decoders read the first and would drop the others silently, with its samples as
+/// they read them ([`check_tiff_samples`]). Returns whether the frame's alpha is premultiplied
+/// (a TIFF's associated alpha), which the caller divides out after decoding.
 fn check_container<R: Read + Seek>(
     r: &mut R,
     len: u64,
     format: ImageFormat,
     path: &Path,
-) -> Result<()> {
+) -> Result<bool> {
     let io = |e| Error::io(path, e);
     match format {
         ImageFormat::Png => match png_chunks(r, len).map_err(io)? {
-            PngChunks::Whole => Ok(()),
+            PngChunks::Whole => Ok(false),
             PngChunks::EndsEarly => Err(ends_early(path, format)),
             PngChunks::Animated(frames) => Err(Error::parse(
                 path,
@@ -214,9 +224,75 @@ fn check_container<R: Read + Seek>(
                      SubIFD as DNG stores it): save the full image as a TIFF of its own first",
                 ));
             }
-            one_frame(d.images, path)
+            one_frame(d.images, path)?;
+            check_tiff_samples(&d, path)
         }
-        _ => Ok(()),
+        _ => Ok(false),
+    }
+}
+
+/// Refuses a TIFF whose samples the decoders would read wrong without a word: bits in reversed
+/// order (`FillOrder` 2, ignored), or samples past the colour ones other than one alpha (an
+/// unspecified extra sample, or several, dropped). Returns whether its alpha is associated
+/// (premultiplied), which the decoders hand out as it is stored.
+fn check_tiff_samples(d: &super::tiff::Directories, path: &Path) -> Result<bool> {
+    if d.fill_order == 2 {
+        return Err(Error::parse(
+            path,
+            "stores its bits in reversed order (FillOrder 2), which decoders ignore: the pixels \
+             would come out scrambled; rewrite it in the usual order first (`tiffcp -f msb2lsb`)",
+        ));
+    }
+    match d.extra_samples.as_slice() {
+        [] | [2] => Ok(false),
+        [1] => Ok(true),
+        [0] => Err(Error::parse(
+            path,
+            "has an extra sample a pixel of unspecified meaning (ExtraSamples 0), which decoders \
+             drop: mark it as alpha (`tiffset -s 338 1 2`) or remove it",
+        )),
+        more => Err(Error::parse(
+            path,
+            format!(
+                "has {} extra samples a pixel ({} in all; ExtraSamples {more:?}), and plumbline \
+                 keeps one alpha at most: the others would be dropped",
+                more.len(),
+                d.samples_per_pixel
+            ),
+        )),
+    }
+}
+
+/// Divides a premultiplied frame's colour by its alpha (rounded; a pixel of alpha 0 stays 0), as
+/// libtiff's readers hand associated alpha out unassociated.
+fn unpremultiply(img: &mut Image) {
+    let channels = img.format.channels() as usize;
+    if !matches!(channels, 2 | 4) {
+        return;
+    }
+    if img.format.bytes_per_channel() == 1 {
+        for px in img.data.chunks_exact_mut(channels) {
+            let a = u32::from(px[channels - 1]);
+            for c in &mut px[..channels - 1] {
+                *c = match a {
+                    0 => 0,
+                    _ => ((u32::from(*c) * 255 + a / 2) / a).min(255) as u8,
+                };
+            }
+        }
+        return;
+    }
+    for px in img.data.chunks_exact_mut(channels * 2) {
+        let at = (channels - 1) * 2;
+        let a = u64::from(u16::from_le_bytes([px[at], px[at + 1]]));
+        for c in px[..at].chunks_exact_mut(2) {
+            let v = u64::from(u16::from_le_bytes([c[0], c[1]]));
+            let out = match a {
+                0 => 0,
+                _ => ((v * 65535 + a / 2) / a).min(65535) as u16,
+            };
+            c.copy_from_slice(&out.to_le_bytes());
+        }
     }
 }
 

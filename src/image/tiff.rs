@@ -19,6 +19,15 @@ const TRANSPARENCY_MASK: u64 = 4;
 const SHORT: u16 = 3;
 const LONG8: u16 = 16;
 
+/// Tags of the first directory read for what the decoders get wrong silently: the bit order in a
+/// byte, the samples a pixel, and what the samples past the colour ones are.
+const FILL_ORDER: u16 = 266;
+const SAMPLES_PER_PIXEL: u16 = 277;
+const EXTRA_SAMPLES: u16 = 338;
+
+/// Most `ExtraSamples` values read.
+const MAX_EXTRA_SAMPLES: u64 = 16;
+
 /// How the header says numbers are laid out.
 #[derive(Clone, Copy)]
 struct Layout {
@@ -54,6 +63,12 @@ pub(super) struct Directories {
     /// Whether the first directory, the one decoders read, is one of them (not a preview or a
     /// mask, which DNG-like files put first with the full image after it or in a SubIFD).
     pub(super) first_is_full: bool,
+    /// The first directory's `FillOrder` (1, the default: bits from the highest; 2 reversed).
+    pub(super) fill_order: u64,
+    /// Its `SamplesPerPixel` (1 by default).
+    pub(super) samples_per_pixel: u64,
+    /// Its `ExtraSamples` values: 0 unspecified, 1 associated (premultiplied) alpha, 2 unassociated.
+    pub(super) extra_samples: Vec<u64>,
 }
 
 /// The directories of the TIFF read by `r` (positioned anywhere). A directory that cannot be read
@@ -62,6 +77,9 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<Directories> {
     let whole = |images: usize, first_is_full: bool| Directories {
         images: images.max(1),
         first_is_full,
+        fill_order: 1,
+        samples_per_pixel: 1,
+        extra_samples: Vec::new(),
     };
     r.seek(SeekFrom::Start(0))?;
     let mut head = [0u8; 16];
@@ -94,6 +112,7 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<Directories> {
     let mut seen = Vec::new();
     let mut images = 0;
     let mut first_is_full = true;
+    let mut first = whole(1, true);
     while next != 0 && seen.len() < MAX_DIRECTORIES && !seen.contains(&next) {
         seen.push(next);
         r.seek(SeekFrom::Start(next))?;
@@ -115,6 +134,9 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<Directories> {
             break;
         }
         let mut kind = 0u64;
+        if seen.len() == 1 {
+            read_first_tags(r, layout, &table[..len], entry_bytes, &mut first)?;
+        }
         for e in table[..len].chunks_exact(entry_bytes) {
             if layout.u16(&e[0..2]) == NEW_SUBFILE_TYPE {
                 // One value, held in the entry itself: a LONG as the specification says (LONG8 in
@@ -142,7 +164,54 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<Directories> {
         }
         next = layout.word(&table[len..]);
     }
-    Ok(whole(images, first_is_full))
+    Ok(Directories {
+        images: images.max(1),
+        first_is_full,
+        ..first
+    })
+}
+
+/// The first directory's `FillOrder`, `SamplesPerPixel` and `ExtraSamples` into `d`, from its
+/// entries `table` (values held in an entry, or at the offset it gives: `r` seeks there).
+fn read_first_tags<R: Read + Seek>(
+    r: &mut R,
+    layout: Layout,
+    table: &[u8],
+    entry_bytes: usize,
+    d: &mut Directories,
+) -> io::Result<()> {
+    let value_at = if layout.big_tiff { 12 } else { 8 };
+    for e in table.chunks_exact(entry_bytes) {
+        let tag = layout.u16(&e[0..2]);
+        if !matches!(tag, FILL_ORDER | SAMPLES_PER_PIXEL | EXTRA_SAMPLES) {
+            continue;
+        }
+        let size = match layout.u16(&e[2..4]) {
+            SHORT => 2,
+            LONG8 => 8,
+            _ => 4,
+        };
+        let count = layout.uint(&e[4..value_at]).min(MAX_EXTRA_SAMPLES);
+        let field = &e[value_at..];
+        let bytes = count as usize * size;
+        let values = if bytes <= field.len() {
+            field[..bytes].to_vec()
+        } else {
+            let mut held = vec![0u8; bytes];
+            r.seek(SeekFrom::Start(layout.word(field)))?;
+            if read_up_to(r, &mut held)? < bytes {
+                continue; // the decoder names a damaged directory
+            }
+            held
+        };
+        let mut values = values.chunks_exact(size).map(|v| layout.uint(v));
+        match tag {
+            FILL_ORDER => d.fill_order = values.next().unwrap_or(1),
+            SAMPLES_PER_PIXEL => d.samples_per_pixel = values.next().unwrap_or(1),
+            _ => d.extra_samples = values.collect(),
+        }
+    }
+    Ok(())
 }
 
 /// Reads into `buf` until it is full or the data ends; the bytes read.
