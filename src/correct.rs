@@ -353,9 +353,13 @@ impl Planner {
             let (with, suspect) = match self.options.alpha {
                 Some(a) => (
                     format!(" with the heading rotation alpha={}°", a.to_degrees()),
-                    "the reading this frame's, and alpha the heading you meant",
+                    "the reading this frame's, the calibration this camera's, and alpha the \
+                     heading you meant",
                 ),
-                None => (String::new(), "the reading this frame's"),
+                None => (
+                    String::new(),
+                    "the reading this frame's, and the calibration this camera's",
+                ),
             };
             return Err(Error::Degenerate(format!(
                 "the reading theta={}°, phi={}°{with} turns the whole view off the canvas: the \
@@ -433,7 +437,7 @@ pub const FOREIGN_IMAGE_EXTENSIONS: [&str; 24] = [
 ];
 
 /// Why an entry of a foreign image format ([`FOREIGN_IMAGE_EXTENSIONS`]) is not a frame.
-fn foreign_format(path: &std::path::Path) -> Option<String> {
+pub(crate) fn foreign_format(path: &std::path::Path) -> Option<String> {
     let ext = path.extension()?.to_str()?.to_ascii_lowercase();
     FOREIGN_IMAGE_EXTENSIONS.contains(&ext.as_str()).then(|| {
         format!(
@@ -601,7 +605,7 @@ pub fn image_files(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
 /// frames. Hidden names (a leading `.`: macOS's `._view01.jpg` AppleDouble
 /// files on FAT, exFAT and network shares, editors' and plumbline's own temporaries) are not
 /// frames and are left out, so they never take a frame's place in a timed batch.
-fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
+pub(crate) fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut files: Vec<_> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -734,7 +738,12 @@ pub fn correct_batch(
                         report_ref.written.push(name);
                         on_frame(&record)?;
                     }
-                    Err(e) => report_ref.failed.push(e.to_string()),
+                    // Named by its frame where the error does not say which (a reading
+                    // that turns the view off the canvas).
+                    Err(e) => report_ref.failed.push(match e.to_string() {
+                        m if m.contains(name.as_str()) => m,
+                        m => format!("frame {name}: {m}"),
+                    }),
                 }
                 progress(done + 1, total);
             }
@@ -888,12 +897,23 @@ type BatchFrame = (
 /// per-frame report) that is one of the input folder's images (a hard link to one too) or one of
 /// the files the batch writes (`out_dir/<name>`, `out_dir/<stem>.homography.json`): the report would
 /// replace the frame, or the frame the report. `in_dir` that is not a folder (a video) is left to
-/// [`crate::io::check_outputs`].
+/// [`crate::io::check_outputs`]. A `path` that cannot be written as a file is refused too: a
+/// folder, or one in a folder that does not exist and is not the output folder the batch makes
+/// (found only when written, it failed after the first frame was in place).
 pub fn check_batch_side_output(
     in_dir: &std::path::Path,
     out_dir: &std::path::Path,
     path: &std::path::Path,
 ) -> Result<()> {
+    let parent = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    let in_output_folder =
+        in_dir.is_dir() && crate::io::resolve(parent) == crate::io::resolve(out_dir);
+    if !in_output_folder || path.is_dir() {
+        crate::io::check_output_kinds(&[path], &[])?;
+    }
     if !in_dir.is_dir() {
         return Ok(());
     }
@@ -905,14 +925,10 @@ pub fn check_batch_side_output(
     let Some(name) = path.file_name() else {
         return Ok(());
     };
-    let parent = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => std::path::Path::new("."),
-    };
-    let (out_dir, parent) = (crate::io::resolve(out_dir), crate::io::resolve(parent));
-    if parent != out_dir {
+    if !in_output_folder {
         return Ok(());
     }
+    let out_dir = crate::io::resolve(out_dir);
     for f in &files {
         let (frame, sidecar) = batch_outputs(&out_dir, &crate::io::file_name_of(f), f);
         if let Some(hit) = [frame, sidecar]

@@ -417,18 +417,25 @@ fn flags_a_command_would_not_use_are_refused_not_ignored() {
         .io(&scene, "levelled")
         .fails(&["--input", "is a folder", "--readings"]);
     // A batch by image name with one flag more.
-    let batch = |flag: &str, value: &str| {
+    let batch_to = |out: &str| {
         plumbline(dir.path())
             .arg("correct")
             .flag("--backend", "cpu")
             .flag("--camera", scene.join("camera.json"))
             .flag("--calib", &calib)
             .flag("--readings", scene.join("readings.csv"))
-            .flag(flag, value)
-            .io(&scene, "levelled")
+            .io(&scene, out)
     };
+    let batch = |flag: &str, value: &str| batch_to("levelled").flag(flag, value);
     // An --fps that is no rate is still refused.
     batch("--fps", "nan").fails(&["--fps", "finite number > 0"]);
+    // A negative value is the flag's to judge, not taken for another flag by the parser.
+    batch("--fps", "-30").fails(&["--fps", "finite number > 0"]);
+    // Readings by name time their frames themselves: --fps would be ignored.
+    batch("--fps", "30").fails(&["--fps", "matches readings to frames by name"]);
+    // A folder of frames under an image's name would be a trap for whatever reads it next.
+    batch_to("levelled.png").fails(&["--output levelled.png", "give a folder"]);
+    assert!(!dir.join("levelled.png").exists());
     assert!(!dir.join("levelled").exists());
     // A fraction with no denominator is no rate; a bad counts scale names its flag (it was blamed
     // on an "inclinometer scale").
@@ -441,6 +448,11 @@ fn flags_a_command_would_not_use_are_refused_not_ignored() {
         .flag("--readings", scene.join("readings.csv"))
         .flag("--output", "calib_out.json")
         .fails(&["--readings", "applies to --images"]);
+    // The lines of an observations file are used as they are: a minimum length would be ignored.
+    Cmd::calibrate(dir.path(), &camera, &observations)
+        .flag("--min-length", "100")
+        .flag("--output", "calib_out.json")
+        .fails(&["--min-length", "applies to --images"]);
     assert!(!dir.join("calib_out.json").exists());
 }
 

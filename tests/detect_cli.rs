@@ -272,4 +272,28 @@ fn corrupt_missing_and_mis_sized_images_are_named() {
     write_image(&small, &dir.join("small.png")).expect("write");
     detect(&dir.join("small.png")).fails(&["small.png", "64x48"]);
     assert!(!obs.exists());
+    // In a folder, an entry named as an image that is none is named, not left out: a format
+    // plumbline does not read, and a dangling symbolic link.
+    let folder = dir.join("views");
+    std::fs::create_dir(&folder).expect("folder");
+    std::fs::copy(scene().join("view01.jpg"), folder.join("view01.jpg")).expect("copy");
+    std::fs::write(folder.join("view02.webp"), b"RIFF....WEBP").expect("webp");
+    detect(&folder).fails(&["view02.webp", "does not read"]);
+    std::fs::remove_file(folder.join("view02.webp")).expect("remove");
+    #[cfg(unix)]
+    {
+        std::os::unix::fs::symlink(dir.join("gone.png"), folder.join("view03.png")).expect("link");
+        detect(&folder).fails(&["view03.png", "cannot be opened"]);
+        let readings = scene().join("readings.csv");
+        Cmd::on_images(
+            dir.path(),
+            "calibrate",
+            scene().join("camera.json"),
+            [&folder],
+            readings,
+        )
+        .flag("--output", dir.join("calib.json"))
+        .fails(&["view03.png", "cannot be opened"]);
+    }
+    assert!(!obs.exists());
 }

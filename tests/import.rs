@@ -325,20 +325,83 @@ fn the_division_fit_runs_only_when_asked() {
     assert!(!out.exists());
 }
 
+/// A `sensor_msgs/CameraInfo` message as `rostopic echo` and `ros2 topic echo --once` print it
+/// (`width`, `height`, flat `K` and `D`, or lowercase `k` and `d` in block lists) is read as the
+/// camera_info file of the same camera; a file under other names lists the keys it holds.
+#[test]
+fn camera_info_messages_echoed_by_ros_are_read_and_other_names_are_listed() {
+    let dir = TempDir::new("import-echo");
+    let expected = FIXTURES
+        .iter()
+        .find(|e| e.file == "ros_plumb_bob.yaml")
+        .expect("fixture");
+    let (k, d) = (
+        "536.07343317891571, 0.0, 342.37047325936447, 0.0, 536.01634142171145, 235.53687503804318, 0.0, 0.0, 1.0",
+        "-0.26509009, -0.046744420000000002, 0.00183303, -0.00031469000000000001, 0.25231619999999999",
+    );
+    let block = |list: &str| -> String { list.split(", ").map(|v| format!("- {v}\n")).collect() };
+    let ros1 = format!(
+        "header:\n  seq: 1\n  stamp: {{secs: 0, nsecs: 0}}\n  frame_id: camera\nheight: 480\n\
+         width: 640\ndistortion_model: plumb_bob\nD: [{d}]\nK: [{k}]\nR: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n\
+         binning_x: 0\n---\n"
+    );
+    let ros2 = format!(
+        "header:\n  stamp:\n    sec: 0\n    nanosec: 0\n  frame_id: camera\nheight: 480\nwidth: 640\n\
+         distortion_model: plumb_bob\nd:\n{}k:\n{}---\n",
+        block(d),
+        block(k)
+    );
+    for (name, text) in [("ros1.yaml", ros1), ("ros2.yaml", ros2)] {
+        let file = dir.write(name, &text);
+        let out = dir.join(&format!("{name}.json"));
+        Cmd::import_camera_as(dir.path(), "--ros", &file, &out).ok();
+        assert_exact(&io::read_camera(&out).expect("camera"), expected);
+    }
+    let renamed = dir.write(
+        "kd.yml",
+        "%YAML:1.0\nimage_width: 640\nimage_height: 480\nK: [1, 0, 2, 0, 1, 2, 0, 0, 1]\nD: [0, 0, 0, 0, 0]\n",
+    );
+    Cmd::import_camera(dir.path(), &renamed, dir.join("kd.json")).fails(&[
+        "kd.yml",
+        "missing key `camera_matrix`",
+        "the file holds image_width, image_height, K, D",
+    ]);
+    // A 1920x1080 camera matrix under a 640x480 size: written, with a warning.
+    let mismatched = dir.write(
+        "mismatched.yml",
+        "%YAML:1.0\nimage_width: 640\nimage_height: 480\ncamera_matrix: [1000, 0, 960, 0, 1000, 540, 0, 0, 1]\n\
+         distortion_coefficients: [0, 0, 0, 0, 0]\n",
+    );
+    let said = Cmd::import_camera(dir.path(), &mismatched, dir.join("mismatched.json")).ok();
+    let warning = String::from_utf8_lossy(&said.stderr);
+    assert!(
+        warning.contains("(960.0, 540.0) lies outside the 640x480 image"),
+        "{warning}"
+    );
+}
+
 #[test]
 fn a_fisheye_file_without_its_model_key_is_told_by_the_model_flag() {
     let dir = TempDir::new("import-model");
     let text = std::fs::read_to_string(fixture("opencv_fisheye.yml")).expect("fixture");
     let bare = dir.write("bare.yml", &text.replace("distortion_model: fisheye\n", ""));
-    // Four coefficients and no key: OpenCV's radtan model ...
+    // Four coefficients and no key: radtan without k3, or cv::fisheye? Refused, asking ...
     let out = dir.join("radtan.json");
-    Cmd::import_camera(dir.path(), &bare, &out).ok();
+    Cmd::import_camera(dir.path(), &bare, &out).fails(&[
+        "bare.yml",
+        "4 coefficients",
+        "--model radtan or --model equidistant",
+    ]);
+    assert!(!out.exists());
+    // ... and told by the flag, either way.
+    Cmd::import_camera(dir.path(), &bare, &out)
+        .flag("--model", "radtan")
+        .ok();
     let cam = io::read_camera(&out).expect("camera");
     assert!(matches!(
         cam.distortion,
         Distortion::RadTan { count: 4, .. }
     ));
-    // ... unless told otherwise.
     let out = dir.join("fisheye.json");
     Cmd::import_camera(dir.path(), &bare, &out)
         .flag("--model", "equidistant")
@@ -428,6 +491,28 @@ fn the_calibration_tutorials_fisheye_flag_and_comments_are_read_as_opencv_reads_
             .distortion,
         Distortion::RadTan { count: 4, .. }
     ));
+    // ... and refused beside a key naming the fisheye.
+    let against = dir.write(
+        "against.yml",
+        &text.replace("fisheye\n", "fisheye\nfisheye_model: 0\n"),
+    );
+    Cmd::import_camera(dir.path(), &against, dir.join("against.json")).fails(&[
+        "fisheye_model",
+        "is 0",
+        "\"fisheye\"",
+    ]);
+    // ROS's model names keep their counts in an OpenCV file: plumb_bob is 4 or 5 numbers.
+    let eight = dir.write(
+        "eight.yml",
+        &text
+            .replace("distortion_model: fisheye", "distortion_model: plumb_bob")
+            .replace("rows: 4", "rows: 8")
+            .replace(
+                "7.6442401856184006e-03 ]",
+                "7.6442401856184006e-03, 0, 0, 0, 0 ]",
+            ),
+    );
+    Cmd::import_camera(dir.path(), &eight, dir.join("eight.json")).fails(&["plumb_bob", "got 8"]);
     // cv::omnidir's `xi`: refused by name, never read as radtan.
     let omni = dir.write(
         "omni.yml",

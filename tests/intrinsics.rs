@@ -288,6 +288,13 @@ fn views_without_a_board_are_named_and_bad_settings_refused() {
     .fails(&["found in 1 of 2"]);
     Cmd::calibrate_camera(dir.path(), "9x6", "0", &out, [&files[0]]).fails(&["--square"]);
     Cmd::calibrate_camera(dir.path(), "nine", "0.025", &out, [&files[0]]).fails(&["--board"]);
+    // An image of another size, given first: it is the one named, not the views after it.
+    let odd = dir.join("odd.png");
+    write_image(&Image::new(868, 600, PixelFormat::Gray8), &odd).expect("write");
+    let mixed: Vec<&PathBuf> = std::iter::once(&odd).chain(&files[..5]).collect();
+    Cmd::calibrate_camera(dir.path(), "9x6", "0.025", dir.join("c3.json"), mixed)
+        .fails(&["odd.png", "is 868x600 but 5 of the 6 images are 640x480"]);
+    assert!(!dir.join("c3.json").exists());
 }
 
 /// An OpenCV `FileStorage` YAML file with the given camera matrix data (row-major).
@@ -456,37 +463,38 @@ fn implausible_square_sizes_are_refused_before_any_work() {
 /// `board_corners` example, passed as float64), so both tools fit the same points; the RMS is
 /// OpenCV's returned value,
 /// recomputed with `projectPoints` as `sqrt(sum |e_i|^2 / N)` over all N corners, the statistic of
-/// `rms_reprojection_px`.
+/// `rms_reprojection_px`. Re-measured with zune-jpeg 0.5.17, whose decode of these views equals
+/// libjpeg's (`djpeg`) exactly (0.5.15 was one level off at 0.7% of the pixels: RMS 3e-5 px lower).
 const OPENCV_SAME_CORNERS: [(&str, &str, [f64; 5]); 6] = [
     (
         "left",
         "radtan",
-        [0.200748014, 532.7049, 532.8365, 342.3543, 233.9220],
+        [0.200774638, 532.7127, 532.8450, 342.3535, 233.9305],
     ),
     (
         "right",
         "radtan",
-        [0.214256505, 537.2046, 536.7368, 327.5164, 248.8460],
+        [0.214277953, 537.2027, 536.7346, 327.5241, 248.8492],
     ),
     (
         "left",
         "radtan8",
-        [0.199479842, 532.3288, 532.4529, 342.3198, 233.9068],
+        [0.199512169, 532.3401, 532.4649, 342.3191, 233.9156],
     ),
     (
         "right",
         "radtan8",
-        [0.213845974, 537.0513, 536.5885, 327.5457, 248.8597],
+        [0.213869331, 537.0491, 536.5859, 327.5532, 248.8630],
     ),
     (
         "left",
         "equidistant",
-        [0.208311421, 532.2427, 532.6099, 342.2999, 233.3198],
+        [0.208333231, 532.2522, 532.6197, 342.2984, 233.3293],
     ),
     (
         "right",
         "equidistant",
-        [0.218009577, 536.3608, 535.9375, 327.3317, 248.9131],
+        [0.218024363, 536.3595, 535.9358, 327.3394, 248.9163],
     ),
 ];
 

@@ -171,6 +171,11 @@ fn observation_file_errors_name_the_key() {
                            {"name": "a", "theta_deg": 5, "phi_deg": 0, "lines": []}]}"#,
             "images[1].name",
         ),
+        // What `detect` writes without --readings: the view named, and how to give its reading.
+        (
+            r#"{"images": [{"name": "view01.jpg", "theta_deg": null, "phi_deg": null, "lines": []}]}"#,
+            "images[0].theta_deg`: view \"view01.jpg\" has no reading (null, as `detect` writes it without --readings)",
+        ),
     ];
     for (text, needle) in cases {
         let e = observations_from_str(text, f).expect_err(text).to_string();

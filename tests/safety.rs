@@ -217,7 +217,11 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
     // word), and one without a reading (not part of the batch).
     std::fs::copy(scene.join("view01.jpg"), scene.join("bitmap.bmp")).expect("bmp");
     std::fs::copy(scene.join("view01.jpg"), scene.join("preview.gif")).expect("gif");
+    // A frame whose reading turns the view off the canvas: its error names no file, the summary
+    // names the frame.
+    std::fs::copy(scene.join("view01.jpg"), scene.join("offcanvas.jpg")).expect("copy");
     let mut csv = std::fs::read_to_string(scene.join("readings.csv")).expect("csv");
+    csv.push_str("offcanvas.jpg,45,45\n");
     for n in [
         "fifo.jpg",
         "folder.jpg",
@@ -254,13 +258,14 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
         ("dangling.jpg", "cannot be opened"),
         ("loop.jpg", "cannot be opened"),
         ("bitmap.bmp", "a format plumbline does not read"),
+        ("frame offcanvas.jpg", "off the canvas"),
     ] {
         assert!(
             stderr.lines().any(|l| l.contains(n) && l.contains(why)),
             "{n} not named with {why:?}: {stderr}"
         );
     }
-    assert!(stderr.contains("5 of 17 frame(s) failed"), "{stderr}");
+    assert!(stderr.contains("6 of 18 frame(s) failed"), "{stderr}");
     assert!(!stderr.contains("preview.gif"), "{stderr}");
     let (frames, sidecars, temps) = batch_outputs(&out_dir);
     assert_eq!(frames.len(), 12, "{frames:?}");
@@ -485,6 +490,20 @@ fn a_batch_report_or_sidecar_never_replaces_a_frame_and_a_resumed_report_goes_on
             &["--report", "is where the batch writes", name],
         );
         assert!(!out.exists(), "{name}: the output folder was created");
+    }
+    // A report that cannot be written as a file, found before any frame is levelled (it failed
+    // after the first frame was in place): in a folder that does not exist, or a folder itself.
+    std::fs::create_dir_all(dir.join("a_folder")).expect("folder");
+    for (report, why) in [
+        (dir.join("no_such_folder/r.jsonl"), "does not exist"),
+        (dir.join("a_folder"), "is a folder"),
+    ] {
+        refused_unchanged(
+            dir.path(),
+            batch_cmd(&dir, &scene, &csv, &out).flag("--report", &report),
+            &["--report", why],
+        );
+        assert!(!out.exists(), "{why}: the output folder was created");
     }
     std::fs::create_dir_all(&out).expect("out");
     for name in ["view01.jpg", "view01.homography.json"] {

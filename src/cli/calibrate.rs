@@ -47,7 +47,7 @@ pub(crate) struct Args {
     output: PathBuf,
     /// Optional starting rotation, tried beside the automatic starts: nine numbers row-major
     /// ("1,0,0,0,0,1,0,-1,0", the paper's eq. 19) or a JSON file with an "R_ic" key.
-    #[arg(long, value_name = "R")]
+    #[arg(long, value_name = "R", allow_hyphen_values = true)]
     initial: Option<String>,
     /// Use every line as given (plain least squares, no rejection of lines that are not plumb).
     #[arg(long)]
@@ -82,6 +82,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
                 ("--readings", a.readings.readings.is_some()),
                 ("--counts-scale", a.readings.counts_scale.is_some()),
                 ("--observations-out", a.observations_out.is_some()),
+                ("--min-length", a.detect.min_length.is_some()),
             ];
             if let Some((flag, _)) = unused.iter().find(|(_, given)| *given) {
                 bail!(

@@ -114,8 +114,8 @@ pub(crate) struct ImportArgs {
     /// The camera of the Kalibr camchain to read (default cam0).
     #[arg(long, value_name = "camN", conflicts_with_all = ["opencv", "ros"])]
     camera_name: Option<String>,
-    /// The model of a file that names none (an OpenCV file of four coefficients is radtan unless
-    /// told equidistant); where the file names one, the two must agree.
+    /// The model of a file that names none (an OpenCV file of four coefficients needs it: radtan
+    /// without k3 and cv::fisheye both write four); where the file names one, the two must agree.
     #[arg(long, value_enum)]
     model: Option<ModelArg>,
     /// Fit the paper's one-parameter division model to the file's model instead of keeping it,
@@ -210,6 +210,20 @@ pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
         }
     };
     io::write_camera(&a.output, &cam)?;
+    // Within the plausible range, yet off the image: a size from another resolution than K's.
+    let (w, h) = (f64::from(cam.width), f64::from(cam.height));
+    if !((-0.5..=w - 0.5).contains(&cam.cx) && (-0.5..=h - 0.5).contains(&cam.cy)) {
+        let _ = writeln!(
+            std::io::stderr(),
+            "warning: {}: the principal point ({:.1}, {:.1}) lies outside the {}x{} image: are the \
+             image size and the camera matrix of one resolution?",
+            input.display(),
+            cam.cx,
+            cam.cy,
+            cam.width,
+            cam.height
+        );
+    }
     writeln!(
         out,
         "{source}: fx {:.3}, fy {:.3}, cx {:.3}, cy {:.3}; {how}; wrote {}",

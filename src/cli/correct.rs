@@ -76,7 +76,12 @@ pub(crate) struct CorrectArgs {
     fallback: Option<String>,
     /// Frame rate of a folder of stills whose readings are timed (`t`): frame i (in name order) is at
     /// i / FPS seconds (a number, or a fraction as ffmpeg writes rates: 30000/1001).
-    #[arg(long, value_name = "FPS", requires = "readings")]
+    #[arg(
+        long,
+        value_name = "FPS",
+        requires = "readings",
+        allow_hyphen_values = true
+    )]
     fps: Option<String>,
     /// Leave frames whose output and homography sidecar already exist (outputs are written whole
     /// or not at all, so an interrupted batch resumes).
@@ -160,11 +165,15 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
                 .correct(&frame, &reading)
                 .with_context(|| a.input.display().to_string())?;
             super::note_cpu_frames(corrector.cpu_frames());
-            write_image_with(&img, &a.output, &metadata)?;
-            if let Some(hp) = &a.homography_out {
-                io::write_homography(hp, &h)?;
-            }
-            Ok(())
+            // The frame and its homography appear together or not at all (a full disk, a signal
+            // between them).
+            let parts = plumbline::image::encode_parts_with(&img, &a.output, &metadata)?;
+            let parts: Vec<&[u8]> = parts.iter().map(|p| p.as_ref()).collect();
+            let json = io::homography_json(&h);
+            let json = [json.as_slice()];
+            let mut files = vec![(a.output.as_path(), parts.as_slice())];
+            files.extend(a.homography_out.as_deref().map(|hp| (hp, &json[..])));
+            Ok(io::write_atomic_parts(&files)?)
         }
         (None, Some(csv)) => run_batch(&a, csv, cam, cal.r_ic, options, out),
         _ => {
@@ -210,6 +219,13 @@ fn check_batch_flags(a: &CorrectArgs, video: bool) -> Result<()> {
     if video && a.write.strip_metadata {
         bail!(
             "--strip-metadata applies to still outputs; a levelled video keeps its streams' tags"
+        );
+    }
+    if !video && !a.output.exists() && plumbline::correct::is_image_name(&a.output) {
+        bail!(
+            "--output {}: a batch writes a folder of levelled frames, and this is an image's name; \
+             give a folder",
+            a.output.display()
         );
     }
     if video && a.fps.is_some() {
@@ -541,6 +557,11 @@ fn batch_readings<'a>(
     csv: &std::path::Path,
 ) -> Result<BatchReadings<'a>> {
     Ok(match readings {
+        io::Readings::ByImage(_) if fps.is_some() => bail!(
+            "--fps: {} matches readings to frames by name (an `image` column); --fps times the \
+             frames for readings by time (`t`): leave it out",
+            csv.display()
+        ),
         io::Readings::ByImage(rows) => BatchReadings::ByImage(rows),
         io::Readings::ByTime(timed) => BatchReadings::ByIndex {
             timed,
@@ -619,7 +640,7 @@ pub(crate) struct WarpArgs {
     #[arg(long, value_name = "IMG")]
     output: PathBuf,
     /// Output size WxH (default: the input's).
-    #[arg(long, value_name = "WxH")]
+    #[arg(long, value_name = "WxH", allow_hyphen_values = true)]
     size: Option<String>,
     #[command(flatten)]
     read: ReadArgs,

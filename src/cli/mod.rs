@@ -62,7 +62,7 @@ pub(crate) struct ReadingsArgs {
     #[arg(long, value_name = "CSV")]
     pub(crate) readings: Option<PathBuf>,
     /// Readings are raw signed counts with this scale in degrees per count (e.g. 1/3600).
-    #[arg(long, value_name = "SCALE")]
+    #[arg(long, value_name = "SCALE", allow_hyphen_values = true)]
     pub(crate) counts_scale: Option<String>,
 }
 

@@ -33,11 +33,27 @@ pub struct FileDetection {
 }
 
 /// Expands folders into their image files (sorted); files are kept as given. Errors name a path that
-/// is neither, or a folder without images.
+/// is neither, a folder without images, and an entry of a folder named as an image that is none:
+/// a foreign format (`.webp`, `.heic`...), a dangling symlink or another kind of file (a view would
+/// be left out without a word).
 pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for p in inputs {
         if p.is_dir() {
+            for entry in crate::correct::image_entries(p)? {
+                let why = match crate::correct::foreign_format(&entry) {
+                    Some(why) => why,
+                    None if entry.is_file() => continue,
+                    None => match std::fs::metadata(&entry) {
+                        Ok(m) => format!(
+                            "is not a regular file ({}); images are read from files",
+                            crate::io::file_kind(&m)
+                        ),
+                        Err(_) => "cannot be opened (a dangling symbolic link?)".into(),
+                    },
+                };
+                return Err(Error::invalid(entry.display().to_string(), why));
+            }
             let files = image_files(p)?;
             if files.is_empty() {
                 return Err(Error::invalid(

@@ -64,6 +64,29 @@ pub fn calibrate_from_boards(
     })
 }
 
+/// Refuses images of more than one size, naming the first whose size most of the others do not
+/// share.
+fn check_one_size(sizes: &[(&PathBuf, (u32, u32))]) -> Result<()> {
+    let count = |s: (u32, u32)| sizes.iter().filter(|(_, t)| *t == s).count();
+    let Some(&(_, most)) = sizes.iter().max_by_key(|(_, s)| count(*s)) else {
+        return Ok(());
+    };
+    match sizes.iter().find(|(_, s)| *s != most) {
+        None => Ok(()),
+        Some((f, (w, h))) => Err(Error::invalid(
+            f.display().to_string(),
+            format!(
+                "is {w}x{h} but {} of the {} images are {}x{}: the views of one calibration come \
+                 from one camera at one resolution",
+                count(most),
+                sizes.len(),
+                most.0,
+                most.1
+            ),
+        )),
+    }
+}
+
 /// Finds a `cols x rows` board (inner corners, squares `square` metres, within [`MIN_SQUARE_M`] ..
 /// [`MAX_SQUARE_M`]) in every image: the corners of each view found, and the images without it.
 /// Fewer than three views found is an error naming the first miss.
@@ -87,19 +110,15 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
     let mut not_found = Vec::new();
     let mut larger = Vec::new();
     let mut size: Option<(u32, u32)> = None;
+    // Every image's size: one of another size than the others is named once all are read (the
+    // first need not be the odd one out).
+    let mut sizes: Vec<(&PathBuf, (u32, u32))> = Vec::with_capacity(files.len());
     for f in files {
         let img = read_image(f)?;
+        sizes.push((f, (img.width, img.height)));
         match size {
             None => size = Some((img.width, img.height)),
-            Some(s) if s != (img.width, img.height) => {
-                return Err(Error::invalid(
-                    f.display().to_string(),
-                    format!(
-                        "is {}x{} but the first image is {}x{}",
-                        img.width, img.height, s.0, s.1
-                    ),
-                ));
-            }
+            Some(s) if s != (img.width, img.height) => continue,
             _ => {}
         }
         let name = io::file_name_of(f);
@@ -121,6 +140,7 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
             )),
         }
     }
+    check_one_size(&sizes)?;
     let (w, h) = size.ok_or_else(|| Error::invalid("images", "no images given"))?;
     // A board size one short along a side (8x6 for a 9x6 board) is found inside the real board in
     // every view, with a healthy RMS: refused where most views show the larger grid whole.

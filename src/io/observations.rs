@@ -32,6 +32,16 @@ pub fn observations_from_str(text: &str, file: &Path) -> Result<Vec<ImageObserva
                 "{name:?} is also images[{k}]'s name; each view appears once"
             )));
         }
+        for key in ["theta_deg", "phi_deg"] {
+            let field = img.field(key)?;
+            if field.value.is_null() {
+                // What `detect` writes without --readings: the lines are there, the reading not.
+                return Err(field.error(format!(
+                    "view {name:?} has no reading (null, as `detect` writes it without \
+                     --readings): run detect with --readings CSV, or fill in each view's reading"
+                )));
+            }
+        }
         let theta = img.field("theta_deg")?.angle_deg()?;
         let phi = img.field("phi_deg")?.angle_deg()?;
         let reading = Reading::new(theta, phi)

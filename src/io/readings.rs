@@ -362,6 +362,32 @@ enum Key {
     Time(usize),
 }
 
+/// Refuses a header naming a column twice, or as `theta` and `theta_deg` both (a logger writing
+/// raw radians beside degrees): which one holds the readings?
+fn check_columns_once(fields: &[String], line: &str) -> std::result::Result<(), String> {
+    let position = |name: &str| fields.iter().position(|f| f.eq_ignore_ascii_case(name));
+    for name in ["theta", "phi"] {
+        let unit = format!("{name}_deg");
+        if position(name).is_some() && position(&unit).is_some() {
+            return Err(format!(
+                "header `{line}` names the column `{name}` twice (as `{name}` and `{unit}`); which \
+                 one holds the readings, in degrees? Keep one"
+            ));
+        }
+    }
+    for (k, f) in fields.iter().enumerate() {
+        let known = ["image", "t", "theta", "phi", "theta_deg", "phi_deg"];
+        if known.iter().any(|n| f.eq_ignore_ascii_case(n))
+            && fields[..k].iter().any(|g| g.eq_ignore_ascii_case(f))
+        {
+            return Err(format!(
+                "header `{line}` names the column `{f}` twice; which one holds the readings?"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Parses readings CSV text keyed by `image` or by `t`; `file` names it in errors.
 pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Result<Readings> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
@@ -412,18 +438,7 @@ pub fn parse_readings(text: &str, file: &Path, options: &ReadingsOptions) -> Res
                     ))
                 })
             };
-            // A column named twice: which one holds the readings? (`theta` beside `theta_deg` is
-            // no clash: the plain name is read.)
-            for (k, f) in fields.iter().enumerate() {
-                let known = ["image", "t", "theta", "phi", "theta_deg", "phi_deg"];
-                if known.iter().any(|n| f.eq_ignore_ascii_case(n))
-                    && fields[..k].iter().any(|g| g.eq_ignore_ascii_case(f))
-                {
-                    return Err(at(format!(
-                        "header `{line}` names the column `{f}` twice; which one holds the readings?"
-                    )));
-                }
-            }
+            check_columns_once(&fields, line).map_err(at)?;
             columns = Some((key, find("theta")?, find("phi")?));
             header_fields = fields.len();
             continue;
@@ -579,11 +594,19 @@ mod tests {
             (rows[0].reading.theta_deg, rows[0].reading.phi_deg),
             (1.5, -0.25)
         );
-        // The plain name wins where a file has both.
-        let text = "image,theta_deg,theta,phi\na.png,9,1.5,-0.25\n";
-        let rows = readings_from_str(text, Path::new("r.csv"), &ReadingsOptions::default())
-            .expect("parses");
-        assert_eq!(rows[0].reading.theta_deg, 1.5);
+        // Both names in one file: which one is in degrees? Refused, in either order.
+        for text in [
+            "image,theta_deg,theta,phi\na.png,9,1.5,-0.25\n",
+            "t,theta,phi,theta_deg,phi_deg\n0,0.026,0.035,1.5,2\n",
+        ] {
+            let e = readings_from_str(text, Path::new("r.csv"), &ReadingsOptions::default())
+                .expect_err(text)
+                .to_string();
+            assert!(
+                e.contains("r.csv") && e.contains("as `theta` and `theta_deg`"),
+                "{e}"
+            );
+        }
     }
 
     #[test]

@@ -292,7 +292,7 @@ fn opencv_seeds() -> Vec<Vec<u8>> {
         asset("assets/opencv/opencv_rational.yml"),
         br#"{"image_size": [640, 480],
  "camera_matrix": [[536.07, 0, 342.37], [0, 536.02, 235.54], [0, 0, 1]],
- "distortion_coefficients": [-0.265, -0.0467, 0.0018, -0.0003]}
+ "distortion_coefficients": [-0.265, -0.0467, 0.0018, -0.0003, 0.25]}
 "#
         .to_vec(),
         b"%YAML:1.0\nimage_width: 1024\nimage_height: 768\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1100., 0., 515.3, 0., 1100., 381.7, 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ -0.1, 0.01, 0., 0., 0.001, 0.002, 0.0, 0.0 ]\n"

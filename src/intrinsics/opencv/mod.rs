@@ -258,9 +258,18 @@ impl Raw {
             }
         };
         match (&self.model, fisheye) {
-            (None, true) => {
-                self.model = Some("fisheye".into());
+            (None, _) => {
+                self.model = Some(if fisheye { "fisheye" } else { "radtan" }.into());
                 self.keys.model = FISHEYE_FLAG_KEY.into();
+            }
+            (Some(m), false) if matches!(m.as_str(), "fisheye" | "equidistant") => {
+                return Err(Error::parse(
+                    file,
+                    format!(
+                        "key `{FISHEYE_FLAG_KEY}` is 0 (not cv::fisheye) but `{}` names {m:?}",
+                        self.keys.model
+                    ),
+                ))
             }
             (Some(m), true) if !matches!(m.as_str(), "fisheye" | "equidistant") => {
                 return Err(Error::parse(
@@ -297,7 +306,55 @@ impl Keys {
             model: "distortion_model".into(),
         }
     }
+
+    /// The field names of a ROS `sensor_msgs/CameraInfo` message as `rostopic echo` (`K`, `D`) and
+    /// `ros2 topic echo` (`k`, `d`) print it, where `top` is one (`width`, `height` and the flat
+    /// camera matrix, no `image_width`).
+    fn camera_info_message(top: &yaml::Mapping<'_>) -> Option<Self> {
+        if top.get("image_width").is_some() || top.get("width").is_none() {
+            return None;
+        }
+        let (k, d) = [("K", "D"), ("k", "d")]
+            .into_iter()
+            .find(|(k, d)| top.get(k).is_some() && top.get(d).is_some())?;
+        Some(Keys {
+            width: "width".into(),
+            height: "height".into(),
+            k: k.into(),
+            dist: d.into(),
+            model: "distortion_model".into(),
+        })
+    }
 }
+
+/// What a missing key's error says, without the file (added again by its caller).
+fn e_message(e: &Error) -> String {
+    match e {
+        Error::Parse { message, .. } => message.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// The top-level keys a file holds, for the error of one it lacks: a calibration saved under
+/// other names (`K`/`D`, `cameraMatrix`/`distCoeffs`, stereo_calib's `M1`/`D1`) says so.
+fn held_keys(top: &yaml::Mapping<'_>) -> String {
+    let all: Vec<&str> = top.entries.iter().map(|e| e.key.as_ref()).collect();
+    let names = &all[..all.len().min(MAX_KEYS_LISTED)];
+    match names.is_empty() {
+        true => String::new(),
+        false => {
+            format!(
+            " (the file holds {}{}; rename its entries to OpenCV's names, or give the camera's \
+             numbers in a camera file)",
+            names.join(", "),
+            if all.len() > MAX_KEYS_LISTED { ", ..." } else { "" }
+        )
+        }
+    }
+}
+
+/// Most keys listed in an error.
+const MAX_KEYS_LISTED: usize = 12;
 
 /// Whether a top-level mapping looks like a Kalibr camchain (a camera entry with `intrinsics`).
 fn looks_like_kalibr(top: &yaml::Mapping<'_>, file: &Path) -> bool {
@@ -310,7 +367,7 @@ fn looks_like_kalibr(top: &yaml::Mapping<'_>, file: &Path) -> bool {
 fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> {
     let lines = yaml::document_lines(text);
     let top = yaml::mapping(&lines, "", file)?;
-    let keys = Keys::opencv();
+    let keys = Keys::camera_info_message(&top).unwrap_or_else(Keys::opencv);
     let get = |key: &str| {
         top.require(key, "", file).map_err(|e| {
             if looks_like_kalibr(&top, file) {
@@ -319,7 +376,7 @@ fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> 
                     format!("missing key `{key}` (the file looks like a Kalibr camchain)"),
                 )
             } else {
-                e
+                Error::parse(file, format!("{}{}", e_message(&e), held_keys(&top)))
             }
         })
     };
@@ -636,10 +693,11 @@ enum Named {
 fn named_model(name: &str, format: CalibrationFormat) -> std::result::Result<Named, String> {
     use CalibrationFormat::{Kalibr, OpenCv, Ros};
     Ok(match (format, name) {
-        (OpenCv, "radtan" | "plumb_bob" | "rational_polynomial") => Named::RadTan(&RADTAN_COUNTS),
+        (OpenCv, "radtan") => Named::RadTan(&RADTAN_COUNTS),
         (OpenCv | Ros | Kalibr, "equidistant") | (OpenCv, "fisheye") => Named::Equidistant,
-        (Ros, "plumb_bob") => Named::RadTan(&[4, 5]),
-        (Ros, "rational_polynomial") => Named::RadTan(&[8]),
+        // ROS's names mean their counts wherever they are written.
+        (OpenCv | Ros, "plumb_bob") => Named::RadTan(&[4, 5]),
+        (OpenCv | Ros, "rational_polynomial") => Named::RadTan(&[8]),
         (Kalibr, "radtan") => Named::RadTan(&[4]),
         (Kalibr, "none") => Named::NoDistortion,
         (Kalibr, "fov") => return Err(
@@ -712,6 +770,19 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
             "radtan".into(),
             format!("{no_key}; radtan as asked"),
         ),
+        // cv::fisheye writes four coefficients too, and so does a radtan calibration without k3:
+        // read one as the other, a fisheye is off by a hundred pixels in the corners.
+        (None, None) if raw.dist.len() == EQUIDISTANT_COUNT => {
+            return Err(Error::parse(
+                file,
+                format!(
+                    "key `{}` holds 4 coefficients and the file has {no_key}: OpenCV's radtan \
+                     (k1, k2, p1, p2) and cv::fisheye (k1..k4) both write 4; say which with \
+                     --model radtan or --model equidistant",
+                    keys.dist
+                ),
+            ));
+        }
         (None, None) => (
             Named::RadTan(&RADTAN_COUNTS),
             "radtan".into(),
