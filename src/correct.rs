@@ -464,6 +464,9 @@ pub struct BatchReport {
     pub failed: Vec<String>,
     /// Frames left as they were because their outputs were already whole (`skip_existing`).
     pub skipped: usize,
+    /// The readings file's image names that no frame of the folder has (a frame missing or
+    /// renamed, or a hidden name, which is no frame), in the file's order.
+    pub unmatched: Vec<String>,
 }
 
 /// Where a batch's frames get their readings.
@@ -705,7 +708,7 @@ pub fn correct_batch(
             format!("holds no images ({})", IMAGE_EXTENSIONS.join(", ")),
         ));
     }
-    check_sidecars_distinct(&files, readings, out_dir)?;
+    check_sidecars_distinct(&files, readings, out_dir, options.fallback_vp)?;
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let outputs = |name: &str, path: &std::path::Path| batch_outputs(out_dir, name, path);
     let (frames, skipped) = batch_frames(&files, readings, out_dir, options.skip_existing);
@@ -719,6 +722,7 @@ pub fn correct_batch(
         .map(move |frame| decode_batch_frame(frame, &read_options, vp.as_mut(), strip_metadata));
     let mut report = BatchReport {
         skipped,
+        unmatched: unmatched_readings(&files, readings),
         ..BatchReport::default()
     };
     // Each frame's files are written (staged) on the encode thread and synced and put in place, in
@@ -728,15 +732,19 @@ pub fn correct_batch(
     std::thread::scope(|scope| {
         let committer = scope.spawn(move || -> Result<()> {
             for (done, (name, written)) in commit_rx.into_iter().enumerate() {
+                // The frame's report line is written as its files are put in place, before a
+                // signal can stop the run (a resumed batch would skip the frame, line or not).
                 match written.and_then(|(staged, record, started)| {
-                    staged.commit().map(|()| FrameRecord {
-                        ms: started.elapsed().as_secs_f64() * 1e3,
-                        ..record
+                    staged.commit_with(|| {
+                        on_frame(&FrameRecord {
+                            ms: started.elapsed().as_secs_f64() * 1e3,
+                            ..record
+                        })
                     })
                 }) {
-                    Ok(record) => {
+                    Ok(line) => {
                         report_ref.written.push(name);
-                        on_frame(&record)?;
+                        line?;
                     }
                     // Named by its frame where the error does not say which (a reading
                     // that turns the view off the canvas).
@@ -793,6 +801,22 @@ pub fn correct_batch(
         committed.and(ran)
     })?;
     Ok(report)
+}
+
+/// The image names of readings by name that none of `files` has.
+fn unmatched_readings(files: &[std::path::PathBuf], readings: &BatchReadings<'_>) -> Vec<String> {
+    let BatchReadings::ByImage(rows) = readings else {
+        return Vec::new();
+    };
+    // A name that differs from a frame's only in case is named in that frame's error.
+    let names: std::collections::HashSet<String> = files
+        .iter()
+        .map(|f| crate::io::file_name_of(f).to_lowercase())
+        .collect();
+    rows.iter()
+        .filter(|r| !names.contains(&r.image.to_lowercase()))
+        .map(|r| r.image.clone())
+        .collect()
 }
 
 /// A batch frame's tag through the pipeline: its path, name, time, where its reading came from,
@@ -955,6 +979,7 @@ fn check_sidecars_distinct(
     files: &[std::path::PathBuf],
     readings: &BatchReadings<'_>,
     out_dir: &std::path::Path,
+    fallback_vp: bool,
 ) -> Result<()> {
     let named: std::collections::HashSet<&str> = match readings {
         BatchReadings::ByImage(rows) => rows.iter().map(|r| r.image.as_str()).collect(),
@@ -964,7 +989,11 @@ fn check_sidecars_distinct(
         std::collections::HashMap::new();
     for path in files {
         let name = crate::io::file_name_of(path);
-        if matches!(readings, BatchReadings::ByImage(_)) && !named.contains(name.as_str()) {
+        // Without a reading, a frame is levelled only from its own vertical (`fallback_vp`).
+        if matches!(readings, BatchReadings::ByImage(_))
+            && !named.contains(name.as_str())
+            && !fallback_vp
+        {
             continue; // not levelled (reported as without a reading): writes nothing
         }
         if foreign_format(path).is_some() {

@@ -44,7 +44,7 @@ enum Command {
     /// Convert an OpenCV, ROS or Kalibr calibration into a camera file, keeping its model exactly
     /// (radtan or equidistant); `--fit division` fits the division lambda instead.
     ImportCamera(camera::ImportArgs),
-    /// Write a camera file as OpenCV cv::FileStorage YAML, or XML for a `.xml` path (`--fit radtan` for a division camera).
+    /// Write a camera file as OpenCV cv::FileStorage YAML, or XML or JSON for a `.xml` or `.json` path (`--fit radtan` for a division camera).
     ExportCamera(camera::ExportArgs),
     /// List the GPU adapters wgpu can open.
     Devices,

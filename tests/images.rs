@@ -171,6 +171,29 @@ fn a_jpeg_with_a_scan_per_component_decodes_as_its_interleaved_twin() {
 }
 
 #[test]
+fn a_motion_jpeg_frame_without_huffman_tables_decodes_with_the_standards() {
+    // A webcam's MJPEG frame saved as it comes carries no DHT segment (the AVI1 convention): its
+    // scans use the example tables of T.81 K.3, which libjpeg (cjpeg) writes when not optimising.
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/jpeg");
+    let whole = std::fs::read(data.join("interleaved-440.jpg")).expect("fixture");
+    let segments = jpeg_segments(&whole);
+    let mut bare = whole[..2].to_vec();
+    for (k, &(marker, at)) in segments.iter().enumerate() {
+        let end = segments.get(k + 1).map_or(whole.len(), |&(_, next)| next);
+        if marker != 0xc4 {
+            bare.extend_from_slice(&whole[at..end]);
+        }
+    }
+    assert!(bare.len() < whole.len(), "the fixture had its tables");
+    let dir = TempDir::new("mjpeg");
+    let path = dir.join("webcam.jpg");
+    std::fs::write(&path, &bare).expect("write");
+    let expected = read_image(&data.join("interleaved-440.jpg")).expect("whole");
+    let got = read_image(&path).expect("a frame with the standard tables");
+    assert!(got.data == expected.data, "decoded differently");
+}
+
+#[test]
 fn a_truncated_jpeg_is_refused() {
     let dir = TempDir::new("jpegcut");
     let h = identity(&dir);
@@ -605,6 +628,13 @@ fn pnm_refuses_pixel_types_it_cannot_hold() {
     refused(PixelFormat::Rgb8, "c.pgm", &["rgb8", ".ppm"]);
     refused(PixelFormat::Gray16, "g.ppm", &["gray16", ".pgm"]);
     refused(PixelFormat::Gray8, "b.pbm", &["extension"]);
+    // A JPEG names the formats that hold the type: TIFF has no gray+alpha.
+    refused(
+        PixelFormat::GrayAlpha8,
+        "a.jpg",
+        &["gray-alpha8", "use .png or .pam"],
+    );
+    refused(PixelFormat::Rgba8, "a.jpg", &["rgba8", "use .png or .tif"]);
     // Through the tool: an RGBA frame asked for as .ppm.
     let h = identity(&dir);
     let input = dir.join("rgba.png");

@@ -205,7 +205,6 @@ fn batch_outputs(dir: &Path) -> (Vec<String>, Vec<String>, Vec<String>) {
 fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
     let dir = TempDir::new("special");
     let scene = scene_copy(&dir);
-    let calib = r_ic_file(&dir);
     // Entries with readings that are not frames: a FIFO, a folder, a dangling symlink, a loop.
     let fifo = scene.join("fifo.jpg");
     let made = std::process::Command::new("mkfifo").arg(&fifo).status();
@@ -234,14 +233,7 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
     let csv_path = dir.write("readings.csv", &csv);
     let out_dir = dir.join("levelled");
     let start = std::time::Instant::now();
-    let run = plumbline(dir.path())
-        .arg("correct")
-        .flag("--backend", "cpu")
-        .flag("--camera", scene.join("camera.json"))
-        .flag("--calib", &calib)
-        .flag("--readings", &csv_path)
-        .io(&scene, &out_dir)
-        .run();
+    let run = batch_cmd(&dir, &scene, &csv_path, &out_dir).run();
     assert!(
         start.elapsed().as_secs_f64() < 30.0,
         "the FIFO must not block"
@@ -266,6 +258,21 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
         );
     }
     assert!(stderr.contains("6 of 18 frame(s) failed"), "{stderr}");
+    // A reading whose frame is not there, or is hidden (no frame), is mentioned, not dropped
+    // (the scene's readings name its held-out view too).
+    assert!(
+        stderr.contains("note: 1 reading(s) name no frame of") && stderr.contains(": heldout.jpg"),
+        "{stderr}"
+    );
+    csv_extra(&csv_path, "missing.jpg,1.0,2.0\n.hidden.jpg,1.0,2.0\n");
+    std::fs::copy(scene.join("view01.jpg"), scene.join(".hidden.jpg")).expect("hidden");
+    let again = batch_cmd(&dir, &scene, &csv_path, &dir.join("again")).run();
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(
+        stderr.contains("note: 3 reading(s) name no frame of")
+            && stderr.contains("missing.jpg, .hidden.jpg (a hidden name: not a frame)"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("preview.gif"), "{stderr}");
     let (frames, sidecars, temps) = batch_outputs(&out_dir);
     assert_eq!(frames.len(), 12, "{frames:?}");
@@ -454,6 +461,13 @@ fn the_frame_budget_and_the_camera_size_are_checked_from_the_header() {
         .fails(&["small.png", "64x48", "1024x768"]);
 }
 
+/// Adds `rows` to the readings file at `path`.
+fn csv_extra(path: &Path, rows: &str) {
+    let mut text = std::fs::read_to_string(path).expect("csv");
+    text.push_str(rows);
+    std::fs::write(path, text).expect("csv");
+}
+
 /// `correct --readings` over `scene` into `out`, the CPU backend, with `extra` flags.
 fn batch_cmd(dir: &TempDir, scene: &Path, csv: &Path, out: &Path) -> Cmd {
     plumbline(dir.path())
@@ -521,6 +535,12 @@ fn a_batch_report_or_sidecar_never_replaces_a_frame_and_a_resumed_report_goes_on
     refused_unchanged(
         dir.path(),
         batch_cmd(&dir, &scene, &both_csv, &out),
+        &["view01.jpg and view01.png", "view01.homography.json"],
+    );
+    // ... and so where the second has no reading but --fallback vp levels it from its own vertical.
+    refused_unchanged(
+        dir.path(),
+        batch_cmd(&dir, &scene, &csv, &out).flag("--fallback", "vp"),
         &["view01.jpg and view01.png", "view01.homography.json"],
     );
     std::fs::remove_file(scene.join("view01.png")).expect("rm");

@@ -210,6 +210,36 @@ fn input_is_video(input: &std::path::Path, readings: &io::Readings) -> Result<bo
     Ok(is_video(input) || named_image || matches!(readings, io::Readings::ByTime(_)))
 }
 
+/// Notes on stderr the readings that name no frame of the folder `input` (a frame missing or
+/// renamed would otherwise go unmentioned), a few by name.
+fn note_unmatched(unmatched: &[String], input: &std::path::Path) {
+    if unmatched.is_empty() {
+        return;
+    }
+    let named: Vec<String> = unmatched
+        .iter()
+        .take(UNMATCHED_NAMED)
+        .map(|n| match n.starts_with('.') {
+            true => format!("{n} (a hidden name: not a frame)"),
+            false => n.clone(),
+        })
+        .collect();
+    let more = match unmatched.len() > UNMATCHED_NAMED {
+        true => format!(" and {} more", unmatched.len() - UNMATCHED_NAMED),
+        false => String::new(),
+    };
+    let _ = writeln!(
+        std::io::stderr(),
+        "note: {} reading(s) name no frame of {}: {}{more}",
+        unmatched.len(),
+        input.display(),
+        named.join(", ")
+    );
+}
+
+/// Readings without a frame named in the note, at most.
+const UNMATCHED_NAMED: usize = 5;
+
 /// The batch flags' values, and those a video cannot take: a video is written whole or not at
 /// all, so there is no half-done one to resume, and its frames carry their own times.
 fn check_batch_flags(a: &CorrectArgs, video: bool) -> Result<()> {
@@ -359,6 +389,7 @@ fn run_batch(
         &mut record,
     )?;
     super::note_cpu_frames(corrector.cpu_frames());
+    note_unmatched(&report.unmatched, &a.input);
     if let Some(l) = log {
         l.finish()?;
     }

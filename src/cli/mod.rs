@@ -58,7 +58,7 @@ impl CameraArgs {
 /// `--readings` with `--counts-scale`: the inclinometer readings of a set of images.
 #[derive(clap::Args, Debug, Clone)]
 pub(crate) struct ReadingsArgs {
-    /// Readings CSV (image,theta,phi).
+    /// Readings CSV (image,theta,phi; `correct` also reads t,theta,phi, for a video or with --fps).
     #[arg(long, value_name = "CSV")]
     pub(crate) readings: Option<PathBuf>,
     /// Readings are raw signed counts with this scale in degrees per count (e.g. 1/3600).

@@ -100,10 +100,17 @@ pub fn check_output_type(path: &Path, pixel: PixelFormat) -> Result<()> {
         ""
     };
     let message = match kind {
-        Kind::Jpeg => format!(
-            "JPEG holds 8-bit gray and RGB only, not {name} pixels; use .png or .tif \
-             (plumbline keeps pixel types){trns}"
-        ),
+        Kind::Jpeg => {
+            // TIFF holds every type but gray+alpha.
+            let formats = match pixel.channels() {
+                2 => ".png or .pam",
+                _ => ".png or .tif",
+            };
+            format!(
+                "JPEG holds 8-bit gray and RGB only, not {name} pixels; use {formats} \
+                 (plumbline keeps pixel types){trns}"
+            )
+        }
         Kind::Tiff => {
             format!("TIFF output has no gray+alpha, so not {name} pixels; use .png or .pam")
         }

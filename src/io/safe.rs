@@ -38,8 +38,10 @@ struct Registry {
     closed: bool,
 }
 
+/// The temporaries this process has made and not yet put in place or removed.
+static REGISTRY: OnceLock<Mutex<Registry>> = OnceLock::new();
+
 fn registry() -> MutexGuard<'static, Registry> {
-    static REGISTRY: OnceLock<Mutex<Registry>> = OnceLock::new();
     let m = REGISTRY.get_or_init(|| Mutex::new(Registry::default()));
     // A panic while the lock was held cannot leave the registry inconsistent (it only holds paths).
     m.lock().unwrap_or_else(|p| p.into_inner())
@@ -530,7 +532,14 @@ impl Staged {
     /// Syncs every temporary, renames them all into place under one lock (if a rename fails, the
     /// files already renamed by this call are removed again and the rest discarded) and syncs their
     /// folders: the files appear together or not at all.
-    pub fn commit(mut self) -> Result<()> {
+    pub fn commit(self) -> Result<()> {
+        self.commit_with(|| ())
+    }
+
+    /// [`Staged::commit`], running `after` once the files are in place, still under the lock that
+    /// a signal's handler waits for: what records them (a batch report's line) is written before
+    /// the run can stop, so no file is in place without its record.
+    pub fn commit_with<T>(mut self, after: impl FnOnce() -> T) -> Result<T> {
         for f in &self.files {
             // An error drops `self`, which removes the temporaries.
             f.file.sync_all().map_err(|e| Error::io(&f.path, e))?;
@@ -551,11 +560,12 @@ impl Staged {
             }
         }
         reg.pending.retain(|p| !tmps.contains(&p));
-        drop(reg);
         self.committed = true;
         if let Some(e) = failed {
             return Err(e);
         }
+        let done = after();
+        drop(reg);
         let mut synced: Vec<&PathBuf> = Vec::new();
         for f in &self.files {
             if !synced.contains(&&f.dir) {
@@ -563,7 +573,7 @@ impl Staged {
                 synced.push(&f.dir);
             }
         }
-        Ok(())
+        Ok(done)
     }
 }
 
@@ -617,6 +627,19 @@ mod tests {
         assert_eq!(std::fs::read(&a).expect("a"), b"P5\n12");
         assert_eq!(std::fs::read(&b).expect("b"), b"{}");
         assert_eq!(temporaries(), 0);
+        // What records them runs with both in place, under the lock a signal's handler waits
+        // for (held: another thread cannot take it meanwhile).
+        let staged = stage_atomic_parts(&[(&a, &[b"P5\n", b"34"])]).expect("staged");
+        let seen = staged
+            .commit_with(|| {
+                let held =
+                    std::thread::spawn(|| REGISTRY.get().is_some_and(|m| m.try_lock().is_err()))
+                        .join()
+                        .expect("thread");
+                (std::fs::read(&a).expect("a"), held)
+            })
+            .expect("commit");
+        assert_eq!(seen, (b"P5\n34".to_vec(), true));
         let _ = std::fs::remove_dir_all(&d);
     }
 
