@@ -155,13 +155,7 @@ impl Corrector {
             lens: LensModel::of(&camera),
             r_ic,
             options,
-            warper: match Warper::with_device(device, queue)? {
-                Warper::Gpu(mut g) => {
-                    g.set_cpu_fallback(options.backend == BackendChoice::Auto);
-                    Warper::Gpu(g)
-                }
-                cpu => cpu,
-            },
+            warper: Warper::with_device(device, queue)?.falling_back_for(options.backend),
             engine_name: "gpu: caller's device".into(),
             fallback: None,
         })
@@ -437,7 +431,7 @@ pub const FOREIGN_IMAGE_EXTENSIONS: [&str; 24] = [
 ];
 
 /// Why an entry of a foreign image format ([`FOREIGN_IMAGE_EXTENSIONS`]) is not a frame.
-pub(crate) fn foreign_format(path: &std::path::Path) -> Option<String> {
+fn foreign_format(path: &std::path::Path) -> Option<String> {
     let ext = path.extension()?.to_str()?.to_ascii_lowercase();
     FOREIGN_IMAGE_EXTENSIONS.contains(&ext.as_str()).then(|| {
         format!(
@@ -666,7 +660,7 @@ pub fn natural_order(a: &std::ffi::OsStr, b: &std::ffi::OsStr) -> std::cmp::Orde
 
 /// Why `path` is not a frame: a FIFO, a folder, a dangling symlink or loop, another special file,
 /// or a file of a format plumbline does not read.
-fn not_a_frame(path: &std::path::Path) -> Option<String> {
+pub(crate) fn not_a_frame(path: &std::path::Path) -> Option<String> {
     match std::fs::metadata(path) {
         Ok(m) if m.is_file() => foreign_format(path),
         Ok(m) => Some(format!(
@@ -933,8 +927,8 @@ pub fn check_batch_side_output(
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => std::path::Path::new("."),
     };
-    let in_output_folder =
-        in_dir.is_dir() && crate::io::resolve(parent) == crate::io::resolve(out_dir);
+    let out_dir = crate::io::resolve(out_dir);
+    let in_output_folder = in_dir.is_dir() && crate::io::resolve(parent) == out_dir;
     if !in_output_folder || path.is_dir() {
         crate::io::check_output_kinds(&[path], &[])?;
     }
@@ -952,7 +946,6 @@ pub fn check_batch_side_output(
     if !in_output_folder {
         return Ok(());
     }
-    let out_dir = crate::io::resolve(out_dir);
     for f in &files {
         let (frame, sidecar) = batch_outputs(&out_dir, &crate::io::file_name_of(f), f);
         if let Some(hit) = [frame, sidecar]

@@ -12,7 +12,6 @@ use std::path::{Path, PathBuf};
 use nalgebra::Matrix3;
 
 use super::{predicted_vanishing_point, Detection, Detector};
-use crate::correct::image_files;
 use crate::error::{Error, Result};
 use crate::geometry::Reading;
 use crate::image::{read_image_with, ReadOptions};
@@ -40,21 +39,14 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for p in inputs {
         if p.is_dir() {
-            for entry in crate::correct::image_entries(p)? {
-                let why = match crate::correct::foreign_format(&entry) {
-                    Some(why) => why,
-                    None if entry.is_file() => continue,
-                    None => match std::fs::metadata(&entry) {
-                        Ok(m) => format!(
-                            "is not a regular file ({}); images are read from files",
-                            crate::io::file_kind(&m)
-                        ),
-                        Err(_) => "cannot be opened (a dangling symbolic link?)".into(),
-                    },
-                };
+            let files = crate::correct::image_entries(p)?;
+            // Every entry left is an image file: the others are named.
+            if let Some((entry, why)) = files
+                .iter()
+                .find_map(|e| crate::correct::not_a_frame(e).map(|why| (e, why)))
+            {
                 return Err(Error::invalid(entry.display().to_string(), why));
             }
-            let files = image_files(p)?;
             if files.is_empty() {
                 return Err(Error::invalid(
                     p.display().to_string(),

@@ -146,11 +146,7 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<Directories> {
                 } else {
                     &e[8..12]
                 };
-                let bytes = match layout.u16(&e[2..4]) {
-                    SHORT => 2,
-                    LONG8 => 8,
-                    _ => 4,
-                };
+                let bytes = value_bytes(layout.u16(&e[2..4]));
                 // (A LONG8 in a classic TIFF's 4-byte field reads only those 4 bytes.)
                 kind = layout.uint(&value[..bytes.min(value.len())]);
             }
@@ -186,11 +182,7 @@ fn read_first_tags<R: Read + Seek>(
         if !matches!(tag, FILL_ORDER | SAMPLES_PER_PIXEL | EXTRA_SAMPLES) {
             continue;
         }
-        let size = match layout.u16(&e[2..4]) {
-            SHORT => 2,
-            LONG8 => 8,
-            _ => 4,
-        };
+        let size = value_bytes(layout.u16(&e[2..4]));
         let count = layout.uint(&e[4..value_at]).min(MAX_EXTRA_SAMPLES);
         let field = &e[value_at..];
         let bytes = count as usize * size;
@@ -212,6 +204,16 @@ fn read_first_tags<R: Read + Seek>(
         }
     }
     Ok(())
+}
+
+/// Bytes of one value of the unsigned integer field type `kind` these tags come as: SHORT, LONG8,
+/// and LONG for any other.
+fn value_bytes(kind: u16) -> usize {
+    match kind {
+        SHORT => 2,
+        LONG8 => 8,
+        _ => 4,
+    }
 }
 
 /// Reads into `buf` until it is full or the data ends; the bytes read.

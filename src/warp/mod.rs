@@ -1155,7 +1155,13 @@ impl Warper {
     /// device cannot hold goes to the CPU twin instead of failing
     /// ([`gpu::GpuWarperOptions::cpu_fallback`]; counted in [`Warper::cpu_frames`]).
     pub fn for_choice(backend: &Backend, choice: BackendChoice) -> Result<Self> {
-        Ok(match Self::on(backend)? {
+        Ok(Self::on(backend)?.falling_back_for(choice))
+    }
+
+    /// This engine with the CPU fallback [`BackendChoice::Auto`] asks for set (a no-op on the CPU):
+    /// [`Warper::for_choice`], for a warper made some other way (on the caller's device).
+    pub fn falling_back_for(self, choice: BackendChoice) -> Self {
+        match self {
             #[cfg(feature = "gpu")]
             Warper::Gpu(mut g) => {
                 g.set_cpu_fallback(choice == BackendChoice::Auto);
@@ -1165,7 +1171,7 @@ impl Warper {
                 let _ = choice;
                 cpu
             }
-        })
+        }
     }
 
     /// How many frames the CPU twin warped because the GPU could not hold them (0 on the CPU).
