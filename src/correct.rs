@@ -181,6 +181,11 @@ impl Corrector {
         self.warper.cpu_frames()
     }
 
+    /// Whether a frame fits the warp engine, as a copy a stage ahead of it checks maps with.
+    pub fn device_fit(&self) -> crate::warp::DeviceFit {
+        self.warper.device_fit()
+    }
+
     /// What runs the warp ("cpu" or "gpu: " and the adapter).
     pub fn engine_name(&self) -> String {
         self.engine_name.clone()
@@ -456,7 +461,7 @@ pub struct BatchReport {
     pub written: Vec<String>,
     /// Frames that failed, with a one-line reason naming them.
     pub failed: Vec<String>,
-    /// Frames left as they were because their outputs were already whole (`skip_existing`).
+    /// Frames left as they were because their outputs were already done (they look whole and their sidecars read) (`skip_existing`).
     pub skipped: usize,
     /// The readings file's image names that no frame of the folder has (a frame missing or
     /// renamed, or a hidden name, which is no frame), in the file's order.
@@ -516,8 +521,13 @@ impl DriftCheck {
         }
     }
 
-    /// The drift of a frame levelled with `reading`.
-    fn measure(&mut self, reading: &Reading, levelled: &Image) -> Result<Option<f64>> {
+    /// The drift of a frame levelled with `reading` through `map`.
+    fn measure(
+        &mut self,
+        reading: &Reading,
+        levelled: &Image,
+        map: &WarpMap,
+    ) -> Result<crate::watch::DriftMeasurement> {
         let lv = level(&self.camera, &self.r_ic, reading, self.options.alpha, None)?;
         let (out, _, _) = crate::watch::levelled_camera(&self.camera, &lv, self.options.canvas)?;
         let watch = match &mut self.watch {
@@ -531,7 +541,7 @@ impl DriftCheck {
                 &Backend::Cpu,
             )?),
         };
-        watch.measure(levelled)
+        watch.measure_levelled(levelled, map)
     }
 }
 
@@ -585,6 +595,12 @@ pub struct FrameRecord {
     pub ms: f64,
     /// The mount-drift check's angle, degrees, where it ran and found enough lines.
     pub drift_deg: Option<f64>,
+    /// The standard deviation of `drift_deg`, degrees
+    /// ([`crate::watch::DriftMeasurement::sigma_deg`]).
+    pub drift_sigma_deg: Option<f64>,
+    /// The plumb lines the drift check found agreeing on the frame's vertical, where it ran (fewer
+    /// than [`crate::watch::MIN_AGREEING_LINES`] give no `drift_deg`).
+    pub drift_lines: Option<usize>,
 }
 
 /// The image files of a folder (regular files, or symlinks to them, with an image extension), sorted
@@ -658,6 +674,45 @@ pub fn natural_order(a: &std::ffi::OsStr, b: &std::ffi::OsStr) -> std::cmp::Orde
     (x.len() - i).cmp(&(y.len() - j)).then_with(|| x.cmp(y))
 }
 
+/// Refuses a timed batch (`--fps`) whose frames' order by name is a guess: two names that differ
+/// only in the zeros padding a number (`f1.jpg`, `f01.jpg`) or in case (`Frame2.jpg`,
+/// `frame2.jpg`). Each frame takes its time from its place, so the
+/// order decides which reading levels which frame; [`natural_order`] would settle such a tie by
+/// bytes, which is no clock.
+fn check_timed_order(files: &[std::path::PathBuf]) -> Result<()> {
+    let key = |path: &std::path::Path| -> Vec<u8> {
+        let name = crate::io::file_name_of(path).to_lowercase().into_bytes();
+        let mut out = Vec::with_capacity(name.len());
+        let mut k = 0;
+        while k < name.len() {
+            if name[k] == b'0' && (k == 0 || !name[k - 1].is_ascii_digit()) {
+                // A run's leading zeros (but its last digit) are padding.
+                let zeros = name[k..].iter().take_while(|&&c| c == b'0').count();
+                let digit_after = name.get(k + zeros).is_some_and(u8::is_ascii_digit);
+                k += if digit_after { zeros } else { zeros - 1 };
+            }
+            out.push(name[k]);
+            k += 1;
+        }
+        out
+    };
+    let mut keyed: Vec<(Vec<u8>, &std::path::PathBuf)> =
+        files.iter().map(|f| (key(f), f)).collect();
+    keyed.sort();
+    match keyed.windows(2).find(|w| w[0].0 == w[1].0) {
+        Some(pair) => Err(Error::invalid(
+            format!(
+                "frames {} and {}",
+                crate::io::file_name_of(pair[0].1),
+                crate::io::file_name_of(pair[1].1)
+            ),
+            "differ only in a number's zero padding or in case, so their order by name, which \
+             gives each frame its time under --fps, is a guess: rename one",
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Why `path` is not a frame: a FIFO, a folder, a dangling symlink or loop, another special file,
 /// or a file of a format plumbline does not read.
 pub(crate) fn not_a_frame(path: &std::path::Path) -> Option<String> {
@@ -703,6 +758,9 @@ pub fn correct_batch(
         ));
     }
     check_sidecars_distinct(&files, readings, out_dir, options.fallback_vp)?;
+    if matches!(readings, BatchReadings::ByIndex { .. }) {
+        check_timed_order(&files)?;
+    }
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let outputs = |name: &str, path: &std::path::Path| batch_outputs(out_dir, name, path);
     let (frames, skipped) = batch_frames(&files, readings, out_dir, options.skip_existing);
@@ -769,7 +827,8 @@ pub fn correct_batch(
                         Levelling::Reading(r) => Some(r),
                         Levelling::Homography(..) => None,
                     };
-                    let drift_deg = drift_of(&mut drift, &reading, source, l.image)?;
+                    let (drift_deg, drift_sigma_deg, drift_lines) =
+                        drift_of(&mut drift, &reading, source, l.image, &l.map)?;
                     let record = FrameRecord {
                         frame: name.clone(),
                         t,
@@ -779,6 +838,8 @@ pub fn correct_batch(
                         valid_fraction: crate::pipeline::valid_fraction(&l.map),
                         ms: f64::NAN,
                         drift_deg,
+                        drift_sigma_deg,
+                        drift_lines,
                     };
                     Ok((staged, record, l.started))
                 });
@@ -830,7 +891,7 @@ type BatchTag = (
     reason = "a frame that cannot be read travels as its tag and error, once per frame"
 )]
 fn decode_batch_frame(
-    (path, name, reading, why_not): BatchFrame,
+    (path, name, reading, why_not, frame_t): BatchFrame,
     read_options: &crate::image::ReadOptions,
     vp: Option<&mut VpFallback>,
     strip_metadata: bool,
@@ -882,7 +943,7 @@ fn decode_batch_frame(
         (Ok(x), _) => x,
         // No reading (none by name, or outside the timed readings' span): the frame's own vertical.
         (Err(_), Some(vp)) => match vp.reading(&frame, &name) {
-            Ok(r) => (r, "vp", None),
+            Ok(r) => (r, "vp", frame_t),
             Err(error) => return Err(Unavailable { tag, error }),
         },
         (Err(error), None) => return Err(Unavailable { tag, error }),
@@ -903,12 +964,14 @@ type Written = (
 );
 
 /// A frame of a batch: its path, name, reading (with its source and time; an error where it has
-/// none) and why it is not a frame, if it is not.
+/// none), why it is not a frame, if it is not, and its time in a timed batch (which a frame
+/// levelled from its own vertical, outside the readings' span, keeps).
 type BatchFrame = (
     std::path::PathBuf,
     String,
     Option<Result<(Reading, &'static str, Option<f64>)>>,
     Option<String>,
+    Option<f64>,
 );
 
 /// Refuses, before a batch starts, a file the run writes besides its frames (`what`, e.g. the
@@ -1007,6 +1070,38 @@ fn check_sidecars_distinct(
     Ok(())
 }
 
+/// Whether an earlier output looks whole enough for `--skip-existing` to leave it: a regular file,
+/// not empty, and for a JPEG or PNG ending as one ends (an EOI marker; the IEND chunk). plumbline
+/// writes outputs whole or not at all, so this catches another writer's damage (a copy cut short, a
+/// file emptied) without decoding every frame of a resumed batch; one that fails is levelled again.
+fn looks_whole(path: &std::path::Path) -> bool {
+    use std::io::{Read, Seek, SeekFrom};
+    const PNG_END: [u8; 12] = [0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xAE, 0x42, 0x60, 0x82];
+    let Ok(mut file) = std::fs::File::open(path) else {
+        return false;
+    };
+    let len = match file.metadata() {
+        Ok(m) if m.is_file() => m.len(),
+        _ => return false,
+    };
+    let tail_len = match crate::image::format_for_path(path) {
+        Ok(image::ImageFormat::Jpeg) => 2,
+        Ok(image::ImageFormat::Png) => PNG_END.len(),
+        _ => return len > 0,
+    };
+    let mut tail = vec![0u8; tail_len];
+    if len < tail_len as u64
+        || file.seek(SeekFrom::End(-(tail_len as i64))).is_err()
+        || file.read_exact(&mut tail).is_err()
+    {
+        return false;
+    }
+    match tail_len {
+        2 => tail == [0xFF, 0xD9],
+        _ => tail == PNG_END,
+    }
+}
+
 /// A batch frame's output and sidecar paths.
 fn batch_outputs(
     out_dir: &std::path::Path,
@@ -1045,6 +1140,7 @@ fn batch_frames(
     for path in files {
         let name = crate::io::file_name_of(path);
         let why_not = not_a_frame(path);
+        let mut frame_t = None;
         // (reading, its source, the frame's time); a timed reading is matched by the frame's index.
         let reading: Option<Result<(Reading, &'static str, Option<f64>)>> = match readings {
             BatchReadings::ByImage(_) => match by_name.get(name.as_str()) {
@@ -1065,7 +1161,9 @@ fn batch_frames(
             BatchReadings::ByIndex { timed, fps } => {
                 let i = index;
                 index += 1;
-                Some(crate::io::frame_time(i, *fps).and_then(|t| {
+                let t = crate::io::frame_time(i, *fps);
+                frame_t = t.as_ref().ok().copied();
+                Some(t.and_then(|t| {
                     timed
                         .at(t)
                         .map(|(r, src)| (r, src.as_str(), Some(t)))
@@ -1078,11 +1176,11 @@ fn batch_frames(
             continue;
         }
         let (target, sidecar) = batch_outputs(out_dir, &name, path);
-        if skip_existing && target.is_file() && sidecar.is_file() {
+        if skip_existing && looks_whole(&target) && crate::io::read_homography(&sidecar).is_ok() {
             skipped += 1;
             continue;
         }
-        frames.push((path.clone(), name, reading, why_not));
+        frames.push((path.clone(), name, reading, why_not, frame_t));
     }
     (frames, skipped)
 }
@@ -1100,16 +1198,24 @@ fn stream_checks(
     Ok((vp, options.check_drift.then(|| DriftCheck::new(planner))))
 }
 
-/// The drift of a levelled frame, where the check runs and the frame was levelled by a reading.
+/// What the drift check found in a levelled frame: its angle, that angle's standard deviation and
+/// the agreeing plumb lines, where the check runs and the frame was levelled by a reading.
+type DriftFigures = (Option<f64>, Option<f64>, Option<usize>);
+
+/// The drift of a levelled frame (see [`DriftFigures`]).
 fn drift_of(
     drift: &mut Option<DriftCheck>,
     reading: &Option<Reading>,
     source: &str,
     image: &Image,
-) -> Result<Option<f64>> {
+    map: &WarpMap,
+) -> Result<DriftFigures> {
     match (drift, reading) {
-        (Some(d), Some(r)) if source != "vp" => d.measure(r, image),
-        _ => Ok(None),
+        (Some(d), Some(r)) if source != "vp" => {
+            let m = d.measure(r, image, map)?;
+            Ok((m.drift_deg, m.sigma_deg, Some(m.plumb_lines)))
+        }
+        _ => Ok((None, None, None)),
     }
 }
 
@@ -1246,7 +1352,8 @@ pub fn correct_video(
                 Levelling::Reading(r) => Some(r),
                 Levelling::Homography(..) => None,
             };
-            let drift_deg = drift_of(&mut drift, &reading, source, l.image)?;
+            let (drift_deg, drift_sigma_deg, drift_lines) =
+                drift_of(&mut drift, &reading, source, l.image, &l.map)?;
             on_frame(&FrameRecord {
                 frame: i.to_string(),
                 t: Some(t),
@@ -1256,6 +1363,8 @@ pub fn correct_video(
                 valid_fraction: crate::pipeline::valid_fraction(&l.map),
                 ms: l.started.elapsed().as_secs_f64() * 1e3,
                 drift_deg,
+                drift_sigma_deg,
+                drift_lines,
             })?;
             frames += 1;
             progress(frames);

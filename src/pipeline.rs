@@ -182,6 +182,9 @@ fn warp_stage<T>(
     // Frames whose map could not be made go straight to the encoder, in their place as nearly as
     // the two frames in flight allow.
     let fail_tx = tx.clone();
+    // A frame the device cannot hold (with `--backend gpu`) fails alone, named, as a frame whose
+    // map could not be made; the stream goes on.
+    let fit = corrector.device_fit();
     let jobs = rx.into_iter().filter_map(|item| {
         let (d, started) = match item {
             Ok(x) => x,
@@ -193,7 +196,8 @@ fn warp_stage<T>(
         let made = match d.levelling {
             Levelling::Reading(r) => planner.map_for(&d.frame, &r),
             Levelling::Homography(h, size) => planner.map_for_homography(&d.frame, &h, size),
-        };
+        }
+        .and_then(|(map, h)| fit.check(&map, d.frame.format).map(|()| (map, h)));
         match made {
             Ok((map, h)) => Some((map, Job { d, h, map, started })),
             Err(error) => {

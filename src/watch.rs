@@ -29,16 +29,28 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::backend::Backend;
-use crate::detect::{DetectOptions, Detection, Detector};
+use crate::detect::{to_gray8, DetectOptions, Detection, Detector};
 use crate::error::{Error, Result};
 use crate::geometry::levelling::{level_from_up, up_from_vanishing_point, Levelling};
 use crate::geometry::{Camera, Distortion};
 use crate::image::Image;
 use crate::warp::canvas::{plan_canvas, Canvas};
+use crate::warp::WarpMap;
 
 /// Fewest plumb lines that must agree on the vertical vanishing point for a drift figure or for
 /// levelling a frame from its own lines (two lines always meet; four that agree are a consensus).
 pub const MIN_AGREEING_LINES: usize = 4;
+
+/// Fewest distinct image lines among the agreeing plumb lines for a vertical (a drift figure or a
+/// levelling): the pieces of one pole or one building edge lie on one image line and meet anywhere
+/// along it, so they pin no vanishing point; three lines leave the scatter about their point one
+/// degree of freedom.
+pub const MIN_DISTINCT_LINES: usize = 3;
+
+/// Plumb lines whose interpretation planes are within this many pixels over the focal length,
+/// radians, are pieces of one image line for [`MIN_DISTINCT_LINES`] (this far apart at the image
+/// centre; the two sides of a pole are further apart).
+const DISTINCT_LINE_PX: f64 = 3.0;
 
 /// The angular refinement of a vanishing point is used only where the smallest eigenvalue of its
 /// normal matrix is at most this fraction of the next (the lines pin one direction down).
@@ -97,6 +109,11 @@ pub struct DriftMeasurement {
     /// The angle between the predicted vertical and the frame's own, degrees; `None` where fewer than
     /// [`MIN_AGREEING_LINES`] plumb lines agree.
     pub drift_deg: Option<f64>,
+    /// The standard deviation of `drift_deg`, degrees, from the scatter of the lines about the
+    /// vertical they give (to first order, over their information along the direction that turns
+    /// the vertical away from the image's); `None` with `drift_deg`, and where the lines leave
+    /// the vertical undetermined (all parallel in the image: then `drift_deg` is the consensus's).
+    pub sigma_deg: Option<f64>,
     /// Plumb lines that agree on the frame's vertical vanishing point.
     pub plumb_lines: usize,
     /// The frame's own up direction in the level camera's frame (unit, y < 0), where measured.
@@ -149,10 +166,26 @@ impl DriftWatch {
         Ok(self.measure_detailed(levelled)?.drift_deg)
     }
 
+    /// [`DriftWatch::measure_detailed`] of a frame levelled through `map`: its pixels without a
+    /// source (the empty canvas about a levelled frame) are first filled from their row's nearest
+    /// pixel with one ([`fill_empty_canvas`]). The border of the empty canvas leans with the
+    /// levelling and is a long straight edge: in a frame with few plumb lines its consensus would
+    /// follow it (7-9° of false drift on frames levelled with their true readings).
+    pub fn measure_levelled(
+        &mut self,
+        levelled: &Image,
+        map: &WarpMap,
+    ) -> Result<DriftMeasurement> {
+        let mut gray = to_gray8(levelled);
+        fill_empty_canvas(&mut gray, map);
+        self.measure_detailed(&gray)
+    }
+
     /// Finds the frame's own vertical in `levelled` (a frame of [`DriftWatch::output`];
     /// [`own_vertical`]) and measures the angle between it and the predicted vertical.
     pub fn measure_detailed(&mut self, levelled: &Image) -> Result<DriftMeasurement> {
         let own = own_vertical(&mut self.detector, levelled)?;
+        let camera = *self.detector.camera();
         let up = match own.vanishing_point {
             Some(v) => {
                 let d = self.detector.camera().k_inv() * v;
@@ -169,6 +202,7 @@ impl DriftWatch {
         };
         Ok(DriftMeasurement {
             drift_deg: up.map(|u| line_angle(&u, &Vector3::y()).to_degrees()),
+            sigma_deg: up.and_then(|u| drift_sigma_deg(&camera, &own.detection, &u)),
             plumb_lines: own.plumb_lines,
             up,
             detection: own.detection,
@@ -184,6 +218,8 @@ pub struct OwnVertical {
     pub vanishing_point: Option<Vector3<f64>>,
     /// Plumb lines that agree on it (of the detection below).
     pub plumb_lines: usize,
+    /// The distinct image lines they lie on (pieces of one edge are one: [`MIN_DISTINCT_LINES`]).
+    pub distinct_lines: usize,
     /// The detection it comes from: the pencil's, or the free one's where the pencil found fewer than
     /// [`MIN_AGREEING_LINES`] agreeing lines.
     pub detection: Detection,
@@ -198,6 +234,7 @@ pub fn own_vertical(detector: &mut Detector, frame: &Image) -> Result<OwnVertica
         return Ok(OwnVertical {
             vanishing_point: None,
             plumb_lines: free.len_plumb(),
+            distinct_lines: distinct_lines(detector.camera(), &free),
             detection: free,
         });
     };
@@ -208,9 +245,13 @@ pub fn own_vertical(detector: &mut Detector, frame: &Image) -> Result<OwnVertica
         free
     };
     let camera = *detector.camera();
+    let distinct = distinct_lines(&camera, &detection);
     Ok(OwnVertical {
-        vanishing_point: agreed(&detection).map(|v| refine_vertical(&camera, &detection, v)),
+        vanishing_point: agreed(&detection)
+            .filter(|_| distinct >= MIN_DISTINCT_LINES)
+            .map(|v| refine_vertical(&camera, &detection, v)),
         plumb_lines: detection.len_plumb(),
+        distinct_lines: distinct,
         detection,
     })
 }
@@ -223,16 +264,7 @@ pub fn own_vertical(detector: &mut Detector, frame: &Image) -> Result<OwnVertica
 /// percent off in distance, i.e. tenths of a degree; the angular form is as well conditioned near
 /// infinity as anywhere. `v` (the consensus) is kept where the lines do not determine a direction.
 fn refine_vertical(camera: &Camera, d: &Detection, v: Vector3<f64>) -> Vector3<f64> {
-    let k_inv = camera.k_inv();
-    let mut m = Matrix3::zeros();
-    for l in d.lines.iter().filter(|l| l.plumb) {
-        let ray = |p: &nalgebra::Vector2<f64>| k_inv * Vector3::new(p.x, p.y, 1.0);
-        let n = ray(&l.segment.a).cross(&ray(&l.segment.b));
-        if n.norm() > 0.0 {
-            let n = n.normalize();
-            m += n * n.transpose() * l.segment.length();
-        }
-    }
+    let (m, _) = plane_normals(camera, d);
     let eig = m.symmetric_eigen();
     let mut order: Vec<usize> = (0..3).collect();
     order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
@@ -247,6 +279,142 @@ fn refine_vertical(camera: &Camera, d: &Detection, v: Vector3<f64>) -> Vector3<f
         refined
     } else {
         v
+    }
+}
+
+/// The normal matrix `sum_i L_i n_i n_i^T` of `d`'s plumb lines' interpretation planes (unit
+/// normals `n_i`, `K^-1` coordinates, weights `L_i` their lengths in pixels) and their count.
+fn plane_normals(camera: &Camera, d: &Detection) -> (Matrix3<f64>, usize) {
+    let k_inv = camera.k_inv();
+    let mut m = Matrix3::zeros();
+    let mut lines = 0;
+    for l in d.lines.iter().filter(|l| l.plumb) {
+        let ray = |p: &nalgebra::Vector2<f64>| k_inv * Vector3::new(p.x, p.y, 1.0);
+        let n = ray(&l.segment.a).cross(&ray(&l.segment.b));
+        if n.norm() > 0.0 {
+            let n = n.normalize();
+            m += n * n.transpose() * l.segment.length();
+            lines += 1;
+        }
+    }
+    (m, lines)
+}
+
+/// The distinct image lines `d`'s plumb lines lie on: their interpretation planes' normals, greedily
+/// grouped within [`DISTINCT_LINE_PX`] over the focal length (sign-free).
+fn distinct_lines(camera: &Camera, d: &Detection) -> usize {
+    let k_inv = camera.k_inv();
+    let cos_same = (DISTINCT_LINE_PX / camera.fx.max(camera.fy)).cos();
+    let mut groups: Vec<Vector3<f64>> = Vec::new();
+    for l in d.lines.iter().filter(|l| l.plumb) {
+        let ray = |p: &nalgebra::Vector2<f64>| k_inv * Vector3::new(p.x, p.y, 1.0);
+        let n = ray(&l.segment.a).cross(&ray(&l.segment.b));
+        if n.norm() > 0.0 {
+            let n = n.normalize();
+            if groups.iter().all(|g| g.dot(&n).abs() < cos_same) {
+                groups.push(n);
+            }
+        }
+    }
+    groups.len()
+}
+
+/// The standard deviation, degrees, of the angle between the vertical `u` (unit) that `d`'s plumb
+/// lines give and the image vertical `e_y`, to first order: the lines' weighted scatter about `u`,
+/// `s^2 = sum_i L_i (n_i . u)^2 / (N - 2)` with `N` the distinct lines, over the information `g^T M g` along the tangent
+/// direction `g` that turns `u` away from `e_y` (`M` of [`plane_normals`]). Near-parallel lines pin
+/// the vertical's direction across them and hardly its tilt along them (a near-level frame's pitch):
+/// that is where the figure is large. `None` for fewer than [`MIN_DISTINCT_LINES`] or a degenerate
+/// `M`.
+fn drift_sigma_deg(camera: &Camera, d: &Detection, u: &Vector3<f64>) -> Option<f64> {
+    let (m, _) = plane_normals(camera, d);
+    let lines = distinct_lines(camera, d);
+    if lines < MIN_DISTINCT_LINES {
+        return None;
+    }
+    let scatter = (u.transpose() * m * u)[(0, 0)].max(0.0) / (lines - 2) as f64;
+    let y = Vector3::y();
+    // The tangent direction away from e_y; at u = e_y (no drift) any tangent direction, the worse.
+    let away = y - u * u.dot(&y);
+    let along = |g: Vector3<f64>| (g.transpose() * m * g)[(0, 0)];
+    let information = if away.norm() > 1e-12 {
+        along(away.normalize())
+    } else {
+        let x = Vector3::x();
+        let z = Vector3::z();
+        along((x - u * u.dot(&x)).normalize()).min(along((z - u * u.dot(&z)).normalize()))
+    };
+    (information > 0.0)
+        .then(|| (scatter / information).sqrt().to_degrees())
+        .filter(|s| s.is_finite())
+}
+
+/// Rows' columns sampled for a pixel with a source before the border is searched.
+const FILL_ROW_SAMPLES: u32 = 32;
+
+/// Pixels inside the border of a levelled frame's empty canvas that the fill also takes (the
+/// bilinear warp blends the border's pixels with the empty fill).
+pub const FILL_MARGIN_PX: u32 = 2;
+
+/// Fills the pixels of each row of `gray` (a frame levelled through `map`, 8-bit gray) that lie
+/// outside the row's span of pixels with a source, and [`FILL_MARGIN_PX`] inside it, with the
+/// span's end pixel: the empty canvas then continues its row, with no edge across the border
+/// (which leans with the levelling). Rows with no source are left; a frame of another size than
+/// the map's output is left whole.
+pub fn fill_empty_canvas(gray: &mut Image, map: &WarpMap) {
+    let (w, h) = map.out_size;
+    if gray.format != crate::image::PixelFormat::Gray8
+        || (gray.width, gray.height) != (w, h)
+        || w < 2
+    {
+        return;
+    }
+    let stride = w as usize;
+    for y in 0..h {
+        let has = |x: u32| map.source(f64::from(x), f64::from(y)).is_some();
+        let samples: Vec<u32> = (0..FILL_ROW_SAMPLES)
+            .map(|i| (u64::from(i) * u64::from(w - 1) / u64::from(FILL_ROW_SAMPLES - 1)) as u32)
+            .collect();
+        let (Some(i_first), Some(i_last)) = (
+            samples.iter().position(|&x| has(x)),
+            samples.iter().rposition(|&x| has(x)),
+        ) else {
+            continue;
+        };
+        // The span's ends: the first and last columns with a source, searched between the last
+        // sample without one and the first with one.
+        let edge = |mut inside: u32, mut outside: u32| {
+            while inside.abs_diff(outside) > 1 {
+                let mid = ((u64::from(inside) + u64::from(outside)) / 2) as u32;
+                if has(mid) {
+                    inside = mid;
+                } else {
+                    outside = mid;
+                }
+            }
+            inside
+        };
+        let x0 = match i_first {
+            0 => samples[0],
+            i => edge(samples[i], samples[i - 1]),
+        };
+        let x1 = match samples.get(i_last + 1) {
+            None => samples[i_last],
+            Some(&out) => edge(samples[i_last], out),
+        };
+        let row = &mut gray.data[y as usize * stride..(y as usize + 1) * stride];
+        let (a, b) = (x0 + FILL_MARGIN_PX, x1.saturating_sub(FILL_MARGIN_PX));
+        if a > b {
+            continue;
+        }
+        if x0 > 0 || !has(0) {
+            let v = row[a as usize];
+            row[..a as usize].fill(v);
+        }
+        if x1 < w - 1 || !has(w - 1) {
+            let v = row[b as usize];
+            row[b as usize + 1..].fill(v);
+        }
     }
 }
 
@@ -269,7 +437,17 @@ fn agreed(d: &Detection) -> Option<Vector3<f64>> {
 }
 
 /// The refusal of a frame whose plumb lines are too few to level it from.
-fn too_few_lines(plumb_lines: usize) -> Error {
+fn too_few_lines(own: &OwnVertical) -> Error {
+    let plumb_lines = own.plumb_lines;
+    if plumb_lines >= MIN_AGREEING_LINES && own.distinct_lines < MIN_DISTINCT_LINES {
+        return Error::Degenerate(format!(
+            "the frame's {plumb_lines} plumb lines agreeing on a vertical vanishing point lie on {} \
+             distinct image line{} (pieces of one edge), fewer than the {MIN_DISTINCT_LINES} needed \
+             to level it without a reading",
+            own.distinct_lines,
+            if own.distinct_lines == 1 { "" } else { "s" }
+        ));
+    }
     Error::Degenerate(format!(
         "the frame has {plumb_lines} plumb line{} agreeing on a vertical vanishing point, fewer than \
          the {MIN_AGREEING_LINES} needed to level it without a reading",
@@ -302,9 +480,7 @@ pub fn level_from_frame(
     k_out: Option<&Matrix3<f64>>,
 ) -> Result<FrameLevelling> {
     let own = own_vertical(detector, frame)?;
-    let v = own
-        .vanishing_point
-        .ok_or_else(|| too_few_lines(own.plumb_lines))?;
+    let v = own.vanishing_point.ok_or_else(|| too_few_lines(&own))?;
     let plumb_lines = own.plumb_lines;
     let camera = *detector.camera();
     let up_cam = up_from_vanishing_point(&camera, &v)?;

@@ -431,6 +431,7 @@ fn flags_a_command_would_not_use_are_refused_not_ignored() {
     batch("--fps", "nan").fails(&["--fps", "finite number > 0"]);
     // A negative value is the flag's to judge, not taken for another flag by the parser.
     batch("--fps", "-30").fails(&["--fps", "finite number > 0"]);
+    batch("--check-drift", "-1").fails(&["--check-drift", "degrees >= 0"]);
     // Readings by name time their frames themselves: --fps would be ignored.
     batch("--fps", "30").fails(&["--fps", "matches readings to frames by name"]);
     // A folder of frames under an image's name would be a trap for whatever reads it next.
@@ -492,8 +493,21 @@ fn a_non_finite_alpha_is_refused_as_a_setting_not_blamed_on_the_image() {
         .io(scene_assets().join("view01.jpg"), "out.png")
         .flag("--alpha", alpha)
     };
-    let line = with_alpha("nan").fails(&["alpha", "NaN"]);
-    assert!(!line.contains("view01.jpg"), "blames the image: {line}");
+    for bad in ["nan", "1°75'"] {
+        let line = with_alpha(bad).fails(&["--alpha", bad, "not an angle"]);
+        assert!(!line.contains("view01.jpg"), "blames the image: {line}");
+        assert!(!line.contains("reading"), "blames the reading: {line}");
+    }
+    // Degrees-minutes-seconds, as --tilt reads them: 1°30' is 1.5 degrees.
+    let homography = |alpha: &str, name: &str| {
+        with_alpha(alpha).flag("--homography-out", name).ok();
+        std::fs::read_to_string(dir.join(name)).expect("homography written")
+    };
+    assert_eq!(
+        homography("1°30'", "dms.json"),
+        homography("1.5", "decimal.json")
+    );
+    std::fs::remove_file(dir.join("out.png")).expect("out.png written");
     // More than a turn is a unit slip, named as the flag's, never blamed on the reading.
     let line = with_alpha("1e9").fails(&["--alpha", "within a turn"]);
     assert!(!line.contains("reading"), "blames the reading: {line}");

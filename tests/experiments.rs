@@ -260,7 +260,7 @@ fn evaluate_levels_the_held_out_frames_to_within_half_a_pixel() {
         .arg("simulate")
         .flag("--camera", scene().join("camera.json"))
         .flag("--output", &out)
-        .fails(&["`evaluate` report", "new or empty folder"]);
+        .fails(&["report of `evaluate`", "new or empty folder"]);
 }
 
 #[test]
@@ -313,6 +313,9 @@ fn experiment_commands_refuse_bad_input_clearly() {
             .flag("--output", &out)
     };
     simulate("--groups", "0").fails(&["--groups"]);
+    // One repetition has no standard deviation: refused, never reported as 0.
+    simulate("--repetitions", "1").fails(&["--repetitions", "at least 2"]);
+    assert!(!out.exists(), "nothing written");
     // A folder of the user's own files is not a report folder: nothing in it is overwritten.
     let mine = dir.join("mine");
     std::fs::create_dir_all(&mine).expect("dir");
@@ -388,7 +391,7 @@ fn simulate_refuses_more_views_per_group_than_the_views_with_lines() {
     let options = |m: usize| SimulateOptions {
         groups: 1,
         images_per_group: m,
-        repetitions: 1,
+        repetitions: 2,
         ..SimulateOptions::default()
     };
     match simulate(&cam, &views, None, &options(1000), |_, _| {}) {
@@ -431,4 +434,83 @@ fn simulate_refuses_more_views_per_group_than_the_views_with_lines() {
         .flag("--output", &out)
         .fails(&["--images", "(1000)", "exceeds the 11 views"]);
     assert!(!out.join("report.md").exists());
+}
+
+/// Held-out frames that would corrupt the report are refused before it is made: one whose reading
+/// levels it off the canvas (written black, it dropped out of E unseen), one of another size
+/// (named), two of one stem (their files overwrote each other). A run that fails once the folder is
+/// made, because no levelled held-out frame shows a plumb line (E undefined), takes its files back.
+#[test]
+fn evaluate_and_compare_refuse_held_out_frames_that_would_corrupt_the_report() {
+    use plumbline::image::{read_image, write_image, Image, PixelFormat};
+    let dir = TempDir::new("heldbad");
+    let readings = std::fs::read_to_string(scene().join("readings.csv")).expect("csv");
+    // view03.jpg is the first held-out frame (every third, in name order).
+    let off = readings
+        .lines()
+        .map(|l| match l.starts_with("view03.jpg,") {
+            true => "view03.jpg,0,85".to_string(),
+            false => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let off = dir.write("off.csv", &off);
+    for command in ["evaluate", "compare"] {
+        let out = dir.join(&format!("{command}-off"));
+        Cmd::on_images(
+            dir.path(),
+            command,
+            scene().join("camera.json"),
+            [scene()],
+            &off,
+        )
+        .flag("--output", &out)
+        .fails(&["held-out frame view03.jpg", "no pixel of the input"]);
+        assert!(!out.exists(), "{command}: a report folder was left");
+    }
+    // The scene's views, the held-out ones flat grey (no line), or one of another size.
+    fn copy(dir: &TempDir, name: &str, held: impl Fn(&Image) -> Image) -> PathBuf {
+        let folder = dir.join(name);
+        std::fs::create_dir_all(&folder).expect("dir");
+        for i in 1..=12 {
+            let view = format!("view{i:02}.jpg");
+            let img = read_image(&scene().join(&view)).expect("view");
+            let img = if i % 3 == 0 { held(&img) } else { img };
+            write_image(&img, &folder.join(&view)).expect("write");
+        }
+        folder
+    }
+    let flat = copy(&dir, "flat", |img| {
+        let mut f = Image::new(img.width, img.height, PixelFormat::Gray8);
+        f.data.fill(128);
+        f
+    });
+    let sized = copy(&dir, "sized", |img| {
+        Image::new(img.width / 2, img.height / 2, PixelFormat::Gray8)
+    });
+    let csv = scene().join("readings.csv");
+    for command in ["evaluate", "compare"] {
+        let out = dir.join(&format!("{command}-flat"));
+        Cmd::on_images(
+            dir.path(),
+            command,
+            scene().join("camera.json"),
+            [&flat],
+            &csv,
+        )
+        .flag("--output", &out)
+        .fails(&["no plumb line", "E is undefined"]);
+        assert!(!out.exists(), "{command}: the failed report was left");
+        let out = dir.join(&format!("{command}-sized"));
+        Cmd::on_images(
+            dir.path(),
+            command,
+            scene().join("camera.json"),
+            [&sized],
+            &csv,
+        )
+        .flag("--output", &out)
+        .fails(&["view03.jpg", "but the camera is"]);
+        assert!(!out.exists(), "{command}: a report folder was left");
+    }
 }

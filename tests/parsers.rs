@@ -99,6 +99,10 @@ fn camera_file_errors_name_the_key() {
     let ok = r#"{"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240,
                 "distortion": {"model": "division", "lambda": -0.1}, "comment": "ignored"}"#;
     assert!(camera_from_str(ok, f).is_ok());
+    // A foreign key whose values are all zero changes no lens and is read.
+    let zeros = r#"{"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240,
+                "distortion": {"model": "none", "coefficients": [0, 0, 0, 0, 0], "lambda": 0}}"#;
+    assert!(camera_from_str(zeros, f).is_ok());
     let cases = [
         (
             r#"{"width": 640, "height": 480, "fy": 500, "cx": 320, "cy": 240}"#,
@@ -125,6 +129,21 @@ fn camera_file_errors_name_the_key() {
             r#"{"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240,
                "distortion": {"model": "division"}}"#,
             "distortion.lambda",
+        ),
+        (
+            r#"{"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240,
+               "distortion": {"model": "none", "coefficients": [-0.2, 0.05, 0, 0]}}"#,
+            "distortion.coefficients",
+        ),
+        (
+            r#"{"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240,
+               "distortion": {"model": "radtan", "coefficients": [0, 0, 0, 0], "lambda": -0.1}}"#,
+            "distortion.lambda",
+        ),
+        (
+            r#"{"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240,
+               "distortion": {"model": "division", "lambda": -0.1, "coefficients": "k1"}}"#,
+            "distortion.coefficients",
         ),
         (r#"{"width": 640, "height": 480,"#, "invalid JSON"),
         (

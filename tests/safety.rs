@@ -316,16 +316,19 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
     }
     let csv = dir.write("timed.csv", &timed);
     let report = dir.join("report.jsonl");
-    let run = plumbline(dir.path())
-        .arg("correct")
-        .flag("--backend", "cpu")
-        .flag("--camera", scene.join("camera.json"))
-        .flag("--calib", &calib)
-        .flag("--readings", &csv)
-        // A rate as ffmpeg writes it (N/D, as 30000/1001) is a rate.
-        .flag("--fps", "10/2")
+    let timed_batch = |csv: &Path, fps: &str, out: &str| {
+        plumbline(dir.path())
+            .arg("correct")
+            .flag("--backend", "cpu")
+            .flag("--camera", scene.join("camera.json"))
+            .flag("--calib", &calib)
+            .flag("--readings", csv)
+            .flag("--fps", fps)
+            .io(&frames, dir.join(out))
+    };
+    // A rate as ffmpeg writes it (N/D, as 30000/1001) is a rate.
+    let run = timed_batch(&csv, "10/2", "out")
         .flag("--report", &report)
-        .io(&frames, dir.join("out"))
         .run();
     assert_eq!(run.status.code(), Some(1), "frames 3 and 7 failed");
     let stderr = String::from_utf8_lossy(&run.stderr);
@@ -357,6 +360,44 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
         seen.push(n as u32);
     }
     assert_eq!(seen, [1, 2, 4, 5, 6, 8, 9, 10, 11, 12], "natural order");
+    // Two names for one place in time (`frame1.jpg` and `frame01.jpg`, or a case apart): which
+    // comes first is a guess, refused before any frame is written.
+    for twin in ["frame01.jpg", "FRAME2.JPG"] {
+        std::fs::copy(scene.join("view01.jpg"), frames.join(twin)).expect("copy");
+        timed_batch(&csv, "5", "out-twin").fails(&[twin, "--fps", "rename one"]);
+        assert!(!dir.join("out-twin").exists(), "nothing written");
+        std::fs::remove_file(frames.join(twin)).expect("remove");
+    }
+    // Frames past the readings' span, levelled from their own vertical (`--fallback vp`), keep
+    // their place's time in the report.
+    let short: String = timed.lines().take(11).map(|l| format!("{l}\n")).collect();
+    let short = dir.write("short.csv", &short);
+    let report = dir.join("report-vp.jsonl");
+    let run = timed_batch(&short, "5", "out-vp")
+        .flag("--fallback", "vp")
+        .flag("--report", &report)
+        .run();
+    assert_eq!(run.status.code(), Some(1), "frames 3 and 7 failed");
+    let text = std::fs::read_to_string(&report).expect("report");
+    let vp: Vec<(String, f64)> = text
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("json"))
+        .filter(|v| v["source"] == "vp")
+        .map(|v| {
+            (
+                v["frame"].as_str().expect("frame").to_string(),
+                v["t"].as_f64().expect("t"),
+            )
+        })
+        .collect();
+    assert_eq!(
+        vp,
+        [
+            ("frame11.jpg".to_string(), 2.0),
+            ("frame12.jpg".to_string(), 2.2)
+        ],
+        "{text}"
+    );
 }
 
 #[test]

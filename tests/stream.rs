@@ -269,6 +269,32 @@ fn a_killed_batch_leaves_whole_outputs_and_skip_existing_completes_it() {
         "temporaries left: {:?}",
         names(".tmp")
     );
+    // Another writer's damage is levelled again, not skipped as done: an output cut short, one
+    // emptied, a sidecar that does not read.
+    let mut sorted = names(".png");
+    sorted.sort();
+    let bytes = std::fs::read(out.join(&sorted[0])).expect("output");
+    std::fs::write(out.join(&sorted[0]), &bytes[..bytes.len() / 2]).expect("cut");
+    std::fs::write(out.join(&sorted[1]), b"").expect("empty");
+    std::fs::write(
+        out.join(sorted[2].replace(".png", ".homography.json")),
+        "{\"H\": [[1, 0]]}",
+    )
+    .expect("sidecar");
+    let o = batch(&dir, &cam, &calib, &csv, &frames, "out")
+        .arg("--skip-existing")
+        .ok();
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        said.contains("corrected 3 frame") && said.contains(&format!("{} skipped", n - 3)),
+        "{said}"
+    );
+    for name in &sorted[..3] {
+        let img = read_image(&out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!((img.width, img.height), (640, 480));
+        let sidecar = out.join(name.replace(".png", ".homography.json"));
+        io::read_homography(&sidecar).expect("sidecar rewritten");
+    }
 }
 
 /// Pipes raw RGB8 frames to `ffmpeg`, which writes `path` (H.264, nearly lossless) at `fps`.

@@ -601,12 +601,29 @@ fn a_frame_over_the_device_limits_fails_on_gpu_and_goes_to_the_cpu_on_auto() {
         "{err}"
     );
     assert_eq!(refusing.cpu_frames(), 0);
+    // The same judgement ahead of the warp (a batch fails that frame alone, named): the refusing
+    // warper's fit refuses it and passes the straight map; a falling-back or CPU warper's holds all.
+    let fit = refusing.device_fit();
+    assert!(matches!(
+        fit.check(&turned, PixelFormat::Rgba16),
+        Err(plumbline::Error::DeviceLimit(_))
+    ));
+    fit.check(&straight, PixelFormat::Rgba16)
+        .expect("bands fit");
+    plumbline::warp::Warper::Cpu
+        .device_fit()
+        .check(&turned, PixelFormat::Rgba16)
+        .expect("the CPU holds any frame");
     // Auto's warper levels it on the CPU: the CPU twin's result, byte for byte, one or many.
     let falling = plumbline::warp::gpu::GpuWarperOptions {
         cpu_fallback: true,
         ..strict
     };
     let mut warper = GpuWarper::with_options(&ctx.device, &ctx.queue, falling).expect("warper");
+    warper
+        .device_fit()
+        .check(&turned, PixelFormat::Rgba16)
+        .expect("the CPU twin takes it");
     let single = warper.warp(&turned, &frames[0]).expect("fallback");
     assert_eq!(single, warp_cpu(&turned, &frames[0]).expect("cpu"));
     assert_eq!(warper.cpu_frames(), 1);

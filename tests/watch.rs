@@ -267,8 +267,9 @@ fn survey() {
             let t = levelled_error_deg(&lv.r12, &true_up(&truth));
             let m = watch.measure_detailed(&out).expect("measure");
             drift += &format!(
-                " | true {t:.3} drift {:?} ({})",
+                " | true {t:.3} drift {:?} sigma {:?} ({})",
                 m.drift_deg.map(|d| (d * 1e4).round() / 1e4),
+                m.sigma_deg.map(|d| (d * 1e4).round() / 1e4),
                 m.plumb_lines
             );
         }
@@ -343,6 +344,11 @@ fn the_batch_names_drifted_frames_and_levels_unread_ones_from_their_vertical() {
                     (d - err).abs() <= MAX_DRIFT_ERROR_DEG,
                     "drift {d} vs true {err}"
                 );
+                // Named because it is over the limit by more than two standard deviations.
+                let sigma = l["drift_sigma_deg"].as_f64().expect("sigma");
+                assert!(d - 2.0 * sigma > 0.5, "drift {d} sigma {sigma}");
+                let lines = l["drift_lines"].as_u64().expect("lines");
+                assert!(lines >= MIN_AGREEING_LINES as u64, "{lines} lines");
             }
             3 => {
                 assert_eq!(l["source"], "vp");
@@ -358,4 +364,74 @@ fn the_batch_names_drifted_frames_and_levels_unread_ones_from_their_vertical() {
             }
         }
     }
+}
+
+/// The empty canvas about a levelled frame: its border leans with the levelling and is a long
+/// straight edge. In `tests/data/watch/` two demo views (`assets/scene/view09.jpg`, `view12.jpg`)
+/// are masked to a feathered disc, so that they keep few plumb lines of their own; levelled with
+/// their true readings on the same-size canvas, the watch measured the border (9.36° and 6.50° of
+/// drift). With the empty canvas filled from each row's nearest pixel with a source
+/// (`DriftWatch::measure_levelled`), neither is flagged at `FLAG_DEG`.
+#[test]
+fn the_empty_canvas_border_is_no_plumb_line() {
+    let dir = crate::util::TempDir::new("drift-border");
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/watch");
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene");
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).expect("frames");
+    for name in ["view09_c700_r180.jpg", "view12_c700_r130.jpg"] {
+        std::fs::copy(data.join(name), frames.join(name)).expect("copy");
+    }
+    let o = crate::util::plumbline(dir.path())
+        .arg("correct")
+        .flag("--backend", "cpu")
+        .flag("--camera", scene.join("camera.json"))
+        .flag("--calib", scene.join("truth.json"))
+        .flag("--readings", data.join("readings.csv"))
+        .flag("--check-drift", FLAG_DEG.to_string())
+        .flag("--report", "r.jsonl")
+        .io(&frames, "out")
+        .ok();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("drift:"), "{stderr}");
+    let report = std::fs::read_to_string(dir.join("r.jsonl")).expect("report");
+    for line in report.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).expect("json");
+        eprintln!(
+            "{}: drift {} sigma {} lines {}",
+            v["frame"], v["drift_deg"], v["drift_sigma_deg"], v["drift_lines"]
+        );
+        let d = v["drift_deg"].as_f64().expect("measured");
+        assert!(d < FLAG_DEG, "{}: drift {d}°", v["frame"]);
+    }
+    assert_eq!(report.lines().count(), 2);
+}
+
+/// Pieces of one edge lie on one image line and meet anywhere along it: no vertical, however many.
+#[test]
+fn pieces_of_one_edge_give_no_vertical() {
+    let cam = camera();
+    let backend = Backend::Cpu;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let mut frame = Image::new(cam.width, cam.height, PixelFormat::Gray8);
+    for y in 0..h {
+        // Six pieces of one dark-to-light step, 80 rows each with 40-row gaps.
+        let on = (y % 120) < 80 && (40..760).contains(&y);
+        for x in 0..w {
+            frame.data[y * w + x] = if on && x < 512 { 60 } else { 170 };
+        }
+    }
+    let mut det = Detector::on(cam, DetectOptions::default(), &backend).expect("detector");
+    let found = det.detect(&frame, None).expect("detect");
+    let plumb = found.lines.iter().filter(|l| l.plumb).count();
+    eprintln!("{plumb} plumb pieces");
+    assert!(
+        plumb >= MIN_AGREEING_LINES,
+        "the pieces were not found: {plumb}"
+    );
+    let err = level_from_frame(&mut det, &frame, None, None)
+        .expect_err("one line")
+        .to_string();
+    eprintln!("{err}");
+    assert!(err.contains("1 distinct image line"), "{err}");
 }

@@ -60,15 +60,21 @@ pub(crate) struct CorrectArgs {
     /// Largest rectangle with no empty pixels.
     #[arg(long)]
     crop: bool,
-    /// Heading rotation alpha in degrees (default: keep the camera's heading).
+    /// Heading rotation alpha in degrees, decimal or DMS (default: keep the camera's heading).
     #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
-    alpha: Option<f64>,
+    alpha: Option<String>,
     /// Per-frame report: one JSON object per frame, a line each, as it is written (batch only).
     #[arg(long, value_name = "FILE.jsonl", requires = "readings")]
     report: Option<PathBuf>,
     /// Mount-drift watch: measure each levelled frame's own vertical against the reading's
-    /// (`drift_deg` in the report) and name the frames over DEG degrees.
-    #[arg(long, value_name = "DEG", requires = "readings")]
+    /// (`drift_deg` and its `drift_sigma_deg` in the report) and name the frames over DEG degrees
+    /// by more than two standard deviations.
+    #[arg(
+        long,
+        value_name = "DEG",
+        requires = "readings",
+        allow_hyphen_values = true
+    )]
     check_drift: Option<f64>,
     /// Level a frame that has no reading from its own vertical vanishing point (`vp`; marked in the
     /// report); a frame with too few lines is still refused.
@@ -105,6 +111,12 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             a.report.as_deref(),
         ],
     )?;
+    let alpha = a
+        .alpha
+        .as_deref()
+        .map(parse_alpha)
+        .transpose()?
+        .map(f64::to_radians);
     let cam = a.camera.read()?;
     let cal = io::read_calibration(&a.calib)?;
     let canvas = if a.fit {
@@ -117,7 +129,7 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
     let options = CorrectorOptions {
         backend: a.backend.backend,
         canvas,
-        alpha: a.alpha.map(f64::to_radians),
+        alpha,
         max_pixels: a.read.max_pixels()?,
     };
     match (&a.tilt, &a.readings.readings) {
@@ -317,24 +329,11 @@ fn run_batch(
         Some(p) => Some(FrameLog::streamed(p, a.skip_existing)),
         None => None,
     };
-    let mut drifted: Vec<String> = Vec::new();
-    let mut unmeasured = 0usize;
+    let mut watch = DriftTally::default();
     let limit = a.check_drift;
     let mut record = |r: &FrameRecord| {
         if let Some(limit) = limit {
-            match r.drift_deg {
-                Some(d) if d > limit => {
-                    let _ = writeln!(
-                        std::io::stderr(),
-                        "drift: frame {}: its own vertical is {d:.2}° from the reading's \
-                         (over {limit}°): the mount may have moved",
-                        r.frame
-                    );
-                    drifted.push(r.frame.clone());
-                }
-                None if r.source != "vp" => unmeasured += 1,
-                _ => {}
-            }
+            watch.count(r, limit);
         }
         match log.as_mut() {
             Some(l) => l.write(r),
@@ -373,7 +372,7 @@ fn run_batch(
             done.frames,
             a.input.display(),
             a.output.display(),
-            drift_summary(limit, &drifted, unmeasured),
+            watch.summary(limit),
             corrector.engine_name()
         )?;
         return Ok(());
@@ -394,7 +393,7 @@ fn run_batch(
         l.finish()?;
     }
     let skipped = if a.skip_existing {
-        format!(", {} skipped (already whole)", report.skipped)
+        format!(", {} skipped (already done)", report.skipped)
     } else {
         String::new()
     };
@@ -403,7 +402,7 @@ fn run_batch(
         "corrected {} frame(s) into {}{skipped}{} ({})",
         report.written.len(),
         a.output.display(),
-        drift_summary(limit, &drifted, unmeasured),
+        watch.summary(limit),
         corrector.engine_name()
     )?;
     if let Some((first, rest)) = report.failed.split_first() {
@@ -420,13 +419,85 @@ fn run_batch(
 }
 
 /// The summary's drift part: how many frames exceeded the limit, and how many had too few lines.
-fn drift_summary(limit: Option<f64>, drifted: &[String], unmeasured: usize) -> String {
-    match limit {
-        None => String::new(),
-        Some(l) => format!(
-            ", {} over the {l}° drift limit, {unmeasured} with too few lines to tell",
-            drifted.len()
-        ),
+/// Frames a drift figure puts over the limit only with their lines' uncertainty: `drift_deg` more
+/// than this many standard deviations (`drift_sigma_deg`) over the limit flags a frame.
+const DRIFT_SIGMAS: f64 = 2.0;
+
+/// Frames the drift summary names by name, of each kind.
+const DRIFT_NAMED: usize = 5;
+
+/// What the mount-drift watch said of a batch's frames (`--check-drift DEG`).
+#[derive(Default)]
+struct DriftTally {
+    /// Frames whose own vertical is significantly over the limit (named on stderr as they come).
+    drifted: Vec<String>,
+    /// Frames over the limit within [`DRIFT_SIGMAS`] of their lines' uncertainty.
+    uncertain: Vec<String>,
+    /// Frames with too few agreeing plumb lines for a figure.
+    unmeasured: Vec<String>,
+}
+
+impl DriftTally {
+    /// Counts one frame; a significant drift is named on stderr at once.
+    fn count(&mut self, r: &FrameRecord, limit: f64) {
+        let Some(d) = r.drift_deg else {
+            if r.source != "vp" {
+                self.unmeasured.push(r.frame.clone());
+            }
+            return;
+        };
+        if d <= limit {
+            return;
+        }
+        let sigma = r.drift_sigma_deg.unwrap_or(0.0);
+        if d - DRIFT_SIGMAS * sigma > limit {
+            let _ = writeln!(
+                std::io::stderr(),
+                "drift: frame {}: its own vertical is {d:.2}° ± {sigma:.2}° from the reading's \
+                 (over {limit}°, {} plumb lines): the mount may have moved",
+                r.frame,
+                r.drift_lines.unwrap_or(0)
+            );
+            self.drifted.push(r.frame.clone());
+        } else {
+            self.uncertain.push(r.frame.clone());
+        }
+    }
+
+    /// The summary's clause: frames over the limit, over it only within their uncertainty, and
+    /// without a figure, the last two named (a few).
+    fn summary(&self, limit: Option<f64>) -> String {
+        let Some(l) = limit else {
+            return String::new();
+        };
+        let named = |frames: &[String]| match frames.len() {
+            0 => String::new(),
+            n => {
+                let shown: Vec<&str> = frames
+                    .iter()
+                    .take(DRIFT_NAMED)
+                    .map(String::as_str)
+                    .collect();
+                let more = if n > DRIFT_NAMED { ", ..." } else { "" };
+                format!(" ({}{more})", shown.join(", "))
+            }
+        };
+        let uncertain = if self.uncertain.is_empty() {
+            String::new()
+        } else {
+            format!(
+                ", {} over it only within {DRIFT_SIGMAS} standard deviations of their lines' \
+                 scatter{} (drift_sigma_deg in the report)",
+                self.uncertain.len(),
+                named(&self.uncertain)
+            )
+        };
+        format!(
+            ", {} over the {l}° drift limit{uncertain}, {} with too few lines to tell{}",
+            self.drifted.len(),
+            self.unmeasured.len(),
+            named(&self.unmeasured)
+        )
     }
 }
 
@@ -540,6 +611,8 @@ impl FrameLog {
             "valid_fraction": r.valid_fraction,
             "ms": r.ms,
             "drift_deg": r.drift_deg,
+            "drift_sigma_deg": r.drift_sigma_deg,
+            "drift_lines": r.drift_lines,
         });
         let path = self.path.clone();
         let io = |e| plumbline::Error::io(&path, e);
@@ -640,6 +713,16 @@ fn parse_rate(text: &str) -> Result<f64> {
         }
         None => number(text),
     }
+}
+
+/// `--alpha DEG`: an angle as `--tilt` reads one, decimal or degrees-minutes-seconds.
+fn parse_alpha(text: &str) -> Result<f64> {
+    parse_angle_deg(text).map_err(|e| match e {
+        plumbline::Error::Angle { message, .. } => {
+            anyhow::anyhow!("--alpha {text:?}: not an angle in degrees: {message}")
+        }
+        other => other.into(),
+    })
 }
 
 /// `--tilt THETA,PHI`.

@@ -103,8 +103,8 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         (0, _) => String::new(),
         (n, 0) => format!("; {n} calibration(s) failed (listed in the report)"),
         (n, g) => format!(
-            "; {n} calibration(s) failed, {g} of {} groups in every repetition (n/a, left out of \
-             the average)",
+            "; {n} calibration(s) failed, {g} of {} groups in all or all but one repetition \
+             (n/a, left out of the average)",
             sim.groups.len()
         ),
     };

@@ -213,6 +213,64 @@ fn calibrate_part(inp: &Inputs, detector: &mut Detector) -> Result<(ImageCalibra
     Ok((cal, t.elapsed().as_secs_f64()))
 }
 
+/// A held-out frame: its name, pixels, reading and levelling `H_12`.
+type HeldOutFrame = (String, Image, Reading, Matrix3<f64>);
+
+/// The held-out frames, read and checked before anything is written: each of the camera's size
+/// (named), and each levelled by its reading through `r_ic` onto a canvas that holds some of it (a
+/// frame levelled off the canvas would be written black and drop out of E unseen, as `correct`
+/// refuses it). Returns `(name, frame, reading, H_12)`.
+fn held_out_frames(
+    camera: &Camera,
+    inp: &Inputs,
+    r_ic: &Matrix3<f64>,
+) -> Result<Vec<HeldOutFrame>> {
+    inp.held
+        .iter()
+        .map(|&i| {
+            let path = &inp.files[i];
+            let name = io::file_name_of(path);
+            let frame = read_image(path)?;
+            if (frame.width, frame.height) != (camera.width, camera.height) {
+                return Err(Error::invalid(
+                    path.display().to_string(),
+                    format!(
+                        "is {}x{} but the camera is {}x{}",
+                        frame.width, frame.height, camera.width, camera.height
+                    ),
+                ));
+            }
+            let reading = inp.readings[i];
+            let h = level(camera, r_ic, &reading, None, None)?.h12;
+            let map = WarpMap::correction(camera, &h, (camera.width, camera.height))?;
+            if crate::pipeline::valid_fraction(&map) == 0.0 {
+                return Err(Error::invalid(
+                    format!("held-out frame {name}"),
+                    format!(
+                        "levelled with its reading ({}, {}) through the calibration, it would hold \
+                         no pixel of the input: the reading or the calibration is off",
+                        reading.theta_deg, reading.phi_deg
+                    ),
+                ));
+            }
+            Ok((name, frame, reading, h))
+        })
+        .collect()
+}
+
+/// E of eq. (30) from the summed spreads, or an error naming the held-out frames where no plumb
+/// line was found after levelling (E is undefined).
+fn correction_error(sum: f64, count: usize, names: &[String]) -> Result<f64> {
+    if count == 0 {
+        return Err(Error::Degenerate(format!(
+            "no plumb line was found in any levelled held-out frame ({}): the correction error E \
+             is undefined",
+            names.join(", ")
+        )));
+    }
+    Ok(sum / count as f64)
+}
+
 /// Runs `evaluate` on a folder of images and its readings, writing the report into `out`.
 pub fn evaluate(
     camera: &Camera,
@@ -224,25 +282,76 @@ pub fn evaluate(
 ) -> Result<Evaluation> {
     let mut dir = ReportDir::open(out, "evaluate")?;
     let inp = inputs(images, csv)?;
+    check_stems_distinct(&inp)?;
     let mut detector = Detector::on(*camera, o.detect.clone(), backend)?;
     let (cal, calibrate_s) = calibrate_part(&inp, &mut detector)?;
     let r_ic = cal.calibration.r_ic;
+    let frames = held_out_frames(camera, &inp, &r_ic)?;
     let mut after_detector = Detector::on(levelled_camera(camera), o.detect.clone(), backend)?;
     let mut warper = Warper::on(backend)?;
     // The report folder only once the readings, images and calibration are known good: a run
-    // refused for them leaves nothing behind.
-    dir.create("overlays")?;
+    // refused for them leaves nothing behind, and one that fails later takes back what it wrote.
+    let written = (|| {
+        dir.create("overlays")?;
+        let ev = evaluate_frames(
+            camera,
+            &inp,
+            cal,
+            calibrate_s,
+            frames,
+            (&mut detector, &mut after_detector, &mut warper),
+            &mut dir,
+        )?;
+        write_evaluation_report(&mut dir, camera, &ev)?;
+        Ok(ev)
+    })();
+    match written {
+        Ok(ev) => {
+            dir.sweep()?;
+            Ok(ev)
+        }
+        Err(e) => {
+            dir.abandon();
+            Err(e)
+        }
+    }
+}
+
+/// Refuses held-out frames of one stem (`a.pgm`, `a.tif`): their levelled frames and overlays
+/// (`<stem>_levelled.png`, ...) would overwrite each other.
+fn check_stems_distinct(inp: &Inputs) -> Result<()> {
+    let mut seen = std::collections::HashMap::new();
+    for &i in &inp.held {
+        let path = &inp.files[i];
+        if let Some(other) = seen.insert(io::file_stem_of(path), io::file_name_of(path)) {
+            return Err(Error::invalid(
+                format!("held-out frames {other} and {}", io::file_name_of(path)),
+                "share a stem, so their levelled frames and overlays would overwrite each other: \
+                 rename one",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Levels, detects and records each held-out frame of `evaluate` into `dir` (see [`evaluate`]).
+fn evaluate_frames(
+    camera: &Camera,
+    inp: &Inputs,
+    cal: ImageCalibration,
+    calibrate_s: f64,
+    frames: Vec<HeldOutFrame>,
+    (detector, after_detector, warper): (&mut Detector, &mut Detector, &mut Warper),
+    dir: &mut ReportDir,
+) -> Result<Evaluation> {
     let mut held_out = Vec::new();
     let mut correct_s = 0.0;
     let (mut sum, mut count) = (0.0, 0);
-    for &i in &inp.held {
-        let path = &inp.files[i];
-        let name = io::file_name_of(path);
-        let stem = io::file_stem_of(path);
-        let frame = read_image(path)?;
-        let reading = inp.readings[i];
+    let r_ic = cal.calibration.r_ic;
+    let names: Vec<String> = frames.iter().map(|f| f.0.clone()).collect();
+    for (name, frame, reading, h) in frames {
+        let stem = io::file_stem_of(Path::new(&name));
         let t = Instant::now();
-        let h = level(camera, &r_ic, &reading, None, None)?.h12;
         let levelled = warper.warp(
             &WarpMap::correction(camera, &h, (camera.width, camera.height))?,
             &frame,
@@ -259,7 +368,7 @@ pub fn evaluate(
             &draw_overlay(&frame, camera, &before),
             &dir.file(format!("overlays/{stem}_before.png")),
         )?;
-        let (after, kept) = lines_after(&mut after_detector, &levelled)?;
+        let (after, kept) = lines_after(after_detector, &levelled)?;
         write_image(
             &draw_overlay(&levelled, &levelled_camera(camera), &after),
             &dir.file(format!("overlays/{stem}_after.png")),
@@ -287,12 +396,8 @@ pub fn evaluate(
             detected_after: kept,
         });
     }
-    let e = if count > 0 {
-        sum / count as f64
-    } else {
-        f64::NAN
-    };
-    let ev = Evaluation {
+    let e = correction_error(sum, count, &names)?;
+    Ok(Evaluation {
         calibration_images: inp
             .calib
             .iter()
@@ -303,10 +408,7 @@ pub fn evaluate(
         correction_error_px: e,
         calibrate_s,
         correct_s,
-    };
-    write_evaluation_report(&mut dir, camera, &ev)?;
-    dir.sweep()?;
-    Ok(ev)
+    })
 }
 
 fn fmt_point(x: f64, y: f64) -> String {
@@ -470,25 +572,58 @@ pub fn compare(
 ) -> Result<Vec<MethodResult>> {
     let mut report = ReportDir::open(out, "compare")?;
     let inp = inputs(images, csv)?;
+    check_stems_distinct(&inp)?;
     let mut detector = Detector::on(*camera, o.detect.clone(), backend)?;
-    let mut after_detector = Detector::on(levelled_camera(camera), o.detect.clone(), backend)?;
-    let mut warper = Warper::on(backend)?;
+    let after_detector = Detector::on(levelled_camera(camera), o.detect.clone(), backend)?;
+    let warper = Warper::on(backend)?;
     // The proposed method's calibration first (its time counted in its row): a run refused for
     // its readings or views leaves no report folder behind.
     let started = Instant::now();
     let proposed_r_ic = calibrate_part(&inp, &mut detector)?.0.calibration.r_ic;
     let calibrate_time = started.elapsed();
-    let frames: Vec<(String, Image, Reading)> = inp
-        .held
-        .iter()
-        .map(|&i| {
-            Ok((
-                io::file_name_of(&inp.files[i]),
-                read_image(&inp.files[i])?,
-                inp.readings[i],
-            ))
-        })
-        .collect::<Result<_>>()?;
+    let frames: Vec<(String, Image, Reading)> = held_out_frames(camera, &inp, &proposed_r_ic)?
+        .into_iter()
+        .map(|(name, frame, reading, _)| (name, frame, reading))
+        .collect();
+    let run = (|| {
+        let proposed = (proposed_r_ic, calibrate_time);
+        let results = compare_methods(
+            camera,
+            &frames,
+            proposed,
+            after_detector,
+            warper,
+            &mut report,
+        )?;
+        write_compare_report(
+            &mut report,
+            &frames.iter().map(|f| f.0.clone()).collect::<Vec<_>>(),
+            &results,
+        )?;
+        Ok(results)
+    })();
+    match run {
+        Ok(results) => {
+            report.sweep()?;
+            Ok(results)
+        }
+        Err(e) => {
+            report.abandon();
+            Err(e)
+        }
+    }
+}
+
+/// Levels `frames` by each method of Table 7 into `report` and measures E for each (see
+/// [`compare`]); `proposed` is the calibration and the time it took.
+fn compare_methods(
+    camera: &Camera,
+    frames: &[(String, Image, Reading)],
+    (proposed_r_ic, calibrate_time): (Matrix3<f64>, std::time::Duration),
+    mut after_detector: Detector,
+    mut warper: Warper,
+    report: &mut ReportDir,
+) -> Result<Vec<MethodResult>> {
     report.create("overlays")?;
     let principal = Vector2::new(camera.cx, camera.cy);
     let mut results = Vec::new();
@@ -501,7 +636,7 @@ pub fn compare(
             (None, std::time::Duration::ZERO)
         };
         let mut levelled_frames = Vec::new();
-        for (_, frame, reading) in &frames {
+        for (_, frame, reading) in frames {
             let h = match r_ic {
                 Some(r) => level(camera, &r, reading, None, None)?.h12,
                 None => {
@@ -542,23 +677,20 @@ pub fn compare(
             sum += s;
             count += c;
         }
+        let names: Vec<String> = frames.iter().map(|f| f.0.clone()).collect();
         results.push(MethodResult {
             name: method.into(),
             time_s,
-            correction_error_px: if count > 0 {
-                sum / count as f64
-            } else {
-                f64::NAN
+            // The proposed method's E must exist (Table 7 ranks by it); a baseline's frames may
+            // keep no line (its column then reads NaN).
+            correction_error_px: match method {
+                "proposed" => correction_error(sum, count, &names)?,
+                _ if count > 0 => sum / count as f64,
+                _ => f64::NAN,
             },
             lines: count,
         });
     }
-    write_compare_report(
-        &mut report,
-        &frames.iter().map(|f| f.0.clone()).collect::<Vec<_>>(),
-        &results,
-    )?;
-    report.sweep()?;
     Ok(results)
 }
 

@@ -25,11 +25,17 @@ pub struct ReportDir {
     root: PathBuf,
     earlier: Vec<PathBuf>,
     written: BTreeSet<PathBuf>,
+    /// Whether the folder was missing or empty when opened: a run that fails takes back what it
+    /// wrote ([`ReportDir::abandon`]).
+    fresh: bool,
+    /// Subfolders made through [`ReportDir::create`].
+    folders: BTreeSet<PathBuf>,
 }
 
 impl ReportDir {
     /// Checks `root` for a report of `experiment` (see the module documentation); creates nothing.
     pub fn open(root: &Path, experiment: &str) -> Result<Self> {
+        let mut fresh = true;
         let earlier = match std::fs::read_dir(root) {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
             Err(e) if e.kind() == std::io::ErrorKind::NotADirectory => {
@@ -43,6 +49,7 @@ impl ReportDir {
                 if entries.next().is_none() {
                     Vec::new()
                 } else {
+                    fresh = false;
                     earlier_files(root, experiment)?
                 }
             }
@@ -51,7 +58,33 @@ impl ReportDir {
             root: root.to_path_buf(),
             earlier,
             written: BTreeSet::new(),
+            fresh,
+            folders: BTreeSet::new(),
         })
+    }
+
+    /// Takes back a failed run's report: in a folder that was missing or empty, the files written so
+    /// far and the folders left empty, the folder itself included, so the run leaves nothing behind
+    /// and the same command can be run again into it. An earlier report's folder is left as it is
+    /// (its `report.json` still lists what it holds).
+    pub fn abandon(self) {
+        if !self.fresh {
+            return;
+        }
+        let mut folders = self.folders.clone();
+        for rel in &self.written {
+            let _ = std::fs::remove_file(self.root.join(rel));
+            let mut parent = rel.parent();
+            while let Some(p) = parent.filter(|p| !p.as_os_str().is_empty()) {
+                folders.insert(p.to_path_buf());
+                parent = p.parent();
+            }
+        }
+        // Deepest first; only empty folders go (remove_dir refuses the others).
+        for folder in folders.iter().rev() {
+            let _ = std::fs::remove_dir(self.root.join(folder));
+        }
+        let _ = std::fs::remove_dir(&self.root);
     }
 
     /// The folder.
@@ -67,7 +100,11 @@ impl ReportDir {
     }
 
     /// Creates the folder and its subfolder `relative` ("" for the folder itself).
-    pub fn create(&self, relative: impl AsRef<Path>) -> Result<PathBuf> {
+    pub fn create(&mut self, relative: impl AsRef<Path>) -> Result<PathBuf> {
+        let relative = relative.as_ref();
+        if !relative.as_os_str().is_empty() {
+            self.folders.insert(relative.to_path_buf());
+        }
         let dir = self.root.join(relative);
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         Ok(dir)
@@ -137,7 +174,7 @@ fn earlier_files(root: &Path, experiment: &str) -> Result<Vec<PathBuf>> {
         Some(e) if e == experiment => {}
         Some(other) => {
             return Err(refuse(&format!(
-                "holds a `{other}` report, not a `{experiment}` one"
+                "holds a report of `{other}`, not of `{experiment}`"
             )))
         }
         None => {
@@ -196,7 +233,7 @@ mod tests {
         let e = ReportDir::open(&d, "compare")
             .expect_err("other experiment")
             .to_string();
-        assert!(e.contains("`evaluate` report"), "{e}");
+        assert!(e.contains("report of `evaluate`"), "{e}");
         std::fs::write(d.join(REPORT_JSON), "{ not json").expect("write");
         assert!(ReportDir::open(&d, "compare").is_err());
         let file = d.join("report.md");

@@ -81,6 +81,16 @@ impl SimulateOptions {
                 ));
             }
         }
+        if self.repetitions < MIN_REPETITIONS {
+            return Err(Error::setting(
+                "repetitions",
+                format!(
+                    "the number of repetitions must be at least {MIN_REPETITIONS} (a standard \
+                     deviation needs two), got {}",
+                    self.repetitions
+                ),
+            ));
+        }
         if !(self.noise_px.is_finite() && self.noise_px >= 0.0) {
             return Err(Error::setting(
                 "noise_px",
@@ -90,6 +100,9 @@ impl SimulateOptions {
         Ok(())
     }
 }
+
+/// Fewest noise repetitions per group: one calibration has no spread.
+pub const MIN_REPETITIONS: usize = 2;
 
 /// One group's results.
 #[derive(Debug, Clone, PartialEq)]
@@ -148,11 +161,12 @@ fn mean_std(values: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
             (s + r.sin(), c + r.cos())
         });
         mean[a] = sin.atan2(cos).to_degrees();
+        // One value has no sample spread: NaN (n/a), never 0.
         std[a] = if values.len() > 1 {
             let ss: f64 = values.iter().map(|v| wrapped(v[a], mean[a]).powi(2)).sum();
             (ss / (n - 1.0)).sqrt()
         } else {
-            0.0
+            f64::NAN
         };
     }
     (mean, std)
@@ -291,10 +305,11 @@ pub fn simulate(
             failures,
         });
     }
-    let ok: Vec<&GroupResult> = groups.iter().filter(|g| !g.euler_deg.is_empty()).collect();
+    let ok: Vec<&GroupResult> = groups.iter().filter(|g| g.euler_deg.len() > 1).collect();
     if ok.is_empty() {
         return Err(Error::Degenerate(format!(
-            "no group could be calibrated; first failure: {}",
+            "no group could be calibrated in two or more repetitions (a standard deviation needs \
+             two); first failure: {}",
             groups
                 .iter()
                 .flat_map(|g| g.failures.first())
@@ -318,9 +333,10 @@ pub fn simulate(
     })
 }
 
-/// A table cell of group `g`: `value` to four places, `n/a` where no repetition calibrated.
+/// A table cell of group `g`: `value` to four places, `n/a` where no repetition calibrated (or,
+/// for a standard deviation, only one did).
 fn cell(g: &GroupResult, value: f64) -> String {
-    if g.euler_deg.is_empty() {
+    if g.euler_deg.is_empty() || !value.is_finite() {
         "n/a".to_string()
     } else {
         format!("{value:.4}")
@@ -328,12 +344,9 @@ fn cell(g: &GroupResult, value: f64) -> String {
 }
 
 impl Simulation {
-    /// Groups none of whose repetitions calibrated (left out of the average).
+    /// Groups that calibrated in fewer than two repetitions (no spread: left out of the average).
     pub fn failed_groups(&self) -> usize {
-        self.groups
-            .iter()
-            .filter(|g| g.euler_deg.is_empty())
-            .count()
+        self.groups.iter().filter(|g| g.euler_deg.len() < 2).count()
     }
 }
 
@@ -444,8 +457,8 @@ pub fn write_simulation_report(
     if failed > 0 {
         let _ = writeln!(
             t,
-            "{failed} of {} groups calibrated in no repetition (n/a): the average is over the \
-             others.\n",
+            "{failed} of {} groups calibrated in fewer than two repetitions (n/a): the average \
+             is over the others.\n",
             sim.groups.len()
         );
     }
@@ -478,7 +491,7 @@ pub fn write_simulation_report(
             "images": g.images,
             "calibrated": g.euler_deg.len(),
             "mean_deg": (!g.euler_deg.is_empty()).then_some(g.mean_deg),
-            "std_deg": (!g.euler_deg.is_empty()).then_some(g.std_deg),
+            "std_deg": (g.euler_deg.len() > 1).then_some(g.std_deg),
             "euler_deg": g.euler_deg,
             "failures": g.failures,
         })).collect::<Vec<_>>(),
@@ -532,6 +545,11 @@ mod tests {
         assert!((mean[1] - 1.0).abs() < 1e-12 && std[1].abs() < 1e-12);
         let (mean, std) = mean_std(&[]);
         assert!(mean[0].is_nan() && std[0].is_nan());
+        let (mean, std) = mean_std(&[[3.0, 1.0, 88.0]]);
+        assert!(
+            (mean[0] - 3.0).abs() < 1e-9 && std[0].is_nan(),
+            "one value has no spread"
+        );
     }
 
     #[test]

@@ -21,7 +21,10 @@ pub fn camera_from_str(text: &str, file: &Path) -> Result<Camera> {
         None => Distortion::None,
         Some(d) => {
             let model = d.field("model")?;
-            match model.str()? {
+            let name = model.str()?;
+            refuse_foreign_key(&d, name, "lambda", &["division"])?;
+            refuse_foreign_key(&d, name, "coefficients", &["radtan", "equidistant"])?;
+            match name {
                 "none" => Distortion::None,
                 "division" => Distortion::Division {
                     lambda: d.field("lambda")?.f64()?,
@@ -71,6 +74,37 @@ pub fn camera_from_str(text: &str, file: &Path) -> Result<Camera> {
     };
     camera.validate(&file.display().to_string())?;
     Ok(camera)
+}
+
+/// The distortion models a camera file names (an unknown one is refused by its own message).
+const KNOWN_MODELS: [&str; 4] = ["none", "division", "radtan", "equidistant"];
+
+/// Refuses a distortion key that the named model does not read (`coefficients` beside `"model":
+/// "none"`, `lambda` beside `"radtan"`), unless its values are all zero: read silently, such a key
+/// would level the frames with a lens other than the one the file describes.
+fn refuse_foreign_key(distortion: &Node, model: &str, key: &str, readers: &[&str]) -> Result<()> {
+    if readers.contains(&model) || !KNOWN_MODELS.contains(&model) {
+        return Ok(());
+    }
+    let Some(node) = distortion.opt_field(key)? else {
+        return Ok(());
+    };
+    let values: Vec<f64> = match node.value.as_array() {
+        Some(items) => items.iter().filter_map(|v| v.as_f64()).collect(),
+        None => node.value.as_f64().into_iter().collect(),
+    };
+    if values.iter().all(|v| *v == 0.0) && !values.is_empty() {
+        return Ok(());
+    }
+    Err(node.error(format!(
+        "the {model:?} model does not read `{key}` (it belongs to {}); set \"model\" to the lens \
+         these values describe, or remove the key",
+        readers
+            .iter()
+            .map(|r| format!("{r:?}"))
+            .collect::<Vec<_>>()
+            .join(" or ")
+    )))
 }
 
 /// Reads a camera file.

@@ -227,6 +227,11 @@ fn tile_cost(format: PixelFormat) -> TileCost {
     }
 }
 
+/// Whether a warper with `limits` holds `map` on frames of `format` ([`super::DeviceFit::check`]).
+pub(crate) fn check_fits(map: &WarpMap, format: PixelFormat, limits: &TileLimits) -> Result<()> {
+    tiles::plan(map, &tile_cost(format), limits).map(|_| ())
+}
+
 /// Splits a frame into bands whose input and output each fit in `max_binding` bytes.
 pub fn plan_tiles(map: &WarpMap, format: PixelFormat, max_binding: u64) -> Result<Vec<Tile>> {
     let limits = TileLimits {
@@ -371,6 +376,15 @@ impl GpuWarper {
     /// [`GpuWarperOptions::cpu_fallback`]), since this warper was made.
     pub fn cpu_frames(&self) -> u64 {
         self.cpu_frames
+    }
+
+    /// The limits this warper refuses frames by: none with [`GpuWarperOptions::cpu_fallback`].
+    pub fn device_fit(&self) -> super::DeviceFit {
+        if self.cpu_fallback {
+            super::DeviceFit::default()
+        } else {
+            super::DeviceFit::within(self.tile_limits())
+        }
     }
 
     /// Whether `planned` failed on the device's limits and the CPU twin takes the frame instead

@@ -1135,6 +1135,37 @@ pub enum Warper {
     Gpu(Box<gpu::GpuWarper>),
 }
 
+/// The limits a GPU warper that refuses what it cannot hold puts on frames ([`Warper::device_fit`]);
+/// none on the CPU, nor where the CPU twin takes such a frame itself
+/// ([`gpu::GpuWarperOptions::cpu_fallback`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DeviceFit {
+    limits: Option<tiles::TileLimits>,
+}
+
+impl DeviceFit {
+    /// A fit with the device's limits of `limits`.
+    #[cfg(feature = "gpu")]
+    pub(crate) fn within(limits: tiles::TileLimits) -> Self {
+        DeviceFit {
+            limits: Some(limits),
+        }
+    }
+
+    /// [`Error::DeviceLimit`] where the warper would refuse `map` on frames of `format` (one output
+    /// row and the input rows it reads overflow the device), the same error it would give.
+    pub fn check(&self, map: &WarpMap, format: PixelFormat) -> Result<()> {
+        match &self.limits {
+            #[cfg(feature = "gpu")]
+            Some(limits) => gpu::check_fits(map, format, limits),
+            _ => {
+                let _ = (map, format);
+                Ok(())
+            }
+        }
+    }
+}
+
 impl Warper {
     /// The warp engine of an open backend (its pipelines are created here, once).
     pub fn on(backend: &Backend) -> Result<Self> {
@@ -1171,6 +1202,17 @@ impl Warper {
                 let _ = choice;
                 cpu
             }
+        }
+    }
+
+    /// What decides, apart from this engine, whether a frame fits it: a copy that a stage ahead of
+    /// the warp checks each frame's map with ([`DeviceFit::check`]), so that a frame the device
+    /// cannot hold fails alone, named, instead of stopping the stream it is in.
+    pub fn device_fit(&self) -> DeviceFit {
+        match self {
+            Warper::Cpu => DeviceFit::default(),
+            #[cfg(feature = "gpu")]
+            Warper::Gpu(g) => g.device_fit(),
         }
     }
 
