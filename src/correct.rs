@@ -858,8 +858,13 @@ pub fn correct_batch(
     Ok(report)
 }
 
-/// The image names of readings by name that none of `files` has.
-fn unmatched_readings(files: &[std::path::PathBuf], readings: &BatchReadings<'_>) -> Vec<String> {
+/// The image names of readings by name that none of `files` has (none for timed readings): a
+/// frame missing or renamed, or a name the folder's listing leaves out. One that differs from a
+/// file's name only in case is left to that file's own error.
+pub fn unmatched_readings(
+    files: &[std::path::PathBuf],
+    readings: &BatchReadings<'_>,
+) -> Vec<String> {
     let BatchReadings::ByImage(rows) = readings else {
         return Vec::new();
     };

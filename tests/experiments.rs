@@ -316,6 +316,20 @@ fn experiment_commands_refuse_bad_input_clearly() {
     // One repetition has no standard deviation: refused, never reported as 0.
     simulate("--repetitions", "1").fails(&["--repetitions", "at least 2"]);
     assert!(!out.exists(), "nothing written");
+    // A line off the camera's image is the file's fault, named before any noise is added (each
+    // calibration blamed a noisy endpoint clamped onto the border).
+    let far = dir.write(
+        "far.json",
+        r#"{"images": [{"name": "a.jpg", "theta_deg": 1, "phi_deg": 2,
+                        "lines": [[100, 10, 100, 1e6]]}]}"#,
+    );
+    simulate("--observations", far.to_str().expect("utf-8")).fails(&[
+        "--observations",
+        "a.jpg",
+        "line 1",
+        "lies outside",
+    ]);
+    assert!(!out.exists(), "nothing written");
     // A folder of the user's own files is not a report folder: nothing in it is overwritten.
     let mine = dir.join("mine");
     std::fs::create_dir_all(&mine).expect("dir");
@@ -488,6 +502,22 @@ fn evaluate_and_compare_refuse_held_out_frames_that_would_corrupt_the_report() {
     let sized = copy(&dir, "sized", |img| {
         Image::new(img.width / 2, img.height / 2, PixelFormat::Gray8)
     });
+    // A reading that names no image of the folder is left unused, and said so.
+    let ghost = dir.write("ghost.csv", &format!("{readings}ghost.jpg,1.0,2.0\n"));
+    let o = Cmd::on_images(
+        dir.path(),
+        "evaluate",
+        scene().join("camera.json"),
+        [scene()],
+        &ghost,
+    )
+    .flag("--output", dir.join("ghost-report"))
+    .ok();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("reading(s) name no frame") && stderr.contains("ghost.jpg"),
+        "{stderr}"
+    );
     let csv = scene().join("readings.csv");
     for command in ["evaluate", "compare"] {
         let out = dir.join(&format!("{command}-flat"));

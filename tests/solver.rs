@@ -454,3 +454,37 @@ fn a_view_given_twice_is_refused_naming_both() {
     twice.push(moved);
     assert!(calibrate(&cam, &twice, &SolverOptions::default()).is_ok());
 }
+
+/// A 640x480 camera (York Urban's intrinsics) rendered at Table 3a's views 7-12: 4-17 short lines
+/// per view leave each view's vanishing direction degrees off, and Wahba's start on them pinned the
+/// mounting's turn about the up direction 43° off the truth; the solver converged there with a
+/// standard deviation of 0.25° and no warning. With the turned starts it finds the true basin too,
+/// and refuses the two as ambiguous, or lands within `MAX_START_ERROR_DEG` of the truth.
+#[test]
+fn a_start_turned_about_the_up_direction_finds_the_basin_wahba_misses() {
+    /// Largest error of a calibration that is not refused, degrees.
+    const MAX_START_ERROR_DEG: f64 = 2.0;
+    let cam = Camera::new(
+        640,
+        480,
+        674.918,
+        674.918,
+        306.551,
+        250.454,
+        Distortion::None,
+    )
+    .expect("camera");
+    let (views, truth) =
+        plumbline::experiments::simulate::rendered_views(&cam, &plumbline::Backend::Cpu)
+            .expect("views");
+    match calibrate(&cam, &views[6..12], &SolverOptions::default()) {
+        Err(Error::Degenerate(m)) => {
+            assert!(m.contains("two mountings"), "{m}");
+        }
+        Err(e) => panic!("{e}"),
+        Ok(cal) => {
+            let err = error_deg(&cal, &truth);
+            assert!(err <= MAX_START_ERROR_DEG, "{err}° from the truth");
+        }
+    }
+}

@@ -168,6 +168,15 @@ fn from_images(
     super::check_names_distinct(&files)?;
     let rows = a.readings.read(csv)?;
     let per_file = readings_for(&files, &rows, csv)?;
+    let unmatched = plumbline::correct::unmatched_readings(
+        &files,
+        &plumbline::correct::BatchReadings::ByImage(&rows),
+    );
+    let given = match &a.images[..] {
+        [one] => one.clone(),
+        _ => PathBuf::from("the --images given"),
+    };
+    super::correct::note_unmatched(&unmatched, &given);
     let mut detector = Detector::on(cam, a.detect.options()?, &a.backend.open()?)?;
     let start = std::time::Instant::now();
     let result = calibrate_from_images(&mut detector, &files, &per_file, options, |stage, d, t| {

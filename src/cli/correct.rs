@@ -224,7 +224,7 @@ fn input_is_video(input: &std::path::Path, readings: &io::Readings) -> Result<bo
 
 /// Notes on stderr the readings that name no frame of the folder `input` (a frame missing or
 /// renamed would otherwise go unmentioned), a few by name.
-fn note_unmatched(unmatched: &[String], input: &std::path::Path) {
+pub(crate) fn note_unmatched(unmatched: &[String], input: &std::path::Path) {
     if unmatched.is_empty() {
         return;
     }

@@ -50,6 +50,20 @@ impl Args {
     }
 }
 
+/// Notes on stderr the readings that name no image of the folder (as `correct` does): a photo
+/// missing or renamed, or a file plumbline does not read, whose reading the experiment left unused.
+fn note_unused_readings(a: &Args) {
+    let (Ok(files), Ok(rows)) = (
+        plumbline::correct::image_files(&a.images),
+        plumbline::io::read_readings(&a.readings, &Default::default()),
+    ) else {
+        return;
+    };
+    let by_name = plumbline::correct::BatchReadings::ByImage(&rows);
+    let unmatched = plumbline::correct::unmatched_readings(&files, &by_name);
+    super::correct::note_unmatched(&unmatched, &a.images);
+}
+
 /// Runs `evaluate`.
 pub(crate) fn run_evaluate(a: Args, out: &mut dyn Write) -> Result<()> {
     let (cam, options, backend) = a.open()?;
@@ -65,6 +79,7 @@ pub(crate) fn run_evaluate(a: Args, out: &mut dyn Write) -> Result<()> {
         start.elapsed().as_secs_f64()
     )?;
     writeln!(out, "wrote {}", a.output.join("report.md").display())?;
+    note_unused_readings(&a);
     Ok(())
 }
 
@@ -80,5 +95,6 @@ pub(crate) fn run_compare(a: Args, out: &mut dyn Write) -> Result<()> {
         )?;
     }
     writeln!(out, "wrote {}", a.output.join("report.md").display())?;
+    note_unused_readings(&a);
     Ok(())
 }

@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use plumbline::experiments::report_dir::ReportDir;
 use plumbline::experiments::simulate::{
     rendered_views, simulate, write_simulation_report, SimulateOptions,
@@ -66,11 +66,14 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     };
     options.validate()?;
     let (views, truth, source) = match &a.observations {
-        Some(obs) => (
-            io::read_observations(obs)?,
-            None,
-            format!("Observations {}", obs.display()),
-        ),
+        Some(obs) => {
+            let views = io::read_observations(obs)?;
+            // Checked before the noise is added: a line off this camera's image is the file's
+            // fault, not a noisy endpoint's.
+            plumbline::solve::check_observations(&cam, &views)
+                .with_context(|| format!("--observations {}", obs.display()))?;
+            (views, None, format!("Observations {}", obs.display()))
+        }
         None => {
             let rendered = plumbline::synth::system1_readings().len();
             if a.images > rendered {

@@ -53,7 +53,7 @@ pub fn calibration_to_json(cal: &Calibration, images: &[ImageObservation]) -> se
             "name": v.name, "lines": v.lines, "used": v.used, "rms_px": v.rms_px,
         })).collect::<Vec<_>>(),
         "solver": {
-            "start": match cal.start { Start::Wahba => "wahba", Start::WahbaFlipped => "wahba-flipped", Start::Hint => "hint" },
+            "start": match cal.start { Start::Wahba => "wahba", Start::WahbaFlipped => "wahba-flipped", Start::WahbaTurned => "wahba-turned", Start::Hint => "hint" },
             "iterations": cal.iterations,
         },
     })

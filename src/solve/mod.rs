@@ -47,12 +47,23 @@ pub const MIN_TILT_SPREAD_DEG: f64 = 0.5;
 pub const AMBIGUITY_MIN_ANGLE_DEG: f64 = 5.0;
 /// Cost ratio under which a distinct second solution is as good as the best.
 pub const AMBIGUITY_COST_RATIO: f64 = 2.0;
+
+/// [`AMBIGUITY_COST_RATIO`] where one of the two comes from a turned start ([`TURNED_STARTS`]).
+pub const AMBIGUITY_TURNED_COST_RATIO: f64 = 1.5;
 /// Largest acceptable standard deviation (degrees) of any rotation component.
 pub const MAX_STD_DEG: f64 = 10.0;
 /// Least fraction of lines that must be inliers.
 pub const MIN_INLIER_FRACTION: f64 = 0.5;
 /// Iterations every start gets before the starts are compared.
 const SCREEN_ITERATIONS: usize = 8;
+
+/// Turns of each Wahba start about the readings' mean up direction, tried as further starts (every
+/// `360 / (TURNED_STARTS + 1)` degrees). Wahba's form pins the mounting's turn about the up
+/// direction only through the spread of the tilts (a few degrees), against per-view vanishing
+/// directions that short or few lines leave degrees off: with a 640x480 camera and 4-17 lines per
+/// view it started 40° off and converged there, with a tight spread and no warning, where a
+/// start in the true basin found two mountings that explain the lines equally well.
+pub const TURNED_STARTS: usize = 11;
 /// A start whose screened cost exceeds the best final cost by this factor is not pursued.
 const SCREEN_DISMISS_RATIO: f64 = 2.0 * AMBIGUITY_COST_RATIO;
 /// Rounds of outlier classification and refit.
@@ -136,6 +147,8 @@ pub enum Start {
     Wahba,
     /// Wahba's closed form with the vanishing directions' sign flipped.
     WahbaFlipped,
+    /// One of Wahba's forms turned about the mean up direction ([`TURNED_STARTS`]).
+    WahbaTurned,
     /// The user's hint.
     Hint,
 }
@@ -232,6 +245,14 @@ fn check_views_distinct(images: &[ImageObservation]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Checks observations as the solver reads them, naming the image and line at fault: finite
+/// endpoints inside the camera's image (within [`ENDPOINT_MARGIN_PX`]), lines at least
+/// [`MIN_LINE_LENGTH_PX`] long and readings inside the sensor's domain. For a caller that perturbs
+/// the lines first (the perturbation experiment), whose calibrations would blame the noise.
+pub fn check_observations(camera: &Camera, images: &[ImageObservation]) -> Result<()> {
+    prepare(camera, images).map(|_| ())
 }
 
 fn prepare(
@@ -481,6 +502,18 @@ fn starting_rotations(
         starts.push((Start::Wahba, wahba(&pairs)));
         let flipped: Vec<_> = pairs.iter().map(|(g, v, w)| (*g, -v, *w)).collect();
         starts.push((Start::WahbaFlipped, wahba(&flipped)));
+        let mean_up: Vector3<f64> = pairs.iter().map(|(g, _, _)| g).sum();
+        if mean_up.norm() > 0.0 {
+            let axis = mean_up.normalize();
+            let step = std::f64::consts::TAU / (TURNED_STARTS + 1) as f64;
+            let closed = [starts[0].1, starts[1].1];
+            for k in 1..=TURNED_STARTS {
+                let turn = so3_exp(&(axis * (step * k as f64)));
+                for r in closed {
+                    starts.push((Start::WahbaTurned, turn * r));
+                }
+            }
+        }
     }
     if let Some(hint) = options.initial {
         if hint.iter().any(|v| !v.is_finite()) || hint.determinant() <= 0.1 {
@@ -533,14 +566,19 @@ fn best_start(
     let (start, screened) = runs[0];
     let best = finish(&screened, iterations);
     let tiny = 1e-12 * problem.lines.len() as f64;
-    for (_, screened) in &runs[1..] {
+    for (rival, screened) in &runs[1..] {
         if screened.cost > SCREEN_DISMISS_RATIO * best.cost + tiny {
             continue;
         }
         let other = finish(screened, iterations);
         let apart = rotation_angle_between(&other.r_ic, &best.r_ic).to_degrees();
-        if apart > AMBIGUITY_MIN_ANGLE_DEG && other.cost <= AMBIGUITY_COST_RATIO * best.cost + tiny
-        {
+        // A turned start's basin rivals the best only at nearly its cost: two dozen starts find
+        // more basins, and with a quarter of the lines wrong a half-turn twin came within 1.9x.
+        let ratio = match (start, rival) {
+            (Start::WahbaTurned, _) | (_, Start::WahbaTurned) => AMBIGUITY_TURNED_COST_RATIO,
+            _ => AMBIGUITY_COST_RATIO,
+        };
+        if apart > AMBIGUITY_MIN_ANGLE_DEG && other.cost <= ratio * best.cost + tiny {
             return Err(Error::Degenerate(format!(
                 "two mountings {apart:.1}° apart explain the lines equally well; add views tilted about \
                  both inclinometer axes"
