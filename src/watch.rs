@@ -264,7 +264,7 @@ pub fn own_vertical(detector: &mut Detector, frame: &Image) -> Result<OwnVertica
 /// percent off in distance, i.e. tenths of a degree; the angular form is as well conditioned near
 /// infinity as anywhere. `v` (the consensus) is kept where the lines do not determine a direction.
 fn refine_vertical(camera: &Camera, d: &Detection, v: Vector3<f64>) -> Vector3<f64> {
-    let (m, _) = plane_normals(camera, d);
+    let m = plane_normals(camera, d);
     let eig = m.symmetric_eigen();
     let mut order: Vec<usize> = (0..3).collect();
     order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
@@ -282,38 +282,39 @@ fn refine_vertical(camera: &Camera, d: &Detection, v: Vector3<f64>) -> Vector3<f
     }
 }
 
-/// The normal matrix `sum_i L_i n_i n_i^T` of `d`'s plumb lines' interpretation planes (unit
-/// normals `n_i`, `K^-1` coordinates, weights `L_i` their lengths in pixels) and their count.
-fn plane_normals(camera: &Camera, d: &Detection) -> (Matrix3<f64>, usize) {
+/// The unit normals `n_i` of `d`'s plumb lines' interpretation planes (through the camera centre and
+/// the line's endpoints, `K^-1` coordinates), each with its line's length `L_i` in pixels.
+fn plumb_normals(camera: &Camera, d: &Detection) -> Vec<(Vector3<f64>, f64)> {
     let k_inv = camera.k_inv();
-    let mut m = Matrix3::zeros();
-    let mut lines = 0;
-    for l in d.lines.iter().filter(|l| l.plumb) {
-        let ray = |p: &nalgebra::Vector2<f64>| k_inv * Vector3::new(p.x, p.y, 1.0);
-        let n = ray(&l.segment.a).cross(&ray(&l.segment.b));
-        if n.norm() > 0.0 {
-            let n = n.normalize();
-            m += n * n.transpose() * l.segment.length();
-            lines += 1;
-        }
-    }
-    (m, lines)
+    let ray = |p: &nalgebra::Vector2<f64>| k_inv * Vector3::new(p.x, p.y, 1.0);
+    d.lines
+        .iter()
+        .filter(|l| l.plumb)
+        .filter_map(|l| {
+            let n = ray(&l.segment.a).cross(&ray(&l.segment.b));
+            (n.norm() > 0.0).then(|| (n.normalize(), l.segment.length()))
+        })
+        .collect()
 }
 
-/// The distinct image lines `d`'s plumb lines lie on: their interpretation planes' normals, greedily
-/// grouped within [`DISTINCT_LINE_PX`] over the focal length (sign-free).
+/// The normal matrix `sum_i L_i n_i n_i^T` of `d`'s plumb lines ([`plumb_normals`]).
+fn plane_normals(camera: &Camera, d: &Detection) -> Matrix3<f64> {
+    plumb_normals(camera, d)
+        .iter()
+        .fold(Matrix3::zeros(), |m, (n, length)| {
+            m + n * n.transpose() * *length
+        })
+}
+
+/// The distinct image lines `d`'s plumb lines lie on: their interpretation planes' normals
+/// ([`plumb_normals`]), greedily grouped within [`DISTINCT_LINE_PX`] over the focal length
+/// (sign-free).
 fn distinct_lines(camera: &Camera, d: &Detection) -> usize {
-    let k_inv = camera.k_inv();
     let cos_same = (DISTINCT_LINE_PX / camera.fx.max(camera.fy)).cos();
     let mut groups: Vec<Vector3<f64>> = Vec::new();
-    for l in d.lines.iter().filter(|l| l.plumb) {
-        let ray = |p: &nalgebra::Vector2<f64>| k_inv * Vector3::new(p.x, p.y, 1.0);
-        let n = ray(&l.segment.a).cross(&ray(&l.segment.b));
-        if n.norm() > 0.0 {
-            let n = n.normalize();
-            if groups.iter().all(|g| g.dot(&n).abs() < cos_same) {
-                groups.push(n);
-            }
+    for (n, _) in plumb_normals(camera, d) {
+        if groups.iter().all(|g| g.dot(&n).abs() < cos_same) {
+            groups.push(n);
         }
     }
     groups.len()
@@ -327,7 +328,7 @@ fn distinct_lines(camera: &Camera, d: &Detection) -> usize {
 /// that is where the figure is large. `None` for fewer than [`MIN_DISTINCT_LINES`] or a degenerate
 /// `M`.
 fn drift_sigma_deg(camera: &Camera, d: &Detection, u: &Vector3<f64>) -> Option<f64> {
-    let (m, _) = plane_normals(camera, d);
+    let m = plane_normals(camera, d);
     let lines = distinct_lines(camera, d);
     if lines < MIN_DISTINCT_LINES {
         return None;
