@@ -357,7 +357,7 @@ fn evaluate_frames(
             &frame,
         )?;
         correct_s += t.elapsed().as_secs_f64();
-        write_image(&levelled, &dir.file(format!("{stem}_levelled.png")))?;
+        write_image(&levelled, &dir.file(format!("{stem}_levelled.png"))?)?;
         // The plumb lines are found about the vertical vanishing point the calibration predicts
         // for this reading, as the calibration's own second round finds them: the search about the
         // image vertical found a rolled camera's chair edges and, at 90° of roll, the scene's
@@ -366,12 +366,12 @@ fn evaluate_frames(
         let before = detector.detect(&frame, Some(vp))?;
         write_image(
             &draw_overlay(&frame, camera, &before),
-            &dir.file(format!("overlays/{stem}_before.png")),
+            &dir.file(format!("overlays/{stem}_before.png"))?,
         )?;
         let (after, kept) = lines_after(after_detector, &levelled)?;
         write_image(
             &draw_overlay(&levelled, &levelled_camera(camera), &after),
-            &dir.file(format!("overlays/{stem}_after.png")),
+            &dir.file(format!("overlays/{stem}_after.png"))?,
         )?;
         let (s, c) = x_spread(&kept);
         sum += s;
@@ -417,7 +417,7 @@ fn fmt_point(x: f64, y: f64) -> String {
 
 fn write_evaluation_report(dir: &mut ReportDir, camera: &Camera, ev: &Evaluation) -> Result<()> {
     let cal = &ev.calibration.calibration;
-    let fig = dir.file("line_angles.png");
+    let fig = dir.file("line_angles.png")?;
     let mut before_pts = Vec::new();
     let mut after_pts = Vec::new();
     let mut k = 0.0;
@@ -524,7 +524,7 @@ fn write_evaluation_report(dir: &mut ReportDir, camera: &Camera, ev: &Evaluation
         t,
         "## Line angles before and after\n\n![angles](line_angles.png)"
     );
-    io::write_atomic(&dir.file("report.md"), t.as_bytes())?;
+    io::write_atomic(&dir.file("report.md")?, t.as_bytes())?;
     let js = json!({
         "experiment": "evaluate",
         "files": dir.listing(),
@@ -545,7 +545,7 @@ fn write_evaluation_report(dir: &mut ReportDir, camera: &Camera, ev: &Evaluation
             "detected_after": h.detected_after,
         })).collect::<Vec<_>>(),
     });
-    io::write_atomic(&dir.file(REPORT_JSON), &io::json_text(&js))
+    io::write_atomic(&dir.file(REPORT_JSON)?, &io::json_text(&js))
 }
 
 /// One method's row of Table 7.
@@ -666,12 +666,12 @@ fn compare_methods(
         let time_s = (t.elapsed() + earlier).as_secs_f64();
         let (mut sum, mut count) = (0.0, 0);
         for ((name, _, _), levelled) in frames.iter().zip(&levelled_frames) {
-            write_image(levelled, &report.file(Path::new(method).join(name)))?;
+            write_image(levelled, &report.file(Path::new(method).join(name))?)?;
             let (after, kept) = lines_after(&mut after_detector, levelled)?;
             let stem = io::file_stem_of(Path::new(name));
             write_image(
                 &draw_overlay(levelled, &levelled_camera(camera), &after),
-                &report.file(format!("overlays/{method}_{stem}.png")),
+                &report.file(format!("overlays/{method}_{stem}.png"))?,
             )?;
             let (s, c) = x_spread(&kept);
             sum += s;
@@ -707,7 +707,7 @@ fn write_compare_report(
     frames: &[String],
     results: &[MethodResult],
 ) -> Result<()> {
-    let fig = report.file("table7_comparison.png");
+    let fig = report.file("table7_comparison.png")?;
     plot::bars(
         &fig,
         &[
@@ -829,7 +829,7 @@ fn write_compare_report(
             );
         }
     }
-    io::write_atomic(&report.file("report.md"), t.as_bytes())?;
+    io::write_atomic(&report.file("report.md")?, t.as_bytes())?;
     let js = json!({
         "experiment": "compare",
         "files": report.listing(),
@@ -842,5 +842,5 @@ fn write_compare_report(
         "held_out": frames,
         "paper_table7": PAPER_TABLE7.iter().map(|p| json!({"name": p.0, "time_s": p.1, "correction_error_px": p.2})).collect::<Vec<_>>(),
     });
-    io::write_atomic(&report.file(REPORT_JSON), &io::json_text(&js))
+    io::write_atomic(&report.file(REPORT_JSON)?, &io::json_text(&js))
 }

@@ -10,6 +10,13 @@
 //! nothing, so a refused run leaves nothing behind. Every file of the report is named through
 //! [`ReportDir::file`], listed in the new `report.json` (`"files"`, relative paths), and
 //! [`ReportDir::sweep`] then removes the files the earlier report listed that this one did not write.
+//!
+//! A run stopped before its `report.json` (killed, out of power) would leave a folder that holds
+//! files and no `report.json`, which the same command would then refuse. So while a run writes, the
+//! folder holds [`PARTIAL_JSON`]: the experiment and every file the run has named so far (with the
+//! earlier report's), rewritten as each is named and before it is written. [`ReportDir::open`]
+//! takes such a folder as an earlier report of that experiment, and sweeps what the stopped run left
+//! once the new report is in place; a finished or abandoned run removes the marker.
 
 use std::collections::BTreeSet;
 use std::path::{Component, Path, PathBuf};
@@ -18,11 +25,14 @@ use crate::error::{Error, Result};
 
 /// The name of the report's machine-readable summary, which also lists its files.
 pub const REPORT_JSON: &str = "report.json";
+/// The marker of a report being written (see the module documentation).
+pub const PARTIAL_JSON: &str = "report.partial.json";
 
 /// A report folder checked for an experiment, and the files written into it.
 #[derive(Debug)]
 pub struct ReportDir {
     root: PathBuf,
+    experiment: String,
     earlier: Vec<PathBuf>,
     written: BTreeSet<PathBuf>,
     /// Whether the folder was missing or empty when opened: a run that fails takes back what it
@@ -56,6 +66,7 @@ impl ReportDir {
         };
         Ok(ReportDir {
             root: root.to_path_buf(),
+            experiment: experiment.to_string(),
             earlier,
             written: BTreeSet::new(),
             fresh,
@@ -69,8 +80,21 @@ impl ReportDir {
     /// (its `report.json` still lists what it holds).
     pub fn abandon(self) {
         if !self.fresh {
+            // The files this run added beside the earlier report go; those it rewrote stay,
+            // listed by the earlier report.
+            for rel in self
+                .written
+                .difference(&self.earlier.iter().cloned().collect())
+            {
+                let _ = std::fs::remove_file(self.root.join(rel));
+            }
+            // An earlier run stopped while it wrote has only the marker to list its files.
+            if self.root.join(REPORT_JSON).exists() {
+                let _ = std::fs::remove_file(self.root.join(PARTIAL_JSON));
+            }
             return;
         }
+        let _ = std::fs::remove_file(self.root.join(PARTIAL_JSON));
         let mut folders = self.folders.clone();
         for rel in &self.written {
             let _ = std::fs::remove_file(self.root.join(rel));
@@ -92,11 +116,28 @@ impl ReportDir {
         &self.root
     }
 
-    /// The path of the report's file `relative` (a path under the folder), recorded as written.
-    pub fn file(&mut self, relative: impl AsRef<Path>) -> PathBuf {
+    /// The path of the report's file `relative` (a path under the folder), recorded as written, and
+    /// in [`PARTIAL_JSON`] before the caller writes it (the folder is created for that).
+    pub fn file(&mut self, relative: impl AsRef<Path>) -> Result<PathBuf> {
         let relative = relative.as_ref();
-        self.written.insert(relative.to_path_buf());
-        self.root.join(relative)
+        if self.written.insert(relative.to_path_buf()) && relative != Path::new(REPORT_JSON) {
+            self.mark_partial()?;
+        }
+        Ok(self.root.join(relative))
+    }
+
+    /// Writes [`PARTIAL_JSON`]: the experiment, and the files of the earlier report and of this run.
+    fn mark_partial(&mut self) -> Result<()> {
+        self.create("")?;
+        let mut files: BTreeSet<String> = self.listing().into_iter().collect();
+        files.extend(self.earlier.iter().map(|p| slashed(p)));
+        files.remove(REPORT_JSON);
+        let js = serde_json::json!({
+            "experiment": self.experiment,
+            "complete": false,
+            "files": files,
+        });
+        crate::io::write_atomic(&self.root.join(PARTIAL_JSON), &crate::io::json_text(&js))
     }
 
     /// Creates the folder and its subfolder `relative` ("" for the folder itself).
@@ -115,19 +156,19 @@ impl ReportDir {
     pub fn listing(&self) -> Vec<String> {
         let mut all = self.written.clone();
         all.insert(PathBuf::from(REPORT_JSON));
-        all.iter()
-            .map(|p| {
-                p.components()
-                    .map(|c| c.as_os_str().to_string_lossy().into_owned())
-                    .collect::<Vec<_>>()
-                    .join("/")
-            })
-            .collect()
+        all.iter().map(|p| slashed(p)).collect()
     }
 
     /// Removes the files of the earlier report that this one did not write (call once the new
     /// `report.json` is in place). Returns them.
     pub fn sweep(self) -> Result<Vec<PathBuf>> {
+        let marker = self.root.join(PARTIAL_JSON);
+        match std::fs::remove_file(&marker) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(Error::io(&marker, e))
+            }
+            _ => {}
+        }
         let mut removed = Vec::new();
         for rel in self.earlier {
             if self.written.contains(&rel) || rel == Path::new(REPORT_JSON) {
@@ -147,29 +188,55 @@ impl ReportDir {
     }
 }
 
-/// The files an earlier report of `experiment` in `root` lists, or an error naming why `root` is not
-/// one.
+/// `p`'s components with `/` between them, as `report.json` lists files.
+fn slashed(p: &Path) -> String {
+    p.components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join("/")
+}
+
+/// The files an earlier report of `experiment` in `root` lists (its `report.json`, and the
+/// [`PARTIAL_JSON`] of a run stopped while it wrote), or an error naming why `root` is not one.
 fn earlier_files(root: &Path, experiment: &str) -> Result<Vec<PathBuf>> {
-    let refuse = |why: &str| {
-        Error::invalid(
-            root.display().to_string(),
-            format!(
-                "the report folder already holds files and {why}: give a new or empty folder \
-                 (a report written there could overwrite files of yours, or leave an earlier \
-                 run's frames beside its own)"
-            ),
-        )
-    };
-    let json = root.join(REPORT_JSON);
+    let mut files = BTreeSet::new();
+    let mut found = false;
+    for name in [REPORT_JSON, PARTIAL_JSON] {
+        if let Some(listed) = listed_files(root, name, experiment)? {
+            found = true;
+            files.extend(listed);
+        }
+    }
+    if !found {
+        return Err(refusal(root, &format!("no {REPORT_JSON}")));
+    }
+    Ok(files.into_iter().collect())
+}
+
+/// The refusal of a folder that holds files and is no report of the experiment, for `why`.
+fn refusal(root: &Path, why: &str) -> Error {
+    Error::invalid(
+        root.display().to_string(),
+        format!(
+            "the report folder already holds files and {why}: give a new or empty folder \
+             (a report written there could overwrite files of yours, or leave an earlier \
+             run's frames beside its own)"
+        ),
+    )
+}
+
+/// The files that `root`'s summary `name` (`report.json` or [`PARTIAL_JSON`]) of `experiment`
+/// lists; `None` when there is no such file.
+fn listed_files(root: &Path, name: &str, experiment: &str) -> Result<Option<Vec<PathBuf>>> {
+    let refuse = |why: &str| refusal(root, why);
+    let json = root.join(name);
     let text = match std::fs::read_to_string(&json) {
         Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            return Err(refuse(&format!("no {REPORT_JSON}")))
-        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(Error::io(&json, e)),
     };
     let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|_| refuse(&format!("its {REPORT_JSON} is not a plumbline report")))?;
+        .map_err(|_| refuse(&format!("its {name} is not a plumbline report")))?;
     match v.get("experiment").and_then(|e| e.as_str()) {
         Some(e) if e == experiment => {}
         Some(other) => {
@@ -179,19 +246,21 @@ fn earlier_files(root: &Path, experiment: &str) -> Result<Vec<PathBuf>> {
         }
         None => {
             return Err(refuse(&format!(
-                "its {REPORT_JSON} is not a plumbline `{experiment}` report"
+                "its {name} is not a plumbline `{experiment}` report"
             )))
         }
     }
     // Reports written before the listing have none: nothing of theirs is swept.
     let listed = v.get("files").and_then(|f| f.as_array());
-    Ok(listed
-        .into_iter()
-        .flatten()
-        .filter_map(|f| f.as_str())
-        .map(PathBuf::from)
-        .filter(|p| inside(p))
-        .collect())
+    Ok(Some(
+        listed
+            .into_iter()
+            .flatten()
+            .filter_map(|f| f.as_str())
+            .map(PathBuf::from)
+            .filter(|p| inside(p))
+            .collect(),
+    ))
 }
 
 /// Whether `p` is a relative path that stays inside the folder (no root, no `..`).
@@ -257,9 +326,9 @@ mod tests {
         )
         .expect("write");
         let mut r = ReportDir::open(&d, "compare").expect("earlier report");
-        let b = r.file("proposed/b.jpg");
+        let b = r.file("proposed/b.jpg").expect("file");
         assert_eq!(b, d.join("proposed/b.jpg"));
-        r.file("report.md");
+        r.file("report.md").expect("file");
         assert_eq!(
             r.listing(),
             vec!["proposed/b.jpg", "report.json", "report.md"]
@@ -268,5 +337,54 @@ mod tests {
         assert_eq!(removed, vec![d.join("proposed/a.jpg")]);
         assert!(d.join("proposed/b.jpg").exists() && d.join("keep.txt").exists());
         assert!(d.join(REPORT_JSON).exists());
+    }
+
+    #[test]
+    fn a_run_stopped_while_it_wrote_leaves_a_folder_the_next_run_takes() {
+        let d = scratch("partial").join("out");
+        let mut r = ReportDir::open(&d, "evaluate").expect("new folder");
+        r.create("overlays").expect("create");
+        let a = r.file("overlays/a_before.png").expect("file");
+        std::fs::write(&a, "x").expect("write");
+        let marker: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join(PARTIAL_JSON)).expect("marker"))
+                .expect("json");
+        assert_eq!(marker["experiment"], "evaluate");
+        assert_eq!(
+            marker["files"],
+            serde_json::json!(["overlays/a_before.png"])
+        );
+        drop(r); // stopped: neither sweep nor abandon ran
+        let e = ReportDir::open(&d, "compare").expect_err("other experiment");
+        assert!(e.to_string().contains("report of `evaluate`"), "{e}");
+        let mut again = ReportDir::open(&d, "evaluate").expect("the stopped run's folder");
+        again.file("report.md").expect("file");
+        std::fs::write(d.join("report.md"), "r").expect("write");
+        std::fs::write(d.join(REPORT_JSON), r#"{"experiment": "evaluate"}"#).expect("write");
+        let removed = again.sweep().expect("sweep");
+        assert_eq!(removed, vec![a]);
+        assert!(
+            !d.join(PARTIAL_JSON).exists(),
+            "a finished run removes the marker"
+        );
+    }
+
+    #[test]
+    fn an_abandoned_run_removes_its_marker() {
+        let d = scratch("abandon").join("out");
+        let mut r = ReportDir::open(&d, "compare").expect("new folder");
+        std::fs::write(r.file("report.md").expect("file"), "x").expect("write");
+        r.abandon();
+        assert!(!d.exists(), "a fresh folder goes with the failed run");
+        // Into a stopped run's folder: the files it added go, the marker that lists the
+        // earlier ones stays.
+        let mut r = ReportDir::open(&d, "compare").expect("new folder");
+        std::fs::write(r.file("a.png").expect("file"), "x").expect("write");
+        drop(r);
+        let mut r = ReportDir::open(&d, "compare").expect("stopped run's folder");
+        std::fs::write(r.file("b.png").expect("file"), "x").expect("write");
+        r.abandon();
+        assert!(d.join("a.png").exists() && !d.join("b.png").exists());
+        assert!(ReportDir::open(&d, "compare").is_ok());
     }
 }

@@ -362,7 +362,7 @@ pub fn write_simulation_report(
     source: &str,
 ) -> Result<Vec<PathBuf>> {
     dir.create("")?;
-    let fig = dir.file("figure11_euler.png");
+    let fig = dir.file("figure11_euler.png")?;
     let axes = ["Yaw", "Pitch", "Roll"];
     let mut panels = Vec::new();
     for (a, name) in axes.iter().enumerate() {
@@ -374,7 +374,9 @@ pub fn write_simulation_report(
                 .iter()
                 .map(|e| {
                     x += 1.0;
-                    (x, e[a])
+                    // Beside the group's circular mean: a yaw near ±180° plots as one cluster,
+                    // not two at the figure's edges.
+                    (x, g.mean_deg[a] + wrapped(e[a], g.mean_deg[a]))
                 })
                 .collect();
             series.push((format!("group {}", gi + 1), pts));
@@ -474,7 +476,7 @@ pub fn write_simulation_report(
         t,
         "## Figure 11: Euler angles of each experiment\n\n![Figure 11](figure11_euler.png)"
     );
-    let md = dir.file("report.md");
+    let md = dir.file("report.md")?;
     io::write_atomic(&md, t.as_bytes())?;
     let js = json!({
         "experiment": "simulate",
@@ -500,7 +502,7 @@ pub fn write_simulation_report(
         "truth_euler_deg": sim.truth.map(|t| t.1),
         "worst_error_deg": sim.worst_error_deg,
     });
-    let jp = dir.file(REPORT_JSON);
+    let jp = dir.file(REPORT_JSON)?;
     io::write_atomic(&jp, &io::json_text(&js))?;
     dir.sweep()?;
     Ok(vec![md, jp, fig])
