@@ -461,8 +461,9 @@ pub struct BatchReport {
     pub written: Vec<String>,
     /// Frames that failed, with a one-line reason naming them.
     pub failed: Vec<String>,
-    /// Frames left as they were because their outputs were already done (they look whole and their sidecars read) (`skip_existing`).
-    pub skipped: usize,
+    /// Frames left as they were because their outputs were already done (they look whole and their
+    /// sidecars read) (`skip_existing`): file names, in the batch's order.
+    pub skipped: Vec<String>,
     /// The readings file's image names that no frame of the folder has (a frame missing or
     /// renamed, or a hidden name, which is no frame), in the file's order.
     pub unmatched: Vec<String>,
@@ -1121,13 +1122,13 @@ fn batch_outputs(
 }
 
 /// The frames of a batch, in order, each with its reading; those already done (`skip_existing`)
-/// are counted and left.
+/// are named and left.
 fn batch_frames(
     files: &[std::path::PathBuf],
     readings: &BatchReadings<'_>,
     out_dir: &std::path::Path,
     skip_existing: bool,
-) -> (Vec<BatchFrame>, usize) {
+) -> (Vec<BatchFrame>, Vec<String>) {
     let by_name: std::collections::HashMap<&str, &Reading> = match readings {
         BatchReadings::ByImage(rows) => rows
             .iter()
@@ -1139,7 +1140,7 @@ fn batch_frames(
     let by_lower: std::collections::HashMap<String, &str> =
         by_name.keys().map(|n| (n.to_lowercase(), *n)).collect();
     // The frames of the batch, in order; those already done are counted and left.
-    let mut skipped = 0usize;
+    let mut skipped = Vec::new();
     let mut frames = Vec::new();
     let mut index = 0u64;
     for path in files {
@@ -1182,7 +1183,7 @@ fn batch_frames(
         }
         let (target, sidecar) = batch_outputs(out_dir, &name, path);
         if skip_existing && looks_whole(&target) && crate::io::read_homography(&sidecar).is_ok() {
-            skipped += 1;
+            skipped.push(name);
             continue;
         }
         frames.push((path.clone(), name, reading, why_not, frame_t));

@@ -281,14 +281,26 @@ fn a_killed_batch_leaves_whole_outputs_and_skip_existing_completes_it() {
         "{\"H\": [[1, 0]]}",
     )
     .expect("sidecar");
+    // A report asked for only now lists the 3 frames redone, and says the others have no line.
     let o = batch(&dir, &cam, &calib, &csv, &frames, "out")
         .arg("--skip-existing")
+        .flag("--report", dir.join("late.jsonl"))
         .ok();
     let said = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(
         said.contains("corrected 3 frame") && said.contains(&format!("{} skipped", n - 3)),
         "{said}"
     );
+    let noted = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(
+        noted.contains(&format!(
+            "{} frame(s) skipped as already done have no line",
+            n - 3
+        )),
+        "{noted}"
+    );
+    let lines = std::fs::read_to_string(dir.join("late.jsonl")).expect("report");
+    assert_eq!(lines.lines().count(), 3, "{lines}");
     for name in &sorted[..3] {
         let img = read_image(&out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!((img.width, img.height), (640, 480));

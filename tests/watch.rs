@@ -320,6 +320,10 @@ fn the_batch_names_drifted_frames_and_levels_unread_ones_from_their_vertical() {
     assert_eq!(named.len(), 1, "{stderr}");
     assert!(named[0].contains("frame f1.png"), "{stderr}");
     assert!(stdout.contains("1 over the 0.5° drift limit"), "{stdout}");
+    assert!(
+        stdout.contains("1 levelled from their own vertical"),
+        "{stdout}"
+    );
     let report: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("r.jsonl"))
         .expect("report")
         .lines()

@@ -332,6 +332,9 @@ fn run_batch(
     let mut watch = DriftTally::default();
     let limit = a.check_drift;
     let mut record = |r: &FrameRecord| {
+        if r.source == "vp" {
+            watch.vp += 1;
+        }
         if let Some(limit) = limit {
             watch.count(r, limit);
         }
@@ -390,10 +393,11 @@ fn run_batch(
     super::note_cpu_frames(corrector.cpu_frames());
     note_unmatched(&report.unmatched, &a.input);
     if let Some(l) = log {
-        l.finish()?;
+        let missing = l.finish()?;
+        note_skipped_without_lines(&missing, &report.skipped, a.report.as_deref());
     }
     let skipped = if a.skip_existing {
-        format!(", {} skipped (already done)", report.skipped)
+        format!(", {} skipped (already done)", report.skipped.len())
     } else {
         String::new()
     };
@@ -435,6 +439,8 @@ struct DriftTally {
     uncertain: Vec<String>,
     /// Frames with too few agreeing plumb lines for a figure.
     unmeasured: Vec<String>,
+    /// Frames levelled from their own vertical (`--fallback vp`, no reading).
+    vp: usize,
 }
 
 impl DriftTally {
@@ -467,8 +473,12 @@ impl DriftTally {
     /// The summary's clause: frames over the limit, over it only within their uncertainty, and
     /// without a figure, the last two named (a few).
     fn summary(&self, limit: Option<f64>) -> String {
+        let vp = match self.vp {
+            0 => String::new(),
+            n => format!(", {n} levelled from their own vertical (--fallback vp: no reading)"),
+        };
         let Some(l) = limit else {
-            return String::new();
+            return vp;
         };
         let named = |frames: &[String]| match frames.len() {
             0 => String::new(),
@@ -493,7 +503,7 @@ impl DriftTally {
             )
         };
         format!(
-            ", {} over the {l}° drift limit{uncertain}, {} with too few lines to tell{}",
+            "{vp}, {} over the {l}° drift limit{uncertain}, {} with too few lines to tell{}",
             self.drifted.len(),
             self.unmeasured.len(),
             named(&self.unmeasured)
@@ -574,8 +584,9 @@ impl FrameLog {
     /// folder's report (appended to) is put in order whole: a frame redone (its output removed
     /// after an earlier run) had its line twice, and a torn line stayed; each frame now keeps its
     /// last line, the frames in name order (`correct::natural_order`), and lines that are no
-    /// JSON object are dropped, the file replaced whole (a temporary renamed over it).
-    pub(crate) fn finish(mut self) -> Result<()> {
+    /// JSON object are dropped, the file replaced whole (a temporary renamed over it). Returns the
+    /// frames the resumed report has a line for (empty for a report not appended to).
+    pub(crate) fn finish(mut self) -> Result<std::collections::HashSet<String>> {
         let path = self.path.clone();
         let failed = |e| plumbline::Error::io(&path, e);
         self.file()?.flush().map_err(failed)?;
@@ -583,14 +594,16 @@ impl FrameLog {
         if let Some(tmp) = self.staged.take() {
             tmp.commit()?;
         }
+        let mut framed = std::collections::HashSet::new();
         if self.append {
             let text = std::fs::read_to_string(&path).map_err(failed)?;
-            let tidy = tidy_report(&text);
+            let (tidy, frames) = tidy_report(&text);
             if tidy != text {
                 io::write_atomic(&path, tidy.as_bytes())?;
             }
+            framed = frames;
         }
-        Ok(())
+        Ok(framed)
     }
 
     pub(crate) fn write(&mut self, r: &FrameRecord) -> plumbline::Result<()> {
@@ -634,23 +647,53 @@ fn ends_with_newline(file: &mut std::fs::File) -> std::io::Result<bool> {
     Ok(last[0] == b'\n')
 }
 
+/// A resumed report's frames skipped as done that have no line in it (the run that made them
+/// wrote no report): named on stderr, so the report is not taken for the whole batch.
+fn note_skipped_without_lines(
+    framed: &std::collections::HashSet<String>,
+    skipped: &[String],
+    report: Option<&std::path::Path>,
+) {
+    let (Some(report), false) = (report, skipped.is_empty()) else {
+        return;
+    };
+    let missing: Vec<&String> = skipped.iter().filter(|f| !framed.contains(*f)).collect();
+    if let Some(first) = missing.first() {
+        let _ = writeln!(
+            std::io::stderr(),
+            "plumbline: {}: {} frame(s) skipped as already done have no line in it (the run \
+             that made them wrote none), first {first}",
+            report.display(),
+            missing.len()
+        );
+    }
+}
+
 /// A folder batch's report put in order ([`FrameLog::finish`]): the last line of each frame, in
-/// the frames' name order; lines that are no JSON object with a `frame` are dropped.
-fn tidy_report(text: &str) -> String {
+/// the frames' name order; lines that are no JSON object with a `frame` are dropped. Also returns
+/// the frames it has a line for (a file name's frame without its quotes).
+fn tidy_report(text: &str) -> (String, std::collections::HashSet<String>) {
     let mut last: std::collections::HashMap<String, &str> = std::collections::HashMap::new();
+    let mut names = std::collections::HashSet::new();
     for line in text.lines() {
         let frame = serde_json::from_str::<serde_json::Value>(line)
             .ok()
-            .and_then(|v| v.get("frame").map(|f| f.to_string()));
+            .and_then(|v| v.get("frame").cloned());
         if let Some(frame) = frame {
-            last.insert(frame, line);
+            if let Some(name) = frame.as_str() {
+                names.insert(name.to_string());
+            }
+            last.insert(frame.to_string(), line);
         }
     }
     let mut frames: Vec<(&String, &&str)> = last.iter().collect();
     frames.sort_by(|a, b| {
         plumbline::correct::natural_order(std::ffi::OsStr::new(a.0), std::ffi::OsStr::new(b.0))
     });
-    frames.iter().map(|(_, l)| format!("{l}\n")).collect()
+    (
+        frames.iter().map(|(_, l)| format!("{l}\n")).collect(),
+        names,
+    )
 }
 
 /// How a folder's frames get their readings: by name, or by time at `--fps` (which timed readings
