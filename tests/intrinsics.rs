@@ -689,3 +689,103 @@ fn a_board_size_smaller_than_the_photographed_board_is_refused() {
     Cmd::calibrate_camera(dir.path(), "9x6", "0.025", dir.join("twice.json"), &twice)
         .fails(&["two images of one name (or one image twice)"]);
 }
+
+/// Board corners seen by an equidistant fisheye (`fx = fy = f`, 800 x 600, OpenCV's `fisheye`
+/// projection written out here, since a camera beyond plumbline's 85° is no `Camera`), in 12
+/// views spread over the frame as a user would hold the board, with 0.1 px of corner noise.
+fn fisheye_views(f: f64, k: [f64; 4], seed: u64) -> Vec<plumbline::intrinsics::zhang::BoardView> {
+    let (w, h, cx, cy) = (800.0, 600.0, 398.0, 303.0);
+    let (cols, rows, square) = (9, 6, 0.025);
+    let board: Vec<Vector2<f64>> = (0..rows)
+        .flat_map(|y| (0..cols).map(move |x| Vector2::new(x as f64 * square, y as f64 * square)))
+        .collect();
+    let mut rng = plumbline::synth::Rng::new(seed);
+    let mut uniform = |a: f64, b: f64| rng.range(a, b);
+    let mut views = Vec::new();
+    while views.len() < 12 {
+        let r = rot_x(uniform(-0.6, 0.6)) * rot_y(uniform(-0.6, 0.6)) * rot_z(uniform(-0.4, 0.4));
+        let z = uniform(0.18, 0.45);
+        let centre = Vector3::new(4.0 * square, 2.5 * square, 0.0);
+        let t = Vector3::new(
+            uniform(-0.4, 0.4) * z * w / f,
+            uniform(-0.4, 0.4) * z * h / f,
+            z,
+        ) - r * centre;
+        let pixels: Vec<Vector2<f64>> = board
+            .iter()
+            .map(|b| {
+                let p = r * Vector3::new(b.x, b.y, 0.0) + t;
+                let rho = p.x.hypot(p.y);
+                let theta = rho.atan2(p.z);
+                let t2 = theta * theta;
+                let theta_d = theta * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))));
+                let s = if rho > 0.0 { theta_d / rho } else { 1.0 / p.z };
+                Vector2::new(
+                    f * s * p.x + cx + 0.1 * uniform(-1.7, 1.7),
+                    f * s * p.y + cy + 0.1 * uniform(-1.7, 1.7),
+                )
+            })
+            .collect();
+        let inside = pixels
+            .iter()
+            .all(|p| p.x > 5.0 && p.y > 5.0 && p.x < w - 6.0 && p.y < h - 6.0);
+        if inside {
+            views.push(plumbline::intrinsics::zhang::BoardView {
+                name: format!("v{:02}", views.len()),
+                board: board.clone(),
+                pixels,
+            });
+        }
+    }
+    views
+}
+
+/// A fisheye whose image corners lie beyond the 85° a levelled view holds (f = 280 on 800 x 600:
+/// about 102° there) cannot be a plumbline camera. Fitted inside the limit it came out with less
+/// than half its focal length and exit 0; it is refused, naming the focal length the views fit.
+/// The same lens at f = 420 (corners at 68°) calibrates, its focal length within
+/// `SYNTH_FOCAL_TOLERANCE`.
+#[test]
+fn a_fisheye_wider_than_a_levelled_view_is_refused_not_shrunk() {
+    use plumbline::intrinsics::zhang::calibrate_intrinsics;
+    let k = [0.02, -0.01, 0.004, -0.001];
+    let err = calibrate_intrinsics(
+        &fisheye_views(280.0, k, 7),
+        800,
+        600,
+        LensModel::Equidistant,
+    )
+    .expect_err("a lens wider than a pinhole view")
+    .to_string();
+    eprintln!("{err}");
+    assert!(err.contains("cannot use"), "{err}");
+    let fitted: f64 = err
+        .split("fit fx=")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|s| s.parse().ok())
+        .expect("the fitted fx in the message");
+    assert!(((fitted - 280.0) / 280.0).abs() < 0.02, "fx {fitted}");
+    let cal = calibrate_intrinsics(
+        &fisheye_views(420.0, k, 7),
+        800,
+        600,
+        LensModel::Equidistant,
+    )
+    .expect("a fisheye within 85°");
+    let c = cal.camera;
+    eprintln!(
+        "f = 420: fx {:.2} fy {:.2} rms {:.3}",
+        c.fx, c.fy, cal.rms_px
+    );
+    assert!(
+        ((c.fx - 420.0) / 420.0).abs() < SYNTH_FOCAL_TOLERANCE,
+        "fx {}",
+        c.fx
+    );
+    assert!(
+        ((c.fy - 420.0) / 420.0).abs() < SYNTH_FOCAL_TOLERANCE,
+        "fy {}",
+        c.fy
+    );
+}

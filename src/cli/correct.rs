@@ -457,9 +457,10 @@ impl DriftTally {
         }
         let sigma = r.drift_sigma_deg.unwrap_or(0.0);
         if d - DRIFT_SIGMAS * sigma > limit {
+            let at = r.t.map(|t| format!(" (t = {t:.3} s)")).unwrap_or_default();
             let _ = writeln!(
                 std::io::stderr(),
-                "drift: frame {}: its own vertical is {d:.2}° ± {sigma:.2}° from the reading's \
+                "drift: frame {}{at}: its own vertical is {d:.2}° ± {sigma:.2}° from the reading's \
                  (over {limit}°, {} plumb lines): the mount may have moved",
                 r.frame,
                 r.drift_lines.unwrap_or(0)

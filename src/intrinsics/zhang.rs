@@ -207,6 +207,16 @@ const MIN_DAMPING: f64 = 1e-12;
 const BOUNDARY_BISECTIONS: usize = 30;
 /// Pixel residual standing for a projection outside the model's domain (large rather than undefined).
 const OUTSIDE_DOMAIN_PX: f64 = 1e6;
+/// How much larger than the free fit's RMS reprojection error the nearest valid camera's may be,
+/// as a factor and in pixels, before the valid camera is taken to misdescribe the lens rather than
+/// to trim an extrapolation beyond the board's corners: over both the calibration is refused, with
+/// the free fit's reason. (A wide fisheye whose corners lie beyond
+/// [`crate::geometry::lens::MAX_RAY_ANGLE_DEG`], fitted inside it, gave 47% of the true focal
+/// length at 1.90 px against the free fit's 0.48; a rational lens fitted with five radtan
+/// coefficients, 0.083 px against 0.060 and its focal length within 0.6%, is kept.)
+const MAX_HELD_RMS_RATIO: f64 = 2.0;
+/// See [`MAX_HELD_RMS_RATIO`], pixels.
+const MAX_HELD_EXTRA_RMS_PX: f64 = 0.5;
 
 /// The parameter vector: `fx, fy, cx, cy`, the model's coefficients, then per view (rotation
 /// vector, translation).
@@ -388,11 +398,15 @@ fn refine(mut p: DVector<f64>, views: &[BoardView], layout: &Layout, constrained
 /// board's corners), the constrained refinement (steps that would fold it refused) runs from two
 /// valid starts and the lower cost wins: `p` itself, and the free fit with its coefficients drawn
 /// back towards `p`'s as little as keeps the camera valid (by [`BOUNDARY_BISECTIONS`] bisections).
-fn refine_valid(p: DVector<f64>, views: &[BoardView], layout: &Layout) -> Refined {
+///
+/// Refused when the valid camera reprojects the corners more than [`MAX_HELD_RMS_RATIO`] times and
+/// [`MAX_HELD_EXTRA_RMS_PX`] worse than the free fit: the views need a camera plumbline cannot use,
+/// and the valid one is not the lens.
+fn refine_valid(p: DVector<f64>, views: &[BoardView], layout: &Layout) -> Result<Refined> {
     let free = refine(p.clone(), views, layout, false);
-    if layout.valid(&free.p) {
-        return free;
-    }
+    let Err(why) = layout.camera(&free.p).validate("the fitted camera") else {
+        return Ok(free);
+    };
     let mut iterations = free.iterations;
     let mut best: Option<Refined> = None;
     let coefficients = INTRINSIC_NAMES.len()..layout.pose_offset();
@@ -419,8 +433,30 @@ fn refine_valid(p: DVector<f64>, views: &[BoardView], layout: &Layout) -> Refine
             best = Some(held);
         }
     }
-    let best = best.unwrap_or(free);
-    Refined { iterations, ..best }
+    let corners = (free.r.len() / 2).max(1) as f64;
+    let rms = |cost: f64| (cost / corners).sqrt();
+    match best {
+        Some(held)
+            if rms(held.cost) > MAX_HELD_RMS_RATIO * rms(free.cost)
+                && rms(held.cost) > rms(free.cost) + MAX_HELD_EXTRA_RMS_PX =>
+        {
+            let (f, h) = (layout.camera(&free.p), layout.camera(&held.p));
+            Err(Error::Degenerate(format!(
+                "the board views fit fx={:.1}, fy={:.1} (RMS {:.3} px), a camera plumbline cannot \
+                 use ({why}); the nearest usable {} camera (fx={:.1}, fy={:.1}) reprojects them \
+                 with RMS {:.3} px, so it would not describe this lens",
+                f.fx,
+                f.fy,
+                rms(free.cost),
+                layout.model,
+                h.fx,
+                h.fy,
+                rms(held.cost)
+            )))
+        }
+        Some(held) => Ok(Refined { iterations, ..held }),
+        None => Ok(Refined { iterations, ..free }),
+    }
 }
 
 /// Calibrates a camera of `width x height` with the lens `model` from board views (at least 3).
@@ -445,7 +481,10 @@ pub fn calibrate_intrinsics(
         .collect::<Result<_>>()?;
     let k = closed_form_k(&hs).ok_or_else(|| {
         Error::Degenerate(
-            "the board views do not determine K (tilt the board differently between views)".into(),
+            "the board views do not determine K: Zhang's closed form found no camera (tilt the \
+             board differently between views; a lens too distorted for a pinhole start, such as \
+             a wide fisheye, fails here too: use views where the board fills less of the frame)"
+                .into(),
         )
     })?;
     // The rational model starts from the standard model's fit.
@@ -465,7 +504,7 @@ pub fn calibrate_intrinsics(
         width,
         height,
     };
-    let mut refined = refine_valid(DVector::from_vec(p), views, &stage);
+    let mut refined = refine_valid(DVector::from_vec(p), views, &stage)?;
     let layout = Layout {
         model,
         width,
@@ -476,7 +515,7 @@ pub fn calibrate_intrinsics(
         let at = stage.pose_offset();
         let extra = layout.pose_offset() - at;
         let start = refined.p.clone().insert_rows(at, extra, 0.0);
-        let more = refine_valid(start, views, &layout);
+        let more = refine_valid(start, views, &layout)?;
         refined = Refined {
             iterations: refined.iterations + more.iterations,
             ..more
