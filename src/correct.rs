@@ -2,7 +2,7 @@
 //! paper: reading -> alpha, `H_12` -> fused undistortion + levelling warp), on the GPU when one is
 //! available, reusing its buffers and pipelines, or on the CPU twin.
 
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::Matrix3;
 
 use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
@@ -348,7 +348,7 @@ impl Planner {
         }
         let (h, size) = self.homography(reading)?;
         let (map, h) = self.map_for_homography(frame, &h, size)?;
-        if !self.shows_input(&map, &h) {
+        if !map.shows_input() {
             let (with, suspect) = match self.options.alpha {
                 Some(a) => (
                     format!(" with the heading rotation alpha={}°", a.to_degrees()),
@@ -367,15 +367,6 @@ impl Planner {
             )));
         }
         Ok((map, h))
-    }
-
-    /// Whether any output pixel of `map` has a source ([`WarpMap::shows_input`], with the image of
-    /// the input's centre through the lens and `h`).
-    fn shows_input(&self, map: &WarpMap, h: &Matrix3<f64>) -> bool {
-        let centre = crate::warp::frame_centre((self.camera.width, self.camera.height));
-        let u = self.camera.undistort_pixel(&centre);
-        let q = h * Vector3::new(u.x, u.y, 1.0);
-        map.shows_input((q.z > 0.0).then(|| Vector2::new(q.x / q.z, q.y / q.z)))
     }
 
     /// The map of `frame` for a homography `h` (undistorted input pixel -> output pixel) made

@@ -512,6 +512,20 @@ fn bad_images_and_homographies_get_one_clear_line() {
         r#"{"H": [[1, 0, -100000], [0, 1, 0], [0, 0, 1]]}"#,
     );
     warp(&shift, "100x100", "w.png", &frame).fails(&["maps no pixel"]);
+    // Views inside the output that cover no pixel centre: a 0.3 px blob between centres, and the
+    // frame squashed into a line between two rows (both were written black with exit 0).
+    let blob = r#"{"H": [[0.001, 0, 50.4], [0, 0.001, 50.4], [0, 0, 1]]}"#;
+    warp(&dir.write("blob.json", blob), "100x100", "w.png", &frame)
+        .fails(&["blob.json", "maps no pixel"]);
+    let line = r#"{"H": [[1, 0, 0.5], [0, 0.001, 50.4], [0, 0, 1]]}"#;
+    warp(&dir.write("line.json", line), "100x100", "w.png", &frame)
+        .fails(&["line.json", "maps no pixel"]);
+    // ... and one that does cover a centre is written.
+    let dot = dir.write(
+        "dot.json",
+        r#"{"H": [[0.001, 0, 50], [0, 0.001, 50], [0, 0, 1]]}"#,
+    );
+    warp(&dot, "100x100", "dot.png", &frame).ok();
     // Nothing was written by any failure.
     for name in ["out.png", "o.png", "w.png", "w.bmp"] {
         assert!(!dir.join(name).exists(), "{name} written despite the error");

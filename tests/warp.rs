@@ -903,3 +903,44 @@ fn undistorting_with_the_imported_left_camera_matches_opencv() {
         );
     }
 }
+
+/// A camera turned 100° about its vertical axis (`H = K_out R K^-1`, det 1) sees part of the input
+/// in front of it and leaves the input's centre behind. The sign as given says which part: the map
+/// keeps it (it used to be flipped to put the centre in front, drawing the mirrored part behind
+/// the camera and none of the part in front). Every output pixel with a source is one whose ray
+/// through `H` as given lies in front (w > 0), and there are some; a homography that puts the whole
+/// input behind (`-H` of one in front) is flipped.
+#[test]
+fn a_camera_turned_past_a_right_angle_sees_what_is_in_front() {
+    use plumbline::geometry::rotation::rot_y;
+    let k = Matrix3::new(200.0, 0.0, 159.5, 0.0, 200.0, 119.5, 0.0, 0.0, 1.0);
+    let k_out = Matrix3::new(200.0, 0.0, 999.5, 0.0, 200.0, 119.5, 0.0, 0.0, 1.0);
+    let h = k_out * rot_y(100f64.to_radians()) * k.try_inverse().expect("K");
+    let centre = h * Vector3::new(159.5, 119.5, 1.0);
+    assert!(centre.z < 0.0, "the input's centre lies behind");
+    let inv = h.try_inverse().expect("H");
+    for given in [h, -h] {
+        let map = WarpMap::homography(&given, (320, 240), (2000, 240)).expect("map");
+        assert!(map.shows_input());
+        let (mut shown, mut wrong) = (0, 0);
+        for y in 0..240 {
+            for x in 0..2000 {
+                if map.source(x as f64, y as f64).is_some() {
+                    shown += 1;
+                    let q = inv * Vector3::new(x as f64, y as f64, 1.0);
+                    // The input point's w through H (the positive-signed one) is in front.
+                    let w = (h * q).z / q.z;
+                    wrong += usize::from(w <= 0.0);
+                }
+            }
+        }
+        let what = if given == h { "H" } else { "-H" };
+        assert!(shown > 100_000, "{what}: {shown} pixels shown");
+        if given == h {
+            assert_eq!(
+                wrong, 0,
+                "{what}: {wrong} of {shown} pixels behind the camera"
+            );
+        }
+    }
+}

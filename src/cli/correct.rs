@@ -829,11 +829,7 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
     let out_size = size.unwrap_or((src.width, src.height));
     let map = WarpMap::homography(&h, (src.width, src.height), out_size)
         .with_context(|| a.homography.display().to_string())?;
-    // The input's centre in the output: the map's sign puts it in front wherever `h` maps it
-    // anywhere at all (w != 0).
-    let q = h * plumbline::warp::frame_centre((src.width, src.height)).push(1.0);
-    let centre = (q.z != 0.0).then(|| nalgebra::Vector2::new(q.x / q.z, q.y / q.z));
-    if !map.shows_input(centre) {
+    if !map.shows_input() {
         anyhow::bail!(
             "{}: maps no pixel of the {}x{} input into the {}x{} output (the warped frame would be \
              all black): is the homography input -> output, and the --size right?",

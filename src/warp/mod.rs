@@ -223,6 +223,34 @@ pub fn frame_centre((w, h): (u32, u32)) -> Vector2<f64> {
     Vector2::new((f64::from(w) - 1.0) / 2.0, (f64::from(h) - 1.0) / 2.0)
 }
 
+/// Samples across the input (each way, corners included) whose side of the camera decides a
+/// homography file's sign ([`input_behind`]).
+const SIGN_SAMPLES: u32 = 17;
+
+/// Whether `h` as given puts the whole input behind the camera (w <= 0 at every one of
+/// [`SIGN_SAMPLES`]^2 points across it, and w < 0 at one): its sign is then taken to be a
+/// file's arbitrary one (`-H` is `H`; an unnormalised DLT solve comes out negative half the time),
+/// and flipped. A homography that puts part of the input in front keeps its sign, which then says
+/// which part: a camera turned past 90° (`K R K^-1`) sees the part in front of it, not the part
+/// behind, even where that leaves the input's centre out.
+fn input_behind(h: &Matrix3<f64>, (w, ht): (u32, u32)) -> bool {
+    let n = SIGN_SAMPLES - 1;
+    let (mut front, mut behind) = (false, false);
+    for j in 0..=n {
+        for i in 0..=n {
+            let p = Vector3::new(
+                (f64::from(w) - 1.0) * f64::from(i) / f64::from(n),
+                (f64::from(ht) - 1.0) * f64::from(j) / f64::from(n),
+                1.0,
+            );
+            let z = (h * p).z;
+            front |= z > 0.0;
+            behind |= z < 0.0;
+        }
+    }
+    behind && !front
+}
+
 impl WarpMap {
     /// A plain homography warp: `h` maps input pixel -> output pixel (no distortion).
     pub fn homography(
@@ -233,17 +261,7 @@ impl WarpMap {
         check_output_size(out_size)?;
         check_size("input image", src_size)?;
         let mut inverse = invert_homography_between(h, src_size, out_size)?;
-        // A homography file's sign is arbitrary (`-H` is `H`; an unnormalised DLT solve comes out
-        // negative half the time), but `source` takes w <= 0 as behind the camera: the sign is
-        // chosen so that the input's centre maps in front (failing that, the output's centre).
-        let centre = |size| frame_centre(size).push(1.0);
-        let w_centre = (h * centre(src_size)).z;
-        let behind = if w_centre != 0.0 {
-            w_centre < 0.0
-        } else {
-            (inverse * centre(out_size)).z < 0.0
-        };
-        if behind {
+        if input_behind(h, src_size) {
             inverse = -inverse;
         }
         Ok(WarpMap {
@@ -339,10 +357,11 @@ impl WarpMap {
     }
 
     /// Whether any output pixel has a source (a map that holds none would write a black frame):
-    /// the grid of [`crate::pipeline::valid_fraction`]; failing that, every pixel of the output's
-    /// border (a view crossing the output crosses its border) and `centre`, where the input's
-    /// centre lands in the output if it does (a view inside the output holds it).
-    pub fn shows_input(&self, centre: Option<Vector2<f64>>) -> bool {
+    /// the grid of [`crate::pipeline::valid_fraction`] first, then every pixel of the output's
+    /// border (a view crossing the output crosses its border), then every output pixel (a view
+    /// inside the output that falls between the grid's pixels, however small or thin; this scan
+    /// runs only where the others found nothing, and stops at the first pixel with a source).
+    pub fn shows_input(&self) -> bool {
         if crate::pipeline::valid_fraction(self) > 0.0 {
             return true;
         }
@@ -354,7 +373,9 @@ impl WarpMap {
         {
             return true;
         }
-        centre.is_some_and(|c| (0.0..=wf).contains(&c.x) && (0.0..=hf).contains(&c.y))
+        (1..ht.saturating_sub(1))
+            .into_par_iter()
+            .any(|y| (1..w.saturating_sub(1)).any(|x| on(f64::from(x), f64::from(y))))
     }
 
     /// Undistorted input pixel -> raw input pixel (f64), `None` outside the model's domain.
