@@ -306,6 +306,7 @@ fn the_division_fit_runs_only_when_asked() {
         let out = dir.join("fit.json");
         let run = Cmd::import_camera_as(dir.path(), e.flag, fixture(e.file), &out)
             .flag("--fit", "division")
+            .flag("--max-disagreement", "100")
             .ok();
         let stdout = String::from_utf8_lossy(&run.stdout);
         assert!(stdout.contains("largest disagreement"), "{stdout}");
@@ -719,6 +720,26 @@ fn a_division_camera_is_exported_only_with_a_fitted_radtan_model() {
         .ok();
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("largest disagreement"), "{stdout}");
+    // A strong division lens that five radtan coefficients miss by 29.5 px in the corners is
+    // refused (it was written with exit 0), unless the user accepts that much.
+    let strong = dir.write(
+        "strong.json",
+        r#"{"width": 640, "height": 480, "fx": 400, "fy": 400, "cx": 320, "cy": 240,
+            "distortion": {"model": "division", "lambda": -0.6}}"#,
+    );
+    let strong_yml = dir.join("strong.yml");
+    Cmd::export_camera(dir.path(), &strong, &strong_yml)
+        .flag("--fit", "radtan")
+        .fails(&["strong.json", "29.502 px", "--max-disagreement"]);
+    assert!(!strong_yml.exists());
+    Cmd::export_camera(dir.path(), &strong, &strong_yml)
+        .flag("--fit", "radtan")
+        .flag("--max-disagreement", "30")
+        .ok();
+    Cmd::export_camera(dir.path(), &strong, &strong_yml)
+        .flag("--fit", "radtan")
+        .flag("--max-disagreement", "-1")
+        .fails(&["--max-disagreement", "positive"]);
     let back = dir.join("back.json");
     Cmd::import_camera(dir.path(), &yml, &back).ok();
     let cam = io::read_camera(&back).expect("back");

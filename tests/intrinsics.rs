@@ -235,8 +235,15 @@ fn opencv_files_import_with_a_fitted_lambda() {
     let dir = TempDir::new("import");
     for f in ["left.yml", "left.json"] {
         let out = dir.join(&format!("{f}.cam.json"));
+        // One lambda is 31.9 px from the file's radtan model in the corners: refused by default,
+        // written when the user accepts that much.
+        Cmd::import_camera(dir.path(), assets().join("opencv").join(f), &out)
+            .flag("--fit", "division")
+            .fails(&[f, "31.863 px", "--max-disagreement 1 px"]);
+        assert!(!out.exists());
         let run = Cmd::import_camera(dir.path(), assets().join("opencv").join(f), &out)
             .flag("--fit", "division")
+            .flag("--max-disagreement", "32")
             .ok();
         let stdout = String::from_utf8_lossy(&run.stdout);
         assert!(stdout.contains("largest disagreement"), "{stdout}");

@@ -11,7 +11,7 @@ use plumbline::detect::files::expand_inputs;
 use plumbline::geometry::{Camera, Distortion};
 use plumbline::intrinsics::opencv::export::{fit_radtan, write_opencv};
 use plumbline::intrinsics::opencv::{
-    fit_division, read_calibration, CalibrationFormat, ImportOptions, ModelFamily,
+    fit_division, read_calibration, CalibrationFormat, Disagreement, ImportOptions, ModelFamily,
     DEFAULT_KALIBR_CAMERA,
 };
 use plumbline::intrinsics::zhang::INTRINSIC_NAMES;
@@ -122,6 +122,10 @@ pub(crate) struct ImportArgs {
     /// reporting the largest disagreement in pixels.
     #[arg(long, value_enum)]
     fit: Option<ImportFit>,
+    /// With --fit: the largest disagreement in pixels over the image accepted between the fitted
+    /// model and the file's; a fit that disagrees more is refused (nothing written).
+    #[arg(long, value_name = "PX", default_value_t = DEFAULT_MAX_DISAGREEMENT_PX, requires = "fit", allow_hyphen_values = true)]
+    max_disagreement: f64,
     /// Camera file to write.
     #[arg(long, value_name = "CAM")]
     output: PathBuf,
@@ -199,6 +203,12 @@ pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
         Some(ImportFit::Division) => {
             let (cam, worst) = fit_division(&cal)
                 .with_context(|| format!("{}: fitting the division model", input.display()))?;
+            check_disagreement(
+                input,
+                &format!("the division lambda {:.5} fitted", cam.distortion.lambda()),
+                &worst,
+                a.max_disagreement,
+            )?;
             let how = format!(
                 "division lambda {:.5} fitted to the file's {}: largest disagreement {:.3} px over the image (RMS {:.3} px)",
                 cam.distortion.lambda(),
@@ -251,6 +261,39 @@ pub(crate) struct ExportArgs {
     /// reporting the largest disagreement in pixels.
     #[arg(long, value_enum)]
     fit: Option<ExportFit>,
+    /// With --fit: the largest disagreement in pixels over the image accepted between the fitted
+    /// model and the camera's; a fit that disagrees more is refused (nothing written).
+    #[arg(long, value_name = "PX", default_value_t = DEFAULT_MAX_DISAGREEMENT_PX, requires = "fit", allow_hyphen_values = true)]
+    max_disagreement: f64,
+}
+
+/// `--max-disagreement`'s default, pixels: a fitted model further than this from the original
+/// anywhere over the image is refused (OpenCV's own calibrations reproject to a few tenths).
+const DEFAULT_MAX_DISAGREEMENT_PX: f64 = 1.0;
+
+/// Refuses a fitted model that disagrees with the original by more than `limit` pixels
+/// (`--max-disagreement`), naming the file, the fit and both figures; and a limit that is no
+/// positive number.
+fn check_disagreement(
+    file: &std::path::Path,
+    fit: &str,
+    worst: &Disagreement,
+    limit: f64,
+) -> Result<()> {
+    if !(limit.is_finite() && limit > 0.0) {
+        anyhow::bail!("--max-disagreement: expected a positive number of pixels, got {limit}");
+    }
+    if worst.max_px > limit {
+        anyhow::bail!(
+            "{}: {fit} disagrees with it by up to {:.3} px over the image (RMS {:.3} px), more than \
+             --max-disagreement {limit} px: the fitted camera would misplace pixels by that much \
+             (give a larger --max-disagreement to write it anyway)",
+            file.display(),
+            worst.max_px,
+            worst.rms_px
+        );
+    }
+    Ok(())
 }
 
 /// Runs `export-camera`.
@@ -268,6 +311,12 @@ pub(crate) fn run_export(a: ExportArgs, out: &mut dyn Write) -> Result<()> {
             let (fitted, worst) = fit_radtan(&camera).with_context(|| {
                 format!("{}: fitting the radtan model", input.display())
             })?;
+            check_disagreement(
+                input,
+                &format!("the fitted {}", describe(&fitted.distortion)),
+                &worst,
+                a.max_disagreement,
+            )?;
             let how = format!(
                 "{} fitted to the division lambda {}: largest disagreement {:.3} px over the image (RMS {:.3} px)",
                 describe(&fitted.distortion),
