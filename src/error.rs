@@ -227,9 +227,25 @@ impl Error {
 /// scientific notation beyond `1e15` in size (`1e308` printed in full is 309 digits, which turned a
 /// one-line error into a screenful).
 pub fn shown(v: f64) -> String {
-    if v.is_finite() && v.abs() >= 1e15 {
+    // Small ones too: `1e-300` printed in full is 300 digits after the point.
+    if v.is_finite() && (v.abs() >= 1e15 || (v != 0.0 && v.abs() < 1e-6)) {
         format!("{v:e}")
     } else {
         format!("{v}")
     }
+}
+
+/// The most characters of a user's text that an error quotes ([`quoted`]).
+pub const QUOTED_MAX_CHARS: usize = 60;
+
+/// A user's text as an error quotes it: in quotes with escapes (`{:?}`), cut after
+/// [`QUOTED_MAX_CHARS`] characters with a count of the rest (a 1 MB line of a file, or a file of
+/// zero bytes read as one line, made an error line of megabytes).
+pub fn quoted(text: &str) -> String {
+    let n = text.chars().count();
+    if n <= QUOTED_MAX_CHARS {
+        return format!("{text:?}");
+    }
+    let head: String = text.chars().take(QUOTED_MAX_CHARS).collect();
+    format!("{head:?}... ({} more characters)", n - QUOTED_MAX_CHARS)
 }

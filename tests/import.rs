@@ -1279,3 +1279,32 @@ fn flow_style_matrices_and_json_camera_info_read_as_block_yaml_does() {
     Cmd::import_camera_as(dir.path(), "--ros", &bad, dir.join("bad.json"))
         .fails(&["bad.yaml", "camera_matrix"]);
 }
+
+/// A user's text is quoted in an error only in part: a 1 MB line, a 1 MB number, a 1 MB model
+/// name, and a file of 300 000 zero bytes each gave an error line as long as the text.
+#[test]
+fn errors_quote_a_long_text_only_in_part() {
+    let dir = TempDir::new("long-text");
+    let long = "x".repeat(1_000_000);
+    let cases = [
+        ("line.yml", format!("%YAML:1.0\n{long}\n")),
+        ("width.yml", format!("%YAML:1.0\nimage_width: {}\n", "9".repeat(1_000_000))),
+        (
+            "model.yml",
+            format!(
+                "%YAML:1.0\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [500., 0., 320., 0., 500., 240., 0., 0., 1.]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [0., 0., 0., 0., 0.]\ndistortion_model: {long}\n"
+            ),
+        ),
+        ("zeros.yml", "\0".repeat(300_000)),
+    ];
+    for (name, text) in cases {
+        let file = dir.write(name, &text);
+        let line = Cmd::import_camera(dir.path(), &file, dir.join("x.json"))
+            .fails(&[name, "more characters"]);
+        assert!(
+            line.len() < 600,
+            "{name}: an error line of {} bytes",
+            line.len()
+        );
+    }
+}

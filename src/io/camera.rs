@@ -56,8 +56,9 @@ pub fn camera_from_str(text: &str, file: &Path) -> Result<Camera> {
                 }
                 other => {
                     return Err(model.error(format!(
-                        "unknown distortion model {other:?} (expected \"none\", \"division\", \
-                         \"radtan\" or \"equidistant\")"
+                        "unknown distortion model {} (expected \"none\", \"division\", \
+                         \"radtan\" or \"equidistant\")",
+                        crate::error::quoted(other)
                     )))
                 }
             }

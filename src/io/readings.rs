@@ -536,9 +536,12 @@ fn parse_seconds(text: &str) -> std::result::Result<f64, String> {
         .parse()
         .ok()
         .filter(|_| numeric)
-        .ok_or_else(|| format!("{text:?} is not a number of seconds"))?;
+        .ok_or_else(|| format!("{} is not a number of seconds", crate::error::quoted(text)))?;
     if !value.is_finite() {
-        return Err(format!("{text:?} is not a finite number of seconds"));
+        return Err(format!(
+            "{} is not a finite number of seconds",
+            crate::error::quoted(text)
+        ));
     }
     Ok(value + 0.0) // -0 + 0 = +0
 }

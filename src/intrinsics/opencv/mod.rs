@@ -30,7 +30,7 @@ use std::path::Path;
 
 use nalgebra::{Matrix3, Vector2};
 
-use crate::error::{Error, Result};
+use crate::error::{quoted, Error, Result};
 use crate::geometry::camera::{short_number, MAX_IMAGE_SIDE, RADTAN_COUNTS};
 use crate::geometry::{Camera, Distortion};
 use crate::io::json::{parse_json, Node};
@@ -253,7 +253,10 @@ impl Raw {
             other => {
                 return Err(Error::parse(
                     file,
-                    format!("key `{FISHEYE_FLAG_KEY}`: expected 0 or 1, got {other:?}"),
+                    format!(
+                        "key `{FISHEYE_FLAG_KEY}`: expected 0 or 1, got {}",
+                        quoted(other)
+                    ),
                 ))
             }
         };
@@ -444,8 +447,9 @@ fn from_kalibr(text: &str, file: &Path, name: &str) -> Result<Raw> {
             return Err(Error::parse(
                 file,
                 format!(
-                    "key `{name}.camera_model`: the {model:?} camera model is not supported (only \
-                     \"pinhole\", with radtan or equidistant distortion)"
+                    "key `{name}.camera_model`: the {} camera model is not supported (only \
+                     \"pinhole\", with radtan or equidistant distortion)",
+                    quoted(&model)
                 ),
             ));
         }
@@ -706,7 +710,8 @@ fn named_model(name: &str, format: CalibrationFormat) -> std::result::Result<Nam
         ),
         _ => {
             return Err(format!(
-                "unknown distortion model {name:?} for a {} file (expected {})",
+                "unknown distortion model {} for a {} file (expected {})",
+                quoted(name),
                 format.name(),
                 format.model_names()
             ))
@@ -745,9 +750,10 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
             return Err(Error::setting(
                 "model",
                 format!(
-                    "{}: key `{}` names the {name:?} model, not the {} model asked for",
+                    "{}: key `{}` names the {} model, not the {} model asked for",
                     file.display(),
                     keys.model,
+                    quoted(name),
                     asked.name()
                 ),
             ));
@@ -807,10 +813,11 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
             let (rational, extra) = d.split_at(RATIONAL_COUNT);
             if let Some((k, v)) = extra.iter().enumerate().find(|(_, &v)| v != 0.0) {
                 return Err(at(format!(
-                    "{n} coefficients are OpenCV's {what}, and {} = {v} is not 0: plumbline \
+                    "{n} coefficients are OpenCV's {what}, and {} = {} is not 0: plumbline \
                      supports them only as 0 (the 8-number rational model); recalibrate with 4, 5 \
                      or 8 coefficients",
-                    PRISM_AND_TILT_TERMS[k]
+                    PRISM_AND_TILT_TERMS[k],
+                    crate::error::shown(*v)
                 )));
             }
             told += &format!(

@@ -9,7 +9,7 @@ use std::path::Path;
 use roxmltree::{Document, Node};
 
 use super::yaml::{number, whole_number};
-use crate::error::{Error, Result};
+use crate::error::{quoted, Error, Result};
 
 /// The root element of a `FileStorage` XML file.
 const ROOT: &str = "opencv_storage";
@@ -109,7 +109,8 @@ impl Key<'_, '_> {
     /// A whole number (`640`, `640.`).
     pub(super) fn whole(&self) -> Result<u32> {
         let t = self.text()?;
-        whole_number(&t).ok_or_else(|| self.error(format!("expected a whole number, got {t:?}")))
+        whole_number(&t)
+            .ok_or_else(|| self.error(format!("expected a whole number, got {}", quoted(&t))))
     }
 
     /// The numbers of an `opencv-matrix` (its `<data>`, checked against `<rows>` x `<cols>`) or of a
@@ -137,7 +138,10 @@ impl Key<'_, '_> {
                 .map(|n| {
                     let t = Self::text_of(n);
                     whole_number(&t).map(u64::from).ok_or_else(|| {
-                        self.error(format!("<{name}> must be a whole number, got {t:?}"))
+                        self.error(format!(
+                            "<{name}> must be a whole number, got {}",
+                            quoted(&t)
+                        ))
                     })
                 })
                 .transpose()

@@ -12,20 +12,18 @@
 
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use crate::error::{quoted, Error, Result};
 
 /// One line of the document: its number (from 1) and its text.
 pub(super) type Line<'a> = (usize, &'a str);
 
-/// One `key: value` entry of a block mapping: its key path (`parent.key`), its line, the text after
+/// One `key: value` entry of a block mapping: its key path (`parent.key`), the text after
 /// the colon (tag and comment removed) and the lines below it that belong to it.
 pub(super) struct Entry<'a> {
     /// The key.
     pub(super) key: String,
     /// The key path from the top of the document, for messages.
     pub(super) path: String,
-    /// The line of the key.
-    pub(super) line: usize,
     /// The value's text on the key's line.
     pub(super) inline: String,
     /// The lines below the key that belong to its value.
@@ -95,6 +93,9 @@ pub(super) fn mapping<'a>(lines: &[Line<'a>], parent: &str, file: &Path) -> Resu
     };
     let indent = lines.iter().map(|(_, l)| indentation(l)).min().unwrap_or(0);
     let mut entries: Vec<Entry<'a>> = Vec::new();
+    // Each key's line, for the duplicate check (a scan of the entries per key made a file of
+    // many keys quadratic: 60 000 took 6.6 s).
+    let mut seen: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
     let mut open = 0;
     for &(lineno, line) in lines {
         if let Some(last) = entries.last_mut() {
@@ -117,17 +118,19 @@ pub(super) fn mapping<'a>(lines: &[Line<'a>], parent: &str, file: &Path) -> Resu
             };
             return Err(Error::parse(
                 file,
-                format!("line {lineno}: expected `key: value`{what}, got {text:?}"),
+                format!(
+                    "line {lineno}: expected `key: value`{what}, got {}",
+                    quoted(text)
+                ),
             ));
         };
         let key = key.trim().trim_matches(['"', '\'']).to_string();
-        if let Some(first) = entries.iter().find(|e| e.key == key) {
+        if let Some(first) = seen.insert(key.clone(), lineno) {
             return Err(Error::parse(
                 file,
                 format!(
-                    "line {lineno}: key `{}` appears twice (first on line {})",
+                    "line {lineno}: key `{}` appears twice (first on line {first})",
                     path(&key),
-                    first.line
                 ),
             ));
         }
@@ -140,7 +143,6 @@ pub(super) fn mapping<'a>(lines: &[Line<'a>], parent: &str, file: &Path) -> Resu
         entries.push(Entry {
             path: path(&key),
             key,
-            line: lineno,
             inline: inline.to_string(),
             children: Vec::new(),
         });
@@ -181,7 +183,7 @@ pub(super) fn number(token: &str) -> std::result::Result<f64, String> {
             if ["nan", "inf", "infinity"].contains(&bare.as_str()) {
                 Err(format!("{token} is not a finite number"))
             } else {
-                Err(format!("{token:?} is not a number"))
+                Err(format!("{} is not a number", quoted(token)))
             }
         }
     }
@@ -284,8 +286,9 @@ impl Entry<'_> {
             return Err(Error::parse(
                 file,
                 format!(
-                    "key `{}`: expected a list [...] of numbers, got {:?}",
-                    self.path, self.inline
+                    "key `{}`: expected a list [...] of numbers, got {}",
+                    self.path,
+                    quoted(&self.inline)
                 ),
             ));
         }
@@ -301,8 +304,9 @@ impl Entry<'_> {
             return Err(Error::parse(
                 file,
                 format!(
-                    "key `{}`: expected a nested mapping (`key: value` lines below it), got {:?}",
-                    self.path, self.inline
+                    "key `{}`: expected a nested mapping (`key: value` lines below it), got {}",
+                    self.path,
+                    quoted(&self.inline)
                 ),
             ));
         }
@@ -372,13 +376,18 @@ impl Entry<'_> {
         for field in fields.iter().map(|f| f.trim()).filter(|f| !f.is_empty()) {
             let (key, value) = field.split_once(':').ok_or_else(|| {
                 at(format!(
-                    "expected `key: value` in the flow mapping, got {field:?}"
+                    "expected `key: value` in the flow mapping, got {}",
+                    quoted(field)
                 ))
             })?;
             let (key, value) = (key.trim().trim_matches(['"', '\'']), value.trim());
             let whole = || {
-                whole_number(value)
-                    .ok_or_else(|| at(format!("`{key}`: expected a whole number, got {value:?}")))
+                whole_number(value).ok_or_else(|| {
+                    at(format!(
+                        "`{key}`: expected a whole number, got {}",
+                        quoted(value)
+                    ))
+                })
             };
             match key {
                 "data" => {
@@ -406,8 +415,9 @@ impl Entry<'_> {
             Error::parse(
                 file,
                 format!(
-                    "key `{}`: expected a whole number, got {:?}",
-                    self.path, self.inline
+                    "key `{}`: expected a whole number, got {}",
+                    self.path,
+                    quoted(&self.inline)
                 ),
             )
         })
@@ -424,7 +434,7 @@ impl Entry<'_> {
             None if !t.is_empty() && self.children.is_empty() => Ok(t.to_string()),
             None => Err(Error::parse(
                 file,
-                format!("key `{}`: expected a name, got {t:?}", self.path),
+                format!("key `{}`: expected a name, got {}", self.path, quoted(t)),
             )),
         }
     }
