@@ -526,8 +526,19 @@ fn bad_images_and_homographies_get_one_clear_line() {
         r#"{"H": [[0.001, 0, 50], [0, 0.001, 50], [0, 0, 1]]}"#,
     );
     warp(&dot, "100x100", "dot.png", &frame).ok();
+    // Outputs are checked before any work: the frame budget bounds the output too (a 400 MP
+    // output was made under --max-megapixels 1), a JPEG side over 65535 and a TIFF over 4 GiB.
+    warp(&ok_h, "20000x20000", "w.png", &frame)
+        .flag("--max-megapixels", "1")
+        .fails(&["--size", "400.0 megapixels", "--max-megapixels 1"]);
+    warp(&ok_h, "65536x1", "w.jpg", &frame).fails(&["w.jpg", "65535"]);
+    let wide = dir.join("rgba16.png");
+    write_image(&Image::new(4, 4, PixelFormat::Rgba16), &wide).expect("write");
+    warp(&ok_h, "30000x20000", "w.tif", &wide)
+        .flag("--max-megapixels", "700")
+        .fails(&["w.tif", "4 GiB"]);
     // Nothing was written by any failure.
-    for name in ["out.png", "o.png", "w.png", "w.bmp"] {
+    for name in ["out.png", "o.png", "w.png", "w.bmp", "w.jpg", "w.tif"] {
         assert!(!dir.join(name).exists(), "{name} written despite the error");
     }
     // --backend gpu without an adapter must fail cleanly, not fall back silently.

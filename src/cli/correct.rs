@@ -822,11 +822,24 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
         .transpose()?;
     if let Some(s) = size {
         plumbline::warp::check_output_size(s)?;
+        // The frame budget bounds what is written as well as what is read.
+        let budget = a.read.max_pixels()?;
+        if u64::from(s.0) * u64::from(s.1) > budget {
+            bail!(
+                "--size: {}x{} is {:.1} megapixels, over --max-megapixels {} (the budget of every \
+                 frame read or written)",
+                s.0,
+                s.1,
+                f64::from(s.0) * f64::from(s.1) / 1e6,
+                a.read.max_megapixels
+            );
+        }
     }
     let h = io::read_homography(&a.homography)?;
     let src = read_image_with(&a.input, &a.read.options(None)?)?;
     check_output_type(&a.output, src.format)?;
     let out_size = size.unwrap_or((src.width, src.height));
+    plumbline::image::check_output_fits(&a.output, src.format, out_size)?;
     let map = WarpMap::homography(&h, (src.width, src.height), out_size)
         .with_context(|| a.homography.display().to_string())?;
     if !map.shows_input() {

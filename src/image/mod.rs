@@ -39,8 +39,8 @@ pub use read::{
     decode_image, is_still_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS,
 };
 pub use write::{
-    check_output_type, encode_image, encode_parts, encode_parts_with, format_for_path, write_image,
-    write_image_with, PNG_COMPRESSION, PNG_FILTER,
+    check_output_fits, check_output_type, encode_image, encode_parts, encode_parts_with,
+    format_for_path, write_image, write_image_with, PNG_COMPRESSION, PNG_FILTER,
 };
 
 /// Largest accepted image side in pixels.

@@ -130,6 +130,39 @@ pub fn check_output_type(path: &Path, pixel: PixelFormat) -> Result<()> {
     Err(Error::invalid(path.display().to_string(), message))
 }
 
+/// The largest side of a JPEG, pixels (its header holds 16-bit sizes).
+pub(crate) const MAX_JPEG_SIDE: u32 = 65_535;
+/// The most bytes of pixels a classic TIFF holds (32-bit offsets), with room for its header.
+const MAX_TIFF_PIXEL_BYTES: u64 = u32::MAX as u64 - 65_536;
+
+/// Refuses, before any work, a frame of `size` and `pixel` type that `path`'s format cannot hold
+/// however it is encoded: a JPEG side over [`MAX_JPEG_SIDE`], a TIFF over its 4 GiB (found only
+/// once the frame was warped before, seconds later).
+pub fn check_output_fits(path: &Path, pixel: PixelFormat, (w, h): (u32, u32)) -> Result<()> {
+    let too = |why: String| Err(Error::invalid(path.display().to_string(), why));
+    match kind_for_path(path)? {
+        Kind::Jpeg if w.max(h) > MAX_JPEG_SIDE => too(format!(
+            "a JPEG is at most {MAX_JPEG_SIDE} pixels a side, and the output is {w}x{h}; use .png \
+             or .tif"
+        )),
+        Kind::Tiff => {
+            let bytes = u64::from(w)
+                * u64::from(h)
+                * u64::from(pixel.channels())
+                * u64::from(pixel.bytes_per_channel());
+            if bytes > MAX_TIFF_PIXEL_BYTES {
+                too(format!(
+                    "the {w}x{h} output's {bytes} bytes of pixels are over the 4 GiB of a classic \
+                     TIFF; use .png"
+                ))
+            } else {
+                Ok(())
+            }
+        }
+        _ => Ok(()),
+    }
+}
+
 /// Encodes to memory in the format named by `path`'s extension, refusing (see
 /// [`check_output_type`]) a pixel type the format cannot hold.
 pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
