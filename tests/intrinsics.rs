@@ -796,3 +796,47 @@ fn a_fisheye_wider_than_a_levelled_view_is_refused_not_shrunk() {
         c.fy
     );
 }
+
+/// A matrix whose `dt` is an integer type reads in OpenCV as integers (`dt: i` with 536.07 is
+/// 536; `dt: u` clips to 255): refused where the numbers do not fit the type (plumbline read the
+/// decimals, OpenCV another camera), in YAML, flow-style YAML, XML and JSON; accepted where they do.
+#[test]
+fn a_matrix_whose_dt_cannot_hold_its_numbers_is_refused() {
+    use plumbline::intrinsics::opencv::opencv_from_str;
+    let k = "536.07, 0., 342.37, 0., 536.02, 235.54, 0., 0., 1.";
+    let with_dt = |dt: &str, k: &str| opencv_yaml(k).replacen("dt: d", &format!("dt: {dt}"), 1);
+    let flow = format!(
+        "%YAML:1.0\nimage_width: 640\nimage_height: 480\ncamera_matrix: {{rows: 3, cols: 3, dt: i, data: [{k}]}}\ndistortion_coefficients: [-0.1, 0.01, 0., 0., 0.]\n"
+    );
+    let xml = format!(
+        "<?xml version=\"1.0\"?>\n<opencv_storage>\n<image_width>640</image_width>\n<image_height>480</image_height>\n<camera_matrix type_id=\"opencv-matrix\"><rows>3</rows><cols>3</cols><dt>i</dt><data>{}</data></camera_matrix>\n<distortion_coefficients type_id=\"opencv-matrix\"><rows>1</rows><cols>5</cols><dt>d</dt><data>-0.1 0.01 0. 0. 0.</data></distortion_coefficients>\n</opencv_storage>\n",
+        k.replace(',', " ")
+    );
+    let json = opencv_json(k).replacen("\"dt\": \"d\"", "\"dt\": \"i\"", 1);
+    for (name, text) in [
+        ("i.yml", with_dt("i", k)),
+        ("u.yml", with_dt("u", k)),
+        ("flow.yml", flow),
+        ("i.xml", xml),
+        ("i.json", json),
+    ] {
+        let e = opencv_from_str(&text, Path::new(name))
+            .expect_err(name)
+            .to_string();
+        assert!(
+            e.contains("an integer type") && e.contains("536.07"),
+            "{name}: {e}"
+        );
+    }
+    let whole = "500., 0., 320., 0., 500., 240., 0., 0., 1.";
+    let cal = opencv_from_str(&with_dt("i", whole), Path::new("whole.yml")).expect("whole");
+    assert_eq!(cal.k[(0, 2)], 320.0);
+    let e = opencv_from_str(&with_dt("u", whole), Path::new("u.yml"))
+        .expect_err("500 over a byte")
+        .to_string();
+    assert!(e.contains("holds 500"), "{e}");
+    let e = opencv_from_str(&with_dt("q", whole), Path::new("q.yml"))
+        .expect_err("no type")
+        .to_string();
+    assert!(e.contains("no OpenCV element type"), "{e}");
+}

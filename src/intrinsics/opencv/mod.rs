@@ -511,6 +511,43 @@ fn matrix_shape(rows: u64, cols: u64, count: usize, data: &str) -> std::result::
     ))
 }
 
+/// That a matrix's `dt` (OpenCV's element type) can hold its numbers as the file writes them, or
+/// why not. OpenCV reads `data` as `dt` says: as integers for `u`, `c`, `w`, `s` and `i` (a camera
+/// matrix of `dt: i` with `536.07` is read as 536, and with `dt: u` clipped to 255), so a file
+/// whose numbers its `dt` cannot hold describes one camera to OpenCV and another to plumbline.
+/// `f` and `d` (and a missing `dt`) hold any number.
+fn matrix_type(dt: Option<&str>, numbers: &[f64]) -> std::result::Result<(), String> {
+    let Some(dt) = dt.map(|d| d.trim().trim_matches(['"', '\''])) else {
+        return Ok(());
+    };
+    let range = match dt {
+        "f" | "d" => return Ok(()),
+        "u" => 0.0..=255.0,
+        "c" => -128.0..=127.0,
+        "w" => 0.0..=65535.0,
+        "s" => -32768.0..=32767.0,
+        "i" => -2147483648.0..=2147483647.0,
+        other => {
+            return Err(format!(
+                "`dt` {} is no OpenCV element type of one channel (u, c, w, s, i, f or d)",
+                quoted(other)
+            ))
+        }
+    };
+    match numbers
+        .iter()
+        .find(|v| v.fract() != 0.0 || !range.contains(*v))
+    {
+        Some(v) => Err(format!(
+            "`dt` is {dt:?}, an integer type, but `data` holds {}: OpenCV would read another \
+             number there (its integer, or its type's limit), so the file means another camera \
+             to it; write `dt: d`",
+            crate::error::shown(*v)
+        )),
+        None => Ok(()),
+    }
+}
+
 /// The numbers of a JSON matrix: an array (nested or flat) or an `opencv-matrix` object with `data`.
 /// A nested array must be rectangular: `[[1, 0, 2], [0, 1], [0, 0, 1, 5]]` holds nine numbers but
 /// is no 3x3 matrix, and read in order it would shift every number after the short row.
@@ -568,6 +605,15 @@ fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
             matrix_shape(rows.u32()?.into(), cols.u32()?.into(), out.len(), "`data`")
                 .map_err(|m| node.error(m))?;
         }
+        let dt = node
+            .opt_field("dt")?
+            .map(|d| d.value.as_str().map(str::to_string));
+        let dt = match dt {
+            Some(None) => return Err(node.error("`dt` must be a string such as \"d\"")),
+            Some(Some(d)) => Some(d),
+            None => None,
+        };
+        matrix_type(dt.as_deref(), &out).map_err(|m| node.error(m))?;
     } else if node.value.is_array() {
         flatten(node, &mut out)?;
     } else {

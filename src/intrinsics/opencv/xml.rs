@@ -149,6 +149,8 @@ impl Key<'_, '_> {
         if let (Some(rows), Some(cols)) = (dim("rows")?, dim("cols")?) {
             super::matrix_shape(rows, cols, values.len(), "<data>").map_err(|m| self.error(m))?;
         }
+        let dt = child("dt").map(Self::text_of);
+        super::matrix_type(dt.as_deref(), &values).map_err(|m| self.error(m))?;
         Ok(values)
     }
 }

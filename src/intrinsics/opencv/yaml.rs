@@ -342,11 +342,14 @@ impl Entry<'_> {
             super::matrix_shape(rows.into(), cols.into(), numbers.len(), "`data`")
                 .map_err(|m| Error::parse(file, format!("key `{}`: {m}", self.path)))?;
         }
+        let dt = fields.get("dt").map(|e| e.inline.as_str());
+        super::matrix_type(dt, &numbers)
+            .map_err(|m| Error::parse(file, format!("key `{}`: {m}", self.path)))?;
         Ok(numbers)
     }
 
     /// [`Entry::matrix`] of a flow mapping, `{key: value, ...}` over the key's line and the lines
-    /// below it: `data` a flow list, `rows` and `cols` whole numbers, other keys (`dt`) skipped.
+    /// below it: `data` a flow list, `rows` and `cols` whole numbers, `dt` checked against the numbers, other keys skipped.
     fn flow_matrix(&self, file: &Path) -> Result<Vec<f64>> {
         let at = |m: String| Error::parse(file, format!("key `{}`: {m}", self.path));
         let text: String = std::iter::once(self.inline.as_str())
@@ -372,7 +375,7 @@ impl Entry<'_> {
             }
         }
         fields.push(&body[start..]);
-        let (mut data, mut rows, mut cols) = (None, None, None);
+        let (mut data, mut rows, mut cols, mut dt) = (None, None, None, None);
         for field in fields.iter().map(|f| f.trim()).filter(|f| !f.is_empty()) {
             let (key, value) = field.split_once(':').ok_or_else(|| {
                 at(format!(
@@ -399,6 +402,7 @@ impl Entry<'_> {
                 }
                 "rows" => rows = Some(whole()?),
                 "cols" => cols = Some(whole()?),
+                "dt" => dt = Some(value),
                 _ => {}
             }
         }
@@ -406,6 +410,7 @@ impl Entry<'_> {
         if let (Some(rows), Some(cols)) = (rows, cols) {
             super::matrix_shape(rows.into(), cols.into(), numbers.len(), "`data`").map_err(at)?;
         }
+        super::matrix_type(dt, &numbers).map_err(at)?;
         Ok(numbers)
     }
 
