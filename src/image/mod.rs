@@ -40,7 +40,7 @@ pub use read::{
 };
 pub use write::{
     check_output_fits, check_output_type, encode_image, encode_parts, encode_parts_with,
-    format_for_path, write_image, write_image_with, PNG_COMPRESSION, PNG_FILTER,
+    format_for_path, write_image, write_image_with, MAX_JPEG_SIDE, PNG_COMPRESSION, PNG_FILTER,
 };
 
 /// Largest accepted image side in pixels.

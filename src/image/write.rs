@@ -131,7 +131,7 @@ pub fn check_output_type(path: &Path, pixel: PixelFormat) -> Result<()> {
 }
 
 /// The largest side of a JPEG, pixels (its header holds 16-bit sizes).
-pub(crate) const MAX_JPEG_SIDE: u32 = 65_535;
+pub const MAX_JPEG_SIDE: u32 = 65_535;
 /// The most bytes of pixels a classic TIFF holds (32-bit offsets), with room for its header.
 const MAX_TIFF_PIXEL_BYTES: u64 = u32::MAX as u64 - 65_536;
 
