@@ -820,9 +820,7 @@ fn a_matrix_whose_dt_cannot_hold_its_numbers_is_refused() {
         ("i.xml", xml),
         ("i.json", json),
     ] {
-        let e = opencv_from_str(&text, Path::new(name))
-            .expect_err(name)
-            .to_string();
+        let e = refused(name, &text);
         assert!(
             e.contains("an integer type") && e.contains("536.07"),
             "{name}: {e}"
@@ -839,4 +837,48 @@ fn a_matrix_whose_dt_cannot_hold_its_numbers_is_refused() {
         .expect_err("no type")
         .to_string();
     assert!(e.contains("no OpenCV element type"), "{e}");
+}
+
+/// The three OpenCV formats read alike: a `cv::Size` saved as `image_size` in place of
+/// `image_width` / `image_height` (JSON read it, YAML and XML refused it), and a file under other
+/// names lists the keys it holds in every format (YAML only did).
+#[test]
+fn the_opencv_formats_read_image_size_and_name_the_keys_held_alike() {
+    use plumbline::intrinsics::opencv::opencv_from_str;
+    let k = "500., 0., 320., 0., 500., 240., 0., 0., 1.";
+    let yaml = opencv_yaml(k).replace(
+        "image_width: 640\nimage_height: 480\n",
+        "image_size: [ 640, 480 ]\n",
+    );
+    let xml = format!(
+        "<?xml version=\"1.0\"?>\n<opencv_storage>\n<image_size>640 480</image_size>\n<camera_matrix type_id=\"opencv-matrix\"><rows>3</rows><cols>3</cols><dt>d</dt><data>{}</data></camera_matrix>\n<distortion_coefficients type_id=\"opencv-matrix\"><rows>1</rows><cols>5</cols><dt>d</dt><data>-0.1 0.01 0. 0. 0.</data></distortion_coefficients>\n</opencv_storage>\n",
+        k.replace(',', " ")
+    );
+    let json = opencv_json(k).replace(
+        r#""image_width": 640, "image_height": 480"#,
+        r#""image_size": [640, 480]"#,
+    );
+    for (name, text) in [("s.yml", &yaml), ("s.xml", &xml), ("s.json", &json)] {
+        let cal = opencv_from_str(text, Path::new(name)).expect(name);
+        assert_eq!(cal.size, (640, 480), "{name}");
+    }
+    let renamed = |t: &str| t.replace("camera_matrix", "cameraMatrix");
+    for (name, text) in [
+        ("n.yml", renamed(&yaml)),
+        ("n.xml", renamed(&xml)),
+        ("n.json", renamed(&json)),
+    ] {
+        let e = refused(name, &text);
+        assert!(
+            e.contains("missing key `camera_matrix`") && e.contains("cameraMatrix"),
+            "{name}: {e}"
+        );
+    }
+}
+
+/// The error of reading the OpenCV file `name` of `text`, which must fail.
+fn refused(name: &str, text: &str) -> String {
+    plumbline::intrinsics::opencv::opencv_from_str(text, Path::new(name))
+        .expect_err(name)
+        .to_string()
 }

@@ -342,6 +342,11 @@ fn e_message(e: &Error) -> String {
 /// other names (`K`/`D`, `cameraMatrix`/`distCoeffs`, stereo_calib's `M1`/`D1`) says so.
 fn held_keys(top: &yaml::Mapping<'_>) -> String {
     let all: Vec<&str> = top.entries.iter().map(|e| e.key.as_ref()).collect();
+    held_names(&all)
+}
+
+/// [`held_keys`] of any format: the clause naming the top-level keys `all` (a few).
+fn held_names(all: &[&str]) -> String {
     let names = &all[..all.len().min(MAX_KEYS_LISTED)];
     match names.is_empty() {
         true => String::new(),
@@ -402,11 +407,17 @@ fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> 
         }
         None => None,
     };
-    Ok(Raw {
-        size: (
+    let size = match top.get(IMAGE_SIZE_KEY) {
+        Some(e) if top.get(&keys.width).is_none() && top.get(&keys.height).is_none() => {
+            image_size(&e.numbers(file)?).map_err(|m| Error::parse(file, m))?
+        }
+        _ => (
             get(&keys.width)?.whole(file)?,
             get(&keys.height)?.whole(file)?,
         ),
+    };
+    Ok(Raw {
+        size,
         k: get(&keys.k)?.matrix(file)?,
         dist: get(&keys.dist)?.matrix(file)?,
         model,
@@ -493,6 +504,24 @@ fn from_kalibr(text: &str, file: &Path, name: &str) -> Result<Raw> {
         fisheye_model: None,
         omnidir_xi: false,
     })
+}
+
+/// The key OpenCV writes a `cv::Size` under when a program saves the image size as one
+/// (`fs << "image_size" << size`: `[ 640, 480 ]` in YAML and JSON, `640 480` in XML), read where
+/// `image_width` and `image_height` are missing.
+const IMAGE_SIZE_KEY: &str = "image_size";
+
+/// An `image_size` value's numbers as (width, height), or why not.
+fn image_size(numbers: &[f64]) -> std::result::Result<(u32, u32), String> {
+    match numbers {
+        [w, h] => whole_number_of(*w)
+            .zip(whole_number_of(*h))
+            .ok_or_else(|| format!("`{IMAGE_SIZE_KEY}`: expected [width, height] in whole pixels")),
+        _ => Err(format!(
+            "`{IMAGE_SIZE_KEY}`: expected [width, height], got {} number(s)",
+            numbers.len()
+        )),
+    }
 }
 
 /// `v` as a whole number of pixels, if it is one.
@@ -626,11 +655,17 @@ fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
 fn from_xml(text: &str, file: &Path) -> Result<Raw> {
     let storage = xml::Storage::parse(text, file)?;
     let keys = Keys::opencv();
-    Ok(Raw {
-        size: (
+    let size = match storage.get(IMAGE_SIZE_KEY)? {
+        Some(e) if storage.get(&keys.width)?.is_none() && storage.get(&keys.height)?.is_none() => {
+            image_size(&e.numbers()?).map_err(|m| Error::parse(file, m))?
+        }
+        _ => (
             storage.require(&keys.width)?.whole()?,
             storage.require(&keys.height)?.whole()?,
         ),
+    };
+    Ok(Raw {
+        size,
         k: storage.require(&keys.k)?.numbers()?,
         dist: storage.require(&keys.dist)?.numbers()?,
         model: storage.get(&keys.model)?.map(|k| k.text()).transpose()?,
@@ -686,6 +721,28 @@ fn opencv_json_text(text: &str) -> String {
     out
 }
 
+/// The JSON file's top-level `key`, or an error naming the keys it holds ([`held_names`]).
+fn json_required<'a>(
+    root: &Node<'a>,
+    value: &'a serde_json::Value,
+    key: &str,
+    file: &Path,
+) -> Result<Node<'a>> {
+    match root.opt_field(key)? {
+        Some(n) => Ok(n),
+        None => {
+            let all: Vec<&str> = value
+                .as_object()
+                .map(|o| o.keys().map(String::as_str).collect())
+                .unwrap_or_default();
+            Err(Error::parse(
+                file,
+                format!("missing key `{key}`{}", held_names(&all)),
+            ))
+        }
+    }
+}
+
 fn from_json(text: &str, file: &Path) -> Result<Raw> {
     let text = opencv_json_text(text);
     let value = parse_json(&text, file)?;
@@ -696,7 +753,7 @@ fn from_json(text: &str, file: &Path) -> Result<Raw> {
                 return n.u32();
             }
         }
-        match root.opt_field("image_size")? {
+        match root.opt_field(IMAGE_SIZE_KEY)? {
             Some(size) => {
                 let items = size.items()?;
                 match items.get(index) {
@@ -716,8 +773,8 @@ fn from_json(text: &str, file: &Path) -> Result<Raw> {
             dim(["image_width", "width"], 0)?,
             dim(["image_height", "height"], 1)?,
         ),
-        k: json_matrix(&root.field(&keys.k)?)?,
-        dist: json_matrix(&root.field(&keys.dist)?)?,
+        k: json_matrix(&json_required(&root, &value, &keys.k, file)?)?,
+        dist: json_matrix(&json_required(&root, &value, &keys.dist, file)?)?,
         model: root
             .opt_field(&keys.model)?
             .map(|n| n.str().map(str::to_string))

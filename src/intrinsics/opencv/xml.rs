@@ -66,8 +66,19 @@ impl<'a> Storage<'a> {
 
     /// The top-level key `name`; missing, it is named.
     pub(super) fn require(&self, name: &str) -> Result<Key<'_, 'a>> {
-        self.get(name)?
-            .ok_or_else(|| Error::parse(self.file, format!("missing key `{name}`")))
+        self.get(name)?.ok_or_else(|| {
+            let all: Vec<&str> = self
+                .doc
+                .root_element()
+                .children()
+                .filter(|n| n.is_element())
+                .map(|n| n.tag_name().name())
+                .collect();
+            Error::parse(
+                self.file,
+                format!("missing key `{name}`{}", super::held_names(&all)),
+            )
+        })
     }
 }
 
