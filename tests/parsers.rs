@@ -410,10 +410,33 @@ fn implausible_focal_lengths_and_principal_points_name_the_camera_file_and_key()
         ("cy", (1.0 + MAX_PRINCIPAL_POINT_OFFSET) * 768.0 - 1.0),
     ] {
         let mut text = cam_with(key, &value.to_string());
+        // Both focal lengths at the bound (one alone would differ from the other over 10-fold).
+        if let Some(other) = [("fx", "fy"), ("fy", "fx")].iter().find(|p| p.0 == key) {
+            let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+            let mut o = v.as_object().expect("object").clone();
+            o.insert(other.1.to_string(), serde_json::json!(value));
+            text = serde_json::Value::Object(o).to_string();
+        }
         // A very short or very off-centre focal length needs no distortion to stay invertible.
         text = text.replace(r#""lambda":-0.12"#, r#""lambda":0.0"#);
         camera_from_str(&text, f).unwrap_or_else(|e| panic!("{key} {value}: {e}"));
     }
+}
+
+/// Focal lengths that differ more than `MAX_FOCAL_ASPECT`-fold are a typing slip, not a lens
+/// (`"fy": 50000` for 500 passed); an anamorphic 2x squeeze is a lens.
+#[test]
+fn focal_lengths_differing_over_tenfold_are_refused() {
+    use plumbline::geometry::camera::MAX_FOCAL_ASPECT;
+    let f = Path::new("cam.json");
+    let e = camera_from_str(
+        &cam_with("fy", &(1100.0 * MAX_FOCAL_ASPECT * 1.01).to_string()),
+        f,
+    )
+    .expect_err("11-fold")
+    .to_string();
+    assert!(e.contains("cam.json") && e.contains("mistyped"), "{e}");
+    camera_from_str(&cam_with("fy", "2200"), f).expect("a 2x anamorphic squeeze");
 }
 
 #[test]

@@ -270,7 +270,15 @@ pub(crate) fn progress(stage: &str, unit: &str, done: usize, total: usize, start
 /// Parses `WxH` (also `COLSxROWS`) into two positive whole numbers; `flag` names the flag in errors.
 pub(crate) fn parse_size(flag: &str, text: &str) -> Result<(u32, u32)> {
     let bad = || {
-        anyhow::anyhow!("{flag} {text:?}: expected WxH with positive whole numbers, e.g. 4090x3072")
+        let example = if flag == "--board" {
+            "COLSxROWS inner corners with positive whole numbers, e.g. 9x6"
+        } else {
+            "WxH with positive whole numbers, e.g. 4090x3072"
+        };
+        anyhow::anyhow!(
+            "{flag} {}: expected {example}",
+            plumbline::error::quoted(text)
+        )
     };
     let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
     let (w, h): (u32, u32) = (

@@ -50,6 +50,10 @@ pub const MIN_FOCAL_RATIO: f64 = 0.05;
 /// field of view of about 0.57° across that side.
 pub const MAX_FOCAL_RATIO: f64 = 100.0;
 
+/// Largest accepted ratio of the two focal lengths (`fx / fy` or `fy / fx`): anamorphic lenses
+/// squeeze 2x, and 10x is no lens but a typing slip (`"fy": 50000` for 500).
+pub const MAX_FOCAL_ASPECT: f64 = 10.0;
+
 /// How far outside the image the principal point may lie, in image sizes along each axis: `cx` must
 /// lie within `[-k w, (1 + k) w]` and `cy` within `[-k h, (1 + k) h]` for this `k` (the image widened
 /// by its own size on each side).
@@ -279,6 +283,19 @@ impl Camera {
                     ),
                 ));
             }
+        }
+        let aspect = self.fx.max(self.fy) / self.fx.min(self.fy);
+        if aspect > MAX_FOCAL_ASPECT {
+            return Err(Error::invalid(
+                field("fy"),
+                format!(
+                    "fx = {} and fy = {} px differ {:.0}-fold, more than the {MAX_FOCAL_ASPECT}x \
+                     of any lens (an anamorphic one squeezes 2x): is one of them mistyped?",
+                    short_number(self.fx),
+                    short_number(self.fy),
+                    aspect
+                ),
+            ));
         }
         for (name, v, size, axis) in [("cx", self.cx, w, "width"), ("cy", self.cy, h, "height")] {
             if !v.is_finite() {
