@@ -22,9 +22,9 @@ use numpy::{
     IntoPyArray, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray2, PyReadonlyArrayDyn,
     PyReadwriteArrayDyn, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{IntoPyDict, PyDict, PyFloat, PyInt, PyList};
+use pyo3::types::{IntoPyDict, PyBool, PyDict, PyFloat, PyInt, PyList};
 
 use plumbline::correct::CorrectorOptions;
 use plumbline::detect::{predicted_vanishing_point, DetectOptions};
@@ -83,9 +83,34 @@ fn value_error(message: impl Into<String>) -> PyErr {
     PyValueError::new_err(message.into())
 }
 
-/// A validated reading from degrees.
-fn reading(theta_deg: f64, phi_deg: f64) -> PyResult<Reading> {
-    Reading::new(theta_deg, phi_deg).map_err(py_error)
+/// A validated reading from the arguments `theta_deg` and `phi_deg`: numbers of degrees (a
+/// Python or numpy float or int); a bool (`True` is 1 in Python) or anything else is a
+/// `TypeError` naming the argument.
+fn reading(theta_deg: &Bound<'_, PyAny>, phi_deg: &Bound<'_, PyAny>) -> PyResult<Reading> {
+    let degrees = |v: &Bound<'_, PyAny>, name: &str| -> PyResult<f64> {
+        let what = || {
+            v.get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_else(|_| "?".into())
+        };
+        if v.is_instance_of::<PyBool>() {
+            return Err(PyTypeError::new_err(format!(
+                "{name}: expected a number of degrees, got a bool"
+            )));
+        }
+        v.extract::<f64>().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "{name}: expected a number of degrees, got {}",
+                what()
+            ))
+        })
+    };
+    Reading::new(
+        degrees(theta_deg, "theta_deg")?,
+        degrees(phi_deg, "phi_deg")?,
+    )
+    .map_err(py_error)
 }
 
 /// A 3x3 numpy array of a matrix.
@@ -925,8 +950,8 @@ impl Corrector {
     fn homography<'py>(
         &self,
         py: Python<'py>,
-        theta_deg: f64,
-        phi_deg: f64,
+        theta_deg: &Bound<'py, PyAny>,
+        phi_deg: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let r = reading(theta_deg, phi_deg)?;
         let (h, _) = detached_locked(py, &self.inner, |c| c.homography(&r)).map_err(py_error)?;
@@ -934,7 +959,12 @@ impl Corrector {
     }
 
     /// The levelled frame's (width, height) for a reading (the input's size on the "same" canvas).
-    fn output_size(&self, py: Python<'_>, theta_deg: f64, phi_deg: f64) -> PyResult<(u32, u32)> {
+    fn output_size(
+        &self,
+        py: Python<'_>,
+        theta_deg: &Bound<'_, PyAny>,
+        phi_deg: &Bound<'_, PyAny>,
+    ) -> PyResult<(u32, u32)> {
         let r = reading(theta_deg, phi_deg)?;
         let (_, size) = detached_locked(py, &self.inner, |c| c.homography(&r)).map_err(py_error)?;
         Ok(size)
@@ -948,8 +978,8 @@ impl Corrector {
         &self,
         py: Python<'py>,
         frame: &Bound<'py, PyAny>,
-        theta_deg: f64,
-        phi_deg: f64,
+        theta_deg: &Bound<'py, PyAny>,
+        phi_deg: &Bound<'py, PyAny>,
         out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         check_process(self.opened_in, &self.engine, "Corrector")?;
@@ -1093,12 +1123,12 @@ impl Detector {
         py: Python<'py>,
         frame: &Bound<'py, PyAny>,
         calibration: Option<&Calibration>,
-        reading: Option<(f64, f64)>,
+        reading: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         check_process(self.opened_in, &self.engine, "Detector")?;
         let predicted = match (calibration, reading) {
             (Some(c), Some((t, p))) => Some(
-                predicted_vanishing_point(&self.camera.inner, &c.r_ic, &self::reading(t, p)?)
+                predicted_vanishing_point(&self.camera.inner, &c.r_ic, &self::reading(&t, &p)?)
                     .map_err(py_error)?,
             ),
             (None, None) => None,
@@ -1153,7 +1183,7 @@ fn detect<'py>(
     camera: &Camera,
     min_length: f64,
     calibration: Option<&Calibration>,
-    reading: Option<(f64, f64)>,
+    reading: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
     backend: &str,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let detector = Detector::new(py, camera, min_length, backend)?;

@@ -448,6 +448,18 @@ def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
     assert "outside" in error(ValueError, plumbline.Corrector(cam, cal, backend="cpu").homography, 89.0, 60.0)
 
 
+def test_angles_are_numbers_of_degrees_not_bools_or_strings(small):
+    _, cam, cal = small
+    c = plumbline.Corrector(cam, cal, backend="cpu")
+    frame = random_frame((240, 320), np.uint8, 3)
+    # True is 1 in Python: a flag passed where an angle belongs levelled the frame for 1 degree.
+    assert "theta_deg" in error(TypeError, c.correct, frame, True, 2) and "bool" in error(TypeError, c.correct, frame, True, 2)
+    assert "phi_deg" in error(TypeError, c.output_size, 1, "2")
+    assert "theta_deg" in error(TypeError, c.homography, None, 2)
+    # numpy scalars and ints are numbers.
+    assert c.output_size(np.float32(1.5), np.int64(2)) == c.output_size(1.5, 2)
+
+
 def test_too_few_lines_and_degenerate_tilts_are_refused(small):
     _, cam, _ = small
     lines = np.array([[100.0, 20.0, 101.0, 200.0]])
