@@ -100,27 +100,7 @@ fn message(e: &anyhow::Error) -> String {
         Some(f) if !text.contains(f) => format!("{f}: {text}"),
         _ => text,
     };
-    within_line(text)
-}
-
-/// The most characters of an error line: what the library did not shorten itself (a long path
-/// repeated, a long list) is cut in the middle, keeping its start (the file, the field) and its end
-/// (the reason, the advice).
-const MAX_ERROR_CHARS: usize = 4000;
-
-/// `text` cut to [`MAX_ERROR_CHARS`] (see there).
-fn within_line(text: String) -> String {
-    let n = text.chars().count();
-    if n <= MAX_ERROR_CHARS {
-        return text;
-    }
-    let keep = MAX_ERROR_CHARS / 2;
-    let head: String = text.chars().take(keep).collect();
-    let tail: String = text.chars().skip(n - keep).collect();
-    format!(
-        "{head} ... ({} characters left out) ... {tail}",
-        n - 2 * keep
-    )
+    cli::within_line(text)
 }
 
 fn main() -> ExitCode {

@@ -415,3 +415,23 @@ pub(crate) fn guard(
     let outs: Vec<&std::path::Path> = outputs.iter().flatten().copied().collect();
     Ok(io::check_outputs(&ins, &outs)?)
 }
+
+/// The most characters of an error line: what the library did not shorten itself (a long path
+/// repeated, a long list) is cut in the middle, keeping its start (the file, the field) and its end
+/// (the reason, the advice).
+const MAX_ERROR_CHARS: usize = 4000;
+
+/// `text` cut to [`MAX_ERROR_CHARS`] (see there).
+pub(crate) fn within_line(text: String) -> String {
+    let n = text.chars().count();
+    if n <= MAX_ERROR_CHARS {
+        return text;
+    }
+    let keep = MAX_ERROR_CHARS / 2;
+    let head: String = text.chars().take(keep).collect();
+    let tail: String = text.chars().skip(n - keep).collect();
+    format!(
+        "{head} ... ({} characters left out) ... {tail}",
+        n - 2 * keep
+    )
+}

@@ -353,16 +353,8 @@ impl Simulation {
 /// The paper's Table 5 (b) average standard deviations, degrees (yaw, pitch, roll).
 pub const PAPER_TABLE5_AVE_STD: [f64; 3] = [0.9276, 0.4029, 1.0732];
 
-/// Writes `report.md`, `report.json` and `figure11_euler.png` into the report folder `dir` (opened
-/// with [`ReportDir::open`] for `"simulate"` before the simulation); `source` says where the views
-/// came from. Returns the files written.
-pub fn write_simulation_report(
-    mut dir: ReportDir,
-    sim: &Simulation,
-    source: &str,
-) -> Result<Vec<PathBuf>> {
-    dir.create("")?;
-    let fig = dir.file("figure11_euler.png")?;
+/// Figure 11: each repetition's yaw, pitch and roll, group after group, into `fig`.
+fn write_figure11(fig: &std::path::Path, sim: &Simulation) -> Result<()> {
     let axes = ["Yaw", "Pitch", "Roll"];
     let mut panels = Vec::new();
     for (a, name) in axes.iter().enumerate() {
@@ -391,10 +383,24 @@ pub fn write_simulation_report(
         ));
     }
     plot::panels(
-        &fig,
+        fig,
         "experiment (group-major, one per noise repetition)",
         &panels,
     )?;
+    Ok(())
+}
+
+/// Writes `report.md`, `report.json` and `figure11_euler.png` into the report folder `dir` (opened
+/// with [`ReportDir::open`] for `"simulate"` before the simulation); `source` says where the views
+/// came from. Returns the files written.
+pub fn write_simulation_report(
+    mut dir: ReportDir,
+    sim: &Simulation,
+    source: &str,
+) -> Result<Vec<PathBuf>> {
+    dir.create("")?;
+    let fig = dir.file("figure11_euler.png")?;
+    write_figure11(&fig, sim)?;
 
     let o = &sim.options;
     let mut t = String::new();
