@@ -530,7 +530,7 @@ fn bad_images_and_homographies_get_one_clear_line() {
     // output was made under --max-megapixels 1), a JPEG side over 65535 and a TIFF over 4 GiB.
     warp(&ok_h, "20000x20000", "w.png", &frame)
         .flag("--max-megapixels", "1")
-        .fails(&["--size", "400.0 megapixels", "--max-megapixels 1"]);
+        .fails(&["--size", "400 megapixels", "--max-megapixels 1"]);
     warp(&ok_h, "65536x1", "w.jpg", &frame).fails(&["w.jpg", "65535"]);
     let wide = dir.join("rgba16.png");
     write_image(&Image::new(4, 4, PixelFormat::Rgba16), &wide).expect("write");

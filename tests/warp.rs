@@ -944,3 +944,33 @@ fn a_camera_turned_past_a_right_angle_sees_what_is_in_front() {
         }
     }
 }
+
+/// Whether a map shows any input is exact: for tiny views (a 64 x 48 frame shrunk 1000-fold, put
+/// at random places, on and between pixel centres) on outputs whose sides are not multiples of the
+/// valid-fraction grid, `WarpMap::shows_input` agrees with a scan of every output pixel (its grid's
+/// points between pixel centres found a source where no pixel had one, and the frame was written
+/// black).
+#[test]
+fn shows_input_agrees_with_every_pixel_for_tiny_views() {
+    let mut rng = Rng::new(37);
+    let (mut shown, mut hidden) = (0, 0);
+    for k in 0..200 {
+        let (w, h) = if k % 2 == 0 { (64, 48) } else { (100, 75) };
+        // Half the views with a corner on a pixel centre, half anywhere.
+        let on = k % 4 < 2;
+        let at = |rng: &mut Rng, side: u32| {
+            (rng.uniform() * (side as f64 - 2.0)).floor() + if on { 0.0 } else { rng.uniform() }
+        };
+        let (x, y) = (at(&mut rng, w), at(&mut rng, h));
+        let hm = Matrix3::new(0.001, 0.0, x, 0.0, 0.001, y, 0.0, 0.0, 1.0);
+        let map = WarpMap::homography(&hm, (64, 48), (w, h)).expect("map");
+        let any = (0..h).any(|py| (0..w).any(|px| map.source(px as f64, py as f64).is_some()));
+        assert_eq!(map.shows_input(), any, "view at ({x}, {y}) on {w}x{h}");
+        if any {
+            shown += 1;
+        } else {
+            hidden += 1;
+        }
+    }
+    assert!(shown > 10 && hidden > 10, "{shown} shown, {hidden} hidden");
+}

@@ -662,8 +662,8 @@ fn note_skipped_without_lines(
     if let Some(first) = missing.first() {
         let _ = writeln!(
             std::io::stderr(),
-            "plumbline: {}: {} frame(s) skipped as already done have no line in it (the run \
-             that made them wrote none), first {first}",
+            "note: {}: {} frame(s) skipped as already done have no line in it (an earlier run \
+             wrote none for them, or lost it), first {first}",
             report.display(),
             missing.len()
         );
@@ -826,7 +826,7 @@ pub(crate) fn run_warp(a: WarpArgs) -> Result<()> {
         let budget = a.read.max_pixels()?;
         if u64::from(s.0) * u64::from(s.1) > budget {
             bail!(
-                "--size: {}x{} is {:.1} megapixels, over --max-megapixels {} (the budget of every \
+                "--size: {}x{} is {} megapixels, over --max-megapixels {} (the budget of every \
                  frame read or written)",
                 s.0,
                 s.1,

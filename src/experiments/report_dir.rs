@@ -55,12 +55,15 @@ impl ReportDir {
                 ))
             }
             Err(e) => return Err(Error::io(root, e)),
-            Ok(mut entries) => {
-                if entries.next().is_none() {
-                    Vec::new()
-                } else {
+            Ok(entries) => {
+                // A temporary of a run stopped while it wrote its first file is nothing of a
+                // report's (the first write into the folder sweeps it).
+                let held = entries.flatten().any(|e| !is_temporary(&e.file_name()));
+                if held {
                     fresh = false;
                     earlier_files(root, experiment)?
+                } else {
+                    Vec::new()
                 }
             }
         };
@@ -128,7 +131,7 @@ impl ReportDir {
 
     /// Writes [`PARTIAL_JSON`]: the experiment, and the files of the earlier report and of this run.
     fn mark_partial(&mut self) -> Result<()> {
-        self.create("")?;
+        std::fs::create_dir_all(&self.root).map_err(|e| Error::io(&self.root, e))?;
         let mut files: BTreeSet<String> = self.listing().into_iter().collect();
         files.extend(self.earlier.iter().map(|p| slashed(p)));
         files.remove(REPORT_JSON);
@@ -140,9 +143,12 @@ impl ReportDir {
         crate::io::write_atomic(&self.root.join(PARTIAL_JSON), &crate::io::json_text(&js))
     }
 
-    /// Creates the folder and its subfolder `relative` ("" for the folder itself).
+    /// Creates the folder and its subfolder `relative` ("" for the folder itself), the folder's
+    /// [`PARTIAL_JSON`] first: a run stopped after it made a subfolder leaves a folder the next
+    /// run takes.
     pub fn create(&mut self, relative: impl AsRef<Path>) -> Result<PathBuf> {
         let relative = relative.as_ref();
+        self.mark_partial()?;
         if !relative.as_os_str().is_empty() {
             self.folders.insert(relative.to_path_buf());
         }
@@ -186,6 +192,12 @@ impl ReportDir {
         }
         Ok(removed)
     }
+}
+
+/// Whether `name` is one of plumbline's temporary files (`.NAME.plumbline-PID-N.tmp`).
+fn is_temporary(name: &std::ffi::OsStr) -> bool {
+    let name = name.to_string_lossy();
+    name.starts_with('.') && name.contains(crate::io::TEMP_MARKER) && name.ends_with(".tmp")
 }
 
 /// `p`'s components with `/` between them, as `report.json` lists files.
@@ -386,5 +398,24 @@ mod tests {
         r.abandon();
         assert!(d.join("a.png").exists() && !d.join("b.png").exists());
         assert!(ReportDir::open(&d, "compare").is_ok());
+    }
+
+    #[test]
+    fn a_run_stopped_before_its_first_file_leaves_a_folder_the_next_run_takes() {
+        let d = scratch("first").join("out");
+        // Stopped after making its first subfolder: the marker came first.
+        let mut r = ReportDir::open(&d, "compare").expect("new folder");
+        r.create("overlays").expect("create");
+        assert!(
+            d.join(PARTIAL_JSON).is_file(),
+            "the marker before the subfolder"
+        );
+        drop(r);
+        assert!(ReportDir::open(&d, "compare").is_ok());
+        // Stopped while writing the marker: only its temporary is there.
+        let t = scratch("first-tmp").join("out");
+        std::fs::create_dir_all(&t).expect("dir");
+        std::fs::write(t.join(".report.partial.json.plumbline-99999-0.tmp"), "{").expect("tmp");
+        assert!(ReportDir::open(&t, "compare").is_ok());
     }
 }

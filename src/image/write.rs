@@ -132,8 +132,9 @@ pub fn check_output_type(path: &Path, pixel: PixelFormat) -> Result<()> {
 
 /// The largest side of a JPEG, pixels (its header holds 16-bit sizes).
 pub const MAX_JPEG_SIDE: u32 = 65_535;
-/// The most bytes of pixels a classic TIFF holds (32-bit offsets), with room for its header.
-const MAX_TIFF_PIXEL_BYTES: u64 = u32::MAX as u64 - 65_536;
+/// Room a classic TIFF's 32-bit offsets leave for what is not pixels: the header, the colour
+/// profile, the resolution; the strips' offsets and counts (8 bytes a row) are added to it.
+const TIFF_OVERHEAD_BYTES: u64 = 16 << 20;
 
 /// Refuses, before any work, a frame of `size` and `pixel` type that `path`'s format cannot hold
 /// however it is encoded: a JPEG side over [`MAX_JPEG_SIDE`], a TIFF over its 4 GiB (found only
@@ -150,10 +151,10 @@ pub fn check_output_fits(path: &Path, pixel: PixelFormat, (w, h): (u32, u32)) ->
                 * u64::from(h)
                 * u64::from(pixel.channels())
                 * u64::from(pixel.bytes_per_channel());
-            if bytes > MAX_TIFF_PIXEL_BYTES {
+            if bytes + 8 * u64::from(h) + TIFF_OVERHEAD_BYTES > u64::from(u32::MAX) {
                 too(format!(
-                    "the {w}x{h} output's {bytes} bytes of pixels are over the 4 GiB of a classic \
-                     TIFF; use .png"
+                    "the {w}x{h} output's {bytes} bytes of pixels, with the file's tables, are \
+                     over the 4 GiB of a classic TIFF; use .png"
                 ))
             } else {
                 Ok(())

@@ -357,16 +357,23 @@ impl WarpMap {
     }
 
     /// Whether any output pixel has a source (a map that holds none would write a black frame):
-    /// the grid of [`crate::pipeline::valid_fraction`] first, then every pixel of the output's
+    /// the pixels nearest the grid of [`crate::pipeline::valid_fraction`] first, then every pixel of the output's
     /// border (a view crossing the output crosses its border), then every output pixel (a view
     /// inside the output that falls between the grid's pixels, however small or thin; this scan
     /// runs only where the others found nothing, and stops at the first pixel with a source).
     pub fn shows_input(&self) -> bool {
-        if crate::pipeline::valid_fraction(self) > 0.0 {
-            return true;
-        }
         let (w, ht) = self.out_size;
         let on = |x: f64, y: f64| self.source(x, y).is_some();
+        // The grid's points rounded to pixel centres: a grid point between centres may have a
+        // source where no pixel has one.
+        let n = crate::pipeline::VALID_FRACTION_GRID;
+        let centre = |i: u32, side: u32| {
+            (((f64::from(i) + 0.5) * f64::from(side) / f64::from(n) - 0.5).round())
+                .clamp(0.0, f64::from(side) - 1.0)
+        };
+        if (0..n).any(|j| (0..n).any(|i| on(centre(i, w), centre(j, ht)))) {
+            return true;
+        }
         let (wf, hf) = (f64::from(w) - 1.0, f64::from(ht) - 1.0);
         if (0..w).any(|x| on(f64::from(x), 0.0) || on(f64::from(x), hf))
             || (0..ht).any(|y| on(0.0, f64::from(y)) || on(wf, f64::from(y)))
