@@ -58,7 +58,9 @@ impl ReportDir {
             Ok(entries) => {
                 // A temporary of a run stopped while it wrote its first file is nothing of a
                 // report's (the first write into the folder sweeps it).
-                let held = entries.flatten().any(|e| !is_temporary(&e.file_name()));
+                let held = entries
+                    .flatten()
+                    .any(|e| !crate::io::is_temporary(&e.file_name().to_string_lossy()));
                 if held {
                     fresh = false;
                     earlier_files(root, experiment)?
@@ -192,12 +194,6 @@ impl ReportDir {
         }
         Ok(removed)
     }
-}
-
-/// Whether `name` is one of plumbline's temporary files (`.NAME.plumbline-PID-N.tmp`).
-fn is_temporary(name: &std::ffi::OsStr) -> bool {
-    let name = name.to_string_lossy();
-    name.starts_with('.') && name.contains(crate::io::TEMP_MARKER) && name.ends_with(".tmp")
 }
 
 /// `p`'s components with `/` between them, as `report.json` lists files.

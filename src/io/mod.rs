@@ -31,6 +31,8 @@ pub use readings::{
     ReadingRow, ReadingSource, Readings, ReadingsOptions, TimedReadings, TimedRow,
     SLERP_MIN_ANGLE_RAD, TIME_TOLERANCE_S,
 };
+#[cfg(feature = "app")]
+pub(crate) use safe::is_temporary;
 pub(crate) use safe::resolve;
 pub use safe::{
     check_output_kinds, check_outputs, file_id, remove_pending_temporaries, stage_atomic_parts,

@@ -312,6 +312,12 @@ fn sweep_stale(dir: &Path, reg: &mut Registry) {
     }
 }
 
+/// Whether `name` is a temporary file's name (`.<name>.plumbline-<pid>-<n>.tmp`).
+#[cfg(feature = "app")]
+pub(crate) fn is_temporary(name: &str) -> bool {
+    temp_pid(name).is_some()
+}
+
 /// The process id in a temporary file's name `.<name>.plumbline-<pid>-<n>.tmp`, if it is one.
 fn temp_pid(name: &str) -> Option<u32> {
     let rest = name.strip_suffix(TEMP_SUFFIX)?;

@@ -722,21 +722,17 @@ fn opencv_json_text(text: &str) -> String {
 }
 
 /// The JSON file's top-level `key`, or an error naming the keys it holds ([`held_names`]).
-fn json_required<'a>(
-    root: &Node<'a>,
-    value: &'a serde_json::Value,
-    key: &str,
-    file: &Path,
-) -> Result<Node<'a>> {
+fn json_required<'a>(root: &Node<'a>, key: &str) -> Result<Node<'a>> {
     match root.opt_field(key)? {
         Some(n) => Ok(n),
         None => {
-            let all: Vec<&str> = value
+            let all: Vec<&str> = root
+                .value
                 .as_object()
                 .map(|o| o.keys().map(String::as_str).collect())
                 .unwrap_or_default();
             Err(Error::parse(
-                file,
+                root.file,
                 format!("missing key `{key}`{}", held_names(&all)),
             ))
         }
@@ -773,8 +769,8 @@ fn from_json(text: &str, file: &Path) -> Result<Raw> {
             dim(["image_width", "width"], 0)?,
             dim(["image_height", "height"], 1)?,
         ),
-        k: json_matrix(&json_required(&root, &value, &keys.k, file)?)?,
-        dist: json_matrix(&json_required(&root, &value, &keys.dist, file)?)?,
+        k: json_matrix(&json_required(&root, &keys.k)?)?,
+        dist: json_matrix(&json_required(&root, &keys.dist)?)?,
         model: root
             .opt_field(&keys.model)?
             .map(|n| n.str().map(str::to_string))
