@@ -22,7 +22,8 @@ pub struct CorrectorOptions {
     /// Heading rotation `alpha` in radians; `None` keeps the camera's heading (the contract's rule).
     pub alpha: Option<f64>,
     /// Largest frame [`correct_batch`] reads from a file, pixels: a header claiming more is refused
-    /// before decoding (and so is one whose size is not the camera's).
+    /// before decoding (and so is one whose size is not the camera's). A canvas larger than the
+    /// camera's frames (`--fit` of a tilted or wide-lens view) is refused over it too.
     pub max_pixels: u64,
 }
 
@@ -333,7 +334,28 @@ impl Planner {
     /// The homography (undistorted input pixel -> output pixel) and output size for a reading.
     pub fn homography(&self, reading: &Reading) -> Result<(Matrix3<f64>, (u32, u32))> {
         let lv = level(&self.camera, &self.r_ic, reading, self.options.alpha, None)?;
-        plan_canvas(&self.camera, &lv.h12, self.options.canvas)
+        let (h, size) = plan_canvas(&self.camera, &lv.h12, self.options.canvas)?;
+        // The budget bounds what is written as well as what is read: a fitted canvas grows with
+        // the tilt and the lens (up to `MAX_FIT_AREA_RATIO` times the frame).
+        let pixels = u64::from(size.0) * u64::from(size.1);
+        let own = u64::from(self.camera.width) * u64::from(self.camera.height);
+        if pixels > self.options.max_pixels && pixels > own {
+            return Err(Error::setting(
+                "max_pixels",
+                format!(
+                    "the levelled canvas at theta={}°, phi={}° would be {}x{} ({} megapixels), \
+                     over the budget of {} megapixels of every frame read or written; raise the \
+                     budget, or level onto the input's own size",
+                    reading.theta_deg,
+                    reading.phi_deg,
+                    size.0,
+                    size.1,
+                    pixels as f64 / 1e6,
+                    self.options.max_pixels as f64 / 1e6
+                ),
+            ));
+        }
+        Ok((h, size))
     }
 
     /// The map of `frame` (checked against the camera's size) for `reading`, and its homography.
@@ -411,9 +433,10 @@ impl Planner {
     }
 }
 
-/// Image file extensions a batch picks up.
-pub const IMAGE_EXTENSIONS: [&str; 9] = [
-    "png", "jpg", "jpeg", "tif", "tiff", "pnm", "pgm", "ppm", "pam",
+/// Image file extensions a batch picks up (JPEG's `.jfif`, `.jpe` and `.jif` too: Windows saves
+/// `.jfif`, and a `--fps` batch that left one out gave every later frame the time of the one before).
+pub const IMAGE_EXTENSIONS: [&str; 12] = [
+    "png", "jpg", "jpeg", "jfif", "jpe", "jif", "tif", "tiff", "pnm", "pgm", "ppm", "pam",
 ];
 
 /// Extensions of image formats plumbline does not read (in lower case). A batch's folder entry of

@@ -288,17 +288,24 @@ where
 /// Points of the grid on which [`valid_fraction`] samples a map, along each axis.
 pub const VALID_FRACTION_GRID: u32 = 64;
 
+/// Output pixel (column or row) `i` of the [`VALID_FRACTION_GRID`] points along a side of `side`
+/// pixels: the pixel centre nearest the grid point `(i + 1/2) side / n - 1/2` (a point between
+/// centres may have a source where no pixel has one).
+pub fn grid_pixel(i: u32, side: u32) -> f64 {
+    let n = f64::from(VALID_FRACTION_GRID);
+    (((f64::from(i) + 0.5) * f64::from(side) / n - 0.5).round())
+        .clamp(0.0, f64::from(side.max(1)) - 1.0)
+}
+
 /// The share of a map's output pixels that have a source, estimated on a
-/// [`VALID_FRACTION_GRID`]-square grid of output pixels (pixel centres, f64 map).
+/// [`VALID_FRACTION_GRID`]-square grid of output pixels ([`grid_pixel`], f64 map).
 pub fn valid_fraction(map: &WarpMap) -> f64 {
     let (w, h) = map.out_size;
     let n = VALID_FRACTION_GRID;
     let mut valid = 0u32;
     for j in 0..n {
         for i in 0..n {
-            let x = (i as f64 + 0.5) * w as f64 / n as f64 - 0.5;
-            let y = (j as f64 + 0.5) * h as f64 / n as f64 - 0.5;
-            valid += u32::from(map.source(x, y).is_some());
+            valid += u32::from(map.source(grid_pixel(i, w), grid_pixel(j, h)).is_some());
         }
     }
     valid as f64 / (n * n) as f64

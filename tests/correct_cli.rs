@@ -725,3 +725,39 @@ fn a_fit_canvas_too_large_for_the_lens_names_the_lens() {
         "the crop has empty pixels"
     );
 }
+
+/// `--max-megapixels` bounds what is written as well as what is read: a fit canvas larger than the
+/// frame and over the budget is refused, naming the flag and the canvas, and nothing is written;
+/// the same-size canvas of that frame is not (the frame itself was within the budget).
+#[test]
+fn a_fit_canvas_over_the_pixel_budget_is_refused() {
+    let dir = TempDir::new("fit_budget");
+    let input = dir.join("in.png");
+    write_image(&Image::new(640, 480, PixelFormat::Rgba16), &input).expect("input");
+    let cam = dir.write(
+        "camera.json",
+        r#"{"width": 640, "height": 480, "fx": 380, "fy": 380, "cx": 319.5, "cy": 239.5,
+            "distortion": {"model": "equidistant", "coefficients": [0.05, 0.01, 0, 0]}}"#,
+    );
+    let calib = write_calibration(
+        &dir,
+        &Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0),
+    );
+    let out = dir.join("out.png");
+    Cmd::correct(dir.path(), "cpu", &cam, &calib, "3.5,-2.25")
+        .arg("--fit")
+        .flag("--max-megapixels", "0.31")
+        .io(&input, &out)
+        .fails(&[
+            "--max-megapixels",
+            "would be",
+            "over the budget of 0.31 megapixels",
+        ]);
+    assert!(!out.exists(), "nothing written");
+    Cmd::correct(dir.path(), "cpu", &cam, &calib, "3.5,-2.25")
+        .flag("--max-megapixels", "0.31")
+        .io(&input, &out)
+        .ok();
+    let got = read_image(&out).expect("same-size canvas");
+    assert_eq!((got.width, got.height), (640, 480));
+}

@@ -264,13 +264,18 @@ fn a_batch_names_special_files_and_writes_each_frame_with_its_sidecar() {
         stderr.contains("note: 1 reading(s) name no frame of") && stderr.contains(": heldout.jpg"),
         "{stderr}"
     );
-    csv_extra(&csv_path, "missing.jpg,1.0,2.0\n.hidden.jpg,1.0,2.0\n");
+    csv_extra(
+        &csv_path,
+        "missing.jpg,1.0,2.0\n.hidden.jpg,1.0,2.0\nnotes.txt,1.0,2.0\n",
+    );
     std::fs::copy(scene.join("view01.jpg"), scene.join(".hidden.jpg")).expect("hidden");
+    std::fs::write(scene.join("notes.txt"), "a frame's notes").expect("notes");
     let again = batch_cmd(&dir, &scene, &csv_path, &dir.join("again")).run();
     let stderr = String::from_utf8_lossy(&again.stderr);
     assert!(
-        stderr.contains("note: 3 reading(s) name no frame of")
-            && stderr.contains("missing.jpg, .hidden.jpg (a hidden name: not a frame)"),
+        stderr.contains("note: 4 reading(s) name no frame of")
+            && stderr.contains("missing.jpg, .hidden.jpg (a hidden name: not a frame)")
+            && stderr.contains("notes.txt (not an image's name: a batch reads png, jpg"),
         "{stderr}"
     );
     assert!(!stderr.contains("preview.gif"), "{stderr}");
@@ -301,6 +306,11 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
         } else if i == 7 {
             let webp = frames.join("frame7.webp");
             std::fs::copy(scene.join("view07.jpg"), webp).expect("copy");
+        } else if i == 9 || i == 11 {
+            // JPEG's other names (Windows saves `.jfif`): left out, they shifted later frames too.
+            let ext = if i == 9 { "jfif" } else { "JPE" };
+            let other = frames.join(format!("frame{i}.{ext}"));
+            std::fs::copy(scene.join(format!("view{i:02}.jpg")), other).expect("copy");
         } else {
             std::fs::copy(scene.join(format!("view{i:02}.jpg")), &f).expect("copy");
         }
@@ -350,6 +360,8 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
         let n: f64 = name
             .trim_start_matches("frame")
             .trim_end_matches(".jpg")
+            .trim_end_matches(".jfif")
+            .trim_end_matches(".JPE")
             .parse()
             .expect("number");
         let t = v["t"].as_f64().expect("t");
@@ -393,7 +405,7 @@ fn a_timed_batch_gives_each_frame_its_own_time_whatever_else_the_folder_holds() 
     assert_eq!(
         vp,
         [
-            ("frame11.jpg".to_string(), 2.0),
+            ("frame11.JPE".to_string(), 2.0),
             ("frame12.jpg".to_string(), 2.2)
         ],
         "{text}"
@@ -667,6 +679,27 @@ fn detect_refuses_two_images_of_one_name_or_overlay() {
         .flag("--overlay", dir.join("overlays")),
         &["both overlays would be view01.png"],
     );
+    // An overlay is an output of its own: the observations file given as one image's overlay
+    // (it was replaced by the overlay, exit 0), or an overlay's name a link to an input.
+    let overlays = dir.join("ov");
+    std::fs::create_dir_all(&overlays).expect("dir");
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(dir.path(), &camera, [dir.join("a/view01.jpg")])
+            .flag("--output", overlays.join("view01.png"))
+            .flag("--overlay", &overlays),
+        &["ov/view01.png", "is also given as the output"],
+    );
+    std::os::unix::fs::symlink(dir.join("a/view01.jpg"), overlays.join("view01.png"))
+        .expect("link");
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(dir.path(), &camera, [dir.join("a/view01.jpg")])
+            .flag("--output", &obs)
+            .flag("--overlay", &overlays),
+        &["ov/view01.png", "would overwrite the input"],
+    );
+    std::fs::remove_file(overlays.join("view01.png")).expect("remove");
     // One photo under two names, through a link or as a copy: it would weigh twice in a fit.
     std::os::unix::fs::symlink(dir.join("a/view01.jpg"), dir.join("a/again.jpg")).expect("link");
     std::fs::copy(scene.join("view03.jpg"), dir.join("b/copy03.jpg")).expect("copy");

@@ -231,9 +231,17 @@ pub(crate) fn note_unmatched(unmatched: &[String], input: &std::path::Path) {
     let named: Vec<String> = unmatched
         .iter()
         .take(UNMATCHED_NAMED)
-        .map(|n| match n.starts_with('.') {
-            true => format!("{n} (a hidden name: not a frame)"),
-            false => n.clone(),
+        .map(|n| {
+            if n.starts_with('.') {
+                format!("{n} (a hidden name: not a frame)")
+            } else if input.join(n).is_file() {
+                format!(
+                    "{n} (not an image's name: a batch reads {})",
+                    plumbline::correct::IMAGE_EXTENSIONS.join(", ")
+                )
+            } else {
+                n.clone()
+            }
         })
         .collect();
     let more = match unmatched.len() > UNMATCHED_NAMED {

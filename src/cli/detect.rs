@@ -57,8 +57,22 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     super::check_kinds(&[Some(&a.output)], &[a.overlay.as_deref()])?;
     let files = expand_inputs(&a.images)?;
     check_names_distinct(&files)?;
-    if a.overlay.is_some() {
+    if let Some(dir) = &a.overlay {
         check_overlay_stems_distinct(&files)?;
+        // Each overlay is an output of its own: not the observations file, not an input (a link
+        // named like an overlay that points at an input would be replaced).
+        let overlays: Vec<PathBuf> = files.iter().map(|f| overlay_path(dir, f)).collect();
+        let mut outputs = vec![Some(a.output.as_path())];
+        outputs.extend(overlays.iter().map(|p| Some(p.as_path())));
+        guard(
+            &[
+                Some(&a.camera.camera),
+                a.calib.as_deref(),
+                a.readings.readings.as_deref(),
+            ],
+            &files,
+            &outputs,
+        )?;
     }
     let cam = a.camera.read()?;
     let per_file = match &a.readings.readings {
@@ -143,14 +157,18 @@ fn check_overlay_stems_distinct(files: &[PathBuf]) -> Result<()> {
     Ok(())
 }
 
+/// Where the overlay of `image` goes in `dir`: its stem, as a PNG.
+fn overlay_path(dir: &std::path::Path, image: &std::path::Path) -> PathBuf {
+    dir.join(format!("{}.png", io::file_stem_of(image)))
+}
+
 /// One overlay PNG per image in `dir`: kept lines green, rejected red.
 fn write_overlays(dir: &std::path::Path, cam: &Camera, found: &[FileDetection]) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     for f in found {
         let frame = read_image(&f.path)?;
         let img = draw_overlay(&frame, cam, &f.detection);
-        let stem = io::file_stem_of(&f.path);
-        write_image(&img, &dir.join(format!("{stem}.png")))?;
+        write_image(&img, &overlay_path(dir, &f.path))?;
     }
     Ok(())
 }

@@ -48,7 +48,7 @@ fn kind_for_path(path: &Path) -> Result<Kind> {
         .unwrap_or_default();
     Ok(match ext.as_str() {
         "png" => Kind::Png,
-        "jpg" | "jpeg" => Kind::Jpeg,
+        "jpg" | "jpeg" | "jfif" | "jpe" | "jif" => Kind::Jpeg,
         "tif" | "tiff" => Kind::Tiff,
         "pgm" => Kind::Pgm,
         "ppm" => Kind::Ppm,
@@ -322,7 +322,8 @@ const TIFF_STRIP_BYTES: usize = 256 << 10;
 
 /// The resolution a TIFF output declares, pixels per inch: TIFF 6.0's baseline requires
 /// `XResolution`, `YResolution` and `ResolutionUnit`, and a frame has no physical size, so the
-/// value EXIF takes when none is given (square pixels).
+/// value EXIF and ImageMagick take when none is given (square pixels). An input's own resolution
+/// is not carried (a levelled frame's pixels are not the input's).
 const TIFF_PIXELS_PER_INCH: u32 = 72;
 
 /// An uncompressed baseline TIFF (little-endian, classic): the header, the frame's own samples

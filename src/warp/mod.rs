@@ -357,20 +357,15 @@ impl WarpMap {
     }
 
     /// Whether any output pixel has a source (a map that holds none would write a black frame):
-    /// the pixels nearest the grid of [`crate::pipeline::valid_fraction`] first, then every pixel of the output's
-    /// border (a view crossing the output crosses its border), then every output pixel (a view
-    /// inside the output that falls between the grid's pixels, however small or thin; this scan
-    /// runs only where the others found nothing, and stops at the first pixel with a source).
+    /// the pixels of [`crate::pipeline::valid_fraction`]'s grid first, then every pixel of the
+    /// output's border (a view crossing the output crosses its border), then every output pixel (a
+    /// view inside the output that falls between the grid's pixels, however small or thin; this
+    /// scan runs only where the others found nothing, and stops at the first pixel with a source).
     pub fn shows_input(&self) -> bool {
         let (w, ht) = self.out_size;
         let on = |x: f64, y: f64| self.source(x, y).is_some();
-        // The grid's points rounded to pixel centres: a grid point between centres may have a
-        // source where no pixel has one.
         let n = crate::pipeline::VALID_FRACTION_GRID;
-        let centre = |i: u32, side: u32| {
-            (((f64::from(i) + 0.5) * f64::from(side) / f64::from(n) - 0.5).round())
-                .clamp(0.0, f64::from(side) - 1.0)
-        };
+        let centre = crate::pipeline::grid_pixel;
         if (0..n).any(|j| (0..n).any(|i| on(centre(i, w), centre(j, ht)))) {
             return true;
         }
