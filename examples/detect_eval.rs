@@ -10,6 +10,7 @@ use plumbline::synth;
 use plumbline::BackendChoice;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    plumbline::backend::quiet_device_select();
     let views: usize = std::env::var("VIEWS")
         .ok()
         .and_then(|v| v.parse().ok())

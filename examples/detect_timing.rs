@@ -8,6 +8,7 @@ use plumbline::synth;
 use plumbline::BackendChoice;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    plumbline::backend::quiet_device_select();
     let runs: usize = std::env::var("RUNS")
         .ok()
         .and_then(|v| v.parse().ok())

@@ -32,6 +32,7 @@ fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
 }
 
 fn main() -> Res<()> {
+    plumbline::backend::quiet_device_select();
     let backend: BackendChoice = std::env::var("BACKEND").unwrap_or("cpu".into()).parse()?;
     if std::env::var("MODE").is_ok_and(|m| m == "plain") {
         plain(backend)

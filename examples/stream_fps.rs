@@ -10,6 +10,7 @@ use plumbline::image::{Image, PixelFormat};
 use plumbline::{synth, BackendChoice};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    plumbline::backend::quiet_device_select();
     let frames: usize = std::env::args()
         .nth(1)
         .map(|n| n.parse())

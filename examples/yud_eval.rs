@@ -239,6 +239,7 @@ fn draw_segments(img: &mut Image, segs: &[[f64; 4]], colour: [u8; 3]) {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    plumbline::backend::quiet_device_select();
     let dir = std::env::var("PLUMBLINE_YUD_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|_| {
@@ -249,8 +250,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(5);
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("yud.json"))?)?;
+    let listing = dir.join("yud.json");
+    let text = std::fs::read_to_string(&listing).map_err(|e| {
+        format!(
+            "{}: {e} (set PLUMBLINE_YUD_DIR to the yud-train folder)",
+            listing.display()
+        )
+    })?;
+    let json: serde_json::Value = serde_json::from_str(&text)?;
     let num = |v: &serde_json::Value| v.as_f64().ok_or("yud.json: expected a number");
     let k = &json["K"];
     let camera = Camera::new(

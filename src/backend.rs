@@ -111,6 +111,21 @@ impl Backend {
     }
 }
 
+/// Silences Mesa's device-select layer where it would print `error: XDG_RUNTIME_DIR is invalid or
+/// not set in the environment.` on stderr (twice an adapter request): sets `NODEVICE_SELECT=1` when
+/// `XDG_RUNTIME_DIR` is unset, empty or not a folder, unless the caller set `NODEVICE_SELECT`
+/// already. The layer only matters for choosing among several GPUs, which wgpu does itself. It sets
+/// an environment variable of the process, so call it at start-up, before other threads run (the
+/// binary and the Python module do).
+pub fn quiet_device_select() {
+    let runtime_ok = std::env::var_os("XDG_RUNTIME_DIR")
+        .filter(|d| !d.is_empty())
+        .is_some_and(|d| std::path::Path::new(&d).is_dir());
+    if !runtime_ok && std::env::var_os("NODEVICE_SELECT").is_none() {
+        std::env::set_var("NODEVICE_SELECT", "1");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

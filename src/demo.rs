@@ -22,6 +22,7 @@ use crate::detect::overlay::draw_overlay;
 use crate::detect::{DetectOptions, Detector};
 use crate::error::{Error, Result};
 use crate::experiments::practical::{levelled_camera, lines_after};
+use crate::experiments::report_dir::{ReportDir, REPORT_JSON};
 use crate::geometry::rotation::{format_matrix, rotation_angle_between};
 use crate::geometry::Camera;
 use crate::image::{read_image, write_image, Image};
@@ -78,26 +79,94 @@ fn read_truth(path: &Path) -> Result<(Matrix3<f64>, Vec<u64>)> {
     Ok((r, seeds))
 }
 
-/// Runs the demo on `assets` (see [`assets_dir`]), writing into `out_dir` (created if missing).
-pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
-    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-    let camera = io::read_camera(&assets.join("camera.json"))?;
-    let csv = assets.join("readings.csv");
-    let rows = io::read_readings(&csv, &io::ReadingsOptions::default())?;
-    let (truth, seeds) = read_truth(&assets.join("truth.json"))?;
-    let files = image_files(assets)?;
-    let readings = readings_for(&files, &rows, &csv)?;
-    let held_out_path = assets.join("heldout").join("heldout.jpg");
-    let held_out_reading = readings_for(std::slice::from_ref(&held_out_path), &rows, &csv)?[0];
+/// The experiment name the demo's `report.json` carries ([`ReportDir`]).
+pub const DEMO_EXPERIMENT: &str = "demo";
 
+/// Runs the demo on `assets` (see [`assets_dir`]), writing into `out_dir`: a new or empty folder,
+/// or an earlier demo's (its `report.json` says so), never a folder of other files ([`ReportDir`]:
+/// a demo written into one replaced a `report.md` or `camera.json` of the user's). The folder and
+/// its [`crate::experiments::report_dir::PARTIAL_JSON`] marker are made once the assets are read,
+/// before the work (a folder that cannot be written is found then, not after the calibration); a
+/// failed run takes back what it wrote.
+pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
+    let mut dir = ReportDir::open(out_dir, DEMO_EXPERIMENT)?;
+    let inputs = DemoInputs::read(assets)?;
+    dir.create("")?;
+    match demo_into(assets, &inputs, &mut dir) {
+        Ok(report) => {
+            let js = serde_json::json!({
+                "experiment": DEMO_EXPERIMENT,
+                "files": dir.listing(),
+                "error_deg": report.error_deg,
+                "worst_lean": report.worst_lean,
+                "R_ic": (0..3)
+                    .map(|i| (0..3).map(|j| report.calibration.r_ic[(i, j)]).collect::<Vec<_>>())
+                    .collect::<Vec<_>>(),
+            });
+            io::write_atomic(&dir.file(REPORT_JSON)?, &io::json_text(&js))?;
+            dir.sweep()?;
+            Ok(report)
+        }
+        Err(e) => {
+            dir.abandon();
+            Err(e)
+        }
+    }
+}
+
+/// What the demo reads from its assets, all read before anything is written.
+struct DemoInputs {
+    camera: Camera,
+    truth: Matrix3<f64>,
+    seeds: Vec<u64>,
+    files: Vec<PathBuf>,
+    readings: Vec<crate::geometry::Reading>,
+    held_out_path: PathBuf,
+    held_out_reading: crate::geometry::Reading,
+}
+
+impl DemoInputs {
+    fn read(assets: &Path) -> Result<Self> {
+        let camera = io::read_camera(&assets.join("camera.json"))?;
+        let csv = assets.join("readings.csv");
+        let rows = io::read_readings(&csv, &io::ReadingsOptions::default())?;
+        let (truth, seeds) = read_truth(&assets.join("truth.json"))?;
+        let files = image_files(assets)?;
+        let readings = readings_for(&files, &rows, &csv)?;
+        let held_out_path = assets.join("heldout").join("heldout.jpg");
+        let held_out_reading = readings_for(std::slice::from_ref(&held_out_path), &rows, &csv)?[0];
+        Ok(DemoInputs {
+            camera,
+            truth,
+            seeds,
+            files,
+            readings,
+            held_out_path,
+            held_out_reading,
+        })
+    }
+}
+
+/// The demo's work and files, into `dir`.
+fn demo_into(assets: &Path, inputs: &DemoInputs, dir: &mut ReportDir) -> Result<DemoReport> {
+    let DemoInputs {
+        camera,
+        truth,
+        ref seeds,
+        ref files,
+        ref readings,
+        ref held_out_path,
+        held_out_reading,
+    } = *inputs;
+    let out_dir = dir.root().to_path_buf();
     let options = DetectOptions::default();
     let opened = Backend::open(BackendChoice::Auto)?;
     let mut detector = Detector::on(camera, options.clone(), &opened.backend)?;
     let start = std::time::Instant::now();
     let result = calibrate_from_images(
         &mut detector,
-        &files,
-        &readings,
+        files,
+        readings,
         &SolverOptions::default(),
         |_, _, _| {},
     )?;
@@ -105,10 +174,10 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
     let cal = result.calibration.clone();
     let error_deg = rotation_angle_between(&cal.r_ic, &truth).to_degrees();
 
-    let mut written = write_calibration_outputs(out_dir, &camera, &result)?;
+    let mut written = write_calibration_outputs(dir, &camera, &result)?;
 
     // Level the held-out view.
-    let frame = read_image(&held_out_path)?;
+    let frame = read_image(held_out_path)?;
     let mut corrector = Corrector::on(
         camera,
         cal.r_ic,
@@ -118,7 +187,7 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
     let t = std::time::Instant::now();
     let (levelled, h) = corrector.correct(&frame, &held_out_reading)?;
     let correct_ms = t.elapsed().as_secs_f64() * 1e3;
-    let levelled_path = out_dir.join("heldout_levelled.png");
+    let levelled_path = dir.file("heldout_levelled.png")?;
     write_image(&levelled, &levelled_path)?;
     written.push(levelled_path);
 
@@ -138,7 +207,7 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
             (a.x - b.x).abs() / (a - b).norm()
         })
         .fold(0.0, f64::max);
-    let (leans, overlay_after) = leans_after(out_dir, &camera, &levelled, options)?;
+    let (leans, overlay_after) = leans_after(dir, &camera, &levelled, options)?;
     let median_lean = leans.get(leans.len() / 2).copied().unwrap_or(f64::NAN);
     written.push(overlay_after);
 
@@ -201,7 +270,7 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
         "  ERROR: {error_deg:.4}° between true and recovered R_ic"
     );
     let _ = writeln!(t, "  files: {}", out_dir.display());
-    let report_path = out_dir.join("report.md");
+    let report_path = dir.file("report.md")?;
     io::write_atomic(&report_path, format!("```\n{t}```\n").as_bytes())?;
     written.push(report_path);
     Ok(DemoReport {
@@ -215,25 +284,24 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
 
 /// Writes the camera, observations, detections and calibration files and one overlay per view.
 fn write_calibration_outputs(
-    out_dir: &Path,
+    dir: &mut ReportDir,
     camera: &Camera,
     result: &ImageCalibration,
 ) -> Result<Vec<PathBuf>> {
-    let cam_path = out_dir.join("camera.json");
-    let obs_path = out_dir.join("observations.json");
-    let det_path = out_dir.join("detections.json");
-    let cal_path = out_dir.join("calibration.json");
+    let cam_path = dir.file("camera.json")?;
     io::write_camera(&cam_path, camera)?;
+    let obs_path = dir.file("observations.json")?;
     io::write_observations(&obs_path, &result.observations)?;
+    let det_path = dir.file("detections.json")?;
     write_detections(&det_path, &result.detections)?;
+    let cal_path = dir.file("calibration.json")?;
     io::write_calibration(&cal_path, &result.calibration, &result.observations)?;
     let mut written = vec![cam_path, obs_path, det_path, cal_path];
-    let overlay_dir = out_dir.join("overlays");
-    std::fs::create_dir_all(&overlay_dir).map_err(|e| Error::io(&overlay_dir, e))?;
+    dir.create("overlays")?;
     for d in &result.detections {
         let frame = read_image(&d.path)?;
         let stem = io::file_stem_of(&d.path);
-        let p = overlay_dir.join(format!("{stem}.png"));
+        let p = dir.file(format!("overlays/{stem}.png"))?;
         write_image(&draw_overlay(&frame, camera, &d.detection), &p)?;
         written.push(p);
     }
@@ -243,7 +311,7 @@ fn write_calibration_outputs(
 /// The leans (degrees from vertical, sorted) of the plumb lines detected in the levelled frame (no
 /// distortion left; same `K`), without its empty fill; also writes their overlay and returns its path.
 fn leans_after(
-    out_dir: &Path,
+    dir: &mut ReportDir,
     camera: &Camera,
     levelled: &Image,
     options: DetectOptions,
@@ -256,7 +324,7 @@ fn leans_after(
         .map(|l| ((l[2] - l[0]) / (l[3] - l[1])).atan().abs().to_degrees())
         .collect();
     leans.sort_by(f64::total_cmp);
-    let overlay_after = out_dir.join("heldout_levelled_overlay.png");
+    let overlay_after = dir.file("heldout_levelled_overlay.png")?;
     write_image(
         &draw_overlay(levelled, &levelled_cam, &seen),
         &overlay_after,
@@ -267,5 +335,13 @@ fn leans_after(
 
 /// Runs the demo on the project's assets.
 pub fn run_demo(out_dir: &Path) -> Result<DemoReport> {
-    run_demo_on(&assets_dir(), out_dir)
+    let assets = assets_dir();
+    if !assets.join("camera.json").is_file() {
+        return Err(Error::invalid(
+            assets.display().to_string(),
+            "holds no demo scene (camera.json); the binary looks for the assets/scene folder of \
+             the checkout it was built in: set PLUMBLINE_ASSETS to a copy of assets/scene",
+        ));
+    }
+    run_demo_on(&assets, out_dir)
 }

@@ -52,7 +52,7 @@ enum Command {
     Warp(correct::WarpArgs),
     /// Level tilted frames: undistortion and the levelling homography in one resampling pass.
     Correct(correct::CorrectArgs),
-    /// Run the main job end to end on a synthetic System 1 rig with known truth.
+    /// Run the main job end to end on the project's rendered views with known truth (assets/scene)
     Demo(demo::Args),
 }
 
@@ -104,13 +104,7 @@ fn message(e: &anyhow::Error) -> String {
 }
 
 fn main() -> ExitCode {
-    // Mesa's device-select layer complains on stderr when XDG_RUNTIME_DIR is unset; it only matters
-    // for choosing among several GPUs, which wgpu does itself.
-    if std::env::var_os("XDG_RUNTIME_DIR").is_none()
-        && std::env::var_os("NODEVICE_SELECT").is_none()
-    {
-        std::env::set_var("NODEVICE_SELECT", "1");
-    }
+    plumbline::backend::quiet_device_select();
     let cli = Cli::parse();
     cli::remove_temporaries_on_signals();
     let mut out = std::io::stdout().lock();

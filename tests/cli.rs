@@ -65,6 +65,81 @@ fn demo_runs_with_no_arguments_and_reports_its_error() {
     );
 }
 
+/// The demo's folder is its own: one holding a user's files is refused before any work, nothing in
+/// it changed (a demo written there replaced a `report.md` and `camera.json` of the user's, exit 0);
+/// its own earlier folder is rerun into, a user's file added there kept; a folder a stopped run left
+/// (only the marker) is taken; a file, a dangling link and a missing assets folder are named.
+#[test]
+fn the_demo_writes_only_into_its_own_folder() {
+    let dir = TempDir::new("demo_dir");
+    let mine = dir.join("mine");
+    std::fs::create_dir_all(mine.join("overlays")).expect("dir");
+    std::fs::write(mine.join("report.md"), "my notes").expect("notes");
+    plumbline(dir.path())
+        .arg("demo")
+        .flag("--output", &mine)
+        .fails(&["mine", "already holds files"]);
+    assert_eq!(
+        std::fs::read_to_string(mine.join("report.md")).expect("notes"),
+        "my notes"
+    );
+    assert!(!mine.join("camera.json").exists(), "nothing written");
+    let own = dir.join("own");
+    plumbline(dir.path())
+        .arg("demo")
+        .flag("--output", &own)
+        .ok();
+    let listed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(own.join("report.json")).expect("json"))
+            .expect("report.json");
+    assert_eq!(listed["experiment"], "demo");
+    assert!(
+        listed["files"]
+            .as_array()
+            .expect("files")
+            .iter()
+            .any(|f| f == "overlays/view01.png"),
+        "{listed}"
+    );
+    std::fs::write(own.join("again.json"), "{}").expect("user's file");
+    plumbline(dir.path())
+        .arg("demo")
+        .flag("--output", &own)
+        .ok();
+    assert!(own.join("again.json").is_file(), "a user's file stays");
+    let stopped = dir.join("stopped");
+    std::fs::create_dir_all(&stopped).expect("dir");
+    std::fs::write(
+        stopped.join("report.partial.json"),
+        r#"{"experiment": "demo", "complete": false, "files": ["camera.json"]}"#,
+    )
+    .expect("marker");
+    plumbline(dir.path())
+        .arg("demo")
+        .flag("--output", &stopped)
+        .ok();
+    assert!(
+        !stopped.join("report.partial.json").exists(),
+        "marker swept"
+    );
+    std::fs::write(dir.join("afile"), "x").expect("file");
+    plumbline(dir.path())
+        .arg("demo")
+        .flag("--output", dir.join("afile"))
+        .fails(&["afile", "is a file"]);
+    std::os::unix::fs::symlink(dir.join("nowhere"), dir.join("dangling")).expect("link");
+    plumbline(dir.path())
+        .arg("demo")
+        .flag("--output", dir.join("dangling"))
+        .fails(&["dangling", "symbolic link to nothing"]);
+    plumbline(dir.path())
+        .env("PLUMBLINE_ASSETS", dir.join("no-assets"))
+        .arg("demo")
+        .flag("--output", dir.join("z"))
+        .fails(&["no-assets", "PLUMBLINE_ASSETS"]);
+    assert!(!dir.join("z").exists(), "no empty folder left");
+}
+
 #[test]
 fn calibrate_writes_the_contract_fields() {
     let dir = TempDir::new("cal");

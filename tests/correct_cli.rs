@@ -618,9 +618,35 @@ fn devices_lists_the_adapter_the_tests_run_on() {
     let text = String::from_utf8_lossy(&out.stdout);
     if gpu_expected() {
         assert!(text.contains("max storage binding"), "{text}");
+        // A name filter that matches none of the adapters listed is said (`--backend gpu` would
+        // refuse), and so is a backend list without Vulkan; Mesa's XDG_RUNTIME_DIR complaint is
+        // kept off stderr whether the variable is unset, empty or names no folder.
+        let out = plumbline(dir.path())
+            .arg("devices")
+            .env("WGPU_ADAPTER_NAME", "no-such-adapter")
+            .ok();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            text.contains("WGPU_ADAPTER_NAME=\"no-such-adapter\" names none of these adapters"),
+            "{text}"
+        );
+        for runtime in ["", "/nonexistent"] {
+            let out = plumbline(dir.path())
+                .arg("devices")
+                .env("XDG_RUNTIME_DIR", runtime)
+                .ok();
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(stderr.is_empty(), "XDG_RUNTIME_DIR={runtime:?}: {stderr}");
+        }
     } else {
         assert!(!text.trim().is_empty());
     }
+    let out = plumbline(dir.path())
+        .arg("devices")
+        .env("WGPU_BACKEND", "gl")
+        .ok();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("leaves out Vulkan"), "{text}");
 }
 
 #[test]

@@ -200,8 +200,16 @@ fn a_truncated_jpeg_is_refused() {
     for format in [PixelFormat::Gray8, PixelFormat::Rgb8] {
         let whole = jpeg(&frame(96, 64, format, 1));
         let sos = jpeg_segments(&whole).last().expect("SOS").1;
-        // Cut inside the scan, just after the scan header, and only the EOI marker lost.
-        for cut in [whole.len() / 2, sos + 20, whole.len() - 2, whole.len() - 1] {
+        // Cut inside the headers (the decoder's own words were given: "I/O errors Not enough
+        // bytes"), inside the scan, just after the scan header, and only the EOI marker lost.
+        for cut in [
+            sos / 2,
+            sos - 4,
+            whole.len() / 2,
+            sos + 20,
+            whole.len() - 2,
+            whole.len() - 1,
+        ] {
             let path = dir.join("view01.jpg");
             std::fs::write(&path, &whole[..cut]).expect("write");
             let e = read_error(&path);
@@ -350,6 +358,13 @@ fn a_decompression_bomb_is_refused_from_its_header() {
     let e = read_error(&path);
     assert!(
         e.contains("big.png: the header claims 65535x65535 pixels (4295 MP)"),
+        "{e}"
+    );
+    // Sides of 2^31 - 1, which the PNG decoder refused as "Memory limit exceeded".
+    std::fs::write(&path, png_claiming(i32::MAX as u32, i32::MAX as u32)).expect("write");
+    let e = read_error(&path);
+    assert!(
+        e.contains("big.png: the header claims 2147483647x2147483647 pixels"),
         "{e}"
     );
     let e = decode_image(&bomb, "memory.jpg", &ReadOptions::default())

@@ -1330,6 +1330,8 @@ fn read_readings(path: PathBuf) -> PyResult<Vec<(String, f64, f64)>> {
 
 #[pymodule]
 fn _plumbline(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // At import, before any adapter is opened: Mesa's stray `error:` lines on stderr.
+    plumbline::backend::quiet_device_select();
     m.add_function(wrap_pyfunction!(read_readings, m)?)?;
     m.add_function(wrap_pyfunction!(read_image, m)?)?;
     m.add_function(wrap_pyfunction!(write_image, m)?)?;

@@ -19,16 +19,12 @@ use super::{guard, progress, BackendArgs, CameraArgs, DetectArgs, ReadingsArgs};
 /// Fit the mounting rotation R_ic from plumb lines (an observations file, or detected in images)
 /// and inclinometer readings.
 #[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("lines").required(true).args(["observations", "images"])))]
 pub(crate) struct Args {
     #[command(flatten)]
     camera: CameraArgs,
-    /// Observations file (JSON: images with readings and plumb-line endpoints).
-    #[arg(
-        long,
-        value_name = "OBS",
-        required_unless_present = "images",
-        conflicts_with = "images"
-    )]
+    /// Observations file (JSON: images with readings and plumb-line endpoints); or --images.
+    #[arg(long, value_name = "OBS")]
     observations: Option<PathBuf>,
     /// Images (files or folders) to detect plumb lines in; needs --readings.
     #[arg(long, value_name = "DIR_OR_FILES", num_args = 1.., requires = "readings")]

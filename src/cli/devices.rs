@@ -11,6 +11,30 @@ pub(crate) fn run(out: &mut dyn Write) -> Result<()> {
     if adapters.is_empty() {
         writeln!(out, "no GPU adapters (the CPU backend is always available)")?;
     }
+    // The variables that choose among adapters, where they would leave `--backend gpu` none.
+    if let Ok(v) = std::env::var("WGPU_BACKEND") {
+        if !wgpu::Backends::from_comma_list(&v).contains(wgpu::Backends::VULKAN) {
+            writeln!(
+                out,
+                "note: WGPU_BACKEND={v:?} leaves out Vulkan, the one backend this build has \
+                 (unset it, or give vulkan)"
+            )?;
+        }
+    }
+    if let Ok(want) = std::env::var("WGPU_ADAPTER_NAME") {
+        let w = want.to_lowercase();
+        if !adapters.is_empty()
+            && !adapters
+                .iter()
+                .any(|(i, _)| i.name.to_lowercase().contains(&w))
+        {
+            writeln!(
+                out,
+                "note: WGPU_ADAPTER_NAME={want:?} names none of these adapters: --backend gpu \
+                 will refuse, and auto will use the CPU"
+            )?;
+        }
+    }
     for (i, (info, limits)) in adapters.iter().enumerate() {
         writeln!(
             out,

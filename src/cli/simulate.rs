@@ -114,7 +114,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
     writeln!(
         out,
         "{} groups x {} views x {} repetitions, sigma {} px: average std yaw {:.4}°, pitch {:.4}°, roll {:.4}° \
-         (paper: {PAPER_AVERAGE_STD_DEG}){failed}; {:.1} s",
+         (paper: {PAPER_AVERAGE_STD_DEG}){failed}; calibrations {:.1} s",
         a.groups, a.images, a.repetitions, a.noise_px, s[0], s[1], s[2], sim.seconds
     )?;
     let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();

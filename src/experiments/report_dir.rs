@@ -47,6 +47,16 @@ impl ReportDir {
     pub fn open(root: &Path, experiment: &str) -> Result<Self> {
         let mut fresh = true;
         let earlier = match std::fs::read_dir(root) {
+            // A name that is a link to nowhere: creating the folder would fail after the work.
+            Err(e)
+                if e.kind() == std::io::ErrorKind::NotFound
+                    && std::fs::symlink_metadata(root).is_ok() =>
+            {
+                return Err(Error::invalid(
+                    root.display().to_string(),
+                    "is a symbolic link to nothing, not a report folder: remove it or give another",
+                ))
+            }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
             Err(e) if e.kind() == std::io::ErrorKind::NotADirectory => {
                 return Err(Error::invalid(

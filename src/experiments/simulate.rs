@@ -408,7 +408,7 @@ pub fn write_simulation_report(
     let _ = writeln!(
         t,
         "{source}. {} groups x {} views x {} noise repetitions, Gaussian endpoint noise sigma = {} px, seed {}; \
-         {:.1} s.\n",
+         calibrations {:.1} s.\n",
         o.groups, o.images_per_group, o.repetitions, o.noise_px, o.seed, sim.seconds
     );
     if let Some((_, e)) = sim.truth {

@@ -371,15 +371,22 @@ fn decode<R: BufRead + Seek>(
     if let Some(why) = jpeg.and_then(jpeg::unsupported_coding) {
         return Err(Error::parse(path, format!("unsupported image: {why}")));
     }
+    let mut reader = reader;
+    check_png_header(&mut reader, format, path, options)?;
     let mut reader = ImageReader::with_format(reader, format);
     // The decoders' own allocations (tables, PNG chunks); the frame's size is checked below, with
     // messages of our own.
     let mut limits = Limits::default();
     limits.max_alloc = Some(MAX_IMAGE_BYTES);
     reader.limits(limits);
+    let damaged = |d: jpeg::Damage| Error::parse(path, format!("cannot decode: {}", d.message()));
+    // A JPEG cut inside its headers fails here: named as cut, not in the decoder's words.
     let mut decoder = reader
         .into_decoder()
-        .map_err(|e| decode_error(path, format, &e))?;
+        .map_err(|e| match jpeg.map(jpeg::check_complete) {
+            Some(Err(d)) => damaged(d),
+            _ => decode_error(path, format, &e),
+        })?;
     let (w, h) = decoder.dimensions();
     check_size(path, w, h, options, || decoder.orientation().ok())?;
     let color = decoder.color_type();
@@ -392,7 +399,6 @@ fn decode<R: BufRead + Seek>(
             ),
         )
     })?;
-    let damaged = |d: jpeg::Damage| Error::parse(path, format!("cannot decode: {}", d.message()));
     if let Some(stream) = jpeg {
         jpeg::check_complete(stream).map_err(damaged)?;
     }
@@ -448,6 +454,33 @@ pub(super) fn check_bytes(path: &Path, w: u32, h: u32, pixel: PixelFormat) -> Re
 /// The header's size against the limits and the options. `orientation` reads the file's
 /// orientation tag; it is asked only when the size is the expected one with its sides swapped, and a
 /// quarter turn is then named in the message.
+/// A PNG whose header claims more than the budget or the largest side, refused from its `IHDR`
+/// before the decoder sees it: the PNG decoder refuses a side of 2^31 - 1 itself, as "Memory limit
+/// exceeded", before the size could be checked.
+fn check_png_header<R: BufRead>(
+    reader: &mut R,
+    format: ImageFormat,
+    path: &Path,
+    options: &ReadOptions,
+) -> Result<()> {
+    if format != ImageFormat::Png {
+        return Ok(());
+    }
+    let Ok(head) = reader.fill_buf() else {
+        return Ok(()); // the decoder names a read error itself
+    };
+    let Some(ihdr) = head.get(12..24).filter(|h| &h[..4] == b"IHDR") else {
+        return Ok(());
+    };
+    let side = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+    let (w, h) = (side(&ihdr[4..8]), side(&ihdr[8..12]));
+    if u64::from(w) * u64::from(h) > options.max_pixels || w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE
+    {
+        check_size(path, w, h, options, || None)?;
+    }
+    Ok(())
+}
+
 pub(super) fn check_size(
     path: &Path,
     w: u32,
@@ -558,8 +591,8 @@ fn decode_error(path: &Path, format: ImageFormat, e: &ImageError) -> Error {
             path,
             format!(
                 "unsupported TIFF ({why}): the TIFF decoder reads gray, RGB, RGBA and CMYK of 8 or \
-                 16 bits, not gray+alpha, YCbCr or JPEG-compressed data, nor float samples or \
-                 other depths; save it as PNG (which keeps every type plumbline handles)"
+                 16 bits (JPEG-compressed too), not gray+alpha or YCbCr data, nor float samples \
+                 or other depths; save it as PNG (which keeps every type plumbline handles)"
             ),
         )
     } else if let ImageError::Unsupported(why) = e {

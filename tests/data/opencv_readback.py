@@ -18,6 +18,8 @@ import numpy as np
 
 target = os.environ.get("CARGO_TARGET_DIR", "target")
 binary = sys.argv[1] if len(sys.argv) > 1 else os.path.join(target, "release", "plumbline")
+if not os.path.isfile(binary):
+    sys.exit(f"error: {binary}: no plumbline binary there; run `cargo build --release` first, or give its path")
 imports = [
     ("--opencv", "assets/opencv/left.yml", []),
     ("--opencv", "assets/opencv/left.json", []),
