@@ -724,6 +724,21 @@ fn detect_refuses_two_images_of_one_name_or_overlay() {
             .arg(dir.join("b/copy03.jpg")),
         &["one photo given twice", "the same bytes"],
     );
+    // The same picture in other bytes (data after its end, as some cameras append; a copy with
+    // other metadata, or `jpegtran -progressive`, is the same): the same lines to the last bit.
+    let mut bytes = std::fs::read(scene.join("view03.jpg")).expect("read");
+    bytes.extend_from_slice(b"a camera's trailing notes");
+    std::fs::write(dir.join("b/recoded03.jpg"), bytes).expect("write");
+    refused_unchanged(
+        dir.path(),
+        Cmd::detect(
+            dir.path(),
+            &camera,
+            [scene.join("view03.jpg"), dir.join("b/recoded03.jpg")],
+        )
+        .flag("--output", &obs),
+        &["one photo given twice", "the same picture"],
+    );
     // Without overlays, one stem is fine.
     Cmd::detect(
         dir.path(),

@@ -453,6 +453,64 @@ fn cpu_warp_matches_the_f64_reference_on_every_pixel_type() {
     }
 }
 
+/// The largest difference of a CPU 16-bit sample from the rounded float64 reference, sixteen-bit
+/// levels: the twin maps 16-bit frames in f64 and blends in f32 (within 0.02 levels of exact), so
+/// it differs only where the exact value lies near a half level. In f32 positions with 11-bit
+/// weights it was 25 levels off on this frame.
+const CPU16_MAX_LEVELS: f64 = 1.0;
+/// The share of CPU 16-bit samples that may differ from the rounded reference at all.
+const CPU16_DIFFERING_SHARE: f64 = 0.03;
+
+/// 16-bit white noise of full contrast (every neighbour up to 65535 levels apart, so a position
+/// 2^-12 px off moves a sample 16 levels) through a distorted correction, 2400 px wide so that
+/// positions reach 2000 px from the origin: the CPU twin gives the float64 reference's samples, to
+/// its rounding, on gray and RGBA.
+#[test]
+fn the_cpu_16_bit_warp_is_exact_to_rounding_on_full_contrast_noise() {
+    let (w, h) = (2400, 240);
+    let map = correction_map(w, h);
+    for format in [PixelFormat::Gray16, PixelFormat::Rgba16] {
+        let mut rng = Rng::new(16);
+        let mut src = Image::new(w, h, format);
+        for pair in src.data.chunks_exact_mut(2) {
+            pair.copy_from_slice(&((rng.uniform() * 65535.0).round() as u16).to_le_bytes());
+        }
+        let out = warp_cpu(&map, &src).expect("cpu warp");
+        let (mut worst, mut differing, mut valid) = (0.0f64, 0usize, 0usize);
+        for y in 0..h {
+            for x in 0..w {
+                if near_boundary(&map, x, y) {
+                    continue;
+                }
+                for c in 0..format.channels() {
+                    if let Some(r) = reference_sample(&map, &src, x, y, c) {
+                        let d = (out.sample(x, y, c) as f64 - r).abs();
+                        worst = worst.max(d);
+                        differing += usize::from(d > 0.0);
+                        valid += 1;
+                    }
+                }
+            }
+        }
+        let share = differing as f64 / valid.max(1) as f64;
+        eprintln!(
+            "{}: {valid} samples, worst {worst}, differing {share:.4}",
+            format.name()
+        );
+        assert!(valid > 50_000, "{}: too few samples", format.name());
+        assert!(
+            worst <= CPU16_MAX_LEVELS,
+            "{}: worst {worst}",
+            format.name()
+        );
+        assert!(
+            share <= CPU16_DIFFERING_SHARE,
+            "{}: {share} differ",
+            format.name()
+        );
+    }
+}
+
 #[test]
 fn gpu_warp_matches_the_f64_reference_on_every_pixel_type() {
     let Some(ctx) = gpu() else { return };

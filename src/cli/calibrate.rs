@@ -179,6 +179,7 @@ fn from_images(
         progress(stage, "images", d, t, start)
     })
     .context("calibrating from images")?;
+    super::check_pictures_distinct(&result.detections)?;
     if let Some(p) = &a.observations_out {
         write_detections(p, &result.detections)?;
     }

@@ -5,9 +5,10 @@
 //! to four samples and its right neighbour's first bytes; bytes beyond those are discarded), by four
 //! 64-bit gathers for the eight pixels, then blended with exactly the integer operations of the
 //! per-pixel SSE2 path (`sse2::bilinear_u8`): 11-bit weights, the horizontal blend shifted down by 4
-//! bits, the vertical one rounded off. 16-bit pixels get the portable path's exact integer result,
-//! one sample per 32-bit lane. The bytes are therefore identical to the other paths', and the unit
-//! tests of the parent module check it on every pixel type and lens model.
+//! bits, the vertical one rounded off. 16-bit pixels get the portable path's f32 blend (`pixel16`),
+//! the same operations in the same order, one sample per 32-bit lane. The bytes are therefore
+//! identical to the other paths', and the unit tests of the parent module check it on every pixel
+//! type and lens model.
 
 use std::arch::x86_64::*;
 
@@ -189,12 +190,9 @@ pub(super) unsafe fn block<const C: usize>(
 pub(super) const PAIR: usize = 2;
 
 /// Blends output pixels `i` and `i + 1` of 16-bit samples into `out` (`2 * C` samples), one sample
-/// per 32-bit lane, with exactly the portable path's integer result
-/// `(t * (1 - wy) + u * wy + 2^21) >> 22` (`t`, `u` the rows' horizontal blends, up to 2^27). Its
-/// 64-bit products are split at bit 11 so that every step fits 32 bits: with `t = 2^11 th + tl`,
-/// the sum is `2^11 H + L`, and the floor of `(2^11 H + L + 2^21) / 2^22` is that of
-/// `(H + ((L + 2^21) >> 11)) / 2^11`. Returns false, writing nothing, when a fetch would leave the
-/// frame (`Task::gather_limit`).
+/// per 32-bit lane, with exactly the portable path's f32 operations (`pixel16`): the rows' blends
+/// `a (1 - wx) + b wx`, then `upper (1 - wy) + lower wy`, plus 1/2, truncated. Returns false,
+/// writing nothing, when a fetch would leave the frame (`Task::gather_limit`).
 ///
 /// # Safety
 /// The CPU must have AVX2; `t.gather_limit` must be `Some` only when every fetch it admits (8 bytes
@@ -220,40 +218,28 @@ pub(super) unsafe fn pair16<const C: usize>(
     unsafe {
         let data = t.data.as_ptr();
         let load = |o: usize| _mm_loadl_epi64(data.add(o) as *const __m128i);
-        // Four samples of each pixel, pixel i in lanes 0-3 and pixel i + 1 in lanes 4-7.
-        let samples =
-            |a: usize, b: usize| _mm256_cvtepu16_epi32(_mm_unpacklo_epi64(load(a), load(b)));
+        // Four samples of each pixel as f32 (exact), pixel i in lanes 0-3 and pixel i + 1 in 4-7.
+        let samples = |a: usize, b: usize| {
+            _mm256_cvtepi32_ps(_mm256_cvtepu16_epi32(_mm_unpacklo_epi64(load(a), load(b))))
+        };
         let (right, row) = (2 * C, t.src_row);
         let tl = samples(o0, o1);
         let tr = samples(o0 + right, o1 + right);
         let bl = samples(o0 + row, o1 + row);
         let br = samples(o0 + row + right, o1 + row + right);
-        let mask = WEIGHT_ONE as i32 - 1;
-        let lanes = |a: i32, b: i32| _mm256_setr_epi32(a, a, a, a, b, b, b, b);
-        let wx = lanes(s.fixed_x[i] & mask, s.fixed_x[i + 1] & mask);
-        let wy = lanes(s.fixed_y[i] & mask, s.fixed_y[i + 1] & mask);
-        let one = _mm256_set1_epi32(WEIGHT_ONE as i32);
-        let (ix, iy) = (_mm256_sub_epi32(one, wx), _mm256_sub_epi32(one, wy));
-        let mul = |a: __m256i, b: __m256i| _mm256_mullo_epi32(a, b);
-        let top = _mm256_add_epi32(mul(tl, ix), mul(tr, wx));
-        let bottom = _mm256_add_epi32(mul(bl, ix), mul(br, wx));
-        let low = _mm256_set1_epi32(mask);
-        let high_part = _mm256_add_epi32(
-            mul(_mm256_srli_epi32::<{ WEIGHT_BITS as i32 }>(top), iy),
-            mul(_mm256_srli_epi32::<{ WEIGHT_BITS as i32 }>(bottom), wy),
-        );
-        let low_part = _mm256_add_epi32(
-            mul(_mm256_and_si256(top, low), iy),
-            mul(_mm256_and_si256(bottom, low), wy),
-        );
-        let carried = _mm256_srli_epi32::<{ WEIGHT_BITS as i32 }>(_mm256_add_epi32(
-            low_part,
-            _mm256_set1_epi32(1 << (2 * WEIGHT_BITS - 1)),
-        ));
-        let v = _mm256_srli_epi32::<{ WEIGHT_BITS as i32 }>(_mm256_add_epi32(high_part, carried));
+        let lanes = |a: f32, b: f32| _mm256_setr_ps(a, a, a, a, b, b, b, b);
+        let (wx, wy) = (s.wx[i], s.wy[i]);
+        let (wx1, wy1) = (s.wx[i + 1], s.wy[i + 1]);
+        let (ix, iy) = (lanes(1.0 - wx, 1.0 - wx1), lanes(1.0 - wy, 1.0 - wy1));
+        let (wx, wy) = (lanes(wx, wx1), lanes(wy, wy1));
+        let upper = _mm256_add_ps(_mm256_mul_ps(tl, ix), _mm256_mul_ps(tr, wx));
+        let lower = _mm256_add_ps(_mm256_mul_ps(bl, ix), _mm256_mul_ps(br, wx));
+        let blend = _mm256_add_ps(_mm256_mul_ps(upper, iy), _mm256_mul_ps(lower, wy));
+        let v = _mm256_cvttps_epi32(_mm256_add_ps(blend, _mm256_set1_ps(0.5)));
         // Pixels without a source are 0.
+        let masks = |a: i32, b: i32| _mm256_setr_epi32(a, a, a, a, b, b, b, b);
         let keep = |inside: bool| if inside { -1 } else { 0 };
-        let v = _mm256_and_si256(v, lanes(keep(s.inside[i]), keep(s.inside[i + 1])));
+        let v = _mm256_and_si256(v, masks(keep(s.inside[i]), keep(s.inside[i + 1])));
         // Each half's four 32-bit samples to 16 bits (the values are at most 65535).
         let words = _mm256_packus_epi32(v, v);
         let mut bytes = [0u8; 16];

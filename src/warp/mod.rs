@@ -15,7 +15,11 @@ mod avx2;
 pub mod canvas;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+mod span;
 pub mod tiles;
+
+pub use span::{atan_nonneg_f32, atan_nonneg_f64, ATAN_POLY};
+use span::{MapAt, SPAN};
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
@@ -628,143 +632,8 @@ fn swar_bilinear<const C: usize>(
     px[..C].copy_from_slice(&bytes[..C]);
 }
 
-/// Output pixels whose source coordinates are computed together (a vectorisable pass), then sampled.
-const SPAN: usize = 64;
-
-/// The lens model in f32, as the GPU kernel evaluates it.
-#[derive(Clone, Copy)]
-struct LensF32 {
-    /// fx, fy, cx, cy.
-    cam: [f32; 4],
-    kind: u32,
-    coefficients: [f32; 8],
-    max_r2: f32,
-}
-
-/// The map in f32, as the GPU kernel evaluates it.
-#[derive(Clone, Copy)]
-struct MapF32 {
-    inv: [[f32; 3]; 3],
-    lens: Option<LensF32>,
-}
-
-/// `atan(x)` for `x >= 0` in f32 as the warp kernel computes it (`atan_nonneg` in
-/// `shaders/warp.wgsl`): a degree-8 polynomial in `x^2` on [0, 1] (error 1.1e-7 rad in f32), and
-/// `pi/2 - atan(1/x)` beyond (WGSL's own `atan` may be 4096 ulp off).
-#[inline(always)]
-pub fn atan_nonneg_f32(x: f32) -> f32 {
-    let inv = x > 1.0;
-    let t = if inv { 1.0 / x } else { x };
-    let t2 = t * t;
-    let mut p = ATAN_POLY[8];
-    for k in (0..8).rev() {
-        p = p * t2 + ATAN_POLY[k];
-    }
-    let a = t * p;
-    if inv {
-        std::f32::consts::FRAC_PI_2 - a
-    } else {
-        a
-    }
-}
-
-/// Coefficients of `atan(x) / x` as a polynomial in `x^2` on [0, 1] (least squares on Chebyshev
-/// nodes), lowest first; the same numbers as `shaders/warp.wgsl`.
-pub const ATAN_POLY: [f32; 9] = [
-    0.999_999_9,
-    -0.333_326_58,
-    0.199_865_36,
-    -0.141_643_17,
-    0.105_072_595,
-    -0.072_478_25,
-    0.039_898_083,
-    -0.014_457_785,
-    0.002_468_016,
-];
-
-impl MapF32 {
-    fn new(map: &WarpMap) -> Self {
-        let m = map.inverse;
-        MapF32 {
-            inv: [0, 1, 2].map(|i| [m[(i, 0)] as f32, m[(i, 1)] as f32, m[(i, 2)] as f32]),
-            lens: map.lens.map(|l| LensF32 {
-                cam: [l.fx as f32, l.fy as f32, l.cx as f32, l.cy as f32],
-                kind: l.kind(),
-                coefficients: l.kernel_coefficients().map(|c| c as f32),
-                max_r2: l.max_r2.min(f32::MAX as f64) as f32,
-            }),
-        }
-    }
-
-    /// Source coordinates of output pixels `x0 .. x0 + n` of row `y`; NaN where there is none.
-    /// The lens model is chosen once per span, not per pixel.
-    #[inline(always)]
-    fn span(&self, x0: usize, y: f32, sx: &mut [f32; SPAN], sy: &mut [f32; SPAN]) {
-        let [r0, r1, r2] = self.inv;
-        let (b0, b1, b2) = (r0[1] * y + r0[2], r1[1] * y + r1[2], r2[1] * y + r2[2]);
-        for i in 0..SPAN {
-            let x = (x0 + i) as f32;
-            let qz = r2[0] * x + b2;
-            let inv_z = if qz > 0.0 { 1.0 / qz } else { f32::NAN };
-            sx[i] = (r0[0] * x + b0) * inv_z;
-            sy[i] = (r1[0] * x + b1) * inv_z;
-        }
-        let Some(l) = self.lens else {
-            return;
-        };
-        let [fx, fy, cx, cy] = l.cam;
-        let (ifx, ify) = (1.0 / fx, 1.0 / fy);
-        let k = l.coefficients;
-        match l.kind {
-            MODEL_RADTAN => {
-                let [k1, k2, p1, p2, k3, k4, k5, k6] = k;
-                for i in 0..SPAN {
-                    let nx = (sx[i] - cx) * ifx;
-                    let ny = (sy[i] - cy) * ify;
-                    let r2 = nx * nx + ny * ny;
-                    let a = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-                    let b = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6));
-                    let f = a / b;
-                    let dx = nx * f + 2.0 * p1 * nx * ny + p2 * (r2 + 2.0 * nx * nx);
-                    let dy = ny * f + p1 * (r2 + 2.0 * ny * ny) + 2.0 * p2 * nx * ny;
-                    // Beyond the model's reach (and for NaN) there is no source.
-                    let ok = r2 <= l.max_r2;
-                    sx[i] = if ok { dx * fx + cx } else { f32::NAN };
-                    sy[i] = if ok { dy * fy + cy } else { f32::NAN };
-                }
-            }
-            MODEL_EQUIDISTANT => {
-                let [k1, k2, k3, k4, ..] = k;
-                for i in 0..SPAN {
-                    let nx = (sx[i] - cx) * ifx;
-                    let ny = (sy[i] - cy) * ify;
-                    let r2 = nx * nx + ny * ny;
-                    let r = r2.sqrt();
-                    let theta = atan_nonneg_f32(r);
-                    let t2 = theta * theta;
-                    let theta_d = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))));
-                    // theta_d / r -> 1 at the centre.
-                    let s = if r > 1e-8 { theta_d / r } else { 1.0 };
-                    let ok = r2 <= l.max_r2;
-                    sx[i] = if ok { nx * s * fx + cx } else { f32::NAN };
-                    sy[i] = if ok { ny * s * fy + cy } else { f32::NAN };
-                }
-            }
-            _ => {
-                let lambda = k[0];
-                for i in 0..SPAN {
-                    let nx = (sx[i] - cx) * ifx;
-                    let ny = (sy[i] - cy) * ify;
-                    let disc = 1.0 - 4.0 * lambda * (nx * nx + ny * ny);
-                    // sqrt of a negative discriminant is NaN, which marks "no source".
-                    let k = 2.0 / (1.0 + disc.sqrt());
-                    sx[i] = nx * k * fx + cx;
-                    sy[i] = ny * k * fy + cy;
-                }
-            }
-        }
-    }
-}
+/// The map in f32, as the GPU kernel evaluates it (the 8-bit warp's).
+type MapF32 = MapAt<f32>;
 
 fn run<const C: usize, const B: usize>(map: &WarpMap, src: ImageView<'_>, dst: &mut [u8]) {
     run_with::<C, B>(map, src, dst, Simd::detect())
@@ -792,9 +661,11 @@ impl Simd {
     }
 }
 
-/// What every task of a CPU warp reads: the map in f32 and the source frame.
+/// What every task of a CPU warp reads: the map in f32 (8-bit samples) and f64 (16-bit) and the
+/// source frame.
 struct Task<'a> {
     map: MapF32,
+    map64: MapAt<f64>,
     data: &'a [u8],
     row_bytes: usize,
     sw: usize,
@@ -841,6 +712,7 @@ impl<'a> Task<'a> {
         let (sw, sh) = (src.width as usize, src.height as usize);
         Task {
             map: MapF32::new(map),
+            map64: MapAt::new(map),
             data: src.data,
             row_bytes,
             sw,
@@ -953,11 +825,17 @@ fn task_rows_avx2<const C: usize, const B: usize>(t: &Task<'_>, task: usize, chu
 }
 
 /// Scratch of one span: source positions, their fixed-point form and whether each has a source.
+/// 8-bit samples: f32 positions, `fixed_x`/`fixed_y` in [`WEIGHT_BITS`] fixed point. 16-bit
+/// samples: f64 positions, `fixed_x`/`fixed_y` their whole pixels and `wx`/`wy` their fractions.
 struct SpanScratch {
     sx: [f32; SPAN],
     sy: [f32; SPAN],
+    sx64: [f64; SPAN],
+    sy64: [f64; SPAN],
     fixed_x: [i32; SPAN],
     fixed_y: [i32; SPAN],
+    wx: [f32; SPAN],
+    wy: [f32; SPAN],
     inside: [bool; SPAN],
     /// Byte offset of each pixel's top-left source sample (frames under 4 GiB: see `Task::narrow`).
     offset: [u32; SPAN],
@@ -968,8 +846,12 @@ impl SpanScratch {
         SpanScratch {
             sx: [0.0; SPAN],
             sy: [0.0; SPAN],
+            sx64: [0.0; SPAN],
+            sy64: [0.0; SPAN],
             fixed_x: [0; SPAN],
             fixed_y: [0; SPAN],
+            wx: [0.0; SPAN],
+            wy: [0.0; SPAN],
             inside: [false; SPAN],
             offset: [0; SPAN],
         }
@@ -1007,6 +889,25 @@ fn span_pixels<const C: usize, const B: usize, const AVX2: bool>(
     x0: usize,
     y: f32,
     out: &mut [u8],
+    s: &mut SpanScratch,
+) {
+    if B == 2 {
+        positions16::<C>(t, x0, y, s);
+    } else {
+        positions8::<C, B>(t, x0, y, s);
+    }
+    let done = blend_blocks::<C, B, AVX2>(t, s, out);
+    for (j, px) in out[done * C * B..].chunks_exact_mut(C * B).enumerate() {
+        pixel::<C, B>(t, s, done + j, px);
+    }
+}
+
+/// The span's source positions for 8-bit samples: the f32 map, in [`WEIGHT_BITS`] fixed point.
+#[inline(always)]
+fn positions8<const C: usize, const B: usize>(
+    t: &Task<'_>,
+    x0: usize,
+    y: f32,
     s: &mut SpanScratch,
 ) {
     t.map.span(x0, y, &mut s.sx, &mut s.sy);
@@ -1049,9 +950,53 @@ fn span_pixels<const C: usize, const B: usize, const AVX2: bool>(
             s.offset[i] = (yi >> WEIGHT_BITS) * row + (xi >> WEIGHT_BITS) * px;
         }
     }
-    let done = blend_blocks::<C, B, AVX2>(t, s, out);
-    for (j, px) in out[done * C * B..].chunks_exact_mut(C * B).enumerate() {
-        pixel::<C, B>(t, s, done + j, px);
+}
+
+/// The span's source positions for 16-bit samples: the f64 map, each position's whole pixel and
+/// its fraction (as f32: 2^-24 px) apart. An f32 position 4000 px out is only good to 2^-12 px, and
+/// 11-bit weights to 2^-12 more: a full-contrast edge of 16-bit samples came out 25 levels off.
+#[inline(always)]
+fn positions16<const C: usize>(t: &Task<'_>, x0: usize, y: f32, s: &mut SpanScratch) {
+    t.map64.span(x0, f64::from(y), &mut s.sx64, &mut s.sy64);
+    let (wmax, hmax) = (f64::from(t.wmax), f64::from(t.hmax));
+    for i in 0..SPAN {
+        let (x, yy) = (s.sx64[i], s.sy64[i]);
+        let ok = (x >= -SOURCE_SLACK_PX)
+            & (yy >= -SOURCE_SLACK_PX)
+            & (x <= wmax + SOURCE_SLACK_PX)
+            & (yy <= hmax + SOURCE_SLACK_PX);
+        let x = if x < 0.0 {
+            0.0
+        } else if x > wmax {
+            wmax
+        } else {
+            x
+        };
+        let yy = if yy < 0.0 {
+            0.0
+        } else if yy > hmax {
+            hmax
+        } else {
+            yy
+        };
+        let (x, yy) = if ok { (x, yy) } else { (0.0, 0.0) };
+        let (fx, fy) = (x.floor(), yy.floor());
+        // SAFETY: after the select both lie in [0, 2^16], so convert to i32 exactly (`as` would
+        // check for NaN and saturate, which kept the loop from vectorising: 82 -> 55 ms on 12 MP
+        // RGB16).
+        unsafe {
+            s.fixed_x[i] = fx.to_int_unchecked::<i32>();
+            s.fixed_y[i] = fy.to_int_unchecked::<i32>();
+        }
+        s.wx[i] = (x - fx) as f32;
+        s.wy[i] = (yy - fy) as f32;
+        s.inside[i] = ok;
+    }
+    if t.narrow {
+        let (row, px) = (t.src_row as u32, (2 * C) as u32);
+        for i in 0..SPAN {
+            s.offset[i] = s.fixed_y[i] as u32 * row + s.fixed_x[i] as u32 * px;
+        }
     }
 }
 
@@ -1112,6 +1057,10 @@ fn pixel<const C: usize, const B: usize>(t: &Task<'_>, s: &SpanScratch, i: usize
         px.fill(0);
         return;
     }
+    if B == 2 {
+        pixel16::<C>(t, s, i, px);
+        return;
+    }
     let (xi, yi) = (s.fixed_x[i] as usize, s.fixed_y[i] as usize);
     let (x0, y0) = (xi >> WEIGHT_BITS, yi >> WEIGHT_BITS);
     let wx = (xi & (WEIGHT_ONE as usize - 1)) as u64;
@@ -1145,6 +1094,35 @@ fn pixel<const C: usize, const B: usize>(t: &Task<'_>, s: &SpanScratch, i: usize
         let u = cc * (WEIGHT_ONE - wx) + d * wx;
         let v = (t * (WEIGHT_ONE - wy) + u * wy + WEIGHT_HALF_SQ) >> (2 * WEIGHT_BITS);
         write_int::<B>(px, k, v);
+    }
+}
+
+/// Output pixel `i` of the span of 16-bit samples in `s` into `px` (which has a source): the f32
+/// bilinear blend `(a (1 - wx) + b wx) (1 - wy) + (c (1 - wx) + d wx) wy` of its 2x2 neighbourhood,
+/// rounded half up (`avx2::pair16` computes the same operations in the same order). Each sample is
+/// exact in f32 and the blend is within 0.02 levels of the exact one.
+#[inline(always)]
+fn pixel16<const C: usize>(t: &Task<'_>, s: &SpanScratch, i: usize, px: &mut [u8]) {
+    let data = t.data;
+    let (x0, y0) = (s.fixed_x[i] as usize, s.fixed_y[i] as usize);
+    let dx = if x0 + 1 < t.sw { C * 2 } else { 0 };
+    let dy = if y0 + 1 < t.sh { t.src_row } else { 0 };
+    let o = if t.narrow {
+        s.offset[i] as usize
+    } else {
+        y0 * t.src_row + x0 * C * 2
+    };
+    let (wx, wy) = (s.wx[i], s.wy[i]);
+    let (ix, iy) = (1.0 - wx, 1.0 - wy);
+    let top = &data[o..o + dx + C * 2];
+    let bottom = &data[o + dy..o + dy + dx + C * 2];
+    let at = |row: &[u8], k: usize| f32::from(u16::from_le_bytes([row[k], row[k + 1]]));
+    for c in 0..C {
+        let k = c * 2;
+        let upper = at(top, k) * ix + at(top, dx + k) * wx;
+        let lower = at(bottom, k) * ix + at(bottom, dx + k) * wx;
+        let v = upper * iy + lower * wy;
+        px[k..k + 2].copy_from_slice(&((v + 0.5) as u16).to_le_bytes());
     }
 }
 
@@ -1462,9 +1440,10 @@ mod tests {
         })
     }
 
-    /// The CPU twin gives the same bytes on every platform: the map is IEEE f32 without fused
-    /// operations, and the 8-bit blend takes the same integer steps in SSE2 and AVX2 (x86_64), NEON
-    /// (aarch64) and the portable paths at the frame's end. The hashes below were made on x86_64 and
+    /// The CPU twin gives the same bytes on every platform: the map is IEEE f32 (8-bit) or f64
+    /// (16-bit, its arctangent [`atan_nonneg_f64`] of IEEE operations, not libm's) without fused
+    /// operations, the 8-bit blend takes the same integer steps in SSE2 and AVX2 (x86_64), NEON
+    /// (aarch64) and the portable paths at the frame's end, and the 16-bit blend the same f32 steps. The hashes below were made on x86_64 and
     /// hold on aarch64 (run under qemu). A deliberate change to the warp's arithmetic changes them:
     /// print the new ones with `--nocapture` and check them on both before replacing them.
     #[test]
@@ -1490,26 +1469,26 @@ mod tests {
         0x54bc_a0e9_d85b_076c,
         0x5f31_3764_4619_6685,
         0xc0c6_efee_78b8_289f,
-        0x9142_1f57_a34a_3157,
-        0xb3a2_f30b_cc67_984d,
-        0x3753_fa17_65cd_804a,
-        0x8414_48f7_6479_624b,
+        0xc7cb_cfe7_a76c_77d5,
+        0x6afc_bd30_5ac7_ffa6,
+        0x13e5_f953_6bbb_0751,
+        0x4404_07c2_8438_f156,
         0x1459_5899_268e_36ab,
         0x1b1b_a67d_d513_6adf,
         0xee44_e050_b721_bea6,
         0xb05e_f99c_39fc_9730,
-        0x9609_e04d_028f_759e,
-        0x5e27_31d9_8d76_4780,
-        0x7cca_fd7f_4b84_d486,
-        0x9ecd_736d_3690_ee67,
+        0x70d7_7da8_db2d_5837,
+        0x5164_363d_ee9b_a320,
+        0xb6a2_f1bf_156a_f2fb,
+        0x5937_2bd8_e700_dcb5,
         0x43d9_7a16_5125_fb15,
         0xd5cb_e805_347e_52e7,
         0x5979_ff9d_de06_822d,
         0x10ac_554e_06ec_1a91,
-        0x9990_d297_861b_f4d3,
-        0x75c8_bfaf_4394_2a24,
-        0xb586_3780_9118_ce8a,
-        0x0f20_1fd8_e30b_7d38,
+        0xf218_e559_b8d1_493c,
+        0xa50a_7c47_6c03_175f,
+        0xfa0d_f7f5_e599_e2f4,
+        0x72a8_b39e_5ed8_f65d,
     ];
 
     /// [`run_with`] for the pixel type of `src`.
