@@ -343,7 +343,7 @@ impl Planner {
             return Err(Error::setting(
                 "max_pixels",
                 format!(
-                    "the levelled canvas at theta={}°, phi={}° would be {}x{} ({} megapixels), \
+                    "the levelled canvas at theta={}°, phi={}° would be {}x{} ({:.2} megapixels), \
                      over the budget of {} megapixels of every frame read or written; raise the \
                      budget, or level onto the input's own size",
                     reading.theta_deg,

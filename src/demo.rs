@@ -33,6 +33,7 @@ use crate::solve::{Calibration, SolverOptions};
 /// Where the demo's inputs live (override with `PLUMBLINE_ASSETS`).
 pub fn assets_dir() -> PathBuf {
     std::env::var_os("PLUMBLINE_ASSETS")
+        .filter(|v| !v.is_empty())
         .map(PathBuf::from)
         .unwrap_or_else(|| {
             Path::new(env!("CARGO_MANIFEST_DIR"))

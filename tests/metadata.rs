@@ -183,6 +183,32 @@ fn still_outputs_keep_their_inputs_colour_profile_and_exif_made_true_of_them() {
         .flag("--size", "80x60")
         .ok();
     check_carried(&dir.join("warped.jpg"), &icc, 6);
+    // A TIFF holds the orientation as its own tag: written there, read back from there into a
+    // JPEG's or PNG's EXIF (both were dropped), and set to the default (no tag) when levelled.
+    let orientation = |path: &Path| {
+        if path.extension().is_some_and(|e| e == "tif") {
+            let bytes = std::fs::read(path).expect("tiff");
+            let mut d = TiffDecoder::new(Cursor::new(&bytes)).expect("tiff");
+            let o = u32::from(d.orientation().expect("orientation").to_exif());
+            return (o != 1).then_some(o);
+        }
+        let e = carried(path).1?;
+        image::metadata::Orientation::from_exif_chunk(&e).map(|o| u32::from(o.to_exif()))
+    };
+    Cmd::warp(dir.path(), "cpu", &shift)
+        .io(&src, dir.join("warped.tif"))
+        .ok();
+    assert_eq!(orientation(&dir.join("warped.tif")), Some(6));
+    for out in ["from_tif.png", "from_tif.jpg", "from_tif.tif"] {
+        Cmd::warp(dir.path(), "cpu", &shift)
+            .io(dir.join("warped.tif"), dir.join(out))
+            .ok();
+        assert_eq!(orientation(&dir.join(out)), Some(6), "{out}");
+    }
+    Cmd::correct(dir.path(), "cpu", &camera, &calib, "3,-2")
+        .io(dir.join("warped.tif"), dir.join("levelled.tif"))
+        .ok();
+    assert_eq!(orientation(&dir.join("levelled.tif")), None);
     // PNM has no place for either; --strip-metadata writes the pixels only.
     Cmd::correct(dir.path(), "cpu", &camera, &calib, "3,-2")
         .io(&src, dir.join("out.ppm"))

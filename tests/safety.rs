@@ -737,7 +737,7 @@ fn detect_refuses_two_images_of_one_name_or_overlay() {
             [scene.join("view03.jpg"), dir.join("b/recoded03.jpg")],
         )
         .flag("--output", &obs),
-        &["one photo given twice", "the same picture"],
+        &["one photo given twice", "the same pixels"],
     );
     // Without overlays, one stem is fine.
     Cmd::detect(

@@ -179,7 +179,6 @@ fn from_images(
         progress(stage, "images", d, t, start)
     })
     .context("calibrating from images")?;
-    super::check_pictures_distinct(&result.detections)?;
     if let Some(p) = &a.observations_out {
         write_detections(p, &result.detections)?;
     }

@@ -99,7 +99,6 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         r_ic.as_ref(),
         |d, t| progress("detecting", "images", d, t, start),
     )?;
-    super::check_pictures_distinct(&found)?;
     // Nothing to write where no image has a plumb line: refused before the file is written.
     if found.iter().all(|f| f.detection.plumb_lines().is_empty()) {
         bail!(

@@ -354,38 +354,6 @@ fn check_files_distinct(files: &[PathBuf]) -> Result<()> {
     Ok(())
 }
 
-/// Plumb lines two views must share, endpoint for endpoint, to be taken as one picture
-/// ([`check_pictures_distinct`]).
-const SAME_PICTURE_LINES: usize = 2;
-
-/// Refuses two views whose detected plumb lines are identical to the last bit: the same pixels
-/// under two names that differ as files (a copy with other metadata, or re-encoded losslessly,
-/// `jpegtran -progressive`), which [`check_files_distinct`] cannot see. Two photos, even from a
-/// tripod, differ by their noise in every endpoint.
-pub(crate) fn check_pictures_distinct(
-    found: &[plumbline::detect::files::FileDetection],
-) -> Result<()> {
-    let mut seen: std::collections::HashMap<Vec<u64>, &std::path::Path> = Default::default();
-    for f in found {
-        let lines = f.detection.plumb_lines();
-        if lines.len() < SAME_PICTURE_LINES {
-            continue;
-        }
-        let key: Vec<u64> = lines.iter().flatten().map(|v| v.to_bits()).collect();
-        if let Some(other) = seen.insert(key, &f.path) {
-            anyhow::bail!(
-                "{} and {}: one photo given twice (the same picture: their {} plumb lines are \
-                 identical to the last bit, the files differ only in metadata or coding); as two \
-                 views it would weigh twice in the fit: give each photo once",
-                other.display(),
-                f.path.display(),
-                lines.len()
-            );
-        }
-    }
-    Ok(())
-}
-
 /// Bytes read from each end of a file to tell files of one size apart.
 const END_BYTES: u64 = 64 * 1024;
 

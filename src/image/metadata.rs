@@ -90,6 +90,15 @@ impl Metadata {
             .filter(|p| &p[ICC_SPACE_AT..ICC_SPACE_AT + 4] == space)
     }
 
+    /// The orientation an output declares (1-8): 1 where upright, else the EXIF block's (a
+    /// TIFF input's own tag among them), where it has one.
+    pub(super) fn orientation(&self) -> Option<u16> {
+        if self.upright {
+            return Some(1);
+        }
+        exif_orientation(self.exif.as_deref()?)
+    }
+
     /// The EXIF block made true of a `width` x `height` output ([`exif_for_frame`]).
     pub(super) fn exif_for(&self, width: u32, height: u32) -> Option<Vec<u8>> {
         let orientation = self.upright.then_some(1);
@@ -151,7 +160,18 @@ fn metadata_from<R: BufRead + Seek>(mut r: R) -> std::io::Result<Option<Metadata
         }
     } else if head.starts_with(b"II") || head.starts_with(b"MM") {
         match image::codecs::tiff::TiffDecoder::new(r) {
-            Ok(mut d) => read(d.icc_profile().ok().flatten(), None),
+            // A TIFF holds its orientation in its own directory, not in an EXIF block: carried
+            // as a block of that one tag, so a JPEG or PNG output keeps it as EXIF and a TIFF
+            // output as its tag.
+            Ok(mut d) => {
+                let icc = d.icc_profile().ok().flatten();
+                let turned = d
+                    .orientation()
+                    .ok()
+                    .map(|o| u16::from(o.to_exif()))
+                    .filter(|&o| o != 1);
+                read(icc, turned.map(orientation_block))
+            }
             Err(_) => Metadata::default(),
         }
     } else if pnm {
@@ -291,14 +311,7 @@ pub fn exif_for_frame(
     height: u32,
     orientation: Option<u16>,
 ) -> Option<Vec<u8>> {
-    let mut e = Exif {
-        bytes: exif.to_vec(),
-        big: match exif.get(..4)? {
-            b"MM\0*" => true,
-            b"II*\0" => false,
-            _ => return None,
-        },
-    };
+    let mut e = Exif::of(exif)?;
     let ifd0 = e.u32_at(4)? as usize;
     let mut values = vec![(TAG_IMAGE_WIDTH, width), (TAG_IMAGE_LENGTH, height)];
     if let Some(o) = orientation {
@@ -327,10 +340,53 @@ pub fn exif_for_frame(
     Some(e.bytes)
 }
 
+/// An EXIF block holding only the orientation `o` (IFD0 of one entry, little-endian).
+fn orientation_block(o: u16) -> Vec<u8> {
+    let mut b = b"II*\0".to_vec();
+    b.extend_from_slice(&8u32.to_le_bytes());
+    b.extend_from_slice(&1u16.to_le_bytes());
+    b.extend_from_slice(&TAG_ORIENTATION.to_le_bytes());
+    b.extend_from_slice(&SHORT.to_le_bytes());
+    b.extend_from_slice(&1u32.to_le_bytes());
+    b.extend_from_slice(&u32::from(o).to_le_bytes());
+    b.extend_from_slice(&0u32.to_le_bytes());
+    b
+}
+
+/// The orientation (1-8) an EXIF block's IFD0 holds, where it holds one.
+pub(super) fn exif_orientation(exif: &[u8]) -> Option<u16> {
+    let e = Exif::of(exif)?;
+    let ifd0 = e.u32_at(4)? as usize;
+    let n = usize::from(e.u16_at(ifd0)?);
+    (0..n)
+        .map(|i| ifd0 + 2 + 12 * i)
+        .find(|&entry| e.u16_at(entry) == Some(TAG_ORIENTATION))
+        .and_then(|entry| match e.u16_at(entry + 2)? {
+            SHORT => e.u16_at(entry + 8),
+            _ => None,
+        })
+        .filter(|o| (1..=8).contains(o))
+}
+
 /// An EXIF block being edited, in its byte order.
 struct Exif {
     bytes: Vec<u8>,
     big: bool,
+}
+
+impl Exif {
+    /// A copy of `exif`, whose byte order its header gives (`None` for another header).
+    fn of(exif: &[u8]) -> Option<Self> {
+        let big = match exif.get(..4)? {
+            b"MM\0*" => true,
+            b"II*\0" => false,
+            _ => return None,
+        };
+        Some(Exif {
+            bytes: exif.to_vec(),
+            big,
+        })
+    }
 }
 
 impl Exif {

@@ -219,7 +219,12 @@ pub fn encode_parts_with<'a>(
         return pnm(img, kind == Kind::Pam, path);
     }
     if kind == Kind::Tiff {
-        return tiff(img, metadata.icc_for(img.format), path);
+        return tiff(
+            img,
+            metadata.icc_for(img.format),
+            metadata.orientation(),
+            path,
+        );
     }
     let exif = metadata.exif_for(img.width, img.height);
     let icc = metadata.icc_for(img.format);
@@ -331,8 +336,14 @@ const TIFF_PIXELS_PER_INCH: u32 = 72;
 /// then the directory. RGBA carries `ExtraSamples` = unassociated alpha, which TIFF 6.0 requires of a
 /// fourth sample (libtiff warns without it, and strict readers take it as no alpha); the resolution
 /// fields the baseline requires are written ([`TIFF_PIXELS_PER_INCH`]); no tag is written that an
-/// uncompressed file does not need, but the ICC profile `icc` where given.
-fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
+/// uncompressed file does not need, but the ICC profile `icc` and the `orientation` (other than 1)
+/// where given.
+fn tiff<'a>(
+    img: &'a Image,
+    icc: Option<&[u8]>,
+    orientation: Option<u16>,
+    path: &Path,
+) -> Result<Vec<Cow<'a, [u8]>>> {
     use PixelFormat::*;
     const SHORT: u16 = 3;
     const LONG: u16 = 4;
@@ -371,7 +382,10 @@ fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'
         }
     };
     let alpha = matches!(img.format, Rgba8 | Rgba16);
-    let entries_len = 13 + usize::from(alpha) + usize::from(!icc.is_empty());
+    // The orientation tag where it is not the default (top-left).
+    let turned = orientation.filter(|&o| o != 1);
+    let entries_len =
+        13 + usize::from(alpha) + usize::from(!icc.is_empty()) + usize::from(turned.is_some());
     let total = ifd_at + 2 + 12 * entries_len + 4;
     let offset = |n: usize| {
         u32::try_from(n).map_err(|_| {
@@ -443,6 +457,10 @@ fn tiff<'a>(img: &'a Image, icc: Option<&[u8]>, path: &Path) -> Result<Vec<Cow<'
         (284, SHORT, 1, 1),
         (296, SHORT, 1, RESOLUTION_UNIT_INCH),
     ];
+    if let Some(o) = turned {
+        // After StripOffsets (273), before SamplesPerPixel (277): entries in tag order.
+        entries.insert(6, (274, SHORT, 1, u32::from(o)));
+    }
     if alpha {
         entries.push((338, SHORT, 1, 2));
     }
