@@ -90,7 +90,13 @@ pub const DEMO_EXPERIMENT: &str = "demo";
 /// before the work (a folder that cannot be written is found then, not after the calibration); a
 /// failed run takes back what it wrote.
 pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
-    let mut dir = ReportDir::open(out_dir, DEMO_EXPERIMENT)?;
+    let mut dir = match ReportDir::open(out_dir, DEMO_EXPERIMENT) {
+        Err(_) if written_before_the_listing(out_dir) => {
+            // A demo's folder from before `report.json`: its files are the demo's own.
+            ReportDir::open_earlier(out_dir, DEMO_EXPERIMENT)
+        }
+        opened => opened?,
+    };
     let inputs = DemoInputs::read(assets)?;
     dir.create("")?;
     match demo_into(assets, &inputs, &mut dir) {
@@ -113,6 +119,33 @@ pub fn run_demo_on(assets: &Path, out_dir: &Path) -> Result<DemoReport> {
             Err(e)
         }
     }
+}
+
+/// The first line of the demo's `report.md`.
+const REPORT_TITLE: &str = "plumbline demo: calibrate from images, then level a held-out frame";
+
+/// Whether `out_dir` is a demo's folder written before the demo listed its files (no
+/// `report.json`; its `report.md` is the demo's, and it holds only names the demo writes).
+fn written_before_the_listing(out_dir: &Path) -> bool {
+    const NAMES: [&str; 8] = [
+        "calibration.json",
+        "camera.json",
+        "detections.json",
+        "heldout_levelled.png",
+        "heldout_levelled_overlay.png",
+        "observations.json",
+        "overlays",
+        "report.md",
+    ];
+    let ours = std::fs::read_to_string(out_dir.join("report.md"))
+        .is_ok_and(|t| t.starts_with(&format!("```\n{REPORT_TITLE}\n")));
+    let Ok(entries) = std::fs::read_dir(out_dir) else {
+        return false;
+    };
+    ours && !out_dir.join(REPORT_JSON).exists()
+        && entries
+            .flatten()
+            .all(|e| NAMES.contains(&e.file_name().to_string_lossy().as_ref()))
 }
 
 /// What the demo reads from its assets, all read before anything is written.
@@ -213,10 +246,7 @@ fn demo_into(assets: &Path, inputs: &DemoInputs, dir: &mut ReportDir) -> Result<
     written.push(overlay_after);
 
     let mut t = String::new();
-    let _ = writeln!(
-        t,
-        "plumbline demo: calibrate from images, then level a held-out frame"
-    );
+    let _ = writeln!(t, "{REPORT_TITLE}");
     let _ = writeln!(
         t,
         "  {} views {}x{} from {} (division lambda={}), readings of Table 3a; engine {}",

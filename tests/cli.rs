@@ -122,6 +122,27 @@ fn the_demo_writes_only_into_its_own_folder() {
         !stopped.join("report.partial.json").exists(),
         "marker swept"
     );
+    // A demo's folder from before the demo listed its files (its report.md, no report.json) is
+    // its own; with a file of the user's beside, it is not.
+    let older = dir.join("older");
+    std::fs::create_dir_all(older.join("overlays")).expect("dir");
+    std::fs::write(
+        older.join("report.md"),
+        "```\nplumbline demo: calibrate from images, then level a held-out frame\n```\n",
+    )
+    .expect("report");
+    std::fs::write(older.join("camera.json"), "{}").expect("camera");
+    std::fs::write(older.join("notes.txt"), "mine").expect("notes");
+    plumbline(dir.path())
+        .arg("demo")
+        .flag("--output", &older)
+        .fails(&["older", "already holds files"]);
+    std::fs::remove_file(older.join("notes.txt")).expect("remove");
+    plumbline(dir.path())
+        .arg("demo")
+        .flag("--output", &older)
+        .ok();
+    assert!(older.join("report.json").is_file());
     std::fs::write(dir.join("afile"), "x").expect("file");
     plumbline(dir.path())
         .arg("demo")

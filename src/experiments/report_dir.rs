@@ -89,6 +89,20 @@ impl ReportDir {
         })
     }
 
+    /// `root` taken as an earlier report of `experiment` that lists no files (one written before
+    /// reports listed theirs, which its caller recognised): nothing of it is swept, its files are
+    /// rewritten.
+    pub fn open_earlier(root: &Path, experiment: &str) -> Self {
+        ReportDir {
+            root: root.to_path_buf(),
+            experiment: experiment.to_string(),
+            earlier: Vec::new(),
+            written: BTreeSet::new(),
+            fresh: false,
+            folders: BTreeSet::new(),
+        }
+    }
+
     /// Takes back a failed run's report: in a folder that was missing or empty, the files written so
     /// far and the folders left empty, the folder itself included, so the run leaves nothing behind
     /// and the same command can be run again into it. An earlier report's folder is left as it is
