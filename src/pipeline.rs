@@ -297,16 +297,17 @@ pub fn grid_pixel(i: u32, side: u32) -> f64 {
         .clamp(0.0, f64::from(side.max(1)) - 1.0)
 }
 
-/// The share of a map's output pixels that have a source, estimated on a
-/// [`VALID_FRACTION_GRID`]-square grid of output pixels ([`grid_pixel`], f64 map).
-pub fn valid_fraction(map: &WarpMap) -> f64 {
-    let (w, h) = map.out_size;
+/// The [`VALID_FRACTION_GRID`]-square grid of output pixels ([`grid_pixel`]) of an output of
+/// `(w, h)` pixels, row by row.
+pub fn grid_pixels((w, h): (u32, u32)) -> impl Iterator<Item = (f64, f64)> {
     let n = VALID_FRACTION_GRID;
-    let mut valid = 0u32;
-    for j in 0..n {
-        for i in 0..n {
-            valid += u32::from(map.source(grid_pixel(i, w), grid_pixel(j, h)).is_some());
-        }
-    }
-    valid as f64 / (n * n) as f64
+    (0..n).flat_map(move |j| (0..n).map(move |i| (grid_pixel(i, w), grid_pixel(j, h))))
+}
+
+/// The share of a map's output pixels that have a source, estimated on [`grid_pixels`] (f64 map).
+pub fn valid_fraction(map: &WarpMap) -> f64 {
+    let valid = grid_pixels(map.out_size)
+        .filter(|&(x, y)| map.source(x, y).is_some())
+        .count();
+    valid as f64 / f64::from(VALID_FRACTION_GRID * VALID_FRACTION_GRID)
 }

@@ -709,21 +709,36 @@ fn the_identity_correction_keeps_every_pixel_on_every_canvas() {
     }
 }
 
+/// A blank 640 x 480 frame of `format` (`in.png`), a camera of that size with `lens` (its
+/// intrinsics and distortion, as JSON fields) and the level mounting's calibration.
+fn blank_fisheye_view(
+    dir: &TempDir,
+    format: PixelFormat,
+    lens: &str,
+) -> (PathBuf, PathBuf, PathBuf) {
+    let input = dir.join("in.png");
+    write_image(&Image::new(640, 480, format), &input).expect("input");
+    let cam = dir.write(
+        "camera.json",
+        &format!(r#"{{"width": 640, "height": 480, {lens}}}"#),
+    );
+    let calib = write_calibration(
+        dir,
+        &Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0),
+    );
+    (input, cam, calib)
+}
+
 /// A wide lens whose undistorted frame alone is over the fit canvas's limit is named as the cause,
 /// not the tilt (there is none); its crop canvas, which was refused with the fit, is found.
 #[test]
 fn a_fit_canvas_too_large_for_the_lens_names_the_lens() {
     let dir = TempDir::new("wide_fit");
-    let input = dir.join("in.png");
-    write_image(&Image::new(640, 480, PixelFormat::Gray8), &input).expect("input");
-    let cam = dir.write(
-        "camera.json",
-        r#"{"width": 640, "height": 480, "fx": 300, "fy": 300, "cx": 320, "cy": 240,
-            "distortion": {"model": "equidistant", "coefficients": [0, 0, 0, 0]}}"#,
-    );
-    let calib = write_calibration(
+    let (input, cam, calib) = blank_fisheye_view(
         &dir,
-        &Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0),
+        PixelFormat::Gray8,
+        r#""fx": 300, "fy": 300, "cx": 320, "cy": 240,
+            "distortion": {"model": "equidistant", "coefficients": [0, 0, 0, 0]}"#,
     );
     let line = Cmd::correct(dir.path(), "cpu", &cam, &calib, "0,0")
         .arg("--fit")
@@ -758,16 +773,11 @@ fn a_fit_canvas_too_large_for_the_lens_names_the_lens() {
 #[test]
 fn a_fit_canvas_over_the_pixel_budget_is_refused() {
     let dir = TempDir::new("fit_budget");
-    let input = dir.join("in.png");
-    write_image(&Image::new(640, 480, PixelFormat::Rgba16), &input).expect("input");
-    let cam = dir.write(
-        "camera.json",
-        r#"{"width": 640, "height": 480, "fx": 380, "fy": 380, "cx": 319.5, "cy": 239.5,
-            "distortion": {"model": "equidistant", "coefficients": [0.05, 0.01, 0, 0]}}"#,
-    );
-    let calib = write_calibration(
+    let (input, cam, calib) = blank_fisheye_view(
         &dir,
-        &Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0),
+        PixelFormat::Rgba16,
+        r#""fx": 380, "fy": 380, "cx": 319.5, "cy": 239.5,
+            "distortion": {"model": "equidistant", "coefficients": [0.05, 0.01, 0, 0]}"#,
     );
     let out = dir.join("out.png");
     Cmd::correct(dir.path(), "cpu", &cam, &calib, "3.5,-2.25")

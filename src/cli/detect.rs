@@ -45,15 +45,12 @@ pub(crate) struct Args {
 
 /// Runs `detect`.
 pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
-    guard(
-        &[
-            Some(&a.camera.camera),
-            a.calib.as_deref(),
-            a.readings.readings.as_deref(),
-        ],
-        &a.images,
-        &[Some(&a.output), a.overlay.as_deref()],
-    )?;
+    let inputs = [
+        Some(a.camera.camera.as_path()),
+        a.calib.as_deref(),
+        a.readings.readings.as_deref(),
+    ];
+    guard(&inputs, &a.images, &[Some(&a.output), a.overlay.as_deref()])?;
     super::check_kinds(&[Some(&a.output)], &[a.overlay.as_deref()])?;
     let files = expand_inputs(&a.images)?;
     check_names_distinct(&files)?;
@@ -64,15 +61,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
         let overlays: Vec<PathBuf> = files.iter().map(|f| overlay_path(dir, f)).collect();
         let mut outputs = vec![Some(a.output.as_path())];
         outputs.extend(overlays.iter().map(|p| Some(p.as_path())));
-        guard(
-            &[
-                Some(&a.camera.camera),
-                a.calib.as_deref(),
-                a.readings.readings.as_deref(),
-            ],
-            &files,
-            &outputs,
-        )?;
+        guard(&inputs, &files, &outputs)?;
     }
     let cam = a.camera.read()?;
     let per_file = match &a.readings.readings {

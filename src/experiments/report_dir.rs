@@ -79,28 +79,27 @@ impl ReportDir {
                 }
             }
         };
-        Ok(ReportDir {
+        Ok(Self::with(root, experiment, earlier, fresh))
+    }
+
+    /// A report folder at `root` of `experiment` holding the `earlier` report's files, with nothing
+    /// written yet.
+    fn with(root: &Path, experiment: &str, earlier: Vec<PathBuf>, fresh: bool) -> Self {
+        ReportDir {
             root: root.to_path_buf(),
             experiment: experiment.to_string(),
             earlier,
             written: BTreeSet::new(),
             fresh,
             folders: BTreeSet::new(),
-        })
+        }
     }
 
     /// `root` taken as an earlier report of `experiment` that lists no files (one written before
     /// reports listed theirs, which its caller recognised): nothing of it is swept, its files are
     /// rewritten.
     pub fn open_earlier(root: &Path, experiment: &str) -> Self {
-        ReportDir {
-            root: root.to_path_buf(),
-            experiment: experiment.to_string(),
-            earlier: Vec::new(),
-            written: BTreeSet::new(),
-            fresh: false,
-            folders: BTreeSet::new(),
-        }
+        Self::with(root, experiment, Vec::new(), false)
     }
 
     /// Takes back a failed run's report: in a folder that was missing or empty, the files written so

@@ -356,16 +356,12 @@ fn orientation_block(o: u16) -> Vec<u8> {
 /// The orientation (1-8) an EXIF block's IFD0 holds, where it holds one.
 pub(super) fn exif_orientation(exif: &[u8]) -> Option<u16> {
     let e = Exif::of(exif)?;
-    let ifd0 = e.u32_at(4)? as usize;
-    let n = usize::from(e.u16_at(ifd0)?);
-    (0..n)
-        .map(|i| ifd0 + 2 + 12 * i)
-        .find(|&entry| e.u16_at(entry) == Some(TAG_ORIENTATION))
-        .and_then(|entry| match e.u16_at(entry + 2)? {
-            SHORT => e.u16_at(entry + 8),
-            _ => None,
-        })
-        .filter(|o| (1..=8).contains(o))
+    let entry = e.entry(e.u32_at(4)? as usize, TAG_ORIENTATION)?;
+    match e.u16_at(entry + 2)? {
+        SHORT => e.u16_at(entry + 8),
+        _ => None,
+    }
+    .filter(|o| (1..=8).contains(o))
 }
 
 /// An EXIF block being edited, in its byte order.
@@ -375,6 +371,14 @@ struct Exif {
 }
 
 impl Exif {
+    /// Where the entry of `tag` lies in the directory at `at`, if it has one.
+    fn entry(&self, at: usize, tag: u16) -> Option<usize> {
+        let n = usize::from(self.u16_at(at)?);
+        (0..n)
+            .map(|i| at + 2 + 12 * i)
+            .find(|&entry| self.u16_at(entry) == Some(tag))
+    }
+
     /// A copy of `exif`, whose byte order its header gives (`None` for another header).
     fn of(exif: &[u8]) -> Option<Self> {
         let big = match exif.get(..4)? {
@@ -430,11 +434,8 @@ impl Exif {
     /// The JPEG thumbnail IFD1 (at `at`) points to: its offset and length, where both lie in the
     /// block.
     fn thumbnail(&self, at: usize) -> Option<(usize, usize)> {
-        let n = usize::from(self.u16_at(at)?);
         let value = |tag: u16| {
-            (0..n)
-                .map(|i| at + 2 + 12 * i)
-                .find(|&entry| self.u16_at(entry) == Some(tag))
+            self.entry(at, tag)
                 .and_then(|entry| self.u32_at(entry + 8))
                 .map(|v| v as usize)
         };

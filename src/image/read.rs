@@ -356,7 +356,7 @@ fn png_chunks<R: Read + Seek>(r: &mut R, len: u64) -> std::io::Result<PngChunks>
 /// Reads the header, checks it, allocates the frame (fallibly) and decodes into it. `jpeg` holds
 /// the whole stream of a JPEG, whose completeness is checked before decoding.
 fn decode<R: BufRead + Seek>(
-    reader: R,
+    mut reader: R,
     format: ImageFormat,
     jpeg: Option<&[u8]>,
     path: &Path,
@@ -371,7 +371,6 @@ fn decode<R: BufRead + Seek>(
     if let Some(why) = jpeg.and_then(jpeg::unsupported_coding) {
         return Err(Error::parse(path, format!("unsupported image: {why}")));
     }
-    let mut reader = reader;
     check_png_header(&mut reader, format, path, options)?;
     let mut reader = ImageReader::with_format(reader, format);
     // The decoders' own allocations (tables, PNG chunks); the frame's size is checked below, with
@@ -451,9 +450,6 @@ pub(super) fn check_bytes(path: &Path, w: u32, h: u32, pixel: PixelFormat) -> Re
     Ok(bytes)
 }
 
-/// The header's size against the limits and the options. `orientation` reads the file's
-/// orientation tag; it is asked only when the size is the expected one with its sides swapped, and a
-/// quarter turn is then named in the message.
 /// A PNG whose header claims more than the budget or the largest side, refused from its `IHDR`
 /// before the decoder sees it: the PNG decoder refuses a side of 2^31 - 1 itself, as "Memory limit
 /// exceeded", before the size could be checked.
@@ -481,6 +477,9 @@ fn check_png_header<R: BufRead>(
     Ok(())
 }
 
+/// The header's size against the limits and the options. `orientation` reads the file's
+/// orientation tag; it is asked only when the size is the expected one with its sides swapped, and a
+/// quarter turn is then named in the message.
 pub(super) fn check_size(
     path: &Path,
     w: u32,

@@ -458,8 +458,7 @@ fn tiff<'a>(
         (296, SHORT, 1, RESOLUTION_UNIT_INCH),
     ];
     if let Some(o) = turned {
-        // After StripOffsets (273), before SamplesPerPixel (277): entries in tag order.
-        entries.insert(6, (274, SHORT, 1, u32::from(o)));
+        entries.push((274, SHORT, 1, u32::from(o)));
     }
     if alpha {
         entries.push((338, SHORT, 1, 2));
@@ -468,6 +467,8 @@ fn tiff<'a>(
         // A profile is over 4 bytes (its header alone is 128), so it lies outside its entry.
         entries.push((ICC_PROFILE, UNDEFINED, icc.len() as u32, offset(icc_at)?));
     }
+    // A directory's entries are in tag order.
+    entries.sort_by_key(|e| e.0);
     tail.extend_from_slice(&(entries.len() as u16).to_le_bytes());
     for (tag, kind, count, value) in entries {
         tail.extend_from_slice(&tag.to_le_bytes());

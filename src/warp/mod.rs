@@ -368,9 +368,7 @@ impl WarpMap {
     pub fn shows_input(&self) -> bool {
         let (w, ht) = self.out_size;
         let on = |x: f64, y: f64| self.source(x, y).is_some();
-        let n = crate::pipeline::VALID_FRACTION_GRID;
-        let centre = crate::pipeline::grid_pixel;
-        if (0..n).any(|j| (0..n).any(|i| on(centre(i, w), centre(j, ht)))) {
+        if crate::pipeline::grid_pixels((w, ht)).any(|(x, y)| on(x, y)) {
             return true;
         }
         let (wf, hf) = (f64::from(w) - 1.0, f64::from(ht) - 1.0);
