@@ -55,20 +55,78 @@ fn camera_exif(w: u32, h: u32) -> Vec<u8> {
     e
 }
 
-/// The SHORT or LONG value of `tag` in the big-endian directory at `at`, and the directory's link
-/// to the next one.
+/// The SHORT or LONG value of `tag` in the directory at `at` of the EXIF block `e` (in the byte
+/// order its header names), and the directory's link to the next one.
 fn exif_value(e: &[u8], at: usize, tag: u16) -> (Option<u32>, u32) {
-    let u16_at = |i: usize| u16::from_be_bytes([e[i], e[i + 1]]);
-    let u32_at = |i: usize| u32::from_be_bytes(e[i..i + 4].try_into().expect("4 bytes"));
+    let (value, link) = exif_entry(e, at, tag);
+    (value.map(|(_, v)| v), link)
+}
+
+/// The count and SHORT or LONG value (the offset, for a longer value) of `tag` in the directory
+/// at `at` of the block `e`, and the directory's link.
+fn exif_entry(e: &[u8], at: usize, tag: u16) -> (Option<(u32, u32)>, u32) {
+    let big = e.starts_with(b"MM");
+    let u16_at = |i: usize| {
+        let b = [e[i], e[i + 1]];
+        if big {
+            u16::from_be_bytes(b)
+        } else {
+            u16::from_le_bytes(b)
+        }
+    };
+    let u32_at = |i: usize| {
+        let b: [u8; 4] = e[i..i + 4].try_into().expect("4 bytes");
+        if big {
+            u32::from_be_bytes(b)
+        } else {
+            u32::from_le_bytes(b)
+        }
+    };
     let n = u16_at(at) as usize;
     let value = (0..n)
         .map(|i| at + 2 + 12 * i)
         .find(|&x| u16_at(x) == tag)
-        .map(|x| match u16_at(x + 2) {
-            3 => u32::from(u16_at(x + 8)),
-            _ => u32_at(x + 8),
+        .map(|x| {
+            let v = match u16_at(x + 2) {
+                3 => u32::from(u16_at(x + 8)),
+                _ => u32_at(x + 8),
+            };
+            (u32_at(x + 4), v)
         });
     (value, u32_at(at + 2 + 12 * n))
+}
+
+/// The make (IFD0's ASCII `Make`) an EXIF block names.
+fn exif_make(e: &[u8]) -> Option<String> {
+    let at = {
+        let b: [u8; 4] = e[4..8].try_into().expect("4 bytes");
+        if e.starts_with(b"MM") {
+            u32::from_be_bytes(b)
+        } else {
+            u32::from_le_bytes(b)
+        }
+    } as usize;
+    let (count, offset) = exif_entry(e, at, 0x010f).0?;
+    let bytes = e.get(offset as usize..(offset + count) as usize)?;
+    Some(
+        String::from_utf8_lossy(bytes)
+            .trim_end_matches('\0')
+            .to_string(),
+    )
+}
+
+/// A TIFF output's make (IFD0's `Make`) and whether it has an Exif directory, read by the `tiff`
+/// crate.
+fn tiff_make_and_exif(path: &Path) -> (Option<String>, bool) {
+    use tiff::tags::Tag;
+    let bytes = std::fs::read(path).expect("tiff");
+    let mut d = tiff::decoder::Decoder::new(Cursor::new(bytes)).expect("tiff");
+    let make = d
+        .find_tag(Tag::Make)
+        .expect("make")
+        .map(|v| v.into_string().expect("ASCII"));
+    let exif = d.find_tag(Tag::ExifDirectory).expect("exif").is_some();
+    (make, exif)
 }
 
 /// The output's profile and EXIF block, read by the `image` crate's decoder of its format.
@@ -111,6 +169,14 @@ fn check_carried(path: &Path, icc: &[u8], orientation: u32) {
     );
     let ext = path.extension().and_then(|e| e.to_str());
     if ext == Some("tif") {
+        // The make moves into the TIFF's own directory; the Exif directory held only the
+        // pixel dimensions, which EXIF allows in compressed files only, so there is none.
+        assert_eq!(
+            tiff_make_and_exif(path),
+            (Some("ACME".to_string()), false),
+            "{}: the make, no Exif directory",
+            path.display()
+        );
         return;
     }
     let e = exif.unwrap_or_else(|| panic!("{}: no EXIF", path.display()));
@@ -205,6 +271,15 @@ fn still_outputs_keep_their_inputs_colour_profile_and_exif_made_true_of_them() {
             .ok();
         assert_eq!(orientation(&dir.join(out)), Some(6), "{out}");
     }
+    // ...and the make with it, from the TIFF's directory into a JPEG's or PNG's EXIF block.
+    for out in ["from_tif.png", "from_tif.jpg"] {
+        let e = carried(&dir.join(out)).1.expect("EXIF");
+        assert_eq!(exif_make(&e).as_deref(), Some("ACME"), "{out}");
+    }
+    assert_eq!(
+        tiff_make_and_exif(&dir.join("from_tif.tif")).0.as_deref(),
+        Some("ACME")
+    );
     Cmd::correct(dir.path(), "cpu", &camera, &calib, "3,-2")
         .io(dir.join("warped.tif"), dir.join("levelled.tif"))
         .ok();

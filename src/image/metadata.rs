@@ -4,9 +4,10 @@
 //! Read from the input's own bytes ([`read_metadata`], [`decode_metadata`]): a JPEG's APP2
 //! `ICC_PROFILE` chunks, joined in their sequence order, and its first APP1 `Exif` segment holding
 //! a TIFF header, up to its first scan; a PNG's `iCCP` chunk (before its image data, the `png`
-//! crate's reading) and its first `eXIf` chunk wherever it lies; a TIFF's ICC tag (34675). Written by [`super::write_image_with`] into PNG (`iCCP`, `eXIf`),
-//! JPEG (APP1, then APP2, after the JFIF header) and TIFF (the ICC tag; EXIF lives in a TIFF as a
-//! directory of its own, which is not written); PNM and PAM have no place for either.
+//! crate's reading) and its first `eXIf` chunk wherever it lies; a TIFF's ICC tag (34675) and its
+//! own EXIF directories, as a block (module `exif_dirs`). Written by [`super::write_image_with`]
+//! into PNG (`iCCP`, `eXIf`), JPEG (APP1, then APP2, after the JFIF header) and TIFF (the ICC tag,
+//! and the block's directories moved into the file's own); PNM and PAM have no place for either.
 //!
 //! The EXIF block is made true of the output ([`exif_for_frame`]): its pixel dimensions (IFD0's
 //! `ImageWidth`/`ImageLength` and the Exif directory's `PixelXDimension`/`PixelYDimension`, where
@@ -159,20 +160,13 @@ fn metadata_from<R: BufRead + Seek>(mut r: R) -> std::io::Result<Option<Metadata
             Err(_) => read(None, exif),
         }
     } else if head.starts_with(b"II") || head.starts_with(b"MM") {
+        // A TIFF holds its EXIF in its own directories (its orientation among them): carried as
+        // a block, so a JPEG or PNG output keeps it as EXIF and a TIFF output in its directories.
+        let exif = super::exif_dirs::block_of_tiff(&mut r);
+        r.rewind()?;
         match image::codecs::tiff::TiffDecoder::new(r) {
-            // A TIFF holds its orientation in its own directory, not in an EXIF block: carried
-            // as a block of that one tag, so a JPEG or PNG output keeps it as EXIF and a TIFF
-            // output as its tag.
-            Ok(mut d) => {
-                let icc = d.icc_profile().ok().flatten();
-                let turned = d
-                    .orientation()
-                    .ok()
-                    .map(|o| u16::from(o.to_exif()))
-                    .filter(|&o| o != 1);
-                read(icc, turned.map(orientation_block))
-            }
-            Err(_) => Metadata::default(),
+            Ok(mut d) => read(d.icc_profile().ok().flatten(), exif),
+            Err(_) => read(None, exif),
         }
     } else if pnm {
         Metadata::default()
@@ -340,19 +334,6 @@ pub fn exif_for_frame(
     Some(e.bytes)
 }
 
-/// An EXIF block holding only the orientation `o` (IFD0 of one entry, little-endian).
-fn orientation_block(o: u16) -> Vec<u8> {
-    let mut b = b"II*\0".to_vec();
-    b.extend_from_slice(&8u32.to_le_bytes());
-    b.extend_from_slice(&1u16.to_le_bytes());
-    b.extend_from_slice(&TAG_ORIENTATION.to_le_bytes());
-    b.extend_from_slice(&SHORT.to_le_bytes());
-    b.extend_from_slice(&1u32.to_le_bytes());
-    b.extend_from_slice(&u32::from(o).to_le_bytes());
-    b.extend_from_slice(&0u32.to_le_bytes());
-    b
-}
-
 /// The orientation (1-8) an EXIF block's IFD0 holds, where it holds one.
 pub(super) fn exif_orientation(exif: &[u8]) -> Option<u16> {
     let e = Exif::of(exif)?;
@@ -484,10 +465,20 @@ impl Exif {
 
 /// `jpeg` (a whole JPEG stream from SOI) with the EXIF block and ICC profile put after its JFIF
 /// header (after SOI where it has none): APP1 `Exif`, then the APP2 `ICC_PROFILE` chunks. An EXIF
-/// block too long for one segment, or a profile for 255 chunks, is left out.
+/// block too long for one segment is written anew without its maker note and whatever else does
+/// not move ([`super::exif_dirs::rebuilt_block`]), and left out where that is still too long; a
+/// profile for more than 255 chunks is left out.
 pub(super) fn jpeg_with(jpeg: Vec<u8>, exif: Option<&[u8]>, icc: Option<&[u8]>) -> Vec<u8> {
     let icc_chunk = JPEG_SEGMENT_BODY - JPEG_ICC.len() - 2;
-    let exif = exif.filter(|e| JPEG_EXIF.len() + e.len() <= JPEG_SEGMENT_BODY);
+    let fits = |e: &&[u8]| JPEG_EXIF.len() + e.len() <= JPEG_SEGMENT_BODY;
+    let rebuilt;
+    let exif = match exif {
+        Some(e) if !fits(&e) => {
+            rebuilt = super::exif_dirs::rebuilt_block(e);
+            rebuilt.as_deref().filter(fits)
+        }
+        fits_or_none => fits_or_none,
+    };
     let icc = icc.filter(|p| p.len().div_ceil(icc_chunk) <= usize::from(u8::MAX));
     if exif.is_none() && icc.is_none() || !jpeg.starts_with(&[0xff, 0xd8]) {
         return jpeg;

@@ -24,6 +24,7 @@ use image::{DynamicImage, ImageBuffer};
 
 use crate::error::{Error, Result};
 
+mod exif_dirs;
 mod jpeg;
 mod jpeg_entropy;
 pub mod metadata;

@@ -9,6 +9,7 @@ use std::path::Path;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder, ImageFormat};
 
+use super::exif_dirs::{entries_of_block, write_values, Entry};
 use super::metadata::{jpeg_with, Metadata};
 use super::{alloc_error, frame_bytes, Image, PixelFormat};
 use crate::error::{Error, Result};
@@ -192,7 +193,8 @@ pub fn encode_parts<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>
 
 /// [`encode_parts`] carrying `metadata` where the format holds it (module [`super::metadata`]):
 /// PNG and JPEG take the ICC profile and the EXIF block (made true of the frame's size), TIFF the
-/// profile; PNM neither.
+/// profile and the EXIF block's descriptive tags and directories (module `exif_dirs`); PNM
+/// neither.
 pub fn encode_parts_with<'a>(
     img: &'a Image,
     path: &Path,
@@ -219,12 +221,13 @@ pub fn encode_parts_with<'a>(
         return pnm(img, kind == Kind::Pam, path);
     }
     if kind == Kind::Tiff {
-        return tiff(
-            img,
-            metadata.icc_for(img.format),
-            metadata.orientation(),
-            path,
-        );
+        let exif = metadata.exif_for(img.width, img.height);
+        let carried = TiffCarried {
+            icc: metadata.icc_for(img.format),
+            orientation: metadata.orientation(),
+            exif: exif.as_deref().map(entries_of_block).unwrap_or_default(),
+        };
+        return tiff(img, &carried, path);
     }
     let exif = metadata.exif_for(img.width, img.height);
     let icc = metadata.icc_for(img.format);
@@ -331,19 +334,23 @@ const TIFF_STRIP_BYTES: usize = 256 << 10;
 /// is not carried (a levelled frame's pixels are not the input's).
 const TIFF_PIXELS_PER_INCH: u32 = 72;
 
+/// What a TIFF output carries from its input besides the pixels.
+struct TiffCarried<'a> {
+    /// The ICC profile (tag 34675).
+    icc: Option<&'a [u8]>,
+    /// The orientation tag, written where it is other than 1.
+    orientation: Option<u16>,
+    /// The EXIF block's entries for IFD0 (descriptive tags, the Exif and GPS directories).
+    exif: Vec<Entry>,
+}
+
 /// An uncompressed baseline TIFF (little-endian, classic): the header, the frame's own samples
 /// (borrowed: our 16-bit samples are little-endian, as the header says) in strips of whole rows,
 /// then the directory. RGBA carries `ExtraSamples` = unassociated alpha, which TIFF 6.0 requires of a
 /// fourth sample (libtiff warns without it, and strict readers take it as no alpha); the resolution
 /// fields the baseline requires are written ([`TIFF_PIXELS_PER_INCH`]); no tag is written that an
-/// uncompressed file does not need, but the ICC profile `icc` and the `orientation` (other than 1)
-/// where given.
-fn tiff<'a>(
-    img: &'a Image,
-    icc: Option<&[u8]>,
-    orientation: Option<u16>,
-    path: &Path,
-) -> Result<Vec<Cow<'a, [u8]>>> {
+/// uncompressed file does not need, but what `carried` holds.
+fn tiff<'a>(img: &'a Image, carried: &TiffCarried, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
     use PixelFormat::*;
     const SHORT: u16 = 3;
     const LONG: u16 = 4;
@@ -369,8 +376,15 @@ fn tiff<'a>(
     // XResolution and YResolution (RATIONAL, eight bytes each, so outside their entries).
     let resolution_at = even(counts_at + 4 * strips);
     let icc_at = resolution_at + 16;
-    let icc = icc.unwrap_or_default();
-    let ifd_at = even(icc_at + icc.len());
+    let icc = carried.icc.unwrap_or_default();
+    // The input's EXIF: its values and directories, offsets counted from where they land.
+    let exif_at = even(icc_at + icc.len());
+    let mut exif = Vec::new();
+    let exif_fields = write_values(&carried.exif, exif_at, &mut exif).unwrap_or_default();
+    if exif_fields.is_empty() {
+        exif.clear();
+    }
+    let ifd_at = even(exif_at + exif.len());
     let photometric = match img.format {
         Gray8 | Gray16 => 1,
         Rgb8 | Rgb16 | Rgba8 | Rgba16 => 2,
@@ -383,9 +397,12 @@ fn tiff<'a>(
     };
     let alpha = matches!(img.format, Rgba8 | Rgba16);
     // The orientation tag where it is not the default (top-left).
-    let turned = orientation.filter(|&o| o != 1);
-    let entries_len =
-        13 + usize::from(alpha) + usize::from(!icc.is_empty()) + usize::from(turned.is_some());
+    let turned = carried.orientation.filter(|&o| o != 1);
+    let entries_len = 13
+        + usize::from(alpha)
+        + usize::from(!icc.is_empty())
+        + usize::from(turned.is_some())
+        + exif_fields.len();
     let total = ifd_at + 2 + 12 * entries_len + 4;
     let offset = |n: usize| {
         u32::try_from(n).map_err(|_| {
@@ -418,6 +435,8 @@ fn tiff<'a>(
     }
     tail.resize(icc_at - (header_len + data_len), 0);
     tail.extend_from_slice(icc);
+    tail.resize(exif_at - (header_len + data_len), 0);
+    tail.extend_from_slice(&exif);
     tail.resize(ifd_at - (header_len + data_len), 0);
     // (tag, type, count, value or offset): a value of at most 4 bytes sits in its entry,
     // left-justified.
@@ -467,6 +486,7 @@ fn tiff<'a>(
         // A profile is over 4 bytes (its header alone is 128), so it lies outside its entry.
         entries.push((ICC_PROFILE, UNDEFINED, icc.len() as u32, offset(icc_at)?));
     }
+    entries.extend(exif_fields);
     // A directory's entries are in tag order.
     entries.sort_by_key(|e| e.0);
     tail.extend_from_slice(&(entries.len() as u16).to_le_bytes());
