@@ -96,6 +96,66 @@ fn right_views_match_opencv() {
     check_against_opencv("right", OPENCV_RIGHT);
 }
 
+/// Largest distance, pixels, between a corner found in a rescaled view and the full view's corner
+/// scaled with it (OpenCV's centre-of-pixel convention): the corners are refined on each view
+/// alone, so they agree to a fraction of a pixel, while a corner taken from clutter is off by half
+/// a cell (11-24 px at 0.9x before the grid's growth took strength into account).
+const RESCALED_CORNER_PX: f64 = 0.6;
+
+#[test]
+fn boards_in_rescaled_views_keep_every_corner_in_place() {
+    use image::imageops::{resize, FilterType};
+    use plumbline::intrinsics::chessboard::{find_chessboard, largest_bend};
+    let mut worst: f64 = 0.0;
+    for path in views("left").into_iter().chain(views("right")) {
+        let full = plumbline::image::read_image(&path).expect("view");
+        let gray = image::GrayImage::from_raw(full.width, full.height, full.data.clone())
+            .expect("a gray view");
+        let found = find_chessboard(&full, 9, 6).expect("the board in the full view");
+        assert!(
+            largest_bend(&found.points, 9, 6) < 0.2,
+            "{}",
+            path.display()
+        );
+        // A corner half a cell astray bends its row and column sharply.
+        let mut astray = found.points.clone();
+        astray[22] += 0.5 * (found.points[23] - found.points[22]);
+        assert!(largest_bend(&astray, 9, 6) > 0.5, "{}", path.display());
+        for scale in [0.55, 0.6, 0.8, 0.9, 1.25] {
+            let (w, h) = (
+                (f64::from(full.width) * scale).round() as u32,
+                (f64::from(full.height) * scale).round() as u32,
+            );
+            let small = resize(&gray, w, h, FilterType::Triangle);
+            let img = Image::from_raw(w, h, PixelFormat::Gray8, small.into_raw()).expect("image");
+            let name = format!("{} at {scale}x", path.display());
+            let board = find_chessboard(&img, 9, 6).unwrap_or_else(|| panic!("{name}: no board"));
+            let (sx, sy) = (
+                f64::from(w) / f64::from(full.width),
+                f64::from(h) / f64::from(full.height),
+            );
+            // Each corner of the full view has one found at its scaled place (whatever the
+            // labelling: a half turn of the board is the same board).
+            for q in &found.points {
+                let want = Vector2::new((q.x + 0.5) * sx - 0.5, (q.y + 0.5) * sy - 0.5);
+                let d = board
+                    .points
+                    .iter()
+                    .map(|p| (p - want).norm())
+                    .fold(f64::INFINITY, f64::min);
+                worst = worst.max(d);
+                assert!(
+                    d <= RESCALED_CORNER_PX,
+                    "{name}: no corner within {RESCALED_CORNER_PX} px of ({:.1}, {:.1}): {d:.2}",
+                    want.x,
+                    want.y
+                );
+            }
+        }
+    }
+    eprintln!("rescaled views: worst corner {worst:.3} px");
+}
+
 /// Renders a `cols x rows` inner-corner board (squares `square` m, one square of white margin) seen
 /// by `cam` at pose (R, t), 3x3 supersampled, with a little noise.
 fn render_board(

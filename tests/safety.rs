@@ -739,6 +739,23 @@ fn detect_refuses_two_images_of_one_name_or_overlay() {
         .flag("--output", &obs),
         &["one photo given twice", "the same pixels"],
     );
+    // ...and calibrate-camera alike: one board photo as a JPEG and as a PNG of its pixels.
+    let board = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/chessboard");
+    let left01 = plumbline::image::read_image(&board.join("left01.jpg")).expect("board");
+    plumbline::image::write_image(&left01, &dir.join("b/left01.png")).expect("png");
+    refused_unchanged(
+        dir.path(),
+        plumbline(dir.path())
+            .arg("calibrate-camera")
+            .flag("--board", "9x6")
+            .flag("--square", "0.025")
+            .flag("--output", dir.join("cam.json"))
+            .arg(board.join("left01.jpg"))
+            .arg(board.join("left02.jpg"))
+            .arg(dir.join("b/left01.png"))
+            .arg(board.join("left03.jpg")),
+        &["one photo given twice", "the same pixels", "left01.png"],
+    );
     // Without overlays, one stem is fine.
     Cmd::detect(
         dir.path(),

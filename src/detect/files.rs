@@ -185,12 +185,8 @@ fn detect_files_with(
                 expected_size: Some((detector.camera().width, detector.camera().height)),
             },
         )?;
-        if let Some(other) = pictures.insert(picture_hash(&image), path) {
-            return Err(Error::invalid(
-                format!("{} and {}", other.display(), path.display()),
-                "one photo given twice (the same pixels, in files that differ in metadata or \
-                 coding); as two views it would weigh twice in the fit: give each photo once",
-            ));
+        if let Some(other) = pictures.insert(crate::image::picture_hash(&image), path) {
+            return Err(crate::image::photo_given_twice(other, path));
         }
         for (search, found) in searches.iter().zip(&mut out) {
             let vp = |r: &Matrix3<f64>| match reading {
@@ -225,33 +221,6 @@ fn detect_files_with(
         progress(i + 1, files.len());
     }
     Ok(out)
-}
-
-/// A 64-bit hash of a frame's pixel type, size and samples (a multiply-xor over 8-byte words,
-/// about 10 GB/s), telling two files of the same picture apart from two pictures.
-fn picture_hash(img: &crate::image::Image) -> u64 {
-    const PRIME: u64 = 0x0000_0100_0000_01b3;
-    let mix = |h: u64, w: u64| (h ^ w).wrapping_mul(PRIME).rotate_left(29);
-    let mut h = mix(
-        0xcbf2_9ce4_8422_2325,
-        u64::from(img.width) << 32 | u64::from(img.height),
-    );
-    h = mix(
-        h,
-        img.format.bytes_per_pixel() as u64 | (img.format.channels() as u64) << 8,
-    );
-    let words = img.data.chunks_exact(8);
-    let rest = words.remainder();
-    for w in words {
-        h = mix(
-            h,
-            u64::from_le_bytes([w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7]]),
-        );
-    }
-    for &b in rest {
-        h = mix(h, u64::from(b));
-    }
-    h
 }
 
 /// Observations (what the solver reads) from detections that all have readings.

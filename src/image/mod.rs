@@ -49,6 +49,43 @@ pub const MAX_IMAGE_SIDE: u32 = 1 << 16;
 /// Largest decoded image accepted, bytes, whatever the pixel budget (a 50 MP RGBA16 frame is 400 MB).
 pub const MAX_IMAGE_BYTES: u64 = 4 << 30;
 
+/// The error for a photo given twice ([`picture_hash`] equal): `first` and `again` as one.
+pub(crate) fn photo_given_twice(first: &std::path::Path, again: &std::path::Path) -> Error {
+    Error::invalid(
+        format!("{} and {}", first.display(), again.display()),
+        "one photo given twice (the same pixels, in files that differ in metadata or coding); as \
+         two views it would weigh twice in the fit: give each photo once",
+    )
+}
+
+/// A 64-bit hash of a frame's pixel type, size and samples (a multiply-xor over 8-byte words,
+/// about 10 GB/s), telling two files of the same picture (another coding, other metadata) apart
+/// from two pictures: `detect` and `calibrate-camera` refuse a photo given twice by it.
+pub fn picture_hash(img: &Image) -> u64 {
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+    let mix = |h: u64, w: u64| (h ^ w).wrapping_mul(PRIME).rotate_left(29);
+    let mut h = mix(
+        0xcbf2_9ce4_8422_2325,
+        u64::from(img.width) << 32 | u64::from(img.height),
+    );
+    h = mix(
+        h,
+        img.format.bytes_per_pixel() as u64 | (img.format.channels() as u64) << 8,
+    );
+    let words = img.data.chunks_exact(8);
+    let rest = words.remainder();
+    for w in words {
+        h = mix(
+            h,
+            u64::from_le_bytes([w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7]]),
+        );
+    }
+    for &b in rest {
+        h = mix(h, u64::from(b));
+    }
+    h
+}
+
 /// Bytes of a `width x height` frame of `format` (exact, whatever the platform's `usize`).
 fn frame_bytes(width: u32, height: u32, format: PixelFormat) -> u128 {
     width as u128 * height as u128 * format.bytes_per_pixel() as u128

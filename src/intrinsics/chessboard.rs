@@ -47,6 +47,15 @@ const MAX_CANDIDATES: usize = 600;
 const RESPONSE_FRACTION: f64 = 0.02;
 /// A predicted cell takes the nearest candidate within this share of the local spacing.
 const MATCH_FRACTION: f64 = 0.33;
+/// Least strength, as a share of the median of the corners grown so far, of a candidate a cell
+/// takes: a board's corners are saddles of one contrast, give or take blur and foreshortening,
+/// while the weak saddles of clutter and of a square's texture are tens of times fainter (one
+/// taken where the prediction fell between corners put a corner 24 px astray, exit 0).
+const GROW_STRENGTH_FRACTION: f64 = 0.1;
+/// Largest bend of a found board's rows and columns ([`largest_bend`]): the real views'
+/// (strong barrel distortion and perspective among them) bend at most 0.15, a corner taken half a
+/// cell astray 0.6 or more; a board bent further is not taken (the next seed is tried).
+const MAX_BEND: f64 = 0.35;
 /// Half-size of the sub-pixel window, pixels (scaled with the image).
 const SUBPIX_HALF: f64 = 5.0;
 /// Sub-pixel iterations.
@@ -185,10 +194,12 @@ fn predict(
 /// Grows a grid from seed candidate `s`; returns cell -> candidate index.
 fn grow(cands: &[(Vector2<f64>, f64)], s: usize) -> Option<HashMap<(i32, i32), usize>> {
     let p0 = cands[s].0;
+    // The seed's neighbours are corners of its own strength, as every cell's are below.
+    let seed_floor = GROW_STRENGTH_FRACTION * cands[s].1;
     let mut near: Vec<(f64, usize)> = cands
         .iter()
         .enumerate()
-        .filter(|(i, _)| *i != s)
+        .filter(|(i, c)| *i != s && c.1 >= seed_floor)
         .map(|(i, c)| ((c.0 - p0).norm(), i))
         .collect();
     near.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -206,8 +217,11 @@ fn grow(cands: &[(Vector2<f64>, f64)], s: usize) -> Option<HashMap<(i32, i32), u
         pos.insert(cell, cands[i].0);
         used[i] = true;
     }
+    let mut strengths: Vec<f64> = [s, n1, n2].iter().map(|&i| cands[i].1).collect();
     let mut queue: VecDeque<(i32, i32)> = VecDeque::from([(0, 0), (1, 0), (0, 1)]);
     while let Some((i, j)) = queue.pop_front() {
+        strengths.sort_by(f64::total_cmp);
+        let floor = GROW_STRENGTH_FRACTION * strengths[strengths.len() / 2];
         for t in [(i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)] {
             if pos.contains_key(&t) || pos.len() > 400 {
                 continue;
@@ -218,12 +232,13 @@ fn grow(cands: &[(Vector2<f64>, f64)], s: usize) -> Option<HashMap<(i32, i32), u
             let best = cands
                 .iter()
                 .enumerate()
-                .filter(|(k, _)| !used[*k])
+                .filter(|(k, c)| !used[*k] && c.1 >= floor)
                 .map(|(k, c)| ((c.0 - q).norm(), k))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
             if let Some((d, k)) = best {
                 if d <= MATCH_FRACTION * step {
                     used[k] = true;
+                    strengths.push(cands[k].1);
                     cell_of.insert(t, k);
                     pos.insert(t, cands[k].0);
                     queue.push_back(t);
@@ -270,6 +285,33 @@ fn refine(img: &[f64], w: usize, h: usize, p: Vector2<f64>, half: f64) -> Vector
         }
     }
     q
+}
+
+/// How far the corners of a board (`points`, row-major) stray from straight, evenly spaced rows
+/// and columns: the largest second difference `|p(k-1) - 2 p(k) + p(k+1)|` along a row or column,
+/// as a share of the half-span `|p(k+1) - p(k-1)| / 2` there. Perspective and lens distortion
+/// bend a board's lines smoothly (a few per cent); a corner out of place bends them sharply.
+/// Infinite where `points` holds fewer than `cols * rows` corners.
+pub fn largest_bend(points: &[Vector2<f64>], cols: usize, rows: usize) -> f64 {
+    if points.len() < cols.saturating_mul(rows) {
+        return f64::INFINITY;
+    }
+    let at = |a: usize, b: usize| points[b * cols + a];
+    let bend = |p: Vector2<f64>, q: Vector2<f64>, r: Vector2<f64>| {
+        (p - 2.0 * q + r).norm() / (0.5 * (r - p).norm()).max(f64::MIN_POSITIVE)
+    };
+    let mut worst: f64 = 0.0;
+    for b in 0..rows {
+        for a in 1..cols.saturating_sub(1) {
+            worst = worst.max(bend(at(a - 1, b), at(a, b), at(a + 1, b)));
+        }
+    }
+    for a in 0..cols {
+        for b in 1..rows.saturating_sub(1) {
+            worst = worst.max(bend(at(a, b - 1), at(a, b), at(a, b + 1)));
+        }
+    }
+    worst
 }
 
 /// Finds a `cols x rows` inner-corner chessboard in `img`; `None` if it is not fully visible.
@@ -391,6 +433,9 @@ pub fn find_chessboard(img: &Image, cols: usize, rows: usize) -> Option<BoardCor
                 flipped.extend_from_slice(&pts[b * cols..(b + 1) * cols]);
             }
             pts = flipped;
+        }
+        if largest_bend(&pts, cols, rows) > MAX_BEND {
+            continue;
         }
         // Each corner's window stays inside its own squares: under strong perspective the far rows are
         // only a few pixels apart.

@@ -113,8 +113,12 @@ pub fn find_boards(files: &[PathBuf], cols: usize, rows: usize, square: f64) -> 
     // Every image's size: one of another size than the others is named once all are read (the
     // first need not be the odd one out).
     let mut sizes: Vec<(&PathBuf, (u32, u32))> = Vec::with_capacity(files.len());
+    let mut pictures: std::collections::HashMap<u64, &PathBuf> = Default::default();
     for f in files {
         let img = read_image(f)?;
+        if let Some(other) = pictures.insert(crate::image::picture_hash(&img), f) {
+            return Err(crate::image::photo_given_twice(other, f));
+        }
         sizes.push((f, (img.width, img.height)));
         match size {
             None => size = Some((img.width, img.height)),
