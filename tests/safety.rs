@@ -715,13 +715,13 @@ fn detect_refuses_two_images_of_one_name_or_overlay() {
     );
     refused_unchanged(
         dir.path(),
-        plumbline(dir.path())
-            .arg("calibrate-camera")
-            .flag("--board", "9x6")
-            .flag("--square", "0.025")
-            .flag("--output", dir.join("cam.json"))
-            .arg(scene.join("view03.jpg"))
-            .arg(dir.join("b/copy03.jpg")),
+        Cmd::calibrate_camera(
+            dir.path(),
+            "9x6",
+            "0.025",
+            dir.join("cam.json"),
+            [scene.join("view03.jpg"), dir.join("b/copy03.jpg")],
+        ),
         &["one photo given twice", "the same bytes"],
     );
     // The same picture in other bytes (data after its end, as some cameras append; a copy with
@@ -745,15 +745,18 @@ fn detect_refuses_two_images_of_one_name_or_overlay() {
     plumbline::image::write_image(&left01, &dir.join("b/left01.png")).expect("png");
     refused_unchanged(
         dir.path(),
-        plumbline(dir.path())
-            .arg("calibrate-camera")
-            .flag("--board", "9x6")
-            .flag("--square", "0.025")
-            .flag("--output", dir.join("cam.json"))
-            .arg(board.join("left01.jpg"))
-            .arg(board.join("left02.jpg"))
-            .arg(dir.join("b/left01.png"))
-            .arg(board.join("left03.jpg")),
+        Cmd::calibrate_camera(
+            dir.path(),
+            "9x6",
+            "0.025",
+            dir.join("cam.json"),
+            [
+                board.join("left01.jpg"),
+                board.join("left02.jpg"),
+                dir.join("b/left01.png"),
+                board.join("left03.jpg"),
+            ],
+        ),
         &["one photo given twice", "the same pixels", "left01.png"],
     );
     // Without overlays, one stem is fine.
