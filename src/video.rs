@@ -267,15 +267,77 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
     })
 }
 
-/// How many audio streams `path` holds (0 where `ffprobe` cannot say).
-fn audio_streams(path: &Path) -> usize {
-    let Ok(out) = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "a", "-show_entries"])
-        .args(["stream=index", "-of", "csv=p=0"])
+/// Frames at the end of a stream, in presentation order, among which a cut in decode order leaves
+/// holes: the frames a decoder holds back to reorder (H.264 and HEVC allow 16).
+const REORDER_WINDOW: usize = 16;
+
+/// Frames missing among the last [`REORDER_WINDOW`] of the video stream of `path` (fewer in a
+/// short one), where its frames come at one steady interval everywhere else (0 where none are, or the stream is not
+/// steady, or `ffprobe` cannot list it). A recording cut off in decode order (a transport stream
+/// cut at a packet's boundary, which no layer checks: `ffmpeg` says nothing) ends with frames
+/// shown after frames that never arrived; the constant rate of decoding fills such a hole with a
+/// copy of the frame before it, a frame levelled from no picture. A steady stream with a gap
+/// among its last frames and nowhere else is such a cut.
+fn frames_missing_at_the_end(path: &Path) -> usize {
+    let Ok(out) = ffprobe_csv(path, "V:0", "packet=pts") else {
+        return 0;
+    };
+    let mut pts: Vec<i64> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.trim().trim_end_matches(',').parse().ok())
+        .collect();
+    missing_at_the_end(&mut pts)
+}
+
+/// [`frames_missing_at_the_end`] of the presentation times `pts` (in any order).
+fn missing_at_the_end(pts: &mut [i64]) -> usize {
+    pts.sort_unstable();
+    let steps: Vec<i64> = pts.windows(2).map(|w| w[1] - w[0]).collect();
+    // The tail, and before it at least STEADY_STEPS steps that show the stream's interval.
+    const STEADY_STEPS: usize = 8;
+    let tail = REORDER_WINDOW.min(steps.len().saturating_sub(STEADY_STEPS));
+    if tail == 0 {
+        return 0;
+    }
+    let body = &steps[..steps.len() - tail];
+    let mut sorted = body.to_vec();
+    sorted.sort_unstable();
+    let step = sorted[sorted.len() / 2];
+    // One tick either way: a rate such as 30000/1001 in a millisecond time base alternates.
+    let tolerance = (step / 100).max(1);
+    if step <= 0 || body.iter().any(|s| (s - step).abs() > tolerance) {
+        return 0;
+    }
+    steps[steps.len() - tail..]
+        .iter()
+        .map(|&s| {
+            let frames = (s + step / 2) / step;
+            usize::try_from(frames - 1).unwrap_or(0)
+        })
+        .sum()
+}
+
+/// `ffprobe`'s `entries` of the streams `select` names in `path`, one line a value (CSV without
+/// the section's name).
+fn ffprobe_csv(path: &Path, select: &str, entries: &str) -> std::io::Result<std::process::Output> {
+    Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            select,
+            "-show_entries",
+            entries,
+        ])
+        .args(["-of", "csv=p=0"])
         .arg(ff_path(path))
         .stdin(Stdio::null())
         .output()
-    else {
+}
+
+/// How many audio streams `path` holds (0 where `ffprobe` cannot say).
+fn audio_streams(path: &Path) -> usize {
+    let Ok(out) = ffprobe_csv(path, "a", "stream=index") else {
         return 0;
     };
     // (An MPEG-TS lists its streams twice, once within their program.)
@@ -549,6 +611,17 @@ impl VideoReader {
     /// Starts decoding `path`.
     pub fn open(path: &Path) -> Result<Self> {
         let info = probe(path)?;
+        let lost = frames_missing_at_the_end(path);
+        if lost > 0 {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                format!(
+                    "is cut off: {lost} frame(s) among its last {REORDER_WINDOW} never arrived \
+                     (a recording stopped mid-write, or a file copied short); levelled, they would \
+                     be copies of the frames before them: cut the video before its damaged end"
+                ),
+            ));
+        }
         let mut child = Command::new("ffmpeg")
             // Frames as stored, the size probed (see the module docs).
             .args(["-v", "level+warning", "-nostdin", "-noautorotate", "-i"])
@@ -692,6 +765,40 @@ fn damaged(name: String, index: usize, line: &str, info: &VideoInfo) -> Error {
              plumbline levels only whole frames: repair or cut the video first{joined})"
         ),
     )
+}
+
+#[cfg(test)]
+mod cut_tests {
+    use super::{missing_at_the_end, REORDER_WINDOW};
+
+    #[test]
+    fn holes_among_the_last_frames_of_a_steady_stream_are_a_cut() {
+        // 60 frames at 9000 ticks (10 fps in MPEG-TS's 90 kHz), in decode order with B-frames.
+        let whole: Vec<i64> = (0..60).map(|k| 126_000 + 9000 * k).collect();
+        assert_eq!(missing_at_the_end(&mut whole.clone()), 0);
+        // Cut in decode order: the last P-frame arrived, the B-frames before it did not.
+        let mut cut: Vec<i64> = whole[..40].to_vec();
+        cut.push(whole[42]);
+        assert_eq!(missing_at_the_end(&mut cut), 2);
+        // A gap of variable frame rate elsewhere: not a steady stream, nothing said.
+        let mut vfr = whole.clone();
+        vfr.drain(10..15);
+        vfr.truncate(40);
+        vfr.push(whole[42]);
+        assert_eq!(missing_at_the_end(&mut vfr), 0);
+        // 29.97 fps in a millisecond time base (33 and 34 ms steps) is steady.
+        let mut ntsc: Vec<i64> = (0..90).map(|k| k * 1001 / 30).collect();
+        assert_eq!(missing_at_the_end(&mut ntsc), 0);
+        // A short stream: its steady part is shorter, its end still told.
+        let mut short: Vec<i64> = whole[..24].to_vec();
+        short.push(whole[26]);
+        assert_eq!(missing_at_the_end(&mut short), 2);
+        // Too short to tell.
+        let mut few: Vec<i64> = whole[..8].to_vec();
+        few.push(whole[10]);
+        assert_eq!(missing_at_the_end(&mut few), 0);
+        assert_eq!(REORDER_WINDOW, 16);
+    }
 }
 
 #[cfg(test)]

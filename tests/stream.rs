@@ -750,6 +750,46 @@ fn a_transport_stream_cut_off_mid_frame_is_refused() {
     );
 }
 
+/// A transport stream cut at a packet's boundary (where a recorder stopped): no layer checks that
+/// and `ffmpeg` says nothing. The B-frames shown before the last P-frame that arrived never did,
+/// and the constant rate filled their places with copies of the frames before them: levelled with
+/// exit 0, two frames made of no picture. Refused from the times of its packets.
+#[test]
+fn a_transport_stream_cut_at_a_packet_boundary_is_refused() {
+    let dir = TempDir::new("ts_boundary");
+    let whole = dir.join("whole.ts");
+    let source = Path::new("testsrc2=size=320x240:rate=10");
+    let options = "-frames:v 60 -c:v libx264 -bf 3 -pix_fmt yuv420p";
+    ffmpeg("-f lavfi", source, options, &whole);
+    let bytes = std::fs::read(&whole).expect("video");
+    // Cut where a video frame's packet starts (payload unit start, ffmpeg's video PID 0x100),
+    // past the middle: every frame before the cut is whole.
+    let starts_frame = |p: &[u8]| p[0] == 0x47 && p[1] & 0x40 != 0 && (p[1] & 0x1f, p[2]) == (1, 0);
+    let at = (bytes.len() / 2 / 188..bytes.len() / 188)
+        .find(|&k| starts_frame(&bytes[188 * k..]))
+        .expect("a frame's first packet");
+    let cut = dir.join("cut.ts");
+    std::fs::write(&cut, &bytes[..188 * at]).expect("write");
+    assert!(
+        ffmpeg_says(&cut, "error").trim().is_empty(),
+        "ffmpeg reports the cut itself"
+    );
+    let cam =
+        Camera::new(320, 240, 280.0, 280.0, 159.5, 119.5, camera().distortion).expect("camera");
+    refuses_video(
+        &dir,
+        &cam,
+        &cut,
+        "out.mp4",
+        &["cut.ts", "is cut off", "never arrived"],
+    );
+    // The whole stream is levelled, every frame.
+    VideoJob::new(&dir, &cam, "t,theta,phi\n0,1,-2\n100,1.25,-1.9\n")
+        .cmd(&whole, "whole.mp4")
+        .ok();
+    assert_eq!(video_frames(&dir.join("whole.mp4")).len(), 60);
+}
+
 /// What `ffmpeg` writes decoding `path` at `level` (`error`, `level+warning`).
 fn ffmpeg_says(path: &Path, level: &str) -> String {
     let out = std::process::Command::new("ffmpeg")
