@@ -1090,6 +1090,16 @@ fn check_sidecars_distinct(
     Ok(())
 }
 
+/// Whether `target`, the output of the frame `input`, was written before: it looks whole
+/// ([`looks_whole`]) and is a file of its own. A link in its place (to the input, say) or the
+/// input itself under the output's name is not an output: plumbline writes none (a link planted
+/// there is replaced), and counted done it left the unlevelled input as the levelled frame.
+fn done_before(input: &std::path::Path, target: &std::path::Path) -> bool {
+    let link = std::fs::symlink_metadata(target).map_or(true, |m| m.file_type().is_symlink());
+    let input_id = crate::io::file_id(input);
+    !link && (input_id.is_none() || input_id != crate::io::file_id(target)) && looks_whole(target)
+}
+
 /// Whether an earlier output looks whole enough for `--skip-existing` to leave it: a regular file,
 /// not empty, and for a JPEG or PNG ending as one ends (an EOI marker; the IEND chunk). plumbline
 /// writes outputs whole or not at all, so this catches another writer's damage (a copy cut short, a
@@ -1196,7 +1206,10 @@ fn batch_frames(
             continue;
         }
         let (target, sidecar) = batch_outputs(out_dir, &name, path);
-        if skip_existing && looks_whole(&target) && crate::io::read_homography(&sidecar).is_ok() {
+        if skip_existing
+            && done_before(path, &target)
+            && crate::io::read_homography(&sidecar).is_ok()
+        {
             skipped.push(name);
             continue;
         }
@@ -1287,6 +1300,21 @@ pub fn correct_video(
     }
     let mut reader = VideoReader::open(input)?;
     let info = reader.info().clone();
+    // The frame budget holds for a video's frames as for stills (and is checked before any frame
+    // is decoded).
+    let pixels = u64::from(info.width) * u64::from(info.height);
+    if pixels > corrector.options.max_pixels {
+        return Err(Error::parse(
+            input,
+            format!(
+                "its frames are {}x{} pixels ({} MP), over the {} MP budget",
+                info.width,
+                info.height,
+                crate::image::megapixels(pixels),
+                crate::image::megapixels(corrector.options.max_pixels)
+            ),
+        ));
+    }
     let (cw, ch) = (corrector.camera.width, corrector.camera.height);
     if (info.width, info.height) != (cw, ch) {
         let mut why = format!(

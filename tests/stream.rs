@@ -281,29 +281,44 @@ fn a_killed_batch_leaves_whole_outputs_and_skip_existing_completes_it() {
         "{\"H\": [[1, 0]]}",
     )
     .expect("sidecar");
-    // A report asked for only now lists the 3 frames redone, and says the others have no line.
+    // Nor is the input under the output's name, through a link or a hard link: counted done, it
+    // left the unlevelled frame as the levelled one.
+    std::fs::remove_file(out.join(&sorted[3])).expect("remove");
+    std::os::unix::fs::symlink(frames.join(&sorted[3]), out.join(&sorted[3])).expect("link");
+    std::fs::remove_file(out.join(&sorted[4])).expect("remove");
+    std::fs::hard_link(frames.join(&sorted[4]), out.join(&sorted[4])).expect("hard link");
+    // A report asked for only now lists the 5 frames redone, and says the others have no line.
     let o = batch(&dir, &cam, &calib, &csv, &frames, "out")
         .arg("--skip-existing")
         .flag("--report", dir.join("late.jsonl"))
         .ok();
     let said = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(
-        said.contains("corrected 3 frame") && said.contains(&format!("{} skipped", n - 3)),
+        said.contains("corrected 5 frame") && said.contains(&format!("{} skipped", n - 5)),
         "{said}"
     );
     let noted = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(
         noted.contains(&format!(
             "{} frame(s) skipped as already done have no line",
-            n - 3
+            n - 5
         )),
         "{noted}"
     );
     let lines = std::fs::read_to_string(dir.join("late.jsonl")).expect("report");
-    assert_eq!(lines.lines().count(), 3, "{lines}");
-    for name in &sorted[..3] {
+    assert_eq!(lines.lines().count(), 5, "{lines}");
+    for name in &sorted[..5] {
         let img = read_image(&out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!((img.width, img.height), (640, 480));
+        let kind = std::fs::symlink_metadata(out.join(name))
+            .expect("output")
+            .file_type();
+        assert!(kind.is_file(), "{name}: a file of its own");
+        assert_ne!(
+            std::fs::read(out.join(name)).expect("output"),
+            std::fs::read(frames.join(name)).expect("input"),
+            "{name}: levelled"
+        );
         let sidecar = out.join(name.replace(".png", ".homography.json"));
         io::read_homography(&sidecar).expect("sidecar rewritten");
     }
@@ -788,6 +803,24 @@ fn a_transport_stream_cut_at_a_packet_boundary_is_refused() {
         .cmd(&whole, "whole.mp4")
         .ok();
     assert_eq!(video_frames(&dir.join("whole.mp4")).len(), 60);
+}
+
+/// `--max-megapixels` holds for a video's frames as for stills: it was ignored for a video.
+#[test]
+fn the_frame_budget_holds_for_a_video() {
+    let dir = TempDir::new("video_budget");
+    let (_, plain) = two_frame_video(&dir, "plain.mp4");
+    let job = VideoJob::new(&dir, &camera(), "t,theta,phi\n0,1,-2\n0.2,1.25,-1.9\n");
+    job.cmd(&plain, "small.mp4")
+        .flag("--max-megapixels", "0.2")
+        .fails(&[
+            "plain.mp4",
+            "640x480 pixels (0.3072 MP), over the 0.2 MP budget",
+        ]);
+    assert!(!dir.join("small.mp4").exists());
+    job.cmd(&plain, "ok.mp4")
+        .flag("--max-megapixels", "0.31")
+        .ok();
 }
 
 /// What `ffmpeg` writes decoding `path` at `level` (`error`, `level+warning`).

@@ -36,6 +36,7 @@ mod turbo;
 mod write;
 
 pub use metadata::{decode_metadata, read_metadata, Metadata};
+pub(crate) use read::megapixels;
 pub use read::{
     decode_image, is_still_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS,
 };

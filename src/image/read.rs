@@ -539,7 +539,7 @@ fn quarter_turn(o: Orientation) -> bool {
 }
 
 /// `n` pixels in megapixels, as short as it stays meaningful: 4295, 12.3, 0.5.
-fn megapixels(n: u64) -> String {
+pub(crate) fn megapixels(n: u64) -> String {
     let v = n as f64 / 1e6;
     let text = if v >= 100.0 {
         format!("{v:.0}")

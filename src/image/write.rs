@@ -487,21 +487,26 @@ fn tiff<'a>(img: &'a Image, carried: &TiffCarried, path: &Path) -> Result<Vec<Co
         entries.push((ICC_PROFILE, UNDEFINED, icc.len() as u32, offset(icc_at)?));
     }
     entries.extend(exif_fields);
-    // A directory's entries are in tag order.
-    entries.sort_by_key(|e| e.0);
-    tail.extend_from_slice(&(entries.len() as u16).to_le_bytes());
-    for (tag, kind, count, value) in entries {
-        tail.extend_from_slice(&tag.to_le_bytes());
-        tail.extend_from_slice(&kind.to_le_bytes());
-        tail.extend_from_slice(&count.to_le_bytes());
-        tail.extend_from_slice(&value.to_le_bytes());
-    }
-    tail.extend_from_slice(&0u32.to_le_bytes());
+    put_directory(&mut tail, entries);
     Ok(vec![
         Cow::Owned(head),
         Cow::Borrowed(&img.data[..]),
         Cow::Owned(tail),
     ])
+}
+
+/// Appends the little-endian directory of `entries` (tag, type, count, value or offset) to
+/// `out`: in tag order, as TIFF requires, and no next directory.
+fn put_directory(out: &mut Vec<u8>, mut entries: Vec<(u16, u16, u32, u32)>) {
+    entries.sort_by_key(|e| e.0);
+    out.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+    for (tag, kind, count, value) in entries {
+        out.extend_from_slice(&tag.to_le_bytes());
+        out.extend_from_slice(&kind.to_le_bytes());
+        out.extend_from_slice(&count.to_le_bytes());
+        out.extend_from_slice(&value.to_le_bytes());
+    }
+    out.extend_from_slice(&0u32.to_le_bytes());
 }
 
 /// A binary PNM file: `P5` (gray) or `P6` (RGB), or `P7` (PAM, any type) when `pam`; maxval 255 or
