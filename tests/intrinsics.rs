@@ -918,9 +918,58 @@ fn the_opencv_formats_read_image_size_and_name_the_keys_held_alike() {
         r#""image_width": 640, "image_height": 480"#,
         r#""image_size": [640, 480]"#,
     );
-    for (name, text) in [("s.yml", &yaml), ("s.xml", &xml), ("s.json", &json)] {
+    // Python's `fs.write("image_size", (640, 480))` writes a 2x1 opencv-matrix (refused in YAML
+    // and JSON before, read in XML).
+    let yaml_matrix = opencv_yaml(k).replace(
+        "image_width: 640\nimage_height: 480\n",
+        "image_size: !!opencv-matrix\n   rows: 2\n   cols: 1\n   dt: d\n   data: [ 640., 480. ]\n",
+    );
+    let xml_matrix = xml.replace(
+        "<image_size>640 480</image_size>",
+        "<image_size type_id=\"opencv-matrix\"><rows>2</rows><cols>1</cols><dt>d</dt><data>640. 480.</data></image_size>",
+    );
+    let json_matrix = opencv_json(k).replace(
+        r#""image_width": 640, "image_height": 480"#,
+        r#""image_size": {"type_id": "opencv-matrix", "rows": 2, "cols": 1, "dt": "d", "data": [640.0, 480.0]}"#,
+    );
+    for (name, text) in [
+        ("s.yml", &yaml),
+        ("s.xml", &xml),
+        ("s.json", &json),
+        ("m.yml", &yaml_matrix),
+        ("m.xml", &xml_matrix),
+        ("m.json", &json_matrix),
+    ] {
+        assert!(!text.contains("image_width"), "{name}");
         let cal = opencv_from_str(text, Path::new(name)).expect(name);
         assert_eq!(cal.size, (640, 480), "{name}");
+    }
+    // A matrix as nested lists must be rectangular in YAML as in JSON: nine numbers in ragged rows
+    // (read in order, every number after the short row would shift) are refused, as is a block
+    // sequence of ragged rows.
+    let nested = |rows: &str| {
+        yaml.replace(
+            &format!("camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {k} ]\n"),
+            &format!("camera_matrix: {rows}\n"),
+        )
+    };
+    let square = nested("[[500., 0., 320.], [0., 500., 240.], [0., 0., 1.]]");
+    assert_eq!(
+        opencv_from_str(&square, Path::new("sq.yml"))
+            .expect("square")
+            .size,
+        (640, 480)
+    );
+    for rows in [
+        "[[500., 0.], [320., 0., 500., 240.], [0., 0., 1.]]",
+        "\n  - [500., 0.]\n  - [320., 0., 500., 240.]\n  - [0., 0., 1.]",
+    ] {
+        let e = refused("ragged.yml", &nested(rows));
+        assert!(
+            e.contains("camera_matrix")
+                && e.contains("a ragged matrix: a row holds 4 number(s) but the first holds 2"),
+            "{e}"
+        );
     }
     let renamed = |t: &str| t.replace("camera_matrix", "cameraMatrix");
     for (name, text) in [

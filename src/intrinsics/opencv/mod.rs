@@ -409,7 +409,7 @@ fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> 
     };
     let size = match top.get(IMAGE_SIZE_KEY) {
         Some(e) if top.get(&keys.width).is_none() && top.get(&keys.height).is_none() => {
-            image_size(&e.numbers(file)?).map_err(|m| Error::parse(file, m))?
+            image_size(&e.matrix(file)?).map_err(|m| Error::parse(file, m))?
         }
         _ => (
             get(&keys.width)?.whole(file)?,
@@ -507,7 +507,8 @@ fn from_kalibr(text: &str, file: &Path, name: &str) -> Result<Raw> {
 }
 
 /// The key OpenCV writes a `cv::Size` under when a program saves the image size as one
-/// (`fs << "image_size" << size`: `[ 640, 480 ]` in YAML and JSON, `640 480` in XML), read where
+/// (`fs << "image_size" << size`: `[ 640, 480 ]` in YAML and JSON, `640 480` in XML; Python's
+/// `fs.write("image_size", (640, 480))` writes a 2x1 `opencv-matrix`, read too), read where
 /// `image_width` and `image_height` are missing.
 const IMAGE_SIZE_KEY: &str = "image_size";
 
@@ -750,12 +751,11 @@ fn from_json(text: &str, file: &Path) -> Result<Raw> {
             }
         }
         match root.opt_field(IMAGE_SIZE_KEY)? {
+            // `[w, h]`, or the 2x1 `opencv-matrix` Python's `fs.write("image_size", (w, h))`
+            // writes.
             Some(size) => {
-                let items = size.items()?;
-                match items.get(index) {
-                    Some(n) if items.len() == 2 => n.u32(),
-                    _ => Err(size.error("expected [width, height]")),
-                }
+                let (w, h) = image_size(&json_matrix(&size)?).map_err(|m| size.error(m))?;
+                Ok([w, h][index])
             }
             None => Err(Error::parse(
                 file,

@@ -207,6 +207,11 @@ fn flow_numbers(lines: &[&str], key: &str, file: &Path) -> Result<Vec<f64>> {
     let mut depth = 0usize;
     let mut seen_list = false;
     let mut out = Vec::new();
+    // Where each open list began in `out`, and each closed list's depth and count of numbers:
+    // lists side by side (a matrix's rows, a block sequence's items) must hold as many numbers,
+    // or every number after a short row would shift into the wrong place.
+    let mut open: Vec<usize> = Vec::new();
+    let mut closed: Vec<(usize, usize)> = Vec::new();
     for line in lines {
         let mut token = String::new();
         let flush = |token: &mut String, out: &mut Vec<f64>| -> Result<()> {
@@ -222,12 +227,15 @@ fn flow_numbers(lines: &[&str], key: &str, file: &Path) -> Result<Vec<f64>> {
                     flush(&mut token, &mut out)?;
                     depth += 1;
                     seen_list = true;
+                    open.push(out.len());
                 }
                 ']' => {
                     flush(&mut token, &mut out)?;
                     depth = depth
                         .checked_sub(1)
                         .ok_or_else(|| at("`]` without its `[`".into()))?;
+                    let start = open.pop().unwrap_or_default();
+                    closed.push((depth, out.len() - start));
                 }
                 ',' | ' ' | '\t' => flush(&mut token, &mut out)?,
                 c if depth == 0 => {
@@ -245,6 +253,16 @@ fn flow_numbers(lines: &[&str], key: &str, file: &Path) -> Result<Vec<f64>> {
     }
     if depth > 0 {
         return Err(at("unclosed list: a `[` has no `]`".into()));
+    }
+    for level in 0..closed.iter().map(|c| c.0).max().unwrap_or(0) + 1 {
+        let mut counts = closed.iter().filter(|c| c.0 == level).map(|c| c.1);
+        if let Some(first) = counts.next() {
+            if let Some(other) = counts.find(|&n| n != first) {
+                return Err(at(format!(
+                    "a ragged matrix: a row holds {other} number(s) but the first holds {first}"
+                )));
+            }
+        }
     }
     Ok(out)
 }
