@@ -520,23 +520,36 @@ impl Diagnostics {
         Diagnostics { kept, thread }
     }
 
-    /// The first line written so far that reports an error, or damage at warning level
-    /// ([`reports_damage`]), its level tag removed.
+    /// The first whole line written so far that reports an error, or damage at warning level
+    /// ([`reports_damage`]), its level tag removed. A line still being written is not judged:
+    /// `ffmpeg` writes a message's `[avi @ 0x...]` prefix and its text apart, and the prefix alone,
+    /// read between the two, was given as the message.
     fn message(&self) -> Option<String> {
-        let kept = self.kept.lock().ok()?;
-        String::from_utf8_lossy(&kept)
-            .lines()
-            .map(str::trim)
-            .find_map(reports_damage)
-            .map(|l| tidy(&l))
+        self.first_message(false)
     }
 
-    /// Waits for the pipe to close (the child has exited), then gives the first line.
+    /// Waits for the pipe to close (the child has exited), then gives the first line (the last
+    /// one too, ended or not).
     fn finish(&mut self) -> Option<String> {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
-        self.message()
+        self.first_message(true)
+    }
+
+    /// [`Diagnostics::message`] of the lines kept, the unended last one too where `ended`.
+    fn first_message(&self, ended: bool) -> Option<String> {
+        let kept = self.kept.lock().ok()?;
+        let whole = match kept.iter().rposition(|&b| b == b'\n') {
+            _ if ended => &kept[..],
+            Some(end) => &kept[..end],
+            None => &[],
+        };
+        String::from_utf8_lossy(whole)
+            .lines()
+            .map(str::trim)
+            .find_map(reports_damage)
+            .map(|l| tidy(&l))
     }
 }
 
@@ -753,7 +766,11 @@ fn damaged(name: String, index: usize, line: &str, info: &VideoInfo) -> Error {
             ),
         );
     }
-    let joined = if line.contains("Packet corrupt") || line.contains("corrupt input packet") {
+    // (A transport stream's own: the hint would mislead on a cut MP4 or AVI.)
+    let transport = line.starts_with("mpegts") || line.contains("mpegts:");
+    let joined = if transport
+        && (line.contains("Packet corrupt") || line.contains("corrupt input packet"))
+    {
         JOINED_STREAM_HINT
     } else {
         ""
@@ -761,7 +778,8 @@ fn damaged(name: String, index: usize, line: &str, info: &VideoInfo) -> Error {
     Error::invalid(
         name,
         format!(
-            "damaged near frame {index}: ffmpeg reported `{line}` (it would conceal the damage; \
+            "damaged at or after frame {index} (the demuxer reads ahead of the frames decoded): \
+             ffmpeg reported `{line}` (it would conceal the damage; \
              plumbline levels only whole frames: repair or cut the video first{joined})"
         ),
     )
@@ -804,6 +822,29 @@ mod cut_tests {
 #[cfg(test)]
 mod diagnostics_tests {
     use super::reports_damage;
+
+    /// A message is judged once its line ends (mid-run): `ffmpeg` writes its prefix apart.
+    #[test]
+    fn a_line_still_being_written_is_not_the_message() {
+        let kept = std::sync::Arc::new(std::sync::Mutex::new(b"[avi @ 0x55] ".to_vec()));
+        let mut d = super::Diagnostics {
+            kept: std::sync::Arc::clone(&kept),
+            thread: None,
+        };
+        assert_eq!(d.message(), None);
+        kept.lock()
+            .expect("lock")
+            .extend_from_slice(b"[error] Packet corrupt (stream = 0, dts = 135).\n[mp4 @ 0x");
+        let whole = Some("avi: Packet corrupt (stream = 0, dts = 135).".to_string());
+        assert_eq!(d.message(), whole);
+        // At the end, an unended last line counts too.
+        kept.lock().expect("lock").clear();
+        kept.lock()
+            .expect("lock")
+            .extend_from_slice(b"[avi @ 0x55] [error] cut");
+        assert_eq!(d.message(), None);
+        assert_eq!(d.finish(), Some("avi: cut".to_string()));
+    }
 
     /// What stops a video among `ffmpeg`'s lines at `-v level+warning`: errors and warnings of
     /// corrupt data, not other warnings nor the note that a warning repeated (a sound video whose

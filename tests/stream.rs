@@ -721,7 +721,7 @@ fn a_damaged_video_is_refused_not_concealed_and_does_not_stall() {
         &small,
         &damaged,
         "out.mp4",
-        &["damaged.mp4", "damaged near frame"],
+        &["damaged.mp4", "damaged at or after frame"],
     );
 }
 
@@ -761,7 +761,7 @@ fn a_transport_stream_cut_off_mid_frame_is_refused() {
         &camera(),
         &cut,
         "out.mp4",
-        &["cut.ts", "damaged near frame", "h264"],
+        &["cut.ts", "damaged at or after frame", "h264"],
     );
 }
 
@@ -873,7 +873,7 @@ fn damage_ffmpeg_reports_only_as_a_warning_is_refused() {
         &cam,
         &damaged,
         "out.mp4",
-        &["damaged.ts", "damaged near frame", "corrupt"],
+        &["damaged.ts", "damaged at or after frame", "corrupt"],
     );
     // Two sound streams joined byte for byte: ffmpeg flags the packet at the join (the frames
     // decode whole); refused with the way to join them cleanly.
