@@ -1076,6 +1076,24 @@ impl VideoWriter {
         self.audio_of = Some(source.to_path_buf());
     }
 
+    /// Whether the audio stream `index` of `source` copies into this writer's container as it is:
+    /// a second of it copied alone into a file beside the output holds one audio stream (a copy
+    /// the muxer refuses fails; PCM into MPEG-TS becomes a data stream).
+    fn copies_alone(&self, source: &Path, index: usize) -> bool {
+        let Ok(trial) = crate::io::Temporary::beside(&self.path) else {
+            return false;
+        };
+        let mut cmd = Command::new("ffmpeg");
+        cmd.args(["-v", "error", "-nostdin", "-y", "-i"])
+            .arg(ff_path(source))
+            .args(["-map", &format!("0:a:{index}"), "-c", "copy", "-t", "1"])
+            .args(["-f", self.muxer])
+            .arg(ff_path(trial.temp_path()))
+            .stdin(Stdio::null());
+        output_tracked(&mut cmd).is_ok_and(|o| o.status.success())
+            && audio_streams(trial.temp_path()) == 1
+    }
+
     /// Appends a frame (its size and type must be the writer's).
     pub fn write(&mut self, frame: &Image) -> Result<()> {
         if (frame.width, frame.height) != self.size || frame.format != self.format {
@@ -1133,7 +1151,7 @@ impl VideoWriter {
             return encoded.commit();
         }
         let finished = crate::io::Temporary::beside(&self.path)?;
-        let remux = |audio: AudioCopy| {
+        let remux = |copied: &[bool]| {
             let mut cmd = Command::new("ffmpeg");
             cmd.args(["-v", "error", "-nostdin", "-y", "-i"])
                 .arg(ff_path(encoded.temp_path()));
@@ -1143,8 +1161,13 @@ impl VideoWriter {
                     .args(["-map", "0:v", "-map", "1:a"]);
             }
             cmd.args(["-c:v", "copy"]);
-            if audio == AudioCopy::Copied {
+            // Each audio stream copied or, named by none, encoded in the container's codec.
+            if copied.iter().all(|&c| c) {
                 cmd.args(["-c:a", "copy"]);
+            } else {
+                for (i, _) in copied.iter().enumerate().filter(|(_, &c)| c) {
+                    cmd.arg(format!("-c:a:{i}")).arg("copy");
+                }
             }
             if self.turn != 0 {
                 cmd.arg("-metadata:s:v:0")
@@ -1157,13 +1180,20 @@ impl VideoWriter {
             output_tracked(&mut cmd).map_err(|e| missing("ffmpeg", e))
         };
         // A copy the container cannot hold fails, or (PCM into MPEG-TS) turns the sound into a
-        // data stream: then the sound is encoded anew. Every audio stream is counted (a PCM track
-        // second of two became a data stream unseen where only the first was looked at).
+        // data stream: then the streams it cannot hold are encoded anew, each stream judged alone
+        // (an AAC track beside a PCM one was encoded again, with a generation's loss, where one
+        // verdict served all), and all of them where each copies alone but not together. Every
+        // audio stream is counted (a PCM track second of two became a data stream unseen where
+        // only the first was looked at).
         let tracks = self.audio_of.as_deref().map_or(0, audio_streams);
         let sounded = || audio_streams(finished.temp_path()) >= tracks.max(1);
-        let mut out = remux(AudioCopy::Copied)?;
-        if self.audio_of.is_some() && !(out.status.success() && sounded()) {
-            out = remux(AudioCopy::Encoded)?;
+        let mut out = remux(&vec![true; tracks])?;
+        if let (Some(source), false) = (&self.audio_of, out.status.success() && sounded()) {
+            let mut copied: Vec<bool> = (0..tracks).map(|i| self.copies_alone(source, i)).collect();
+            if copied.iter().all(|&c| c) {
+                copied = vec![false; tracks.max(1)];
+            }
+            out = remux(&copied)?;
             if out.status.success() && !sounded() {
                 return Err(Error::invalid(
                     self.path.display().to_string(),
@@ -1243,15 +1273,6 @@ fn mp4_pix_fmt(size: (u32, u32), format: PixelFormat) -> &'static str {
         (false, false) => "yuv444p",
         (false, true) => "yuv444p10le",
     }
-}
-
-/// How the finishing stream copy treats the sound.
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum AudioCopy {
-    /// Copied as it is.
-    Copied,
-    /// Encoded anew with the container's default codec (it cannot hold the source's).
-    Encoded,
 }
 
 impl Drop for VideoWriter {

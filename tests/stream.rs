@@ -1075,16 +1075,32 @@ fn containers_are_written_in_what_players_decode() {
     );
     job.cmd(&two, "two_out.ts").ok();
     let out = std::process::Command::new("ffprobe")
-        .args(["-v", "error", "-show_entries", "stream=index,codec_type"])
+        .args([
+            "-v",
+            "error",
+            "-show_entries",
+            "stream=index,codec_type,codec_name",
+        ])
         .args(["-of", "csv=p=0"])
         .arg(dir.join("two_out.ts"))
         .output()
         .expect("ffprobe");
     let listed = String::from_utf8_lossy(&out.stdout);
     let kinds: std::collections::BTreeSet<&str> = listed.lines().map(str::trim).collect();
-    let audio = kinds.iter().filter(|k| k.ends_with(",audio")).count();
-    assert_eq!(audio, 2, "{kinds:?}");
+    let audio: Vec<&&str> = kinds.iter().filter(|k| k.ends_with(",audio")).collect();
+    assert_eq!(audio.len(), 2, "{kinds:?}");
     assert!(!listed.contains("data"), "{listed}");
+    // Each track judged alone: the AAC one copied (TS holds AAC), only the PCM one encoded (it
+    // took MPEG-TS's MP2 for both); into MP4 the AAC track's packets are the input's.
+    assert!(
+        audio.iter().any(|k| k.contains(",aac,")) && audio.iter().any(|k| k.contains(",mp2,")),
+        "{kinds:?}"
+    );
+    job.cmd(&two, "two_out.mp4").ok();
+    assert_eq!(
+        packets_md5(&dir.join("two_out.mp4"), "0:a:0"),
+        packets_md5(&two, "0:a:0")
+    );
 }
 
 /// The codec's noise between a levelled frame of two videos that are not the same sequence (the
@@ -1093,10 +1109,15 @@ const RE_ENCODED_MEAN_ABS: f64 = 3.0;
 
 /// The MD5 of `path`'s audio packets as stored (a stream copy into `ffmpeg`'s md5 muxer).
 fn audio_md5(path: &Path) -> String {
+    packets_md5(path, "0:a")
+}
+
+/// The MD5 of the packets of `path`'s streams `map` names (`0:a`, `0:a:0`), as stored.
+fn packets_md5(path: &Path, map: &str) -> String {
     let out = std::process::Command::new("ffmpeg")
         .args(["-v", "error", "-nostdin", "-i"])
         .arg(path)
-        .args(["-map", "0:a", "-c", "copy", "-f", "md5", "-"])
+        .args(["-map", map, "-c", "copy", "-f", "md5", "-"])
         .output()
         .expect("ffmpeg");
     assert!(
