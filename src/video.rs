@@ -272,8 +272,9 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
 const REORDER_WINDOW: usize = 16;
 
 /// Frames missing among the last [`REORDER_WINDOW`] of the video stream of `path` (fewer in a
-/// short one), where its frames come at one steady interval everywhere else (0 where none are, or the stream is not
-/// steady, or `ffprobe` cannot list it). A recording cut off in decode order (a transport stream
+/// short one), where its frames come at one steady interval everywhere else and only anchors are
+/// shown after the hole ([`missing_at_the_end`]; 0 where none are, or the stream is not steady,
+/// or `ffprobe` cannot list it). A recording cut off in decode order (a transport stream
 /// cut at a packet's boundary, which no layer checks: `ffmpeg` says nothing) ends with frames
 /// shown after frames that never arrived; the constant rate of decoding fills such a hole with a
 /// copy of the frame before it, a frame levelled from no picture. A steady stream with a gap
@@ -282,17 +283,35 @@ fn frames_missing_at_the_end(path: &Path) -> usize {
     let Ok(out) = ffprobe_csv(path, "V:0", "packet=pts") else {
         return 0;
     };
-    let mut pts: Vec<i64> = String::from_utf8_lossy(&out.stdout)
+    let pts: Vec<i64> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .filter_map(|l| l.trim().trim_end_matches(',').parse().ok())
         .collect();
-    missing_at_the_end(&mut pts)
+    missing_at_the_end(&pts)
 }
 
-/// [`frames_missing_at_the_end`] of the presentation times `pts` (in any order).
-fn missing_at_the_end(pts: &mut [i64]) -> usize {
-    pts.sort_unstable();
-    let steps: Vec<i64> = pts.windows(2).map(|w| w[1] - w[0]).collect();
+/// [`frames_missing_at_the_end`] of the presentation times `decoded` of a stream's packets in
+/// decode order (the file's). A hole counts only where every frame shown after it arrived as an
+/// anchor, a frame shown later than every frame decoded before it: a cut in decode order leaves
+/// the B-frames between the last anchors missing, while a frame a variable-rate recording skipped
+/// has B-frames shown after it (or, in a stream without B-frames, every frame is an anchor and a
+/// cut loses only the end, no hole: nothing is said of a hole there).
+fn missing_at_the_end(decoded: &[i64]) -> usize {
+    // Each frame's time and whether it arrived as an anchor, in presentation order.
+    let mut latest = i64::MIN;
+    let mut frames: Vec<(i64, bool)> = decoded
+        .iter()
+        .map(|&t| {
+            let anchor = t > latest;
+            latest = latest.max(t);
+            (t, anchor)
+        })
+        .collect();
+    if frames.iter().all(|f| f.1) {
+        return 0;
+    }
+    frames.sort_unstable();
+    let steps: Vec<i64> = frames.windows(2).map(|w| w[1].0 - w[0].0).collect();
     // The tail, and before it at least STEADY_STEPS steps that show the stream's interval.
     const STEADY_STEPS: usize = 8;
     let tail = REORDER_WINDOW.min(steps.len().saturating_sub(STEADY_STEPS));
@@ -308,11 +327,16 @@ fn missing_at_the_end(pts: &mut [i64]) -> usize {
     if step <= 0 || body.iter().any(|s| (s - step).abs() > tolerance) {
         return 0;
     }
-    steps[steps.len() - tail..]
-        .iter()
-        .map(|&s| {
-            let frames = (s + step / 2) / step;
-            usize::try_from(frames - 1).unwrap_or(0)
+    // Whether every frame from index k on arrived as an anchor.
+    let mut anchors_after = vec![true; frames.len() + 1];
+    for k in (0..frames.len()).rev() {
+        anchors_after[k] = anchors_after[k + 1] && frames[k].1;
+    }
+    (steps.len() - tail..steps.len())
+        .filter(|&k| anchors_after[k + 1])
+        .map(|k| {
+            let missing = (steps[k] + step / 2) / step - 1;
+            usize::try_from(missing).unwrap_or(0)
         })
         .sum()
 }
@@ -629,7 +653,7 @@ impl VideoReader {
             return Err(Error::invalid(
                 path.display().to_string(),
                 format!(
-                    "is cut off: {lost} frame(s) among its last {REORDER_WINDOW} never arrived \
+                    "is cut off: {lost} frame(s) or more among its last {REORDER_WINDOW} never arrived \
                      (a recording stopped mid-write, or a file copied short); levelled, they would \
                      be copies of the frames before them: cut the video before its damaged end"
                 ),
@@ -789,32 +813,57 @@ fn damaged(name: String, index: usize, line: &str, info: &VideoInfo) -> Error {
 mod cut_tests {
     use super::{missing_at_the_end, REORDER_WINDOW};
 
+    /// Presentation times `shown` (frame numbers) in an encoder's decode order with B-frames:
+    /// each mini-GOP of four sends its anchor (the fourth) first, then the three B-frames, at
+    /// 9000 ticks a frame (10 fps in MPEG-TS's 90 kHz).
+    fn decode_order(shown: &[i64]) -> Vec<i64> {
+        let mut out = Vec::new();
+        for gop in shown.chunks(4) {
+            if let Some((last, rest)) = gop.split_last() {
+                out.push(*last);
+                out.extend_from_slice(rest);
+            }
+        }
+        out.iter().map(|f| 126_000 + 9000 * f).collect()
+    }
+
     #[test]
-    fn holes_among_the_last_frames_of_a_steady_stream_are_a_cut() {
-        // 60 frames at 9000 ticks (10 fps in MPEG-TS's 90 kHz), in decode order with B-frames.
-        let whole: Vec<i64> = (0..60).map(|k| 126_000 + 9000 * k).collect();
-        assert_eq!(missing_at_the_end(&mut whole.clone()), 0);
-        // Cut in decode order: the last P-frame arrived, the B-frames before it did not.
-        let mut cut: Vec<i64> = whole[..40].to_vec();
-        cut.push(whole[42]);
-        assert_eq!(missing_at_the_end(&mut cut), 2);
-        // A gap of variable frame rate elsewhere: not a steady stream, nothing said.
-        let mut vfr = whole.clone();
-        vfr.drain(10..15);
-        vfr.truncate(40);
-        vfr.push(whole[42]);
-        assert_eq!(missing_at_the_end(&mut vfr), 0);
+    fn holes_before_the_last_anchors_of_a_steady_stream_are_a_cut() {
+        let frames: Vec<i64> = (0..60).collect();
+        let whole = decode_order(&frames);
+        assert_eq!(missing_at_the_end(&whole), 0);
+        // Cut in decode order just after an anchor: the B-frames shown before it never arrived.
+        let cut = &whole[..whole
+            .iter()
+            .position(|&t| t == 126_000 + 9000 * 43)
+            .unwrap()
+            + 1];
+        assert_eq!(missing_at_the_end(cut), 3);
+        // A frame a variable-rate recording skipped near the end: B-frames are shown after it.
+        let skipped: Vec<i64> = frames.iter().copied().filter(|&f| f != 52).collect();
+        assert_eq!(missing_at_the_end(&decode_order(&skipped)), 0);
+        // Without B-frames every frame is an anchor: a hole is a skipped frame, never a cut.
+        let plain: Vec<i64> = skipped.iter().map(|f| 126_000 + 9000 * f).collect();
+        assert_eq!(missing_at_the_end(&plain), 0);
+        // A gap elsewhere: not a steady stream, nothing said.
+        let mut vfr: Vec<i64> = frames
+            .iter()
+            .copied()
+            .filter(|f| !(10..15).contains(f))
+            .collect();
+        vfr.truncate(36);
+        let mut vfr = decode_order(&vfr);
+        vfr.truncate(vfr.len() - 3);
+        assert_eq!(missing_at_the_end(&vfr), 0);
         // 29.97 fps in a millisecond time base (33 and 34 ms steps) is steady.
-        let mut ntsc: Vec<i64> = (0..90).map(|k| k * 1001 / 30).collect();
-        assert_eq!(missing_at_the_end(&mut ntsc), 0);
+        let ntsc: Vec<i64> = (0..90).map(|k| k * 1001 / 30).collect();
+        assert_eq!(missing_at_the_end(&ntsc), 0);
         // A short stream: its steady part is shorter, its end still told.
-        let mut short: Vec<i64> = whole[..24].to_vec();
-        short.push(whole[26]);
-        assert_eq!(missing_at_the_end(&mut short), 2);
+        let short = decode_order(&frames[..28]);
+        assert_eq!(missing_at_the_end(&short[..short.len() - 3]), 3);
         // Too short to tell.
-        let mut few: Vec<i64> = whole[..8].to_vec();
-        few.push(whole[10]);
-        assert_eq!(missing_at_the_end(&mut few), 0);
+        let few = decode_order(&frames[..12]);
+        assert_eq!(missing_at_the_end(&few[..few.len() - 3]), 0);
         assert_eq!(REORDER_WINDOW, 16);
     }
 }

@@ -799,10 +799,19 @@ fn a_transport_stream_cut_at_a_packet_boundary_is_refused() {
         &["cut.ts", "is cut off", "never arrived"],
     );
     // The whole stream is levelled, every frame.
-    VideoJob::new(&dir, &cam, "t,theta,phi\n0,1,-2\n100,1.25,-1.9\n")
-        .cmd(&whole, "whole.mp4")
-        .ok();
+    let job = VideoJob::new(&dir, &cam, "t,theta,phi\n0,1,-2\n100,1.25,-1.9\n");
+    job.cmd(&whole, "whole.mp4").ok();
     assert_eq!(video_frames(&dir.join("whole.mp4")).len(), 60);
+    // A frame a variable-rate recording skipped near its end is no cut, with B-frames or without
+    // (both were refused as cut off).
+    for bf in [3, 0] {
+        let skipped = dir.join(&format!("skipped{bf}.ts"));
+        let options = format!(
+            "-frames:v 59 -vf select=not(eq(n\\,52)) -vsync vfr -c:v libx264 -bf {bf} -pix_fmt yuv420p"
+        );
+        ffmpeg("-f lavfi", source, &options, &skipped);
+        job.cmd(&skipped, &format!("skipped{bf}.mp4")).ok();
+    }
 }
 
 /// `--max-megapixels` holds for a video's frames as for stills: it was ignored for a video.

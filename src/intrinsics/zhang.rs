@@ -459,6 +459,42 @@ fn refine_valid(p: DVector<f64>, views: &[BoardView], layout: &Layout) -> Result
     }
 }
 
+/// The least angle, degrees, between the board's normals in two of the views (their largest
+/// pairwise angle, through a nominal lens: focal length the frame's longer side): views whose
+/// boards all face the camera alike (one pose photographed again, the board moved but not
+/// turned) leave Zhang's closed form without a camera, and the fit's nonsense (fx and fy 29-fold
+/// apart) was blamed on a mistyped number. Real calibration sets spread 30° and more.
+const MIN_TILT_SPREAD_DEG: f64 = 3.0;
+
+/// The largest angle, degrees, between the board's normals in two views of homographies `hs`, seen
+/// through a nominal pinhole of the frame `width x height` (focal length its longer side, centred):
+/// an angle between poses, not a measurement (`None` where a pose cannot be taken apart).
+fn tilt_spread(hs: &[Matrix3<f64>], width: u32, height: u32) -> Option<f64> {
+    let f = f64::from(width.max(height));
+    let k = Matrix3::new(
+        f,
+        0.0,
+        f64::from(width) / 2.0,
+        0.0,
+        f,
+        f64::from(height) / 2.0,
+        0.0,
+        0.0,
+        1.0,
+    );
+    let normals: Vec<Vector3<f64>> = hs
+        .iter()
+        .map(|h| pose_from(&k, h).map(|(r, _)| r.column(2).into_owned()))
+        .collect::<Option<_>>()?;
+    let mut widest: f64 = 0.0;
+    for (i, a) in normals.iter().enumerate() {
+        for b in &normals[i + 1..] {
+            widest = widest.max(a.dot(b).clamp(-1.0, 1.0).acos().to_degrees());
+        }
+    }
+    Some(widest)
+}
+
 /// Calibrates a camera of `width x height` with the lens `model` from board views (at least 3).
 pub fn calibrate_intrinsics(
     views: &[BoardView],
@@ -479,6 +515,14 @@ pub fn calibrate_intrinsics(
                 .ok_or_else(|| Error::Degenerate(format!("view {}: no homography", v.name)))
         })
         .collect::<Result<_>>()?;
+    if let Some(spread) = tilt_spread(&hs, width, height).filter(|s| *s < MIN_TILT_SPREAD_DEG) {
+        return Err(Error::Degenerate(format!(
+            "the board faces the camera alike in every view (their tilts differ by {spread:.1}° at \
+             most: one pose photographed again, or the board moved without turning it), which \
+             does not determine the camera: tilt the board differently between views, by 20° or \
+             more about both axes"
+        )));
+    }
     let k = closed_form_k(&hs).ok_or_else(|| {
         Error::Degenerate(
             "the board views do not determine K: Zhang's closed form found no camera (tilt the \
