@@ -96,6 +96,38 @@ fn right_views_match_opencv() {
     check_against_opencv("right", OPENCV_RIGHT);
 }
 
+/// One pose photographed again (the board moved a few pixels, not turned) does not determine the
+/// camera: refused, saying so (the fit's nonsense, fx and fy 29-fold apart, was blamed on a
+/// mistyped number).
+#[test]
+fn views_of_one_pose_are_refused_as_such() {
+    let dir = TempDir::new("one_pose");
+    let view = plumbline::image::read_image(&views("left")[0]).expect("view");
+    let (w, h) = (view.width as usize, view.height as usize);
+    let files: Vec<PathBuf> = (0..4)
+        .map(|k| {
+            // Shifted right and down by k pixels (the edge repeated).
+            let mut data = vec![0u8; w * h];
+            for y in 0..h {
+                for x in 0..w {
+                    data[y * w + x] = view.data[y.saturating_sub(k) * w + x.saturating_sub(k)];
+                }
+            }
+            let img =
+                Image::from_raw(view.width, view.height, PixelFormat::Gray8, data).expect("img");
+            let path = dir.join(&format!("moved{k}.png"));
+            write_image(&img, &path).expect("write");
+            path
+        })
+        .collect();
+    let out = dir.join("camera.json");
+    Cmd::calibrate_camera(dir.path(), "9x6", "0.025", &out, &files).fails(&[
+        "the board faces the camera alike in every view",
+        "tilt the board differently",
+    ]);
+    assert!(!out.exists());
+}
+
 /// Largest distance, pixels, between a corner found in a rescaled view and the full view's corner
 /// scaled with it (OpenCV's centre-of-pixel convention): the corners are refined on each view
 /// alone, so they agree to a fraction of a pixel, while a corner taken from clutter is off by half
