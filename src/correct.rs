@@ -1091,13 +1091,29 @@ fn check_sidecars_distinct(
 }
 
 /// Whether `target`, the output of the frame `input`, was written before: it looks whole
-/// ([`looks_whole`]) and is a file of its own. A link in its place (to the input, say) or the
-/// input itself under the output's name is not an output: plumbline writes none (a link planted
+/// ([`looks_whole`]) and is a file of its own, not the input's bytes. A link in its place (to the
+/// input, say), the input itself or a copy of it under the output's name is not an output: plumbline writes none (a link planted
 /// there is replaced), and counted done it left the unlevelled input as the levelled frame.
 fn done_before(input: &std::path::Path, target: &std::path::Path) -> bool {
     let link = std::fs::symlink_metadata(target).map_or(true, |m| m.file_type().is_symlink());
     let input_id = crate::io::file_id(input);
-    !link && (input_id.is_none() || input_id != crate::io::file_id(target)) && looks_whole(target)
+    !link
+        && (input_id.is_none() || input_id != crate::io::file_id(target))
+        && looks_whole(target)
+        && !same_bytes(input, target)
+}
+
+/// Whether two files hold the same bytes (a copy of the input under the output's name, after a
+/// `cp -r` or `rsync` of a folder: no levelled frame is its input). Read only where their sizes
+/// agree.
+fn same_bytes(a: &std::path::Path, b: &std::path::Path) -> bool {
+    let len = |p: &std::path::Path| std::fs::metadata(p).map(|m| m.len()).ok();
+    match (len(a), len(b)) {
+        (Some(x), Some(y)) if x == y => {
+            matches!((std::fs::read(a), std::fs::read(b)), (Ok(x), Ok(y)) if x == y)
+        }
+        _ => false,
+    }
 }
 
 /// Whether an earlier output looks whole enough for `--skip-existing` to leave it: a regular file,

@@ -281,33 +281,34 @@ fn a_killed_batch_leaves_whole_outputs_and_skip_existing_completes_it() {
         "{\"H\": [[1, 0]]}",
     )
     .expect("sidecar");
-    // Nor is the input under the output's name, through a link or a hard link: counted done, it
-    // left the unlevelled frame as the levelled one.
+    // Nor is the input under the output's name, through a link, a hard link or as a copy: counted
+    // done, it left the unlevelled frame as the levelled one.
     std::fs::remove_file(out.join(&sorted[3])).expect("remove");
     std::os::unix::fs::symlink(frames.join(&sorted[3]), out.join(&sorted[3])).expect("link");
     std::fs::remove_file(out.join(&sorted[4])).expect("remove");
     std::fs::hard_link(frames.join(&sorted[4]), out.join(&sorted[4])).expect("hard link");
-    // A report asked for only now lists the 5 frames redone, and says the others have no line.
+    std::fs::copy(frames.join(&sorted[5]), out.join(&sorted[5])).expect("copy");
+    // A report asked for only now lists the 6 frames redone, and says the others have no line.
     let o = batch(&dir, &cam, &calib, &csv, &frames, "out")
         .arg("--skip-existing")
         .flag("--report", dir.join("late.jsonl"))
         .ok();
     let said = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(
-        said.contains("corrected 5 frame") && said.contains(&format!("{} skipped", n - 5)),
+        said.contains("corrected 6 frame") && said.contains(&format!("{} skipped", n - 6)),
         "{said}"
     );
     let noted = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(
         noted.contains(&format!(
             "{} frame(s) skipped as already done have no line",
-            n - 5
+            n - 6
         )),
         "{noted}"
     );
     let lines = std::fs::read_to_string(dir.join("late.jsonl")).expect("report");
-    assert_eq!(lines.lines().count(), 5, "{lines}");
-    for name in &sorted[..5] {
+    assert_eq!(lines.lines().count(), 6, "{lines}");
+    for name in &sorted[..6] {
         let img = read_image(&out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!((img.width, img.height), (640, 480));
         let kind = std::fs::symlink_metadata(out.join(name))

@@ -42,18 +42,32 @@ const REQUIRED_IN_BLOCK: [(u16, u16, [u8; 8]); 4] = [
     (0x0128, 3, [2, 0, 0, 0, 0, 0, 0, 0]),
     (0x0213, 3, [1, 0, 0, 0, 0, 0, 0, 0]),
 ];
-/// The Exif directory's tags EXIF requires of a JPEG's, added where a block is written anew with
-/// an Exif directory that has none (a TIFF's): ComponentsConfiguration (UNDEFINED, Y Cb Cr) and
+/// The Exif directory's tags EXIF requires, added where a directory is written anew without them:
+/// ExifVersion (2.3) and FlashpixVersion (1.0), UNDEFINED, in every file; in a JPEG's block
+/// (not a TIFF's: [`COMPRESSED_ONLY`]) also ComponentsConfiguration (Y Cb Cr) and
 /// PixelXDimension and PixelYDimension (LONG; the output's size is set by
 /// [`super::metadata::exif_for_frame`]).
-const REQUIRED_IN_EXIF: [(u16, u16, u32, [u8; 4]); 3] = [
+const REQUIRED_IN_EXIF: [(u16, u16, u32, [u8; 4]); 5] = [
+    (0x9000, 7, 4, *b"0230"),
+    (0xa000, 7, 4, *b"0100"),
     (0x9101, 7, 4, [1, 2, 3, 0]),
     (0xa002, LONG, 1, [0; 4]),
     (0xa003, LONG, 1, [0; 4]),
 ];
-/// How deep directories nest below IFD0 (Exif, then Interoperability): a pointer deeper than this,
-/// or a loop of pointers, is not followed.
-const MAX_DEPTH: usize = 2;
+
+/// Adds to `entries` the entry (tag, type, count, value) where it has none of that tag.
+fn add_missing(entries: &mut Vec<Entry>, (tag, kind, count, value): (u16, u16, u32, &[u8])) {
+    if entries.iter().all(|e| e.tag != tag) {
+        entries.push(Entry {
+            tag,
+            kind,
+            count,
+            value: Value::Data(value.to_vec()),
+        });
+    }
+}
+/// IFD0, as the directory a pointer is found in (no tag points to it).
+const TAG_IFD0: u16 = 0;
 /// The most bytes read from a source in all (the largest metadata block carried).
 const READ_BUDGET: usize = super::metadata::MAX_METADATA_BYTES;
 /// TIFF field types: LONG and IFD (a directory's offset).
@@ -119,6 +133,9 @@ struct Reader<S> {
     src: S,
     big: bool,
     budget: usize,
+    /// The directories read so far: one pointed to again (a loop, or the GPS pointer giving the
+    /// Exif directory's place) is not read twice.
+    visited: Vec<u64>,
 }
 
 impl<S: Source> Reader<S> {
@@ -135,6 +152,7 @@ impl<S: Source> Reader<S> {
             src,
             big,
             budget: READ_BUDGET,
+            visited: Vec::new(),
         };
         let ifd0 = r.number(&head[4..8]);
         Some((r, ifd0))
@@ -158,11 +176,17 @@ impl<S: Source> Reader<S> {
         Some(buf)
     }
 
-    /// The entries of the directory at `at` whose tags `keep` names, pointers followed to
-    /// [`MAX_DEPTH`] (their directories' entries all kept, but the maker note). An entry that
-    /// cannot be read whole (its value outside the source, a type TIFF does not define) is left
-    /// out; `None` where the directory itself cannot be read.
-    fn dir(&mut self, at: u64, depth: usize, keep: &dyn Fn(u16) -> bool) -> Option<Vec<Entry>> {
+    /// The entries of the directory at `at` (reached through the pointer `from`, [`TAG_IFD0`] for
+    /// IFD0) whose tags `keep` names, the pointers of its place followed (their directories'
+    /// entries all kept, but the maker note), each directory read once. An entry that cannot be
+    /// read whole (its value outside the source, a type TIFF does not define, a pointer out of
+    /// place or to a directory read already) is left out; `None` where the directory itself
+    /// cannot be read.
+    fn dir(&mut self, at: u64, from: u16, keep: &dyn Fn(u16) -> bool) -> Option<Vec<Entry>> {
+        if self.visited.contains(&at) {
+            return None;
+        }
+        self.visited.push(at);
         let n = self.bytes(at, 2)?;
         let n = self.number(&n) as usize;
         let raw = self.bytes(at + 2, 12 * n)?;
@@ -175,10 +199,17 @@ impl<S: Source> Reader<S> {
                 continue;
             }
             if matches!(tag, TAG_EXIF_IFD | TAG_GPS_IFD | TAG_INTEROP_IFD) {
-                let follow = depth < MAX_DEPTH && count == 1 && matches!(kind, LONG | IFD);
+                // IFD0 points to the Exif and GPS directories, the Exif directory to the
+                // Interoperability one; a pointer elsewhere is not followed.
+                let placed = match from {
+                    TAG_IFD0 => matches!(tag, TAG_EXIF_IFD | TAG_GPS_IFD),
+                    TAG_EXIF_IFD => tag == TAG_INTEROP_IFD,
+                    _ => false,
+                };
+                let follow = placed && count == 1 && matches!(kind, LONG | IFD);
                 let sub_at = self.number(field);
                 let sub = match follow {
-                    true => self.dir(sub_at, depth + 1, &|t| t != TAG_GPS_IFD),
+                    true => self.dir(sub_at, tag, &|_| true),
                     false => None,
                 };
                 if let Some(sub) = sub.filter(|d| !d.is_empty()) {
@@ -231,7 +262,7 @@ fn moves(tag: u16, orientation: bool) -> bool {
 /// header or IFD0 cannot be read, or nothing moves.
 fn read_ifd0<S: Source>(src: S, orientation: bool) -> Option<Vec<Entry>> {
     let (mut r, ifd0) = Reader::open(src)?;
-    let entries = r.dir(ifd0, 0, &|t| moves(t, orientation))?;
+    let entries = r.dir(ifd0, TAG_IFD0, &|t| moves(t, orientation))?;
     (!entries.is_empty()).then_some(entries)
 }
 
@@ -242,6 +273,13 @@ pub(super) fn entries_of_block(exif: &[u8]) -> Vec<Entry> {
     for e in &mut entries {
         if let (TAG_EXIF_IFD, Value::Dir(d)) = (e.tag, &mut e.value) {
             d.retain(|x| !COMPRESSED_ONLY.contains(&x.tag));
+            if !d.is_empty() {
+                for (tag, kind, count, value) in REQUIRED_IN_EXIF {
+                    if !COMPRESSED_ONLY.contains(&tag) {
+                        add_missing(d, (tag, kind, count, &value));
+                    }
+                }
+            }
         }
     }
     // A directory left empty is not written.
@@ -256,33 +294,64 @@ pub(super) fn block_of_tiff<R: Read + Seek>(r: R) -> Option<Vec<u8>> {
 }
 
 /// The EXIF block `exif` written anew from what moves ([`DESCRIPTIVE`], the orientation, the
-/// directories less the maker note): smaller where the maker note or a thumbnail made it too big
-/// for a JPEG segment.
-pub(super) fn rebuilt_block(exif: &[u8]) -> Option<Vec<u8>> {
-    block_of(&read_ifd0(exif, true)?)
+/// directories less the maker note), in at most `max_len` bytes: where the maker note or a
+/// thumbnail made it too big for a JPEG segment. Still too long, its longest values (a 100 kB
+/// `UserComment`) are left out one by one, longest first, so that the rest (time, exposure, GPS)
+/// is kept; `None` where nothing fits.
+pub(super) fn rebuilt_block(exif: &[u8], max_len: usize) -> Option<Vec<u8>> {
+    let mut entries = read_ifd0(exif, true)?;
+    loop {
+        let block = block_of(&entries)?;
+        if block.len() <= max_len {
+            return Some(block);
+        }
+        if !drop_longest(&mut entries) {
+            return None;
+        }
+    }
+}
+
+/// Removes the longest value (over 4 bytes) among `entries` and their directories; whether there
+/// was one.
+fn drop_longest(entries: &mut Vec<Entry>) -> bool {
+    fn longest(entries: &[Entry]) -> usize {
+        entries
+            .iter()
+            .map(|e| match &e.value {
+                Value::Data(d) => d.len(),
+                Value::Dir(d) => longest(d),
+            })
+            .max()
+            .unwrap_or(0)
+    }
+    fn remove(entries: &mut Vec<Entry>, len: usize) -> bool {
+        if let Some(i) = entries
+            .iter()
+            .position(|e| matches!(&e.value, Value::Data(d) if d.len() == len))
+        {
+            entries.remove(i);
+            return true;
+        }
+        entries.iter_mut().any(|e| match &mut e.value {
+            Value::Dir(d) => remove(d, len),
+            Value::Data(_) => false,
+        })
+    }
+    let len = longest(entries);
+    len > 4 && remove(entries, len)
 }
 
 /// A little-endian EXIF block whose IFD0 holds `entries`, and the tags EXIF requires of it
 /// ([`REQUIRED_IN_BLOCK`]) where they are missing.
 fn block_of(entries: &[Entry]) -> Option<Vec<u8>> {
-    let add = |entries: &mut Vec<Entry>, tag: u16, kind: u16, count: u32, value: &[u8]| {
-        if entries.iter().all(|e| e.tag != tag) {
-            entries.push(Entry {
-                tag,
-                kind,
-                count,
-                value: Value::Data(value.to_vec()),
-            });
-        }
-    };
     let mut entries = entries.to_vec();
     for (tag, kind, value) in REQUIRED_IN_BLOCK {
-        add(&mut entries, tag, kind, 1, &value[..layout(kind)?.0]);
+        add_missing(&mut entries, (tag, kind, 1, &value[..layout(kind)?.0]));
     }
     for e in &mut entries {
         if let (TAG_EXIF_IFD, Value::Dir(d)) = (e.tag, &mut e.value) {
             for (tag, kind, count, value) in REQUIRED_IN_EXIF {
-                add(d, tag, kind, count, &value);
+                add_missing(d, (tag, kind, count, &value));
             }
         }
     }
@@ -441,7 +510,7 @@ mod tests {
         // Into a block, the Interoperability directory moves.
         let big = block(true);
         let (mut r, ifd0) = Reader::open(&big[..]).expect("open");
-        let all = r.dir(ifd0, 0, &|t| moves(t, true)).expect("dir");
+        let all = r.dir(ifd0, TAG_IFD0, &|t| moves(t, true)).expect("dir");
         let Value::Dir(exif) = &all
             .iter()
             .find(|e| e.tag == TAG_EXIF_IFD)
@@ -456,7 +525,7 @@ mod tests {
     #[test]
     fn a_rebuilt_block_reads_back_as_its_source_with_the_tags_exif_requires() {
         for big in [false, true] {
-            let rebuilt = rebuilt_block(&block(big)).expect("rebuilt");
+            let rebuilt = rebuilt_block(&block(big), usize::MAX).expect("rebuilt");
             assert_eq!(&rebuilt[..4], b"II*\0");
             let (mut r, ifd0) = Reader::open(&rebuilt[..]).expect("open");
             let required = |t: u16| REQUIRED_IN_BLOCK.iter().any(|r| r.0 == t);
@@ -478,7 +547,7 @@ mod tests {
             d.retain(|e| REQUIRED_IN_EXIF.iter().all(|r| r.0 != e.tag));
             assert_eq!(
                 count - d.len(),
-                3,
+                REQUIRED_IN_EXIF.len(),
                 "the Exif directory's tags EXIF requires"
             );
             assert_eq!(again, read_ifd0(&block(big)[..], true).expect("source"));
@@ -516,6 +585,26 @@ mod tests {
             [0x010f, TAG_EXIF_IFD],
             "the make and the Exif directory"
         );
+        // The long value a UserComment instead: too long without the maker note, it goes and
+        // the rest stays.
+        b[88..90].copy_from_slice(&0x9286u16.to_le_bytes());
+        let limit = 65533 - 6;
+        let rebuilt = rebuilt_block(&b, limit).expect("fits");
+        assert!(rebuilt.len() <= limit);
+        let Some(Value::Dir(exif)) = entries_of_block(&rebuilt)
+            .into_iter()
+            .find(|e| e.tag == TAG_EXIF_IFD)
+            .map(|e| e.value)
+        else {
+            panic!("the Exif directory");
+        };
+        let tags: Vec<u16> = exif.iter().map(|e| e.tag).collect();
+        assert!(
+            tags.contains(&0x829a) && tags.contains(&0x8827),
+            "{tags:x?}"
+        );
+        assert!(!tags.contains(&0x9286), "{tags:x?}");
+        assert!(rebuilt_block(&b, 20).is_none(), "nothing fits in 20 bytes");
     }
 
     #[test]
@@ -531,10 +620,32 @@ mod tests {
         let cut = &b[..136];
         let tags: Vec<u16> = entries_of_block(cut).iter().map(|e| e.tag).collect();
         assert_eq!(tags, [TAG_EXIF_IFD]);
-        // A pointer loop (Interop pointing back to the Exif directory) ends at MAX_DEPTH.
-        let mut b = block(false);
+        // Pointers into a directory read already are left out: the Interoperability pointer
+        // back to the Exif directory, the Exif pointer to IFD0.
+        let exif_of = |entries: Vec<Entry>| -> Vec<u16> {
+            match entries
+                .into_iter()
+                .find(|e| e.tag == TAG_EXIF_IFD)
+                .map(|e| e.value)
+            {
+                Some(Value::Dir(d)) => d.iter().map(|e| e.tag).collect(),
+                _ => Vec::new(),
+            }
+        };
         let interop_field = 62 + 2 + 12 * 3 + 8;
+        let mut b = block(false);
         b[interop_field..interop_field + 4].copy_from_slice(&62u32.to_le_bytes());
-        assert!(!entries_of_block(&b).is_empty());
+        let (mut r, ifd0) = Reader::open(&b[..]).expect("open");
+        let all = r.dir(ifd0, TAG_IFD0, &|t| moves(t, true)).expect("dir");
+        assert_eq!(
+            exif_of(all),
+            [0x829a, 0x8827],
+            "no Interoperability directory"
+        );
+        let exif_field = 8 + 2 + 12 * 3 + 8;
+        let mut b = block(false);
+        b[exif_field..exif_field + 4].copy_from_slice(&8u32.to_le_bytes());
+        let tags: Vec<u16> = entries_of_block(&b).iter().map(|e| e.tag).collect();
+        assert_eq!(tags, [0x010f], "no Exif directory that is IFD0 again");
     }
 }

@@ -466,7 +466,8 @@ impl Exif {
 /// `jpeg` (a whole JPEG stream from SOI) with the EXIF block and ICC profile put after its JFIF
 /// header (after SOI where it has none): APP1 `Exif`, then the APP2 `ICC_PROFILE` chunks. An EXIF
 /// block too long for one segment is written anew without its maker note and whatever else does
-/// not move ([`super::exif_dirs::rebuilt_block`]), and left out where that is still too long; a
+/// not move, and without its longest values where that is still too long
+/// ([`super::exif_dirs::rebuilt_block`]); a
 /// profile for more than 255 chunks is left out.
 pub(super) fn jpeg_with(jpeg: Vec<u8>, exif: Option<&[u8]>, icc: Option<&[u8]>) -> Vec<u8> {
     let icc_chunk = JPEG_SEGMENT_BODY - JPEG_ICC.len() - 2;
@@ -474,7 +475,7 @@ pub(super) fn jpeg_with(jpeg: Vec<u8>, exif: Option<&[u8]>, icc: Option<&[u8]>) 
     let rebuilt;
     let exif = match exif {
         Some(e) if !fits(&e) => {
-            rebuilt = super::exif_dirs::rebuilt_block(e);
+            rebuilt = super::exif_dirs::rebuilt_block(e, JPEG_SEGMENT_BODY - JPEG_EXIF.len());
             rebuilt.as_deref().filter(fits)
         }
         fits_or_none => fits_or_none,
