@@ -96,6 +96,51 @@ fn right_views_match_opencv() {
     check_against_opencv("right", OPENCV_RIGHT);
 }
 
+/// Views whose corners fit badly (a board cut off at the frame's edge: its outer corners a few
+/// pixels out) are left out of the fit and named; three among thirteen moved cy by 2 px, exit 0.
+#[test]
+fn views_whose_corners_fit_badly_are_left_out_and_named() {
+    use plumbline::intrinsics::{calibrate_views, find_boards};
+    let files = views("left");
+    let clean = find_boards(&files, 9, 6, 0.025).expect("boards");
+    let reference = calibrate_views(clean.clone(), LensModel::Division).expect("clean fit");
+    assert!(reference.not_found.is_empty(), "{:?}", reference.not_found);
+    let mut damaged = clean;
+    for v in damaged.views.iter_mut().take(3) {
+        // The first row's first four corners 6 px further out, as a cut edge puts them.
+        let out = (v.pixels[0] - v.pixels[9]).normalize() * 6.0;
+        for p in v.pixels.iter_mut().take(4) {
+            *p += out;
+        }
+    }
+    let names: Vec<String> = damaged
+        .views
+        .iter()
+        .take(3)
+        .map(|v| v.name.clone())
+        .collect();
+    let fit = calibrate_views(damaged, LensModel::Division).expect("fit");
+    assert_eq!(fit.result.per_view.len(), 10, "{:?}", fit.result.per_view);
+    for name in &names {
+        assert!(
+            fit.not_found
+                .iter()
+                .any(|n| n.starts_with(name.as_str()) && n.contains("left out of the fit")),
+            "{name}: {:?}",
+            fit.not_found
+        );
+    }
+    let (a, b) = (&fit.result.camera, &reference.result.camera);
+    assert!(
+        ((a.fx - b.fx) / b.fx).abs() < 0.005 && (a.cy - b.cy).abs() < 1.5,
+        "fx {} cy {} against {} {}",
+        a.fx,
+        a.cy,
+        b.fx,
+        b.cy
+    );
+}
+
 /// One pose photographed again (the board moved a few pixels, not turned) does not determine the
 /// camera: refused, saying so (the fit's nonsense, fx and fy 29-fold apart, was blamed on a
 /// mistyped number).

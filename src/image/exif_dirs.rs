@@ -13,7 +13,11 @@
 //! whose own offsets count from the block's start: moved, they would point astray, so it is left
 //! out rather than written damaged) and any entry of a type TIFF 6.0 does not define. IFD0's
 //! layout tags (size, strips, compression, resolution) belong to the pixels they describe, and the
-//! thumbnail's IFD1 to the unlevelled input: neither moves.
+//! thumbnail's IFD1 to the unlevelled input: neither moves. Into a TIFF, neither do the tags EXIF
+//! allows in compressed files only nor the Interoperability directory ([`COMPRESSED_ONLY`]); a
+//! directory written anew gains the tags EXIF requires ([`REQUIRED_IN_BLOCK`],
+//! [`REQUIRED_IN_EXIF`]). Each directory is read once, and only from its place (a loop of pointers
+//! or one directory pointed to twice is left out). BigTIFF's directories are not read.
 
 use std::io::{Read, Seek, SeekFrom};
 

@@ -31,9 +31,18 @@ pub const MAX_SQUARE_M: f64 = 10.0;
 pub struct BoardCalibration {
     /// The calibration.
     pub result: zhang::IntrinsicCalibration,
-    /// Images in which the board was not found (one line each, naming the file).
+    /// Images in which the board was not found, or whose board was left out of the fit as fitting
+    /// badly ([`calibrate_views`]): one line each, naming the file.
     pub not_found: Vec<String>,
 }
+
+/// A view is left out of the fit where its largest corner error is over this many times the
+/// median of the views' largest errors (and over [`OUTLIER_MIN_PX`]): a board cut off at the
+/// frame's edge, or one whose corners were found wrongly, fits at 5-7 px where the others fit at
+/// 0.4-0.6 px, and three such views among thirteen moved cy by 2 px with exit 0.
+const OUTLIER_RATIO: f64 = 6.0;
+/// The least largest corner error, pixels, of a view left out of the fit.
+const OUTLIER_MIN_PX: f64 = 2.0;
 
 /// The boards found in a set of photos.
 #[derive(Debug, Clone)]
@@ -56,12 +65,43 @@ pub fn calibrate_from_boards(
     square: f64,
     model: LensModel,
 ) -> Result<BoardCalibration> {
-    let found = find_boards(files, cols, rows, square)?;
+    calibrate_views(find_boards(files, cols, rows, square)?, model)
+}
+
+/// Calibrates with the lens `model` from the boards `found`; views whose corners fit badly
+/// (largest error over [`OUTLIER_RATIO`] times the views' median and over [`OUTLIER_MIN_PX`]) are
+/// left out and the rest fitted again, while three or more remain, each named in
+/// [`BoardCalibration::not_found`].
+pub fn calibrate_views(found: BoardViews, model: LensModel) -> Result<BoardCalibration> {
     let (w, h) = found.size;
-    Ok(BoardCalibration {
-        result: zhang::calibrate_intrinsics(&found.views, w, h, model)?,
-        not_found: found.not_found,
-    })
+    let mut result = zhang::calibrate_intrinsics(&found.views, w, h, model)?;
+    let mut not_found = found.not_found;
+    let mut largest: Vec<f64> = result.per_view.iter().map(|v| v.2).collect();
+    largest.sort_by(f64::total_cmp);
+    let median = largest.get(largest.len() / 2).copied().unwrap_or(0.0);
+    let limit = (OUTLIER_RATIO * median).max(OUTLIER_MIN_PX);
+    let bad: Vec<(String, f64)> = result
+        .per_view
+        .iter()
+        .filter(|v| v.2 > limit)
+        .map(|v| (v.0.clone(), v.2))
+        .collect();
+    if !bad.is_empty() && found.views.len() - bad.len() >= 3 {
+        let kept: Vec<zhang::BoardView> = found
+            .views
+            .into_iter()
+            .filter(|v| bad.iter().all(|b| b.0 != v.name))
+            .collect();
+        result = zhang::calibrate_intrinsics(&kept, w, h, model)?;
+        not_found.extend(bad.iter().map(|(name, max)| {
+            format!(
+                "{name}: left out of the fit: its corners fit badly (largest error {max:.2} px, \
+                 against a median of {median:.2} px over the views): a board cut off at the \
+                 frame's edge, or found wrongly"
+            )
+        }));
+    }
+    Ok(BoardCalibration { result, not_found })
 }
 
 /// Refuses images of more than one size, naming the first whose size most of the others do not
