@@ -40,9 +40,9 @@ pub struct BoardCalibration {
 /// median of the views' largest errors (and over [`OUTLIER_MIN_PX`]): a board cut off at the
 /// frame's edge, or one whose corners were found wrongly, fits at 5-7 px where the others fit at
 /// 0.4-0.6 px, and three such views among thirteen moved cy by 2 px with exit 0.
-const OUTLIER_RATIO: f64 = 6.0;
+pub const OUTLIER_RATIO: f64 = 6.0;
 /// The least largest corner error, pixels, of a view left out of the fit.
-const OUTLIER_MIN_PX: f64 = 2.0;
+pub const OUTLIER_MIN_PX: f64 = 2.0;
 
 /// The boards found in a set of photos.
 #[derive(Debug, Clone)]
