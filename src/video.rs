@@ -836,7 +836,7 @@ mod cut_tests {
         let cut = &whole[..whole
             .iter()
             .position(|&t| t == 126_000 + 9000 * 43)
-            .unwrap()
+            .expect("frame 43, an anchor")
             + 1];
         assert_eq!(missing_at_the_end(cut), 3);
         // A frame a variable-rate recording skipped near the end: B-frames are shown after it.

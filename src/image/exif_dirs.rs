@@ -359,9 +359,9 @@ fn block_of(entries: &[Entry]) -> Option<Vec<u8>> {
             }
         }
     }
-    let mut block = b"II*\0".to_vec();
-    block.extend_from_slice(&8u32.to_le_bytes());
-    write_dir(&entries, 0, &mut block)?;
+    let mut block = b"II*\0\0\0\0\0".to_vec();
+    let ifd0 = write_dir(&entries, 0, &mut block)?;
+    block[4..8].copy_from_slice(&ifd0.to_le_bytes());
     Some(block)
 }
 
@@ -373,22 +373,28 @@ fn align(out: &mut Vec<u8>, base: usize) {
     }
 }
 
-/// Writes the directory of `entries` (in tag order, no next directory) at the end of `out`, whose
-/// first byte lies at `base` in the file, then their values; the directory's offset.
+/// Writes the values of `entries`, then their directory (in tag order, no next directory), at the
+/// end of `out`, whose first byte lies at `base` in the file; the directory's offset.
 fn write_dir(entries: &[Entry], base: usize, out: &mut Vec<u8>) -> Option<u32> {
-    align(out, base);
-    let at = out.len();
-    out.resize(at + 2 + 12 * entries.len() + 4, 0);
     let fields = write_values(entries, base, out)?;
-    out[at..at + 2].copy_from_slice(&u16::try_from(fields.len()).ok()?.to_le_bytes());
-    for (i, (tag, kind, count, field)) in fields.into_iter().enumerate() {
-        let e = at + 2 + 12 * i;
-        out[e..e + 2].copy_from_slice(&tag.to_le_bytes());
-        out[e + 2..e + 4].copy_from_slice(&kind.to_le_bytes());
-        out[e + 4..e + 8].copy_from_slice(&count.to_le_bytes());
-        out[e + 8..e + 12].copy_from_slice(&field.to_le_bytes());
+    align(out, base);
+    let at = u32::try_from(base + out.len()).ok()?;
+    put_directory(out, fields);
+    Some(at)
+}
+
+/// Appends the little-endian directory of `entries` (tag, type, count, value or offset) to
+/// `out`: in tag order, as TIFF requires, and no next directory.
+pub(super) fn put_directory(out: &mut Vec<u8>, mut entries: Vec<(u16, u16, u32, u32)>) {
+    entries.sort_by_key(|e| e.0);
+    out.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+    for (tag, kind, count, value) in entries {
+        out.extend_from_slice(&tag.to_le_bytes());
+        out.extend_from_slice(&kind.to_le_bytes());
+        out.extend_from_slice(&count.to_le_bytes());
+        out.extend_from_slice(&value.to_le_bytes());
     }
-    u32::try_from(base + at).ok()
+    out.extend_from_slice(&0u32.to_le_bytes());
 }
 
 /// Writes what `entries` hold outside their 4-byte fields (longer values, pointed-to directories)

@@ -9,7 +9,7 @@ use std::path::Path;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder, ImageFormat};
 
-use super::exif_dirs::{entries_of_block, write_values, Entry};
+use super::exif_dirs::{entries_of_block, put_directory, write_values, Entry};
 use super::metadata::{jpeg_with, Metadata};
 use super::{alloc_error, frame_bytes, Image, PixelFormat};
 use crate::error::{Error, Result};
@@ -493,20 +493,6 @@ fn tiff<'a>(img: &'a Image, carried: &TiffCarried, path: &Path) -> Result<Vec<Co
         Cow::Borrowed(&img.data[..]),
         Cow::Owned(tail),
     ])
-}
-
-/// Appends the little-endian directory of `entries` (tag, type, count, value or offset) to
-/// `out`: in tag order, as TIFF requires, and no next directory.
-fn put_directory(out: &mut Vec<u8>, mut entries: Vec<(u16, u16, u32, u32)>) {
-    entries.sort_by_key(|e| e.0);
-    out.extend_from_slice(&(entries.len() as u16).to_le_bytes());
-    for (tag, kind, count, value) in entries {
-        out.extend_from_slice(&tag.to_le_bytes());
-        out.extend_from_slice(&kind.to_le_bytes());
-        out.extend_from_slice(&count.to_le_bytes());
-        out.extend_from_slice(&value.to_le_bytes());
-    }
-    out.extend_from_slice(&0u32.to_le_bytes());
 }
 
 /// A binary PNM file: `P5` (gray) or `P6` (RGB), or `P7` (PAM, any type) when `pam`; maxval 255 or
