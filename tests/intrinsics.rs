@@ -96,6 +96,17 @@ fn right_views_match_opencv() {
     check_against_opencv("right", OPENCV_RIGHT);
 }
 
+/// The first `count` views damaged as a cut edge damages them: the first row's first four corners
+/// 6 px further out.
+fn cut_edges(found: &mut plumbline::intrinsics::BoardViews, count: usize) {
+    for v in found.views.iter_mut().take(count) {
+        let out = (v.pixels[0] - v.pixels[9]).normalize() * 6.0;
+        for p in v.pixels.iter_mut().take(4) {
+            *p += out;
+        }
+    }
+}
+
 /// Views whose corners fit badly (a board cut off at the frame's edge: its outer corners a few
 /// pixels out) are left out of the fit and named; three among thirteen moved cy by 2 px, exit 0.
 #[test]
@@ -106,13 +117,7 @@ fn views_whose_corners_fit_badly_are_left_out_and_named() {
     let reference = calibrate_views(clean.clone(), LensModel::Division).expect("clean fit");
     assert!(reference.not_found.is_empty(), "{:?}", reference.not_found);
     let mut damaged = clean;
-    for v in damaged.views.iter_mut().take(3) {
-        // The first row's first four corners 6 px further out, as a cut edge puts them.
-        let out = (v.pixels[0] - v.pixels[9]).normalize() * 6.0;
-        for p in v.pixels.iter_mut().take(4) {
-            *p += out;
-        }
-    }
+    cut_edges(&mut damaged, 3);
     let names: Vec<String> = damaged
         .views
         .iter()
@@ -138,6 +143,68 @@ fn views_whose_corners_fit_badly_are_left_out_and_named() {
         a.cy,
         b.fx,
         b.cy
+    );
+}
+
+/// With most views bad (eight of thirteen cut off) the views that fit well still set the bar:
+/// the bad ones are left out (measured against the median, a bad view's own error, none was:
+/// RMS 1.37 px, fx 2% off, exit 0).
+#[test]
+fn most_views_fitting_badly_are_still_left_out() {
+    use plumbline::intrinsics::{calibrate_views, find_boards};
+    let clean = find_boards(&views("left"), 9, 6, 0.025).expect("boards");
+    let reference = calibrate_views(clean.clone(), LensModel::Division).expect("clean fit");
+    assert!(reference.poor_fit.is_none(), "{:?}", reference.poor_fit);
+    let mut damaged = clean;
+    cut_edges(&mut damaged, 8);
+    let fit = calibrate_views(damaged, LensModel::Division).expect("fit");
+    assert_eq!(fit.result.per_view.len(), 5, "{:?}", fit.not_found);
+    let (a, b) = (&fit.result.camera, &reference.result.camera);
+    assert!(
+        ((a.fx - b.fx) / b.fx).abs() < 0.01 && fit.result.rms_px < 0.5,
+        "fx {} against {}, rms {}",
+        a.fx,
+        b.fx,
+        fit.result.rms_px
+    );
+    assert!(fit.poor_fit.is_none(), "{:?}", fit.poor_fit);
+}
+
+/// Corners blurred everywhere (every corner 2 px astray, no view worse than the rest) fit at an
+/// RMS over 1 px: the camera is written, and a warning names the fit as poor and its worst views.
+#[test]
+fn a_poor_fit_is_reported_with_its_worst_views() {
+    use plumbline::intrinsics::{calibrate_views, find_boards, POOR_FIT_RMS_PX};
+    let mut found = find_boards(&views("left"), 9, 6, 0.025).expect("boards");
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+    let mut uniform = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    for v in found.views.iter_mut() {
+        for p in v.pixels.iter_mut() {
+            p.x += 6.0 * uniform();
+            p.y += 6.0 * uniform();
+        }
+    }
+    let fit = calibrate_views(found, LensModel::Division).expect("fit");
+    assert!(
+        fit.result.rms_px > POOR_FIT_RMS_PX,
+        "rms {}",
+        fit.result.rms_px
+    );
+    let warning = fit.poor_fit.expect("a poor-fit warning");
+    let worst = fit
+        .result
+        .per_view
+        .iter()
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("views");
+    assert!(
+        warning.contains("poorly") && warning.contains(worst.0.as_str()),
+        "{warning}"
     );
 }
 
@@ -285,6 +352,84 @@ fn render_board(
         }
     }
     img
+}
+
+/// A fisheye of about 165 degrees calibrated with a model that cannot follow it (radtan, the
+/// paper's division): the camera is written, exit 0, but stderr warns that the fit is poor and
+/// names its worst views (a fit at 1.3 px RMS with fx 14% off and cx 91 px off said nothing). The
+/// equidistant model fits the same views (from Zhang's pinhole start alone it stayed at 2.4 px,
+/// fx 11x off).
+#[test]
+fn a_model_that_cannot_follow_the_lens_is_warned_of() {
+    let truth = Camera::new(
+        640,
+        480,
+        275.0,
+        275.0,
+        321.0,
+        239.0,
+        Distortion::Equidistant {
+            coefficients: [0.0; 4],
+        },
+    )
+    .expect("camera");
+    let (cols, rows, square) = (9, 6, 0.03);
+    let dir = TempDir::new("fisheye_misfit");
+    let mut files = Vec::new();
+    let centre = Vector3::new(4.0 * square, 2.5 * square, 0.0);
+    // Boards around the axis, their centres up to 55 degrees off it, each turned most of the way
+    // to face the camera, so that their outer corners reach 75-80 degrees.
+    for k in 0..10 {
+        let a = k as f64;
+        let (phi, alpha) = (a * 2.4, [0.0, 0.6, 0.85, 0.95][k % 4]);
+        let r = rot_z(phi) * rot_y(0.8 * alpha) * rot_z(0.3 * a - phi);
+        let c = Vector3::new(
+            alpha.sin() * phi.cos(),
+            alpha.sin() * phi.sin(),
+            alpha.cos(),
+        ) * 0.3;
+        let t = c - r * centre;
+        let p = dir.join(&format!("board{k:02}.png"));
+        write_image(
+            &render_board(&truth, &r, &t, cols, rows, square, k as u64),
+            &p,
+        )
+        .expect("write");
+        files.push(p);
+    }
+    for model in ["radtan", "division"] {
+        let out = dir.join(&format!("{model}.json"));
+        let run = Cmd::calibrate_camera(dir.path(), "9x6", "0.03", &out, &files)
+            .flag("--model", model)
+            .ok();
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        eprintln!("{model}: {stdout}{stderr}");
+        assert!(out.exists(), "{model}: camera written");
+        let warning = stderr
+            .lines()
+            .find(|l| l.starts_with("warning: "))
+            .unwrap_or_else(|| panic!("{model}: no warning: {stderr}"));
+        assert!(
+            warning.contains(&format!("the {model} model poorly"))
+                && warning.contains("board0")
+                && warning.contains("--model equidistant"),
+            "{warning}"
+        );
+    }
+    // The model it names fits the same views, without a warning.
+    let out = dir.join("equidistant.json");
+    let run = Cmd::calibrate_camera(dir.path(), "9x6", "0.03", &out, &files)
+        .flag("--model", "equidistant")
+        .ok();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!stderr.contains("warning"), "{stderr}");
+    let cam = io::read_camera(&out).expect("camera");
+    assert!(
+        ((cam.fx - truth.fx) / truth.fx).abs() < SYNTH_FOCAL_TOLERANCE,
+        "fx {}",
+        cam.fx
+    );
 }
 
 #[test]

@@ -60,6 +60,9 @@ pub(crate) fn run_calibrate(a: CalibrateArgs, out: &mut dyn Write) -> Result<()>
         let _ = writeln!(std::io::stderr(), "note: {n}");
     }
     write_calibrated_camera(&a.output, &cal, (cols, rows, a.square))?;
+    if let Some(w) = &cal.poor_fit {
+        let _ = writeln!(std::io::stderr(), "warning: {w}");
+    }
     let r = &cal.result;
     let names = r.parameter_names();
     let values = r.parameters();

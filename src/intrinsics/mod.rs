@@ -34,15 +34,30 @@ pub struct BoardCalibration {
     /// Images in which the board was not found, or whose board was left out of the fit as fitting
     /// badly ([`calibrate_views`]): one line each, naming the file.
     pub not_found: Vec<String>,
+    /// Where the fit's RMS reprojection error is over [`POOR_FIT_RMS_PX`]: one sentence saying so
+    /// and naming the views that fit worst (the calibration is still returned; the CLI prints it
+    /// as a warning).
+    pub poor_fit: Option<String>,
 }
 
 /// A view is left out of the fit where its largest corner error is over this many times the
-/// median of the views' largest errors (and over [`OUTLIER_MIN_PX`]): a board cut off at the
-/// frame's edge, or one whose corners were found wrongly, fits at 5-7 px where the others fit at
-/// 0.4-0.6 px, and three such views among thirteen moved cy by 2 px with exit 0.
+/// lower quartile of the views' largest errors (and over [`OUTLIER_MIN_PX`]): a board cut off at
+/// the frame's edge, or one whose corners were found wrongly, fits at 5-7 px where the others fit
+/// at 0.4-0.6 px, and three such views among thirteen moved cy by 2 px with exit 0. The lower
+/// quartile, not the median, so that the rule holds while up to three quarters of the views are
+/// bad (with seven of thirteen the median was itself a bad view's and nothing was left out).
 pub const OUTLIER_RATIO: f64 = 6.0;
 /// The least largest corner error, pixels, of a view left out of the fit.
 pub const OUTLIER_MIN_PX: f64 = 2.0;
+
+/// An RMS reprojection error over this many pixels is reported as a poor fit
+/// ([`BoardCalibration::poor_fit`]): sharp boards fit at 0.1-0.5 px (OpenCV's sample views at
+/// 0.15-0.2); over 1 px the corners are blurred, cut off or found wrongly, the board's size or
+/// flatness is off, or the lens is beyond the model.
+pub const POOR_FIT_RMS_PX: f64 = 1.0;
+
+/// How many of the worst-fitting views a poor-fit warning names.
+const POOR_FIT_VIEWS_NAMED: usize = 3;
 
 /// The boards found in a set of photos.
 #[derive(Debug, Clone)]
@@ -69,7 +84,8 @@ pub fn calibrate_from_boards(
 }
 
 /// Calibrates with the lens `model` from the boards `found`; views whose corners fit badly
-/// (largest error over [`OUTLIER_RATIO`] times the views' median and over [`OUTLIER_MIN_PX`]) are
+/// (largest error over [`OUTLIER_RATIO`] times the views' lower quartile and over
+/// [`OUTLIER_MIN_PX`]) are
 /// left out and the rest fitted again, while three or more remain, each named in
 /// [`BoardCalibration::not_found`].
 pub fn calibrate_views(found: BoardViews, model: LensModel) -> Result<BoardCalibration> {
@@ -78,8 +94,8 @@ pub fn calibrate_views(found: BoardViews, model: LensModel) -> Result<BoardCalib
     let mut not_found = found.not_found;
     let mut largest: Vec<f64> = result.per_view.iter().map(|v| v.2).collect();
     largest.sort_by(f64::total_cmp);
-    let median = largest.get(largest.len() / 2).copied().unwrap_or(0.0);
-    let limit = (OUTLIER_RATIO * median).max(OUTLIER_MIN_PX);
+    let quartile = largest.get(largest.len() / 4).copied().unwrap_or(0.0);
+    let limit = (OUTLIER_RATIO * quartile).max(OUTLIER_MIN_PX);
     let bad: Vec<(String, f64)> = result
         .per_view
         .iter()
@@ -96,12 +112,45 @@ pub fn calibrate_views(found: BoardViews, model: LensModel) -> Result<BoardCalib
         not_found.extend(bad.iter().map(|(name, max)| {
             format!(
                 "{name}: left out of the fit: its corners fit badly (largest error {max:.2} px, \
-                 against a median of {median:.2} px over the views): a board cut off at the \
-                 frame's edge, or found wrongly"
+                 where a quarter of the views fit within {quartile:.2} px): a board cut off at \
+                 the frame's edge, found wrongly, or beyond what the {model} model follows"
             )
         }));
     }
-    Ok(BoardCalibration { result, not_found })
+    let poor_fit = poor_fit(&result);
+    Ok(BoardCalibration {
+        result,
+        not_found,
+        poor_fit,
+    })
+}
+
+/// The poor-fit sentence of [`BoardCalibration::poor_fit`], where the RMS is over
+/// [`POOR_FIT_RMS_PX`].
+fn poor_fit(result: &zhang::IntrinsicCalibration) -> Option<String> {
+    if result.rms_px <= POOR_FIT_RMS_PX {
+        return None;
+    }
+    let mut views: Vec<&(String, f64, f64)> = result.per_view.iter().collect();
+    views.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let worst: Vec<String> = views
+        .iter()
+        .take(POOR_FIT_VIEWS_NAMED)
+        .map(|v| format!("{} (rms {:.2} px)", v.0, v.1))
+        .collect();
+    let lens = if result.model == LensModel::Equidistant {
+        "a lens beyond the model"
+    } else {
+        "a lens the model cannot follow (a fisheye: --model equidistant)"
+    };
+    Some(format!(
+        "the corners fit the {} model poorly: RMS reprojection error {:.2} px, over {POOR_FIT_RMS_PX} \
+         px (sharp boards fit within 0.5 px); worst views {}: check them for blur, a board cut off \
+         or bent, or {lens}",
+        result.model,
+        result.rms_px,
+        worst.join(", ")
+    ))
 }
 
 /// Refuses images of more than one size, naming the first whose size most of the others do not

@@ -11,7 +11,9 @@
 //!    camera model the rest of plumbline uses ([`Camera::project`]). A step that would make the
 //!    camera fold over the image ([`Camera::validate`]) is refused like one that raises the cost.
 //!    The rational model (`radtan8`), badly conditioned with few views, starts from the
-//!    five-coefficient fit with `k4 = k5 = k6 = 0`.
+//!    five-coefficient fit with `k4 = k5 = k6 = 0`. The equidistant model also starts from
+//!    cv::fisheye's start (a pure equidistant lens centred on the frame, poses from the corners'
+//!    rays) and keeps the better fit: a wide fisheye's corners leave Zhang's pinhole start far off.
 //! 5. Uncertainty: `sigma^2 (J^T J)^-1` with `sigma^2 = SSR / (2N - p)`; per-view RMS errors.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3, SVD};
@@ -212,8 +214,8 @@ const OUTSIDE_DOMAIN_PX: f64 = 1e6;
 /// to trim an extrapolation beyond the board's corners: over both the calibration is refused, with
 /// the free fit's reason. (A wide fisheye whose corners lie beyond
 /// [`crate::geometry::lens::MAX_RAY_ANGLE_DEG`], fitted inside it, gave 47% of the true focal
-/// length at 1.90 px against the free fit's 0.48; a rational lens fitted with five radtan
-/// coefficients, 0.083 px against 0.060 and its focal length within 0.6%, is kept.)
+/// length at 1.90 px against the free fit's 0.48; a rational lens fitted with five radtan coefficients, 0.083 px against 0.060 and
+/// its focal length within 0.6%, is kept.)
 const MAX_HELD_RMS_RATIO: f64 = 2.0;
 /// See [`MAX_HELD_RMS_RATIO`], pixels.
 const MAX_HELD_EXTRA_RMS_PX: f64 = 0.5;
@@ -400,8 +402,8 @@ fn refine(mut p: DVector<f64>, views: &[BoardView], layout: &Layout, constrained
 /// back towards `p`'s as little as keeps the camera valid (by [`BOUNDARY_BISECTIONS`] bisections).
 ///
 /// Refused when the valid camera reprojects the corners more than [`MAX_HELD_RMS_RATIO`] times and
-/// [`MAX_HELD_EXTRA_RMS_PX`] worse than the free fit: the views need a camera plumbline cannot use,
-/// and the valid one is not the lens.
+/// [`MAX_HELD_EXTRA_RMS_PX`] worse than the free fit (the views need a camera plumbline cannot use,
+/// and the valid one is not the lens), or when no valid camera is reached.
 fn refine_valid(p: DVector<f64>, views: &[BoardView], layout: &Layout) -> Result<Refined> {
     let free = refine(p.clone(), views, layout, false);
     let Err(why) = layout.camera(&free.p).validate("the fitted camera") else {
@@ -435,28 +437,105 @@ fn refine_valid(p: DVector<f64>, views: &[BoardView], layout: &Layout) -> Result
     }
     let corners = (free.r.len() / 2).max(1) as f64;
     let rms = |cost: f64| (cost / corners).sqrt();
+    let f = layout.camera(&free.p);
+    // Corners the free fit throws beyond its model's domain stand at OUTSIDE_DOMAIN_PX: counted
+    // apart, not in the RMS.
+    let outside = free
+        .r
+        .as_slice()
+        .chunks(2)
+        .filter(|c| c[0].hypot(c[1]) >= 0.5 * OUTSIDE_DOMAIN_PX)
+        .count();
+    let inside: f64 = free
+        .r
+        .as_slice()
+        .chunks(2)
+        .map(|c| c[0] * c[0] + c[1] * c[1])
+        .filter(|e| e.sqrt() < 0.5 * OUTSIDE_DOMAIN_PX)
+        .sum();
+    let beyond = if outside > 0 {
+        format!(", {outside} corners beyond the model's reach left out of it")
+    } else {
+        String::new()
+    };
+    let unusable = format!(
+        "the board views fit fx={:.1}, fy={:.1} (RMS {:.3} px{beyond}), a camera plumbline \
+         cannot use ({why})",
+        f.fx,
+        f.fy,
+        (inside / (corners - outside as f64).max(1.0)).sqrt()
+    );
     match best {
         Some(held)
             if rms(held.cost) > MAX_HELD_RMS_RATIO * rms(free.cost)
                 && rms(held.cost) > rms(free.cost) + MAX_HELD_EXTRA_RMS_PX =>
         {
-            let (f, h) = (layout.camera(&free.p), layout.camera(&held.p));
-            Err(Error::Degenerate(format!(
-                "the board views fit fx={:.1}, fy={:.1} (RMS {:.3} px), a camera plumbline cannot \
-                 use ({why}); the nearest usable {} camera (fx={:.1}, fy={:.1}) reprojects them \
-                 with RMS {:.3} px, so it would not describe this lens",
-                f.fx,
-                f.fy,
-                rms(free.cost),
-                layout.model,
-                h.fx,
-                h.fy,
-                rms(held.cost)
-            )))
+            let h = layout.camera(&held.p);
+            Err(Error::invalid(
+                format!("--model {}", layout.model),
+                format!(
+                    "{unusable}; the nearest usable {} camera (fx={:.1}, fy={:.1}) reprojects \
+                     them with RMS {:.3} px, so it would not describe this lens",
+                    layout.model,
+                    h.fx,
+                    h.fy,
+                    rms(held.cost)
+                ),
+            ))
         }
         Some(held) => Ok(Refined { iterations, ..held }),
-        None => Ok(Refined { iterations, ..free }),
+        // No valid camera reached from either start (one that starts invalid, as the fisheye
+        // start of a wide frame does, stays so).
+        None => Err(Error::invalid(
+            format!("--model {}", layout.model),
+            unusable,
+        )),
     }
+}
+
+/// Focal length of the fisheye start, as the frame's longer side over this (cv::fisheye's start:
+/// a 180-degree circle as wide as the frame).
+const FISHEYE_START_FOCAL_DIVISOR: f64 = std::f64::consts::PI;
+/// Corners farther off the axis than this, radians, at the fisheye start are left out of their
+/// view's starting pose (their pinhole points run off to infinity at 90 degrees).
+const FISHEYE_START_MAX_ANGLE: f64 = 1.4;
+
+/// The equidistant fit's second start, the one cv::fisheye takes: a pure equidistant lens (no
+/// coefficients) of focal length the frame's longer side over [`FISHEYE_START_FOCAL_DIVISOR`]
+/// centred, and each view's pose from the homography between its board and its corners' rays.
+/// `None` where a view has too few corners within [`FISHEYE_START_MAX_ANGLE`] or no homography.
+/// (Zhang's closed form on the raw corners of a 165-degree fisheye gave fx = 3108 for 275, and the
+/// refinement stayed there at 2.4 px RMS; from this start it reached 0.06 px, as cv::fisheye.)
+fn fisheye_start(views: &[BoardView], width: u32, height: u32) -> Option<DVector<f64>> {
+    let f = f64::from(width.max(height)) / FISHEYE_START_FOCAL_DIVISOR;
+    let (cx, cy) = (
+        (f64::from(width) - 1.0) / 2.0,
+        (f64::from(height) - 1.0) / 2.0,
+    );
+    let mut p = vec![f, f, cx, cy];
+    p.extend([0.0; 4]);
+    for v in views {
+        let (board, rays): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = v
+            .board
+            .iter()
+            .zip(&v.pixels)
+            .filter_map(|(b, px)| {
+                let m = Vector2::new((px.x - cx) / f, (px.y - cy) / f);
+                let theta = m.norm();
+                let scale = if theta > 0.0 {
+                    theta.tan() / theta
+                } else {
+                    1.0
+                };
+                (theta < FISHEYE_START_MAX_ANGLE).then_some((*b, m * scale))
+            })
+            .unzip();
+        let h = homography(&board, &rays)?;
+        let (r, t) = pose_from(&Matrix3::identity(), &h)?;
+        p.extend(so3_log(&r).iter());
+        p.extend(t.iter());
+    }
+    Some(DVector::from_vec(p))
 }
 
 /// The least angle, degrees, between the board's normals in two of the views (their largest
@@ -523,32 +602,48 @@ pub fn calibrate_intrinsics(
              more about both axes"
         )));
     }
-    let k = closed_form_k(&hs).ok_or_else(|| {
+    let closed_form = closed_form_k(&hs).ok_or_else(|| {
         Error::Degenerate(
             "the board views do not determine K: Zhang's closed form found no camera (tilt the \
              board differently between views; a lens too distorted for a pinhole start, such as \
              a wide fisheye, fails here too: use views where the board fills less of the frame)"
                 .into(),
         )
-    })?;
+    });
     // The rational model starts from the standard model's fit.
     let first = match model {
         LensModel::RadTan8 => LensModel::RadTan,
         m => m,
     };
-    let mut p = vec![k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]];
-    p.extend(first.start());
-    for h in &hs {
-        let (r, t) = pose_from(&k, h).ok_or_else(|| Error::Degenerate("singular K".into()))?;
-        p.extend(so3_log(&r).iter());
-        p.extend(t.iter());
-    }
     let stage = Layout {
         model: first,
         width,
         height,
     };
-    let mut refined = refine_valid(DVector::from_vec(p), views, &stage)?;
+    let zhang = closed_form.and_then(|k| {
+        let mut p = vec![k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]];
+        p.extend(first.start());
+        for h in &hs {
+            let (r, t) = pose_from(&k, h).ok_or_else(|| Error::Degenerate("singular K".into()))?;
+            p.extend(so3_log(&r).iter());
+            p.extend(t.iter());
+        }
+        refine_valid(DVector::from_vec(p), views, &stage)
+    });
+    // A fisheye's corners bend too far for a pinhole start: the equidistant fit also starts from
+    // cv::fisheye's, and keeps the better of the two.
+    let fisheye = (model == LensModel::Equidistant)
+        .then(|| fisheye_start(views, width, height))
+        .flatten()
+        .map(|p| refine_valid(p, views, &stage));
+    let mut refined = match (zhang, fisheye) {
+        (Ok(a), Some(Ok(b))) if b.cost < a.cost && stage.valid(&b.p) => b,
+        (Ok(a), _) => a,
+        (Err(_), Some(Ok(b))) => b,
+        // Where neither start gives a usable camera, the fisheye start's reason: its free fit
+        // is the lens (Zhang's start, stuck, named a focal length 20% off).
+        (Err(_), Some(Err(e))) | (Err(e), None) => return Err(e),
+    };
     let layout = Layout {
         model,
         width,
