@@ -632,8 +632,9 @@ pub fn image_files(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
 /// natural name order ([`natural_order`]): a batch names the ones that have a reading but are not
 /// frames. Hidden names (a leading `.`: macOS's `._view01.jpg` AppleDouble
 /// files on FAT, exFAT and network shares, editors' and plumbline's own temporaries) are not
-/// frames and are left out, so they never take a frame's place in a timed batch.
-pub(crate) fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
+/// frames and are left out, so they never take a frame's place in a timed batch. What a batch of
+/// `correct --input` goes through; an embedder's own batch does well to go through the same.
+pub fn image_entries(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut files: Vec<_> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))

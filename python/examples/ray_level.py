@@ -40,25 +40,31 @@ class Leveller:
             frame = plumbline.read_image(path)
             levelled = self.corrector.correct(frame, float(theta), float(phi))
             target = self.output_dir / os.path.basename(path)
-            plumbline.write_image(target, levelled)
+            # The input's ICC profile and EXIF carried over, as the command line carries them.
+            plumbline.write_image(target, levelled, metadata_from=path)
             written.append(str(target))
         return {"output": np.array(written)}
 
 
-IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".pnm", ".pgm", ".ppm", ".pam"}
-
-
 def frames(input_dir, readings):
-    """The image files of `input_dir`, in name order, each with its reading from `readings` (joined
-    by file name); a frame without a reading is refused by name, as the command-line batch refuses
-    it."""
+    """The frames of `input_dir` in the command-line batch's order (`plumbline.batch_entries`: the
+    JPEG names .jfif/.jpe/.jif too, hidden names such as macOS's `._a.jpg` left out, frame2 before
+    frame10), each with its reading from `readings` (joined by file name). As the command-line batch,
+    a frame without a reading is refused by name, and so is an entry with a reading that is not a
+    frame plumbline reads (a .webp, a folder)."""
     by_name = {name: (theta, phi) for name, theta, phi in plumbline.read_readings(readings)}
     rows = []
-    for path in sorted(pathlib.Path(input_dir).iterdir()):
-        if path.suffix.lower() not in IMAGE_EXTENSIONS or not path.is_file():
-            continue
+    for path in map(pathlib.Path, plumbline.batch_entries(input_dir)):
+        readable = path.suffix.lower().lstrip(".") in plumbline.IMAGE_EXTENSIONS and path.is_file()
         if path.name not in by_name:
-            raise ValueError(f"frame {path.name}: has no reading in {readings}")
+            if readable:
+                raise ValueError(f"frame {path.name}: has no reading in {readings}")
+            continue
+        if not readable:
+            raise ValueError(
+                f"frame {path.name}: has a reading in {readings} but is not an image file plumbline "
+                f"reads ({', '.join(plumbline.IMAGE_EXTENSIONS)})"
+            )
         theta, phi = by_name[path.name]
         rows.append({"path": str(path), "theta": theta, "phi": phi})
     return rows
@@ -114,12 +120,21 @@ def main():
     p.add_argument("--address", default=None, help="a running Ray cluster (default: start a local one)")
     p.add_argument("--loop", action="store_true", help="also time the single-process loop")
     a = p.parse_args()
-    import ray
-
     check_output_folder(a.input, a.output)
     if a.loop:
         check_output_folder(a.input, a.output + "-loop")
     items = frames(a.input, a.readings)
+    try:
+        import ray
+    except ImportError:
+        if not a.loop:
+            raise SystemExit(
+                "ray_level.py: Ray is not installed (pip install 'ray[data]'); "
+                "--loop levels the frames in this process without it"
+            ) from None
+        print("ray_level.py: Ray is not installed (pip install 'ray[data]'): the loop only")
+        time_the_loop(items, a)
+        return
     if a.address:
         ray.init(address=a.address)
     else:
@@ -136,10 +151,15 @@ def main():
     print(f"ray: {len(out)} frames in {ray_s:.2f} s, {len(out) / ray_s:.2f} frames/s on {a.workers} workers")
     ray.shutdown()
     if a.loop:
-        t = time.perf_counter()
-        loop = level_in_a_loop(items, a.camera, a.calib, a.output + "-loop", a.backend)
-        loop_s = time.perf_counter() - t
-        print(f"loop: {len(loop)} frames in {loop_s:.2f} s, {len(loop) / loop_s:.2f} frames/s in one process")
+        time_the_loop(items, a)
+
+
+def time_the_loop(items, a):
+    """Levels `items` in this process into the folder `--output` + "-loop", printing the rate."""
+    t = time.perf_counter()
+    loop = level_in_a_loop(items, a.camera, a.calib, a.output + "-loop", a.backend)
+    loop_s = time.perf_counter() - t
+    print(f"loop: {len(loop)} frames in {loop_s:.2f} s, {len(loop) / loop_s:.2f} frames/s in one process")
 
 
 if __name__ == "__main__":

@@ -7,11 +7,13 @@ lines and ``calibrate`` fits the mounting rotation R_ic from them. See the READM
 """
 
 from ._plumbline import (
+    IMAGE_EXTENSIONS,
     Calibration,
     Camera,
     Corrector,
     Detector,
     __version__,
+    batch_entries,
     calibrate,
     detect,
     read_image,
@@ -20,11 +22,13 @@ from ._plumbline import (
 )
 
 __all__ = [
+    "IMAGE_EXTENSIONS",
     "Calibration",
     "Camera",
     "Corrector",
     "Detector",
     "__version__",
+    "batch_entries",
     "calibrate",
     "detect",
     "read_image",

@@ -1,17 +1,20 @@
 """Type stubs of plumbline (the Rust extension plumbline._plumbline)."""
 
 import os
+import pathlib
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "IMAGE_EXTENSIONS",
     "Calibration",
     "Camera",
     "Corrector",
     "Detector",
     "__version__",
+    "batch_entries",
     "calibrate",
     "detect",
     "read_image",
@@ -92,10 +95,12 @@ class Corrector:
         calibration: Calibration,
         backend: str = "auto",
         canvas: str = "same",
+        max_megapixels: float = 100.0,
     ) -> "Corrector":
         """backend: "gpu", "cpu" or "auto" (the GPU when an adapter opens, else the CPU); canvas:
         "same" (the input's size), "fit" (the whole levelled frame) or "crop" (the largest rectangle
-        without empty pixels)."""
+        without empty pixels); max_megapixels: the largest canvas made, as the command line's
+        --max-megapixels (a "fit" canvas of a tilted or wide-lens view is larger than its frame)."""
     @property
     def backend(self) -> str:
         """What levels the frames: "cpu" or the GPU adapter's name."""
@@ -154,16 +159,25 @@ def detect(
 
 def calibrate(
     camera: Camera,
-    views: Sequence[Tuple[float, float, npt.ArrayLike]],
+    views: Sequence[Union[Tuple[float, float, npt.ArrayLike], List[Any]]],
     robust: bool = True,
 ) -> Calibration:
     """Fits R_ic from views, each (theta_deg, phi_deg, lines), lines an (N, 4) array of raw pixel
     endpoints of plumb lines (as `detect` returns). `robust` (the command-line tool's default)
     rejects lines that are not plumb; False uses every line as given."""
 
-def read_image(path: Union[str, os.PathLike[str]], max_megapixels: int = 100) -> _Frame:
+def read_image(path: Union[str, os.PathLike[str]], max_megapixels: float = 100.0) -> _Frame:
     """Reads an image file (PNG, JPEG, TIFF, PNM) as an array, keeping its pixel type: (H, W) for
     gray, else (H, W, C). Damaged or truncated files are refused, never padded."""
+
+IMAGE_EXTENSIONS: List[str]
+"""The file extensions a batch takes as frames (lower case, no dot)."""
+
+def batch_entries(folder: Union[str, os.PathLike[str]]) -> List[pathlib.Path]:
+    """The entries of `folder` that a batch (`plumbline correct --input`) takes as frames, in its
+    order: files with an image extension and entries of image formats plumbline does not read
+    (which a batch names as failed where they have a reading), hidden names left out, in natural
+    order (frame2 before frame10), as paths under `folder`."""
 
 def read_readings(path: Union[str, os.PathLike[str]]) -> List[Tuple[str, float, float]]:
     """Reads a readings CSV keyed by image (image,theta,phi; decimal degrees or DMS) as a list of

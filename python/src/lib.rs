@@ -52,11 +52,13 @@ fn py_error(e: Error) -> PyErr {
             }
             _ => PyOSError::new_err(message),
         },
-        Error::NoAdapter(_)
-        | Error::RequestDevice(_)
-        | Error::Poll(_)
-        | Error::Gpu(_)
-        | Error::DeviceLimit(_) => PyRuntimeError::new_err(message),
+        // The library's hint names the command line's flag; here it is the argument.
+        Error::DeviceLimit(_) => PyRuntimeError::new_err(
+            message.replace("(--backend cpu)", "(backend=\"cpu\", or \"auto\")"),
+        ),
+        Error::NoAdapter(_) | Error::RequestDevice(_) | Error::Poll(_) | Error::Gpu(_) => {
+            PyRuntimeError::new_err(message)
+        }
         // A setting is named by the argument that set it ("min_length: minimum line length must
         // be > 0, got -5"), as the command-line tool names its flag.
         Error::Setting { field, .. } => match argument_for_setting(field) {
@@ -78,6 +80,17 @@ fn argument_for_setting(field: &str) -> Option<&'static str> {
     })
 }
 
+/// The pixels of the budget `max_megapixels` (a number of megapixels above 0, as the command
+/// line's `--max-megapixels` takes it); anything else a `ValueError` naming the argument.
+fn budget_pixels(max_megapixels: f64) -> PyResult<u64> {
+    if !(max_megapixels.is_finite() && max_megapixels > 0.0) {
+        return Err(value_error(format!(
+            "max_megapixels: the frame budget must be > 0 megapixels, got {max_megapixels}"
+        )));
+    }
+    Ok((max_megapixels * 1e6).min(u64::MAX as f64) as u64)
+}
+
 /// A `ValueError` with `message`.
 fn value_error(message: impl Into<String>) -> PyErr {
     PyValueError::new_err(message.into())
@@ -87,6 +100,15 @@ fn value_error(message: impl Into<String>) -> PyErr {
 /// Python or numpy float or int); a bool (`True` is 1 in Python) or anything else is a
 /// `TypeError` naming the argument.
 fn reading(theta_deg: &Bound<'_, PyAny>, phi_deg: &Bound<'_, PyAny>) -> PyResult<Reading> {
+    named_reading(theta_deg, phi_deg, "")
+}
+
+/// [`reading`], its arguments named after `prefix` (`"view 2: "`) in errors.
+fn named_reading(
+    theta_deg: &Bound<'_, PyAny>,
+    phi_deg: &Bound<'_, PyAny>,
+    prefix: &str,
+) -> PyResult<Reading> {
     let degrees = |v: &Bound<'_, PyAny>, name: &str| -> PyResult<f64> {
         let what = || {
             v.get_type()
@@ -96,21 +118,24 @@ fn reading(theta_deg: &Bound<'_, PyAny>, phi_deg: &Bound<'_, PyAny>) -> PyResult
         };
         if v.is_instance_of::<PyBool>() {
             return Err(PyTypeError::new_err(format!(
-                "{name}: expected a number of degrees, got a bool"
+                "{prefix}{name}: expected a number of degrees, got a bool"
             )));
         }
         v.extract::<f64>().map_err(|_| {
             PyTypeError::new_err(format!(
-                "{name}: expected a number of degrees, got {}",
+                "{prefix}{name}: expected a number of degrees, got {}",
                 what()
             ))
         })
     };
-    Reading::new(
+    let (theta, phi) = (
         degrees(theta_deg, "theta_deg")?,
         degrees(phi_deg, "phi_deg")?,
-    )
-    .map_err(py_error)
+    );
+    Reading::new(theta, phi).map_err(|e| match prefix {
+        "" => py_error(e),
+        _ => value_error(format!("{prefix}{e}")),
+    })
 }
 
 /// A 3x3 numpy array of a matrix.
@@ -378,7 +403,14 @@ impl Calibration {
             .collect();
         // Through the file parser, so that a matrix is checked exactly as a file's is.
         let text = serde_json::json!({ "R_ic": rows }).to_string();
-        Calibration::from_text(&text, std::path::Path::new("R_ic"))
+        let mut cal = Calibration::from_text(&text, std::path::Path::new("R_ic"))?;
+        // What to_dict and save give is the rotation used (re-orthonormalised), not the matrix
+        // given: another tool reading the file gets a rotation.
+        let used: Vec<Vec<f64>> = (0..3)
+            .map(|r| (0..3).map(|c| cal.r_ic[(r, c)]).collect())
+            .collect();
+        cal.document = serde_json::json!({ "R_ic": used });
+        Ok(cal)
     }
 
     /// The calibration as a dict with its file's keys (`calibrate`'s whole report for a fit).
@@ -599,6 +631,16 @@ fn float_matrix<'py>(
     cols: usize,
 ) -> PyResult<PyReadonlyArray2<'py, f64>> {
     let numpy = value.py().import("numpy")?;
+    // numpy drops an imaginary part with only a warning.
+    let kind: Option<String> = numpy
+        .call_method1("asarray", (value,))
+        .and_then(|a| a.getattr("dtype")?.getattr("kind")?.extract())
+        .ok();
+    if kind.as_deref() == Some("c") {
+        return Err(value_error(format!(
+            "{name}: holds complex numbers; give real ones"
+        )));
+    }
     let array = numpy
         .call_method1("asarray", (value, "float64"))
         .map_err(|e| value_error(format!("{name}: is not an array of numbers ({e})")))?;
@@ -803,7 +845,7 @@ fn numpy_owned(array: &Bound<'_, PyAny>) -> bool {
             .and_then(|f| f.getattr("owndata"))
             .and_then(|o| o.extract::<bool>())
             .unwrap_or(false);
-        if owns {
+        if owns || rust_owned(&at) {
             return true;
         }
         match at.getattr("base") {
@@ -812,6 +854,17 @@ fn numpy_owned(array: &Bound<'_, PyAny>) -> bool {
         }
     }
     false
+}
+
+/// Whether `obj` is the container of a Rust-owned buffer handed to numpy (rust-numpy's
+/// `PySliceContainer`, the base of every array this package returns): heap memory, as private as
+/// numpy's own (reading the process's mappings for it cost 1-10 ms a call).
+fn rust_owned(obj: &Bound<'_, PyAny>) -> bool {
+    obj.getattr("base")
+        .ok()
+        .filter(|b| !b.is_none())
+        .and_then(|b| b.get_type().qualname().ok())
+        .is_some_and(|n| n == "PySliceContainer")
 }
 
 /// Longest chain of numpy bases [`numpy_owned`] follows.
@@ -872,6 +925,7 @@ struct Corrector {
     /// The arguments it was opened with, for pickling.
     backend_arg: String,
     canvas_arg: String,
+    max_megapixels: f64,
     /// The engine's name and why "auto" fell back, fixed when it opened.
     engine: String,
     fallback: Option<String>,
@@ -885,13 +939,14 @@ impl Corrector {
     /// when an adapter opens, else the CPU); `canvas`: "same" (the input's size), "fit" (the whole
     /// levelled frame) or "crop" (the largest rectangle without empty pixels).
     #[new]
-    #[pyo3(signature = (camera, calibration, backend = "auto", canvas = "same"))]
+    #[pyo3(signature = (camera, calibration, backend = "auto", canvas = "same", max_megapixels = 100.0))]
     fn new(
         py: Python<'_>,
         camera: &Camera,
         calibration: &Calibration,
         backend: &str,
         canvas: &str,
+        max_megapixels: f64,
     ) -> PyResult<Self> {
         let choice: BackendChoice = backend.parse().map_err(py_error)?;
         // Any case, as `backend` is taken.
@@ -908,6 +963,7 @@ impl Corrector {
         let options = CorrectorOptions {
             backend: choice,
             canvas: shape,
+            max_pixels: budget_pixels(max_megapixels)?,
             ..CorrectorOptions::default()
         };
         let (cam, r_ic) = (camera.inner, calibration.r_ic);
@@ -923,6 +979,7 @@ impl Corrector {
             calibration: calibration.clone(),
             backend_arg: backend.to_string(),
             canvas_arg: canvas.to_string(),
+            max_megapixels,
             opened_in: std::process::id(),
         })
     }
@@ -1048,7 +1105,10 @@ impl Corrector {
     fn __reduce__<'py>(
         &self,
         py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Camera, Calibration, String, String))> {
+    ) -> PyResult<(
+        Bound<'py, PyAny>,
+        (Camera, Calibration, String, String, f64),
+    )> {
         Ok((
             py.get_type::<Corrector>().into_any(),
             (
@@ -1056,14 +1116,18 @@ impl Corrector {
                 self.calibration.clone(),
                 self.backend_arg.clone(),
                 self.canvas_arg.clone(),
+                self.max_megapixels,
             ),
         ))
     }
 
     fn __repr__(&self) -> String {
         format!(
-            "Corrector({}x{}, backend={:?})",
-            self.camera.inner.width, self.camera.inner.height, self.engine
+            "Corrector({}x{}, backend={:?}, canvas={:?})",
+            self.camera.inner.width,
+            self.camera.inner.height,
+            self.engine,
+            self.canvas_arg.to_ascii_lowercase()
         )
     }
 }
@@ -1198,20 +1262,33 @@ fn detect<'py>(
 fn calibrate(
     py: Python<'_>,
     camera: &Camera,
-    views: Vec<(f64, f64, Bound<'_, PyAny>)>,
+    views: Vec<Bound<'_, PyAny>>,
     robust: bool,
 ) -> PyResult<Calibration> {
     let mut images = Vec::with_capacity(views.len());
-    for (i, (theta, phi, lines)) in views.iter().enumerate() {
+    for (i, view) in views.iter().enumerate() {
         let name = format!("view {i}");
-        let lines = float_matrix(lines, &format!("{name}: lines"), None, 4)?;
+        // A tuple or a list (views loaded from JSON are lists) of three.
+        let parts: Vec<Bound<'_, PyAny>> = view
+            .extract()
+            .ok()
+            .filter(|p: &Vec<Bound<'_, PyAny>>| p.len() == 3)
+            .ok_or_else(|| {
+                PyTypeError::new_err(format!(
+                    "views[{i}]: expected (theta_deg, phi_deg, lines), got {}",
+                    view.get_type()
+                        .name()
+                        .map(|n| n.to_string())
+                        .unwrap_or_else(|_| "?".into())
+                ))
+            })?;
+        let reading = named_reading(&parts[0], &parts[1], &format!("{name}: "))?;
+        let lines = float_matrix(&parts[2], &format!("{name}: lines"), None, 4)?;
         let shape = lines.shape();
         let a = lines.as_array();
         let lines: Vec<[f64; 4]> = (0..shape[0])
             .map(|r| [a[[r, 0]], a[[r, 1]], a[[r, 2]], a[[r, 3]]])
             .collect();
-        let reading =
-            Reading::new(*theta, *phi).map_err(|e| value_error(format!("{name}: {e}")))?;
         images.push(ImageObservation {
             name,
             reading,
@@ -1263,19 +1340,14 @@ fn image_array<'py>(py: Python<'py>, img: Image) -> PyResult<Bound<'py, PyAny>> 
 #[pyfunction]
 // The default written out, so that help() and inspect show it (a path shows as `...`); it is the
 // library's, as the assertion below keeps it.
-#[pyo3(signature = (path, max_megapixels = 100))]
+#[pyo3(signature = (path, max_megapixels = 100.0))]
 fn read_image<'py>(
     py: Python<'py>,
     path: PathBuf,
-    max_megapixels: i64,
+    max_megapixels: f64,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let Ok(megapixels) = u64::try_from(max_megapixels) else {
-        return Err(value_error(format!(
-            "max_megapixels: must be > 0, got {max_megapixels}"
-        )));
-    };
     let options = plumbline::image::ReadOptions {
-        max_pixels: megapixels.saturating_mul(1_000_000),
+        max_pixels: budget_pixels(max_megapixels)?,
         ..plumbline::image::ReadOptions::default()
     };
     let img =
@@ -1316,6 +1388,15 @@ fn write_image(
     .map_err(py_error)
 }
 
+/// The entries of the folder `folder` that a batch (`plumbline correct --input`) takes as frames, in
+/// its order: files with an image extension (`IMAGE_EXTENSIONS`) and entries of image formats
+/// plumbline does not read (which a batch names as failed where they have a reading), hidden names
+/// left out, in natural order (`frame2` before `frame10`).
+#[pyfunction]
+fn batch_entries(py: Python<'_>, folder: PathBuf) -> PyResult<Vec<PathBuf>> {
+    detached(py, || plumbline::correct::image_entries(&folder)).map_err(py_error)
+}
+
 /// Reads a readings CSV keyed by image (`image,theta,phi`; decimal degrees or DMS, as the
 /// command-line tool reads it) as a list of `(image file name, theta_deg, phi_deg)`.
 #[pyfunction]
@@ -1333,6 +1414,11 @@ fn _plumbline(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // At import, before any adapter is opened: Mesa's stray `error:` lines on stderr.
     plumbline::backend::quiet_device_select();
     m.add_function(wrap_pyfunction!(read_readings, m)?)?;
+    m.add_function(wrap_pyfunction!(batch_entries, m)?)?;
+    m.add(
+        "IMAGE_EXTENSIONS",
+        plumbline::correct::IMAGE_EXTENSIONS.to_vec(),
+    )?;
     m.add_function(wrap_pyfunction!(read_image, m)?)?;
     m.add_function(wrap_pyfunction!(write_image, m)?)?;
     m.add_class::<Camera>()?;

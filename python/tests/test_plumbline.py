@@ -416,8 +416,12 @@ def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
     assert error(ValueError, plumbline.Detector, cam, min_length=-5).startswith("min_length: ")
     image = tmp_path / "one.png"
     plumbline.write_image(image, np.zeros((4, 4), np.uint8))
-    for budget in (0, -1):
+    for budget in (0, -1, float("nan"), float("inf")):
         assert error(ValueError, plumbline.read_image, image, max_megapixels=budget).startswith("max_megapixels: ")
+        assert error(ValueError, plumbline.Corrector, cam, cal, max_megapixels=budget).startswith("max_megapixels: ")
+    # Any budget a number of megapixels can be (an OverflowError naming nothing before).
+    assert plumbline.read_image(image, max_megapixels=2**70).shape == (4, 4)
+    assert plumbline.read_image(image, max_megapixels=0.5).shape == (4, 4)
     assert "fx" in error(ValueError, plumbline.Camera.from_dict, {"width": 320, "height": 240, "fy": 1.0, "cx": 1.0, "cy": 1.0})
     bad = {"width": 320, "height": 240, "fx": float("nan"), "fy": 300.0, "cx": 160.0, "cy": 120.0}
     assert "fx must be a finite number" in error(ValueError, plumbline.Camera.from_dict, bad)
@@ -444,8 +448,45 @@ def test_bad_settings_files_and_matrices_are_refused(small, tmp_path):
     listed = plumbline.Calibration.from_matrix([[1, 0, 0], [0, 0, 1], [0, -1, 0]])
     assert np.array_equal(listed.R_ic, plumbline.Calibration.from_matrix(np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float32)).R_ic)
     assert "not an array of numbers" in error(ValueError, plumbline.Calibration.from_matrix, [[1, 0, 0], [0, 1]])
+    # A matrix a little off a rotation is re-orthonormalised, and what to_dict and save give is
+    # that rotation, not the matrix given (another tool reading the file would get a non-rotation).
+    near = plumbline.Calibration.from_matrix(np.eye(3) + 1e-4)
+    assert np.array_equal(np.array(near.to_dict()["R_ic"]), near.R_ic)
+    near.save(tmp_path / "near.json")
+    saved = np.array(json.loads((tmp_path / "near.json").read_text())["R_ic"])
+    assert np.abs(saved @ saved.T - np.eye(3)).max() < 1e-12
     assert "both" in error(ValueError, plumbline.detect, bars(240, 320), cam, calibration=cal, backend="cpu")
     assert "outside" in error(ValueError, plumbline.Corrector(cam, cal, backend="cpu").homography, 89.0, 60.0)
+
+
+def test_a_fit_canvas_over_the_budget_is_refused_and_the_budget_raised(small):
+    _, cam, cal = small
+    # The "fit" canvas of a tilted view is larger than the frame; a budget under it is refused by
+    # the argument that sets it (which Python lacked: the message named an argument that was not).
+    fit = plumbline.Corrector(cam, cal, backend="cpu", canvas="fit")
+    w, h = fit.output_size(3.0, 2.0)
+    assert w * h > 320 * 240
+    tight = plumbline.Corrector(cam, cal, backend="cpu", canvas="fit", max_megapixels=320 * 240 / 1e6)
+    frame = random_frame((240, 320), np.uint8, 5)
+    assert error(ValueError, tight.correct, frame, 3.0, 2.0).startswith("max_megapixels: ")
+    roomy = plumbline.Corrector(cam, cal, backend="cpu", canvas="fit", max_megapixels=1.0)
+    assert roomy.correct(frame, 3.0, 2.0).shape == (h, w)
+    # Pickled with its budget; its repr names the canvas.
+    again = pickle.loads(pickle.dumps(tight))
+    assert error(ValueError, again.correct, frame, 3.0, 2.0).startswith("max_megapixels: ")
+    assert 'canvas="fit"' in repr(roomy)
+
+
+def test_out_may_be_an_array_this_package_returned(small, tmp_path):
+    # Arrays read_image and correct return are the package's own memory (checked without reading
+    # the process's mappings): levelled into, and refused where they are the frame itself.
+    _, cam, cal = small
+    c = plumbline.Corrector(cam, cal, backend="cpu")
+    plumbline.write_image(tmp_path / "f.png", random_frame((240, 320), np.uint8, 6))
+    frame, out = plumbline.read_image(tmp_path / "f.png"), plumbline.read_image(tmp_path / "f.png")
+    assert c.correct(frame, 1.0, 2.0, out=out) is out
+    assert np.array_equal(out, c.correct(frame, 1.0, 2.0))
+    assert "shares memory" in error(ValueError, c.correct, frame, 1.0, 2.0, out=frame[:, :])
 
 
 def test_angles_are_numbers_of_degrees_not_bools_or_strings(small):
@@ -474,6 +515,29 @@ def test_too_few_lines_and_degenerate_tilts_are_refused(small):
     twice = error(ValueError, plumbline.calibrate, cam, [same[0], same[1], same[0]])
     assert "one view given twice" in twice and "view 0" in twice and "view 2" in twice
     assert "view 1" in error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines), (85.0, 80.0, lines)])
+    # Readings are checked as correct() checks them, named by view: True reached the solver as 1.
+    assert "view 0: theta_deg" in error(TypeError, plumbline.calibrate, cam, [(True, 2.0, lines)])
+    assert "view 0: phi_deg" in error(TypeError, plumbline.calibrate, cam, [(1.0, "1.5", lines)])
+    # Views loaded from JSON are lists: the same views; anything else is named.
+    assert error(ValueError, plumbline.calibrate, cam, [[1.0, 2.0, lines.tolist()]]) == message
+    assert "views[1]" in error(TypeError, plumbline.calibrate, cam, [(1.0, 2.0, lines), (1.0, 2.0)])
+    # Complex endpoints lost their imaginary parts with only numpy's warning.
+    assert "complex" in error(ValueError, plumbline.calibrate, cam, [(1.0, 2.0, lines + 1j)])
+
+
+def test_batch_entries_are_the_command_line_batch_frames(tmp_path):
+    # The entries a batch takes, in its natural order, as paths under the folder: hidden names and
+    # other files left out; formats plumbline does not read and a folder with an image's name kept
+    # (the batch names them failed where they have a reading, so the caller checks is_file()).
+    for name in ("f10.png", "f2.JPG", ".hidden.png", "notes.txt", "g.webp"):
+        (tmp_path / name).write_bytes(b"")
+    (tmp_path / "sub.png").mkdir()
+    got = plumbline.batch_entries(tmp_path)
+    assert [p.name for p in got] == ["f2.JPG", "f10.png", "g.webp", "sub.png"]
+    assert all(p.parent == tmp_path for p in got)
+    assert "png" in plumbline.IMAGE_EXTENSIONS and "webp" not in plumbline.IMAGE_EXTENSIONS
+    with pytest.raises(OSError, match="missing"):
+        plumbline.batch_entries(tmp_path / "missing")
 
 
 def test_images_round_trip_and_damaged_files_are_refused(tmp_path):
