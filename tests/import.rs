@@ -502,18 +502,48 @@ fn the_calibration_tutorials_fisheye_flag_and_comments_are_read_as_opencv_reads_
         "is 0",
         "\"fisheye\"",
     ]);
-    // ROS's model names keep their counts in an OpenCV file: plumb_bob is 4 or 5 numbers.
-    let eight = dir.write(
-        "eight.yml",
-        &text
-            .replace("distortion_model: fisheye", "distortion_model: plumb_bob")
-            .replace("rows: 4", "rows: 8")
-            .replace(
-                "7.6442401856184006e-03 ]",
-                "7.6442401856184006e-03, 0, 0, 0, 0 ]",
-            ),
+    // ROS's model names keep their counts in an OpenCV file: plumb_bob is 4 or 5 numbers, and 8
+    // of them (as drivers publish it) are its 5 where k4..k6 are 0, refused naming k4 where not.
+    let eight = |name: &str, tail: &str| {
+        dir.write(
+            name,
+            &text
+                .replace("distortion_model: fisheye", "distortion_model: plumb_bob")
+                .replace("rows: 4", "rows: 8")
+                .replace(
+                    "7.6442401856184006e-03 ]",
+                    &format!("7.6442401856184006e-03, {tail} ]"),
+                ),
+        )
+    };
+    let zeros = Cmd::import_camera(
+        dir.path(),
+        eight("eight.yml", "0, 0, 0, 0"),
+        dir.join("eight.json"),
+    )
+    .ok();
+    let said = String::from_utf8_lossy(&zeros.stdout);
+    assert!(
+        said.contains("k4, k5, k6 all 0: the 5-number model plumb_bob takes"),
+        "{said}"
     );
-    Cmd::import_camera(dir.path(), &eight, dir.join("eight.json")).fails(&["plumb_bob", "got 8"]);
+    let kept: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("eight.json")).unwrap()).unwrap();
+    assert_eq!(
+        kept["distortion"]["coefficients"].as_array().map(Vec::len),
+        Some(5)
+    );
+    Cmd::import_camera(
+        dir.path(),
+        eight("eight_k4.yml", "0, 0.25, 0, 0"),
+        dir.join("k4.json"),
+    )
+    .fails(&[
+        "plumb_bob",
+        "got 8",
+        "k4 = 0.25 is not 0",
+        "rational_polynomial",
+    ]);
     // cv::omnidir's `xi`: refused by name, never read as radtan.
     let omni = dir.write(
         "omni.yml",

@@ -146,6 +146,17 @@ fn camera_file_errors_name_the_key() {
             "distortion.coefficients",
         ),
         (r#"{"width": 640, "height": 480,"#, "invalid JSON"),
+        // Python's json.dump writes a float that is not finite as NaN or Infinity (serde_json named
+        // only a line and column): the key is named.
+        (
+            r#"{"width": 640, "height": 480, "fx": NaN, "fy": 500, "cx": 320, "cy": 240}"#,
+            "key `fx`: NaN is not a finite number",
+        ),
+        (
+            r#"{"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240,
+               "distortion": {"model": "division", "lambda": -Infinity}}"#,
+            "key `distortion.lambda`: -Infinity is not a finite number",
+        ),
         (
             r#"{"width": 640, "height": 480, "fx": 1e999}"#,
             "invalid JSON",
@@ -172,8 +183,17 @@ fn observation_file_errors_name_the_key() {
             "images[0].theta_deg",
         ),
         (
+            r#"{"images": [{"name": "a", "theta_deg": NaN, "phi_deg": 0, "lines": []}]}"#,
+            "images[0].theta_deg",
+        ),
+        (
             r#"{"images": [{"name": "a", "theta_deg": 1, "phi_deg": 0, "lines": [[1, 2, 3]]}]}"#,
             "images[0].lines[0]",
+        ),
+        (
+            r#"{"images": [{"name": "NaN", "theta_deg": 1, "phi_deg": 0,
+                            "lines": [[1, 2, Infinity, 4]]}]}"#,
+            "images[0].lines[0][2]`: Infinity is not a finite number",
         ),
         (
             r#"{"images": [{"name": "a", "theta_deg": 60, "phi_deg": 50, "lines": []}]}"#,

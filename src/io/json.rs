@@ -12,11 +12,71 @@ use serde_json::{Map, Number, Value};
 use crate::error::{Error, Result};
 use crate::geometry::parse_angle_deg;
 
+/// The non-finite numbers other writers put in JSON, which JSON has no way to write: OpenCV's
+/// `cv::FileStorage` (`.Nan`, `.Inf`, `-.Inf`) and Python's `json.dump` (`NaN`, `Infinity`,
+/// `-Infinity`, its default for a float that is not finite). A longer token before its tail.
+const NON_FINITE_TOKENS: [&str; 7] = [
+    "-Infinity",
+    "Infinity",
+    "NaN",
+    ".Nan",
+    "-.Inf",
+    "+.Inf",
+    ".Inf",
+];
+
+/// Whether a string is one of the non-finite number tokens [`standard_json`] turns into strings.
+pub(crate) fn is_non_finite_token(text: &str) -> bool {
+    NON_FINITE_TOKENS.contains(&text)
+}
+
+/// `text` as standard JSON where other writers put what JSON has no way to write: the non-finite
+/// number tokens ([`NON_FINITE_TOKENS`]) outside strings become strings (so the number reader
+/// names the key that holds one, where serde_json named only a line and column), and with
+/// `comments`, `//` comment lines (OpenCV's `writeComment`) become blanks, keeping line numbers.
+pub(crate) fn standard_json(text: &str, comments: bool) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    let mut in_string = false;
+    while let Some(c) = rest.chars().next() {
+        if in_string {
+            let len = if c == '\\' {
+                rest.chars().take(2).map(char::len_utf8).sum()
+            } else {
+                c.len_utf8()
+            };
+            in_string = c != '"';
+            out.push_str(&rest[..len]);
+            rest = &rest[len..];
+            continue;
+        }
+        if comments && rest.starts_with("//") {
+            let end = rest.find('\n').unwrap_or(rest.len());
+            out.extend(std::iter::repeat_n(' ', end));
+            rest = &rest[end..];
+            continue;
+        }
+        if let Some(token) = NON_FINITE_TOKENS.into_iter().find(|t| rest.starts_with(t)) {
+            out.push('"');
+            out.push_str(token);
+            out.push('"');
+            rest = &rest[token.len()..];
+            continue;
+        }
+        in_string = c == '"';
+        out.push(c);
+        rest = &rest[c.len_utf8()..];
+    }
+    out
+}
+
 /// Parses JSON text (a leading byte order mark is skipped); syntax errors and duplicated keys name the
-/// file, line and column.
+/// file, line and column. A non-finite number another writer put there ([`standard_json`]) is read
+/// as a string, so the key that holds it is named where a number is read.
 pub(crate) fn parse_json(text: &str, file: &Path) -> Result<Value> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let mut de = serde_json::Deserializer::from_str(text);
+    let text = standard_json(text, false);
+    let mut de = serde_json::Deserializer::from_str(&text);
     let value = Unique { at: &Seg::Root }
         .deserialize(&mut de)
         .and_then(|v| de.end().map(|()| v))
@@ -214,6 +274,9 @@ impl<'a> Node<'a> {
 
     /// A finite number.
     pub(crate) fn f64(&self) -> Result<f64> {
+        if let Some(t) = self.value.as_str().filter(|t| is_non_finite_token(t)) {
+            return Err(self.err(format!("{t} is not a finite number")));
+        }
         let v = self
             .value
             .as_f64()

@@ -33,7 +33,7 @@ use nalgebra::{Matrix3, Vector2};
 use crate::error::{quoted, Error, Result};
 use crate::geometry::camera::{short_number, MAX_IMAGE_SIDE, RADTAN_COUNTS};
 use crate::geometry::{Camera, Distortion};
-use crate::io::json::{parse_json, Node};
+use crate::io::json::{is_non_finite_token, parse_json, Node};
 use crate::io::read_text;
 
 /// Largest magnitude accepted in the entries of an imported camera matrix that must be zero, relative
@@ -604,12 +604,8 @@ fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
             let mut shape = vec![items.len()];
             shape.extend(first.unwrap_or_default());
             Ok(shape)
-        } else if let Some(t) = node
-            .value
-            .as_str()
-            .filter(|t| t.ends_with(".Nan") || t.ends_with(".Inf"))
-        {
-            // OpenCV's non-finite numbers (see `opencv_json_text`).
+        } else if let Some(t) = node.value.as_str().filter(|t| is_non_finite_token(t)) {
+            // OpenCV's and Python's non-finite numbers (see `opencv_json_text`).
             Err(node.error(format!("{t} is not a finite number")))
         } else {
             out.push(node.f64()?);
@@ -682,44 +678,9 @@ fn from_xml(text: &str, file: &Path) -> Result<Raw> {
 /// OpenCV's own JSON as standard JSON: `cv::FileStorage` writes comments (`writeComment`, which
 /// the calibration tutorial uses for its flags) as `//` lines, and non-finite numbers as `.Nan`,
 /// `.Inf`, `-.Inf`. Comments become blanks (line numbers kept); the non-finite tokens become
-/// strings, which [`json_matrix`] names as not finite.
+/// strings, which [`json_matrix`] names as not finite ([`crate::io::json::standard_json`]).
 fn opencv_json_text(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    let mut rest = text;
-    let mut in_string = false;
-    while let Some(c) = rest.chars().next() {
-        if in_string {
-            let len = if c == '\\' {
-                rest.chars().take(2).map(char::len_utf8).sum()
-            } else {
-                c.len_utf8()
-            };
-            in_string = c != '"';
-            out.push_str(&rest[..len]);
-            rest = &rest[len..];
-            continue;
-        }
-        if rest.starts_with("//") {
-            let end = rest.find('\n').unwrap_or(rest.len());
-            out.extend(std::iter::repeat_n(' ', end));
-            rest = &rest[end..];
-            continue;
-        }
-        if let Some(token) = [".Nan", "-.Inf", "+.Inf", ".Inf"]
-            .into_iter()
-            .find(|t| rest.starts_with(t))
-        {
-            out.push('"');
-            out.push_str(token);
-            out.push('"');
-            rest = &rest[token.len()..];
-            continue;
-        }
-        in_string = c == '"';
-        out.push(c);
-        rest = &rest[c.len_utf8()..];
-    }
-    out
+    crate::io::json::standard_json(text, true)
 }
 
 /// The JSON file's top-level `key`, or an error naming the keys it holds ([`held_names`]).
@@ -818,6 +779,86 @@ fn named_model(name: &str, format: CalibrationFormat) -> std::result::Result<Nam
     })
 }
 
+/// The coefficients of a radtan list `d` that the model named `name` (allowing `counts`) keeps,
+/// with a note for the report, or why they are refused. The thin-prism and tilted-sensor models
+/// with those terms all 0 are the rational model exactly (calibration tools write all 14 numbers
+/// whatever the flags); a list longer than its name takes whose extra terms are all 0 is the model
+/// the name takes exactly (a `plumb_bob` of 8 or 14 numbers with k4..k6 0, as drivers publish
+/// them), and one whose extra terms are not 0 is refused naming the first; an empty list (an
+/// uncalibrated driver's `plumb_bob` with `D: []`) is no distortion, as ROS's image_geometry and
+/// OpenCV read it.
+fn radtan_kept<'d>(
+    d: &'d [f64],
+    counts: &[usize],
+    name: &str,
+) -> std::result::Result<(&'d [f64], String), String> {
+    const TERMS: [&str; RATIONAL_COUNT] = ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"];
+    let n = d.len();
+    if n == 0 {
+        return Ok((d, "; no coefficients: no distortion".into()));
+    }
+    let mut note = String::new();
+    let mut kept = d;
+    if n == THIN_PRISM_COUNT || n == TILTED_COUNT {
+        let what = if n == THIN_PRISM_COUNT {
+            "thin-prism model (k1..k6, p1, p2 and s1..s4)"
+        } else {
+            "tilted-sensor model (the thin prism's s1..s4 and tauX, tauY)"
+        };
+        let (rational, extra) = d.split_at(RATIONAL_COUNT);
+        if let Some((k, v)) = extra.iter().enumerate().find(|(_, &v)| v != 0.0) {
+            return Err(format!(
+                "{n} coefficients are OpenCV's {what}, and {} = {} is not 0: plumbline supports \
+                 them only as 0 (the 8-number rational model); recalibrate with 4, 5 or 8 \
+                 coefficients",
+                PRISM_AND_TILT_TERMS[k],
+                crate::error::shown(*v)
+            ));
+        }
+        note = format!(
+            "; {n} coefficients with {} all 0: the 8-number rational model",
+            PRISM_AND_TILT_TERMS[..extra.len()].join(", ")
+        );
+        kept = rational;
+    }
+    if counts.contains(&kept.len()) {
+        return Ok((kept, note));
+    }
+    let list = if counts == RADTAN_COUNTS {
+        "4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])".to_string()
+    } else {
+        let list: Vec<String> = counts
+            .iter()
+            .map(|c| format!("{c} ({})", radtan_names(*c)))
+            .collect();
+        list.join(" or ")
+    };
+    let longest = counts.iter().copied().filter(|&c| c < kept.len()).max();
+    let Some(c) = longest.filter(|_| kept.len() == RATIONAL_COUNT) else {
+        return Err(format!(
+            "the {name} model takes {list} coefficients, got {n}"
+        ));
+    };
+    if let Some((k, v)) = kept[c..].iter().enumerate().find(|(_, &v)| v != 0.0) {
+        return Err(format!(
+            "the {name} model takes {list} coefficients, got {n}, and {} = {} is not 0 (the \
+             rational model's terms: a file of that model names it rational_polynomial)",
+            TERMS[c + k],
+            crate::error::shown(*v)
+        ));
+    }
+    let dropped = &TERMS[c..kept.len()];
+    let extra = if note.is_empty() {
+        format!("; {n} coefficients with {} all 0", dropped.join(", "))
+    } else {
+        format!(" with {} all 0 too", dropped.join(", "))
+    };
+    Ok((
+        &kept[..c],
+        format!("{note}{extra}: the {c}-number model {name} takes"),
+    ))
+}
+
 /// The coefficient names of a radtan list of `n` numbers.
 fn radtan_names(n: usize) -> &'static str {
     match n {
@@ -901,51 +942,15 @@ fn distortion(raw: &Raw, options: &ImportOptions, file: &Path) -> Result<(Distor
         return Err(at(format!("{v} is not a finite number")));
     }
     let model = match named {
-        // The thin-prism and tilted-sensor models with those terms all 0 are the rational model
-        // exactly (calibration tools write all 14 numbers whatever the flags).
-        Named::RadTan(_) if n == THIN_PRISM_COUNT || n == TILTED_COUNT => {
-            let what = if n == THIN_PRISM_COUNT {
-                "thin-prism model (k1..k6, p1, p2 and s1..s4)"
+        Named::RadTan(counts) => {
+            let (kept, note) = radtan_kept(d, counts, &name).map_err(at)?;
+            told += &note;
+            if kept.is_empty() {
+                Distortion::None
             } else {
-                "tilted-sensor model (the thin prism's s1..s4 and tauX, tauY)"
-            };
-            let (rational, extra) = d.split_at(RATIONAL_COUNT);
-            if let Some((k, v)) = extra.iter().enumerate().find(|(_, &v)| v != 0.0) {
-                return Err(at(format!(
-                    "{n} coefficients are OpenCV's {what}, and {} = {} is not 0: plumbline \
-                     supports them only as 0 (the 8-number rational model); recalibrate with 4, 5 \
-                     or 8 coefficients",
-                    PRISM_AND_TILT_TERMS[k],
-                    crate::error::shown(*v)
-                )));
+                Distortion::radtan(kept)?
             }
-            told += &format!(
-                "; {n} coefficients with {} all 0: the 8-number rational model",
-                PRISM_AND_TILT_TERMS[..extra.len()].join(", ")
-            );
-            Distortion::radtan(rational)?
         }
-        // An empty D (uncalibrated drivers publish `plumb_bob` with `D: []`): no distortion, as
-        // ROS's image_geometry and OpenCV read it.
-        Named::RadTan(_) if n == 0 => {
-            told += "; no coefficients: no distortion";
-            Distortion::None
-        }
-        Named::RadTan(counts) if !counts.contains(&n) => {
-            let list = if counts == RADTAN_COUNTS {
-                "4, 5 or 8 (k1, k2, p1, p2[, k3[, k4, k5, k6]])".to_string()
-            } else {
-                let list: Vec<String> = counts
-                    .iter()
-                    .map(|c| format!("{c} ({})", radtan_names(*c)))
-                    .collect();
-                list.join(" or ")
-            };
-            return Err(at(format!(
-                "the {name} model takes {list} coefficients, got {n}"
-            )));
-        }
-        Named::RadTan(_) => Distortion::radtan(d)?,
         Named::Equidistant => {
             let coefficients: [f64; EQUIDISTANT_COUNT] = d.as_slice().try_into().map_err(|_| {
                 at(format!(
