@@ -365,9 +365,7 @@ impl Planner {
         reading: &Reading,
     ) -> Result<(WarpMap, Matrix3<f64>)> {
         let frame = frame.into();
-        if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
-            return Err(self.wrong_size(frame));
-        }
+        self.camera.check_size("frame", frame.width, frame.height)?;
         let (h, size) = self.homography(reading)?;
         let (map, h) = self.map_for_homography(frame, &h, size)?;
         if !map.shows_input() {
@@ -400,9 +398,7 @@ impl Planner {
         size: (u32, u32),
     ) -> Result<(WarpMap, Matrix3<f64>)> {
         let frame = frame.into();
-        if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
-            return Err(self.wrong_size(frame));
-        }
+        self.camera.check_size("frame", frame.width, frame.height)?;
         let map = WarpMap::with_lens(self.lens, (self.camera.width, self.camera.height), h, size)?;
         Ok((map, *h))
     }
@@ -420,16 +416,6 @@ impl Planner {
     /// The calibration's `R_ic`.
     pub fn r_ic(&self) -> &Matrix3<f64> {
         &self.r_ic
-    }
-
-    fn wrong_size(&self, frame: ImageView<'_>) -> Error {
-        Error::invalid(
-            "frame",
-            format!(
-                "is {}x{} but the camera file describes {}x{} images",
-                frame.width, frame.height, self.camera.width, self.camera.height
-            ),
-        )
     }
 }
 

@@ -540,7 +540,7 @@ fn evaluate_and_compare_refuse_held_out_frames_that_would_corrupt_the_report() {
             &csv,
         )
         .flag("--output", &out)
-        .fails(&["view03.jpg", "but the camera is"]);
+        .fails(&["view03.jpg", "but the camera file describes"]);
         assert!(!out.exists(), "{command}: a report folder was left");
     }
 }

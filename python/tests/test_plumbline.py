@@ -393,7 +393,10 @@ def test_bad_frames_and_outputs_are_refused_by_name(small):
     assert "(H, W) or (H, W, C)" in error(ValueError, c.correct, np.zeros((2, 240, 320, 3), np.uint8), 1, 2)
     assert "is empty (shape (0, 320))" in error(ValueError, c.correct, np.zeros((0, 320), np.uint8), 1, 2)
     assert "astype('=u2')" in error(ValueError, c.correct, good.astype(">u2"), 1, 2)
-    assert "320x240" in error(ValueError, c.correct, np.zeros((100, 100), np.uint8), 1, 2)
+    # One message for a frame of the wrong size from both engines (the detector said "image:").
+    wrong = error(ValueError, c.correct, np.zeros((100, 100), np.uint8), 1, 2)
+    assert wrong == "frame: is 100x100 but the camera file describes 320x240 images"
+    assert error(ValueError, plumbline.Detector(cam, backend="cpu").detect, np.zeros((100, 100), np.uint8)) == wrong
     assert "outside the sensor's domain" in error(ValueError, c.correct, good, 80.0, 80.0)
     assert "theta" in error(ValueError, c.correct, good, float("nan"), 0.0)
     out = np.zeros((240, 320, 3), np.uint8)

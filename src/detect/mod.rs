@@ -698,15 +698,7 @@ impl Detector {
         predicted: Option<Vector3<f64>>,
         rough: Option<Vector3<f64>>,
     ) -> Result<Detection> {
-        if (frame.width, frame.height) != (self.camera.width, self.camera.height) {
-            return Err(Error::invalid(
-                "image",
-                format!(
-                    "is {}x{} but the camera is {}x{}",
-                    frame.width, frame.height, self.camera.width, self.camera.height
-                ),
-            ));
-        }
+        self.camera.check_size("frame", frame.width, frame.height)?;
         frame.check()?;
         if frame.width < SOBEL_SIDE || frame.height < SOBEL_SIDE {
             // No 3x3 gradient fits: no edge, on either engine (the GPU's kernel needs 3x3).

@@ -231,15 +231,7 @@ fn held_out_frames(
             let path = &inp.files[i];
             let name = io::file_name_of(path);
             let frame = read_image(path)?;
-            if (frame.width, frame.height) != (camera.width, camera.height) {
-                return Err(Error::invalid(
-                    path.display().to_string(),
-                    format!(
-                        "is {}x{} but the camera is {}x{}",
-                        frame.width, frame.height, camera.width, camera.height
-                    ),
-                ));
-            }
+            camera.check_size(path.display().to_string(), frame.width, frame.height)?;
             let reading = inp.readings[i];
             let h = level(camera, r_ic, &reading, None, None)?.h12;
             let map = WarpMap::correction(camera, &h, (camera.width, camera.height))?;

@@ -222,6 +222,21 @@ pub struct Camera {
 }
 
 impl Camera {
+    /// Whether a `width` x `height` frame is this camera's size, or the error naming `what` (the
+    /// frame argument, or the file it was read from) that every command and the library give.
+    pub fn check_size(&self, what: impl Into<String>, width: u32, height: u32) -> Result<()> {
+        if (width, height) == (self.width, self.height) {
+            return Ok(());
+        }
+        Err(Error::invalid(
+            what,
+            format!(
+                "is {width}x{height} but the camera file describes {}x{} images",
+                self.width, self.height
+            ),
+        ))
+    }
+
     /// Builds and validates a camera.
     pub fn new(
         width: u32,
