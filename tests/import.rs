@@ -10,6 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
+use nalgebra::Vector2;
 use plumbline::geometry::{Camera, Distortion};
 use plumbline::intrinsics::opencv::export::{opencv_xml, opencv_yaml};
 use plumbline::io;
@@ -324,6 +325,76 @@ fn the_division_fit_runs_only_when_asked() {
             "lambda",
         ]);
     assert!(!out.exists());
+}
+
+/// A `CameraInfo` message whose images are binned and cut (`binning_x`, `binning_y`, `roi`) is read
+/// as the camera of those images, not of the full sensor (whose camera every pixel was 100+ px off
+/// in): each published pixel sees the ray of the sensor point at its centre, and a region that does
+/// not fit the sensor is refused by key.
+#[test]
+fn a_camera_info_of_binned_and_cut_images_is_their_camera() {
+    let dir = TempDir::new("import-binned");
+    let full_k = "536.07343317891571, 0.0, 342.37047325936447, 0.0, 536.01634142171145, 235.53687503804318, 0.0, 0.0, 1.0";
+    let d = "-0.26509009, -0.046744420000000002, 0.00183303, -0.00031469000000000001, 0.25231619999999999";
+    let message = |binning: u32, roi: (u32, u32, u32, u32)| {
+        format!(
+            "header:\n  seq: 1\n  frame_id: camera\nheight: 480\nwidth: 640\ndistortion_model: plumb_bob\n\
+             D: [{d}]\nK: [{full_k}]\nR: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nbinning_x: {binning}\n\
+             binning_y: {binning}\nroi: \n  x_offset: {}\n  y_offset: {}\n  height: {}\n  width: {}\n\
+             do_rectify: False\n---\n",
+            roi.0, roi.1, roi.3, roi.2
+        )
+    };
+    let read = |name: &str, text: String| {
+        let file = dir.write(name, &text);
+        let out = dir.join(&format!("{name}.json"));
+        let said = Cmd::import_camera_as(dir.path(), "--ros", &file, &out).ok();
+        (
+            io::read_camera(&out).expect("camera"),
+            String::from_utf8_lossy(&said.stdout).into_owned(),
+        )
+    };
+    let (full, _) = read("full.yaml", message(0, (0, 0, 0, 0)));
+    assert_eq!((full.width, full.height), (640, 480));
+    let (binned, said) = read("binned.yaml", message(2, (100, 40, 500, 400)));
+    assert_eq!((binned.width, binned.height), (250, 200));
+    assert!(
+        said.contains("the 500x400 region at (100, 40) of the 640x480 calibration, binned 2x2"),
+        "{said}"
+    );
+    // A published pixel (i, j) averages sensor pixels 2i, 2i+1 of the region: its centre is the
+    // sensor point (100 + 2i + 0.5, 40 + 2j + 0.5), whose ray it must see.
+    const RAY_TOLERANCE: f64 = 1e-12;
+    for (i, j) in [(0.0, 0.0), (249.0, 199.0), (37.0, 151.0), (120.0, 97.5)] {
+        let sensor = Vector2::new(100.0 + 2.0 * i + 0.5, 40.0 + 2.0 * j + 0.5);
+        let (a, b) = (
+            full.ray(&sensor).normalize(),
+            binned.ray(&Vector2::new(i, j)).normalize(),
+        );
+        assert!(
+            (a - b).norm() < RAY_TOLERANCE,
+            "pixel ({i}, {j}): {a} vs {b}"
+        );
+    }
+    // Binning alone, and a region to the sensor's edge (width and height 0 past an offset).
+    let (halved, _) = read("halved.yaml", message(2, (0, 0, 0, 0)));
+    assert_eq!(
+        (halved.width, halved.height, halved.fx),
+        (320, 240, full.fx / 2.0)
+    );
+    let (edge, _) = read("edge.yaml", message(1, (40, 0, 0, 0)));
+    assert_eq!(
+        (edge.width, edge.height, edge.cx),
+        (600, 480, full.cx - 40.0)
+    );
+    let bad = dir.write("wide.yaml", &message(2, (100, 40, 600, 400)));
+    Cmd::import_camera_as(dir.path(), "--ros", &bad, dir.join("wide.json")).fails(&[
+        "wide.yaml",
+        "key `roi`",
+        "x offset 100 + size 600",
+        "640",
+    ]);
+    assert!(!dir.join("wide.json").exists());
 }
 
 /// A `sensor_msgs/CameraInfo` message as `rostopic echo` and `ros2 topic echo --once` print it

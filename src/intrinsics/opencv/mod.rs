@@ -7,7 +7,9 @@
 //!   `image_height`, and an optional `distortion_model`: `fisheye` or `equidistant` make the four
 //!   coefficients OpenCV's `cv::fisheye` model (as ROS and Kalibr name it);
 //! * ROS `camera_info` YAML: the same keys with `camera_matrix` and `distortion_coefficients` as
-//!   `{rows, cols, data}` and `distortion_model` one of `plumb_bob`, `rational_polynomial`, `equidistant`;
+//!   `{rows, cols, data}` and `distortion_model` one of `plumb_bob`, `rational_polynomial`, `equidistant`,
+//!   or a `CameraInfo` message as `rostopic echo` prints it (`width`, `height`, `K`, `D`), whose
+//!   `binning_x`, `binning_y` and `roi` make the camera of the images it describes (binned or cut);
 //! * Kalibr camchain YAML: one camera (`cam0` unless another is named) with `intrinsics: [fu, fv, pu,
 //!   pv]`, `distortion_model: radtan | equidistant | none`, `distortion_coeffs` and `resolution: [w, h]`
 //!   (`camera_model`, where given, must be `pinhole`).
@@ -23,6 +25,7 @@
 //! (the private `xml` module, on `roxmltree`) and JSON the crate's.
 
 pub mod export;
+mod published;
 mod xml;
 mod yaml;
 
@@ -223,6 +226,9 @@ struct Raw {
     /// Whether the file holds `xi`, the mirror parameter of a `cv::omnidir` (Mei) calibration,
     /// whose `distortion_coefficients` are not a pinhole model's.
     omnidir_xi: bool,
+    /// The part of the sensor a ROS `CameraInfo` message's images show, where not all of it at
+    /// full resolution ([`published`]).
+    published: Option<published::Published>,
 }
 
 /// The key OpenCV's calibration tutorial marks a fisheye calibration with.
@@ -375,7 +381,9 @@ fn looks_like_kalibr(top: &yaml::Mapping<'_>, file: &Path) -> bool {
 fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> {
     let lines = yaml::document_lines(text);
     let top = yaml::mapping(&lines, "", file)?;
-    let keys = Keys::camera_info_message(&top).unwrap_or_else(Keys::opencv);
+    let message = Keys::camera_info_message(&top);
+    let message_keys = message.is_some();
+    let keys = message.unwrap_or_else(Keys::opencv);
     let get = |key: &str| {
         top.require(key, "", file).map_err(|e| {
             if looks_like_kalibr(&top, file) {
@@ -427,6 +435,10 @@ fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> 
             .map(|e| e.text(file))
             .transpose()?,
         omnidir_xi: top.get(OMNIDIR_XI_KEY).is_some(),
+        published: match message_keys {
+            true => published::published_part(&top, file)?,
+            false => None,
+        },
     })
 }
 
@@ -503,6 +515,7 @@ fn from_kalibr(text: &str, file: &Path, name: &str) -> Result<Raw> {
         },
         fisheye_model: None,
         omnidir_xi: false,
+        published: None,
     })
 }
 
@@ -672,6 +685,7 @@ fn from_xml(text: &str, file: &Path) -> Result<Raw> {
             .map(|k| k.text())
             .transpose()?,
         omnidir_xi: storage.get(OMNIDIR_XI_KEY)?.is_some(),
+        published: None,
     })
 }
 
@@ -742,6 +756,7 @@ fn from_json(text: &str, file: &Path) -> Result<Raw> {
             other => other.to_string(),
         }),
         omnidir_xi: root.opt_field(OMNIDIR_XI_KEY)?.is_some(),
+        published: None,
     })
 }
 
@@ -1053,9 +1068,17 @@ pub fn import_from_str(
     let k = normalise_camera_matrix(&Matrix3::from_row_slice(&raw.k))
         .map_err(|m| Error::parse(file, format!("key `{}`: {m}", keys.k)))?;
     pinhole(raw.size, &k).validate(&format!("{}: key `{}`", file.display(), keys.k))?;
-    let (distortion, model_name) = distortion(&raw, options, file)?;
+    let (distortion, mut model_name) = distortion(&raw, options, file)?;
+    let (size, k) = match raw.published {
+        None => (raw.size, k),
+        Some(p) => {
+            let (size, k, note) = published::published_camera(raw.size, &k, p, file)?;
+            model_name += &note;
+            (size, k)
+        }
+    };
     Ok(OpenCvCalibration {
-        size: raw.size,
+        size,
         k,
         distortion,
         format: options.format,

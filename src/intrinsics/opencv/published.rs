@@ -1,0 +1,124 @@
+//! The images a ROS `sensor_msgs/CameraInfo` message describes, where they are not the whole
+//! sensor at full resolution: its `binning_x`, `binning_y` and `roi` fields.
+//!
+//! A `CameraInfo` holds the calibration of the full sensor (`width`, `height`, `K`, `D`) and says
+//! which part of it the published images show: the region of interest `roi` (`x_offset`,
+//! `y_offset`, `width`, `height`; all 0 is the whole sensor) read out and then binned by
+//! `binning_x` x `binning_y` (0 or 1: no binning). A camera file describes the images plumbline
+//! is given, so the import makes the published images' camera: full-resolution pixel `u` is
+//! published pixel `(u - x_offset + 1/2) / binning_x - 1/2` (a binned pixel averages `binning_x`
+//! sensor pixels and sits at their centre), so `fx / binning_x` and `cx' = (cx - x_offset + 1/2) /
+//! binning_x - 1/2`, and the image `roi.width / binning_x` wide. ROS's `image_geometry` takes
+//! `cx' = (cx - x_offset) / binning_x`, which differs by `(binning_x - 1) / (2 binning_x)` px
+//! (a quarter pixel at 2x2). The distortion lives in normalised coordinates and is unchanged.
+//! Files written by `camera_calibration_parsers` hold none of these fields: they describe the
+//! calibrated images as they are.
+
+use std::path::Path;
+
+use nalgebra::Matrix3;
+
+use super::yaml;
+use crate::error::{Error, Result};
+
+/// The part of the sensor a `CameraInfo` message's images show, where it is not all of it at full
+/// resolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Published {
+    /// The region of interest's left column and top row on the full-resolution sensor.
+    pub(super) offset: (u32, u32),
+    /// The region's width and height in sensor pixels (0: to the sensor's edge).
+    pub(super) size: (u32, u32),
+    /// The binning along x and y (1: none).
+    pub(super) binning: (u32, u32),
+}
+
+/// The message's `binning_x`, `binning_y` and `roi`, or `None` where they are absent or say the
+/// whole sensor at full resolution.
+pub(super) fn published_part(top: &yaml::Mapping<'_>, file: &Path) -> Result<Option<Published>> {
+    fn whole(m: &yaml::Mapping<'_>, key: &str, file: &Path) -> Result<u32> {
+        m.get(key).map_or(Ok(0), |e| e.whole(file))
+    }
+    let binning = (
+        whole(top, "binning_x", file)?.max(1),
+        whole(top, "binning_y", file)?.max(1),
+    );
+    let (mut offset, mut size) = ((0, 0), (0, 0));
+    if let Some(roi) = top.get("roi") {
+        let roi = roi.mapping(file)?;
+        offset = (
+            whole(&roi, "x_offset", file)?,
+            whole(&roi, "y_offset", file)?,
+        );
+        size = (whole(&roi, "width", file)?, whole(&roi, "height", file)?);
+    }
+    Ok(
+        (binning != (1, 1) || offset != (0, 0) || size != (0, 0)).then_some(Published {
+            offset,
+            size,
+            binning,
+        }),
+    )
+}
+
+/// The published images' size and camera matrix for a full-resolution `full` x `k`, with a note
+/// for the report, or why the fields do not fit the sensor.
+pub(super) fn published_camera(
+    full: (u32, u32),
+    k: &Matrix3<f64>,
+    p: Published,
+    file: &Path,
+) -> Result<((u32, u32), Matrix3<f64>, String)> {
+    let axis = |name: &str, offset: u32, size: u32, sensor: u32| -> Result<u32> {
+        let size = if size == 0 {
+            sensor.saturating_sub(offset)
+        } else {
+            size
+        };
+        if size == 0 || u64::from(offset) + u64::from(size) > u64::from(sensor) {
+            return Err(Error::parse(
+                file,
+                format!(
+                    "key `roi`: {name} offset {offset} + size {size} does not fit the calibrated \
+                     {sensor} pixels"
+                ),
+            ));
+        }
+        Ok(size)
+    };
+    let roi = (
+        axis("x", p.offset.0, p.size.0, full.0)?,
+        axis("y", p.offset.1, p.size.1, full.1)?,
+    );
+    let size = (roi.0 / p.binning.0, roi.1 / p.binning.1);
+    if size.0 == 0 || size.1 == 0 {
+        return Err(Error::parse(
+            file,
+            format!(
+                "keys `binning_x`, `binning_y`: binning {}x{} of a {}x{} region leaves no pixel",
+                p.binning.0, p.binning.1, roi.0, roi.1
+            ),
+        ));
+    }
+    let (bx, by) = (f64::from(p.binning.0), f64::from(p.binning.1));
+    let mut out = *k;
+    out[(0, 0)] /= bx;
+    out[(1, 1)] /= by;
+    out[(0, 2)] = (k[(0, 2)] - f64::from(p.offset.0) + 0.5) / bx - 0.5;
+    out[(1, 2)] = (k[(1, 2)] - f64::from(p.offset.1) + 0.5) / by - 0.5;
+    let note = format!(
+        "; the message's images: the {}x{} region at ({}, {}) of the {}x{} calibration, binned \
+         {}x{}, {}x{} pixels",
+        roi.0,
+        roi.1,
+        p.offset.0,
+        p.offset.1,
+        full.0,
+        full.1,
+        p.binning.0,
+        p.binning.1,
+        size.0,
+        size.1
+    );
+    Ok((size, out, note))
+}
