@@ -1042,6 +1042,26 @@ fn bad_files_fail_with_one_line_naming_the_file_and_the_key() {
             edited("left.yml", "   cols: 5", "   cols: 4"),
             vec!["`distortion_coefficients`", "1x4 matrix but 5"],
         ),
+        // Lines indented under a scalar (which YAML refuses) were skipped without a word, and a
+        // line indented less than its mapping's first hid the lines after it.
+        (
+            "--opencv",
+            "stray.yml",
+            edited("left.yml", "image_height: 480\n", "image_height: 480\n   stray: 5\n"),
+            vec!["line 5", "\"stray: 5\" is indented under `image_height: 480`"],
+        ),
+        (
+            "--opencv",
+            "stray_dt.yml",
+            edited("left.yml", "   dt: d\n", "   dt: d\n      junk line\n"),
+            vec!["\"junk line\" is indented under `camera_matrix.dt: d`"],
+        ),
+        (
+            "--opencv",
+            "outdented.yml",
+            edited("left.yml", "   rows: 1\n", "   rows: 1\n  cols: 9\n"),
+            vec!["\"cols: 9\" is indented less than the other lines of `distortion_coefficients`"],
+        ),
         (
             "--ros",
             "plumb_bob8.yaml",

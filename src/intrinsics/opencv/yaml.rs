@@ -6,7 +6,8 @@
 //! sequences (`- item` lines, at the key's indentation or deeper, as PyYAML writes Kalibr's
 //! matrices), and a matrix written as a flow mapping (`{rows: 3, cols: 3, data: [...]}`). Comments, directives (`%YAML`), document markers and tags are skipped. Values are
 //! parsed when asked for, so a part of the file nobody reads (a ROS `projection_matrix`, a Kalibr
-//! `T_cn_cnm1`) may hold anything that keeps to the indentation.
+//! `T_cn_cnm1`) may hold anything that keeps to the indentation; a scalar that is read with lines
+//! indented under it, and a line indented less than its mapping's first, are refused naming the line.
 //!
 //! Every error names the file, the line or the key path (`cam0.intrinsics`) at fault.
 
@@ -92,6 +93,26 @@ pub(super) fn mapping<'a>(lines: &[Line<'a>], parent: &str, file: &Path) -> Resu
         }
     };
     let indent = lines.iter().map(|(_, l)| indentation(l)).min().unwrap_or(0);
+    // A line indented less than the mapping's first (`   rows: 1` then `  cols: 9`) would take
+    // the lines after it as its value and hide them.
+    if let Some(&(lineno, line)) = lines
+        .first()
+        .filter(|(_, l)| indentation(l) > indent)
+        .and_then(|_| lines.iter().find(|(_, l)| indentation(l) == indent))
+    {
+        let under = if parent.is_empty() {
+            "the lines above it".to_string()
+        } else {
+            format!("the other lines of `{parent}`")
+        };
+        return Err(Error::parse(
+            file,
+            format!(
+                "line {lineno}: {} is indented less than {under}",
+                quoted(line.trim())
+            ),
+        ));
+    }
     let mut entries: Vec<Entry<'a>> = Vec::new();
     // Each key's line, for the duplicate check (a scan of the entries per key made a file of
     // many keys quadratic: 60 000 took 6.6 s).
@@ -360,7 +381,7 @@ impl Entry<'_> {
             super::matrix_shape(rows.into(), cols.into(), numbers.len(), "`data`")
                 .map_err(|m| Error::parse(file, format!("key `{}`: {m}", self.path)))?;
         }
-        let dt = fields.get("dt").map(|e| e.inline.as_str());
+        let dt = fields.get("dt").map(|e| e.scalar(file)).transpose()?;
         super::matrix_type(dt, &numbers)
             .map_err(|m| Error::parse(file, format!("key `{}`: {m}", self.path)))?;
         Ok(numbers)
@@ -432,9 +453,28 @@ impl Entry<'_> {
         Ok(numbers)
     }
 
+    /// The value's text on the key's line, where it is all of a scalar value: lines indented
+    /// under a scalar (`image_width: 640` then `  stray: 5`, which YAML refuses, or a plain
+    /// scalar going on to the next line) are refused naming the first, not skipped.
+    fn scalar(&self, file: &Path) -> Result<&str> {
+        match self.children.first() {
+            Some((lineno, line)) if !self.inline.is_empty() => Err(Error::parse(
+                file,
+                format!(
+                    "line {lineno}: {} is indented under `{}: {}`, whose value is on its line \
+                     (outdent it, or remove it)",
+                    quoted(line.trim()),
+                    self.path,
+                    self.inline
+                ),
+            )),
+            _ => Ok(&self.inline),
+        }
+    }
+
     /// The value as a whole number.
     pub(super) fn whole(&self, file: &Path) -> Result<u32> {
-        whole_number(&self.inline).ok_or_else(|| {
+        whole_number(self.scalar(file)?).ok_or_else(|| {
             Error::parse(
                 file,
                 format!(
@@ -448,7 +488,7 @@ impl Entry<'_> {
 
     /// The value as a string (quotes removed).
     pub(super) fn text(&self, file: &Path) -> Result<String> {
-        let t = self.inline.trim();
+        let t = self.scalar(file)?.trim();
         let unquoted = ['"', '\'']
             .iter()
             .find_map(|&q| t.strip_prefix(q).and_then(|s| s.strip_suffix(q)));
