@@ -1263,6 +1263,11 @@ pub struct VideoLevelled {
     pub frames: usize,
     /// The input's stream (an interlaced one was deinterlaced: [`crate::video::VideoInfo::interlaced`]).
     pub info: crate::video::VideoInfo,
+    /// What the output does not keep of the input, one sentence each, for the caller to pass on:
+    /// its streams other than the video and the sound ([`crate::video::VideoInfo::dropped`]), and
+    /// samples of more than 8 bits written into an 8-bit codec
+    /// ([`crate::video::eight_bit_codec`]).
+    pub notes: Vec<String>,
 }
 
 /// How a frame of a timed stream (a video, or stills matched by index) gets its reading: from the
@@ -1429,7 +1434,42 @@ pub fn correct_video(
         ));
     }
     writer.finish()?;
-    Ok(VideoLevelled { frames, info })
+    let notes = video_notes(&info, input, output);
+    Ok(VideoLevelled {
+        frames,
+        info,
+        notes,
+    })
+}
+
+/// [`VideoLevelled::notes`] of levelling the video `info` describes from `input` into `output`.
+fn video_notes(
+    info: &crate::video::VideoInfo,
+    input: &std::path::Path,
+    output: &std::path::Path,
+) -> Vec<String> {
+    let mut notes = Vec::new();
+    if !info.dropped.is_empty() {
+        notes.push(format!(
+            "{}: not carried into {}: {} (the levelled video holds its frames and its sound)",
+            input.display(),
+            output.display(),
+            info.dropped.join(", ")
+        ));
+    }
+    if let Some(codec) = info
+        .deep
+        .then(|| crate::video::eight_bit_codec(output))
+        .flatten()
+    {
+        notes.push(format!(
+            "{}: {codec}, 8 bits a sample: the {} input's samples are rounded to 8 bits (.mp4, \
+             .mov, .mkv, .ts and .webm keep 10)",
+            output.display(),
+            info.pix_fmt
+        ));
+    }
+    notes
 }
 
 #[cfg(test)]

@@ -40,8 +40,9 @@
 //! MP4, MOV, MPEG-TS and Matroska are written as H.264 in 4:2:0 (8 or 10 bits), what players
 //! expect, or 4:4:4 where a side is odd (`libx264` has no 4:2:0 of an odd side), WebM as VP9 in
 //! 4:2:0 (profile 0, or 2 for 10 bits), each with the input's colour matrix, range and tags; AVI
-//! and MPEG take `ffmpeg`'s codec for them. A `.m2ts` or `.mts` gets BDAV's 192-byte packets.
-//! The sound of the input is carried over ([`VideoWriter::keep_audio_of`]).
+//! and MPEG take `ffmpeg`'s codec for them, 8 bits only ([`eight_bit_codec`]). A `.m2ts` or `.mts` gets BDAV's 192-byte packets.
+//! The sound of the input is carried over ([`VideoWriter::keep_audio_of`]); its other streams
+//! (subtitles, data, a cover picture) are not, and are listed ([`VideoInfo::dropped`]).
 
 use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
@@ -67,6 +68,17 @@ pub const VIDEO_EXTENSIONS: [(&str, &str); 11] = [
     ("mpg", "mpeg"),
     ("mpeg", "mpeg"),
 ];
+
+/// The codec a video named `path` is written in where it holds only 8 bits a sample (AVI and
+/// MPEG take `ffmpeg`'s codec for them, MPEG-4 Part 2 and MPEG-1, both 8-bit 4:2:0); `None` for
+/// the containers written as H.264 or VP9, 10 bits where the frames have more than 8.
+pub fn eight_bit_codec(path: &Path) -> Option<&'static str> {
+    match muxer_for(path)? {
+        "avi" => Some("an AVI is written as MPEG-4 Part 2"),
+        "mpeg" => Some("an MPEG is written as MPEG-1 video"),
+        _ => None,
+    }
+}
 
 /// Whether `path` has the name of a video plumbline writes (its extension, [`VIDEO_EXTENSIONS`]).
 pub fn is_video(path: &Path) -> bool {
@@ -101,6 +113,10 @@ pub struct VideoInfo {
     pub rotation: i32,
     /// The codec of the file's first audio stream (`aac`, `pcm_s16le`, ...), `None` without sound.
     pub audio: Option<String>,
+    /// The file's streams a levelled video does not carry, each as its kind and codec
+    /// (`subtitle (mov_text)`, `data (bin_data)`, `video (mjpeg, a cover picture)`): all but the
+    /// video stream levelled and the sound.
+    pub dropped: Vec<String>,
     /// The sample (pixel) aspect ratio where it is not square (`(4, 3)`: anamorphic), which
     /// players stretch the frames by; `None` for square pixels or none given.
     pub sample_aspect: Option<(u32, u32)>,
@@ -242,6 +258,7 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         let (n, d) = (n.parse::<u32>().ok()?, d.parse::<u32>().ok()?);
         (n > 0 && d > 0 && n != d).then_some((n, d))
     });
+    let streams = probe_streams(path);
     let tag = |k: &str| {
         s[k].as_str()
             .filter(|v| !v.is_empty() && *v != "unknown" && *v != "unspecified")
@@ -255,7 +272,8 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         deep,
         pix_fmt,
         rotation,
-        audio: probe_audio(path),
+        audio: streams.audio,
+        dropped: streams.dropped,
         sample_aspect,
         colour: ColourTags {
             space: tag("color_space"),
@@ -378,19 +396,56 @@ fn audio_streams(path: &Path) -> usize {
     }
 }
 
-/// The codec of `path`'s first audio stream, if it has one.
-fn probe_audio(path: &Path) -> Option<String> {
+/// What a video file holds besides the stream levelled: its sound and the streams a levelled
+/// video does not carry ([`VideoInfo::dropped`]).
+#[derive(Debug, Default)]
+struct OtherStreams {
+    /// The codec of the first audio stream.
+    audio: Option<String>,
+    /// The streams not carried, as their kind and codec.
+    dropped: Vec<String>,
+}
+
+/// [`OtherStreams`] of `path` (none where `ffprobe` cannot list them).
+fn probe_streams(path: &Path) -> OtherStreams {
     let out = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "a:0", "-show_entries"])
-        .args(["stream=codec_name", "-of", "csv=p=0"])
+        .args(["-v", "error", "-show_entries"])
+        .args(["stream=codec_type,codec_name:stream_disposition=attached_pic"])
+        .args(["-of", "json"])
         .arg(ff_path(path))
         .stdin(Stdio::null())
-        .output()
-        .ok()?;
-    // (An MPEG-TS lists its streams twice, once within their program.)
-    let text = String::from_utf8_lossy(&out.stdout);
-    let codec = text.lines().map(str::trim).find(|l| !l.is_empty())?;
-    out.status.success().then(|| codec.to_string())
+        .output();
+    let listed = out
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| serde_json::from_slice::<serde_json::Value>(&o.stdout).ok());
+    let Some(v) = listed else {
+        return OtherStreams::default();
+    };
+    other_streams(v["streams"].as_array().map_or(&[][..], Vec::as_slice))
+}
+
+/// [`OtherStreams`] of `ffprobe`'s list of a file's streams: the first video stream that is not a
+/// cover picture is the one levelled (`ffmpeg`'s `V:0`), every audio stream is carried.
+fn other_streams(streams: &[serde_json::Value]) -> OtherStreams {
+    let mut out = OtherStreams::default();
+    let mut levelled = false;
+    for s in streams {
+        let kind = s["codec_type"].as_str().unwrap_or("unknown");
+        let codec = s["codec_name"].as_str().unwrap_or("unknown codec");
+        let cover = s["disposition"]["attached_pic"].as_i64() == Some(1);
+        match kind {
+            "audio" => {
+                out.audio.get_or_insert_with(|| codec.to_string());
+            }
+            "video" if !cover && !levelled => levelled = true,
+            "video" if cover => out
+                .dropped
+                .push(format!("video ({codec}, a cover picture)")),
+            _ => out.dropped.push(format!("{kind} ({codec})")),
+        }
+    }
+    out
 }
 
 /// An `r_frame_rate` over this is a timebase's tick rather than a frame rate...

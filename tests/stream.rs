@@ -1239,6 +1239,68 @@ fn a_levelled_video_keeps_its_sound() {
 /// scene at i / fps, the gap filled with repeats of the frame before it, so each frame's reading
 /// (by `t`) is the one of its time. (`ffmpeg`'s constant-rate output timing, which the raw pipe had
 /// before, showed frame 5 at 0.9 s, a frame early.)
+/// What a levelled video does not keep of its input is said in a note on stderr, one line each,
+/// where it was lost without a word: subtitles, data tracks and a cover picture (the output holds
+/// the frames and the sound), and samples of more than 8 bits written into AVI's or MPEG's 8-bit
+/// codec. A video that loses nothing gets no note.
+#[test]
+fn a_levelled_video_says_what_it_does_not_keep() {
+    let dir = TempDir::new("video-notes");
+    let (_, silent) = two_frame_video(&dir, "silent.mp4");
+    let srt = dir.write("s.srt", "1\n00:00:00,000 --> 00:00:00,300\nhello\n");
+    let subtitled = dir.join("subtitled.mp4");
+    ffmpeg(
+        &format!("-i {}", srt.display()),
+        &silent,
+        "-map 1:v -map 0:s -c:v copy -c:s mov_text",
+        &subtitled,
+    );
+    let covered = dir.join("covered.mp4");
+    ffmpeg(
+        &format!("-i {}", subtitled.display()),
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene/view01.jpg"),
+        "-map 0:v -map 0:s -map 1 -c copy -disposition:v:1 attached_pic",
+        &covered,
+    );
+    let deep = dir.join("deep.mkv");
+    // At 25 fps, a rate MPEG-1 has.
+    ffmpeg(
+        "",
+        &silent,
+        "-r 25 -c:v libx264 -pix_fmt yuv420p10le",
+        &deep,
+    );
+    let job = VideoJob::new(&dir, &camera(), "t,theta,phi\n0,1,-2\n1,1.25,-1.9\n");
+    let notes = |input: &Path, output: &str| -> Vec<String> {
+        let out = job.cmd(input, output).ok();
+        let said = String::from_utf8_lossy(&out.stderr).into_owned();
+        said.lines()
+            .filter(|l| l.starts_with("note: "))
+            .map(str::to_string)
+            .collect()
+    };
+    assert_eq!(notes(&silent, "plain.mp4"), Vec::<String>::new());
+    let kept = notes(&covered, "covered_out.mp4");
+    assert_eq!(kept.len(), 1, "{kept:?}");
+    assert!(
+        kept[0].contains("not carried into")
+            && kept[0].contains("subtitle (mov_text), video (mjpeg, a cover picture)"),
+        "{kept:?}"
+    );
+    let info = plumbline::video::probe(&dir.join("covered_out.mp4")).expect("probe");
+    assert!(info.dropped.is_empty(), "{:?}", info.dropped);
+    for (output, codec) in [("deep.avi", "MPEG-4 Part 2"), ("deep.mpg", "MPEG-1")] {
+        let said = notes(&deep, output);
+        assert!(
+            said.len() == 1
+                && said[0].contains(codec)
+                && said[0].contains("yuv420p10le input's samples are rounded to 8 bits"),
+            "{output}: {said:?}"
+        );
+    }
+    assert_eq!(notes(&deep, "deep_out.mkv"), Vec::<String>::new());
+}
+
 #[test]
 fn a_variable_rate_video_is_decoded_on_its_timeline() {
     let dir = TempDir::new("vfr");

@@ -373,6 +373,9 @@ fn run_batch(
         if let Some(l) = log {
             l.finish()?;
         }
+        for note in &done.notes {
+            let _ = writeln!(std::io::stderr(), "note: {note}");
+        }
         let deinterlaced = match &done.info.interlaced {
             Some(order) => format!(", deinterlaced (field order {order})"),
             None => String::new(),
