@@ -17,8 +17,10 @@ from ._plumbline import (
     calibrate,
     detect,
     read_image,
+    read_observations,
     read_readings,
     write_image,
+    write_observations,
 )
 
 __all__ = [
@@ -32,6 +34,8 @@ __all__ = [
     "calibrate",
     "detect",
     "read_image",
+    "read_observations",
     "read_readings",
     "write_image",
+    "write_observations",
 ]

@@ -18,8 +18,10 @@ __all__ = [
     "calibrate",
     "detect",
     "read_image",
+    "read_observations",
     "read_readings",
     "write_image",
+    "write_observations",
 ]
 
 __version__: str
@@ -157,14 +159,32 @@ def detect(
 ) -> npt.NDArray[np.float64]:
     """`Detector(camera, min_length, backend).detect(frame, calibration, reading)`."""
 
+_View = Union[
+    Tuple[float, float, npt.ArrayLike],
+    Tuple[str, float, float, npt.ArrayLike],
+    List[Any],
+]
+
 def calibrate(
     camera: Camera,
-    views: Sequence[Union[Tuple[float, float, npt.ArrayLike], List[Any]]],
+    views: Sequence[_View],
     robust: bool = True,
 ) -> Calibration:
-    """Fits R_ic from views, each (theta_deg, phi_deg, lines), lines an (N, 4) array of raw pixel
-    endpoints of plumb lines (as `detect` returns). `robust` (the command-line tool's default)
-    rejects lines that are not plumb; False uses every line as given."""
+    """Fits R_ic from views, each (theta_deg, phi_deg, lines) or (name, theta_deg, phi_deg, lines)
+    (as `read_observations` gives them), lines an (N, 4) array of raw pixel endpoints of plumb
+    lines (as `detect` returns). `robust` (the command-line tool's default) rejects lines that are
+    not plumb; False uses every line as given."""
+
+def read_observations(
+    path: Union[str, os.PathLike[str]],
+) -> List[Tuple[str, float, float, npt.NDArray[np.float64]]]:
+    """Reads an observations file (what `plumbline detect` writes) as views (name, theta_deg,
+    phi_deg, lines), lines an (N, 4) float64 array: calibrate(camera, read_observations(path)) fits
+    what `plumbline calibrate --observations path` fits."""
+
+def write_observations(path: Union[str, os.PathLike[str]], views: Sequence[_View]) -> None:
+    """Writes views (as calibrate takes them; one without a name is named "view i") as an
+    observations file, atomically; views named twice are refused."""
 
 def read_image(path: Union[str, os.PathLike[str]], max_megapixels: float = 100.0) -> _Frame:
     """Reads an image file (PNG, JPEG, TIFF, PNM) as an array, keeping its pixel type: (H, W) for

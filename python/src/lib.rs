@@ -1254,9 +1254,101 @@ fn detect<'py>(
     detector.detect(py, frame, calibration, reading)
 }
 
-/// Fits R_ic from views, each `(theta_deg, phi_deg, lines)` with `lines` an (N, 4) array of raw
-/// pixel endpoints of plumb lines (as `detect` returns). `robust` (the default, as the command-line
-/// tool's) rejects lines that are not plumb; False uses every line as given.
+/// View `i` of a list of views: `(theta_deg, phi_deg, lines)` or `(name, theta_deg, phi_deg,
+/// lines)` (as `read_observations` gives them), a tuple or a list (views loaded from JSON are
+/// lists), `lines` an (N, 4) array-like of raw pixel endpoints; errors name the view (by its name
+/// where it has one).
+fn observation(i: usize, view: &Bound<'_, PyAny>) -> PyResult<ImageObservation> {
+    let parts: Vec<Bound<'_, PyAny>> = view
+        .extract()
+        .ok()
+        .filter(|p: &Vec<Bound<'_, PyAny>>| p.len() == 3 || p.len() == 4)
+        .ok_or_else(|| {
+            PyTypeError::new_err(format!(
+                "views[{i}]: expected (theta_deg, phi_deg, lines) or (name, theta_deg, phi_deg, \
+                 lines), got {}",
+                view.get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_else(|_| "?".into())
+            ))
+        })?;
+    let (name, rest) = match parts.len() {
+        4 => {
+            let name: String = parts[0].extract().map_err(|_| {
+                PyTypeError::new_err(format!("views[{i}]: the name must be a string"))
+            })?;
+            if name.trim().is_empty() {
+                return Err(value_error(format!("views[{i}]: the name is empty")));
+            }
+            (name, &parts[1..])
+        }
+        _ => (format!("view {i}"), &parts[..]),
+    };
+    let reading = named_reading(&rest[0], &rest[1], &format!("{name}: "))?;
+    let lines = float_matrix(&rest[2], &format!("{name}: lines"), None, 4)?;
+    let shape = lines.shape();
+    let a = lines.as_array();
+    let lines: Vec<[f64; 4]> = (0..shape[0])
+        .map(|r| [a[[r, 0]], a[[r, 1]], a[[r, 2]], a[[r, 3]]])
+        .collect();
+    Ok(ImageObservation {
+        name,
+        reading,
+        lines,
+    })
+}
+
+/// A view as `read_observations` gives it: (name, theta_deg, phi_deg, lines).
+type NamedView<'py> = (String, f64, f64, Bound<'py, PyArray2<f64>>);
+
+/// Reads an observations file (what `plumbline detect` writes, and `plumbline calibrate` reads)
+/// as a list of views `(name, theta_deg, phi_deg, lines)`, `lines` an (N, 4) float64 array of raw
+/// pixel endpoints: `calibrate(camera, read_observations(path))` fits what `plumbline calibrate
+/// --observations path` fits. A view without a reading (`detect` without `--readings`) is refused
+/// naming it, as the command-line tool refuses it.
+#[pyfunction]
+fn read_observations<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Vec<NamedView<'py>>> {
+    let images = detached(py, || plumbline::io::read_observations(&path)).map_err(py_error)?;
+    images
+        .into_iter()
+        .map(|o| {
+            let lines = if o.lines.is_empty() {
+                PyArray2::zeros(py, [0, 4], false)
+            } else {
+                let rows: Vec<Vec<f64>> = o.lines.iter().map(|l| l.to_vec()).collect();
+                PyArray2::from_vec2(py, &rows).map_err(|e| value_error(e.to_string()))?
+            };
+            Ok((o.name, o.reading.theta_deg, o.reading.phi_deg, lines))
+        })
+        .collect()
+}
+
+/// Writes views (as `calibrate` takes them; a view without a name is named `view i`) as an
+/// observations file, atomically: the file `plumbline calibrate --observations` reads. Views named
+/// twice are refused, as the file's reader refuses them.
+#[pyfunction]
+fn write_observations(py: Python<'_>, path: PathBuf, views: Vec<Bound<'_, PyAny>>) -> PyResult<()> {
+    let images = views
+        .iter()
+        .enumerate()
+        .map(|(i, view)| observation(i, view))
+        .collect::<PyResult<Vec<_>>>()?;
+    for (i, o) in images.iter().enumerate() {
+        if let Some(k) = images[..i].iter().position(|p| p.name == o.name) {
+            return Err(value_error(format!(
+                "views[{i}]: {:?} is also views[{k}]'s name; each view appears once",
+                o.name
+            )));
+        }
+    }
+    detached(py, || plumbline::io::write_observations(&path, &images)).map_err(py_error)
+}
+
+/// Fits R_ic from views, each `(theta_deg, phi_deg, lines)` or `(name, theta_deg, phi_deg,
+/// lines)` (as `read_observations` gives them) with `lines` an (N, 4) array of raw pixel endpoints
+/// of plumb lines (as `detect` returns). `robust` (the default, as the command-line tool's)
+/// rejects lines that are not plumb; False uses every line as given.
 #[pyfunction]
 #[pyo3(signature = (camera, views, robust = true))]
 fn calibrate(
@@ -1265,36 +1357,11 @@ fn calibrate(
     views: Vec<Bound<'_, PyAny>>,
     robust: bool,
 ) -> PyResult<Calibration> {
-    let mut images = Vec::with_capacity(views.len());
-    for (i, view) in views.iter().enumerate() {
-        let name = format!("view {i}");
-        // A tuple or a list (views loaded from JSON are lists) of three.
-        let parts: Vec<Bound<'_, PyAny>> = view
-            .extract()
-            .ok()
-            .filter(|p: &Vec<Bound<'_, PyAny>>| p.len() == 3)
-            .ok_or_else(|| {
-                PyTypeError::new_err(format!(
-                    "views[{i}]: expected (theta_deg, phi_deg, lines), got {}",
-                    view.get_type()
-                        .name()
-                        .map(|n| n.to_string())
-                        .unwrap_or_else(|_| "?".into())
-                ))
-            })?;
-        let reading = named_reading(&parts[0], &parts[1], &format!("{name}: "))?;
-        let lines = float_matrix(&parts[2], &format!("{name}: lines"), None, 4)?;
-        let shape = lines.shape();
-        let a = lines.as_array();
-        let lines: Vec<[f64; 4]> = (0..shape[0])
-            .map(|r| [a[[r, 0]], a[[r, 1]], a[[r, 2]], a[[r, 3]]])
-            .collect();
-        images.push(ImageObservation {
-            name,
-            reading,
-            lines,
-        });
-    }
+    let images = views
+        .iter()
+        .enumerate()
+        .map(|(i, view)| observation(i, view))
+        .collect::<PyResult<Vec<_>>>()?;
     let cam = camera.inner;
     let fitted = detached(py, || {
         let options = SolverOptions {
@@ -1414,6 +1481,8 @@ fn _plumbline(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // At import, before any adapter is opened: Mesa's stray `error:` lines on stderr.
     plumbline::backend::quiet_device_select();
     m.add_function(wrap_pyfunction!(read_readings, m)?)?;
+    m.add_function(wrap_pyfunction!(read_observations, m)?)?;
+    m.add_function(wrap_pyfunction!(write_observations, m)?)?;
     m.add_function(wrap_pyfunction!(batch_entries, m)?)?;
     m.add(
         "IMAGE_EXTENSIONS",

@@ -158,6 +158,29 @@ def test_detection_and_calibration_equal_the_cli(scene, run_cli, tmp_path):
     # With the calibration and a reading, detection votes about the predicted vanishing point.
     guided = detector.detect(plumbline.read_image(chosen[0][0]), calibration=fitted, reading=chosen[0][1:])
     assert len(guided) >= 10
+    # The observations file `detect` wrote, read from Python: the same views, named, and the same
+    # fit; written back, the command-line tool fits the same from it.
+    loaded = plumbline.read_observations(obs)
+    assert [v[0] for v in loaded] == [p.name for p, _, _ in chosen]
+    for (name, theta, phi, lines), (t, f, mine) in zip(loaded, py_views):
+        assert (theta, phi) == (t, f) and lines.dtype == np.float64
+        assert np.array_equal(lines, mine), name
+    from_file = plumbline.calibrate(cam, loaded)
+    np.testing.assert_allclose(from_file.R_ic, cli.R_ic, atol=1e-12)
+    again = tmp_path / "again.json"
+    plumbline.write_observations(again, loaded)
+    run_cli("calibrate", "--camera", camera, "--observations", again, "--output", tmp_path / "again_calib.json")
+    np.testing.assert_array_equal(plumbline.Calibration.load(tmp_path / "again_calib.json").R_ic, cli.R_ic)
+    # A view without a reading, as detect writes it without --readings, is refused by name, and
+    # so are views named twice and a name that is not one.
+    bare = tmp_path / "bare.json"
+    run_cli("detect", "--backend", "cpu", "--camera", camera, "--output", bare, chosen[0][0])
+    assert "has no reading" in error(ValueError, plumbline.read_observations, bare)
+    twice = [loaded[0], loaded[0]]
+    assert "each view appears once" in error(ValueError, plumbline.write_observations, tmp_path / "t.json", twice)
+    assert not (tmp_path / "t.json").exists()
+    assert "name must be a string" in error(TypeError, plumbline.calibrate, cam, [(1, 1.0, 2.0, loaded[0][3])])
+    assert error(OSError, plumbline.read_observations, tmp_path / "missing.json")
 
 
 def test_the_gil_is_released_while_a_frame_is_levelled(small):
