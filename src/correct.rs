@@ -1308,37 +1308,8 @@ pub fn correct_video(
     }
     let mut reader = VideoReader::open(input)?;
     let info = reader.info().clone();
-    // The frame budget holds for a video's frames as for stills (and is checked before any frame
-    // is decoded).
-    let pixels = u64::from(info.width) * u64::from(info.height);
-    if pixels > corrector.options.max_pixels {
-        return Err(Error::parse(
-            input,
-            format!(
-                "its frames are {}x{} pixels ({} MP), over the {} MP budget",
-                info.width,
-                info.height,
-                crate::image::megapixels(pixels),
-                crate::image::megapixels(corrector.options.max_pixels)
-            ),
-        ));
-    }
+    check_video_frames(corrector, input, &info)?;
     let (cw, ch) = (corrector.camera.width, corrector.camera.height);
-    if (info.width, info.height) != (cw, ch) {
-        let mut why = format!(
-            "its frames are {}x{} but the camera file describes {cw}x{ch} images",
-            info.width, info.height
-        );
-        if info.rotation.rem_euclid(180) == 90 && (info.height, info.width) == (cw, ch) {
-            why += &format!(
-                " (players turn them {}° to {cw}x{ch}, but plumbline levels frames as stored, the \
-                 sensor's layout: calibrate the camera on stored frames, e.g. extracted with \
-                 `ffmpeg -noautorotate`)",
-                info.rotation
-            );
-        }
-        return Err(Error::invalid(input.display().to_string(), why));
-    }
     let planner = corrector.planner();
     let (mut vp, mut drift) = stream_checks(&planner, options)?;
     // A levelled frame is upright as stored, so the output carries no display rotation: players
@@ -1440,6 +1411,48 @@ pub fn correct_video(
         info,
         notes,
     })
+}
+
+/// Whether the frames of the video `info` describes fit `corrector`: within its frame budget and
+/// of its camera's size (a phone's portrait tag named where the stored frames are the camera's
+/// turned), checked before any frame is decoded.
+fn check_video_frames(
+    corrector: &Corrector,
+    input: &std::path::Path,
+    info: &crate::video::VideoInfo,
+) -> Result<()> {
+    // The frame budget holds for a video's frames as for stills (and is checked before any frame
+    // is decoded).
+    let pixels = u64::from(info.width) * u64::from(info.height);
+    if pixels > corrector.options.max_pixels {
+        return Err(Error::parse(
+            input,
+            format!(
+                "its frames are {}x{} pixels ({} MP), over the {} MP budget",
+                info.width,
+                info.height,
+                crate::image::megapixels(pixels),
+                crate::image::megapixels(corrector.options.max_pixels)
+            ),
+        ));
+    }
+    let (cw, ch) = (corrector.camera.width, corrector.camera.height);
+    if (info.width, info.height) != (cw, ch) {
+        let mut why = format!(
+            "its frames are {}x{} but the camera file describes {cw}x{ch} images",
+            info.width, info.height
+        );
+        if info.rotation.rem_euclid(180) == 90 && (info.height, info.width) == (cw, ch) {
+            why += &format!(
+                " (players turn them {}° to {cw}x{ch}, but plumbline levels frames as stored, the \
+                 sensor's layout: calibrate the camera on stored frames, e.g. extracted with \
+                 `ffmpeg -noautorotate`)",
+                info.rotation
+            );
+        }
+        return Err(Error::invalid(input.display().to_string(), why));
+    }
+    Ok(())
 }
 
 /// [`VideoLevelled::notes`] of levelling the video `info` describes from `input` into `output`.
