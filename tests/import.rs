@@ -387,6 +387,24 @@ fn a_camera_info_of_binned_and_cut_images_is_their_camera() {
         (edge.width, edge.height, edge.cx),
         (600, 480, full.cx - 40.0)
     );
+    // A camera_info file (as YAML or JSON) with the same fields: the same camera.
+    let file_form = message(2, (100, 40, 500, 400))
+        .replace(
+            "height: 480\nwidth: 640",
+            "image_height: 480\nimage_width: 640",
+        )
+        .replace("D: [", "distortion_coefficients: [")
+        .replace("K: [", "camera_matrix: [");
+    let (yaml_file, _) = read("file_form.yaml", file_form);
+    assert_eq!(yaml_file, binned);
+    let json = format!(
+        r#"{{"image_width": 640, "image_height": 480, "distortion_model": "plumb_bob",
+            "camera_matrix": [{full_k}], "distortion_coefficients": [{d}],
+            "binning_x": 2, "binning_y": 2,
+            "roi": {{"x_offset": 100, "y_offset": 40, "width": 500, "height": 400}}}}"#
+    );
+    let (json_file, _) = read("file_form.json", json);
+    assert_eq!(json_file, binned);
     let bad = dir.write("wide.yaml", &message(2, (100, 40, 600, 400)));
     Cmd::import_camera_as(dir.path(), "--ros", &bad, dir.join("wide.json")).fails(&[
         "wide.yaml",

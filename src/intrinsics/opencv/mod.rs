@@ -8,8 +8,9 @@
 //!   coefficients OpenCV's `cv::fisheye` model (as ROS and Kalibr name it);
 //! * ROS `camera_info` YAML: the same keys with `camera_matrix` and `distortion_coefficients` as
 //!   `{rows, cols, data}` and `distortion_model` one of `plumb_bob`, `rational_polynomial`, `equidistant`,
-//!   or a `CameraInfo` message as `rostopic echo` prints it (`width`, `height`, `K`, `D`), whose
-//!   `binning_x`, `binning_y` and `roi` make the camera of the images it describes (binned or cut);
+//!   or a `CameraInfo` message as `rostopic echo` prints it (`width`, `height`, `K`, `D`); the
+//!   `binning_x`, `binning_y` and `roi` of either make the camera of the images it describes
+//!   (binned or cut);
 //! * Kalibr camchain YAML: one camera (`cam0` unless another is named) with `intrinsics: [fu, fv, pu,
 //!   pv]`, `distortion_model: radtan | equidistant | none`, `distortion_coeffs` and `resolution: [w, h]`
 //!   (`camera_model`, where given, must be `pinhole`).
@@ -381,9 +382,7 @@ fn looks_like_kalibr(top: &yaml::Mapping<'_>, file: &Path) -> bool {
 fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> {
     let lines = yaml::document_lines(text);
     let top = yaml::mapping(&lines, "", file)?;
-    let message = Keys::camera_info_message(&top);
-    let message_keys = message.is_some();
-    let keys = message.unwrap_or_else(Keys::opencv);
+    let keys = Keys::camera_info_message(&top).unwrap_or_else(Keys::opencv);
     let get = |key: &str| {
         top.require(key, "", file).map_err(|e| {
             if looks_like_kalibr(&top, file) {
@@ -435,9 +434,9 @@ fn from_yaml(text: &str, file: &Path, format: CalibrationFormat) -> Result<Raw> 
             .map(|e| e.text(file))
             .transpose()?,
         omnidir_xi: top.get(OMNIDIR_XI_KEY).is_some(),
-        published: match message_keys {
-            true => published::published_part(&top, file)?,
-            false => None,
+        published: match format {
+            CalibrationFormat::Ros => published::published_in_yaml(&top, file)?,
+            _ => None,
         },
     })
 }
@@ -715,7 +714,8 @@ fn json_required<'a>(root: &Node<'a>, key: &str) -> Result<Node<'a>> {
     }
 }
 
-fn from_json(text: &str, file: &Path) -> Result<Raw> {
+/// An OpenCV or (`ros`) ROS calibration in JSON.
+fn from_json(text: &str, file: &Path, ros: bool) -> Result<Raw> {
     let text = opencv_json_text(text);
     let value = parse_json(&text, file)?;
     let root = Node::root(&value, file);
@@ -756,7 +756,10 @@ fn from_json(text: &str, file: &Path) -> Result<Raw> {
             other => other.to_string(),
         }),
         omnidir_xi: root.opt_field(OMNIDIR_XI_KEY)?.is_some(),
-        published: None,
+        published: match ros {
+            true => published::published_in_json(&root)?,
+            false => None,
+        },
     })
 }
 
@@ -1022,10 +1025,10 @@ pub fn import_from_str(
         ));
     }
     let raw = match options.format {
-        CalibrationFormat::OpenCv if json => from_json(text, file)?,
+        CalibrationFormat::OpenCv if json => from_json(text, file, false)?,
         CalibrationFormat::OpenCv if xml => from_xml(text, file)?,
         // A ROS camera_info as JSON: the same keys as OpenCV's.
-        CalibrationFormat::Ros if strict_json => from_json(text, file)?,
+        CalibrationFormat::Ros if strict_json => from_json(text, file, true)?,
         _ if json || xml => {
             return Err(Error::parse(
                 file,

@@ -12,7 +12,7 @@
 //! `cx' = (cx - x_offset) / binning_x`, which differs by `(binning_x - 1) / (2 binning_x)` px
 //! (a quarter pixel at 2x2). The distortion lives in normalised coordinates and is unchanged.
 //! Files written by `camera_calibration_parsers` hold none of these fields: they describe the
-//! calibrated images as they are.
+//! calibrated images as they are; where a ROS file (YAML or JSON) holds them, they are read.
 
 use std::path::Path;
 
@@ -20,6 +20,7 @@ use nalgebra::Matrix3;
 
 use super::yaml;
 use crate::error::{Error, Result};
+use crate::io::json::Node;
 
 /// The part of the sensor a `CameraInfo` message's images show, where it is not all of it at full
 /// resolution.
@@ -34,24 +35,12 @@ pub(super) struct Published {
 }
 
 /// The message's `binning_x`, `binning_y` and `roi`, or `None` where they are absent or say the
-/// whole sensor at full resolution.
-pub(super) fn published_part(top: &yaml::Mapping<'_>, file: &Path) -> Result<Option<Published>> {
-    fn whole(m: &yaml::Mapping<'_>, key: &str, file: &Path) -> Result<u32> {
-        m.get(key).map_or(Ok(0), |e| e.whole(file))
-    }
-    let binning = (
-        whole(top, "binning_x", file)?.max(1),
-        whole(top, "binning_y", file)?.max(1),
-    );
-    let (mut offset, mut size) = ((0, 0), (0, 0));
-    if let Some(roi) = top.get("roi") {
-        let roi = roi.mapping(file)?;
-        offset = (
-            whole(&roi, "x_offset", file)?,
-            whole(&roi, "y_offset", file)?,
-        );
-        size = (whole(&roi, "width", file)?, whole(&roi, "height", file)?);
-    }
+/// whole sensor at full resolution; `whole` reads the whole number at a key path (`["binning_x"]`,
+/// `["roi", "x_offset"]`), 0 where it is absent, in whichever syntax the file is written.
+pub(super) fn published_part(whole: impl Fn(&[&str]) -> Result<u32>) -> Result<Option<Published>> {
+    let binning = (whole(&["binning_x"])?.max(1), whole(&["binning_y"])?.max(1));
+    let offset = (whole(&["roi", "x_offset"])?, whole(&["roi", "y_offset"])?);
+    let size = (whole(&["roi", "width"])?, whole(&["roi", "height"])?);
     Ok(
         (binning != (1, 1) || offset != (0, 0) || size != (0, 0)).then_some(Published {
             offset,
@@ -59,6 +48,36 @@ pub(super) fn published_part(top: &yaml::Mapping<'_>, file: &Path) -> Result<Opt
             binning,
         }),
     )
+}
+
+/// [`published_part`] of a YAML file's top-level mapping.
+pub(super) fn published_in_yaml(top: &yaml::Mapping<'_>, file: &Path) -> Result<Option<Published>> {
+    published_part(|path| match path {
+        [key] => top.get(key).map_or(Ok(0), |e| e.whole(file)),
+        [outer, key] => match top.get(outer) {
+            Some(e) => e.mapping(file)?.get(key).map_or(Ok(0), |e| e.whole(file)),
+            None => Ok(0),
+        },
+        _ => Ok(0),
+    })
+}
+
+/// [`published_part`] of a JSON file's top-level object.
+pub(super) fn published_in_json(root: &Node<'_>) -> Result<Option<Published>> {
+    published_part(|path| {
+        let mut node = Some(Node {
+            value: root.value,
+            file: root.file,
+            path: root.path.clone(),
+        });
+        for key in path {
+            node = match node {
+                Some(n) => n.opt_field(key)?,
+                None => None,
+            };
+        }
+        node.map_or(Ok(0), |n| n.u32())
+    })
 }
 
 /// The published images' size and camera matrix for a full-resolution `full` x `k`, with a note
