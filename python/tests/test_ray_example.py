@@ -17,7 +17,8 @@ spec = importlib.util.spec_from_file_location("ray_level_parts", EXAMPLE)
 ray_level = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(ray_level)
 
-PIL = pytest.importorskip("PIL.Image")
+# Pillow writes the test frames' metadata; the test extra installs it (a skip hid this file in CI).
+import PIL.Image as PIL  # noqa: E402
 
 
 def jpeg_with_metadata(source, target):
