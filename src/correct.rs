@@ -1421,8 +1421,7 @@ fn check_video_frames(
     input: &std::path::Path,
     info: &crate::video::VideoInfo,
 ) -> Result<()> {
-    // The frame budget holds for a video's frames as for stills (and is checked before any frame
-    // is decoded).
+    // The frame budget holds for a video's frames as for stills.
     let pixels = u64::from(info.width) * u64::from(info.height);
     if pixels > corrector.options.max_pixels {
         return Err(Error::parse(
@@ -1470,11 +1469,7 @@ fn video_notes(
             info.dropped.join(", ")
         ));
     }
-    if let Some(codec) = info
-        .deep
-        .then(|| crate::video::eight_bit_codec(output))
-        .flatten()
-    {
+    if let Some(codec) = crate::video::eight_bit_codec(output).filter(|_| info.deep) {
         notes.push(format!(
             "{}: {codec}, 8 bits a sample: the {} input's samples are rounded to 8 bits (.mp4, \
              .mov, .mkv, .ts and .webm keep 10)",

@@ -138,11 +138,24 @@ fn named_reading(
     })
 }
 
+/// The rows of a matrix, as a file and numpy hold them.
+fn matrix_rows(m: &Matrix3<f64>) -> Vec<Vec<f64>> {
+    (0..3)
+        .map(|r| (0..3).map(|c| m[(r, c)]).collect())
+        .collect()
+}
+
 /// A 3x3 numpy array of a matrix.
 fn matrix_array<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let rows: Vec<Vec<f64>> = (0..3)
-        .map(|r| (0..3).map(|c| m[(r, c)]).collect())
-        .collect();
+    PyArray2::from_vec2(py, &matrix_rows(m)).map_err(|e| value_error(e.to_string()))
+}
+
+/// An (N, 4) float64 array of line endpoints `[x1, y1, x2, y2]` ((0, 4) for none).
+fn lines_array<'py>(py: Python<'py>, lines: &[[f64; 4]]) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    if lines.is_empty() {
+        return Ok(PyArray2::zeros(py, [0, 4], false));
+    }
+    let rows: Vec<Vec<f64>> = lines.iter().map(|l| l.to_vec()).collect();
     PyArray2::from_vec2(py, &rows).map_err(|e| value_error(e.to_string()))
 }
 
@@ -406,10 +419,7 @@ impl Calibration {
         let mut cal = Calibration::from_text(&text, std::path::Path::new("R_ic"))?;
         // What to_dict and save give is the rotation used (re-orthonormalised), not the matrix
         // given: another tool reading the file gets a rotation.
-        let used: Vec<Vec<f64>> = (0..3)
-            .map(|r| (0..3).map(|c| cal.r_ic[(r, c)]).collect())
-            .collect();
-        cal.document = serde_json::json!({ "R_ic": used });
+        cal.document = serde_json::json!({ "R_ic": matrix_rows(&cal.r_ic) });
         Ok(cal)
     }
 
@@ -1204,15 +1214,11 @@ impl Detector {
         };
         let input = samples(frame, "frame")?;
         let src = input.view("frame")?;
-        let rows: Vec<Vec<f64>> = detached_locked(py, &self.inner, |c| {
-            c.detect(src, predicted)
-                .map(|d| d.plumb_lines().iter().map(|l| l.to_vec()).collect())
+        let lines: Vec<[f64; 4]> = detached_locked(py, &self.inner, |c| {
+            c.detect(src, predicted).map(|d| d.plumb_lines())
         })
         .map_err(py_error)?;
-        if rows.is_empty() {
-            return Ok(PyArray2::zeros(py, [0, 4], false));
-        }
-        PyArray2::from_vec2(py, &rows).map_err(|e| value_error(e.to_string()))
+        lines_array(py, &lines)
     }
 
     /// Pickling: reopened in the receiving process with the same camera, length and backend choice.
@@ -1313,12 +1319,7 @@ fn read_observations<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Vec<NamedV
     images
         .into_iter()
         .map(|o| {
-            let lines = if o.lines.is_empty() {
-                PyArray2::zeros(py, [0, 4], false)
-            } else {
-                let rows: Vec<Vec<f64>> = o.lines.iter().map(|l| l.to_vec()).collect();
-                PyArray2::from_vec2(py, &rows).map_err(|e| value_error(e.to_string()))?
-            };
+            let lines = lines_array(py, &o.lines)?;
             Ok((o.name, o.reading.theta_deg, o.reading.phi_deg, lines))
         })
         .collect()

@@ -440,19 +440,17 @@ fn refine_valid(p: DVector<f64>, views: &[BoardView], layout: &Layout) -> Result
     let f = layout.camera(&free.p);
     // Corners the free fit throws beyond its model's domain stand at OUTSIDE_DOMAIN_PX: counted
     // apart, not in the RMS.
-    let outside = free
+    let (outside, inside) = free
         .r
         .as_slice()
         .chunks(2)
-        .filter(|c| c[0].hypot(c[1]) >= 0.5 * OUTSIDE_DOMAIN_PX)
-        .count();
-    let inside: f64 = free
-        .r
-        .as_slice()
-        .chunks(2)
-        .map(|c| c[0] * c[0] + c[1] * c[1])
-        .filter(|e| e.sqrt() < 0.5 * OUTSIDE_DOMAIN_PX)
-        .sum();
+        .fold((0usize, 0.0), |(n, sum), c| {
+            let e = c[0] * c[0] + c[1] * c[1];
+            match e.sqrt() >= 0.5 * OUTSIDE_DOMAIN_PX {
+                true => (n + 1, sum),
+                false => (n, sum + e),
+            }
+        });
     let beyond = if outside > 0 {
         format!(", {outside} corners beyond the model's reach left out of it")
     } else {
@@ -637,7 +635,8 @@ pub fn calibrate_intrinsics(
         .flatten()
         .map(|p| refine_valid(p, views, &stage));
     let mut refined = match (zhang, fisheye) {
-        (Ok(a), Some(Ok(b))) if b.cost < a.cost && stage.valid(&b.p) => b,
+        // (refine_valid gives only valid cameras.)
+        (Ok(a), Some(Ok(b))) if b.cost < a.cost => b,
         (Ok(a), _) => a,
         (Err(_), Some(Ok(b))) => b,
         // Where neither start gives a usable camera, the fisheye start's reason: its free fit

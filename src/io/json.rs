@@ -26,7 +26,7 @@ const NON_FINITE_TOKENS: [&str; 7] = [
 ];
 
 /// Whether a string is one of the non-finite number tokens [`standard_json`] turns into strings.
-pub(crate) fn is_non_finite_token(text: &str) -> bool {
+fn is_non_finite_token(text: &str) -> bool {
     NON_FINITE_TOKENS.contains(&text)
 }
 
@@ -74,8 +74,18 @@ pub(crate) fn standard_json(text: &str, comments: bool) -> String {
 /// file, line and column. A non-finite number another writer put there ([`standard_json`]) is read
 /// as a string, so the key that holds it is named where a number is read.
 pub(crate) fn parse_json(text: &str, file: &Path) -> Result<Value> {
+    parse_standard(text, file, false)
+}
+
+/// [`parse_json`] of JSON with `//` comment lines (OpenCV's `cv::FileStorage` writes them).
+pub(crate) fn parse_json_with_comments(text: &str, file: &Path) -> Result<Value> {
+    parse_standard(text, file, true)
+}
+
+/// [`parse_json`], with `//` comment lines read as blanks where `comments`.
+fn parse_standard(text: &str, file: &Path, comments: bool) -> Result<Value> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let text = standard_json(text, false);
+    let text = standard_json(text, comments);
     let mut de = serde_json::Deserializer::from_str(&text);
     let value = Unique { at: &Seg::Root }
         .deserialize(&mut de)

@@ -37,7 +37,7 @@ use nalgebra::{Matrix3, Vector2};
 use crate::error::{quoted, Error, Result};
 use crate::geometry::camera::{short_number, MAX_IMAGE_SIDE, RADTAN_COUNTS};
 use crate::geometry::{Camera, Distortion};
-use crate::io::json::{is_non_finite_token, parse_json, Node};
+use crate::io::json::{parse_json_with_comments, Node};
 use crate::io::read_text;
 
 /// Largest magnitude accepted in the entries of an imported camera matrix that must be zero, relative
@@ -616,10 +616,9 @@ fn json_matrix(node: &Node<'_>) -> Result<Vec<f64>> {
             let mut shape = vec![items.len()];
             shape.extend(first.unwrap_or_default());
             Ok(shape)
-        } else if let Some(t) = node.value.as_str().filter(|t| is_non_finite_token(t)) {
-            // OpenCV's and Python's non-finite numbers (see `opencv_json_text`).
-            Err(node.error(format!("{t} is not a finite number")))
         } else {
+            // (OpenCV's and Python's non-finite numbers, strings after `opencv_json_text`, are
+            // named as not finite by the number reader.)
             out.push(node.f64()?);
             Ok(Vec::new())
         }
@@ -691,7 +690,7 @@ fn from_xml(text: &str, file: &Path) -> Result<Raw> {
 /// OpenCV's own JSON as standard JSON: `cv::FileStorage` writes comments (`writeComment`, which
 /// the calibration tutorial uses for its flags) as `//` lines, and non-finite numbers as `.Nan`,
 /// `.Inf`, `-.Inf`. Comments become blanks (line numbers kept); the non-finite tokens become
-/// strings, which [`json_matrix`] names as not finite ([`crate::io::json::standard_json`]).
+/// strings, which the number reader names as not finite ([`crate::io::json::standard_json`]).
 fn opencv_json_text(text: &str) -> String {
     crate::io::json::standard_json(text, true)
 }
@@ -716,8 +715,7 @@ fn json_required<'a>(root: &Node<'a>, key: &str) -> Result<Node<'a>> {
 
 /// An OpenCV or (`ros`) ROS calibration in JSON.
 fn from_json(text: &str, file: &Path, ros: bool) -> Result<Raw> {
-    let text = opencv_json_text(text);
-    let value = parse_json(&text, file)?;
+    let value = parse_json_with_comments(text, file)?;
     let root = Node::root(&value, file);
     let dim = |keys: [&str; 2], index: usize| -> Result<u32> {
         for key in keys {

@@ -35,12 +35,15 @@ pub(super) struct Published {
 }
 
 /// The message's `binning_x`, `binning_y` and `roi`, or `None` where they are absent or say the
-/// whole sensor at full resolution; `whole` reads the whole number at a key path (`["binning_x"]`,
-/// `["roi", "x_offset"]`), 0 where it is absent, in whichever syntax the file is written.
-pub(super) fn published_part(whole: impl Fn(&[&str]) -> Result<u32>) -> Result<Option<Published>> {
-    let binning = (whole(&["binning_x"])?.max(1), whole(&["binning_y"])?.max(1));
-    let offset = (whole(&["roi", "x_offset"])?, whole(&["roi", "y_offset"])?);
-    let size = (whole(&["roi", "width"])?, whole(&["roi", "height"])?);
+/// whole sensor at full resolution; `top` reads the whole number of a top-level key and `roi` one
+/// of the `roi` mapping, 0 where it is absent, in whichever syntax the file is written.
+fn published_part(
+    top: impl Fn(&str) -> Result<u32>,
+    roi: impl Fn(&str) -> Result<u32>,
+) -> Result<Option<Published>> {
+    let binning = (top("binning_x")?.max(1), top("binning_y")?.max(1));
+    let offset = (roi("x_offset")?, roi("y_offset")?);
+    let size = (roi("width")?, roi("height")?);
     Ok(
         (binning != (1, 1) || offset != (0, 0) || size != (0, 0)).then_some(Published {
             offset,
@@ -52,32 +55,21 @@ pub(super) fn published_part(whole: impl Fn(&[&str]) -> Result<u32>) -> Result<O
 
 /// [`published_part`] of a YAML file's top-level mapping.
 pub(super) fn published_in_yaml(top: &yaml::Mapping<'_>, file: &Path) -> Result<Option<Published>> {
-    published_part(|path| match path {
-        [key] => top.get(key).map_or(Ok(0), |e| e.whole(file)),
-        [outer, key] => match top.get(outer) {
-            Some(e) => e.mapping(file)?.get(key).map_or(Ok(0), |e| e.whole(file)),
-            None => Ok(0),
-        },
-        _ => Ok(0),
-    })
+    let roi = top.get("roi").map(|e| e.mapping(file)).transpose()?;
+    let whole = |m: Option<&yaml::Mapping<'_>>, key: &str| {
+        m.and_then(|m| m.get(key)).map_or(Ok(0), |e| e.whole(file))
+    };
+    published_part(|key| whole(Some(top), key), |key| whole(roi.as_ref(), key))
 }
 
 /// [`published_part`] of a JSON file's top-level object.
 pub(super) fn published_in_json(root: &Node<'_>) -> Result<Option<Published>> {
-    published_part(|path| {
-        let mut node = Some(Node {
-            value: root.value,
-            file: root.file,
-            path: root.path.clone(),
-        });
-        for key in path {
-            node = match node {
-                Some(n) => n.opt_field(key)?,
-                None => None,
-            };
-        }
-        node.map_or(Ok(0), |n| n.u32())
-    })
+    let roi = root.opt_field("roi")?;
+    let whole = |n: Option<&Node<'_>>, key: &str| match n {
+        Some(n) => n.opt_field(key)?.map_or(Ok(0), |f| f.u32()),
+        None => Ok(0),
+    };
+    published_part(|key| whole(Some(root), key), |key| whole(roi.as_ref(), key))
 }
 
 /// The published images' size and camera matrix for a full-resolution `full` x `k`, with a note
