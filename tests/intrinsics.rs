@@ -354,6 +354,35 @@ fn render_board(
     img
 }
 
+/// The synthetic board: 9x6 inner corners, 30 mm squares.
+const SYNTH_BOARD: (usize, usize, f64) = (9, 6, 0.03);
+/// How many views of it [`write_boards`] renders.
+const SYNTH_VIEWS: usize = 10;
+
+/// [`SYNTH_BOARD`] rendered through `truth` in [`SYNTH_VIEWS`] poses and written into `dir` as
+/// `board00.png`...: `pose(k, centre)` gives view k's rotation and translation, `centre` being
+/// the board's centre in its own frame.
+fn write_boards(
+    dir: &TempDir,
+    truth: &Camera,
+    pose: impl Fn(usize, Vector3<f64>) -> (nalgebra::Matrix3<f64>, Vector3<f64>),
+) -> Vec<PathBuf> {
+    let (cols, rows, square) = SYNTH_BOARD;
+    let centre = Vector3::new(4.0 * square, 2.5 * square, 0.0);
+    (0..SYNTH_VIEWS)
+        .map(|k| {
+            let (r, t) = pose(k, centre);
+            let p = dir.join(&format!("board{k:02}.png"));
+            write_image(
+                &render_board(truth, &r, &t, cols, rows, square, k as u64),
+                &p,
+            )
+            .expect("write");
+            p
+        })
+        .collect()
+}
+
 /// A fisheye of about 165 degrees calibrated with a model that cannot follow it (radtan, the
 /// paper's division): the camera is written, exit 0, but stderr warns that the fit is poor and
 /// names its worst views (a fit at 1.3 px RMS with fx 14% off and cx 91 px off said nothing). The
@@ -373,13 +402,10 @@ fn a_model_that_cannot_follow_the_lens_is_warned_of() {
         },
     )
     .expect("camera");
-    let (cols, rows, square) = (9, 6, 0.03);
     let dir = TempDir::new("fisheye_misfit");
-    let mut files = Vec::new();
-    let centre = Vector3::new(4.0 * square, 2.5 * square, 0.0);
     // Boards around the axis, their centres up to 55 degrees off it, each turned most of the way
     // to face the camera, so that their outer corners reach 75-80 degrees.
-    for k in 0..10 {
+    let files = write_boards(&dir, &truth, |k, centre| {
         let a = k as f64;
         let (phi, alpha) = (a * 2.4, [0.0, 0.6, 0.85, 0.95][k % 4]);
         let r = rot_z(phi) * rot_y(0.8 * alpha) * rot_z(0.3 * a - phi);
@@ -388,15 +414,8 @@ fn a_model_that_cannot_follow_the_lens_is_warned_of() {
             alpha.sin() * phi.sin(),
             alpha.cos(),
         ) * 0.3;
-        let t = c - r * centre;
-        let p = dir.join(&format!("board{k:02}.png"));
-        write_image(
-            &render_board(&truth, &r, &t, cols, rows, square, k as u64),
-            &p,
-        )
-        .expect("write");
-        files.push(p);
-    }
+        (r, c - r * centre)
+    });
     for model in ["radtan", "division"] {
         let out = dir.join(&format!("{model}.json"));
         let run = Cmd::calibrate_camera(dir.path(), "9x6", "0.03", &out, &files)
@@ -444,11 +463,9 @@ fn synthetic_boards_recover_known_intrinsics() {
         Distortion::Division { lambda: -0.25 },
     )
     .expect("camera");
-    let (cols, rows, square) = (9, 6, 0.03);
+    let (cols, rows, square) = SYNTH_BOARD;
     let dir = TempDir::new("synthboard");
-    let mut files = Vec::new();
-    let centre = Vector3::new(4.0 * square, 2.5 * square, 0.0);
-    for k in 0..10 {
+    let files = write_boards(&dir, &truth, |k, centre| {
         let a = k as f64;
         let r = rot_x((0.35 * (a * 1.3).sin()) + 0.05)
             * rot_y(0.35 * (a * 0.9).cos())
@@ -458,11 +475,8 @@ fn synthetic_boards_recover_known_intrinsics() {
             0.008 * (a * 0.5).cos(),
             0.55 + 0.1 * (a * 0.8).sin(),
         ) - r * centre;
-        let img = render_board(&truth, &r, &t, cols, rows, square, k);
-        let p = dir.join(&format!("board{k:02}.png"));
-        write_image(&img, &p).expect("write");
-        files.push(p);
-    }
+        (r, t)
+    });
     let cal =
         calibrate_from_boards(&files, cols, rows, square, LensModel::Division).expect("calibrate");
     let c = &cal.result.camera;
