@@ -1435,23 +1435,28 @@ fn check_video_frames(
             ),
         ));
     }
+    // The stills' message (`Camera::check_size`), with a hint where the player's rotation explains
+    // the mismatch.
     let (cw, ch) = (corrector.camera.width, corrector.camera.height);
-    if (info.width, info.height) != (cw, ch) {
-        let mut why = format!(
-            "its frames are {}x{} but the camera file describes {cw}x{ch} images",
-            info.width, info.height
-        );
-        if info.rotation.rem_euclid(180) == 90 && (info.height, info.width) == (cw, ch) {
-            why += &format!(
-                " (players turn them {}° to {cw}x{ch}, but plumbline levels frames as stored, the \
-                 sensor's layout: calibrate the camera on stored frames, e.g. extracted with \
-                 `ffmpeg -noautorotate`)",
-                info.rotation
-            );
-        }
-        return Err(Error::invalid(input.display().to_string(), why));
-    }
-    Ok(())
+    let what = format!("{}: its frames", input.display());
+    corrector
+        .camera
+        .check_size(what, info.width, info.height)
+        .map_err(|e| match e {
+            Error::Invalid {
+                context,
+                mut message,
+            } if info.rotation.rem_euclid(180) == 90 && (info.height, info.width) == (cw, ch) => {
+                message += &format!(
+                    " (players turn them {}° to {cw}x{ch}, but plumbline levels frames as stored, \
+                     the sensor's layout: calibrate the camera on stored frames, e.g. extracted \
+                     with `ffmpeg -noautorotate`)",
+                    info.rotation
+                );
+                Error::Invalid { context, message }
+            }
+            e => e,
+        })
 }
 
 /// [`VideoLevelled::notes`] of levelling the video `info` describes from `input` into `output`.

@@ -202,12 +202,15 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
             ),
         ));
     }
+    // One probe of every stream: the first video stream that is not a cover picture is the one
+    // levelled (`ffmpeg`'s `V:0`), the others are the sound and the streams not carried.
     let out = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
+        .args(["-v", "error", "-show_entries"])
         .arg(
-            "stream=width,height,r_frame_rate,avg_frame_rate,pix_fmt,bits_per_raw_sample,\
-             sample_aspect_ratio,field_order,color_space,color_primaries,color_transfer,\
-             color_range:stream_side_data=rotation",
+            "stream=codec_type,codec_name,width,height,r_frame_rate,avg_frame_rate,pix_fmt,\
+             bits_per_raw_sample,sample_aspect_ratio,field_order,color_space,color_primaries,\
+             color_transfer,color_range:stream_disposition=attached_pic:\
+             stream_side_data=rotation",
         )
         .args(["-of", "json"])
         .arg(ff_path(path))
@@ -223,9 +226,13 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
     }
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
         .map_err(|e| Error::invalid(&name, format!("ffprobe's answer is not JSON: {e}")))?;
-    let s = v["streams"].get(0).ok_or_else(|| {
-        Error::invalid(&name, "holds no video stream (a cover picture is not one)")
-    })?;
+    let all = v["streams"].as_array().map_or(&[][..], Vec::as_slice);
+    let s = all
+        .iter()
+        .find(|s| s["codec_type"] == "video" && !is_cover(s))
+        .ok_or_else(|| {
+            Error::invalid(&name, "holds no video stream (a cover picture is not one)")
+        })?;
     let dim = |k: &str| {
         s[k].as_u64()
             .filter(|&d| d > 0 && d <= crate::image::MAX_IMAGE_SIDE as u64)
@@ -258,7 +265,7 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         let (n, d) = (n.parse::<u32>().ok()?, d.parse::<u32>().ok()?);
         (n > 0 && d > 0 && n != d).then_some((n, d))
     });
-    let streams = probe_streams(path);
+    let streams = other_streams(all);
     let tag = |k: &str| {
         s[k].as_str()
             .filter(|v| !v.is_empty() && *v != "unknown" && *v != "unspecified")
@@ -406,25 +413,6 @@ struct OtherStreams {
     dropped: Vec<String>,
 }
 
-/// [`OtherStreams`] of `path` (none where `ffprobe` cannot list them).
-fn probe_streams(path: &Path) -> OtherStreams {
-    let out = Command::new("ffprobe")
-        .args(["-v", "error", "-show_entries"])
-        .args(["stream=codec_type,codec_name:stream_disposition=attached_pic"])
-        .args(["-of", "json"])
-        .arg(ff_path(path))
-        .stdin(Stdio::null())
-        .output();
-    let listed = out
-        .ok()
-        .filter(|o| o.status.success())
-        .and_then(|o| serde_json::from_slice::<serde_json::Value>(&o.stdout).ok());
-    let Some(v) = listed else {
-        return OtherStreams::default();
-    };
-    other_streams(v["streams"].as_array().map_or(&[][..], Vec::as_slice))
-}
-
 /// [`OtherStreams`] of `ffprobe`'s list of a file's streams: the first video stream that is not a
 /// cover picture is the one levelled (`ffmpeg`'s `V:0`), every audio stream is carried.
 fn other_streams(streams: &[serde_json::Value]) -> OtherStreams {
@@ -433,7 +421,7 @@ fn other_streams(streams: &[serde_json::Value]) -> OtherStreams {
     for s in streams {
         let kind = s["codec_type"].as_str().unwrap_or("unknown");
         let codec = s["codec_name"].as_str().unwrap_or("unknown codec");
-        let cover = s["disposition"]["attached_pic"].as_i64() == Some(1);
+        let cover = is_cover(s);
         match kind {
             "audio" => {
                 out.audio.get_or_insert_with(|| codec.to_string());
@@ -446,6 +434,11 @@ fn other_streams(streams: &[serde_json::Value]) -> OtherStreams {
         }
     }
     out
+}
+
+/// Whether `ffprobe`'s entry of a stream marks it as a cover picture (`attached_pic`).
+fn is_cover(stream: &serde_json::Value) -> bool {
+    stream["disposition"]["attached_pic"].as_i64() == Some(1)
 }
 
 /// An `r_frame_rate` over this is a timebase's tick rather than a frame rate...

@@ -362,6 +362,28 @@ fn a_camera_info_of_binned_and_cut_images_is_their_camera() {
         said.contains("the 500x400 region at (100, 40) of the 640x480 calibration, binned 2x2"),
         "{said}"
     );
+    // The division model's fit says which images it describes too (the note had ridden in the
+    // kept model's description).
+    let fitted = Cmd::import_camera_as(
+        dir.path(),
+        "--ros",
+        dir.join("binned.yaml"),
+        dir.join("binned-division.json"),
+    )
+    .flag("--fit", "division")
+    .flag("--max-disagreement", "100")
+    .ok();
+    let said_fitted = String::from_utf8_lossy(&fitted.stdout);
+    assert!(
+        said_fitted.contains("division lambda")
+            && said_fitted.contains("the 500x400 region at (100, 40) of the 640x480 calibration, binned 2x2, 250x200 pixels"),
+        "{said_fitted}"
+    );
+    let division = io::read_camera(&dir.join("binned-division.json")).expect("division camera");
+    assert_eq!(
+        (division.width, division.height, division.fx),
+        (250, 200, binned.fx)
+    );
     // A published pixel (i, j) averages sensor pixels 2i, 2i+1 of the region: its centre is the
     // sensor point (100 + 2i + 0.5, 40 + 2j + 0.5), whose ray it must see.
     const RAY_TOLERANCE: f64 = 1e-12;

@@ -5,10 +5,12 @@ use std::path::Path;
 
 use plumbline::geometry::inclinometer::{parse_counts, parse_scale};
 use plumbline::geometry::parse_angle_deg;
+use plumbline::geometry::Reading;
 use plumbline::io::{
     calibration_from_str, camera_from_str, observations_from_str, read_readings, readings_from_str,
-    ReadingsOptions,
+    write_observations, ReadingsOptions,
 };
+use plumbline::solve::ImageObservation;
 use proptest::prelude::*;
 
 fn data(name: &str) -> std::path::PathBuf {
@@ -224,6 +226,45 @@ fn observation_file_errors_name_the_key() {
                  "lines": [[1, 2, 3, 400]]}]}"#;
     let views = observations_from_str(ok, f).expect("DMS strings accepted");
     assert!((views[0].reading.theta_deg + dms(5.0, 36.0, 24.0)).abs() < 1e-12);
+}
+
+/// The writer refuses what the reader would refuse (a view named twice, a blank name) and writes
+/// nothing then: `write_observations` never leaves a file that `calibrate --observations` rejects.
+#[test]
+fn observations_writer_refuses_what_its_reader_refuses() {
+    let dir = crate::util::TempDir::new("obs-writer");
+    let out = dir.join("obs.json");
+    let view = |name: &str| ImageObservation {
+        name: name.to_string(),
+        reading: Reading::new(1.0, -0.5).expect("reading"),
+        lines: vec![[1.0, 2.0, 3.0, 400.0]],
+    };
+    for (views, needle) in [
+        (
+            vec![view("v.jpg"), view("w.jpg"), view("v.jpg")],
+            "images[2]: \"v.jpg\" is also images[0]'s name",
+        ),
+        (
+            vec![view("v.jpg"), view("  ")],
+            "images[1]: the view's name is empty",
+        ),
+    ] {
+        let e = write_observations(&out, &views)
+            .expect_err(needle)
+            .to_string();
+        assert!(e.contains("obs.json") && e.contains(needle), "{e}");
+        assert!(
+            !out.exists(),
+            "nothing is written for a refused set of views"
+        );
+    }
+    let views = vec![view("v.jpg"), view("w.jpg")];
+    write_observations(&out, &views).expect("distinct names are written");
+    let back =
+        plumbline::io::read_observations(&out).expect("what the writer writes, the reader reads");
+    assert_eq!(back.len(), 2);
+    assert_eq!(back[1].name, "w.jpg");
+    assert_eq!(back[1].lines, views[1].lines);
 }
 
 #[test]

@@ -661,6 +661,12 @@ fn a_video_with_a_display_rotation_is_levelled_as_stored_and_written_upright_wit
         .cmd(&turned, "refused.mp4")
         .fails(&["turned.mp4", "640x480", "turn them 90°", "-noautorotate"]);
     assert!(!dir.join("refused.mp4").exists());
+    // Without a rotation to explain it, the stills' message alone.
+    let said = VideoJob::new(&dir, &swapped, csv)
+        .cmd(&plain, "refused.mp4")
+        .fails(&["plain.mp4: its frames: is 640x480 but the camera file describes 480x640 images"]);
+    assert!(!said.contains("turn them"), "{said}");
+    assert!(!dir.join("refused.mp4").exists());
 }
 
 /// How long a video that should be refused at once may take (it takes well under a second; a run

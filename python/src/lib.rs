@@ -1335,14 +1335,6 @@ fn write_observations(py: Python<'_>, path: PathBuf, views: Vec<Bound<'_, PyAny>
         .enumerate()
         .map(|(i, view)| observation(i, view))
         .collect::<PyResult<Vec<_>>>()?;
-    for (i, o) in images.iter().enumerate() {
-        if let Some(k) = images[..i].iter().position(|p| p.name == o.name) {
-            return Err(value_error(format!(
-                "views[{i}]: {:?} is also views[{k}]'s name; each view appears once",
-                o.name
-            )));
-        }
-    }
     detached(py, || plumbline::io::write_observations(&path, &images)).map_err(py_error)
 }
 

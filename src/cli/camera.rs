@@ -222,6 +222,12 @@ pub(crate) fn run_import(a: ImportArgs, out: &mut dyn Write) -> Result<()> {
             (cam, how)
         }
     };
+    // What the camera describes where the message's images are binned or cut: said whichever
+    // model is written.
+    let how = match &cal.published {
+        Some(note) => format!("{how}; {note}"),
+        None => how,
+    };
     io::write_camera(&a.output, &cam)?;
     // Within the plausible range, yet off the image: a size from another resolution than K's.
     let (w, h) = (f64::from(cam.width), f64::from(cam.height));

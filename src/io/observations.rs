@@ -76,7 +76,27 @@ pub fn observations_to_json(images: &[ImageObservation]) -> serde_json::Value {
     })
 }
 
-/// Writes an observations file atomically.
+/// Writes an observations file atomically. Views whose name is blank or given twice are refused
+/// (naming the path and both views), as the file's reader would refuse the file: nothing is
+/// written then.
 pub fn write_observations(path: &Path, images: &[ImageObservation]) -> Result<()> {
+    for (i, img) in images.iter().enumerate() {
+        let context = || format!("{}: images[{i}]", path.display());
+        if img.name.trim().is_empty() {
+            return Err(Error::invalid(
+                context(),
+                "the view's name is empty; name each view (its image's file name)",
+            ));
+        }
+        if let Some(k) = images[..i].iter().position(|o| o.name == img.name) {
+            return Err(Error::invalid(
+                context(),
+                format!(
+                    "{:?} is also images[{k}]'s name; each view appears once",
+                    img.name
+                ),
+            ));
+        }
+    }
     write_atomic(path, &json_text(&observations_to_json(images)))
 }

@@ -150,6 +150,10 @@ pub struct OpenCvCalibration {
     /// How the model was told, for a report: the file's key and its value (`` `distortion_model`
     /// plumb_bob ``), or that the file has no such key and what was taken.
     pub model_name: String,
+    /// For a ROS `CameraInfo` whose images are binned or cut (`binning_x`, `binning_y`, `roi`),
+    /// what `size` and `k` describe, for a report: "the message's images: the 500x400 region at
+    /// (100, 40) of the 640x480 calibration, binned 2x2, 250x200 pixels". `None` otherwise.
+    pub published: Option<String>,
 }
 
 impl OpenCvCalibration {
@@ -1069,13 +1073,12 @@ pub fn import_from_str(
     let k = normalise_camera_matrix(&Matrix3::from_row_slice(&raw.k))
         .map_err(|m| Error::parse(file, format!("key `{}`: {m}", keys.k)))?;
     pinhole(raw.size, &k).validate(&format!("{}: key `{}`", file.display(), keys.k))?;
-    let (distortion, mut model_name) = distortion(&raw, options, file)?;
-    let (size, k) = match raw.published {
-        None => (raw.size, k),
+    let (distortion, model_name) = distortion(&raw, options, file)?;
+    let (size, k, published) = match raw.published {
+        None => (raw.size, k, None),
         Some(p) => {
             let (size, k, note) = published::published_camera(raw.size, &k, p, file)?;
-            model_name += &note;
-            (size, k)
+            (size, k, Some(note))
         }
     };
     Ok(OpenCvCalibration {
@@ -1084,6 +1087,7 @@ pub fn import_from_str(
         distortion,
         format: options.format,
         model_name,
+        published,
     })
 }
 

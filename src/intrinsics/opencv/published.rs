@@ -118,7 +118,7 @@ pub(super) fn published_camera(
     out[(0, 2)] = (k[(0, 2)] - f64::from(p.offset.0) + 0.5) / bx - 0.5;
     out[(1, 2)] = (k[(1, 2)] - f64::from(p.offset.1) + 0.5) / by - 0.5;
     let note = format!(
-        "; the message's images: the {}x{} region at ({}, {}) of the {}x{} calibration, binned \
+        "the message's images: the {}x{} region at ({}, {}) of the {}x{} calibration, binned \
          {}x{}, {}x{} pixels",
         roi.0,
         roi.1,
