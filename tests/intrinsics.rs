@@ -265,7 +265,14 @@ fn boards_in_rescaled_views_keep_every_corner_in_place() {
         let mut astray = found.points.clone();
         astray[22] += 0.5 * (found.points[23] - found.points[22]);
         assert!(largest_bend(&astray, 9, 6) > 0.5, "{}", path.display());
-        for scale in [0.55, 0.6, 0.8, 0.9, 1.25] {
+        // A board's own border (its margin against the frame it is held in) is no more board, in
+        // any view at any scale; one corner short along a side, the true next row is.
+        assert_eq!(found.larger, None, "{}", path.display());
+        let short = find_chessboard(&full, 8, 6).expect("8x6 inside the 9x6 board");
+        assert_eq!(short.larger, Some((9, 6)), "{}", path.display());
+        // Down to 192 x 144 frames (squares of 8-10 px): the search scale follows the board, not
+        // the frame (a 320 x 240 view had been found in 1 of 13).
+        for scale in [0.3, 0.4, 0.5, 0.55, 0.6, 0.8, 0.9, 1.25] {
             let (w, h) = (
                 (f64::from(full.width) * scale).round() as u32,
                 (f64::from(full.height) * scale).round() as u32,
@@ -274,6 +281,7 @@ fn boards_in_rescaled_views_keep_every_corner_in_place() {
             let img = Image::from_raw(w, h, PixelFormat::Gray8, small.into_raw()).expect("image");
             let name = format!("{} at {scale}x", path.display());
             let board = find_chessboard(&img, 9, 6).unwrap_or_else(|| panic!("{name}: no board"));
+            assert_eq!(board.larger, None, "{name}");
             let (sx, sy) = (
                 f64::from(w) / f64::from(full.width),
                 f64::from(h) / f64::from(full.height),
@@ -298,6 +306,74 @@ fn boards_in_rescaled_views_keep_every_corner_in_place() {
         }
     }
     eprintln!("rescaled views: worst corner {worst:.3} px");
+}
+
+/// A small board in a large frame: each view at half size, pasted into a full-size frame of mid
+/// gray, is found with every corner at its place, and its border is not taken for more board
+/// (at the frame's scale the X-corner test's ring had reached over the board's margin: 11 of 13
+/// views showed "a 9x7 grid" and calibrate-camera refused the board as larger than asked).
+#[test]
+fn a_small_board_in_a_large_frame_is_found_whole_and_no_larger() {
+    use image::imageops::{resize, FilterType};
+    use plumbline::intrinsics::chessboard::find_chessboard;
+    const OFFSET: (u32, u32) = (60, 40);
+    for path in views("left") {
+        let full = plumbline::image::read_image(&path).expect("view");
+        let found = find_chessboard(&full, 9, 6).expect("the board in the full view");
+        let gray = image::GrayImage::from_raw(full.width, full.height, full.data.clone())
+            .expect("a gray view");
+        let small = resize(&gray, full.width / 2, full.height / 2, FilterType::Triangle);
+        let mut frame = image::GrayImage::from_pixel(full.width, full.height, image::Luma([128]));
+        image::imageops::replace(&mut frame, &small, OFFSET.0.into(), OFFSET.1.into());
+        let img = Image::from_raw(
+            full.width,
+            full.height,
+            PixelFormat::Gray8,
+            frame.into_raw(),
+        )
+        .expect("image");
+        let name = path.display();
+        let board = find_chessboard(&img, 9, 6).unwrap_or_else(|| panic!("{name}: no board"));
+        assert_eq!(board.larger, None, "{name}");
+        for q in &found.points {
+            let want = (q + Vector2::repeat(0.5)) * 0.5 - Vector2::repeat(0.5)
+                + Vector2::new(f64::from(OFFSET.0), f64::from(OFFSET.1));
+            let d = board
+                .points
+                .iter()
+                .map(|p| (p - want).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(d <= RESCALED_CORNER_PX, "{name}: {d:.2} px from ({want})");
+        }
+    }
+}
+
+/// A 12 MP frame is searched at its own scale (no enlarged search caps it): the view enlarged
+/// 6.25x (4000 x 3000) gives the full view's corners at their place.
+#[test]
+fn a_board_in_a_12_mp_frame_is_found() {
+    use image::imageops::{resize, FilterType};
+    use plumbline::intrinsics::chessboard::find_chessboard;
+    const SCALE: f64 = 6.25;
+    let path = &views("left")[0];
+    let full = plumbline::image::read_image(path).expect("view");
+    let found = find_chessboard(&full, 9, 6).expect("the board in the full view");
+    let gray = image::GrayImage::from_raw(full.width, full.height, full.data.clone())
+        .expect("a gray view");
+    let (w, h) = (4000, 3000);
+    let big = resize(&gray, w, h, FilterType::Triangle);
+    let img = Image::from_raw(w, h, PixelFormat::Gray8, big.into_raw()).expect("image");
+    let board = find_chessboard(&img, 9, 6).expect("the board in the 12 MP frame");
+    assert_eq!(board.larger, None);
+    for q in &found.points {
+        let want = (q + Vector2::repeat(0.5)) * SCALE - Vector2::repeat(0.5);
+        let d = board
+            .points
+            .iter()
+            .map(|p| (p - want).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(d <= RESCALED_CORNER_PX * SCALE, "{d:.2} px from ({want})");
+    }
 }
 
 /// Renders a `cols x rows` inner-corner board (squares `square` m, one square of white margin) seen

@@ -1,5 +1,8 @@
 //! Chessboard inner-corner detection with sub-pixel refinement.
 //!
+//! 0. Scale: the steps below run at a search scale that sizes their filters, first the frame's,
+//!    then halved while no board is found or the board's squares are small for it (under scale 1
+//!    on the frame enlarged), so that boards small in their frame and small frames are found.
 //! 1. Saddle response `Ixy^2 - Ixx Iyy` of the Hessian of the Gaussian-blurred image (positive only at
 //!    saddle points, which the inner corners of a chessboard are), non-maximum suppression.
 //! 2. Grid growing from the strongest candidates: a seed and its two nearest roughly perpendicular
@@ -314,15 +317,235 @@ pub fn largest_bend(points: &[Vector2<f64>], cols: usize, rows: usize) -> f64 {
     worst
 }
 
+/// Least difference, as a share of the contrast between neighbouring squares of the board's edge
+/// row, between a square of that row and the square beyond it for the board to go on there
+/// ([`checker_continues`]).
+const CHECKER_CONTRAST_FRACTION: f64 = 0.5;
+
+/// How far from a row of corners, as a share of the spacing across it, the squares on either
+/// side are sampled ([`checker_continues`]): a quarter, so that the half-width squares some
+/// boards are printed with at their edges are still sampled inside.
+const BEYOND_SAMPLE: f64 = 0.25;
+
+/// Whether the squares beyond a row of corners `outer` (found just outside a board, next to the
+/// board's edge row `inner`, corner for corner) continue the board's checker: each square beyond
+/// the row differs from the board's square inside it by at least [`CHECKER_CONTRAST_FRACTION`] of
+/// the contrast between neighbouring inside squares, in alternating sign. Beyond a board's border
+/// lies its margin, alike for every square. Squares are sampled at their centres in `img`.
+fn checker_continues(
+    img: &[f64],
+    w: usize,
+    h: usize,
+    outer: &[Vector2<f64>],
+    inner: &[Vector2<f64>],
+) -> bool {
+    let at = |p: Vector2<f64>| {
+        let x = p.x.clamp(0.0, (w - 1) as f64);
+        let y = p.y.clamp(0.0, (h - 1) as f64);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+        let top = img[y0 * w + x0] + fx * (img[y0 * w + x1] - img[y0 * w + x0]);
+        let bottom = img[y1 * w + x0] + fx * (img[y1 * w + x1] - img[y1 * w + x0]);
+        top + fy * (bottom - top)
+    };
+    // For each pair of neighbouring corners: the square inside the row and the one beyond it.
+    let pairs: Vec<(f64, f64)> = (1..outer.len().min(inner.len()))
+        .map(|k| {
+            let mid = 0.5 * (outer[k - 1] + outer[k]);
+            let out = BEYOND_SAMPLE * 0.5 * ((outer[k - 1] - inner[k - 1]) + (outer[k] - inner[k]));
+            (at(mid - out), at(mid + out))
+        })
+        .collect();
+    let mut contrast: Vec<f64> = pairs.windows(2).map(|p| (p[1].0 - p[0].0).abs()).collect();
+    contrast.sort_by(f64::total_cmp);
+    let Some(&reference) = contrast.get(contrast.len() / 2) else {
+        return false;
+    };
+    let steps: Vec<f64> = pairs
+        .iter()
+        .map(|(inside, beyond)| beyond - inside)
+        .collect();
+    steps
+        .iter()
+        .all(|d| d.abs() >= CHECKER_CONTRAST_FRACTION * reference)
+        && steps.windows(2).all(|d| d[0] * d[1] < 0.0)
+}
+
+/// Image side, pixels, searched at scale 1 first: the filters' and the X-corner test's sizes are
+/// scaled with the image's shorter side over this ([`find_chessboard`]).
+const UNIT_SCALE_SIDE: f64 = 480.0;
+/// Smallest scale searched: boards whose squares are about 5 px.
+const MIN_SCALE: f64 = 0.25;
+/// A board found at scale `s` whose neighbouring corners lie closer than this many times `s`
+/// (pixels, [`close_spacing`]) is searched again at half the scale: at scale 1 the X-corner test's ring
+/// (radius 5 px) reaches past a square of under 10 px into a board's margin and frame, so the
+/// board's border passes for one more row of corners, and the filters blur small squares.
+const SPACING_PER_SCALE: f64 = 20.0;
+/// Below scale 1 the image is searched enlarged (bilinear, by an integer factor up to this) at
+/// scale 1 or more: the filters and the ring test are too coarse under 2 px.
+const MAX_ENLARGEMENT: usize = 4;
+/// Largest enlarged image searched, pixels.
+const MAX_ENLARGED_PIXELS: usize = 8_000_000;
+
 /// Finds a `cols x rows` inner-corner chessboard in `img`; `None` if it is not fully visible.
+///
+/// The image is searched at scales from its own (shorter side / [`UNIT_SCALE_SIDE`]) down by
+/// halves to [`MIN_SCALE`], so that small boards in large frames and boards of small frames are
+/// found; a board whose squares are small for the scale it was found at
+/// ([`SPACING_PER_SCALE`]) is searched for again at the next, and the finer find is kept. Scales
+/// under 1 search the image enlarged; corners are given in the image's own pixels.
 pub fn find_chessboard(img: &Image, cols: usize, rows: usize) -> Option<BoardCorners> {
     let (g, w, h) = gray_f64(img);
     if w < 16 || h < 16 {
         return None;
     }
-    let scale = (w.min(h) as f64 / 480.0).max(0.5);
-    let light = blur(&g, w, h, 0.7 * scale);
-    let cands: Vec<(Vector2<f64>, f64)> = candidates(&g, w, h, 1.5 * scale)
+    let base = w.min(h) as f64 / UNIT_SCALE_SIDE;
+    let mut scales = Vec::new();
+    let mut s = base.max(MIN_SCALE);
+    while s >= MIN_SCALE {
+        scales.push(s);
+        // From above 1 the ladder steps onto 1 itself, searched without enlarging.
+        s = if s > 1.0 && s < 2.0 { 1.0 } else { s / 2.0 };
+    }
+    let mut found: Option<BoardCorners> = None;
+    for s in scales {
+        let k = if s >= 1.0 {
+            1
+        } else {
+            (1.0 / s).ceil() as usize
+        };
+        if k > 1 && (k > MAX_ENLARGEMENT || w * h * k * k > MAX_ENLARGED_PIXELS) {
+            break;
+        }
+        let board = if k == 1 {
+            find_at(&g, w, h, cols, rows, s)
+        } else {
+            let (big, bw, bh) = enlarge(&g, w, h, k);
+            find_at(&big, bw, bh, cols, rows, s * k as f64).map(|mut b| {
+                // Pixel centres at integers in both: x = (X + 0.5) / k - 0.5.
+                for p in &mut b.points {
+                    *p = (*p + Vector2::repeat(0.5)) / k as f64 - Vector2::repeat(0.5);
+                }
+                b
+            })
+        };
+        match board {
+            Some(b) => {
+                let fine = close_spacing(&b.points, cols, rows) >= SPACING_PER_SCALE * s;
+                found = Some(b);
+                if fine {
+                    break;
+                }
+            }
+            // A board found at a coarser scale stands where the finer search finds none.
+            None if found.is_some() => break,
+            None => {}
+        }
+    }
+    found
+}
+
+/// The plane `g` (`w x h`) enlarged `k` times by bilinear interpolation, pixel centres kept
+/// (output pixel `X` samples `(X + 0.5) / k - 0.5`, clamped to the edge).
+fn enlarge(g: &[f64], w: usize, h: usize, k: usize) -> (Vec<f64>, usize, usize) {
+    let (bw, bh) = (w * k, h * k);
+    let taps = |n: usize, m: usize| -> Vec<(usize, usize, f64)> {
+        (0..n * k)
+            .map(|x| {
+                let u = ((x as f64 + 0.5) / k as f64 - 0.5).clamp(0.0, (m - 1) as f64);
+                let i = (u.floor() as usize).min(m - 1);
+                (i, (i + 1).min(m - 1), u - i as f64)
+            })
+            .collect()
+    };
+    let (xs, ys) = (taps(w, w), taps(h, h));
+    let mut out = Vec::with_capacity(bw * bh);
+    for &(y0, y1, fy) in &ys {
+        let (r0, r1) = (&g[y0 * w..(y0 + 1) * w], &g[y1 * w..(y1 + 1) * w]);
+        out.extend(xs.iter().map(|&(x0, x1, fx)| {
+            let top = r0[x0] + fx * (r0[x1] - r0[x0]);
+            let bottom = r1[x0] + fx * (r1[x1] - r1[x0]);
+            top + fy * (bottom - top)
+        }));
+    }
+    (out, bw, bh)
+}
+
+/// The distance between neighbouring corners along the rows and columns of a board (`points`,
+/// row-major) that a tenth of them fall short of: where the board is foreshortened, the far end's
+/// squares set the scale it needs.
+fn close_spacing(points: &[Vector2<f64>], cols: usize, rows: usize) -> f64 {
+    let at = |a: usize, b: usize| points[b * cols + a];
+    let mut d: Vec<f64> = (0..rows)
+        .flat_map(|b| (1..cols).map(move |a| (at(a, b) - at(a - 1, b)).norm()))
+        .chain((1..rows).flat_map(|b| (0..cols).map(move |a| (at(a, b) - at(a, b - 1)).norm())))
+        .collect();
+    d.sort_by(f64::total_cmp);
+    d.get(d.len() / 10).copied().unwrap_or(0.0)
+}
+
+/// Whether a row along `i` and a column along `j` just outside the window `(imin, jmin, ni, nj)`
+/// of the grown grid `cells` are more board: every corner strong and the squares beyond it
+/// continuing the board's checker in `light` (the plane `w x h` the X-corner test reads).
+fn more_board_beyond(
+    cells: &HashMap<(i32, i32), usize>,
+    cands: &[(Vector2<f64>, f64)],
+    (light, w, h): (&[f64], usize, usize),
+    (imin, jmin, ni, nj): (i32, i32, i32, i32),
+) -> (bool, bool) {
+    let mut strengths: Vec<f64> = (0..ni)
+        .flat_map(|di| (0..nj).map(move |dj| (imin + di, jmin + dj)))
+        .filter_map(|c| cells.get(&c).map(|&k| cands[k].1))
+        .collect();
+    strengths.sort_by(f64::total_cmp);
+    let floor = LARGER_BOARD_STRENGTH * strengths.get(strengths.len() / 2).copied().unwrap_or(0.0);
+    let strong = |c: (i32, i32)| cells.get(&c).is_some_and(|&k| cands[k].1 >= floor);
+    // A row (along i) or column (along j) just outside the window, every corner strong and
+    // the squares beyond it continuing the board's checker (a board's own border, the
+    // margin's edge against a frame or a table, gives a row of saddles as strong as a
+    // board's weaker corners, but uniform paper beyond them).
+    let line = |cs: Vec<(i32, i32)>| -> Option<Vec<Vector2<f64>>> {
+        cs.iter()
+            .map(|c| cells.get(c).map(|&k| cands[k].0))
+            .collect()
+    };
+    let more_board = |outer: Vec<(i32, i32)>, inner: Vec<(i32, i32)>| {
+        outer.iter().all(|&c| strong(c))
+            && line(outer)
+                .zip(line(inner))
+                .is_some_and(|(o, i)| checker_continues(light, w, h, &o, &i))
+    };
+    let beyond_i = [(imin - 1, imin), (imin + ni, imin + ni - 1)]
+        .iter()
+        .any(|&(i, at)| {
+            more_board(
+                (0..nj).map(|dj| (i, jmin + dj)).collect(),
+                (0..nj).map(|dj| (at, jmin + dj)).collect(),
+            )
+        });
+    let beyond_j = [(jmin - 1, jmin), (jmin + nj, jmin + nj - 1)]
+        .iter()
+        .any(|&(j, at)| {
+            more_board(
+                (0..ni).map(|di| (imin + di, j)).collect(),
+                (0..ni).map(|di| (imin + di, at)).collect(),
+            )
+        });
+    (beyond_i, beyond_j)
+}
+
+/// [`find_chessboard`] in the plane `g` at one scale.
+fn find_at(
+    g: &[f64],
+    w: usize,
+    h: usize,
+    cols: usize,
+    rows: usize,
+    scale: f64,
+) -> Option<BoardCorners> {
+    let light = blur(g, w, h, 0.7 * scale);
+    let cands: Vec<(Vector2<f64>, f64)> = candidates(g, w, h, 1.5 * scale)
         .into_iter()
         .filter(|c| {
             [3.0, 5.0]
@@ -385,22 +608,12 @@ pub fn find_chessboard(img: &Image, cols: usize, rows: usize) -> Option<BoardCor
         } else {
             (cols, rows)
         };
-        let (ni, nj) = (ni as i32, nj as i32);
-        let mut strengths: Vec<f64> = (0..ni)
-            .flat_map(|di| (0..nj).map(move |dj| (imin + di, jmin + dj)))
-            .filter_map(|c| cells.get(&c).map(|&k| cands[k].1))
-            .collect();
-        strengths.sort_by(f64::total_cmp);
-        let floor =
-            LARGER_BOARD_STRENGTH * strengths.get(strengths.len() / 2).copied().unwrap_or(0.0);
-        let strong = |c: (i32, i32)| cells.get(&c).is_some_and(|&k| cands[k].1 >= floor);
-        // A row (along i) or column (along j) just outside the window, every corner strong.
-        let beyond_i = [imin - 1, imin + ni]
-            .iter()
-            .any(|&i| (0..nj).all(|dj| strong((i, jmin + dj))));
-        let beyond_j = [jmin - 1, jmin + nj]
-            .iter()
-            .any(|&j| (0..ni).all(|di| strong((imin + di, j))));
+        let (beyond_i, beyond_j) = more_board_beyond(
+            &cells,
+            &cands,
+            (&light, w, h),
+            (imin, jmin, ni as i32, nj as i32),
+        );
         let larger = match (beyond_i, beyond_j) {
             (false, false) => None,
             // i runs along `cols` unless transposed.
@@ -450,7 +663,7 @@ pub fn find_chessboard(img: &Image, cols: usize, rows: usize) -> Option<BoardCor
                     .map(|(_, q)| (q - p).norm())
                     .fold(f64::INFINITY, f64::min);
                 let half = (SUBPIX_HALF * scale).min(0.6 * nearest).max(1.5);
-                refine(&g, w, h, *p, half)
+                refine(g, w, h, *p, half)
             })
             .collect();
         return Some(BoardCorners {
