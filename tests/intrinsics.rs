@@ -348,6 +348,35 @@ fn a_small_board_in_a_large_frame_is_found_whole_and_no_larger() {
     }
 }
 
+/// A board of low contrast (each view's levels compressed to 100 + 0.08 v: black and white about
+/// 20 levels apart, as through haze or dim light) is found in every view with the corners of the
+/// full-contrast view (none was found before the ring test's contrast floor came down to 8 levels).
+#[test]
+fn a_board_of_low_contrast_is_found() {
+    use plumbline::intrinsics::chessboard::find_chessboard;
+    const LOW_CONTRAST_CORNER_PX: f64 = 0.3;
+    for path in views("left") {
+        let full = plumbline::image::read_image(&path).expect("view");
+        let found = find_chessboard(&full, 9, 6).expect("the board in the full view");
+        let dim: Vec<u8> = full
+            .data
+            .iter()
+            .map(|&v| (100.0 + 0.08 * f64::from(v)).round() as u8)
+            .collect();
+        let img = Image::from_raw(full.width, full.height, PixelFormat::Gray8, dim).expect("image");
+        let name = path.display();
+        let board = find_chessboard(&img, 9, 6).unwrap_or_else(|| panic!("{name}: no board"));
+        for q in &found.points {
+            let d = board
+                .points
+                .iter()
+                .map(|p| (p - q).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(d <= LOW_CONTRAST_CORNER_PX, "{name}: {d:.2} px from ({q})");
+        }
+    }
+}
+
 /// A 12 MP frame is searched at its own scale (no enlarged search caps it): the view enlarged
 /// 6.25x (4000 x 3000) gives the full view's corners at their place.
 #[test]

@@ -125,8 +125,10 @@ fn candidates(img: &[f64], w: usize, h: usize, sigma: f64) -> Vec<(Vector2<f64>,
 
 /// Samples on the ring of the X-corner test.
 const RING_SAMPLES: usize = 32;
-/// Smallest contrast on the ring, gray levels.
-const RING_CONTRAST: f64 = 20.0;
+/// Smallest contrast on the ring, gray levels: a few times a JPEG's noise, so that a board lit
+/// dimly or seen through haze (black and white 20 levels apart) is still found (at 20 levels here
+/// no view of such a board was, where OpenCV finds all).
+const RING_CONTRAST: f64 = 8.0;
 
 /// Whether `p` looks like an X-corner: on a ring around it the image alternates dark and light
 /// exactly four times (a board's outer T-junctions and other clutter give two or more).
