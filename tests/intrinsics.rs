@@ -246,6 +246,15 @@ fn views_of_one_pose_are_refused_as_such() {
 /// a cell (11-24 px at 0.9x before the grid's growth took strength into account).
 const RESCALED_CORNER_PX: f64 = 0.6;
 
+/// Distance from `want` to the nearest of `points` (a board's corners, whatever their labelling:
+/// a half turn of the board is the same board).
+fn nearest(points: &[Vector2<f64>], want: Vector2<f64>) -> f64 {
+    points
+        .iter()
+        .map(|p| (p - want).norm())
+        .fold(f64::INFINITY, f64::min)
+}
+
 #[test]
 fn boards_in_rescaled_views_keep_every_corner_in_place() {
     use image::imageops::{resize, FilterType};
@@ -290,11 +299,7 @@ fn boards_in_rescaled_views_keep_every_corner_in_place() {
             // labelling: a half turn of the board is the same board).
             for q in &found.points {
                 let want = Vector2::new((q.x + 0.5) * sx - 0.5, (q.y + 0.5) * sy - 0.5);
-                let d = board
-                    .points
-                    .iter()
-                    .map(|p| (p - want).norm())
-                    .fold(f64::INFINITY, f64::min);
+                let d = nearest(&board.points, want);
                 worst = worst.max(d);
                 assert!(
                     d <= RESCALED_CORNER_PX,
@@ -338,11 +343,7 @@ fn a_small_board_in_a_large_frame_is_found_whole_and_no_larger() {
         for q in &found.points {
             let want = (q + Vector2::repeat(0.5)) * 0.5 - Vector2::repeat(0.5)
                 + Vector2::new(f64::from(OFFSET.0), f64::from(OFFSET.1));
-            let d = board
-                .points
-                .iter()
-                .map(|p| (p - want).norm())
-                .fold(f64::INFINITY, f64::min);
+            let d = nearest(&board.points, want);
             assert!(d <= RESCALED_CORNER_PX, "{name}: {d:.2} px from ({want})");
         }
     }
@@ -367,11 +368,7 @@ fn a_board_of_low_contrast_is_found() {
         let name = path.display();
         let board = find_chessboard(&img, 9, 6).unwrap_or_else(|| panic!("{name}: no board"));
         for q in &found.points {
-            let d = board
-                .points
-                .iter()
-                .map(|p| (p - q).norm())
-                .fold(f64::INFINITY, f64::min);
+            let d = nearest(&board.points, *q);
             assert!(d <= LOW_CONTRAST_CORNER_PX, "{name}: {d:.2} px from ({q})");
         }
     }
@@ -396,11 +393,7 @@ fn a_board_in_a_12_mp_frame_is_found() {
     assert_eq!(board.larger, None);
     for q in &found.points {
         let want = (q + Vector2::repeat(0.5)) * SCALE - Vector2::repeat(0.5);
-        let d = board
-            .points
-            .iter()
-            .map(|p| (p - want).norm())
-            .fold(f64::INFINITY, f64::min);
+        let d = nearest(&board.points, want);
         assert!(d <= RESCALED_CORNER_PX * SCALE, "{d:.2} px from ({want})");
     }
 }
