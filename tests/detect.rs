@@ -1247,3 +1247,50 @@ fn a_rolled_camera_is_calibrated_from_images_without_a_starting_mounting() {
         assert!(error <= ROLLED_IMAGES_ERROR_DEG, "{roll}°: {error}°");
     }
 }
+
+/// An upright camera whose lines are too few and short to fix the mounting is refused, not
+/// calibrated from half of a rolled search's lines: the demo's twelve views at half size (512 x
+/// 384) give the band about the vertical 93 lines that two mountings a half-turn apart explain
+/// equally well, and a rolled search finds the same 93, one side of which had calibrated to a
+/// mounting 42° off the truth (residual 0.18 px, exit 0).
+#[test]
+fn an_upright_camera_with_too_few_lines_is_refused_not_calibrated_from_a_rolled_search() {
+    use image::imageops::{resize, FilterType};
+    use plumbline::detect::files::calibrate_from_images;
+    let dir = crate::util::TempDir::new("half-demo");
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scene");
+    let full = plumbline::io::read_camera(&assets.join("camera.json")).expect("camera");
+    let half = Camera::new(
+        full.width / 2,
+        full.height / 2,
+        full.fx / 2.0,
+        full.fy / 2.0,
+        (full.cx + 0.5) / 2.0 - 0.5,
+        (full.cy + 0.5) / 2.0 - 0.5,
+        full.distortion,
+    )
+    .expect("half camera");
+    let (mut files, mut readings) = (Vec::new(), Vec::new());
+    for (i, reading) in synth::system1_readings().iter().enumerate() {
+        let name = format!("view{:02}.jpg", i + 1);
+        let view = image::open(assets.join(&name)).expect("view").to_luma8();
+        let small = resize(&view, half.width, half.height, FilterType::Lanczos3);
+        let path = dir.join(&name.replace(".jpg", ".png"));
+        small.save(&path).expect("write");
+        files.push(path);
+        readings.push(*reading);
+    }
+    let mut det =
+        Detector::new(half, DetectOptions::default(), BackendChoice::Cpu).expect("detector");
+    let e = calibrate_from_images(
+        &mut det,
+        &files,
+        &readings,
+        &SolverOptions::default(),
+        |_, _, _| {},
+    )
+    .expect_err("too few lines to fix the mounting")
+    .to_string();
+    assert!(e.contains("explain the lines equally well"), "{e}");
+    assert!(e.contains("too few or too short"), "{e}");
+}

@@ -271,6 +271,15 @@ pub const ROLLED_SEARCHES_DEG: [f64; 2] = [30.0, 60.0];
 /// horizontals (1.7 px against 0.031 at 70°, 0.68 against 0.030 at 120°).
 pub const ROLLED_SIGMA_RATIO: f64 = 0.5;
 
+/// A rolled search is calibrated only where it found at least this many times the lines the band
+/// about the vertical found: a rolled camera's band finds none, a few or a building's horizontals
+/// (0, 10 and 119 lines against the winning rolled search's 315, 352 and 355 on rendered views
+/// rolled 45°, 120° and 70°), while an upright camera's rolled searches find the band's own lines
+/// again (390 and 390), whose one-sided halves could fit a wrong mounting closely: the demo's views
+/// at half size, whose 93 lines the band left two mountings a half-turn apart, were calibrated 42°
+/// off the truth from one side of the rolled search's same 93, with a residual of 0.18 px.
+pub const ROLLED_MIN_LINE_GAIN: f64 = 1.5;
+
 /// A one-sided hypothesis of a rolled search (its lines slanted one way off the image vertical)
 /// is calibrated only where it keeps at least this share of the search's lines: a camera rolled
 /// about 45° has its plumb lines on one side and a building's horizontals, as many, on the other
@@ -314,7 +323,8 @@ fn hypotheses<'a>(
 /// Detects, calibrates, re-detects with the predicted vanishing points and calibrates again. The
 /// first round searches about a starting mounting (`solver.initial`) where one is given, otherwise
 /// about the image vertical and [`ROLLED_SEARCHES_DEG`] off it, each image read once, and goes on
-/// with the search that calibrates best.
+/// with the search that calibrates best (a rolled one only where it finds
+/// [`ROLLED_MIN_LINE_GAIN`] times the band's lines).
 pub fn calibrate_from_images(
     detector: &mut Detector,
     files: &[PathBuf],
@@ -338,12 +348,20 @@ pub fn calibrate_from_images(
     // calibrates clearly better; of the rolled ones, the best.
     let mut best: Option<(Calibration, Vec<ImageObservation>, Search<'_>)> = None;
     let mut first_error: Option<(usize, Error)> = None;
-    let candidates = rounds
-        .iter()
-        .zip(searches)
-        .map(|(detections, search)| observations(detections).map(|obs| hypotheses(obs, search)));
-    for candidate in candidates {
-        for (obs, search) in candidate? {
+    let lines_of = |obs: &[ImageObservation]| obs.iter().map(|o| o.lines.len()).sum::<usize>();
+    let mut band_lines: Option<usize> = None;
+    for (detections, search) in rounds.iter().zip(searches) {
+        let obs = observations(detections)?;
+        match search {
+            Search::Rolled(_) => {
+                let gain = ROLLED_MIN_LINE_GAIN * band_lines.unwrap_or(0) as f64;
+                if (lines_of(&obs) as f64) < gain {
+                    continue;
+                }
+            }
+            _ => band_lines = Some(lines_of(&obs)),
+        }
+        for (obs, search) in hypotheses(obs, search) {
             if obs.iter().all(|o| o.lines.is_empty()) {
                 continue;
             }
@@ -361,7 +379,7 @@ pub fn calibrate_from_images(
                 Err(e) => {
                     // The error of the hypothesis with the most lines: "only 4 plumb lines" from
                     // the band about the vertical said nothing of a rolled camera's 160.
-                    let lines: usize = obs.iter().map(|o| o.lines.len()).sum();
+                    let lines = lines_of(&obs);
                     if first_error.as_ref().is_none_or(|(n, _)| lines > *n) {
                         first_error = Some((lines, e));
                     }

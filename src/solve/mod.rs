@@ -579,9 +579,13 @@ fn best_start(
             _ => AMBIGUITY_COST_RATIO,
         };
         if apart > AMBIGUITY_MIN_ANGLE_DEG && other.cost <= ratio * best.cost + tiny {
+            // The tilts' spread was checked before: what is left is the lines' weight.
             return Err(Error::Degenerate(format!(
-                "two mountings {apart:.1}° apart explain the lines equally well; add views tilted about \
-                 both inclinometer axes"
+                "two mountings {apart:.1}° apart explain the lines equally well ({} lines in {} \
+                 views: too few or too short to tell them apart, or the views tilted alike); add \
+                 views tilted about both inclinometer axes, with long plumb lines",
+                problem.lines.len(),
+                problem.up.len()
             )));
         }
     }
