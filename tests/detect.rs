@@ -1293,4 +1293,25 @@ fn an_upright_camera_with_too_few_lines_is_refused_not_calibrated_from_a_rolled_
     .to_string();
     assert!(e.contains("explain the lines equally well"), "{e}");
     assert!(e.contains("too few or too short"), "{e}");
+    // The command line says which setting may help, and with it the mounting is found.
+    let cam = dir.join("camera.json");
+    plumbline::io::write_camera(&cam, &half).expect("camera file");
+    let csv = std::fs::read_to_string(assets.join("readings.csv")).expect("readings");
+    let rows: Vec<&str> = csv.lines().filter(|l| !l.starts_with("heldout")).collect();
+    let readings = dir.write("readings.csv", &rows.join("\n").replace(".jpg", ".png"));
+    let out = dir.join("calib.json");
+    let run = || crate::util::Cmd::on_images(dir.path(), "calibrate", &cam, &files, &readings);
+    run()
+        .flag("--output", &out)
+        .fails(&["too few or too short", "(--min-length 30)"]);
+    assert!(!out.exists());
+    run().flag("--output", &out).flag("--min-length", "30").ok();
+    let found = plumbline::io::read_calibration(&out)
+        .expect("calibration")
+        .r_ic;
+    let error = rotation_angle_between(&found, &synth::system1_r_ic()).to_degrees();
+    assert!(error < HALF_SIZE_ERROR_DEG, "{error}°");
 }
+
+/// How close the demo's views at half size calibrate with `--min-length 30`, degrees (0.018).
+const HALF_SIZE_ERROR_DEG: f64 = 0.1;

@@ -376,14 +376,14 @@ fn checker_continues(
 
 /// Image side, pixels, searched at scale 1 first: the filters' and the X-corner test's sizes are
 /// scaled with the image's shorter side over this ([`find_chessboard`]).
-const UNIT_SCALE_SIDE: f64 = 480.0;
+pub const UNIT_SCALE_SIDE: f64 = 480.0;
 /// Smallest scale searched: boards whose squares are about 5 px.
-const MIN_SCALE: f64 = 0.25;
+pub const MIN_SCALE: f64 = 0.25;
 /// A board found at scale `s` whose neighbouring corners lie closer than this many times `s`
-/// (pixels, [`close_spacing`]) is searched again at half the scale: at scale 1 the X-corner test's ring
-/// (radius 5 px) reaches past a square of under 10 px into a board's margin and frame, so the
+/// (pixels; the spacing a tenth of the board's neighbouring corners fall short of) is searched
+/// again at half the scale: at scale 1 the X-corner test's ring (radius 5 px) reaches past a square of under 10 px into a board's margin and frame, so the
 /// board's border passes for one more row of corners, and the filters blur small squares.
-const SPACING_PER_SCALE: f64 = 20.0;
+pub const SPACING_PER_SCALE: f64 = 20.0;
 /// Below scale 1 the image is searched enlarged (bilinear, by an integer factor up to this) at
 /// scale 1 or more: the filters and the ring test are too coarse under 2 px.
 const MAX_ENLARGEMENT: usize = 4;
