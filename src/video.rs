@@ -227,12 +227,13 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
         .map_err(|e| Error::invalid(&name, format!("ffprobe's answer is not JSON: {e}")))?;
     let all = v["streams"].as_array().map_or(&[][..], Vec::as_slice);
-    let s = all
+    let levelled = all
         .iter()
-        .find(|s| s["codec_type"] == "video" && !is_cover(s))
+        .position(|s| s["codec_type"] == "video" && !is_cover(s))
         .ok_or_else(|| {
             Error::invalid(&name, "holds no video stream (a cover picture is not one)")
         })?;
+    let s = &all[levelled];
     let dim = |k: &str| {
         s[k].as_u64()
             .filter(|&d| d > 0 && d <= crate::image::MAX_IMAGE_SIDE as u64)
@@ -265,7 +266,7 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         let (n, d) = (n.parse::<u32>().ok()?, d.parse::<u32>().ok()?);
         (n > 0 && d > 0 && n != d).then_some((n, d))
     });
-    let streams = other_streams(all);
+    let streams = other_streams(all, levelled);
     let tag = |k: &str| {
         s[k].as_str()
             .filter(|v| !v.is_empty() && *v != "unknown" && *v != "unspecified")
@@ -413,21 +414,19 @@ struct OtherStreams {
     dropped: Vec<String>,
 }
 
-/// [`OtherStreams`] of `ffprobe`'s list of a file's streams: the first video stream that is not a
-/// cover picture is the one levelled (`ffmpeg`'s `V:0`), every audio stream is carried.
-fn other_streams(streams: &[serde_json::Value]) -> OtherStreams {
+/// [`OtherStreams`] of `ffprobe`'s list of a file's streams besides the one levelled (at
+/// `levelled`): every audio stream is carried.
+fn other_streams(streams: &[serde_json::Value], levelled: usize) -> OtherStreams {
     let mut out = OtherStreams::default();
-    let mut levelled = false;
-    for s in streams {
+    for (i, s) in streams.iter().enumerate() {
         let kind = s["codec_type"].as_str().unwrap_or("unknown");
         let codec = s["codec_name"].as_str().unwrap_or("unknown codec");
-        let cover = is_cover(s);
         match kind {
+            _ if i == levelled => {}
             "audio" => {
                 out.audio.get_or_insert_with(|| codec.to_string());
             }
-            "video" if !cover && !levelled => levelled = true,
-            "video" if cover => out
+            "video" if is_cover(s) => out
                 .dropped
                 .push(format!("video ({codec}, a cover picture)")),
             _ => out.dropped.push(format!("{kind} ({codec})")),

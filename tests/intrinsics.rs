@@ -246,6 +246,23 @@ fn views_of_one_pose_are_refused_as_such() {
 /// a cell (11-24 px at 0.9x before the grid's growth took strength into account).
 const RESCALED_CORNER_PX: f64 = 0.6;
 
+/// A sample view (gray), the 9x6 board found in it, and the view as an `image` crate buffer to
+/// rescale or paste.
+fn view_and_board(
+    path: &Path,
+) -> (
+    Image,
+    plumbline::intrinsics::chessboard::BoardCorners,
+    image::GrayImage,
+) {
+    let full = plumbline::image::read_image(path).expect("view");
+    let found = plumbline::intrinsics::chessboard::find_chessboard(&full, 9, 6)
+        .expect("the board in the full view");
+    let gray = image::GrayImage::from_raw(full.width, full.height, full.data.clone())
+        .expect("a gray view");
+    (full, found, gray)
+}
+
 /// Distance from `want` to the nearest of `points` (a board's corners, whatever their labelling:
 /// a half turn of the board is the same board).
 fn nearest(points: &[Vector2<f64>], want: Vector2<f64>) -> f64 {
@@ -261,10 +278,7 @@ fn boards_in_rescaled_views_keep_every_corner_in_place() {
     use plumbline::intrinsics::chessboard::{find_chessboard, largest_bend};
     let mut worst: f64 = 0.0;
     for path in views("left").into_iter().chain(views("right")) {
-        let full = plumbline::image::read_image(&path).expect("view");
-        let gray = image::GrayImage::from_raw(full.width, full.height, full.data.clone())
-            .expect("a gray view");
-        let found = find_chessboard(&full, 9, 6).expect("the board in the full view");
+        let (full, found, gray) = view_and_board(&path);
         assert!(
             largest_bend(&found.points, 9, 6) < 0.2,
             "{}",
@@ -323,10 +337,7 @@ fn a_small_board_in_a_large_frame_is_found_whole_and_no_larger() {
     use plumbline::intrinsics::chessboard::find_chessboard;
     const OFFSET: (u32, u32) = (60, 40);
     for path in views("left") {
-        let full = plumbline::image::read_image(&path).expect("view");
-        let found = find_chessboard(&full, 9, 6).expect("the board in the full view");
-        let gray = image::GrayImage::from_raw(full.width, full.height, full.data.clone())
-            .expect("a gray view");
+        let (full, found, gray) = view_and_board(&path);
         let small = resize(&gray, full.width / 2, full.height / 2, FilterType::Triangle);
         let mut frame = image::GrayImage::from_pixel(full.width, full.height, image::Luma([128]));
         image::imageops::replace(&mut frame, &small, OFFSET.0.into(), OFFSET.1.into());
@@ -357,8 +368,7 @@ fn a_board_of_low_contrast_is_found() {
     use plumbline::intrinsics::chessboard::find_chessboard;
     const LOW_CONTRAST_CORNER_PX: f64 = 0.3;
     for path in views("left") {
-        let full = plumbline::image::read_image(&path).expect("view");
-        let found = find_chessboard(&full, 9, 6).expect("the board in the full view");
+        let (full, found, _) = view_and_board(&path);
         let dim: Vec<u8> = full
             .data
             .iter()
@@ -382,10 +392,7 @@ fn a_board_in_a_12_mp_frame_is_found() {
     use plumbline::intrinsics::chessboard::find_chessboard;
     const SCALE: f64 = 6.25;
     let path = &views("left")[0];
-    let full = plumbline::image::read_image(path).expect("view");
-    let found = find_chessboard(&full, 9, 6).expect("the board in the full view");
-    let gray = image::GrayImage::from_raw(full.width, full.height, full.data.clone())
-        .expect("a gray view");
+    let (_, found, gray) = view_and_board(path);
     let (w, h) = (4000, 3000);
     let big = resize(&gray, w, h, FilterType::Triangle);
     let img = Image::from_raw(w, h, PixelFormat::Gray8, big.into_raw()).expect("image");

@@ -381,8 +381,9 @@ pub const UNIT_SCALE_SIDE: f64 = 480.0;
 pub const MIN_SCALE: f64 = 0.25;
 /// A board found at scale `s` whose neighbouring corners lie closer than this many times `s`
 /// (pixels; the spacing a tenth of the board's neighbouring corners fall short of) is searched
-/// again at half the scale: at scale 1 the X-corner test's ring (radius 5 px) reaches past a square of under 10 px into a board's margin and frame, so the
-/// board's border passes for one more row of corners, and the filters blur small squares.
+/// again at half the scale: at scale 1 the X-corner test's ring (radius 5 px) reaches past a
+/// square of under 10 px into a board's margin and frame, so the board's border passes for one
+/// more row of corners, and the filters blur small squares.
 pub const SPACING_PER_SCALE: f64 = 20.0;
 /// Below scale 1 the image is searched enlarged (bilinear, by an integer factor up to this) at
 /// scale 1 or more: the filters and the ring test are too coarse under 2 px.

@@ -26,11 +26,8 @@ pub fn observations_from_str(text: &str, file: &Path) -> Result<Vec<ImageObserva
                 .field("name")?
                 .error("is empty; name each view (its image's file name)"));
         }
-        if let Some(k) = out.iter().position(|o| o.name == name) {
-            // One view given twice (perhaps with two readings) would count its lines twice.
-            return Err(img.field("name")?.error(format!(
-                "{name:?} is also images[{k}]'s name; each view appears once"
-            )));
+        if let Some(why) = named_before(&out, &name) {
+            return Err(img.field("name")?.error(why));
         }
         for key in ["theta_deg", "phi_deg"] {
             let field = img.field(key)?;
@@ -57,6 +54,15 @@ pub fn observations_from_str(text: &str, file: &Path) -> Result<Vec<ImageObserva
         });
     }
     Ok(out)
+}
+
+/// Why a view named `name` cannot follow the views `earlier` (one of them has its name), if it
+/// cannot: one view given twice (perhaps with two readings) would count its lines twice.
+fn named_before(earlier: &[ImageObservation], name: &str) -> Option<String> {
+    let k = earlier.iter().position(|o| o.name == name)?;
+    Some(format!(
+        "{name:?} is also images[{k}]'s name; each view appears once"
+    ))
 }
 
 /// Reads an observations file.
@@ -88,14 +94,8 @@ pub fn write_observations(path: &Path, images: &[ImageObservation]) -> Result<()
                 "the view's name is empty; name each view (its image's file name)",
             ));
         }
-        if let Some(k) = images[..i].iter().position(|o| o.name == img.name) {
-            return Err(Error::invalid(
-                context(),
-                format!(
-                    "{:?} is also images[{k}]'s name; each view appears once",
-                    img.name
-                ),
-            ));
+        if let Some(why) = named_before(&images[..i], &img.name) {
+            return Err(Error::invalid(context(), why));
         }
     }
     write_atomic(path, &json_text(&observations_to_json(images)))
