@@ -6,7 +6,7 @@
 //! calibration of seeded random mounts from the labelled segments (the oracle), from the detected plumb
 //! segments and through `calibrate_from_images` (the `calibrate --images` path, two rounds).
 //!
-//! `VERBOSE=1` prints a row per photo; `MOUNTS=n` (default 5); `LINE_TOL_PX` (default 2); `MISSED=1` lists the labels missed with a detection 2-6 px off; `OVERLAYS=dir` writes overlays of the
+//! `VERBOSE=1` prints a row per photo; `MOUNTS=n` (default 5); `MIN_LENGTH` (default 30 px); `LINE_TOL_PX` (default 2); `MISSED=1` lists the labels missed with a detection 2-6 px off; `OVERLAYS=dir` writes overlays of the
 //! three photos with the lowest recall of kept lines (and those named in `OVERLAY_PHOTOS=a,b`) (detected green/red, missed labelled segments blue).
 use std::path::PathBuf;
 
@@ -292,7 +292,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let defaults = DetectOptions::default();
     let options = DetectOptions {
-        min_length_px: 30.0,
+        min_length_px: env_f64("MIN_LENGTH", 30.0),
         weak_edge_fraction: env_f64("WEAK", defaults.weak_edge_fraction),
         max_flip_gap_rows: env_f64("FLIP_GAP", defaults.max_flip_gap_rows as f64) as usize,
         consensus_px: env_f64("CONSENSUS_PX", defaults.consensus_px),

@@ -1293,7 +1293,8 @@ fn an_upright_camera_with_too_few_lines_is_refused_not_calibrated_from_a_rolled_
     .to_string();
     assert!(e.contains("explain the lines equally well"), "{e}");
     assert!(e.contains("too few or too short"), "{e}");
-    // The command line says which setting may help, and with it the mounting is found.
+    // The command line says which setting may help, and with it the mounting is found: the
+    // default for frames of this size (30 px), or the flag.
     let cam = dir.join("camera.json");
     plumbline::io::write_camera(&cam, &half).expect("camera file");
     let csv = std::fs::read_to_string(assets.join("readings.csv")).expect("readings");
@@ -1303,15 +1304,24 @@ fn an_upright_camera_with_too_few_lines_is_refused_not_calibrated_from_a_rolled_
     let run = || crate::util::Cmd::on_images(dir.path(), "calibrate", &cam, &files, &readings);
     run()
         .flag("--output", &out)
+        .flag("--min-length", "60")
         .fails(&["too few or too short", "(--min-length 30)"]);
     assert!(!out.exists());
-    run().flag("--output", &out).flag("--min-length", "30").ok();
-    let found = plumbline::io::read_calibration(&out)
-        .expect("calibration")
-        .r_ic;
-    let error = rotation_angle_between(&found, &synth::system1_r_ic()).to_degrees();
-    assert!(error < HALF_SIZE_ERROR_DEG, "{error}°");
+    for flag in [None, Some("30")] {
+        let mut cmd = run();
+        if let Some(v) = flag {
+            cmd = cmd.flag("--min-length", v);
+        }
+        cmd.flag("--output", &out).ok();
+        let found = plumbline::io::read_calibration(&out)
+            .expect("calibration")
+            .r_ic;
+        let error = rotation_angle_between(&found, &synth::system1_r_ic()).to_degrees();
+        assert!(error < HALF_SIZE_ERROR_DEG, "{flag:?}: {error}°");
+        std::fs::remove_file(&out).expect("remove");
+    }
 }
 
-/// How close the demo's views at half size calibrate with `--min-length 30`, degrees (0.018).
+/// How close the demo's views at half size calibrate with lines of 30 px (the default at
+/// 512 x 384, and the flag), degrees (0.018).
 const HALF_SIZE_ERROR_DEG: f64 = 0.1;

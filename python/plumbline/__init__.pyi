@@ -134,8 +134,12 @@ class Detector:
     """Plumb-line detection, opened once (buffers and GPU kernels reused from frame to frame).
     Calls from several threads take turns; pickles as Corrector does."""
 
-    def __new__(cls, camera: Camera, min_length: float = 60.0, backend: str = "auto") -> "Detector":
-        """min_length: shortest line kept, pixels (the paper's D)."""
+    def __new__(
+        cls, camera: Camera, min_length: Optional[float] = None, backend: str = "auto"
+    ) -> "Detector":
+        """min_length: shortest line kept, pixels (the paper's D); None: the command line's
+        default for the camera's frame size (60 px from a shorter side of 768 px on, in
+        proportion below, never under 16)."""
     @property
     def backend(self) -> str:
         """What detects: "cpu" or the GPU adapter's name."""
@@ -152,7 +156,7 @@ class Detector:
 def detect(
     frame: _Frame,
     camera: Camera,
-    min_length: float = 60.0,
+    min_length: Optional[float] = None,
     calibration: Optional[Calibration] = None,
     reading: Optional[Tuple[float, float]] = None,
     backend: str = "auto",

@@ -1158,16 +1158,21 @@ struct Detector {
 #[pymethods]
 impl Detector {
     /// Opens detection for `camera`: lines shorter than `min_length` pixels are dropped (the paper's
-    /// D); `backend` as for `Corrector`.
+    /// D; `None`: the command line's default for the camera's frame size, 60 px from a shorter
+    /// side of 768 px on, less below); `backend` as for `Corrector`.
     #[new]
-    #[pyo3(signature = (camera, min_length = 60.0, backend = "auto"))]
-    fn new(py: Python<'_>, camera: &Camera, min_length: f64, backend: &str) -> PyResult<Self> {
+    #[pyo3(signature = (camera, min_length = None, backend = "auto"))]
+    fn new(
+        py: Python<'_>,
+        camera: &Camera,
+        min_length: Option<f64>,
+        backend: &str,
+    ) -> PyResult<Self> {
         let choice: BackendChoice = backend.parse().map_err(py_error)?;
-        let options = DetectOptions {
-            min_length_px: min_length,
-            ..DetectOptions::default()
-        };
         let cam = camera.inner;
+        let mut options = DetectOptions::for_frame(cam.width, cam.height);
+        let min_length = min_length.unwrap_or(options.min_length_px);
+        options.min_length_px = min_length;
         let inner = detached(py, || {
             plumbline::detect::Detector::new(cam, options, choice)
         })
@@ -1246,12 +1251,12 @@ impl Detector {
 
 /// The plumb lines of `frame` (see `Detector.detect`), with a detector opened for this call.
 #[pyfunction]
-#[pyo3(signature = (frame, camera, min_length = 60.0, calibration = None, reading = None, backend = "auto"))]
+#[pyo3(signature = (frame, camera, min_length = None, calibration = None, reading = None, backend = "auto"))]
 fn detect<'py>(
     py: Python<'py>,
     frame: &Bound<'py, PyAny>,
     camera: &Camera,
-    min_length: f64,
+    min_length: Option<f64>,
     calibration: Option<&Calibration>,
     reading: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
     backend: &str,

@@ -258,11 +258,16 @@ def test_cameras_calibrations_and_engines_pickle_and_save(small, tmp_path, scene
     assert np.array_equal(reopened.correct(frame, 3.0, 1.0), corrector.correct(frame, 3.0, 1.0))
     detector = pickle.loads(pickle.dumps(plumbline.Detector(cam, min_length=40.0, backend="cpu")))
     assert "min_length=40" in repr(detector)
+    # Without min_length, the command line's default for the frame size (60 px at 1024 x 768 and
+    # up, in proportion below), kept through pickling.
+    detector = pickle.loads(pickle.dumps(plumbline.Detector(cam, backend="cpu")))
+    assert "Detector(320x240, min_length=18.75," in repr(detector)
 
     # A fit keeps its figures through save/load and pickling, and its file is calibrate's.
     camera_file, _, views = scene
     camera = plumbline.Camera.load(camera_file)
     detector = plumbline.Detector(camera, backend="cpu")
+    assert "min_length=60," in repr(detector)
     fitted = plumbline.calibrate(camera, [(t, p, detector.detect(plumbline.read_image(f))) for f, t, p in views[:8]])
     fitted.save(tmp_path / "calib.json")
     on_disk = json.loads((tmp_path / "calib.json").read_text())

@@ -173,7 +173,7 @@ fn from_images(
         _ => PathBuf::from("the --images given"),
     };
     super::correct::note_unmatched(&unmatched, &given);
-    let mut detector = Detector::on(cam, a.detect.options()?, &a.backend.open()?)?;
+    let mut detector = Detector::on(cam, a.detect.options(&cam)?, &a.backend.open()?)?;
     let start = std::time::Instant::now();
     let min_length = detector.options().min_length_px;
     let result = calibrate_from_images(&mut detector, &files, &per_file, options, |stage, d, t| {

@@ -79,7 +79,7 @@ pub(crate) fn run(a: Args, out: &mut dyn Write) -> Result<()> {
             "note: --calib without --readings cannot predict vanishing points; detecting without it"
         );
     }
-    let mut detector = Detector::on(cam, a.detect.options()?, &a.backend.open()?)?;
+    let mut detector = Detector::on(cam, a.detect.options(&cam)?, &a.backend.open()?)?;
     let start = std::time::Instant::now();
     let found = detect_files(
         &mut detector,

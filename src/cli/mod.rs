@@ -91,7 +91,8 @@ impl ReadingsArgs {
 /// `--min-length` and the frame budget: the detection settings a user may change.
 #[derive(clap::Args, Debug, Clone, Copy)]
 pub(crate) struct DetectArgs {
-    /// Shortest plumb line kept, pixels (the paper's D; default 60).
+    /// Shortest plumb line kept, pixels (the paper's D; default 60, less on frames whose shorter
+    /// side is under 768 px: 30 at 512 x 384, never under 16).
     #[arg(long, value_name = "PX", allow_hyphen_values = true)]
     pub(crate) min_length: Option<f64>,
     #[command(flatten)]
@@ -99,11 +100,12 @@ pub(crate) struct DetectArgs {
 }
 
 impl DetectArgs {
-    /// The detection settings: the library's defaults with the given minimum length and budget.
-    pub(crate) fn options(&self) -> Result<DetectOptions> {
+    /// The detection settings for `camera`'s frames: the library's defaults for their size
+    /// ([`DetectOptions::for_frame`]) with the given minimum length and budget.
+    pub(crate) fn options(&self, camera: &plumbline::geometry::Camera) -> Result<DetectOptions> {
         let mut o = DetectOptions {
             max_pixels: self.read.max_pixels()?,
-            ..DetectOptions::default()
+            ..DetectOptions::for_frame(camera.width, camera.height)
         };
         if let Some(m) = self.min_length {
             o.min_length_px = m;

@@ -43,10 +43,11 @@ impl Args {
             &[],
             &[Some(&self.output)],
         )?;
+        let camera = self.camera.read()?;
         let options = PracticalOptions {
-            detect: self.detect.options()?,
+            detect: self.detect.options(&camera)?,
         };
-        Ok((self.camera.read()?, options, self.backend.open()?))
+        Ok((camera, options, self.backend.open()?))
     }
 }
 

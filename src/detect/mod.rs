@@ -124,10 +124,12 @@ fn transpose_into(src: ImageView<'_>, dst: &mut Image) {
     }
 }
 
-/// Detection settings. The defaults suit 8-bit photos from 1 to 50 MP.
+/// Detection settings. The defaults suit 8-bit photos from 1 to 50 MP; [`DetectOptions::for_frame`]
+/// suits smaller frames too.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetectOptions {
-    /// Shortest plumb line kept, pixels (the paper's D).
+    /// Shortest plumb line kept, pixels (the paper's D): [`DEFAULT_MIN_LENGTH_PX`] by default,
+    /// [`default_min_length_px`] of the frame in [`DetectOptions::for_frame`].
     pub min_length_px: f64,
     /// Smallest Sobel magnitude of an edge pixel (8-bit levels times 4: a 25-level step gives ~100).
     pub edge_threshold: f32,
@@ -171,7 +173,7 @@ pub struct DetectOptions {
 impl Default for DetectOptions {
     fn default() -> Self {
         DetectOptions {
-            min_length_px: 60.0,
+            min_length_px: DEFAULT_MIN_LENGTH_PX,
             edge_threshold: 20.0,
             band_deg: 20.0,
             gate_deg: 2.5,
@@ -197,7 +199,37 @@ impl Default for DetectOptions {
 /// quarters of the minimum, [`segments::corner_allowance_px`]) is one calibration can use.
 pub const MIN_MIN_LENGTH_PX: f64 = 2.0 * crate::solve::MIN_LINE_LENGTH_PX;
 
+/// The default shortest plumb line, pixels, on frames whose shorter side is at least
+/// [`MIN_LENGTH_REFERENCE_SIDE_PX`].
+pub const DEFAULT_MIN_LENGTH_PX: f64 = 60.0;
+/// Shorter frame side from which on the default shortest line stays [`DEFAULT_MIN_LENGTH_PX`],
+/// pixels (the demo's 1024 x 768 views); below it the default shrinks in proportion.
+pub const MIN_LENGTH_REFERENCE_SIDE_PX: f64 = 768.0;
+/// The smallest default shortest line, pixels, however small the frame.
+pub const SMALLEST_DEFAULT_MIN_LENGTH_PX: f64 = 16.0;
+const _: () = assert!(SMALLEST_DEFAULT_MIN_LENGTH_PX >= MIN_MIN_LENGTH_PX);
+
+/// The default shortest plumb line for `width` x `height` frames, pixels: [`DEFAULT_MIN_LENGTH_PX`],
+/// in proportion to the shorter side below [`MIN_LENGTH_REFERENCE_SIDE_PX`] (30 px at 512 x 384,
+/// 37.5 at 640 x 480), never under [`SMALLEST_DEFAULT_MIN_LENGTH_PX`]. A fixed 60 px is a larger
+/// share of a small frame: the demo's views at 512 x 384 kept 93 short lines that could not tell
+/// two mountings apart, and at 30 px 590 that calibrate to 0.018°.
+pub fn default_min_length_px(width: u32, height: u32) -> f64 {
+    let shorter = width.min(height) as f64;
+    (DEFAULT_MIN_LENGTH_PX * (shorter / MIN_LENGTH_REFERENCE_SIDE_PX).min(1.0))
+        .max(SMALLEST_DEFAULT_MIN_LENGTH_PX)
+}
+
 impl DetectOptions {
+    /// The defaults, with the shortest plumb line sized to `width` x `height` frames
+    /// ([`default_min_length_px`]): what the command line uses where `--min-length` is not given.
+    pub fn for_frame(width: u32, height: u32) -> Self {
+        DetectOptions {
+            min_length_px: default_min_length_px(width, height),
+            ..DetectOptions::default()
+        }
+    }
+
     /// Checks the settings, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
         let positive = [
@@ -943,6 +975,29 @@ pub fn raw_point(camera: &Camera, s: &Segment, t: f64) -> Option<Vector2<f64>> {
 mod tests {
     use super::*;
     use crate::geometry::Distortion;
+
+    #[test]
+    fn the_default_shortest_line_shrinks_with_small_frames_only() {
+        // (width, height, expected px): 60 from a shorter side of 768 on, in either orientation.
+        for (w, h, d) in [
+            (4090, 3072, 60.0),
+            (1024, 768, 60.0),
+            (768, 1024, 60.0),
+            (640, 480, 37.5),
+            (480, 640, 37.5),
+            (512, 384, 30.0),
+            (320, 240, 18.75),
+            (160, 120, 16.0),
+            (1, 1, 16.0),
+        ] {
+            assert_eq!(default_min_length_px(w, h), d, "{w}x{h}");
+            assert_eq!(DetectOptions::for_frame(w, h).min_length_px, d, "{w}x{h}");
+        }
+        assert_eq!(
+            DetectOptions::for_frame(4090, 3072),
+            DetectOptions::default()
+        );
+    }
 
     #[test]
     fn the_transposed_camera_distorts_the_transposed_pixel() {
