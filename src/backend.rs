@@ -14,7 +14,9 @@ pub enum BackendChoice {
     Gpu,
     /// The CPU twins.
     Cpu,
-    /// The GPU when an adapter exists, else the CPU (the reason is returned, not printed).
+    /// The GPU when a hardware adapter exists, else the CPU (the reason is returned, not
+    /// printed). A software adapter (lavapipe: [`wgpu::DeviceType::Cpu`]) is slower than the CPU
+    /// twins at every kernel, so `Auto` takes it only where `WGPU_ADAPTER_NAME` names it.
     #[default]
     Auto,
 }
@@ -53,7 +55,14 @@ pub struct Opened {
     pub backend: Backend,
     /// Why `Auto` fell back to the CPU (`None` when it got what it asked for).
     pub fallback: Option<String>,
+    /// `fallback` names a software adapter `Auto` passed over for the faster CPU twins: a choice
+    /// rather than a failure, which the command line leaves unsaid (`plumbline devices` says it).
+    pub software_adapter: bool,
 }
+
+/// The variable naming the adapter to open (a substring of its name), as wgpu's own tools read it:
+/// set, `Auto` opens that adapter even where it renders in software.
+pub const ADAPTER_NAME_VARIABLE: &str = "WGPU_ADAPTER_NAME";
 
 /// The reason given when the GPU is asked of a build without the `gpu` feature.
 #[cfg(not(feature = "gpu"))]
@@ -62,25 +71,37 @@ const NO_GPU_FEATURE: &str =
 
 impl Backend {
     /// Opens the chosen engine: `Gpu` fails without an adapter, `Cpu` never touches the GPU, `Auto`
-    /// takes the GPU when one opens and otherwise the CPU, with the reason in [`Opened::fallback`].
+    /// takes the GPU when a hardware adapter opens (a software one only when `WGPU_ADAPTER_NAME`
+    /// names it) and otherwise the CPU, with the reason in [`Opened::fallback`].
     pub fn open(choice: BackendChoice) -> Result<Opened> {
         match choice {
             BackendChoice::Cpu => Ok(Opened {
                 backend: Backend::Cpu,
                 fallback: None,
+                software_adapter: false,
             }),
             BackendChoice::Gpu => Ok(Opened {
                 backend: Self::open_gpu()?,
                 fallback: None,
+                software_adapter: false,
             }),
             BackendChoice::Auto => Ok(match Self::open_gpu() {
-                Ok(backend) => Opened {
-                    backend,
-                    fallback: None,
+                Ok(backend) => match Self::software_reason(&backend) {
+                    Some(reason) if std::env::var_os(ADAPTER_NAME_VARIABLE).is_none() => Opened {
+                        backend: Backend::Cpu,
+                        fallback: Some(reason),
+                        software_adapter: true,
+                    },
+                    _ => Opened {
+                        backend,
+                        fallback: None,
+                        software_adapter: false,
+                    },
                 },
                 Err(e) => Opened {
                     backend: Backend::Cpu,
                     fallback: Some(e.to_string()),
+                    software_adapter: false,
                 },
             }),
         }
@@ -89,6 +110,19 @@ impl Backend {
     #[cfg(feature = "gpu")]
     fn open_gpu() -> Result<Backend> {
         crate::gpu::GpuContext::new_headless().map(|c| Backend::Gpu(Box::new(c)))
+    }
+
+    /// Why `Auto` passes over `backend`'s adapter when it renders in software, else `None`.
+    fn software_reason(backend: &Backend) -> Option<String> {
+        match backend {
+            #[cfg(feature = "gpu")]
+            Backend::Gpu(ctx) if ctx.info.device_type == wgpu::DeviceType::Cpu => Some(format!(
+                "the only GPU adapter, {}, renders in software and is slower than the CPU backend \
+                 (--backend gpu, or {ADAPTER_NAME_VARIABLE} naming it, runs on it)",
+                ctx.describe()
+            )),
+            _ => None,
+        }
     }
 
     #[cfg(not(feature = "gpu"))]

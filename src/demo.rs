@@ -193,7 +193,7 @@ fn demo_into(assets: &Path, inputs: &DemoInputs, dir: &mut ReportDir) -> Result<
         held_out_reading,
     } = *inputs;
     let out_dir = dir.root().to_path_buf();
-    let options = DetectOptions::default();
+    let options = DetectOptions::for_frame(camera.width, camera.height);
     let opened = Backend::open(BackendChoice::Auto)?;
     let mut detector = Detector::on(camera, options.clone(), &opened.backend)?;
     let start = std::time::Instant::now();

@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector2, Vector3};
+use plumbline::backend::ADAPTER_NAME_VARIABLE;
 use plumbline::geometry::{Camera, Distortion, Reading};
 use plumbline::image::{read_image, write_image, Image, PixelFormat};
 use plumbline::io;
@@ -581,7 +582,12 @@ fn a_panorama_the_gpu_cannot_hold_is_refused_by_gpu_and_levelled_on_the_cpu_by_a
             cy - s * cx - c * cy
         ),
     );
-    let run = |backend: &str, out: &str| Cmd::warp(dir.path(), backend, &hm).io(&frame, out);
+    // Named, the adapter is auto's even where it renders in software (lavapipe in CI).
+    let run = |backend: &str, out: &str| {
+        Cmd::warp(dir.path(), backend, &hm)
+            .io(&frame, out)
+            .env(ADAPTER_NAME_VARIABLE, &ctx.info.name)
+    };
     let device_holds_it = ctx.limits.max_storage_buffer_binding_size >= 8 * w as u64 * h as u64
         && ctx.limits.max_texture_dimension_2d >= w;
     let cpu = run("cpu", "cpu.ppm").ok();
@@ -666,6 +672,44 @@ fn auto_falls_back_to_the_cpu_once_when_no_adapter_opens_and_gpu_fails() {
     assert!(dir.join("auto.png").is_file());
     run("gpu", "gpu.png").fails(&["no GPU adapter"]);
     assert!(!dir.join("gpu.png").exists());
+}
+
+/// `auto` passes over an adapter that renders in software (lavapipe: slower than the CPU twins at
+/// every kernel, 108 against 25 ms a 12 MP warp) without a word, a choice rather than a failure,
+/// unless `WGPU_ADAPTER_NAME` names it, and `devices` says so; a hardware adapter is auto's.
+/// `--backend gpu` runs on either.
+#[test]
+fn auto_passes_over_a_software_adapter_unless_it_is_named() {
+    let Some(ctx) = crate::util::gpu() else {
+        return;
+    };
+    let dir = TempDir::new("software");
+    let (frame, cam, calib, _) = scene(&dir, PixelFormat::Rgb8);
+    let run = |backend: &str, output: &str| {
+        Cmd::correct(dir.path(), backend, &cam, &calib, "1,2").io(&frame, output)
+    };
+    let bytes = |name: &str| std::fs::read(dir.join(name)).expect("read");
+    let quiet = |out: &std::process::Output| {
+        let text = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(text.is_empty(), "{text}");
+    };
+    quiet(&run("cpu", "cpu.png").ok());
+    quiet(&run("gpu", "gpu.png").ok());
+    quiet(&run("auto", "auto.png").ok());
+    let named = run("auto", "named.png").env(ADAPTER_NAME_VARIABLE, &ctx.info.name);
+    quiet(&named.ok());
+    assert_eq!(bytes("named.png"), bytes("gpu.png"), "named: the adapter's");
+    let listed = plumbline(dir.path()).arg("devices").ok();
+    let listed = String::from_utf8_lossy(&listed.stdout).to_string();
+    let said =
+        listed.contains("renders in software, slower than the CPU backend: auto uses the CPU");
+    if ctx.info.device_type == wgpu::DeviceType::Cpu {
+        assert_eq!(bytes("auto.png"), bytes("cpu.png"), "auto: the CPU twin's");
+        assert!(said, "{listed}");
+    } else {
+        assert_eq!(bytes("auto.png"), bytes("gpu.png"), "auto: the GPU's");
+        assert!(!said, "{listed}");
+    }
 }
 
 /// A level camera reading level is the identity correction, whose border maps onto the input's to

@@ -99,7 +99,8 @@ class Corrector:
         canvas: str = "same",
         max_megapixels: float = 100.0,
     ) -> "Corrector":
-        """backend: "gpu", "cpu" or "auto" (the GPU when an adapter opens, else the CPU); canvas:
+        """backend: "gpu", "cpu" or "auto" (the GPU when a hardware adapter opens, or a software one
+        that WGPU_ADAPTER_NAME names, else the CPU); canvas:
         "same" (the input's size), "fit" (the whole levelled frame) or "crop" (the largest rectangle
         without empty pixels); max_megapixels: the largest canvas made, as the command line's
         --max-megapixels (a "fit" canvas of a tilted or wide-lens view is larger than its frame)."""

@@ -946,7 +946,8 @@ struct Corrector {
 #[pymethods]
 impl Corrector {
     /// Opens the engine for `camera` and `calibration`. `backend`: "gpu", "cpu" or "auto" (the GPU
-    /// when an adapter opens, else the CPU); `canvas`: "same" (the input's size), "fit" (the whole
+    /// when a hardware adapter opens, or a software one that WGPU_ADAPTER_NAME names, else the
+    /// CPU); `canvas`: "same" (the input's size), "fit" (the whole
     /// levelled frame) or "crop" (the largest rectangle without empty pixels).
     #[new]
     #[pyo3(signature = (camera, calibration, backend = "auto", canvas = "same", max_megapixels = 100.0))]

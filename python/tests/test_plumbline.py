@@ -656,6 +656,12 @@ def test_the_gpu_backend_agrees_with_the_cpu(small):
             raise
         pytest.skip(f"no GPU adapter: {e}")
     assert gpu.backend != "cpu"
+    # "auto" passes over a software adapter (lavapipe) for the faster CPU twins, and says why.
+    auto = plumbline.Corrector(cam, cal)
+    if gpu.backend.endswith(", Cpu)"):
+        assert auto.backend == "cpu" and "renders in software" in auto.fallback_reason, auto.fallback_reason
+    else:
+        assert auto.backend == gpu.backend and auto.fallback_reason is None
     cpu = plumbline.Corrector(cam, cal, backend="cpu")
     for shape, dtype in [((240, 320, 3), np.uint8), ((240, 320), np.uint16), ((240, 320, 4), np.uint8)]:
         frame = random_frame(shape, dtype, 11)

@@ -21,7 +21,7 @@ pub(crate) fn run(out: &mut dyn Write) -> Result<()> {
             )?;
         }
     }
-    if let Ok(want) = std::env::var("WGPU_ADAPTER_NAME") {
+    if let Ok(want) = std::env::var(plumbline::backend::ADAPTER_NAME_VARIABLE) {
         let w = want.to_lowercase();
         if !adapters.is_empty()
             && !adapters
@@ -46,6 +46,18 @@ pub(crate) fn run(out: &mut dyn Write) -> Result<()> {
             info.driver_info,
             limits.max_storage_buffer_binding_size >> 20,
             limits.max_buffer_size >> 20
+        )?;
+    }
+    if !adapters.is_empty()
+        && adapters
+            .iter()
+            .all(|(i, _)| i.device_type == wgpu::DeviceType::Cpu)
+    {
+        writeln!(
+            out,
+            "note: every adapter renders in software, slower than the CPU backend: auto uses the \
+             CPU unless {} names one (--backend gpu runs on it)",
+            plumbline::backend::ADAPTER_NAME_VARIABLE
         )?;
     }
     Ok(())

@@ -32,10 +32,13 @@ pub(crate) struct BackendArgs {
 }
 
 impl BackendArgs {
-    /// Opens the chosen backend through the library's one door, noting a fallback on stderr.
+    /// Opens the chosen backend through the library's one door, noting a fallback on stderr (not
+    /// a software adapter passed over: the CPU twins are the faster engine there).
     pub(crate) fn open(&self) -> Result<plumbline::Backend> {
         let opened = plumbline::Backend::open(self.backend)?;
-        note_fallback(opened.fallback.as_deref());
+        if !opened.software_adapter {
+            note_fallback(opened.fallback.as_deref());
+        }
         Ok(opened.backend)
     }
 }

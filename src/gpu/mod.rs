@@ -48,7 +48,7 @@ impl GpuContext {
     /// (saving the staging copies); `false` forces the staged path discrete GPUs use.
     pub fn open(direct_mapping: bool) -> Result<Self> {
         let inst = instance();
-        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
+        let adapter = match std::env::var(crate::backend::ADAPTER_NAME_VARIABLE) {
             Ok(want) => {
                 let want = want.to_lowercase();
                 pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()))
