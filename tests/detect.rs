@@ -1320,6 +1320,25 @@ fn an_upright_camera_with_too_few_lines_is_refused_not_calibrated_from_a_rolled_
         assert!(error < HALF_SIZE_ERROR_DEG, "{flag:?}: {error}°");
         std::fs::remove_file(&out).expect("remove");
     }
+    // The practical experiments say the same of too short lines (their 8 calibration views keep 31
+    // lines at 120 px) and leave no report folder; at the default they run.
+    let views = dir.join("views");
+    std::fs::create_dir(&views).expect("views");
+    for f in &files {
+        std::fs::copy(f, views.join(f.file_name().expect("name"))).expect("copy");
+    }
+    let report = dir.join("report");
+    let experiment =
+        |cmd: &str| crate::util::Cmd::on_images(dir.path(), cmd, &cam, [&views], &readings);
+    for cmd in ["evaluate", "compare"] {
+        experiment(cmd)
+            .flag("--min-length", "120")
+            .flag("--output", &report)
+            .fails(&["too few or too short", "(--min-length 60)"]);
+        assert!(!report.exists(), "{cmd}");
+    }
+    experiment("evaluate").flag("--output", &report).ok();
+    assert!(report.join("report.md").is_file());
 }
 
 /// How close the demo's views at half size calibrate with lines of 30 px (the default at

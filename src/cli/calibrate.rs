@@ -179,21 +179,7 @@ fn from_images(
     let result = calibrate_from_images(&mut detector, &files, &per_file, options, |stage, d, t| {
         progress(stage, "images", d, t, start)
     })
-    .map_err(|e| {
-        // Lines the data lacked may be shorter than the detector looked for (small frames).
-        let shorter = (0.5 * min_length).max(plumbline::detect::MIN_MIN_LENGTH_PX);
-        match &e {
-            plumbline::Error::Degenerate(m)
-                if !m.contains("line length") && shorter < min_length =>
-            {
-                anyhow::anyhow!(
-                    "calibrating from images: {e}; only lines of {min_length} px or more were \
-                     looked for: on small frames, shorter ones may help (--min-length {shorter})"
-                )
-            }
-            _ => anyhow::Error::new(e).context("calibrating from images"),
-        }
-    })?;
+    .map_err(|e| super::with_min_length_hint(e, min_length).context("calibrating from images"))?;
     if let Some(p) = &a.observations_out {
         write_detections(p, &result.detections)?;
     }

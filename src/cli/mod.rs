@@ -223,6 +223,22 @@ pub(crate) fn remove_temporaries_on_signals() {
     });
 }
 
+/// `e`, where it refuses data for want of lines (degenerate), with a hint naming `--min-length`
+/// when only lines of `min_length` px or more were looked for: lines the data lacked may be
+/// shorter (small frames), so the hint offers half that length.
+pub(crate) fn with_min_length_hint(e: plumbline::Error, min_length: f64) -> anyhow::Error {
+    let shorter = (0.5 * min_length).max(plumbline::detect::MIN_MIN_LENGTH_PX);
+    match &e {
+        plumbline::Error::Degenerate(m) if !m.contains("line length") && shorter < min_length => {
+            anyhow::anyhow!(
+                "{e}; only lines of {min_length} px or more were looked for: on small frames, \
+                 shorter ones may help (--min-length {shorter})"
+            )
+        }
+        _ => anyhow::Error::new(e),
+    }
+}
+
 /// Says once on stderr that `auto` fell back to the CPU.
 pub(crate) fn note_fallback(reason: Option<&str>) {
     if let Some(r) = reason {

@@ -69,7 +69,9 @@ fn note_unused_readings(a: &Args) {
 pub(crate) fn run_evaluate(a: Args, out: &mut dyn Write) -> Result<()> {
     let (cam, options, backend) = a.open()?;
     let start = std::time::Instant::now();
-    let ev = evaluate(&cam, &a.images, &a.readings, &a.output, &options, &backend)?;
+    let min_length = options.detect.min_length_px;
+    let ev = evaluate(&cam, &a.images, &a.readings, &a.output, &options, &backend)
+        .map_err(|e| super::with_min_length_hint(e, min_length))?;
     writeln!(
         out,
         "calibrated on {} images, levelled {} held out: correction error E = {:.3} px over {} lines; {:.1} s",
@@ -87,7 +89,9 @@ pub(crate) fn run_evaluate(a: Args, out: &mut dyn Write) -> Result<()> {
 /// Runs `compare`.
 pub(crate) fn run_compare(a: Args, out: &mut dyn Write) -> Result<()> {
     let (cam, options, backend) = a.open()?;
-    let results = compare(&cam, &a.images, &a.readings, &a.output, &options, &backend)?;
+    let min_length = options.detect.min_length_px;
+    let results = compare(&cam, &a.images, &a.readings, &a.output, &options, &backend)
+        .map_err(|e| super::with_min_length_hint(e, min_length))?;
     for r in &results {
         writeln!(
             out,
