@@ -85,25 +85,7 @@ impl Backend {
                 fallback: None,
                 software_adapter: false,
             }),
-            BackendChoice::Auto => Ok(match Self::open_gpu() {
-                Ok(backend) => match Self::software_reason(&backend) {
-                    Some(reason) if std::env::var_os(ADAPTER_NAME_VARIABLE).is_none() => Opened {
-                        backend: Backend::Cpu,
-                        fallback: Some(reason),
-                        software_adapter: true,
-                    },
-                    _ => Opened {
-                        backend,
-                        fallback: None,
-                        software_adapter: false,
-                    },
-                },
-                Err(e) => Opened {
-                    backend: Backend::Cpu,
-                    fallback: Some(e.to_string()),
-                    software_adapter: false,
-                },
-            }),
+            BackendChoice::Auto => Ok(Self::open_auto()),
         }
     }
 
@@ -112,16 +94,46 @@ impl Backend {
         crate::gpu::GpuContext::new_headless().map(|c| Backend::Gpu(Box::new(c)))
     }
 
-    /// Why `Auto` passes over `backend`'s adapter when it renders in software, else `None`.
-    fn software_reason(backend: &Backend) -> Option<String> {
-        match backend {
-            #[cfg(feature = "gpu")]
-            Backend::Gpu(ctx) if ctx.info.device_type == wgpu::DeviceType::Cpu => Some(format!(
+    /// `Auto`: the preferred adapter's device, unless the adapter renders in software and
+    /// `WGPU_ADAPTER_NAME` does not name it (decided before a device is made), else the CPU.
+    #[cfg(feature = "gpu")]
+    fn open_auto() -> Opened {
+        let cpu = |reason: String, software_adapter| Opened {
+            backend: Backend::Cpu,
+            fallback: Some(reason),
+            software_adapter,
+        };
+        let adapter = match crate::gpu::preferred_adapter() {
+            Ok(a) => a,
+            Err(e) => return cpu(e.to_string(), false),
+        };
+        let info = adapter.get_info();
+        if info.device_type == wgpu::DeviceType::Cpu
+            && std::env::var_os(ADAPTER_NAME_VARIABLE).is_none()
+        {
+            let reason = format!(
                 "the only GPU adapter, {}, renders in software and is slower than the CPU backend \
                  (--backend gpu, or {ADAPTER_NAME_VARIABLE} naming it, runs on it)",
-                ctx.describe()
-            )),
-            _ => None,
+                crate::gpu::describe_adapter(&info)
+            );
+            return cpu(reason, true);
+        }
+        match crate::gpu::GpuContext::on_adapter(&adapter, true) {
+            Ok(c) => Opened {
+                backend: Backend::Gpu(Box::new(c)),
+                fallback: None,
+                software_adapter: false,
+            },
+            Err(e) => cpu(e.to_string(), false),
+        }
+    }
+
+    #[cfg(not(feature = "gpu"))]
+    fn open_auto() -> Opened {
+        Opened {
+            backend: Backend::Cpu,
+            fallback: Some(Error::NoAdapter(NO_GPU_FEATURE.into()).to_string()),
+            software_adapter: false,
         }
     }
 

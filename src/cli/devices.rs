@@ -38,10 +38,8 @@ pub(crate) fn run(out: &mut dyn Write) -> Result<()> {
     for (i, (info, limits)) in adapters.iter().enumerate() {
         writeln!(
             out,
-            "{i}: {} ({:?}, {:?}), driver {} {}; max storage binding {} MiB, max buffer {} MiB",
-            info.name,
-            info.backend,
-            info.device_type,
+            "{i}: {}, driver {} {}; max storage binding {} MiB, max buffer {} MiB",
+            plumbline::gpu::describe_adapter(info),
             info.driver,
             info.driver_info,
             limits.max_storage_buffer_binding_size >> 20,

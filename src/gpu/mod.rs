@@ -44,33 +44,15 @@ impl GpuContext {
         Self::open(true)
     }
 
-    /// Opens a headless device; `direct_mapping` lets shared-memory adapters map storage buffers
-    /// (saving the staging copies); `false` forces the staged path discrete GPUs use.
+    /// Opens a headless device on [`preferred_adapter`]; `direct_mapping` lets shared-memory
+    /// adapters map storage buffers (saving the staging copies); `false` forces the staged path
+    /// discrete GPUs use.
     pub fn open(direct_mapping: bool) -> Result<Self> {
-        let inst = instance();
-        let adapter = match std::env::var(crate::backend::ADAPTER_NAME_VARIABLE) {
-            Ok(want) => {
-                let want = want.to_lowercase();
-                pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()))
-                    .into_iter()
-                    .find(|a| a.get_info().name.to_lowercase().contains(&want))
-                    .ok_or_else(|| {
-                        Error::NoAdapter(format!(
-                            "no adapter name contains WGPU_ADAPTER_NAME={want:?}"
-                        ))
-                    })?
-            }
-            Err(_) => pollster::block_on(
-                inst.request_adapter(&wgpu::RequestAdapterOptions {
-                    power_preference: wgpu::PowerPreference::from_env()
-                        .unwrap_or(wgpu::PowerPreference::HighPerformance),
-                    force_fallback_adapter: false,
-                    compatible_surface: None,
-                    apply_limit_buckets: false,
-                }),
-            )
-            .map_err(|e| Error::NoAdapter(e.to_string()))?,
-        };
+        Self::on_adapter(&preferred_adapter()?, direct_mapping)
+    }
+
+    /// Opens a headless device on `adapter`, `direct_mapping` as for [`GpuContext::open`].
+    pub fn on_adapter(adapter: &wgpu::Adapter, direct_mapping: bool) -> Result<Self> {
         let info = adapter.get_info();
         // Ask for everything the adapter offers: large frames want the largest storage bindings.
         let limits = adapter.limits();
@@ -105,13 +87,46 @@ impl GpuContext {
         })
     }
 
-    /// A one-line description: name, backend, type.
+    /// A one-line description: name, backend, type ([`describe_adapter`]).
     pub fn describe(&self) -> String {
-        format!(
-            "{} ({:?}, {:?})",
-            self.info.name, self.info.backend, self.info.device_type
-        )
+        describe_adapter(&self.info)
     }
+}
+
+/// The adapter [`GpuContext::open`] takes: the one whose name contains `WGPU_ADAPTER_NAME` where
+/// that is set, else wgpu's choice (`WGPU_POWER_PREF`, high performance by default).
+pub fn preferred_adapter() -> Result<wgpu::Adapter> {
+    let inst = instance();
+    match std::env::var(crate::backend::ADAPTER_NAME_VARIABLE) {
+        Ok(want) => {
+            let want = want.to_lowercase();
+            pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()))
+                .into_iter()
+                .find(|a| a.get_info().name.to_lowercase().contains(&want))
+                .ok_or_else(|| {
+                    Error::NoAdapter(format!(
+                        "no adapter name contains WGPU_ADAPTER_NAME={want:?}"
+                    ))
+                })
+        }
+        Err(_) => {
+            pollster::block_on(
+                inst.request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::from_env()
+                        .unwrap_or(wgpu::PowerPreference::HighPerformance),
+                    force_fallback_adapter: false,
+                    compatible_surface: None,
+                    apply_limit_buckets: false,
+                }),
+            )
+            .map_err(|e| Error::NoAdapter(e.to_string()))
+        }
+    }
+}
+
+/// An adapter in one line: name, backend, type.
+pub fn describe_adapter(info: &wgpu::AdapterInfo) -> String {
+    format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type)
 }
 
 /// Runs `f` inside validation and out-of-memory error scopes; a captured error becomes [`Error::Gpu`].
