@@ -749,7 +749,7 @@ pub fn correct_batch(
     mut progress: impl FnMut(usize, usize) + Send,
     mut on_frame: impl FnMut(&FrameRecord) -> Result<()> + Send,
 ) -> Result<BatchReport> {
-    use crate::image::encode_parts_with;
+    use crate::image::encode_file_with;
     use crate::pipeline::Levelling;
     crate::io::check_outputs(&[in_dir], &[out_dir])?;
     let files = image_entries(in_dir)?;
@@ -818,12 +818,11 @@ pub fn correct_batch(
             move |(path, name, t, source, metadata): BatchTag, result| {
                 let written = result.and_then(|l| {
                     let (target, sidecar_path) = outputs(&name, &path);
-                    let image = encode_parts_with(l.image, &target, &metadata)?;
-                    let image: Vec<&[u8]> = image.iter().map(|p| p.as_ref()).collect();
+                    let image = encode_file_with(l.image, &target, &metadata)?;
                     let sidecar = crate::io::homography_json(&l.h);
-                    let staged = crate::io::stage_atomic_parts(&[
+                    let staged = crate::io::stage_atomic(&[
                         (&target, &image),
-                        (&sidecar_path, &[&sidecar]),
+                        (&sidecar_path, &crate::io::Runs(&[&sidecar])),
                     ])?;
                     let reading = match l.levelling {
                         Levelling::Reading(r) => Some(r),

@@ -179,13 +179,18 @@ pub(crate) fn run_correct(a: CorrectArgs, out: &mut dyn Write) -> Result<()> {
             super::note_cpu_frames(corrector.cpu_frames());
             // The frame and its homography appear together or not at all (a full disk, a signal
             // between them).
-            let parts = plumbline::image::encode_parts_with(&img, &a.output, &metadata)?;
-            let parts: Vec<&[u8]> = parts.iter().map(|p| p.as_ref()).collect();
+            let encoded = plumbline::image::encode_file_with(&img, &a.output, &metadata)?;
             let json = io::homography_json(&h);
             let json = [json.as_slice()];
-            let mut files = vec![(a.output.as_path(), parts.as_slice())];
-            files.extend(a.homography_out.as_deref().map(|hp| (hp, &json[..])));
-            Ok(io::write_atomic_parts(&files)?)
+            let json = io::Runs(&json);
+            let mut files: Vec<(&std::path::Path, &dyn io::Contents)> =
+                vec![(a.output.as_path(), &encoded)];
+            files.extend(
+                a.homography_out
+                    .as_deref()
+                    .map(|hp| (hp, &json as &dyn io::Contents)),
+            );
+            Ok(io::write_atomic_contents(&files)?)
         }
         (None, Some(csv)) => run_batch(&a, csv, cam, cal.r_ic, options, out),
         _ => {

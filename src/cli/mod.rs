@@ -26,7 +26,8 @@ use plumbline::{io, BackendChoice};
 /// `--backend`: which engine runs the kernels.
 #[derive(clap::Args, Debug, Clone, Copy)]
 pub(crate) struct BackendArgs {
-    /// gpu, cpu or auto (the GPU when an adapter opens, else the CPU, saying so on stderr).
+    /// gpu, cpu or auto (a hardware GPU when one opens, else the CPU: a software adapter such as
+    /// lavapipe is passed over unless WGPU_ADAPTER_NAME names it; no adapter at all is noted on stderr).
     #[arg(long, default_value = "auto")]
     pub(crate) backend: BackendChoice,
 }

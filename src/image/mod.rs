@@ -17,7 +17,7 @@
 //! `image` crate (zune-jpeg decoding, its own encoder); PNG by the `png` crate, written with its fast
 //! `fdeflate` compression and adaptive filtering ([`PNG_COMPRESSION`], [`PNG_FILTER`]); TIFF by the
 //! `tiff` crate; binary 8- and 16-bit PGM/PPM by plumbline itself both ways (`pnm`: read straight
-//! into the frame, written from it without a copy, [`encode_parts`]), other PNM kinds read by the
+//! into the frame, written from it without a copy, [`encode_file`]), other PNM kinds read by the
 //! `image` crate.
 
 use image::{DynamicImage, ImageBuffer};
@@ -41,8 +41,9 @@ pub use read::{
     decode_image, is_still_image, read_image, read_image_with, ReadOptions, DEFAULT_MAX_MEGAPIXELS,
 };
 pub use write::{
-    check_output_fits, check_output_type, encode_image, encode_parts, encode_parts_with,
-    format_for_path, write_image, write_image_with, MAX_JPEG_SIDE, PNG_COMPRESSION, PNG_FILTER,
+    check_output_fits, check_output_type, encode_file, encode_file_with, encode_image,
+    format_for_path, write_image, write_image_with, Encoded, MAX_JPEG_SIDE, PNG_COMPRESSION,
+    PNG_FILTER,
 };
 
 /// Largest accepted image side in pixels.

@@ -3,26 +3,25 @@
 //! tool opens, 16-bit samples big-endian as the format says; `P7` (PAM) is written for `.pam` only.
 
 use std::borrow::Cow;
-use std::io::Cursor;
+use std::io::{Cursor, Write};
 use std::path::Path;
 
-use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-use image::{ExtendedColorType, ImageEncoder, ImageFormat};
+use image::{ExtendedColorType, ImageFormat};
 
 use super::exif_dirs::{entries_of_block, put_directory, write_values, Entry};
 use super::metadata::{jpeg_with, Metadata};
 use super::{alloc_error, frame_bytes, Image, PixelFormat};
 use crate::error::{Error, Result};
-use crate::io::write_atomic_parts;
+use crate::io::{write_atomic_contents, Contents};
 
 /// How PNG files are compressed: the `png` crate's `fdeflate` path, which on a 12 MP RGB8 frame is
 /// about 20x faster than its default (zlib-style) level and writes a file no larger (README "Images").
 /// PNG is lossless whatever the setting: only time and size change.
-pub const PNG_COMPRESSION: CompressionType = CompressionType::Fast;
+pub const PNG_COMPRESSION: png::Compression = png::Compression::Fast;
 /// How PNG rows are filtered before compression: per row the filter that compresses best (the `png`
 /// crate's default); a single fixed filter (`Sub`, `Up`) saves a third of the time but writes 5%
 /// larger files.
-pub const PNG_FILTER: FilterType = FilterType::Adaptive;
+pub const PNG_FILTER: png::Filter = png::Filter::Adaptive;
 
 /// The files plumbline writes, by extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -168,8 +167,8 @@ pub fn check_output_fits(path: &Path, pixel: PixelFormat, (w, h): (u32, u32)) ->
 /// Encodes to memory in the format named by `path`'s extension, refusing (see
 /// [`check_output_type`]) a pixel type the format cannot hold.
 pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
-    let parts = encode_parts(img, path)?;
-    let bytes: usize = parts.iter().map(|p| p.len()).sum();
+    let encoded = encode_file(img, path)?;
+    let bytes = encoded.len_hint();
     let mut out = Vec::new();
     out.try_reserve_exact(bytes).map_err(|_| {
         alloc_error(
@@ -178,28 +177,122 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
             "the encoded file".to_string(),
         )
     })?;
-    for part in &parts {
-        out.extend_from_slice(part);
-    }
+    encoded
+        .write_into(&mut out)
+        .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
     Ok(out)
 }
 
-/// Encodes as [`encode_image`] does, as the runs of bytes the file holds one after the other, so
-/// that a writer need not join them: an 8-bit PNM file is its header and the frame's own samples,
-/// borrowed (no copy of the frame); every other file is one run.
-pub fn encode_parts<'a>(img: &'a Image, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
-    encode_parts_with(img, path, &Metadata::default())
+/// A frame encoded for its file, written by [`crate::io::write_atomic_contents`] (it is the file's
+/// [`Contents`]): runs of bytes written one after the other (an 8-bit PNM file is its header and
+/// the frame's own samples, borrowed: no copy of the frame), or a PNG whose rows are filtered and
+/// compressed as they are written, so that no compressed copy of the frame is held (encoding a
+/// 12 MP RGB8 PNG to memory first had taken 50 MB beside the frame, a 50 MP RGBA16 one 1 GB).
+pub struct Encoded<'a>(Body<'a>);
+
+enum Body<'a> {
+    Runs(Vec<Cow<'a, [u8]>>),
+    Png(PngStream<'a>),
 }
 
-/// [`encode_parts`] carrying `metadata` where the format holds it (module [`super::metadata`]):
+/// A PNG still to be written: the frame and the metadata chunks it carries.
+struct PngStream<'a> {
+    img: &'a Image,
+    icc: Option<Vec<u8>>,
+    exif: Option<Vec<u8>>,
+}
+
+/// Bytes of compressed data per PNG `IDAT` chunk: the stream writer's buffer.
+const PNG_IDAT_BYTES: usize = 1 << 20;
+
+impl Encoded<'_> {
+    /// The file's size where it is known before writing (runs of bytes), else the frame's (PNG,
+    /// compressed as it is written): what [`encode_image`] reserves.
+    fn len_hint(&self) -> usize {
+        match &self.0 {
+            Body::Runs(parts) => parts.iter().map(|p| p.len()).sum(),
+            Body::Png(png) => png.img.data.len(),
+        }
+    }
+}
+
+impl Contents for Encoded<'_> {
+    fn write_into(&self, w: &mut dyn Write) -> std::io::Result<()> {
+        match &self.0 {
+            Body::Runs(parts) => parts.iter().try_for_each(|p| w.write_all(p)),
+            Body::Png(png) => png.write_into(w),
+        }
+    }
+}
+
+impl PngStream<'_> {
+    /// The PNG file: signature, header, the ICC profile and EXIF chunks, then the rows through the
+    /// `png` crate's stream writer (filtered per row, [`PNG_FILTER`], and compressed by `fdeflate`,
+    /// [`PNG_COMPRESSION`], as they go). 16-bit samples are big-endian in PNG and little-endian in a
+    /// frame, so they are swapped a row at a time.
+    fn write_into(&self, w: &mut dyn Write) -> std::io::Result<()> {
+        let img = self.img;
+        let mut info = png::Info::with_size(img.width, img.height);
+        info.icc_profile = self.icc.as_deref().map(Cow::Borrowed);
+        info.exif_metadata = self.exif.as_deref().map(Cow::Borrowed);
+        let mut encoder = png::Encoder::with_info(w, info)?;
+        let (color, depth) = png_color(img.format);
+        encoder.set_color(color);
+        encoder.set_depth(depth);
+        encoder.set_compression(PNG_COMPRESSION);
+        encoder.set_filter(PNG_FILTER);
+        let mut header = encoder.write_header()?;
+        let mut rows = header.stream_writer_with_size(PNG_IDAT_BYTES)?;
+        let row_bytes = img.width as usize * img.format.bytes_per_pixel() as usize;
+        if img.format.bytes_per_channel() == 2 {
+            let mut big_endian = vec![0u8; row_bytes];
+            for row in img.data.chunks_exact(row_bytes) {
+                for (out, s) in big_endian.chunks_exact_mut(2).zip(row.chunks_exact(2)) {
+                    out[0] = s[1];
+                    out[1] = s[0];
+                }
+                rows.write_all(&big_endian)?;
+            }
+        } else {
+            rows.write_all(&img.data)?;
+        }
+        rows.finish()?;
+        Ok(())
+    }
+}
+
+/// The `png` crate's colour type and bit depth of a pixel type.
+fn png_color(pixel: PixelFormat) -> (png::ColorType, png::BitDepth) {
+    let color = match pixel.channels() {
+        1 => png::ColorType::Grayscale,
+        2 => png::ColorType::GrayscaleAlpha,
+        3 => png::ColorType::Rgb,
+        _ => png::ColorType::Rgba,
+    };
+    let depth = if pixel.bytes_per_channel() == 2 {
+        png::BitDepth::Sixteen
+    } else {
+        png::BitDepth::Eight
+    };
+    (color, depth)
+}
+
+/// Encodes a frame for the file `path` in the format its extension names, refusing (see
+/// [`check_output_type`]) a pixel type the format cannot hold; write it with
+/// [`crate::io::write_atomic_contents`] (beside a sidecar) or [`write_image`].
+pub fn encode_file<'a>(img: &'a Image, path: &Path) -> Result<Encoded<'a>> {
+    encode_file_with(img, path, &Metadata::default())
+}
+
+/// [`encode_file`] carrying `metadata` where the format holds it (module [`super::metadata`]):
 /// PNG and JPEG take the ICC profile and the EXIF block (made true of the frame's size), TIFF the
 /// profile and the EXIF block's descriptive tags and directories (module `exif_dirs`); PNM
 /// neither.
-pub fn encode_parts_with<'a>(
+pub fn encode_file_with<'a>(
     img: &'a Image,
     path: &Path,
     metadata: &Metadata,
-) -> Result<Vec<Cow<'a, [u8]>>> {
+) -> Result<Encoded<'a>> {
     check_output_type(path, img.format)?;
     if img.width == 0 || img.height == 0 {
         return Err(Error::invalid(
@@ -217,82 +310,58 @@ pub fn encode_parts_with<'a>(
         ));
     }
     let kind = kind_for_path(path)?;
+    let runs = |parts| Ok(Encoded(Body::Runs(parts)));
     if matches!(kind, Kind::Pgm | Kind::Ppm | Kind::Pnm | Kind::Pam) {
-        return pnm(img, kind == Kind::Pam, path);
-    }
-    if kind == Kind::Tiff {
-        let exif = metadata.exif_for(img.width, img.height);
-        let carried = TiffCarried {
-            icc: metadata.icc_for(img.format),
-            orientation: metadata.orientation(),
-            exif: exif.as_deref().map(entries_of_block).unwrap_or_default(),
-        };
-        return tiff(img, &carried, path);
+        return runs(pnm(img, kind == Kind::Pam, path)?);
     }
     let exif = metadata.exif_for(img.width, img.height);
     let icc = metadata.icc_for(img.format);
+    if kind == Kind::Tiff {
+        let carried = TiffCarried {
+            icc,
+            orientation: metadata.orientation(),
+            exif: exif.as_deref().map(entries_of_block).unwrap_or_default(),
+        };
+        return runs(tiff(img, &carried, path)?);
+    }
+    if kind == Kind::Png {
+        return Ok(Encoded(Body::Png(PngStream {
+            img,
+            icc: icc.map(<[u8]>::to_vec),
+            exif,
+        })));
+    }
     let with_metadata = |jpeg: Vec<u8>| jpeg_with(jpeg, exif.as_deref(), icc);
     #[cfg(feature = "turbojpeg")]
     if kind == Kind::Jpeg {
         let jpeg = super::turbo::encode(img, path)?;
-        return Ok(vec![Cow::Owned(with_metadata(jpeg))]);
+        return runs(vec![Cow::Owned(with_metadata(jpeg))]);
     }
-    // The encoders take 16-bit samples in native byte order; ours are little-endian.
-    let samples: Cow<'_, [u8]> =
-        if cfg!(target_endian = "big") && img.format.bytes_per_channel() == 2 {
-            Cow::Owned(
-                img.data
-                    .chunks_exact(2)
-                    .flat_map(|s| [s[1], s[0]])
-                    .collect(),
-            )
-        } else {
-            Cow::Borrowed(&img.data)
-        };
-    // The encoder's working memory is probed first, where failing to get it is an error: the PNG
-    // encoder's own allocations failing aborted the process (`memory allocation of N bytes
-    // failed`) under a memory cap. Measured on a 50 MP RGBA16 frame (402 MB) under `ulimit -v`:
-    // 1.7 GB aborted and 2.0 GB encoded, so the encoder needs about 2.5 frames beside the frame.
-    let working =
-        img.data.len() as u128 * ENCODE_WORKING_PER_MILLE[usize::from(kind == Kind::Png)] / 1000;
+    // The encoder's working memory (its output) is probed first, where failing to get it is an
+    // error: an encoder's own allocations failing aborts the process (`memory allocation of N
+    // bytes failed`) under a memory cap.
+    let working = img.data.len();
     let mut probe: Vec<u8> = Vec::new();
-    if usize::try_from(working).map_or(true, |n| probe.try_reserve_exact(n).is_err()) {
+    if probe.try_reserve_exact(working).is_err() {
         return Err(alloc_error(
             &path.display().to_string(),
-            working,
+            working as u128,
             format!("encoding a {}x{} frame", img.width, img.height),
         ));
     }
     drop(probe);
+    // JPEG holds 8-bit samples only (check_output_type), so no byte order is at stake.
     let mut out = Cursor::new(Vec::new());
-    let written = if kind == Kind::Png {
-        let mut png = PngEncoder::new_with_quality(&mut out, PNG_COMPRESSION, PNG_FILTER);
-        // The PNG encoder takes both; its errors are for formats that take neither.
-        if let Some(icc) = icc {
-            let _ = png.set_icc_profile(icc.to_vec());
-        }
-        if let Some(exif) = &exif {
-            let _ = png.set_exif_metadata(exif.clone());
-        }
-        png.write_image(&samples, img.width, img.height, color_type(img.format))
-    } else {
-        image::write_buffer_with_format(
-            &mut out,
-            &samples,
-            img.width,
-            img.height,
-            color_type(img.format),
-            format_for_path(path)?,
-        )
-    };
-    written
-        .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
-    let out = out.into_inner();
-    Ok(vec![Cow::Owned(if kind == Kind::Jpeg {
-        with_metadata(out)
-    } else {
-        out
-    })])
+    image::write_buffer_with_format(
+        &mut out,
+        &img.data,
+        img.width,
+        img.height,
+        color_type(img.format),
+        ImageFormat::Jpeg,
+    )
+    .map_err(|e| Error::invalid(path.display().to_string(), format!("cannot encode: {e}")))?;
+    runs(vec![Cow::Owned(with_metadata(out.into_inner()))])
 }
 
 /// Encodes and writes an image atomically (whole or not at all).
@@ -300,11 +369,10 @@ pub fn write_image(img: &Image, path: &Path) -> Result<()> {
     write_image_with(img, path, &Metadata::default())
 }
 
-/// [`write_image`] carrying `metadata` where the format holds it ([`encode_parts_with`]).
+/// [`write_image`] carrying `metadata` where the format holds it ([`encode_file_with`]).
 pub fn write_image_with(img: &Image, path: &Path, metadata: &Metadata) -> Result<()> {
-    let parts = encode_parts_with(img, path, metadata)?;
-    let parts: Vec<&[u8]> = parts.iter().map(|p| p.as_ref()).collect();
-    write_atomic_parts(&[(path, &parts)])
+    let encoded = encode_file_with(img, path, metadata)?;
+    write_atomic_contents(&[(path, &encoded)])
 }
 
 /// The `image` crate's name for a pixel type.
@@ -320,10 +388,6 @@ fn color_type(pixel: PixelFormat) -> ExtendedColorType {
         PixelFormat::Rgba16 => ExtendedColorType::Rgba16,
     }
 }
-
-/// Working memory an encoder may take per thousand bytes of the frame, probed before encoding
-/// (other formats, PNG): its output and, for PNG, the filtered rows and the deflate stream.
-const ENCODE_WORKING_PER_MILLE: [u128; 2] = [1000, 2500];
 
 /// Bytes of pixel data a TIFF strip holds at most (whole rows; one row where a row is longer).
 const TIFF_STRIP_BYTES: usize = 256 << 10;

@@ -35,8 +35,9 @@ pub use readings::{
 pub(crate) use safe::is_temporary;
 pub(crate) use safe::resolve;
 pub use safe::{
-    check_output_kinds, check_outputs, file_id, remove_pending_temporaries, stage_atomic_parts,
-    write_atomic, write_atomic_all, write_atomic_parts, FileId, Staged, Temporary, TEMP_MARKER,
+    check_output_kinds, check_outputs, file_id, remove_pending_temporaries, stage_atomic,
+    stage_atomic_parts, write_atomic, write_atomic_all, write_atomic_contents, write_atomic_parts,
+    Contents, FileId, Runs, Staged, Temporary, TEMP_MARKER,
 };
 
 use crate::error::{Error, Result};

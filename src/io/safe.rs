@@ -379,9 +379,32 @@ fn create_exclusive(
     }
 }
 
-/// Creates a fresh temporary file beside `path` exclusively, registers it and writes `parts` to it
-/// (not yet synced).
-fn write_temporary(path: &Path, dir: &Path, parts: &[&[u8]]) -> Result<(std::fs::File, PathBuf)> {
+/// What a file written here holds, written into its temporary in one go: runs of bytes one after
+/// the other ([`Runs`]), or an encoder that makes its bytes as it writes them (a PNG compressed row
+/// by row, `crate::image::Encoded`), so that no encoded copy of a frame is held in memory.
+pub trait Contents {
+    /// Writes the whole file into `w`.
+    fn write_into(&self, w: &mut dyn Write) -> std::io::Result<()>;
+}
+
+/// A file given as runs of bytes written one after the other (a PNM header and the frame's own
+/// samples), so that no run is copied to join them.
+#[derive(Debug, Clone, Copy)]
+pub struct Runs<'a>(pub &'a [&'a [u8]]);
+
+impl Contents for Runs<'_> {
+    fn write_into(&self, w: &mut dyn Write) -> std::io::Result<()> {
+        self.0.iter().try_for_each(|p| w.write_all(p))
+    }
+}
+
+/// Creates a fresh temporary file beside `path` exclusively, registers it and writes `contents`
+/// into it (not yet synced).
+fn write_temporary(
+    path: &Path,
+    dir: &Path,
+    contents: &dyn Contents,
+) -> Result<(std::fs::File, PathBuf)> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -391,7 +414,7 @@ fn write_temporary(path: &Path, dir: &Path, parts: &[&[u8]]) -> Result<(std::fs:
         sweep_stale(dir, &mut reg);
         create_exclusive(&mut reg, dir, &name)?
     };
-    if let Err(e) = parts.iter().try_for_each(|p| file.write_all(p)) {
+    if let Err(e) = contents.write_into(&mut file) {
         discard(std::slice::from_ref(&tmp));
         return Err(Error::io(path, e));
     }
@@ -488,24 +511,40 @@ pub fn write_atomic_all(files: &[(&Path, &[u8])]) -> Result<()> {
 }
 
 /// [`write_atomic_all`] of files each given as runs of bytes written one after the other (a PNM
-/// header and the frame's samples, see [`crate::image::encode_parts`]), so no run is copied to join them.
+/// header and the frame's samples, see [`crate::image::encode_file`]), so no run is copied to join them.
 pub fn write_atomic_parts(files: &[(&Path, &[&[u8]])]) -> Result<()> {
     stage_atomic_parts(files)?.commit()
 }
 
-/// Writes each file's runs of bytes to a fresh temporary beside it and returns them staged: not yet
+/// [`write_atomic_all`] of files given as [`Contents`] (an encoded frame beside its sidecar).
+pub fn write_atomic_contents(files: &[(&Path, &dyn Contents)]) -> Result<()> {
+    stage_atomic(files)?.commit()
+}
+
+/// [`stage_atomic`] of files each given as runs of bytes.
+pub fn stage_atomic_parts(files: &[(&Path, &[&[u8]])]) -> Result<Staged> {
+    let runs: Vec<Runs<'_>> = files.iter().map(|(_, parts)| Runs(parts)).collect();
+    let files: Vec<(&Path, &dyn Contents)> = files
+        .iter()
+        .zip(&runs)
+        .map(|((path, _), r)| (*path, r as &dyn Contents))
+        .collect();
+    stage_atomic(&files)
+}
+
+/// Writes each file's contents to a fresh temporary beside it and returns them staged: not yet
 /// synced nor in place. [`Staged::commit`] puts them in place together, as [`write_atomic_parts`]
 /// does, and may run on another thread, so that one file's sync overlaps the next one's writing
 /// (the batch does this). If any file cannot be written, the temporaries already written are removed.
-pub fn stage_atomic_parts(files: &[(&Path, &[&[u8]])]) -> Result<Staged> {
+pub fn stage_atomic(files: &[(&Path, &dyn Contents)]) -> Result<Staged> {
     let mut staged = Staged {
         files: Vec::with_capacity(files.len()),
         committed: false,
     };
-    for (path, parts) in files {
+    for (path, contents) in files {
         // An error drops `staged`, which removes what it holds.
         let dir = parent_dir(path)?;
-        let (file, tmp) = write_temporary(path, &dir, parts)?;
+        let (file, tmp) = write_temporary(path, &dir, *contents)?;
         staged.files.push(StagedFile {
             path: path.to_path_buf(),
             dir,
@@ -516,7 +555,7 @@ pub fn stage_atomic_parts(files: &[(&Path, &[&[u8]])]) -> Result<Staged> {
     Ok(staged)
 }
 
-/// Files written to registered temporaries beside their targets by [`stage_atomic_parts`], not yet
+/// Files written to registered temporaries beside their targets by [`stage_atomic`], not yet
 /// in place; dropped uncommitted, the temporaries are removed.
 #[derive(Debug)]
 #[must_use = "staged files are removed unless committed"]
