@@ -235,6 +235,49 @@ fn a_truncated_jpeg_is_refused() {
 }
 
 #[test]
+fn a_jpeg_cut_between_two_scans_and_closed_with_an_end_marker_is_refused() {
+    // Whole scans only: the entropy walk finds nothing wrong, and the decoders make a blocky frame
+    // of a progressive file's first scans, a gray one of a colour file coded a component a scan.
+    let dir = TempDir::new("jpegscans");
+    let h = identity(&dir);
+    let photos = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/photos");
+    for name in ["building_progressive.jpg", "building_scans.jpg"] {
+        let whole = std::fs::read(photos.join(name)).expect("asset");
+        // Every SOS marker after the first: the stream cut just before it holds whole scans.
+        let mut cuts = Vec::new();
+        let mut i = 2;
+        while i + 1 < whole.len() {
+            if whole[i] == 0xff && whole[i + 1] == 0xda {
+                cuts.push(i);
+            }
+            i += 1;
+        }
+        assert!(cuts.len() >= 3, "{name}: {} scans", cuts.len());
+        for &cut in &cuts[1..] {
+            let mut closed = whole[..cut].to_vec();
+            closed.extend_from_slice(&[0xff, 0xd9]);
+            let path = dir.join("view01.jpg");
+            std::fs::write(&path, &closed).expect("write");
+            let e = read_error(&path);
+            assert!(
+                e.contains("view01.jpg") && e.contains("cut between two scans"),
+                "{name} cut at {cut}: {e}"
+            );
+            let out = dir.join("out.png");
+            Cmd::warp(dir.path(), "cpu", &h).io(&path, &out).fails(&[
+                "view01.jpg",
+                "component",
+                "is complete",
+            ]);
+            assert!(!out.exists(), "{name} cut at {cut}: an output was written");
+        }
+        let path = dir.join("whole.jpg");
+        std::fs::write(&path, &whole).expect("write");
+        read_image(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
+
+#[test]
 fn a_jpeg_cut_and_closed_with_an_end_marker_or_holed_is_refused_not_padded() {
     // "Repairing" a cut JPEG by appending FF D9 gets past the walk to EOI; the decoder would pad
     // the rest of the frame with grey and report success.

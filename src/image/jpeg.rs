@@ -7,6 +7,13 @@
 //! segment carries its length, so walking the segments from SOI finds the stream's own EOI, never one
 //! inside an EXIF thumbnail (which sits in an APP1 segment before the scans). Progressive files have
 //! several scans with tables between them; the walk goes through all of them.
+//!
+//! A stream cut *between* scans and closed with an EOI marker holds only whole scans, and the
+//! decoders (libjpeg too) make a frame of what they got: a progressive file's first scans give a
+//! blurred, blocky frame, a sequential file coded a component a scan gives gray for colour. So the
+//! walk also reads the frame and scan headers and requires, at EOI, that every component has been
+//! coded: in a sequential frame by some scan, in a progressive one every coefficient down to its
+//! last bit (T.81 G.1.1: spectral selection `Ss..=Se`, successive approximation to `Al = 0`).
 
 /// How a JPEG stream is damaged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -19,6 +26,14 @@ pub(super) enum Damage {
     ScanEndsEarly {
         /// The scan, counted from 1.
         scan: usize,
+    },
+    /// The stream ends (at EOI) before its scans have coded component `component` (from 1, of
+    /// `components`) completely: cut between two scans and closed with an end marker.
+    ScansMissing {
+        /// The first component not completely coded, counted from 1.
+        component: usize,
+        /// The frame's components.
+        components: usize,
     },
     /// Scan number `scan` holds data no encoder writes.
     Corrupt {
@@ -41,6 +56,14 @@ impl Damage {
                 "the JPEG data ends early: scan {scan} stops before its last block (a cut file \
                  closed with an end marker, or a lost piece?)"
             ),
+            Damage::ScansMissing {
+                component,
+                components,
+            } => format!(
+                "the JPEG data ends early: its scans end before component {component} of \
+                 {components} is complete (a file cut between two scans and closed with an end \
+                 marker?)"
+            ),
             Damage::Corrupt { scan, why } => {
                 format!("the JPEG data is damaged: scan {scan} holds {why}")
             }
@@ -57,13 +80,119 @@ const TEM: u8 = 0x01;
 
 /// Checks that `bytes`, a JPEG stream starting with SOI (`FF D8`), runs to the EOI marker after its
 /// last scan. Bytes after the EOI (some cameras append data) are not looked at.
+/// At EOI the frame's components must all be coded ([`Coverage`]).
 pub(super) fn check_complete(bytes: &[u8]) -> Result<(), Damage> {
+    let mut coverage: Option<Coverage> = None;
+    let mut followed = true;
     for segment in Segments::of(bytes) {
-        if segment?.marker == EOI {
-            return Ok(());
+        let Segment { marker, body } = segment?;
+        match marker {
+            EOI => {
+                return match coverage
+                    .filter(|_| followed)
+                    .and_then(|c| c.first_incomplete())
+                {
+                    Some((component, components)) => Err(Damage::ScansMissing {
+                        component: component + 1,
+                        components,
+                    }),
+                    None => Ok(()),
+                };
+            }
+            SOS => {
+                if let Some(c) = coverage.as_mut() {
+                    c.scan(body);
+                }
+            }
+            // Hierarchical streams (DHP, then several frames) are not followed.
+            DHP => followed = false,
+            // A frame header: every SOFn but DHT (C4), JPG (C8) and DAC (CC).
+            0xc0..=0xcf if !matches!(marker, 0xc4 | 0xc8 | 0xcc) => {
+                if coverage.is_some() {
+                    followed = false; // a second frame: hierarchical
+                }
+                coverage = Coverage::of_frame(marker, body);
+            }
+            _ => {}
         }
     }
     Err(Damage::EndsEarly)
+}
+
+/// The hierarchical progression's marker (define hierarchical progression).
+const DHP: u8 = 0xde;
+/// A coefficient no scan has coded yet, in [`Coverage::lowest`].
+const NOT_CODED: u8 = u8::MAX;
+/// Coefficients of an 8x8 block.
+const COEFFICIENTS: usize = 64;
+
+/// What a frame's scans have coded so far: per component (by its id), the lowest bit each
+/// coefficient has been coded to (a progressive scan's `Al`), [`NOT_CODED`] before any scan.
+struct Coverage {
+    ids: Vec<u8>,
+    lowest: Vec<[u8; COEFFICIENTS]>,
+    /// Spectral selection and successive approximation apply (SOF2, SOF10); in a sequential frame
+    /// a scan codes its components whole, whatever its `Ss`, `Se` and `Al` fields say.
+    progressive: bool,
+}
+
+impl Coverage {
+    /// The coverage of a sequential or progressive frame (Huffman or arithmetic), from its header;
+    /// `None` for lossless and differential frames, and for a header too short to read (the
+    /// decoder speaks for it).
+    fn of_frame(marker: u8, body: &[u8]) -> Option<Self> {
+        if !matches!(marker, 0xc0..=0xc2 | 0xc9 | 0xca) {
+            return None;
+        }
+        let n = *body.get(5)? as usize;
+        let ids = (0..n)
+            .map(|c| body.get(6 + 3 * c).copied())
+            .collect::<Option<Vec<u8>>>()?;
+        Some(Coverage {
+            lowest: vec![[NOT_CODED; COEFFICIENTS]; ids.len()],
+            ids,
+            progressive: matches!(marker, 0xc2 | 0xca),
+        })
+    }
+
+    /// Records what a scan header says its scan codes; a header naming no frame component or
+    /// coefficients past 63 records nothing (the entropy walk and the decoders refuse it).
+    fn scan(&mut self, body: &[u8]) {
+        let Some(&n) = body.first() else { return };
+        let n = n as usize;
+        let (Some(&ss), Some(&se), Some(&a)) = (
+            body.get(1 + 2 * n),
+            body.get(2 + 2 * n),
+            body.get(3 + 2 * n),
+        ) else {
+            return;
+        };
+        let (range, al) = if self.progressive {
+            (ss as usize..=se as usize, a & 15)
+        } else {
+            (0..=COEFFICIENTS - 1, 0)
+        };
+        if *range.end() >= COEFFICIENTS {
+            return;
+        }
+        for c in 0..n {
+            let Some(&id) = body.get(1 + 2 * c) else {
+                return;
+            };
+            if let Some(k) = self.ids.iter().position(|&i| i == id) {
+                for bit in &mut self.lowest[k][range.clone()] {
+                    *bit = al;
+                }
+            }
+        }
+    }
+
+    /// The first component (index, and the frame's count) some coefficient of which is not coded
+    /// down to bit 0.
+    fn first_incomplete(&self) -> Option<(usize, usize)> {
+        let k = self.lowest.iter().position(|c| c.iter().any(|&b| b != 0))?;
+        Some((k, self.ids.len()))
+    }
 }
 
 /// A marker the walk from SOI meets, and its segment's body (empty for the markers without a
@@ -281,6 +410,103 @@ mod tests {
         // Tables (DHT C4, DAC CC) are not frame headers; a cut stream gives no verdict.
         assert_eq!(unsupported_coding(&with_frame(0xc4, 8)), None);
         assert_eq!(unsupported_coding(&with_frame(0xc9, 8)[..30]), None);
+    }
+
+    /// SOI, a frame header of `marker` with components 1..=`n` (1x1 sampling), and one scan per
+    /// `(components, Ss, Se, Ah/Al byte)`, each with a little entropy data, then EOI.
+    fn frame_with_scans(marker: u8, n: u8, scans: &[(&[u8], u8, u8, u8)]) -> Vec<u8> {
+        let mut out = vec![0xff, SOI];
+        let mut sof = vec![8, 0, 16, 0, 16, n];
+        for c in 1..=n {
+            sof.extend([c, 0x11, 0]);
+        }
+        out.extend(segment(marker, &sof));
+        for (components, ss, se, a) in scans {
+            let mut sos = vec![components.len() as u8];
+            for &c in *components {
+                sos.extend([c, 0]);
+            }
+            sos.extend([*ss, *se, *a]);
+            out.extend(segment(SOS, &sos));
+            out.extend_from_slice(&[0x12, 0x34]);
+        }
+        out.extend_from_slice(&[0xff, EOI]);
+        out
+    }
+
+    #[test]
+    fn scans_must_code_every_component_to_its_last_bit() {
+        let missing = |component, components| {
+            Err(Damage::ScansMissing {
+                component,
+                components,
+            })
+        };
+        // Sequential: every component in some scan, interleaved or not; Ss, Se and Al are not
+        // looked at (some encoders write junk there).
+        let all: &[u8] = &[1, 2, 3];
+        assert_eq!(
+            check_complete(&frame_with_scans(0xc0, 3, &[(all, 0, 63, 0)])),
+            Ok(())
+        );
+        let split = [
+            (&[1u8][..], 0, 0, 0),
+            (&[2u8][..], 5, 9, 3),
+            (&[3u8][..], 0, 63, 0),
+        ];
+        assert_eq!(check_complete(&frame_with_scans(0xc1, 3, &split)), Ok(()));
+        assert_eq!(
+            check_complete(&frame_with_scans(0xc0, 3, &split[..1])),
+            missing(2, 3)
+        );
+        assert_eq!(
+            check_complete(&frame_with_scans(0xc0, 1, &[])),
+            missing(1, 1)
+        );
+        // Progressive (libjpeg's default script for one component): DC at Al 1 and its refinement,
+        // AC bands at Al 2 / 1 and their refinements down to Al 0.
+        let c: &[u8] = &[1];
+        let script = [
+            (c, 0, 0, 0x01),
+            (c, 1, 5, 0x02),
+            (c, 6, 63, 0x02),
+            (c, 1, 63, 0x21),
+            (c, 0, 0, 0x10),
+            (c, 1, 63, 0x10),
+        ];
+        for marker in [0xc2, 0xca] {
+            assert_eq!(
+                check_complete(&frame_with_scans(marker, 1, &script)),
+                Ok(())
+            );
+            for cut in 1..script.len() {
+                assert_eq!(
+                    check_complete(&frame_with_scans(marker, 1, &script[..cut])),
+                    missing(1, 1),
+                    "{cut} scans"
+                );
+            }
+        }
+        // A second component never coded past its DC.
+        let two = [(&[1u8, 2][..], 0, 0, 0), (&[1u8][..], 1, 63, 0)];
+        assert_eq!(
+            check_complete(&frame_with_scans(0xc2, 2, &two)),
+            missing(2, 2)
+        );
+        // Lossless and hierarchical streams are not followed; a scan naming an unknown component
+        // records nothing.
+        assert_eq!(check_complete(&frame_with_scans(0xc3, 1, &[])), Ok(()));
+        let unknown = [(&[7u8][..], 0, 63, 0)];
+        assert_eq!(
+            check_complete(&frame_with_scans(0xc0, 1, &unknown)),
+            missing(1, 1)
+        );
+        assert!(Damage::ScansMissing {
+            component: 2,
+            components: 3
+        }
+        .message()
+        .contains("component 2 of 3"));
     }
 
     #[test]
