@@ -343,3 +343,113 @@ fn metadata_that_does_not_hold_together_is_left_out_and_the_frame_still_written(
         assert_eq!(read_image(&dir.join(out)).expect("out").width, w);
     }
 }
+
+/// A 70 kB EXIF block, little-endian: IFD0 with Make "ACME" and the Exif and GPS pointers, the
+/// Exif directory with ISO 400 and a 70000-byte UserComment at the end, the GPS directory with
+/// GPSVersionID 2.3.0.0.
+fn long_exif() -> Vec<u8> {
+    let mut e = b"II*\0".to_vec();
+    e.extend_from_slice(&8u32.to_le_bytes());
+    let entry = |e: &mut Vec<u8>, tag: u16, kind: u16, count: u32, value: [u8; 4]| {
+        e.extend_from_slice(&tag.to_le_bytes());
+        e.extend_from_slice(&kind.to_le_bytes());
+        e.extend_from_slice(&count.to_le_bytes());
+        e.extend_from_slice(&value);
+    };
+    // IFD0 at 8 (to 50), Exif at 50 (to 80), GPS at 80 (to 98), "ACME" at 98, the comment at 104.
+    e.extend_from_slice(&3u16.to_le_bytes());
+    entry(&mut e, 0x010f, 2, 5, 98u32.to_le_bytes());
+    entry(&mut e, 0x8769, 4, 1, 50u32.to_le_bytes());
+    entry(&mut e, 0x8825, 4, 1, 80u32.to_le_bytes());
+    e.extend_from_slice(&0u32.to_le_bytes());
+    e.extend_from_slice(&2u16.to_le_bytes());
+    entry(&mut e, 0x8827, 3, 1, [0x90, 0x01, 0, 0]);
+    entry(&mut e, 0x9286, 7, 70_000, 104u32.to_le_bytes());
+    e.extend_from_slice(&0u32.to_le_bytes());
+    e.extend_from_slice(&1u16.to_le_bytes());
+    entry(&mut e, 0x0000, 1, 4, [2, 3, 0, 0]);
+    e.extend_from_slice(&0u32.to_le_bytes());
+    e.extend_from_slice(b"ACME\0\0");
+    e.extend(std::iter::repeat_n(b'a', 70_000));
+    e
+}
+
+#[test]
+fn an_exif_block_split_over_jpeg_segments_is_joined_or_written_anew_never_pointing_outside() {
+    let dir = TempDir::new("metadata-split");
+    let (w, h) = (64u32, 48u32);
+    let pixels: Vec<u8> = (0..w * h * 3).map(|i| (i * 5 % 256) as u8).collect();
+    let mut plain = Vec::new();
+    JpegEncoder::new_with_quality(&mut plain, 90)
+        .write_image(&pixels, w, h, ExtendedColorType::Rgb8)
+        .expect("encode");
+    let exif = long_exif();
+    // exiftool's multi-segment EXIF: full APP1 segments, the later ones without a TIFF header.
+    let first = 65533 - 6;
+    let with_segments = |parts: &[&[u8]]| {
+        let mut j = plain[..2].to_vec();
+        for p in parts {
+            j.extend_from_slice(&[0xff, 0xe1]);
+            j.extend_from_slice(&((p.len() + 8) as u16).to_be_bytes());
+            j.extend_from_slice(b"Exif\0\0");
+            j.extend_from_slice(p);
+        }
+        j.extend_from_slice(&plain[2..]);
+        j
+    };
+    let identity = dir.write("h.json", r#"{"H": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}"#);
+    // The make, the GPS directory and the comment (where it is carried) lie inside the block;
+    // whether the Exif directory holds the comment.
+    let check = |e: &[u8], what: &str| -> bool {
+        let b: [u8; 4] = e[4..8].try_into().expect("4 bytes");
+        let ifd0 = if e.starts_with(b"MM") {
+            u32::from_be_bytes(b)
+        } else {
+            u32::from_le_bytes(b)
+        } as usize;
+        let (gps, _) = exif_value(e, ifd0, 0x8825);
+        let sub = exif_value(e, ifd0, 0x8769).0.expect("exif pointer") as usize;
+        let comment = exif_entry(e, sub, 0x9286).0;
+        if let Some((count, at)) = comment {
+            assert!(
+                (at + count) as usize <= e.len(),
+                "{what}: the comment runs past the block"
+            );
+        }
+        assert_eq!(exif_make(e).as_deref(), Some("ACME"), "{what}: the make");
+        let gps = gps.expect("gps pointer") as usize;
+        assert!(
+            gps + 18 <= e.len(),
+            "{what}: the GPS directory lies outside"
+        );
+        assert_eq!(
+            exif_value(e, gps, 0x0000).0,
+            Some(0x0302),
+            "{what}: GPSVersionID"
+        );
+        comment.is_some()
+    };
+    for (name, input) in [
+        ("joined", with_segments(&[&exif[..first], &exif[first..]])),
+        ("first segment only", with_segments(&[&exif[..first]])),
+    ] {
+        let src = dir.join("split.jpg");
+        std::fs::write(&src, &input).expect("input");
+        for out in ["out.png", "out.jpg"] {
+            let path = dir.join(out);
+            Cmd::warp(dir.path(), "cpu", &identity).io(&src, &path).ok();
+            let e = carried(&path)
+                .1
+                .unwrap_or_else(|| panic!("{name} {out}: no EXIF"));
+            let comment = check(&e, &format!("{name} {out}"));
+            // The comment goes only where it was whole and the output has room (PNG's eXIf; a
+            // JPEG segment holds 64 kB).
+            assert_eq!(
+                comment,
+                name == "joined" && out == "out.png",
+                "{name} {out}: comment"
+            );
+            std::fs::remove_file(&path).expect("rm");
+        }
+    }
+}

@@ -97,7 +97,7 @@ enum Value {
 
 /// Bytes per value of a TIFF 6.0 field type and the size of the numbers a byte order turns (a
 /// RATIONAL is two LONGs); `None` for a type it does not define.
-fn layout(kind: u16) -> Option<(usize, usize)> {
+pub(super) fn layout(kind: u16) -> Option<(usize, usize)> {
     match kind {
         1 | 2 | 6 | 7 => Some((1, 1)),
         3 | 8 => Some((2, 2)),

@@ -3,7 +3,8 @@
 //!
 //! Read from the input's own bytes ([`read_metadata`], [`decode_metadata`]): a JPEG's APP2
 //! `ICC_PROFILE` chunks, joined in their sequence order, and its first APP1 `Exif` segment holding
-//! a TIFF header, up to its first scan; a PNG's `iCCP` chunk (before its image data, the `png`
+//! a TIFF header with the full segments that continue it (exiftool's multi-segment EXIF), up to its
+//! first scan; a PNG's `iCCP` chunk (before its image data, the `png`
 //! crate's reading) and its first `eXIf` chunk wherever it lies; a TIFF's ICC tag (34675) and its
 //! own EXIF directories, as a block (module `exif_dirs`). Written by [`super::write_image_with`]
 //! into PNG (`iCCP`, `eXIf`), JPEG (APP1, then APP2, after the JFIF header) and TIFF (the ICC tag,
@@ -14,10 +15,11 @@
 //! present) become the output's, and its thumbnail (IFD1, a small copy of the unlevelled input) is
 //! unlinked and its bytes cut off or blanked; with [`Metadata::upright`] its orientation tag
 //! becomes 1 (top-left), since a levelled frame is upright as stored and a viewer turning it by the
-//! input's tag would turn it away from upright. A block whose structure does not hold together is
-//! not carried, and neither is an ICC profile without the `acsp` signature of its header or of
-//! another colour space than the output's pixels: metadata that cannot be vouched for is left out,
-//! never written damaged.
+//! input's tag would turn it away from upright. An EXIF block with a directory or value outside it
+//! is written anew from the entries that read whole; one whose IFD0 does not read is not carried,
+//! and neither is an ICC profile without the `acsp` signature of its header or of another colour
+//! space than the output's pixels: metadata that cannot be vouched for is left out, never written
+//! damaged.
 
 use std::io::{BufRead, BufReader, Cursor, Read, Seek};
 use std::path::Path;
@@ -47,6 +49,9 @@ const TAG_IMAGE_WIDTH: u16 = 0x0100;
 const TAG_IMAGE_LENGTH: u16 = 0x0101;
 const TAG_ORIENTATION: u16 = 0x0112;
 const TAG_EXIF_IFD: u16 = 0x8769;
+/// The GPS and Interoperability directories' pointers (IFD0's and the Exif directory's).
+const TAG_GPS_IFD: u16 = 0x8825;
+const TAG_INTEROP_IFD: u16 = 0xa005;
 const TAG_PIXEL_X: u16 = 0xa002;
 const TAG_PIXEL_Y: u16 = 0xa003;
 /// IFD1's JPEG thumbnail: its offset and length (`JPEGInterchangeFormat`, `...Length`).
@@ -223,10 +228,13 @@ fn read_up_to(r: &mut (impl Read + ?Sized), buf: &mut [u8]) -> std::io::Result<u
 fn jpeg_metadata(r: &mut impl BufRead) -> std::io::Result<Metadata> {
     let mut soi = [0u8; 2];
     r.read_exact(&mut soi)?;
-    let mut exif = None;
+    let mut exif: Option<Vec<u8>> = None;
+    // The last `Exif` segment was full: a block over 64 kB goes on in the next APP1 `Exif`
+    // segment (exiftool's multi-segment EXIF), without a TIFF header of its own.
+    let mut continues = false;
     let mut chunks: Vec<(u8, u8, Vec<u8>)> = Vec::new();
     while let Some((marker, len)) = next_segment(r)? {
-        let wanted = (marker == 0xe1 && exif.is_none()) || marker == 0xe2;
+        let wanted = (marker == 0xe1 && (exif.is_none() || continues)) || marker == 0xe2;
         if !wanted {
             std::io::copy(&mut r.by_ref().take(len as u64), &mut std::io::sink())?;
             continue;
@@ -236,11 +244,24 @@ fn jpeg_metadata(r: &mut impl BufRead) -> std::io::Result<Metadata> {
             break;
         }
         if marker == 0xe1 {
-            // The first `Exif` segment holding a TIFF header (XMP shares APP1).
-            exif = body
-                .strip_prefix(JPEG_EXIF)
-                .filter(|e| e.starts_with(b"II*\0") || e.starts_with(b"MM\0*"))
-                .map(<[u8]>::to_vec);
+            // The first `Exif` segment holding a TIFF header (XMP shares APP1), and the segments
+            // that continue it.
+            let tiff = |e: &&[u8]| e.starts_with(b"II*\0") || e.starts_with(b"MM\0*");
+            let data = body.strip_prefix(JPEG_EXIF);
+            let full = body.len() == JPEG_SEGMENT_BODY;
+            match (exif.as_mut(), data) {
+                (None, Some(e)) if tiff(&e) => {
+                    exif = Some(e.to_vec());
+                    continues = full;
+                }
+                (Some(block), Some(e))
+                    if continues && !tiff(&e) && block.len() + e.len() <= MAX_METADATA_BYTES =>
+                {
+                    block.extend_from_slice(e);
+                    continues = full;
+                }
+                _ => continues = false,
+            }
         } else if let Some(&[seq, count, ref data @ ..]) = body.strip_prefix(JPEG_ICC) {
             chunks.push((seq, count, data.to_vec()));
         }
@@ -297,8 +318,11 @@ fn next_segment(r: &mut impl BufRead) -> std::io::Result<Option<(u8, usize)>> {
 /// The EXIF block `exif` made true of a `width` x `height` output: IFD0's `ImageWidth` and
 /// `ImageLength` and the Exif directory's `PixelXDimension` and `PixelYDimension`, where present,
 /// set to the output's size; IFD0's link to IFD1 (the thumbnail) cut; the orientation tag set to
-/// `orientation` where given. `None` where the structure does not hold together (a header, a
-/// directory or an entry outside the block).
+/// `orientation` where given. A block in which a directory or a value lies outside it (a block
+/// cut short, or the first segment of an EXIF block split over several that were not joined) is
+/// first written anew from the entries that can be read whole ([`super::exif_dirs::rebuilt_block`]:
+/// the descriptive tags, the orientation, the Exif and GPS directories), so that nothing written
+/// points outside the block; `None` where not even its header and IFD0 can be read.
 pub fn exif_for_frame(
     exif: &[u8],
     width: u32,
@@ -306,6 +330,9 @@ pub fn exif_for_frame(
     orientation: Option<u16>,
 ) -> Option<Vec<u8>> {
     let mut e = Exif::of(exif)?;
+    if !e.holds_together() {
+        e = Exif::of(&super::exif_dirs::rebuilt_block(exif, usize::MAX)?)?;
+    }
     let ifd0 = e.u32_at(4)? as usize;
     let mut values = vec![(TAG_IMAGE_WIDTH, width), (TAG_IMAGE_LENGTH, height)];
     if let Some(o) = orientation {
@@ -374,7 +401,59 @@ impl Exif {
     }
 }
 
+/// Directories a block's walk from IFD0 visits at most (IFD0, Exif, GPS, Interoperability).
+const MAX_WALKED_DIRECTORIES: usize = 4;
+
 impl Exif {
+    /// Whether the directories IFD0 reaches (the Exif and GPS ones, and the Exif directory's
+    /// Interoperability one) and every value they hold out of line lie inside the block: what a
+    /// reader of the output follows. IFD1 (the thumbnail) is not looked at: the output unlinks it.
+    fn holds_together(&self) -> bool {
+        let mut seen = Vec::new();
+        self.u32_at(4)
+            .is_some_and(|ifd0| self.directory_holds(ifd0 as usize, &mut seen))
+    }
+
+    fn directory_holds(&self, at: usize, seen: &mut Vec<usize>) -> bool {
+        if seen.contains(&at) || seen.len() >= MAX_WALKED_DIRECTORIES {
+            return false;
+        }
+        seen.push(at);
+        let Some(n) = self.u16_at(at).map(usize::from) else {
+            return false;
+        };
+        // The whole directory and its link to the next.
+        if self.u32_at(at + 2 + 12 * n).is_none() {
+            return false;
+        }
+        (0..n).all(|i| {
+            let entry = at + 2 + 12 * i;
+            let (Some(tag), Some(kind), Some(count), Some(field)) = (
+                self.u16_at(entry),
+                self.u16_at(entry + 2),
+                self.u32_at(entry + 4),
+                self.u32_at(entry + 8),
+            ) else {
+                return false;
+            };
+            if matches!(tag, TAG_EXIF_IFD | TAG_GPS_IFD | TAG_INTEROP_IFD)
+                && count == 1
+                && matches!(kind, LONG | IFD)
+            {
+                return self.directory_holds(field as usize, seen);
+            }
+            // A type TIFF does not define has no size to check (readers pass over it).
+            let len = super::exif_dirs::layout(kind)
+                .and_then(|(size, _)| size.checked_mul(count as usize));
+            match len {
+                Some(len) if len > 4 => (field as usize)
+                    .checked_add(len)
+                    .is_some_and(|end| end <= self.bytes.len()),
+                _ => true,
+            }
+        })
+    }
+
     /// The `n`-byte (2 or 4) unsigned integer at `at`, in the block's byte order.
     fn uint_at(&self, at: usize, n: usize) -> Option<u32> {
         let b = self.bytes.get(at..at.checked_add(n)?)?;
@@ -581,15 +660,23 @@ mod tests {
     }
 
     #[test]
-    fn exif_that_does_not_hold_together_is_not_carried() {
+    fn exif_that_does_not_hold_together_is_rebuilt_or_not_carried() {
         let whole = block(false);
         assert_eq!(exif_for_frame(b"JUNK", 1, 1, None), None);
-        for cut in [3, 9, 30, 49, 60] {
+        // Cut before IFD0 ends: nothing to carry.
+        for cut in [3, 9, 30] {
             assert_eq!(
                 exif_for_frame(&whole[..cut], 1, 1, None),
                 None,
                 "cut at {cut}"
             );
+        }
+        // Cut in IFD0's link or in the Exif directory: written anew from what reads whole (the
+        // orientation), pointing nowhere outside.
+        for cut in [49, 60] {
+            let out = exif_for_frame(&whole[..cut], 1, 1, None).expect("rebuilt");
+            assert!(Exif::of(&out).unwrap().holds_together(), "cut at {cut}");
+            assert_eq!(exif_orientation(&out), Some(6), "cut at {cut}");
         }
         let mut far = whole.clone();
         far[4..8].copy_from_slice(&9999u32.to_le_bytes());
@@ -742,5 +829,110 @@ mod tests {
         jpeg.extend(app1(&prefixed));
         jpeg.extend_from_slice(&[0xff, 0xda, 0, 2, 0xff, 0xd9]);
         assert_eq!(decode_metadata(&jpeg).exif, Some(exif));
+    }
+
+    /// A little-endian block of 70 kB: IFD0 with Make "ACME" (out of line) and the Exif and GPS
+    /// pointers, the Exif directory with ISO 400 (inline) and a 70000-byte UserComment at the end,
+    /// the GPS directory with GPSVersionID 2.3.0.0 (inline).
+    fn long_block() -> Vec<u8> {
+        let mut b = b"II*\0".to_vec();
+        b.extend_from_slice(&8u32.to_le_bytes());
+        let entry = |b: &mut Vec<u8>, tag: u16, kind: u16, count: u32, field: [u8; 4]| {
+            b.extend_from_slice(&tag.to_le_bytes());
+            b.extend_from_slice(&kind.to_le_bytes());
+            b.extend_from_slice(&count.to_le_bytes());
+            b.extend_from_slice(&field);
+        };
+        // IFD0 at 8 (to 50), Exif at 50 (to 80), GPS at 80 (to 98), "ACME" at 98, the comment at 104.
+        b.extend_from_slice(&3u16.to_le_bytes());
+        entry(&mut b, 0x010f, 2, 5, 98u32.to_le_bytes());
+        entry(&mut b, TAG_EXIF_IFD, LONG, 1, 50u32.to_le_bytes());
+        entry(&mut b, TAG_GPS_IFD, LONG, 1, 80u32.to_le_bytes());
+        b.extend_from_slice(&0u32.to_le_bytes());
+        b.extend_from_slice(&2u16.to_le_bytes());
+        entry(&mut b, 0x8827, SHORT, 1, [0x90, 0x01, 0, 0]);
+        entry(&mut b, 0x9286, 7, 70_000, 104u32.to_le_bytes());
+        b.extend_from_slice(&0u32.to_le_bytes());
+        b.extend_from_slice(&1u16.to_le_bytes());
+        entry(&mut b, 0x0000, 1, 4, [2, 3, 0, 0]);
+        b.extend_from_slice(&0u32.to_le_bytes());
+        assert_eq!(b.len(), 98);
+        b.extend_from_slice(b"ACME\0\0");
+        b.extend(std::iter::repeat_n(b'a', 70_000));
+        b
+    }
+
+    #[test]
+    fn an_exif_block_split_over_segments_is_joined_and_a_cut_one_is_rebuilt() {
+        let whole = long_block();
+        assert!(Exif::of(&whole).unwrap().holds_together());
+        // The tags of the directory at `at`, and of IFD0.
+        let dir_tags = |e: &Exif, at: usize| -> Vec<u16> {
+            let n = usize::from(e.u16_at(at).expect("directory"));
+            (0..n)
+                .map(|i| e.u16_at(at + 2 + 12 * i).expect("entry"))
+                .collect()
+        };
+        let tags = |b: &[u8]| {
+            let e = Exif::of(b).expect("block");
+            dir_tags(&e, e.u32_at(4).expect("IFD0") as usize)
+        };
+        // exiftool's multi-segment EXIF: full APP1 `Exif` segments, the later ones without a
+        // TIFF header of their own.
+        let first = JPEG_SEGMENT_BODY - JPEG_EXIF.len();
+        let app1 = |data: &[u8]| {
+            let mut s = vec![0xff, 0xe1];
+            s.extend_from_slice(&((JPEG_EXIF.len() + data.len() + 2) as u16).to_be_bytes());
+            s.extend_from_slice(JPEG_EXIF);
+            s.extend_from_slice(data);
+            s
+        };
+        let jpeg = |segments: &[&[u8]]| {
+            let mut j = vec![0xff, 0xd8];
+            for s in segments {
+                j.extend(app1(s));
+            }
+            j.extend_from_slice(&[0xff, 0xda, 0, 2, 0xff, 0xd9]);
+            j
+        };
+        let split = jpeg(&[&whole[..first], &whole[first..]]);
+        assert_eq!(decode_metadata(&split).exif.as_deref(), Some(&whole[..]));
+        let carried = exif_for_frame(&whole, 640, 480, None).expect("carried");
+        assert_eq!(carried.len(), whole.len(), "carried whole into PNG or TIFF");
+        // A second `Exif` segment after one that is not full starts nothing.
+        let short = jpeg(&[&whole[..1000], &whole[first..]]);
+        assert_eq!(
+            decode_metadata(&short).exif.as_deref(),
+            Some(&whole[..1000])
+        );
+        // Only the first segment (the rest lost, or a reader that does not join them): the
+        // UserComment runs past the block, so the block is written anew without it, with the make
+        // and the GPS directory, and nothing in it points outside.
+        let cut = decode_metadata(&jpeg(&[&whole[..first]]))
+            .exif
+            .expect("first segment");
+        assert_eq!(cut.len(), first);
+        assert!(!Exif::of(&cut).unwrap().holds_together());
+        let rebuilt = exif_for_frame(&cut, 640, 480, None).expect("rebuilt");
+        assert!(Exif::of(&rebuilt).unwrap().holds_together());
+        // (with the resolution tags a rebuilt block always has: exif_dirs)
+        let ifd0 = tags(&rebuilt);
+        assert!(
+            [0x010f, TAG_EXIF_IFD, TAG_GPS_IFD]
+                .iter()
+                .all(|t| ifd0.contains(t)),
+            "{ifd0:x?}"
+        );
+        let e = Exif::of(&rebuilt).expect("block");
+        let sub = e
+            .entry(e.u32_at(4).expect("IFD0") as usize, TAG_EXIF_IFD)
+            .and_then(|at| e.u32_at(at + 8))
+            .expect("Exif directory");
+        let exif_tags = dir_tags(&e, sub as usize);
+        assert!(
+            exif_tags.contains(&0x8827) && !exif_tags.contains(&0x9286),
+            "ISO kept, the comment left out: {exif_tags:x?}"
+        );
+        assert!(rebuilt.len() < 1000, "{} bytes", rebuilt.len());
     }
 }
