@@ -1,6 +1,7 @@
 //! The corrector's steady state allocates nothing per frame on the CPU backend, and nothing
 //! frame-sized on the GPU backend (wgpu keeps a few small bookkeeping allocations per submission);
-//! writing a PNG holds no frame-sized buffer either (rows are compressed as they are written).
+//! writing a PNG or a 16-bit PNM holds no frame-sized buffer either (rows are compressed, samples
+//! turned big-endian, as they are written).
 //!
 //! The counting allocator below is the global allocator of the whole test binary, whose other tests
 //! run at the same time on threads of their own (and on rayon's global pool, which they share). So
@@ -25,9 +26,10 @@ use plumbline::BackendChoice;
 
 /// Largest single allocation allowed per GPU frame in the steady state, bytes.
 const GPU_MAX_ALLOCATION: usize = 64 << 10;
-/// Largest single allocation allowed while a PNG is written, bytes: the stream writer's `IDAT`
-/// buffer (1 MiB), its rows and the compressor's tables, against a frame of 11.5 MB.
-const PNG_WRITE_MAX_ALLOCATION: usize = 2 << 20;
+/// Largest single allocation allowed while a PNG or 16-bit PNM is written, bytes: the PNG stream
+/// writer's `IDAT` buffer (1 MiB), its rows and the compressor's tables, the PNM writer's 256 KiB
+/// of swapped samples, against frames of 4 to 15 MB.
+const WRITE_MAX_ALLOCATION: usize = 2 << 20;
 
 struct Counting;
 /// Set while the measured frames run.
@@ -127,14 +129,21 @@ fn frames_allocations(backend: BackendChoice) -> Option<(usize, usize)> {
 }
 
 /// The largest single allocation while 16-bit RGB and 8-bit RGBA frames are written as PNG files
-/// (16-bit samples are swapped to PNG's big-endian order on the way).
-fn png_write_largest() -> usize {
+/// and 16-bit gray and RGB ones as PGM and PPM (16-bit samples are swapped to the formats'
+/// big-endian order on the way).
+fn write_largest() -> usize {
     assert!(measured_thread(), "runs inside the measured pool");
     let dir = std::env::temp_dir().join(format!("plumbline-alloc-png-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("folder");
-    let frames: Vec<Image> = [PixelFormat::Rgb16, PixelFormat::Rgba8]
-        .into_iter()
-        .map(|format| {
+    let kinds = [
+        (PixelFormat::Rgb16, "png"),
+        (PixelFormat::Rgba8, "png"),
+        (PixelFormat::Gray16, "pgm"),
+        (PixelFormat::Rgb16, "ppm"),
+    ];
+    let frames: Vec<Image> = kinds
+        .iter()
+        .map(|&(format, _)| {
             let mut img = Image::new(1600, 1200, format);
             for (i, v) in img.data.iter_mut().enumerate() {
                 *v = (i * 7 % 251) as u8;
@@ -142,18 +151,20 @@ fn png_write_largest() -> usize {
             img
         })
         .collect();
-    let paths: Vec<_> = (0..frames.len())
-        .map(|i| dir.join(format!("f{i}.png")))
+    let paths: Vec<_> = kinds
+        .iter()
+        .enumerate()
+        .map(|(i, (_, ext))| dir.join(format!("f{i}.{ext}")))
         .collect();
     LARGEST.store(0, Ordering::SeqCst);
     COUNTING.store(true, Ordering::SeqCst);
     for (img, path) in frames.iter().zip(&paths) {
-        plumbline::image::write_image(img, path).expect("write png");
+        plumbline::image::write_image(img, path).expect("write");
     }
     COUNTING.store(false, Ordering::SeqCst);
     let largest = LARGEST.load(Ordering::SeqCst);
     for (img, path) in frames.iter().zip(&paths) {
-        let back = plumbline::image::read_image(path).expect("read png");
+        let back = plumbline::image::read_image(path).expect("read back");
         assert!(&back == img, "{} read back differs", img.format.name());
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -178,10 +189,10 @@ fn steady_state_allocations() {
             "a {largest}-byte allocation per frame"
         );
     }
-    let largest = pool.install(png_write_largest);
-    eprintln!("writing PNG: largest allocation {largest} bytes");
+    let largest = pool.install(write_largest);
+    eprintln!("writing PNG and 16-bit PNM: largest allocation {largest} bytes");
     assert!(
-        largest <= PNG_WRITE_MAX_ALLOCATION,
-        "writing a PNG took a {largest}-byte allocation"
+        largest <= WRITE_MAX_ALLOCATION,
+        "writing a frame took a {largest}-byte allocation"
     );
 }

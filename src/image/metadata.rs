@@ -320,7 +320,7 @@ fn next_segment(r: &mut impl BufRead) -> std::io::Result<Option<(u8, usize)>> {
 /// set to the output's size; IFD0's link to IFD1 (the thumbnail) cut; the orientation tag set to
 /// `orientation` where given. A block in which a directory or a value lies outside it (a block
 /// cut short, or the first segment of an EXIF block split over several that were not joined) is
-/// first written anew from the entries that can be read whole ([`super::exif_dirs::rebuilt_block`]:
+/// first written anew from the entries that can be read whole (`exif_dirs::rebuilt_block`:
 /// the descriptive tags, the orientation, the Exif and GPS directories), so that nothing written
 /// points outside the block; `None` where not even its header and IFD0 can be read.
 pub fn exif_for_frame(

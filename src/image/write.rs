@@ -185,14 +185,38 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>> {
 
 /// A frame encoded for its file, written by [`crate::io::write_atomic_contents`] (it is the file's
 /// [`Contents`]): runs of bytes written one after the other (an 8-bit PNM file is its header and
-/// the frame's own samples, borrowed: no copy of the frame), or a PNG whose rows are filtered and
+/// the frame's own samples, borrowed: no copy of the frame), a 16-bit PNM's header and samples
+/// turned big-endian a chunk at a time, or a PNG whose rows are filtered and
 /// compressed as they are written, so that no compressed copy of the frame is held (encoding a
 /// 12 MP RGB8 PNG to memory first had taken 50 MB beside the frame, a 50 MP RGBA16 one 1 GB).
 pub struct Encoded<'a>(Body<'a>);
 
 enum Body<'a> {
     Runs(Vec<Cow<'a, [u8]>>),
+    /// A header, then the frame's 16-bit samples turned big-endian (PNM's order) as they are
+    /// written, so that no swapped copy of the frame is held.
+    BigEndian16 {
+        header: Vec<u8>,
+        samples: &'a [u8],
+    },
     Png(PngStream<'a>),
+}
+
+/// Bytes of 16-bit samples swapped at a time on their way out.
+const SWAP_CHUNK_BYTES: usize = 256 << 10;
+
+/// Writes little-endian 16-bit `samples` big-endian, a chunk at a time.
+fn write_big_endian16(w: &mut dyn Write, samples: &[u8]) -> std::io::Result<()> {
+    let mut buf = vec![0u8; SWAP_CHUNK_BYTES.min(samples.len())];
+    for chunk in samples.chunks(SWAP_CHUNK_BYTES) {
+        let out = &mut buf[..chunk.len()];
+        for (o, s) in out.chunks_exact_mut(2).zip(chunk.chunks_exact(2)) {
+            o[0] = s[1];
+            o[1] = s[0];
+        }
+        w.write_all(out)?;
+    }
+    Ok(())
 }
 
 /// A PNG still to be written: the frame and the metadata chunks it carries.
@@ -211,6 +235,7 @@ impl Encoded<'_> {
     fn len_hint(&self) -> usize {
         match &self.0 {
             Body::Runs(parts) => parts.iter().map(|p| p.len()).sum(),
+            Body::BigEndian16 { header, samples } => header.len() + samples.len(),
             Body::Png(png) => png.img.data.len(),
         }
     }
@@ -220,6 +245,10 @@ impl Contents for Encoded<'_> {
     fn write_into(&self, w: &mut dyn Write) -> std::io::Result<()> {
         match &self.0 {
             Body::Runs(parts) => parts.iter().try_for_each(|p| w.write_all(p)),
+            Body::BigEndian16 { header, samples } => {
+                w.write_all(header)?;
+                write_big_endian16(w, samples)
+            }
             Body::Png(png) => png.write_into(w),
         }
     }
@@ -229,7 +258,7 @@ impl PngStream<'_> {
     /// The PNG file: signature, header, the ICC profile and EXIF chunks, then the rows through the
     /// `png` crate's stream writer (filtered per row, [`PNG_FILTER`], and compressed by `fdeflate`,
     /// [`PNG_COMPRESSION`], as they go). 16-bit samples are big-endian in PNG and little-endian in a
-    /// frame, so they are swapped a row at a time.
+    /// frame, so they are swapped a chunk at a time.
     fn write_into(&self, w: &mut dyn Write) -> std::io::Result<()> {
         let img = self.img;
         let mut info = png::Info::with_size(img.width, img.height);
@@ -243,16 +272,8 @@ impl PngStream<'_> {
         encoder.set_filter(PNG_FILTER);
         let mut header = encoder.write_header()?;
         let mut rows = header.stream_writer_with_size(PNG_IDAT_BYTES)?;
-        let row_bytes = img.width as usize * img.format.bytes_per_pixel() as usize;
         if img.format.bytes_per_channel() == 2 {
-            let mut big_endian = vec![0u8; row_bytes];
-            for row in img.data.chunks_exact(row_bytes) {
-                for (out, s) in big_endian.chunks_exact_mut(2).zip(row.chunks_exact(2)) {
-                    out[0] = s[1];
-                    out[1] = s[0];
-                }
-                rows.write_all(&big_endian)?;
-            }
+            write_big_endian16(&mut rows, &img.data)?;
         } else {
             rows.write_all(&img.data)?;
         }
@@ -312,7 +333,7 @@ pub fn encode_file_with<'a>(
     let kind = kind_for_path(path)?;
     let runs = |parts| Ok(Encoded(Body::Runs(parts)));
     if matches!(kind, Kind::Pgm | Kind::Ppm | Kind::Pnm | Kind::Pam) {
-        return runs(pnm(img, kind == Kind::Pam, path)?);
+        return Ok(Encoded(pnm(img, kind == Kind::Pam)));
     }
     let exif = metadata.exif_for(img.width, img.height);
     let icc = metadata.icc_for(img.format);
@@ -561,7 +582,7 @@ fn tiff<'a>(img: &'a Image, carried: &TiffCarried, path: &Path) -> Result<Vec<Co
 
 /// A binary PNM file: `P5` (gray) or `P6` (RGB), or `P7` (PAM, any type) when `pam`; maxval 255 or
 /// 65535, 16-bit samples most significant byte first.
-fn pnm<'a>(img: &'a Image, pam: bool, path: &Path) -> Result<Vec<Cow<'a, [u8]>>> {
+fn pnm(img: &Image, pam: bool) -> Body<'_> {
     let (w, h, c) = (img.width, img.height, img.format.channels());
     let wide = img.format.bytes_per_channel() == 2;
     let maxval = if wide { 65535 } else { 255 };
@@ -579,19 +600,13 @@ fn pnm<'a>(img: &'a Image, pam: bool, path: &Path) -> Result<Vec<Cow<'a, [u8]>>>
         format!("P{}\n{w} {h}\n{maxval}\n", if c == 1 { 5 } else { 6 })
     };
     if !wide {
-        return Ok(vec![
+        return Body::Runs(vec![
             Cow::Owned(header.into_bytes()),
             Cow::Borrowed(&img.data),
         ]);
     }
-    let mut samples = Vec::new();
-    samples.try_reserve_exact(img.data.len()).map_err(|_| {
-        alloc_error(
-            &path.display().to_string(),
-            img.data.len() as u128,
-            "the encoded file".to_string(),
-        )
-    })?;
-    samples.extend(img.data.chunks_exact(2).flat_map(|s| [s[1], s[0]]));
-    Ok(vec![Cow::Owned(header.into_bytes()), Cow::Owned(samples)])
+    Body::BigEndian16 {
+        header: header.into_bytes(),
+        samples: &img.data,
+    }
 }
