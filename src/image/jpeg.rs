@@ -80,12 +80,22 @@ const TEM: u8 = 0x01;
 
 /// Checks that `bytes`, a JPEG stream starting with SOI (`FF D8`), runs to the EOI marker after its
 /// last scan. Bytes after the EOI (some cameras append data) are not looked at.
-/// At EOI the frame's components must all be coded ([`Coverage`]).
+/// At EOI the frame's components must all be coded, and each Huffman-coded scan's data must be
+/// long enough for the bits its blocks take at the least ([`Coverage`]): a header claiming a
+/// frame far larger than its data is refused before the frame is allocated.
 pub(super) fn check_complete(bytes: &[u8]) -> Result<(), Damage> {
     let mut coverage: Option<Coverage> = None;
     let mut followed = true;
+    // The last scan's data start, its fewest bits, and its number from 1.
+    let mut open_scan: Option<(usize, u64, usize)> = None;
+    let mut scans = 0;
     for segment in Segments::of(bytes) {
-        let Segment { marker, body } = segment?;
+        let Segment { marker, body, at } = segment?;
+        if let Some((start, bits, scan)) = open_scan.take() {
+            if (at.saturating_sub(start) as u64) * 8 < bits {
+                return Err(Damage::ScanEndsEarly { scan });
+            }
+        }
         match marker {
             EOI => {
                 return match coverage
@@ -100,8 +110,10 @@ pub(super) fn check_complete(bytes: &[u8]) -> Result<(), Damage> {
                 };
             }
             SOS => {
-                if let Some(c) = coverage.as_mut() {
-                    c.scan(body);
+                scans += 1;
+                if let Some(c) = coverage.as_mut().filter(|_| followed) {
+                    let start = body.as_ptr() as usize - bytes.as_ptr() as usize + body.len();
+                    open_scan = Some((start, c.scan(body), scans));
                 }
             }
             // Hierarchical streams (DHP, then several frames) are not followed.
@@ -134,7 +146,21 @@ struct Coverage {
     /// Spectral selection and successive approximation apply (SOF2, SOF10); in a sequential frame
     /// a scan codes its components whole, whatever its `Ss`, `Se` and `Al` fields say.
     progressive: bool,
+    /// Huffman coding (SOF0-2), whose codes are at least a bit long; arithmetic coding can code a
+    /// block in less than a bit.
+    huffman: bool,
+    /// Per component, its blocks in an MCU (`H x V`) and its own blocks (T.81 A.1.1); the MCUs of
+    /// an interleaved scan. Zero where the height comes later (a DNL segment).
+    mcu_blocks: Vec<usize>,
+    own_blocks: Vec<usize>,
+    mcus: usize,
 }
+
+/// The fewest bits a Huffman-coded block takes in a sequential scan (its DC code and an
+/// end-of-block code, at least a bit each) and in a progressive DC scan (a code, or a refinement
+/// bit); a progressive AC scan can code a run of 32767 blocks in one code.
+const SEQUENTIAL_BLOCK_BITS: u64 = 2;
+const PROGRESSIVE_DC_BLOCK_BITS: u64 = 1;
 
 impl Coverage {
     /// The coverage of a sequential or progressive frame (Huffman or arithmetic), from its header;
@@ -144,28 +170,45 @@ impl Coverage {
         if !matches!(marker, 0xc0..=0xc2 | 0xc9 | 0xca) {
             return None;
         }
+        let height = usize::from(u16::from_be_bytes([*body.get(1)?, *body.get(2)?]));
+        let width = usize::from(u16::from_be_bytes([*body.get(3)?, *body.get(4)?]));
         let n = *body.get(5)? as usize;
-        let ids = (0..n)
-            .map(|c| body.get(6 + 3 * c).copied())
-            .collect::<Option<Vec<u8>>>()?;
+        let components = (0..n)
+            .map(|c| {
+                let (id, hv) = (*body.get(6 + 3 * c)?, *body.get(7 + 3 * c)?);
+                Some((id, usize::from(hv >> 4).max(1), usize::from(hv & 15).max(1)))
+            })
+            .collect::<Option<Vec<(u8, usize, usize)>>>()?;
+        let hmax = components.iter().map(|c| c.1).max().unwrap_or(1);
+        let vmax = components.iter().map(|c| c.2).max().unwrap_or(1);
         Some(Coverage {
-            lowest: vec![[NOT_CODED; COEFFICIENTS]; ids.len()],
-            ids,
+            lowest: vec![[NOT_CODED; COEFFICIENTS]; n],
+            ids: components.iter().map(|c| c.0).collect(),
             progressive: matches!(marker, 0xc2 | 0xca),
+            huffman: matches!(marker, 0xc0..=0xc2),
+            mcu_blocks: components.iter().map(|c| c.1 * c.2).collect(),
+            own_blocks: components
+                .iter()
+                .map(|&(_, h, v)| {
+                    (width * h).div_ceil(hmax).div_ceil(8) * (height * v).div_ceil(vmax).div_ceil(8)
+                })
+                .collect(),
+            mcus: width.div_ceil(8 * hmax) * height.div_ceil(8 * vmax),
         })
     }
 
-    /// Records what a scan header says its scan codes; a header naming no frame component or
-    /// coefficients past 63 records nothing (the entropy walk and the decoders refuse it).
-    fn scan(&mut self, body: &[u8]) {
-        let Some(&n) = body.first() else { return };
+    /// Records what a scan header says its scan codes, and gives the fewest bits its data can
+    /// take; a header naming no frame component or coefficients past 63 records nothing and
+    /// bounds nothing (the entropy walk and the decoders refuse it).
+    fn scan(&mut self, body: &[u8]) -> u64 {
+        let Some(&n) = body.first() else { return 0 };
         let n = n as usize;
         let (Some(&ss), Some(&se), Some(&a)) = (
             body.get(1 + 2 * n),
             body.get(2 + 2 * n),
             body.get(3 + 2 * n),
         ) else {
-            return;
+            return 0;
         };
         let (range, al) = if self.progressive {
             (ss as usize..=se as usize, a & 15)
@@ -173,18 +216,34 @@ impl Coverage {
             (0..=COEFFICIENTS - 1, 0)
         };
         if *range.end() >= COEFFICIENTS {
-            return;
+            return 0;
         }
+        let mut indices = Vec::with_capacity(n);
         for c in 0..n {
             let Some(&id) = body.get(1 + 2 * c) else {
-                return;
+                return 0;
             };
-            if let Some(k) = self.ids.iter().position(|&i| i == id) {
-                for bit in &mut self.lowest[k][range.clone()] {
-                    *bit = al;
-                }
+            let Some(k) = self.ids.iter().position(|&i| i == id) else {
+                return 0;
+            };
+            for bit in &mut self.lowest[k][range.clone()] {
+                *bit = al;
             }
+            indices.push(k);
         }
+        // An interleaved scan codes whole MCUs (padding blocks too), a scan of one component its
+        // own blocks.
+        let blocks = match indices[..] {
+            [k] => self.own_blocks[k],
+            _ => self.mcus * indices.iter().map(|&k| self.mcu_blocks[k]).sum::<usize>(),
+        } as u64;
+        let per_block = match (self.huffman, self.progressive, ss) {
+            (false, _, _) => 0,
+            (true, false, _) => SEQUENTIAL_BLOCK_BITS,
+            (true, true, 0) => PROGRESSIVE_DC_BLOCK_BITS,
+            (true, true, _) => 0,
+        };
+        blocks * per_block
     }
 
     /// The first component (index, and the frame's count) some coefficient of which is not coded
@@ -200,6 +259,8 @@ impl Coverage {
 pub(super) struct Segment<'a> {
     pub(super) marker: u8,
     pub(super) body: &'a [u8],
+    /// Where its marker (`FF`) is.
+    pub(super) at: usize,
 }
 
 /// The walk over a stream's markers after SOI, segment by segment by their lengths, passing over
@@ -250,7 +311,11 @@ impl<'a> Iterator for Segments<'a> {
         if matches!(marker, EOI | SOI | TEM | 0xd0..=0xd7) {
             self.done = marker == EOI;
             self.at = i;
-            return Some(Ok(Segment { marker, body: &[] }));
+            return Some(Ok(Segment {
+                marker,
+                body: &[],
+                at,
+            }));
         }
         let len = match bytes.get(i..i + 2) {
             Some(&[hi, lo]) => u16::from_be_bytes([hi, lo]) as usize,
@@ -262,7 +327,7 @@ impl<'a> Iterator for Segments<'a> {
         self.at = i + len;
         self.in_scan = marker == SOS;
         let body = &bytes[(i + 2).min(bytes.len())..self.at.min(bytes.len())];
-        Some(Ok(Segment { marker, body }))
+        Some(Ok(Segment { marker, body, at }))
     }
 }
 
@@ -289,7 +354,7 @@ fn unsupported_frame(marker: u8, precision: u8) -> Option<&'static str> {
 /// (the decoder then says what is wrong).
 pub(super) fn unsupported_coding(bytes: &[u8]) -> Option<&'static str> {
     for segment in Segments::of(bytes) {
-        let Segment { marker, body } = segment.ok()?;
+        let Segment { marker, body, .. } = segment.ok()?;
         match marker {
             EOI | SOS => return None,
             // A frame header: every SOFn but DHT (C4), JPG (C8) and DAC (CC).
@@ -413,7 +478,7 @@ mod tests {
     }
 
     /// SOI, a frame header of `marker` with components 1..=`n` (1x1 sampling), and one scan per
-    /// `(components, Ss, Se, Ah/Al byte)`, each with a little entropy data, then EOI.
+    /// `(components, Ss, Se, Ah/Al byte)`, each with 4 bytes of entropy data, then EOI.
     fn frame_with_scans(marker: u8, n: u8, scans: &[(&[u8], u8, u8, u8)]) -> Vec<u8> {
         let mut out = vec![0xff, SOI];
         let mut sof = vec![8, 0, 16, 0, 16, n];
@@ -428,7 +493,8 @@ mod tests {
             }
             sos.extend([*ss, *se, *a]);
             out.extend(segment(SOS, &sos));
-            out.extend_from_slice(&[0x12, 0x34]);
+            // Enough data for any scan of the 16 x 16 frame (12 blocks at 2 bits).
+            out.extend_from_slice(&[0x12, 0x34, 0x56, 0x78]);
         }
         out.extend_from_slice(&[0xff, EOI]);
         out
@@ -507,6 +573,50 @@ mod tests {
         }
         .message()
         .contains("component 2 of 3"));
+    }
+
+    #[test]
+    fn a_scan_too_short_for_its_blocks_is_refused_before_decoding() {
+        // A frame header claiming 9000 x 9000 over a few bytes of data (a forged or damaged
+        // size): 1.27 M blocks at 2 bits at the least (a DC code and an end-of-block code).
+        let with_size = |marker: u8, side: u16, data: usize, scan: &[u8]| {
+            let mut s = vec![0xff, SOI];
+            let [hi, lo] = side.to_be_bytes();
+            s.extend(segment(marker, &[8, hi, lo, hi, lo, 1, 1, 0x11, 0]));
+            s.extend(segment(SOS, scan));
+            s.extend(std::iter::repeat_n(0x55, data));
+            s.extend_from_slice(&[0xff, EOI]);
+            s
+        };
+        let sequential = [1, 1, 0, 0, 63, 0];
+        let blocks = 9000usize.div_ceil(8).pow(2);
+        let least = (blocks * 2).div_ceil(8);
+        assert_eq!(
+            check_complete(&with_size(0xc0, 9000, least - 1, &sequential)),
+            Err(Damage::ScanEndsEarly { scan: 1 })
+        );
+        assert_eq!(
+            check_complete(&with_size(0xc0, 9000, least, &sequential)),
+            Ok(())
+        );
+        // A progressive DC scan takes a bit a block; an AC scan may code its blocks in a few codes
+        // (end-of-band runs), and arithmetic coding in less than a bit a block: not bounded.
+        let dc = [1, 1, 0, 0, 0, 0];
+        assert_eq!(
+            check_complete(&with_size(0xc2, 9000, blocks.div_ceil(8) - 1, &dc)),
+            Err(Damage::ScanEndsEarly { scan: 1 })
+        );
+        let mut dc_then_ac = with_size(0xc2, 9000, blocks.div_ceil(8), &dc);
+        let eoi = dc_then_ac.len() - 2;
+        dc_then_ac.splice(
+            eoi..eoi,
+            segment(SOS, &[1, 1, 0, 1, 63, 0]).into_iter().chain([0x12]),
+        );
+        assert_eq!(check_complete(&dc_then_ac), Ok(()));
+        assert_eq!(
+            check_complete(&with_size(0xc9, 9000, 10, &sequential)),
+            Ok(())
+        );
     }
 
     #[test]

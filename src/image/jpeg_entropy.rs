@@ -470,7 +470,7 @@ pub(super) fn check_scans(bytes: &[u8]) -> Result<(), Damage> {
     let mut frame: Option<Frame> = None;
     let mut scan_number = 0usize;
     for segment in Segments::of(bytes) {
-        let Segment { marker, body } = segment?;
+        let Segment { marker, body, .. } = segment?;
         match marker {
             DHT => walk.tables(body).ok_or(Damage::Corrupt {
                 scan: scan_number + 1,
