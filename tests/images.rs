@@ -1124,6 +1124,31 @@ fn an_arithmetic_coded_jpeg_is_named_or_read() {
     assert!(!dir.join("out.png").exists());
 }
 
+#[test]
+fn a_palette_tiff_is_refused_in_words_of_its_own() {
+    let dir = TempDir::new("tiff-palette");
+    // A gray TIFF whose PhotometricInterpretation is made 3 (a palette), as Pillow's mode P and
+    // scanners write indexed colour: the decoder refuses it in its own words, which are not shown.
+    let mut bytes = tiff_file(&[Page::gray8(16, 8)], false, false);
+    let n = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let photometric = (0..n)
+        .map(|k| 10 + 12 * k)
+        .find(|&e| bytes[e..e + 2] == 262u16.to_le_bytes())
+        .expect("a PhotometricInterpretation entry")
+        + 8;
+    bytes[photometric] = 3;
+    let path = dir.join("indexed.tif");
+    std::fs::write(&path, &bytes).expect("write");
+    let e = read_error(&path);
+    assert!(
+        e.contains("indexed.tif")
+            && e.contains("palette")
+            && e.contains("tiff2rgba")
+            && !e.contains("RGBPalette"),
+        "{e}"
+    );
+}
+
 /// What a TIFF's `ExtraSamples` and `FillOrder` say of its samples, which decoders ignore: an
 /// associated (premultiplied) alpha is divided out, as libtiff's readers do; an extra sample of
 /// unspecified meaning (which decoders drop) and bits in reversed order are refused by name.

@@ -231,11 +231,20 @@ fn check_container<R: Read + Seek>(
     }
 }
 
-/// Refuses a TIFF whose samples the decoders would read wrong without a word: bits in reversed
+/// Refuses a palette TIFF (in words of its own, not the decoder's) and a TIFF whose samples the
+/// decoders would read wrong without a word: bits in reversed
 /// order (`FillOrder` 2, ignored), or samples past the colour ones other than one alpha (an
 /// unspecified extra sample, or several, dropped). Returns whether its alpha is associated
 /// (premultiplied), which the decoders hand out as it is stored.
 fn check_tiff_samples(d: &super::tiff::Directories, path: &Path) -> Result<bool> {
+    if d.photometric == Some(super::tiff::PHOTOMETRIC_PALETTE) {
+        return Err(Error::parse(
+            path,
+            "is an indexed-colour (palette) TIFF, which the TIFF decoder does not read: convert it \
+             to RGB first (`tiff2rgba IN OUT` from libtiff-tools), or save it as PNG, whose \
+             palette plumbline expands",
+        ));
+    }
     if d.fill_order == 2 {
         return Err(Error::parse(
             path,

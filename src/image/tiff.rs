@@ -24,6 +24,10 @@ const LONG8: u16 = 16;
 const FILL_ORDER: u16 = 266;
 const SAMPLES_PER_PIXEL: u16 = 277;
 const EXTRA_SAMPLES: u16 = 338;
+/// `PhotometricInterpretation`, and its value for indexed colour (a palette), which the decoder
+/// refuses in words of its own.
+const PHOTOMETRIC: u16 = 262;
+pub(super) const PHOTOMETRIC_PALETTE: u64 = 3;
 
 /// Most `ExtraSamples` values read.
 const MAX_EXTRA_SAMPLES: u64 = 16;
@@ -69,6 +73,8 @@ pub(super) struct Directories {
     pub(super) samples_per_pixel: u64,
     /// Its `ExtraSamples` values: 0 unspecified, 1 associated (premultiplied) alpha, 2 unassociated.
     pub(super) extra_samples: Vec<u64>,
+    /// Its `PhotometricInterpretation`, where it has one.
+    pub(super) photometric: Option<u64>,
 }
 
 /// The directories of the TIFF read by `r` (positioned anywhere). A directory that cannot be read
@@ -80,6 +86,7 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<Directories> {
         fill_order: 1,
         samples_per_pixel: 1,
         extra_samples: Vec::new(),
+        photometric: None,
     };
     r.seek(SeekFrom::Start(0))?;
     let mut head = [0u8; 16];
@@ -167,7 +174,8 @@ pub(super) fn frames<R: Read + Seek>(r: &mut R) -> io::Result<Directories> {
     })
 }
 
-/// The first directory's `FillOrder`, `SamplesPerPixel` and `ExtraSamples` into `d`, from its
+/// The first directory's `FillOrder`, `SamplesPerPixel`, `ExtraSamples` and
+/// `PhotometricInterpretation` into `d`, from its
 /// entries `table` (values held in an entry, or at the offset it gives: `r` seeks there).
 fn read_first_tags<R: Read + Seek>(
     r: &mut R,
@@ -179,7 +187,10 @@ fn read_first_tags<R: Read + Seek>(
     let value_at = if layout.big_tiff { 12 } else { 8 };
     for e in table.chunks_exact(entry_bytes) {
         let tag = layout.u16(&e[0..2]);
-        if !matches!(tag, FILL_ORDER | SAMPLES_PER_PIXEL | EXTRA_SAMPLES) {
+        if !matches!(
+            tag,
+            FILL_ORDER | SAMPLES_PER_PIXEL | EXTRA_SAMPLES | PHOTOMETRIC
+        ) {
             continue;
         }
         let size = value_bytes(layout.u16(&e[2..4]));
@@ -200,6 +211,7 @@ fn read_first_tags<R: Read + Seek>(
         match tag {
             FILL_ORDER => d.fill_order = values.next().unwrap_or(1),
             SAMPLES_PER_PIXEL => d.samples_per_pixel = values.next().unwrap_or(1),
+            PHOTOMETRIC => d.photometric = values.next(),
             _ => d.extra_samples = values.collect(),
         }
     }
