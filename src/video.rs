@@ -11,7 +11,8 @@
 //! through `ffmpeg`'s `fps` filter, which puts each frame at the time nearest its timestamp, fills a
 //! gap of a variable-rate video with repeats of the frame before it and drops frames that share a
 //! time. (The raw pipe's own constant-rate timing, used before, showed the frame after a gap one
-//! frame early.) The rate is the stream's `r_frame_rate`, or its `avg_frame_rate` where the average
+//! frame early.) Decoding runs through the last frame's slot whatever end time the container
+//! gives (`frames_through_last`). The rate is the stream's `r_frame_rate`, or its `avg_frame_rate` where the average
 //! is under [`AVERAGE_RATE_BELOW`] and `r_frame_rate` is over [`TIMEBASE_RATE_ABOVE`] (a millisecond
 //! timebase's `1000/1`), as `ffmpeg` itself guesses it ([`frame_rate`]).
 //!
@@ -305,15 +306,71 @@ const REORDER_WINDOW: usize = 16;
 /// shown after frames that never arrived; the constant rate of decoding fills such a hole with a
 /// copy of the frame before it, a frame levelled from no picture. A steady stream with a gap
 /// among its last frames and nowhere else is such a cut.
-fn frames_missing_at_the_end(path: &Path) -> usize {
-    let Ok(out) = ffprobe_csv(path, "V:0", "packet=pts") else {
-        return 0;
+fn frames_missing_at_the_end(pts: &[i64]) -> usize {
+    missing_at_the_end(pts)
+}
+
+/// The presentation times of the video stream's packets in decode order (the file's), in its time
+/// base; `None` where `ffprobe` cannot list them.
+fn packet_times(path: &Path) -> Option<Vec<i64>> {
+    let out = ffprobe_csv(path, "V:0", "packet=pts").ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    Some(
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| l.trim().trim_end_matches(',').parse().ok())
+            .collect(),
+    )
+}
+
+/// The frames decoding at `rate` gives up to and including the last frame: the slot of the
+/// latest presentation time in `pts` (ticks of the stream's time base), counted from the file's
+/// start time as `ffmpeg` counts (the stream may start later: its first frame is repeated from
+/// 0), plus one. Rounded to the nearest slot, as the `fps` filter rounds. `None` where the time
+/// base, the start time or the rate cannot be read, or a time is negative.
+///
+/// The `fps` filter ends the constant-rate frames at the stream's end time, which is the last
+/// frame's time plus its duration, or only its time where the container gives no duration (a
+/// variable-rate MP4 with a 1/90000 time base, as phones write): the last frame, whose slot
+/// lies a fraction of a frame after its time, was then dropped without a word. So decoding pads
+/// the end and stops at this count ([`decode_filters`]).
+fn frames_through_last(path: &Path, pts: &[i64], rate: &str) -> Option<usize> {
+    let out = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
+        .arg("stream=time_base:format=start_time")
+        .args(["-of", "json"])
+        .arg(ff_path(path))
+        .stdin(Stdio::null())
+        .output()
+        .ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
+    let ratio = |text: &str| -> Option<(i128, i128)> {
+        let (a, b) = text.split_once('/')?;
+        let (a, b) = (
+            a.trim().parse::<i128>().ok()?,
+            b.trim().parse::<i128>().ok()?,
+        );
+        (a > 0 && b > 0).then_some((a, b))
     };
-    let pts: Vec<i64> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter_map(|l| l.trim().trim_end_matches(',').parse().ok())
-        .collect();
-    missing_at_the_end(&pts)
+    let (tb_num, tb_den) = ratio(v["streams"][0]["time_base"].as_str()?)?;
+    let (r_num, r_den) = ratio(rate)?;
+    // The start time in microseconds (ffprobe prints it to six decimals), in ticks, rounded.
+    let start_s: f64 = v["format"]["start_time"]
+        .as_str()
+        .unwrap_or("0")
+        .parse()
+        .ok()?;
+    let start_us = (start_s * 1e6).round() as i128;
+    let round = |n: i128, d: i128| (2 * n + d).div_euclid(2 * d);
+    let start = round(start_us * tb_den, 1_000_000 * tb_num);
+    let last = i128::from(*pts.iter().max()?) - start;
+    if last < 0 || pts.iter().any(|&t| t < 0) {
+        return None;
+    }
+    let slot = round(last * tb_num * r_num, tb_den * r_den);
+    usize::try_from(slot + 1).ok()
 }
 
 /// [`frames_missing_at_the_end`] of the presentation times `decoded` of a stream's packets in
@@ -695,7 +752,11 @@ impl VideoReader {
     /// Starts decoding `path`.
     pub fn open(path: &Path) -> Result<Self> {
         let info = probe(path)?;
-        let lost = frames_missing_at_the_end(path);
+        let pts = packet_times(path);
+        let lost = pts.as_deref().map_or(0, frames_missing_at_the_end);
+        let frames = pts
+            .as_deref()
+            .and_then(|p| frames_through_last(path, p, &info.rate));
         if lost > 0 {
             return Err(Error::invalid(
                 path.display().to_string(),
@@ -706,12 +767,17 @@ impl VideoReader {
                 ),
             ));
         }
+        // Decoding stops at the last frame's slot where it is known (the end is padded).
+        let limit: Vec<String> = frames
+            .map(|n| vec!["-frames:v".to_string(), n.to_string()])
+            .unwrap_or_default();
         let mut child = Command::new("ffmpeg")
             // Frames as stored, the size probed (see the module docs).
             .args(["-v", "level+warning", "-nostdin", "-noautorotate", "-i"])
             .arg(ff_path(path))
             .args(["-map", "0:V:0", "-vf"])
-            .arg(decode_filters(&info))
+            .arg(decode_filters(&info, frames.is_some()))
+            .args(&limit)
             .args(["-f", "rawvideo", "-pix_fmt"])
             .arg(raw_pix_fmt(info.format()))
             .arg("-")
@@ -802,18 +868,34 @@ impl VideoReader {
 /// `ffmpeg`'s filters where a frame is not the size probed. `ffmpeg` otherwise rescales every frame
 /// after a mid-stream change of size (concatenated clips, a broadcast capture) to the first frame's
 /// size, and a 16:9 frame squeezed into 4:3 would be levelled as a picture of a different scene.
-fn decode_filters(info: &VideoInfo) -> String {
+///
+/// With `padded` (the frame count through the last frame is known and decoding stops there:
+/// [`frames_through_last`]), the last frame is held [`END_PAD_FRAMES`] frames longer (`tpad`), so
+/// that the `fps` filter gives the last frame its slot whatever the stream's end time says.
+fn decode_filters(info: &VideoInfo, padded: bool) -> String {
     let (w, h) = (info.width, info.height);
     let deinterlace = if info.interlaced.is_some() {
         "bwdif=mode=send_frame:parity=auto:deint=interlaced,"
     } else {
         ""
     };
+    let pad = if padded && info.fps > 0.0 {
+        format!(
+            "tpad=stop_mode=clone:stop_duration={:.6},",
+            END_PAD_FRAMES / info.fps
+        )
+    } else {
+        String::new()
+    };
     format!(
-        "{deinterlace}fps={},{SIZE_CHECK}=w='if(eq(iw,{w})*eq(ih,{h}),iw,0)':h=ih:x=0:y=0",
+        "{deinterlace}{pad}fps={},{SIZE_CHECK}=w='if(eq(iw,{w})*eq(ih,{h}),iw,0)':h=ih:x=0:y=0",
         info.rate
     )
 }
+
+/// Frames the last frame is held past its time before the constant-rate frames end (at least one
+/// frame, which puts the end past the last frame's slot; the frames past it are not decoded).
+const END_PAD_FRAMES: f64 = 2.0;
 
 /// The name `ffmpeg` gives the frame-size check of [`decode_filters`] in its messages
 /// (`Parsed_crop_2`).

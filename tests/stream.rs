@@ -1342,6 +1342,37 @@ fn a_variable_rate_video_is_decoded_on_its_timeline() {
     }
 }
 
+/// A variable-rate MP4 as phones write it: a 1/90000 time base, frame times a few milliseconds
+/// off a 30 fps grid, B-frames, and no packet durations (`ffprobe` gives N/A). The stream's end
+/// time is then its last frame's time, which lies before that frame's slot on the constant-rate
+/// timeline, and the `fps` filter dropped the last frame without a word (11 of 12 came out);
+/// decoding now pads the end and stops at the last frame's slot, so every frame comes out once.
+#[test]
+fn a_phone_style_variable_rate_mp4_keeps_its_last_frame() {
+    let dir = TempDir::new("vfr-jitter");
+    let frames: Vec<Image> = (0..12).map(|i| frame(i, PixelFormat::Rgb8)).collect();
+    let steady = dir.join("steady.mp4");
+    make_video(&steady, &frames, 30);
+    let jittered = dir.join("jittered.mp4");
+    ffmpeg(
+        "",
+        &steady,
+        "-vf settb=1/90000,setpts=(N/30+0.006*sin(N*1.7))/TB -fps_mode passthrough \
+         -enc_time_base 1/90000 -c:v libx264 -crf 4 -pix_fmt yuv420p",
+        &jittered,
+    );
+    let got = video_frames(&jittered);
+    assert_eq!(got.len(), frames.len(), "frames decoded");
+    for (i, g) in got.iter().enumerate() {
+        let nearest = (0..frames.len())
+            .min_by(|&a, &b| mean_abs_diff(g, &frames[a]).total_cmp(&mean_abs_diff(g, &frames[b])))
+            .expect("frames");
+        assert_eq!(nearest, i, "output frame {i} shows source frame {nearest}");
+    }
+    // A steady video decodes to its frames and no more (the padding is never decoded).
+    assert_eq!(video_frames(&steady).len(), frames.len());
+}
+
 /// The processes whose command line names `needle` (from /proc: the test needs no `pgrep`).
 fn processes_naming(needle: &str) -> Vec<String> {
     let mut out = Vec::new();
