@@ -203,6 +203,12 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
             ),
         ));
     }
+    if meta.len() == 0 {
+        return Err(Error::invalid(
+            path.display().to_string(),
+            "is empty (0 bytes), not a video",
+        ));
+    }
     // One probe of every stream: the first video stream that is not a cover picture is the one
     // levelled (`ffmpeg`'s `V:0`), the others are the sound and the streams not carried.
     let out = Command::new("ffprobe")

@@ -729,6 +729,21 @@ fn a_fisheye_wider_than_a_pinhole_view_is_refused_as_such_not_as_folding() {
     let e = Cmd::import_camera(dir.path(), &wide, dir.join("w.json"))
         .fails(&["off the optical axis", "beyond the 85°"]);
     assert!(!e.contains("folds"), "{e}");
+    // The refusal names the file's own key, not a camera file's field.
+    assert!(
+        e.contains("key `distortion_coefficients`") && !e.contains("field `distortion"),
+        "{e}"
+    );
+    // A skewed camera matrix: the limit is said in pixels (a millionth of fx).
+    let skewed = dir.write(
+        "skew.yml",
+        &std::fs::read_to_string(fixture("opencv_fisheye.yml"))
+            .expect("fixture")
+            .replace("4.5231689453125000e+02, 0.", "4.5231689453125000e+02, 0.5"),
+    );
+    let e = Cmd::import_camera(dir.path(), &skewed, dir.join("s.json"))
+        .fails(&["skew K[0][1] = 0.5", "camera_matrix"]);
+    assert!(e.contains("x fx = 4.52e-4 px"), "{e}");
 }
 
 #[test]

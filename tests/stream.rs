@@ -749,6 +749,15 @@ fn a_fifo_given_as_a_video_is_refused_without_blocking() {
         "out.mp4",
         &["live.mp4", "not a regular file (a FIFO)"],
     );
+    // An empty file (a recording that never started) is said to be empty, not to lack an index.
+    let empty = dir.write("empty.mp4", "");
+    refuses_video(
+        &dir,
+        &camera(),
+        &empty,
+        "out2.mp4",
+        &["empty.mp4", "is empty (0 bytes)"],
+    );
 }
 
 /// A transport stream cut off mid-frame (a recording that stopped, a partial copy): `ffmpeg`

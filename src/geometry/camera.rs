@@ -262,7 +262,13 @@ impl Camera {
 
     /// Checks every field; `context` names the source (e.g. the file) in the error.
     pub fn validate(&self, context: &str) -> Result<()> {
-        let field = |name: &str| format!("{context}: field `{name}`");
+        self.validate_fields(&|name| format!("{context}: field `{name}`"))
+    }
+
+    /// [`Camera::validate`] with the error naming what `field` makes of a camera file's field
+    /// (`width`, `height`, `fx`, `fy`, `cx`, `cy`, `distortion.lambda`,
+    /// `distortion.coefficients`): the key of another format's file the value came from.
+    pub fn validate_fields(&self, field: &dyn Fn(&str) -> String) -> Result<()> {
         for (name, v) in [("width", self.width), ("height", self.height)] {
             if v == 0 || v > MAX_IMAGE_SIDE {
                 return Err(Error::invalid(

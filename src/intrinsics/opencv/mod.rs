@@ -154,18 +154,30 @@ pub struct OpenCvCalibration {
     /// what `size` and `k` describe, for a report: "the message's images: the 500x400 region at
     /// (100, 40) of the 640x480 calibration, binned 2x2, 250x200 pixels". `None` otherwise.
     pub published: Option<String>,
+    /// The file's keys of each value, which a refusal names.
+    keys: Keys,
 }
 
 impl OpenCvCalibration {
     /// The camera, exactly as the file describes it, validated (one-to-one over the image);
-    /// `context` (the file) opens the message of a camera that is refused.
+    /// `context` (the file) opens the message of a camera that is refused, which names the
+    /// file's key of the value (`cam1.distortion_coeffs`, `camera_matrix`).
     pub fn camera(&self, context: &str) -> Result<Camera> {
         let k = normalise_camera_matrix(&self.k).map_err(|m| Error::invalid("camera matrix", m))?;
         let camera = Camera {
             distortion: self.distortion,
             ..pinhole(self.size, &k)
         };
-        camera.validate(context)?;
+        let keys = &self.keys;
+        camera.validate_fields(&|name| {
+            let key = match name {
+                "width" => &keys.width,
+                "height" => &keys.height,
+                n if n.starts_with("distortion") => &keys.dist,
+                _ => &keys.k,
+            };
+            format!("{context}: key `{key}`")
+        })?;
         Ok(camera)
     }
 }
@@ -189,16 +201,17 @@ fn normalise_camera_matrix(k: &Matrix3<f64>) -> std::result::Result<Matrix3<f64>
     let (fx, fy) = (k[(0, 0)], k[(1, 1)]);
     if k[(0, 1)].abs() > tol * fx.abs() {
         return Err(format!(
-            "skew K[0][1] = {} is not zero (at most {tol} x fx = {}); the camera model has no skew term",
+            "skew K[0][1] = {} is not zero (at most {tol:e} x fx = {:.2e} px); the camera model has \
+             no skew term",
             short_number(k[(0, 1)]),
-            short_number(fx)
+            tol * fx.abs()
         ));
     }
     if k[(1, 0)].abs() > tol * fy.abs() {
         return Err(format!(
-            "K[1][0] = {} must be zero (at most {tol} x fy = {})",
+            "K[1][0] = {} must be zero (at most {tol:e} x fy = {:.2e} px)",
             short_number(k[(1, 0)]),
-            short_number(fy)
+            tol * fy.abs()
         ));
     }
     if k[(2, 0)].abs() > tol || k[(2, 1)].abs() > tol {
@@ -301,6 +314,7 @@ impl Raw {
 }
 
 /// The key paths of a format's fields, for messages.
+#[derive(Debug, Clone, PartialEq)]
 struct Keys {
     width: String,
     height: String,
@@ -1088,6 +1102,7 @@ pub fn import_from_str(
         format: options.format,
         model_name,
         published,
+        keys: raw.keys.clone(),
     })
 }
 

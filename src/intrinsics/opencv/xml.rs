@@ -120,8 +120,12 @@ impl Key<'_, '_> {
     /// A whole number (`640`, `640.`).
     pub(super) fn whole(&self) -> Result<u32> {
         let t = self.text()?;
-        whole_number(&t)
-            .ok_or_else(|| self.error(format!("expected a whole number, got {}", quoted(&t))))
+        whole_number(&t).ok_or_else(|| {
+            self.error(format!(
+                "expected a whole number (0 or more), got {}",
+                quoted(&t)
+            ))
+        })
     }
 
     /// The numbers of an `opencv-matrix` (its `<data>`, checked against `<rows>` x `<cols>`) or of a

@@ -426,7 +426,7 @@ impl Entry<'_> {
             let whole = || {
                 whole_number(value).ok_or_else(|| {
                     at(format!(
-                        "`{key}`: expected a whole number, got {}",
+                        "`{key}`: expected a whole number (0 or more), got {}",
                         quoted(value)
                     ))
                 })
@@ -478,7 +478,7 @@ impl Entry<'_> {
             Error::parse(
                 file,
                 format!(
-                    "key `{}`: expected a whole number, got {}",
+                    "key `{}`: expected a whole number (0 or more), got {}",
                     self.path,
                     quoted(&self.inline)
                 ),
