@@ -88,8 +88,8 @@ class Calibration:
 @final
 class Corrector:
     """The levelling engine, opened once: undistortion and the levelling homography in one pass.
-    Calls on one object from several threads take turns; threads that level in parallel open one
-    each. Pickles (reopened with the same arguments in the receiving process)."""
+    Calls on one object from several threads take turns (each with an ``out`` array of its own);
+    threads that level in parallel open one each. Pickles (reopened with the same arguments in the receiving process)."""
 
     def __new__(
         cls,
@@ -148,7 +148,7 @@ class Detector:
         self,
         frame: _Frame,
         calibration: Optional[Calibration] = None,
-        reading: Optional[Tuple[float, float]] = None,
+        reading: Optional[Sequence[float]] = None,
     ) -> npt.NDArray[np.float64]:
         """The plumb lines as an (N, 4) float64 array of raw pixel endpoints x1, y1, x2, y2; with a
         calibration and a reading (theta_deg, phi_deg), sought about the predicted vertical
@@ -159,7 +159,7 @@ def detect(
     camera: Camera,
     min_length: Optional[float] = None,
     calibration: Optional[Calibration] = None,
-    reading: Optional[Tuple[float, float]] = None,
+    reading: Optional[Sequence[float]] = None,
     backend: str = "auto",
 ) -> npt.NDArray[np.float64]:
     """`Detector(camera, min_length, backend).detect(frame, calibration, reading)`."""

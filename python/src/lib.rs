@@ -103,6 +103,30 @@ fn reading(theta_deg: &Bound<'_, PyAny>, phi_deg: &Bound<'_, PyAny>) -> PyResult
     named_reading(theta_deg, phi_deg, "")
 }
 
+/// The reading `(theta_deg, phi_deg)` given as one argument `reading`: a tuple, a list or an array
+/// of two numbers.
+fn reading_pair(pair: &Bound<'_, PyAny>) -> PyResult<Reading> {
+    let parts: Vec<Bound<'_, PyAny>> = pair
+        .extract()
+        .ok()
+        .filter(|p: &Vec<Bound<'_, PyAny>>| p.len() == 2)
+        .ok_or_else(|| {
+            let what = pair
+                .get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_else(|_| "?".into());
+            let len = pair
+                .len()
+                .map(|n| format!(" of length {n}"))
+                .unwrap_or_default();
+            PyTypeError::new_err(format!(
+                "reading: expected (theta_deg, phi_deg), two numbers, got a {what}{len}"
+            ))
+        })?;
+    named_reading(&parts[0], &parts[1], "reading: ")
+}
+
 /// [`reading`], its arguments named after `prefix` (`"view 2: "`) in errors.
 fn named_reading(
     theta_deg: &Bound<'_, PyAny>,
@@ -565,8 +589,12 @@ fn not_samples(obj: &Bound<'_, PyAny>, what: &str) -> PyErr {
     ))
 }
 
-/// `what` as a writable numpy array of uint8 or uint16.
-fn samples_mut<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<SamplesMut<'py>> {
+/// `what` as a writable numpy array of uint8 or uint16, written while `frame` is read.
+fn samples_mut<'py>(
+    obj: &Bound<'py, PyAny>,
+    frame: &Bound<'py, PyAny>,
+    what: &str,
+) -> PyResult<SamplesMut<'py>> {
     if let Ok(a) = obj.extract::<PyReadwriteArrayDyn<'py, u8>>() {
         return Ok(SamplesMut::U8(a));
     }
@@ -584,11 +612,24 @@ fn samples_mut<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<SamplesMut<
     let dtype = dtype_name(obj);
     if dtype == "uint8" || dtype == "uint16" {
         // A writable array of a right dtype that numpy's borrow checker refused: it shares memory
-        // with an array this call reads, or another call is using it.
-        return Err(value_error(format!(
-            "{what}: shares memory with the frame, or another call is using it at this moment (a \
-             frame cannot be levelled in place: give another array)"
-        )));
+        // with the frame this call reads, or another call (on another thread) is writing into it.
+        let overlaps = obj
+            .py()
+            .import("numpy")
+            .and_then(|np| np.call_method1("may_share_memory", (obj, frame)))
+            .and_then(|v| v.extract::<bool>())
+            .unwrap_or(true);
+        return Err(value_error(if overlaps {
+            format!(
+                "{what}: shares memory with the frame (a frame cannot be levelled in place: give \
+                 another array)"
+            )
+        } else {
+            format!(
+                "{what}: another call is writing into this array at this moment (calls on one \
+                 object take turns, but each needs an out array of its own: give each thread one)"
+            )
+        }));
     }
     Err(value_error(format!(
         "{what}: must be a numpy array of uint8 or uint16, not {dtype}"
@@ -1068,7 +1109,7 @@ impl Corrector {
                 Samples::U16(_) => PyArrayDyn::<u16>::zeros(py, shape.clone(), false).into_any(),
             },
         };
-        let mut written = samples_mut(&target, "out")?;
+        let mut written = samples_mut(&target, frame, "out")?;
         if let SamplesMut::U16(a) = &written {
             check_aligned(a.data().cast_const(), "out")?;
         }
@@ -1203,12 +1244,12 @@ impl Detector {
         py: Python<'py>,
         frame: &Bound<'py, PyAny>,
         calibration: Option<&Calibration>,
-        reading: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
+        reading: Option<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         check_process(self.opened_in, &self.engine, "Detector")?;
         let predicted = match (calibration, reading) {
-            (Some(c), Some((t, p))) => Some(
-                predicted_vanishing_point(&self.camera.inner, &c.r_ic, &self::reading(&t, &p)?)
+            (Some(c), Some(pair)) => Some(
+                predicted_vanishing_point(&self.camera.inner, &c.r_ic, &reading_pair(&pair)?)
                     .map_err(py_error)?,
             ),
             (None, None) => None,
@@ -1259,7 +1300,7 @@ fn detect<'py>(
     camera: &Camera,
     min_length: Option<f64>,
     calibration: Option<&Calibration>,
-    reading: Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>,
+    reading: Option<Bound<'py, PyAny>>,
     backend: &str,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let detector = Detector::new(py, camera, min_length, backend)?;

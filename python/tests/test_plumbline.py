@@ -158,6 +158,12 @@ def test_detection_and_calibration_equal_the_cli(scene, run_cli, tmp_path):
     # With the calibration and a reading, detection votes about the predicted vanishing point.
     guided = detector.detect(plumbline.read_image(chosen[0][0]), calibration=fitted, reading=chosen[0][1:])
     assert len(guided) >= 10
+    # The reading as a list or an array (as JSON and numpy give it) is the same reading.
+    view = plumbline.read_image(chosen[0][0])
+    for given in (list(chosen[0][1:]), np.array(chosen[0][1:])):
+        assert np.array_equal(detector.detect(view, calibration=fitted, reading=given), guided)
+    bad = error(TypeError, detector.detect, view, calibration=fitted, reading=(1.0, 2.0, 3.0))
+    assert bad.startswith("reading:") and "length 3" in bad, bad
     # The observations file `detect` wrote, read from Python: the same views, named, and the same
     # fit; written back, the command-line tool fits the same from it.
     loaded = plumbline.read_observations(obs)
@@ -215,6 +221,15 @@ def test_the_gil_is_released_while_a_frame_is_levelled(small):
     assert widest < 0.5 * per_call, f"the loop stalled {widest * 1e3:.1f} ms; a call takes {per_call * 1e3:.1f} ms"
 
 
+def in_threads(work, n):
+    """Runs `work` on `n` threads at once and waits for them."""
+    workers = [threading.Thread(target=work) for _ in range(n)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+
+
 def test_threads_sharing_one_corrector_take_turns(small):
     """Calls on one object from several threads wait for each other (the GIL released meanwhile)
     instead of failing, and every result is the single-threaded one."""
@@ -238,12 +253,35 @@ def test_threads_sharing_one_corrector_take_turns(small):
         except Exception as e:  # noqa: BLE001 - any failure is the test's finding
             failures.append(repr(e))
 
-    workers = [threading.Thread(target=work) for _ in range(4)]
-    for w in workers:
-        w.start()
-    for w in workers:
-        w.join()
+    in_threads(work, 4)
     assert failures == []
+
+
+def test_an_out_array_another_thread_is_writing_into_is_refused_by_name(small):
+    """Calls take turns, but an out array is each call's own: one that another thread's call holds
+    is refused as such (it was blamed on sharing memory with the frame), never written twice at
+    once; each call that runs gives the single-threaded result."""
+    _, cam, cal = small
+    corrector = plumbline.Corrector(cam, cal, backend="cpu")
+    frame = random_frame((240, 320, 3), np.uint8, 11)
+    expected = corrector.correct(frame, 2.0, -1.0)
+    out = np.empty_like(expected)
+    messages, wrong = [], []
+
+    def work():
+        for _ in range(25):
+            try:
+                mine = corrector.correct(frame, 2.0, -1.0, out=out)
+                if mine is not out:
+                    wrong.append("out was not returned")
+            except ValueError as e:
+                messages.append(str(e))
+
+    in_threads(work, 4)
+    assert wrong == []
+    assert all("another call is writing into this array" in m for m in messages), messages[:2]
+    assert not any("shares memory" in m for m in messages)
+    assert np.array_equal(corrector.correct(frame, 2.0, -1.0, out=out), expected)
 
 
 def test_cameras_calibrations_and_engines_pickle_and_save(small, tmp_path, scene):
