@@ -304,18 +304,6 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
 /// holes: the frames a decoder holds back to reorder (H.264 and HEVC allow 16).
 const REORDER_WINDOW: usize = 16;
 
-/// Frames missing among the last [`REORDER_WINDOW`] of the video stream of `path` (fewer in a
-/// short one), where its frames come at one steady interval everywhere else and only anchors are
-/// shown after the hole ([`missing_at_the_end`]; 0 where none are, or the stream is not steady,
-/// or `ffprobe` cannot list it). A recording cut off in decode order (a transport stream
-/// cut at a packet's boundary, which no layer checks: `ffmpeg` says nothing) ends with frames
-/// shown after frames that never arrived; the constant rate of decoding fills such a hole with a
-/// copy of the frame before it, a frame levelled from no picture. A steady stream with a gap
-/// among its last frames and nowhere else is such a cut.
-fn frames_missing_at_the_end(pts: &[i64]) -> usize {
-    missing_at_the_end(pts)
-}
-
 /// The presentation times of the video stream's packets in decode order (the file's), in its time
 /// base; `None` where `ffprobe` cannot list them.
 fn packet_times(path: &Path) -> Option<Vec<i64>> {
@@ -379,8 +367,15 @@ fn frames_through_last(path: &Path, pts: &[i64], rate: &str) -> Option<usize> {
     usize::try_from(slot + 1).ok()
 }
 
-/// [`frames_missing_at_the_end`] of the presentation times `decoded` of a stream's packets in
-/// decode order (the file's). A hole counts only where every frame shown after it arrived as an
+/// Frames missing among the last [`REORDER_WINDOW`] of a video stream (fewer in a short one), from
+/// the presentation times `decoded` of its packets in decode order (the file's,
+/// [`packet_times`]), where its frames come at one steady interval everywhere else and only
+/// anchors are shown after the hole (0 where none are, or the stream is not steady). A recording
+/// cut off in decode order (a transport stream cut at a packet's boundary, which no layer checks:
+/// `ffmpeg` says nothing) ends with frames shown after frames that never arrived; the constant
+/// rate of decoding fills such a hole with a copy of the frame before it, a frame levelled from no
+/// picture. A steady stream with a gap among its last frames and nowhere else is such a cut.
+/// A hole counts only where every frame shown after it arrived as an
 /// anchor, a frame shown later than every frame decoded before it: a cut in decode order leaves
 /// the B-frames between the last anchors missing, while a frame a variable-rate recording skipped
 /// has B-frames shown after it (or, in a stream without B-frames, every frame is an anchor and a
@@ -759,7 +754,7 @@ impl VideoReader {
     pub fn open(path: &Path) -> Result<Self> {
         let info = probe(path)?;
         let pts = packet_times(path);
-        let lost = pts.as_deref().map_or(0, frames_missing_at_the_end);
+        let lost = pts.as_deref().map_or(0, missing_at_the_end);
         let frames = pts
             .as_deref()
             .and_then(|p| frames_through_last(path, p, &info.rate));

@@ -156,6 +156,28 @@ struct Coverage {
     mcus: usize,
 }
 
+/// A component's blocks across and down (T.81 A.1.1: its own size `ceil(X * H / Hmax)` by
+/// `ceil(Y * V / Vmax)`, in 8 x 8 blocks, not padded to the MCU), for a `width` x `height` frame
+/// whose largest sampling factors are `hmax`, `vmax`.
+pub(super) fn component_blocks(
+    (width, height): (usize, usize),
+    (h, v): (usize, usize),
+    (hmax, vmax): (usize, usize),
+) -> (usize, usize) {
+    (
+        (width * h).div_ceil(hmax).div_ceil(8),
+        (height * v).div_ceil(vmax).div_ceil(8),
+    )
+}
+
+/// The MCUs across and down of an interleaved scan of a `width` x `height` frame (T.81 A.2.3).
+pub(super) fn mcus(
+    (width, height): (usize, usize),
+    (hmax, vmax): (usize, usize),
+) -> (usize, usize) {
+    (width.div_ceil(8 * hmax), height.div_ceil(8 * vmax))
+}
+
 /// The fewest bits a Huffman-coded block takes in a sequential scan (its DC code and an
 /// end-of-block code, at least a bit each) and in a progressive DC scan (a code, or a refinement
 /// bit); a progressive AC scan can code a run of 32767 blocks in one code.
@@ -190,10 +212,14 @@ impl Coverage {
             own_blocks: components
                 .iter()
                 .map(|&(_, h, v)| {
-                    (width * h).div_ceil(hmax).div_ceil(8) * (height * v).div_ceil(vmax).div_ceil(8)
+                    let (bw, bh) = component_blocks((width, height), (h, v), (hmax, vmax));
+                    bw * bh
                 })
                 .collect(),
-            mcus: width.div_ceil(8 * hmax) * height.div_ceil(8 * vmax),
+            mcus: {
+                let (mw, mh) = mcus((width, height), (hmax, vmax));
+                mw * mh
+            },
         })
     }
 

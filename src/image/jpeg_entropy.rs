@@ -19,7 +19,7 @@
 //! default build refuses them by name; the `turbojpeg` build's decoder reports their damage) and
 //! frames whose height comes later in a DNL segment.
 
-use super::jpeg::{Damage, Segment, Segments};
+use super::jpeg::{component_blocks, mcus, Damage, Segment, Segments};
 
 /// The markers this walk reads: Huffman tables, restart interval, start of scan, and the Huffman
 /// frame headers (baseline, extended sequential, progressive).
@@ -338,12 +338,15 @@ fn frame_of(marker: u8, body: &[u8]) -> Option<Frame> {
     let vmax = raw.iter().map(|c| c.2).max()?;
     let components: Vec<Component> = raw
         .iter()
-        .map(|&(id, h, v)| Component {
-            id,
-            h,
-            v,
-            blocks_w: (width * h).div_ceil(hmax).div_ceil(8),
-            blocks_h: (height * v).div_ceil(vmax).div_ceil(8),
+        .map(|&(id, h, v)| {
+            let (blocks_w, blocks_h) = component_blocks((width, height), (h, v), (hmax, vmax));
+            Component {
+                id,
+                h,
+                v,
+                blocks_w,
+                blocks_h,
+            }
         })
         .collect();
     let progressive = marker == SOF_PROGRESSIVE;
@@ -355,10 +358,11 @@ fn frame_of(marker: u8, body: &[u8]) -> Option<Frame> {
     } else {
         Vec::new()
     };
+    let (mcus_w, mcus_h) = mcus((width, height), (hmax, vmax));
     Some(Frame {
         components,
-        mcus_w: width.div_ceil(8 * hmax),
-        mcus_h: height.div_ceil(8 * vmax),
+        mcus_w,
+        mcus_h,
         progressive,
         nonzero,
     })
