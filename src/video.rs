@@ -127,6 +127,12 @@ pub struct VideoInfo {
     /// `field_order`), whose frames are deinterlaced before levelling; `None` for progressive
     /// video (or an order not given).
     pub interlaced: Option<String>,
+    /// The stream's time base as `ffprobe` gives it (`1/90000`): with the start time, where
+    /// decoding puts the last frame's slot (`frames_through_last`).
+    pub time_base: Option<String>,
+    /// The file's start time in seconds as `ffprobe` gives it (`0.000000`), which `ffmpeg`
+    /// counts frame times from.
+    pub start_time: Option<String>,
 }
 
 /// A video stream's colour description (`ffprobe`'s names; `None` where unknown or unspecified):
@@ -216,8 +222,8 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
         .arg(
             "stream=codec_type,codec_name,width,height,r_frame_rate,avg_frame_rate,pix_fmt,\
              bits_per_raw_sample,sample_aspect_ratio,field_order,color_space,color_primaries,\
-             color_transfer,color_range:stream_disposition=attached_pic:\
-             stream_side_data=rotation",
+             color_transfer,color_range,time_base:stream_disposition=attached_pic:\
+             stream_side_data=rotation:format=start_time",
         )
         .args(["-of", "json"])
         .arg(ff_path(path))
@@ -297,6 +303,8 @@ pub fn probe(path: &Path) -> Result<VideoInfo> {
             range: tag("color_range").filter(|r| r == "tv" || r == "pc"),
         },
         interlaced: tag("field_order").filter(|f| ["tt", "bb", "tb", "bt"].contains(&f.as_str())),
+        time_base: s["time_base"].as_str().map(str::to_string),
+        start_time: v["format"]["start_time"].as_str().map(str::to_string),
     })
 }
 
@@ -330,16 +338,7 @@ fn packet_times(path: &Path) -> Option<Vec<i64>> {
 /// variable-rate MP4 with a 1/90000 time base, as phones write): the last frame, whose slot
 /// lies a fraction of a frame after its time, was then dropped without a word. So decoding pads
 /// the end and stops at this count ([`decode_filters`]).
-fn frames_through_last(path: &Path, pts: &[i64], rate: &str) -> Option<usize> {
-    let out = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
-        .arg("stream=time_base:format=start_time")
-        .args(["-of", "json"])
-        .arg(ff_path(path))
-        .stdin(Stdio::null())
-        .output()
-        .ok()?;
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
+fn frames_through_last(info: &VideoInfo, pts: &[i64]) -> Option<usize> {
     let ratio = |text: &str| -> Option<(i128, i128)> {
         let (a, b) = text.split_once('/')?;
         let (a, b) = (
@@ -348,14 +347,10 @@ fn frames_through_last(path: &Path, pts: &[i64], rate: &str) -> Option<usize> {
         );
         (a > 0 && b > 0).then_some((a, b))
     };
-    let (tb_num, tb_den) = ratio(v["streams"][0]["time_base"].as_str()?)?;
-    let (r_num, r_den) = ratio(rate)?;
+    let (tb_num, tb_den) = ratio(info.time_base.as_deref()?)?;
+    let (r_num, r_den) = ratio(&info.rate)?;
     // The start time in microseconds (ffprobe prints it to six decimals), in ticks, rounded.
-    let start_s: f64 = v["format"]["start_time"]
-        .as_str()
-        .unwrap_or("0")
-        .parse()
-        .ok()?;
+    let start_s: f64 = info.start_time.as_deref().unwrap_or("0").parse().ok()?;
     let start_us = (start_s * 1e6).round() as i128;
     let round = |n: i128, d: i128| (2 * n + d).div_euclid(2 * d);
     let start = round(start_us * tb_den, 1_000_000 * tb_num);
@@ -755,9 +750,7 @@ impl VideoReader {
         let info = probe(path)?;
         let pts = packet_times(path);
         let lost = pts.as_deref().map_or(0, missing_at_the_end);
-        let frames = pts
-            .as_deref()
-            .and_then(|p| frames_through_last(path, p, &info.rate));
+        let frames = pts.as_deref().and_then(|p| frames_through_last(&info, p));
         if lost > 0 {
             return Err(Error::invalid(
                 path.display().to_string(),
